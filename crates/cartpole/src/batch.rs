@@ -1,0 +1,179 @@
+//! M CartPole-v1 envs stepped together, with auto-reset, for actors that batch their inference.
+//!
+//! After `step`, an env whose episode ended has already been reset: `obs()` holds its new initial
+//! observation, while `final_obs()` keeps the true last observation of the episode that just ended.
+//! A learner needs that final observation to bootstrap through a truncation; losing it (handing
+//! out the reset observation as the "next" observation) is the auto-reset bug EnvPool and early
+//! Gym vector-env users ran into. Env `i` of a batch seeded with `seed` is seeded with `seed + i`,
+//! as Gymnasium's vector envs do; later resets continue each env's own RNG stream.
+//!
+//! Buffers are laid out env-major: env `i`'s observation is `obs()[4 * i..4 * i + 4]`.
+
+use crate::dynamics::{OBS_DIM, Obs};
+use crate::env::CartPole;
+
+/// An episode that ended during the last `step`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FinishedEpisode {
+    /// Which env of the batch.
+    pub env_idx: usize,
+    /// Sum of the episode's rewards.
+    pub episode_return: f32,
+    /// Number of steps in the episode.
+    pub length: u32,
+    /// True when the pole fell or the cart left; false when the time limit truncated it.
+    pub terminated: bool,
+}
+
+/// A batch of envs with auto-reset.
+#[derive(Debug, Clone)]
+pub struct CartPoleBatch {
+    envs: Vec<CartPole>,
+    obs: Vec<f32>,
+    final_obs: Vec<f32>,
+    rewards: Vec<f32>,
+    terminated: Vec<bool>,
+    truncated: Vec<bool>,
+    running_return: Vec<f32>,
+    finished: Vec<FinishedEpisode>,
+}
+
+impl CartPoleBatch {
+    /// `n_envs` envs, env `i` reset with seed `seed + i` (wrapping).
+    pub fn new(n_envs: usize, seed: u64) -> Self {
+        let envs: Vec<CartPole> = (0..n_envs)
+            .map(|i| CartPole::new(seed.wrapping_add(i as u64)))
+            .collect();
+        let mut obs = vec![0.0; n_envs * OBS_DIM];
+        for (chunk, env) in obs.chunks_exact_mut(OBS_DIM).zip(&envs) {
+            chunk.copy_from_slice(&env.obs());
+        }
+        Self {
+            final_obs: obs.clone(),
+            obs,
+            rewards: vec![0.0; n_envs],
+            terminated: vec![false; n_envs],
+            truncated: vec![false; n_envs],
+            running_return: vec![0.0; n_envs],
+            finished: Vec::with_capacity(n_envs),
+            envs,
+        }
+    }
+
+    /// Number of envs.
+    pub fn len(&self) -> usize {
+        self.envs.len()
+    }
+
+    /// True for a batch of zero envs.
+    pub fn is_empty(&self) -> bool {
+        self.envs.is_empty()
+    }
+
+    /// Steps every env with its action (`actions.len() == self.len()`), resetting the envs whose
+    /// episode ended.
+    pub fn step(&mut self, actions: &[u8]) {
+        assert_eq!(
+            actions.len(),
+            self.envs.len(),
+            "one action per env of the batch"
+        );
+        self.finished.clear();
+        for (env_idx, (env, &action)) in self.envs.iter_mut().zip(actions).enumerate() {
+            let step = env.step(action);
+            let span = env_idx * OBS_DIM..(env_idx + 1) * OBS_DIM;
+            self.final_obs[span.clone()].copy_from_slice(&step.obs);
+            self.rewards[env_idx] = step.reward;
+            self.terminated[env_idx] = step.terminated;
+            self.truncated[env_idx] = step.truncated;
+            self.running_return[env_idx] += step.reward;
+            if step.done() {
+                self.finished.push(FinishedEpisode {
+                    env_idx,
+                    episode_return: self.running_return[env_idx],
+                    length: env.elapsed_steps(),
+                    terminated: step.terminated,
+                });
+                self.running_return[env_idx] = 0.0;
+                let reset_obs: Obs = env.reset_unseeded();
+                self.obs[span].copy_from_slice(&reset_obs);
+            } else {
+                self.obs[span].copy_from_slice(&step.obs);
+            }
+        }
+    }
+
+    /// Current observations (after auto-reset), `4 * len()` values.
+    pub fn obs(&self) -> &[f32] {
+        &self.obs
+    }
+
+    /// The observation each env reached in the last step, before any auto-reset: for an env
+    /// whose episode ended this is the true final observation.
+    pub fn final_obs(&self) -> &[f32] {
+        &self.final_obs
+    }
+
+    /// Rewards of the last step.
+    pub fn rewards(&self) -> &[f32] {
+        &self.rewards
+    }
+
+    /// `terminated` flags of the last step.
+    pub fn terminated(&self) -> &[bool] {
+        &self.terminated
+    }
+
+    /// `truncated` flags of the last step.
+    pub fn truncated(&self) -> &[bool] {
+        &self.truncated
+    }
+
+    /// Episodes that ended in the last step, in env order.
+    pub fn finished(&self) -> &[FinishedEpisode] {
+        &self.finished
+    }
+
+    /// Env `env_idx` itself (read-only), e.g. for its float64 state.
+    pub fn env(&self, env_idx: usize) -> &CartPole {
+        &self.envs[env_idx]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn batch_matches_independent_envs_including_final_obs() {
+        let n = 3;
+        let mut batch = CartPoleBatch::new(n, 10);
+        let mut singles: Vec<CartPole> = (0..n).map(|i| CartPole::new(10 + i as u64)).collect();
+        let mut finished_seen = 0;
+        for t in 0..400u32 {
+            let actions: Vec<u8> = (0..n).map(|i| ((t as usize + i) % 3 == 0) as u8).collect();
+            batch.step(&actions);
+            for (i, env) in singles.iter_mut().enumerate() {
+                let step = env.step(actions[i]);
+                assert_eq!(&batch.final_obs()[4 * i..4 * i + 4], &step.obs);
+                assert_eq!(batch.terminated()[i], step.terminated);
+                assert_eq!(batch.truncated()[i], step.truncated);
+                if step.done() {
+                    let finished = batch
+                        .finished()
+                        .iter()
+                        .find(|f| f.env_idx == i)
+                        .expect("a done env is reported as finished");
+                    assert_eq!(finished.length as f32, finished.episode_return);
+                    let reset = env.reset_unseeded();
+                    assert_eq!(&batch.obs()[4 * i..4 * i + 4], &reset);
+                    assert_ne!(&batch.final_obs()[4 * i..4 * i + 4], &reset);
+                    finished_seen += 1;
+                } else {
+                    assert_eq!(&batch.obs()[4 * i..4 * i + 4], &step.obs);
+                }
+            }
+        }
+        assert!(finished_seen > 3, "the test should cross several episode ends");
+    }
+}
