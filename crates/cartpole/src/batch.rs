@@ -174,6 +174,9 @@ mod tests {
                 }
             }
         }
-        assert!(finished_seen > 3, "the test should cross several episode ends");
+        assert!(
+            finished_seen > 3,
+            "the test should cross several episode ends"
+        );
     }
 }

@@ -99,7 +99,12 @@ mod tests {
         assert!(!is_terminal(&[X_THRESHOLD, 0.0, 0.0, 0.0]));
         assert!(is_terminal(&[X_THRESHOLD.next_up(), 0.0, 0.0, 0.0]));
         assert!(!is_terminal(&[0.0, 0.0, -THETA_THRESHOLD_RADIANS, 0.0]));
-        assert!(is_terminal(&[0.0, 0.0, (-THETA_THRESHOLD_RADIANS).next_down(), 0.0]));
+        assert!(is_terminal(&[
+            0.0,
+            0.0,
+            (-THETA_THRESHOLD_RADIANS).next_down(),
+            0.0
+        ]));
     }
 
     #[test]

@@ -177,7 +177,8 @@ fn parse<'a, T: Deserialize<'a>>(line: &'a str) -> Result<T, String> {
             format!("field `{field}`: {}", err.inner())
         }
     })?;
-    de.end().map_err(|err| format!("trailing characters: {err}"))?;
+    de.end()
+        .map_err(|err| format!("trailing characters: {err}"))?;
     Ok(value)
 }
 
@@ -197,7 +198,10 @@ fn check_text(text: &str) -> Result<ParityReport, (usize, String)> {
                 if meta.env_id != "CartPole-v1" {
                     return Err((
                         line_no,
-                        format!("field `env_id`: expected \"CartPole-v1\", found {:?}", meta.env_id),
+                        format!(
+                            "field `env_id`: expected \"CartPole-v1\", found {:?}",
+                            meta.env_id
+                        ),
                     ));
                 }
                 if meta.max_episode_steps != MAX_EPISODE_STEPS {
@@ -254,10 +258,16 @@ fn validate_episode(episode: &EpisodeRecord) -> Result<(), String> {
     let mut previous = episode.reset_state64;
     for (t, step) in episode.steps.iter().enumerate() {
         if step.t != t {
-            return Err(format!("field `steps[{t}].t`: expected {t}, found {}", step.t));
+            return Err(format!(
+                "field `steps[{t}].t`: expected {t}, found {}",
+                step.t
+            ));
         }
         if step.a > 1 {
-            return Err(format!("field `steps[{t}].a`: expected 0 or 1, found {}", step.a));
+            return Err(format!(
+                "field `steps[{t}].a`: expected 0 or 1, found {}",
+                step.a
+            ));
         }
         if step.s != previous {
             return Err(format!(
@@ -316,7 +326,9 @@ fn check_episode(episode: &EpisodeRecord, report: &mut ParityReport) {
             || ended_late
         {
             report.flag_mismatches += 1;
-            report.note(|| format!("episode {id} step {t}: free-running env differs from the record"));
+            report.note(|| {
+                format!("episode {id} step {t}: free-running env differs from the record")
+            });
             break;
         }
     }
@@ -338,7 +350,10 @@ mod tests {
         assert_eq!(report.steps, 2789);
         assert_eq!(report.reset_mismatches, 0, "{:?}", report.first_mismatch);
         assert_eq!(report.flag_mismatches, 0, "{:?}", report.first_mismatch);
-        assert_eq!(report.max_ulp, 0, "glibc libm must reproduce Gymnasium exactly");
+        assert_eq!(
+            report.max_ulp, 0,
+            "glibc libm must reproduce Gymnasium exactly"
+        );
         assert!(report.passed(0));
     }
 
@@ -399,7 +414,10 @@ mod tests {
         for (text, line, needle) in cases {
             let (got_line, message) = check_text(&text).expect_err("must be rejected");
             assert_eq!(got_line, line, "{message}");
-            assert!(message.contains(needle), "{message:?} should mention {needle}");
+            assert!(
+                message.contains(needle),
+                "{message:?} should mention {needle}"
+            );
         }
         let text = first_lines(2);
         let mut episode: serde_json::Value =

@@ -1,0 +1,469 @@
+//! Finite-difference gradient checks of every layer, head and loss, against an f64 reference.
+//!
+//! The reference is written independently of `network.rs`: plain loops over the documented params
+//! layout (per layer `W` column-major `n_out × n_in`, then `b`), in f64. For every network shape the
+//! algorithms use and every loss, at hidden sizes 24, 32 and 64, the test checks that
+//!
+//! 1. the f32 forward pass equals the f64 reference forward pass (to f32 rounding), and
+//! 2. every analytic f32 gradient equals the central difference `(L(p + h) - L(p - h)) / 2h` of
+//!    the f64 reference loss, with `h = 1e-6`.
+
+use rand::{RngExt, SeedableRng};
+use rand_pcg::Pcg64Mcg;
+
+use crate::loss::{self, QLoss, QTargets};
+use crate::network::{HeadKind, HeadSpec, Init, NetSpec, Network};
+
+/// The loss attached to each head in a check.
+#[derive(Debug, Clone, Copy)]
+enum HeadLoss {
+    Q { loss: QLoss, weighted: bool },
+    Policy { entropy_coef: f32 },
+    Value { coef: f32 },
+}
+
+struct Batch {
+    inputs: Vec<f32>,
+    actions: Vec<u32>,
+    targets: Vec<f32>,
+    weights: Vec<f32>,
+    advantages: Vec<f32>,
+    n: usize,
+}
+
+fn make_batch(rng: &mut Pcg64Mcg, n_inputs: usize, n: usize) -> Batch {
+    let mut sym = |scale: f32| (rng.random::<f32>() * 2.0 - 1.0) * scale;
+    let inputs = (0..n_inputs * n).map(|_| sym(1.5)).collect();
+    let targets = (0..n).map(|_| sym(3.0)).collect();
+    let weights = (0..n).map(|_| 0.2 + sym(1.0).abs()).collect();
+    let advantages = (0..n).map(|_| sym(2.0)).collect();
+    let actions = (0..n).map(|i| (i % 2) as u32).collect();
+    Batch {
+        inputs,
+        actions,
+        targets,
+        weights,
+        advantages,
+        n,
+    }
+}
+
+// ---------------------------------------------------------------- f64 reference
+
+fn ref_linear(
+    params: &[f64],
+    offset: &mut usize,
+    x: &[f64],
+    n_in: usize,
+    n_out: usize,
+) -> Vec<f64> {
+    let w = &params[*offset..*offset + n_in * n_out];
+    let b = &params[*offset + n_in * n_out..*offset + n_in * n_out + n_out];
+    *offset += n_in * n_out + n_out;
+    (0..n_out)
+        .map(|o| b[o] + (0..n_in).map(|i| w[i * n_out + o] * x[i]).sum::<f64>())
+        .collect()
+}
+
+fn relu(v: Vec<f64>) -> Vec<f64> {
+    v.into_iter().map(|x| x.max(0.0)).collect()
+}
+
+/// Head outputs for one sample.
+fn ref_forward(spec: &NetSpec, params: &[f64], x: &[f64]) -> Vec<Vec<f64>> {
+    let mut offset = 0;
+    let mut h = x.to_vec();
+    let mut width = spec.n_inputs;
+    for &n_out in &spec.trunk {
+        h = relu(ref_linear(params, &mut offset, &h, width, n_out));
+        width = n_out;
+    }
+    let mut outs = Vec::new();
+    for head in &spec.heads {
+        let mut z = h.clone();
+        let mut w = width;
+        for &n_out in &head.hidden {
+            z = relu(ref_linear(params, &mut offset, &z, w, n_out));
+            w = n_out;
+        }
+        let out = match head.kind {
+            HeadKind::Q { n_actions } | HeadKind::Policy { n_actions } => {
+                ref_linear(params, &mut offset, &z, w, n_actions)
+            }
+            HeadKind::Value => ref_linear(params, &mut offset, &z, w, 1),
+            HeadKind::DuelingQ { n_actions } => {
+                let raw = ref_linear(params, &mut offset, &z, w, 1 + n_actions);
+                let mean = raw[1..].iter().sum::<f64>() / n_actions as f64;
+                raw[1..].iter().map(|a| raw[0] + a - mean).collect()
+            }
+        };
+        outs.push(out);
+    }
+    assert_eq!(offset, params.len(), "reference layout covers every param");
+    outs
+}
+
+fn ref_loss(spec: &NetSpec, losses: &[HeadLoss], params: &[f64], batch: &Batch) -> f64 {
+    let n_in = spec.n_inputs;
+    let mut total = 0.0;
+    for i in 0..batch.n {
+        let x: Vec<f64> = batch.inputs[i * n_in..(i + 1) * n_in]
+            .iter()
+            .map(|&v| f64::from(v))
+            .collect();
+        let outs = ref_forward(spec, params, &x);
+        let a = batch.actions[i] as usize;
+        for (out, head_loss) in outs.iter().zip(losses) {
+            total += match *head_loss {
+                HeadLoss::Q { loss, weighted } => {
+                    let delta = out[a] - f64::from(batch.targets[i]);
+                    let w = if weighted {
+                        f64::from(batch.weights[i])
+                    } else {
+                        1.0
+                    };
+                    w * match loss {
+                        QLoss::Squared => delta * delta,
+                        QLoss::Huber { delta: kappa } => {
+                            let kappa = f64::from(kappa);
+                            if delta.abs() <= kappa {
+                                0.5 * delta * delta
+                            } else {
+                                kappa * (delta.abs() - 0.5 * kappa)
+                            }
+                        }
+                    }
+                }
+                HeadLoss::Policy { entropy_coef } => {
+                    let max = out.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+                    let lse = max + out.iter().map(|z| (z - max).exp()).sum::<f64>().ln();
+                    let log_pi: Vec<f64> = out.iter().map(|z| z - lse).collect();
+                    let entropy = -log_pi.iter().map(|lp| lp.exp() * lp).sum::<f64>();
+                    -f64::from(batch.advantages[i]) * log_pi[a] - f64::from(entropy_coef) * entropy
+                }
+                HeadLoss::Value { coef } => {
+                    let diff = out[0] - f64::from(batch.targets[i]);
+                    f64::from(coef) * diff * diff
+                }
+            };
+        }
+    }
+    total / batch.n as f64
+}
+
+// ---------------------------------------------------------------- the check
+
+fn analytic(
+    net: &Network,
+    losses: &[HeadLoss],
+    params: &[f32],
+    batch: &Batch,
+) -> (Vec<Vec<f32>>, Vec<f32>) {
+    let mut ws = net.workspace(batch.n + 3);
+    net.forward(params, &batch.inputs, batch.n, &mut ws);
+    let outputs: Vec<Vec<f32>> = (0..net.n_heads()).map(|h| ws.output(h).to_vec()).collect();
+    for (h, head_loss) in losses.iter().enumerate() {
+        let (out, d_out) = ws.output_and_grad_mut(h);
+        match *head_loss {
+            HeadLoss::Q { loss, weighted } => {
+                let mut td = vec![0.0; batch.n];
+                loss::q_regression(
+                    out,
+                    2,
+                    QTargets {
+                        actions: &batch.actions,
+                        targets: &batch.targets,
+                        weights: weighted.then_some(&batch.weights[..]),
+                    },
+                    loss,
+                    d_out,
+                    &mut td,
+                );
+            }
+            HeadLoss::Policy { entropy_coef } => {
+                loss::policy_gradient(
+                    out,
+                    2,
+                    &batch.actions,
+                    &batch.advantages,
+                    entropy_coef,
+                    d_out,
+                );
+            }
+            HeadLoss::Value { coef } => {
+                loss::value_regression(out, &batch.targets, coef, d_out);
+            }
+        }
+    }
+    let mut grads = vec![f32::NAN; net.n_params()];
+    net.backward(params, &mut ws, &mut grads);
+    (outputs, grads)
+}
+
+fn check(spec: NetSpec, losses: &[HeadLoss], seed: u64) {
+    let mut rng = Pcg64Mcg::seed_from_u64(seed);
+    let net = Network::new(spec.clone()).expect("valid spec");
+    let mut params = net.init_params(&mut rng);
+    // Non-zero biases, so that their gradients and the ReLU masks are exercised.
+    for layer in net.layers() {
+        for b in &mut params[layer.biases_offset..layer.biases_offset + layer.n_out] {
+            *b = (rng.random::<f32>() - 0.5) * 0.2;
+        }
+    }
+    let batch = make_batch(&mut rng, spec.n_inputs, 7);
+    let (outputs, grads) = analytic(&net, losses, &params, &batch);
+
+    let p64: Vec<f64> = params.iter().map(|&p| f64::from(p)).collect();
+    for i in 0..batch.n {
+        let x: Vec<f64> = batch.inputs[i * spec.n_inputs..(i + 1) * spec.n_inputs]
+            .iter()
+            .map(|&v| f64::from(v))
+            .collect();
+        for (h, reference) in ref_forward(&spec, &p64, &x).iter().enumerate() {
+            let width = reference.len();
+            for (k, &r) in reference.iter().enumerate() {
+                let ours = f64::from(outputs[h][i * width + k]);
+                assert!(
+                    (ours - r).abs() <= 1e-4 * (1.0 + r.abs()),
+                    "forward head {h} sample {i}: {ours} vs {r}"
+                );
+            }
+        }
+    }
+
+    let step = 1e-6;
+    let mut probe = p64.clone();
+    let numeric: Vec<f64> = (0..p64.len())
+        .map(|j| {
+            probe[j] = p64[j] + step;
+            let plus = ref_loss(&spec, losses, &probe, &batch);
+            probe[j] = p64[j] - step;
+            let minus = ref_loss(&spec, losses, &probe, &batch);
+            probe[j] = p64[j];
+            (plus - minus) / (2.0 * step)
+        })
+        .collect();
+    let scale = numeric.iter().fold(0.0f64, |m, g| m.max(g.abs()));
+    assert!(scale > 1e-3, "the loss must depend on the params");
+    for (j, (&a, &n)) in grads.iter().zip(&numeric).enumerate() {
+        let a = f64::from(a);
+        let tol = 2e-3 * n.abs() + 1e-4 * scale;
+        assert!(
+            (a - n).abs() <= tol,
+            "param {j}: analytic {a} vs numeric {n} ({spec:?})"
+        );
+    }
+}
+
+fn head(kind: HeadKind, hidden: Vec<usize>, init: Init) -> HeadSpec {
+    HeadSpec { kind, hidden, init }
+}
+
+const SIZES: [usize; 3] = [24, 32, 64];
+
+#[test]
+fn q_network_squared_and_huber_losses() {
+    for (s, &h) in SIZES.iter().enumerate() {
+        let spec = NetSpec {
+            n_inputs: 4,
+            trunk: vec![h, h],
+            trunk_init: Init::HeUniform,
+            heads: vec![head(HeadKind::Q { n_actions: 2 }, vec![], Init::HeUniform)],
+        };
+        let squared = HeadLoss::Q {
+            loss: QLoss::Squared,
+            weighted: false,
+        };
+        let huber = HeadLoss::Q {
+            loss: QLoss::Huber { delta: 1.0 },
+            weighted: true,
+        };
+        check(spec.clone(), &[squared], 10 + s as u64);
+        check(spec, &[huber], 20 + s as u64);
+    }
+}
+
+#[test]
+fn dueling_q_network_weighted_losses() {
+    for (s, &h) in SIZES.iter().enumerate() {
+        let spec = NetSpec {
+            n_inputs: 4,
+            trunk: vec![h, h],
+            trunk_init: Init::GlorotUniform,
+            heads: vec![head(
+                HeadKind::DuelingQ { n_actions: 2 },
+                vec![],
+                Init::GlorotUniform,
+            )],
+        };
+        check(
+            spec.clone(),
+            &[HeadLoss::Q {
+                loss: QLoss::Squared,
+                weighted: true,
+            }],
+            30 + s as u64,
+        );
+        check(
+            spec,
+            &[HeadLoss::Q {
+                loss: QLoss::Huber { delta: 0.7 },
+                weighted: true,
+            }],
+            40 + s as u64,
+        );
+    }
+}
+
+#[test]
+fn actor_critic_with_shared_trunk_and_head_layers() {
+    for (s, &h) in SIZES.iter().enumerate() {
+        // A3C's paper shape: shared layer, then a hidden layer per head.
+        let spec = NetSpec {
+            n_inputs: 4,
+            trunk: vec![h],
+            trunk_init: Init::GlorotUniform,
+            heads: vec![
+                head(
+                    HeadKind::Policy { n_actions: 2 },
+                    vec![h],
+                    Init::GlorotUniform,
+                ),
+                head(HeadKind::Value, vec![h], Init::HeUniform),
+            ],
+        };
+        let losses = [
+            HeadLoss::Policy { entropy_coef: 0.1 },
+            HeadLoss::Value { coef: 0.5 },
+        ];
+        check(spec, &losses, 50 + s as u64);
+    }
+}
+
+#[test]
+fn separate_actor_and_critic_and_policy_alone() {
+    for (s, &h) in SIZES.iter().enumerate() {
+        // A2C's paper shape: no shared layer, one hidden layer each.
+        let separate = NetSpec {
+            n_inputs: 4,
+            trunk: vec![],
+            trunk_init: Init::HeUniform,
+            heads: vec![
+                head(HeadKind::Policy { n_actions: 2 }, vec![h], Init::HeUniform),
+                head(HeadKind::Value, vec![h], Init::HeUniform),
+            ],
+        };
+        let losses = [
+            HeadLoss::Policy { entropy_coef: 0.0 },
+            HeadLoss::Value { coef: 1.0 },
+        ];
+        check(separate, &losses, 60 + s as u64);
+        // REINFORCE's shape: a policy on a two-layer trunk.
+        let reinforce = NetSpec {
+            n_inputs: 4,
+            trunk: vec![h, h],
+            trunk_init: Init::GlorotUniform,
+            heads: vec![head(
+                HeadKind::Policy { n_actions: 2 },
+                vec![],
+                Init::GlorotUniform,
+            )],
+        };
+        check(
+            reinforce,
+            &[HeadLoss::Policy { entropy_coef: 0.05 }],
+            70 + s as u64,
+        );
+    }
+}
+
+#[test]
+fn initialisers_match_keras_limits() {
+    let spec = NetSpec {
+        n_inputs: 4,
+        trunk: vec![64],
+        trunk_init: Init::HeUniform,
+        heads: vec![head(
+            HeadKind::Q { n_actions: 2 },
+            vec![],
+            Init::GlorotUniform,
+        )],
+    };
+    let net = Network::new(spec).expect("valid");
+    let params = net.init_params(&mut Pcg64Mcg::seed_from_u64(1));
+    let layers: Vec<_> = net.layers().copied().collect();
+    let he = (6.0f32 / 4.0).sqrt();
+    let glorot = (6.0f32 / (64.0 + 2.0)).sqrt();
+    for (layer, limit) in layers.iter().zip([he, glorot]) {
+        let w = &params[layer.weights_offset..layer.biases_offset];
+        let max = w.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+        assert!(
+            max <= limit && max > 0.8 * limit,
+            "max |w| {max} vs limit {limit}"
+        );
+        let b = &params[layer.biases_offset..layer.biases_offset + layer.n_out];
+        assert!(b.iter().all(|&v| v == 0.0));
+    }
+}
+
+#[test]
+fn bad_specs_are_refused() {
+    let ok_head = || head(HeadKind::Value, vec![], Init::HeUniform);
+    let base = NetSpec {
+        n_inputs: 4,
+        trunk: vec![8],
+        trunk_init: Init::HeUniform,
+        heads: vec![ok_head()],
+    };
+    assert!(Network::new(base.clone()).is_ok());
+    assert!(
+        Network::new(NetSpec {
+            n_inputs: 0,
+            ..base.clone()
+        })
+        .is_err()
+    );
+    assert!(
+        Network::new(NetSpec {
+            trunk: vec![8, 0],
+            ..base.clone()
+        })
+        .is_err()
+    );
+    assert!(
+        Network::new(NetSpec {
+            heads: vec![],
+            ..base.clone()
+        })
+        .is_err()
+    );
+    let no_actions = head(HeadKind::Q { n_actions: 0 }, vec![], Init::HeUniform);
+    assert!(
+        Network::new(NetSpec {
+            heads: vec![no_actions],
+            ..base
+        })
+        .is_err()
+    );
+}
+
+#[test]
+fn layout_hash_tells_layouts_apart() {
+    let make = |trunk: Vec<usize>, kind| {
+        Network::new(NetSpec {
+            n_inputs: 4,
+            trunk,
+            trunk_init: Init::HeUniform,
+            heads: vec![head(kind, vec![], Init::HeUniform)],
+        })
+        .expect("valid")
+        .layout_hash()
+    };
+    let q = HeadKind::Q { n_actions: 2 };
+    assert_eq!(make(vec![32, 32], q), make(vec![32, 32], q));
+    assert_ne!(make(vec![32, 32], q), make(vec![32, 24], q));
+    assert_ne!(
+        make(vec![32, 32], q),
+        make(vec![32, 32], HeadKind::DuelingQ { n_actions: 2 })
+    );
+}

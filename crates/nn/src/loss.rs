@@ -1,0 +1,202 @@
+//! Losses on head outputs, each returning the loss and writing dL/d(output).
+//!
+//! Shapes follow the network: `q`, `logits`: `(n_actions, batch)` and `values`: `(1, batch)`, one
+//! sample per column. Every loss is a mean over the batch.
+//!
+//! ```text
+//! Q regression     L = 1/B Σ_i w_i ℓ(δ_i),  δ_i = Q(s_i, a_i) - y_i
+//!                  squared ℓ = δ²;  Huber ℓ = δ²/2 if |δ| ≤ κ else κ(|δ| - κ/2)
+//! policy gradient  L = 1/B Σ_i [ -A_i log π(a_i|s_i) - β H(π(·|s_i)) ],  H = -Σ_a π log π
+//! value            L = c/B Σ_i (V(s_i) - R_i)²
+//! ```
+//!
+//! Only the taken action's Q value carries gradient. The log-softmax is computed stably
+//! (`z - max z - log Σ exp(z - max z)`), so large logits never overflow.
+
+/// The per-sample loss of a Q regression.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum QLoss {
+    /// `δ²`.
+    Squared,
+    /// Huber with threshold `delta` (`δ²/2` inside, linear outside).
+    Huber {
+        /// The threshold κ > 0.
+        delta: f32,
+    },
+}
+
+/// Targets of a Q regression batch.
+#[derive(Debug, Clone, Copy)]
+pub struct QTargets<'a> {
+    /// Action taken in each sample.
+    pub actions: &'a [u32],
+    /// Regression target `y_i` for the taken action.
+    pub targets: &'a [f32],
+    /// Per-sample weights (importance weights), or `None` for all ones.
+    pub weights: Option<&'a [f32]>,
+}
+
+/// Regresses `Q(s_i, a_i)` towards `y_i`. Writes dL/dq into `d_q` and the TD errors
+/// `y_i - Q(s_i, a_i)` into `td_errors`; returns the loss.
+pub fn q_regression(
+    q: &[f32],
+    n_actions: usize,
+    batch: QTargets,
+    loss: QLoss,
+    d_q: &mut [f32],
+    td_errors: &mut [f32],
+) -> f32 {
+    let n = batch.actions.len();
+    assert!(n > 0, "empty batch");
+    assert_eq!(q.len(), n_actions * n, "q shape");
+    assert_eq!(d_q.len(), q.len(), "d_q shape");
+    assert_eq!(batch.targets.len(), n, "one target per sample");
+    assert_eq!(td_errors.len(), n, "one TD error per sample");
+    if let Some(w) = batch.weights {
+        assert_eq!(w.len(), n, "one weight per sample");
+    }
+    let inv_n = 1.0 / n as f32;
+    d_q.fill(0.0);
+    let mut total = 0.0f32;
+    for i in 0..n {
+        let a = batch.actions[i] as usize;
+        assert!(a < n_actions, "action {a} out of range");
+        let weight = batch.weights.map_or(1.0, |w| w[i]);
+        let delta = q[i * n_actions + a] - batch.targets[i];
+        td_errors[i] = -delta;
+        let (value, slope) = match loss {
+            QLoss::Squared => (delta * delta, 2.0 * delta),
+            QLoss::Huber { delta: kappa } => {
+                if delta.abs() <= kappa {
+                    (0.5 * delta * delta, delta)
+                } else {
+                    (kappa * (delta.abs() - 0.5 * kappa), kappa * delta.signum())
+                }
+            }
+        };
+        total += weight * value;
+        d_q[i * n_actions + a] = weight * slope * inv_n;
+    }
+    total * inv_n
+}
+
+/// `log π(·|s)` from logits, stably, for one sample.
+pub fn log_softmax(logits: &[f32], out: &mut [f32]) {
+    assert_eq!(logits.len(), out.len());
+    let max = logits.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+    let log_sum = logits.iter().map(|&z| (z - max).exp()).sum::<f32>().ln();
+    for (o, &z) in out.iter_mut().zip(logits) {
+        *o = z - max - log_sum;
+    }
+}
+
+/// What a policy-gradient loss measured.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PolicyLoss {
+    /// The loss, entropy bonus included.
+    pub loss: f32,
+    /// Mean entropy of the batch's policies (nats).
+    pub entropy: f32,
+}
+
+/// Largest number of actions the policy loss handles without allocating.
+pub const MAX_ACTIONS: usize = 16;
+
+/// `-A log π(a|s) - β H(π)`, averaged over the batch. Writes dL/dlogits into `d_logits`.
+pub fn policy_gradient(
+    logits: &[f32],
+    n_actions: usize,
+    actions: &[u32],
+    advantages: &[f32],
+    entropy_coef: f32,
+    d_logits: &mut [f32],
+) -> PolicyLoss {
+    let n = actions.len();
+    assert!(n > 0, "empty batch");
+    assert!(
+        (1..=MAX_ACTIONS).contains(&n_actions),
+        "1..={MAX_ACTIONS} actions"
+    );
+    assert_eq!(logits.len(), n_actions * n, "logits shape");
+    assert_eq!(d_logits.len(), logits.len(), "d_logits shape");
+    assert_eq!(advantages.len(), n, "one advantage per sample");
+    let inv_n = 1.0 / n as f32;
+    let mut log_pi = [0.0f32; MAX_ACTIONS];
+    let (mut loss, mut entropy_sum) = (0.0f32, 0.0f32);
+    for i in 0..n {
+        let z = &logits[i * n_actions..(i + 1) * n_actions];
+        let log_pi = &mut log_pi[..n_actions];
+        log_softmax(z, log_pi);
+        let a = actions[i] as usize;
+        assert!(a < n_actions, "action {a} out of range");
+        let entropy: f32 = -log_pi.iter().map(|&lp| lp.exp() * lp).sum::<f32>();
+        loss += -advantages[i] * log_pi[a] - entropy_coef * entropy;
+        entropy_sum += entropy;
+        let d = &mut d_logits[i * n_actions..(i + 1) * n_actions];
+        for k in 0..n_actions {
+            let pi_k = log_pi[k].exp();
+            let pg = advantages[i] * (pi_k - if k == a { 1.0 } else { 0.0 });
+            // dH/dz_k = -π_k (log π_k + H)
+            let d_entropy = -pi_k * (log_pi[k] + entropy);
+            d[k] = (pg - entropy_coef * d_entropy) * inv_n;
+        }
+    }
+    PolicyLoss {
+        loss: loss * inv_n,
+        entropy: entropy_sum * inv_n,
+    }
+}
+
+/// `coef · mean (V - R)²`. Writes dL/dV into `d_values`.
+pub fn value_regression(values: &[f32], returns: &[f32], coef: f32, d_values: &mut [f32]) -> f32 {
+    let n = values.len();
+    assert!(n > 0, "empty batch");
+    assert_eq!(returns.len(), n, "one return per sample");
+    assert_eq!(d_values.len(), n, "d_values shape");
+    let inv_n = 1.0 / n as f32;
+    let mut total = 0.0f32;
+    for i in 0..n {
+        let diff = values[i] - returns[i];
+        total += diff * diff;
+        d_values[i] = coef * 2.0 * diff * inv_n;
+    }
+    coef * total * inv_n
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn log_softmax_is_stable_for_huge_logits() {
+        let mut out = [0.0; 2];
+        log_softmax(&[1000.0, 0.0], &mut out);
+        assert_eq!(out[0], 0.0);
+        assert!(out[1] < -999.0 && out[1].is_finite());
+        log_softmax(&[3.0, 3.0], &mut out);
+        assert!((out[0] - (0.5f32).ln()).abs() < 1e-6);
+    }
+
+    #[test]
+    fn huber_is_linear_outside_and_quadratic_inside() {
+        let q = [0.0, 10.0, 0.0, 0.5];
+        let mut d = [0.0; 4];
+        let mut td = [0.0; 2];
+        let loss = q_regression(
+            &q,
+            2,
+            QTargets {
+                actions: &[1, 1],
+                targets: &[0.0, 0.0],
+                weights: None,
+            },
+            QLoss::Huber { delta: 1.0 },
+            &mut d,
+            &mut td,
+        );
+        // (1 * (10 - 0.5) + 0.5 * 0.25) / 2
+        assert!((loss - (9.5 + 0.125) / 2.0).abs() < 1e-6);
+        assert_eq!(d, [0.0, 0.5, 0.0, 0.25]);
+        assert_eq!(td, [-10.0, -0.5]);
+    }
+}

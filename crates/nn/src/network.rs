@@ -1,0 +1,612 @@
+//! A network: a shared ReLU trunk and one or more heads, all params in one flat vector.
+//!
+//! ```text
+//! input (n_inputs, batch) ─ trunk: [Linear → ReLU] × len(trunk) ─┬─ head 0: [Linear → ReLU] × len(hidden) → Linear → aggregation
+//!                                                                 └─ head 1: ...
+//! ```
+//!
+//! This one shape covers every network the algorithms use: a Q network (trunk 24-24, Q head), a
+//! dueling Q network (dueling head), an actor-critic with a shared trunk (policy head + value head),
+//! and two separate networks (empty trunk, each head with its own hidden layers).
+//!
+//! **Params layout**: layers in order (trunk, then each head's layers); each layer stores its
+//! weights `W: (n_out, n_in)` column-major, then its biases `b: (n_out)`. Gradients use the same
+//! layout, so params and gradients each travel as one `[f32]`.
+//!
+//! **Heads**: `Q` outputs `n_actions` values; `DuelingQ` computes `[V, A_0..A_{n-1}]` and outputs
+//! `Q_a = V + A_a - mean_a(A)` per state; `Policy` outputs `n_actions` logits (see [`crate::loss`]
+//! for the log-softmax); `Value` outputs one value.
+//!
+//! Forward and backward allocate nothing: every buffer lives in a [`Workspace`] made once for a
+//! largest batch size.
+
+use std::ops::Range;
+
+use nalgebra::{DMatrixView, DMatrixViewMut};
+use rand::{Rng, RngExt};
+use serde::{Deserialize, Serialize};
+
+use crate::kernels;
+
+/// How a layer's weights are drawn; biases always start at zero (as in Keras).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Init {
+    /// Keras `he_uniform`: U(±sqrt(6 / fan_in)).
+    HeUniform,
+    /// Keras `glorot_uniform`: U(±sqrt(6 / (fan_in + fan_out))).
+    GlorotUniform,
+}
+
+impl Init {
+    /// The half-width of the uniform distribution for a layer of this shape.
+    pub fn limit(self, fan_in: usize, fan_out: usize) -> f32 {
+        match self {
+            Init::HeUniform => (6.0 / fan_in as f32).sqrt(),
+            Init::GlorotUniform => (6.0 / (fan_in + fan_out) as f32).sqrt(),
+        }
+    }
+}
+
+/// What a head computes from its last layer.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case", tag = "kind")]
+pub enum HeadKind {
+    /// One Q value per action.
+    Q {
+        /// Number of actions.
+        n_actions: usize,
+    },
+    /// Dueling Q values: `V + A_a - mean_a(A)`, per state.
+    DuelingQ {
+        /// Number of actions.
+        n_actions: usize,
+    },
+    /// Logits of a softmax policy.
+    Policy {
+        /// Number of actions.
+        n_actions: usize,
+    },
+    /// A state value.
+    Value,
+}
+
+impl HeadKind {
+    /// Width of the head's output (after aggregation).
+    pub fn output_len(self) -> usize {
+        match self {
+            HeadKind::Q { n_actions }
+            | HeadKind::DuelingQ { n_actions }
+            | HeadKind::Policy { n_actions } => n_actions,
+            HeadKind::Value => 1,
+        }
+    }
+
+    /// Width of the head's last linear layer (before aggregation).
+    fn raw_len(self) -> usize {
+        match self {
+            HeadKind::DuelingQ { n_actions } => 1 + n_actions,
+            other => other.output_len(),
+        }
+    }
+}
+
+/// One head: its own hidden ReLU layers, then a linear output layer.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct HeadSpec {
+    /// What the head outputs.
+    pub kind: HeadKind,
+    /// Widths of the head's own hidden layers (may be empty).
+    pub hidden: Vec<usize>,
+    /// Initialiser of the head's layers.
+    pub init: Init,
+}
+
+/// The shape of a network.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NetSpec {
+    /// Length of an input (4 for cart-pole).
+    pub n_inputs: usize,
+    /// Widths of the shared hidden ReLU layers (may be empty).
+    pub trunk: Vec<usize>,
+    /// Initialiser of the trunk's layers.
+    pub trunk_init: Init,
+    /// The heads, at least one.
+    pub heads: Vec<HeadSpec>,
+}
+
+/// Why a [`NetSpec`] cannot be built.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum SpecError {
+    /// The input has no components.
+    #[error("a network needs at least one input")]
+    NoInputs,
+    /// No head was given.
+    #[error("a network needs at least one head")]
+    NoHeads,
+    /// A layer of width 0.
+    #[error("{0} has a layer of width 0")]
+    EmptyLayer(String),
+    /// A Q, dueling or policy head over zero actions.
+    #[error("head {0} has no actions")]
+    NoActions(usize),
+}
+
+/// Where one linear layer lives in the flat params.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct LinearLayout {
+    /// Offset of `W` (column-major, `n_out × n_in`).
+    pub weights_offset: usize,
+    /// Offset of `b` (`n_out`), right after `W`.
+    pub biases_offset: usize,
+    /// Input width.
+    pub n_in: usize,
+    /// Output width.
+    pub n_out: usize,
+    /// Initialiser.
+    pub init: Init,
+    /// Followed by a ReLU (every layer but a head's last).
+    pub relu: bool,
+}
+
+impl LinearLayout {
+    /// Range of this layer's params (weights then biases).
+    pub fn range(&self) -> Range<usize> {
+        self.weights_offset..self.biases_offset + self.n_out
+    }
+
+    fn weights<'a>(&self, params: &'a [f32]) -> DMatrixView<'a, f32> {
+        DMatrixView::from_slice(
+            &params[self.weights_offset..self.biases_offset],
+            self.n_out,
+            self.n_in,
+        )
+    }
+
+    fn biases<'a>(&self, params: &'a [f32]) -> &'a [f32] {
+        &params[self.biases_offset..self.biases_offset + self.n_out]
+    }
+}
+
+#[derive(Debug, Clone)]
+struct HeadLayout {
+    kind: HeadKind,
+    layers: Vec<LinearLayout>,
+}
+
+/// A built network: its spec and where every layer lives in the flat params.
+#[derive(Debug, Clone)]
+pub struct Network {
+    spec: NetSpec,
+    trunk: Vec<LinearLayout>,
+    heads: Vec<HeadLayout>,
+    n_params: usize,
+}
+
+impl Network {
+    /// Lays out the params of `spec`.
+    pub fn new(spec: NetSpec) -> Result<Self, SpecError> {
+        if spec.n_inputs == 0 {
+            return Err(SpecError::NoInputs);
+        }
+        if spec.heads.is_empty() {
+            return Err(SpecError::NoHeads);
+        }
+        if spec.trunk.contains(&0) {
+            return Err(SpecError::EmptyLayer("the trunk".to_owned()));
+        }
+        let mut offset = 0;
+        let mut push = |n_in: usize, n_out: usize, init: Init, relu: bool| {
+            let layer = LinearLayout {
+                weights_offset: offset,
+                biases_offset: offset + n_in * n_out,
+                n_in,
+                n_out,
+                init,
+                relu,
+            };
+            offset = layer.range().end;
+            layer
+        };
+        let mut width = spec.n_inputs;
+        let mut trunk = Vec::with_capacity(spec.trunk.len());
+        for &n_out in &spec.trunk {
+            trunk.push(push(width, n_out, spec.trunk_init, true));
+            width = n_out;
+        }
+        let trunk_width = width;
+        let mut heads = Vec::with_capacity(spec.heads.len());
+        for (idx, head) in spec.heads.iter().enumerate() {
+            if head.hidden.contains(&0) {
+                return Err(SpecError::EmptyLayer(format!("head {idx}")));
+            }
+            if head.kind.output_len() == 0 {
+                return Err(SpecError::NoActions(idx));
+            }
+            let mut width = trunk_width;
+            let mut layers = Vec::with_capacity(head.hidden.len() + 1);
+            for &n_out in &head.hidden {
+                layers.push(push(width, n_out, head.init, true));
+                width = n_out;
+            }
+            layers.push(push(width, head.kind.raw_len(), head.init, false));
+            heads.push(HeadLayout {
+                kind: head.kind,
+                layers,
+            });
+        }
+        Ok(Self {
+            n_params: offset,
+            spec,
+            trunk,
+            heads,
+        })
+    }
+
+    /// The spec this network was built from.
+    pub fn spec(&self) -> &NetSpec {
+        &self.spec
+    }
+
+    /// Length of the flat params vector.
+    pub fn n_params(&self) -> usize {
+        self.n_params
+    }
+
+    /// Number of heads.
+    pub fn n_heads(&self) -> usize {
+        self.heads.len()
+    }
+
+    /// The kind of head `head`.
+    pub fn head_kind(&self, head: usize) -> HeadKind {
+        self.heads[head].kind
+    }
+
+    /// Every linear layer in params order (trunk first, then each head).
+    pub fn layers(&self) -> impl Iterator<Item = &LinearLayout> {
+        self.trunk
+            .iter()
+            .chain(self.heads.iter().flat_map(|h| h.layers.iter()))
+    }
+
+    /// The params that only head `head` uses (its hidden and output layers).
+    pub fn head_params(&self, head: usize) -> Range<usize> {
+        let layers = &self.heads[head].layers;
+        layers[0].weights_offset..layers[layers.len() - 1].range().end
+    }
+
+    /// The params of the shared trunk (empty when there is no trunk).
+    pub fn trunk_params(&self) -> Range<usize> {
+        match (self.trunk.first(), self.trunk.last()) {
+            (Some(first), Some(last)) => first.weights_offset..last.range().end,
+            _ => 0..0,
+        }
+    }
+
+    /// A stable 64-bit hash of the layout (inputs, widths, head kinds; not the initialisers), so
+    /// that two processes can check they agree on what a params vector means.
+    pub fn layout_hash(&self) -> u64 {
+        let mut words: Vec<u64> = vec![self.spec.n_inputs as u64, self.trunk.len() as u64];
+        words.extend(self.spec.trunk.iter().map(|&w| w as u64));
+        for head in &self.spec.heads {
+            let (tag, n) = match head.kind {
+                HeadKind::Q { n_actions } => (1, n_actions),
+                HeadKind::DuelingQ { n_actions } => (2, n_actions),
+                HeadKind::Policy { n_actions } => (3, n_actions),
+                HeadKind::Value => (4, 1),
+            };
+            words.extend([tag, n as u64, head.hidden.len() as u64]);
+            words.extend(head.hidden.iter().map(|&w| w as u64));
+        }
+        fnv1a(&words)
+    }
+
+    /// Fresh params: weights from each layer's initialiser, biases zero.
+    pub fn init_params(&self, rng: &mut impl Rng) -> Vec<f32> {
+        let mut params = vec![0.0; self.n_params];
+        for layer in self.layers() {
+            let limit = layer.init.limit(layer.n_in, layer.n_out);
+            for w in &mut params[layer.weights_offset..layer.biases_offset] {
+                *w = (rng.random::<f32>() * 2.0 - 1.0) * limit;
+            }
+        }
+        params
+    }
+
+    /// Buffers for batches of up to `capacity` samples.
+    pub fn workspace(&self, capacity: usize) -> Workspace {
+        assert!(
+            capacity > 0,
+            "a workspace needs room for at least one sample"
+        );
+        let buf = |width: usize| vec![0.0f32; width * capacity];
+        let trunk_width = self.trunk.last().map_or(self.spec.n_inputs, |l| l.n_out);
+        Workspace {
+            capacity,
+            batch: 0,
+            input: buf(self.spec.n_inputs),
+            trunk_act: self.trunk.iter().map(|l| buf(l.n_out)).collect(),
+            trunk_grad: self.trunk.iter().map(|l| buf(l.n_out)).collect(),
+            head_act: self
+                .heads
+                .iter()
+                .map(|h| h.layers.iter().map(|l| buf(l.n_out)).collect())
+                .collect(),
+            head_grad: self
+                .heads
+                .iter()
+                .map(|h| h.layers.iter().map(|l| buf(l.n_out)).collect())
+                .collect(),
+            outputs: self
+                .heads
+                .iter()
+                .map(|h| buf(h.kind.output_len()))
+                .collect(),
+            output_grads: self
+                .heads
+                .iter()
+                .map(|h| buf(h.kind.output_len()))
+                .collect(),
+            trunk_out_grad: buf(trunk_width),
+        }
+    }
+
+    /// Runs the network on `batch` samples (`input`: `n_inputs × batch`, one sample per column).
+    /// Outputs are then in `ws.output(head)`; output gradients are reset to zero.
+    pub fn forward(&self, params: &[f32], input: &[f32], batch: usize, ws: &mut Workspace) {
+        assert_eq!(params.len(), self.n_params, "params length");
+        assert!(
+            batch > 0 && batch <= ws.capacity,
+            "batch {batch} outside 1..={}",
+            ws.capacity
+        );
+        let n_in = self.spec.n_inputs;
+        assert_eq!(input.len(), n_in * batch, "input length");
+        ws.batch = batch;
+        ws.input[..n_in * batch].copy_from_slice(input);
+
+        for (idx, layer) in self.trunk.iter().enumerate() {
+            let (before, rest) = ws.trunk_act.split_at_mut(idx);
+            let x = if idx == 0 {
+                &ws.input[..]
+            } else {
+                &before[idx - 1][..]
+            };
+            apply_layer(layer, params, x, &mut rest[0], batch);
+        }
+        let trunk_out: &[f32] = ws.trunk_act.last().unwrap_or(&ws.input);
+        for (h, head) in self.heads.iter().enumerate() {
+            let acts = &mut ws.head_act[h];
+            for (idx, layer) in head.layers.iter().enumerate() {
+                let (before, rest) = acts.split_at_mut(idx);
+                let x = if idx == 0 {
+                    trunk_out
+                } else {
+                    &before[idx - 1][..]
+                };
+                apply_layer(layer, params, x, &mut rest[0], batch);
+            }
+            let raw = &acts[acts.len() - 1];
+            let out = &mut ws.outputs[h];
+            aggregate(head.kind, raw, out, batch);
+            ws.output_grads[h][..head.kind.output_len() * batch].fill(0.0);
+        }
+    }
+
+    /// Backpropagates the output gradients in `ws` (set through [`Workspace::output_grad_mut`]
+    /// after `forward`) and writes dL/dparams into `grads` (overwriting it).
+    pub fn backward(&self, params: &[f32], ws: &mut Workspace, grads: &mut [f32]) {
+        assert_eq!(params.len(), self.n_params, "params length");
+        assert_eq!(grads.len(), self.n_params, "grads length");
+        let batch = ws.batch;
+        assert!(batch > 0, "backward before forward");
+        let trunk_width = self.trunk.last().map_or(self.spec.n_inputs, |l| l.n_out);
+        let has_trunk = !self.trunk.is_empty();
+        let trunk_out_grad = &mut ws.trunk_out_grad[..trunk_width * batch];
+        trunk_out_grad.fill(0.0);
+        let trunk_out: &[f32] = ws.trunk_act.last().unwrap_or(&ws.input);
+
+        for (h, head) in self.heads.iter().enumerate() {
+            let acts = &ws.head_act[h];
+            let grads_h = &mut ws.head_grad[h];
+            let last = head.layers.len() - 1;
+            disaggregate(head.kind, &ws.output_grads[h], &mut grads_h[last], batch);
+            for idx in (0..head.layers.len()).rev() {
+                let layer = &head.layers[idx];
+                let x = if idx == 0 {
+                    trunk_out
+                } else {
+                    &acts[idx - 1][..]
+                };
+                let (below, rest) = grads_h.split_at_mut(idx);
+                let dy = &mut rest[0];
+                if layer.relu {
+                    relu_backward(&acts[idx], dy, layer.n_out * batch);
+                }
+                layer_weight_grad(layer, x, dy, grads, batch);
+                if idx > 0 {
+                    layer_input_grad(layer, params, dy, &mut below[idx - 1], batch);
+                } else if has_trunk {
+                    // The trunk's output gradient is the sum over heads: compute this head's
+                    // share into the last trunk gradient buffer and add it up.
+                    let share = &mut ws.trunk_grad[self.trunk.len() - 1];
+                    layer_input_grad(layer, params, dy, share, batch);
+                    for (acc, v) in trunk_out_grad.iter_mut().zip(&share[..trunk_width * batch]) {
+                        *acc += v;
+                    }
+                }
+            }
+        }
+        if !has_trunk {
+            return;
+        }
+        let n_trunk = self.trunk.len();
+        ws.trunk_grad[n_trunk - 1][..trunk_width * batch].copy_from_slice(trunk_out_grad);
+        for idx in (0..n_trunk).rev() {
+            let layer = &self.trunk[idx];
+            let (below, rest) = ws.trunk_grad.split_at_mut(idx);
+            let dy = &mut rest[0];
+            relu_backward(&ws.trunk_act[idx], dy, layer.n_out * batch);
+            let x = if idx == 0 {
+                &ws.input[..]
+            } else {
+                &ws.trunk_act[idx - 1][..]
+            };
+            layer_weight_grad(layer, x, dy, grads, batch);
+            if idx > 0 {
+                layer_input_grad(layer, params, dy, &mut below[idx - 1], batch);
+            }
+        }
+    }
+}
+
+fn fnv1a(words: &[u64]) -> u64 {
+    let mut hash = 0xcbf2_9ce4_8422_2325u64;
+    for word in words {
+        for byte in word.to_le_bytes() {
+            hash ^= u64::from(byte);
+            hash = hash.wrapping_mul(0x0100_0000_01b3);
+        }
+    }
+    hash
+}
+
+fn apply_layer(layer: &LinearLayout, params: &[f32], x: &[f32], y: &mut [f32], batch: usize) {
+    let x = DMatrixView::from_slice(&x[..layer.n_in * batch], layer.n_in, batch);
+    let y_len = layer.n_out * batch;
+    let y_view = DMatrixViewMut::from_slice(&mut y[..y_len], layer.n_out, batch);
+    kernels::affine(layer.weights(params), layer.biases(params), x, y_view);
+    if layer.relu {
+        for v in &mut y[..y_len] {
+            *v = v.max(0.0);
+        }
+    }
+}
+
+fn relu_backward(act: &[f32], dy: &mut [f32], len: usize) {
+    for (d, &a) in dy[..len].iter_mut().zip(&act[..len]) {
+        if a <= 0.0 {
+            *d = 0.0;
+        }
+    }
+}
+
+fn layer_weight_grad(layer: &LinearLayout, x: &[f32], dy: &[f32], grads: &mut [f32], batch: usize) {
+    let (dw, db) = grads[layer.range()].split_at_mut(layer.n_in * layer.n_out);
+    kernels::weight_grad(
+        DMatrixView::from_slice(&dy[..layer.n_out * batch], layer.n_out, batch),
+        DMatrixView::from_slice(&x[..layer.n_in * batch], layer.n_in, batch),
+        DMatrixViewMut::from_slice(dw, layer.n_out, layer.n_in),
+        db,
+    );
+}
+
+fn layer_input_grad(
+    layer: &LinearLayout,
+    params: &[f32],
+    dy: &[f32],
+    dx: &mut [f32],
+    batch: usize,
+) {
+    kernels::input_grad(
+        layer.weights(params),
+        DMatrixView::from_slice(&dy[..layer.n_out * batch], layer.n_out, batch),
+        DMatrixViewMut::from_slice(&mut dx[..layer.n_in * batch], layer.n_in, batch),
+    );
+}
+
+/// Head output from the last layer's raw output.
+fn aggregate(kind: HeadKind, raw: &[f32], out: &mut [f32], batch: usize) {
+    let n_out = kind.output_len();
+    match kind {
+        HeadKind::DuelingQ { n_actions } => {
+            for (q, r) in out[..n_out * batch]
+                .chunks_exact_mut(n_actions)
+                .zip(raw.chunks_exact(1 + n_actions))
+            {
+                let (value, advantages) = (r[0], &r[1..]);
+                let mean = advantages.iter().sum::<f32>() / n_actions as f32;
+                for (qa, &a) in q.iter_mut().zip(advantages) {
+                    *qa = value + a - mean;
+                }
+            }
+        }
+        _ => out[..n_out * batch].copy_from_slice(&raw[..n_out * batch]),
+    }
+}
+
+/// Gradient of the last layer's raw output from the head output's gradient.
+fn disaggregate(kind: HeadKind, d_out: &[f32], d_raw: &mut [f32], batch: usize) {
+    match kind {
+        HeadKind::DuelingQ { n_actions } => {
+            for (dr, dq) in d_raw[..(1 + n_actions) * batch]
+                .chunks_exact_mut(1 + n_actions)
+                .zip(d_out.chunks_exact(n_actions))
+            {
+                let sum = dq.iter().sum::<f32>();
+                dr[0] = sum;
+                let mean = sum / n_actions as f32;
+                for (da, &g) in dr[1..].iter_mut().zip(dq) {
+                    *da = g - mean;
+                }
+            }
+        }
+        _ => {
+            let len = kind.output_len() * batch;
+            d_raw[..len].copy_from_slice(&d_out[..len]);
+        }
+    }
+}
+
+/// Per-batch buffers of a [`Network`]: activations, outputs and their gradients.
+#[derive(Debug, Clone)]
+pub struct Workspace {
+    capacity: usize,
+    batch: usize,
+    input: Vec<f32>,
+    trunk_act: Vec<Vec<f32>>,
+    trunk_grad: Vec<Vec<f32>>,
+    head_act: Vec<Vec<Vec<f32>>>,
+    head_grad: Vec<Vec<Vec<f32>>>,
+    outputs: Vec<Vec<f32>>,
+    output_grads: Vec<Vec<f32>>,
+    trunk_out_grad: Vec<f32>,
+}
+
+impl Workspace {
+    /// Largest batch this workspace holds.
+    pub fn capacity(&self) -> usize {
+        self.capacity
+    }
+
+    /// Batch size of the last forward pass.
+    pub fn batch(&self) -> usize {
+        self.batch
+    }
+
+    /// Output of head `head` from the last forward pass, `output_len × batch`, one sample per column.
+    pub fn output(&self, head: usize) -> &[f32] {
+        let len = self.outputs[head].len() / self.capacity * self.batch;
+        &self.outputs[head][..len]
+    }
+
+    /// The gradient of the loss with respect to head `head`'s output, to be filled in by a loss
+    /// before `backward` (zero after `forward`).
+    pub fn output_grad_mut(&mut self, head: usize) -> &mut [f32] {
+        let len = self.output_grads[head].len() / self.capacity * self.batch;
+        &mut self.output_grads[head][..len]
+    }
+
+    /// Head `head`'s output and its gradient buffer together, for a loss to read one and write
+    /// the other.
+    pub fn output_and_grad_mut(&mut self, head: usize) -> (&[f32], &mut [f32]) {
+        let len = self.outputs[head].len() / self.capacity * self.batch;
+        (
+            &self.outputs[head][..len],
+            &mut self.output_grads[head][..len],
+        )
+    }
+}
