@@ -1,1 +1,19 @@
-fn main() {}
+//! Integration tests: the real `fulcrum` binary and the workspace's shape.
+//!
+//! One test binary for the whole root package (a cold link per test binary costs seconds on a
+//! 2-core machine); each module covers one area.
+
+mod architecture;
+mod cli;
+
+use std::path::PathBuf;
+
+/// The repository root (where `tests/data` lives).
+pub fn repo_root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+/// The reference trajectories shipped with the tests.
+pub fn reference_file() -> PathBuf {
+    repo_root().join("tests/data/cartpole_v1_trajectories.jsonl")
+}

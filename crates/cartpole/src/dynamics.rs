@@ -69,6 +69,8 @@ pub fn step_state(state: &State, action: u8) -> State {
 /// Gymnasium's `terminated`: the cart left the track or the pole fell (strict comparisons on
 /// the float64 state).
 #[inline]
+// Written as Gymnasium writes it: `!range.contains()` would differ for NaN (terminal instead of not).
+#[allow(clippy::manual_range_contains)]
 pub fn is_terminal(state: &State) -> bool {
     let [x, _, theta, _] = *state;
     x < -X_THRESHOLD

@@ -79,10 +79,10 @@ impl AdamConfig {
         if !(self.eps.is_finite() && self.eps > 0.0) {
             return Err(AdamConfigError::Eps(self.eps));
         }
-        if let Some(c) = self.max_grad_norm {
-            if !(c.is_finite() && c > 0.0) {
-                return Err(AdamConfigError::MaxGradNorm(c));
-            }
+        if let Some(c) = self.max_grad_norm
+            && !(c.is_finite() && c > 0.0)
+        {
+            return Err(AdamConfigError::MaxGradNorm(c));
         }
         Ok(())
     }

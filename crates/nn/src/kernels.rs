@@ -11,41 +11,14 @@
 //!
 //! Why not `nalgebra`'s `gemm`: for shapes above 5×5 it calls `matrixmultiply`, which allocates and
 //! packs a buffer on every call; at 32×32×64 that overhead dominates and breaks the crate's promise
-//! of no allocation in forward/backward. These loops keep the innermost loop on a contiguous column
-//! (so the compiler vectorises it) and split reductions over several accumulators. They are tested
-//! against `nalgebra`'s `gemm` on the same views.
+//! of no allocation in forward/backward. All three products here go through one register-tiled
+//! kernel, `C (+)= A B` with `A` column-major: an 8×4 tile of `C` stays in registers while the
+//! shared dimension streams through, so each load of `A` feeds four multiply-adds. The input
+//! gradient needs `Wᵀ` column-major, so it first transposes `W` into a caller-provided scratch
+//! buffer (n_in·n_out floats, far cheaper than the product). They are tested against `nalgebra`'s
+//! `gemm` on the same views.
 
 use nalgebra::{DMatrixView, DMatrixViewMut};
-
-/// Number of independent accumulators in a dot product (one SIMD register of f32 or two).
-const LANES: usize = 8;
-
-#[inline]
-fn dot(a: &[f32], b: &[f32]) -> f32 {
-    debug_assert_eq!(a.len(), b.len());
-    let mut acc = [0.0f32; LANES];
-    let a_chunks = a.chunks_exact(LANES);
-    let b_chunks = b.chunks_exact(LANES);
-    let (a_rest, b_rest) = (a_chunks.remainder(), b_chunks.remainder());
-    for (ca, cb) in a_chunks.zip(b_chunks) {
-        for lane in 0..LANES {
-            acc[lane] += ca[lane] * cb[lane];
-        }
-    }
-    let mut sum = acc.iter().sum::<f32>();
-    for (x, y) in a_rest.iter().zip(b_rest) {
-        sum += x * y;
-    }
-    sum
-}
-
-#[inline]
-fn axpy(y: &mut [f32], alpha: f32, x: &[f32]) {
-    debug_assert_eq!(x.len(), y.len());
-    for (yi, xi) in y.iter_mut().zip(x) {
-        *yi += alpha * xi;
-    }
-}
 
 /// The contiguous column-major data of a view whose columns are packed (row stride 1, column
 /// stride = rows), as every view this crate builds is.
@@ -73,6 +46,102 @@ fn packed_mut<'a>(mut m: DMatrixViewMut<'a, f32>) -> &'a mut [f32] {
     unsafe { std::slice::from_raw_parts_mut(m.as_mut_ptr(), len) }
 }
 
+/// `B[k, j]` lives at `data[k * row_stride + j * col_stride]`.
+#[derive(Clone, Copy)]
+struct Strided<'a> {
+    data: &'a [f32],
+    row_stride: usize,
+    col_stride: usize,
+}
+
+/// `C (m×n, column-major) = A (m×kdim, column-major) · B (kdim×n)`, added to `C` when
+/// `accumulate`, else overwriting it.
+fn gemm(m: usize, n: usize, kdim: usize, a: &[f32], b: Strided, c: &mut [f32], accumulate: bool) {
+    debug_assert_eq!(a.len(), m * kdim);
+    debug_assert_eq!(c.len(), m * n);
+    let mut r0 = 0;
+    while r0 + 8 <= m {
+        tile_columns::<8>(m, n, kdim, a, r0, b, c, accumulate);
+        r0 += 8;
+    }
+    while r0 + 4 <= m {
+        tile_columns::<4>(m, n, kdim, a, r0, b, c, accumulate);
+        r0 += 4;
+    }
+    while r0 + 2 <= m {
+        tile_columns::<2>(m, n, kdim, a, r0, b, c, accumulate);
+        r0 += 2;
+    }
+    while r0 < m {
+        tile_columns::<1>(m, n, kdim, a, r0, b, c, accumulate);
+        r0 += 1;
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn tile_columns<const MR: usize>(
+    m: usize,
+    n: usize,
+    kdim: usize,
+    a: &[f32],
+    r0: usize,
+    b: Strided,
+    c: &mut [f32],
+    accumulate: bool,
+) {
+    let mut c0 = 0;
+    while c0 + 4 <= n {
+        tile::<MR, 4>(m, kdim, a, r0, b, c0, c, accumulate);
+        c0 += 4;
+    }
+    while c0 < n {
+        tile::<MR, 1>(m, kdim, a, r0, b, c0, c, accumulate);
+        c0 += 1;
+    }
+}
+
+/// One `MR × NR` tile of `C` at rows `r0..`, columns `c0..`, accumulated in registers.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn tile<const MR: usize, const NR: usize>(
+    m: usize,
+    kdim: usize,
+    a: &[f32],
+    r0: usize,
+    b: Strided,
+    c0: usize,
+    c: &mut [f32],
+    accumulate: bool,
+) {
+    let mut acc = [[0.0f32; MR]; NR];
+    for k in 0..kdim {
+        let a_col: &[f32; MR] = a[k * m + r0..k * m + r0 + MR]
+            .try_into()
+            .expect("tile inside A");
+        let b_row = k * b.row_stride;
+        for (col, acc_col) in acc.iter_mut().enumerate() {
+            let b_kj = b.data[b_row + (c0 + col) * b.col_stride];
+            for r in 0..MR {
+                acc_col[r] += a_col[r] * b_kj;
+            }
+        }
+    }
+    for (col, acc_col) in acc.iter().enumerate() {
+        let start = (c0 + col) * m + r0;
+        let c_col: &mut [f32; MR] = (&mut c[start..start + MR])
+            .try_into()
+            .expect("tile inside C");
+        for r in 0..MR {
+            c_col[r] = if accumulate {
+                c_col[r] + acc_col[r]
+            } else {
+                acc_col[r]
+            };
+        }
+    }
+}
+
 /// `y = W x + b 1ᵀ`.
 pub fn affine(w: DMatrixView<f32>, b: &[f32], x: DMatrixView<f32>, y: DMatrixViewMut<f32>) {
     let (n_out, n_in) = w.shape();
@@ -86,12 +155,15 @@ pub fn affine(w: DMatrixView<f32>, b: &[f32], x: DMatrixView<f32>, y: DMatrixVie
     assert_eq!(y.shape(), (n_out, batch), "affine: y has the wrong shape");
     assert_eq!(b.len(), n_out, "affine: bias length");
     let (w, x, y) = (packed(w), packed(x), packed_mut(y));
-    for (y_col, x_col) in y.chunks_exact_mut(n_out).zip(x.chunks_exact(n_in)) {
+    for y_col in y.chunks_exact_mut(n_out) {
         y_col.copy_from_slice(b);
-        for (w_col, &x_k) in w.chunks_exact(n_out).zip(x_col) {
-            axpy(y_col, x_k, w_col);
-        }
     }
+    let x = Strided {
+        data: x,
+        row_stride: 1,
+        col_stride: n_in,
+    };
+    gemm(n_out, batch, n_in, w, x, y, true);
 }
 
 /// `dW = dy xᵀ` and `db = dy 1` (overwriting both).
@@ -111,18 +183,28 @@ pub fn weight_grad(
     );
     assert_eq!(db.len(), n_out, "weight_grad: bias length");
     let (dy, x, dw) = (packed(dy), packed(x), packed_mut(dw));
-    dw.fill(0.0);
     db.fill(0.0);
-    for (dy_col, x_col) in dy.chunks_exact(n_out).zip(x.chunks_exact(n_in)) {
-        axpy(db, 1.0, dy_col);
-        for (dw_col, &x_k) in dw.chunks_exact_mut(n_out).zip(x_col) {
-            axpy(dw_col, x_k, dy_col);
+    for dy_col in dy.chunks_exact(n_out) {
+        for (d, g) in db.iter_mut().zip(dy_col) {
+            *d += g;
         }
     }
+    // xᵀ[j, k] = x[k, j] = x[k + j n_in]
+    let x_t = Strided {
+        data: x,
+        row_stride: n_in,
+        col_stride: 1,
+    };
+    gemm(n_out, n_in, batch, dy, x_t, dw, false);
 }
 
-/// `dx = Wᵀ dy` (overwriting `dx`).
-pub fn input_grad(w: DMatrixView<f32>, dy: DMatrixView<f32>, dx: DMatrixViewMut<f32>) {
+/// `dx = Wᵀ dy` (overwriting `dx`); `scratch` needs room for `n_in · n_out` floats.
+pub fn input_grad(
+    w: DMatrixView<f32>,
+    dy: DMatrixView<f32>,
+    dx: DMatrixViewMut<f32>,
+    scratch: &mut [f32],
+) {
     let (n_out, n_in) = w.shape();
     let batch = dy.ncols();
     assert_eq!(dy.nrows(), n_out, "input_grad: dy rows");
@@ -131,12 +213,24 @@ pub fn input_grad(w: DMatrixView<f32>, dy: DMatrixView<f32>, dx: DMatrixViewMut<
         (n_in, batch),
         "input_grad: dx has the wrong shape"
     );
+    assert!(
+        scratch.len() >= n_in * n_out,
+        "input_grad: scratch too small"
+    );
     let (w, dy, dx) = (packed(w), packed(dy), packed_mut(dx));
-    for (dx_col, dy_col) in dx.chunks_exact_mut(n_in).zip(dy.chunks_exact(n_out)) {
-        for (dx_k, w_col) in dx_col.iter_mut().zip(w.chunks_exact(n_out)) {
-            *dx_k = dot(w_col, dy_col);
+    // Wᵀ column-major (n_in × n_out): column o is row o of W.
+    let w_t = &mut scratch[..n_in * n_out];
+    for (k, w_col) in w.chunks_exact(n_out).enumerate() {
+        for (o, &v) in w_col.iter().enumerate() {
+            w_t[o * n_in + k] = v;
         }
     }
+    let dy = Strided {
+        data: dy,
+        row_stride: 1,
+        col_stride: n_out,
+    };
+    gemm(n_in, batch, n_out, w_t, dy, dx, false);
 }
 
 #[cfg(test)]
@@ -189,7 +283,8 @@ mod tests {
             assert_close(&DMatrix::from_column_slice(n_out, 1, &db), &expected_db);
 
             let mut dx = DMatrix::from_element(n_in, batch, 7.0);
-            input_grad(w.as_view(), dy.as_view(), dx.as_view_mut());
+            let mut scratch = vec![0.0; n_in * n_out + 3];
+            input_grad(w.as_view(), dy.as_view(), dx.as_view_mut(), &mut scratch);
             let mut expected_dx = DMatrix::zeros(n_in, batch);
             expected_dx.gemm_tr(1.0, &w, &dy, 0.0);
             assert_close(&dx, &expected_dx);

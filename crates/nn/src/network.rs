@@ -351,6 +351,10 @@ impl Network {
                 .map(|h| buf(h.kind.output_len()))
                 .collect(),
             trunk_out_grad: buf(trunk_width),
+            transpose_scratch: vec![
+                0.0;
+                self.layers().map(|l| l.n_in * l.n_out).max().unwrap_or(0)
+            ],
         }
     }
 
@@ -428,12 +432,19 @@ impl Network {
                 }
                 layer_weight_grad(layer, x, dy, grads, batch);
                 if idx > 0 {
-                    layer_input_grad(layer, params, dy, &mut below[idx - 1], batch);
+                    layer_input_grad(
+                        layer,
+                        params,
+                        dy,
+                        &mut below[idx - 1],
+                        batch,
+                        &mut ws.transpose_scratch,
+                    );
                 } else if has_trunk {
                     // The trunk's output gradient is the sum over heads: compute this head's
                     // share into the last trunk gradient buffer and add it up.
                     let share = &mut ws.trunk_grad[self.trunk.len() - 1];
-                    layer_input_grad(layer, params, dy, share, batch);
+                    layer_input_grad(layer, params, dy, share, batch, &mut ws.transpose_scratch);
                     for (acc, v) in trunk_out_grad.iter_mut().zip(&share[..trunk_width * batch]) {
                         *acc += v;
                     }
@@ -457,7 +468,14 @@ impl Network {
             };
             layer_weight_grad(layer, x, dy, grads, batch);
             if idx > 0 {
-                layer_input_grad(layer, params, dy, &mut below[idx - 1], batch);
+                layer_input_grad(
+                    layer,
+                    params,
+                    dy,
+                    &mut below[idx - 1],
+                    batch,
+                    &mut ws.transpose_scratch,
+                );
             }
         }
     }
@@ -510,11 +528,13 @@ fn layer_input_grad(
     dy: &[f32],
     dx: &mut [f32],
     batch: usize,
+    scratch: &mut [f32],
 ) {
     kernels::input_grad(
         layer.weights(params),
         DMatrixView::from_slice(&dy[..layer.n_out * batch], layer.n_out, batch),
         DMatrixViewMut::from_slice(&mut dx[..layer.n_in * batch], layer.n_in, batch),
+        scratch,
     );
 }
 
@@ -574,6 +594,7 @@ pub struct Workspace {
     outputs: Vec<Vec<f32>>,
     output_grads: Vec<Vec<f32>>,
     trunk_out_grad: Vec<f32>,
+    transpose_scratch: Vec<f32>,
 }
 
 impl Workspace {

@@ -1,0 +1,87 @@
+//! The `fulcrum` command line, run as a user runs it.
+
+use std::fs;
+use std::process::{Command, Output};
+
+fn fulcrum(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_fulcrum"))
+        .args(args)
+        .output()
+        .expect("fulcrum runs")
+}
+
+fn text(bytes: &[u8]) -> String {
+    String::from_utf8_lossy(bytes).into_owned()
+}
+
+#[test]
+fn parity_reproduces_gymnasium_bit_exactly() {
+    let file = super::reference_file();
+    let out = fulcrum(&["parity", file.to_str().expect("utf-8 path")]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    assert_eq!(
+        text(&out.stdout).trim(),
+        "parity: episodes=54 steps=2789 max_ulp=0 flag_mismatches=0 reset_mismatches=0"
+    );
+}
+
+#[test]
+fn parity_fails_on_a_wrong_record_and_names_malformed_fields() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let original = fs::read_to_string(super::reference_file()).expect("reference file");
+    let mut lines: Vec<String> = original.lines().map(str::to_owned).collect();
+
+    // A record whose action was flipped at step 0 no longer matches the dynamics.
+    let mut episode: serde_json::Value = serde_json::from_str(&lines[1]).expect("json");
+    let a = episode["steps"][0]["a"].as_u64().expect("action");
+    episode["steps"][0]["a"] = (1 - a).into();
+    let wrong = dir.path().join("wrong.jsonl");
+    fs::write(&wrong, format!("{}\n{}\n", lines[0], episode)).expect("write");
+    let out = fulcrum(&["parity", wrong.to_str().expect("utf-8")]);
+    assert_eq!(out.status.code(), Some(1), "{}", text(&out.stderr));
+    assert!(text(&out.stdout).starts_with("parity: episodes=1 "));
+    assert!(
+        text(&out.stderr).contains("first mismatch"),
+        "{}",
+        text(&out.stderr)
+    );
+
+    // A malformed field is an error naming the line and the field.
+    lines[3] = lines[3].replacen("\"seed\":", "\"seed\":\"three\",\"was\":", 1);
+    let malformed = dir.path().join("malformed.jsonl");
+    fs::write(&malformed, lines[..5].join("\n")).expect("write");
+    let out = fulcrum(&["parity", malformed.to_str().expect("utf-8")]);
+    assert_eq!(out.status.code(), Some(2));
+    let stderr = text(&out.stderr);
+    assert!(
+        stderr.contains("line 4") && stderr.contains("seed"),
+        "{stderr}"
+    );
+
+    let out = fulcrum(&["parity", "/nonexistent/reference.jsonl"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(text(&out.stderr).contains("cannot read reference file"));
+}
+
+#[test]
+fn bench_prints_machine_readable_lines() {
+    let out = fulcrum(&["bench", "env", "--seconds", "0.03"]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let stdout = text(&out.stdout);
+    for case in ["bench env single ", "bench env batch64 "] {
+        let line = stdout
+            .lines()
+            .find(|l| l.starts_with(case))
+            .unwrap_or_else(|| panic!("no {case:?} line in {stdout}"));
+        let rate: f64 = line
+            .split_whitespace()
+            .find_map(|kv| kv.strip_prefix("steps_per_s="))
+            .expect("steps_per_s field")
+            .parse()
+            .expect("a number");
+        assert!(rate > 0.0);
+    }
+    let out = fulcrum(&["bench", "env", "--seconds", "-1"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(text(&out.stderr).contains("--seconds"));
+}
