@@ -151,7 +151,9 @@ mod tests {
         let mut singles: Vec<CartPole> = (0..n).map(|i| CartPole::new(10 + i as u64)).collect();
         let mut finished_seen = 0;
         for t in 0..400u32 {
-            let actions: Vec<u8> = (0..n).map(|i| ((t as usize + i) % 3 == 0) as u8).collect();
+            let actions: Vec<u8> = (0..n)
+                .map(|i| (t as usize + i).is_multiple_of(3) as u8)
+                .collect();
             batch.step(&actions);
             for (i, env) in singles.iter_mut().enumerate() {
                 let step = env.step(actions[i]);
