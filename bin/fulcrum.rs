@@ -10,6 +10,8 @@ use clap::{Parser, Subcommand, ValueEnum};
 
 #[path = "fulcrum/bench.rs"]
 mod bench;
+#[path = "fulcrum/train.rs"]
+mod train;
 
 /// Deep-RL on CartPole-v1 with actors and learners as separate processes.
 #[derive(Debug, Parser)]
@@ -21,6 +23,16 @@ struct Cli {
 
 #[derive(Debug, Subcommand)]
 enum Command {
+    /// Train an agent; writes a run directory and prints a summary.
+    Train(TrainArgs),
+    /// Evaluate a trained policy greedily.
+    Eval {
+        /// A run directory (its snapshot.bin) or a snapshot file in a run directory.
+        target: PathBuf,
+        /// Episodes to run.
+        #[arg(long, default_value_t = 100, value_parser = clap::value_parser!(u32).range(1..=1_000_000))]
+        episodes: u32,
+    },
     /// Replay recorded Gymnasium CartPole-v1 trajectories and report the maximum deviation.
     Parity {
         /// A reference file (JSON Lines, as tests/data/cartpole_v1_trajectories.jsonl).
@@ -38,6 +50,94 @@ enum Command {
         #[arg(long, default_value_t = 1.0, value_parser = positive_seconds, allow_negative_numbers = true)]
         seconds: f64,
     },
+}
+
+#[derive(Debug, clap::Args)]
+struct TrainArgs {
+    /// Algorithm [default: ddqn, or the config file's].
+    #[arg(long, value_enum)]
+    algo: Option<AlgoArg>,
+    /// Preset the other settings start from [default: tuned, or the config file's].
+    #[arg(long, value_enum)]
+    preset: Option<PresetArg>,
+    /// Width of every hidden layer [default: 32, or the config file's].
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..=4096))]
+    hidden: Option<u64>,
+    /// Number of actors [default: the preset's].
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..=256))]
+    actors: Option<u64>,
+    /// Envs each actor steps at once [default: the preset's].
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..=4096))]
+    envs_per_actor: Option<u64>,
+    /// Episode budget of the run [default: 500].
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
+    episodes: Option<u64>,
+    /// The one seed all randomness derives from [default: 0].
+    #[arg(long)]
+    seed: Option<u64>,
+    /// A TOML file overriding preset values field by field (flags override the file).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Where to write the run [default: runs/<algo>-<preset>-h<hidden>-s<seed>-<time>].
+    #[arg(long)]
+    run_dir: Option<PathBuf>,
+    /// Where the roles run: `local` is the single-process reference trainer.
+    #[arg(long, value_enum, default_value_t = Backend::Local)]
+    backend: Backend,
+}
+
+#[derive(Debug, Clone, Copy, ValueEnum)]
+enum AlgoArg {
+    Dqn,
+    Per,
+    Ddqn,
+    D3qn,
+    Reinforce,
+    A2c,
+    A3c,
+}
+
+impl From<AlgoArg> for rl::Algo {
+    fn from(a: AlgoArg) -> Self {
+        match a {
+            AlgoArg::Dqn => rl::Algo::Dqn,
+            AlgoArg::Per => rl::Algo::Per,
+            AlgoArg::Ddqn => rl::Algo::Ddqn,
+            AlgoArg::D3qn => rl::Algo::D3qn,
+            AlgoArg::Reinforce => rl::Algo::Reinforce,
+            AlgoArg::A2c => rl::Algo::A2c,
+            AlgoArg::A3c => rl::Algo::A3c,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, ValueEnum)]
+enum PresetArg {
+    Paper,
+    Tuned,
+}
+
+#[derive(Debug, Clone, Copy, ValueEnum)]
+enum Backend {
+    /// The single-process reference trainer (`rl::local`).
+    Local,
+}
+
+impl TrainArgs {
+    fn overrides(&self) -> roles::config_file::Overrides {
+        roles::config_file::Overrides {
+            algo: self.algo.map(Into::into),
+            preset: self.preset.map(|p| match p {
+                PresetArg::Paper => rl::Preset::Paper,
+                PresetArg::Tuned => rl::Preset::Tuned,
+            }),
+            hidden: self.hidden.map(|h| h as usize),
+            seed: self.seed,
+            episodes: self.episodes,
+            actors: self.actors.map(|a| a as usize),
+            envs_per_actor: self.envs_per_actor.map(|e| e as usize),
+        }
+    }
 }
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
@@ -59,6 +159,19 @@ fn positive_seconds(text: &str) -> Result<f64, String> {
 
 fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     match cli.command {
+        Command::Train(args) => {
+            let Backend::Local = args.backend;
+            train::train(
+                args.config.as_deref(),
+                &args.overrides(),
+                args.run_dir.clone(),
+            )?;
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Eval { target, episodes } => {
+            train::eval(&target, episodes)?;
+            Ok(ExitCode::SUCCESS)
+        }
         Command::Parity {
             file,
             ulp_tolerance,
@@ -92,6 +205,14 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+        )
+        .with_writer(std::io::stderr)
+        .with_target(false)
+        .init();
     match run(cli) {
         Ok(code) => code,
         Err(err) => {

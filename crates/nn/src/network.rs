@@ -50,7 +50,8 @@ impl Init {
 
 /// What a head computes from its last layer.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case", tag = "kind")]
+// Externally tagged (serde's default), so that non-self-describing formats (bincode) can read it.
+#[serde(rename_all = "snake_case")]
 pub enum HeadKind {
     /// One Q value per action.
     Q {

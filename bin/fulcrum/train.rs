@@ -1,0 +1,167 @@
+//! `fulcrum train` and `fulcrum eval`.
+
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::time::{Instant, SystemTime, UNIX_EPOCH};
+
+use anyhow::Context;
+use indicatif::{ProgressBar, ProgressStyle};
+use roles::config_file::{self, Overrides};
+use roles::local_run::{self, Progress, ProgressUpdate, Summary};
+use roles::run_dir::RunDir;
+use roles::snapshot;
+
+/// Where a train run writes, when `--run-dir` is not given.
+pub fn default_run_dir(config: &rl::Config) -> PathBuf {
+    let stamp = SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map(|d| d.as_secs())
+        .unwrap_or(0);
+    PathBuf::from("runs").join(format!(
+        "{}-{}-h{}-s{}-{stamp}",
+        config.algo.name(),
+        config.preset.name(),
+        config.hidden,
+        config.seed
+    ))
+}
+
+/// A bar on a terminal, a log line every few seconds otherwise.
+struct ProgressDisplay {
+    bar: Option<ProgressBar>,
+    last_line: Instant,
+}
+
+impl ProgressDisplay {
+    fn new(budget: u64) -> Self {
+        let bar = std::io::stderr().is_terminal().then(|| {
+            let bar = ProgressBar::new(budget);
+            let style = ProgressStyle::with_template(
+                "{elapsed_precise} [{bar:30}] {pos}/{len} episodes  {msg}",
+            )
+            .unwrap_or_else(|_| ProgressStyle::default_bar());
+            bar.set_style(style.progress_chars("=> "));
+            bar
+        });
+        Self {
+            bar,
+            last_line: Instant::now(),
+        }
+    }
+
+    fn finish(&self) {
+        if let Some(bar) = &self.bar {
+            bar.finish_and_clear();
+        }
+    }
+}
+
+impl Progress for ProgressDisplay {
+    fn update(&mut self, u: &ProgressUpdate) {
+        match &self.bar {
+            Some(bar) => {
+                bar.set_position(u.episodes);
+                bar.set_message(format!(
+                    "mean10 {:.1}  {} env steps",
+                    u.trailing_mean, u.env_steps
+                ));
+            }
+            None => {
+                if self.last_line.elapsed().as_secs_f64() >= 5.0 || u.episodes == u.budget {
+                    self.last_line = Instant::now();
+                    tracing::info!(
+                        episodes = u.episodes,
+                        budget = u.budget,
+                        mean10 = format!("{:.1}", u.trailing_mean),
+                        env_steps = u.env_steps,
+                        wall_s = format!("{:.1}", u.wall_s),
+                        "progress"
+                    );
+                }
+            }
+        }
+    }
+}
+
+/// Runs the local backend and prints the summary.
+pub fn train(
+    config_file: Option<&Path>,
+    overrides: &Overrides,
+    run_dir: Option<PathBuf>,
+) -> anyhow::Result<()> {
+    let config = config_file::resolve(config_file, overrides)?;
+    let path = run_dir.unwrap_or_else(|| default_run_dir(&config));
+    let run_dir = RunDir::create_new(&path)?;
+    let mut progress = ProgressDisplay::new(config.episodes);
+    let summary = local_run::run(&config, &run_dir, &mut progress);
+    progress.finish();
+    let summary = summary?;
+    print_summary(&summary, run_dir.path());
+    Ok(())
+}
+
+fn print_summary(s: &Summary, dir: &Path) {
+    println!(
+        "{} ({} preset, hidden {}, seed {}, {} backend): {} episodes, {} env steps, {} learner steps in {:.2} s ({:.0} env steps/s)",
+        s.algo,
+        s.preset,
+        s.hidden,
+        s.seed,
+        s.backend,
+        s.episodes,
+        s.env_steps,
+        s.learner_steps,
+        s.wall_s,
+        s.env_steps as f64 / s.wall_s.max(1e-9)
+    );
+    match (s.solved_episode, s.solved_env_steps, s.solved_wall_s) {
+        (Some(ep), Some(steps), Some(secs)) => println!(
+            "solved (10-episode mean >= 475) at episode {ep}, {steps} env steps, {secs:.2} s"
+        ),
+        _ => println!("not solved (the 10-episode mean never reached 475)"),
+    }
+    println!(
+        "mean training return {:.1}; greedy evaluation: mean return {:.1} over {} episodes",
+        s.mean_return, s.eval_return_mean, s.eval_episodes
+    );
+    println!("run directory: {}", dir.display());
+}
+
+/// `fulcrum eval`: a run directory (its snapshot.bin) or a snapshot file inside a run directory.
+pub fn eval(target: &Path, episodes: u32) -> anyhow::Result<()> {
+    let (run_dir, snapshot_path) = if target.is_dir() {
+        let run_dir = RunDir::open_existing(target)?;
+        let snap = run_dir.snapshot_path();
+        (run_dir, snap)
+    } else {
+        let parent = target
+            .parent()
+            .filter(|p| !p.as_os_str().is_empty())
+            .unwrap_or_else(|| Path::new("."));
+        (
+            RunDir::open_existing(parent)
+                .context("a snapshot is evaluated with its run's config.toml beside it")?,
+            target.to_owned(),
+        )
+    };
+    let config = run_dir.read_config()?;
+    let snap = snapshot::read(&snapshot_path)?;
+    if snap.config_hash != config.config_hash() {
+        anyhow::bail!(
+            "snapshot {} was made by another config than {}",
+            snapshot_path.display(),
+            run_dir.config_path().display()
+        );
+    }
+    let returns = local_run::evaluate_snapshot(&config, &snap, episodes)?;
+    let n = returns.len().max(1) as f64;
+    let mean = returns.iter().map(|&r| f64::from(r)).sum::<f64>() / n;
+    let min = returns.iter().copied().fold(f32::INFINITY, f32::min);
+    let max = returns.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+    println!(
+        "eval: episodes={} mean_return={mean:.1} min_return={min} max_return={max} params_version={}",
+        returns.len(),
+        snap.params_version
+    );
+    Ok(())
+}

@@ -1,0 +1,294 @@
+//! The actor side: step a batch of envs with the current params and produce transitions.
+//!
+//! An actor owns `envs_per_actor` CartPole envs, a copy of the params and its own RNG stream. It
+//! never learns; it only acts and reports. [`ValueActor`] is ε-greedy on a Q head (DQN family);
+//! [`PolicyActor`] samples from a softmax policy head (REINFORCE, A2C, A3C). Both infer the whole
+//! batch of envs in one forward pass.
+
+use cartpole::{CartPoleBatch, N_ACTIONS, OBS_DIM};
+use nn::{Network, Workspace};
+use rand::RngExt;
+use rand_pcg::Pcg64Mcg;
+
+use crate::config::{Config, EpsilonConfig, ScheduleClock};
+use crate::schedule::epsilon;
+use crate::seeds::{self, Stream};
+use crate::transition::{EpisodeStats, Transition};
+
+/// What every actor has: envs, a network with params, an RNG.
+#[derive(Debug, Clone)]
+struct ActorCore {
+    actor_idx: usize,
+    envs: CartPoleBatch,
+    net: Network,
+    ws: Workspace,
+    params: Vec<f32>,
+    params_version: u64,
+    rng: Pcg64Mcg,
+    failure_reward: Option<f32>,
+    env_steps: u64,
+    actions: Vec<u8>,
+    obs_before: Vec<f32>,
+}
+
+impl ActorCore {
+    fn new(config: &Config, actor_idx: usize, initial_params: &[f32]) -> Self {
+        let net =
+            Network::new(config.net_spec()).expect("a validated config gives a valid network");
+        let n_envs = config.envs_per_actor;
+        Self {
+            actor_idx,
+            envs: CartPoleBatch::new(n_envs, seeds::env_seed(config.seed, actor_idx)),
+            ws: net.workspace(n_envs),
+            net,
+            params: initial_params.to_vec(),
+            params_version: 0,
+            rng: seeds::rng(config.seed, Stream::Actor, actor_idx as u64),
+            failure_reward: config.failure_reward,
+            env_steps: 0,
+            actions: vec![0; n_envs],
+            obs_before: vec![0.0; n_envs * OBS_DIM],
+        }
+    }
+
+    fn set_params(&mut self, params: &[f32], version: u64) {
+        self.params.copy_from_slice(params);
+        self.params_version = version;
+    }
+
+    /// Runs the network on the current observations (output of head 0 in `ws`).
+    fn infer(&mut self) {
+        let n = self.envs.len();
+        self.net
+            .forward(&self.params, self.envs.obs(), n, &mut self.ws);
+    }
+
+    /// Steps every env with `self.actions`, appending one transition per env and the stats of
+    /// every episode that ended.
+    fn step_envs(&mut self, out: &mut Vec<Transition>, episodes: &mut Vec<EpisodeStats>) {
+        self.obs_before.copy_from_slice(self.envs.obs());
+        self.envs.step(&self.actions);
+        let n = self.envs.len();
+        self.env_steps += n as u64;
+        for e in 0..n {
+            let terminated = self.envs.terminated()[e];
+            let truncated = self.envs.truncated()[e];
+            let mut reward = self.envs.rewards()[e];
+            if terminated && let Some(r) = self.failure_reward {
+                reward = r;
+            }
+            let mut obs = [0.0; OBS_DIM];
+            let mut next_obs = [0.0; OBS_DIM];
+            obs.copy_from_slice(&self.obs_before[e * OBS_DIM..(e + 1) * OBS_DIM]);
+            next_obs.copy_from_slice(&self.envs.final_obs()[e * OBS_DIM..(e + 1) * OBS_DIM]);
+            out.push(Transition {
+                obs,
+                action: self.actions[e],
+                reward,
+                discount: if terminated { 0.0 } else { 1.0 },
+                next_obs,
+                episode_end: terminated || truncated,
+            });
+        }
+        for finished in self.envs.finished() {
+            episodes.push(EpisodeStats {
+                actor_idx: self.actor_idx,
+                env_idx: finished.env_idx,
+                episode_return: finished.episode_return,
+                length: finished.length,
+                params_version: self.params_version,
+            });
+        }
+    }
+}
+
+/// ε-greedy actor on a Q network.
+#[derive(Debug, Clone)]
+pub struct ValueActor {
+    core: ActorCore,
+    epsilon: EpsilonConfig,
+}
+
+impl ValueActor {
+    /// Actor `actor_idx` of a run, acting with `initial_params` (version 0).
+    pub fn new(config: &Config, actor_idx: usize, initial_params: &[f32]) -> Self {
+        Self {
+            core: ActorCore::new(config, actor_idx, initial_params),
+            epsilon: config.dqn.epsilon,
+        }
+    }
+
+    /// Takes new params.
+    pub fn set_params(&mut self, params: &[f32], version: u64) {
+        self.core.set_params(params, version);
+    }
+
+    /// Params version the actor acts with.
+    pub fn params_version(&self) -> u64 {
+        self.core.params_version
+    }
+
+    /// Env steps this actor has taken.
+    pub fn env_steps(&self) -> u64 {
+        self.core.env_steps
+    }
+
+    /// ε for the next step.
+    pub fn current_epsilon(&self) -> f64 {
+        let ticks = match self.epsilon.clock {
+            ScheduleClock::EnvSteps => self.core.env_steps,
+            ScheduleClock::LearnerSteps => self.core.params_version,
+        };
+        epsilon(&self.epsilon, ticks)
+    }
+
+    /// One step of every env: appends one transition per env to `out`.
+    pub fn step(&mut self, out: &mut Vec<Transition>, episodes: &mut Vec<EpisodeStats>) {
+        let n = self.core.envs.len();
+        // ε is fixed for the whole batch step; each env draws its own coin.
+        let eps = self.current_epsilon();
+        self.core.infer();
+        for e in 0..n {
+            let explore = self.core.rng.random::<f64>() < eps;
+            self.core.actions[e] = if explore {
+                self.core.rng.random_range(0..N_ACTIONS as u8)
+            } else {
+                let q = &self.core.ws.output(0)[e * N_ACTIONS..(e + 1) * N_ACTIONS];
+                greedy(q)
+            };
+        }
+        self.core.step_envs(out, episodes);
+    }
+}
+
+/// The action with the largest value (the first on ties).
+pub fn greedy(values: &[f32]) -> u8 {
+    let mut best = 0;
+    for (a, v) in values.iter().enumerate() {
+        if *v > values[best] {
+            best = a;
+        }
+    }
+    best as u8
+}
+
+/// Actor that samples from a softmax policy.
+#[derive(Debug, Clone)]
+pub struct PolicyActor {
+    core: ActorCore,
+}
+
+impl PolicyActor {
+    /// Actor `actor_idx` of a run, acting with `initial_params` (version 0).
+    pub fn new(config: &Config, actor_idx: usize, initial_params: &[f32]) -> Self {
+        Self {
+            core: ActorCore::new(config, actor_idx, initial_params),
+        }
+    }
+
+    /// Takes new params.
+    pub fn set_params(&mut self, params: &[f32], version: u64) {
+        self.core.set_params(params, version);
+    }
+
+    /// Params version the actor acts with.
+    pub fn params_version(&self) -> u64 {
+        self.core.params_version
+    }
+
+    /// Envs in the actor's batch.
+    pub fn n_envs(&self) -> usize {
+        self.core.envs.len()
+    }
+
+    /// Env steps this actor has taken.
+    pub fn env_steps(&self) -> u64 {
+        self.core.env_steps
+    }
+
+    /// The actor's params (for computing its own gradients, A3C).
+    pub fn params(&self) -> &[f32] {
+        &self.core.params
+    }
+
+    /// One step of every env: appends one transition per env to `out`.
+    pub fn step(&mut self, out: &mut Vec<Transition>, episodes: &mut Vec<EpisodeStats>) {
+        let n = self.core.envs.len();
+        self.core.infer();
+        let mut log_pi = [0.0f32; N_ACTIONS];
+        for e in 0..n {
+            let logits = &self.core.ws.output(0)[e * N_ACTIONS..(e + 1) * N_ACTIONS];
+            nn::loss::log_softmax(logits, &mut log_pi);
+            let u = self.core.rng.random::<f32>();
+            let mut action = N_ACTIONS - 1;
+            let mut cumulative = 0.0;
+            for (a, lp) in log_pi.iter().enumerate() {
+                cumulative += lp.exp();
+                if u < cumulative {
+                    action = a;
+                    break;
+                }
+            }
+            self.core.actions[e] = action as u8;
+        }
+        self.core.step_envs(out, episodes);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::{Algo, Preset};
+    use crate::presets::preset;
+
+    #[test]
+    fn value_actor_marks_terminations_and_shapes_failures() {
+        let mut config = preset(Algo::Dqn, Preset::Paper, 24);
+        config.envs_per_actor = 3;
+        let net = Network::new(config.net_spec()).expect("valid");
+        let params = net.init_params(&mut seeds::rng(0, Stream::Init, 0));
+        let mut actor = ValueActor::new(&config, 0, &params);
+        let (mut out, mut episodes) = (Vec::new(), Vec::new());
+        for _ in 0..200 {
+            actor.step(&mut out, &mut episodes);
+        }
+        assert_eq!(out.len(), 600);
+        assert!(!episodes.is_empty());
+        let ends: Vec<&Transition> = out.iter().filter(|t| t.episode_end).collect();
+        assert_eq!(ends.len(), episodes.len());
+        for t in &out {
+            if t.discount == 0.0 {
+                assert!(t.episode_end);
+                assert_eq!(t.reward, -100.0);
+            } else {
+                assert_eq!(t.reward, 1.0);
+            }
+        }
+        // Consecutive transitions of one env chain obs -> next_obs except across episode ends.
+        for e in 0..3 {
+            let env_steps: Vec<&Transition> = out.iter().skip(e).step_by(3).collect();
+            for pair in env_steps.windows(2) {
+                if !pair[0].episode_end {
+                    assert_eq!(pair[0].next_obs, pair[1].obs);
+                }
+            }
+        }
+        assert_eq!(actor.env_steps(), 600);
+    }
+
+    #[test]
+    fn same_seed_same_actions() {
+        let config = preset(Algo::A2c, Preset::Tuned, 32);
+        let net = Network::new(config.net_spec()).expect("valid");
+        let params = net.init_params(&mut seeds::rng(0, Stream::Init, 0));
+        let run = || {
+            let mut actor = PolicyActor::new(&config, 1, &params);
+            let (mut out, mut episodes) = (Vec::new(), Vec::new());
+            for _ in 0..100 {
+                actor.step(&mut out, &mut episodes);
+            }
+            out
+        };
+        assert_eq!(run(), run());
+    }
+}

@@ -1,0 +1,563 @@
+//! The resolved configuration of a run, its validation, and its hash.
+//!
+//! A [`Config`] is complete: a preset ([`crate::presets`]) fills every field, a config file and
+//! flags override fields one by one, and [`Config::validate`] checks every value once. Code past
+//! validation never re-checks. Every field has a doc comment; it is what `config.toml` in a run
+//! directory means.
+
+use nn::{AdamConfig, HeadKind, HeadSpec, Init, NetSpec};
+use serde::{Deserialize, Serialize};
+
+/// The seven algorithms.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Algo {
+    /// Deep Q-network.
+    Dqn,
+    /// DQN with proportional prioritized replay.
+    Per,
+    /// Double DQN.
+    Ddqn,
+    /// Dueling double DQN.
+    D3qn,
+    /// Monte-Carlo policy gradient.
+    Reinforce,
+    /// Synchronous advantage actor-critic: a barrier per update.
+    A2c,
+    /// Asynchronous advantage actor-critic: actors send gradients.
+    A3c,
+}
+
+impl Algo {
+    /// Every algorithm, in the chapter's order.
+    pub const ALL: [Algo; 7] = [
+        Algo::Dqn,
+        Algo::Per,
+        Algo::Ddqn,
+        Algo::D3qn,
+        Algo::Reinforce,
+        Algo::A3c,
+        Algo::A2c,
+    ];
+
+    /// The lower-case name used on the command line and in files.
+    pub fn name(self) -> &'static str {
+        match self {
+            Algo::Dqn => "dqn",
+            Algo::Per => "per",
+            Algo::Ddqn => "ddqn",
+            Algo::D3qn => "d3qn",
+            Algo::Reinforce => "reinforce",
+            Algo::A2c => "a2c",
+            Algo::A3c => "a3c",
+        }
+    }
+
+    /// The chapter's name for it.
+    pub fn paper_name(self) -> &'static str {
+        match self {
+            Algo::Dqn => "DQN",
+            Algo::Per => "DQN + Per",
+            Algo::Ddqn => "DDQN",
+            Algo::D3qn => "D3QN",
+            Algo::Reinforce => "Reinforce",
+            Algo::A2c => "A2C",
+            Algo::A3c => "A3C",
+        }
+    }
+
+    /// A value-based algorithm (the DQN family, through a replay table).
+    pub fn is_value_based(self) -> bool {
+        matches!(self, Algo::Dqn | Algo::Per | Algo::Ddqn | Algo::D3qn)
+    }
+
+    /// Parses a name as written by [`Algo::name`].
+    pub fn parse(name: &str) -> Option<Algo> {
+        Algo::ALL.into_iter().find(|a| a.name() == name)
+    }
+}
+
+/// Which preset a config started from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Preset {
+    /// The chapter's settings (gaps filled from the code it was built on, its bugs fixed).
+    Paper,
+    /// fulcrum's measured best settings.
+    Tuned,
+}
+
+impl Preset {
+    /// The lower-case name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Preset::Paper => "paper",
+            Preset::Tuned => "tuned",
+        }
+    }
+}
+
+/// A resolved run configuration.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Config {
+    /// The algorithm.
+    pub algo: Algo,
+    /// The preset the other values started from.
+    pub preset: Preset,
+    /// Width of every hidden layer.
+    pub hidden: usize,
+    /// The one seed every RNG stream of the run derives from.
+    pub seed: u64,
+    /// Episode budget of the run (all actors together).
+    pub episodes: u64,
+    /// Number of actors.
+    pub actors: usize,
+    /// Envs each actor steps at once (with batched inference).
+    pub envs_per_actor: usize,
+    /// Discount factor γ.
+    pub gamma: f32,
+    /// Reward that replaces +1 on a terminating step (the chapter's code used -100); absent: +1.
+    /// The logged return is always the environment's own.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub failure_reward: Option<f32>,
+    /// Episodes of the greedy evaluation at the end of a run.
+    pub eval_episodes: u32,
+    /// Network shape.
+    pub network: NetworkConfig,
+    /// Optimiser.
+    pub optim: OptimConfig,
+    /// Settings of the value-based algorithms (DQN, PER, DDQN, D3QN).
+    pub dqn: DqnConfig,
+    /// Settings of the policy-gradient algorithms (REINFORCE, A2C, A3C).
+    pub pg: PgConfig,
+}
+
+/// Network shape: `trunk_layers` shared hidden layers, then `head_layers` per head, all of width
+/// `hidden`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NetworkConfig {
+    /// Shared hidden ReLU layers.
+    pub trunk_layers: usize,
+    /// Hidden ReLU layers of each head (actor-critic: separate networks when `trunk_layers` is 0).
+    pub head_layers: usize,
+    /// Initialiser of the trunk and of the Q or policy head.
+    pub init: Init,
+    /// Initialiser of the value head (actor-critic).
+    pub value_init: Init,
+}
+
+/// Adam's settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct OptimConfig {
+    /// Learning rate (of the whole network, or of the policy part when `value_lr` is set).
+    pub lr: f32,
+    /// Learning rate of the value head's own layers, if it differs.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub value_lr: Option<f32>,
+    /// Adam β1.
+    pub beta1: f32,
+    /// Adam β2.
+    pub beta2: f32,
+    /// Adam ε.
+    pub eps: f32,
+    /// Clip gradients to this global norm, if set.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_grad_norm: Option<f32>,
+}
+
+/// How the target network follows the online network.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case", tag = "kind", deny_unknown_fields)]
+pub enum TargetUpdate {
+    /// Hard copy whenever an episode ends (the chapter's code).
+    EpisodeEnd,
+    /// Hard copy every `learner_steps` learner steps.
+    Period {
+        /// Learner steps between copies.
+        learner_steps: u64,
+    },
+    /// `target ← τ online + (1 - τ) target` after every learner step.
+    Soft {
+        /// τ in (0, 1].
+        tau: f32,
+    },
+}
+
+/// Which clock an ε schedule follows.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ScheduleClock {
+    /// The actor's own env steps.
+    EnvSteps,
+    /// Learner steps (the params version the actor acts with).
+    LearnerSteps,
+}
+
+/// How ε goes from `start` to `end`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case", tag = "kind", deny_unknown_fields)]
+pub enum Decay {
+    /// `ε_t = max(end, start · factorᵗ)`.
+    Exponential {
+        /// Multiplier per tick, in (0, 1].
+        factor: f64,
+    },
+    /// Straight line from `start` to `end` over `ticks`, then `end`.
+    Linear {
+        /// Ticks to reach `end`.
+        ticks: u64,
+    },
+}
+
+/// An ε-greedy exploration schedule.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EpsilonConfig {
+    /// ε at tick 0.
+    pub start: f64,
+    /// Floor of ε.
+    pub end: f64,
+    /// Shape of the decay.
+    pub decay: Decay,
+    /// What a tick is.
+    pub clock: ScheduleClock,
+}
+
+/// The per-sample loss of the Q regression.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case", tag = "kind", deny_unknown_fields)]
+pub enum QLossConfig {
+    /// `δ²` (Keras' and PyTorch's MSE on the taken action).
+    Squared,
+    /// Huber with threshold `delta`.
+    Huber {
+        /// κ > 0.
+        delta: f32,
+    },
+}
+
+/// Settings of the DQN family.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DqnConfig {
+    /// Transitions the replay table holds (oldest overwritten first).
+    pub replay_capacity: usize,
+    /// Transitions per learner step.
+    pub batch_size: usize,
+    /// Rate limiter: no learner step before the table holds this many transitions.
+    pub min_size: usize,
+    /// Rate limiter: transitions sampled per transition inserted (`batch_size` = one learner step
+    /// per env step).
+    pub samples_per_insert: f64,
+    /// Transitions per rollout an actor sends (per env).
+    pub rollout_len: usize,
+    /// Double DQN target: argmax from the online network, value from the target network.
+    pub double: bool,
+    /// Dueling head `V + A - mean(A)`.
+    pub dueling: bool,
+    /// Proportional prioritized replay.
+    pub prioritized: bool,
+    /// PER exponent α of `p = (|δ| + ε)^α`.
+    pub per_alpha: f64,
+    /// PER ε of `p = (|δ| + ε)^α`.
+    pub per_eps: f64,
+    /// Importance-sampling exponent β at the first learner step (0: no IS weights).
+    pub per_beta_start: f64,
+    /// Learner steps over which β rises linearly to 1 (0: β stays at `per_beta_start`).
+    pub per_beta_steps: u64,
+    /// Loss on the taken action's Q value.
+    pub loss: QLossConfig,
+    /// Target network updates.
+    pub target_update: TargetUpdate,
+    /// Exploration.
+    pub epsilon: EpsilonConfig,
+}
+
+/// Settings of the policy-gradient family.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PgConfig {
+    /// A2C/A3C: env steps per rollout (per env); 0 means whole episodes.
+    pub rollout_len: usize,
+    /// Entropy bonus β.
+    pub entropy_coef: f32,
+    /// Weight of the value loss (actor-critic, REINFORCE with baseline).
+    pub value_coef: f32,
+    /// GAE λ (1: n-step returns).
+    pub gae_lambda: f32,
+    /// Standardise advantages over each update's batch.
+    pub normalize_advantages: bool,
+    /// REINFORCE: episodes each actor runs per update.
+    pub episodes_per_update: usize,
+    /// REINFORCE: standardise the returns of each episode (the chapter's code).
+    pub standardize_returns: bool,
+    /// REINFORCE: steps per learner step, the update's steps shuffled and split (0: one learner
+    /// step on all of them).
+    pub batch_size: usize,
+    /// REINFORCE: subtract a learned state value (adds a value head).
+    pub baseline: bool,
+}
+
+/// A value out of range in a [`Config`].
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("config field `{field}`: {problem}")]
+pub struct ConfigError {
+    /// Dotted path of the field.
+    pub field: &'static str,
+    /// What is wrong with it.
+    pub problem: String,
+}
+
+fn err(field: &'static str, problem: impl Into<String>) -> ConfigError {
+    ConfigError {
+        field,
+        problem: problem.into(),
+    }
+}
+
+fn positive_f32(field: &'static str, v: f32) -> Result<(), ConfigError> {
+    if v.is_finite() && v > 0.0 {
+        Ok(())
+    } else {
+        Err(err(field, format!("must be finite and positive, got {v}")))
+    }
+}
+
+fn non_negative_f32(field: &'static str, v: f32) -> Result<(), ConfigError> {
+    if v.is_finite() && v >= 0.0 {
+        Ok(())
+    } else {
+        Err(err(
+            field,
+            format!("must be finite and not negative, got {v}"),
+        ))
+    }
+}
+
+fn at_least_one(field: &'static str, v: usize) -> Result<(), ConfigError> {
+    if v >= 1 {
+        Ok(())
+    } else {
+        Err(err(field, "must be at least 1"))
+    }
+}
+
+impl Config {
+    /// Checks every field; the first problem found is returned.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        at_least_one("hidden", self.hidden)?;
+        if self.hidden > 4096 {
+            return Err(err("hidden", format!("{} is more than 4096", self.hidden)));
+        }
+        if self.episodes == 0 {
+            return Err(err("episodes", "must be at least 1"));
+        }
+        at_least_one("actors", self.actors)?;
+        if self.actors > 256 {
+            return Err(err("actors", format!("{} is more than 256", self.actors)));
+        }
+        at_least_one("envs_per_actor", self.envs_per_actor)?;
+        if self.envs_per_actor > 4096 {
+            return Err(err("envs_per_actor", "is more than 4096"));
+        }
+        if !(self.gamma.is_finite() && self.gamma > 0.0 && self.gamma <= 1.0) {
+            return Err(err(
+                "gamma",
+                format!("must be in (0, 1], got {}", self.gamma),
+            ));
+        }
+        if let Some(r) = self.failure_reward
+            && !r.is_finite()
+        {
+            return Err(err("failure_reward", "must be finite"));
+        }
+        self.adam()
+            .validate()
+            .map_err(|e| err("optim", e.to_string()))?;
+        if let Some(lr) = self.optim.value_lr {
+            positive_f32("optim.value_lr", lr)?;
+        }
+        if self.network.trunk_layers + self.network.head_layers == 0 {
+            return Err(err("network", "needs at least one hidden layer"));
+        }
+        if self.algo.is_value_based() {
+            self.validate_dqn()
+        } else {
+            self.validate_pg()
+        }
+    }
+
+    fn validate_dqn(&self) -> Result<(), ConfigError> {
+        let d = &self.dqn;
+        at_least_one("dqn.replay_capacity", d.replay_capacity)?;
+        at_least_one("dqn.batch_size", d.batch_size)?;
+        if d.batch_size > d.replay_capacity {
+            return Err(err(
+                "dqn.batch_size",
+                format!(
+                    "{} is larger than dqn.replay_capacity {}",
+                    d.batch_size, d.replay_capacity
+                ),
+            ));
+        }
+        at_least_one("dqn.min_size", d.min_size)?;
+        if d.min_size > d.replay_capacity {
+            return Err(err(
+                "dqn.min_size",
+                format!(
+                    "{} is larger than dqn.replay_capacity {}",
+                    d.min_size, d.replay_capacity
+                ),
+            ));
+        }
+        if !(d.samples_per_insert.is_finite() && d.samples_per_insert > 0.0) {
+            return Err(err("dqn.samples_per_insert", "must be finite and positive"));
+        }
+        at_least_one("dqn.rollout_len", d.rollout_len)?;
+        if d.prioritized {
+            if !(d.per_alpha.is_finite() && d.per_alpha >= 0.0) {
+                return Err(err("dqn.per_alpha", "must be finite and not negative"));
+            }
+            if !(d.per_eps.is_finite() && d.per_eps > 0.0) {
+                return Err(err("dqn.per_eps", "must be finite and positive"));
+            }
+            if !(0.0..=1.0).contains(&d.per_beta_start) {
+                return Err(err("dqn.per_beta_start", "must be in [0, 1]"));
+            }
+        }
+        if let QLossConfig::Huber { delta } = d.loss {
+            positive_f32("dqn.loss.delta", delta)?;
+        }
+        match d.target_update {
+            TargetUpdate::EpisodeEnd => {}
+            TargetUpdate::Period { learner_steps } => {
+                if learner_steps == 0 {
+                    return Err(err("dqn.target_update.learner_steps", "must be at least 1"));
+                }
+            }
+            TargetUpdate::Soft { tau } => {
+                if !(tau.is_finite() && tau > 0.0 && tau <= 1.0) {
+                    return Err(err(
+                        "dqn.target_update.tau",
+                        format!("must be in (0, 1], got {tau}"),
+                    ));
+                }
+            }
+        }
+        let e = &d.epsilon;
+        for (field, v) in [("dqn.epsilon.start", e.start), ("dqn.epsilon.end", e.end)] {
+            if !(0.0..=1.0).contains(&v) {
+                return Err(err(field, format!("must be in [0, 1], got {v}")));
+            }
+        }
+        match e.decay {
+            Decay::Exponential { factor } => {
+                if !(factor > 0.0 && factor <= 1.0) {
+                    return Err(err("dqn.epsilon.decay.factor", "must be in (0, 1]"));
+                }
+            }
+            Decay::Linear { ticks } => {
+                if ticks == 0 {
+                    return Err(err("dqn.epsilon.decay.ticks", "must be at least 1"));
+                }
+            }
+        }
+        Ok(())
+    }
+
+    fn validate_pg(&self) -> Result<(), ConfigError> {
+        let p = &self.pg;
+        non_negative_f32("pg.entropy_coef", p.entropy_coef)?;
+        non_negative_f32("pg.value_coef", p.value_coef)?;
+        if !(p.gae_lambda.is_finite() && (0.0..=1.0).contains(&p.gae_lambda)) {
+            return Err(err("pg.gae_lambda", "must be in [0, 1]"));
+        }
+        if self.algo == Algo::Reinforce {
+            at_least_one("pg.episodes_per_update", p.episodes_per_update)?;
+        }
+        if self.algo == Algo::A2c && p.rollout_len == 0 {
+            return Err(err(
+                "pg.rollout_len",
+                "A2C needs rollouts of a fixed length (at least 1)",
+            ));
+        }
+        Ok(())
+    }
+
+    /// The optimiser settings as `nn` wants them.
+    pub fn adam(&self) -> AdamConfig {
+        AdamConfig {
+            lr: self.optim.lr,
+            beta1: self.optim.beta1,
+            beta2: self.optim.beta2,
+            eps: self.optim.eps,
+            max_grad_norm: self.optim.max_grad_norm,
+        }
+    }
+
+    /// The network this config describes.
+    pub fn net_spec(&self) -> NetSpec {
+        let n = &self.network;
+        let n_actions = cartpole::N_ACTIONS;
+        let trunk = vec![self.hidden; n.trunk_layers];
+        let head_hidden = vec![self.hidden; n.head_layers];
+        let heads = if self.algo.is_value_based() {
+            let kind = if self.dqn.dueling {
+                HeadKind::DuelingQ { n_actions }
+            } else {
+                HeadKind::Q { n_actions }
+            };
+            vec![HeadSpec {
+                kind,
+                hidden: head_hidden,
+                init: n.init,
+            }]
+        } else {
+            let mut heads = vec![HeadSpec {
+                kind: HeadKind::Policy { n_actions },
+                hidden: head_hidden.clone(),
+                init: n.init,
+            }];
+            if self.has_value_head() {
+                heads.push(HeadSpec {
+                    kind: HeadKind::Value,
+                    hidden: head_hidden,
+                    init: n.value_init,
+                });
+            }
+            heads
+        };
+        NetSpec {
+            n_inputs: cartpole::OBS_DIM,
+            trunk,
+            trunk_init: n.init,
+            heads,
+        }
+    }
+
+    /// Actor-critic, or REINFORCE with a baseline.
+    pub fn has_value_head(&self) -> bool {
+        match self.algo {
+            Algo::A2c | Algo::A3c => true,
+            Algo::Reinforce => self.pg.baseline,
+            _ => false,
+        }
+    }
+
+    /// A stable 64-bit hash of the whole resolved config: two processes of one run agree on it,
+    /// and a message or checkpoint from another config is refused by it.
+    pub fn config_hash(&self) -> u64 {
+        // serde_json writes fields in declaration order and floats in shortest round-trip form,
+        // so equal configs give equal text.
+        let text = serde_json::to_string(self).unwrap_or_default();
+        let mut hash = 0xcbf2_9ce4_8422_2325u64;
+        for byte in text.bytes() {
+            hash ^= u64::from(byte);
+            hash = hash.wrapping_mul(0x0100_0000_01b3);
+        }
+        hash
+    }
+}

@@ -1,0 +1,505 @@
+//! `rl::local`: the single-process reference trainer.
+//!
+//! It composes the very parts the distributed runtime runs in separate processes — actors, the
+//! replay table with its rate limiter, the learners — in one thread and in a fixed order, so a seed
+//! gives exactly one result:
+//!
+//! - **DQN family**: actors take turns; each sends a rollout of `rollout_len` steps per env into
+//!   the table, then the learner takes every step the rate limiter allows, then the actors act on
+//!   the new params. With one actor and `rollout_len = 1` this is the chapter's loop (append, train,
+//!   copy the target at episode end).
+//! - **A2C**: every actor collects one rollout at the current params version; one learner step on
+//!   their union, in actor order (the barrier).
+//! - **A3C**: actors take turns; each takes the latest params, collects a rollout, computes its
+//!   gradient, and the learner applies it at once.
+//! - **REINFORCE**: every actor collects `episodes_per_update` complete episodes; one update on the
+//!   union, in actor order.
+//!
+//! The trainer reports through an [`Observer`] (episode records, periodic learner records) and
+//! owns no clock and no file: the caller stamps times and writes logs.
+
+use nn::{Adam, Network};
+
+use crate::actor::{PolicyActor, ValueActor, greedy};
+use crate::config::{Algo, Config};
+use crate::dqn::DqnLearner;
+use crate::pg::{self, Episode, PgWorkspace};
+use crate::replay::{Prioritization, RateLimiter, ReplayTable, SampledBatch};
+use crate::schedule::per_beta;
+use crate::seeds::{self, Stream};
+use crate::transition::{EpisodeStats, Rollout, Transition};
+
+/// One finished episode, as written to `episodes.jsonl` (minus the wall time).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EpisodeRecord {
+    /// Actor that ran it.
+    pub actor: usize,
+    /// Index among all episodes of the run, in order of completion.
+    pub episode: u64,
+    /// The env's return.
+    pub episode_return: f32,
+    /// Steps.
+    pub length: u32,
+    /// Env steps of the whole run when it ended.
+    pub env_steps: u64,
+    /// Params version the actor held.
+    pub params_version: u64,
+}
+
+/// Periodic learner metrics, as written to `learner.jsonl` (minus times and rates).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct LearnerRecord {
+    /// Learner steps so far (the params version).
+    pub learner_steps: u64,
+    /// Env steps so far.
+    pub env_steps: u64,
+    /// Episodes so far.
+    pub episodes: u64,
+    /// Loss of the last learner step (policy loss for the policy-gradient family).
+    pub loss: f32,
+    /// Value loss of the last step (actor-critic, baseline), else 0.
+    pub value_loss: f32,
+    /// Mean policy entropy of the last step (policy-gradient family), else 0.
+    pub entropy: f32,
+    /// ε of actor 0 (DQN family).
+    pub epsilon: Option<f64>,
+    /// Mean Q(s, a) of the last batch (DQN family).
+    pub mean_q: Option<f32>,
+    /// Gradient norm of the last step, before clipping (DQN family).
+    pub grad_norm: Option<f32>,
+    /// Mean policy lag of the data in the last learner step (0 in the local trainer's
+    /// synchronous families).
+    pub policy_lag: f64,
+}
+
+/// Receives what the trainer reports.
+pub trait Observer {
+    /// An episode ended.
+    fn episode(&mut self, record: &EpisodeRecord);
+    /// Periodic learner metrics.
+    fn learner(&mut self, record: &LearnerRecord);
+    /// Polled between steps: true ends the run early (e.g. Ctrl-C).
+    fn stop_requested(&mut self) -> bool {
+        false
+    }
+}
+
+/// The result of a run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Outcome {
+    /// Final params.
+    pub params: Vec<f32>,
+    /// Episodes run.
+    pub episodes: u64,
+    /// Env steps taken.
+    pub env_steps: u64,
+    /// Learner steps taken.
+    pub learner_steps: u64,
+    /// The run ended because the observer asked.
+    pub stopped_early: bool,
+}
+
+/// Learner records are reported every this many learner steps (DQN family) or updates.
+const VALUE_LOG_EVERY: u64 = 250;
+const PG_LOG_EVERY: u64 = 10;
+
+/// The initial params of a run (the `Init` stream of its seed).
+pub fn initial_params(config: &Config) -> Vec<f32> {
+    let net = Network::new(config.net_spec()).expect("a validated config gives a valid network");
+    net.init_params(&mut seeds::rng(config.seed, Stream::Init, 0))
+}
+
+/// Adam for the network of `config`, with the value head's own learning rate if set.
+pub fn make_adam(config: &Config) -> Adam {
+    let net = Network::new(config.net_spec()).expect("a validated config gives a valid network");
+    let mut adam =
+        Adam::new(net.n_params(), config.adam()).expect("a validated config gives a valid Adam");
+    if let Some(value_lr) = config.optim.value_lr
+        && config.has_value_head()
+    {
+        adam.set_group_lr(net.head_params(1), value_lr)
+            .expect("a validated config gives a valid learning rate");
+    }
+    adam
+}
+
+/// Counts episodes against the budget and forwards records to the observer.
+struct EpisodeLog<'a> {
+    observer: &'a mut dyn Observer,
+    budget: u64,
+    episodes: u64,
+}
+
+impl EpisodeLog<'_> {
+    fn full(&self) -> bool {
+        self.episodes >= self.budget
+    }
+
+    /// Records `stats` (until the budget is reached); returns how many were recorded.
+    fn record(&mut self, stats: &[EpisodeStats], env_steps: u64) -> usize {
+        let mut recorded = 0;
+        for s in stats {
+            if self.full() {
+                break;
+            }
+            self.observer.episode(&EpisodeRecord {
+                actor: s.actor_idx,
+                episode: self.episodes,
+                episode_return: s.episode_return,
+                length: s.length,
+                env_steps,
+                params_version: s.params_version,
+            });
+            self.episodes += 1;
+            recorded += 1;
+        }
+        recorded
+    }
+}
+
+/// Runs `config` to its episode budget (or until the observer asks to stop).
+pub fn train(config: &Config, observer: &mut dyn Observer) -> Outcome {
+    let mut log = EpisodeLog {
+        observer,
+        budget: config.episodes,
+        episodes: 0,
+    };
+    match config.algo {
+        Algo::Dqn | Algo::Per | Algo::Ddqn | Algo::D3qn => train_value(config, &mut log),
+        Algo::A2c => train_a2c(config, &mut log),
+        Algo::A3c => train_a3c(config, &mut log),
+        Algo::Reinforce => train_reinforce(config, &mut log),
+    }
+}
+
+fn train_value(config: &Config, log: &mut EpisodeLog) -> Outcome {
+    let d = &config.dqn;
+    let params = initial_params(config);
+    let mut actors: Vec<ValueActor> = (0..config.actors)
+        .map(|i| ValueActor::new(config, i, &params))
+        .collect();
+    let mut learner = DqnLearner::new(config, params);
+    let prioritization = d.prioritized.then_some(Prioritization {
+        alpha: d.per_alpha,
+        eps: d.per_eps,
+    });
+    let mut table = ReplayTable::new(d.replay_capacity, prioritization);
+    let limiter = RateLimiter {
+        min_size: d.min_size as u64,
+        samples_per_insert: d.samples_per_insert,
+        batch_size: d.batch_size as u64,
+    };
+    let mut replay_rng = seeds::rng(config.seed, Stream::Replay, 0);
+    let mut batch = SampledBatch::default();
+    let mut transitions: Vec<Transition> = Vec::new();
+    let mut finished: Vec<EpisodeStats> = Vec::new();
+    let mut env_steps = 0u64;
+    let mut last = LearnerRecord::default();
+    let mut stopped_early = false;
+
+    'run: while !log.full() {
+        for actor in &mut actors {
+            if actor.params_version() != learner.learner_steps() {
+                actor.set_params(learner.params(), learner.learner_steps());
+            }
+            for _ in 0..d.rollout_len {
+                actor.step(&mut transitions, &mut finished);
+            }
+            env_steps += transitions.len() as u64;
+            for t in transitions.drain(..) {
+                table.insert(t);
+            }
+            while learner.learner_steps() < limiter.allowed_learner_steps(table.inserted()) {
+                let beta = per_beta(d.per_beta_start, d.per_beta_steps, learner.learner_steps());
+                table.sample(d.batch_size, beta, &mut replay_rng, &mut batch);
+                let stats = learner.step(&batch);
+                table.update_priorities(&batch.keys, learner.td_errors());
+                last.loss = stats.loss;
+                last.mean_q = Some(stats.mean_q);
+                last.grad_norm = Some(stats.grad_norm);
+                if learner.learner_steps().is_multiple_of(VALUE_LOG_EVERY) {
+                    last.learner_steps = learner.learner_steps();
+                    last.env_steps = env_steps;
+                    last.episodes = log.episodes;
+                    last.epsilon = Some(actor.current_epsilon());
+                    log.observer.learner(&last);
+                }
+            }
+            for _ in 0..finished.len() {
+                learner.on_episode_end();
+            }
+            log.record(&finished, env_steps);
+            finished.clear();
+            if log.full() {
+                break 'run;
+            }
+            if log.observer.stop_requested() {
+                stopped_early = true;
+                break 'run;
+            }
+        }
+    }
+    Outcome {
+        params: learner.params().to_vec(),
+        episodes: log.episodes,
+        env_steps,
+        learner_steps: learner.learner_steps(),
+        stopped_early,
+    }
+}
+
+/// Collects one rollout: `rollout_len` steps of every env, or (0) until every env ended an episode.
+fn collect_rollout(
+    actor: &mut PolicyActor,
+    actor_idx: usize,
+    rollout_len: usize,
+    finished: &mut Vec<EpisodeStats>,
+) -> Rollout {
+    let mut transitions = Vec::new();
+    if rollout_len > 0 {
+        for _ in 0..rollout_len {
+            actor.step(&mut transitions, finished);
+        }
+    } else {
+        let n_envs = actor.n_envs();
+        let mut ended = vec![false; n_envs];
+        let start = finished.len();
+        while !ended.iter().all(|&e| e) {
+            actor.step(&mut transitions, finished);
+            for s in &finished[start..] {
+                ended[s.env_idx] = true;
+            }
+        }
+    }
+    Rollout {
+        actor_idx,
+        params_version: actor.params_version(),
+        n_envs: actor.n_envs(),
+        transitions,
+    }
+}
+
+fn train_a2c(config: &Config, log: &mut EpisodeLog) -> Outcome {
+    let mut params = initial_params(config);
+    let mut actors: Vec<PolicyActor> = (0..config.actors)
+        .map(|i| PolicyActor::new(config, i, &params))
+        .collect();
+    let mut adam = make_adam(config);
+    let mut pw = PgWorkspace::new(config);
+    let mut grads = vec![0.0; params.len()];
+    let mut finished = Vec::new();
+    let (mut env_steps, mut version) = (0u64, 0u64);
+    let mut stopped_early = false;
+    while !log.full() {
+        let mut rollouts = Vec::with_capacity(actors.len());
+        for (i, actor) in actors.iter_mut().enumerate() {
+            let rollout = collect_rollout(actor, i, config.pg.rollout_len, &mut finished);
+            env_steps += rollout.transitions.len() as u64;
+            rollouts.push(rollout);
+        }
+        let refs: Vec<&Rollout> = rollouts.iter().collect();
+        let stats = pg::actor_critic_gradient(config, &mut pw, &params, &refs, &mut grads);
+        adam.step(&mut params, &grads);
+        version += 1;
+        for actor in &mut actors {
+            actor.set_params(&params, version);
+        }
+        report_pg(log, version, env_steps, &stats, 0.0);
+        log.record(&finished, env_steps);
+        finished.clear();
+        if log.observer.stop_requested() {
+            stopped_early = true;
+            break;
+        }
+    }
+    Outcome {
+        params,
+        episodes: log.episodes,
+        env_steps,
+        learner_steps: version,
+        stopped_early,
+    }
+}
+
+fn report_pg(log: &mut EpisodeLog, version: u64, env_steps: u64, stats: &pg::PgStats, lag: f64) {
+    if version.is_multiple_of(PG_LOG_EVERY) {
+        log.observer.learner(&LearnerRecord {
+            learner_steps: version,
+            env_steps,
+            episodes: log.episodes,
+            loss: stats.policy_loss,
+            value_loss: stats.value_loss,
+            entropy: stats.entropy,
+            policy_lag: lag,
+            ..LearnerRecord::default()
+        });
+    }
+}
+
+fn train_a3c(config: &Config, log: &mut EpisodeLog) -> Outcome {
+    let mut params = initial_params(config);
+    let mut actors: Vec<PolicyActor> = (0..config.actors)
+        .map(|i| PolicyActor::new(config, i, &params))
+        .collect();
+    let mut adam = make_adam(config);
+    let mut pw = PgWorkspace::new(config);
+    let mut grads = vec![0.0; params.len()];
+    let mut finished = Vec::new();
+    let (mut env_steps, mut version) = (0u64, 0u64);
+    let mut stopped_early = false;
+    'run: while !log.full() {
+        for (i, actor) in actors.iter_mut().enumerate() {
+            actor.set_params(&params, version);
+            let rollout = collect_rollout(actor, i, config.pg.rollout_len, &mut finished);
+            env_steps += rollout.transitions.len() as u64;
+            // The actor's gradient, computed with the params it acted with.
+            let stats =
+                pg::actor_critic_gradient(config, &mut pw, actor.params(), &[&rollout], &mut grads);
+            let lag = (version - rollout.params_version) as f64;
+            adam.step(&mut params, &grads);
+            version += 1;
+            report_pg(log, version, env_steps, &stats, lag);
+            log.record(&finished, env_steps);
+            finished.clear();
+            if log.full() {
+                break 'run;
+            }
+            if log.observer.stop_requested() {
+                stopped_early = true;
+                break 'run;
+            }
+        }
+    }
+    Outcome {
+        params,
+        episodes: log.episodes,
+        env_steps,
+        learner_steps: version,
+        stopped_early,
+    }
+}
+
+/// Cuts a stream of batch steps into complete episodes, per env.
+#[derive(Debug, Clone, Default)]
+pub struct EpisodeCollector {
+    in_progress: Vec<Vec<Transition>>,
+}
+
+impl EpisodeCollector {
+    /// For an actor with `n_envs` envs.
+    pub fn new(n_envs: usize) -> Self {
+        Self {
+            in_progress: vec![Vec::new(); n_envs],
+        }
+    }
+
+    /// Takes one batch step (`n_envs` transitions, env order); appends completed episodes.
+    pub fn push_step(&mut self, step: &[Transition], completed: &mut Vec<Episode>) {
+        for (buffer, t) in self.in_progress.iter_mut().zip(step) {
+            buffer.push(*t);
+            if t.episode_end {
+                completed.push(std::mem::take(buffer));
+            }
+        }
+    }
+}
+
+/// Runs `actor` until `collector` has produced `n_episodes` complete episodes.
+pub fn collect_episodes(
+    actor: &mut PolicyActor,
+    collector: &mut EpisodeCollector,
+    n_episodes: usize,
+    finished: &mut Vec<EpisodeStats>,
+) -> Vec<Episode> {
+    let mut completed = Vec::new();
+    let mut step = Vec::with_capacity(actor.n_envs());
+    while completed.len() < n_episodes {
+        step.clear();
+        actor.step(&mut step, finished);
+        collector.push_step(&step, &mut completed);
+    }
+    completed
+}
+
+fn train_reinforce(config: &Config, log: &mut EpisodeLog) -> Outcome {
+    let mut params = initial_params(config);
+    let mut actors: Vec<PolicyActor> = (0..config.actors)
+        .map(|i| PolicyActor::new(config, i, &params))
+        .collect();
+    let mut collectors: Vec<EpisodeCollector> = actors
+        .iter()
+        .map(|a| EpisodeCollector::new(a.n_envs()))
+        .collect();
+    let mut adam = make_adam(config);
+    let mut pw = PgWorkspace::new(config);
+    let mut grads = vec![0.0; params.len()];
+    let mut rng = seeds::rng(config.seed, Stream::Learner, 0);
+    let mut finished = Vec::new();
+    let (mut env_steps, mut version) = (0u64, 0u64);
+    let mut stopped_early = false;
+    while !log.full() {
+        let mut episodes = Vec::new();
+        for (actor, collector) in actors.iter_mut().zip(&mut collectors) {
+            let before = actor.env_steps();
+            episodes.extend(collect_episodes(
+                actor,
+                collector,
+                config.pg.episodes_per_update,
+                &mut finished,
+            ));
+            env_steps += actor.env_steps() - before;
+        }
+        let stats = pg::reinforce_update(
+            config,
+            &mut pw,
+            &mut params,
+            &mut adam,
+            &episodes,
+            &mut rng,
+            &mut grads,
+        );
+        version += 1;
+        for actor in &mut actors {
+            actor.set_params(&params, version);
+        }
+        report_pg(log, version, env_steps, &stats, 0.0);
+        log.record(&finished, env_steps);
+        finished.clear();
+        if log.observer.stop_requested() {
+            stopped_early = true;
+            break;
+        }
+    }
+    Outcome {
+        params,
+        episodes: log.episodes,
+        env_steps,
+        learner_steps: version,
+        stopped_early,
+    }
+}
+
+/// Greedy evaluation of `params`: `episodes` episodes, one env, seeds from the run's `Eval`
+/// stream. Returns each episode's return.
+pub fn evaluate(config: &Config, params: &[f32], episodes: u32) -> Vec<f32> {
+    let net = Network::new(config.net_spec()).expect("a validated config gives a valid network");
+    let mut ws = net.workspace(1);
+    let seed = seeds::derive_seed(config.seed, Stream::Eval, 0) & 0xffff_ffff;
+    let mut env = cartpole::CartPole::new(seed);
+    let mut returns = Vec::with_capacity(episodes as usize);
+    for _ in 0..episodes {
+        let mut obs = env.reset_unseeded();
+        let mut total = 0.0;
+        loop {
+            net.forward(params, &obs, 1, &mut ws);
+            let step = env.step(greedy(ws.output(0)));
+            total += step.reward;
+            obs = step.obs;
+            if step.done() {
+                break;
+            }
+        }
+        returns.push(total);
+    }
+    returns
+}

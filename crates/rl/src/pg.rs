@@ -1,0 +1,411 @@
+//! The policy-gradient family: actor-critic gradients (A2C, A3C) and REINFORCE.
+//!
+//! **Actor-critic** on rollouts (time-major, `n_envs` per step), with GAE(λ):
+//!
+//! ```text
+//! δ_t = r_t + γ d_t V(s'_t) - V(s_t)           (d_t = 0 after termination; s'_t is the true final
+//!                                                observation when the episode was truncated)
+//! A_t = δ_t + γ λ d_t (1 - end_t) A_{t+1}       (advantages never flow across an episode end)
+//! R_t = A_t + V(s_t)
+//! L   = 1/B Σ [ -A_t log π(a_t|s_t) - β H(π(·|s_t)) + c (V(s_t) - R_t)² ]
+//! ```
+//!
+//! λ = 1 gives n-step (Monte-Carlo within the rollout) returns. A2C's learner computes this on the
+//! union of all actors' rollouts at one params version; an A3C actor computes it on its own rollout
+//! and sends the gradient. The same function serves both.
+//!
+//! **REINFORCE** on complete episodes: `G_t = Σ_k γ^k r_{t+k}` (bootstrapped from V(final
+//! observation) at a truncation when there is a value head), optionally standardised per episode
+//! (the chapter's code); with a baseline, `A_t = G_t - V(s_t)` and the value head regresses on
+//! `G_t`. The update's steps are optionally shuffled and split into batches of `batch_size`, one
+//! Adam step each (Keras' `fit` in the chapter's code).
+
+use nn::loss;
+use nn::{Adam, Network, Workspace};
+use rand::Rng;
+use rand::seq::SliceRandom;
+
+use crate::config::Config;
+use crate::transition::{Rollout, Transition};
+
+const N_ACTIONS: usize = cartpole::N_ACTIONS;
+const OBS_DIM: usize = cartpole::OBS_DIM;
+
+/// What a policy-gradient computation measured.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct PgStats {
+    /// Policy loss (with the entropy bonus).
+    pub policy_loss: f32,
+    /// Value loss (0 without a value head).
+    pub value_loss: f32,
+    /// Mean policy entropy (nats).
+    pub entropy: f32,
+    /// Samples in the computation.
+    pub samples: usize,
+}
+
+/// Buffers for policy-gradient computations; grows with the largest batch seen.
+#[derive(Debug, Clone)]
+pub struct PgWorkspace {
+    net: Network,
+    ws: Workspace,
+    ws_next: Workspace,
+    obs: Vec<f32>,
+    next_obs: Vec<f32>,
+    actions: Vec<u32>,
+    advantages: Vec<f32>,
+    returns: Vec<f32>,
+}
+
+impl PgWorkspace {
+    /// Buffers for the network of `config`.
+    pub fn new(config: &Config) -> Self {
+        let net =
+            Network::new(config.net_spec()).expect("a validated config gives a valid network");
+        Self {
+            ws: net.workspace(64),
+            ws_next: net.workspace(64),
+            net,
+            obs: Vec::new(),
+            next_obs: Vec::new(),
+            actions: Vec::new(),
+            advantages: Vec::new(),
+            returns: Vec::new(),
+        }
+    }
+
+    /// The network.
+    pub fn net(&self) -> &Network {
+        &self.net
+    }
+
+    fn ensure_capacity(&mut self, n: usize) {
+        if self.ws.capacity() < n {
+            let capacity = n.next_power_of_two();
+            self.ws = self.net.workspace(capacity);
+            self.ws_next = self.net.workspace(capacity);
+        }
+    }
+
+    /// Forward on `obs`, then the policy-gradient and value losses into the output gradients,
+    /// then backward into `grads`.
+    fn loss_and_backward(
+        &mut self,
+        params: &[f32],
+        settings: &LossSettings,
+        grads: &mut [f32],
+    ) -> PgStats {
+        let n = self.actions.len();
+        self.net.forward(params, &self.obs, n, &mut self.ws);
+        let (logits, d_logits) = self.ws.output_and_grad_mut(0);
+        let policy = loss::policy_gradient(
+            logits,
+            N_ACTIONS,
+            &self.actions,
+            &self.advantages,
+            settings.entropy_coef,
+            d_logits,
+        );
+        let mut value_loss = 0.0;
+        if self.net.n_heads() > 1 {
+            let (values, d_values) = self.ws.output_and_grad_mut(1);
+            value_loss =
+                loss::value_regression(values, &self.returns, settings.value_coef, d_values);
+        }
+        self.net.backward(params, &mut self.ws, grads);
+        PgStats {
+            policy_loss: policy.loss,
+            value_loss,
+            entropy: policy.entropy,
+            samples: n,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy)]
+struct LossSettings {
+    entropy_coef: f32,
+    value_coef: f32,
+}
+
+fn standardize(values: &mut [f32]) {
+    let n = values.len() as f32;
+    if values.len() < 2 {
+        return;
+    }
+    let mean = values.iter().sum::<f32>() / n;
+    let var = values.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / n;
+    // A guard the chapter's code lacked: an episode of equal returns would divide by zero.
+    let std = var.sqrt().max(1e-8);
+    for v in values {
+        *v = (*v - mean) / std;
+    }
+}
+
+/// Actor-critic gradient of `rollouts` (in the given order) under `params`, written into `grads`.
+pub fn actor_critic_gradient(
+    config: &Config,
+    pw: &mut PgWorkspace,
+    params: &[f32],
+    rollouts: &[&Rollout],
+    grads: &mut [f32],
+) -> PgStats {
+    let n: usize = rollouts.iter().map(|r| r.transitions.len()).sum();
+    assert!(n > 0, "empty rollouts");
+    pw.ensure_capacity(n);
+    pw.obs.clear();
+    pw.next_obs.clear();
+    pw.actions.clear();
+    for t in rollouts.iter().flat_map(|r| &r.transitions) {
+        pw.obs.extend_from_slice(&t.obs);
+        pw.next_obs.extend_from_slice(&t.next_obs);
+        pw.actions.push(u32::from(t.action));
+    }
+    // Values of s and s' at the current params.
+    pw.net.forward(params, &pw.next_obs, n, &mut pw.ws_next);
+    let next_values: Vec<f32> = pw.ws_next.output(1).to_vec();
+    pw.net.forward(params, &pw.obs, n, &mut pw.ws_next);
+    let values: Vec<f32> = pw.ws_next.output(1).to_vec();
+
+    let gamma = config.gamma;
+    let lambda = config.pg.gae_lambda;
+    pw.advantages.clear();
+    pw.advantages.resize(n, 0.0);
+    let mut offset = 0;
+    for rollout in rollouts {
+        let m = rollout.n_envs;
+        let steps = rollout.n_steps();
+        for e in 0..m {
+            let mut next_advantage = 0.0f32;
+            for t in (0..steps).rev() {
+                let i = offset + t * m + e;
+                let tr = &rollout.transitions[t * m + e];
+                let delta = tr.reward + gamma * tr.discount * next_values[i] - values[i];
+                let carry = if tr.episode_end { 0.0 } else { 1.0 };
+                next_advantage = delta + gamma * lambda * tr.discount * carry * next_advantage;
+                pw.advantages[i] = next_advantage;
+            }
+        }
+        offset += rollout.transitions.len();
+    }
+    pw.returns.clear();
+    pw.returns
+        .extend(pw.advantages.iter().zip(&values).map(|(a, v)| a + v));
+    if config.pg.normalize_advantages {
+        standardize(&mut pw.advantages);
+    }
+    let settings = LossSettings {
+        entropy_coef: config.pg.entropy_coef,
+        value_coef: config.pg.value_coef,
+    };
+    pw.loss_and_backward(params, &settings, grads)
+}
+
+/// A complete episode as REINFORCE consumes it.
+pub type Episode = Vec<Transition>;
+
+/// One REINFORCE update on `episodes` (in the given order): Adam steps on `params`.
+pub fn reinforce_update(
+    config: &Config,
+    pw: &mut PgWorkspace,
+    params: &mut [f32],
+    adam: &mut Adam,
+    episodes: &[Episode],
+    rng: &mut impl Rng,
+    grads: &mut [f32],
+) -> PgStats {
+    let n: usize = episodes.iter().map(Vec::len).sum();
+    assert!(n > 0, "no steps");
+    pw.ensure_capacity(n);
+    let has_value = pw.net.n_heads() > 1;
+    let gamma = config.gamma;
+
+    // Values of s (baseline) and of the final observation of truncated episodes (bootstrap).
+    let mut all_obs = Vec::with_capacity(n * OBS_DIM);
+    for t in episodes.iter().flatten() {
+        all_obs.extend_from_slice(&t.obs);
+    }
+    let (values, final_values): (Vec<f32>, Vec<f32>) = if has_value {
+        pw.net.forward(params, &all_obs, n, &mut pw.ws_next);
+        let values = pw.ws_next.output(1).to_vec();
+        let mut finals = Vec::with_capacity(episodes.len());
+        for episode in episodes {
+            let last = episode.last().expect("episodes are not empty");
+            let mut ws = pw.net.workspace(1);
+            pw.net.forward(params, &last.next_obs, 1, &mut ws);
+            finals.push(ws.output(1)[0]);
+        }
+        (values, finals)
+    } else {
+        (vec![0.0; n], vec![0.0; episodes.len()])
+    };
+
+    let mut returns = Vec::with_capacity(n);
+    for (episode, &final_value) in episodes.iter().zip(&final_values) {
+        let start = returns.len();
+        returns.resize(start + episode.len(), 0.0);
+        let mut future = final_value;
+        for (t, tr) in episode.iter().enumerate().rev() {
+            future = tr.reward + gamma * tr.discount * future;
+            returns[start + t] = future;
+        }
+        if config.pg.standardize_returns {
+            standardize(&mut returns[start..]);
+        }
+    }
+    let mut advantages: Vec<f32> = if config.pg.baseline {
+        returns.iter().zip(&values).map(|(g, v)| g - v).collect()
+    } else {
+        returns.clone()
+    };
+    if config.pg.normalize_advantages {
+        standardize(&mut advantages);
+    }
+
+    let mut order: Vec<usize> = (0..n).collect();
+    let chunk = if config.pg.batch_size == 0 {
+        n
+    } else {
+        order.shuffle(rng);
+        config.pg.batch_size
+    };
+    let settings = LossSettings {
+        entropy_coef: config.pg.entropy_coef,
+        value_coef: config.pg.value_coef,
+    };
+    let transitions: Vec<&Transition> = episodes.iter().flatten().collect();
+    let mut total = PgStats::default();
+    let mut chunks = 0;
+    for indices in order.chunks(chunk) {
+        pw.obs.clear();
+        pw.actions.clear();
+        pw.advantages.clear();
+        pw.returns.clear();
+        for &i in indices {
+            pw.obs.extend_from_slice(&transitions[i].obs);
+            pw.actions.push(u32::from(transitions[i].action));
+            pw.advantages.push(advantages[i]);
+            pw.returns.push(returns[i]);
+        }
+        let stats = pw.loss_and_backward(params, &settings, grads);
+        adam.step(params, grads);
+        total.policy_loss += stats.policy_loss;
+        total.value_loss += stats.value_loss;
+        total.entropy += stats.entropy;
+        chunks += 1;
+    }
+    let k = chunks as f32;
+    PgStats {
+        policy_loss: total.policy_loss / k,
+        value_loss: total.value_loss / k,
+        entropy: total.entropy / k,
+        samples: n,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::{Algo, Preset};
+    use crate::presets::preset;
+    use crate::seeds::{self, Stream};
+
+    fn step(reward: f32, discount: f32, end: bool, x: f32) -> Transition {
+        Transition {
+            obs: [x, 0.0, 0.0, 0.0],
+            action: 0,
+            reward,
+            discount,
+            next_obs: [x + 0.01, 0.0, 0.0, 0.0],
+            episode_end: end,
+        }
+    }
+
+    /// GAE against a naive loop over explicit n-step sums (λ = 1, values from the same params).
+    #[test]
+    fn advantages_match_a_naive_return_computation() {
+        let mut config = preset(Algo::A2c, Preset::Tuned, 24);
+        config.pg.gae_lambda = 1.0;
+        config.pg.normalize_advantages = false;
+        config.gamma = 0.9;
+        let mut pw = PgWorkspace::new(&config);
+        let params = pw.net().init_params(&mut seeds::rng(5, Stream::Init, 0));
+        // One env: a termination at t=1, a truncation at t=3, then two steps cut by the rollout.
+        let transitions = vec![
+            step(1.0, 1.0, false, 0.00),
+            step(-1.0, 0.0, true, 0.01),
+            step(1.0, 1.0, false, 0.02),
+            step(1.0, 1.0, true, 0.03),
+            step(1.0, 1.0, false, 0.04),
+            step(1.0, 1.0, false, 0.05),
+        ];
+        let rollout = Rollout {
+            actor_idx: 0,
+            params_version: 0,
+            n_envs: 1,
+            transitions: transitions.clone(),
+        };
+        let mut grads = vec![0.0; pw.net().n_params()];
+        actor_critic_gradient(&config, &mut pw, &params, &[&rollout], &mut grads);
+
+        let value = |x: &[f32; 4]| {
+            let mut ws = pw.net().workspace(1);
+            pw.net().forward(&params, x, 1, &mut ws);
+            ws.output(1)[0]
+        };
+        let g = 0.9f32;
+        let v: Vec<f32> = transitions.iter().map(|t| value(&t.obs)).collect();
+        let boot_3 = value(&transitions[3].next_obs);
+        let boot_5 = value(&transitions[5].next_obs);
+        let expected_returns = [
+            1.0 - g,
+            -1.0,
+            1.0 + g * (1.0 + g * boot_3),
+            1.0 + g * boot_3,
+            1.0 + g * (1.0 + g * boot_5),
+            1.0 + g * boot_5,
+        ];
+        for t in 0..6 {
+            let expected_advantage = expected_returns[t] - v[t];
+            assert!(
+                (pw.advantages[t] - expected_advantage).abs() < 1e-5,
+                "t={t}: {} vs {expected_advantage}",
+                pw.advantages[t]
+            );
+            assert!((pw.returns[t] - expected_returns[t]).abs() < 1e-5);
+        }
+    }
+
+    #[test]
+    fn reinforce_standardises_returns_per_episode() {
+        let mut config = preset(Algo::Reinforce, Preset::Paper, 24);
+        config.pg.batch_size = 0;
+        let mut pw = PgWorkspace::new(&config);
+        let mut params = pw.net().init_params(&mut seeds::rng(0, Stream::Init, 0));
+        let mut adam = Adam::new(params.len(), config.adam()).expect("valid");
+        let episode: Episode = vec![
+            step(1.0, 1.0, false, 0.0),
+            step(1.0, 1.0, false, 0.01),
+            step(-100.0, 0.0, true, 0.02),
+        ];
+        let mut grads = vec![0.0; params.len()];
+        let before = params.clone();
+        let stats = reinforce_update(
+            &config,
+            &mut pw,
+            &mut params,
+            &mut adam,
+            &[episode],
+            &mut seeds::rng(0, Stream::Learner, 0),
+            &mut grads,
+        );
+        assert_eq!(stats.samples, 3);
+        let mean: f32 = pw.advantages.iter().sum::<f32>() / 3.0;
+        assert!(
+            mean.abs() < 1e-5,
+            "standardised advantages have mean 0: {:?}",
+            pw.advantages
+        );
+        assert_ne!(before, params);
+    }
+}

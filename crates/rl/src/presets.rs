@@ -1,0 +1,281 @@
+//! The two presets of every algorithm: `paper` and `tuned`.
+//!
+//! `paper` is the chapter's Tables 10.1–10.5 with the gaps filled from the Keras code it was built
+//! on (rlcode/reinforcement-learning @2fe6984 for six algorithms, germain-hug/Deep-RL-Keras for
+//! D3QN). Its settings are kept; its bugs are not (the README lists every deviation):
+//!
+//! - the 500-step time limit is a truncation (bootstrap), never a failure;
+//! - D3QN's dueling mean is per state, not over the whole batch;
+//! - A3C's critic regresses each V(s_t) on its own return (the code broadcast a T×T difference),
+//!   its entropy bonus is not scaled by the episode length, and a truncated episode bootstraps from
+//!   the true final observation;
+//! - PER's warm-up transitions are not flagged terminal; new transitions get the table's maximum
+//!   priority (the code computed their TD error at insertion);
+//! - D3QN sees the 4-d observation, not a stack of 4 frames.
+//!
+//! Lengths of runs follow the chapter's protocol (500 episodes, no early stop), not the code's
+//! budgets and early exits. `tuned` holds fulcrum's settings, chosen by measurement (the README's
+//! Results section has the numbers).
+
+use nn::Init;
+
+use crate::config::{
+    Algo, Config, Decay, DqnConfig, EpsilonConfig, NetworkConfig, OptimConfig, PgConfig, Preset,
+    QLossConfig, ScheduleClock, TargetUpdate,
+};
+
+/// The configuration of `algo` under `preset` with hidden layers of width `hidden`.
+pub fn preset(algo: Algo, preset: Preset, hidden: usize) -> Config {
+    match preset {
+        Preset::Paper => paper(algo, hidden),
+        Preset::Tuned => tuned(algo, hidden),
+    }
+}
+
+fn base(algo: Algo, preset: Preset, hidden: usize) -> Config {
+    Config {
+        algo,
+        preset,
+        hidden,
+        seed: 0,
+        episodes: 500,
+        actors: 1,
+        envs_per_actor: 1,
+        gamma: 0.99,
+        failure_reward: None,
+        eval_episodes: 100,
+        network: NetworkConfig {
+            trunk_layers: 2,
+            head_layers: 0,
+            init: Init::HeUniform,
+            value_init: Init::HeUniform,
+        },
+        optim: OptimConfig {
+            lr: 1e-3,
+            value_lr: None,
+            beta1: 0.9,
+            beta2: 0.999,
+            eps: 1e-8,
+            max_grad_norm: None,
+        },
+        dqn: DqnConfig {
+            replay_capacity: 2000,
+            batch_size: 64,
+            min_size: 1000,
+            samples_per_insert: 64.0,
+            rollout_len: 1,
+            double: false,
+            dueling: false,
+            prioritized: false,
+            per_alpha: 0.6,
+            per_eps: 0.01,
+            per_beta_start: 0.0,
+            per_beta_steps: 0,
+            loss: QLossConfig::Squared,
+            target_update: TargetUpdate::EpisodeEnd,
+            epsilon: EpsilonConfig {
+                start: 1.0,
+                end: 0.01,
+                decay: Decay::Exponential { factor: 0.999 },
+                clock: ScheduleClock::EnvSteps,
+            },
+        },
+        pg: PgConfig {
+            rollout_len: 0,
+            entropy_coef: 0.0,
+            value_coef: 1.0,
+            gae_lambda: 1.0,
+            normalize_advantages: false,
+            episodes_per_update: 1,
+            standardize_returns: false,
+            batch_size: 0,
+            baseline: false,
+        },
+    }
+}
+
+fn paper(algo: Algo, hidden: usize) -> Config {
+    let mut c = base(algo, Preset::Paper, hidden);
+    match algo {
+        // rlcode cartpole_dqn.py / cartpole_ddqn.py: 1 learner step of 64 per env step once the
+        // deque holds 1000, ε ×0.999 per env step from the first, target copied at episode end,
+        // -100 on failure.
+        Algo::Dqn | Algo::Ddqn => {
+            c.dqn.double = algo == Algo::Ddqn;
+            c.failure_reward = Some(-100.0);
+        }
+        // rlcode cartpole_only_per.py: train start 2000 steps (the table says 1000), ε decays per
+        // learner step, -10 on failure, no IS weights.
+        Algo::Per => {
+            c.dqn.prioritized = true;
+            c.dqn.min_size = 2000;
+            c.dqn.epsilon.clock = ScheduleClock::LearnerSteps;
+            c.failure_reward = Some(-10.0);
+        }
+        // germain-hug DDQN --dueling: γ 0.95, lr 2.5e-4, ε 0.8 ×0.99 per learner step with no
+        // floor, τ = 1 after every learner step, each env step fits 64 samples as 2 batches of 32
+        // once the buffer holds more than 64; memory 2000 as the table says; no shaping.
+        Algo::D3qn => {
+            c.gamma = 0.95;
+            c.optim.lr = 2.5e-4;
+            c.network.init = Init::GlorotUniform;
+            c.dqn.double = true;
+            c.dqn.dueling = true;
+            c.dqn.batch_size = 32;
+            c.dqn.samples_per_insert = 64.0;
+            c.dqn.min_size = 65;
+            c.dqn.target_update = TargetUpdate::Soft { tau: 1.0 };
+            c.dqn.epsilon = EpsilonConfig {
+                start: 0.8,
+                end: 0.0,
+                decay: Decay::Exponential { factor: 0.99 },
+                clock: ScheduleClock::LearnerSteps,
+            };
+        }
+        // rlcode cartpole_reinforce.py: one update per episode, returns standardised per
+        // episode, Keras fit with shuffled batches of 32, glorot init, -100 on failure.
+        Algo::Reinforce => {
+            c.network.init = Init::GlorotUniform;
+            c.pg.standardize_returns = true;
+            c.pg.batch_size = 32;
+            c.failure_reward = Some(-100.0);
+        }
+        // rlcode cartpole_a3c.py: 8 workers, a shared 24 layer then a 24 layer per head,
+        // update at episode end with Monte-Carlo returns, entropy 0.01, raw rewards.
+        Algo::A3c => {
+            c.actors = 8;
+            c.network = NetworkConfig {
+                trunk_layers: 1,
+                head_layers: 1,
+                init: Init::GlorotUniform,
+                value_init: Init::HeUniform,
+            };
+            c.pg.rollout_len = 0;
+            c.pg.entropy_coef = 0.01;
+        }
+        // rlcode cartpole_a2c.py: separate actor and critic with one hidden layer each, one
+        // update per env step (TD(0) advantage), actor lr 1e-3, critic lr 5e-3, -100 on failure.
+        Algo::A2c => {
+            c.network = NetworkConfig {
+                trunk_layers: 0,
+                head_layers: 1,
+                init: Init::HeUniform,
+                value_init: Init::HeUniform,
+            };
+            c.optim.value_lr = Some(5e-3);
+            c.pg.rollout_len = 1;
+            c.failure_reward = Some(-100.0);
+        }
+    }
+    c
+}
+
+fn tuned(algo: Algo, hidden: usize) -> Config {
+    let mut c = base(algo, Preset::Tuned, hidden);
+    if algo.is_value_based() {
+        c.actors = 2;
+        c.optim.lr = 1e-3;
+        c.optim.max_grad_norm = Some(10.0);
+        c.dqn = DqnConfig {
+            replay_capacity: 50_000,
+            batch_size: 64,
+            min_size: 500,
+            samples_per_insert: 64.0,
+            rollout_len: 1,
+            double: matches!(algo, Algo::Ddqn | Algo::D3qn),
+            dueling: algo == Algo::D3qn,
+            prioritized: algo == Algo::Per,
+            per_alpha: 0.6,
+            per_eps: 1e-3,
+            per_beta_start: 0.4,
+            per_beta_steps: 20_000,
+            loss: QLossConfig::Huber { delta: 10.0 },
+            target_update: TargetUpdate::Period { learner_steps: 250 },
+            epsilon: EpsilonConfig {
+                start: 1.0,
+                end: 0.01,
+                decay: Decay::Linear { ticks: 5_000 },
+                clock: ScheduleClock::EnvSteps,
+            },
+        };
+        return c;
+    }
+    match algo {
+        Algo::Reinforce => {
+            c.actors = 2;
+            c.optim.lr = 3e-3;
+            c.pg.baseline = true;
+            c.pg.value_coef = 0.5;
+            c.pg.episodes_per_update = 2;
+        }
+        Algo::A2c => {
+            c.actors = 2;
+            c.envs_per_actor = 4;
+            c.optim.lr = 2e-3;
+            c.optim.max_grad_norm = Some(0.5);
+            c.network.trunk_layers = 2;
+            c.pg.rollout_len = 8;
+            c.pg.value_coef = 0.5;
+            c.pg.gae_lambda = 0.95;
+            c.pg.entropy_coef = 0.0;
+        }
+        Algo::A3c => {
+            c.actors = 2;
+            c.envs_per_actor = 4;
+            c.optim.lr = 2e-3;
+            c.optim.max_grad_norm = Some(0.5);
+            c.network.trunk_layers = 2;
+            c.pg.rollout_len = 8;
+            c.pg.value_coef = 0.5;
+            c.pg.gae_lambda = 0.95;
+        }
+        _ => unreachable!("value-based algorithms returned above"),
+    }
+    c
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_preset_validates_at_every_hidden_size() {
+        for algo in Algo::ALL {
+            for p in [Preset::Paper, Preset::Tuned] {
+                for hidden in [24, 32, 64] {
+                    let c = preset(algo, p, hidden);
+                    c.validate()
+                        .unwrap_or_else(|e| panic!("{algo:?} {p:?} {hidden}: {e}"));
+                    nn::Network::new(c.net_spec()).expect("valid network");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn paper_presets_follow_the_chapter_tables() {
+        let dqn = preset(Algo::Dqn, Preset::Paper, 24);
+        assert_eq!(
+            (dqn.gamma, dqn.optim.lr, dqn.dqn.batch_size),
+            (0.99, 1e-3, 64)
+        );
+        assert_eq!((dqn.dqn.replay_capacity, dqn.dqn.min_size), (2000, 1000));
+        let d3qn = preset(Algo::D3qn, Preset::Paper, 24);
+        assert_eq!((d3qn.gamma, d3qn.optim.lr), (0.95, 2.5e-4));
+        assert_eq!(d3qn.dqn.target_update, TargetUpdate::Soft { tau: 1.0 });
+        let a2c = preset(Algo::A2c, Preset::Paper, 24);
+        assert_eq!((a2c.optim.lr, a2c.optim.value_lr), (1e-3, Some(5e-3)));
+        assert_eq!(a2c.network.trunk_layers, 0);
+        let a3c = preset(Algo::A3c, Preset::Paper, 24);
+        assert_eq!((a3c.actors, a3c.pg.entropy_coef), (8, 0.01));
+    }
+
+    #[test]
+    fn config_hash_changes_with_any_field() {
+        let a = preset(Algo::Ddqn, Preset::Tuned, 32);
+        let mut b = a.clone();
+        assert_eq!(a.config_hash(), b.config_hash());
+        b.dqn.batch_size += 1;
+        assert_ne!(a.config_hash(), b.config_hash());
+    }
+}

@@ -1,0 +1,62 @@
+//! What actors produce: transitions, rollouts and episode statistics.
+//!
+//! `Transition { obs, action, reward, discount, next_obs, episode_end }` with `discount = 0` when
+//! the step terminated the episode (no bootstrap) and 1 otherwise. When the 500-step limit
+//! truncated the episode, `discount` stays 1 and `next_obs` is the true final observation, so a
+//! learner bootstraps through it. `episode_end` marks the last step of an episode for either
+//! reason; returns and advantages never flow across it.
+
+use cartpole::Obs;
+
+/// One env step as a learner sees it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Transition {
+    /// Observation the action was chosen on.
+    pub obs: Obs,
+    /// Action taken (0 or 1).
+    pub action: u8,
+    /// Reward used for learning (the env's, or the failure reward on termination).
+    pub reward: f32,
+    /// 0 after a termination, 1 otherwise (γ is applied by the learner).
+    pub discount: f32,
+    /// Observation after the step (the true final one when the episode ended).
+    pub next_obs: Obs,
+    /// This was the last step of an episode (terminated or truncated).
+    pub episode_end: bool,
+}
+
+/// Consecutive transitions of one actor, `n_envs` per time step (time-major: step `t` of env `e`
+/// is `transitions[t * n_envs + e]`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Rollout {
+    /// Which actor.
+    pub actor_idx: usize,
+    /// Params version the actions were chosen with.
+    pub params_version: u64,
+    /// Envs per time step.
+    pub n_envs: usize,
+    /// The transitions, time-major.
+    pub transitions: Vec<Transition>,
+}
+
+impl Rollout {
+    /// Time steps in the rollout.
+    pub fn n_steps(&self) -> usize {
+        self.transitions.len().checked_div(self.n_envs).unwrap_or(0)
+    }
+}
+
+/// An episode that ended on an actor.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EpisodeStats {
+    /// Which actor.
+    pub actor_idx: usize,
+    /// Which env of the actor's batch.
+    pub env_idx: usize,
+    /// The env's own return (sum of +1 rewards; never shaped).
+    pub episode_return: f32,
+    /// Steps in the episode.
+    pub length: u32,
+    /// Params version the actor held when the episode ended.
+    pub params_version: u64,
+}

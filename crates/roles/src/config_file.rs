@@ -1,0 +1,212 @@
+//! Resolving a run's configuration: preset, then config file, then flags.
+//!
+//! The preset is chosen by `algo`, `preset` and `hidden` (flags first, then the file, then the
+//! defaults: tuned DDQN at hidden 32). The file's values replace the preset's field by field (a
+//! nested table replaces only the keys it names), flags replace both, and the result is
+//! validated once. Unknown keys, wrong types and out-of-range values are errors that name the
+//! field.
+
+use std::fs;
+use std::path::Path;
+
+use anyhow::{Context, bail};
+use rl::presets::preset;
+use rl::{Algo, Config, Preset};
+
+/// Values given on the command line; `None` leaves the file's or preset's value.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Overrides {
+    /// `--algo`.
+    pub algo: Option<Algo>,
+    /// `--preset`.
+    pub preset: Option<Preset>,
+    /// `--hidden`.
+    pub hidden: Option<usize>,
+    /// `--seed`.
+    pub seed: Option<u64>,
+    /// `--episodes`.
+    pub episodes: Option<u64>,
+    /// `--actors`.
+    pub actors: Option<usize>,
+    /// `--envs-per-actor`.
+    pub envs_per_actor: Option<usize>,
+}
+
+fn merge(base: &mut toml::Table, over: toml::Table) {
+    for (key, value) in over {
+        match (base.get_mut(&key), value) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge(b, o),
+            (_, value) => {
+                base.insert(key, value);
+            }
+        }
+    }
+}
+
+fn pick<T: serde::de::DeserializeOwned>(
+    table: &toml::Table,
+    key: &str,
+) -> anyhow::Result<Option<T>> {
+    table
+        .get(key)
+        .map(|v| {
+            v.clone()
+                .try_into()
+                .with_context(|| format!("config field `{key}`"))
+        })
+        .transpose()
+}
+
+/// Parses a complete configuration (as written to a run directory's `config.toml`).
+pub fn parse_complete(text: &str) -> anyhow::Result<Config> {
+    let table: toml::Table = toml::from_str(text).context("not valid TOML")?;
+    let config = from_table(table)?;
+    config.validate()?;
+    Ok(config)
+}
+
+fn from_table(table: toml::Table) -> anyhow::Result<Config> {
+    let value = toml::Value::Table(table);
+    serde_path_to_error::deserialize(value).map_err(|err| {
+        let path = err.path().to_string();
+        anyhow::anyhow!("config field `{path}`: {}", err.into_inner())
+    })
+}
+
+/// The resolved configuration for a run.
+pub fn resolve(file: Option<&Path>, overrides: &Overrides) -> anyhow::Result<Config> {
+    let file_table: toml::Table = match file {
+        Some(path) => {
+            let text = fs::read_to_string(path)
+                .with_context(|| format!("cannot read config file {}", path.display()))?;
+            toml::from_str(&text)
+                .with_context(|| format!("config file {} is not valid TOML", path.display()))?
+        }
+        None => toml::Table::new(),
+    };
+    let algo = match overrides.algo {
+        Some(a) => a,
+        None => pick(&file_table, "algo")?.unwrap_or(Algo::Ddqn),
+    };
+    let chosen_preset = match overrides.preset {
+        Some(p) => p,
+        None => pick(&file_table, "preset")?.unwrap_or(Preset::Tuned),
+    };
+    let hidden = match overrides.hidden {
+        Some(h) => h,
+        None => pick(&file_table, "hidden")?.unwrap_or(32),
+    };
+    if hidden == 0 {
+        bail!("config field `hidden`: must be at least 1");
+    }
+    let base = preset(algo, chosen_preset, hidden);
+    let mut table = match toml::Value::try_from(&base).context("serialising the preset")? {
+        toml::Value::Table(t) => t,
+        _ => bail!("a preset serialises to a table"),
+    };
+    merge(&mut table, file_table);
+    let mut config = from_table(table).map_err(|e| match file {
+        Some(path) => e.context(format!("in config file {}", path.display())),
+        None => e,
+    })?;
+    // The file may not contradict the choice made by flags.
+    config.algo = algo;
+    config.preset = chosen_preset;
+    config.hidden = hidden;
+    if let Some(seed) = overrides.seed {
+        config.seed = seed;
+    }
+    if let Some(episodes) = overrides.episodes {
+        config.episodes = episodes;
+    }
+    if let Some(actors) = overrides.actors {
+        config.actors = actors;
+    }
+    if let Some(envs) = overrides.envs_per_actor {
+        config.envs_per_actor = envs;
+    }
+    config.validate()?;
+    Ok(config)
+}
+
+/// The TOML text of a resolved configuration.
+pub fn to_toml(config: &Config) -> anyhow::Result<String> {
+    toml::to_string(config).context("serialising the config")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn write(dir: &Path, text: &str) -> std::path::PathBuf {
+        let path = dir.join("run.toml");
+        fs::write(&path, text).expect("write");
+        path
+    }
+
+    #[test]
+    fn file_overrides_preset_field_by_field_and_flags_win() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let path = write(
+            dir.path(),
+            "algo = \"dqn\"\nseed = 7\n[dqn]\nbatch_size = 32\n[optim]\nlr = 0.01\n",
+        );
+        let config = resolve(
+            Some(&path),
+            &Overrides {
+                seed: Some(9),
+                ..Overrides::default()
+            },
+        )
+        .expect("valid");
+        assert_eq!(config.algo, Algo::Dqn);
+        assert_eq!(config.seed, 9);
+        assert_eq!(config.dqn.batch_size, 32);
+        assert_eq!(config.optim.lr, 0.01);
+        let untouched = preset(Algo::Dqn, Preset::Tuned, 32);
+        assert_eq!(config.dqn.replay_capacity, untouched.dqn.replay_capacity);
+    }
+
+    #[test]
+    fn resolved_config_round_trips_through_toml() {
+        for algo in Algo::ALL {
+            let config = resolve(
+                None,
+                &Overrides {
+                    algo: Some(algo),
+                    ..Overrides::default()
+                },
+            )
+            .expect("valid");
+            let text = to_toml(&config).expect("toml");
+            assert_eq!(parse_complete(&text).expect("parses"), config, "{text}");
+        }
+    }
+
+    #[test]
+    fn bad_files_get_errors_naming_the_field() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let cases = [
+            ("[optim]\nlr2 = 0.1\n", "lr2"),
+            ("[optim]\nlr = \"fast\"\n", "optim.lr"),
+            ("[optim]\nlr = -0.001\n", "optim"),
+            ("[dqn]\nbatch_size = 100000\n", "dqn.batch_size"),
+            ("algo = \"sarsa\"\n", "algo"),
+            ("hidden = 0\n", "hidden"),
+            ("gamma = 1.5\n", "gamma"),
+            ("this is not toml", "TOML"),
+        ];
+        for (text, needle) in cases {
+            let path = write(dir.path(), text);
+            let err = resolve(Some(&path), &Overrides::default()).expect_err(text);
+            let message = format!("{err:#}");
+            assert!(message.contains(needle), "{text:?}: {message}");
+        }
+        let err = resolve(
+            Some(&dir.path().join("missing.toml")),
+            &Overrides::default(),
+        )
+        .expect_err("missing");
+        assert!(format!("{err:#}").contains("cannot read config file"));
+    }
+}

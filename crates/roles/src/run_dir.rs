@@ -1,0 +1,164 @@
+//! A run directory and the files in it.
+//!
+//! ```text
+//! config.toml      the resolved configuration
+//! episodes.jsonl   one line per finished episode
+//! learner.jsonl    periodic learner metrics
+//! summary.json     the run's outcome (solved, evaluation, totals)
+//! snapshot.bin     final params (see `snapshot`)
+//! ```
+//!
+//! A new run never overwrites an old one: creating a run in a directory that already holds a
+//! `config.toml` or `episodes.jsonl` is an error. Whole-file writes are atomic (temp file, fsync,
+//! rename), and JSON Lines are flushed line by line so a crash loses at most the line being written.
+
+use std::fs::{self, File, OpenOptions};
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, bail};
+use rl::Config;
+use serde::Serialize;
+
+use crate::config_file;
+
+/// A run directory.
+#[derive(Debug, Clone)]
+pub struct RunDir {
+    root: PathBuf,
+}
+
+impl RunDir {
+    /// Creates `path` (and parents) for a new run; refuses a directory that already holds one.
+    pub fn create_new(path: &Path) -> anyhow::Result<Self> {
+        for existing in ["config.toml", "episodes.jsonl"] {
+            if path.join(existing).exists() {
+                bail!(
+                    "run directory {} already holds a run ({existing} exists); choose another --run-dir",
+                    path.display()
+                );
+            }
+        }
+        fs::create_dir_all(path)
+            .with_context(|| format!("cannot create run directory {}", path.display()))?;
+        Ok(Self {
+            root: path.to_owned(),
+        })
+    }
+
+    /// Opens the run directory at `path`, which must hold a `config.toml`.
+    pub fn open_existing(path: &Path) -> anyhow::Result<Self> {
+        if !path.is_dir() {
+            bail!(
+                "{} is not a run directory (no such directory)",
+                path.display()
+            );
+        }
+        if !path.join("config.toml").is_file() {
+            bail!("{} is not a run directory (no config.toml)", path.display());
+        }
+        Ok(Self {
+            root: path.to_owned(),
+        })
+    }
+
+    /// The directory.
+    pub fn path(&self) -> &Path {
+        &self.root
+    }
+
+    /// `config.toml`.
+    pub fn config_path(&self) -> PathBuf {
+        self.root.join("config.toml")
+    }
+
+    /// `episodes.jsonl`.
+    pub fn episodes_path(&self) -> PathBuf {
+        self.root.join("episodes.jsonl")
+    }
+
+    /// `learner.jsonl`.
+    pub fn learner_path(&self) -> PathBuf {
+        self.root.join("learner.jsonl")
+    }
+
+    /// `summary.json`.
+    pub fn summary_path(&self) -> PathBuf {
+        self.root.join("summary.json")
+    }
+
+    /// `snapshot.bin`.
+    pub fn snapshot_path(&self) -> PathBuf {
+        self.root.join("snapshot.bin")
+    }
+
+    /// Writes the resolved configuration.
+    pub fn write_config(&self, config: &Config) -> anyhow::Result<()> {
+        write_atomic(
+            &self.config_path(),
+            config_file::to_toml(config)?.as_bytes(),
+        )
+    }
+
+    /// Reads and validates the configuration.
+    pub fn read_config(&self) -> anyhow::Result<Config> {
+        let path = self.config_path();
+        let text =
+            fs::read_to_string(&path).with_context(|| format!("cannot read {}", path.display()))?;
+        config_file::parse_complete(&text).with_context(|| format!("in {}", path.display()))
+    }
+
+    /// Writes `value` as pretty JSON to `summary.json`.
+    pub fn write_summary(&self, value: &impl Serialize) -> anyhow::Result<()> {
+        let mut text = serde_json::to_string_pretty(value).context("serialising the summary")?;
+        text.push('\n');
+        write_atomic(&self.summary_path(), text.as_bytes())
+    }
+}
+
+/// Writes `bytes` to `path` atomically: a temp file beside it, fsync, rename.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
+    let file_name = path
+        .file_name()
+        .with_context(|| format!("{} has no file name", path.display()))?;
+    let tmp = path.with_file_name(format!(".{}.tmp", file_name.to_string_lossy()));
+    let mut file =
+        File::create(&tmp).with_context(|| format!("cannot create {}", tmp.display()))?;
+    file.write_all(bytes)
+        .and_then(|()| file.sync_all())
+        .with_context(|| format!("cannot write {}", tmp.display()))?;
+    fs::rename(&tmp, path)
+        .with_context(|| format!("cannot rename {} to {}", tmp.display(), path.display()))?;
+    Ok(())
+}
+
+/// Appends JSON lines to a file, one flushed line per record.
+#[derive(Debug)]
+pub struct JsonlWriter {
+    path: PathBuf,
+    out: BufWriter<File>,
+}
+
+impl JsonlWriter {
+    /// Opens `path` for appending (creating it).
+    pub fn append(path: &Path) -> anyhow::Result<Self> {
+        let file = OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(path)
+            .with_context(|| format!("cannot open {}", path.display()))?;
+        Ok(Self {
+            path: path.to_owned(),
+            out: BufWriter::new(file),
+        })
+    }
+
+    /// Writes one record as a line.
+    pub fn write(&mut self, record: &impl Serialize) -> anyhow::Result<()> {
+        serde_json::to_writer(&mut self.out, record)
+            .map_err(anyhow::Error::from)
+            .and_then(|()| self.out.write_all(b"\n").map_err(anyhow::Error::from))
+            .and_then(|()| self.out.flush().map_err(anyhow::Error::from))
+            .with_context(|| format!("cannot write {}", self.path.display()))
+    }
+}

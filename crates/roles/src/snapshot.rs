@@ -1,0 +1,144 @@
+//! Snapshots: the params of a network with what is needed to use them, for evaluation.
+//!
+//! The file is bincode (v2, serde) of [`Snapshot`] behind an 8-byte magic and a format version, so
+//! a wrong, truncated or future file is refused with a clear error rather than misread. This is
+//! the one module that knows the encoding: swapping bincode out is a change to this file.
+
+use std::fs;
+use std::path::Path;
+
+use anyhow::{Context, bail};
+use nn::{NetSpec, Network};
+use serde::{Deserialize, Serialize};
+
+use crate::run_dir::write_atomic;
+
+const MAGIC: &[u8; 8] = b"FULCRUMS";
+/// Version of the snapshot format written by this build.
+pub const FORMAT_VERSION: u32 = 1;
+
+/// Params of a network and its layout.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Snapshot {
+    /// The algorithm that trained it.
+    pub algo: rl::Algo,
+    /// The network's shape.
+    pub net_spec: NetSpec,
+    /// `Network::layout_hash` of `net_spec`, checked on load.
+    pub layout_hash: u64,
+    /// `Config::config_hash` of the run.
+    pub config_hash: u64,
+    /// Params version (learner steps) of these params.
+    pub params_version: u64,
+    /// The params.
+    pub params: Vec<f32>,
+}
+
+fn bincode_config() -> bincode::config::Configuration {
+    bincode::config::standard()
+}
+
+/// Writes `snapshot` to `path` atomically.
+pub fn write(path: &Path, snapshot: &Snapshot) -> anyhow::Result<()> {
+    let mut bytes = Vec::with_capacity(16 + snapshot.params.len() * 4);
+    bytes.extend_from_slice(MAGIC);
+    bytes.extend_from_slice(&FORMAT_VERSION.to_le_bytes());
+    let body = bincode::serde::encode_to_vec(snapshot, bincode_config())
+        .context("encoding the snapshot")?;
+    bytes.extend_from_slice(&body);
+    write_atomic(path, &bytes)
+}
+
+/// Reads and checks the snapshot at `path`.
+pub fn read(path: &Path) -> anyhow::Result<Snapshot> {
+    let bytes =
+        fs::read(path).with_context(|| format!("cannot read snapshot {}", path.display()))?;
+    decode(&bytes).with_context(|| format!("snapshot {} is not usable", path.display()))
+}
+
+fn decode(bytes: &[u8]) -> anyhow::Result<Snapshot> {
+    if bytes.len() < 12 || &bytes[..8] != MAGIC {
+        bail!("not a fulcrum snapshot (wrong magic bytes)");
+    }
+    let version = u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]);
+    if version != FORMAT_VERSION {
+        bail!("snapshot format version {version}, this build reads version {FORMAT_VERSION}");
+    }
+    let (snapshot, used): (Snapshot, usize) =
+        bincode::serde::decode_from_slice(&bytes[12..], bincode_config())
+            .context("truncated or corrupt snapshot")?;
+    if used != bytes.len() - 12 {
+        bail!(
+            "{} trailing bytes after the snapshot",
+            bytes.len() - 12 - used
+        );
+    }
+    let net =
+        Network::new(snapshot.net_spec.clone()).context("snapshot holds an invalid network")?;
+    if net.layout_hash() != snapshot.layout_hash {
+        bail!("snapshot layout hash does not match its network");
+    }
+    if net.n_params() != snapshot.params.len() {
+        bail!(
+            "snapshot has {} params, its network needs {}",
+            snapshot.params.len(),
+            net.n_params()
+        );
+    }
+    if let Some(i) = snapshot.params.iter().position(|p| !p.is_finite()) {
+        bail!("snapshot param {i} is not finite");
+    }
+    Ok(snapshot)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rl::{Algo, Preset};
+
+    fn sample() -> Snapshot {
+        let config = rl::presets::preset(Algo::Ddqn, Preset::Tuned, 24);
+        let net = Network::new(config.net_spec()).expect("valid");
+        Snapshot {
+            algo: config.algo,
+            layout_hash: net.layout_hash(),
+            net_spec: config.net_spec(),
+            config_hash: config.config_hash(),
+            params_version: 3,
+            params: rl::local::initial_params(&config),
+        }
+    }
+
+    #[test]
+    fn round_trip_and_every_kind_of_damage_is_refused() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let path = dir.path().join("snapshot.bin");
+        let snap = sample();
+        write(&path, &snap).expect("write");
+        assert_eq!(read(&path).expect("read"), snap);
+
+        let good = fs::read(&path).expect("bytes");
+        let mut cases: Vec<(Vec<u8>, &str)> = vec![
+            (good[..good.len() / 2].to_vec(), "truncated"),
+            (b"not a snapshot at all".to_vec(), "magic"),
+            (
+                [&good[..8], &7u32.to_le_bytes()[..], &good[12..]].concat(),
+                "version 7",
+            ),
+            ([&good[..], b"xx"].concat(), "trailing"),
+        ];
+        let mut nan = snap.clone();
+        nan.params[5] = f32::NAN;
+        write(&path, &nan).expect("write");
+        cases.push((fs::read(&path).expect("bytes"), "not finite"));
+        let mut short = snap;
+        short.params.pop();
+        write(&path, &short).expect("write");
+        cases.push((fs::read(&path).expect("bytes"), "params"));
+        for (bytes, needle) in cases {
+            fs::write(&path, &bytes).expect("write");
+            let message = format!("{:#}", read(&path).expect_err(needle));
+            assert!(message.contains(needle), "{needle}: {message}");
+        }
+    }
+}
