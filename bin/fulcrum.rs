@@ -10,6 +10,8 @@ use clap::{Parser, Subcommand, ValueEnum};
 
 #[path = "fulcrum/bench.rs"]
 mod bench;
+#[path = "fulcrum/reproduce.rs"]
+mod reproduce;
 #[path = "fulcrum/train.rs"]
 mod train;
 
@@ -32,6 +34,45 @@ enum Command {
         /// Episodes to run.
         #[arg(long, default_value_t = 100, value_parser = clap::value_parser!(u32).range(1..=1_000_000))]
         episodes: u32,
+    },
+    /// Run the chapter's grid (algorithms x hidden sizes x seeds) and write its Table 10.6 and figures.
+    Reproduce {
+        /// Algorithms, comma-separated, or `all`.
+        #[arg(long, default_value = "all")]
+        algos: String,
+        /// Hidden sizes, comma-separated.
+        #[arg(long, default_value = "24,32,64")]
+        hidden: String,
+        /// Seeds per cell (0, 1, ... N-1).
+        #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u64).range(1..=1000))]
+        seeds: u64,
+        /// Episodes per run.
+        #[arg(long, default_value_t = 500, value_parser = clap::value_parser!(u64).range(1..))]
+        episodes: u64,
+        /// Preset of every run.
+        #[arg(long, value_enum, default_value_t = PresetArg::Paper)]
+        preset: PresetArg,
+        /// Output directory (runs/ inside, then the report files).
+        #[arg(long, default_value = "reproduce")]
+        out: PathBuf,
+        /// Runs at once [default: the number of cores].
+        #[arg(long, value_parser = clap::value_parser!(u64).range(1..=256))]
+        jobs: Option<u64>,
+        /// Settling band as a fraction of the steady state.
+        #[arg(long, default_value_t = 0.05)]
+        band: f64,
+    },
+    /// Compute the Table 10.6 metrics and figures from run directories already written.
+    Report {
+        /// Run directories (each with summary.json and episodes.jsonl).
+        #[arg(required = true)]
+        runs: Vec<PathBuf>,
+        /// Output directory.
+        #[arg(long, default_value = "report")]
+        out: PathBuf,
+        /// Settling band as a fraction of the steady state.
+        #[arg(long, default_value_t = 0.05)]
+        band: f64,
     },
     /// Replay recorded Gymnasium CartPole-v1 trajectories and report the maximum deviation.
     Parity {
@@ -117,6 +158,15 @@ enum PresetArg {
     Tuned,
 }
 
+impl From<PresetArg> for rl::Preset {
+    fn from(p: PresetArg) -> Self {
+        match p {
+            PresetArg::Paper => rl::Preset::Paper,
+            PresetArg::Tuned => rl::Preset::Tuned,
+        }
+    }
+}
+
 #[derive(Debug, Clone, Copy, ValueEnum)]
 enum Backend {
     /// The single-process reference trainer (`rl::local`).
@@ -127,10 +177,7 @@ impl TrainArgs {
     fn overrides(&self) -> roles::config_file::Overrides {
         roles::config_file::Overrides {
             algo: self.algo.map(Into::into),
-            preset: self.preset.map(|p| match p {
-                PresetArg::Paper => rl::Preset::Paper,
-                PresetArg::Tuned => rl::Preset::Tuned,
-            }),
+            preset: self.preset.map(Into::into),
             hidden: self.hidden.map(|h| h as usize),
             seed: self.seed,
             episodes: self.episodes,
@@ -146,6 +193,38 @@ enum BenchTarget {
     Env,
     /// DQN-style updates per second and inference latency.
     Nn,
+}
+
+fn parse_algos(text: &str) -> anyhow::Result<Vec<rl::Algo>> {
+    if text == "all" {
+        return Ok(rl::Algo::ALL.to_vec());
+    }
+    text.split(',')
+        .map(|name| {
+            rl::Algo::parse(name.trim()).ok_or_else(|| {
+                anyhow::anyhow!("--algos: unknown algorithm {name:?} (expected all or a list of dqn, per, ddqn, d3qn, reinforce, a2c, a3c)")
+            })
+        })
+        .collect()
+}
+
+fn parse_hidden(text: &str) -> anyhow::Result<Vec<usize>> {
+    text.split(',')
+        .map(|h| match h.trim().parse::<usize>() {
+            Ok(v) if (1..=4096).contains(&v) => Ok(v),
+            _ => Err(anyhow::anyhow!(
+                "--hidden: {h:?} is not a width in 1..=4096"
+            )),
+        })
+        .collect()
+}
+
+fn check_band(band: f64) -> anyhow::Result<f64> {
+    anyhow::ensure!(
+        band.is_finite() && band > 0.0 && band < 1.0,
+        "--band must be in (0, 1), got {band}"
+    );
+    Ok(band)
 }
 
 fn positive_seconds(text: &str) -> Result<f64, String> {
@@ -170,6 +249,36 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         }
         Command::Eval { target, episodes } => {
             train::eval(&target, episodes)?;
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Reproduce {
+            algos,
+            hidden,
+            seeds,
+            episodes,
+            preset,
+            out,
+            jobs,
+            band,
+        } => {
+            let grid = reproduce::Grid {
+                algos: parse_algos(&algos)?,
+                hidden: parse_hidden(&hidden)?,
+                seeds,
+                episodes,
+                preset: preset.into(),
+                out,
+                jobs: jobs.map_or_else(
+                    || std::thread::available_parallelism().map_or(1, usize::from),
+                    |j| j as usize,
+                ),
+                band: check_band(band)?,
+            };
+            reproduce::reproduce(&grid)?;
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Report { runs, out, band } => {
+            reproduce::report(&runs, &out, check_band(band)?)?;
             Ok(ExitCode::SUCCESS)
         }
         Command::Parity {

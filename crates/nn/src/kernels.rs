@@ -56,7 +56,45 @@ struct Strided<'a> {
 
 /// `C (m×n, column-major) = A (m×kdim, column-major) · B (kdim×n)`, added to `C` when
 /// `accumulate`, else overwriting it.
+///
+/// On x86-64 CPUs with AVX2 the same code runs compiled for AVX2 (8 f32 lanes instead of SSE's
+/// 4), chosen at run time. Rust never contracts `a * b + c` into a fused multiply-add, and every
+/// accumulator sees the same operations in the same order at any vector width, so both paths
+/// give bit-identical results (tested below).
 fn gemm(m: usize, n: usize, kdim: usize, a: &[f32], b: Strided, c: &mut [f32], accumulate: bool) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU supports AVX2, checked just above.
+        unsafe { gemm_avx2(m, n, kdim, a, b, c, accumulate) };
+        return;
+    }
+    gemm_portable(m, n, kdim, a, b, c, accumulate);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn gemm_avx2(
+    m: usize,
+    n: usize,
+    kdim: usize,
+    a: &[f32],
+    b: Strided,
+    c: &mut [f32],
+    accumulate: bool,
+) {
+    gemm_portable(m, n, kdim, a, b, c, accumulate);
+}
+
+#[inline(always)]
+fn gemm_portable(
+    m: usize,
+    n: usize,
+    kdim: usize,
+    a: &[f32],
+    b: Strided,
+    c: &mut [f32],
+    accumulate: bool,
+) {
     debug_assert_eq!(a.len(), m * kdim);
     debug_assert_eq!(c.len(), m * n);
     let mut r0 = 0;
@@ -101,7 +139,9 @@ fn tile_columns<const MR: usize>(
     }
 }
 
-/// One `MR × NR` tile of `C` at rows `r0..`, columns `c0..`, accumulated in registers.
+/// One `MR × NR` tile of `C` at rows `r0..`, columns `c0..`, accumulated in registers. `B` is
+/// read either by contiguous columns (row stride 1) or by contiguous rows (column stride 1), the
+/// two layouts the layer products use, so the inner loop needs no per-element index arithmetic.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
 fn tile<const MR: usize, const NR: usize>(
@@ -115,15 +155,31 @@ fn tile<const MR: usize, const NR: usize>(
     accumulate: bool,
 ) {
     let mut acc = [[0.0f32; MR]; NR];
-    for k in 0..kdim {
-        let a_col: &[f32; MR] = a[k * m + r0..k * m + r0 + MR]
-            .try_into()
-            .expect("tile inside A");
-        let b_row = k * b.row_stride;
-        for (col, acc_col) in acc.iter_mut().enumerate() {
-            let b_kj = b.data[b_row + (c0 + col) * b.col_stride];
-            for r in 0..MR {
-                acc_col[r] += a_col[r] * b_kj;
+    let a_columns = a.chunks_exact(m).take(kdim);
+    if b.row_stride == 1 {
+        let b_columns: [&[f32]; NR] = std::array::from_fn(|col| {
+            let start = (c0 + col) * b.col_stride;
+            &b.data[start..start + kdim]
+        });
+        for (k, a_column) in a_columns.enumerate() {
+            let a_tile: &[f32; MR] = a_column[r0..r0 + MR].try_into().expect("tile inside A");
+            for (acc_col, b_column) in acc.iter_mut().zip(&b_columns) {
+                let b_kj = b_column[k];
+                for r in 0..MR {
+                    acc_col[r] += a_tile[r] * b_kj;
+                }
+            }
+        }
+    } else {
+        debug_assert_eq!(b.col_stride, 1, "B needs a unit stride in one direction");
+        for (k, a_column) in a_columns.enumerate() {
+            let a_tile: &[f32; MR] = a_column[r0..r0 + MR].try_into().expect("tile inside A");
+            let start = k * b.row_stride + c0;
+            let b_row: &[f32; NR] = b.data[start..start + NR].try_into().expect("tile inside B");
+            for (acc_col, &b_kj) in acc.iter_mut().zip(b_row) {
+                for r in 0..MR {
+                    acc_col[r] += a_tile[r] * b_kj;
+                }
             }
         }
     }
@@ -253,6 +309,25 @@ mod tests {
         assert_eq!(a.shape(), b.shape());
         for (x, y) in a.iter().zip(b.iter()) {
             assert!((x - y).abs() <= 1e-4 * (1.0 + y.abs()), "{x} vs {y}");
+        }
+    }
+
+    #[test]
+    fn the_avx2_path_is_bit_identical_to_the_portable_one() {
+        for &(m, n, kdim) in &[(32, 64, 32), (2, 64, 32), (33, 7, 19), (64, 64, 64)] {
+            let a = filled(m, kdim, 11);
+            let bm = filled(kdim, n, 12);
+            let b = Strided {
+                data: bm.as_slice(),
+                row_stride: 1,
+                col_stride: kdim,
+            };
+            let mut portable = vec![0.5f32; m * n];
+            let mut dispatched = portable.clone();
+            gemm_portable(m, n, kdim, a.as_slice(), b, &mut portable, true);
+            gemm(m, n, kdim, a.as_slice(), b, &mut dispatched, true);
+            let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&portable), bits(&dispatched), "{m}x{n}x{kdim}");
         }
     }
 

@@ -1,0 +1,175 @@
+//! `fulcrum reproduce` and `fulcrum report`.
+//!
+//! `reproduce` runs the grid (algorithms × hidden sizes × seeds) with the local backend, one run
+//! per worker thread, each into its own run directory under `OUT/runs/`, then writes the report.
+//! A run whose directory already has a `summary.json` is reused, so an interrupted reproduction
+//! continues where it stopped; an unfinished run's directory is removed and the run redone (it is
+//! deterministic, so nothing is lost).
+
+use std::fs;
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::time::Instant;
+
+use anyhow::Context;
+use indicatif::{ProgressBar, ProgressStyle};
+use roles::config_file::{self, Overrides};
+use roles::local_run::{self, Progress, ProgressUpdate};
+use roles::run_dir::RunDir;
+
+/// One cell of the grid.
+#[derive(Debug, Clone)]
+struct Job {
+    algo: rl::Algo,
+    hidden: usize,
+    seed: u64,
+    dir: PathBuf,
+}
+
+struct Quiet;
+
+impl Progress for Quiet {
+    fn update(&mut self, _: &ProgressUpdate) {}
+}
+
+/// What `reproduce` was asked for.
+#[derive(Debug, Clone)]
+pub struct Grid {
+    pub algos: Vec<rl::Algo>,
+    pub hidden: Vec<usize>,
+    pub seeds: u64,
+    pub episodes: u64,
+    pub preset: rl::Preset,
+    pub out: PathBuf,
+    pub jobs: usize,
+    pub band: f64,
+}
+
+fn run_job(job: &Job, preset: rl::Preset, episodes: u64) -> anyhow::Result<()> {
+    if job.dir.join("summary.json").is_file() {
+        return Ok(());
+    }
+    if job.dir.exists() {
+        fs::remove_dir_all(&job.dir)
+            .with_context(|| format!("removing the unfinished run {}", job.dir.display()))?;
+    }
+    let overrides = Overrides {
+        algo: Some(job.algo),
+        preset: Some(preset),
+        hidden: Some(job.hidden),
+        seed: Some(job.seed),
+        episodes: Some(episodes),
+        ..Overrides::default()
+    };
+    let config = config_file::resolve(None, &overrides)?;
+    let run_dir = RunDir::create_new(&job.dir)?;
+    local_run::run(&config, &run_dir, &mut Quiet)?;
+    Ok(())
+}
+
+pub fn reproduce(grid: &Grid) -> anyhow::Result<()> {
+    let runs_root = grid.out.join("runs");
+    fs::create_dir_all(&runs_root)
+        .with_context(|| format!("cannot create {}", runs_root.display()))?;
+    let mut jobs = Vec::new();
+    // Slowest first (the DQN family at hidden 64), so the workers finish together.
+    let mut hidden = grid.hidden.clone();
+    hidden.sort_unstable_by(|a, b| b.cmp(a));
+    for &h in &hidden {
+        for &algo in &grid.algos {
+            for seed in 0..grid.seeds {
+                jobs.push(Job {
+                    algo,
+                    hidden: h,
+                    seed,
+                    dir: runs_root.join(format!(
+                        "{}-{}-h{h}-s{seed}",
+                        algo.name(),
+                        grid.preset.name()
+                    )),
+                });
+            }
+        }
+    }
+    jobs.sort_by_key(|j| (!j.algo.is_value_based(), std::cmp::Reverse(j.hidden)));
+    let start = Instant::now();
+    let next = AtomicUsize::new(0);
+    let done = AtomicUsize::new(0);
+    let failures: Mutex<Vec<String>> = Mutex::new(Vec::new());
+    let bar = std::io::stderr().is_terminal().then(|| {
+        let bar = ProgressBar::new(jobs.len() as u64);
+        bar.set_style(
+            ProgressStyle::with_template(
+                "{elapsed_precise} [{bar:30}] {pos}/{len} runs (eta {eta})",
+            )
+            .unwrap_or_else(|_| ProgressStyle::default_bar())
+            .progress_chars("=> "),
+        );
+        bar
+    });
+    tracing::info!(runs = jobs.len(), workers = grid.jobs, out = %grid.out.display(), "reproducing");
+    std::thread::scope(|scope| {
+        for _ in 0..grid.jobs.max(1) {
+            scope.spawn(|| {
+                loop {
+                    let i = next.fetch_add(1, Ordering::Relaxed);
+                    let Some(job) = jobs.get(i) else { break };
+                    if let Err(e) = run_job(job, grid.preset, grid.episodes) {
+                        failures
+                            .lock()
+                            .unwrap_or_else(|p| p.into_inner())
+                            .push(format!("{}: {e:#}", job.dir.display()));
+                    }
+                    let finished = done.fetch_add(1, Ordering::Relaxed) + 1;
+                    match &bar {
+                        Some(bar) => bar.set_position(finished as u64),
+                        None => {
+                            if finished % 10 == 0 || finished == jobs.len() {
+                                tracing::info!(
+                                    finished,
+                                    runs = jobs.len(),
+                                    wall_s = format!("{:.0}", start.elapsed().as_secs_f64()),
+                                    "progress"
+                                );
+                            }
+                        }
+                    }
+                }
+            });
+        }
+    });
+    if let Some(bar) = &bar {
+        bar.finish_and_clear();
+    }
+    let failures = failures.into_inner().unwrap_or_else(|p| p.into_inner());
+    if !failures.is_empty() {
+        anyhow::bail!("{} runs failed:\n{}", failures.len(), failures.join("\n"));
+    }
+    let wall_s = start.elapsed().as_secs_f64();
+    let dirs: Vec<PathBuf> = jobs.iter().map(|j| j.dir.clone()).collect();
+    report(&dirs, &grid.out, grid.band)?;
+    println!(
+        "reproduce: {} runs in {wall_s:.1} s with {} workers; report in {}",
+        jobs.len(),
+        grid.jobs,
+        grid.out.display()
+    );
+    Ok(())
+}
+
+pub fn report(dirs: &[PathBuf], out: &Path, band: f64) -> anyhow::Result<()> {
+    anyhow::ensure!(!dirs.is_empty(), "no run directories given");
+    let runs = dirs
+        .iter()
+        .map(|d| report::load_run(d))
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    let groups = report::group_runs(&runs, band)?;
+    let written = report::write_report(&groups, out)?;
+    print!("{}", report::table_md(&groups));
+    for path in written {
+        println!("wrote {}", path.display());
+    }
+    Ok(())
+}
