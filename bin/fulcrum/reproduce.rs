@@ -126,7 +126,7 @@ pub fn reproduce(grid: &Grid) -> anyhow::Result<()> {
                     match &bar {
                         Some(bar) => bar.set_position(finished as u64),
                         None => {
-                            if finished % 10 == 0 || finished == jobs.len() {
+                            if finished.is_multiple_of(10) || finished == jobs.len() {
                                 tracing::info!(
                                     finished,
                                     runs = jobs.len(),
