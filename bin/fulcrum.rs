@@ -61,6 +61,9 @@ enum Command {
         /// Settling band as a fraction of the steady state.
         #[arg(long, default_value_t = 0.05)]
         band: f64,
+        /// A TOML file overriding preset values of every run (as `train --config`).
+        #[arg(long)]
+        config: Option<PathBuf>,
     },
     /// Compute the Table 10.6 metrics and figures from run directories already written.
     Report {
@@ -260,6 +263,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             out,
             jobs,
             band,
+            config,
         } => {
             let grid = reproduce::Grid {
                 algos: parse_algos(&algos)?,
@@ -273,6 +277,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                     |j| j as usize,
                 ),
                 band: check_band(band)?,
+                config,
             };
             reproduce::reproduce(&grid)?;
             Ok(ExitCode::SUCCESS)

@@ -45,9 +45,11 @@ pub struct Grid {
     pub out: PathBuf,
     pub jobs: usize,
     pub band: f64,
+    /// A TOML file overriding preset values of every run (as `train --config`).
+    pub config: Option<PathBuf>,
 }
 
-fn run_job(job: &Job, preset: rl::Preset, episodes: u64) -> anyhow::Result<()> {
+fn run_job(job: &Job, grid: &Grid) -> anyhow::Result<()> {
     if job.dir.join("summary.json").is_file() {
         return Ok(());
     }
@@ -57,13 +59,13 @@ fn run_job(job: &Job, preset: rl::Preset, episodes: u64) -> anyhow::Result<()> {
     }
     let overrides = Overrides {
         algo: Some(job.algo),
-        preset: Some(preset),
+        preset: Some(grid.preset),
         hidden: Some(job.hidden),
         seed: Some(job.seed),
-        episodes: Some(episodes),
+        episodes: Some(grid.episodes),
         ..Overrides::default()
     };
-    let config = config_file::resolve(None, &overrides)?;
+    let config = config_file::resolve(grid.config.as_deref(), &overrides)?;
     let run_dir = RunDir::create_new(&job.dir)?;
     local_run::run(&config, &run_dir, &mut Quiet)?;
     Ok(())
@@ -116,7 +118,7 @@ pub fn reproduce(grid: &Grid) -> anyhow::Result<()> {
                 loop {
                     let i = next.fetch_add(1, Ordering::Relaxed);
                     let Some(job) = jobs.get(i) else { break };
-                    if let Err(e) = run_job(job, grid.preset, grid.episodes) {
+                    if let Err(e) = run_job(job, grid) {
                         failures
                             .lock()
                             .unwrap_or_else(|p| p.into_inner())

@@ -107,6 +107,7 @@ impl ActorCore {
 pub struct ValueActor {
     core: ActorCore,
     epsilon: EpsilonConfig,
+    n_actors: u64,
 }
 
 impl ValueActor {
@@ -115,6 +116,7 @@ impl ValueActor {
         Self {
             core: ActorCore::new(config, actor_idx, initial_params),
             epsilon: config.dqn.epsilon,
+            n_actors: config.actors as u64,
         }
     }
 
@@ -133,10 +135,12 @@ impl ValueActor {
         self.core.env_steps
     }
 
-    /// ε for the next step.
+    /// ε for the next step. On the env-step clock a tick is an env step of the whole run,
+    /// estimated as this actor's own steps times the number of actors (actors step at about the
+    /// same rate), so a schedule means the same thing whatever the actor count.
     pub fn current_epsilon(&self) -> f64 {
         let ticks = match self.epsilon.clock {
-            ScheduleClock::EnvSteps => self.core.env_steps,
+            ScheduleClock::EnvSteps => self.core.env_steps * self.n_actors,
             ScheduleClock::LearnerSteps => self.core.params_version,
         };
         epsilon(&self.epsilon, ticks)

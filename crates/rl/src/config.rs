@@ -190,7 +190,7 @@ pub enum TargetUpdate {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum ScheduleClock {
-    /// The actor's own env steps.
+    /// Env steps of the run (each actor counts its own steps times the number of actors).
     EnvSteps,
     /// Learner steps (the params version the actor acts with).
     LearnerSteps,

@@ -172,62 +172,65 @@ fn paper(algo: Algo, hidden: usize) -> Config {
 
 fn tuned(algo: Algo, hidden: usize) -> Config {
     let mut c = base(algo, Preset::Tuned, hidden);
+    c.actors = 2;
     if algo.is_value_based() {
-        c.actors = 2;
-        c.optim.lr = 1e-3;
-        c.optim.max_grad_norm = Some(10.0);
-        c.dqn = DqnConfig {
-            replay_capacity: 50_000,
-            batch_size: 64,
-            min_size: 500,
-            samples_per_insert: 64.0,
-            rollout_len: 1,
-            double: matches!(algo, Algo::Ddqn | Algo::D3qn),
-            dueling: algo == Algo::D3qn,
-            prioritized: algo == Algo::Per,
-            per_alpha: 0.6,
-            per_eps: 1e-3,
-            per_beta_start: 0.4,
-            per_beta_steps: 20_000,
-            loss: QLossConfig::Huber { delta: 10.0 },
-            target_update: TargetUpdate::Period { learner_steps: 250 },
-            epsilon: EpsilonConfig {
-                start: 1.0,
-                end: 0.01,
-                decay: Decay::Linear { ticks: 5_000 },
-                clock: ScheduleClock::EnvSteps,
-            },
-        };
+        // One actor: with two interleaved actors every variant measured worse (DDQN h32, 4 seeds:
+        // mean 278 and rise 320 against 309 and 42); why is an open question.
+        c.actors = 1;
+        // Measured (README, "Tuning"): the chapter's DDQN loop with a half learning rate, a
+        // 50 000-transition table and an earlier start beat every other variant we tried on mean
+        // reward and rise time; the −100 failure reward stays (it speeds learning markedly).
+        c.optim.lr = 5e-4;
+        c.failure_reward = Some(-100.0);
+        c.dqn.replay_capacity = 50_000;
+        c.dqn.min_size = 500;
+        c.dqn.double = matches!(algo, Algo::Ddqn | Algo::D3qn);
+        c.dqn.dueling = algo == Algo::D3qn;
+        if algo == Algo::Per {
+            c.dqn.prioritized = true;
+            c.dqn.per_alpha = 0.6;
+            c.dqn.per_eps = 0.01;
+            c.dqn.per_beta_start = 0.4;
+            c.dqn.per_beta_steps = 50_000;
+        }
         return c;
     }
     match algo {
+        // Measured: REINFORCE with a learned baseline, two episodes per update (one per actor).
         Algo::Reinforce => {
-            c.actors = 2;
-            c.optim.lr = 3e-3;
+            c.optim.lr = 2e-3;
+            c.failure_reward = Some(-100.0);
             c.pg.baseline = true;
             c.pg.value_coef = 0.5;
-            c.pg.episodes_per_update = 2;
+            c.pg.standardize_returns = true;
         }
+        // Measured: the chapter's one-step actor-critic with two actors at one barrier and a
+        // halved value loss weight. (Global gradient-norm clipping broke every actor-critic
+        // variant we tried: the critic's large early gradients scale the actor's to nothing.)
         Algo::A2c => {
-            c.actors = 2;
-            c.envs_per_actor = 4;
-            c.optim.lr = 2e-3;
-            c.optim.max_grad_norm = Some(0.5);
-            c.network.trunk_layers = 2;
-            c.pg.rollout_len = 8;
+            c.network = NetworkConfig {
+                trunk_layers: 0,
+                head_layers: 1,
+                init: Init::HeUniform,
+                value_init: Init::HeUniform,
+            };
+            c.optim.value_lr = Some(5e-3);
+            c.pg.rollout_len = 1;
             c.pg.value_coef = 0.5;
-            c.pg.gae_lambda = 0.95;
-            c.pg.entropy_coef = 0.0;
+            c.failure_reward = Some(-100.0);
         }
         Algo::A3c => {
-            c.actors = 2;
-            c.envs_per_actor = 4;
-            c.optim.lr = 2e-3;
-            c.optim.max_grad_norm = Some(0.5);
-            c.network.trunk_layers = 2;
+            c.network = NetworkConfig {
+                trunk_layers: 0,
+                head_layers: 1,
+                init: Init::HeUniform,
+                value_init: Init::HeUniform,
+            };
+            c.optim.value_lr = Some(5e-3);
             c.pg.rollout_len = 8;
             c.pg.value_coef = 0.5;
-            c.pg.gae_lambda = 0.95;
+            c.pg.entropy_coef = 0.001;
+            c.failure_reward = Some(-100.0);
         }
         _ => unreachable!("value-based algorithms returned above"),
     }
