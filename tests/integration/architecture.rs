@@ -69,7 +69,7 @@ fn workspace_graph() -> Graph {
 #[test]
 fn workspace_has_no_forbidden_dependency_edge() {
     let graph = workspace_graph();
-    for crate_name in ["fulcrum", "cartpole", "nn"] {
+    for crate_name in ["fulcrum", "cartpole", "nn", "rl", "ipc", "roles", "report"] {
         assert!(
             graph.contains_key(crate_name),
             "{crate_name} is a workspace member"

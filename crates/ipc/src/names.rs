@@ -1,0 +1,142 @@
+//! Every iceoryx2 name of a run, built in one place from its run id.
+//!
+//! Services are `fulcrum/<run-id>/params`, `.../rollouts`, `.../gradients`, `.../episodes`,
+//! `.../replay/sample`, `.../replay/priorities`, `.../control`. Each run also gets its own iceoryx2
+//! config prefix (`fulcrum_<run-id>_`), so two runs never meet even in their shared-memory files,
+//! and every process of a run passes the same explicit config (no config file is looked up).
+
+use iceoryx2::prelude::*;
+
+/// Longest run id: the shared-memory file names built from it must fit in 255 bytes.
+pub const MAX_RUN_ID_LEN: usize = 48;
+
+/// A validated run id: 1 to 48 characters of `[A-Za-z0-9_-]`.
+#[derive(Debug, Clone, PartialEq, Eq, Hash)]
+pub struct RunId(String);
+
+/// Why a run id is not usable.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum RunIdError {
+    /// Empty or longer than [`MAX_RUN_ID_LEN`].
+    #[error("run id {0:?} must be 1 to {MAX_RUN_ID_LEN} characters long")]
+    Length(String),
+    /// A character outside `[A-Za-z0-9_-]`.
+    #[error("run id {0:?} may only contain letters, digits, '_' and '-'")]
+    Character(String),
+}
+
+impl RunId {
+    /// Checks `id`.
+    pub fn new(id: &str) -> Result<Self, RunIdError> {
+        if id.is_empty() || id.len() > MAX_RUN_ID_LEN {
+            return Err(RunIdError::Length(id.to_owned()));
+        }
+        if !id
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
+        {
+            return Err(RunIdError::Character(id.to_owned()));
+        }
+        Ok(Self(id.to_owned()))
+    }
+
+    /// The id.
+    pub fn as_str(&self) -> &str {
+        &self.0
+    }
+}
+
+/// A name that could not be made into an iceoryx2 name (cannot happen for a valid run id).
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("not a valid iceoryx2 name: {0}")]
+pub struct NameError(pub String);
+
+fn service(run: &RunId, suffix: &str) -> Result<ServiceName, NameError> {
+    let name = format!("fulcrum/{}/{suffix}", run.as_str());
+    ServiceName::new(&name).map_err(|_| NameError(name))
+}
+
+/// `fulcrum/<run-id>/params`: the learner's params, latest only.
+pub fn params(run: &RunId) -> Result<ServiceName, NameError> {
+    service(run, "params")
+}
+
+/// `fulcrum/<run-id>/rollouts`: actors' transitions.
+pub fn rollouts(run: &RunId) -> Result<ServiceName, NameError> {
+    service(run, "rollouts")
+}
+
+/// `fulcrum/<run-id>/gradients`: A3C actors' gradients.
+pub fn gradients(run: &RunId) -> Result<ServiceName, NameError> {
+    service(run, "gradients")
+}
+
+/// `fulcrum/<run-id>/episodes`: episode records.
+pub fn episodes(run: &RunId) -> Result<ServiceName, NameError> {
+    service(run, "episodes")
+}
+
+/// `fulcrum/<run-id>/replay/sample`: the learner's sample requests to the replay server.
+pub fn replay_sample(run: &RunId) -> Result<ServiceName, NameError> {
+    service(run, "replay/sample")
+}
+
+/// `fulcrum/<run-id>/replay/priorities`: priority updates to the replay server.
+pub fn replay_priorities(run: &RunId) -> Result<ServiceName, NameError> {
+    service(run, "replay/priorities")
+}
+
+/// `fulcrum/<run-id>/control`: start, stop and heartbeats.
+pub fn control(run: &RunId) -> Result<ServiceName, NameError> {
+    service(run, "control")
+}
+
+/// The iceoryx2 config of a run: defaults, with the run's own prefix.
+pub fn config(run: &RunId) -> Result<Config, NameError> {
+    let mut config = Config::default();
+    let prefix = format!("fulcrum_{}_", run.as_str());
+    config.global.prefix = FileName::new(prefix.as_bytes()).map_err(|_| NameError(prefix))?;
+    Ok(config)
+}
+
+/// A node of role `role` (e.g. `learner`, `actor-3`) in the run, with iceoryx2's signal handling
+/// off (the launcher handles signals).
+pub fn node(
+    run: &RunId,
+    role: &str,
+) -> Result<Node<ipc::Service>, iceoryx2::node::NodeCreationFailure> {
+    let config = config(run).map_err(|_| iceoryx2::node::NodeCreationFailure::InternalError)?;
+    let mut builder = NodeBuilder::new()
+        .config(&config)
+        .signal_handling_mode(SignalHandlingMode::Disabled);
+    if let Ok(name) = NodeName::new(role) {
+        builder = builder.name(&name);
+    }
+    builder.create::<ipc::Service>()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn run_ids_are_checked_and_names_are_built_from_them() {
+        assert!(RunId::new("run-1_a").is_ok());
+        assert!(matches!(RunId::new(""), Err(RunIdError::Length(_))));
+        assert!(matches!(
+            RunId::new(&"x".repeat(49)),
+            Err(RunIdError::Length(_))
+        ));
+        assert!(matches!(RunId::new("a/b"), Err(RunIdError::Character(_))));
+        let run = RunId::new("r7").expect("valid");
+        assert_eq!(params(&run).expect("name").as_str(), "fulcrum/r7/params");
+        assert_eq!(
+            replay_sample(&run).expect("name").as_str(),
+            "fulcrum/r7/replay/sample"
+        );
+        assert_eq!(
+            config(&run).expect("config").global.prefix.as_bytes(),
+            b"fulcrum_r7_"
+        );
+    }
+}
