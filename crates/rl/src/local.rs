@@ -301,13 +301,15 @@ fn train_a2c(config: &Config, log: &mut EpisodeLog) -> Outcome {
         let stats = pg::actor_critic_gradient(config, &mut pw, &params, &refs, &mut grads);
         adam.step(&mut params, &grads);
         version += 1;
-        for actor in &mut actors {
-            actor.set_params(&params, version);
-        }
-        report_pg(log, version, env_steps, &stats, 0.0);
-        log.record(&finished, env_steps);
-        finished.clear();
-        if log.observer.stop_requested() {
+        if end_synchronous_update(
+            log,
+            &mut actors,
+            &params,
+            version,
+            env_steps,
+            &stats,
+            &mut finished,
+        ) {
             stopped_early = true;
             break;
         }
@@ -319,6 +321,26 @@ fn train_a2c(config: &Config, log: &mut EpisodeLog) -> Outcome {
         learner_steps: version,
         stopped_early,
     }
+}
+
+/// After a synchronous update (A2C, REINFORCE): every actor takes the new params, the learner
+/// record and the episodes of the round are reported. Returns true when the observer asks to stop.
+fn end_synchronous_update(
+    log: &mut EpisodeLog,
+    actors: &mut [PolicyActor],
+    params: &[f32],
+    version: u64,
+    env_steps: u64,
+    stats: &pg::PgStats,
+    finished: &mut Vec<EpisodeStats>,
+) -> bool {
+    for actor in actors.iter_mut() {
+        actor.set_params(params, version);
+    }
+    report_pg(log, version, env_steps, stats, 0.0);
+    log.record(finished, env_steps);
+    finished.clear();
+    log.observer.stop_requested()
 }
 
 fn report_pg(log: &mut EpisodeLog, version: u64, env_steps: u64, stats: &pg::PgStats, lag: f64) {
@@ -459,13 +481,15 @@ fn train_reinforce(config: &Config, log: &mut EpisodeLog) -> Outcome {
             &mut grads,
         );
         version += 1;
-        for actor in &mut actors {
-            actor.set_params(&params, version);
-        }
-        report_pg(log, version, env_steps, &stats, 0.0);
-        log.record(&finished, env_steps);
-        finished.clear();
-        if log.observer.stop_requested() {
+        if end_synchronous_update(
+            log,
+            &mut actors,
+            &params,
+            version,
+            env_steps,
+            &stats,
+            &mut finished,
+        ) {
             stopped_early = true;
             break;
         }

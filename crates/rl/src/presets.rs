@@ -94,6 +94,14 @@ fn base(algo: Algo, preset: Preset, hidden: usize) -> Config {
     }
 }
 
+/// The chapter's A2C networks: separate actor and critic, one he_uniform hidden layer each.
+const SEPARATE_ONE_LAYER: NetworkConfig = NetworkConfig {
+    trunk_layers: 0,
+    head_layers: 1,
+    init: Init::HeUniform,
+    value_init: Init::HeUniform,
+};
+
 fn paper(algo: Algo, hidden: usize) -> Config {
     let mut c = base(algo, Preset::Paper, hidden);
     match algo {
@@ -156,12 +164,7 @@ fn paper(algo: Algo, hidden: usize) -> Config {
         // rlcode cartpole_a2c.py: separate actor and critic with one hidden layer each, one
         // update per env step (TD(0) advantage), actor lr 1e-3, critic lr 5e-3, -100 on failure.
         Algo::A2c => {
-            c.network = NetworkConfig {
-                trunk_layers: 0,
-                head_layers: 1,
-                init: Init::HeUniform,
-                value_init: Init::HeUniform,
-            };
+            c.network = SEPARATE_ONE_LAYER;
             c.optim.value_lr = Some(5e-3);
             c.pg.rollout_len = 1;
             c.failure_reward = Some(-100.0);
@@ -208,24 +211,14 @@ fn tuned(algo: Algo, hidden: usize) -> Config {
         // halved value loss weight. (Global gradient-norm clipping broke every actor-critic
         // variant we tried: the critic's large early gradients scale the actor's to nothing.)
         Algo::A2c => {
-            c.network = NetworkConfig {
-                trunk_layers: 0,
-                head_layers: 1,
-                init: Init::HeUniform,
-                value_init: Init::HeUniform,
-            };
+            c.network = SEPARATE_ONE_LAYER;
             c.optim.value_lr = Some(5e-3);
             c.pg.rollout_len = 1;
             c.pg.value_coef = 0.5;
             c.failure_reward = Some(-100.0);
         }
         Algo::A3c => {
-            c.network = NetworkConfig {
-                trunk_layers: 0,
-                head_layers: 1,
-                init: Init::HeUniform,
-                value_init: Init::HeUniform,
-            };
+            c.network = SEPARATE_ONE_LAYER;
             c.optim.value_lr = Some(5e-3);
             c.pg.rollout_len = 8;
             c.pg.value_coef = 0.5;
