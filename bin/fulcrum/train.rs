@@ -2,6 +2,8 @@
 
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Instant, SystemTime, UNIX_EPOCH};
 
 use anyhow::Context;
@@ -30,10 +32,11 @@ pub fn default_run_dir(config: &rl::Config) -> PathBuf {
 struct ProgressDisplay {
     bar: Option<ProgressBar>,
     last_line: Instant,
+    interrupted: Arc<AtomicBool>,
 }
 
 impl ProgressDisplay {
-    fn new(budget: u64) -> Self {
+    fn new(budget: u64, interrupted: Arc<AtomicBool>) -> Self {
         let bar = std::io::stderr().is_terminal().then(|| {
             let bar = ProgressBar::new(budget);
             let style = ProgressStyle::with_template(
@@ -46,6 +49,7 @@ impl ProgressDisplay {
         Self {
             bar,
             last_line: Instant::now(),
+            interrupted,
         }
     }
 
@@ -57,6 +61,10 @@ impl ProgressDisplay {
 }
 
 impl Progress for ProgressDisplay {
+    fn interrupted(&mut self) -> bool {
+        self.interrupted.load(Ordering::Relaxed)
+    }
+
     fn update(&mut self, u: &ProgressUpdate) {
         match &self.bar {
             Some(bar) => {
@@ -92,10 +100,22 @@ pub fn train(
     let config = config_file::resolve(config_file, overrides)?;
     let path = run_dir.unwrap_or_else(|| default_run_dir(&config));
     let run_dir = RunDir::create_new(&path)?;
-    let mut progress = ProgressDisplay::new(config.episodes);
+    // Ctrl-C or SIGTERM ends the run cleanly: the trainer stops between steps, then the summary
+    // and the snapshot are written as for a finished run (marked `stopped_early`).
+    let interrupted = Arc::new(AtomicBool::new(false));
+    let flag = Arc::clone(&interrupted);
+    ctrlc::set_handler(move || flag.store(true, Ordering::Relaxed))
+        .context("installing the Ctrl-C/SIGTERM handler")?;
+    let mut progress = ProgressDisplay::new(config.episodes, interrupted);
     let summary = local_run::run(&config, &run_dir, &mut progress);
     progress.finish();
     let summary = summary?;
+    if summary.stopped_early {
+        println!(
+            "interrupted: the run stopped early after {} episodes",
+            summary.episodes
+        );
+    }
     print_summary(&summary, run_dir.path());
     Ok(())
 }

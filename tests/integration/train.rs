@@ -245,3 +245,64 @@ fn bad_train_input_gets_clear_errors_and_keeps_existing_runs() {
         text(&out.stderr)
     );
 }
+
+/// SIGINT (Ctrl-C) or SIGTERM in the middle of a run: it stops cleanly, writes its summary and
+/// snapshot, and keeps every episode already logged.
+#[test]
+fn an_interrupted_run_stops_cleanly_and_keeps_its_logs() {
+    use std::time::{Duration, Instant};
+    for signal in ["-INT", "-TERM"] {
+        let root = tempfile::tempdir().expect("tempdir");
+        let dir = root.path().join("run");
+        let child = Command::new(env!("CARGO_BIN_EXE_fulcrum"))
+            .args([
+                "train",
+                "--backend",
+                "local",
+                "--algo",
+                "dqn",
+                "--episodes",
+                "1000000",
+                "--run-dir",
+            ])
+            .arg(&dir)
+            .env("RUST_LOG", "warn")
+            .stdout(std::process::Stdio::piped())
+            .spawn()
+            .expect("spawn");
+        // Watchdog, not a synchronisation sleep: wait (bounded) until episodes are being written.
+        let deadline = Instant::now() + Duration::from_secs(60);
+        while fs::read_to_string(dir.join("episodes.jsonl")).map_or(0, |t| t.lines().count()) < 5 {
+            assert!(Instant::now() < deadline, "the run never started logging");
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        let status = Command::new("kill")
+            .arg(signal)
+            .arg(child.id().to_string())
+            .status()
+            .expect("kill");
+        assert!(status.success());
+        let out = child.wait_with_output().expect("wait");
+        assert!(
+            out.status.success(),
+            "{signal}: clean exit, got {:?}",
+            out.status
+        );
+        assert!(
+            text(&out.stdout).contains("interrupted"),
+            "{}",
+            text(&out.stdout)
+        );
+        let summary: serde_json::Value =
+            serde_json::from_str(&fs::read_to_string(dir.join("summary.json")).expect("summary"))
+                .expect("json");
+        assert_eq!(summary["stopped_early"], true);
+        let logged = episodes(&dir).len() as u64;
+        assert_eq!(
+            summary["episodes"].as_u64(),
+            Some(logged),
+            "every counted episode is in the log"
+        );
+        assert!(dir.join("snapshot.bin").is_file());
+    }
+}
