@@ -279,68 +279,82 @@ fn collect_rollout(
     }
 }
 
+/// What the three policy-gradient trainers share: the learner's params and Adam, the actors,
+/// the gradient buffers and the run's counters.
+struct PgRun {
+    params: Vec<f32>,
+    actors: Vec<PolicyActor>,
+    adam: Adam,
+    pw: PgWorkspace,
+    grads: Vec<f32>,
+    finished: Vec<EpisodeStats>,
+    env_steps: u64,
+    version: u64,
+}
+
+impl PgRun {
+    fn new(config: &Config) -> Self {
+        let params = initial_params(config);
+        let actors = (0..config.actors)
+            .map(|i| PolicyActor::new(config, i, &params))
+            .collect();
+        Self {
+            grads: vec![0.0; params.len()],
+            adam: make_adam(config),
+            pw: PgWorkspace::new(config),
+            actors,
+            params,
+            finished: Vec::new(),
+            env_steps: 0,
+            version: 0,
+        }
+    }
+
+    /// After a synchronous update (A2C, REINFORCE): every actor takes the new params, the learner
+    /// record and the episodes of the round are reported. Returns true when the observer asks to
+    /// stop.
+    fn end_synchronous_update(&mut self, log: &mut EpisodeLog, stats: &pg::PgStats) -> bool {
+        for actor in &mut self.actors {
+            actor.set_params(&self.params, self.version);
+        }
+        report_pg(log, self.version, self.env_steps, stats, 0.0);
+        log.record(&self.finished, self.env_steps);
+        self.finished.clear();
+        log.observer.stop_requested()
+    }
+
+    fn outcome(self, log: &EpisodeLog, stopped_early: bool) -> Outcome {
+        Outcome {
+            params: self.params,
+            episodes: log.episodes,
+            env_steps: self.env_steps,
+            learner_steps: self.version,
+            stopped_early,
+        }
+    }
+}
+
 fn train_a2c(config: &Config, log: &mut EpisodeLog) -> Outcome {
-    let mut params = initial_params(config);
-    let mut actors: Vec<PolicyActor> = (0..config.actors)
-        .map(|i| PolicyActor::new(config, i, &params))
-        .collect();
-    let mut adam = make_adam(config);
-    let mut pw = PgWorkspace::new(config);
-    let mut grads = vec![0.0; params.len()];
-    let mut finished = Vec::new();
-    let (mut env_steps, mut version) = (0u64, 0u64);
+    let mut run = PgRun::new(config);
     let mut stopped_early = false;
     while !log.full() {
-        let mut rollouts = Vec::with_capacity(actors.len());
-        for (i, actor) in actors.iter_mut().enumerate() {
-            let rollout = collect_rollout(actor, i, config.pg.rollout_len, &mut finished);
-            env_steps += rollout.transitions.len() as u64;
+        let mut rollouts = Vec::with_capacity(run.actors.len());
+        for (i, actor) in run.actors.iter_mut().enumerate() {
+            let rollout = collect_rollout(actor, i, config.pg.rollout_len, &mut run.finished);
+            run.env_steps += rollout.transitions.len() as u64;
             rollouts.push(rollout);
         }
         let refs: Vec<&Rollout> = rollouts.iter().collect();
-        let stats = pg::actor_critic_gradient(config, &mut pw, &params, &refs, &mut grads);
-        adam.step(&mut params, &grads);
-        version += 1;
-        if end_synchronous_update(
-            log,
-            &mut actors,
-            &params,
-            version,
-            env_steps,
-            &stats,
-            &mut finished,
-        ) {
+        let stats =
+            pg::actor_critic_gradient(config, &mut run.pw, &run.params, &refs, &mut run.grads);
+        run.adam.step(&mut run.params, &run.grads);
+        run.version += 1;
+        if run.end_synchronous_update(log, &stats) {
             stopped_early = true;
             break;
         }
     }
-    Outcome {
-        params,
-        episodes: log.episodes,
-        env_steps,
-        learner_steps: version,
-        stopped_early,
-    }
-}
-
-/// After a synchronous update (A2C, REINFORCE): every actor takes the new params, the learner
-/// record and the episodes of the round are reported. Returns true when the observer asks to stop.
-fn end_synchronous_update(
-    log: &mut EpisodeLog,
-    actors: &mut [PolicyActor],
-    params: &[f32],
-    version: u64,
-    env_steps: u64,
-    stats: &pg::PgStats,
-    finished: &mut Vec<EpisodeStats>,
-) -> bool {
-    for actor in actors.iter_mut() {
-        actor.set_params(params, version);
-    }
-    report_pg(log, version, env_steps, stats, 0.0);
-    log.record(finished, env_steps);
-    finished.clear();
-    log.observer.stop_requested()
+    run.outcome(log, stopped_early)
 }
 
 fn report_pg(log: &mut EpisodeLog, version: u64, env_steps: u64, stats: &pg::PgStats, lag: f64) {
@@ -359,30 +373,27 @@ fn report_pg(log: &mut EpisodeLog, version: u64, env_steps: u64, stats: &pg::PgS
 }
 
 fn train_a3c(config: &Config, log: &mut EpisodeLog) -> Outcome {
-    let mut params = initial_params(config);
-    let mut actors: Vec<PolicyActor> = (0..config.actors)
-        .map(|i| PolicyActor::new(config, i, &params))
-        .collect();
-    let mut adam = make_adam(config);
-    let mut pw = PgWorkspace::new(config);
-    let mut grads = vec![0.0; params.len()];
-    let mut finished = Vec::new();
-    let (mut env_steps, mut version) = (0u64, 0u64);
+    let mut run = PgRun::new(config);
     let mut stopped_early = false;
     'run: while !log.full() {
-        for (i, actor) in actors.iter_mut().enumerate() {
-            actor.set_params(&params, version);
-            let rollout = collect_rollout(actor, i, config.pg.rollout_len, &mut finished);
-            env_steps += rollout.transitions.len() as u64;
+        for (i, actor) in run.actors.iter_mut().enumerate() {
+            actor.set_params(&run.params, run.version);
+            let rollout = collect_rollout(actor, i, config.pg.rollout_len, &mut run.finished);
+            run.env_steps += rollout.transitions.len() as u64;
             // The actor's gradient, computed with the params it acted with.
-            let stats =
-                pg::actor_critic_gradient(config, &mut pw, actor.params(), &[&rollout], &mut grads);
-            let lag = (version - rollout.params_version) as f64;
-            adam.step(&mut params, &grads);
-            version += 1;
-            report_pg(log, version, env_steps, &stats, lag);
-            log.record(&finished, env_steps);
-            finished.clear();
+            let stats = pg::actor_critic_gradient(
+                config,
+                &mut run.pw,
+                actor.params(),
+                &[&rollout],
+                &mut run.grads,
+            );
+            let lag = (run.version - rollout.params_version) as f64;
+            run.adam.step(&mut run.params, &run.grads);
+            run.version += 1;
+            report_pg(log, run.version, run.env_steps, &stats, lag);
+            log.record(&run.finished, run.env_steps);
+            run.finished.clear();
             if log.full() {
                 break 'run;
             }
@@ -392,13 +403,7 @@ fn train_a3c(config: &Config, log: &mut EpisodeLog) -> Outcome {
             }
         }
     }
-    Outcome {
-        params,
-        episodes: log.episodes,
-        env_steps,
-        learner_steps: version,
-        stopped_early,
-    }
+    run.outcome(log, stopped_early)
 }
 
 /// Cuts a stream of batch steps into complete episodes, per env.
@@ -444,63 +449,42 @@ pub fn collect_episodes(
 }
 
 fn train_reinforce(config: &Config, log: &mut EpisodeLog) -> Outcome {
-    let mut params = initial_params(config);
-    let mut actors: Vec<PolicyActor> = (0..config.actors)
-        .map(|i| PolicyActor::new(config, i, &params))
-        .collect();
-    let mut collectors: Vec<EpisodeCollector> = actors
+    let mut run = PgRun::new(config);
+    let mut collectors: Vec<EpisodeCollector> = run
+        .actors
         .iter()
         .map(|a| EpisodeCollector::new(a.n_envs()))
         .collect();
-    let mut adam = make_adam(config);
-    let mut pw = PgWorkspace::new(config);
-    let mut grads = vec![0.0; params.len()];
     let mut rng = seeds::rng(config.seed, Stream::Learner, 0);
-    let mut finished = Vec::new();
-    let (mut env_steps, mut version) = (0u64, 0u64);
     let mut stopped_early = false;
     while !log.full() {
         let mut episodes = Vec::new();
-        for (actor, collector) in actors.iter_mut().zip(&mut collectors) {
+        for (actor, collector) in run.actors.iter_mut().zip(&mut collectors) {
             let before = actor.env_steps();
             episodes.extend(collect_episodes(
                 actor,
                 collector,
                 config.pg.episodes_per_update,
-                &mut finished,
+                &mut run.finished,
             ));
-            env_steps += actor.env_steps() - before;
+            run.env_steps += actor.env_steps() - before;
         }
         let stats = pg::reinforce_update(
             config,
-            &mut pw,
-            &mut params,
-            &mut adam,
+            &mut run.pw,
+            &mut run.params,
+            &mut run.adam,
             &episodes,
             &mut rng,
-            &mut grads,
+            &mut run.grads,
         );
-        version += 1;
-        if end_synchronous_update(
-            log,
-            &mut actors,
-            &params,
-            version,
-            env_steps,
-            &stats,
-            &mut finished,
-        ) {
+        run.version += 1;
+        if run.end_synchronous_update(log, &stats) {
             stopped_early = true;
             break;
         }
     }
-    Outcome {
-        params,
-        episodes: log.episodes,
-        env_steps,
-        learner_steps: version,
-        stopped_early,
-    }
+    run.outcome(log, stopped_early)
 }
 
 /// Greedy evaluation of `params`: `episodes` episodes, one env, seeds from the run's `Eval`
