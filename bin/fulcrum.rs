@@ -99,8 +99,8 @@ enum Command {
 #[derive(Debug, clap::Args)]
 struct TrainArgs {
     /// Algorithm [default: ddqn, or the config file's].
-    #[arg(long, value_enum)]
-    algo: Option<AlgoArg>,
+    #[arg(long, value_parser = algo_parser())]
+    algo: Option<rl::Algo>,
     /// Preset the other settings start from [default: tuned, or the config file's].
     #[arg(long, value_enum)]
     preset: Option<PresetArg>,
@@ -130,29 +130,12 @@ struct TrainArgs {
     backend: Backend,
 }
 
-#[derive(Debug, Clone, Copy, ValueEnum)]
-enum AlgoArg {
-    Dqn,
-    Per,
-    Ddqn,
-    D3qn,
-    Reinforce,
-    A2c,
-    A3c,
-}
-
-impl From<AlgoArg> for rl::Algo {
-    fn from(a: AlgoArg) -> Self {
-        match a {
-            AlgoArg::Dqn => rl::Algo::Dqn,
-            AlgoArg::Per => rl::Algo::Per,
-            AlgoArg::Ddqn => rl::Algo::Ddqn,
-            AlgoArg::D3qn => rl::Algo::D3qn,
-            AlgoArg::Reinforce => rl::Algo::Reinforce,
-            AlgoArg::A2c => rl::Algo::A2c,
-            AlgoArg::A3c => rl::Algo::A3c,
-        }
-    }
+/// `--algo`: one of the names `rl::Algo` knows, listed in `--help`.
+fn algo_parser() -> impl clap::builder::TypedValueParser<Value = rl::Algo> {
+    use clap::builder::TypedValueParser as _;
+    clap::builder::PossibleValuesParser::new(rl::Algo::ALL.map(rl::Algo::name))
+        // Proven invariant: clap admitted only the names listed above.
+        .map(|name: String| rl::Algo::parse(&name).expect("a listed algorithm name"))
 }
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
@@ -179,7 +162,7 @@ enum Backend {
 impl TrainArgs {
     fn overrides(&self) -> roles::config_file::Overrides {
         roles::config_file::Overrides {
-            algo: self.algo.map(Into::into),
+            algo: self.algo,
             preset: self.preset.map(Into::into),
             hidden: self.hidden.map(|h| h as usize),
             seed: self.seed,

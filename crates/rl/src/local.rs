@@ -225,7 +225,8 @@ fn train_value(config: &Config, log: &mut EpisodeLog) -> Outcome {
                     log.observer.learner(&last);
                 }
             }
-            for _ in 0..finished.len() {
+            // Copies of the target at the same point are one copy: once however many ended.
+            if !finished.is_empty() {
                 learner.on_episode_end();
             }
             log.record(&finished, env_steps);

@@ -228,14 +228,14 @@ pub fn reinforce_update(
     let (values, final_values): (Vec<f32>, Vec<f32>) = if has_value {
         pw.net.forward(params, &all_obs, n, &mut pw.ws_next);
         let values = pw.ws_next.output(1).to_vec();
-        let mut finals = Vec::with_capacity(episodes.len());
-        for episode in episodes {
-            let last = episode.last().expect("episodes are not empty");
-            let mut ws = pw.net.workspace(1);
-            pw.net.forward(params, &last.next_obs, 1, &mut ws);
-            finals.push(ws.output(1)[0]);
-        }
-        (values, finals)
+        // One batched pass over the episodes' final observations (fewer than `n`, so they fit).
+        let final_obs: Vec<f32> = episodes
+            .iter()
+            .flat_map(|e| e.last().expect("episodes are not empty").next_obs)
+            .collect();
+        pw.net
+            .forward(params, &final_obs, episodes.len(), &mut pw.ws);
+        (values, pw.ws.output(1).to_vec())
     } else {
         (vec![0.0; n], vec![0.0; episodes.len()])
     };
