@@ -1,12 +1,24 @@
 //! The thin iceoryx2 layer of fulcrum: names, headers and validated ports. It knows no RL.
 //!
 //! - [`names`]: every service name and the iceoryx2 config of a run, built from its run id;
-//! - [`params`]: the params channel (learner → actors, latest only), with validation;
-//! - [`rollouts`]: the rollouts channel (actors → learner or replay server), with validation.
+//! - [`port`]: the validated publish-subscribe port pair every channel is built on;
+//! - [`wake`]: one inbox per receiving role, so every role blocks instead of polling;
+//! - channels: [`params`] (learner → actors, latest only), [`rollouts`] (actors → learner or
+//!   replay server), [`gradients`] (A3C actors → learner), [`episodes`] (actors → learner),
+//!   [`replay`] (learner ↔ replay server: sample request–response and priorities), [`control`]
+//!   (readiness and stop, every role);
+//! - [`cleanup`]: the run's nodes, dead-node cleanup and leftover shared-memory files.
 //!
 //! Invariants: no dependency on `rl` or `nn`; every service name comes from `names`; every received
 //! message is validated before use and a bad one is dropped and counted, never a panic.
 
+pub mod cleanup;
+pub mod control;
+pub mod episodes;
+pub mod gradients;
 pub mod names;
 pub mod params;
+pub mod port;
+pub mod replay;
 pub mod rollouts;
+pub mod wake;

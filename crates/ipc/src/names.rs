@@ -10,7 +10,8 @@ use iceoryx2::prelude::*;
 /// Longest run id: the shared-memory file names built from it must fit in 255 bytes.
 pub const MAX_RUN_ID_LEN: usize = 48;
 
-/// A validated run id: 1 to 48 characters of `[A-Za-z0-9_-]`.
+/// A validated run id: 1 to 48 characters of `[A-Za-z0-9-]` (no `_`, so the file prefix
+/// `fulcrum_<run-id>_` names exactly one run).
 #[derive(Debug, Clone, PartialEq, Eq, Hash)]
 pub struct RunId(String);
 
@@ -20,8 +21,8 @@ pub enum RunIdError {
     /// Empty or longer than [`MAX_RUN_ID_LEN`].
     #[error("run id {0:?} must be 1 to {MAX_RUN_ID_LEN} characters long")]
     Length(String),
-    /// A character outside `[A-Za-z0-9_-]`.
-    #[error("run id {0:?} may only contain letters, digits, '_' and '-'")]
+    /// A character outside `[A-Za-z0-9-]`.
+    #[error("run id {0:?} may only contain letters, digits and '-'")]
     Character(String),
 }
 
@@ -31,10 +32,7 @@ impl RunId {
         if id.is_empty() || id.len() > MAX_RUN_ID_LEN {
             return Err(RunIdError::Length(id.to_owned()));
         }
-        if !id
-            .chars()
-            .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
-        {
+        if !id.chars().all(|c| c.is_ascii_alphanumeric() || c == '-') {
             return Err(RunIdError::Character(id.to_owned()));
         }
         Ok(Self(id.to_owned()))
@@ -50,6 +48,15 @@ impl RunId {
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 #[error("not a valid iceoryx2 name: {0}")]
 pub struct NameError(pub String);
+
+impl From<NameError> for crate::port::PortError {
+    fn from(e: NameError) -> Self {
+        crate::port::PortError {
+            what: "naming a service".into(),
+            detail: e.0,
+        }
+    }
+}
 
 fn service(run: &RunId, suffix: &str) -> Result<ServiceName, NameError> {
     let name = format!("fulcrum/{}/{suffix}", run.as_str());
@@ -86,15 +93,53 @@ pub fn replay_priorities(run: &RunId) -> Result<ServiceName, NameError> {
     service(run, "replay/priorities")
 }
 
-/// `fulcrum/<run-id>/control`: start, stop and heartbeats.
+/// `fulcrum/<run-id>/control`: readiness and stop.
 pub fn control(run: &RunId) -> Result<ServiceName, NameError> {
     service(run, "control")
+}
+
+/// Most actors a run can have.
+pub const MAX_ACTORS: usize = 256;
+
+/// Ports a service of a run with `n_actors` actors needs on one side: every actor, the learner,
+/// the replay server, and room for a restarted role and a tool. Services are sized by the run so
+/// their shared-memory segments stay small.
+pub fn max_roles(n_actors: usize) -> usize {
+    n_actors + 4
+}
+
+/// The roles that receive messages, each with one inbox to wait on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum InboxName {
+    /// The learner (rollouts, gradients, episodes, replay responses, control).
+    Learner,
+    /// The replay server (rollouts, sample requests, priorities, control).
+    ReplayServer,
+    /// Every actor (params, control).
+    Actors,
+}
+
+/// `fulcrum/<run-id>/wake/<inbox>`: the event service a role blocks on.
+pub fn wake(run: &RunId, inbox: InboxName) -> Result<ServiceName, NameError> {
+    service(
+        run,
+        match inbox {
+            InboxName::Learner => "wake/learner",
+            InboxName::ReplayServer => "wake/replay-server",
+            InboxName::Actors => "wake/actors",
+        },
+    )
+}
+
+/// The shared-memory file prefix of a run's iceoryx2 resources.
+pub fn prefix(run: &RunId) -> String {
+    format!("fulcrum_{}_", run.as_str())
 }
 
 /// The iceoryx2 config of a run: defaults, with the run's own prefix.
 pub fn config(run: &RunId) -> Result<Config, NameError> {
     let mut config = Config::default();
-    let prefix = format!("fulcrum_{}_", run.as_str());
+    let prefix = prefix(run);
     config.global.prefix = FileName::new(prefix.as_bytes()).map_err(|_| NameError(prefix))?;
     Ok(config)
 }
@@ -121,7 +166,8 @@ mod tests {
 
     #[test]
     fn run_ids_are_checked_and_names_are_built_from_them() {
-        assert!(RunId::new("run-1_a").is_ok());
+        assert!(RunId::new("run-1a").is_ok());
+        assert!(matches!(RunId::new("run_1"), Err(RunIdError::Character(_))));
         assert!(matches!(RunId::new(""), Err(RunIdError::Length(_))));
         assert!(matches!(
             RunId::new(&"x".repeat(49)),

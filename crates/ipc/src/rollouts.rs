@@ -2,20 +2,18 @@
 //!
 //! Publish-subscribe of `[TransitionRecord]` (48-byte `#[repr(C)]` records, written straight into
 //! loaned shared memory) with a [`RolloutHeader`]. No overflow: a full reader buffer is not
-//! silently overwritten; with the `DiscardData` back-pressure strategy a send to a full (or dead)
-//! reader returns without blocking and reports that it reached nobody, so an actor never hangs on
-//! a dead learner. Every received rollout is validated (hashes, sizes, indices, finite values) and
-//! a bad one is dropped and counted.
+//! silently overwritten; a send to a full (or dead) reader returns without blocking and reports
+//! that it reached nobody, so an actor never hangs on a dead learner. The sender wakes the
+//! reader's inbox (the learner's, or the replay server's for the DQN family). Every received
+//! rollout is validated (hash, sizes, indices, finite values) and a bad one is dropped and counted.
 //!
 //! The records are plain data: this crate gives them no meaning beyond their field names.
 
-use iceoryx2::port::publisher::Publisher;
-use iceoryx2::port::subscriber::Subscriber;
-use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 
-use crate::names::{self, RunId};
-use crate::params::PortError;
+use crate::names::{self, InboxName, RunId};
+use crate::port::{PortError, Qos, Receiver, RejectCounts, Rejection, Sender};
+use crate::wake::Waker;
 
 /// One env step on the wire.
 #[repr(C)]
@@ -75,32 +73,17 @@ pub struct RolloutLimits {
     pub max_records: usize,
 }
 
-/// Why a received rollout was dropped.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum RolloutRejection {
-    /// Another run's config.
-    ConfigHash,
-    /// Actor index out of range.
-    ActorIndex,
-    /// Sizes disagree (header, payload, envs) or exceed the limit.
-    Size,
-    /// An action out of range, a discount other than 0 or 1, or unknown flags.
-    Field,
-    /// A NaN or infinity.
-    NonFinite,
-}
-
 /// Checks a received rollout.
 pub fn validate(
     h: &RolloutHeader,
     records: &[TransitionRecord],
     lim: &RolloutLimits,
-) -> Result<(), RolloutRejection> {
+) -> Result<(), Rejection> {
     if h.config_hash != lim.config_hash {
-        return Err(RolloutRejection::ConfigHash);
+        return Err(Rejection::ConfigHash);
     }
     if h.actor_idx >= lim.n_actors {
-        return Err(RolloutRejection::ActorIndex);
+        return Err(Rejection::Index);
     }
     let n = records.len();
     if h.n_records as usize != n
@@ -109,123 +92,87 @@ pub fn validate(
         || h.n_envs != lim.n_envs
         || !n.is_multiple_of(lim.n_envs.max(1) as usize)
     {
-        return Err(RolloutRejection::Size);
+        return Err(Rejection::Size);
     }
     for r in records {
         if r.action >= lim.n_actions
             || !(r.discount == 0.0 || r.discount == 1.0)
             || r.flags & !FLAG_EPISODE_END != 0
         {
-            return Err(RolloutRejection::Field);
+            return Err(Rejection::Field);
         }
         if !(r.obs.iter().chain(&r.next_obs).all(|v| v.is_finite()) && r.reward.is_finite()) {
-            return Err(RolloutRejection::NonFinite);
+            return Err(Rejection::NonFinite);
         }
     }
     Ok(())
 }
 
-type RolloutService = iceoryx2::service::port_factory::publish_subscribe::PortFactory<
-    ipc::Service,
-    [TransitionRecord],
-    RolloutHeader,
->;
-
 /// Rollouts a reader buffers before senders are told it is full.
 pub const READER_BUFFER: usize = 256;
 
-fn open_service(
-    node: &Node<ipc::Service>,
-    run: &RunId,
-    max_actors: usize,
-) -> Result<RolloutService, PortError> {
-    let name = names::rollouts(run).map_err(|e| PortError {
-        what: "naming the rollouts service",
-        detail: e.to_string(),
-    })?;
-    node.service_builder(&name)
-        .publish_subscribe::<[TransitionRecord]>()
-        .user_header::<RolloutHeader>()
-        .max_publishers(max_actors)
-        .max_subscribers(2)
-        .max_nodes(max_actors + 8)
-        .history_size(0)
-        .subscriber_max_buffer_size(READER_BUFFER)
-        .enable_safe_overflow(false)
-        .open_or_create()
-        .map_err(|e| PortError {
-            what: "opening the rollouts service",
-            detail: format!("{e:?}"),
-        })
+fn qos(n_actors: usize) -> Qos {
+    Qos {
+        max_publishers: names::max_roles(n_actors),
+        max_subscribers: 2,
+        history: 0,
+        buffer: READER_BUFFER,
+        overwrite_oldest: false,
+    }
 }
 
 /// An actor's end.
 #[derive(Debug)]
 pub struct RolloutSender {
-    publisher: Publisher<ipc::Service, [TransitionRecord], RolloutHeader>,
+    sender: Sender<TransitionRecord, RolloutHeader>,
 }
 
 impl RolloutSender {
-    /// Opens the run's rollouts service for sending rollouts of up to `max_records` records.
+    /// Opens the rollouts service of `run` (with `n_actors` actors) for sending rollouts of up
+    /// to `max_records` records to the reader behind `inbox`.
     pub fn new(
         node: &Node<ipc::Service>,
         run: &RunId,
-        max_actors: usize,
+        n_actors: usize,
         max_records: usize,
+        inbox: InboxName,
     ) -> Result<Self, PortError> {
-        let publisher = open_service(node, run, max_actors)?
-            .publisher_builder()
-            .initial_max_slice_len(max_records)
-            .backpressure_strategy(BackpressureStrategy::DiscardData)
-            .create()
-            .map_err(|e| PortError {
-                what: "creating the rollouts publisher",
-                detail: format!("{e:?}"),
-            })?;
-        Ok(Self { publisher })
+        let sender = Sender::new(
+            node,
+            &names::rollouts(run)?,
+            &qos(n_actors),
+            max_records,
+            Some(Waker::new(node, run, inbox, n_actors)?),
+            "rollout",
+        )?;
+        Ok(Self { sender })
     }
 
-    /// Sends one rollout, filling `records` records in shared memory with `fill(i, &mut record)`.
+    /// Sends one rollout of `n_records` records, each written in shared memory by `fill(i)`.
     /// Returns how many readers received it (0: none attached, or the reader's buffer was full).
     pub fn send(
         &self,
         header: RolloutHeader,
         n_records: usize,
-        mut fill: impl FnMut(usize) -> TransitionRecord,
+        fill: impl FnMut(usize) -> TransitionRecord,
     ) -> Result<usize, PortError> {
-        let mut sample = self
-            .publisher
-            .loan_slice_uninit(n_records)
-            .map_err(|e| PortError {
-                what: "loaning rollout memory",
-                detail: format!("{e:?}"),
-            })?;
-        *sample.user_header_mut() = RolloutHeader {
+        let header = RolloutHeader {
             n_records: n_records as u32,
             ..header
         };
-        let sample = sample.write_from_fn(&mut fill);
-        sample.send().map_err(|e| PortError {
-            what: "sending a rollout",
-            detail: format!("{e:?}"),
-        })
+        self.sender.send(header, n_records, fill)
     }
 
     /// Connects to readers that appeared since the last send.
     pub fn update_connections(&self) -> Result<(), PortError> {
-        self.publisher.update_connections().map_err(|e| PortError {
-            what: "updating rollout connections",
-            detail: format!("{e:?}"),
-        })
+        self.sender.update_connections()
     }
 }
 
 /// The reader's end (learner or replay server).
 #[derive(Debug)]
 pub struct RolloutReceiver {
-    subscriber: Subscriber<ipc::Service, [TransitionRecord], RolloutHeader>,
-    limits: RolloutLimits,
-    rejected: [u64; 5],
+    receiver: Receiver<TransitionRecord, RolloutHeader>,
 }
 
 impl RolloutReceiver {
@@ -235,46 +182,33 @@ impl RolloutReceiver {
         run: &RunId,
         limits: RolloutLimits,
     ) -> Result<Self, PortError> {
-        let subscriber = open_service(node, run, limits.n_actors as usize + 4)?
-            .subscriber_builder()
-            .create()
-            .map_err(|e| PortError {
-                what: "creating the rollouts subscriber",
-                detail: format!("{e:?}"),
-            })?;
-        Ok(Self {
-            subscriber,
-            limits,
-            rejected: [0; 5],
-        })
+        let receiver = Receiver::new(
+            node,
+            &names::rollouts(run)?,
+            &qos(limits.n_actors as usize),
+            Box::new(move |h, r| validate(h, r, &limits)),
+            "rollout",
+        )?;
+        Ok(Self { receiver })
     }
 
     /// Hands every valid rollout waiting (in arrival order) to `take`; drops and counts bad ones.
     /// Returns how many were taken.
     pub fn drain(
         &mut self,
-        mut take: impl FnMut(&RolloutHeader, &[TransitionRecord]),
+        take: impl FnMut(&RolloutHeader, &[TransitionRecord]),
     ) -> Result<usize, PortError> {
-        let mut taken = 0;
-        while let Some(sample) = self.subscriber.receive().map_err(|e| PortError {
-            what: "receiving rollouts",
-            detail: format!("{e:?}"),
-        })? {
-            let header = *sample.user_header();
-            match validate(&header, sample.payload(), &self.limits) {
-                Ok(()) => {
-                    take(&header, sample.payload());
-                    taken += 1;
-                }
-                Err(reason) => self.rejected[reason as usize] += 1,
-            }
-        }
-        Ok(taken)
+        self.receiver.drain(take)
     }
 
-    /// Rollouts dropped so far for `reason`.
-    pub fn rejected(&self, reason: RolloutRejection) -> u64 {
-        self.rejected[reason as usize]
+    /// Connects to senders that appeared since the last receive.
+    pub fn update_connections(&self) -> Result<(), PortError> {
+        self.receiver.update_connections()
+    }
+
+    /// Rollouts dropped so far.
+    pub fn rejected(&self) -> &RejectCounts {
+        self.receiver.rejected()
     }
 }
 
@@ -310,7 +244,7 @@ mod tests {
             .collect();
         let senders: Vec<RolloutSender> = nodes
             .iter()
-            .map(|n| RolloutSender::new(n, &run, 4, 64).expect("sender"))
+            .map(|n| RolloutSender::new(n, &run, 2, 64, InboxName::Learner).expect("sender"))
             .collect();
         // Lazy attach: the reader connects on receive; each sender on update_connections.
         receiver.drain(|_, _| {}).expect("drain");
@@ -356,12 +290,12 @@ mod tests {
         got.sort_by_key(|g| g.0);
         assert_eq!(got, vec![(0, 0, 8, record(3)), (1, 0, 8, record(3))]);
         for reason in [
-            RolloutRejection::ConfigHash,
-            RolloutRejection::ActorIndex,
-            RolloutRejection::Size,
-            RolloutRejection::NonFinite,
+            Rejection::ConfigHash,
+            Rejection::Index,
+            Rejection::Size,
+            Rejection::NonFinite,
         ] {
-            assert_eq!(receiver.rejected(reason), 1, "{reason:?}");
+            assert_eq!(receiver.rejected().get(reason), 1, "{reason:?}");
         }
     }
 
@@ -390,7 +324,7 @@ mod tests {
                 }],
                 &lim
             ),
-            Err(RolloutRejection::Field)
+            Err(Rejection::Field)
         );
         assert_eq!(
             validate(
@@ -401,7 +335,7 @@ mod tests {
                 }],
                 &lim
             ),
-            Err(RolloutRejection::Field)
+            Err(Rejection::Field)
         );
         assert_eq!(
             validate(
@@ -412,12 +346,9 @@ mod tests {
                 }],
                 &lim
             ),
-            Err(RolloutRejection::Field)
+            Err(Rejection::Field)
         );
         let big = RolloutHeader { n_records: 5, ..h };
-        assert_eq!(
-            validate(&big, &[record(0); 5], &lim),
-            Err(RolloutRejection::Size)
-        );
+        assert_eq!(validate(&big, &[record(0); 5], &lim), Err(Rejection::Size));
     }
 }

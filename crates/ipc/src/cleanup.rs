@@ -1,0 +1,174 @@
+//! A run's nodes, dead-node cleanup, and the files a run leaves behind.
+//!
+//! iceoryx2 notices a killed process by its released file lock and reports its node as dead; any
+//! role (or `fulcrum clean`) can then remove that node's stale resources. Even a clean exit leaves
+//! one 16-byte `/dev/shm/<prefix>…global_mgmt` file per run prefix; [`remove_run_files`] removes it
+//! and anything else with the run's prefix once no process of the run is alive.
+
+use std::path::{Path, PathBuf};
+
+use iceoryx2::node::NodeView;
+use iceoryx2::prelude::*;
+
+use crate::names::{self, RunId};
+use crate::port::PortError;
+
+/// A node of a run as iceoryx2 sees it.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct NodeInfo {
+    /// Its name (e.g. `actor-1`), if its details were readable.
+    pub name: Option<String>,
+    /// Its process id, if known.
+    pub pid: Option<i32>,
+    /// The process still holds the node's lock.
+    pub alive: bool,
+}
+
+/// Every node of `run`.
+pub fn nodes(run: &RunId) -> Result<Vec<NodeInfo>, PortError> {
+    let config = names::config(run)?;
+    let mut out = Vec::new();
+    Node::<ipc::Service>::list(&config, |state| {
+        let (details, alive) = match &state {
+            NodeState::Alive(v) => (v.details().clone(), true),
+            NodeState::Dead(v) => (v.details().clone(), false),
+            NodeState::Inaccessible(_) | NodeState::Undefined(_) => (None, false),
+        };
+        out.push(NodeInfo {
+            name: details.as_ref().map(|d| d.name().to_string()),
+            pid: details.as_ref().map(|d| d.process_id().value()),
+            alive,
+        });
+        CallbackProgression::Continue
+    })
+    .map_err(|e| PortError::new("listing the run's nodes", e))?;
+    Ok(out)
+}
+
+/// True when a live node of `run` has the name `name`.
+pub fn is_alive(run: &RunId, name: &str) -> Result<bool, PortError> {
+    Ok(nodes(run)?
+        .iter()
+        .any(|n| n.alive && n.name.as_deref() == Some(name)))
+}
+
+/// Removes the stale resources of every dead node of `run`; returns how many were removed.
+pub fn cleanup_dead_nodes(run: &RunId) -> Result<usize, PortError> {
+    let config = names::config(run)?;
+    let mut removed = 0;
+    Node::<ipc::Service>::list(&config, |state| {
+        if let NodeState::Dead(view) = state
+            && view.try_remove_stale_resources().is_ok()
+        {
+            removed += 1;
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(|e| PortError::new("listing the run's nodes", e))?;
+    Ok(removed)
+}
+
+/// The directories iceoryx2 keeps a run's files in: shared memory and its root directory.
+fn file_dirs(run: &RunId) -> Result<Vec<PathBuf>, PortError> {
+    let config = names::config(run)?;
+    let root = PathBuf::from(config.global.root_path().as_str());
+    Ok(vec![
+        PathBuf::from("/dev/shm"),
+        root.clone(),
+        root.join(config.global.service_dir().as_str()),
+        root.join(config.global.node_dir().as_str()),
+    ])
+}
+
+/// Paths of every file (or node directory) whose name starts with the run's prefix.
+pub fn run_files(run: &RunId) -> Result<Vec<PathBuf>, PortError> {
+    let prefix = names::prefix(run);
+    let mut out = Vec::new();
+    for dir in file_dirs(run)? {
+        let Ok(entries) = std::fs::read_dir(&dir) else {
+            continue;
+        };
+        for entry in entries.flatten() {
+            if entry.file_name().to_string_lossy().starts_with(&prefix) {
+                out.push(entry.path());
+            }
+        }
+    }
+    out.sort();
+    out.dedup();
+    Ok(out)
+}
+
+/// Why a run's files were not removed.
+#[derive(Debug, thiserror::Error)]
+pub enum CleanError {
+    /// A process of the run is still alive.
+    #[error("run {run} still has live processes: {names}")]
+    Alive {
+        /// The run.
+        run: String,
+        /// Their node names.
+        names: String,
+    },
+    /// iceoryx2 failed.
+    #[error(transparent)]
+    Port(#[from] PortError),
+    /// A file could not be removed.
+    #[error("cannot remove {path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
+}
+
+/// Cleans dead nodes, then removes every file with the run's prefix; refuses while a node of the
+/// run is alive. Returns the number of files removed.
+pub fn remove_run_files(run: &RunId) -> Result<usize, CleanError> {
+    cleanup_dead_nodes(run)?;
+    let alive: Vec<String> = nodes(run)?
+        .into_iter()
+        .filter(|n| n.alive)
+        .map(|n| n.name.unwrap_or_else(|| "?".into()))
+        .collect();
+    if !alive.is_empty() {
+        return Err(CleanError::Alive {
+            run: run.as_str().to_owned(),
+            names: alive.join(", "),
+        });
+    }
+    let mut removed = 0;
+    for path in run_files(run)? {
+        let result = if path.is_dir() {
+            std::fs::remove_dir_all(&path)
+        } else {
+            std::fs::remove_file(&path)
+        };
+        match result {
+            Ok(()) => removed += 1,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+            Err(source) => return Err(CleanError::Io { path, source }),
+        }
+    }
+    Ok(removed)
+}
+
+/// Run ids that have files in shared memory (for `fulcrum clean` without `--run-id`).
+pub fn runs_with_files() -> Vec<String> {
+    let mut ids: Vec<String> = std::fs::read_dir(Path::new("/dev/shm"))
+        .into_iter()
+        .flatten()
+        .flatten()
+        .filter_map(|e| {
+            let name = e.file_name().to_string_lossy().into_owned();
+            // The prefix is `fulcrum_<run-id>_` and run ids hold no '_'.
+            let rest = name.strip_prefix("fulcrum_")?;
+            let id = &rest[..rest.find('_')?];
+            RunId::new(id).is_ok().then(|| id.to_owned())
+        })
+        .collect();
+    ids.sort();
+    ids.dedup();
+    ids
+}

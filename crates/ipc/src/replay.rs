@@ -1,0 +1,517 @@
+//! The replay channels: the learner samples batches from the replay server and sends priorities.
+//!
+//! - `replay/sample` is request–response: a [`SampleRequest`] (batch size, β, the learner's step
+//!   and how many priority messages it has sent) is answered by `[SampledRecord]` with a
+//!   [`SampleResponseHeader`]. The server applies the rate limiter: when the learner may not step
+//!   yet it answers [`SampleStatus::Limited`] with no records, and wakes the learner again when new
+//!   rollouts arrive. Every answer carries the server's counters (inserted transitions, rollouts,
+//!   rollouts that ended an episode), which is how the learner knows what it has consumed.
+//! - `replay/priorities` is publish–subscribe: `[PriorityRecord]` with a [`PrioritiesHeader`]
+//!   carrying a sequence number. A request names the priorities sent before it, and the server
+//!   applies those first, so a batch is always drawn after the previous batch's priorities.
+//!
+//! Both ends validate what they receive; a bad request gets no answer (the learner's wait times
+//! out and names the problem), a bad response or priority message is dropped and counted.
+
+use iceoryx2::active_request::ActiveRequest;
+use iceoryx2::pending_response::PendingResponse;
+use iceoryx2::port::client::Client;
+use iceoryx2::port::server::Server;
+use iceoryx2::prelude::*;
+
+use crate::names::{self, InboxName, RunId};
+use crate::port::{PortError, Qos, Receiver, RejectCounts, Rejection, Sender, all_finite};
+use crate::rollouts::{FLAG_EPISODE_END, TransitionRecord};
+use crate::wake::Waker;
+
+/// The learner asks for one batch.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[type_name("fulcrum::SampleRequest")]
+pub struct SampleRequest {
+    /// Hash of the run's resolved config.
+    pub config_hash: u64,
+    /// The learner's steps so far (the rate limiter's count of samples taken).
+    pub learner_steps: u64,
+    /// Priority messages the learner sent before this request.
+    pub priorities_sent: u64,
+    /// Importance-sampling exponent β for this batch.
+    pub beta: f64,
+    /// Transitions wanted.
+    pub batch_size: u32,
+    /// Zero.
+    pub reserved: u32,
+}
+
+/// One sampled transition with its key and importance weight.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[type_name("fulcrum::SampledRecord")]
+pub struct SampledRecord {
+    /// The transition.
+    pub transition: TransitionRecord,
+    /// Insertion count of the item (with `slot`, its key).
+    pub insertion: u64,
+    /// Table slot.
+    pub slot: u32,
+    /// Importance-sampling weight (1 when uniform).
+    pub weight: f32,
+}
+
+/// Whether an answer holds a batch.
+#[repr(u32)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SampleStatus {
+    /// The records are the batch.
+    Batch = 0,
+    /// The rate limiter does not allow another learner step yet; no records.
+    Limited = 1,
+}
+
+/// What travels with every answer.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
+#[type_name("fulcrum::SampleResponseHeader")]
+pub struct SampleResponseHeader {
+    /// Hash of the run's resolved config.
+    pub config_hash: u64,
+    /// Transitions inserted so far.
+    pub inserted: u64,
+    /// Rollouts inserted so far.
+    pub rollouts: u64,
+    /// Rollouts inserted so far that ended at least one episode.
+    pub episode_end_rollouts: u64,
+    /// A [`SampleStatus`].
+    pub status: u32,
+    /// Records that follow.
+    pub n_records: u32,
+}
+
+/// A priority update for one sampled item.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[type_name("fulcrum::PriorityRecord")]
+pub struct PriorityRecord {
+    /// Insertion count of the item when it was sampled.
+    pub insertion: u64,
+    /// Table slot.
+    pub slot: u32,
+    /// |TD error| of the item.
+    pub td_error: f32,
+}
+
+/// What travels with every priorities message.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
+#[type_name("fulcrum::PrioritiesHeader")]
+pub struct PrioritiesHeader {
+    /// Hash of the run's resolved config.
+    pub config_hash: u64,
+    /// 1 for the learner's first message, then counting.
+    pub seq: u64,
+    /// Records that follow.
+    pub n_records: u32,
+    /// Zero.
+    pub reserved: u32,
+}
+
+/// What both ends accept.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ReplayLimits {
+    /// The run's config hash.
+    pub config_hash: u64,
+    /// The replay table's capacity (slots are below).
+    pub capacity: u32,
+    /// Largest batch.
+    pub max_batch: u32,
+    /// Number of actions.
+    pub n_actions: u32,
+}
+
+/// Checks a request.
+pub fn validate_request(r: &SampleRequest, lim: &ReplayLimits) -> Result<(), Rejection> {
+    if r.config_hash != lim.config_hash {
+        return Err(Rejection::ConfigHash);
+    }
+    if r.batch_size == 0 || r.batch_size > lim.max_batch {
+        return Err(Rejection::Size);
+    }
+    if !(r.beta.is_finite() && (0.0..=1.0).contains(&r.beta)) {
+        return Err(Rejection::Field);
+    }
+    Ok(())
+}
+
+/// Checks an answer.
+pub fn validate_response(
+    h: &SampleResponseHeader,
+    records: &[SampledRecord],
+    lim: &ReplayLimits,
+) -> Result<(), Rejection> {
+    if h.config_hash != lim.config_hash {
+        return Err(Rejection::ConfigHash);
+    }
+    let limited = h.status == SampleStatus::Limited as u32;
+    if !(limited || h.status == SampleStatus::Batch as u32) {
+        return Err(Rejection::Field);
+    }
+    if h.n_records as usize != records.len()
+        || records.len() > lim.max_batch as usize
+        || (limited != records.is_empty())
+        || h.episode_end_rollouts > h.rollouts
+    {
+        return Err(Rejection::Size);
+    }
+    for r in records {
+        let t = &r.transition;
+        if r.slot >= lim.capacity {
+            return Err(Rejection::Index);
+        }
+        if t.action >= lim.n_actions
+            || !(t.discount == 0.0 || t.discount == 1.0)
+            || t.flags & !FLAG_EPISODE_END != 0
+            || !(r.weight >= 0.0)
+        {
+            return Err(Rejection::Field);
+        }
+        if !(all_finite(&t.obs) && all_finite(&t.next_obs) && t.reward.is_finite())
+            || !r.weight.is_finite()
+        {
+            return Err(Rejection::NonFinite);
+        }
+    }
+    Ok(())
+}
+
+/// Checks a priorities message.
+pub fn validate_priorities(
+    h: &PrioritiesHeader,
+    records: &[PriorityRecord],
+    lim: &ReplayLimits,
+) -> Result<(), Rejection> {
+    if h.config_hash != lim.config_hash {
+        return Err(Rejection::ConfigHash);
+    }
+    if h.n_records as usize != records.len() || records.len() > lim.max_batch as usize {
+        return Err(Rejection::Size);
+    }
+    for r in records {
+        if r.slot >= lim.capacity {
+            return Err(Rejection::Index);
+        }
+        if !r.td_error.is_finite() {
+            return Err(Rejection::NonFinite);
+        }
+    }
+    Ok(())
+}
+
+type SampleFactory = iceoryx2::service::port_factory::request_response::PortFactory<
+    ipc::Service,
+    SampleRequest,
+    (),
+    [SampledRecord],
+    SampleResponseHeader,
+>;
+
+fn open_sample(node: &Node<ipc::Service>, run: &RunId) -> Result<SampleFactory, PortError> {
+    let name = names::replay_sample(run)?;
+    node.service_builder(&name)
+        .request_response::<SampleRequest, [SampledRecord]>()
+        .response_user_header::<SampleResponseHeader>()
+        // Two of each, so a restarted learner or server can open it while the dead one is
+        // cleaned up.
+        .max_clients(2)
+        .max_servers(2)
+        .max_nodes(12)
+        .max_active_requests_per_client(2)
+        .max_response_buffer_size(2)
+        .open_or_create()
+        .map_err(|e| PortError::new(format!("opening service {}", name.as_str()), e))
+}
+
+fn priorities_qos() -> Qos {
+    Qos {
+        max_publishers: 2,
+        max_subscribers: 2,
+        history: 0,
+        buffer: 64,
+        overwrite_oldest: false,
+    }
+}
+
+type Pending =
+    PendingResponse<ipc::Service, SampleRequest, (), [SampledRecord], SampleResponseHeader>;
+
+/// The learner's end: asks for batches, sends priorities.
+pub struct ReplayClient {
+    client: Client<ipc::Service, SampleRequest, (), [SampledRecord], SampleResponseHeader>,
+    pending: Option<Pending>,
+    priorities: Sender<PriorityRecord, PrioritiesHeader>,
+    priorities_sent: u64,
+    waker: Waker,
+    limits: ReplayLimits,
+    rejected: RejectCounts,
+}
+
+impl core::fmt::Debug for ReplayClient {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_struct("ReplayClient")
+            .field("pending", &self.pending.is_some())
+            .field("priorities_sent", &self.priorities_sent)
+            .finish_non_exhaustive()
+    }
+}
+
+impl ReplayClient {
+    /// Opens the replay services of `run` as the learner.
+    pub fn new(
+        node: &Node<ipc::Service>,
+        run: &RunId,
+        limits: ReplayLimits,
+        n_actors: usize,
+    ) -> Result<Self, PortError> {
+        let client = open_sample(node, run)?
+            .client_builder()
+            .create()
+            .map_err(|e| PortError::new("creating the replay client", e))?;
+        let priorities = Sender::new(
+            node,
+            &names::replay_priorities(run)?,
+            &priorities_qos(),
+            limits.max_batch as usize,
+            None,
+            "priorities",
+        )?;
+        Ok(Self {
+            client,
+            pending: None,
+            priorities,
+            priorities_sent: 0,
+            waker: Waker::new(node, run, InboxName::ReplayServer, n_actors)?,
+            limits,
+            rejected: RejectCounts::default(),
+        })
+    }
+
+    /// True while a request awaits its answer.
+    pub fn has_pending(&self) -> bool {
+        self.pending.is_some()
+    }
+
+    /// Asks for a batch (one request at a time) and wakes the server.
+    pub fn request(
+        &mut self,
+        learner_steps: u64,
+        batch_size: u32,
+        beta: f64,
+    ) -> Result<(), PortError> {
+        assert!(self.pending.is_none(), "one request at a time");
+        let pending = self
+            .client
+            .send_copy(SampleRequest {
+                config_hash: self.limits.config_hash,
+                learner_steps,
+                priorities_sent: self.priorities_sent,
+                beta,
+                batch_size,
+                reserved: 0,
+            })
+            .map_err(|e| PortError::new("sending a sample request", e))?;
+        self.pending = Some(pending);
+        self.waker.wake()
+    }
+
+    /// Takes the answer to the pending request if it has come: `take(header, records)` is called
+    /// for a valid one and true returned. A bad answer is dropped and counted, and the request
+    /// stays pending until [`ReplayClient::abandon`].
+    pub fn poll(
+        &mut self,
+        take: impl FnOnce(&SampleResponseHeader, &[SampledRecord]),
+    ) -> Result<bool, PortError> {
+        let Some(pending) = &self.pending else {
+            return Ok(false);
+        };
+        let Some(response) = pending
+            .receive()
+            .map_err(|e| PortError::new("receiving a sample answer", e))?
+        else {
+            return Ok(false);
+        };
+        match validate_response(response.user_header(), response.payload(), &self.limits) {
+            Ok(()) => {
+                take(response.user_header(), response.payload());
+                drop(response);
+                self.pending = None;
+                Ok(true)
+            }
+            Err(reason) => {
+                self.rejected.count(reason, "replay answer");
+                Ok(false)
+            }
+        }
+    }
+
+    /// Gives up on the pending request (the server never answered).
+    pub fn abandon(&mut self) {
+        self.pending = None;
+    }
+
+    /// Servers the pending request reached.
+    pub fn servers_reached(&self) -> usize {
+        self.pending
+            .as_ref()
+            .map_or(0, |p| p.number_of_server_connections())
+    }
+
+    /// Sends the priorities of the last batch.
+    pub fn send_priorities(&mut self, records: &[PriorityRecord]) -> Result<(), PortError> {
+        self.priorities_sent += 1;
+        let header = PrioritiesHeader {
+            config_hash: self.limits.config_hash,
+            seq: self.priorities_sent,
+            n_records: records.len() as u32,
+            reserved: 0,
+        };
+        self.priorities.send_slice(header, records)?;
+        Ok(())
+    }
+
+    /// Answers dropped so far.
+    pub fn rejected(&self) -> &RejectCounts {
+        &self.rejected
+    }
+}
+
+type Active = ActiveRequest<ipc::Service, SampleRequest, (), [SampledRecord], SampleResponseHeader>;
+
+/// A valid request the server has yet to answer.
+pub struct Request {
+    active: Active,
+}
+
+impl core::fmt::Debug for Request {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_struct("Request")
+            .field("request", self.active.payload())
+            .finish_non_exhaustive()
+    }
+}
+
+impl Request {
+    /// What was asked.
+    pub fn get(&self) -> &SampleRequest {
+        self.active.payload()
+    }
+}
+
+/// The replay server's end: answers requests, receives priorities.
+pub struct ReplayServerPort {
+    server: Server<ipc::Service, SampleRequest, (), [SampledRecord], SampleResponseHeader>,
+    priorities: Receiver<PriorityRecord, PrioritiesHeader>,
+    waker: Waker,
+    limits: ReplayLimits,
+    rejected: RejectCounts,
+}
+
+impl core::fmt::Debug for ReplayServerPort {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_struct("ReplayServerPort")
+            .field("limits", &self.limits)
+            .finish_non_exhaustive()
+    }
+}
+
+impl ReplayServerPort {
+    /// Opens the replay services of `run` as the server.
+    pub fn new(
+        node: &Node<ipc::Service>,
+        run: &RunId,
+        limits: ReplayLimits,
+        n_actors: usize,
+    ) -> Result<Self, PortError> {
+        let server = open_sample(node, run)?
+            .server_builder()
+            .initial_max_slice_len(limits.max_batch as usize)
+            .allocation_strategy(AllocationStrategy::PowerOfTwo)
+            .create()
+            .map_err(|e| PortError::new("creating the replay server port", e))?;
+        let priorities = Receiver::new(
+            node,
+            &names::replay_priorities(run)?,
+            &priorities_qos(),
+            Box::new(move |h, r| validate_priorities(h, r, &limits)),
+            "priorities",
+        )?;
+        Ok(Self {
+            server,
+            priorities,
+            waker: Waker::new(node, run, InboxName::Learner, n_actors)?,
+            limits,
+            rejected: RejectCounts::default(),
+        })
+    }
+
+    /// The next valid request, if any (bad ones are dropped, counted and left unanswered).
+    pub fn next_request(&mut self) -> Result<Option<Request>, PortError> {
+        while let Some(active) = self
+            .server
+            .receive()
+            .map_err(|e| PortError::new("receiving sample requests", e))?
+        {
+            match validate_request(active.payload(), &self.limits) {
+                Ok(()) => {
+                    return Ok(Some(Request { active }));
+                }
+                Err(reason) => self.rejected.count(reason, "sample request"),
+            }
+        }
+        Ok(None)
+    }
+
+    /// Answers `request` with `header` and `n_records` records written by `fill(i)`, and wakes
+    /// the learner.
+    pub fn answer(
+        &self,
+        request: Request,
+        header: SampleResponseHeader,
+        n_records: usize,
+        fill: impl FnMut(usize) -> SampledRecord,
+    ) -> Result<(), PortError> {
+        let mut response = request
+            .active
+            .loan_slice_uninit(n_records)
+            .map_err(|e| PortError::new("loaning answer memory", e))?;
+        *response.user_header_mut() = SampleResponseHeader {
+            config_hash: self.limits.config_hash,
+            n_records: n_records as u32,
+            ..header
+        };
+        response
+            .write_from_fn(fill)
+            .send()
+            .map_err(|e| PortError::new("sending a sample answer", e))?;
+        self.waker.wake()
+    }
+
+    /// Hands every valid priorities message waiting to `take`, in order.
+    pub fn drain_priorities(
+        &mut self,
+        mut take: impl FnMut(&PrioritiesHeader, &[PriorityRecord]),
+    ) -> Result<(), PortError> {
+        self.priorities.drain(|h, r| take(h, r))?;
+        Ok(())
+    }
+
+    /// Wakes the learner (new rollouts arrived).
+    pub fn wake_learner(&self) -> Result<(), PortError> {
+        self.waker.wake()
+    }
+
+    /// Requests and priorities dropped so far.
+    pub fn rejected(&self) -> RejectCounts {
+        let mut all = self.rejected;
+        all.add(self.priorities.rejected());
+        all
+    }
+}
