@@ -12,6 +12,8 @@ use clap::{Parser, Subcommand, ValueEnum};
 mod bench;
 #[path = "fulcrum/reproduce.rs"]
 mod reproduce;
+#[path = "role_cli.rs"]
+mod role_cli;
 #[path = "fulcrum/train.rs"]
 mod train;
 
@@ -86,6 +88,16 @@ enum Command {
         #[arg(long, default_value_t = 0)]
         ulp_tolerance: u64,
     },
+    /// Remove the shared-memory files of runs whose processes are all gone.
+    Clean {
+        /// Only this run [default: every run with files left that has no live process].
+        #[arg(long)]
+        run_id: Option<String>,
+    },
+    /// Run one role of a distributed run (what the launcher starts; also the `learner`,
+    /// `actor` and `replay-server` binaries).
+    #[command(hide = true, subcommand)]
+    Role(RoleCommand),
     /// Measure throughput; prints one machine-readable line per figure.
     Bench {
         /// What to measure.
@@ -94,6 +106,22 @@ enum Command {
         #[arg(long, default_value_t = 1.0, value_parser = positive_seconds, allow_negative_numbers = true)]
         seconds: f64,
     },
+}
+
+#[derive(Debug, Subcommand)]
+enum RoleCommand {
+    /// The learner.
+    Learner(role_cli::RoleArgs),
+    /// An actor.
+    Actor {
+        /// This actor's index (0 to actors - 1).
+        #[arg(long)]
+        actor_idx: usize,
+        #[command(flatten)]
+        role: role_cli::RoleArgs,
+    },
+    /// The replay server.
+    ReplayServer(role_cli::RoleArgs),
 }
 
 #[derive(Debug, clap::Args)]
@@ -107,7 +135,7 @@ struct TrainArgs {
     /// Width of every hidden layer [default: 32, or the config file's].
     #[arg(long, value_parser = clap::value_parser!(u64).range(1..=4096))]
     hidden: Option<u64>,
-    /// Number of actors [default: the preset's].
+    /// Number of actors [default: 2, or the config file's].
     #[arg(long, value_parser = clap::value_parser!(u64).range(1..=256))]
     actors: Option<u64>,
     /// Envs each actor steps at once [default: the preset's].
@@ -125,9 +153,20 @@ struct TrainArgs {
     /// Where to write the run [default: runs/<algo>-<preset>-h<hidden>-s<seed>-<time>].
     #[arg(long)]
     run_dir: Option<PathBuf>,
-    /// Where the roles run: `local` is the single-process reference trainer.
-    #[arg(long, value_enum, default_value_t = Backend::Local)]
+    /// `distributed`: learner, actors (and replay server) as separate roles over shared memory;
+    /// `local`: the single-process reference trainer.
+    #[arg(long, value_enum, default_value_t = Backend::Distributed)]
     backend: Backend,
+    /// Distributed roles as separate processes or as threads of this process.
+    #[arg(long, value_enum, default_value_t = ModeArg::Process)]
+    mode: ModeArg,
+    /// Actors wait for the learner after every message, in turn: the distributed run then
+    /// equals the local backend exactly (DQN family, A3C; A2C and REINFORCE always do).
+    #[arg(long)]
+    lockstep: bool,
+    /// Seconds roles wait for each other before giving up.
+    #[arg(long, default_value_t = 30.0, value_parser = positive_seconds)]
+    connect_timeout: f64,
 }
 
 /// `--algo`: one of the names `rl::Algo` knows, listed in `--help`.
@@ -153,10 +192,20 @@ impl From<PresetArg> for rl::Preset {
     }
 }
 
-#[derive(Debug, Clone, Copy, ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 enum Backend {
     /// The single-process reference trainer (`rl::local`).
     Local,
+    /// Learner, actors and replay server as separate roles over iceoryx2.
+    Distributed,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum ModeArg {
+    /// Separate OS processes.
+    Process,
+    /// Threads of one process.
+    Thread,
 }
 
 impl TrainArgs {
@@ -169,6 +218,7 @@ impl TrainArgs {
             episodes: self.episodes,
             actors: self.actors.map(|a| a as usize),
             envs_per_actor: self.envs_per_actor.map(|e| e as usize),
+            default_actors: Some(2),
         }
     }
 }
@@ -225,12 +275,38 @@ fn positive_seconds(text: &str) -> Result<f64, String> {
 fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     match cli.command {
         Command::Train(args) => {
-            let Backend::Local = args.backend;
+            let backend = match args.backend {
+                Backend::Local => train::Backend::Local,
+                Backend::Distributed => train::Backend::Distributed {
+                    mode: match args.mode {
+                        ModeArg::Process => launch::Mode::Process,
+                        ModeArg::Thread => launch::Mode::Thread,
+                    },
+                    lockstep: args.lockstep,
+                    connect_timeout: std::time::Duration::from_secs_f64(args.connect_timeout),
+                },
+            };
             train::train(
                 args.config.as_deref(),
                 &args.overrides(),
                 args.run_dir.clone(),
+                &backend,
             )?;
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Clean { run_id } => {
+            train::clean(run_id.as_deref())?;
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Role(role) => {
+            let (kind, args) = match role {
+                RoleCommand::Learner(args) => (role_cli::RoleKind::Learner, args),
+                RoleCommand::Actor { actor_idx, role } => {
+                    (role_cli::RoleKind::Actor(actor_idx), role)
+                }
+                RoleCommand::ReplayServer(args) => (role_cli::RoleKind::ReplayServer, args),
+            };
+            role_cli::run_role(kind, &args)?;
             Ok(ExitCode::SUCCESS)
         }
         Command::Eval { target, episodes } => {
@@ -302,14 +378,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
-        )
-        .with_writer(std::io::stderr)
-        .with_target(false)
-        .init();
+    role_cli::init_tracing();
     match run(cli) {
         Ok(code) => code,
         Err(err) => {

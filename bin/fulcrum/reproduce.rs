@@ -16,8 +16,9 @@ use std::time::Instant;
 use anyhow::Context;
 use indicatif::{ProgressBar, ProgressStyle};
 use roles::config_file::{self, Overrides};
-use roles::local_run::{self, Progress, ProgressUpdate};
+use roles::local_run;
 use roles::run_dir::RunDir;
+use roles::run_log::{Progress, ProgressUpdate};
 
 /// One cell of the grid.
 #[derive(Debug, Clone)]

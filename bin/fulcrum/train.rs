@@ -4,13 +4,15 @@ use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::time::{Instant, SystemTime, UNIX_EPOCH};
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use anyhow::Context;
 use indicatif::{ProgressBar, ProgressStyle};
 use roles::config_file::{self, Overrides};
-use roles::local_run::{self, Progress, ProgressUpdate, Summary};
+use roles::local_run;
+use roles::role::RunContext;
 use roles::run_dir::RunDir;
+use roles::run_log::{Progress, ProgressUpdate, Summary};
 use roles::snapshot;
 
 /// Where a train run writes, when `--run-dir` is not given.
@@ -91,11 +93,28 @@ impl Progress for ProgressDisplay {
     }
 }
 
-/// Runs the local backend and prints the summary.
+/// Where a run's roles run.
+#[derive(Debug, Clone)]
+pub enum Backend {
+    /// `rl::local` in this process.
+    Local,
+    /// Learner, actors and replay server over iceoryx2, started by the launcher.
+    Distributed {
+        /// Processes or threads.
+        mode: launch::Mode,
+        /// Actors take turns with the learner.
+        lockstep: bool,
+        /// How long roles wait for each other.
+        connect_timeout: Duration,
+    },
+}
+
+/// Trains with `backend` and prints the summary.
 pub fn train(
     config_file: Option<&Path>,
     overrides: &Overrides,
     run_dir: Option<PathBuf>,
+    backend: &Backend,
 ) -> anyhow::Result<()> {
     let config = config_file::resolve(config_file, overrides)?;
     let path = run_dir.unwrap_or_else(|| default_run_dir(&config));
@@ -107,7 +126,21 @@ pub fn train(
     ctrlc::set_handler(move || flag.store(true, Ordering::Relaxed))
         .context("installing the Ctrl-C/SIGTERM handler")?;
     let mut progress = ProgressDisplay::new(config.episodes, interrupted);
-    let summary = local_run::run(&config, &run_dir, &mut progress);
+    let summary = match backend {
+        Backend::Local => local_run::run(&config, &run_dir, &mut progress),
+        Backend::Distributed {
+            mode,
+            lockstep,
+            connect_timeout,
+        } => run_distributed(
+            &config,
+            &run_dir,
+            *mode,
+            *lockstep,
+            *connect_timeout,
+            &mut progress,
+        ),
+    };
     progress.finish();
     let summary = summary?;
     if summary.stopped_early {
@@ -117,6 +150,67 @@ pub fn train(
         );
     }
     print_summary(&summary, run_dir.path());
+    Ok(())
+}
+
+fn run_distributed(
+    config: &rl::Config,
+    run_dir: &RunDir,
+    mode: launch::Mode,
+    lockstep: bool,
+    connect_timeout: Duration,
+    progress: &mut ProgressDisplay,
+) -> anyhow::Result<Summary> {
+    run_dir.write_config(config)?;
+    let ctx = RunContext::open(run_dir.path(), None)?;
+    tracing::info!(
+        algo = config.algo.name(),
+        preset = config.preset.name(),
+        hidden = config.hidden,
+        seed = config.seed,
+        actors = config.actors,
+        run = ctx.run.as_str(),
+        mode = ?mode,
+        "training (distributed backend)"
+    );
+    let exe = std::env::current_exe().context("finding this binary to start the roles")?;
+    launch::run(
+        &launch::Launch {
+            ctx,
+            mode,
+            lockstep,
+            connect_timeout,
+            exe,
+        },
+        progress,
+    )
+}
+
+/// `fulcrum clean`: removes the shared-memory files of `run_id`, or of every run that has files
+/// left and no live process.
+pub fn clean(run_id: Option<&str>) -> anyhow::Result<()> {
+    let ids: Vec<String> = match run_id {
+        Some(id) => vec![id.to_owned()],
+        None => roles::role::runs_with_files(),
+    };
+    if ids.is_empty() {
+        println!("clean: no run has files left in shared memory");
+    }
+    let mut failed = 0;
+    for id in ids {
+        let run = roles::role::RunId::new(&id).with_context(|| format!("--run-id {id:?}"))?;
+        match roles::role::clean_run(&run) {
+            Ok(n) => println!("clean: run {id}: removed {n} files"),
+            Err(e) => {
+                failed += 1;
+                eprintln!("clean: run {id}: {e:#}");
+            }
+        }
+    }
+    anyhow::ensure!(
+        failed == 0,
+        "{failed} runs were not cleaned (their processes are alive)"
+    );
     Ok(())
 }
 

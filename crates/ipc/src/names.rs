@@ -144,20 +144,22 @@ pub fn config(run: &RunId) -> Result<Config, NameError> {
     Ok(config)
 }
 
+/// The iceoryx2 node a role opens its ports on (one per role; a process may hold several).
+pub type RoleNode = Node<ipc::Service>;
+
 /// A node of role `role` (e.g. `learner`, `actor-3`) in the run, with iceoryx2's signal handling
 /// off (the launcher handles signals).
-pub fn node(
-    run: &RunId,
-    role: &str,
-) -> Result<Node<ipc::Service>, iceoryx2::node::NodeCreationFailure> {
-    let config = config(run).map_err(|_| iceoryx2::node::NodeCreationFailure::InternalError)?;
+pub fn node(run: &RunId, role: &str) -> Result<RoleNode, crate::port::PortError> {
+    let config = config(run)?;
     let mut builder = NodeBuilder::new()
         .config(&config)
         .signal_handling_mode(SignalHandlingMode::Disabled);
     if let Ok(name) = NodeName::new(role) {
         builder = builder.name(&name);
     }
-    builder.create::<ipc::Service>()
+    builder
+        .create::<ipc::Service>()
+        .map_err(|e| crate::port::PortError::new(format!("creating the iceoryx2 node {role}"), e))
 }
 
 #[cfg(test)]

@@ -81,6 +81,8 @@ pub struct SampleResponseHeader {
     pub rollouts: u64,
     /// Rollouts inserted so far that ended at least one episode.
     pub episode_end_rollouts: u64,
+    /// Params version of the newest rollout inserted.
+    pub params_version: u64,
     /// A [`SampleStatus`].
     pub status: u32,
     /// Records that follow.

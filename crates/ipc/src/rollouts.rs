@@ -54,9 +54,14 @@ pub struct RolloutHeader {
     pub n_envs: u32,
     /// Records that follow.
     pub n_records: u32,
-    /// Zero.
-    pub reserved: u32,
+    /// How the records are arranged: [`LAYOUT_TIME_MAJOR`] or [`LAYOUT_EPISODES`].
+    pub layout: u32,
 }
+
+/// Records are time-major: step `t` of env `e` is record `t * n_envs + e`.
+pub const LAYOUT_TIME_MAJOR: u32 = 0;
+/// Records are whole episodes one after another, each ending with [`FLAG_EPISODE_END`].
+pub const LAYOUT_EPISODES: u32 = 1;
 
 /// What the reader accepts.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -86,11 +91,18 @@ pub fn validate(
         return Err(Rejection::Index);
     }
     let n = records.len();
+    let arranged = match h.layout {
+        LAYOUT_TIME_MAJOR => n.is_multiple_of(lim.n_envs.max(1) as usize),
+        LAYOUT_EPISODES => records
+            .last()
+            .is_some_and(|r| r.flags & FLAG_EPISODE_END != 0),
+        _ => return Err(Rejection::Field),
+    };
     if h.n_records as usize != n
         || n == 0
         || n > lim.max_records
         || h.n_envs != lim.n_envs
-        || !n.is_multiple_of(lim.n_envs.max(1) as usize)
+        || !arranged
     {
         return Err(Rejection::Size);
     }
@@ -258,7 +270,7 @@ mod tests {
             actor_idx: actor,
             n_envs: 2,
             n_records: 0,
-            reserved: 0,
+            layout: LAYOUT_TIME_MAJOR,
         };
         for (a, s) in senders.iter().enumerate() {
             assert_eq!(s.send(header(a as u32, 0), 8, record).expect("send"), 1);

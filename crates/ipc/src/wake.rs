@@ -8,7 +8,7 @@
 
 use core::time::Duration;
 
-use iceoryx2::port::listener::Listener;
+use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::prelude::*;
 
@@ -27,7 +27,9 @@ fn open(
     let roles = names::max_roles(n_actors);
     node.service_builder(&name)
         .event()
-        .max_notifiers(roles)
+        // A role wakes an inbox from each channel it sends on (a rollout sender, an episode
+        // sender, its control port...): up to four notifiers per role.
+        .max_notifiers(4 * roles)
         .max_listeners(roles)
         .max_nodes(roles + 8)
         .open_or_create()
@@ -95,12 +97,13 @@ impl Inbox {
         Ok(Self { listener })
     }
 
-    /// Blocks until woken or `timeout` passes; true if woken. Consumes every queued wake-up.
+    /// Blocks until woken or `timeout` passes; true if woken. Consumes every queued wake-up. A
+    /// signal that interrupts the wait counts as a wake-up: the caller looks at its stop flag.
     pub fn wait(&self, timeout: Duration) -> Result<bool, PortError> {
-        let n = self
-            .listener
-            .timed_wait(|_| {}, timeout)
-            .map_err(|e| PortError::new("waiting on an inbox", e))?;
-        Ok(n > 0)
+        match self.listener.timed_wait(|_| {}, timeout) {
+            Ok(n) => Ok(n > 0),
+            Err(ListenerWaitError::InterruptSignal) => Ok(true),
+            Err(e) => Err(PortError::new("waiting on an inbox", e)),
+        }
     }
 }

@@ -99,9 +99,10 @@ pub struct Outcome {
     pub stopped_early: bool,
 }
 
-/// Learner records are reported every this many learner steps (DQN family) or updates.
-const VALUE_LOG_EVERY: u64 = 250;
-const PG_LOG_EVERY: u64 = 10;
+/// Learner records are reported every this many learner steps (DQN family).
+pub const VALUE_LOG_EVERY: u64 = 250;
+/// Learner records are reported every this many updates (policy-gradient family).
+pub const PG_LOG_EVERY: u64 = 10;
 
 /// The initial params of a run (the `Init` stream of its seed).
 pub fn initial_params(config: &Config) -> Vec<f32> {
@@ -250,7 +251,7 @@ fn train_value(config: &Config, log: &mut EpisodeLog) -> Outcome {
 }
 
 /// Collects one rollout: `rollout_len` steps of every env, or (0) until every env ended an episode.
-fn collect_rollout(
+pub fn collect_rollout(
     actor: &mut PolicyActor,
     actor_idx: usize,
     rollout_len: usize,

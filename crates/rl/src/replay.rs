@@ -53,7 +53,8 @@ impl SampledBatch {
         self.actions.is_empty()
     }
 
-    fn clear(&mut self) {
+    /// Empties the batch (keeping its capacity).
+    pub fn clear(&mut self) {
         self.keys.clear();
         self.obs.clear();
         self.actions.clear();

@@ -30,6 +30,9 @@ pub struct Overrides {
     pub actors: Option<usize>,
     /// `--envs-per-actor`.
     pub envs_per_actor: Option<usize>,
+    /// Actors when neither the flag nor the file sets them (the preset's count otherwise):
+    /// `fulcrum train` runs 2 actors by default.
+    pub default_actors: Option<usize>,
 }
 
 fn merge(base: &mut toml::Table, over: toml::Table) {
@@ -104,6 +107,7 @@ pub fn resolve(file: Option<&Path>, overrides: &Overrides) -> anyhow::Result<Con
         toml::Value::Table(t) => t,
         _ => bail!("a preset serialises to a table"),
     };
+    let file_sets_actors = file_table.contains_key("actors");
     merge(&mut table, file_table);
     let mut config = from_table(table).map_err(|e| match file {
         Some(path) => e.context(format!("in config file {}", path.display())),
@@ -119,7 +123,10 @@ pub fn resolve(file: Option<&Path>, overrides: &Overrides) -> anyhow::Result<Con
     if let Some(episodes) = overrides.episodes {
         config.episodes = episodes;
     }
-    if let Some(actors) = overrides.actors {
+    if let Some(actors) = overrides
+        .actors
+        .or(overrides.default_actors.filter(|_| !file_sets_actors))
+    {
         config.actors = actors;
     }
     if let Some(envs) = overrides.envs_per_actor {

@@ -1,13 +1,24 @@
-//! The roles of a run and what they share: run directories, snapshots, configuration files.
+//! The roles of a run and what they share: the only crate that sees both `rl` and `ipc`.
 //!
+//! - [`role`]: a role's view of its run (config, run id, message shapes), options, stop flag;
+//! - [`learner`], [`actor`], [`replay_server`]: the distributed roles' loops, built from the `rl`
+//!   parts and the `ipc` channels;
+//! - [`wire`]: rl ↔ wire conversions;
+//! - [`run_log`]: the files every backend writes while a run goes on, and its summary;
+//! - [`local_run`]: the local backend (the reference trainer writing a run directory);
 //! - [`config_file`]: preset, then config file, then flags, validated once;
 //! - [`run_dir`]: the run directory's files, atomic writes, JSON Lines;
-//! - [`snapshot`]: final params with their layout (the one module that knows the encoding);
-//! - [`local_run`]: the local backend (the reference trainer writing a run directory).
+//! - [`snapshot`]: final params with their layout (the one module that knows the encoding).
 //!
-//! This crate is where `rl` meets the outside world (files, clocks, logging); `rl` stays pure.
+//! This crate is where `rl` meets the outside world (files, clocks, logging, IPC); `rl` stays pure.
 
+pub mod actor;
 pub mod config_file;
+pub mod learner;
 pub mod local_run;
+pub mod replay_server;
+pub mod role;
 pub mod run_dir;
+pub mod run_log;
 pub mod snapshot;
+pub mod wire;

@@ -108,6 +108,20 @@ impl RunDir {
         config_file::parse_complete(&text).with_context(|| format!("in {}", path.display()))
     }
 
+    /// Reads `summary.json`.
+    pub fn read_summary(&self) -> anyhow::Result<crate::run_log::Summary> {
+        let path = self.summary_path();
+        let text =
+            fs::read_to_string(&path).with_context(|| format!("cannot read {}", path.display()))?;
+        serde_json::from_str(&text)
+            .with_context(|| format!("{} is not a run summary", path.display()))
+    }
+
+    /// `logs/`: the roles' own logs (distributed backend).
+    pub fn logs_dir(&self) -> PathBuf {
+        self.root.join("logs")
+    }
+
     /// Writes `value` as pretty JSON to `summary.json`.
     pub fn write_summary(&self, value: &impl Serialize) -> anyhow::Result<()> {
         let mut text = serde_json::to_string_pretty(value).context("serialising the summary")?;

@@ -1,0 +1,373 @@
+//! The launcher: starts a distributed run's roles, watches them, and shuts them down cleanly.
+//!
+//! `--mode process` starts the replay server (DQN family), the learner and N actors as child
+//! processes of this binary (`<exe> role <name> --run-dir DIR ...`, the same code as the
+//! standalone `learner`, `actor` and `replay-server` binaries), each with its log in
+//! `DIR/logs/<role>.log`. `--mode thread` runs the same role functions on threads of this process.
+//! Either way the launcher shows progress by following `episodes.jsonl`, asks the learner to stop
+//! on Ctrl-C/SIGTERM (the learner then stops every role and writes the summary), stops stragglers,
+//! and removes every shared-memory file of the run when all are gone.
+//!
+//! Invariants: the only async (tokio) code of the workspace; it never touches a role's data, only
+//! processes, threads, files and signals.
+
+use std::fs::File;
+use std::io::{BufRead, BufReader, Seek, SeekFrom};
+use std::path::{Path, PathBuf};
+use std::process::Stdio;
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, bail};
+use roles::role::{RoleOptions, RunContext, StopFlag};
+use roles::run_log::{EpisodeLine, NoProgress, Progress, ProgressUpdate, Summary};
+
+/// How roles are run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Mode {
+    /// Separate OS processes.
+    Process,
+    /// Threads of this process.
+    Thread,
+}
+
+/// What to launch.
+#[derive(Debug, Clone)]
+pub struct Launch {
+    /// The run (its directory holds the resolved config).
+    pub ctx: RunContext,
+    /// Processes or threads.
+    pub mode: Mode,
+    /// Actors wait for their turn (exact equality with `rl::local`).
+    pub lockstep: bool,
+    /// How long roles wait for each other.
+    pub connect_timeout: Duration,
+    /// The binary that runs a role as `<exe> role <name> ...` (process mode).
+    pub exe: PathBuf,
+}
+
+/// A role of the run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Role {
+    Learner,
+    ReplayServer,
+    Actor(usize),
+}
+
+impl Role {
+    fn name(self) -> String {
+        match self {
+            Role::Learner => "learner".into(),
+            Role::ReplayServer => "replay-server".into(),
+            Role::Actor(k) => format!("actor-{k}"),
+        }
+    }
+}
+
+fn roles_of(ctx: &RunContext) -> Vec<Role> {
+    let mut roles = Vec::new();
+    if ctx.config.algo.is_value_based() {
+        roles.push(Role::ReplayServer);
+    }
+    roles.push(Role::Learner);
+    roles.extend((0..ctx.config.actors).map(Role::Actor));
+    roles
+}
+
+/// Follows `episodes.jsonl` as the learner appends to it.
+struct Follower {
+    path: PathBuf,
+    offset: u64,
+    partial: String,
+    recent: std::collections::VecDeque<f32>,
+    start: Instant,
+    budget: u64,
+}
+
+impl Follower {
+    fn new(path: PathBuf, budget: u64) -> Self {
+        Self {
+            path,
+            offset: 0,
+            partial: String::new(),
+            recent: std::collections::VecDeque::new(),
+            start: Instant::now(),
+            budget,
+        }
+    }
+
+    fn poll(&mut self, progress: &mut dyn Progress) {
+        let Ok(mut file) = File::open(&self.path) else {
+            return;
+        };
+        if file.seek(SeekFrom::Start(self.offset)).is_err() {
+            return;
+        }
+        let mut reader = BufReader::new(file);
+        loop {
+            let mut line = String::new();
+            match reader.read_line(&mut line) {
+                Ok(0) | Err(_) => break,
+                Ok(n) => {
+                    self.offset += n as u64;
+                    if !line.ends_with('\n') {
+                        // A line being written: keep it until it is complete.
+                        self.partial.push_str(&line);
+                        break;
+                    }
+                    let full = std::mem::take(&mut self.partial) + &line;
+                    if let Ok(e) = serde_json::from_str::<EpisodeLine>(&full) {
+                        self.recent.push_back(e.episode_return);
+                        if self.recent.len() > 10 {
+                            self.recent.pop_front();
+                        }
+                        let mean = self.recent.iter().map(|&r| f64::from(r)).sum::<f64>()
+                            / self.recent.len() as f64;
+                        progress.update(&ProgressUpdate {
+                            episodes: e.episode + 1,
+                            budget: self.budget,
+                            env_steps: e.env_steps,
+                            trailing_mean: mean,
+                            wall_s: self.start.elapsed().as_secs_f64(),
+                        });
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// How long the other roles get to finish after the learner has.
+const GRACE: Duration = Duration::from_secs(10);
+/// How often the launcher looks at its roles.
+const TICK: Duration = Duration::from_millis(100);
+
+/// Runs the launch to its end and returns the learner's summary.
+pub fn run(launch: &Launch, progress: &mut dyn Progress) -> anyhow::Result<Summary> {
+    let runtime = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .context("starting the launcher's runtime")?;
+    let outcome = match launch.mode {
+        Mode::Process => runtime.block_on(run_processes(launch, progress)),
+        Mode::Thread => runtime.block_on(run_threads(launch, progress)),
+    };
+    // Whatever happened: nothing of the run stays in shared memory once its roles are gone.
+    let cleaned = roles::role::clean_run(&launch.ctx.run);
+    outcome?;
+    match cleaned {
+        Ok(n) => tracing::debug!(files = n, "removed the run's shared-memory files"),
+        Err(e) => tracing::warn!("could not remove the run's shared-memory files: {e:#}"),
+    }
+    launch
+        .ctx
+        .run_dir
+        .read_summary()
+        .context("the learner ended without writing its summary")
+}
+
+fn log_path(ctx: &RunContext, role: Role) -> PathBuf {
+    ctx.run_dir.logs_dir().join(format!("{}.log", role.name()))
+}
+
+/// The last lines of a role's log, for an error message.
+fn tail(path: &Path, lines: usize) -> String {
+    let text = std::fs::read_to_string(path).unwrap_or_default();
+    let all: Vec<&str> = text.lines().collect();
+    all[all.len().saturating_sub(lines)..].join("\n")
+}
+
+fn send_sigterm(child: &tokio::process::Child) {
+    if let Some(pid) = child.id() {
+        // SAFETY: kill(2) with a pid this process spawned and has not reaped yet.
+        unsafe {
+            libc::kill(pid as libc::pid_t, libc::SIGTERM);
+        }
+    }
+}
+
+async fn run_processes(launch: &Launch, progress: &mut dyn Progress) -> anyhow::Result<()> {
+    let ctx = &launch.ctx;
+    let logs = ctx.run_dir.logs_dir();
+    std::fs::create_dir_all(&logs).with_context(|| format!("cannot create {}", logs.display()))?;
+    let mut children = Vec::new();
+    for role in roles_of(ctx) {
+        let log = File::create(log_path(ctx, role))
+            .with_context(|| format!("cannot create the log of {}", role.name()))?;
+        let mut cmd = tokio::process::Command::new(&launch.exe);
+        cmd.arg("role");
+        match role {
+            Role::Learner => cmd.arg("learner"),
+            Role::ReplayServer => cmd.arg("replay-server"),
+            Role::Actor(k) => cmd.args(["actor", "--actor-idx", &k.to_string()]),
+        };
+        cmd.arg("--run-dir")
+            .arg(ctx.run_dir.path())
+            .args(["--run-id", ctx.run.as_str()])
+            .args([
+                "--connect-timeout",
+                &launch.connect_timeout.as_secs_f64().to_string(),
+            ]);
+        if launch.lockstep {
+            cmd.arg("--lockstep");
+        }
+        cmd.stdin(Stdio::null())
+            .stdout(log.try_clone().context("duplicating a log file")?)
+            .stderr(log)
+            .kill_on_drop(true);
+        let child = cmd
+            .spawn()
+            .with_context(|| format!("cannot start {} ({})", role.name(), launch.exe.display()))?;
+        children.push((role, Some(child)));
+    }
+    tracing::info!(
+        run = ctx.run.as_str(),
+        roles = children.len(),
+        "roles started as processes"
+    );
+
+    let mut follower = Follower::new(ctx.run_dir.episodes_path(), ctx.config.episodes);
+    let mut failure: Option<String> = None;
+    let mut asked_to_stop = false;
+    let mut learner_done: Option<Instant> = None;
+    let mut learner_failed = None;
+    loop {
+        tokio::time::sleep(TICK).await;
+        follower.poll(progress);
+        let stop_now = (progress.interrupted() || failure.is_some()) && !asked_to_stop;
+        for (role, slot) in children.iter_mut() {
+            let Some(child) = slot else { continue };
+            if stop_now && *role == Role::Learner {
+                send_sigterm(child);
+            }
+            if let Some(status) = child.try_wait().context("watching a role")? {
+                *slot = None;
+                if *role == Role::Learner {
+                    learner_done = Some(Instant::now());
+                    if !status.success() {
+                        learner_failed = Some(status);
+                    }
+                } else if !status.success() && learner_done.is_none() && failure.is_none() {
+                    failure = Some(format!(
+                        "{} exited with {status}; the last lines of {}:\n{}",
+                        role.name(),
+                        log_path(ctx, *role).display(),
+                        tail(&log_path(ctx, *role), 8)
+                    ));
+                }
+            }
+        }
+        if stop_now {
+            asked_to_stop = true;
+        }
+        let alive = children.iter().filter(|(_, c)| c.is_some()).count();
+        if alive == 0 {
+            break;
+        }
+        if let Some(at) = learner_done
+            && at.elapsed() > GRACE
+        {
+            for (role, slot) in children.iter_mut() {
+                if let Some(child) = slot {
+                    tracing::warn!(
+                        role = role.name(),
+                        "did not stop after the learner; killing it"
+                    );
+                    let _ = child.kill().await;
+                    *slot = None;
+                }
+            }
+            break;
+        }
+    }
+    follower.poll(progress);
+    if let Some(status) = learner_failed {
+        bail!(
+            "the learner exited with {status}; the last lines of {}:\n{}",
+            log_path(ctx, Role::Learner).display(),
+            tail(&log_path(ctx, Role::Learner), 12)
+        );
+    }
+    if let Some(f) = failure {
+        bail!("{f}");
+    }
+    Ok(())
+}
+
+async fn run_threads(launch: &Launch, progress: &mut dyn Progress) -> anyhow::Result<()> {
+    let ctx = &launch.ctx;
+    let stop = StopFlag::new();
+    let options = RoleOptions {
+        lockstep: launch.lockstep,
+        connect_timeout: launch.connect_timeout,
+        stop: stop.clone(),
+    };
+    let mut threads = Vec::new();
+    for role in roles_of(ctx) {
+        let (ctx, options) = (ctx.clone(), options.clone());
+        let handle = std::thread::Builder::new()
+            .name(role.name())
+            .spawn(move || -> anyhow::Result<()> {
+                match role {
+                    Role::Learner => {
+                        roles::learner::run(&ctx, &options, &mut NoProgress).map(|_| ())
+                    }
+                    Role::ReplayServer => roles::replay_server::run(&ctx, &options).map(|_| ()),
+                    Role::Actor(k) => roles::actor::run(&ctx, k, &options).map(|_| ()),
+                }
+            })
+            .with_context(|| format!("cannot start the {} thread", role.name()))?;
+        threads.push((role, Some(handle)));
+    }
+    tracing::info!(
+        run = ctx.run.as_str(),
+        roles = threads.len(),
+        "roles started as threads"
+    );
+    let mut follower = Follower::new(ctx.run_dir.episodes_path(), ctx.config.episodes);
+    let mut errors = Vec::new();
+    let mut learner_done: Option<Instant> = None;
+    loop {
+        tokio::time::sleep(TICK).await;
+        follower.poll(progress);
+        if progress.interrupted() || !errors.is_empty() {
+            stop.set();
+        }
+        for (role, slot) in threads.iter_mut() {
+            if slot.as_ref().is_some_and(|h| h.is_finished())
+                && let Some(handle) = slot.take()
+            {
+                let result = handle.join().unwrap_or_else(|_| {
+                    Err(anyhow::anyhow!("the {} thread panicked", role.name()))
+                });
+                if *role == Role::Learner {
+                    learner_done = Some(Instant::now());
+                }
+                if let Err(e) = result {
+                    errors.push(format!("{}: {e:#}", role.name()));
+                }
+            }
+        }
+        if threads.iter().all(|(_, h)| h.is_none()) {
+            break;
+        }
+        if learner_done.is_some_and(|at| at.elapsed() > GRACE) {
+            // Threads cannot be killed: ask once more and leave them to end with the process.
+            stop.set();
+            let stuck: Vec<String> = threads
+                .iter()
+                .filter(|(_, h)| h.is_some())
+                .map(|(r, _)| r.name())
+                .collect();
+            errors.push(format!(
+                "roles did not stop after the learner: {}",
+                stuck.join(", ")
+            ));
+            break;
+        }
+    }
+    follower.poll(progress);
+    if !errors.is_empty() {
+        bail!("{}", errors.join("\n"));
+    }
+    Ok(())
+}

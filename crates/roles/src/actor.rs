@@ -1,0 +1,384 @@
+//! The actor role: steps its envs with the learner's latest params and sends what it saw.
+//!
+//! - DQN family: rollouts of `dqn.rollout_len` steps to the replay server.
+//! - A3C: the gradient of each of its own rollouts, computed at the params it acted with.
+//! - A2C: one rollout per params version, then waits for the next version (the barrier).
+//! - REINFORCE: `pg.episodes_per_update` whole episodes per params version, then waits.
+//!
+//! Before each rollout (or gradient) an actor sends the episodes that ended in it. DQN and A3C
+//! actors may run ahead of the learner by [`crate::role::ACTOR_SLACK`] messages per actor; in
+//! lock-step they wait for their turn, which reproduces `rl::local` exactly. An actor never
+//! blocks on a dead peer: every wait has a timeout, a learner that never appears or disappears
+//! ends the actor with an error naming the run.
+
+use std::time::Instant;
+
+use anyhow::{Context, bail};
+use cartpole::MAX_EPISODE_STEPS;
+use ipc::cleanup;
+use ipc::control::{Control, ControlKind, ControlRole};
+use ipc::episodes::{self, EpisodeSender, EpisodesHeader};
+use ipc::gradients::{self, GradientHeader};
+use ipc::names::{self, InboxName};
+use ipc::params::ParamsSubscriber;
+use ipc::rollouts::{LAYOUT_EPISODES, LAYOUT_TIME_MAJOR, RolloutHeader, RolloutSender};
+use ipc::wake::Inbox;
+use rl::actor::{PolicyActor, ValueActor};
+use rl::local::{self, EpisodeCollector, collect_rollout};
+use rl::pg::{self, PgWorkspace};
+use rl::{Algo, EpisodeStats, Transition};
+
+use crate::role::{POLL, RoleOptions, RunContext, needed_ack};
+use crate::wire;
+
+/// What an actor did, for its log.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct ActorReport {
+    /// Env steps taken.
+    pub env_steps: u64,
+    /// Rollouts (or gradients) sent.
+    pub sent: u64,
+    /// Of those, how many reached no reader (its buffer was full, or it was gone).
+    pub undelivered: u64,
+    /// Params messages rejected.
+    pub rejected: u64,
+}
+
+/// The actor's connection to the run: params in, episodes out, control.
+struct Link<'a> {
+    ctx: &'a RunContext,
+    opts: &'a RoleOptions,
+    node: names::RoleNode,
+    inbox: Inbox,
+    control: Control,
+    params_in: ParamsSubscriber,
+    episodes_out: EpisodeSender,
+    actor_idx: usize,
+    params: Vec<f32>,
+    version: u64,
+    acked: u64,
+    have_params: bool,
+    stopped: bool,
+}
+
+impl<'a> Link<'a> {
+    fn new(ctx: &'a RunContext, actor_idx: usize, opts: &'a RoleOptions) -> anyhow::Result<Self> {
+        let config = &ctx.config;
+        let n_actors = config.actors;
+        let node = names::node(&ctx.run, &format!("actor-{actor_idx}"))?;
+        Ok(Self {
+            inbox: Inbox::new(&node, &ctx.run, InboxName::Actors, n_actors)?,
+            control: Control::new(
+                &node,
+                &ctx.run,
+                ctx.expect.config_hash,
+                n_actors,
+                ControlRole::Actor,
+                actor_idx as u32,
+            )?,
+            params_in: ParamsSubscriber::new(&node, &ctx.run, ctx.expect, n_actors)?,
+            episodes_out: episodes::sender(&node, &ctx.run, n_actors, config.envs_per_actor)?,
+            node,
+            ctx,
+            opts,
+            actor_idx,
+            params: vec![0.0; ctx.expect.n_params],
+            version: 0,
+            acked: 0,
+            have_params: false,
+            stopped: false,
+        })
+    }
+
+    /// Takes the newest params and any stop, without blocking.
+    fn poll(&mut self) -> anyhow::Result<()> {
+        if let Some(r) = self.params_in.latest(&mut self.params)? {
+            self.version = r.params_version;
+            self.acked = r.acked;
+            self.have_params = true;
+        }
+        for msg in self.control.receive()? {
+            if msg.kind == ControlKind::Stop {
+                self.stopped = true;
+            }
+        }
+        if self.opts.stop.is_set() {
+            self.stopped = true;
+        }
+        Ok(())
+    }
+
+    /// Blocks until `ready(self)` (true) or the run stops (false). Gives up with an error when the
+    /// learner does not appear, or disappears, for the connect timeout.
+    fn wait_until(&mut self, ready: impl Fn(&Self) -> bool) -> anyhow::Result<bool> {
+        let start = Instant::now();
+        let mut learner_seen = Instant::now();
+        loop {
+            self.poll()?;
+            if self.stopped {
+                return Ok(false);
+            }
+            if ready(self) {
+                return Ok(true);
+            }
+            if self.inbox.wait(POLL)? {
+                continue;
+            }
+            // Nothing for a while: connect to late peers, then look for the learner.
+            self.control.update_connections()?;
+            let timeout = self.opts.connect_timeout;
+            if !self.have_params {
+                if start.elapsed() > timeout {
+                    bail!(
+                        "actor {}: no learner of {} published params within {:.0} s; start the learner (or `fulcrum train`) for this run directory",
+                        self.actor_idx,
+                        self.ctx.describe(),
+                        timeout.as_secs_f64()
+                    );
+                }
+            } else if cleanup::is_alive(&self.ctx.run, "learner")? {
+                learner_seen = Instant::now();
+            } else if learner_seen.elapsed() > timeout {
+                bail!(
+                    "actor {}: the learner of {} is gone (no live learner for {:.0} s)",
+                    self.actor_idx,
+                    self.ctx.describe(),
+                    timeout.as_secs_f64()
+                );
+            }
+        }
+    }
+
+    /// Sends the episodes that ended in message `seq` (if any).
+    fn send_episodes(
+        &self,
+        finished: &[EpisodeStats],
+        seq: u64,
+        actor_env_steps: u64,
+    ) -> anyhow::Result<()> {
+        if finished.is_empty() {
+            return Ok(());
+        }
+        let header = EpisodesHeader {
+            config_hash: self.ctx.expect.config_hash,
+            rollout_seq: seq,
+            actor_idx: self.actor_idx as u32,
+            n_entries: finished.len() as u32,
+        };
+        self.episodes_out.send(header, finished.len(), |i| {
+            wire::to_entry(&finished[i], actor_env_steps)
+        })?;
+        Ok(())
+    }
+}
+
+/// Counts sends that reached nobody (warning on the first).
+fn count_delivery(report: &mut ActorReport, reached: usize, actor_idx: usize, what: &str) {
+    report.sent += 1;
+    if reached == 0 {
+        report.undelivered += 1;
+        if report.undelivered == 1 {
+            tracing::warn!(
+                actor = actor_idx,
+                "a {what} reached no reader (its buffer was full or it is gone)"
+            );
+        }
+    }
+}
+
+/// Runs actor `actor_idx` of the run until the learner stops it.
+pub fn run(ctx: &RunContext, actor_idx: usize, opts: &RoleOptions) -> anyhow::Result<ActorReport> {
+    let config = &ctx.config;
+    if actor_idx >= config.actors {
+        bail!(
+            "actor index {actor_idx} is out of range: {} has {} actors (0 to {})",
+            ctx.describe(),
+            config.actors,
+            config.actors - 1
+        );
+    }
+    let mut link = Link::new(ctx, actor_idx, opts).context("opening the actor's ports")?;
+    tracing::info!(
+        actor = actor_idx,
+        run = ctx.run.as_str(),
+        "actor waiting for the learner's params"
+    );
+    let mut report = ActorReport::default();
+    if !link.wait_until(|l| l.have_params)? {
+        return Ok(report);
+    }
+    tracing::info!(actor = actor_idx, "actor started");
+    match config.algo {
+        Algo::Dqn | Algo::Per | Algo::Ddqn | Algo::D3qn => run_value(&mut link, &mut report)?,
+        Algo::A3c => run_a3c(&mut link, &mut report)?,
+        Algo::A2c | Algo::Reinforce => run_synchronous(&mut link, &mut report)?,
+    }
+    report.rejected = link.params_in.rejected().total();
+    tracing::info!(
+        actor = actor_idx,
+        env_steps = report.env_steps,
+        sent = report.sent,
+        undelivered = report.undelivered,
+        "actor finished"
+    );
+    Ok(report)
+}
+
+fn rollout_header(link: &Link, params_version: u64, seq: u64, layout: u32) -> RolloutHeader {
+    RolloutHeader {
+        config_hash: link.ctx.expect.config_hash,
+        params_version,
+        seq,
+        actor_idx: link.actor_idx as u32,
+        n_envs: link.ctx.config.envs_per_actor as u32,
+        n_records: 0,
+        layout,
+    }
+}
+
+fn run_value(link: &mut Link, report: &mut ActorReport) -> anyhow::Result<()> {
+    let ctx = link.ctx;
+    let config = &ctx.config;
+    let n_actors = config.actors;
+    let records = config.dqn.rollout_len * config.envs_per_actor;
+    let rollouts_out = RolloutSender::new(
+        &link.node,
+        &ctx.run,
+        n_actors,
+        records,
+        InboxName::ReplayServer,
+    )?;
+    let mut actor = ValueActor::new(config, link.actor_idx, &link.params);
+    actor.set_params(&link.params, link.version);
+    let (mut transitions, mut finished) = (Vec::<Transition>::new(), Vec::new());
+    let lockstep = link.opts.lockstep;
+    for seq in 0.. {
+        let need = needed_ack(seq, link.actor_idx, n_actors, lockstep);
+        if !link.wait_until(|l| l.acked >= need)? {
+            break;
+        }
+        if link.version != actor.params_version() {
+            actor.set_params(&link.params, link.version);
+        }
+        for _ in 0..config.dqn.rollout_len {
+            actor.step(&mut transitions, &mut finished);
+        }
+        link.send_episodes(&finished, seq, actor.env_steps())?;
+        let header = rollout_header(link, actor.params_version(), seq, LAYOUT_TIME_MAJOR);
+        let reached = rollouts_out.send(header, transitions.len(), |i| {
+            wire::to_record(&transitions[i])
+        })?;
+        count_delivery(report, reached, link.actor_idx, "rollout");
+        report.env_steps = actor.env_steps();
+        transitions.clear();
+        finished.clear();
+    }
+    Ok(())
+}
+
+fn run_a3c(link: &mut Link, report: &mut ActorReport) -> anyhow::Result<()> {
+    let ctx = link.ctx;
+    let config = &ctx.config;
+    let n_actors = config.actors;
+    let gradients_out = gradients::sender(&link.node, &ctx.run, &ctx.expect, n_actors)?;
+    let mut actor = PolicyActor::new(config, link.actor_idx, &link.params);
+    let mut pw = PgWorkspace::new(config);
+    let mut grads = vec![0.0f32; ctx.expect.n_params];
+    let mut finished = Vec::new();
+    let lockstep = link.opts.lockstep;
+    for seq in 0.. {
+        let need = needed_ack(seq, link.actor_idx, n_actors, lockstep);
+        if !link.wait_until(|l| l.acked >= need)? {
+            break;
+        }
+        // As in rl::local: the latest params before every rollout.
+        actor.set_params(&link.params, link.version);
+        let rollout = collect_rollout(
+            &mut actor,
+            link.actor_idx,
+            config.pg.rollout_len,
+            &mut finished,
+        );
+        let stats =
+            pg::actor_critic_gradient(config, &mut pw, actor.params(), &[&rollout], &mut grads);
+        link.send_episodes(&finished, seq, actor.env_steps())?;
+        let header = GradientHeader {
+            config_hash: ctx.expect.config_hash,
+            layout_hash: ctx.expect.layout_hash,
+            params_version: rollout.params_version,
+            seq,
+            n_params: grads.len() as u64,
+            actor_idx: link.actor_idx as u32,
+            n_transitions: rollout.transitions.len() as u32,
+            policy_loss: stats.policy_loss,
+            value_loss: stats.value_loss,
+            entropy: stats.entropy,
+            reserved: 0,
+        };
+        let reached = gradients_out.send_slice(header, &grads)?;
+        count_delivery(report, reached, link.actor_idx, "gradient");
+        report.env_steps = actor.env_steps();
+        finished.clear();
+    }
+    Ok(())
+}
+
+/// Longest message a synchronous actor sends, in records.
+pub fn max_synchronous_records(config: &rl::Config) -> usize {
+    let longest = MAX_EPISODE_STEPS as usize;
+    match config.algo {
+        Algo::Reinforce => (config.pg.episodes_per_update + config.envs_per_actor) * longest,
+        _ if config.pg.rollout_len == 0 => longest * config.envs_per_actor,
+        _ => config.pg.rollout_len * config.envs_per_actor,
+    }
+}
+
+/// A2C and REINFORCE: one message per params version, then wait for the next version.
+fn run_synchronous(link: &mut Link, report: &mut ActorReport) -> anyhow::Result<()> {
+    let ctx = link.ctx;
+    let config = &ctx.config;
+    let rollouts_out = RolloutSender::new(
+        &link.node,
+        &ctx.run,
+        config.actors,
+        max_synchronous_records(config),
+        InboxName::Learner,
+    )?;
+    let mut actor = PolicyActor::new(config, link.actor_idx, &link.params);
+    let mut collector = EpisodeCollector::new(actor.n_envs());
+    let mut finished = Vec::new();
+    let mut next_version = 0;
+    for seq in 0.. {
+        if !link.wait_until(|l| l.version >= next_version)? {
+            break;
+        }
+        actor.set_params(&link.params, link.version);
+        let (transitions, layout) = if config.algo == Algo::Reinforce {
+            let episodes = local::collect_episodes(
+                &mut actor,
+                &mut collector,
+                config.pg.episodes_per_update,
+                &mut finished,
+            );
+            (episodes.concat(), LAYOUT_EPISODES)
+        } else {
+            let rollout = collect_rollout(
+                &mut actor,
+                link.actor_idx,
+                config.pg.rollout_len,
+                &mut finished,
+            );
+            (rollout.transitions, LAYOUT_TIME_MAJOR)
+        };
+        link.send_episodes(&finished, seq, actor.env_steps())?;
+        let header = rollout_header(link, actor.params_version(), seq, layout);
+        let reached = rollouts_out.send(header, transitions.len(), |i| {
+            wire::to_record(&transitions[i])
+        })?;
+        count_delivery(report, reached, link.actor_idx, "rollout");
+        report.env_steps = actor.env_steps();
+        finished.clear();
+        next_version = actor.params_version() + 1;
+    }
+    Ok(())
+}

@@ -1,0 +1,610 @@
+//! The learner role: owns the params, learns from what the actors send, publishes params back,
+//! and writes the run's logs (`episodes.jsonl`, `learner.jsonl`, `summary.json`, `snapshot.bin`)
+//! in the same format as the local backend.
+//!
+//! - DQN family: samples batches from the replay server (request–response), one TD step per
+//!   batch, priorities back, params after every step. The target copy at episode ends happens
+//!   once the steps allowed by the data up to that episode are done, as in `rl::local`.
+//! - A3C: applies each actor's gradient as it arrives (asynchronous), params after each.
+//! - A2C and REINFORCE: the barrier — one message per actor at the current params version, one
+//!   update on their union in actor order, then the next version.
+//!
+//! Episodes of a synchronous round are logged in actor order after the update, exactly as
+//! `rl::local` logs them; elsewhere in order of arrival. The run ends at the episode budget (or on
+//! a stop request): the learner tells every role to stop, then evaluates and writes the summary.
+
+use std::collections::VecDeque;
+use std::time::Instant;
+
+use anyhow::{Context, bail};
+use cartpole::MAX_EPISODE_STEPS;
+use ipc::cleanup;
+use ipc::control::{Control, ControlKind, ControlRole};
+use ipc::episodes::{self, EpisodeLimits, EpisodeReceiver};
+use ipc::gradients;
+use ipc::names::{self, InboxName};
+use ipc::params::ParamsPublisher;
+use ipc::replay::{ReplayClient, SampleResponseHeader, SampleStatus};
+use ipc::rollouts::{LAYOUT_EPISODES, RolloutLimits, RolloutReceiver};
+use ipc::wake::Inbox;
+use rl::dqn::DqnLearner;
+use rl::local::{
+    EpisodeRecord, LearnerRecord, PG_LOG_EVERY, VALUE_LOG_EVERY, initial_params, make_adam,
+};
+use rl::pg::{self, Episode, PgWorkspace};
+use rl::replay::SampledBatch;
+use rl::schedule::{epsilon, per_beta};
+use rl::seeds::{self, Stream};
+use rl::{Algo, EpisodeStats, Rollout};
+
+use crate::actor::max_synchronous_records;
+use crate::replay_server::{rate_limiter, replay_limits};
+use crate::role::{POLL, RoleOptions, RunContext};
+use crate::run_log::{Ending, Progress, RunLog, Summary};
+use crate::wire;
+
+/// A received episode, before it is logged.
+#[derive(Debug, Clone, Copy)]
+struct Pending {
+    /// The actor's message it ended in.
+    seq: u64,
+    stats: EpisodeStats,
+}
+
+/// The learner's connection to the run and its logs.
+struct Hub<'a, 'p> {
+    ctx: &'a RunContext,
+    opts: &'a RoleOptions,
+    node: names::RoleNode,
+    inbox: Inbox,
+    control: Control,
+    params_out: ParamsPublisher,
+    episodes_in: EpisodeReceiver,
+    log: RunLog<'p>,
+    /// Episodes received, per actor, not yet logged.
+    pending: Vec<VecDeque<Pending>>,
+    /// Env steps of each actor as its episodes reported them.
+    actor_env_steps: Vec<u64>,
+    stop_requested: bool,
+    write_error: Option<anyhow::Error>,
+}
+
+impl<'a, 'p> Hub<'a, 'p> {
+    fn new(
+        ctx: &'a RunContext,
+        opts: &'a RoleOptions,
+        progress: &'p mut dyn Progress,
+    ) -> anyhow::Result<Self> {
+        let config = &ctx.config;
+        let n_actors = config.actors;
+        let node = names::node(&ctx.run, "learner")?;
+        Ok(Self {
+            inbox: Inbox::new(&node, &ctx.run, InboxName::Learner, n_actors)?,
+            control: Control::new(
+                &node,
+                &ctx.run,
+                ctx.expect.config_hash,
+                n_actors,
+                ControlRole::Learner,
+                0,
+            )?,
+            params_out: ParamsPublisher::new(&node, &ctx.run, ctx.expect, n_actors)?,
+            episodes_in: episodes::receiver(
+                &node,
+                &ctx.run,
+                EpisodeLimits {
+                    config_hash: ctx.expect.config_hash,
+                    n_actors: n_actors as u32,
+                    n_envs: config.envs_per_actor as u32,
+                    max_length: MAX_EPISODE_STEPS,
+                },
+            )?,
+            log: RunLog::open(&ctx.run_dir, config.episodes, progress)?,
+            node,
+            ctx,
+            opts,
+            pending: vec![VecDeque::new(); n_actors],
+            actor_env_steps: vec![0; n_actors],
+            stop_requested: false,
+            write_error: None,
+        })
+    }
+
+    /// Takes every episode message waiting into the per-actor queues.
+    fn receive_episodes(&mut self) -> anyhow::Result<()> {
+        let (pending, steps) = (&mut self.pending, &mut self.actor_env_steps);
+        self.episodes_in.drain(|h, entries| {
+            let actor = h.actor_idx as usize;
+            for e in entries {
+                pending[actor].push_back(Pending {
+                    seq: h.rollout_seq,
+                    stats: wire::from_entry(e, actor),
+                });
+                steps[actor] = steps[actor].max(e.actor_env_steps);
+            }
+        })?;
+        Ok(())
+    }
+
+    /// Logs one episode (until the budget is full).
+    fn log_episode(&mut self, stats: &EpisodeStats, env_steps: u64) {
+        if self.log.full() || self.write_error.is_some() {
+            return;
+        }
+        let record = EpisodeRecord {
+            actor: stats.actor_idx,
+            episode: self.log.episodes(),
+            episode_return: stats.episode_return,
+            length: stats.length,
+            env_steps,
+            params_version: stats.params_version,
+        };
+        if let Err(e) = self.log.episode(&record) {
+            self.write_error = Some(e);
+        }
+    }
+
+    /// Logs every queued episode in order of arrival per actor, actors in turn; `env_steps`
+    /// `None` uses the actors' own counts.
+    fn log_all_pending(&mut self, env_steps: Option<u64>) {
+        for actor in 0..self.pending.len() {
+            while let Some(p) = self.pending[actor].pop_front() {
+                let steps = env_steps.unwrap_or_else(|| self.actor_env_steps.iter().sum());
+                self.log_episode(&p.stats, steps);
+            }
+        }
+    }
+
+    /// Logs the episodes of `actor` that ended in its messages up to `seq`.
+    fn log_actor_upto(&mut self, actor: usize, seq: u64, env_steps: u64) {
+        while self.pending[actor].front().is_some_and(|p| p.seq <= seq) {
+            if let Some(p) = self.pending[actor].pop_front() {
+                self.log_episode(&p.stats, env_steps);
+            }
+        }
+    }
+
+    /// Logs the episodes that ended in round `seqs[actor]` of each actor, actors in order.
+    fn log_round(&mut self, seqs: &[u64], env_steps: u64) {
+        for (actor, &seq) in seqs.iter().enumerate() {
+            self.log_actor_upto(actor, seq, env_steps);
+        }
+    }
+
+    fn learner_record(&mut self, record: &LearnerRecord, rejected: u64) {
+        self.log.policy_lag(record.policy_lag);
+        if self.write_error.is_none()
+            && let Err(e) = self.log.learner(record, rejected)
+        {
+            self.write_error = Some(e);
+        }
+    }
+
+    fn publish(&self, params: &[f32], version: u64, acked: u64) -> anyhow::Result<()> {
+        self.params_out.publish(params, version, acked)?;
+        Ok(())
+    }
+
+    /// True when the run should end: budget logged, a stop asked for, or a log write failed.
+    fn done(&mut self) -> anyhow::Result<bool> {
+        for msg in self.control.receive()? {
+            if msg.kind == ControlKind::Stop && msg.role != ControlRole::Learner {
+                self.stop_requested = true;
+            }
+        }
+        if self.opts.stop.is_set() || self.log.interrupted() {
+            self.stop_requested = true;
+        }
+        Ok(self.log.full() || self.stop_requested || self.write_error.is_some())
+    }
+
+    /// Blocks until woken or the poll interval passes; on a timeout hands params history to
+    /// late joiners and connects to new senders.
+    fn wait(&self) -> anyhow::Result<bool> {
+        let woken = self.inbox.wait(POLL)?;
+        if !woken {
+            self.params_out.update_connections()?;
+            self.control.update_connections()?;
+        }
+        Ok(woken)
+    }
+
+    fn rejected(&self) -> u64 {
+        self.episodes_in.rejected().total() + self.control.rejected().total()
+    }
+}
+
+/// Runs the learner of the run to its episode budget (or a stop) and writes its summary.
+pub fn run(
+    ctx: &RunContext,
+    opts: &RoleOptions,
+    progress: &mut dyn Progress,
+) -> anyhow::Result<Summary> {
+    let mut hub = Hub::new(ctx, opts, progress).context("opening the learner's ports")?;
+    tracing::info!(
+        run = ctx.run.as_str(),
+        algo = ctx.config.algo.name(),
+        actors = ctx.config.actors,
+        "learner started"
+    );
+    let trained = match ctx.config.algo {
+        Algo::Dqn | Algo::Per | Algo::Ddqn | Algo::D3qn => train_value(&mut hub),
+        Algo::A3c => train_a3c(&mut hub),
+        Algo::A2c | Algo::Reinforce => train_synchronous(&mut hub),
+    };
+    // Every role stops, whatever happened here.
+    let version = trained.as_ref().map_or(0, |t| t.learner_steps);
+    if let Err(e) = hub.control.send(ControlKind::Stop, version) {
+        tracing::warn!("could not tell the other roles to stop: {e}");
+    }
+    let trained = trained?;
+    if let Some(e) = hub.write_error.take() {
+        return Err(e.context("writing the run's logs"));
+    }
+    let stopped_early = !hub.log.full();
+    let rejected = hub.rejected() + trained.rejected;
+    tracing::info!(
+        episodes = hub.log.episodes(),
+        learner_steps = trained.learner_steps,
+        rejected,
+        "learner finished training; evaluating"
+    );
+    hub.log.finish(
+        &ctx.config,
+        &ctx.run_dir,
+        Ending {
+            params: trained.params,
+            env_steps: trained.env_steps,
+            learner_steps: trained.learner_steps,
+            stopped_early,
+            backend: "distributed",
+            rejected_messages: rejected,
+        },
+    )
+}
+
+/// What a family's loop ends with.
+struct Trained {
+    params: Vec<f32>,
+    env_steps: u64,
+    learner_steps: u64,
+    rejected: u64,
+}
+
+/// The answer to the learner's last sample request.
+#[derive(Debug, Clone, Copy, Default)]
+struct Counters {
+    inserted: u64,
+    rollouts: u64,
+    episode_end_rollouts: u64,
+    params_version: u64,
+}
+
+fn train_value(hub: &mut Hub) -> anyhow::Result<Trained> {
+    let ctx = hub.ctx;
+    let config = &ctx.config;
+    let d = &config.dqn;
+    let mut client = ReplayClient::new(&hub.node, &ctx.run, replay_limits(ctx), config.actors)
+        .context("opening the replay channels")?;
+    wait_for_replay_server(hub)?;
+    let mut learner = DqnLearner::new(config, initial_params(config));
+    let limiter = rate_limiter(config);
+    hub.publish(learner.params(), 0, 0)?;
+
+    let mut batch = SampledBatch::default();
+    let mut priorities = Vec::new();
+    let mut seen = Counters::default();
+    let mut episode_ends_seen = 0u64;
+    // Learner-step counts at which the target is copied (one per round that ended episodes).
+    let mut target_copies: VecDeque<u64> = VecDeque::new();
+    let mut acked = 0u64;
+    let mut published = (0u64, 0u64);
+    let mut last = LearnerRecord::default();
+    let mut waiting_since = Instant::now();
+    loop {
+        hub.receive_episodes()?;
+        hub.log_all_pending(None);
+        if hub.done()? {
+            break;
+        }
+        if !client.has_pending() {
+            let beta = per_beta(d.per_beta_start, d.per_beta_steps, learner.learner_steps());
+            client.request(learner.learner_steps(), d.batch_size as u32, beta)?;
+            waiting_since = Instant::now();
+        }
+        let mut answer: Option<(SampleResponseHeader, bool)> = None;
+        client.poll(|h, records| {
+            let is_batch = h.status == SampleStatus::Batch as u32;
+            if is_batch {
+                wire::from_sampled(records, &mut batch);
+            }
+            answer = Some((*h, is_batch));
+        })?;
+        let Some((h, is_batch)) = answer else {
+            if !hub.wait()? && waiting_since.elapsed() > hub.opts.connect_timeout {
+                if !cleanup::is_alive(&ctx.run, "replay-server")? {
+                    bail!(
+                        "learner: the replay server of {} is gone (no answer for {:.0} s)",
+                        ctx.describe(),
+                        hub.opts.connect_timeout.as_secs_f64()
+                    );
+                }
+                // A live server that does not answer dropped the request: ask again.
+                client.abandon();
+            }
+            continue;
+        };
+        seen = Counters {
+            inserted: h.inserted,
+            rollouts: h.rollouts,
+            episode_end_rollouts: h.episode_end_rollouts,
+            params_version: h.params_version,
+        };
+        if seen.episode_end_rollouts > episode_ends_seen {
+            episode_ends_seen = seen.episode_end_rollouts;
+            target_copies.push_back(limiter.allowed_learner_steps(seen.inserted));
+        }
+        if is_batch {
+            let stats = learner.step(&batch);
+            if d.prioritized {
+                wire::priorities(&batch.keys, learner.td_errors(), &mut priorities);
+                client.send_priorities(&priorities)?;
+            }
+            let lag = learner
+                .learner_steps()
+                .saturating_sub(seen.params_version + 1) as f64;
+            last.loss = stats.loss;
+            last.mean_q = Some(stats.mean_q);
+            last.grad_norm = Some(stats.grad_norm);
+            last.policy_lag = lag;
+            if learner.learner_steps().is_multiple_of(VALUE_LOG_EVERY) {
+                last.learner_steps = learner.learner_steps();
+                last.env_steps = seen.inserted;
+                last.episodes = hub.log.episodes();
+                last.epsilon = Some(epsilon(
+                    &d.epsilon,
+                    match d.epsilon.clock {
+                        rl::config::ScheduleClock::EnvSteps => seen.inserted,
+                        rl::config::ScheduleClock::LearnerSteps => learner.learner_steps(),
+                    },
+                ));
+                let rejected = hub.rejected() + client.rejected().total();
+                hub.learner_record(&last, rejected);
+            }
+        } else {
+            // Every step the data so far allows is done: the actors' rollouts up to here are
+            // consumed.
+            acked = seen.rollouts;
+        }
+        while target_copies
+            .front()
+            .is_some_and(|&at| learner.learner_steps() >= at)
+        {
+            learner.on_episode_end();
+            target_copies.pop_front();
+        }
+        let state = (learner.learner_steps(), acked);
+        if state != published {
+            hub.publish(learner.params(), state.0, state.1)?;
+            published = state;
+        }
+        if !is_batch {
+            hub.wait()?;
+        }
+    }
+    Ok(Trained {
+        params: learner.params().to_vec(),
+        env_steps: seen.inserted.max(hub.actor_env_steps.iter().sum()),
+        learner_steps: learner.learner_steps(),
+        rejected: client.rejected().total(),
+    })
+}
+
+fn wait_for_replay_server(hub: &mut Hub) -> anyhow::Result<()> {
+    let start = Instant::now();
+    loop {
+        for msg in hub.control.receive()? {
+            if msg.role == ControlRole::ReplayServer && msg.kind == ControlKind::Ready {
+                return Ok(());
+            }
+        }
+        if hub.opts.stop.is_set() {
+            bail!("stopped while waiting for the replay server");
+        }
+        if start.elapsed() > hub.opts.connect_timeout {
+            bail!(
+                "learner: no replay server of {} became ready within {:.0} s; start `replay-server --run-dir {}`",
+                hub.ctx.describe(),
+                hub.opts.connect_timeout.as_secs_f64(),
+                hub.ctx.run_dir.path().display()
+            );
+        }
+        if !hub.inbox.wait(POLL)? {
+            hub.control.update_connections()?;
+        }
+    }
+}
+
+fn train_a3c(hub: &mut Hub) -> anyhow::Result<Trained> {
+    let ctx = hub.ctx;
+    let config = &ctx.config;
+    let mut gradients_in = gradients::receiver(&hub.node, &ctx.run, ctx.expect, config.actors)?;
+    let mut params = initial_params(config);
+    let mut adam = make_adam(config);
+    let mut version = 0u64;
+    let mut env_steps = 0u64;
+    hub.publish(&params, 0, 0)?;
+    loop {
+        let mut records = Vec::new();
+        let mut applied_seqs = Vec::new();
+        let applied = gradients_in.drain(|h, grads| {
+            let lag = version.saturating_sub(h.params_version) as f64;
+            adam.step(&mut params, grads);
+            version += 1;
+            env_steps += u64::from(h.n_transitions);
+            applied_seqs.push((h.actor_idx as usize, h.seq, env_steps));
+            if version.is_multiple_of(PG_LOG_EVERY) {
+                records.push(LearnerRecord {
+                    learner_steps: version,
+                    env_steps,
+                    loss: h.policy_loss,
+                    value_loss: h.value_loss,
+                    entropy: h.entropy,
+                    policy_lag: lag,
+                    ..LearnerRecord::default()
+                });
+            }
+        })?;
+        if applied > 0 {
+            // Every gradient taken is consumed: that is the actors' ack.
+            hub.publish(&params, version, version)?;
+        }
+        for mut r in records {
+            r.episodes = hub.log.episodes();
+            let rejected = hub.rejected() + gradients_in.rejected().total();
+            hub.learner_record(&r, rejected);
+        }
+        // A gradient's episodes were sent before it: log them once it is applied, as rl::local.
+        hub.receive_episodes()?;
+        for (actor, seq, steps) in applied_seqs {
+            hub.log_actor_upto(actor, seq, steps);
+        }
+        if hub.done()? {
+            break;
+        }
+        if applied == 0 {
+            hub.wait()?;
+        }
+    }
+    Ok(Trained {
+        params,
+        env_steps,
+        learner_steps: version,
+        rejected: gradients_in.rejected().total(),
+    })
+}
+
+/// A2C and REINFORCE: the barrier.
+fn train_synchronous(hub: &mut Hub) -> anyhow::Result<Trained> {
+    let ctx = hub.ctx;
+    let config = &ctx.config;
+    let n_actors = config.actors;
+    let mut rollouts_in = RolloutReceiver::new(
+        &hub.node,
+        &ctx.run,
+        RolloutLimits {
+            config_hash: ctx.expect.config_hash,
+            n_actors: n_actors as u32,
+            n_envs: config.envs_per_actor as u32,
+            n_actions: cartpole::N_ACTIONS as u32,
+            max_records: max_synchronous_records(config),
+        },
+    )?;
+    let mut params = initial_params(config);
+    let mut adam = make_adam(config);
+    let mut pw = PgWorkspace::new(config);
+    let mut grads = vec![0.0f32; params.len()];
+    let mut rng = seeds::rng(config.seed, Stream::Learner, 0);
+    let mut version = 0u64;
+    let mut env_steps = 0u64;
+    let mut round: Vec<Option<Rollout>> = vec![None; n_actors];
+    let mut seqs = vec![0u64; n_actors];
+    let mut stale = 0u64;
+    hub.publish(&params, 0, 0)?;
+    loop {
+        // Rollouts first: an actor sends a rollout's episodes before the rollout, so once a
+        // rollout is here its episodes are too.
+        rollouts_in.drain(|h, records| {
+            let actor = h.actor_idx as usize;
+            if h.params_version != version || round[actor].is_some() {
+                stale += 1;
+                return;
+            }
+            seqs[actor] = h.seq;
+            round[actor] = Some(Rollout {
+                actor_idx: actor,
+                params_version: h.params_version,
+                n_envs: if h.layout == LAYOUT_EPISODES {
+                    1
+                } else {
+                    h.n_envs as usize
+                },
+                transitions: records.iter().map(wire::from_record).collect(),
+            });
+        })?;
+        hub.receive_episodes()?;
+        if round.iter().all(Option::is_some) {
+            let rollouts: Vec<Rollout> = round.iter_mut().filter_map(Option::take).collect();
+            env_steps += rollouts
+                .iter()
+                .map(|r| r.transitions.len() as u64)
+                .sum::<u64>();
+            let stats = if config.algo == Algo::Reinforce {
+                let episodes: Vec<Episode> = rollouts.iter().flat_map(split_episodes).collect();
+                pg::reinforce_update(
+                    config,
+                    &mut pw,
+                    &mut params,
+                    &mut adam,
+                    &episodes,
+                    &mut rng,
+                    &mut grads,
+                )
+            } else {
+                let refs: Vec<&Rollout> = rollouts.iter().collect();
+                let stats = pg::actor_critic_gradient(config, &mut pw, &params, &refs, &mut grads);
+                adam.step(&mut params, &grads);
+                stats
+            };
+            version += 1;
+            hub.publish(&params, version, version)?;
+            if version.is_multiple_of(PG_LOG_EVERY) {
+                let rejected = hub.rejected() + rollouts_in.rejected().total();
+                hub.learner_record(
+                    &LearnerRecord {
+                        learner_steps: version,
+                        env_steps,
+                        episodes: hub.log.episodes(),
+                        loss: stats.policy_loss,
+                        value_loss: stats.value_loss,
+                        entropy: stats.entropy,
+                        ..LearnerRecord::default()
+                    },
+                    rejected,
+                );
+            }
+            hub.log_round(&seqs, env_steps);
+            if stale > 0 {
+                tracing::warn!(stale, "dropped rollouts of another params version");
+                stale = 0;
+            }
+            if hub.done()? {
+                break;
+            }
+            continue;
+        }
+        if hub.done()? {
+            break;
+        }
+        hub.wait()?;
+    }
+    Ok(Trained {
+        params,
+        env_steps,
+        learner_steps: version,
+        rejected: rollouts_in.rejected().total(),
+    })
+}
+
+/// Cuts a rollout of whole episodes (REINFORCE) into its episodes.
+fn split_episodes(rollout: &Rollout) -> Vec<Episode> {
+    let mut out = Vec::new();
+    let mut current = Vec::new();
+    for t in &rollout.transitions {
+        current.push(*t);
+        if t.episode_end {
+            out.push(std::mem::take(&mut current));
+        }
+    }
+    out
+}

@@ -1,0 +1,218 @@
+//! The replay-server role (DQN family): inserts the actors' rollouts into the replay table and
+//! answers the learner's sample requests under the rate limiter.
+//!
+//! Order is what makes a lock-step run equal to `rl::local`: rollouts are inserted as they come;
+//! a request is answered only after the priority updates it names have been applied; a batch is
+//! drawn only while the rate limiter allows another learner step, otherwise the answer is
+//! "limited" with the server's counters, and every insert wakes the learner to ask again.
+
+use std::time::Instant;
+
+use anyhow::{Context, bail};
+use ipc::cleanup;
+use ipc::control::{Control, ControlKind, ControlRole};
+use ipc::names::{self, InboxName};
+use ipc::replay::{ReplayLimits, ReplayServerPort, SampleResponseHeader, SampleStatus};
+use ipc::rollouts::{RolloutLimits, RolloutReceiver};
+use ipc::wake::Inbox;
+use rl::replay::{Prioritization, RateLimiter, ReplayTable, SampleKey, SampledBatch};
+use rl::seeds::{self, Stream};
+
+use crate::role::{POLL, RoleOptions, RunContext};
+use crate::wire;
+
+/// What the replay server did, for its log.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct ReplayReport {
+    /// Transitions inserted.
+    pub inserted: u64,
+    /// Rollouts inserted.
+    pub rollouts: u64,
+    /// Batches served.
+    pub batches: u64,
+    /// Messages rejected.
+    pub rejected: u64,
+}
+
+/// The rate limiter of a run's config.
+pub fn rate_limiter(config: &rl::Config) -> RateLimiter {
+    RateLimiter {
+        min_size: config.dqn.min_size as u64,
+        samples_per_insert: config.dqn.samples_per_insert,
+        batch_size: config.dqn.batch_size as u64,
+    }
+}
+
+/// What the learner and the replay server agree to accept.
+pub fn replay_limits(ctx: &RunContext) -> ReplayLimits {
+    ReplayLimits {
+        config_hash: ctx.expect.config_hash,
+        capacity: ctx.config.dqn.replay_capacity as u32,
+        max_batch: ctx.config.dqn.batch_size as u32,
+        n_actions: cartpole::N_ACTIONS as u32,
+    }
+}
+
+/// Runs the replay server of the run until the learner stops it.
+pub fn run(ctx: &RunContext, opts: &RoleOptions) -> anyhow::Result<ReplayReport> {
+    let config = &ctx.config;
+    if !config.algo.is_value_based() {
+        bail!(
+            "{} trains {}, which uses no replay server",
+            ctx.describe(),
+            config.algo.name()
+        );
+    }
+    let d = &config.dqn;
+    let n_actors = config.actors;
+    let node = names::node(&ctx.run, "replay-server")?;
+    let inbox = Inbox::new(&node, &ctx.run, InboxName::ReplayServer, n_actors)?;
+    let mut rollouts_in = RolloutReceiver::new(
+        &node,
+        &ctx.run,
+        RolloutLimits {
+            config_hash: ctx.expect.config_hash,
+            n_actors: n_actors as u32,
+            n_envs: config.envs_per_actor as u32,
+            n_actions: cartpole::N_ACTIONS as u32,
+            max_records: d.rollout_len * config.envs_per_actor,
+        },
+    )
+    .context("opening the rollouts channel")?;
+    let mut port = ReplayServerPort::new(&node, &ctx.run, replay_limits(ctx), n_actors)
+        .context("opening the replay channels")?;
+    let mut control = Control::new(
+        &node,
+        &ctx.run,
+        ctx.expect.config_hash,
+        n_actors,
+        ControlRole::ReplayServer,
+        0,
+    )?;
+
+    let prioritization = d.prioritized.then_some(Prioritization {
+        alpha: d.per_alpha,
+        eps: d.per_eps,
+    });
+    let mut table = ReplayTable::new(d.replay_capacity, prioritization);
+    let limiter = rate_limiter(config);
+    let mut rng = seeds::rng(config.seed, Stream::Replay, 0);
+    let mut batch = SampledBatch::default();
+    let mut keys: Vec<SampleKey> = Vec::new();
+    let mut td: Vec<f32> = Vec::new();
+    let mut report = ReplayReport::default();
+    let mut episode_end_rollouts = 0u64;
+    let mut newest_version = 0u64;
+    let mut priorities_applied = 0u64;
+    let mut waiting = None;
+    let mut learner_seen = Instant::now();
+
+    control.send(ControlKind::Ready, 0)?;
+    tracing::info!(run = ctx.run.as_str(), "replay server ready");
+    loop {
+        let mut arrived = false;
+        rollouts_in.drain(|h, records| {
+            let mut ended = false;
+            for r in records {
+                let t = wire::from_record(r);
+                ended |= t.episode_end;
+                table.insert(t);
+            }
+            report.inserted += records.len() as u64;
+            report.rollouts += 1;
+            episode_end_rollouts += u64::from(ended);
+            newest_version = newest_version.max(h.params_version);
+            arrived = true;
+        })?;
+        if arrived {
+            port.wake_learner()?;
+        }
+        port.drain_priorities(|h, records| {
+            keys.clear();
+            td.clear();
+            for r in records {
+                keys.push(SampleKey {
+                    slot: r.slot,
+                    insertion: r.insertion,
+                });
+                td.push(r.td_error);
+            }
+            table.update_priorities(&keys, &td);
+            priorities_applied = priorities_applied.max(h.seq);
+        })?;
+        loop {
+            let request = match waiting.take() {
+                Some(r) => r,
+                None => match port.next_request()? {
+                    Some(r) => r,
+                    None => break,
+                },
+            };
+            let req = *request.get();
+            if req.priorities_sent > priorities_applied {
+                // The priorities this request follows are still on their way.
+                waiting = Some(request);
+                break;
+            }
+            learner_seen = Instant::now();
+            let counters = SampleResponseHeader {
+                config_hash: ctx.expect.config_hash,
+                inserted: table.inserted(),
+                rollouts: report.rollouts,
+                episode_end_rollouts,
+                params_version: newest_version,
+                status: SampleStatus::Limited as u32,
+                n_records: 0,
+            };
+            if req.learner_steps < limiter.allowed_learner_steps(table.inserted())
+                && !table.is_empty()
+            {
+                table.sample(req.batch_size as usize, req.beta, &mut rng, &mut batch);
+                let header = SampleResponseHeader {
+                    status: SampleStatus::Batch as u32,
+                    ..counters
+                };
+                port.answer(request, header, batch.len(), |i| {
+                    wire::to_sampled(&batch, i)
+                })?;
+                report.batches += 1;
+            } else {
+                port.answer(request, counters, 0, |_| unreachable_record())?;
+            }
+        }
+        let mut stop = opts.stop.is_set();
+        for msg in control.receive()? {
+            stop |= msg.kind == ControlKind::Stop;
+        }
+        if stop {
+            break;
+        }
+        if !inbox.wait(POLL)? {
+            control.update_connections()?;
+            rollouts_in.update_connections()?;
+            if cleanup::is_alive(&ctx.run, "learner")? {
+                learner_seen = Instant::now();
+            } else if learner_seen.elapsed() > opts.connect_timeout {
+                bail!(
+                    "replay server: no live learner in {} for {:.0} s",
+                    ctx.describe(),
+                    opts.connect_timeout.as_secs_f64()
+                );
+            }
+        }
+    }
+    report.rejected = rollouts_in.rejected().total() + port.rejected().total();
+    tracing::info!(
+        inserted = report.inserted,
+        rollouts = report.rollouts,
+        batches = report.batches,
+        rejected = report.rejected,
+        "replay server finished"
+    );
+    Ok(report)
+}
+
+/// A "limited" answer has no records; its fill function is never called.
+fn unreachable_record() -> ipc::replay::SampledRecord {
+    ipc::replay::SampledRecord::default()
+}

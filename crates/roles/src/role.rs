@@ -1,0 +1,180 @@
+//! What every role of a distributed run starts from: the run directory, its config, the run id,
+//! the shapes every message must have, and how a role is told to stop.
+
+use std::path::Path;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+use anyhow::Context;
+use ipc::params::Expect;
+use nn::Network;
+use rl::Config;
+
+use crate::run_dir::RunDir;
+
+pub use ipc::names::RunId;
+
+/// A run's id from its directory: the same directory always gives the same id, two directories
+/// (two runs at once) give different ones. FNV-1a of the canonical path, 12 hex digits.
+pub fn run_id_of(dir: &Path) -> anyhow::Result<RunId> {
+    let canonical = dir
+        .canonicalize()
+        .with_context(|| format!("cannot resolve run directory {}", dir.display()))?;
+    let mut hash: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in canonical.as_os_str().as_encoded_bytes() {
+        hash ^= u64::from(*b);
+        hash = hash.wrapping_mul(0x0100_0000_01b3);
+    }
+    Ok(RunId::new(&format!("r{:012x}", hash & 0xffff_ffff_ffff))?)
+}
+
+/// A role's view of its run.
+#[derive(Debug, Clone)]
+pub struct RunContext {
+    /// The run directory.
+    pub run_dir: RunDir,
+    /// Its resolved config.
+    pub config: Config,
+    /// The run id (iceoryx2 names and prefix).
+    pub run: RunId,
+    /// The config hash, layout hash and param count every params-shaped message must carry.
+    pub expect: Expect,
+}
+
+impl RunContext {
+    /// Opens the run in `dir` (which must hold a valid `config.toml`); `run_id` overrides the id
+    /// derived from the directory.
+    pub fn open(dir: &Path, run_id: Option<&str>) -> anyhow::Result<Self> {
+        let run_dir = RunDir::open_existing(dir)?;
+        let config = run_dir.read_config()?;
+        let run = match run_id {
+            Some(id) => RunId::new(id)?,
+            None => run_id_of(dir)?,
+        };
+        let net = Network::new(config.net_spec()).context("building the run's network")?;
+        Ok(Self {
+            expect: Expect {
+                config_hash: config.config_hash(),
+                layout_hash: net.layout_hash(),
+                n_params: net.n_params(),
+            },
+            run_dir,
+            config,
+            run,
+        })
+    }
+
+    /// The run's name for messages: its id and directory.
+    pub fn describe(&self) -> String {
+        format!(
+            "run {} ({})",
+            self.run.as_str(),
+            self.run_dir.path().display()
+        )
+    }
+}
+
+/// Removes what a finished run left in shared memory (dead nodes' resources and every file with
+/// the run's prefix); refuses while a process of the run is alive. Returns the files removed.
+pub fn clean_run(run: &RunId) -> anyhow::Result<usize> {
+    Ok(ipc::cleanup::remove_run_files(run)?)
+}
+
+/// Run ids that have files left in shared memory.
+pub fn runs_with_files() -> Vec<String> {
+    ipc::cleanup::runs_with_files()
+}
+
+/// Files of `run` still in shared memory or iceoryx2's directories.
+pub fn run_files(run: &RunId) -> anyhow::Result<Vec<std::path::PathBuf>> {
+    Ok(ipc::cleanup::run_files(run)?)
+}
+
+/// Set when a role should finish (a signal, or the launcher in thread mode).
+#[derive(Debug, Clone, Default)]
+pub struct StopFlag(Arc<AtomicBool>);
+
+impl StopFlag {
+    /// A flag not yet set.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Asks the role to finish.
+    pub fn set(&self) {
+        self.0.store(true, Ordering::Relaxed);
+    }
+
+    /// True once asked.
+    pub fn is_set(&self) -> bool {
+        self.0.load(Ordering::Relaxed)
+    }
+}
+
+/// How roles behave, beyond the run's config.
+#[derive(Debug, Clone)]
+pub struct RoleOptions {
+    /// Actors wait for the learner after every rollout (or gradient), in turn, so the run
+    /// matches `rl::local` exactly (DQN family, A3C).
+    pub lockstep: bool,
+    /// How long a role waits for a peer (the learner's first params, the replay server's
+    /// readiness, a dead learner's return) before it gives up with an error.
+    pub connect_timeout: Duration,
+    /// Asks the role to finish.
+    pub stop: StopFlag,
+}
+
+impl Default for RoleOptions {
+    fn default() -> Self {
+        Self {
+            lockstep: false,
+            connect_timeout: Duration::from_secs(30),
+            stop: StopFlag::new(),
+        }
+    }
+}
+
+/// How long a role blocks on its inbox before it looks around (stop flag, peers alive).
+pub const POLL: Duration = Duration::from_millis(100);
+
+/// Rollouts (or gradients) per actor an actor may be ahead of the learner when not in lockstep.
+pub const ACTOR_SLACK: u64 = 2;
+
+/// The number of messages (rollouts or gradients) the learner must have consumed before actor
+/// `actor_idx` of `n_actors` may send its message number `sent` (0-based): in lockstep exactly
+/// its turn in the round-robin order of `rl::local`, otherwise up to [`ACTOR_SLACK`] rounds
+/// ahead.
+pub fn needed_ack(sent: u64, actor_idx: usize, n_actors: usize, lockstep: bool) -> u64 {
+    let turn = sent * n_actors as u64 + actor_idx as u64;
+    if lockstep {
+        turn
+    } else {
+        turn.saturating_sub(ACTOR_SLACK * n_actors as u64)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn run_ids_follow_the_directory() {
+        let a = tempfile::tempdir().expect("tempdir");
+        let b = tempfile::tempdir().expect("tempdir");
+        let id_a = run_id_of(a.path()).expect("id");
+        assert_eq!(id_a, run_id_of(&a.path().join(".")).expect("id"));
+        assert_ne!(id_a, run_id_of(b.path()).expect("id"));
+        assert!(run_id_of(&a.path().join("missing")).is_err());
+    }
+
+    #[test]
+    fn lockstep_turns_are_round_robin() {
+        // Two actors: actor 0 sends at acks 0, 2, 4...; actor 1 at 1, 3, 5...
+        assert_eq!(needed_ack(0, 0, 2, true), 0);
+        assert_eq!(needed_ack(0, 1, 2, true), 1);
+        assert_eq!(needed_ack(3, 1, 2, true), 7);
+        assert_eq!(needed_ack(3, 1, 2, false), 3);
+        assert_eq!(needed_ack(1, 0, 2, false), 0);
+    }
+}

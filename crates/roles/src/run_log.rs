@@ -1,0 +1,351 @@
+//! What every backend writes while a run goes on, and how it ends.
+//!
+//! [`RunLog`] stamps wall times, writes `episodes.jsonl` and `learner.jsonl` line by line, tracks
+//! when the run is solved and drives a [`Progress`] display. [`RunLog::finish`] evaluates the final
+//! params greedily and writes `snapshot.bin` and `summary.json`. The local backend and the
+//! distributed learner write the very same files through it.
+
+use std::time::Instant;
+
+use anyhow::Context;
+use nn::Network;
+use rl::Config;
+use rl::local::{self, EpisodeRecord, LearnerRecord};
+use rl::metrics::SolveTracker;
+use serde::Serialize;
+
+use crate::run_dir::{JsonlWriter, RunDir};
+use crate::snapshot::{self, Snapshot};
+
+/// What a progress display is told.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ProgressUpdate {
+    /// Episodes so far.
+    pub episodes: u64,
+    /// Episode budget.
+    pub budget: u64,
+    /// Env steps so far.
+    pub env_steps: u64,
+    /// Mean return of the last ten episodes.
+    pub trailing_mean: f64,
+    /// Seconds since the start.
+    pub wall_s: f64,
+}
+
+/// Shows progress (a bar on a terminal, log lines otherwise); implemented by the binary.
+pub trait Progress {
+    /// Called after every episode.
+    fn update(&mut self, update: &ProgressUpdate);
+    /// True when the user asked to stop (Ctrl-C).
+    fn interrupted(&mut self) -> bool {
+        false
+    }
+}
+
+/// A display that shows nothing.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct NoProgress;
+
+impl Progress for NoProgress {
+    fn update(&mut self, _: &ProgressUpdate) {}
+}
+
+/// One line of `episodes.jsonl`.
+#[derive(Debug, Clone, Serialize, serde::Deserialize, PartialEq)]
+pub struct EpisodeLine {
+    /// Actor index.
+    pub actor: usize,
+    /// Episode index in the run.
+    pub episode: u64,
+    /// The env's return.
+    #[serde(rename = "return")]
+    pub episode_return: f32,
+    /// Steps.
+    pub length: u32,
+    /// Env steps of the run so far.
+    pub env_steps: u64,
+    /// Params version the actor held.
+    pub params_version: u64,
+    /// Seconds since the start of the run.
+    pub wall_s: f64,
+}
+
+/// One line of `learner.jsonl`.
+#[derive(Debug, Clone, Serialize)]
+pub struct LearnerLine {
+    /// Learner steps (params version).
+    pub learner_steps: u64,
+    /// Env steps.
+    pub env_steps: u64,
+    /// Episodes.
+    pub episodes: u64,
+    /// Loss of the last step.
+    pub loss: f32,
+    /// Value loss of the last step.
+    pub value_loss: f32,
+    /// Policy entropy of the last step.
+    pub entropy: f32,
+    /// ε of actor 0 (DQN family).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub epsilon: Option<f64>,
+    /// Mean Q(s, a) of the last batch (DQN family).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub mean_q: Option<f32>,
+    /// Gradient norm of the last step (DQN family).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub grad_norm: Option<f32>,
+    /// Policy lag of the last step's data.
+    pub policy_lag: f64,
+    /// Env steps per second since the start.
+    pub env_steps_per_s: f64,
+    /// Learner steps per second since the start.
+    pub learner_steps_per_s: f64,
+    /// Messages rejected so far (distributed backend).
+    pub rejected_messages: u64,
+    /// Seconds since the start.
+    pub wall_s: f64,
+}
+
+/// `summary.json`.
+#[derive(Debug, Clone, Serialize, serde::Deserialize, PartialEq)]
+pub struct Summary {
+    /// Algorithm.
+    pub algo: String,
+    /// Preset.
+    pub preset: String,
+    /// Hidden width.
+    pub hidden: usize,
+    /// Seed.
+    pub seed: u64,
+    /// `local` or `distributed`.
+    pub backend: String,
+    /// Actors.
+    pub actors: usize,
+    /// Episodes run.
+    pub episodes: u64,
+    /// Env steps taken.
+    pub env_steps: u64,
+    /// Learner steps taken.
+    pub learner_steps: u64,
+    /// Seconds of training (evaluation excluded).
+    pub wall_s: f64,
+    /// Episodes run when the trailing 10-episode mean first reached 475 (null if never).
+    pub solved_episode: Option<u64>,
+    /// Env steps at that episode.
+    pub solved_env_steps: Option<u64>,
+    /// Seconds at that episode.
+    pub solved_wall_s: Option<f64>,
+    /// Mean return of the greedy evaluation of the final params.
+    pub eval_return_mean: f64,
+    /// Episodes of that evaluation.
+    pub eval_episodes: u32,
+    /// Mean return over all training episodes.
+    pub mean_return: f64,
+    /// Mean policy lag of the learner's data (0 where the algorithm is synchronous).
+    pub mean_policy_lag: f64,
+    /// Messages the learner rejected (distributed backend).
+    pub rejected_messages: u64,
+    /// The run ended early (interrupted).
+    pub stopped_early: bool,
+    /// Hash of the resolved config.
+    pub config_hash: String,
+}
+
+/// How a run ended, as its trainer knows it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Ending {
+    /// Final params.
+    pub params: Vec<f32>,
+    /// Env steps taken.
+    pub env_steps: u64,
+    /// Learner steps taken.
+    pub learner_steps: u64,
+    /// The run was stopped before its budget.
+    pub stopped_early: bool,
+    /// `local` or `distributed`.
+    pub backend: &'static str,
+    /// Messages rejected.
+    pub rejected_messages: u64,
+}
+
+/// The run's logs while it goes on.
+pub struct RunLog<'a> {
+    episodes: JsonlWriter,
+    learner: JsonlWriter,
+    progress: &'a mut dyn Progress,
+    start: Instant,
+    budget: u64,
+    solve: SolveTracker,
+    solved_env_steps: Option<u64>,
+    solved_wall_s: Option<f64>,
+    return_sum: f64,
+    episode_count: u64,
+    lag_sum: f64,
+    lag_count: u64,
+}
+
+impl std::fmt::Debug for RunLog<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("RunLog")
+            .field("episodes", &self.episode_count)
+            .finish_non_exhaustive()
+    }
+}
+
+impl<'a> RunLog<'a> {
+    /// Opens the logs of `run_dir` for appending; the clock starts now.
+    pub fn open(
+        run_dir: &RunDir,
+        budget: u64,
+        progress: &'a mut dyn Progress,
+    ) -> anyhow::Result<Self> {
+        Ok(Self {
+            episodes: JsonlWriter::append(&run_dir.episodes_path())?,
+            learner: JsonlWriter::append(&run_dir.learner_path())?,
+            progress,
+            start: Instant::now(),
+            budget,
+            solve: SolveTracker::new(),
+            solved_env_steps: None,
+            solved_wall_s: None,
+            return_sum: 0.0,
+            episode_count: 0,
+            lag_sum: 0.0,
+            lag_count: 0,
+        })
+    }
+
+    /// Seconds since the start.
+    pub fn wall_s(&self) -> f64 {
+        self.start.elapsed().as_secs_f64()
+    }
+
+    /// Episodes logged.
+    pub fn episodes(&self) -> u64 {
+        self.episode_count
+    }
+
+    /// True once the budget is logged.
+    pub fn full(&self) -> bool {
+        self.episode_count >= self.budget
+    }
+
+    /// True when the user asked to stop.
+    pub fn interrupted(&mut self) -> bool {
+        self.progress.interrupted()
+    }
+
+    /// Logs one finished episode.
+    pub fn episode(&mut self, record: &EpisodeRecord) -> anyhow::Result<()> {
+        let wall_s = self.wall_s();
+        if self.solve.push(record.episode_return) {
+            self.solved_env_steps = Some(record.env_steps);
+            self.solved_wall_s = Some(wall_s);
+        }
+        self.return_sum += f64::from(record.episode_return);
+        self.episode_count += 1;
+        self.episodes.write(&EpisodeLine {
+            actor: record.actor,
+            episode: record.episode,
+            episode_return: record.episode_return,
+            length: record.length,
+            env_steps: record.env_steps,
+            params_version: record.params_version,
+            wall_s,
+        })?;
+        self.progress.update(&ProgressUpdate {
+            episodes: record.episode + 1,
+            budget: self.budget,
+            env_steps: record.env_steps,
+            trailing_mean: self.solve.trailing_mean(),
+            wall_s,
+        });
+        Ok(())
+    }
+
+    /// Counts the policy lag of one learner step's data (for the summary's mean).
+    pub fn policy_lag(&mut self, lag: f64) {
+        self.lag_sum += lag;
+        self.lag_count += 1;
+    }
+
+    /// Logs periodic learner metrics.
+    pub fn learner(
+        &mut self,
+        record: &LearnerRecord,
+        rejected_messages: u64,
+    ) -> anyhow::Result<()> {
+        let wall_s = self.wall_s().max(1e-9);
+        self.learner.write(&LearnerLine {
+            learner_steps: record.learner_steps,
+            env_steps: record.env_steps,
+            episodes: record.episodes,
+            loss: record.loss,
+            value_loss: record.value_loss,
+            entropy: record.entropy,
+            epsilon: record.epsilon,
+            mean_q: record.mean_q,
+            grad_norm: record.grad_norm,
+            policy_lag: record.policy_lag,
+            env_steps_per_s: record.env_steps as f64 / wall_s,
+            learner_steps_per_s: record.learner_steps as f64 / wall_s,
+            rejected_messages,
+            wall_s,
+        })
+    }
+
+    /// Ends the run: greedy evaluation of the final params, `snapshot.bin`, `summary.json`.
+    pub fn finish(self, config: &Config, run_dir: &RunDir, end: Ending) -> anyhow::Result<Summary> {
+        let wall_s = self.wall_s();
+        let eval = local::evaluate(config, &end.params, config.eval_episodes);
+        let eval_mean = if eval.is_empty() {
+            0.0
+        } else {
+            eval.iter().map(|&r| f64::from(r)).sum::<f64>() / eval.len() as f64
+        };
+        let net = Network::new(config.net_spec()).context("building the network")?;
+        snapshot::write(
+            &run_dir.snapshot_path(),
+            &Snapshot {
+                algo: config.algo,
+                net_spec: config.net_spec(),
+                layout_hash: net.layout_hash(),
+                config_hash: config.config_hash(),
+                params_version: end.learner_steps,
+                params: end.params,
+            },
+        )?;
+        let summary = Summary {
+            algo: config.algo.name().to_owned(),
+            preset: config.preset.name().to_owned(),
+            hidden: config.hidden,
+            seed: config.seed,
+            backend: end.backend.to_owned(),
+            actors: config.actors,
+            episodes: self.episode_count,
+            env_steps: end.env_steps,
+            learner_steps: end.learner_steps,
+            wall_s,
+            solved_episode: self.solve.solved_at(),
+            solved_env_steps: self.solved_env_steps,
+            solved_wall_s: self.solved_wall_s,
+            eval_return_mean: eval_mean,
+            eval_episodes: config.eval_episodes,
+            mean_return: if self.episode_count == 0 {
+                0.0
+            } else {
+                self.return_sum / self.episode_count as f64
+            },
+            mean_policy_lag: if self.lag_count == 0 {
+                0.0
+            } else {
+                self.lag_sum / self.lag_count as f64
+            },
+            rejected_messages: end.rejected_messages,
+            stopped_early: end.stopped_early,
+            config_hash: format!("{:016x}", config.config_hash()),
+        };
+        run_dir.write_summary(&summary)?;
+        Ok(summary)
+    }
+}
