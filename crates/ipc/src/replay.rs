@@ -37,11 +37,14 @@ pub struct SampleRequest {
     pub priorities_sent: u64,
     /// Importance-sampling exponent β for this batch.
     pub beta: f64,
-    /// Transitions wanted.
+    /// Transitions per batch.
     pub batch_size: u32,
-    /// Zero.
-    pub reserved: u32,
+    /// Batches wanted at most (the server sends as many as the rate limiter allows, up to this).
+    pub max_batches: u32,
 }
+
+/// Most batches one answer carries.
+pub const MAX_BATCHES_PER_ANSWER: u32 = 16;
 
 /// One sampled transition with its key and importance weight.
 #[repr(C)]
@@ -87,6 +90,10 @@ pub struct SampleResponseHeader {
     pub status: u32,
     /// Records that follow.
     pub n_records: u32,
+    /// Batches they make (consecutive, equal size).
+    pub n_batches: u32,
+    /// Zero.
+    pub reserved: u32,
 }
 
 /// A priority update for one sampled item.
@@ -135,7 +142,11 @@ pub fn validate_request(r: &SampleRequest, lim: &ReplayLimits) -> Result<(), Rej
     if r.config_hash != lim.config_hash {
         return Err(Rejection::ConfigHash);
     }
-    if r.batch_size == 0 || r.batch_size > lim.max_batch {
+    if r.batch_size == 0
+        || r.batch_size > lim.max_batch
+        || r.max_batches == 0
+        || r.max_batches > MAX_BATCHES_PER_ANSWER
+    {
         return Err(Rejection::Size);
     }
     if !(r.beta.is_finite() && (0.0..=1.0).contains(&r.beta)) {
@@ -157,11 +168,16 @@ pub fn validate_response(
     if !(limited || h.status == SampleStatus::Batch as u32) {
         return Err(Rejection::Field);
     }
-    if h.n_records as usize != records.len()
-        || records.len() > lim.max_batch as usize
-        || (limited != records.is_empty())
-        || h.episode_end_rollouts > h.rollouts
-    {
+    let n = records.len();
+    let batches_fit = if limited {
+        n == 0 && h.n_batches == 0
+    } else {
+        (1..=MAX_BATCHES_PER_ANSWER).contains(&h.n_batches)
+            && n > 0
+            && n.is_multiple_of(h.n_batches as usize)
+            && n / h.n_batches as usize <= lim.max_batch as usize
+    };
+    if h.n_records as usize != n || !batches_fit || h.episode_end_rollouts > h.rollouts {
         return Err(Rejection::Size);
     }
     for r in records {
@@ -169,17 +185,19 @@ pub fn validate_response(
         if r.slot >= lim.capacity {
             return Err(Rejection::Index);
         }
+        if !(all_finite(&t.obs)
+            && all_finite(&t.next_obs)
+            && t.reward.is_finite()
+            && r.weight.is_finite())
+        {
+            return Err(Rejection::NonFinite);
+        }
         if t.action >= lim.n_actions
             || !(t.discount == 0.0 || t.discount == 1.0)
             || t.flags & !FLAG_EPISODE_END != 0
-            || !(r.weight >= 0.0)
+            || r.weight < 0.0
         {
             return Err(Rejection::Field);
-        }
-        if !(all_finite(&t.obs) && all_finite(&t.next_obs) && t.reward.is_finite())
-            || !r.weight.is_finite()
-        {
-            return Err(Rejection::NonFinite);
         }
     }
     Ok(())
@@ -301,11 +319,12 @@ impl ReplayClient {
         self.pending.is_some()
     }
 
-    /// Asks for a batch (one request at a time) and wakes the server.
+    /// Asks for up to `max_batches` batches (one request at a time) and wakes the server.
     pub fn request(
         &mut self,
         learner_steps: u64,
         batch_size: u32,
+        max_batches: u32,
         beta: f64,
     ) -> Result<(), PortError> {
         assert!(self.pending.is_none(), "one request at a time");
@@ -317,7 +336,7 @@ impl ReplayClient {
                 priorities_sent: self.priorities_sent,
                 beta,
                 batch_size,
-                reserved: 0,
+                max_batches,
             })
             .map_err(|e| PortError::new("sending a sample request", e))?;
         self.pending = Some(pending);
@@ -434,7 +453,7 @@ impl ReplayServerPort {
     ) -> Result<Self, PortError> {
         let server = open_sample(node, run)?
             .server_builder()
-            .initial_max_slice_len(limits.max_batch as usize)
+            .initial_max_slice_len((limits.max_batch * MAX_BATCHES_PER_ANSWER) as usize)
             .allocation_strategy(AllocationStrategy::PowerOfTwo)
             .create()
             .map_err(|e| PortError::new("creating the replay server port", e))?;

@@ -6,7 +6,7 @@
 //! - REINFORCE: `pg.episodes_per_update` whole episodes per params version, then waits.
 //!
 //! Before each rollout (or gradient) an actor sends the episodes that ended in it. DQN and A3C
-//! actors may run ahead of the learner by [`crate::role::ACTOR_SLACK`] messages per actor; in
+//! actors may run ahead of the learner by a few messages ([`crate::role::needed_ack`]); in
 //! lock-step they wait for their turn, which reproduces `rl::local` exactly. An actor never
 //! blocks on a dead peer: every wait has a timeout, a learner that never appears or disappears
 //! ends the actor with an error naming the run.
@@ -28,7 +28,7 @@ use rl::local::{self, EpisodeCollector, collect_rollout};
 use rl::pg::{self, PgWorkspace};
 use rl::{Algo, EpisodeStats, Transition};
 
-use crate::role::{POLL, RoleOptions, RunContext, needed_ack};
+use crate::role::{A3C_SLACK_ROUNDS, DQN_SLACK_STEPS, POLL, RoleOptions, RunContext, needed_ack};
 use crate::wire;
 
 /// What an actor did, for its log.
@@ -251,9 +251,13 @@ fn run_value(link: &mut Link, report: &mut ActorReport) -> anyhow::Result<()> {
     let mut actor = ValueActor::new(config, link.actor_idx, &link.params);
     actor.set_params(&link.params, link.version);
     let (mut transitions, mut finished) = (Vec::<Transition>::new(), Vec::new());
-    let lockstep = link.opts.lockstep;
+    let slack = if link.opts.lockstep {
+        0
+    } else {
+        (DQN_SLACK_STEPS / records.max(1) as u64).max(2)
+    };
     for seq in 0.. {
-        let need = needed_ack(seq, link.actor_idx, n_actors, lockstep);
+        let need = needed_ack(seq, link.actor_idx, n_actors, slack);
         if !link.wait_until(|l| l.acked >= need)? {
             break;
         }
@@ -285,9 +289,13 @@ fn run_a3c(link: &mut Link, report: &mut ActorReport) -> anyhow::Result<()> {
     let mut pw = PgWorkspace::new(config);
     let mut grads = vec![0.0f32; ctx.expect.n_params];
     let mut finished = Vec::new();
-    let lockstep = link.opts.lockstep;
+    let slack = if link.opts.lockstep {
+        0
+    } else {
+        A3C_SLACK_ROUNDS
+    };
     for seq in 0.. {
-        let need = needed_ack(seq, link.actor_idx, n_actors, lockstep);
+        let need = needed_ack(seq, link.actor_idx, n_actors, slack);
         if !link.wait_until(|l| l.acked >= need)? {
             break;
         }

@@ -14,7 +14,7 @@
 //! a stop request): the learner tells every role to stop, then evaluates and writes the summary.
 
 use std::collections::VecDeque;
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
 use cartpole::MAX_EPISODE_STEPS;
@@ -24,7 +24,7 @@ use ipc::episodes::{self, EpisodeLimits, EpisodeReceiver};
 use ipc::gradients;
 use ipc::names::{self, InboxName};
 use ipc::params::ParamsPublisher;
-use ipc::replay::{ReplayClient, SampleResponseHeader, SampleStatus};
+use ipc::replay::{MAX_BATCHES_PER_ANSWER, ReplayClient, SampleResponseHeader, SampleStatus};
 use ipc::rollouts::{LAYOUT_EPISODES, RolloutLimits, RolloutReceiver};
 use ipc::wake::Inbox;
 use rl::dqn::DqnLearner;
@@ -209,6 +209,32 @@ impl<'a, 'p> Hub<'a, 'p> {
         Ok(woken)
     }
 
+    /// Tells every role to stop and waits (a few seconds at most) until their nodes are gone,
+    /// saying it again meanwhile: a role that misses one message still hears the next, and the
+    /// learner's ports outlive every reader.
+    fn stop_others(&mut self, version: u64) -> anyhow::Result<()> {
+        let start = Instant::now();
+        loop {
+            self.control.send(ControlKind::Stop, version)?;
+            let others: Vec<String> = cleanup::nodes(&self.ctx.run)?
+                .into_iter()
+                .filter(|n| n.alive && n.name.as_deref() != Some("learner"))
+                .filter_map(|n| n.name)
+                .collect();
+            if others.is_empty() {
+                return Ok(());
+            }
+            if start.elapsed() > STOP_WAIT {
+                tracing::warn!(
+                    roles = others.join(", "),
+                    "roles still running after the stop"
+                );
+                return Ok(());
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+
     fn rejected(&self) -> u64 {
         self.episodes_in.rejected().total() + self.control.rejected().total()
     }
@@ -234,8 +260,8 @@ pub fn run(
     };
     // Every role stops, whatever happened here.
     let version = trained.as_ref().map_or(0, |t| t.learner_steps);
-    if let Err(e) = hub.control.send(ControlKind::Stop, version) {
-        tracing::warn!("could not tell the other roles to stop: {e}");
+    if let Err(e) = hub.stop_others(version) {
+        tracing::warn!("could not tell the other roles to stop: {e:#}");
     }
     let trained = trained?;
     if let Some(e) = hub.write_error.take() {
@@ -289,9 +315,12 @@ fn train_value(hub: &mut Hub) -> anyhow::Result<Trained> {
     wait_for_replay_server(hub)?;
     let mut learner = DqnLearner::new(config, initial_params(config));
     let limiter = rate_limiter(config);
+    let records_per_rollout = (d.rollout_len * config.envs_per_actor) as u64;
+    // Answers with batches and answers "limited", for the log.
+    let mut answers = (0u64, 0u64);
     hub.publish(learner.params(), 0, 0)?;
 
-    let mut batch = SampledBatch::default();
+    let mut batches = vec![SampledBatch::default(); MAX_BATCHES_PER_ANSWER as usize];
     let mut priorities = Vec::new();
     let mut seen = Counters::default();
     let mut episode_ends_seen = 0u64;
@@ -307,20 +336,34 @@ fn train_value(hub: &mut Hub) -> anyhow::Result<Trained> {
         if hub.done()? {
             break;
         }
+        // In lock-step one batch at a time and only once the last is learned from, so
+        // prioritized replay sees every update and the order is rl::local's. Otherwise up to
+        // MAX_BATCHES_PER_ANSWER at a time, and the next request goes out before the learner
+        // learns from the last answer, so the server samples while the learner computes.
+        let max_batches = if hub.opts.lockstep {
+            1
+        } else {
+            MAX_BATCHES_PER_ANSWER
+        };
+        let request = |client: &mut ReplayClient, steps: u64| {
+            let beta = per_beta(d.per_beta_start, d.per_beta_steps, steps);
+            client.request(steps, d.batch_size as u32, max_batches, beta)
+        };
         if !client.has_pending() {
-            let beta = per_beta(d.per_beta_start, d.per_beta_steps, learner.learner_steps());
-            client.request(learner.learner_steps(), d.batch_size as u32, beta)?;
+            request(&mut client, learner.learner_steps())?;
             waiting_since = Instant::now();
         }
-        let mut answer: Option<(SampleResponseHeader, bool)> = None;
+        let mut answer: Option<SampleResponseHeader> = None;
         client.poll(|h, records| {
-            let is_batch = h.status == SampleStatus::Batch as u32;
-            if is_batch {
-                wire::from_sampled(records, &mut batch);
+            if h.status == SampleStatus::Batch as u32 {
+                let per = records.len() / h.n_batches as usize;
+                for (b, chunk) in batches.iter_mut().zip(records.chunks(per)) {
+                    wire::from_sampled(chunk, b);
+                }
             }
-            answer = Some((*h, is_batch));
+            answer = Some(*h);
         })?;
-        let Some((h, is_batch)) = answer else {
+        let Some(h) = answer else {
             if !hub.wait()? && waiting_since.elapsed() > hub.opts.connect_timeout {
                 if !cleanup::is_alive(&ctx.run, "replay-server")? {
                     bail!(
@@ -334,6 +377,19 @@ fn train_value(hub: &mut Hub) -> anyhow::Result<Trained> {
             }
             continue;
         };
+        let is_batch = h.status == SampleStatus::Batch as u32;
+        if is_batch {
+            answers.0 += 1;
+            if !hub.opts.lockstep {
+                request(
+                    &mut client,
+                    learner.learner_steps() + u64::from(h.n_batches),
+                )?;
+                waiting_since = Instant::now();
+            }
+        } else {
+            answers.1 += 1;
+        }
         seen = Counters {
             inserted: h.inserted,
             rollouts: h.rollouts,
@@ -345,59 +401,88 @@ fn train_value(hub: &mut Hub) -> anyhow::Result<Trained> {
             target_copies.push_back(limiter.allowed_learner_steps(seen.inserted));
         }
         if is_batch {
-            let stats = learner.step(&batch);
-            if d.prioritized {
-                wire::priorities(&batch.keys, learner.td_errors(), &mut priorities);
-                client.send_priorities(&priorities)?;
-            }
-            let lag = learner
-                .learner_steps()
-                .saturating_sub(seen.params_version + 1) as f64;
-            last.loss = stats.loss;
-            last.mean_q = Some(stats.mean_q);
-            last.grad_norm = Some(stats.grad_norm);
-            last.policy_lag = lag;
-            if learner.learner_steps().is_multiple_of(VALUE_LOG_EVERY) {
-                last.learner_steps = learner.learner_steps();
-                last.env_steps = seen.inserted;
-                last.episodes = hub.log.episodes();
-                last.epsilon = Some(epsilon(
-                    &d.epsilon,
-                    match d.epsilon.clock {
-                        rl::config::ScheduleClock::EnvSteps => seen.inserted,
-                        rl::config::ScheduleClock::LearnerSteps => learner.learner_steps(),
-                    },
-                ));
-                let rejected = hub.rejected() + client.rejected().total();
-                hub.learner_record(&last, rejected);
+            for batch in &batches[..h.n_batches as usize] {
+                let stats = learner.step(batch);
+                if d.prioritized {
+                    wire::priorities(&batch.keys, learner.td_errors(), &mut priorities);
+                    client.send_priorities(&priorities)?;
+                }
+                copy_targets(&mut learner, &mut target_copies);
+                let lag = learner
+                    .learner_steps()
+                    .saturating_sub(seen.params_version + 1) as f64;
+                last.loss = stats.loss;
+                last.mean_q = Some(stats.mean_q);
+                last.grad_norm = Some(stats.grad_norm);
+                last.policy_lag = lag;
+                if learner.learner_steps().is_multiple_of(VALUE_LOG_EVERY) {
+                    last.learner_steps = learner.learner_steps();
+                    last.env_steps = seen.inserted;
+                    last.episodes = hub.log.episodes();
+                    last.epsilon = Some(epsilon(
+                        &d.epsilon,
+                        match d.epsilon.clock {
+                            rl::config::ScheduleClock::EnvSteps => seen.inserted,
+                            rl::config::ScheduleClock::LearnerSteps => learner.learner_steps(),
+                        },
+                    ));
+                    let rejected = hub.rejected() + client.rejected().total();
+                    hub.learner_record(&last, rejected);
+                }
             }
         } else {
-            // Every step the data so far allows is done: the actors' rollouts up to here are
-            // consumed.
-            acked = seen.rollouts;
+            copy_targets(&mut learner, &mut target_copies);
         }
-        while target_copies
-            .front()
-            .is_some_and(|&at| learner.learner_steps() >= at)
+        // A rollout is consumed once every learner step its inserts allow is done; that is
+        // the actors' ack (what paces them, and what a lock-step actor waits for).
+        while acked < seen.rollouts
+            && limiter.allowed_learner_steps((acked + 1) * records_per_rollout)
+                <= learner.learner_steps()
         {
-            learner.on_episode_end();
-            target_copies.pop_front();
+            acked += 1;
         }
-        let state = (learner.learner_steps(), acked);
-        if state != published {
-            hub.publish(learner.params(), state.0, state.1)?;
-            published = state;
+        // Params go out every few learner steps, and whenever the learner has caught up with the
+        // data; in lock-step whenever the ack moves (an actor waits for exactly that). Fewer
+        // publications mean fewer wake-ups of actors that would each step once and wait again.
+        let (version, (published_version, published_acked)) = (learner.learner_steps(), published);
+        let ack_moved = acked != published_acked;
+        if (ack_moved && (hub.opts.lockstep || !is_batch))
+            || (version >= published_version + PUBLISH_EVERY && (ack_moved || !is_batch))
+            || (!is_batch && version != published_version)
+        {
+            hub.publish(learner.params(), version, acked)?;
+            published = (version, acked);
         }
         if !is_batch {
             hub.wait()?;
         }
     }
+    tracing::info!(
+        batch_answers = answers.0,
+        limited_answers = answers.1,
+        learner_steps = learner.learner_steps(),
+        "replay sampling"
+    );
     Ok(Trained {
         params: learner.params().to_vec(),
         env_steps: seen.inserted.max(hub.actor_env_steps.iter().sum()),
         learner_steps: learner.learner_steps(),
         rejected: client.rejected().total(),
     })
+}
+
+/// How long the learner waits for the other roles to leave after telling them to stop.
+const STOP_WAIT: Duration = Duration::from_secs(5);
+
+/// Learner steps between two params publications while the learner catches up.
+const PUBLISH_EVERY: u64 = 8;
+
+/// Copies the target for every round that ended episodes whose learner steps are all done.
+fn copy_targets(learner: &mut DqnLearner, at: &mut VecDeque<u64>) {
+    while at.front().is_some_and(|&s| learner.learner_steps() >= s) {
+        learner.on_episode_end();
+        at.pop_front();
+    }
 }
 
 fn wait_for_replay_server(hub: &mut Hub) -> anyhow::Result<()> {

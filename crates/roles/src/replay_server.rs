@@ -97,7 +97,7 @@ pub fn run(ctx: &RunContext, opts: &RoleOptions) -> anyhow::Result<ReplayReport>
     let mut table = ReplayTable::new(d.replay_capacity, prioritization);
     let limiter = rate_limiter(config);
     let mut rng = seeds::rng(config.seed, Stream::Replay, 0);
-    let mut batch = SampledBatch::default();
+    let mut batches: Vec<SampledBatch> = Vec::new();
     let mut keys: Vec<SampleKey> = Vec::new();
     let mut td: Vec<f32> = Vec::new();
     let mut report = ReplayReport::default();
@@ -163,19 +163,34 @@ pub fn run(ctx: &RunContext, opts: &RoleOptions) -> anyhow::Result<ReplayReport>
                 params_version: newest_version,
                 status: SampleStatus::Limited as u32,
                 n_records: 0,
+                n_batches: 0,
+                reserved: 0,
             };
-            if req.learner_steps < limiter.allowed_learner_steps(table.inserted())
-                && !table.is_empty()
-            {
-                table.sample(req.batch_size as usize, req.beta, &mut rng, &mut batch);
+            let allowed = limiter
+                .allowed_learner_steps(table.inserted())
+                .saturating_sub(req.learner_steps)
+                .min(u64::from(req.max_batches));
+            if allowed > 0 && !table.is_empty() {
+                // Several batches are drawn one after another from the same table; with
+                // prioritized replay the later ones do not see the earlier ones' new priorities
+                // (the learner asks for one at a time in lock-step, where that matters).
+                let k = allowed as usize;
+                if batches.len() < k {
+                    batches.resize_with(k, SampledBatch::default);
+                }
+                for b in &mut batches[..k] {
+                    table.sample(req.batch_size as usize, req.beta, &mut rng, b);
+                }
+                let per = batches[0].len();
                 let header = SampleResponseHeader {
                     status: SampleStatus::Batch as u32,
+                    n_batches: allowed as u32,
                     ..counters
                 };
-                port.answer(request, header, batch.len(), |i| {
-                    wire::to_sampled(&batch, i)
+                port.answer(request, header, per * k, |i| {
+                    wire::to_sampled(&batches[i / per], i % per)
                 })?;
-                report.batches += 1;
+                report.batches += allowed;
             } else {
                 port.answer(request, counters, 0, |_| unreachable_record())?;
             }

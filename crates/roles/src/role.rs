@@ -138,20 +138,21 @@ impl Default for RoleOptions {
 /// How long a role blocks on its inbox before it looks around (stop flag, peers alive).
 pub const POLL: Duration = Duration::from_millis(100);
 
-/// Rollouts (or gradients) per actor an actor may be ahead of the learner when not in lockstep.
-pub const ACTOR_SLACK: u64 = 2;
+/// Gradients an A3C actor may be ahead of the learner when not in lock-step.
+pub const A3C_SLACK_ROUNDS: u64 = 2;
 
-/// The number of messages (rollouts or gradients) the learner must have consumed before actor
-/// `actor_idx` of `n_actors` may send its message number `sent` (0-based): in lockstep exactly
-/// its turn in the round-robin order of `rl::local`, otherwise up to [`ACTOR_SLACK`] rounds
-/// ahead.
-pub fn needed_ack(sent: u64, actor_idx: usize, n_actors: usize, lockstep: bool) -> u64 {
+/// Env steps a DQN-family actor may be ahead of the learner's consumption when not in
+/// lock-step: enough to keep the pipeline actor → replay server → learner full, few enough that
+/// the data stays fresh (a policy lag of a few dozen learner steps).
+pub const DQN_SLACK_STEPS: u64 = 64;
+
+/// How the learner paces an actor: the number of messages (rollouts or gradients) it must have
+/// consumed before actor `actor_idx` of `n_actors` may send its message number `sent` (0-based).
+/// In lock-step that is exactly its turn in the round-robin order of `rl::local`; otherwise the
+/// actor may be `slack_rounds` rounds ahead.
+pub fn needed_ack(sent: u64, actor_idx: usize, n_actors: usize, slack_rounds: u64) -> u64 {
     let turn = sent * n_actors as u64 + actor_idx as u64;
-    if lockstep {
-        turn
-    } else {
-        turn.saturating_sub(ACTOR_SLACK * n_actors as u64)
-    }
+    turn.saturating_sub(slack_rounds * n_actors as u64)
 }
 
 #[cfg(test)]
@@ -171,10 +172,11 @@ mod tests {
     #[test]
     fn lockstep_turns_are_round_robin() {
         // Two actors: actor 0 sends at acks 0, 2, 4...; actor 1 at 1, 3, 5...
-        assert_eq!(needed_ack(0, 0, 2, true), 0);
-        assert_eq!(needed_ack(0, 1, 2, true), 1);
-        assert_eq!(needed_ack(3, 1, 2, true), 7);
-        assert_eq!(needed_ack(3, 1, 2, false), 3);
-        assert_eq!(needed_ack(1, 0, 2, false), 0);
+        assert_eq!(needed_ack(0, 0, 2, 0), 0);
+        assert_eq!(needed_ack(0, 1, 2, 0), 1);
+        assert_eq!(needed_ack(3, 1, 2, 0), 7);
+        // Two rounds of slack: four messages of two actors.
+        assert_eq!(needed_ack(3, 1, 2, 2), 3);
+        assert_eq!(needed_ack(1, 0, 2, 2), 0);
     }
 }
