@@ -5,6 +5,7 @@
 
 mod architecture;
 mod cli;
+mod distributed;
 mod train;
 
 use std::path::PathBuf;

@@ -172,3 +172,20 @@ pub fn runs_with_files() -> Vec<String> {
     ids.dedup();
     ids
 }
+
+/// Removes a test run's files when dropped (declare it before the run's nodes, so it drops
+/// after them).
+#[cfg(test)]
+#[derive(Debug)]
+pub(crate) struct CleanOnDrop(pub RunId);
+
+#[cfg(test)]
+impl Drop for CleanOnDrop {
+    fn drop(&mut self) {
+        let removed = remove_run_files(&self.0);
+        if !std::thread::panicking() {
+            removed.expect("the test run's files are removable");
+            assert_eq!(run_files(&self.0).expect("listing"), Vec::<PathBuf>::new());
+        }
+    }
+}

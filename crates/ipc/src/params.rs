@@ -211,6 +211,7 @@ mod tests {
     #[test]
     fn latest_params_reach_a_late_reader_and_bad_ones_are_counted() {
         let run = unique_run("params");
+        let _clean = crate::cleanup::CleanOnDrop(run.clone());
         let expect = Expect {
             config_hash: 1,
             layout_hash: 2,
@@ -313,6 +314,10 @@ mod tests {
     #[test]
     fn two_runs_never_see_each_other() {
         let (a, b) = (unique_run("a"), unique_run("b"));
+        let _clean = (
+            crate::cleanup::CleanOnDrop(a.clone()),
+            crate::cleanup::CleanOnDrop(b.clone()),
+        );
         let expect = Expect {
             config_hash: 1,
             layout_hash: 2,

@@ -242,6 +242,7 @@ mod tests {
     #[test]
     fn two_actors_reach_one_reader_and_bad_rollouts_are_counted() {
         let run = RunId::new(&format!("t{}-rollouts", std::process::id())).expect("valid");
+        let _clean = crate::cleanup::CleanOnDrop(run.clone());
         let limits = RolloutLimits {
             config_hash: 5,
             n_actors: 2,

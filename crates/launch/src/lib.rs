@@ -210,7 +210,10 @@ async fn run_processes(launch: &Launch, progress: &mut dyn Progress) -> anyhow::
         if launch.lockstep {
             cmd.arg("--lockstep");
         }
-        cmd.stdin(Stdio::null())
+        // Role logs are files: info level unless FULCRUM_ROLE_LOG says otherwise.
+        let level = std::env::var("FULCRUM_ROLE_LOG").unwrap_or_else(|_| "info".into());
+        cmd.env("RUST_LOG", level)
+            .stdin(Stdio::null())
             .stdout(log.try_clone().context("duplicating a log file")?)
             .stderr(log)
             .kill_on_drop(true);
@@ -370,4 +373,50 @@ async fn run_threads(launch: &Launch, progress: &mut dyn Progress) -> anyhow::Re
         bail!("{}", errors.join("\n"));
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::io::Write;
+
+    #[derive(Default)]
+    struct Seen(Vec<ProgressUpdate>);
+
+    impl Progress for Seen {
+        fn update(&mut self, u: &ProgressUpdate) {
+            self.0.push(*u);
+        }
+    }
+
+    fn line(episode: u64, ret: f32) -> String {
+        format!(
+            "{{\"actor\":0,\"episode\":{episode},\"return\":{ret},\"length\":3,\"env_steps\":{},\"params_version\":0,\"wall_s\":0.1}}\n",
+            (episode + 1) * 3
+        )
+    }
+
+    #[test]
+    fn the_follower_reads_complete_lines_only_and_keeps_its_place() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let path = dir.path().join("episodes.jsonl");
+        let mut file = File::create(&path).expect("create");
+        let mut follower = Follower::new(path.clone(), 4);
+        let mut seen = Seen::default();
+        follower.poll(&mut seen);
+        assert!(seen.0.is_empty());
+        let (first, second) = (line(0, 10.0), line(1, 20.0));
+        let (head, tail) = second.split_at(20);
+        write!(file, "{first}{head}").expect("write");
+        follower.poll(&mut seen);
+        assert_eq!(seen.0.len(), 1, "the half-written line waits");
+        write!(file, "{tail}").expect("write");
+        follower.poll(&mut seen);
+        assert_eq!(seen.0.len(), 2);
+        let last = seen.0[1];
+        assert_eq!((last.episodes, last.budget, last.env_steps), (2, 4, 6));
+        assert_eq!(last.trailing_mean, 15.0);
+        follower.poll(&mut seen);
+        assert_eq!(seen.0.len(), 2, "nothing read twice");
+    }
 }

@@ -240,8 +240,23 @@ impl<'a, 'p> Hub<'a, 'p> {
     }
 }
 
-/// Runs the learner of the run to its episode budget (or a stop) and writes its summary.
+/// Runs the learner of the run to its episode budget (or a stop) and writes its summary. As the
+/// run's owner it is the last role to leave; then it removes the run's files from shared memory
+/// (unless another process of the run is still alive, e.g. the launcher's other threads, which
+/// then clean up themselves).
 pub fn run(
+    ctx: &RunContext,
+    opts: &RoleOptions,
+    progress: &mut dyn Progress,
+) -> anyhow::Result<Summary> {
+    let summary = learn(ctx, opts, progress);
+    if let Err(e) = crate::role::clean_run(&ctx.run) {
+        tracing::debug!("run files left for the launcher: {e:#}");
+    }
+    summary
+}
+
+fn learn(
     ctx: &RunContext,
     opts: &RoleOptions,
     progress: &mut dyn Progress,

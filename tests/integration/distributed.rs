@@ -1,0 +1,447 @@
+//! The distributed backend with its real binaries: learner, replay server and 2 actors as
+//! processes (or threads), learning, equal to the local backend where the algorithm is
+//! synchronous, isolated from other runs, leaving nothing in shared memory, refusing bad input.
+
+use std::fs;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+fn fulcrum(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_fulcrum"))
+        .args(args)
+        .env("RUST_LOG", "warn")
+        .output()
+        .expect("fulcrum runs")
+}
+
+fn text(bytes: &[u8]) -> String {
+    String::from_utf8_lossy(bytes).into_owned()
+}
+
+fn path(p: &Path) -> &str {
+    p.to_str().expect("utf-8 path")
+}
+
+/// `(actor, return, length)` of every episode line, in order.
+fn episodes(dir: &Path) -> Vec<(u64, f64, u64)> {
+    fs::read_to_string(dir.join("episodes.jsonl"))
+        .expect("episodes.jsonl")
+        .lines()
+        .map(|l| {
+            let v: serde_json::Value = serde_json::from_str(l).expect("a JSON line");
+            (
+                v["actor"].as_u64().expect("actor"),
+                v["return"].as_f64().expect("return"),
+                v["length"].as_u64().expect("length"),
+            )
+        })
+        .collect()
+}
+
+/// Every line of `episodes.jsonl` minus its wall time.
+fn episode_lines_without_time(dir: &Path) -> Vec<serde_json::Value> {
+    fs::read_to_string(dir.join("episodes.jsonl"))
+        .expect("episodes.jsonl")
+        .lines()
+        .map(|l| {
+            let mut v: serde_json::Value = serde_json::from_str(l).expect("a JSON line");
+            v.as_object_mut().expect("an object").remove("wall_s");
+            v
+        })
+        .collect()
+}
+
+fn per_actor(eps: &[(u64, f64, u64)], actor: u64) -> Vec<(f64, u64)> {
+    eps.iter()
+        .filter(|e| e.0 == actor)
+        .map(|e| (e.1, e.2))
+        .collect()
+}
+
+fn summary(dir: &Path) -> serde_json::Value {
+    serde_json::from_str(&fs::read_to_string(dir.join("summary.json")).expect("summary.json"))
+        .expect("summary JSON")
+}
+
+/// Asserts that nothing of the run in `dir` is left in shared memory or iceoryx2's directories.
+fn assert_no_files_left(dir: &Path) {
+    let run = roles::role::run_id_of(dir).expect("run id");
+    let left = roles::role::run_files(&run).expect("listing");
+    assert!(left.is_empty(), "run {} left {left:?}", run.as_str());
+}
+
+fn train(dir: &Path, extra: &[&str]) -> Output {
+    let mut args = vec!["train", "--run-dir", path(dir)];
+    args.extend_from_slice(extra);
+    let out = fulcrum(&args);
+    assert!(
+        out.status.success(),
+        "train {extra:?} failed:\n{}\n{}",
+        text(&out.stdout),
+        text(&out.stderr)
+    );
+    out
+}
+
+fn mean(values: &[f64]) -> f64 {
+    values.iter().sum::<f64>() / values.len().max(1) as f64
+}
+
+#[test]
+fn every_family_learns_with_two_actor_processes() {
+    let root = tempfile::tempdir().expect("tempdir");
+    for (algo, episodes_budget, floor) in [
+        ("a3c", "300", 50.0),
+        ("a2c", "300", 50.0),
+        ("ddqn", "150", 100.0),
+        ("reinforce", "300", 50.0),
+    ] {
+        let dir = root.path().join(algo);
+        let out = train(
+            &dir,
+            &[
+                "--algo",
+                algo,
+                "--actors",
+                "2",
+                "--episodes",
+                episodes_budget,
+            ],
+        );
+        assert!(text(&out.stdout).contains("distributed backend"));
+        let eps = episodes(&dir);
+        let budget: usize = episodes_budget.parse().expect("number");
+        assert_eq!(eps.len(), budget, "{algo}");
+        for actor in 0..2 {
+            assert!(
+                !per_actor(&eps, actor).is_empty(),
+                "{algo}: actor {actor} ran no episode"
+            );
+        }
+        let fifth = budget / 5;
+        let returns: Vec<f64> = eps.iter().map(|e| e.1).collect();
+        let (first, last) = (mean(&returns[..fifth]), mean(&returns[budget - fifth..]));
+        assert!(
+            last >= 1.5 * first && last >= floor,
+            "{algo} did not learn: first fifth {first:.1}, last fifth {last:.1}"
+        );
+        let s = summary(&dir);
+        assert_eq!(s["backend"], "distributed");
+        assert_eq!(s["rejected_messages"], 0);
+        assert!(dir.join("snapshot.bin").is_file());
+        let learner_log = fs::read_to_string(dir.join("logs/learner.log")).expect("learner log");
+        assert!(learner_log.contains("learner started"), "{learner_log}");
+        if algo == "a3c" {
+            // A3C is asynchronous: its learner log reports the policy lag.
+            let lags: Vec<f64> = fs::read_to_string(dir.join("learner.jsonl"))
+                .expect("learner.jsonl")
+                .lines()
+                .map(|l| {
+                    let v: serde_json::Value = serde_json::from_str(l).expect("JSON");
+                    v["policy_lag"].as_f64().expect("policy_lag")
+                })
+                .collect();
+            assert!(!lags.is_empty());
+            assert!(s["mean_policy_lag"].as_f64().is_some());
+        }
+        assert_no_files_left(&dir);
+    }
+}
+
+#[test]
+fn synchronous_families_equal_the_local_backend_in_process_and_thread_mode() {
+    let root = tempfile::tempdir().expect("tempdir");
+    let cases: [(&str, &[&str]); 4] = [
+        ("a2c", &["--episodes", "80"]),
+        ("reinforce", &["--episodes", "80"]),
+        // The DQN family and A3C in lock-step; DDQN with one actor as DESIGN §5 asks, A3C with two.
+        ("ddqn", &["--episodes", "40", "--actors", "1", "--lockstep"]),
+        ("a3c", &["--episodes", "80", "--lockstep"]),
+    ];
+    for (algo, extra) in cases {
+        let local = root.path().join(format!("{algo}-local"));
+        let mut args = vec!["--algo", algo, "--seed", "3", "--backend", "local"];
+        args.extend_from_slice(extra);
+        train(&local, &args);
+        for mode in ["process", "thread"] {
+            let dir = root.path().join(format!("{algo}-{mode}"));
+            let mut args = vec!["--algo", algo, "--seed", "3", "--mode", mode];
+            args.extend_from_slice(extra);
+            train(&dir, &args);
+            let (a, b) = (episodes(&local), episodes(&dir));
+            for actor in 0..2 {
+                assert_eq!(
+                    per_actor(&a, actor),
+                    per_actor(&b, actor),
+                    "{algo} {mode}: actor {actor}'s returns and lengths differ from the local backend"
+                );
+            }
+            // The whole log is the same, env steps and params versions included.
+            {
+                assert_eq!(
+                    episode_lines_without_time(&local),
+                    episode_lines_without_time(&dir),
+                    "{algo} {mode}"
+                );
+            }
+            assert_no_files_left(&dir);
+        }
+    }
+}
+
+#[test]
+fn two_runs_at_once_do_not_interfere() {
+    let root = tempfile::tempdir().expect("tempdir");
+    let dirs: Vec<PathBuf> = (0..2)
+        .map(|i| root.path().join(format!("run{i}")))
+        .collect();
+    let children: Vec<_> = dirs
+        .iter()
+        .enumerate()
+        .map(|(i, dir)| {
+            Command::new(env!("CARGO_BIN_EXE_fulcrum"))
+                .args(["train", "--algo", "a2c", "--episodes", "150", "--seed"])
+                .arg(i.to_string())
+                .args(["--run-dir", path(dir)])
+                .env("RUST_LOG", "warn")
+                .stdout(Stdio::null())
+                .stderr(Stdio::piped())
+                .spawn()
+                .expect("spawn")
+        })
+        .collect();
+    for child in children {
+        let out = child.wait_with_output().expect("wait");
+        assert!(out.status.success(), "{}", text(&out.stderr));
+    }
+    // Each equals its own seed's local run: nothing crossed between them.
+    for (i, dir) in dirs.iter().enumerate() {
+        let local = root.path().join(format!("local{i}"));
+        let seed = i.to_string();
+        train(
+            &local,
+            &[
+                "--algo",
+                "a2c",
+                "--episodes",
+                "150",
+                "--seed",
+                &seed,
+                "--backend",
+                "local",
+            ],
+        );
+        assert_eq!(
+            episode_lines_without_time(dir),
+            episode_lines_without_time(&local),
+            "run {i}"
+        );
+        assert_no_files_left(dir);
+    }
+}
+
+/// A run directory with a resolved config, as `fulcrum train` writes it (for the binaries
+/// started by hand).
+fn prepare_run(dir: &Path, algo: rl::Algo, episodes: u64) {
+    let config = roles::config_file::resolve(
+        None,
+        &roles::config_file::Overrides {
+            algo: Some(algo),
+            episodes: Some(episodes),
+            actors: Some(2),
+            ..roles::config_file::Overrides::default()
+        },
+    )
+    .expect("config");
+    let run_dir = roles::run_dir::RunDir::create_new(dir).expect("run dir");
+    run_dir.write_config(&config).expect("config.toml");
+}
+
+fn spawn(bin: &str, args: &[&str]) -> std::process::Child {
+    Command::new(bin)
+        .args(args)
+        .env("RUST_LOG", "warn")
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn")
+}
+
+#[test]
+fn roles_started_by_hand_run_a_ddqn_run_through_the_replay_server() {
+    let root = tempfile::tempdir().expect("tempdir");
+    let dir = root.path().join("by-hand");
+    prepare_run(&dir, rl::Algo::Ddqn, 60);
+    let d = path(&dir);
+    // Actors first: they wait for the learner; the learner waits for the replay server.
+    let actors: Vec<_> = (0..2)
+        .map(|k| {
+            spawn(
+                env!("CARGO_BIN_EXE_actor"),
+                &["--run-dir", d, "--actor-idx", &k.to_string()],
+            )
+        })
+        .collect();
+    let learner = spawn(env!("CARGO_BIN_EXE_learner"), &["--run-dir", d]);
+    std::thread::sleep(Duration::from_millis(200));
+    let server = spawn(env!("CARGO_BIN_EXE_replay-server"), &["--run-dir", d]);
+    for (name, child) in [("learner", learner), ("replay-server", server)]
+        .into_iter()
+        .chain(actors.into_iter().map(|a| ("actor", a)))
+    {
+        let out = child.wait_with_output().expect("wait");
+        assert!(out.status.success(), "{name}: {}", text(&out.stderr));
+    }
+    assert_eq!(episodes(&dir).len(), 60);
+    assert_eq!(summary(&dir)["episodes"], 60);
+    assert_no_files_left(&dir);
+}
+
+#[test]
+fn an_actor_without_a_learner_gives_up_naming_the_run() {
+    let root = tempfile::tempdir().expect("tempdir");
+    let dir = root.path().join("lonely");
+    prepare_run(&dir, rl::Algo::A2c, 10);
+    let start = Instant::now();
+    let out = Command::new(env!("CARGO_BIN_EXE_actor"))
+        .args([
+            "--run-dir",
+            path(&dir),
+            "--actor-idx",
+            "0",
+            "--connect-timeout",
+            "1",
+        ])
+        .output()
+        .expect("actor runs");
+    let err = text(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    let run = roles::role::run_id_of(&dir).expect("id");
+    assert!(
+        err.contains("no learner of run") && err.contains(run.as_str()),
+        "{err}"
+    );
+    assert!(start.elapsed() < Duration::from_secs(20));
+    // An index beyond the run's actors, a missing and a corrupt run directory.
+    let out = Command::new(env!("CARGO_BIN_EXE_actor"))
+        .args(["--run-dir", path(&dir), "--actor-idx", "5"])
+        .output()
+        .expect("actor runs");
+    assert!(
+        text(&out.stderr).contains("actor index 5 is out of range"),
+        "{}",
+        text(&out.stderr)
+    );
+    let missing = root.path().join("missing");
+    let out = Command::new(env!("CARGO_BIN_EXE_learner"))
+        .args(["--run-dir", path(&missing)])
+        .output()
+        .expect("learner runs");
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        text(&out.stderr).contains("is not a run directory"),
+        "{}",
+        text(&out.stderr)
+    );
+    let corrupt = root.path().join("corrupt");
+    fs::create_dir_all(&corrupt).expect("mkdir");
+    fs::write(
+        corrupt.join("config.toml"),
+        "algo = \"a2c\"\n[optim]\nlr = \"fast\"\n",
+    )
+    .expect("write");
+    let out = Command::new(env!("CARGO_BIN_EXE_replay-server"))
+        .args(["--run-dir", path(&corrupt)])
+        .output()
+        .expect("replay-server runs");
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        text(&out.stderr).contains("config.toml"),
+        "{}",
+        text(&out.stderr)
+    );
+}
+
+#[test]
+fn messages_with_another_config_or_non_finite_values_are_rejected() {
+    use ipc::rollouts::{LAYOUT_TIME_MAJOR, RolloutHeader, RolloutSender, TransitionRecord};
+    let root = tempfile::tempdir().expect("tempdir");
+    let dir = root.path().join("attacked");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_fulcrum"))
+        .args([
+            "train",
+            "--algo",
+            "a2c",
+            "--episodes",
+            "1000000",
+            "--run-dir",
+            path(&dir),
+        ])
+        .env("RUST_LOG", "warn")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn");
+    // Wait until the run is going (its first episodes are logged).
+    let start = Instant::now();
+    while fs::read_to_string(dir.join("episodes.jsonl")).map_or(0, |t| t.lines().count()) < 5 {
+        assert!(
+            start.elapsed() < Duration::from_secs(60),
+            "the run did not start"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let ctx = roles::role::RunContext::open(&dir, None).expect("run");
+    let node = ipc::names::node(&ctx.run, "intruder").expect("node");
+    let sender =
+        RolloutSender::new(&node, &ctx.run, 2, 8, ipc::names::InboxName::Learner).expect("sender");
+    let record = TransitionRecord {
+        obs: [0.0; 4],
+        next_obs: [0.0; 4],
+        reward: 1.0,
+        discount: 1.0,
+        action: 0,
+        flags: 0,
+    };
+    let header = RolloutHeader {
+        config_hash: ctx.expect.config_hash ^ 1,
+        params_version: 0,
+        seq: 0,
+        actor_idx: 0,
+        n_envs: 1,
+        n_records: 0,
+        layout: LAYOUT_TIME_MAJOR,
+    };
+    sender.update_connections().expect("connect");
+    let reached = sender.send(header, 1, |_| record).expect("send");
+    assert_eq!(reached, 1, "the learner's rollout reader");
+    let nan = RolloutHeader {
+        config_hash: ctx.expect.config_hash,
+        ..header
+    };
+    sender
+        .send(nan, 1, |_| TransitionRecord {
+            reward: f32::NAN,
+            ..record
+        })
+        .expect("send");
+    // The sender stays until the learner has read: a reader attaches to a sender lazily, and
+    // what a sender that is already gone sent is lost.
+    std::thread::sleep(Duration::from_millis(300));
+    drop(sender);
+    drop(node);
+    // SAFETY: kill(2) on the child we spawned: SIGINT, as Ctrl-C would.
+    unsafe {
+        libc::kill(child.id() as libc::pid_t, libc::SIGINT);
+    }
+    let status = child.wait().expect("wait");
+    assert!(status.success());
+    let s = summary(&dir);
+    assert_eq!(s["stopped_early"], true);
+    assert!(s["rejected_messages"].as_u64().expect("count") >= 2, "{s}");
+    let log = fs::read_to_string(dir.join("logs/learner.log")).expect("learner log");
+    assert!(log.contains("its config hash is not this run's"), "{log}");
+    assert!(log.contains("it holds a NaN or an infinity"), "{log}");
+    assert_no_files_left(&dir);
+}
