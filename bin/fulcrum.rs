@@ -167,6 +167,10 @@ struct TrainArgs {
     /// Seconds roles wait for each other before giving up.
     #[arg(long, default_value_t = 30.0, value_parser = positive_seconds)]
     connect_timeout: f64,
+    /// Only write the run directory (its resolved config.toml) and print the commands that start
+    /// its roles by hand; start nothing (distributed backend; see deploy/README.md).
+    #[arg(long)]
+    prepare: bool,
 }
 
 /// `--algo`: one of the names `rl::Algo` knows, listed in `--help`.
@@ -284,8 +288,14 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                     },
                     lockstep: args.lockstep,
                     connect_timeout: std::time::Duration::from_secs_f64(args.connect_timeout),
+                    prepare_only: args.prepare,
                 },
             };
+            if args.prepare && args.backend == Backend::Local {
+                anyhow::bail!(
+                    "--prepare writes a run for the distributed backend; drop --backend local"
+                );
+            }
             train::train(
                 args.config.as_deref(),
                 &args.overrides(),

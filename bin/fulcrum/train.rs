@@ -106,6 +106,8 @@ pub enum Backend {
         lockstep: bool,
         /// How long roles wait for each other.
         connect_timeout: Duration,
+        /// Write the run directory and print how to start its roles; start nothing.
+        prepare_only: bool,
     },
 }
 
@@ -119,6 +121,14 @@ pub fn train(
     let config = config_file::resolve(config_file, overrides)?;
     let path = run_dir.unwrap_or_else(|| default_run_dir(&config));
     let run_dir = RunDir::create_new(&path)?;
+    if let Backend::Distributed {
+        prepare_only: true,
+        lockstep,
+        ..
+    } = backend
+    {
+        return prepare(&config, &run_dir, *lockstep);
+    }
     // Ctrl-C or SIGTERM ends the run cleanly: the trainer stops between steps, then the summary
     // and the snapshot are written as for a finished run (marked `stopped_early`).
     let interrupted = Arc::new(AtomicBool::new(false));
@@ -132,6 +142,7 @@ pub fn train(
             mode,
             lockstep,
             connect_timeout,
+            ..
         } => run_distributed(
             &config,
             &run_dir,
@@ -184,6 +195,28 @@ fn run_distributed(
         },
         progress,
     )
+}
+
+/// `--prepare`: the run directory and the commands that start its roles by hand.
+fn prepare(config: &rl::Config, run_dir: &RunDir, lockstep: bool) -> anyhow::Result<()> {
+    run_dir.write_config(config)?;
+    let ctx = RunContext::open(run_dir.path(), None)?;
+    let dir = run_dir.path().display();
+    let flag = if lockstep { " --lockstep" } else { "" };
+    println!(
+        "prepared run {} in {dir} ({} actors); start its roles, in any order:",
+        ctx.run.as_str(),
+        config.actors
+    );
+    if config.algo.is_value_based() {
+        println!("  replay-server --run-dir {dir}");
+    }
+    println!("  learner --run-dir {dir}");
+    for k in 0..config.actors {
+        println!("  actor --run-dir {dir} --actor-idx {k}{flag}");
+    }
+    println!("the learner writes the summary when the run ends; stop it early with SIGTERM");
+    Ok(())
 }
 
 /// `fulcrum clean`: removes the shared-memory files of `run_id`, or of every run that has files

@@ -152,11 +152,13 @@ fn every_family_learns_with_two_actor_processes() {
 #[test]
 fn synchronous_families_equal_the_local_backend_in_process_and_thread_mode() {
     let root = tempfile::tempdir().expect("tempdir");
-    let cases: [(&str, &[&str]); 4] = [
+    let cases: [(&str, &[&str]); 5] = [
         ("a2c", &["--episodes", "80"]),
         ("reinforce", &["--episodes", "80"]),
-        // The DQN family and A3C in lock-step; DDQN with one actor as DESIGN §5 asks, A3C with two.
+        // The DQN family and A3C in lock-step: DDQN with one actor as DESIGN §5 asks, prioritized
+        // replay (priority updates cross to the replay server) with two, A3C with two.
         ("ddqn", &["--episodes", "40", "--actors", "1", "--lockstep"]),
+        ("per", &["--episodes", "50", "--lockstep"]),
         ("a3c", &["--episodes", "80", "--lockstep"]),
     ];
     for (algo, extra) in cases {
@@ -177,8 +179,9 @@ fn synchronous_families_equal_the_local_backend_in_process_and_thread_mode() {
                     "{algo} {mode}: actor {actor}'s returns and lengths differ from the local backend"
                 );
             }
-            // The whole log is the same, env steps and params versions included.
-            {
+            // The whole log is the same, env steps and params versions included, where the
+            // learner logs in actor order (the DQN family logs episodes as they arrive).
+            if algo != "per" {
                 assert_eq!(
                     episode_lines_without_time(&local),
                     episode_lines_without_time(&dir),
@@ -443,5 +446,62 @@ fn messages_with_another_config_or_non_finite_values_are_rejected() {
     let log = fs::read_to_string(dir.join("logs/learner.log")).expect("learner log");
     assert!(log.contains("its config hash is not this run's"), "{log}");
     assert!(log.contains("it holds a NaN or an infinity"), "{log}");
+    assert_no_files_left(&dir);
+}
+
+#[test]
+fn deploy_configs_are_the_tuned_presets_resolved() {
+    for algo in rl::Algo::ALL {
+        let file = crate::repo_root().join(format!("deploy/configs/{}.toml", algo.name()));
+        let text = fs::read_to_string(&file).expect("a deploy config per algorithm");
+        let shipped = roles::config_file::parse_complete(&text).expect("valid");
+        let expected = roles::config_file::resolve(
+            None,
+            &roles::config_file::Overrides {
+                algo: Some(algo),
+                default_actors: Some(2),
+                ..roles::config_file::Overrides::default()
+            },
+        )
+        .expect("preset");
+        assert_eq!(
+            shipped,
+            expected,
+            "{} drifted from the tuned preset: regenerate it with `fulcrum train --algo {} --prepare --run-dir DIR` and copy DIR/config.toml",
+            file.display(),
+            algo.name()
+        );
+    }
+}
+
+#[test]
+fn the_main_job_learns_and_says_where_its_run_is() {
+    let root = tempfile::tempdir().expect("tempdir");
+    let dir = root.path().join("main-job");
+    // `fulcrum train` with nothing but a run directory: tuned DDQN, hidden 32, 2 actor
+    // processes, the replay server and the learner.
+    let out = train(&dir, &[]);
+    let stdout = text(&out.stdout);
+    assert!(stdout.contains("ddqn (tuned preset, hidden 32"), "{stdout}");
+    assert!(
+        stdout.contains(&format!("run directory: {}", dir.display())),
+        "{stdout}"
+    );
+    let s = summary(&dir);
+    assert_eq!(
+        (s["algo"].as_str(), s["actors"].as_u64()),
+        (Some("ddqn"), Some(2))
+    );
+    for log in ["learner", "replay-server", "actor-0", "actor-1"] {
+        assert!(dir.join(format!("logs/{log}.log")).is_file(), "{log}");
+    }
+    // The run is asynchronous, so its outcome varies from run to run; it solved in every one of
+    // the runs measured (README), here it must at least have learned far beyond random play.
+    let returns: Vec<f64> = episodes(&dir).iter().map(|e| e.1).collect();
+    let last = mean(&returns[400..]);
+    assert!(
+        last >= 200.0,
+        "the main job did not learn: last 100 episodes {last:.1}"
+    );
     assert_no_files_left(&dir);
 }

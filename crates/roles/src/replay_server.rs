@@ -6,6 +6,7 @@
 //! drawn only while the rate limiter allows another learner step, otherwise the answer is
 //! "limited" with the server's counters, and every insert wakes the learner to ask again.
 
+use std::collections::VecDeque;
 use std::time::Instant;
 
 use anyhow::{Context, bail};
@@ -15,6 +16,7 @@ use ipc::names::{self, InboxName};
 use ipc::replay::{ReplayLimits, ReplayServerPort, SampleResponseHeader, SampleStatus};
 use ipc::rollouts::{RolloutLimits, RolloutReceiver};
 use ipc::wake::Inbox;
+use rl::Transition;
 use rl::replay::{Prioritization, RateLimiter, ReplayTable, SampleKey, SampledBatch};
 use rl::seeds::{self, Stream};
 
@@ -105,28 +107,23 @@ pub fn run(ctx: &RunContext, opts: &RoleOptions) -> anyhow::Result<ReplayReport>
     let mut newest_version = 0u64;
     let mut priorities_applied = 0u64;
     let mut waiting = None;
+    let mut arrivals: VecDeque<(u64, Vec<Transition>)> = VecDeque::new();
+    let mut spare: Vec<Vec<Transition>> = Vec::new();
     let mut learner_seen = Instant::now();
 
     control.send(ControlKind::Ready, 0)?;
     tracing::info!(run = ctx.run.as_str(), "replay server ready");
     loop {
-        let mut arrived = false;
+        // Rollouts wait in arrival order until the priority updates that came before them
+        // are applied: with prioritized replay the learner sends one update per learner step
+        // before it publishes that step's params, so a rollout acted on params version V is
+        // inserted after update V, as in rl::local.
         rollouts_in.drain(|h, records| {
-            let mut ended = false;
-            for r in records {
-                let t = wire::from_record(r);
-                ended |= t.episode_end;
-                table.insert(t);
-            }
-            report.inserted += records.len() as u64;
-            report.rollouts += 1;
-            episode_end_rollouts += u64::from(ended);
-            newest_version = newest_version.max(h.params_version);
-            arrived = true;
+            let mut buffer = spare.pop().unwrap_or_default();
+            buffer.clear();
+            buffer.extend(records.iter().map(wire::from_record));
+            arrivals.push_back((h.params_version, buffer));
         })?;
-        if arrived {
-            port.wake_learner()?;
-        }
         port.drain_priorities(|h, records| {
             keys.clear();
             td.clear();
@@ -140,6 +137,29 @@ pub fn run(ctx: &RunContext, opts: &RoleOptions) -> anyhow::Result<ReplayReport>
             table.update_priorities(&keys, &td);
             priorities_applied = priorities_applied.max(h.seq);
         })?;
+        let mut inserted_any = false;
+        while arrivals
+            .front()
+            .is_some_and(|(version, _)| !d.prioritized || *version <= priorities_applied)
+        {
+            let Some((version, transitions)) = arrivals.pop_front() else {
+                break;
+            };
+            let mut ended = false;
+            for t in &transitions {
+                ended |= t.episode_end;
+                table.insert(*t);
+            }
+            report.inserted += transitions.len() as u64;
+            report.rollouts += 1;
+            episode_end_rollouts += u64::from(ended);
+            newest_version = newest_version.max(version);
+            inserted_any = true;
+            spare.push(transitions);
+        }
+        if inserted_any {
+            port.wake_learner()?;
+        }
         loop {
             let request = match waiting.take() {
                 Some(r) => r,
