@@ -167,6 +167,10 @@ struct TrainArgs {
     /// Seconds roles wait for each other before giving up.
     #[arg(long, default_value_t = 30.0, value_parser = positive_seconds)]
     connect_timeout: f64,
+    /// End the run as soon as it is solved (trailing 10-episode mean >= 475) instead of at the
+    /// episode budget (which stays the limit).
+    #[arg(long)]
+    until_solved: bool,
     /// Only write the run directory (its resolved config.toml) and print the commands that start
     /// its roles by hand; start nothing (distributed backend; see deploy/README.md).
     #[arg(long)]
@@ -301,6 +305,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 &args.overrides(),
                 args.run_dir.clone(),
                 &backend,
+                args.until_solved,
             )?;
             Ok(ExitCode::SUCCESS)
         }

@@ -24,6 +24,9 @@ pub struct RoleArgs {
     /// backend).
     #[arg(long)]
     pub lockstep: bool,
+    /// The learner ends the run as soon as it is solved (trailing 10-episode mean >= 475).
+    #[arg(long)]
+    pub until_solved: bool,
     /// Seconds to wait for a peer (the learner's first params, the replay server) before giving up.
     #[arg(long, default_value_t = 30.0, value_parser = seconds)]
     pub connect_timeout: f64,
@@ -71,6 +74,7 @@ pub fn run_role(kind: RoleKind, args: &RoleArgs) -> anyhow::Result<()> {
         lockstep: args.lockstep,
         connect_timeout: Duration::from_secs_f64(args.connect_timeout),
         stop,
+        until_solved: args.until_solved,
     };
     match kind {
         RoleKind::Learner => {

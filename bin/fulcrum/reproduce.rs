@@ -68,7 +68,7 @@ fn run_job(job: &Job, grid: &Grid) -> anyhow::Result<()> {
     };
     let config = config_file::resolve(grid.config.as_deref(), &overrides)?;
     let run_dir = RunDir::create_new(&job.dir)?;
-    local_run::run(&config, &run_dir, &mut Quiet)?;
+    local_run::run(&config, &run_dir, false, &mut Quiet)?;
     Ok(())
 }
 

@@ -117,6 +117,7 @@ pub fn train(
     overrides: &Overrides,
     run_dir: Option<PathBuf>,
     backend: &Backend,
+    until_solved: bool,
 ) -> anyhow::Result<()> {
     let config = config_file::resolve(config_file, overrides)?;
     let path = run_dir.unwrap_or_else(|| default_run_dir(&config));
@@ -127,7 +128,7 @@ pub fn train(
         ..
     } = backend
     {
-        return prepare(&config, &run_dir, *lockstep);
+        return prepare(&config, &run_dir, *lockstep, until_solved);
     }
     // Ctrl-C or SIGTERM ends the run cleanly: the trainer stops between steps, then the summary
     // and the snapshot are written as for a finished run (marked `stopped_early`).
@@ -137,7 +138,7 @@ pub fn train(
         .context("installing the Ctrl-C/SIGTERM handler")?;
     let mut progress = ProgressDisplay::new(config.episodes, interrupted);
     let summary = match backend {
-        Backend::Local => local_run::run(&config, &run_dir, &mut progress),
+        Backend::Local => local_run::run(&config, &run_dir, until_solved, &mut progress),
         Backend::Distributed {
             mode,
             lockstep,
@@ -146,9 +147,7 @@ pub fn train(
         } => run_distributed(
             &config,
             &run_dir,
-            *mode,
-            *lockstep,
-            *connect_timeout,
+            (*mode, *lockstep, *connect_timeout, until_solved),
             &mut progress,
         ),
     };
@@ -167,9 +166,7 @@ pub fn train(
 fn run_distributed(
     config: &rl::Config,
     run_dir: &RunDir,
-    mode: launch::Mode,
-    lockstep: bool,
-    connect_timeout: Duration,
+    (mode, lockstep, connect_timeout, until_solved): (launch::Mode, bool, Duration, bool),
     progress: &mut ProgressDisplay,
 ) -> anyhow::Result<Summary> {
     run_dir.write_config(config)?;
@@ -191,6 +188,7 @@ fn run_distributed(
             mode,
             lockstep,
             connect_timeout,
+            until_solved,
             exe,
         },
         progress,
@@ -198,7 +196,12 @@ fn run_distributed(
 }
 
 /// `--prepare`: the run directory and the commands that start its roles by hand.
-fn prepare(config: &rl::Config, run_dir: &RunDir, lockstep: bool) -> anyhow::Result<()> {
+fn prepare(
+    config: &rl::Config,
+    run_dir: &RunDir,
+    lockstep: bool,
+    until_solved: bool,
+) -> anyhow::Result<()> {
     run_dir.write_config(config)?;
     let ctx = RunContext::open(run_dir.path(), None)?;
     let dir = run_dir.path().display();
@@ -211,7 +214,8 @@ fn prepare(config: &rl::Config, run_dir: &RunDir, lockstep: bool) -> anyhow::Res
     if config.algo.is_value_based() {
         println!("  replay-server --run-dir {dir}");
     }
-    println!("  learner --run-dir {dir}");
+    let until = if until_solved { " --until-solved" } else { "" };
+    println!("  learner --run-dir {dir}{until}");
     for k in 0..config.actors {
         println!("  actor --run-dir {dir} --actor-idx {k}{flag}");
     }

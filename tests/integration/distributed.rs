@@ -505,3 +505,20 @@ fn the_main_job_learns_and_says_where_its_run_is() {
     );
     assert_no_files_left(&dir);
 }
+
+#[test]
+fn until_solved_ends_the_run_when_it_is_solved() {
+    let root = tempfile::tempdir().expect("tempdir");
+    for backend in ["distributed", "local"] {
+        let dir = root.path().join(backend);
+        train(&dir, &["--until-solved", "--backend", backend]);
+        let s = summary(&dir);
+        assert_eq!(s["stopped_early"], false, "{backend}");
+        let n = episodes(&dir).len() as u64;
+        match s["solved_episode"].as_u64() {
+            Some(at) => assert_eq!(n, at, "{backend}: the run goes on after it is solved"),
+            None => assert_eq!(n, 500, "{backend}: unsolved runs still end at the budget"),
+        }
+        assert_no_files_left(&dir);
+    }
+}

@@ -41,6 +41,8 @@ pub struct Launch {
     pub lockstep: bool,
     /// How long roles wait for each other.
     pub connect_timeout: Duration,
+    /// The learner ends the run as soon as it is solved.
+    pub until_solved: bool,
     /// The binary that runs a role as `<exe> role <name> ...` (process mode).
     pub exe: PathBuf,
 }
@@ -210,6 +212,9 @@ async fn run_processes(launch: &Launch, progress: &mut dyn Progress) -> anyhow::
         if launch.lockstep {
             cmd.arg("--lockstep");
         }
+        if launch.until_solved {
+            cmd.arg("--until-solved");
+        }
         // Role logs are files: info level unless FULCRUM_ROLE_LOG says otherwise.
         let level = std::env::var("FULCRUM_ROLE_LOG").unwrap_or_else(|_| "info".into());
         cmd.env("RUST_LOG", level)
@@ -303,6 +308,7 @@ async fn run_threads(launch: &Launch, progress: &mut dyn Progress) -> anyhow::Re
         lockstep: launch.lockstep,
         connect_timeout: launch.connect_timeout,
         stop: stop.clone(),
+        until_solved: launch.until_solved,
     };
     let mut threads = Vec::new();
     for role in roles_of(ctx) {

@@ -99,7 +99,7 @@ impl<'a, 'p> Hub<'a, 'p> {
                     max_length: MAX_EPISODE_STEPS,
                 },
             )?,
-            log: RunLog::open(&ctx.run_dir, config.episodes, progress)?,
+            log: RunLog::open(&ctx.run_dir, config.episodes, opts.until_solved, progress)?,
             node,
             ctx,
             opts,

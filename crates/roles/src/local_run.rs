@@ -32,19 +32,20 @@ impl Observer for FileObserver<'_> {
     }
 
     fn stop_requested(&mut self) -> bool {
-        self.error.is_some() || self.log.interrupted()
+        self.error.is_some() || self.log.full() || self.log.interrupted()
     }
 }
 
-/// Trains `config` with the local backend into a new run directory.
+/// Trains `config` with the local backend into a new run directory (until solved, if asked).
 pub fn run(
     config: &Config,
     run_dir: &RunDir,
+    until_solved: bool,
     progress: &mut dyn Progress,
 ) -> anyhow::Result<Summary> {
     run_dir.write_config(config)?;
     let mut observer = FileObserver {
-        log: RunLog::open(run_dir, config.episodes, progress)?,
+        log: RunLog::open(run_dir, config.episodes, until_solved, progress)?,
         error: None,
     };
     tracing::info!(
@@ -58,6 +59,8 @@ pub fn run(
     if let Some(e) = observer.error.take() {
         return Err(e.context("writing the run's logs"));
     }
+    // Stopping because the run is solved (until-solved) is finishing, not stopping early.
+    let stopped_early = outcome.stopped_early && !observer.log.full();
     observer.log.finish(
         config,
         run_dir,
@@ -65,7 +68,7 @@ pub fn run(
             params: outcome.params,
             env_steps: outcome.env_steps,
             learner_steps: outcome.learner_steps,
-            stopped_early: outcome.stopped_early,
+            stopped_early,
             backend: "local",
             rejected_messages: 0,
         },

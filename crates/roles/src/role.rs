@@ -123,11 +123,14 @@ pub struct RoleOptions {
     pub connect_timeout: Duration,
     /// Asks the role to finish.
     pub stop: StopFlag,
+    /// The learner ends the run as soon as it is solved (trailing 10-episode mean ≥ 475).
+    pub until_solved: bool,
 }
 
 impl Default for RoleOptions {
     fn default() -> Self {
         Self {
+            until_solved: false,
             lockstep: false,
             connect_timeout: Duration::from_secs(30),
             stop: StopFlag::new(),

@@ -175,6 +175,7 @@ pub struct RunLog<'a> {
     progress: &'a mut dyn Progress,
     start: Instant,
     budget: u64,
+    until_solved: bool,
     solve: SolveTracker,
     solved_env_steps: Option<u64>,
     solved_wall_s: Option<f64>,
@@ -193,10 +194,12 @@ impl std::fmt::Debug for RunLog<'_> {
 }
 
 impl<'a> RunLog<'a> {
-    /// Opens the logs of `run_dir` for appending; the clock starts now.
+    /// Opens the logs of `run_dir` for appending; the clock starts now. The run is complete at
+    /// `budget` episodes, or (`until_solved`) as soon as it is solved.
     pub fn open(
         run_dir: &RunDir,
         budget: u64,
+        until_solved: bool,
         progress: &'a mut dyn Progress,
     ) -> anyhow::Result<Self> {
         Ok(Self {
@@ -205,6 +208,7 @@ impl<'a> RunLog<'a> {
             progress,
             start: Instant::now(),
             budget,
+            until_solved,
             solve: SolveTracker::new(),
             solved_env_steps: None,
             solved_wall_s: None,
@@ -225,9 +229,9 @@ impl<'a> RunLog<'a> {
         self.episode_count
     }
 
-    /// True once the budget is logged.
+    /// True once the run is complete: its budget logged, or solved when it runs until solved.
     pub fn full(&self) -> bool {
-        self.episode_count >= self.budget
+        self.episode_count >= self.budget || (self.until_solved && self.solve.solved_at().is_some())
     }
 
     /// True when the user asked to stop.
@@ -235,8 +239,11 @@ impl<'a> RunLog<'a> {
         self.progress.interrupted()
     }
 
-    /// Logs one finished episode.
+    /// Logs one finished episode (none once the run is complete).
     pub fn episode(&mut self, record: &EpisodeRecord) -> anyhow::Result<()> {
+        if self.full() {
+            return Ok(());
+        }
         let wall_s = self.wall_s();
         if self.solve.push(record.episode_return) {
             self.solved_env_steps = Some(record.env_steps);
