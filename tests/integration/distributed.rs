@@ -522,3 +522,74 @@ fn until_solved_ends_the_run_when_it_is_solved() {
         assert_no_files_left(&dir);
     }
 }
+
+#[test]
+fn every_algorithm_and_preset_runs_distributed() {
+    let root = tempfile::tempdir().expect("tempdir");
+    for algo in rl::Algo::ALL {
+        for preset in ["paper", "tuned"] {
+            let dir = root.path().join(format!("{}-{preset}", algo.name()));
+            train(
+                &dir,
+                &[
+                    "--algo",
+                    algo.name(),
+                    "--preset",
+                    preset,
+                    "--episodes",
+                    "6",
+                    "--hidden",
+                    "24",
+                ],
+            );
+            assert_eq!(episodes(&dir).len(), 6, "{} {preset}", algo.name());
+            assert_eq!(summary(&dir)["episodes"], 6);
+            assert_no_files_left(&dir);
+        }
+    }
+}
+
+#[test]
+fn clean_removes_what_a_killed_run_left() {
+    let root = tempfile::tempdir().expect("tempdir");
+    let dir = root.path().join("killed");
+    prepare_run(&dir, rl::Algo::A2c, 1_000_000);
+    let d = path(&dir);
+    let mut learner = spawn(env!("CARGO_BIN_EXE_learner"), &["--run-dir", d]);
+    let mut actors: Vec<_> = (0..2)
+        .map(|k| {
+            spawn(
+                env!("CARGO_BIN_EXE_actor"),
+                &["--run-dir", d, "--actor-idx", &k.to_string()],
+            )
+        })
+        .collect();
+    let start = Instant::now();
+    while fs::read_to_string(dir.join("episodes.jsonl")).map_or(0, |t| t.lines().count()) < 5 {
+        assert!(
+            start.elapsed() < Duration::from_secs(60),
+            "the run did not start"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    for child in actors.iter_mut().chain(std::iter::once(&mut learner)) {
+        child.kill().expect("SIGKILL");
+        child.wait().expect("reaped");
+    }
+    let run = roles::role::run_id_of(&dir).expect("id");
+    assert!(
+        !roles::role::run_files(&run).expect("listing").is_empty(),
+        "a killed run leaves files"
+    );
+    let out = fulcrum(&["clean", "--run-id", run.as_str()]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    assert!(
+        text(&out.stdout).contains("removed"),
+        "{}",
+        text(&out.stdout)
+    );
+    assert_no_files_left(&dir);
+    // Nothing left to clean is not an error.
+    let out = fulcrum(&["clean", "--run-id", run.as_str()]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+}
