@@ -1,18 +1,7 @@
 //! The `fulcrum` command line, run as a user runs it.
 
+use crate::{fulcrum, text};
 use std::fs;
-use std::process::{Command, Output};
-
-fn fulcrum(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_fulcrum"))
-        .args(args)
-        .output()
-        .expect("fulcrum runs")
-}
-
-fn text(bytes: &[u8]) -> String {
-    String::from_utf8_lossy(bytes).into_owned()
-}
 
 #[test]
 fn parity_reproduces_gymnasium_bit_exactly() {

@@ -2,22 +2,11 @@
 //! processes (or threads), learning, equal to the local backend where the algorithm is
 //! synchronous, isolated from other runs, leaving nothing in shared memory, refusing bad input.
 
+use crate::{fulcrum, text};
 use std::fs;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
 use std::time::{Duration, Instant};
-
-fn fulcrum(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_fulcrum"))
-        .args(args)
-        .env("RUST_LOG", "warn")
-        .output()
-        .expect("fulcrum runs")
-}
-
-fn text(bytes: &[u8]) -> String {
-    String::from_utf8_lossy(bytes).into_owned()
-}
 
 fn path(p: &Path) -> &str {
     p.to_str().expect("utf-8 path")
@@ -244,6 +233,18 @@ fn two_runs_at_once_do_not_interfere() {
     }
 }
 
+/// Waits (a minute at most) until the run in `dir` has logged `n` episodes.
+fn wait_for_episodes(dir: &Path, n: usize) {
+    let start = Instant::now();
+    while fs::read_to_string(dir.join("episodes.jsonl")).map_or(0, |t| t.lines().count()) < n {
+        assert!(
+            start.elapsed() < Duration::from_secs(60),
+            "the run did not start"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
 /// A run directory with a resolved config, as `fulcrum train` writes it (for the binaries
 /// started by hand).
 fn prepare_run(dir: &Path, algo: rl::Algo, episodes: u64) {
@@ -386,15 +387,7 @@ fn messages_with_another_config_or_non_finite_values_are_rejected() {
         .stderr(Stdio::piped())
         .spawn()
         .expect("spawn");
-    // Wait until the run is going (its first episodes are logged).
-    let start = Instant::now();
-    while fs::read_to_string(dir.join("episodes.jsonl")).map_or(0, |t| t.lines().count()) < 5 {
-        assert!(
-            start.elapsed() < Duration::from_secs(60),
-            "the run did not start"
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    wait_for_episodes(&dir, 5);
     let ctx = roles::role::RunContext::open(&dir, None).expect("run");
     let node = ipc::names::node(&ctx.run, "intruder").expect("node");
     let sender =
@@ -564,14 +557,7 @@ fn clean_removes_what_a_killed_run_left() {
             )
         })
         .collect();
-    let start = Instant::now();
-    while fs::read_to_string(dir.join("episodes.jsonl")).map_or(0, |t| t.lines().count()) < 5 {
-        assert!(
-            start.elapsed() < Duration::from_secs(60),
-            "the run did not start"
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    wait_for_episodes(&dir, 5);
     for child in actors.iter_mut().chain(std::iter::once(&mut learner)) {
         child.kill().expect("SIGKILL");
         child.wait().expect("reaped");

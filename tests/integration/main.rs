@@ -9,6 +9,21 @@ mod distributed;
 mod train;
 
 use std::path::PathBuf;
+use std::process::{Command, Output};
+
+/// Runs `fulcrum` with `args` (warnings only on stderr) and waits for it.
+pub fn fulcrum(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_fulcrum"))
+        .args(args)
+        .env("RUST_LOG", "warn")
+        .output()
+        .expect("fulcrum runs")
+}
+
+/// Output bytes as text.
+pub fn text(bytes: &[u8]) -> String {
+    String::from_utf8_lossy(bytes).into_owned()
+}
 
 /// The repository root (where `tests/data` lives).
 pub fn repo_root() -> PathBuf {

@@ -1,20 +1,9 @@
 //! `fulcrum train --backend local` and `fulcrum eval`, run as a user runs them.
 
+use crate::{fulcrum, text};
 use std::fs;
 use std::path::Path;
-use std::process::{Command, Output};
-
-fn fulcrum(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_fulcrum"))
-        .args(args)
-        .env("RUST_LOG", "warn")
-        .output()
-        .expect("fulcrum runs")
-}
-
-fn text(bytes: &[u8]) -> String {
-    String::from_utf8_lossy(bytes).into_owned()
-}
+use std::process::Command;
 
 fn episodes(dir: &Path) -> Vec<serde_json::Value> {
     fs::read_to_string(dir.join("episodes.jsonl"))

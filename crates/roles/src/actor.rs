@@ -224,8 +224,19 @@ pub fn run(ctx: &RunContext, actor_idx: usize, opts: &RoleOptions) -> anyhow::Re
     Ok(report)
 }
 
-fn rollout_header(link: &Link, params_version: u64, seq: u64, layout: u32) -> RolloutHeader {
-    RolloutHeader {
+/// Sends the episodes that ended in rollout `seq`, then the rollout (acted on `params_version`;
+/// the actor had taken `env_steps` steps).
+fn send_rollout(
+    link: &Link,
+    out: &RolloutSender,
+    finished: &[EpisodeStats],
+    transitions: &[Transition],
+    (seq, params_version, env_steps): (u64, u64, u64),
+    layout: u32,
+    report: &mut ActorReport,
+) -> anyhow::Result<()> {
+    link.send_episodes(finished, seq, env_steps)?;
+    let header = RolloutHeader {
         config_hash: link.ctx.expect.config_hash,
         params_version,
         seq,
@@ -233,7 +244,13 @@ fn rollout_header(link: &Link, params_version: u64, seq: u64, layout: u32) -> Ro
         n_envs: link.ctx.config.envs_per_actor as u32,
         n_records: 0,
         layout,
-    }
+    };
+    let reached = out.send(header, transitions.len(), |i| {
+        wire::to_record(&transitions[i])
+    })?;
+    count_delivery(report, reached, link.actor_idx, "rollout");
+    report.env_steps = env_steps;
+    Ok(())
 }
 
 fn run_value(link: &mut Link, report: &mut ActorReport) -> anyhow::Result<()> {
@@ -267,13 +284,16 @@ fn run_value(link: &mut Link, report: &mut ActorReport) -> anyhow::Result<()> {
         for _ in 0..config.dqn.rollout_len {
             actor.step(&mut transitions, &mut finished);
         }
-        link.send_episodes(&finished, seq, actor.env_steps())?;
-        let header = rollout_header(link, actor.params_version(), seq, LAYOUT_TIME_MAJOR);
-        let reached = rollouts_out.send(header, transitions.len(), |i| {
-            wire::to_record(&transitions[i])
-        })?;
-        count_delivery(report, reached, link.actor_idx, "rollout");
-        report.env_steps = actor.env_steps();
+        let sent = (seq, actor.params_version(), actor.env_steps());
+        send_rollout(
+            link,
+            &rollouts_out,
+            &finished,
+            &transitions,
+            sent,
+            LAYOUT_TIME_MAJOR,
+            report,
+        )?;
         transitions.clear();
         finished.clear();
     }
@@ -378,13 +398,16 @@ fn run_synchronous(link: &mut Link, report: &mut ActorReport) -> anyhow::Result<
             );
             (rollout.transitions, LAYOUT_TIME_MAJOR)
         };
-        link.send_episodes(&finished, seq, actor.env_steps())?;
-        let header = rollout_header(link, actor.params_version(), seq, layout);
-        let reached = rollouts_out.send(header, transitions.len(), |i| {
-            wire::to_record(&transitions[i])
-        })?;
-        count_delivery(report, reached, link.actor_idx, "rollout");
-        report.env_steps = actor.env_steps();
+        let sent = (seq, actor.params_version(), actor.env_steps());
+        send_rollout(
+            link,
+            &rollouts_out,
+            &finished,
+            &transitions,
+            sent,
+            layout,
+            report,
+        )?;
         finished.clear();
         next_version = actor.params_version() + 1;
     }

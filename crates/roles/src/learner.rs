@@ -25,7 +25,7 @@ use ipc::gradients;
 use ipc::names::{self, InboxName};
 use ipc::params::ParamsPublisher;
 use ipc::replay::{MAX_BATCHES_PER_ANSWER, ReplayClient, SampleResponseHeader, SampleStatus};
-use ipc::rollouts::{LAYOUT_EPISODES, RolloutLimits, RolloutReceiver};
+use ipc::rollouts::{LAYOUT_EPISODES, RolloutReceiver};
 use ipc::wake::Inbox;
 use rl::dqn::DqnLearner;
 use rl::local::{
@@ -592,13 +592,7 @@ fn train_synchronous(hub: &mut Hub) -> anyhow::Result<Trained> {
     let mut rollouts_in = RolloutReceiver::new(
         &hub.node,
         &ctx.run,
-        RolloutLimits {
-            config_hash: ctx.expect.config_hash,
-            n_actors: n_actors as u32,
-            n_envs: config.envs_per_actor as u32,
-            n_actions: cartpole::N_ACTIONS as u32,
-            max_records: max_synchronous_records(config),
-        },
+        ctx.rollout_limits(max_synchronous_records(config)),
     )?;
     let mut params = initial_params(config);
     let mut adam = make_adam(config);

@@ -14,7 +14,7 @@ use ipc::cleanup;
 use ipc::control::{Control, ControlKind, ControlRole};
 use ipc::names::{self, InboxName};
 use ipc::replay::{ReplayLimits, ReplayServerPort, SampleResponseHeader, SampleStatus};
-use ipc::rollouts::{RolloutLimits, RolloutReceiver};
+use ipc::rollouts::RolloutReceiver;
 use ipc::wake::Inbox;
 use rl::Transition;
 use rl::replay::{Prioritization, RateLimiter, ReplayTable, SampleKey, SampledBatch};
@@ -72,13 +72,7 @@ pub fn run(ctx: &RunContext, opts: &RoleOptions) -> anyhow::Result<ReplayReport>
     let mut rollouts_in = RolloutReceiver::new(
         &node,
         &ctx.run,
-        RolloutLimits {
-            config_hash: ctx.expect.config_hash,
-            n_actors: n_actors as u32,
-            n_envs: config.envs_per_actor as u32,
-            n_actions: cartpole::N_ACTIONS as u32,
-            max_records: d.rollout_len * config.envs_per_actor,
-        },
+        ctx.rollout_limits(d.rollout_len * config.envs_per_actor),
     )
     .context("opening the rollouts channel")?;
     let mut port = ReplayServerPort::new(&node, &ctx.run, replay_limits(ctx), n_actors)
