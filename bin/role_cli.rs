@@ -76,9 +76,19 @@ pub fn run_role(kind: RoleKind, args: &RoleArgs) -> anyhow::Result<()> {
         stop,
         until_solved: args.until_solved,
     };
+    let result = run_kind(kind, &ctx, &options);
+    // The last role of a run to leave removes its files, however it ended (an actor that gave up
+    // waiting for a learner leaves nothing behind either); while others live this is refused.
+    if let Err(e) = roles::role::clean_run(&ctx.run) {
+        tracing::debug!("run files left to the other roles: {e:#}");
+    }
+    result
+}
+
+fn run_kind(kind: RoleKind, ctx: &RunContext, options: &RoleOptions) -> anyhow::Result<()> {
     match kind {
         RoleKind::Learner => {
-            let summary = roles::learner::run(&ctx, &options, &mut roles::run_log::NoProgress)?;
+            let summary = roles::learner::run(ctx, options, &mut roles::run_log::NoProgress)?;
             tracing::info!(
                 episodes = summary.episodes,
                 solved_episode = summary.solved_episode,
@@ -87,10 +97,10 @@ pub fn run_role(kind: RoleKind, args: &RoleArgs) -> anyhow::Result<()> {
             );
         }
         RoleKind::Actor(k) => {
-            roles::actor::run(&ctx, k, &options)?;
+            roles::actor::run(ctx, k, options)?;
         }
         RoleKind::ReplayServer => {
-            roles::replay_server::run(&ctx, &options)?;
+            roles::replay_server::run(ctx, options)?;
         }
     }
     Ok(())

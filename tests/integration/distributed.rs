@@ -327,6 +327,7 @@ fn an_actor_without_a_learner_gives_up_naming_the_run() {
         "{err}"
     );
     assert!(start.elapsed() < Duration::from_secs(20));
+    assert_no_files_left(&dir);
     // An index beyond the run's actors, a missing and a corrupt run directory.
     let out = Command::new(env!("CARGO_BIN_EXE_actor"))
         .args(["--run-dir", path(&dir), "--actor-idx", "5"])
@@ -578,4 +579,78 @@ fn clean_removes_what_a_killed_run_left() {
     // Nothing left to clean is not an error.
     let out = fulcrum(&["clean", "--run-id", run.as_str()]);
     assert!(out.status.success(), "{}", text(&out.stderr));
+}
+
+/// Pids of processes whose command line holds every one of `needles`.
+fn pids_with(needles: &[&str]) -> Vec<i32> {
+    let mut out = Vec::new();
+    for entry in fs::read_dir("/proc").expect("/proc").flatten() {
+        let Ok(pid) = entry.file_name().to_string_lossy().parse::<i32>() else {
+            continue;
+        };
+        let Ok(raw) = fs::read(entry.path().join("cmdline")) else {
+            continue;
+        };
+        let cmdline = String::from_utf8_lossy(&raw).replace('\0', " ");
+        if needles.iter().all(|n| cmdline.contains(n)) {
+            out.push(pid);
+        }
+    }
+    out
+}
+
+#[test]
+fn killed_actors_are_restarted_and_the_run_goes_on() {
+    let root = tempfile::tempdir().expect("tempdir");
+    for algo in ["ddqn", "a2c", "a3c"] {
+        let dir = root.path().join(algo);
+        let mut child = Command::new(env!("CARGO_BIN_EXE_fulcrum"))
+            .args([
+                "train",
+                "--algo",
+                algo,
+                "--episodes",
+                "1000000",
+                "--run-dir",
+                path(&dir),
+            ])
+            .env("RUST_LOG", "warn")
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("spawn");
+        wait_for_episodes(&dir, 20);
+        let mut kills = 0;
+        for _ in 0..2 {
+            for pid in pids_with(&["role", "actor", "--actor-idx 1", path(&dir)]) {
+                // SAFETY: kill(2) on a process of this test's run.
+                unsafe {
+                    libc::kill(pid, libc::SIGKILL);
+                }
+                kills += 1;
+            }
+            let before = episodes(&dir).len();
+            // The run goes on: more episodes, from both actors again.
+            wait_for_episodes(&dir, before + 30);
+            std::thread::sleep(Duration::from_millis(300));
+        }
+        assert!(kills >= 1, "{algo}: no actor process found to kill");
+        // SAFETY: kill(2) on the child we spawned: SIGINT, as Ctrl-C would.
+        unsafe {
+            libc::kill(child.id() as libc::pid_t, libc::SIGINT);
+        }
+        let status = child.wait().expect("wait");
+        assert!(status.success(), "{algo}");
+        let s = summary(&dir);
+        assert!(
+            s["actor_restarts"].as_u64().expect("count") >= 1,
+            "{algo}: {s}"
+        );
+        let eps = episodes(&dir);
+        assert!(
+            !per_actor(&eps[eps.len() - 20..], 1).is_empty() || algo == "ddqn",
+            "{algo}: actor 1 did not come back"
+        );
+        assert_no_files_left(&dir);
+    }
 }

@@ -40,6 +40,9 @@ pub struct EpisodesHeader {
     pub config_hash: u64,
     /// Sequence number of the rollout (or gradient) the episodes ended in.
     pub rollout_seq: u64,
+    /// Identifies the sending actor process: a new value for the same actor index means the actor
+    /// was restarted.
+    pub incarnation: u64,
     /// Sending actor.
     pub actor_idx: u32,
     /// Entries that follow.
@@ -150,6 +153,7 @@ mod tests {
         let h = EpisodesHeader {
             config_hash: 1,
             rollout_seq: 0,
+            incarnation: 1,
             actor_idx: 1,
             n_entries: 1,
         };

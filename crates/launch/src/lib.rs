@@ -187,45 +187,58 @@ fn send_sigterm(child: &tokio::process::Child) {
     }
 }
 
+/// Starts `role` as a child process, its output appended to its log.
+fn spawn_role(launch: &Launch, role: Role) -> anyhow::Result<tokio::process::Child> {
+    let ctx = &launch.ctx;
+    let log = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(log_path(ctx, role))
+        .with_context(|| format!("cannot open the log of {}", role.name()))?;
+    let mut cmd = tokio::process::Command::new(&launch.exe);
+    cmd.arg("role");
+    match role {
+        Role::Learner => cmd.arg("learner"),
+        Role::ReplayServer => cmd.arg("replay-server"),
+        Role::Actor(k) => cmd.args(["actor", "--actor-idx", &k.to_string()]),
+    };
+    cmd.arg("--run-dir")
+        .arg(ctx.run_dir.path())
+        .args(["--run-id", ctx.run.as_str()])
+        .args([
+            "--connect-timeout",
+            &launch.connect_timeout.as_secs_f64().to_string(),
+        ]);
+    if launch.lockstep {
+        cmd.arg("--lockstep");
+    }
+    if launch.until_solved {
+        cmd.arg("--until-solved");
+    }
+    // Role logs are files: info level unless FULCRUM_ROLE_LOG says otherwise.
+    let level = std::env::var("FULCRUM_ROLE_LOG").unwrap_or_else(|_| "info".into());
+    cmd.env("RUST_LOG", level)
+        .stdin(Stdio::null())
+        .stdout(log.try_clone().context("duplicating a log file")?)
+        .stderr(log)
+        .kill_on_drop(true);
+    cmd.spawn()
+        .with_context(|| format!("cannot start {} ({})", role.name(), launch.exe.display()))
+}
+
+/// Restarts of dead actors a run allows before it fails.
+pub const MAX_ACTOR_RESTARTS: u32 = 20;
+
 async fn run_processes(launch: &Launch, progress: &mut dyn Progress) -> anyhow::Result<()> {
     let ctx = &launch.ctx;
     let logs = ctx.run_dir.logs_dir();
     std::fs::create_dir_all(&logs).with_context(|| format!("cannot create {}", logs.display()))?;
     let mut children = Vec::new();
     for role in roles_of(ctx) {
-        let log = File::create(log_path(ctx, role))
+        // A fresh log per run (a restarted role appends to its own).
+        File::create(log_path(ctx, role))
             .with_context(|| format!("cannot create the log of {}", role.name()))?;
-        let mut cmd = tokio::process::Command::new(&launch.exe);
-        cmd.arg("role");
-        match role {
-            Role::Learner => cmd.arg("learner"),
-            Role::ReplayServer => cmd.arg("replay-server"),
-            Role::Actor(k) => cmd.args(["actor", "--actor-idx", &k.to_string()]),
-        };
-        cmd.arg("--run-dir")
-            .arg(ctx.run_dir.path())
-            .args(["--run-id", ctx.run.as_str()])
-            .args([
-                "--connect-timeout",
-                &launch.connect_timeout.as_secs_f64().to_string(),
-            ]);
-        if launch.lockstep {
-            cmd.arg("--lockstep");
-        }
-        if launch.until_solved {
-            cmd.arg("--until-solved");
-        }
-        // Role logs are files: info level unless FULCRUM_ROLE_LOG says otherwise.
-        let level = std::env::var("FULCRUM_ROLE_LOG").unwrap_or_else(|_| "info".into());
-        cmd.env("RUST_LOG", level)
-            .stdin(Stdio::null())
-            .stdout(log.try_clone().context("duplicating a log file")?)
-            .stderr(log)
-            .kill_on_drop(true);
-        let child = cmd
-            .spawn()
-            .with_context(|| format!("cannot start {} ({})", role.name(), launch.exe.display()))?;
-        children.push((role, Some(child)));
+        children.push((role, Some(spawn_role(launch, role)?)));
     }
     tracing::info!(
         run = ctx.run.as_str(),
@@ -238,6 +251,7 @@ async fn run_processes(launch: &Launch, progress: &mut dyn Progress) -> anyhow::
     let mut asked_to_stop = false;
     let mut learner_done: Option<Instant> = None;
     let mut learner_failed = None;
+    let mut restarts = 0u32;
     loop {
         tokio::time::sleep(TICK).await;
         follower.poll(progress);
@@ -254,6 +268,22 @@ async fn run_processes(launch: &Launch, progress: &mut dyn Progress) -> anyhow::
                     if !status.success() {
                         learner_failed = Some(status);
                     }
+                } else if !status.success()
+                    && matches!(role, Role::Actor(_))
+                    && learner_done.is_none()
+                    && !asked_to_stop
+                    && restarts < MAX_ACTOR_RESTARTS
+                {
+                    // A dead actor comes back with the same index and picks up the latest
+                    // params; the learner goes on meanwhile.
+                    restarts += 1;
+                    tracing::warn!(
+                        role = role.name(),
+                        %status,
+                        restarts,
+                        "actor died; restarting it"
+                    );
+                    *slot = Some(spawn_role(launch, *role)?);
                 } else if !status.success() && learner_done.is_none() && failure.is_none() {
                     failure = Some(format!(
                         "{} exited with {status}; the last lines of {}:\n{}",
@@ -288,6 +318,9 @@ async fn run_processes(launch: &Launch, progress: &mut dyn Progress) -> anyhow::
         }
     }
     follower.poll(progress);
+    if restarts > 0 {
+        tracing::warn!(restarts, "actors were restarted during the run");
+    }
     if let Some(status) = learner_failed {
         bail!(
             "the learner exited with {status}; the last lines of {}:\n{}",

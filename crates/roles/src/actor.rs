@@ -59,6 +59,8 @@ struct Link<'a> {
     acked: u64,
     have_params: bool,
     stopped: bool,
+    /// This actor process among the restarts of its index.
+    incarnation: u64,
 }
 
 impl<'a> Link<'a> {
@@ -87,6 +89,9 @@ impl<'a> Link<'a> {
             acked: 0,
             have_params: false,
             stopped: false,
+            incarnation: std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map_or(1, |d| d.as_nanos() as u64 | 1),
         })
     }
 
@@ -162,6 +167,7 @@ impl<'a> Link<'a> {
         let header = EpisodesHeader {
             config_hash: self.ctx.expect.config_hash,
             rollout_seq: seq,
+            incarnation: self.incarnation,
             actor_idx: self.actor_idx as u32,
             n_entries: finished.len() as u32,
         };

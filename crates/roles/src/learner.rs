@@ -65,6 +65,10 @@ struct Hub<'a, 'p> {
     pending: Vec<VecDeque<Pending>>,
     /// Env steps of each actor as its episodes reported them.
     actor_env_steps: Vec<u64>,
+    /// The process behind each actor index, as its episodes name it.
+    incarnations: Vec<Option<u64>>,
+    /// Actor processes that replaced a dead one.
+    actor_restarts: u64,
     stop_requested: bool,
     write_error: Option<anyhow::Error>,
 }
@@ -105,6 +109,8 @@ impl<'a, 'p> Hub<'a, 'p> {
             opts,
             pending: vec![VecDeque::new(); n_actors],
             actor_env_steps: vec![0; n_actors],
+            incarnations: vec![None; n_actors],
+            actor_restarts: 0,
             stop_requested: false,
             write_error: None,
         })
@@ -113,8 +119,19 @@ impl<'a, 'p> Hub<'a, 'p> {
     /// Takes every episode message waiting into the per-actor queues.
     fn receive_episodes(&mut self) -> anyhow::Result<()> {
         let (pending, steps) = (&mut self.pending, &mut self.actor_env_steps);
+        let (incarnations, restarts) = (&mut self.incarnations, &mut self.actor_restarts);
+        let mut orphans = Vec::new();
         self.episodes_in.drain(|h, entries| {
             let actor = h.actor_idx as usize;
+            if incarnations[actor].is_some_and(|i| i != h.incarnation) {
+                // A new process for this index: what its predecessor reported is logged now,
+                // its own message numbers start again.
+                *restarts += 1;
+                orphans.extend(pending[actor].drain(..));
+                steps[actor] = 0;
+                tracing::warn!(actor, "actor restarted");
+            }
+            incarnations[actor] = Some(h.incarnation);
             for e in entries {
                 pending[actor].push_back(Pending {
                     seq: h.rollout_seq,
@@ -123,6 +140,10 @@ impl<'a, 'p> Hub<'a, 'p> {
                 steps[actor] = steps[actor].max(e.actor_env_steps);
             }
         })?;
+        let env_steps = self.actor_env_steps.iter().sum();
+        for p in orphans {
+            self.log_episode(&p.stats, env_steps);
+        }
         Ok(())
     }
 
@@ -164,17 +185,10 @@ impl<'a, 'p> Hub<'a, 'p> {
         }
     }
 
-    /// Logs the episodes that ended in round `seqs[actor]` of each actor, actors in order.
-    fn log_round(&mut self, seqs: &[u64], env_steps: u64) {
-        for (actor, &seq) in seqs.iter().enumerate() {
-            self.log_actor_upto(actor, seq, env_steps);
-        }
-    }
-
     fn learner_record(&mut self, record: &LearnerRecord, rejected: u64) {
         self.log.policy_lag(record.policy_lag);
         if self.write_error.is_none()
-            && let Err(e) = self.log.learner(record, rejected)
+            && let Err(e) = self.log.learner(record, rejected, self.actor_restarts)
         {
             self.write_error = Some(e);
         }
@@ -300,6 +314,7 @@ fn learn(
             stopped_early,
             backend: "distributed",
             rejected_messages: rejected,
+            actor_restarts: hub.actor_restarts,
         },
     )
 }
@@ -604,12 +619,15 @@ fn train_synchronous(hub: &mut Hub) -> anyhow::Result<Trained> {
     let mut round: Vec<Option<Rollout>> = vec![None; n_actors];
     let mut seqs = vec![0u64; n_actors];
     let mut stale = 0u64;
+    let mut barrier = Barrier::new(n_actors);
     hub.publish(&params, 0, 0)?;
     loop {
         // Rollouts first: an actor sends a rollout's episodes before the rollout, so once a
         // rollout is here its episodes are too.
         rollouts_in.drain(|h, records| {
             let actor = h.actor_idx as usize;
+            // A message proves its actor alive: the barrier waits for it again.
+            barrier.absent_since[actor] = None;
             if h.params_version != version || round[actor].is_some() {
                 stale += 1;
                 return;
@@ -627,7 +645,7 @@ fn train_synchronous(hub: &mut Hub) -> anyhow::Result<Trained> {
             });
         })?;
         hub.receive_episodes()?;
-        if round.iter().all(Option::is_some) {
+        if barrier.complete(&round) {
             let rollouts: Vec<Rollout> = round.iter_mut().filter_map(Option::take).collect();
             env_steps += rollouts
                 .iter()
@@ -667,7 +685,10 @@ fn train_synchronous(hub: &mut Hub) -> anyhow::Result<Trained> {
                     rejected,
                 );
             }
-            hub.log_round(&seqs, env_steps);
+            for r in &rollouts {
+                hub.log_actor_upto(r.actor_idx, seqs[r.actor_idx], env_steps);
+            }
+            barrier.next_round();
             if stale > 0 {
                 tracing::warn!(stale, "dropped rollouts of another params version");
                 stale = 0;
@@ -680,7 +701,9 @@ fn train_synchronous(hub: &mut Hub) -> anyhow::Result<Trained> {
         if hub.done()? {
             break;
         }
-        hub.wait()?;
+        if !hub.wait()? {
+            barrier.look_for_dead(hub, &round)?;
+        }
     }
     Ok(Trained {
         params,
@@ -688,6 +711,68 @@ fn train_synchronous(hub: &mut Hub) -> anyhow::Result<Trained> {
         learner_steps: version,
         rejected: rollouts_in.rejected().total(),
     })
+}
+
+/// How long the barrier waits for a dead actor (to be restarted) before it goes on without it.
+const ABSENT_GRACE: Duration = Duration::from_secs(2);
+
+/// The A2C / REINFORCE barrier: a round is complete when every actor's message is in, except
+/// actors whose process has been gone for [`ABSENT_GRACE`] — the run goes on with the live ones
+/// and takes a returning actor back at the next round.
+struct Barrier {
+    round_start: Instant,
+    absent_since: Vec<Option<Instant>>,
+}
+
+impl Barrier {
+    fn new(n_actors: usize) -> Self {
+        Self {
+            round_start: Instant::now(),
+            absent_since: vec![None; n_actors],
+        }
+    }
+
+    fn excluded(&self, actor: usize) -> bool {
+        self.absent_since[actor].is_some_and(|t| t.elapsed() > ABSENT_GRACE)
+    }
+
+    fn complete(&self, round: &[Option<Rollout>]) -> bool {
+        round.iter().any(Option::is_some)
+            && round
+                .iter()
+                .enumerate()
+                .all(|(a, r)| r.is_some() || self.excluded(a))
+    }
+
+    fn next_round(&mut self) {
+        self.round_start = Instant::now();
+    }
+
+    /// After a quiet wait: which missing actors have no live process.
+    fn look_for_dead(&mut self, hub: &Hub, round: &[Option<Rollout>]) -> anyhow::Result<()> {
+        if self.round_start.elapsed() < POLL * 5 {
+            return Ok(());
+        }
+        let alive: Vec<String> = cleanup::nodes(&hub.ctx.run)?
+            .into_iter()
+            .filter(|n| n.alive)
+            .filter_map(|n| n.name)
+            .collect();
+        for (a, r) in round.iter().enumerate() {
+            let live = alive.iter().any(|n| *n == format!("actor-{a}"));
+            if live {
+                self.absent_since[a] = None;
+            } else if r.is_none() && self.absent_since[a].is_none() {
+                tracing::warn!(
+                    actor = a,
+                    "actor is not alive; the barrier goes on without it after {:.0} s",
+                    ABSENT_GRACE.as_secs_f64()
+                );
+                self.absent_since[a] = Some(Instant::now());
+            }
+        }
+        Ok(())
+    }
 }
 
 /// Cuts a rollout of whole episodes (REINFORCE) into its episodes.

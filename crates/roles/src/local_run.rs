@@ -24,7 +24,7 @@ impl Observer for FileObserver<'_> {
 
     fn learner(&mut self, record: &LearnerRecord) {
         self.log.policy_lag(record.policy_lag);
-        if let Err(e) = self.log.learner(record, 0)
+        if let Err(e) = self.log.learner(record, 0, 0)
             && self.error.is_none()
         {
             self.error = Some(e);
@@ -71,6 +71,7 @@ pub fn run(
             stopped_early,
             backend: "local",
             rejected_messages: 0,
+            actor_restarts: 0,
         },
     )
 }

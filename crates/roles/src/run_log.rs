@@ -102,6 +102,8 @@ pub struct LearnerLine {
     pub learner_steps_per_s: f64,
     /// Messages rejected so far (distributed backend).
     pub rejected_messages: u64,
+    /// Actor processes that replaced a dead one so far (distributed backend).
+    pub actor_restarts: u64,
     /// Seconds since the start.
     pub wall_s: f64,
 }
@@ -145,6 +147,9 @@ pub struct Summary {
     pub mean_policy_lag: f64,
     /// Messages the learner rejected (distributed backend).
     pub rejected_messages: u64,
+    /// Actor processes that replaced a dead one (distributed backend).
+    #[serde(default)]
+    pub actor_restarts: u64,
     /// The run ended early (interrupted).
     pub stopped_early: bool,
     /// Hash of the resolved config.
@@ -166,6 +171,8 @@ pub struct Ending {
     pub backend: &'static str,
     /// Messages rejected.
     pub rejected_messages: u64,
+    /// Actor restarts seen.
+    pub actor_restarts: u64,
 }
 
 /// The run's logs while it goes on.
@@ -281,6 +288,7 @@ impl<'a> RunLog<'a> {
         &mut self,
         record: &LearnerRecord,
         rejected_messages: u64,
+        actor_restarts: u64,
     ) -> anyhow::Result<()> {
         let wall_s = self.wall_s().max(1e-9);
         self.learner.write(&LearnerLine {
@@ -297,6 +305,7 @@ impl<'a> RunLog<'a> {
             env_steps_per_s: record.env_steps as f64 / wall_s,
             learner_steps_per_s: record.learner_steps as f64 / wall_s,
             rejected_messages,
+            actor_restarts,
             wall_s,
         })
     }
@@ -349,6 +358,7 @@ impl<'a> RunLog<'a> {
                 self.lag_sum / self.lag_count as f64
             },
             rejected_messages: end.rejected_messages,
+            actor_restarts: end.actor_restarts,
             stopped_early: end.stopped_early,
             config_hash: format!("{:016x}", config.config_hash()),
         };
