@@ -94,6 +94,22 @@ enum Command {
         #[arg(long)]
         run_id: Option<String>,
     },
+    /// The far side of a `bench ipc` measurement (started by it).
+    #[command(hide = true)]
+    BenchPeer {
+        /// `rollout-reader` or `params-reader`.
+        kind: String,
+        #[arg(long)]
+        run_id: String,
+        #[arg(long, default_value_t = 256)]
+        max_records: usize,
+        #[arg(long, default_value_t = 0)]
+        index: u32,
+        #[arg(long, default_value_t = 1)]
+        readers: usize,
+        #[arg(long, default_value_t = 1)]
+        n_params: usize,
+    },
     /// Run one role of a distributed run (what the launcher starts; also the `learner`,
     /// `actor` and `replay-server` binaries).
     #[command(hide = true, subcommand)]
@@ -237,6 +253,8 @@ enum BenchTarget {
     Env,
     /// DQN-style updates per second and inference latency.
     Nn,
+    /// Rollout throughput and params broadcast latency over iceoryx2, processes and threads.
+    Ipc,
 }
 
 fn parse_algos(text: &str) -> anyhow::Result<Vec<rl::Algo>> {
@@ -313,6 +331,26 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             train::clean(run_id.as_deref())?;
             Ok(ExitCode::SUCCESS)
         }
+        Command::BenchPeer {
+            kind,
+            run_id,
+            max_records,
+            index,
+            readers,
+            n_params,
+        } => {
+            bench::peer(
+                &kind,
+                &run_id,
+                &bench::PeerArgs {
+                    max_records,
+                    index,
+                    readers,
+                    n_params,
+                },
+            )?;
+            Ok(ExitCode::SUCCESS)
+        }
         Command::Role(role) => {
             let (kind, args) = match role {
                 RoleCommand::Learner(args) => (role_cli::RoleKind::Learner, args),
@@ -385,6 +423,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             match target {
                 BenchTarget::Env => bench::env(seconds),
                 BenchTarget::Nn => bench::nn(seconds)?,
+                BenchTarget::Ipc => bench::ipc(seconds)?,
             }
             Ok(ExitCode::SUCCESS)
         }

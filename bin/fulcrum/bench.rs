@@ -199,3 +199,237 @@ pub fn nn(seconds: f64) -> anyhow::Result<()> {
     }
     Ok(())
 }
+
+/// How a benchmark peer runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum PeerMode {
+    Process,
+    Thread,
+}
+
+impl PeerMode {
+    fn name(self) -> &'static str {
+        match self {
+            PeerMode::Process => "process",
+            PeerMode::Thread => "thread",
+        }
+    }
+}
+
+fn bench_run(tag: &str) -> anyhow::Result<roles::role::RunId> {
+    Ok(roles::role::RunId::new(&format!(
+        "bench-{}-{tag}",
+        std::process::id()
+    ))?)
+}
+
+/// A peer process: `fulcrum bench-peer <args>`, its stdout as text.
+fn spawn_peer(args: &[String]) -> anyhow::Result<std::process::Child> {
+    let exe = std::env::current_exe()?;
+    Ok(std::process::Command::new(exe)
+        .arg("bench-peer")
+        .args(args)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::inherit())
+        .spawn()?)
+}
+
+fn peer_output(child: std::process::Child) -> anyhow::Result<String> {
+    let out = child.wait_with_output()?;
+    anyhow::ensure!(
+        out.status.success(),
+        "a benchmark peer failed ({})",
+        out.status
+    );
+    Ok(String::from_utf8_lossy(&out.stdout).into_owned())
+}
+
+/// Records per second a plain memcpy of `size` 48-byte records reaches (the physical limit of
+/// moving the same bytes), best of three rounds. Source and destination walk through 64 MiB
+/// rings, so the copy meets memory as a stream of messages does, not a cache-hot buffer.
+fn memcpy_rate(size: usize, seconds: f64) -> f64 {
+    const RING: usize = 64 << 20;
+    let bytes = size * 48;
+    let slots = RING / bytes;
+    let src = vec![7u8; slots * bytes];
+    let mut dst = vec![0u8; slots * bytes];
+    let mut slot = 0;
+    best_rate(seconds, || {
+        for _ in 0..1000 {
+            let at = slot * bytes;
+            dst[at..at + bytes].copy_from_slice(black_box(&src[at..at + bytes]));
+            black_box(&mut dst[at]);
+            slot = (slot + 1) % slots;
+        }
+        1000 * size as u64
+    })
+}
+
+/// `fulcrum bench ipc`: rollout throughput between two processes (and two threads) for rollouts
+/// of 1, 32 and 256 records against memcpy of the same bytes; params broadcast latency to 1, 4
+/// and 8 readers at hidden 24, 32, 64.
+pub fn ipc(seconds: f64) -> anyhow::Result<()> {
+    for size in [1usize, 32, 256] {
+        let memcpy = memcpy_rate(size, seconds.min(1.0));
+        for mode in [PeerMode::Process, PeerMode::Thread] {
+            let run = bench_run(&format!("r{size}{}", mode.name()))?;
+            let (records, secs) = match mode {
+                PeerMode::Process => {
+                    let child = spawn_peer(&[
+                        "rollout-reader".into(),
+                        "--run-id".into(),
+                        run.as_str().into(),
+                        "--max-records".into(),
+                        size.to_string(),
+                    ])?;
+                    let (_, text) = roles::bench_ipc::rollout_sender(&run, size, seconds, || {
+                        peer_output(child)
+                    })?;
+                    let mut it = text.split_whitespace();
+                    let records: u64 = it.next().unwrap_or("0").parse()?;
+                    let secs: f64 = it.next().unwrap_or("0").parse()?;
+                    (records, secs)
+                }
+                PeerMode::Thread => {
+                    let reader_run = run.clone();
+                    let reader = std::thread::spawn(move || {
+                        roles::bench_ipc::rollout_reader(&reader_run, size)
+                    });
+                    let (_, got) = roles::bench_ipc::rollout_sender(&run, size, seconds, || {
+                        reader
+                            .join()
+                            .map_err(|_| anyhow::anyhow!("the reader thread panicked"))?
+                    })?;
+                    (got.records, got.seconds)
+                }
+            };
+            let rate = records as f64 / secs.max(1e-9);
+            println!(
+                "bench ipc rollout size={size} mode={} transitions_per_s={rate:.0} bytes_per_s={:.0} memcpy_transitions_per_s={memcpy:.0} memcpy_ratio={:.2}",
+                mode.name(),
+                rate * 48.0,
+                memcpy / rate.max(1e-9)
+            );
+            roles::role::clean_run(&run)?;
+        }
+    }
+    for hidden in [24usize, 32, 64] {
+        let n_params = q_network(hidden)?.n_params();
+        for readers in [1usize, 4, 8] {
+            for mode in [PeerMode::Process, PeerMode::Thread] {
+                let run = bench_run(&format!("p{hidden}x{readers}{}", mode.name()))?;
+                let period = std::time::Duration::from_millis(1);
+                let mut latencies: Vec<u64> = Vec::new();
+                match mode {
+                    PeerMode::Process => {
+                        let children = (0..readers)
+                            .map(|k| {
+                                spawn_peer(&[
+                                    "params-reader".into(),
+                                    "--run-id".into(),
+                                    run.as_str().into(),
+                                    "--index".into(),
+                                    k.to_string(),
+                                    "--readers".into(),
+                                    readers.to_string(),
+                                    "--n-params".into(),
+                                    n_params.to_string(),
+                                ])
+                            })
+                            .collect::<anyhow::Result<Vec<_>>>()?;
+                        let (_, outputs) = roles::bench_ipc::params_publisher(
+                            &run,
+                            readers,
+                            n_params,
+                            (period, seconds),
+                            || {
+                                children
+                                    .into_iter()
+                                    .map(peer_output)
+                                    .collect::<anyhow::Result<Vec<_>>>()
+                            },
+                        )?;
+                        for text in outputs {
+                            for v in text.split_whitespace() {
+                                latencies.push(v.parse()?);
+                            }
+                        }
+                    }
+                    PeerMode::Thread => {
+                        let threads: Vec<_> = (0..readers)
+                            .map(|k| {
+                                let run = run.clone();
+                                std::thread::spawn(move || {
+                                    roles::bench_ipc::params_reader(
+                                        &run, k as u32, readers, n_params,
+                                    )
+                                })
+                            })
+                            .collect();
+                        let (_, all) = roles::bench_ipc::params_publisher(
+                            &run,
+                            readers,
+                            n_params,
+                            (period, seconds),
+                            || {
+                                threads
+                                    .into_iter()
+                                    .map(|t| {
+                                        t.join().map_err(|_| {
+                                            anyhow::anyhow!("a reader thread panicked")
+                                        })?
+                                    })
+                                    .collect::<anyhow::Result<Vec<_>>>()
+                            },
+                        )?;
+                        latencies.extend(all.into_iter().flatten());
+                    }
+                }
+                latencies.sort_unstable();
+                let q = |p| roles::bench_ipc::quantile(&latencies, p) as f64 / 1000.0;
+                println!(
+                    "bench ipc params hidden={hidden} n_params={n_params} readers={readers} mode={} p50_us={:.1} p99_us={:.1} max_us={:.1} samples={}",
+                    mode.name(),
+                    q(0.5),
+                    q(0.99),
+                    q(1.0),
+                    latencies.len()
+                );
+                roles::role::clean_run(&run)?;
+            }
+        }
+    }
+    Ok(())
+}
+
+/// `fulcrum bench-peer ...`: the far side of a process benchmark; prints what it measured.
+pub fn peer(kind: &str, run_id: &str, args: &PeerArgs) -> anyhow::Result<()> {
+    let run = roles::role::RunId::new(run_id)?;
+    match kind {
+        "rollout-reader" => {
+            let got = roles::bench_ipc::rollout_reader(&run, args.max_records)?;
+            println!("{} {}", got.records, got.seconds);
+        }
+        "params-reader" => {
+            let lat =
+                roles::bench_ipc::params_reader(&run, args.index, args.readers, args.n_params)?;
+            let text: Vec<String> = lat.iter().map(u64::to_string).collect();
+            println!("{}", text.join(" "));
+        }
+        other => anyhow::bail!("unknown benchmark peer {other:?}"),
+    }
+    Ok(())
+}
+
+/// Settings of a benchmark peer.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct PeerArgs {
+    /// Largest rollout.
+    pub max_records: usize,
+    /// Reader index.
+    pub index: u32,
+    /// Readers in all.
+    pub readers: usize,
+    /// Params length.
+    pub n_params: usize,
+}

@@ -74,3 +74,45 @@ fn bench_prints_machine_readable_lines() {
     assert_eq!(out.status.code(), Some(2));
     assert!(text(&out.stderr).contains("--seconds"));
 }
+
+#[test]
+fn bench_ipc_measures_processes_threads_and_memcpy_and_cleans_up() {
+    let out = fulcrum(&["bench", "ipc", "--seconds", "0.05"]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let stdout = text(&out.stdout);
+    let field = |line: &str, key: &str| -> f64 {
+        line.split_whitespace()
+            .find_map(|kv| kv.strip_prefix(key))
+            .unwrap_or_else(|| panic!("no {key} in {line}"))
+            .parse()
+            .expect("a number")
+    };
+    for size in [1, 32, 256] {
+        for mode in ["process", "thread"] {
+            let case = format!("bench ipc rollout size={size} mode={mode} ");
+            let line = stdout
+                .lines()
+                .find(|l| l.starts_with(&case))
+                .unwrap_or_else(|| panic!("no {case:?} line in {stdout}"));
+            assert!(field(line, "transitions_per_s=") > 0.0, "{line}");
+            assert!(field(line, "memcpy_transitions_per_s=") > 0.0, "{line}");
+        }
+    }
+    let params: Vec<&str> = stdout
+        .lines()
+        .filter(|l| l.starts_with("bench ipc params "))
+        .collect();
+    assert_eq!(params.len(), 3 * 3 * 2, "{stdout}");
+    for line in params {
+        assert!(field(line, "samples=") > 0.0, "{line}");
+        assert!(field(line, "p99_us=") >= field(line, "p50_us="), "{line}");
+    }
+    // Its runs leave nothing in shared memory.
+    let left: Vec<String> = fs::read_dir("/dev/shm")
+        .expect("/dev/shm")
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| n.starts_with("fulcrum_bench-"))
+        .collect();
+    assert!(left.is_empty(), "{left:?}");
+}

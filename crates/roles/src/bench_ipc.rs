@@ -1,0 +1,265 @@
+//! The two sides of `fulcrum bench ipc`, on the run's real channels (validation and wake-ups
+//! included): rollout throughput from one sender to one reader, and params broadcast latency from
+//! the learner's publisher to K readers. The driver (`bin/fulcrum/bench.rs`) runs the peers as
+//! processes or threads; this module only measures.
+//!
+//! Coordination uses the control channel: a peer says Ready once its ports exist, the driver
+//! sends Stop when the time is up. Clocks: throughput is taken on the reader's own clock; a
+//! latency is the reader's receive time minus the send time the publisher wrote into the params
+//! header's `acked` field (CLOCK_REALTIME, common to every process of the machine).
+
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+use anyhow::bail;
+use ipc::control::{Control, ControlKind, ControlRole};
+use ipc::names::{self, InboxName, RunId};
+use ipc::params::{Expect, ParamsPublisher, ParamsSubscriber};
+use ipc::rollouts::{
+    LAYOUT_TIME_MAJOR, RolloutHeader, RolloutLimits, RolloutReceiver, RolloutSender,
+    TransitionRecord,
+};
+use ipc::wake::Inbox;
+
+/// The config hash of a benchmark run.
+const BENCH_HASH: u64 = 0x00be_0c4b_e0c4_be0c;
+
+fn now_ns() -> u64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as u64)
+}
+
+fn control(
+    node: &names::RoleNode,
+    run: &RunId,
+    n: usize,
+    role: ControlRole,
+    idx: u32,
+) -> anyhow::Result<Control> {
+    Ok(Control::new(node, run, BENCH_HASH, n, role, idx)?)
+}
+
+/// Waits until `n` peers said Ready (or `timeout` passes).
+fn await_ready(
+    control: &mut Control,
+    inbox: &Inbox,
+    n: usize,
+    timeout: Duration,
+) -> anyhow::Result<()> {
+    let start = Instant::now();
+    let mut ready = std::collections::HashSet::new();
+    while ready.len() < n {
+        for m in control.receive()? {
+            if m.kind == ControlKind::Ready && m.role == ControlRole::Actor {
+                ready.insert(m.index);
+            }
+        }
+        if start.elapsed() > timeout {
+            bail!("only {} of {n} benchmark peers became ready", ready.len());
+        }
+        if !inbox.wait(Duration::from_millis(10))? {
+            control.update_connections()?;
+        }
+    }
+    Ok(())
+}
+
+fn stopped(control: &mut Control) -> anyhow::Result<bool> {
+    Ok(control
+        .receive()?
+        .iter()
+        .any(|m| m.kind == ControlKind::Stop && m.role == ControlRole::Launcher))
+}
+
+/// What the rollout reader measured.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Received {
+    /// Records received.
+    pub records: u64,
+    /// Seconds from the first to the last message.
+    pub seconds: f64,
+}
+
+/// The reader side: takes rollouts until the driver says Stop.
+pub fn rollout_reader(run: &RunId, max_records: usize) -> anyhow::Result<Received> {
+    let node = names::node(run, "actor-0")?;
+    let inbox = Inbox::new(&node, run, InboxName::Learner, 1)?;
+    let mut control = control(&node, run, 1, ControlRole::Actor, 0)?;
+    let mut reader = RolloutReceiver::new(
+        &node,
+        run,
+        RolloutLimits {
+            config_hash: BENCH_HASH,
+            n_actors: 1,
+            n_envs: 1,
+            n_actions: 2,
+            max_records,
+        },
+    )?;
+    control.send(ControlKind::Ready, 0)?;
+    let (mut records, mut first, mut last) = (0u64, None, Instant::now());
+    let mut checksum = 0.0f32;
+    loop {
+        // Every record is read (as a learner reads it), not only counted.
+        let got = reader.drain(|_, r| {
+            records += r.len() as u64;
+            checksum += r.iter().map(|t| t.reward + t.obs[0]).sum::<f32>();
+        })?;
+        if got > 0 {
+            last = Instant::now();
+            first.get_or_insert(last);
+        } else {
+            if stopped(&mut control)? {
+                break;
+            }
+            if !inbox.wait(Duration::from_millis(50))? {
+                control.update_connections()?;
+            }
+        }
+    }
+    std::hint::black_box(checksum);
+    Ok(Received {
+        records,
+        seconds: first.map_or(0.0, |f| (last - f).as_secs_f64()),
+    })
+}
+
+/// The sender side: once the reader is ready, sends rollouts of `size` records for `seconds`
+/// (a rollout refused by a full reader is sent again), then says Stop and runs `until_done` (which
+/// waits for the reader) while its ports still exist — a message whose sender is gone before the
+/// reader attached is lost. Returns rollouts sent and what `until_done` returned.
+pub fn rollout_sender<T>(
+    run: &RunId,
+    size: usize,
+    seconds: f64,
+    until_done: impl FnOnce() -> anyhow::Result<T>,
+) -> anyhow::Result<(u64, T)> {
+    let node = names::node(run, "launcher")?;
+    let inbox = Inbox::new(&node, run, InboxName::ReplayServer, 1)?;
+    let mut control = control(&node, run, 1, ControlRole::Launcher, 0)?;
+    let sender = RolloutSender::new(&node, run, 1, size, InboxName::Learner)?;
+    await_ready(&mut control, &inbox, 1, Duration::from_secs(20))?;
+    let record = TransitionRecord {
+        obs: [0.1, 0.2, 0.3, 0.4],
+        next_obs: [0.5, 0.6, 0.7, 0.8],
+        reward: 1.0,
+        discount: 1.0,
+        action: 1,
+        flags: 0,
+    };
+    let header = RolloutHeader {
+        config_hash: BENCH_HASH,
+        params_version: 0,
+        seq: 0,
+        actor_idx: 0,
+        n_envs: 1,
+        n_records: 0,
+        layout: LAYOUT_TIME_MAJOR,
+    };
+    sender.update_connections()?;
+    let start = Instant::now();
+    let mut sent = 0u64;
+    while start.elapsed().as_secs_f64() < seconds {
+        if sender.send(
+            RolloutHeader {
+                seq: sent,
+                ..header
+            },
+            size,
+            |_| record,
+        )? == 1
+        {
+            sent += 1;
+        } else {
+            std::thread::yield_now();
+        }
+    }
+    // Let the reader drain what is queued before it is told to stop.
+    std::thread::sleep(Duration::from_millis(50));
+    control.send(ControlKind::Stop, sent)?;
+    let done = until_done()?;
+    drop(sender);
+    Ok((sent, done))
+}
+
+/// Latencies one params reader saw, in nanoseconds, sorted.
+pub type Latencies = Vec<u64>;
+
+/// A params reader: records the latency of every publication until Stop.
+pub fn params_reader(
+    run: &RunId,
+    index: u32,
+    readers: usize,
+    n_params: usize,
+) -> anyhow::Result<Latencies> {
+    let node = names::node(run, &format!("actor-{index}"))?;
+    let inbox = Inbox::new(&node, run, InboxName::Actors, readers)?;
+    let mut control = control(&node, run, readers, ControlRole::Actor, index)?;
+    let expect = Expect {
+        config_hash: BENCH_HASH,
+        layout_hash: 1,
+        n_params,
+    };
+    let mut sub = ParamsSubscriber::new(&node, run, expect, readers)?;
+    let mut out = vec![0.0f32; n_params];
+    let mut lat = Vec::new();
+    control.send(ControlKind::Ready, 0)?;
+    loop {
+        if let Some(r) = sub.latest(&mut out)? {
+            let now = now_ns();
+            if r.acked > 0 {
+                lat.push(now.saturating_sub(r.acked));
+            }
+        } else if stopped(&mut control)? {
+            break;
+        } else if !inbox.wait(Duration::from_millis(50))? {
+            control.update_connections()?;
+        }
+    }
+    lat.sort_unstable();
+    Ok(lat)
+}
+
+/// The publisher: once `readers` readers are ready, publishes params of `n_params` floats every
+/// `period` for `seconds` (the send time in the header), then says Stop and runs `until_done`
+/// (which waits for the readers) while its ports still exist.
+pub fn params_publisher<T>(
+    run: &RunId,
+    readers: usize,
+    n_params: usize,
+    (period, seconds): (Duration, f64),
+    until_done: impl FnOnce() -> anyhow::Result<T>,
+) -> anyhow::Result<(u64, T)> {
+    let node = names::node(run, "learner")?;
+    let inbox = Inbox::new(&node, run, InboxName::Learner, readers)?;
+    let mut control = control(&node, run, readers, ControlRole::Launcher, 0)?;
+    let expect = Expect {
+        config_hash: BENCH_HASH,
+        layout_hash: 1,
+        n_params,
+    };
+    let publisher = ParamsPublisher::new(&node, run, expect, readers)?;
+    await_ready(&mut control, &inbox, readers, Duration::from_secs(20))?;
+    publisher.update_connections()?;
+    std::thread::sleep(Duration::from_millis(20));
+    let params: Vec<f32> = (0..n_params).map(|i| i as f32 * 1e-3).collect();
+    let start = Instant::now();
+    let mut sent = 0u64;
+    while start.elapsed().as_secs_f64() < seconds {
+        publisher.publish(&params, sent, now_ns())?;
+        sent += 1;
+        std::thread::sleep(period);
+    }
+    control.send(ControlKind::Stop, sent)?;
+    let done = until_done()?;
+    drop(publisher);
+    Ok((sent, done))
+}
+
+/// The value at quantile `q` of sorted `values`.
+pub fn quantile(values: &[u64], q: f64) -> u64 {
+    if values.is_empty() {
+        return 0;
+    }
+    values[((values.len() - 1) as f64 * q).round() as usize]
+}
