@@ -267,7 +267,8 @@ fn memcpy_rate(size: usize, seconds: f64) -> f64 {
 
 /// `fulcrum bench ipc`: rollout throughput between two processes (and two threads) for rollouts
 /// of 1, 32 and 256 records against memcpy of the same bytes; params broadcast latency to 1, 4
-/// and 8 readers at hidden 24, 32, 64.
+/// and 8 readers at hidden 24, 32, 64. Throughput is records the reader received (and read) over
+/// the sender's sending window.
 pub fn ipc(seconds: f64) -> anyhow::Result<()> {
     for size in [1usize, 32, 256] {
         let memcpy = memcpy_rate(size, seconds.min(1.0));
@@ -295,12 +296,13 @@ pub fn ipc(seconds: f64) -> anyhow::Result<()> {
                     let reader = std::thread::spawn(move || {
                         roles::bench_ipc::rollout_reader(&reader_run, size)
                     });
-                    let (_, got) = roles::bench_ipc::rollout_sender(&run, size, seconds, || {
-                        reader
-                            .join()
-                            .map_err(|_| anyhow::anyhow!("the reader thread panicked"))?
-                    })?;
-                    (got.records, got.seconds)
+                    let (secs, got) =
+                        roles::bench_ipc::rollout_sender(&run, size, seconds, || {
+                            reader
+                                .join()
+                                .map_err(|_| anyhow::anyhow!("the reader thread panicked"))?
+                        })?;
+                    (got.records, secs)
                 }
             };
             let rate = records as f64 / secs.max(1e-9);

@@ -76,7 +76,7 @@ fn stopped(control: &mut Control) -> anyhow::Result<bool> {
 pub struct Received {
     /// Records received.
     pub records: u64,
-    /// Seconds from the first to the last message.
+    /// Seconds from the first to the last message (on the reader's clock).
     pub seconds: f64,
 }
 
@@ -127,13 +127,13 @@ pub fn rollout_reader(run: &RunId, max_records: usize) -> anyhow::Result<Receive
 /// The sender side: once the reader is ready, sends rollouts of `size` records for `seconds`
 /// (a rollout refused by a full reader is sent again), then says Stop and runs `until_done` (which
 /// waits for the reader) while its ports still exist — a message whose sender is gone before the
-/// reader attached is lost. Returns rollouts sent and what `until_done` returned.
+/// reader attached is lost. Returns the seconds it sent for, and what `until_done` returned.
 pub fn rollout_sender<T>(
     run: &RunId,
     size: usize,
     seconds: f64,
     until_done: impl FnOnce() -> anyhow::Result<T>,
-) -> anyhow::Result<(u64, T)> {
+) -> anyhow::Result<(f64, T)> {
     let node = names::node(run, "launcher")?;
     let inbox = Inbox::new(&node, run, InboxName::ReplayServer, 1)?;
     let mut control = control(&node, run, 1, ControlRole::Launcher, 0)?;
@@ -174,12 +174,14 @@ pub fn rollout_sender<T>(
             std::thread::yield_now();
         }
     }
+    // The whole sending window: a lower bound of the rate (the reader may still be draining).
+    let elapsed = start.elapsed().as_secs_f64();
     // Let the reader drain what is queued before it is told to stop.
     std::thread::sleep(Duration::from_millis(50));
     control.send(ControlKind::Stop, sent)?;
     let done = until_done()?;
     drop(sender);
-    Ok((sent, done))
+    Ok((elapsed, done))
 }
 
 /// Latencies one params reader saw, in nanoseconds, sorted.
