@@ -270,10 +270,22 @@ fn memcpy_rate(size: usize, seconds: f64) -> f64 {
 /// and 8 readers at hidden 24, 32, 64. Throughput is records the reader received (and read) over
 /// the sender's sending window.
 pub fn ipc(seconds: f64) -> anyhow::Result<()> {
+    let mut runs = Vec::new();
+    let result = ipc_cases(seconds, &mut runs);
+    // A last sweep: a node torn down on another thread can leave its run's 16-byte management
+    // file after the per-case cleanup (seen once in a while in thread mode).
+    for run in &runs {
+        let _ = roles::role::clean_run(run);
+    }
+    result
+}
+
+fn ipc_cases(seconds: f64, runs: &mut Vec<roles::role::RunId>) -> anyhow::Result<()> {
     for size in [1usize, 32, 256] {
         let memcpy = memcpy_rate(size, seconds.min(1.0));
         for mode in [PeerMode::Process, PeerMode::Thread] {
             let run = bench_run(&format!("r{size}{}", mode.name()))?;
+            runs.push(run.clone());
             let (records, secs) = match mode {
                 PeerMode::Process => {
                     let child = spawn_peer(&[
@@ -320,6 +332,7 @@ pub fn ipc(seconds: f64) -> anyhow::Result<()> {
         for readers in [1usize, 4, 8] {
             for mode in [PeerMode::Process, PeerMode::Thread] {
                 let run = bench_run(&format!("p{hidden}x{readers}{}", mode.name()))?;
+                runs.push(run.clone());
                 let period = std::time::Duration::from_millis(1);
                 let mut latencies: Vec<u64> = Vec::new();
                 match mode {

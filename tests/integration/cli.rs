@@ -77,7 +77,15 @@ fn bench_prints_machine_readable_lines() {
 
 #[test]
 fn bench_ipc_measures_processes_threads_and_memcpy_and_cleans_up() {
-    let out = fulcrum(&["bench", "ipc", "--seconds", "0.05"]);
+    let child = std::process::Command::new(env!("CARGO_BIN_EXE_fulcrum"))
+        .args(["bench", "ipc", "--seconds", "0.05"])
+        .env("RUST_LOG", "warn")
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("spawn");
+    let prefix = format!("fulcrum_bench-{}-", child.id());
+    let out = child.wait_with_output().expect("wait");
     assert!(out.status.success(), "{}", text(&out.stderr));
     let stdout = text(&out.stdout);
     let field = |line: &str, key: &str| -> f64 {
@@ -107,12 +115,12 @@ fn bench_ipc_measures_processes_threads_and_memcpy_and_cleans_up() {
         assert!(field(line, "samples=") > 0.0, "{line}");
         assert!(field(line, "p99_us=") >= field(line, "p50_us="), "{line}");
     }
-    // Its runs leave nothing in shared memory.
+    // Its runs (named after its pid) leave nothing in shared memory.
     let left: Vec<String> = fs::read_dir("/dev/shm")
         .expect("/dev/shm")
         .flatten()
         .map(|e| e.file_name().to_string_lossy().into_owned())
-        .filter(|n| n.starts_with("fulcrum_bench-"))
+        .filter(|n| n.starts_with(&prefix))
         .collect();
     assert!(left.is_empty(), "{left:?}");
 }
