@@ -233,6 +233,39 @@ fn two_runs_at_once_do_not_interfere() {
     }
 }
 
+/// `fulcrum train --algo ALGO` into `dir` with a budget it never reaches (end it with
+/// [`interrupt`]).
+fn start_endless_run(dir: &Path, algo: &str) -> std::process::Child {
+    Command::new(env!("CARGO_BIN_EXE_fulcrum"))
+        .args([
+            "train",
+            "--algo",
+            algo,
+            "--episodes",
+            "1000000",
+            "--run-dir",
+            path(dir),
+        ])
+        .env("RUST_LOG", "warn")
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("spawn")
+}
+
+/// Ctrl-C to a `fulcrum train`: it must end cleanly.
+fn interrupt(mut child: std::process::Child) {
+    // SAFETY: kill(2) on the child we spawned: SIGINT, as Ctrl-C would.
+    unsafe {
+        libc::kill(child.id() as libc::pid_t, libc::SIGINT);
+    }
+    let status = child.wait().expect("wait");
+    assert!(
+        status.success(),
+        "an interrupted run must end cleanly: {status}"
+    );
+}
+
 /// Waits (a minute at most) until the run in `dir` has logged `n` episodes.
 fn wait_for_episodes(dir: &Path, n: usize) {
     let start = Instant::now();
@@ -373,21 +406,7 @@ fn messages_with_another_config_or_non_finite_values_are_rejected() {
     use ipc::rollouts::{LAYOUT_TIME_MAJOR, RolloutHeader, RolloutSender, TransitionRecord};
     let root = tempfile::tempdir().expect("tempdir");
     let dir = root.path().join("attacked");
-    let mut child = Command::new(env!("CARGO_BIN_EXE_fulcrum"))
-        .args([
-            "train",
-            "--algo",
-            "a2c",
-            "--episodes",
-            "1000000",
-            "--run-dir",
-            path(&dir),
-        ])
-        .env("RUST_LOG", "warn")
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("spawn");
+    let child = start_endless_run(&dir, "a2c");
     wait_for_episodes(&dir, 5);
     let ctx = roles::role::RunContext::open(&dir, None).expect("run");
     let node = ipc::names::node(&ctx.run, "intruder").expect("node");
@@ -428,12 +447,7 @@ fn messages_with_another_config_or_non_finite_values_are_rejected() {
     std::thread::sleep(Duration::from_millis(300));
     drop(sender);
     drop(node);
-    // SAFETY: kill(2) on the child we spawned: SIGINT, as Ctrl-C would.
-    unsafe {
-        libc::kill(child.id() as libc::pid_t, libc::SIGINT);
-    }
-    let status = child.wait().expect("wait");
-    assert!(status.success());
+    interrupt(child);
     let s = summary(&dir);
     assert_eq!(s["stopped_early"], true);
     assert!(s["rejected_messages"].as_u64().expect("count") >= 2, "{s}");
@@ -604,21 +618,7 @@ fn killed_actors_are_restarted_and_the_run_goes_on() {
     let root = tempfile::tempdir().expect("tempdir");
     for algo in ["ddqn", "a2c", "a3c"] {
         let dir = root.path().join(algo);
-        let mut child = Command::new(env!("CARGO_BIN_EXE_fulcrum"))
-            .args([
-                "train",
-                "--algo",
-                algo,
-                "--episodes",
-                "1000000",
-                "--run-dir",
-                path(&dir),
-            ])
-            .env("RUST_LOG", "warn")
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped())
-            .spawn()
-            .expect("spawn");
+        let child = start_endless_run(&dir, algo);
         wait_for_episodes(&dir, 20);
         let mut kills = 0;
         for _ in 0..2 {
@@ -635,12 +635,7 @@ fn killed_actors_are_restarted_and_the_run_goes_on() {
             std::thread::sleep(Duration::from_millis(300));
         }
         assert!(kills >= 1, "{algo}: no actor process found to kill");
-        // SAFETY: kill(2) on the child we spawned: SIGINT, as Ctrl-C would.
-        unsafe {
-            libc::kill(child.id() as libc::pid_t, libc::SIGINT);
-        }
-        let status = child.wait().expect("wait");
-        assert!(status.success(), "{algo}");
+        interrupt(child);
         let s = summary(&dir);
         assert!(
             s["actor_restarts"].as_u64().expect("count") >= 1,
