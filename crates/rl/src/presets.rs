@@ -207,10 +207,13 @@ fn tuned(algo: Algo, hidden: usize) -> Config {
             c.pg.value_coef = 0.5;
             c.pg.standardize_returns = true;
         }
-        // Measured: the chapter's one-step actor-critic with two actors at one barrier and a
-        // halved value loss weight. (Global gradient-norm clipping broke every actor-critic
-        // variant we tried: the critic's large early gradients scale the actor's to nothing.)
+        // Measured: the chapter's one-step actor-critic with a halved value loss weight and one
+        // actor (10 seeds, mean reward at h24/32/64: 155 / 206 / 218 with one actor against
+        // 142 / 122 / 226 with two at one barrier, which halves the updates per episode).
+        // (Global gradient-norm clipping broke every actor-critic variant we tried: the critic's
+        // large early gradients scale the actor's to nothing.)
         Algo::A2c => {
+            c.actors = 1;
             c.network = SEPARATE_ONE_LAYER;
             c.optim.value_lr = Some(5e-3);
             c.pg.rollout_len = 1;
