@@ -54,16 +54,6 @@ pub enum Rejection {
 }
 
 impl Rejection {
-    /// Every reason, in counter order.
-    pub const ALL: [Rejection; 6] = [
-        Rejection::ConfigHash,
-        Rejection::LayoutHash,
-        Rejection::Index,
-        Rejection::Size,
-        Rejection::Field,
-        Rejection::NonFinite,
-    ];
-
     /// What the reason means, for logs and errors.
     pub fn describe(self) -> &'static str {
         match self {
@@ -285,24 +275,6 @@ impl<T: Record, H: Record> Receiver<T, H> {
             }
         }
         Ok(taken)
-    }
-
-    /// Takes at most one valid message (dropping bad ones before it); true if one was taken.
-    pub fn take_one(&mut self, take: impl FnOnce(&H, &[T])) -> Result<bool, PortError> {
-        while let Some(sample) = self
-            .subscriber
-            .receive()
-            .map_err(|e| PortError::new(format!("receiving {} messages", self.channel), e))?
-        {
-            match (self.check)(sample.user_header(), sample.payload()) {
-                Ok(()) => {
-                    take(sample.user_header(), sample.payload());
-                    return Ok(true);
-                }
-                Err(reason) => self.rejected.count(reason, self.channel),
-            }
-        }
-        Ok(false)
     }
 
     /// Connects to senders that appeared since the last receive.

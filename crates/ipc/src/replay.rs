@@ -378,13 +378,6 @@ impl ReplayClient {
         self.pending = None;
     }
 
-    /// Servers the pending request reached.
-    pub fn servers_reached(&self) -> usize {
-        self.pending
-            .as_ref()
-            .map_or(0, |p| p.number_of_server_connections())
-    }
-
     /// Sends the priorities of the last batch.
     pub fn send_priorities(&mut self, records: &[PriorityRecord]) -> Result<(), PortError> {
         self.priorities_sent += 1;

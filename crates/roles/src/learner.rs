@@ -327,15 +327,6 @@ struct Trained {
     rejected: u64,
 }
 
-/// The answer to the learner's last sample request.
-#[derive(Debug, Clone, Copy, Default)]
-struct Counters {
-    inserted: u64,
-    rollouts: u64,
-    episode_end_rollouts: u64,
-    params_version: u64,
-}
-
 fn train_value(hub: &mut Hub) -> anyhow::Result<Trained> {
     let ctx = hub.ctx;
     let config = &ctx.config;
@@ -352,7 +343,8 @@ fn train_value(hub: &mut Hub) -> anyhow::Result<Trained> {
 
     let mut batches = vec![SampledBatch::default(); MAX_BATCHES_PER_ANSWER as usize];
     let mut priorities = Vec::new();
-    let mut seen = Counters::default();
+    // The counters of the last answer.
+    let mut seen = SampleResponseHeader::default();
     let mut episode_ends_seen = 0u64;
     // Learner-step counts at which the target is copied (one per round that ended episodes).
     let mut target_copies: VecDeque<u64> = VecDeque::new();
@@ -420,12 +412,7 @@ fn train_value(hub: &mut Hub) -> anyhow::Result<Trained> {
         } else {
             answers.1 += 1;
         }
-        seen = Counters {
-            inserted: h.inserted,
-            rollouts: h.rollouts,
-            episode_end_rollouts: h.episode_end_rollouts,
-            params_version: h.params_version,
-        };
+        seen = h;
         if seen.episode_end_rollouts > episode_ends_seen {
             episode_ends_seen = seen.episode_end_rollouts;
             target_copies.push_back(limiter.allowed_learner_steps(seen.inserted));
