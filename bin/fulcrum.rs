@@ -191,6 +191,19 @@ struct TrainArgs {
     /// its roles by hand; start nothing (distributed backend; see deploy/README.md).
     #[arg(long)]
     prepare: bool,
+    /// Go on with the stopped or crashed run in this directory from its checkpoint.bin, with its
+    /// own config.toml (params version, episode and step counters continue; its logs are
+    /// appended to).
+    #[arg(
+        long,
+        value_name = "RUN_DIR",
+        conflicts_with_all = ["algo", "preset", "hidden", "actors", "envs_per_actor", "episodes", "seed", "config", "run_dir", "prepare"]
+    )]
+    resume: Option<PathBuf>,
+    /// Learner steps between two checkpoints (the learner also writes one when it starts and
+    /// when it stops).
+    #[arg(long, default_value_t = roles::role::CHECKPOINT_EVERY, value_parser = clap::value_parser!(u64).range(1..))]
+    checkpoint_every: u64,
 }
 
 /// `--algo`: one of the names `rl::Algo` knows, listed in `--help`.
@@ -311,8 +324,13 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                     lockstep: args.lockstep,
                     connect_timeout: std::time::Duration::from_secs_f64(args.connect_timeout),
                     prepare_only: args.prepare,
+                    checkpoint_every: args.checkpoint_every,
                 },
             };
+            if let Some(dir) = &args.resume {
+                train::resume(dir, &backend, args.until_solved)?;
+                return Ok(ExitCode::SUCCESS);
+            }
             if args.prepare && args.backend == Backend::Local {
                 anyhow::bail!(
                     "--prepare writes a run for the distributed backend; drop --backend local"

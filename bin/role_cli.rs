@@ -30,6 +30,14 @@ pub struct RoleArgs {
     /// Seconds to wait for a peer (the learner's first params, the replay server) before giving up.
     #[arg(long, default_value_t = 30.0, value_parser = seconds)]
     pub connect_timeout: f64,
+    /// Learner: steps between two checkpoints (checkpoint.bin in the run directory; a learner
+    /// started on a run directory that holds one resumes the run from it).
+    #[arg(long, default_value_t = roles::role::CHECKPOINT_EVERY, value_parser = clap::value_parser!(u64).range(1..))]
+    pub checkpoint_every: u64,
+    /// Actor: how many processes of this actor index ran before this one (a supervisor that
+    /// restarts it counts them); a replacement draws fresh random streams.
+    #[arg(long, default_value_t = 0)]
+    pub restart: u64,
 }
 
 fn seconds(text: &str) -> Result<f64, String> {
@@ -52,9 +60,11 @@ pub enum RoleKind {
     ReplayServer,
 }
 
-/// Logs to stderr (a role's log file when the launcher started it).
+/// Logs to stderr (a role's log file when the launcher started it: no colour codes then).
 pub fn init_tracing() {
+    use std::io::IsTerminal as _;
     tracing_subscriber::fmt()
+        .with_ansi(std::io::stderr().is_terminal())
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env()
                 .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
@@ -75,6 +85,8 @@ pub fn run_role(kind: RoleKind, args: &RoleArgs) -> anyhow::Result<()> {
         connect_timeout: Duration::from_secs_f64(args.connect_timeout),
         stop,
         until_solved: args.until_solved,
+        checkpoint_every: args.checkpoint_every,
+        restart: args.restart,
     };
     let result = run_kind(kind, &ctx, &options);
     // The last role of a run to leave removes its files, however it ended (an actor that gave up

@@ -6,7 +6,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
-use anyhow::Context;
+use anyhow::{Context, bail};
 use indicatif::{ProgressBar, ProgressStyle};
 use roles::config_file::{self, Overrides};
 use roles::local_run;
@@ -108,6 +108,8 @@ pub enum Backend {
         connect_timeout: Duration,
         /// Write the run directory and print how to start its roles; start nothing.
         prepare_only: bool,
+        /// Learner steps between two checkpoints.
+        checkpoint_every: u64,
     },
 }
 
@@ -130,27 +132,95 @@ pub fn train(
     {
         return prepare(&config, &run_dir, *lockstep, until_solved);
     }
-    // Ctrl-C or SIGTERM ends the run cleanly: the trainer stops between steps, then the summary
-    // and the snapshot are written as for a finished run (marked `stopped_early`).
+    let mut progress = interruptible_progress(config.episodes)?;
+    let summary = match backend {
+        Backend::Local => local_run::run(&config, &run_dir, until_solved, &mut progress),
+        Backend::Distributed { .. } => {
+            run_dir.write_config(&config)?;
+            run_distributed(&run_dir, backend, until_solved, false, &mut progress)
+        }
+    };
+    finish(progress, summary, &run_dir)
+}
+
+/// `train --resume DIR`: goes on with the stopped (or crashed) distributed run in DIR from its
+/// checkpoint, with its own config.toml; `episodes.jsonl` and the logs are appended to.
+pub fn resume(path: &Path, backend: &Backend, until_solved: bool) -> anyhow::Result<()> {
+    if !matches!(
+        backend,
+        Backend::Distributed {
+            prepare_only: false,
+            ..
+        }
+    ) {
+        bail!("--resume continues a distributed run: drop --backend local and --prepare");
+    }
+    let run_dir = RunDir::open_existing(path)?;
+    let config = run_dir.read_config()?;
+    let ctx = RunContext::open(path, None)?;
+    let alive = roles::role::live_roles(&ctx.run)?;
+    if !alive.is_empty() {
+        bail!(
+            "the run in {} is still running ({} alive): stop it first (Ctrl-C its launcher or SIGTERM its learner)",
+            path.display(),
+            alive.join(", ")
+        );
+    }
+    let checkpoint_path = run_dir.checkpoint_path();
+    if !checkpoint_path.exists() {
+        bail!(
+            "{} has no checkpoint.bin: nothing to resume from (its learner never started)",
+            path.display()
+        );
+    }
+    let cp = roles::checkpoint::read_for(&checkpoint_path, &config)?;
+    if let Ok(summary) = run_dir.read_summary()
+        && !summary.stopped_early
+    {
+        bail!(
+            "the run in {} is complete ({} episodes; see summary.json): nothing to resume",
+            path.display(),
+            summary.episodes
+        );
+    }
+    // Files its dead roles left in shared memory.
+    let removed = roles::role::clean_run(&ctx.run)?;
+    tracing::info!(
+        learner_steps = cp.learner_steps,
+        episodes = cp.episodes,
+        removed_files = removed,
+        "resuming {}",
+        path.display()
+    );
+    println!(
+        "resuming {} from its checkpoint: learner step {}, {} env steps, {} episodes logged",
+        path.display(),
+        cp.learner_steps,
+        cp.env_steps,
+        roles::run_log::read_episodes(&run_dir.episodes_path())?.len()
+    );
+    let mut progress = interruptible_progress(config.episodes)?;
+    let summary = run_distributed(&run_dir, backend, until_solved, true, &mut progress);
+    finish(progress, summary, &run_dir)
+}
+
+/// The progress display, told when Ctrl-C or SIGTERM asks to end the run: the trainer then stops
+/// between steps, and the summary and snapshot are written as for a finished run (marked
+/// `stopped_early`).
+fn interruptible_progress(budget: u64) -> anyhow::Result<ProgressDisplay> {
     let interrupted = Arc::new(AtomicBool::new(false));
     let flag = Arc::clone(&interrupted);
     ctrlc::set_handler(move || flag.store(true, Ordering::Relaxed))
         .context("installing the Ctrl-C/SIGTERM handler")?;
-    let mut progress = ProgressDisplay::new(config.episodes, interrupted);
-    let summary = match backend {
-        Backend::Local => local_run::run(&config, &run_dir, until_solved, &mut progress),
-        Backend::Distributed {
-            mode,
-            lockstep,
-            connect_timeout,
-            ..
-        } => run_distributed(
-            &config,
-            &run_dir,
-            (*mode, *lockstep, *connect_timeout, until_solved),
-            &mut progress,
-        ),
-    };
+    Ok(ProgressDisplay::new(budget, interrupted))
+}
+
+/// Ends the display and prints how the run ended.
+fn finish(
+    progress: ProgressDisplay,
+    summary: anyhow::Result<Summary>,
+    run_dir: &RunDir,
+) -> anyhow::Result<()> {
     progress.finish();
     let summary = summary?;
     if summary.stopped_early {
@@ -164,13 +234,24 @@ pub fn train(
 }
 
 fn run_distributed(
-    config: &rl::Config,
     run_dir: &RunDir,
-    (mode, lockstep, connect_timeout, until_solved): (launch::Mode, bool, Duration, bool),
+    backend: &Backend,
+    until_solved: bool,
+    resume: bool,
     progress: &mut ProgressDisplay,
 ) -> anyhow::Result<Summary> {
-    run_dir.write_config(config)?;
+    let Backend::Distributed {
+        mode,
+        lockstep,
+        connect_timeout,
+        checkpoint_every,
+        ..
+    } = *backend
+    else {
+        bail!("the distributed backend was not chosen");
+    };
     let ctx = RunContext::open(run_dir.path(), None)?;
+    let config = &ctx.config;
     tracing::info!(
         algo = config.algo.name(),
         preset = config.preset.name(),
@@ -190,6 +271,8 @@ fn run_distributed(
             connect_timeout,
             until_solved,
             exe,
+            checkpoint_every,
+            resume,
         },
         progress,
     )

@@ -8,15 +8,17 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
-fn path(p: &Path) -> &str {
+pub(crate) fn path(p: &Path) -> &str {
     p.to_str().expect("utf-8 path")
 }
 
-/// `(actor, return, length)` of every episode line, in order.
-fn episodes(dir: &Path) -> Vec<(u64, f64, u64)> {
+/// `(actor, return, length)` of every whole episode line, in order (a line being written while
+/// the run goes on is left out).
+pub(crate) fn episodes(dir: &Path) -> Vec<(u64, f64, u64)> {
     fs::read_to_string(dir.join("episodes.jsonl"))
         .expect("episodes.jsonl")
-        .lines()
+        .split_inclusive('\n')
+        .filter(|l| l.ends_with('\n'))
         .map(|l| {
             let v: serde_json::Value = serde_json::from_str(l).expect("a JSON line");
             (
@@ -48,13 +50,13 @@ fn per_actor(eps: &[(u64, f64, u64)], actor: u64) -> Vec<(f64, u64)> {
         .collect()
 }
 
-fn summary(dir: &Path) -> serde_json::Value {
+pub(crate) fn summary(dir: &Path) -> serde_json::Value {
     serde_json::from_str(&fs::read_to_string(dir.join("summary.json")).expect("summary.json"))
         .expect("summary JSON")
 }
 
 /// Asserts that nothing of the run in `dir` is left in shared memory or iceoryx2's directories.
-fn assert_no_files_left(dir: &Path) {
+pub(crate) fn assert_no_files_left(dir: &Path) {
     let run = roles::role::run_id_of(dir).expect("run id");
     let left = roles::role::run_files(&run).expect("listing");
     assert!(left.is_empty(), "run {} left {left:?}", run.as_str());
@@ -235,7 +237,7 @@ fn two_runs_at_once_do_not_interfere() {
 
 /// `fulcrum train --algo ALGO` into `dir` with a budget it never reaches (end it with
 /// [`interrupt`]).
-fn start_endless_run(dir: &Path, algo: &str) -> std::process::Child {
+pub(crate) fn start_endless_run(dir: &Path, algo: &str) -> std::process::Child {
     Command::new(env!("CARGO_BIN_EXE_fulcrum"))
         .args([
             "train",
@@ -254,7 +256,7 @@ fn start_endless_run(dir: &Path, algo: &str) -> std::process::Child {
 }
 
 /// Ctrl-C to a `fulcrum train`: it must end cleanly.
-fn interrupt(mut child: std::process::Child) {
+pub(crate) fn interrupt(mut child: std::process::Child) {
     // SAFETY: kill(2) on the child we spawned: SIGINT, as Ctrl-C would.
     unsafe {
         libc::kill(child.id() as libc::pid_t, libc::SIGINT);
@@ -267,7 +269,7 @@ fn interrupt(mut child: std::process::Child) {
 }
 
 /// Waits (a minute at most) until the run in `dir` has logged `n` episodes.
-fn wait_for_episodes(dir: &Path, n: usize) {
+pub(crate) fn wait_for_episodes(dir: &Path, n: usize) {
     let start = Instant::now();
     while fs::read_to_string(dir.join("episodes.jsonl")).map_or(0, |t| t.lines().count()) < n {
         assert!(
@@ -596,7 +598,7 @@ fn clean_removes_what_a_killed_run_left() {
 }
 
 /// Pids of processes whose command line holds every one of `needles`.
-fn pids_with(needles: &[&str]) -> Vec<i32> {
+pub(crate) fn pids_with(needles: &[&str]) -> Vec<i32> {
     let mut out = Vec::new();
     for entry in fs::read_dir("/proc").expect("/proc").flatten() {
         let Ok(pid) = entry.file_name().to_string_lossy().parse::<i32>() else {
@@ -611,41 +613,4 @@ fn pids_with(needles: &[&str]) -> Vec<i32> {
         }
     }
     out
-}
-
-#[test]
-fn killed_actors_are_restarted_and_the_run_goes_on() {
-    let root = tempfile::tempdir().expect("tempdir");
-    for algo in ["ddqn", "a2c", "a3c"] {
-        let dir = root.path().join(algo);
-        let child = start_endless_run(&dir, algo);
-        wait_for_episodes(&dir, 20);
-        let mut kills = 0;
-        for _ in 0..2 {
-            for pid in pids_with(&["role", "actor", "--actor-idx 1", path(&dir)]) {
-                // SAFETY: kill(2) on a process of this test's run.
-                unsafe {
-                    libc::kill(pid, libc::SIGKILL);
-                }
-                kills += 1;
-            }
-            let before = episodes(&dir).len();
-            // The run goes on: more episodes, from both actors again.
-            wait_for_episodes(&dir, before + 30);
-            std::thread::sleep(Duration::from_millis(300));
-        }
-        assert!(kills >= 1, "{algo}: no actor process found to kill");
-        interrupt(child);
-        let s = summary(&dir);
-        assert!(
-            s["actor_restarts"].as_u64().expect("count") >= 1,
-            "{algo}: {s}"
-        );
-        let eps = episodes(&dir);
-        assert!(
-            !per_actor(&eps[eps.len() - 20..], 1).is_empty() || algo == "ddqn",
-            "{algo}: actor 1 did not come back"
-        );
-        assert_no_files_left(&dir);
-    }
 }

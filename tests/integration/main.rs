@@ -6,6 +6,7 @@
 mod architecture;
 mod cli;
 mod distributed;
+mod recovery;
 mod train;
 
 use std::path::PathBuf;

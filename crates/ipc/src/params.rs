@@ -29,8 +29,36 @@ pub struct ParamsHeader {
     /// Number of f32 that follow.
     pub n_params: u64,
     /// Messages of the actors the learner had fully consumed at publication (what a lock-step
-    /// actor waits for).
+    /// actor waits for), counted since this learner started.
     pub acked: u64,
+    /// Env steps of the whole run the learner had counted at publication.
+    pub run_env_steps: u64,
+    /// Times the run had been resumed when this learner started (0 for a new run).
+    pub generation: u64,
+}
+
+/// What a params message says besides the params: written by the learner, read by the actors.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct ParamsStamp {
+    /// Learner steps of these params.
+    pub params_version: u64,
+    /// The learner's ack count (messages fully consumed since it started).
+    pub acked: u64,
+    /// Env steps of the whole run the learner had counted (a joining actor's ε clock starts
+    /// there).
+    pub run_env_steps: u64,
+    /// Times the run had been resumed (a resumed run's actors draw fresh random streams).
+    pub generation: u64,
+}
+
+impl ParamsStamp {
+    /// Version `params_version`, everything else zero.
+    pub fn at(params_version: u64) -> Self {
+        Self {
+            params_version,
+            ..Self::default()
+        }
+    }
 }
 
 /// What a channel end must agree on with its peers.
@@ -99,14 +127,9 @@ impl ParamsPublisher {
         Ok(Self { sender, expect })
     }
 
-    /// Publishes `params` as version `params_version`, written straight into shared memory, and
-    /// wakes the actors. Returns the number of readers it reached.
-    pub fn publish(
-        &self,
-        params: &[f32],
-        params_version: u64,
-        acked: u64,
-    ) -> Result<usize, PortError> {
+    /// Publishes `params` with `stamp`, written straight into shared memory, and wakes the
+    /// actors. Returns the number of readers it reached.
+    pub fn publish(&self, params: &[f32], stamp: ParamsStamp) -> Result<usize, PortError> {
         assert_eq!(
             params.len(),
             self.expect.n_params,
@@ -115,9 +138,11 @@ impl ParamsPublisher {
         let header = ParamsHeader {
             config_hash: self.expect.config_hash,
             layout_hash: self.expect.layout_hash,
-            params_version,
+            params_version: stamp.params_version,
             n_params: params.len() as u64,
-            acked,
+            acked: stamp.acked,
+            run_env_steps: stamp.run_env_steps,
+            generation: stamp.generation,
         };
         self.sender.send_slice(header, params)
     }
@@ -126,15 +151,6 @@ impl ParamsPublisher {
     pub fn update_connections(&self) -> Result<(), PortError> {
         self.sender.update_connections()
     }
-}
-
-/// Params as an actor received them.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct Received {
-    /// Their version.
-    pub params_version: u64,
-    /// The learner's ack count at publication.
-    pub acked: u64,
 }
 
 /// An actor's end.
@@ -164,13 +180,15 @@ impl ParamsSubscriber {
 
     /// Copies the newest valid params into `out`; `None` when nothing new (or nothing valid)
     /// arrived. Invalid messages are counted and dropped.
-    pub fn latest(&mut self, out: &mut [f32]) -> Result<Option<Received>, PortError> {
+    pub fn latest(&mut self, out: &mut [f32]) -> Result<Option<ParamsStamp>, PortError> {
         let mut newest = None;
         self.receiver.drain(|h, payload| {
             out.copy_from_slice(payload);
-            newest = Some(Received {
+            newest = Some(ParamsStamp {
                 params_version: h.params_version,
                 acked: h.acked,
+                run_env_steps: h.run_env_steps,
+                generation: h.generation,
             });
         })?;
         Ok(newest)
@@ -221,7 +239,7 @@ mod tests {
         let actor = names::node(&run, "actor-0").expect("node");
         let publisher = ParamsPublisher::new(&learner, &run, expect, 2).expect("publisher");
         publisher
-            .publish(&[1.0, 2.0, 3.0, 4.0, 5.0], 7, 0)
+            .publish(&[1.0, 2.0, 3.0, 4.0, 5.0], ParamsStamp::at(7))
             .expect("send");
         // The reader joins after the publication: history hands it over.
         let mut subscriber = ParamsSubscriber::new(&actor, &run, expect, 2).expect("subscriber");
@@ -230,8 +248,12 @@ mod tests {
         assert_eq!(out, [1.0, 2.0, 3.0, 4.0, 5.0]);
 
         // Watch semantics: of two quick publications only the newest is seen.
-        publisher.publish(&[0.0; 5], 8, 0).expect("send");
-        publisher.publish(&[9.0; 5], 9, 0).expect("send");
+        publisher
+            .publish(&[0.0; 5], ParamsStamp::at(8))
+            .expect("send");
+        publisher
+            .publish(&[9.0; 5], ParamsStamp::at(9))
+            .expect("send");
         assert_eq!(
             subscriber
                 .latest(&mut out)
@@ -254,13 +276,15 @@ mod tests {
             2,
         )
         .expect("publisher");
-        intruder.publish(&[5.0; 5], 10, 0).expect("send");
+        intruder
+            .publish(&[5.0; 5], ParamsStamp::at(10))
+            .expect("send");
         assert_eq!(wait_for(&mut subscriber, &intruder, &mut out), None);
         assert_eq!(subscriber.rejected().get(Rejection::ConfigHash), 1);
         drop(intruder);
         let broken = ParamsPublisher::new(&learner, &run, expect, 2).expect("publisher");
         broken
-            .publish(&[1.0, f32::NAN, 0.0, 0.0, 0.0], 11, 0)
+            .publish(&[1.0, f32::NAN, 0.0, 0.0, 0.0], ParamsStamp::at(11))
             .expect("send");
         assert_eq!(wait_for(&mut subscriber, &broken, &mut out), None);
         assert_eq!(subscriber.rejected().get(Rejection::NonFinite), 1);
@@ -280,6 +304,8 @@ mod tests {
             params_version: 0,
             n_params: 2,
             acked: 0,
+            run_env_steps: 0,
+            generation: 0,
         };
         assert_eq!(validate(&good, &[0.0, 1.0], &expect), Ok(()));
         assert_eq!(
@@ -327,7 +353,9 @@ mod tests {
         let node_b = names::node(&b, "actor-0").expect("node");
         let publisher = ParamsPublisher::new(&node_a, &a, expect, 2).expect("publisher");
         let mut subscriber = ParamsSubscriber::new(&node_b, &b, expect, 2).expect("subscriber");
-        publisher.publish(&[1.0; 3], 1, 0).expect("send");
+        publisher
+            .publish(&[1.0; 3], ParamsStamp::at(1))
+            .expect("send");
         let mut out = [0.0; 3];
         assert_eq!(wait_for(&mut subscriber, &publisher, &mut out), None);
     }

@@ -314,6 +314,12 @@ impl ReplayClient {
         })
     }
 
+    /// Counts priority updates on from `n` (a resumed learner that had taken `n` steps): requests
+    /// name the updates sent before them, the server learns the count from the first request.
+    pub fn continue_from(&mut self, n: u64) {
+        self.priorities_sent = n;
+    }
+
     /// True while a request awaits its answer.
     pub fn has_pending(&self) -> bool {
         self.pending.is_some()

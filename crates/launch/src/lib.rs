@@ -45,6 +45,11 @@ pub struct Launch {
     pub until_solved: bool,
     /// The binary that runs a role as `<exe> role <name> ...` (process mode).
     pub exe: PathBuf,
+    /// Learner steps between two checkpoints.
+    pub checkpoint_every: u64,
+    /// The run is resumed: its roles' logs are appended to, not started afresh (the learner
+    /// resumes from `checkpoint.bin` by itself).
+    pub resume: bool,
 }
 
 /// A role of the run.
@@ -187,8 +192,9 @@ fn send_sigterm(child: &tokio::process::Child) {
     }
 }
 
-/// Starts `role` as a child process, its output appended to its log.
-fn spawn_role(launch: &Launch, role: Role) -> anyhow::Result<tokio::process::Child> {
+/// Starts `role` as a child process, its output appended to its log; `restart` counts the
+/// processes of the same role before it in this generation.
+fn spawn_role(launch: &Launch, role: Role, restart: u64) -> anyhow::Result<tokio::process::Child> {
     let ctx = &launch.ctx;
     let log = std::fs::OpenOptions::new()
         .create(true)
@@ -215,6 +221,11 @@ fn spawn_role(launch: &Launch, role: Role) -> anyhow::Result<tokio::process::Chi
     if launch.until_solved {
         cmd.arg("--until-solved");
     }
+    match role {
+        Role::Learner => cmd.args(["--checkpoint-every", &launch.checkpoint_every.to_string()]),
+        _ if restart > 0 => cmd.args(["--restart", &restart.to_string()]),
+        _ => &mut cmd,
+    };
     // Role logs are files: info level unless FULCRUM_ROLE_LOG says otherwise.
     let level = std::env::var("FULCRUM_ROLE_LOG").unwrap_or_else(|_| "info".into());
     cmd.env("RUST_LOG", level)
@@ -229,70 +240,154 @@ fn spawn_role(launch: &Launch, role: Role) -> anyhow::Result<tokio::process::Chi
 /// Restarts of dead actors a run allows before it fails.
 pub const MAX_ACTOR_RESTARTS: u32 = 20;
 
+/// Times a run is resumed from its checkpoint after its learner or replay server died, before
+/// the launcher gives up.
+pub const MAX_RESUMES: u32 = 3;
+
+/// How a generation of the run (its roles from one start or resume) ended.
+enum Generation {
+    /// The learner finished (the budget, a stop, or an error already reported).
+    Ended,
+    /// The learner or the replay server died; the run can resume from its checkpoint.
+    CoreDied(String),
+}
+
 async fn run_processes(launch: &Launch, progress: &mut dyn Progress) -> anyhow::Result<()> {
     let ctx = &launch.ctx;
     let logs = ctx.run_dir.logs_dir();
     std::fs::create_dir_all(&logs).with_context(|| format!("cannot create {}", logs.display()))?;
+    if !launch.resume {
+        for role in roles_of(ctx) {
+            // A fresh log per run (a restarted or resumed role appends to its own).
+            File::create(log_path(ctx, role))
+                .with_context(|| format!("cannot create the log of {}", role.name()))?;
+        }
+    }
+    let mut follower = Follower::new(ctx.run_dir.episodes_path(), ctx.config.episodes);
+    let mut actor_restarts = 0u32;
+    let mut resumes = 0u32;
+    loop {
+        match run_generation(launch, progress, &mut follower, &mut actor_restarts).await? {
+            Generation::Ended => break,
+            Generation::CoreDied(what) => {
+                if resumes >= MAX_RESUMES {
+                    bail!("{what}; the run was resumed {resumes} times already, giving up");
+                }
+                if !ctx.run_dir.checkpoint_path().exists() {
+                    bail!("{what}; there is no checkpoint to resume from");
+                }
+                // Every role of the dead generation is gone: its files go before the next.
+                roles::role::clean_run(&ctx.run).context("cleaning up after the dead roles")?;
+                resumes += 1;
+                tracing::warn!(resumes, "{what}; resuming the run from its checkpoint");
+            }
+        }
+    }
+    follower.poll(progress);
+    if actor_restarts > 0 {
+        tracing::warn!(actor_restarts, "actors were restarted during the run");
+    }
+    if resumes > 0 {
+        tracing::warn!(resumes, "the run was resumed from its checkpoint");
+    }
+    Ok(())
+}
+
+/// Kills every child still running and waits for each.
+async fn kill_all(children: &mut [(Role, Option<tokio::process::Child>)]) {
+    for (_, slot) in children.iter_mut() {
+        if let Some(mut child) = slot.take() {
+            let _ = child.kill().await;
+        }
+    }
+}
+
+/// Runs one generation: starts every role (the learner resumes from the checkpoint if there is
+/// one), restarts dead actors, and returns when the learner is done — or as soon as the learner
+/// is killed (by a signal) or the replay server dies, after stopping the rest.
+async fn run_generation(
+    launch: &Launch,
+    progress: &mut dyn Progress,
+    follower: &mut Follower,
+    actor_restarts: &mut u32,
+) -> anyhow::Result<Generation> {
+    use std::os::unix::process::ExitStatusExt as _;
+    let ctx = &launch.ctx;
     let mut children = Vec::new();
     for role in roles_of(ctx) {
-        // A fresh log per run (a restarted role appends to its own).
-        File::create(log_path(ctx, role))
-            .with_context(|| format!("cannot create the log of {}", role.name()))?;
-        children.push((role, Some(spawn_role(launch, role)?)));
+        children.push((role, Some(spawn_role(launch, role, 0)?)));
     }
+    let mut restarts_of = vec![0u64; ctx.config.actors];
     tracing::info!(
         run = ctx.run.as_str(),
         roles = children.len(),
         "roles started as processes"
     );
-
-    let mut follower = Follower::new(ctx.run_dir.episodes_path(), ctx.config.episodes);
     let mut failure: Option<String> = None;
     let mut asked_to_stop = false;
+    let mut interrupted = false;
+    // Set when the replay server died and the learner was asked to stop for a resume.
+    let mut core_died: Option<String> = None;
     let mut learner_done: Option<Instant> = None;
     let mut learner_failed = None;
-    let mut restarts = 0u32;
     loop {
         tokio::time::sleep(TICK).await;
         follower.poll(progress);
-        let stop_now = (progress.interrupted() || failure.is_some()) && !asked_to_stop;
+        interrupted |= progress.interrupted();
+        let stop_now = (interrupted || failure.is_some() || core_died.is_some()) && !asked_to_stop;
+        let mut learner_killed = None;
         for (role, slot) in children.iter_mut() {
+            let role = *role;
             let Some(child) = slot else { continue };
-            if stop_now && *role == Role::Learner {
+            if stop_now && role == Role::Learner {
                 send_sigterm(child);
             }
-            if let Some(status) = child.try_wait().context("watching a role")? {
-                *slot = None;
-                if *role == Role::Learner {
+            let Some(status) = child.try_wait().context("watching a role")? else {
+                continue;
+            };
+            *slot = None;
+            let died = !status.success() && learner_done.is_none() && !asked_to_stop;
+            match role {
+                Role::Learner => {
                     learner_done = Some(Instant::now());
-                    if !status.success() {
+                    if status.signal().is_some() && !asked_to_stop {
+                        // Killed (SIGKILL, OOM, a crash): the run goes on from its checkpoint.
+                        learner_killed = Some(format!("the learner was killed ({status})"));
+                    } else if !status.success() {
                         learner_failed = Some(status);
                     }
-                } else if !status.success()
-                    && matches!(role, Role::Actor(_))
-                    && learner_done.is_none()
-                    && !asked_to_stop
-                    && restarts < MAX_ACTOR_RESTARTS
-                {
+                }
+                Role::Actor(k) if died && *actor_restarts < MAX_ACTOR_RESTARTS => {
                     // A dead actor comes back with the same index and picks up the latest
                     // params; the learner goes on meanwhile.
-                    restarts += 1;
+                    *actor_restarts += 1;
+                    restarts_of[k] += 1;
                     tracing::warn!(
                         role = role.name(),
                         %status,
-                        restarts,
+                        restarts = *actor_restarts,
                         "actor died; restarting it"
                     );
-                    *slot = Some(spawn_role(launch, *role)?);
-                } else if !status.success() && learner_done.is_none() && failure.is_none() {
+                    *slot = Some(spawn_role(launch, role, restarts_of[k])?);
+                }
+                Role::ReplayServer if died && failure.is_none() => {
+                    // The learner writes its checkpoint as it stops; the run then resumes.
+                    core_died = Some(format!("the replay server exited with {status}"));
+                }
+                _ if died && failure.is_none() => {
                     failure = Some(format!(
                         "{} exited with {status}; the last lines of {}:\n{}",
                         role.name(),
-                        log_path(ctx, *role).display(),
-                        tail(&log_path(ctx, *role), 8)
+                        log_path(ctx, role).display(),
+                        tail(&log_path(ctx, role), 8)
                     ));
                 }
+                _ => {}
             }
+        }
+        if let Some(what) = learner_killed {
+            kill_all(&mut children).await;
+            return Ok(Generation::CoreDied(what));
         }
         if stop_now {
             asked_to_stop = true;
@@ -304,22 +399,21 @@ async fn run_processes(launch: &Launch, progress: &mut dyn Progress) -> anyhow::
         if let Some(at) = learner_done
             && at.elapsed() > GRACE
         {
-            for (role, slot) in children.iter_mut() {
-                if let Some(child) = slot {
-                    tracing::warn!(
-                        role = role.name(),
-                        "did not stop after the learner; killing it"
-                    );
-                    let _ = child.kill().await;
-                    *slot = None;
-                }
+            for (role, _) in children.iter().filter(|(_, c)| c.is_some()) {
+                tracing::warn!(
+                    role = role.name(),
+                    "did not stop after the learner; killing it"
+                );
             }
+            kill_all(&mut children).await;
             break;
         }
     }
-    follower.poll(progress);
-    if restarts > 0 {
-        tracing::warn!(restarts, "actors were restarted during the run");
+    if let Some(what) = core_died
+        && !interrupted
+        && learner_failed.is_none()
+    {
+        return Ok(Generation::CoreDied(what));
     }
     if let Some(status) = learner_failed {
         bail!(
@@ -331,7 +425,7 @@ async fn run_processes(launch: &Launch, progress: &mut dyn Progress) -> anyhow::
     if let Some(f) = failure {
         bail!("{f}");
     }
-    Ok(())
+    Ok(Generation::Ended)
 }
 
 async fn run_threads(launch: &Launch, progress: &mut dyn Progress) -> anyhow::Result<()> {
@@ -342,6 +436,8 @@ async fn run_threads(launch: &Launch, progress: &mut dyn Progress) -> anyhow::Re
         connect_timeout: launch.connect_timeout,
         stop: stop.clone(),
         until_solved: launch.until_solved,
+        checkpoint_every: launch.checkpoint_every,
+        restart: 0,
     };
     let mut threads = Vec::new();
     for role in roles_of(ctx) {

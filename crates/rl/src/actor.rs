@@ -15,6 +15,28 @@ use crate::schedule::epsilon;
 use crate::seeds::{self, Stream};
 use crate::transition::{EpisodeStats, Transition};
 
+/// Which process of an actor index this is, in a run that may have been resumed and whose actors
+/// may have been replaced. The first process of a new run is `Life::default()`; any other draws
+/// random streams and env seeds of its own, so no episode of the run is played twice.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Life {
+    /// Times the run had been resumed when this actor started.
+    pub generation: u64,
+    /// Processes of this index before this one, in this generation.
+    pub restart: u64,
+    /// Env steps of the whole run when this actor started (its ε clock starts there).
+    pub run_env_steps: u64,
+}
+
+impl Life {
+    /// The stream index of actor `actor_idx` in this life: the actor index itself for a first
+    /// life (so a new run's streams do not depend on this), otherwise the index with the
+    /// generation and restart count above bit 32 and 48 (each below 2^16 in any real run).
+    pub fn stream_index(&self, actor_idx: usize) -> u64 {
+        actor_idx as u64 | (self.generation & 0xffff) << 32 | (self.restart & 0xffff) << 48
+    }
+}
+
 /// What every actor has: envs, a network with params, an RNG.
 #[derive(Debug, Clone)]
 struct ActorCore {
@@ -32,18 +54,19 @@ struct ActorCore {
 }
 
 impl ActorCore {
-    fn new(config: &Config, actor_idx: usize, initial_params: &[f32]) -> Self {
+    fn new(config: &Config, actor_idx: usize, initial_params: &[f32], life: Life) -> Self {
         let net =
             Network::new(config.net_spec()).expect("a validated config gives a valid network");
         let n_envs = config.envs_per_actor;
+        let stream = life.stream_index(actor_idx);
         Self {
             actor_idx,
-            envs: CartPoleBatch::new(n_envs, seeds::env_seed(config.seed, actor_idx)),
+            envs: CartPoleBatch::new(n_envs, seeds::env_seed(config.seed, stream)),
             ws: net.workspace(n_envs),
             net,
             params: initial_params.to_vec(),
             params_version: 0,
-            rng: seeds::rng(config.seed, Stream::Actor, actor_idx as u64),
+            rng: seeds::rng(config.seed, Stream::Actor, stream),
             failure_reward: config.failure_reward,
             env_steps: 0,
             actions: vec![0; n_envs],
@@ -108,15 +131,23 @@ pub struct ValueActor {
     core: ActorCore,
     epsilon: EpsilonConfig,
     n_actors: u64,
+    /// Env steps of the run before this actor started.
+    epsilon_start: u64,
 }
 
 impl ValueActor {
     /// Actor `actor_idx` of a run, acting with `initial_params` (version 0).
     pub fn new(config: &Config, actor_idx: usize, initial_params: &[f32]) -> Self {
+        Self::in_life(config, actor_idx, initial_params, Life::default())
+    }
+
+    /// Actor `actor_idx` in `life`.
+    pub fn in_life(config: &Config, actor_idx: usize, initial_params: &[f32], life: Life) -> Self {
         Self {
-            core: ActorCore::new(config, actor_idx, initial_params),
+            core: ActorCore::new(config, actor_idx, initial_params, life),
             epsilon: config.dqn.epsilon,
             n_actors: config.actors as u64,
+            epsilon_start: life.run_env_steps,
         }
     }
 
@@ -137,10 +168,11 @@ impl ValueActor {
 
     /// ε for the next step. On the env-step clock a tick is an env step of the whole run,
     /// estimated as this actor's own steps times the number of actors (actors step at about the
-    /// same rate), so a schedule means the same thing whatever the actor count.
+    /// same rate), so a schedule means the same thing whatever the actor count; an actor that
+    /// joined a run under way starts at the run's env steps then.
     pub fn current_epsilon(&self) -> f64 {
         let ticks = match self.epsilon.clock {
-            ScheduleClock::EnvSteps => self.core.env_steps * self.n_actors,
+            ScheduleClock::EnvSteps => self.epsilon_start + self.core.env_steps * self.n_actors,
             ScheduleClock::LearnerSteps => self.core.params_version,
         };
         epsilon(&self.epsilon, ticks)
@@ -185,8 +217,13 @@ pub struct PolicyActor {
 impl PolicyActor {
     /// Actor `actor_idx` of a run, acting with `initial_params` (version 0).
     pub fn new(config: &Config, actor_idx: usize, initial_params: &[f32]) -> Self {
+        Self::in_life(config, actor_idx, initial_params, Life::default())
+    }
+
+    /// Actor `actor_idx` in `life`.
+    pub fn in_life(config: &Config, actor_idx: usize, initial_params: &[f32], life: Life) -> Self {
         Self {
-            core: ActorCore::new(config, actor_idx, initial_params),
+            core: ActorCore::new(config, actor_idx, initial_params, life),
         }
     }
 

@@ -90,6 +90,28 @@ impl DqnLearner {
         self.learner_steps
     }
 
+    /// The target params.
+    pub fn target(&self) -> &[f32] {
+        &self.target
+    }
+
+    /// The optimiser's state.
+    pub fn adam(&self) -> &Adam {
+        &self.adam
+    }
+
+    /// Puts the learner back where a checkpoint left it: online and target params, Adam's
+    /// moments and step, learner steps. The lengths must be this network's (the checkpoint
+    /// loader checks them); a mismatch is a bug and panics.
+    pub fn restore(&mut self, online: &[f32], target: &[f32], adam: &Adam, learner_steps: u64) {
+        self.online.copy_from_slice(online);
+        self.target.copy_from_slice(target);
+        self.adam.first_moment.copy_from_slice(&adam.first_moment);
+        self.adam.second_moment.copy_from_slice(&adam.second_moment);
+        self.adam.t = adam.t;
+        self.learner_steps = learner_steps;
+    }
+
     /// TD errors `y - Q(s, a)` of the last step's batch, for priority updates.
     pub fn td_errors(&self) -> &[f32] {
         &self.td_errors

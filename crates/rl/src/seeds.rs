@@ -41,10 +41,11 @@ pub fn rng(run_seed: u64, stream: Stream, index: u64) -> Pcg64Mcg {
     Pcg64Mcg::seed_from_u64(derive_seed(run_seed, stream, index))
 }
 
-/// The CartPole seed of actor `actor_idx`'s first env (env `j` of its batch gets this plus `j`).
+/// The CartPole seed of the first env of the actor with stream index `stream` (the actor index
+/// in a new run, see `actor::Life::stream_index`); env `j` of its batch gets this plus `j`.
 /// Kept below 2^32 so that it is also a valid `env.reset(seed=...)` for numpy-based tools.
-pub fn env_seed(run_seed: u64, actor_idx: usize) -> u64 {
-    derive_seed(run_seed, Stream::Env, actor_idx as u64) & 0xffff_ffff
+pub fn env_seed(run_seed: u64, stream: u64) -> u64 {
+    derive_seed(run_seed, Stream::Env, stream) & 0xffff_ffff
 }
 
 #[cfg(test)]

@@ -23,7 +23,7 @@ use ipc::names::{self, InboxName};
 use ipc::params::ParamsSubscriber;
 use ipc::rollouts::{LAYOUT_EPISODES, LAYOUT_TIME_MAJOR, RolloutHeader, RolloutSender};
 use ipc::wake::Inbox;
-use rl::actor::{PolicyActor, ValueActor};
+use rl::actor::{Life, PolicyActor, ValueActor};
 use rl::local::{self, EpisodeCollector, collect_rollout};
 use rl::pg::{self, PgWorkspace};
 use rl::{Algo, EpisodeStats, Transition};
@@ -58,6 +58,8 @@ struct Link<'a> {
     version: u64,
     acked: u64,
     have_params: bool,
+    /// Which life of its index this actor lives, known from the first params.
+    life: Life,
     stopped: bool,
     /// This actor process among the restarts of its index.
     incarnation: u64,
@@ -88,6 +90,7 @@ impl<'a> Link<'a> {
             version: 0,
             acked: 0,
             have_params: false,
+            life: Life::default(),
             stopped: false,
             incarnation: std::time::SystemTime::now()
                 .duration_since(std::time::UNIX_EPOCH)
@@ -98,6 +101,17 @@ impl<'a> Link<'a> {
     /// Takes the newest params and any stop, without blocking.
     fn poll(&mut self) -> anyhow::Result<()> {
         if let Some(r) = self.params_in.latest(&mut self.params)? {
+            if !self.have_params {
+                self.life = Life {
+                    generation: r.generation,
+                    restart: self.opts.restart,
+                    run_env_steps: if r.generation > 0 || self.opts.restart > 0 {
+                        r.run_env_steps
+                    } else {
+                        0
+                    },
+                };
+            }
             self.version = r.params_version;
             self.acked = r.acked;
             self.have_params = true;
@@ -213,7 +227,13 @@ pub fn run(ctx: &RunContext, actor_idx: usize, opts: &RoleOptions) -> anyhow::Re
     if !link.wait_until(|l| l.have_params)? {
         return Ok(report);
     }
-    tracing::info!(actor = actor_idx, "actor started");
+    tracing::info!(
+        actor = actor_idx,
+        generation = link.life.generation,
+        restart = link.life.restart,
+        run_env_steps = link.life.run_env_steps,
+        "actor started"
+    );
     match config.algo {
         Algo::Dqn | Algo::Per | Algo::Ddqn | Algo::D3qn => run_value(&mut link, &mut report)?,
         Algo::A3c => run_a3c(&mut link, &mut report)?,
@@ -271,7 +291,7 @@ fn run_value(link: &mut Link, report: &mut ActorReport) -> anyhow::Result<()> {
         records,
         InboxName::ReplayServer,
     )?;
-    let mut actor = ValueActor::new(config, link.actor_idx, &link.params);
+    let mut actor = ValueActor::in_life(config, link.actor_idx, &link.params, link.life);
     actor.set_params(&link.params, link.version);
     let (mut transitions, mut finished) = (Vec::<Transition>::new(), Vec::new());
     let slack = if link.opts.lockstep {
@@ -311,7 +331,7 @@ fn run_a3c(link: &mut Link, report: &mut ActorReport) -> anyhow::Result<()> {
     let config = &ctx.config;
     let n_actors = config.actors;
     let gradients_out = gradients::sender(&link.node, &ctx.run, &ctx.expect, n_actors)?;
-    let mut actor = PolicyActor::new(config, link.actor_idx, &link.params);
+    let mut actor = PolicyActor::in_life(config, link.actor_idx, &link.params, link.life);
     let mut pw = PgWorkspace::new(config);
     let mut grads = vec![0.0f32; ctx.expect.n_params];
     let mut finished = Vec::new();
@@ -378,7 +398,7 @@ fn run_synchronous(link: &mut Link, report: &mut ActorReport) -> anyhow::Result<
         max_synchronous_records(config),
         InboxName::Learner,
     )?;
-    let mut actor = PolicyActor::new(config, link.actor_idx, &link.params);
+    let mut actor = PolicyActor::in_life(config, link.actor_idx, &link.params, link.life);
     let mut collector = EpisodeCollector::new(actor.n_envs());
     let mut finished = Vec::new();
     let mut next_version = 0;

@@ -13,7 +13,7 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 use anyhow::bail;
 use ipc::control::{Control, ControlKind, ControlRole};
 use ipc::names::{self, InboxName, RunId};
-use ipc::params::{Expect, ParamsPublisher, ParamsSubscriber};
+use ipc::params::{Expect, ParamsPublisher, ParamsStamp, ParamsSubscriber};
 use ipc::rollouts::{
     LAYOUT_TIME_MAJOR, RolloutHeader, RolloutLimits, RolloutReceiver, RolloutSender,
     TransitionRecord,
@@ -248,7 +248,12 @@ pub fn params_publisher<T>(
     let start = Instant::now();
     let mut sent = 0u64;
     while start.elapsed().as_secs_f64() < seconds {
-        publisher.publish(&params, sent, now_ns())?;
+        // The send time travels in the ack field (the bench's readers know).
+        let stamp = ParamsStamp {
+            acked: now_ns(),
+            ..ParamsStamp::at(sent)
+        };
+        publisher.publish(&params, stamp)?;
         sent += 1;
         std::thread::sleep(period);
     }

@@ -23,7 +23,7 @@ use ipc::control::{Control, ControlKind, ControlRole};
 use ipc::episodes::{self, EpisodeLimits, EpisodeReceiver};
 use ipc::gradients;
 use ipc::names::{self, InboxName};
-use ipc::params::ParamsPublisher;
+use ipc::params::{ParamsPublisher, ParamsStamp};
 use ipc::replay::{MAX_BATCHES_PER_ANSWER, ReplayClient, SampleResponseHeader, SampleStatus};
 use ipc::rollouts::{LAYOUT_EPISODES, RolloutReceiver};
 use ipc::wake::Inbox;
@@ -38,6 +38,7 @@ use rl::seeds::{self, Stream};
 use rl::{Algo, EpisodeStats, Rollout};
 
 use crate::actor::max_synchronous_records;
+use crate::checkpoint::{self, Checkpoint};
 use crate::replay_server::{rate_limiter, replay_limits};
 use crate::role::{POLL, RoleOptions, RunContext};
 use crate::run_log::{Ending, Progress, RunLog, Summary};
@@ -67,10 +68,40 @@ struct Hub<'a, 'p> {
     actor_env_steps: Vec<u64>,
     /// The process behind each actor index, as its episodes name it.
     incarnations: Vec<Option<u64>>,
-    /// Actor processes that replaced a dead one.
+    /// Actor processes that replaced a dead one (in the whole run).
     actor_restarts: u64,
     stop_requested: bool,
     write_error: Option<anyhow::Error>,
+    /// Where this learner took the run over.
+    base: Base,
+    /// The checkpoint this learner resumes from, until its family's loop takes it.
+    resumed: Option<Checkpoint>,
+    checkpoints: Option<checkpoint::Writer>,
+    /// Learner steps at the last checkpoint handed to the writer.
+    checkpointed_at: u64,
+}
+
+/// The run's counters when this learner started (all zero in a new run).
+#[derive(Debug, Clone, Copy, Default)]
+struct Base {
+    learner_steps: u64,
+    env_steps: u64,
+    /// Times the run had been resumed before this learner.
+    generation: u64,
+    rejected: u64,
+}
+
+/// A family's state for a checkpoint.
+struct LearnerState<'s> {
+    learner_steps: u64,
+    env_steps: u64,
+    params: &'s [f32],
+    target: Option<&'s [f32]>,
+    adam: &'s nn::Adam,
+    rng: Option<&'s rand_pcg::Pcg64Mcg>,
+    epsilon: Option<f64>,
+    /// Messages the family's own channels rejected.
+    rejected: u64,
 }
 
 impl<'a, 'p> Hub<'a, 'p> {
@@ -81,6 +112,7 @@ impl<'a, 'p> Hub<'a, 'p> {
     ) -> anyhow::Result<Self> {
         let config = &ctx.config;
         let n_actors = config.actors;
+        let (log, resumed, base) = open_logs(ctx, opts, progress)?;
         let node = names::node(&ctx.run, "learner")?;
         Ok(Self {
             inbox: Inbox::new(&node, &ctx.run, InboxName::Learner, n_actors)?,
@@ -103,20 +135,70 @@ impl<'a, 'p> Hub<'a, 'p> {
                     max_length: MAX_EPISODE_STEPS,
                 },
             )?,
-            log: RunLog::open(&ctx.run_dir, config.episodes, opts.until_solved, progress)?,
+            log,
             node,
             ctx,
             opts,
             pending: vec![VecDeque::new(); n_actors],
             actor_env_steps: vec![0; n_actors],
             incarnations: vec![None; n_actors],
-            actor_restarts: 0,
+            actor_restarts: resumed.as_ref().map_or(0, |c| c.actor_restarts),
             stop_requested: false,
             write_error: None,
+            base,
+            resumed,
+            checkpoints: Some(checkpoint::Writer::new(&ctx.run_dir.checkpoint_path())?),
+            checkpointed_at: base.learner_steps,
         })
     }
 
-    /// Takes every episode message waiting into the per-actor queues.
+    /// Env steps of the run as the actors' episodes report them.
+    fn actor_env_total(&self) -> u64 {
+        self.base.env_steps + self.actor_env_steps.iter().sum::<u64>()
+    }
+
+    /// The run's checkpoint of `state` now.
+    fn checkpoint_of(&self, state: &LearnerState) -> Checkpoint {
+        let ctx = self.ctx;
+        Checkpoint {
+            algo: ctx.config.algo,
+            config_hash: ctx.expect.config_hash,
+            layout_hash: ctx.expect.layout_hash,
+            learner_steps: state.learner_steps,
+            env_steps: state.env_steps,
+            episodes: self.log.episodes(),
+            wall_s: self.log.wall_s(),
+            resumes: self.base.generation,
+            rejected_messages: self.rejected() + state.rejected,
+            actor_restarts: self.actor_restarts,
+            policy_lag: self.log.policy_lag_totals(),
+            epsilon: state.epsilon,
+            params: state.params.to_vec(),
+            target: state.target.map(<[f32]>::to_vec),
+            adam_first_moment: state.adam.first_moment.clone(),
+            adam_second_moment: state.adam.second_moment.clone(),
+            adam_t: state.adam.t,
+            rng: state.rng.cloned(),
+        }
+    }
+
+    /// True when `--checkpoint-every` learner steps have passed since the last checkpoint.
+    fn checkpoint_due(&self, learner_steps: u64) -> bool {
+        learner_steps >= self.checkpointed_at + self.opts.checkpoint_every.max(1)
+    }
+
+    /// Hands a checkpoint of `state` to the writer (which writes it while the learner goes on).
+    fn offer_checkpoint(&mut self, state: &LearnerState) {
+        self.checkpointed_at = state.learner_steps;
+        let cp = self.checkpoint_of(state);
+        if let Some(writer) = &self.checkpoints
+            && let Err(e) = writer.offer(cp)
+        {
+            tracing::warn!("checkpoint not written: {e:#}");
+        }
+    }
+
+    /// Takes every episode message waiting into the per-actor queues.    /// Takes every episode message waiting into the per-actor queues.
     fn receive_episodes(&mut self) -> anyhow::Result<()> {
         let (pending, steps) = (&mut self.pending, &mut self.actor_env_steps);
         let (incarnations, restarts) = (&mut self.incarnations, &mut self.actor_restarts);
@@ -140,7 +222,7 @@ impl<'a, 'p> Hub<'a, 'p> {
                 steps[actor] = steps[actor].max(e.actor_env_steps);
             }
         })?;
-        let env_steps = self.actor_env_steps.iter().sum();
+        let env_steps = self.actor_env_total();
         for p in orphans {
             self.log_episode(&p.stats, env_steps);
         }
@@ -170,7 +252,7 @@ impl<'a, 'p> Hub<'a, 'p> {
     fn log_all_pending(&mut self, env_steps: Option<u64>) {
         for actor in 0..self.pending.len() {
             while let Some(p) = self.pending[actor].pop_front() {
-                let steps = env_steps.unwrap_or_else(|| self.actor_env_steps.iter().sum());
+                let steps = env_steps.unwrap_or_else(|| self.actor_env_total());
                 self.log_episode(&p.stats, steps);
             }
         }
@@ -194,8 +276,22 @@ impl<'a, 'p> Hub<'a, 'p> {
         }
     }
 
-    fn publish(&self, params: &[f32], version: u64, acked: u64) -> anyhow::Result<()> {
-        self.params_out.publish(params, version, acked)?;
+    /// Publishes `params` at `version`, with the ack count since this learner started and the
+    /// run's env steps.
+    fn publish(
+        &self,
+        params: &[f32],
+        version: u64,
+        acked: u64,
+        env_steps: u64,
+    ) -> anyhow::Result<()> {
+        let stamp = ParamsStamp {
+            params_version: version,
+            acked,
+            run_env_steps: env_steps,
+            generation: self.base.generation,
+        };
+        self.params_out.publish(params, stamp)?;
         Ok(())
     }
 
@@ -249,9 +345,67 @@ impl<'a, 'p> Hub<'a, 'p> {
         }
     }
 
+    /// Messages rejected in the run (before this learner, and by its episode and control ports).
     fn rejected(&self) -> u64 {
-        self.episodes_in.rejected().total() + self.control.rejected().total()
+        self.base.rejected + self.episodes_in.rejected().total() + self.control.rejected().total()
     }
+}
+
+/// Opens the run's logs: a new run's, or, when the run directory holds a `checkpoint.bin`, those
+/// of the run it resumes (after checking that the checkpoint is this run's and the run is not
+/// complete).
+fn open_logs<'p>(
+    ctx: &RunContext,
+    opts: &RoleOptions,
+    progress: &'p mut dyn Progress,
+) -> anyhow::Result<(RunLog<'p>, Option<Checkpoint>, Base)> {
+    let config = &ctx.config;
+    let run_dir = &ctx.run_dir;
+    let path = run_dir.checkpoint_path();
+    if !path.exists() {
+        let logged = crate::run_log::read_episodes(&run_dir.episodes_path())?.len();
+        if logged > 0 {
+            bail!(
+                "{} already holds {logged} episodes but no checkpoint.bin to resume from; start the run in a new --run-dir",
+                run_dir.path().display()
+            );
+        }
+        let log = RunLog::open(run_dir, config.episodes, opts.until_solved, progress)?;
+        return Ok((log, None, Base::default()));
+    }
+    if let Ok(summary) = run_dir.read_summary()
+        && !summary.stopped_early
+    {
+        bail!(
+            "the run in {} is complete ({} episodes; see summary.json): nothing to resume",
+            run_dir.path().display(),
+            summary.episodes
+        );
+    }
+    let cp = checkpoint::read_for(&path, config)?;
+    let (log, last) = RunLog::resume(
+        run_dir,
+        config.episodes,
+        opts.until_solved,
+        progress,
+        cp.wall_s,
+        cp.policy_lag,
+    )?;
+    let base = Base {
+        learner_steps: cp.learner_steps,
+        env_steps: cp.env_steps.max(last.as_ref().map_or(0, |e| e.env_steps)),
+        generation: cp.resumes + 1,
+        rejected: cp.rejected_messages,
+    };
+    tracing::info!(
+        learner_steps = base.learner_steps,
+        env_steps = base.env_steps,
+        episodes = log.episodes(),
+        checkpoint_episodes = cp.episodes,
+        resumes = base.generation,
+        "resuming the run from its checkpoint"
+    );
+    Ok((log, Some(cp), base))
 }
 
 /// Runs the learner of the run to its episode budget (or a stop) and writes its summary. As the
@@ -293,6 +447,12 @@ fn learn(
         tracing::warn!("could not tell the other roles to stop: {e:#}");
     }
     let trained = trained?;
+    if let Some(writer) = hub.checkpoints.take() {
+        let written = writer
+            .finish(trained.checkpoint)
+            .context("writing the learner's checkpoint")?;
+        tracing::info!(checkpoints = written, "final checkpoint written");
+    }
     if let Some(e) = hub.write_error.take() {
         return Err(e.context("writing the run's logs"));
     }
@@ -315,6 +475,7 @@ fn learn(
             backend: "distributed",
             rejected_messages: rejected,
             actor_restarts: hub.actor_restarts,
+            resumes: hub.base.generation,
         },
     )
 }
@@ -325,6 +486,8 @@ struct Trained {
     env_steps: u64,
     learner_steps: u64,
     rejected: u64,
+    /// The learner's state at the end.
+    checkpoint: Checkpoint,
 }
 
 fn train_value(hub: &mut Hub) -> anyhow::Result<Trained> {
@@ -335,11 +498,25 @@ fn train_value(hub: &mut Hub) -> anyhow::Result<Trained> {
         .context("opening the replay channels")?;
     wait_for_replay_server(hub)?;
     let mut learner = DqnLearner::new(config, initial_params(config));
+    if let Some(cp) = hub.resumed.take() {
+        learner.restore(
+            &cp.params,
+            cp.target.as_deref().unwrap_or(&cp.params),
+            &restored_adam(config, &cp),
+            cp.learner_steps,
+        );
+    }
+    // The replay server counts from zero with every learner (a resumed run refills a new
+    // table): the rate limiter and the acks see the steps this learner took.
+    let (base_steps, base_env) = (hub.base.learner_steps, hub.base.env_steps);
+    client.continue_from(base_steps);
+    let own_steps = |learner: &DqnLearner| learner.learner_steps() - base_steps;
     let limiter = rate_limiter(config);
     let records_per_rollout = (d.rollout_len * config.envs_per_actor) as u64;
     // Answers with batches and answers "limited", for the log.
     let mut answers = (0u64, 0u64);
-    hub.publish(learner.params(), 0, 0)?;
+    hub.offer_checkpoint(&value_state(&learner, d, base_env, 0));
+    hub.publish(learner.params(), base_steps, 0, base_env)?;
 
     let mut batches = vec![SampledBatch::default(); MAX_BATCHES_PER_ANSWER as usize];
     let mut priorities = Vec::new();
@@ -372,7 +549,7 @@ fn train_value(hub: &mut Hub) -> anyhow::Result<Trained> {
             client.request(steps, d.batch_size as u32, max_batches, beta)
         };
         if !client.has_pending() {
-            request(&mut client, learner.learner_steps())?;
+            request(&mut client, own_steps(&learner))?;
             waiting_since = Instant::now();
         }
         let mut answer: Option<SampleResponseHeader> = None;
@@ -403,10 +580,7 @@ fn train_value(hub: &mut Hub) -> anyhow::Result<Trained> {
         if is_batch {
             answers.0 += 1;
             if !hub.opts.lockstep {
-                request(
-                    &mut client,
-                    learner.learner_steps() + u64::from(h.n_batches),
-                )?;
+                request(&mut client, own_steps(&learner) + u64::from(h.n_batches))?;
                 waiting_since = Instant::now();
             }
         } else {
@@ -415,7 +589,7 @@ fn train_value(hub: &mut Hub) -> anyhow::Result<Trained> {
         seen = h;
         if seen.episode_end_rollouts > episode_ends_seen {
             episode_ends_seen = seen.episode_end_rollouts;
-            target_copies.push_back(limiter.allowed_learner_steps(seen.inserted));
+            target_copies.push_back(base_steps + limiter.allowed_learner_steps(seen.inserted));
         }
         if is_batch {
             for batch in &batches[..h.n_batches as usize] {
@@ -434,17 +608,20 @@ fn train_value(hub: &mut Hub) -> anyhow::Result<Trained> {
                 last.policy_lag = lag;
                 if learner.learner_steps().is_multiple_of(VALUE_LOG_EVERY) {
                     last.learner_steps = learner.learner_steps();
-                    last.env_steps = seen.inserted;
+                    last.env_steps = base_env + seen.inserted;
                     last.episodes = hub.log.episodes();
-                    last.epsilon = Some(epsilon(
-                        &d.epsilon,
-                        match d.epsilon.clock {
-                            rl::config::ScheduleClock::EnvSteps => seen.inserted,
-                            rl::config::ScheduleClock::LearnerSteps => learner.learner_steps(),
-                        },
-                    ));
+                    last.epsilon = value_state(&learner, d, base_env + seen.inserted, 0).epsilon;
                     let rejected = hub.rejected() + client.rejected().total();
                     hub.learner_record(&last, rejected);
+                }
+                if hub.checkpoint_due(learner.learner_steps()) {
+                    let rejected = client.rejected().total();
+                    hub.offer_checkpoint(&value_state(
+                        &learner,
+                        d,
+                        base_env + seen.inserted,
+                        rejected,
+                    ));
                 }
             }
         } else {
@@ -454,7 +631,7 @@ fn train_value(hub: &mut Hub) -> anyhow::Result<Trained> {
         // the actors' ack (what paces them, and what a lock-step actor waits for).
         while acked < seen.rollouts
             && limiter.allowed_learner_steps((acked + 1) * records_per_rollout)
-                <= learner.learner_steps()
+                <= own_steps(&learner)
         {
             acked += 1;
         }
@@ -467,7 +644,7 @@ fn train_value(hub: &mut Hub) -> anyhow::Result<Trained> {
             || (version >= published_version + PUBLISH_EVERY && (ack_moved || !is_batch))
             || (!is_batch && version != published_version)
         {
-            hub.publish(learner.params(), version, acked)?;
+            hub.publish(learner.params(), version, acked, base_env + seen.inserted)?;
             published = (version, acked);
         }
         if !is_batch {
@@ -480,12 +657,68 @@ fn train_value(hub: &mut Hub) -> anyhow::Result<Trained> {
         learner_steps = learner.learner_steps(),
         "replay sampling"
     );
+    let env_steps = seen.inserted.max(hub.actor_env_steps.iter().sum());
+    let rejected = client.rejected().total();
     Ok(Trained {
         params: learner.params().to_vec(),
-        env_steps: seen.inserted.max(hub.actor_env_steps.iter().sum()),
+        env_steps: base_env + env_steps,
         learner_steps: learner.learner_steps(),
-        rejected: client.rejected().total(),
+        rejected,
+        checkpoint: hub.checkpoint_of(&value_state(&learner, d, base_env + env_steps, rejected)),
     })
+}
+
+/// A DQN-family learner's state when the run has taken `env_steps`.
+fn value_state<'s>(
+    learner: &'s DqnLearner,
+    d: &rl::config::DqnConfig,
+    env_steps: u64,
+    rejected: u64,
+) -> LearnerState<'s> {
+    LearnerState {
+        learner_steps: learner.learner_steps(),
+        env_steps,
+        params: learner.params(),
+        target: Some(learner.target()),
+        adam: learner.adam(),
+        rng: None,
+        epsilon: Some(epsilon(
+            &d.epsilon,
+            match d.epsilon.clock {
+                rl::config::ScheduleClock::EnvSteps => env_steps,
+                rl::config::ScheduleClock::LearnerSteps => learner.learner_steps(),
+            },
+        )),
+        rejected,
+    }
+}
+
+/// A policy-gradient learner's state at (learner steps, env steps, messages rejected).
+fn pg_state<'s>(
+    params: &'s [f32],
+    adam: &'s nn::Adam,
+    rng: Option<&'s rand_pcg::Pcg64Mcg>,
+    (learner_steps, env_steps, rejected): (u64, u64, u64),
+) -> LearnerState<'s> {
+    LearnerState {
+        learner_steps,
+        env_steps,
+        params,
+        target: None,
+        adam,
+        rng,
+        epsilon: None,
+        rejected,
+    }
+}
+
+/// Adam for the network of `config`, with the moments and step of `cp`.
+fn restored_adam(config: &rl::Config, cp: &Checkpoint) -> nn::Adam {
+    let mut adam = make_adam(config);
+    adam.first_moment.copy_from_slice(&cp.adam_first_moment);
+    adam.second_moment.copy_from_slice(&cp.adam_second_moment);
+    adam.t = cp.adam_t;
+    adam
 }
 
 /// How long the learner waits for the other roles to leave after telling them to stop.
@@ -533,9 +766,17 @@ fn train_a3c(hub: &mut Hub) -> anyhow::Result<Trained> {
     let mut gradients_in = gradients::receiver(&hub.node, &ctx.run, ctx.expect, config.actors)?;
     let mut params = initial_params(config);
     let mut adam = make_adam(config);
-    let mut version = 0u64;
-    let mut env_steps = 0u64;
-    hub.publish(&params, 0, 0)?;
+    if let Some(cp) = hub.resumed.take() {
+        params.copy_from_slice(&cp.params);
+        adam = restored_adam(config, &cp);
+    }
+    // Acks count the gradients this learner applied (the actors' message numbers start at 0
+    // with it).
+    let base_steps = hub.base.learner_steps;
+    let mut version = base_steps;
+    let mut env_steps = hub.base.env_steps;
+    hub.offer_checkpoint(&pg_state(&params, &adam, None, (version, env_steps, 0)));
+    hub.publish(&params, version, 0, env_steps)?;
     loop {
         let mut records = Vec::new();
         let mut applied_seqs = Vec::new();
@@ -559,7 +800,16 @@ fn train_a3c(hub: &mut Hub) -> anyhow::Result<Trained> {
         })?;
         if applied > 0 {
             // Every gradient taken is consumed: that is the actors' ack.
-            hub.publish(&params, version, version)?;
+            hub.publish(&params, version, version - base_steps, env_steps)?;
+            if hub.checkpoint_due(version) {
+                let rejected = gradients_in.rejected().total();
+                hub.offer_checkpoint(&pg_state(
+                    &params,
+                    &adam,
+                    None,
+                    (version, env_steps, rejected),
+                ));
+            }
         }
         for mut r in records {
             r.episodes = hub.log.episodes();
@@ -578,11 +828,19 @@ fn train_a3c(hub: &mut Hub) -> anyhow::Result<Trained> {
             hub.wait()?;
         }
     }
+    let rejected = gradients_in.rejected().total();
+    let checkpoint = hub.checkpoint_of(&pg_state(
+        &params,
+        &adam,
+        None,
+        (version, env_steps, rejected),
+    ));
     Ok(Trained {
         params,
         env_steps,
         learner_steps: version,
-        rejected: gradients_in.rejected().total(),
+        rejected,
+        checkpoint,
     })
 }
 
@@ -601,13 +859,28 @@ fn train_synchronous(hub: &mut Hub) -> anyhow::Result<Trained> {
     let mut pw = PgWorkspace::new(config);
     let mut grads = vec![0.0f32; params.len()];
     let mut rng = seeds::rng(config.seed, Stream::Learner, 0);
-    let mut version = 0u64;
-    let mut env_steps = 0u64;
+    if let Some(cp) = hub.resumed.take() {
+        params.copy_from_slice(&cp.params);
+        adam = restored_adam(config, &cp);
+        if let Some(saved) = cp.rng {
+            rng = saved;
+        }
+    }
+    let base_steps = hub.base.learner_steps;
+    let mut version = base_steps;
+    let mut env_steps = hub.base.env_steps;
+
     let mut round: Vec<Option<Rollout>> = vec![None; n_actors];
     let mut seqs = vec![0u64; n_actors];
     let mut stale = 0u64;
     let mut barrier = Barrier::new(n_actors);
-    hub.publish(&params, 0, 0)?;
+    hub.offer_checkpoint(&pg_state(
+        &params,
+        &adam,
+        Some(&rng),
+        (version, env_steps, 0),
+    ));
+    hub.publish(&params, version, 0, env_steps)?;
     loop {
         // Rollouts first: an actor sends a rollout's episodes before the rollout, so once a
         // rollout is here its episodes are too.
@@ -656,7 +929,16 @@ fn train_synchronous(hub: &mut Hub) -> anyhow::Result<Trained> {
                 stats
             };
             version += 1;
-            hub.publish(&params, version, version)?;
+            hub.publish(&params, version, version - base_steps, env_steps)?;
+            if hub.checkpoint_due(version) {
+                let rejected = rollouts_in.rejected().total();
+                hub.offer_checkpoint(&pg_state(
+                    &params,
+                    &adam,
+                    Some(&rng),
+                    (version, env_steps, rejected),
+                ));
+            }
             if version.is_multiple_of(PG_LOG_EVERY) {
                 let rejected = hub.rejected() + rollouts_in.rejected().total();
                 hub.learner_record(
@@ -692,11 +974,19 @@ fn train_synchronous(hub: &mut Hub) -> anyhow::Result<Trained> {
             barrier.look_for_dead(hub, &round)?;
         }
     }
+    let rejected = rollouts_in.rejected().total();
+    let checkpoint = hub.checkpoint_of(&pg_state(
+        &params,
+        &adam,
+        Some(&rng),
+        (version, env_steps, rejected),
+    ));
     Ok(Trained {
         params,
         env_steps,
         learner_steps: version,
-        rejected: rollouts_in.rejected().total(),
+        rejected,
+        checkpoint,
     })
 }
 

@@ -9,12 +9,16 @@
 //! - [`local_run`]: the local backend (the reference trainer writing a run directory);
 //! - [`config_file`]: preset, then config file, then flags, validated once;
 //! - [`run_dir`]: the run directory's files, atomic writes, JSON Lines;
-//! - [`snapshot`]: final params with their layout (the one module that knows the encoding).
+//! - [`snapshot`]: final params with their layout;
+//! - [`checkpoint`]: the learner's whole state, to resume a run;
+//! - [`binfile`]: the framing of both (the one module that knows the encoding).
 //!
 //! This crate is where `rl` meets the outside world (files, clocks, logging, IPC); `rl` stays pure.
 
 pub mod actor;
 pub mod bench_ipc;
+pub mod binfile;
+pub mod checkpoint;
 pub mod config_file;
 pub mod learner;
 pub mod local_run;

@@ -5,6 +5,10 @@
 //! a request is answered only after the priority updates it names have been applied; a batch is
 //! drawn only while the rate limiter allows another learner step, otherwise the answer is
 //! "limited" with the server's counters, and every insert wakes the learner to ask again.
+//!
+//! The server's counters (inserts, rollouts, the learner steps a request names) start at zero
+//! with each server: a resumed run starts a new table, and its learner asks with the steps it
+//! took since it started.
 
 use std::collections::VecDeque;
 use std::time::Instant;
@@ -99,7 +103,9 @@ pub fn run(ctx: &RunContext, opts: &RoleOptions) -> anyhow::Result<ReplayReport>
     let mut report = ReplayReport::default();
     let mut episode_end_rollouts = 0u64;
     let mut newest_version = 0u64;
-    let mut priorities_applied = 0u64;
+    // The priority updates applied, counted as the learner counts them; a resumed learner counts
+    // on from its checkpoint, so the count is taken from its first request.
+    let mut priorities_applied: Option<u64> = None;
     let mut waiting = None;
     let mut arrivals: VecDeque<(u64, Vec<Transition>)> = VecDeque::new();
     let mut spare: Vec<Vec<Transition>> = Vec::new();
@@ -129,13 +135,12 @@ pub fn run(ctx: &RunContext, opts: &RoleOptions) -> anyhow::Result<ReplayReport>
                 td.push(r.td_error);
             }
             table.update_priorities(&keys, &td);
-            priorities_applied = priorities_applied.max(h.seq);
+            priorities_applied = Some(priorities_applied.unwrap_or(0).max(h.seq));
         })?;
         let mut inserted_any = false;
-        while arrivals
-            .front()
-            .is_some_and(|(version, _)| !d.prioritized || *version <= priorities_applied)
-        {
+        while arrivals.front().is_some_and(|(version, _)| {
+            !d.prioritized || priorities_applied.is_some_and(|applied| *version <= applied)
+        }) {
             let Some((version, transitions)) = arrivals.pop_front() else {
                 break;
             };
@@ -163,7 +168,8 @@ pub fn run(ctx: &RunContext, opts: &RoleOptions) -> anyhow::Result<ReplayReport>
                 },
             };
             let req = *request.get();
-            if req.priorities_sent > priorities_applied {
+            let applied = *priorities_applied.get_or_insert(req.priorities_sent);
+            if req.priorities_sent > applied {
                 // The priorities this request follows are still on their way.
                 waiting = Some(request);
                 break;

@@ -93,6 +93,15 @@ pub fn clean_run(run: &RunId) -> anyhow::Result<usize> {
     Ok(ipc::cleanup::remove_run_files(run)?)
 }
 
+/// The roles of `run` whose processes are alive (by their iceoryx2 node names).
+pub fn live_roles(run: &RunId) -> anyhow::Result<Vec<String>> {
+    Ok(ipc::cleanup::nodes(run)?
+        .into_iter()
+        .filter(|n| n.alive)
+        .map(|n| n.name.unwrap_or_else(|| "an unnamed role".into()))
+        .collect())
+}
+
 /// Run ids that have files left in shared memory.
 pub fn runs_with_files() -> Vec<String> {
     ipc::cleanup::runs_with_files()
@@ -137,7 +146,17 @@ pub struct RoleOptions {
     pub stop: StopFlag,
     /// The learner ends the run as soon as it is solved (trailing 10-episode mean ≥ 475).
     pub until_solved: bool,
+    /// The learner writes `checkpoint.bin` every this many learner steps (and when it starts and
+    /// stops).
+    pub checkpoint_every: u64,
+    /// Processes of this actor index that ran before this one in the run (its supervisor counts
+    /// them): a replacement draws fresh random streams and starts its ε clock where the run is.
+    pub restart: u64,
 }
+
+/// Learner steps between two checkpoints unless `--checkpoint-every` says otherwise (about five
+/// a second for the DQN family and A3C on this machine's learner speeds).
+pub const CHECKPOINT_EVERY: u64 = 5000;
 
 impl Default for RoleOptions {
     fn default() -> Self {
@@ -146,6 +165,8 @@ impl Default for RoleOptions {
             lockstep: false,
             connect_timeout: Duration::from_secs(30),
             stop: StopFlag::new(),
+            checkpoint_every: CHECKPOINT_EVERY,
+            restart: 0,
         }
     }
 }

@@ -6,6 +6,8 @@
 //! learner.jsonl    periodic learner metrics
 //! summary.json     the run's outcome (solved, evaluation, totals)
 //! snapshot.bin     final params (see `snapshot`)
+//! checkpoint.bin   the learner's state, to resume (see `checkpoint`)
+//! logs/            the roles' own logs (distributed backend)
 //! ```
 //!
 //! A new run never overwrites an old one: creating a run in a directory that already holds a
@@ -92,6 +94,11 @@ impl RunDir {
         self.root.join("snapshot.bin")
     }
 
+    /// `checkpoint.bin`.
+    pub fn checkpoint_path(&self) -> PathBuf {
+        self.root.join("checkpoint.bin")
+    }
+
     /// Writes the resolved configuration.
     pub fn write_config(&self, config: &Config) -> anyhow::Result<()> {
         write_atomic(
@@ -143,6 +150,14 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
         .with_context(|| format!("cannot write {}", tmp.display()))?;
     fs::rename(&tmp, path)
         .with_context(|| format!("cannot rename {} to {}", tmp.display(), path.display()))?;
+    // The rename is durable once the directory is synced too.
+    let dir = match path.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p,
+        _ => Path::new("."),
+    };
+    File::open(dir)
+        .and_then(|d| d.sync_all())
+        .with_context(|| format!("cannot sync directory {}", dir.display()))?;
     Ok(())
 }
 

@@ -5,9 +5,10 @@
 //! params greedily and writes `snapshot.bin` and `summary.json`. The local backend and the
 //! distributed learner write the very same files through it.
 
+use std::path::Path;
 use std::time::Instant;
 
-use anyhow::Context;
+use anyhow::{Context, bail};
 use nn::Network;
 use rl::Config;
 use rl::local::{self, EpisodeRecord, LearnerRecord};
@@ -150,6 +151,10 @@ pub struct Summary {
     /// Actor processes that replaced a dead one (distributed backend).
     #[serde(default)]
     pub actor_restarts: u64,
+    /// Times the run was resumed from its checkpoint (`--resume`, or the launcher after its
+    /// learner or replay server died).
+    #[serde(default)]
+    pub resumes: u64,
     /// The run ended early (interrupted).
     pub stopped_early: bool,
     /// Hash of the resolved config.
@@ -173,6 +178,62 @@ pub struct Ending {
     pub rejected_messages: u64,
     /// Actor restarts seen.
     pub actor_restarts: u64,
+    /// Times the run was resumed.
+    pub resumes: u64,
+}
+
+/// Removes a last line without its newline from the JSON Lines file at `path` (what a process
+/// killed while writing leaves); returns the bytes removed. A missing file is empty.
+pub fn repair_jsonl_tail(path: &Path) -> anyhow::Result<u64> {
+    let bytes = match std::fs::read(path) {
+        Ok(b) => b,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(0),
+        Err(e) => return Err(e).with_context(|| format!("cannot read {}", path.display())),
+    };
+    let keep = bytes.iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1);
+    let cut = (bytes.len() - keep) as u64;
+    if cut > 0 {
+        let file = std::fs::OpenOptions::new()
+            .write(true)
+            .open(path)
+            .with_context(|| format!("cannot open {}", path.display()))?;
+        file.set_len(keep as u64)
+            .and_then(|()| file.sync_all())
+            .with_context(|| format!("cannot truncate {}", path.display()))?;
+        tracing::warn!(
+            file = %path.display(),
+            bytes = cut,
+            "removed a line cut short when its writer died"
+        );
+    }
+    Ok(cut)
+}
+
+/// Reads `episodes.jsonl` (after [`repair_jsonl_tail`]): every line must be an episode record,
+/// numbered from 0 in order.
+pub fn read_episodes(path: &Path) -> anyhow::Result<Vec<EpisodeLine>> {
+    repair_jsonl_tail(path)?;
+    let text = match std::fs::read_to_string(path) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => String::new(),
+        Err(e) => return Err(e).with_context(|| format!("cannot read {}", path.display())),
+    };
+    let mut episodes = Vec::new();
+    for (i, line) in text.lines().enumerate() {
+        let e: EpisodeLine = serde_json::from_str(line).with_context(|| {
+            format!("{} line {} is not an episode record", path.display(), i + 1)
+        })?;
+        if e.episode != i as u64 {
+            bail!(
+                "{} line {} holds episode {}, expected {i}",
+                path.display(),
+                i + 1,
+                e.episode
+            );
+        }
+        episodes.push(e);
+    }
+    Ok(episodes)
 }
 
 /// The run's logs while it goes on.
@@ -181,6 +242,8 @@ pub struct RunLog<'a> {
     learner: JsonlWriter,
     progress: &'a mut dyn Progress,
     start: Instant,
+    /// Seconds the run had already lasted when this learner took it over (resumed runs).
+    wall_base: f64,
     budget: u64,
     until_solved: bool,
     solve: SolveTracker,
@@ -214,6 +277,7 @@ impl<'a> RunLog<'a> {
             learner: JsonlWriter::append(&run_dir.learner_path())?,
             progress,
             start: Instant::now(),
+            wall_base: 0.0,
             budget,
             until_solved,
             solve: SolveTracker::new(),
@@ -226,9 +290,45 @@ impl<'a> RunLog<'a> {
         })
     }
 
-    /// Seconds since the start.
+    /// Opens the logs of a run that is resumed: the episodes already in `episodes.jsonl` count
+    /// (for the budget, the solved test and the summary's mean), the clock goes on from
+    /// `wall_base` seconds (or the last episode's time, if later), and the policy lags of the
+    /// steps before are `policy_lag` (sum, count). A line cut short when the last learner died is
+    /// removed (it was never a whole record); any other bad line is an error naming it.
+    pub fn resume(
+        run_dir: &RunDir,
+        budget: u64,
+        until_solved: bool,
+        progress: &'a mut dyn Progress,
+        wall_base: f64,
+        policy_lag: (f64, u64),
+    ) -> anyhow::Result<(Self, Option<EpisodeLine>)> {
+        let episodes = read_episodes(&run_dir.episodes_path())?;
+        repair_jsonl_tail(&run_dir.learner_path())?;
+        let mut log = Self::open(run_dir, budget, until_solved, progress)?;
+        for e in &episodes {
+            if log.solve.push(e.episode_return) {
+                log.solved_env_steps = Some(e.env_steps);
+                log.solved_wall_s = Some(e.wall_s);
+            }
+            log.return_sum += f64::from(e.episode_return);
+        }
+        log.episode_count = episodes.len() as u64;
+        log.wall_base = episodes
+            .last()
+            .map_or(wall_base, |e| e.wall_s.max(wall_base));
+        (log.lag_sum, log.lag_count) = policy_lag;
+        Ok((log, episodes.last().cloned()))
+    }
+
+    /// Seconds since the start of the run.
     pub fn wall_s(&self) -> f64 {
-        self.start.elapsed().as_secs_f64()
+        self.wall_base + self.start.elapsed().as_secs_f64()
+    }
+
+    /// Sum and count of the policy lags so far (for a checkpoint).
+    pub fn policy_lag_totals(&self) -> (f64, u64) {
+        (self.lag_sum, self.lag_count)
     }
 
     /// Episodes logged.
@@ -359,10 +459,49 @@ impl<'a> RunLog<'a> {
             },
             rejected_messages: end.rejected_messages,
             actor_restarts: end.actor_restarts,
+            resumes: end.resumes,
             stopped_early: end.stopped_early,
             config_hash: format!("{:016x}", config.config_hash()),
         };
         run_dir.write_summary(&summary)?;
         Ok(summary)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn line(episode: u64) -> String {
+        format!(
+            "{{\"actor\":0,\"episode\":{episode},\"return\":20.0,\"length\":20,\"env_steps\":{},\"params_version\":3,\"wall_s\":0.5}}\n",
+            (episode + 1) * 20
+        )
+    }
+
+    #[test]
+    fn a_cut_last_line_is_removed_and_bad_lines_are_named() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let path = dir.path().join("episodes.jsonl");
+        let whole = format!("{}{}{}", line(0), line(1), line(2));
+        let cut = &line(3)[..30];
+        std::fs::write(&path, format!("{whole}{cut}")).expect("write");
+        let episodes = read_episodes(&path).expect("read");
+        assert_eq!(episodes.len(), 3);
+        assert_eq!(episodes[2].env_steps, 60);
+        assert_eq!(std::fs::read_to_string(&path).expect("read"), whole);
+        assert_eq!(repair_jsonl_tail(&path).expect("repair"), 0, "nothing more");
+
+        std::fs::write(&path, format!("{}{{not json}}\n{}", line(0), line(2))).expect("write");
+        let e = format!("{:#}", read_episodes(&path).expect_err("bad line"));
+        assert!(e.contains("line 2 is not an episode record"), "{e}");
+        std::fs::write(&path, format!("{}{}", line(0), line(2))).expect("write");
+        let e = format!("{:#}", read_episodes(&path).expect_err("gap"));
+        assert!(e.contains("holds episode 2, expected 1"), "{e}");
+        assert!(
+            read_episodes(&dir.path().join("missing.jsonl"))
+                .expect("a missing file is empty")
+                .is_empty()
+        );
     }
 }

@@ -1,8 +1,7 @@
 //! Snapshots: the params of a network with what is needed to use them, for evaluation.
 //!
-//! The file is bincode (v2, serde) of [`Snapshot`] behind an 8-byte magic and a format version, so
-//! a wrong, truncated or future file is refused with a clear error rather than misread. This is
-//! the one module that knows the encoding: swapping bincode out is a change to this file.
+//! The file is [`Snapshot`] framed by [`crate::binfile`] (magic, format version, length, checksum),
+//! so a wrong, truncated, damaged or future file is refused with a clear error rather than misread.
 
 use std::fs;
 use std::path::Path;
@@ -11,11 +10,13 @@ use anyhow::{Context, bail};
 use nn::{NetSpec, Network};
 use serde::{Deserialize, Serialize};
 
+use crate::binfile;
 use crate::run_dir::write_atomic;
 
 const MAGIC: &[u8; 8] = b"FULCRUMS";
 /// Version of the snapshot format written by this build.
-pub const FORMAT_VERSION: u32 = 1;
+/// (2: framed with length and checksum.)
+pub const FORMAT_VERSION: u32 = 2;
 
 /// Params of a network and its layout.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -34,19 +35,9 @@ pub struct Snapshot {
     pub params: Vec<f32>,
 }
 
-fn bincode_config() -> bincode::config::Configuration {
-    bincode::config::standard()
-}
-
 /// Writes `snapshot` to `path` atomically.
 pub fn write(path: &Path, snapshot: &Snapshot) -> anyhow::Result<()> {
-    let mut bytes = Vec::with_capacity(16 + snapshot.params.len() * 4);
-    bytes.extend_from_slice(MAGIC);
-    bytes.extend_from_slice(&FORMAT_VERSION.to_le_bytes());
-    let body = bincode::serde::encode_to_vec(snapshot, bincode_config())
-        .context("encoding the snapshot")?;
-    bytes.extend_from_slice(&body);
-    write_atomic(path, &bytes)
+    write_atomic(path, &binfile::encode(MAGIC, FORMAT_VERSION, snapshot)?)
 }
 
 /// Reads and checks the snapshot at `path`.
@@ -57,22 +48,7 @@ pub fn read(path: &Path) -> anyhow::Result<Snapshot> {
 }
 
 fn decode(bytes: &[u8]) -> anyhow::Result<Snapshot> {
-    if bytes.len() < 12 || &bytes[..8] != MAGIC {
-        bail!("not a fulcrum snapshot (wrong magic bytes)");
-    }
-    let version = u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]);
-    if version != FORMAT_VERSION {
-        bail!("snapshot format version {version}, this build reads version {FORMAT_VERSION}");
-    }
-    let (snapshot, used): (Snapshot, usize) =
-        bincode::serde::decode_from_slice(&bytes[12..], bincode_config())
-            .context("truncated or corrupt snapshot")?;
-    if used != bytes.len() - 12 {
-        bail!(
-            "{} trailing bytes after the snapshot",
-            bytes.len() - 12 - used
-        );
-    }
+    let snapshot: Snapshot = binfile::decode(bytes, MAGIC, FORMAT_VERSION, "snapshot")?;
     let net =
         Network::new(snapshot.net_spec.clone()).context("snapshot holds an invalid network")?;
     if net.layout_hash() != snapshot.layout_hash {
@@ -125,7 +101,7 @@ mod tests {
                 [&good[..8], &7u32.to_le_bytes()[..], &good[12..]].concat(),
                 "version 7",
             ),
-            ([&good[..], b"xx"].concat(), "trailing"),
+            ([&good[..], b"xx"].concat(), "announces"),
         ];
         let mut nan = snap.clone();
         nan.params[5] = f32::NAN;
