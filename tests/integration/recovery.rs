@@ -1,5 +1,5 @@
-//! Faults and recovery with the real binaries: dead actors restarted, a killed learner or
-//! replay server resumed from the checkpoint by the launcher, a crashed run continued with
+//! Faults and recovery with the real binaries: dead actors and a dead replay server restarted, a
+//! killed learner resumed from the checkpoint by the launcher, a crashed run continued with
 //! `train --resume`, and bad checkpoints refused by name. After each, nothing of the run is left
 //! in shared memory.
 
@@ -118,7 +118,7 @@ fn killed_actors_are_restarted_and_the_run_goes_on() {
 }
 
 #[test]
-fn a_killed_learner_or_replay_server_is_resumed_by_the_launcher() {
+fn a_killed_learner_is_resumed_and_a_dead_replay_server_restarted_by_the_launcher() {
     let root = tempfile::tempdir().expect("tempdir");
     let dir = root.path().join("ddqn");
     let child = train(
@@ -145,20 +145,21 @@ fn a_killed_learner_or_replay_server_is_resumed_by_the_launcher() {
 
     let s = summary(&dir);
     assert_eq!(s["episodes"], 300, "{s}");
-    assert_eq!(s["resumes"], 2, "{s}");
+    assert_eq!(s["resumes"], 1, "{s}");
+    assert_eq!(s["replay_server_restarts"], 1, "{s}");
     assert_eq!(s["stopped_early"], false, "{s}");
     let lines = numbered_lines(&dir);
     assert_eq!(lines.len(), 300);
-    // Each resumed learner went on from a checkpoint past the start, and its params versions
+    // The resumed learner went on from a checkpoint past the start, and its params versions
     // went on from there.
     let from = resumed_from(&dir);
-    assert_eq!(from.len(), 2, "{from:?}");
-    assert!(from[0] > 0 && from[1] > from[0], "{from:?}");
+    assert_eq!(from.len(), 1, "{from:?}");
+    assert!(from[0] > 0, "{from:?}");
     let last_version = lines.last().expect("lines")["params_version"]
         .as_u64()
         .expect("version");
-    assert!(last_version > from[1], "{last_version} after {from:?}");
-    assert!(s["learner_steps"].as_u64().expect("steps") > from[1]);
+    assert!(last_version > from[0], "{last_version} after {from:?}");
+    assert!(s["learner_steps"].as_u64().expect("steps") > from[0]);
     assert_no_files_left(&dir);
 }
 

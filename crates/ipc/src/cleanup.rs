@@ -52,6 +52,15 @@ pub fn is_alive(run: &RunId, name: &str) -> Result<bool, PortError> {
         .any(|n| n.alive && n.name.as_deref() == Some(name)))
 }
 
+/// The process id of the live node of `run` named `name` (`Some(0)` if alive with no pid known),
+/// `None` if there is none.
+pub fn live_pid(run: &RunId, name: &str) -> Result<Option<i32>, PortError> {
+    Ok(nodes(run)?
+        .iter()
+        .find(|n| n.alive && n.name.as_deref() == Some(name))
+        .map(|n| n.pid.unwrap_or(0)))
+}
+
 /// Removes the stale resources of every dead node of `run`; returns how many were removed.
 pub fn cleanup_dead_nodes(run: &RunId) -> Result<usize, PortError> {
     let config = names::config(run)?;

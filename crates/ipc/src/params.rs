@@ -35,6 +35,9 @@ pub struct ParamsHeader {
     pub run_env_steps: u64,
     /// Times the run had been resumed when this learner started (0 for a new run).
     pub generation: u64,
+    /// Bit `k`: the learner has had episodes from actor `k` in this generation (indices from 63
+    /// on share bit 63).
+    pub actors_seen: u64,
 }
 
 /// What a params message says besides the params: written by the learner, read by the actors.
@@ -49,6 +52,14 @@ pub struct ParamsStamp {
     pub run_env_steps: u64,
     /// Times the run had been resumed (a resumed run's actors draw fresh random streams).
     pub generation: u64,
+    /// Bit `k`: actor `k` has reported episodes to this learner (a new process for index `k`
+    /// then knows it replaces one; indices from 63 on share bit 63).
+    pub actors_seen: u64,
+}
+
+/// The bit of actor `actor_idx` in [`ParamsStamp::actors_seen`].
+pub fn actor_bit(actor_idx: usize) -> u64 {
+    1 << actor_idx.min(63)
 }
 
 impl ParamsStamp {
@@ -143,6 +154,7 @@ impl ParamsPublisher {
             acked: stamp.acked,
             run_env_steps: stamp.run_env_steps,
             generation: stamp.generation,
+            actors_seen: stamp.actors_seen,
         };
         self.sender.send_slice(header, params)
     }
@@ -189,6 +201,7 @@ impl ParamsSubscriber {
                 acked: h.acked,
                 run_env_steps: h.run_env_steps,
                 generation: h.generation,
+                actors_seen: h.actors_seen,
             });
         })?;
         Ok(newest)
@@ -306,6 +319,7 @@ mod tests {
             acked: 0,
             run_env_steps: 0,
             generation: 0,
+            actors_seen: 0,
         };
         assert_eq!(validate(&good, &[0.0, 1.0], &expect), Ok(()));
         assert_eq!(

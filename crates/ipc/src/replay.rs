@@ -41,6 +41,8 @@ pub struct SampleRequest {
     pub batch_size: u32,
     /// Batches wanted at most (the server sends as many as the rate limiter allows, up to this).
     pub max_batches: u32,
+    /// Times the run had been resumed when the asking learner started (a server serves one).
+    pub generation: u64,
 }
 
 /// Most batches one answer carries.
@@ -86,6 +88,9 @@ pub struct SampleResponseHeader {
     pub episode_end_rollouts: u64,
     /// Params version of the newest rollout inserted.
     pub params_version: u64,
+    /// Which server answered (each replay-server process draws one when it starts; the counters
+    /// above are its own).
+    pub server_id: u64,
     /// A [`SampleStatus`].
     pub status: u32,
     /// Records that follow.
@@ -269,6 +274,7 @@ pub struct ReplayClient {
     pending: Option<Pending>,
     priorities: Sender<PriorityRecord, PrioritiesHeader>,
     priorities_sent: u64,
+    generation: u64,
     waker: Waker,
     limits: ReplayLimits,
     rejected: RejectCounts,
@@ -308,16 +314,19 @@ impl ReplayClient {
             pending: None,
             priorities,
             priorities_sent: 0,
+            generation: 0,
             waker: Waker::new(node, run, InboxName::ReplayServer, n_actors)?,
             limits,
             rejected: RejectCounts::default(),
         })
     }
 
-    /// Counts priority updates on from `n` (a resumed learner that had taken `n` steps): requests
-    /// name the updates sent before them, the server learns the count from the first request.
-    pub fn continue_from(&mut self, n: u64) {
+    /// A resumed learner of generation `generation` that had taken `n` steps: priority updates
+    /// are counted on from `n` (requests name the updates sent before them; the server learns
+    /// the count from the first request), and requests carry the generation.
+    pub fn continue_from(&mut self, n: u64, generation: u64) {
         self.priorities_sent = n;
+        self.generation = generation;
     }
 
     /// True while a request awaits its answer.
@@ -343,6 +352,7 @@ impl ReplayClient {
                 beta,
                 batch_size,
                 max_batches,
+                generation: self.generation,
             })
             .map_err(|e| PortError::new("sending a sample request", e))?;
         self.pending = Some(pending);
@@ -498,6 +508,10 @@ impl ReplayServerPort {
         n_records: usize,
         fill: impl FnMut(usize) -> SampledRecord,
     ) -> Result<(), PortError> {
+        if !request.active.is_connected() {
+            // The learner gave up on this request (it asks again): nobody to answer.
+            return Ok(());
+        }
         let mut response = request
             .active
             .loan_slice_uninit(n_records)

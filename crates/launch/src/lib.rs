@@ -223,7 +223,7 @@ fn spawn_role(launch: &Launch, role: Role, restart: u64) -> anyhow::Result<tokio
     }
     match role {
         Role::Learner => cmd.args(["--checkpoint-every", &launch.checkpoint_every.to_string()]),
-        _ if restart > 0 => cmd.args(["--restart", &restart.to_string()]),
+        Role::Actor(_) if restart > 0 => cmd.args(["--restart", &restart.to_string()]),
         _ => &mut cmd,
     };
     // Role logs are files: info level unless FULCRUM_ROLE_LOG says otherwise.
@@ -240,16 +240,26 @@ fn spawn_role(launch: &Launch, role: Role, restart: u64) -> anyhow::Result<tokio
 /// Restarts of dead actors a run allows before it fails.
 pub const MAX_ACTOR_RESTARTS: u32 = 20;
 
-/// Times a run is resumed from its checkpoint after its learner or replay server died, before
-/// the launcher gives up.
+/// Restarts of a dead replay server a run allows before it fails.
+pub const MAX_REPLAY_SERVER_RESTARTS: u32 = 5;
+
+/// Times a run is resumed from its checkpoint after its learner was killed, before the launcher
+/// gives up.
 pub const MAX_RESUMES: u32 = 3;
 
 /// How a generation of the run (its roles from one start or resume) ended.
 enum Generation {
     /// The learner finished (the budget, a stop, or an error already reported).
     Ended,
-    /// The learner or the replay server died; the run can resume from its checkpoint.
-    CoreDied(String),
+    /// The learner was killed; the run can resume from its checkpoint.
+    LearnerKilled(String),
+}
+
+/// Restarts so far, over the generations of a run.
+#[derive(Debug, Default)]
+struct Restarts {
+    actors: u32,
+    replay_servers: u32,
 }
 
 async fn run_processes(launch: &Launch, progress: &mut dyn Progress) -> anyhow::Result<()> {
@@ -264,12 +274,12 @@ async fn run_processes(launch: &Launch, progress: &mut dyn Progress) -> anyhow::
         }
     }
     let mut follower = Follower::new(ctx.run_dir.episodes_path(), ctx.config.episodes);
-    let mut actor_restarts = 0u32;
+    let mut restarts = Restarts::default();
     let mut resumes = 0u32;
     loop {
-        match run_generation(launch, progress, &mut follower, &mut actor_restarts).await? {
+        match run_generation(launch, progress, &mut follower, &mut restarts).await? {
             Generation::Ended => break,
-            Generation::CoreDied(what) => {
+            Generation::LearnerKilled(what) => {
                 if resumes >= MAX_RESUMES {
                     bail!("{what}; the run was resumed {resumes} times already, giving up");
                 }
@@ -284,8 +294,12 @@ async fn run_processes(launch: &Launch, progress: &mut dyn Progress) -> anyhow::
         }
     }
     follower.poll(progress);
-    if actor_restarts > 0 {
-        tracing::warn!(actor_restarts, "actors were restarted during the run");
+    if restarts.actors > 0 || restarts.replay_servers > 0 {
+        tracing::warn!(
+            actors = restarts.actors,
+            replay_servers = restarts.replay_servers,
+            "roles were restarted during the run"
+        );
     }
     if resumes > 0 {
         tracing::warn!(resumes, "the run was resumed from its checkpoint");
@@ -303,13 +317,13 @@ async fn kill_all(children: &mut [(Role, Option<tokio::process::Child>)]) {
 }
 
 /// Runs one generation: starts every role (the learner resumes from the checkpoint if there is
-/// one), restarts dead actors, and returns when the learner is done — or as soon as the learner
-/// is killed (by a signal) or the replay server dies, after stopping the rest.
+/// one), restarts a dead actor or replay server in place, and returns when the learner is done —
+/// or as soon as the learner is killed (by a signal), after killing the rest.
 async fn run_generation(
     launch: &Launch,
     progress: &mut dyn Progress,
     follower: &mut Follower,
-    actor_restarts: &mut u32,
+    restarts: &mut Restarts,
 ) -> anyhow::Result<Generation> {
     use std::os::unix::process::ExitStatusExt as _;
     let ctx = &launch.ctx;
@@ -318,6 +332,7 @@ async fn run_generation(
         children.push((role, Some(spawn_role(launch, role, 0)?)));
     }
     let mut restarts_of = vec![0u64; ctx.config.actors];
+    let mut server_restarts = 0u64;
     tracing::info!(
         run = ctx.run.as_str(),
         roles = children.len(),
@@ -326,15 +341,13 @@ async fn run_generation(
     let mut failure: Option<String> = None;
     let mut asked_to_stop = false;
     let mut interrupted = false;
-    // Set when the replay server died and the learner was asked to stop for a resume.
-    let mut core_died: Option<String> = None;
     let mut learner_done: Option<Instant> = None;
     let mut learner_failed = None;
     loop {
         tokio::time::sleep(TICK).await;
         follower.poll(progress);
         interrupted |= progress.interrupted();
-        let stop_now = (interrupted || failure.is_some() || core_died.is_some()) && !asked_to_stop;
+        let stop_now = (interrupted || failure.is_some()) && !asked_to_stop;
         let mut learner_killed = None;
         for (role, slot) in children.iter_mut() {
             let role = *role;
@@ -357,22 +370,28 @@ async fn run_generation(
                         learner_failed = Some(status);
                     }
                 }
-                Role::Actor(k) if died && *actor_restarts < MAX_ACTOR_RESTARTS => {
+                Role::Actor(k) if died && restarts.actors < MAX_ACTOR_RESTARTS => {
                     // A dead actor comes back with the same index and picks up the latest
                     // params; the learner goes on meanwhile.
-                    *actor_restarts += 1;
+                    restarts.actors += 1;
                     restarts_of[k] += 1;
                     tracing::warn!(
                         role = role.name(),
                         %status,
-                        restarts = *actor_restarts,
+                        restarts = restarts.actors,
                         "actor died; restarting it"
                     );
                     *slot = Some(spawn_role(launch, role, restarts_of[k])?);
                 }
-                Role::ReplayServer if died && failure.is_none() => {
-                    // The learner writes its checkpoint as it stops; the run then resumes.
-                    core_died = Some(format!("the replay server exited with {status}"));
+                Role::ReplayServer
+                    if died && restarts.replay_servers < MAX_REPLAY_SERVER_RESTARTS =>
+                {
+                    // A new server starts a new table; the learner notices the new server and
+                    // goes on once it has refilled.
+                    restarts.replay_servers += 1;
+                    server_restarts += 1;
+                    tracing::warn!(%status, "the replay server died; restarting it");
+                    *slot = Some(spawn_role(launch, role, server_restarts)?);
                 }
                 _ if died && failure.is_none() => {
                     failure = Some(format!(
@@ -387,7 +406,7 @@ async fn run_generation(
         }
         if let Some(what) = learner_killed {
             kill_all(&mut children).await;
-            return Ok(Generation::CoreDied(what));
+            return Ok(Generation::LearnerKilled(what));
         }
         if stop_now {
             asked_to_stop = true;
@@ -408,12 +427,6 @@ async fn run_generation(
             kill_all(&mut children).await;
             break;
         }
-    }
-    if let Some(what) = core_died
-        && !interrupted
-        && learner_failed.is_none()
-    {
-        return Ok(Generation::CoreDied(what));
     }
     if let Some(status) = learner_failed {
         bail!(

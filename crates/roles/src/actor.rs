@@ -20,7 +20,7 @@ use ipc::control::{Control, ControlKind, ControlRole};
 use ipc::episodes::{self, EpisodeSender, EpisodesHeader};
 use ipc::gradients::{self, GradientHeader};
 use ipc::names::{self, InboxName};
-use ipc::params::ParamsSubscriber;
+use ipc::params::{ParamsSubscriber, actor_bit};
 use ipc::rollouts::{LAYOUT_EPISODES, LAYOUT_TIME_MAJOR, RolloutHeader, RolloutSender};
 use ipc::wake::Inbox;
 use rl::actor::{Life, PolicyActor, ValueActor};
@@ -28,7 +28,9 @@ use rl::local::{self, EpisodeCollector, collect_rollout};
 use rl::pg::{self, PgWorkspace};
 use rl::{Algo, EpisodeStats, Transition};
 
-use crate::role::{A3C_SLACK_ROUNDS, DQN_SLACK_STEPS, POLL, RoleOptions, RunContext, needed_ack};
+use crate::role::{
+    A3C_SLACK_ROUNDS, POLL, RoleOptions, RunContext, dqn_slack_rollouts, needed_ack,
+};
 use crate::wire;
 
 /// What an actor did, for its log.
@@ -101,11 +103,32 @@ impl<'a> Link<'a> {
     /// Takes the newest params and any stop, without blocking.
     fn poll(&mut self) -> anyhow::Result<()> {
         if let Some(r) = self.params_in.latest(&mut self.params)? {
+            if self.have_params && r.generation != self.life.generation {
+                // A resumed learner counts acks and versions from its checkpoint: this actor's
+                // pacing belongs to the run before it.
+                bail!(
+                    "actor {}: the learner of {} was resumed (generation {} after {}); start this actor again",
+                    self.actor_idx,
+                    self.ctx.describe(),
+                    r.generation,
+                    self.life.generation
+                );
+            }
             if !self.have_params {
+                // A replacement: its supervisor says so (--restart), or the learner has had
+                // episodes from this index already (a supervisor that does not count, such as
+                // systemd): then a number of its own, from its incarnation.
+                let restart = if self.opts.restart > 0 {
+                    self.opts.restart
+                } else if r.actors_seen & actor_bit(self.actor_idx) != 0 {
+                    ((self.incarnation >> 1) & 0xfffe) | 1
+                } else {
+                    0
+                };
                 self.life = Life {
                     generation: r.generation,
-                    restart: self.opts.restart,
-                    run_env_steps: if r.generation > 0 || self.opts.restart > 0 {
+                    restart,
+                    run_env_steps: if r.generation > 0 || restart > 0 {
                         r.run_env_steps
                     } else {
                         0
@@ -294,11 +317,7 @@ fn run_value(link: &mut Link, report: &mut ActorReport) -> anyhow::Result<()> {
     let mut actor = ValueActor::in_life(config, link.actor_idx, &link.params, link.life);
     actor.set_params(&link.params, link.version);
     let (mut transitions, mut finished) = (Vec::<Transition>::new(), Vec::new());
-    let slack = if link.opts.lockstep {
-        0
-    } else {
-        (DQN_SLACK_STEPS / records.max(1) as u64).max(2)
-    };
+    let slack = dqn_slack_rollouts(config, link.opts.lockstep);
     for seq in 0.. {
         let need = needed_ack(seq, link.actor_idx, n_actors, slack);
         if !link.wait_until(|l| l.acked >= need)? {

@@ -49,6 +49,8 @@ pub struct Checkpoint {
     pub rejected_messages: u64,
     /// Actor processes that replaced a dead one so far.
     pub actor_restarts: u64,
+    /// Replay servers that replaced a dead one so far.
+    pub replay_server_restarts: u64,
     /// Sum and count of the policy lags of the learner steps so far (the summary's mean).
     pub policy_lag: (f64, u64),
     /// ε of the run's schedule at this point (DQN family; informative).
@@ -218,6 +220,7 @@ mod tests {
             resumes: 1,
             rejected_messages: 2,
             actor_restarts: 3,
+            replay_server_restarts: 1,
             policy_lag: (10.0, 4),
             epsilon: algo.is_value_based().then_some(0.05),
             target: algo.is_value_based().then(|| params.clone()),

@@ -23,7 +23,7 @@ use ipc::control::{Control, ControlKind, ControlRole};
 use ipc::episodes::{self, EpisodeLimits, EpisodeReceiver};
 use ipc::gradients;
 use ipc::names::{self, InboxName};
-use ipc::params::{ParamsPublisher, ParamsStamp};
+use ipc::params::{ParamsPublisher, ParamsStamp, actor_bit};
 use ipc::replay::{MAX_BATCHES_PER_ANSWER, ReplayClient, SampleResponseHeader, SampleStatus};
 use ipc::rollouts::{LAYOUT_EPISODES, RolloutReceiver};
 use ipc::wake::Inbox;
@@ -40,7 +40,7 @@ use rl::{Algo, EpisodeStats, Rollout};
 use crate::actor::max_synchronous_records;
 use crate::checkpoint::{self, Checkpoint};
 use crate::replay_server::{rate_limiter, replay_limits};
-use crate::role::{POLL, RoleOptions, RunContext};
+use crate::role::{POLL, RoleOptions, RunContext, dqn_slack_rollouts};
 use crate::run_log::{Ending, Progress, RunLog, Summary};
 use crate::wire;
 
@@ -70,6 +70,8 @@ struct Hub<'a, 'p> {
     incarnations: Vec<Option<u64>>,
     /// Actor processes that replaced a dead one (in the whole run).
     actor_restarts: u64,
+    /// Replay servers that replaced a dead one (in the whole run).
+    replay_server_restarts: u64,
     stop_requested: bool,
     write_error: Option<anyhow::Error>,
     /// Where this learner took the run over.
@@ -143,6 +145,7 @@ impl<'a, 'p> Hub<'a, 'p> {
             actor_env_steps: vec![0; n_actors],
             incarnations: vec![None; n_actors],
             actor_restarts: resumed.as_ref().map_or(0, |c| c.actor_restarts),
+            replay_server_restarts: resumed.as_ref().map_or(0, |c| c.replay_server_restarts),
             stop_requested: false,
             write_error: None,
             base,
@@ -171,6 +174,7 @@ impl<'a, 'p> Hub<'a, 'p> {
             resumes: self.base.generation,
             rejected_messages: self.rejected() + state.rejected,
             actor_restarts: self.actor_restarts,
+            replay_server_restarts: self.replay_server_restarts,
             policy_lag: self.log.policy_lag_totals(),
             epsilon: state.epsilon,
             params: state.params.to_vec(),
@@ -285,11 +289,18 @@ impl<'a, 'p> Hub<'a, 'p> {
         acked: u64,
         env_steps: u64,
     ) -> anyhow::Result<()> {
+        let actors_seen = self
+            .incarnations
+            .iter()
+            .enumerate()
+            .filter(|(_, i)| i.is_some())
+            .fold(0, |bits, (k, _)| bits | actor_bit(k));
         let stamp = ParamsStamp {
             params_version: version,
             acked,
             run_env_steps: env_steps,
             generation: self.base.generation,
+            actors_seen,
         };
         self.params_out.publish(params, stamp)?;
         Ok(())
@@ -475,6 +486,7 @@ fn learn(
             backend: "distributed",
             rejected_messages: rejected,
             actor_restarts: hub.actor_restarts,
+            replay_server_restarts: hub.replay_server_restarts,
             resumes: hub.base.generation,
         },
     )
@@ -506,29 +518,37 @@ fn train_value(hub: &mut Hub) -> anyhow::Result<Trained> {
             cp.learner_steps,
         );
     }
-    // The replay server counts from zero with every learner (a resumed run refills a new
-    // table): the rate limiter and the acks see the steps this learner took.
-    let (base_steps, base_env) = (hub.base.learner_steps, hub.base.env_steps);
-    client.continue_from(base_steps);
-    let own_steps = |learner: &DqnLearner| learner.learner_steps() - base_steps;
+    let base_steps = hub.base.learner_steps;
+    client.continue_from(base_steps, hub.base.generation);
+    let mut epoch = ServerEpoch {
+        server_id: None,
+        learner_steps: base_steps,
+        acked: 0,
+        env_steps: hub.base.env_steps,
+    };
     let limiter = rate_limiter(config);
     let records_per_rollout = (d.rollout_len * config.envs_per_actor) as u64;
     // Answers with batches and answers "limited", for the log.
     let mut answers = (0u64, 0u64);
-    hub.offer_checkpoint(&value_state(&learner, d, base_env, 0));
-    hub.publish(learner.params(), base_steps, 0, base_env)?;
+    hub.offer_checkpoint(&value_state(&learner, d, epoch.env_steps, 0));
+    hub.publish(learner.params(), base_steps, 0, epoch.env_steps)?;
 
     let mut batches = vec![SampledBatch::default(); MAX_BATCHES_PER_ANSWER as usize];
     let mut priorities = Vec::new();
-    // The counters of the last answer.
+    // The counters of the last answer (the server's own, from zero).
     let mut seen = SampleResponseHeader::default();
     let mut episode_ends_seen = 0u64;
     // Learner-step counts at which the target is copied (one per round that ended episodes).
     let mut target_copies: VecDeque<u64> = VecDeque::new();
-    let mut acked = 0u64;
+    // Rollouts of the current server consumed.
+    let mut server_acked = 0u64;
     let mut published = (0u64, 0u64);
     let mut last = LearnerRecord::default();
     let mut waiting_since = Instant::now();
+    let mut server_gone_since: Option<Instant> = None;
+    // When the learner last looked whether the server is alive, and the process it found.
+    let mut last_look = Instant::now();
+    let mut server_pid = cleanup::live_pid(&ctx.run, "replay-server")?;
     loop {
         hub.receive_episodes()?;
         hub.log_all_pending(None);
@@ -544,12 +564,20 @@ fn train_value(hub: &mut Hub) -> anyhow::Result<Trained> {
         } else {
             MAX_BATCHES_PER_ANSWER
         };
-        let request = |client: &mut ReplayClient, steps: u64| {
-            let beta = per_beta(d.per_beta_start, d.per_beta_steps, steps);
-            client.request(steps, d.batch_size as u32, max_batches, beta)
-        };
+        // `ahead`: batches the learner will have learned from before this request's.
+        let request =
+            |client: &mut ReplayClient, learner: &DqnLearner, epoch: &ServerEpoch, ahead| {
+                let steps = learner.learner_steps() + ahead;
+                let beta = per_beta(d.per_beta_start, d.per_beta_steps, steps);
+                client.request(
+                    steps - epoch.learner_steps,
+                    d.batch_size as u32,
+                    max_batches,
+                    beta,
+                )
+            };
         if !client.has_pending() {
-            request(&mut client, own_steps(&learner))?;
+            request(&mut client, &learner, &epoch, 0)?;
             waiting_since = Instant::now();
         }
         let mut answer: Option<SampleResponseHeader> = None;
@@ -563,33 +591,76 @@ fn train_value(hub: &mut Hub) -> anyhow::Result<Trained> {
             answer = Some(*h);
         })?;
         let Some(h) = answer else {
-            if !hub.wait()? && waiting_since.elapsed() > hub.opts.connect_timeout {
-                if !cleanup::is_alive(&ctx.run, "replay-server")? {
-                    bail!(
-                        "learner: the replay server of {} is gone (no answer for {:.0} s)",
-                        ctx.describe(),
-                        hub.opts.connect_timeout.as_secs_f64()
-                    );
+            hub.wait()?;
+            if waiting_since.elapsed() > REQUEST_SILENCE && last_look.elapsed() > REQUEST_SILENCE {
+                last_look = Instant::now();
+                // A live server answers within milliseconds. After a silence: a request sent
+                // to a dead server, or before its replacement connected, is lost — ask again;
+                // give up when no server has been alive for the connect timeout.
+                let pid = cleanup::live_pid(&ctx.run, "replay-server")?;
+                let lost = match pid {
+                    None => {
+                        let since = *server_gone_since.get_or_insert_with(Instant::now);
+                        if since.elapsed() > hub.opts.connect_timeout {
+                            bail!(
+                                "learner: the replay server of {} is gone (none alive for {:.0} s)",
+                                ctx.describe(),
+                                hub.opts.connect_timeout.as_secs_f64()
+                            );
+                        }
+                        true
+                    }
+                    // Another process than before: the pending request predates it.
+                    Some(p) if server_pid != Some(p) => true,
+                    Some(_) => waiting_since.elapsed() > REQUEST_PATIENCE,
+                };
+                if pid.is_some() {
+                    server_gone_since = None;
                 }
-                // A live server that does not answer dropped the request: ask again.
-                client.abandon();
+                server_pid = pid;
+                if lost {
+                    client.abandon();
+                }
             }
             continue;
         };
+        if epoch.server_id.is_some_and(|id| id != h.server_id) {
+            // A new replay server, with a new table and counters from zero: its limiter counts
+            // from here, and the rollouts lost with the old one count as consumed (at most the
+            // actors' slack each), so no actor waits for an ack that cannot come.
+            hub.replay_server_restarts += 1;
+            let lost = (config.actors as u64) * (dqn_slack_rollouts(config, hub.opts.lockstep) + 1);
+            epoch = ServerEpoch {
+                server_id: Some(h.server_id),
+                learner_steps: learner.learner_steps(),
+                acked: epoch.acked + server_acked + lost,
+                env_steps: epoch.env_steps + seen.inserted,
+            };
+            (seen, episode_ends_seen, server_acked) = (SampleResponseHeader::default(), 0, 0);
+            tracing::warn!(
+                learner_steps = learner.learner_steps(),
+                "a new replay server: its table refills before learning goes on"
+            );
+            client.abandon();
+            continue;
+        }
+        epoch.server_id = Some(h.server_id);
         let is_batch = h.status == SampleStatus::Batch as u32;
         if is_batch {
             answers.0 += 1;
             if !hub.opts.lockstep {
-                request(&mut client, own_steps(&learner) + u64::from(h.n_batches))?;
+                request(&mut client, &learner, &epoch, u64::from(h.n_batches))?;
                 waiting_since = Instant::now();
             }
         } else {
             answers.1 += 1;
         }
         seen = h;
+        let env_steps = epoch.env_steps + seen.inserted;
         if seen.episode_end_rollouts > episode_ends_seen {
             episode_ends_seen = seen.episode_end_rollouts;
-            target_copies.push_back(base_steps + limiter.allowed_learner_steps(seen.inserted));
+            target_copies
+                .push_back(epoch.learner_steps + limiter.allowed_learner_steps(seen.inserted));
         }
         if is_batch {
             for batch in &batches[..h.n_batches as usize] {
@@ -608,20 +679,15 @@ fn train_value(hub: &mut Hub) -> anyhow::Result<Trained> {
                 last.policy_lag = lag;
                 if learner.learner_steps().is_multiple_of(VALUE_LOG_EVERY) {
                     last.learner_steps = learner.learner_steps();
-                    last.env_steps = base_env + seen.inserted;
+                    last.env_steps = env_steps;
                     last.episodes = hub.log.episodes();
-                    last.epsilon = value_state(&learner, d, base_env + seen.inserted, 0).epsilon;
+                    last.epsilon = value_state(&learner, d, env_steps, 0).epsilon;
                     let rejected = hub.rejected() + client.rejected().total();
                     hub.learner_record(&last, rejected);
                 }
                 if hub.checkpoint_due(learner.learner_steps()) {
                     let rejected = client.rejected().total();
-                    hub.offer_checkpoint(&value_state(
-                        &learner,
-                        d,
-                        base_env + seen.inserted,
-                        rejected,
-                    ));
+                    hub.offer_checkpoint(&value_state(&learner, d, env_steps, rejected));
                 }
             }
         } else {
@@ -629,12 +695,13 @@ fn train_value(hub: &mut Hub) -> anyhow::Result<Trained> {
         }
         // A rollout is consumed once every learner step its inserts allow is done; that is
         // the actors' ack (what paces them, and what a lock-step actor waits for).
-        while acked < seen.rollouts
-            && limiter.allowed_learner_steps((acked + 1) * records_per_rollout)
-                <= own_steps(&learner)
+        while server_acked < seen.rollouts
+            && limiter.allowed_learner_steps((server_acked + 1) * records_per_rollout)
+                <= learner.learner_steps() - epoch.learner_steps
         {
-            acked += 1;
+            server_acked += 1;
         }
+        let acked = epoch.acked + server_acked;
         // Params go out every few learner steps, and whenever the learner has caught up with the
         // data; in lock-step whenever the ack moves (an actor waits for exactly that). Fewer
         // publications mean fewer wake-ups of actors that would each step once and wait again.
@@ -644,7 +711,7 @@ fn train_value(hub: &mut Hub) -> anyhow::Result<Trained> {
             || (version >= published_version + PUBLISH_EVERY && (ack_moved || !is_batch))
             || (!is_batch && version != published_version)
         {
-            hub.publish(learner.params(), version, acked, base_env + seen.inserted)?;
+            hub.publish(learner.params(), version, acked, env_steps)?;
             published = (version, acked);
         }
         if !is_batch {
@@ -657,16 +724,37 @@ fn train_value(hub: &mut Hub) -> anyhow::Result<Trained> {
         learner_steps = learner.learner_steps(),
         "replay sampling"
     );
-    let env_steps = seen.inserted.max(hub.actor_env_steps.iter().sum());
+    let env_steps = (epoch.env_steps + seen.inserted).max(hub.actor_env_total());
     let rejected = client.rejected().total();
     Ok(Trained {
         params: learner.params().to_vec(),
-        env_steps: base_env + env_steps,
+        env_steps,
         learner_steps: learner.learner_steps(),
         rejected,
-        checkpoint: hub.checkpoint_of(&value_state(&learner, d, base_env + env_steps, rejected)),
+        checkpoint: hub.checkpoint_of(&value_state(&learner, d, env_steps, rejected)),
     })
 }
+
+/// The replay server the learner samples from, and where the learner was when it first answered:
+/// each server counts inserts, rollouts and the learner steps it allows from zero.
+#[derive(Debug, Clone, Copy)]
+struct ServerEpoch {
+    /// The server's id (from its answers); `None` before the first.
+    server_id: Option<u64>,
+    /// Learner steps taken before this server.
+    learner_steps: u64,
+    /// Acks given before this server.
+    acked: u64,
+    /// Env steps of the run before this server.
+    env_steps: u64,
+}
+
+/// Silence after a request before the learner looks whether the replay server is alive.
+const REQUEST_SILENCE: Duration = Duration::from_millis(200);
+
+/// How long the learner waits for an answer from a live server before it takes the request for
+/// lost.
+const REQUEST_PATIENCE: Duration = Duration::from_secs(1);
 
 /// A DQN-family learner's state when the run has taken `env_steps`.
 fn value_state<'s>(

@@ -72,6 +72,7 @@ pub fn run(
             backend: "local",
             rejected_messages: 0,
             actor_restarts: 0,
+            replay_server_restarts: 0,
             resumes: 0,
         },
     )

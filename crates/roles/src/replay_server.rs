@@ -106,10 +106,18 @@ pub fn run(ctx: &RunContext, opts: &RoleOptions) -> anyhow::Result<ReplayReport>
     // The priority updates applied, counted as the learner counts them; a resumed learner counts
     // on from its checkpoint, so the count is taken from its first request.
     let mut priorities_applied: Option<u64> = None;
+    // The learner generation this server serves (its table belongs to it).
+    let mut generation: Option<u64> = None;
     let mut waiting = None;
     let mut arrivals: VecDeque<(u64, Vec<Transition>)> = VecDeque::new();
     let mut spare: Vec<Vec<Transition>> = Vec::new();
     let mut learner_seen = Instant::now();
+    // This server among the run's servers (a replacement has another id, and the learner then
+    // knows that the counters start again).
+    let server_id = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(1, |d| d.as_nanos() as u64)
+        ^ (u64::from(std::process::id()) << 40);
 
     control.send(ControlKind::Ready, 0)?;
     tracing::info!(run = ctx.run.as_str(), "replay server ready");
@@ -168,6 +176,14 @@ pub fn run(ctx: &RunContext, opts: &RoleOptions) -> anyhow::Result<ReplayReport>
                 },
             };
             let req = *request.get();
+            let served = *generation.get_or_insert(req.generation);
+            if req.generation != served {
+                bail!(
+                    "replay server: the learner of {} was resumed (generation {} after {served}); this server's table belongs to the run before it: start the replay server again",
+                    ctx.describe(),
+                    req.generation
+                );
+            }
             let applied = *priorities_applied.get_or_insert(req.priorities_sent);
             if req.priorities_sent > applied {
                 // The priorities this request follows are still on their way.
@@ -181,6 +197,7 @@ pub fn run(ctx: &RunContext, opts: &RoleOptions) -> anyhow::Result<ReplayReport>
                 rollouts: report.rollouts,
                 episode_end_rollouts,
                 params_version: newest_version,
+                server_id,
                 status: SampleStatus::Limited as u32,
                 n_records: 0,
                 n_batches: 0,

@@ -182,6 +182,15 @@ pub const A3C_SLACK_ROUNDS: u64 = 2;
 /// the data stays fresh (a policy lag of a few dozen learner steps).
 pub const DQN_SLACK_STEPS: u64 = 64;
 
+/// Rollouts a DQN-family actor may be ahead of the learner's acks (0 in lock-step).
+pub fn dqn_slack_rollouts(config: &Config, lockstep: bool) -> u64 {
+    if lockstep {
+        return 0;
+    }
+    let records = (config.dqn.rollout_len * config.envs_per_actor).max(1) as u64;
+    (DQN_SLACK_STEPS / records).max(2)
+}
+
 /// How the learner paces an actor: the number of messages (rollouts or gradients) it must have
 /// consumed before actor `actor_idx` of `n_actors` may send its message number `sent` (0-based).
 /// In lock-step that is exactly its turn in the round-robin order of `rl::local`; otherwise the

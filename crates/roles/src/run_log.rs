@@ -151,8 +151,11 @@ pub struct Summary {
     /// Actor processes that replaced a dead one (distributed backend).
     #[serde(default)]
     pub actor_restarts: u64,
+    /// Replay servers that replaced a dead one (distributed backend, DQN family).
+    #[serde(default)]
+    pub replay_server_restarts: u64,
     /// Times the run was resumed from its checkpoint (`--resume`, or the launcher after its
-    /// learner or replay server died).
+    /// learner was killed).
     #[serde(default)]
     pub resumes: u64,
     /// The run ended early (interrupted).
@@ -178,6 +181,8 @@ pub struct Ending {
     pub rejected_messages: u64,
     /// Actor restarts seen.
     pub actor_restarts: u64,
+    /// Replay server restarts seen.
+    pub replay_server_restarts: u64,
     /// Times the run was resumed.
     pub resumes: u64,
 }
@@ -459,6 +464,7 @@ impl<'a> RunLog<'a> {
             },
             rejected_messages: end.rejected_messages,
             actor_restarts: end.actor_restarts,
+            replay_server_restarts: end.replay_server_restarts,
             resumes: end.resumes,
             stopped_early: end.stopped_early,
             config_hash: format!("{:016x}", config.config_hash()),
