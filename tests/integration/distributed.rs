@@ -614,3 +614,37 @@ pub(crate) fn pids_with(needles: &[&str]) -> Vec<i32> {
     }
     out
 }
+
+#[test]
+fn a_live_runs_files_are_owner_only() {
+    use std::os::unix::fs::PermissionsExt as _;
+    let root = tempfile::tempdir().expect("tempdir");
+    let dir = root.path().join("ddqn");
+    let child = start_endless_run(&dir, "ddqn");
+    wait_for_episodes(&dir, 20);
+    let run = roles::role::run_id_of(&dir).expect("run id");
+    let prefix = format!("fulcrum_{}_", run.as_str());
+    // Every file of the run under /dev/shm and /tmp/iceoryx2, and the directories holding them.
+    let mut checked = Vec::new();
+    let mut stack = vec![PathBuf::from("/dev/shm"), PathBuf::from("/tmp/iceoryx2")];
+    while let Some(d) = stack.pop() {
+        for entry in fs::read_dir(&d).into_iter().flatten().flatten() {
+            let p = entry.path();
+            if p.is_dir() {
+                stack.push(p);
+            } else if entry.file_name().to_string_lossy().starts_with(&prefix) {
+                checked.push(p.clone());
+                if d.parent() == Some(Path::new("/tmp/iceoryx2/nodes")) {
+                    checked.push(d.clone());
+                }
+            }
+        }
+    }
+    assert!(checked.len() > 20, "{checked:?}");
+    for p in &checked {
+        let mode = fs::metadata(p).expect("metadata").permissions().mode();
+        assert_eq!(mode & 0o077, 0, "{} is {mode:o}", p.display());
+    }
+    interrupt(child);
+    assert_no_files_left(&dir);
+}

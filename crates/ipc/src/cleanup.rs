@@ -108,6 +108,53 @@ pub fn run_files(run: &RunId) -> Result<Vec<PathBuf>, PortError> {
     Ok(out)
 }
 
+/// Takes group and other permissions off every file of `run` and off the node directories that
+/// hold its node files, so that only the owning user can open them. iceoryx2 creates them
+/// owner-only already, except its 16-byte `…global_mgmt` file (`rw-rw-rw-`) and the node
+/// directories (`rwxr-x---`). Each role calls this once its ports are open (the files it
+/// created are then there). Files of another user are left alone. Returns how many changed.
+pub fn restrict_run_files(run: &RunId) -> Result<usize, PortError> {
+    use std::os::unix::fs::{MetadataExt as _, PermissionsExt as _};
+    let prefix = names::prefix(run);
+    let uid = std::fs::metadata("/proc/self").map(|m| m.uid()).ok();
+    let mut paths = run_files(run)?;
+    let config = names::config(run)?;
+    let node_root =
+        PathBuf::from(config.global.root_path().as_str()).join(config.global.node_dir().as_str());
+    for node_dir in std::fs::read_dir(&node_root)
+        .into_iter()
+        .flatten()
+        .flatten()
+    {
+        let Ok(files) = std::fs::read_dir(node_dir.path()) else {
+            continue;
+        };
+        let mine: Vec<PathBuf> = files
+            .flatten()
+            .filter(|f| f.file_name().to_string_lossy().starts_with(&prefix))
+            .map(|f| f.path())
+            .collect();
+        if !mine.is_empty() {
+            paths.push(node_dir.path());
+            paths.extend(mine);
+        }
+    }
+    let mut changed = 0;
+    for path in paths {
+        let Ok(meta) = std::fs::symlink_metadata(&path) else {
+            continue;
+        };
+        let mode = meta.permissions().mode();
+        if mode & 0o077 == 0 || uid.is_some_and(|u| u != meta.uid()) || meta.is_symlink() {
+            continue;
+        }
+        if std::fs::set_permissions(&path, std::fs::Permissions::from_mode(mode & 0o700)).is_ok() {
+            changed += 1;
+        }
+    }
+    Ok(changed)
+}
+
 /// Why a run's files were not removed.
 #[derive(Debug, thiserror::Error)]
 pub enum CleanError {

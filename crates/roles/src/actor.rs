@@ -241,6 +241,7 @@ pub fn run(ctx: &RunContext, actor_idx: usize, opts: &RoleOptions) -> anyhow::Re
         );
     }
     let mut link = Link::new(ctx, actor_idx, opts).context("opening the actor's ports")?;
+    crate::role::restrict_run_files(&ctx.run);
     tracing::info!(
         actor = actor_idx,
         run = ctx.run.as_str(),

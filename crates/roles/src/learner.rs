@@ -116,7 +116,7 @@ impl<'a, 'p> Hub<'a, 'p> {
         let n_actors = config.actors;
         let (log, resumed, base) = open_logs(ctx, opts, progress)?;
         let node = names::node(&ctx.run, "learner")?;
-        Ok(Self {
+        let hub = Self {
             inbox: Inbox::new(&node, &ctx.run, InboxName::Learner, n_actors)?,
             control: Control::new(
                 &node,
@@ -152,7 +152,9 @@ impl<'a, 'p> Hub<'a, 'p> {
             resumed,
             checkpoints: Some(checkpoint::Writer::new(&ctx.run_dir.checkpoint_path())?),
             checkpointed_at: base.learner_steps,
-        })
+        };
+        crate::role::restrict_run_files(&ctx.run);
+        Ok(hub)
     }
 
     /// Env steps of the run as the actors' episodes report them.

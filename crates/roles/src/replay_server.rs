@@ -119,6 +119,7 @@ pub fn run(ctx: &RunContext, opts: &RoleOptions) -> anyhow::Result<ReplayReport>
         .map_or(1, |d| d.as_nanos() as u64)
         ^ (u64::from(std::process::id()) << 40);
 
+    crate::role::restrict_run_files(&ctx.run);
     control.send(ControlKind::Ready, 0)?;
     tracing::info!(run = ctx.run.as_str(), "replay server ready");
     loop {

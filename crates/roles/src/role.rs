@@ -102,6 +102,15 @@ pub fn live_roles(run: &RunId) -> anyhow::Result<Vec<String>> {
         .collect())
 }
 
+/// Makes the run's files owner-only (see `ipc::cleanup::restrict_run_files`); a role calls it once
+/// its ports are open. A failure is logged, not fatal: the files stay as iceoryx2 made them.
+pub fn restrict_run_files(run: &RunId) {
+    match ipc::cleanup::restrict_run_files(run) {
+        Ok(n) => tracing::debug!(files = n, "made the run's files owner-only"),
+        Err(e) => tracing::warn!("could not restrict the run's file modes: {e:#}"),
+    }
+}
+
 /// Run ids that have files left in shared memory.
 pub fn runs_with_files() -> Vec<String> {
     ipc::cleanup::runs_with_files()
