@@ -10,6 +10,8 @@ use clap::{Parser, Subcommand, ValueEnum};
 
 #[path = "fulcrum/bench.rs"]
 mod bench;
+#[path = "fulcrum/faults.rs"]
+mod faults;
 #[path = "fulcrum/reproduce.rs"]
 mod reproduce;
 #[path = "role_cli.rs"]
@@ -114,13 +116,16 @@ enum Command {
     /// `actor` and `replay-server` binaries).
     #[command(hide = true, subcommand)]
     Role(RoleCommand),
-    /// Measure throughput; prints one machine-readable line per figure.
+    /// Measure throughput, or recovery from faults; prints one machine-readable line per figure.
     Bench {
         /// What to measure.
         target: BenchTarget,
         /// Seconds to spend on each figure (the best of three rounds is reported).
         #[arg(long, default_value_t = 1.0, value_parser = positive_seconds, allow_negative_numbers = true)]
         seconds: f64,
+        /// Seeds per scenario (faults).
+        #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u64).range(1..=100))]
+        seeds: u64,
     },
 }
 
@@ -181,7 +186,7 @@ struct TrainArgs {
     #[arg(long)]
     lockstep: bool,
     /// Seconds roles wait for each other before giving up.
-    #[arg(long, default_value_t = 30.0, value_parser = positive_seconds)]
+    #[arg(long, default_value_t = 30.0, value_parser = positive_seconds, allow_negative_numbers = true)]
     connect_timeout: f64,
     /// End the run as soon as it is solved (trailing 10-episode mean >= 475) instead of at the
     /// episode budget (which stays the limit).
@@ -268,6 +273,9 @@ enum BenchTarget {
     Nn,
     /// Rollout throughput and params broadcast latency over iceoryx2, processes and threads.
     Ipc,
+    /// Distributed runs with actors, the learner, the replay server or everything SIGKILLed:
+    /// do they complete and solve?
+    Faults,
 }
 
 fn parse_algos(text: &str) -> anyhow::Result<Vec<rl::Algo>> {
@@ -437,11 +445,16 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 Ok(ExitCode::from(1))
             }
         }
-        Command::Bench { target, seconds } => {
+        Command::Bench {
+            target,
+            seconds,
+            seeds,
+        } => {
             match target {
                 BenchTarget::Env => bench::env(seconds),
                 BenchTarget::Nn => bench::nn(seconds)?,
                 BenchTarget::Ipc => bench::ipc(seconds)?,
+                BenchTarget::Faults => faults::faults(seeds)?,
             }
             Ok(ExitCode::SUCCESS)
         }

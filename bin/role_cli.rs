@@ -28,7 +28,7 @@ pub struct RoleArgs {
     #[arg(long)]
     pub until_solved: bool,
     /// Seconds to wait for a peer (the learner's first params, the replay server) before giving up.
-    #[arg(long, default_value_t = 30.0, value_parser = seconds)]
+    #[arg(long, default_value_t = 30.0, value_parser = seconds, allow_negative_numbers = true)]
     pub connect_timeout: f64,
     /// Learner: steps between two checkpoints (checkpoint.bin in the run directory; a learner
     /// started on a run directory that holds one resumes the run from it).

@@ -95,7 +95,7 @@ fn killed_actors_are_restarted_and_the_run_goes_on() {
         wait_for_episodes(&dir, 20);
         let mut kills = 0;
         for _ in 0..2 {
-            kills += kill_roles(&dir, &["role", "actor", "--actor-idx 1"]);
+            kills += kill_roles(&dir, &["role actor --actor-idx 1 "]);
             let before = episodes(&dir).len();
             // The run goes on: more episodes, from both actors again.
             wait_for_episodes(&dir, before + 30);
@@ -133,11 +133,11 @@ fn a_killed_learner_is_resumed_and_a_dead_replay_server_restarted_by_the_launche
         ],
     );
     wait_for_episodes(&dir, 60);
-    assert_eq!(kill_roles(&dir, &["role", "learner"]), 1, "one learner");
+    assert_eq!(kill_roles(&dir, &["role learner "]), 1, "one learner");
     let after_first = episodes(&dir).len();
     wait_for_episodes(&dir, after_first + 40);
     assert_eq!(
-        kill_roles(&dir, &["role", "replay-server"]),
+        kill_roles(&dir, &["role replay-server "]),
         1,
         "one server"
     );

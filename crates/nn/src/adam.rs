@@ -67,6 +67,18 @@ pub enum AdamConfigError {
     MaxGradNorm(f32),
 }
 
+impl AdamConfigError {
+    /// The config field at fault (`lr`, `beta1`, `beta2`, `eps`, `max_grad_norm`).
+    pub fn field(&self) -> &'static str {
+        match self {
+            Self::LearningRate(_) => "lr",
+            Self::Beta { name, .. } => name,
+            Self::Eps(_) => "eps",
+            Self::MaxGradNorm(_) => "max_grad_norm",
+        }
+    }
+}
+
 impl AdamConfig {
     /// Checks every field once, so the optimiser never has to.
     pub fn validate(&self) -> Result<(), AdamConfigError> {

@@ -374,9 +374,16 @@ impl Config {
         {
             return Err(err("failure_reward", "must be finite"));
         }
-        self.adam()
-            .validate()
-            .map_err(|e| err("optim", e.to_string()))?;
+        self.adam().validate().map_err(|e| {
+            let field = match e.field() {
+                "lr" => "optim.lr",
+                "beta1" => "optim.beta1",
+                "beta2" => "optim.beta2",
+                "eps" => "optim.eps",
+                _ => "optim.max_grad_norm",
+            };
+            err(field, e.to_string())
+        })?;
         if let Some(lr) = self.optim.value_lr {
             positive_f32("optim.value_lr", lr)?;
         }

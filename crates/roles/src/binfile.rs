@@ -39,13 +39,19 @@ fn fnv1a(bytes: &[u8]) -> u64 {
 pub fn encode(magic: &[u8; 8], version: u32, value: &impl Serialize) -> anyhow::Result<Vec<u8>> {
     let body =
         bincode::serde::encode_to_vec(value, bincode_config()).context("encoding the file")?;
+    Ok(frame(magic, version, &body))
+}
+
+/// `body` behind `magic`, `version`, its length and checksum (what [`encode`] writes; the fuzz
+/// target frames arbitrary bodies with it to reach the decoder).
+pub fn frame(magic: &[u8; 8], version: u32, body: &[u8]) -> Vec<u8> {
     let mut bytes = Vec::with_capacity(HEADER_LEN + body.len());
     bytes.extend_from_slice(magic);
     bytes.extend_from_slice(&version.to_le_bytes());
     bytes.extend_from_slice(&(body.len() as u64).to_le_bytes());
-    bytes.extend_from_slice(&fnv1a(&body).to_le_bytes());
-    bytes.extend_from_slice(&body);
-    Ok(bytes)
+    bytes.extend_from_slice(&fnv1a(body).to_le_bytes());
+    bytes.extend_from_slice(body);
+    bytes
 }
 
 /// Decodes a file written by [`encode`] with the same `magic` and `version`; `what` names the

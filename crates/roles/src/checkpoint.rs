@@ -22,7 +22,8 @@ use serde::{Deserialize, Serialize};
 use crate::binfile;
 use crate::run_dir::write_atomic;
 
-const MAGIC: &[u8; 8] = b"FULCRUMC";
+/// The first bytes of every checkpoint file.
+pub const MAGIC: &[u8; 8] = b"FULCRUMC";
 /// Version of the checkpoint format written by this build.
 pub const FORMAT_VERSION: u32 = 1;
 

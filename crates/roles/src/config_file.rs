@@ -78,15 +78,24 @@ fn from_table(table: toml::Table) -> anyhow::Result<Config> {
 
 /// The resolved configuration for a run.
 pub fn resolve(file: Option<&Path>, overrides: &Overrides) -> anyhow::Result<Config> {
-    let file_table: toml::Table = match file {
+    match file {
         Some(path) => {
             let text = fs::read_to_string(path)
                 .with_context(|| format!("cannot read config file {}", path.display()))?;
-            toml::from_str(&text)
-                .with_context(|| format!("config file {} is not valid TOML", path.display()))?
+            resolve_text(&text, overrides)
+                .with_context(|| format!("in config file {}", path.display()))
         }
-        None => toml::Table::new(),
-    };
+        None => resolve_table(toml::Table::new(), overrides),
+    }
+}
+
+/// The resolved configuration for a run whose config file holds `text`.
+pub fn resolve_text(text: &str, overrides: &Overrides) -> anyhow::Result<Config> {
+    let file_table: toml::Table = toml::from_str(text).context("not valid TOML")?;
+    resolve_table(file_table, overrides)
+}
+
+fn resolve_table(file_table: toml::Table, overrides: &Overrides) -> anyhow::Result<Config> {
     let algo = match overrides.algo {
         Some(a) => a,
         None => pick(&file_table, "algo")?.unwrap_or(Algo::Ddqn),
@@ -109,10 +118,7 @@ pub fn resolve(file: Option<&Path>, overrides: &Overrides) -> anyhow::Result<Con
     };
     let file_sets_actors = file_table.contains_key("actors");
     merge(&mut table, file_table);
-    let mut config = from_table(table).map_err(|e| match file {
-        Some(path) => e.context(format!("in config file {}", path.display())),
-        None => e,
-    })?;
+    let mut config = from_table(table)?;
     // The file may not contradict the choice made by flags.
     config.algo = algo;
     config.preset = chosen_preset;
@@ -196,7 +202,7 @@ mod tests {
         let cases = [
             ("[optim]\nlr2 = 0.1\n", "lr2"),
             ("[optim]\nlr = \"fast\"\n", "optim.lr"),
-            ("[optim]\nlr = -0.001\n", "optim"),
+            ("[optim]\nlr = -0.001\n", "optim.lr"),
             ("[dqn]\nbatch_size = 100000\n", "dqn.batch_size"),
             ("algo = \"sarsa\"\n", "algo"),
             ("hidden = 0\n", "hidden"),

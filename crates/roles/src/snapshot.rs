@@ -13,7 +13,8 @@ use serde::{Deserialize, Serialize};
 use crate::binfile;
 use crate::run_dir::write_atomic;
 
-const MAGIC: &[u8; 8] = b"FULCRUMS";
+/// The first bytes of every snapshot file.
+pub const MAGIC: &[u8; 8] = b"FULCRUMS";
 /// Version of the snapshot format written by this build.
 /// (2: framed with length and checksum.)
 pub const FORMAT_VERSION: u32 = 2;
@@ -47,7 +48,8 @@ pub fn read(path: &Path) -> anyhow::Result<Snapshot> {
     decode(&bytes).with_context(|| format!("snapshot {} is not usable", path.display()))
 }
 
-fn decode(bytes: &[u8]) -> anyhow::Result<Snapshot> {
+/// Decodes and checks a snapshot's bytes.
+pub fn decode(bytes: &[u8]) -> anyhow::Result<Snapshot> {
     let snapshot: Snapshot = binfile::decode(bytes, MAGIC, FORMAT_VERSION, "snapshot")?;
     let net =
         Network::new(snapshot.net_spec.clone()).context("snapshot holds an invalid network")?;
