@@ -16,6 +16,8 @@ mod faults;
 mod reproduce;
 #[path = "role_cli.rs"]
 mod role_cli;
+#[path = "fulcrum/solve.rs"]
+mod solve;
 #[path = "fulcrum/train.rs"]
 mod train;
 
@@ -123,9 +125,18 @@ enum Command {
         /// Seconds to spend on each figure (the best of three rounds is reported).
         #[arg(long, default_value_t = 1.0, value_parser = positive_seconds, allow_negative_numbers = true)]
         seconds: f64,
-        /// Seeds per scenario (faults).
-        #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u64).range(1..=100))]
-        seeds: u64,
+        /// Seeds per scenario [faults: 3; solve: 10].
+        #[arg(long, value_parser = clap::value_parser!(u64).range(1..=100))]
+        seeds: Option<u64>,
+        /// Algorithms (solve): `all` or a comma-separated list.
+        #[arg(long, default_value = "all")]
+        algos: String,
+        /// Hidden width (solve).
+        #[arg(long, default_value_t = 32, value_parser = clap::value_parser!(u64).range(1..=4096))]
+        hidden: u64,
+        /// Backends (solve): `local`, `distributed` or both, comma-separated.
+        #[arg(long, default_value = "local,distributed")]
+        backends: String,
     },
 }
 
@@ -276,6 +287,8 @@ enum BenchTarget {
     /// Distributed runs with actors, the learner, the replay server or everything SIGKILLed:
     /// do they complete and solve?
     Faults,
+    /// Wall time, env steps and episodes to solve, every algorithm, local and distributed.
+    Solve,
 }
 
 fn parse_algos(text: &str) -> anyhow::Result<Vec<rl::Algo>> {
@@ -287,6 +300,18 @@ fn parse_algos(text: &str) -> anyhow::Result<Vec<rl::Algo>> {
             rl::Algo::parse(name.trim()).ok_or_else(|| {
                 anyhow::anyhow!("--algos: unknown algorithm {name:?} (expected all or a list of dqn, per, ddqn, d3qn, reinforce, a2c, a3c)")
             })
+        })
+        .collect()
+}
+
+fn parse_backends(text: &str) -> anyhow::Result<Vec<&'static str>> {
+    text.split(',')
+        .map(|b| match b.trim() {
+            "local" => Ok("local"),
+            "distributed" => Ok("distributed"),
+            other => Err(anyhow::anyhow!(
+                "--backends: unknown backend {other:?} (expected local, distributed or both)"
+            )),
         })
         .collect()
 }
@@ -449,12 +474,21 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             target,
             seconds,
             seeds,
+            algos,
+            hidden,
+            backends,
         } => {
             match target {
                 BenchTarget::Env => bench::env(seconds),
                 BenchTarget::Nn => bench::nn(seconds)?,
                 BenchTarget::Ipc => bench::ipc(seconds)?,
-                BenchTarget::Faults => faults::faults(seeds)?,
+                BenchTarget::Faults => faults::faults(seeds.unwrap_or(3))?,
+                BenchTarget::Solve => solve::solve(&solve::SolveBench {
+                    algos: parse_algos(&algos)?,
+                    hidden: hidden as usize,
+                    seeds: seeds.unwrap_or(10),
+                    backends: parse_backends(&backends)?,
+                })?,
             }
             Ok(ExitCode::SUCCESS)
         }

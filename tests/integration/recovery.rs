@@ -136,11 +136,7 @@ fn a_killed_learner_is_resumed_and_a_dead_replay_server_restarted_by_the_launche
     assert_eq!(kill_roles(&dir, &["role learner "]), 1, "one learner");
     let after_first = episodes(&dir).len();
     wait_for_episodes(&dir, after_first + 40);
-    assert_eq!(
-        kill_roles(&dir, &["role replay-server "]),
-        1,
-        "one server"
-    );
+    assert_eq!(kill_roles(&dir, &["role replay-server "]), 1, "one server");
     wait_ok(child, "the run with a killed learner and replay server");
 
     let s = summary(&dir);

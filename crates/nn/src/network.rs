@@ -86,7 +86,7 @@ impl HeadKind {
     /// Width of the head's last linear layer (before aggregation).
     fn raw_len(self) -> usize {
         match self {
-            HeadKind::DuelingQ { n_actions } => 1 + n_actions,
+            HeadKind::DuelingQ { n_actions } => n_actions.saturating_add(1),
             other => other.output_len(),
         }
     }
@@ -133,7 +133,14 @@ pub enum SpecError {
     /// A Q, dueling or policy head over zero actions.
     #[error("head {0} has no actions")]
     NoActions(usize),
+    /// More params than [`MAX_PARAMS`] (or more than a `usize` counts).
+    #[error("the network would have more than {MAX_PARAMS} params")]
+    TooLarge,
 }
+
+/// The most params a network may have (1 GiB of `f32`): far beyond any CartPole network, and a
+/// spec read from a file cannot make the layout overflow or allocate without bound.
+pub const MAX_PARAMS: usize = 1 << 28;
 
 /// Where one linear layer lives in the flat params.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -198,23 +205,29 @@ impl Network {
         if spec.trunk.contains(&0) {
             return Err(SpecError::EmptyLayer("the trunk".to_owned()));
         }
-        let mut offset = 0;
+        let mut offset = 0usize;
         let mut push = |n_in: usize, n_out: usize, init: Init, relu: bool| {
+            let weights = n_in.checked_mul(n_out).ok_or(SpecError::TooLarge)?;
+            let biases_offset = offset.checked_add(weights).ok_or(SpecError::TooLarge)?;
+            let end = biases_offset
+                .checked_add(n_out)
+                .filter(|&end| end <= MAX_PARAMS)
+                .ok_or(SpecError::TooLarge)?;
             let layer = LinearLayout {
                 weights_offset: offset,
-                biases_offset: offset + n_in * n_out,
+                biases_offset,
                 n_in,
                 n_out,
                 init,
                 relu,
             };
-            offset = layer.range().end;
-            layer
+            offset = end;
+            Ok(layer)
         };
         let mut width = spec.n_inputs;
         let mut trunk = Vec::with_capacity(spec.trunk.len());
         for &n_out in &spec.trunk {
-            trunk.push(push(width, n_out, spec.trunk_init, true));
+            trunk.push(push(width, n_out, spec.trunk_init, true)?);
             width = n_out;
         }
         let trunk_width = width;
@@ -229,10 +242,10 @@ impl Network {
             let mut width = trunk_width;
             let mut layers = Vec::with_capacity(head.hidden.len() + 1);
             for &n_out in &head.hidden {
-                layers.push(push(width, n_out, head.init, true));
+                layers.push(push(width, n_out, head.init, true)?);
                 width = n_out;
             }
-            layers.push(push(width, head.kind.raw_len(), head.init, false));
+            layers.push(push(width, head.kind.raw_len(), head.init, false)?);
             heads.push(HeadLayout {
                 kind: head.kind,
                 layers,
@@ -630,5 +643,44 @@ impl Workspace {
             &self.outputs[head][..len],
             &mut self.output_grads[head][..len],
         )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn spec(n_inputs: usize, trunk: Vec<usize>, kind: HeadKind) -> NetSpec {
+        NetSpec {
+            n_inputs,
+            trunk,
+            trunk_init: Init::HeUniform,
+            heads: vec![HeadSpec {
+                kind,
+                hidden: vec![],
+                init: Init::GlorotUniform,
+            }],
+        }
+    }
+
+    #[test]
+    fn a_spec_too_large_to_lay_out_is_refused_not_overflowed() {
+        let q = HeadKind::Q { n_actions: 2 };
+        let ok = Network::new(spec(4, vec![24, 24], q)).expect("the chapter's network");
+        assert_eq!(ok.n_params(), 4 * 24 + 24 + 24 * 24 + 24 + 24 * 2 + 2);
+        for bad in [
+            spec(usize::MAX, vec![2], q),
+            spec(4, vec![usize::MAX / 2, 3], q),
+            spec(4, vec![1 << 15, 1 << 15], q),
+            spec(
+                4,
+                vec![8],
+                HeadKind::DuelingQ {
+                    n_actions: usize::MAX,
+                },
+            ),
+        ] {
+            assert_eq!(Network::new(bad).err(), Some(SpecError::TooLarge));
+        }
     }
 }

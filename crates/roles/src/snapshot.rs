@@ -109,6 +109,11 @@ mod tests {
         nan.params[5] = f32::NAN;
         write(&path, &nan).expect("write");
         cases.push((fs::read(&path).expect("bytes"), "not finite"));
+        // Found by the fuzz target: a layout too large to compute was a panic.
+        let mut huge = snap.clone();
+        huge.net_spec.n_inputs = usize::MAX / 3;
+        write(&path, &huge).expect("write");
+        cases.push((fs::read(&path).expect("bytes"), "more than"));
         let mut short = snap;
         short.params.pop();
         write(&path, &short).expect("write");

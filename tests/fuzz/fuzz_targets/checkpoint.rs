@@ -34,5 +34,9 @@ fuzz_target!(|data: &[u8]| {
         let _ = checkpoint::decode_for(&framed_checkpoint, config);
     }
     let _ = snapshot::decode(data);
-    let _ = snapshot::decode(&binfile::frame(snapshot::MAGIC, snapshot::FORMAT_VERSION, data));
+    let _ = snapshot::decode(&binfile::frame(
+        snapshot::MAGIC,
+        snapshot::FORMAT_VERSION,
+        data,
+    ));
 });

@@ -151,10 +151,13 @@ fuzz_target!(|data: &[u8]| {
             }
             4 => {
                 let (req, _) = take::<SampleRequest>(rest);
-                if ipc::replay::validate_request(&req, &replay_limits).is_ok() && !r.table.is_empty() {
+                if ipc::replay::validate_request(&req, &replay_limits).is_ok()
+                    && !r.table.is_empty()
+                {
                     let mut batch = SampledBatch::default();
                     let mut rng = rl::seeds::rng(0, rl::seeds::Stream::Replay, 0);
-                    r.table.sample(req.batch_size as usize, req.beta, &mut rng, &mut batch);
+                    r.table
+                        .sample(req.batch_size as usize, req.beta, &mut rng, &mut batch);
                 }
             }
             5 => {

@@ -1,0 +1,180 @@
+//! `fulcrum bench solve`: time, env steps and episodes to solve CartPole-v1 (trailing 10-episode
+//! mean ≥ 475) for each algorithm with its tuned preset, several seeds, on the local and the
+//! distributed backend. Every run is `fulcrum train --until-solved` (this binary) run alone, one
+//! after another, so runs do not share the cores; a run not solved within its episode budget
+//! counts as unsolved.
+
+use std::path::Path;
+use std::process::{Command, Stdio};
+use std::time::Instant;
+
+use anyhow::{Context, bail};
+use roles::run_dir::RunDir;
+
+/// What to run.
+#[derive(Debug, Clone)]
+pub struct SolveBench {
+    pub algos: Vec<rl::Algo>,
+    pub hidden: usize,
+    pub seeds: u64,
+    pub backends: Vec<&'static str>,
+}
+
+/// One run's outcome.
+#[derive(Debug, Clone, Copy)]
+struct Outcome {
+    /// Seconds from the trainer's start to the solving episode (its own clock).
+    solve_s: Option<f64>,
+    env_steps: Option<u64>,
+    episodes: Option<u64>,
+    /// Seconds of the whole command (process start to exit: roles started, solved, evaluated).
+    command_s: f64,
+}
+
+fn median(mut v: Vec<f64>) -> Option<f64> {
+    if v.is_empty() {
+        return None;
+    }
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    Some(if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        (v[n / 2 - 1] + v[n / 2]) / 2.0
+    })
+}
+
+/// Quantile `q` by linear interpolation.
+fn quantile(mut v: Vec<f64>, q: f64) -> Option<f64> {
+    if v.is_empty() {
+        return None;
+    }
+    v.sort_by(f64::total_cmp);
+    let pos = q * (v.len() - 1) as f64;
+    let (lo, hi) = (pos.floor() as usize, pos.ceil() as usize);
+    Some(v[lo] + (v[hi] - v[lo]) * (pos - lo as f64))
+}
+
+fn fmt(v: Option<f64>, digits: usize) -> String {
+    v.map_or("none".to_owned(), |v| format!("{v:.digits$}"))
+}
+
+fn run_one(
+    exe: &Path,
+    bench: &SolveBench,
+    algo: rl::Algo,
+    seed: u64,
+    backend: &str,
+    dir: &Path,
+) -> anyhow::Result<Outcome> {
+    let start = Instant::now();
+    let status = Command::new(exe)
+        .args(["train", "--until-solved", "--algo", algo.name()])
+        .args(["--hidden", &bench.hidden.to_string()])
+        .args(["--seed", &seed.to_string(), "--backend", backend])
+        .arg("--run-dir")
+        .arg(dir)
+        .env("RUST_LOG", "error")
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .status()
+        .context("running fulcrum train")?;
+    let command_s = start.elapsed().as_secs_f64();
+    if !status.success() {
+        bail!(
+            "fulcrum train --algo {} --seed {seed} --backend {backend} failed ({status}); see {}",
+            algo.name(),
+            dir.display()
+        );
+    }
+    let s = RunDir::open_existing(dir)?.read_summary()?;
+    Ok(Outcome {
+        solve_s: s.solved_wall_s,
+        env_steps: s.solved_env_steps,
+        episodes: s.solved_episode.map(|e| e + 1),
+        command_s,
+    })
+}
+
+/// Runs the benchmark and prints one line per run and per (algorithm, backend).
+pub fn solve(bench: &SolveBench) -> anyhow::Result<()> {
+    let exe = std::env::current_exe().context("finding this binary")?;
+    let root = std::env::temp_dir().join(format!("fulcrum-bench-solve-{}", std::process::id()));
+    std::fs::create_dir_all(&root).with_context(|| format!("cannot create {}", root.display()))?;
+    let mut medians: Vec<(rl::Algo, &str, Option<f64>)> = Vec::new();
+    for &algo in &bench.algos {
+        for &backend in &bench.backends {
+            let mut outcomes = Vec::new();
+            for seed in 0..bench.seeds {
+                let dir = root.join(format!("{}-{backend}-s{seed}", algo.name()));
+                let o = run_one(&exe, bench, algo, seed, backend, &dir)?;
+                println!(
+                    "solve algo={} backend={backend} hidden={} seed={seed} solved={} solve_s={} env_steps={} episodes={} command_s={:.2}",
+                    algo.name(),
+                    bench.hidden,
+                    o.solve_s.is_some(),
+                    fmt(o.solve_s, 3),
+                    o.env_steps.map_or("none".into(), |v| v.to_string()),
+                    o.episodes.map_or("none".into(), |v| v.to_string()),
+                    o.command_s
+                );
+                let _ = std::fs::remove_dir_all(&dir);
+                outcomes.push(o);
+            }
+            let solved: Vec<&Outcome> = outcomes.iter().filter(|o| o.solve_s.is_some()).collect();
+            let times: Vec<f64> = solved.iter().filter_map(|o| o.solve_s).collect();
+            let med = median(times.clone());
+            medians.push((algo, backend, med));
+            println!(
+                "solve algo={} backend={backend} hidden={} seeds={} solved={} median_solve_s={} p25_solve_s={} p75_solve_s={} median_env_steps={} median_episodes={} median_command_s={}",
+                algo.name(),
+                bench.hidden,
+                bench.seeds,
+                solved.len(),
+                fmt(med, 3),
+                fmt(quantile(times.clone(), 0.25), 3),
+                fmt(quantile(times, 0.75), 3),
+                fmt(
+                    median(
+                        solved
+                            .iter()
+                            .filter_map(|o| o.env_steps)
+                            .map(|v| v as f64)
+                            .collect()
+                    ),
+                    0
+                ),
+                fmt(
+                    median(
+                        solved
+                            .iter()
+                            .filter_map(|o| o.episodes)
+                            .map(|v| v as f64)
+                            .collect()
+                    ),
+                    0
+                ),
+                fmt(median(solved.iter().map(|o| o.command_s).collect()), 2),
+            );
+        }
+    }
+    // The distributed/local ratio of the median times, where both are defined.
+    for &algo in &bench.algos {
+        let of = |b: &str| {
+            medians
+                .iter()
+                .find(|(a, backend, _)| *a == algo && *backend == b)
+                .and_then(|m| m.2)
+        };
+        if let (Some(l), Some(d)) = (of("local"), of("distributed")) {
+            println!(
+                "solve algo={} distributed_over_local={:.2}",
+                algo.name(),
+                d / l
+            );
+        }
+    }
+    let _ = std::fs::remove_dir_all(&root);
+    Ok(())
+}
