@@ -110,16 +110,33 @@ fn logged(dir: &Path) -> u64 {
     std::fs::read_to_string(dir.join("episodes.jsonl")).map_or(0, |t| t.lines().count() as u64)
 }
 
-fn train(exe: &Path, args: &[String]) -> anyhow::Result<Child> {
+/// Starts `fulcrum train ARGS`, its stderr appended to `log`.
+fn train(exe: &Path, args: &[String], log: &Path) -> anyhow::Result<Child> {
+    let stderr = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(log)
+        .with_context(|| format!("cannot open {}", log.display()))?;
     Command::new(exe)
         .arg("train")
         .args(args)
         .env("RUST_LOG", "error")
         .stdin(Stdio::null())
         .stdout(Stdio::null())
-        .stderr(Stdio::null())
+        .stderr(stderr)
         .spawn()
         .context("starting fulcrum train")
+}
+
+/// The last line of the commands' stderr (why a run failed), quoted for a key=value line.
+fn last_error(log: &Path) -> String {
+    let text = std::fs::read_to_string(log).unwrap_or_default();
+    let last = text
+        .lines()
+        .rev()
+        .find(|l| !l.trim().is_empty())
+        .unwrap_or("");
+    format!("{:?}", last.trim())
 }
 
 /// Polls `child` until it exits, calling `tick` every 50 ms meanwhile; its exit success.
@@ -140,7 +157,13 @@ fn supervise(mut child: Child, mut tick: impl FnMut(Duration)) -> anyhow::Result
 }
 
 /// One faulted run: the kills done, and whether `fulcrum train` (and the resume) succeeded.
-fn run_once(exe: &Path, s: &Scenario, seed: u64, dir: &Path) -> anyhow::Result<(u64, bool)> {
+fn run_once(
+    exe: &Path,
+    s: &Scenario,
+    seed: u64,
+    dir: &Path,
+    log: &Path,
+) -> anyhow::Result<(u64, bool)> {
     let args: Vec<String> = [
         "--algo",
         s.algo,
@@ -154,7 +177,7 @@ fn run_once(exe: &Path, s: &Scenario, seed: u64, dir: &Path) -> anyhow::Result<(
     .iter()
     .map(|a| a.to_string())
     .collect();
-    let child = train(exe, &args)?;
+    let child = train(exe, &args, log)?;
     let mut kills = 0u64;
     let ok = match s.fault {
         Fault::Actors { period } => {
@@ -194,7 +217,11 @@ fn run_once(exe: &Path, s: &Scenario, seed: u64, dir: &Path) -> anyhow::Result<(
             }
             kills += kill(dir, &[]) as u64;
             let _ = child.wait();
-            let resume = train(exe, &["--resume".to_owned(), dir.display().to_string()])?;
+            let resume = train(
+                exe,
+                &["--resume".to_owned(), dir.display().to_string()],
+                log,
+            )?;
             supervise(resume, |_| {})?
         }
     };
@@ -211,15 +238,22 @@ pub fn faults(seeds: u64) -> anyhow::Result<()> {
         let (mut completed, mut solved, mut clean) = (0, 0, 0);
         for seed in 0..seeds {
             let dir = root.join(format!("{}-s{seed}", s.name));
-            let (kills, ok) = run_once(&exe, s, seed, &dir)?;
+            let log = root.join(format!("{}-s{seed}.stderr", s.name));
+            let (kills, ok) = run_once(&exe, s, seed, &dir, &log)?;
             let summary = RunDir::open_existing(&dir).and_then(|d| d.read_summary());
             let run = roles::role::run_id_of(&dir)?;
             let files_left = roles::role::run_files(&run)?.len();
+            if files_left > 0 {
+                // Counted above; not left to pollute the machine.
+                let _ = roles::role::clean_run(&run);
+            }
             clean += u64::from(files_left == 0);
             let Ok(sum) = summary else {
                 println!(
-                    "faults scenario={} algo={} seed={seed} kills={kills} completed=false files_left={files_left}",
-                    s.name, s.algo
+                    "faults scenario={} algo={} seed={seed} kills={kills} completed=false files_left={files_left} error={}",
+                    s.name,
+                    s.algo,
+                    last_error(&log)
                 );
                 continue;
             };

@@ -303,6 +303,13 @@ fn send_rollout(
     Ok(())
 }
 
+/// The number of an actor's first message, for its pacing: the round the learner's acks have
+/// reached (0 in a new run). An actor that replaces a dead one starts there, so it is paced like
+/// the others instead of sending as fast as it can until its count catches up with the acks.
+fn first_turn(link: &Link, n_actors: usize) -> u64 {
+    link.acked / n_actors as u64
+}
+
 fn run_value(link: &mut Link, report: &mut ActorReport) -> anyhow::Result<()> {
     let ctx = link.ctx;
     let config = &ctx.config;
@@ -319,7 +326,7 @@ fn run_value(link: &mut Link, report: &mut ActorReport) -> anyhow::Result<()> {
     actor.set_params(&link.params, link.version);
     let (mut transitions, mut finished) = (Vec::<Transition>::new(), Vec::new());
     let slack = dqn_slack_rollouts(config, link.opts.lockstep);
-    for seq in 0.. {
+    for seq in first_turn(link, n_actors).. {
         let need = needed_ack(seq, link.actor_idx, n_actors, slack);
         if !link.wait_until(|l| l.acked >= need)? {
             break;
@@ -360,7 +367,7 @@ fn run_a3c(link: &mut Link, report: &mut ActorReport) -> anyhow::Result<()> {
     } else {
         A3C_SLACK_ROUNDS
     };
-    for seq in 0.. {
+    for seq in first_turn(link, n_actors).. {
         let need = needed_ack(seq, link.actor_idx, n_actors, slack);
         if !link.wait_until(|l| l.acked >= need)? {
             break;
