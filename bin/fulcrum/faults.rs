@@ -13,6 +13,8 @@ use roles::run_dir::RunDir;
 /// What a scenario kills.
 #[derive(Debug, Clone, Copy)]
 enum Fault {
+    /// Nothing: the same runs without faults, for reference.
+    None,
     /// An actor (indices in turn) every `period`.
     Actors { period: Duration },
     /// The learner once a third of the budget is logged, then the replay server at two thirds
@@ -29,7 +31,13 @@ struct Scenario {
     fault: Fault,
 }
 
-const SCENARIOS: [Scenario; 5] = [
+const SCENARIOS: [Scenario; 6] = [
+    Scenario {
+        name: "ddqn-no-faults",
+        algo: "ddqn",
+        episodes: 500,
+        fault: Fault::None,
+    },
     Scenario {
         name: "ddqn-actor-kills",
         algo: "ddqn",
@@ -180,6 +188,7 @@ fn run_once(
     let child = train(exe, &args, log)?;
     let mut kills = 0u64;
     let ok = match s.fault {
+        Fault::None => supervise(child, |_| {})?,
         Fault::Actors { period } => {
             let mut next = period;
             supervise(child, |elapsed| {

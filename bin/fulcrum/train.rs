@@ -158,7 +158,13 @@ pub fn resume(path: &Path, backend: &Backend, until_solved: bool) -> anyhow::Res
     let run_dir = RunDir::open_existing(path)?;
     let config = run_dir.read_config()?;
     let ctx = RunContext::open(path, None)?;
-    let alive = roles::role::live_roles(&ctx.run)?;
+    // Roles killed a moment ago may take a little while to be gone.
+    let mut alive = roles::role::live_roles(&ctx.run)?;
+    let start = Instant::now();
+    while !alive.is_empty() && start.elapsed() < Duration::from_secs(3) {
+        std::thread::sleep(Duration::from_millis(50));
+        alive = roles::role::live_roles(&ctx.run)?;
+    }
     if !alive.is_empty() {
         bail!(
             "the run in {} is still running ({} alive): stop it first (Ctrl-C its launcher or SIGTERM its learner)",

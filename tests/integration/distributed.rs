@@ -235,28 +235,61 @@ fn two_runs_at_once_do_not_interfere() {
     }
 }
 
+/// A `fulcrum train` the test started; if the test fails before [`interrupt`] ends it, dropping
+/// it stops the run (Ctrl-C, then SIGKILL after 10 s), so a failed test leaves no run behind.
+pub(crate) struct RunningTrain(pub(crate) Option<std::process::Child>);
+
+impl RunningTrain {
+    pub(crate) fn new(child: std::process::Child) -> Self {
+        Self(Some(child))
+    }
+}
+
+impl Drop for RunningTrain {
+    fn drop(&mut self) {
+        if let Some(mut child) = self.0.take() {
+            // SAFETY: kill(2) on the child we spawned.
+            unsafe {
+                libc::kill(child.id() as libc::pid_t, libc::SIGINT);
+            }
+            let start = Instant::now();
+            while child.try_wait().ok().flatten().is_none() {
+                if start.elapsed() > Duration::from_secs(10) {
+                    let _ = child.kill();
+                    let _ = child.wait();
+                    break;
+                }
+                std::thread::sleep(Duration::from_millis(20));
+            }
+        }
+    }
+}
+
 /// `fulcrum train --algo ALGO` into `dir` with a budget it never reaches (end it with
 /// [`interrupt`]).
-pub(crate) fn start_endless_run(dir: &Path, algo: &str) -> std::process::Child {
-    Command::new(env!("CARGO_BIN_EXE_fulcrum"))
-        .args([
-            "train",
-            "--algo",
-            algo,
-            "--episodes",
-            "1000000",
-            "--run-dir",
-            path(dir),
-        ])
-        .env("RUST_LOG", "warn")
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .expect("spawn")
+pub(crate) fn start_endless_run(dir: &Path, algo: &str) -> RunningTrain {
+    RunningTrain::new(
+        Command::new(env!("CARGO_BIN_EXE_fulcrum"))
+            .args([
+                "train",
+                "--algo",
+                algo,
+                "--episodes",
+                "1000000",
+                "--run-dir",
+                path(dir),
+            ])
+            .env("RUST_LOG", "warn")
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("spawn"),
+    )
 }
 
 /// Ctrl-C to a `fulcrum train`: it must end cleanly.
-pub(crate) fn interrupt(mut child: std::process::Child) {
+pub(crate) fn interrupt(mut run: RunningTrain) {
+    let mut child = run.0.take().expect("a running train");
     // SAFETY: kill(2) on the child we spawned: SIGINT, as Ctrl-C would.
     unsafe {
         libc::kill(child.id() as libc::pid_t, libc::SIGINT);

@@ -4,13 +4,13 @@
 //! in shared memory.
 
 use crate::distributed::{
-    assert_no_files_left, episodes, interrupt, path, pids_with, start_endless_run, summary,
-    wait_for_episodes,
+    RunningTrain, assert_no_files_left, episodes, interrupt, path, pids_with, start_endless_run,
+    summary, wait_for_episodes,
 };
 use crate::{fulcrum, text};
 use std::fs;
 use std::path::Path;
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 fn sigkill(pid: i32) {
@@ -32,8 +32,9 @@ fn kill_roles(dir: &Path, needles: &[&str]) -> usize {
     pids.len()
 }
 
-/// Waits for `child` (a few minutes at most).
-fn wait_ok(mut child: Child, what: &str) {
+/// Waits for the run (a few minutes at most).
+fn wait_ok(mut run: RunningTrain, what: &str) {
+    let mut child = run.0.take().expect("a running train");
     let start = Instant::now();
     loop {
         if let Some(status) = child.try_wait().expect("wait") {
@@ -48,15 +49,17 @@ fn wait_ok(mut child: Child, what: &str) {
     }
 }
 
-fn train(dir: &Path, extra: &[&str]) -> Child {
-    Command::new(env!("CARGO_BIN_EXE_fulcrum"))
-        .args(["train", "--run-dir", path(dir)])
-        .args(extra)
-        .env("RUST_LOG", "warn")
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .expect("spawn")
+fn train(dir: &Path, extra: &[&str]) -> RunningTrain {
+    RunningTrain::new(
+        Command::new(env!("CARGO_BIN_EXE_fulcrum"))
+            .args(["train", "--run-dir", path(dir)])
+            .args(extra)
+            .env("RUST_LOG", "warn")
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("spawn"),
+    )
 }
 
 /// Every line of `episodes.jsonl` as JSON, checked to be numbered 0, 1, 2... with no gap.
