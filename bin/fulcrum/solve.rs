@@ -31,19 +31,6 @@ struct Outcome {
     command_s: f64,
 }
 
-fn median(mut v: Vec<f64>) -> Option<f64> {
-    if v.is_empty() {
-        return None;
-    }
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    Some(if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        (v[n / 2 - 1] + v[n / 2]) / 2.0
-    })
-}
-
 /// Quantile `q` by linear interpolation.
 fn quantile(mut v: Vec<f64>, q: f64) -> Option<f64> {
     if v.is_empty() {
@@ -124,7 +111,10 @@ pub fn solve(bench: &SolveBench) -> anyhow::Result<()> {
             }
             let solved: Vec<&Outcome> = outcomes.iter().filter(|o| o.solve_s.is_some()).collect();
             let times: Vec<f64> = solved.iter().filter_map(|o| o.solve_s).collect();
-            let med = median(times.clone());
+            let med = quantile(times.clone(), 0.5);
+            let median_of = |field: fn(&Outcome) -> Option<f64>| {
+                quantile(solved.iter().filter_map(|o| field(o)).collect(), 0.5)
+            };
             medians.push((algo, backend, med));
             println!(
                 "solve algo={} backend={backend} hidden={} seeds={} solved={} median_solve_s={} p25_solve_s={} p75_solve_s={} median_env_steps={} median_episodes={} median_command_s={}",
@@ -135,27 +125,9 @@ pub fn solve(bench: &SolveBench) -> anyhow::Result<()> {
                 fmt(med, 3),
                 fmt(quantile(times.clone(), 0.25), 3),
                 fmt(quantile(times, 0.75), 3),
-                fmt(
-                    median(
-                        solved
-                            .iter()
-                            .filter_map(|o| o.env_steps)
-                            .map(|v| v as f64)
-                            .collect()
-                    ),
-                    0
-                ),
-                fmt(
-                    median(
-                        solved
-                            .iter()
-                            .filter_map(|o| o.episodes)
-                            .map(|v| v as f64)
-                            .collect()
-                    ),
-                    0
-                ),
-                fmt(median(solved.iter().map(|o| o.command_s).collect()), 2),
+                fmt(median_of(|o| o.env_steps.map(|v| v as f64)), 0),
+                fmt(median_of(|o| o.episodes.map(|v| v as f64)), 0),
+                fmt(median_of(|o| Some(o.command_s)), 2),
             );
         }
     }
