@@ -188,9 +188,12 @@ impl<'a, 'p> Hub<'a, 'p> {
         }
     }
 
-    /// True when `--checkpoint-every` learner steps have passed since the last checkpoint.
-    fn checkpoint_due(&self, learner_steps: u64) -> bool {
-        learner_steps >= self.checkpointed_at + self.opts.checkpoint_every.max(1)
+    /// Hands a checkpoint of `state` to the writer when `--checkpoint-every` learner steps have
+    /// passed since the last one.
+    fn checkpoint_if_due(&mut self, state: &LearnerState) {
+        if state.learner_steps >= self.checkpointed_at + self.opts.checkpoint_every.max(1) {
+            self.offer_checkpoint(state);
+        }
     }
 
     /// Hands a checkpoint of `state` to the writer (which writes it while the learner goes on).
@@ -204,7 +207,7 @@ impl<'a, 'p> Hub<'a, 'p> {
         }
     }
 
-    /// Takes every episode message waiting into the per-actor queues.    /// Takes every episode message waiting into the per-actor queues.
+    /// Takes every episode message waiting into the per-actor queues.
     fn receive_episodes(&mut self) -> anyhow::Result<()> {
         let (pending, steps) = (&mut self.pending, &mut self.actor_env_steps);
         let (incarnations, restarts) = (&mut self.incarnations, &mut self.actor_restarts);
@@ -687,10 +690,8 @@ fn train_value(hub: &mut Hub) -> anyhow::Result<Trained> {
                     let rejected = hub.rejected() + client.rejected().total();
                     hub.learner_record(&last, rejected);
                 }
-                if hub.checkpoint_due(learner.learner_steps()) {
-                    let rejected = client.rejected().total();
-                    hub.offer_checkpoint(&value_state(&learner, d, env_steps, rejected));
-                }
+                let rejected = client.rejected().total();
+                hub.checkpoint_if_due(&value_state(&learner, d, env_steps, rejected));
             }
         } else {
             copy_targets(&mut learner, &mut target_copies);
@@ -891,15 +892,13 @@ fn train_a3c(hub: &mut Hub) -> anyhow::Result<Trained> {
         if applied > 0 {
             // Every gradient taken is consumed: that is the actors' ack.
             hub.publish(&params, version, version - base_steps, env_steps)?;
-            if hub.checkpoint_due(version) {
-                let rejected = gradients_in.rejected().total();
-                hub.offer_checkpoint(&pg_state(
-                    &params,
-                    &adam,
-                    None,
-                    (version, env_steps, rejected),
-                ));
-            }
+            let rejected = gradients_in.rejected().total();
+            hub.checkpoint_if_due(&pg_state(
+                &params,
+                &adam,
+                None,
+                (version, env_steps, rejected),
+            ));
         }
         for mut r in records {
             r.episodes = hub.log.episodes();
@@ -959,7 +958,6 @@ fn train_synchronous(hub: &mut Hub) -> anyhow::Result<Trained> {
     let base_steps = hub.base.learner_steps;
     let mut version = base_steps;
     let mut env_steps = hub.base.env_steps;
-
     let mut round: Vec<Option<Rollout>> = vec![None; n_actors];
     let mut seqs = vec![0u64; n_actors];
     let mut stale = 0u64;
@@ -1020,15 +1018,13 @@ fn train_synchronous(hub: &mut Hub) -> anyhow::Result<Trained> {
             };
             version += 1;
             hub.publish(&params, version, version - base_steps, env_steps)?;
-            if hub.checkpoint_due(version) {
-                let rejected = rollouts_in.rejected().total();
-                hub.offer_checkpoint(&pg_state(
-                    &params,
-                    &adam,
-                    Some(&rng),
-                    (version, env_steps, rejected),
-                ));
-            }
+            let rejected = rollouts_in.rejected().total();
+            hub.checkpoint_if_due(&pg_state(
+                &params,
+                &adam,
+                Some(&rng),
+                (version, env_steps, rejected),
+            ));
             if version.is_multiple_of(PG_LOG_EVERY) {
                 let rejected = hub.rejected() + rollouts_in.rejected().total();
                 hub.learner_record(
@@ -1120,11 +1116,7 @@ impl Barrier {
         if self.round_start.elapsed() < POLL * 5 {
             return Ok(());
         }
-        let alive: Vec<String> = cleanup::nodes(&hub.ctx.run)?
-            .into_iter()
-            .filter(|n| n.alive)
-            .filter_map(|n| n.name)
-            .collect();
+        let alive = crate::role::live_roles(&hub.ctx.run)?;
         for (a, r) in round.iter().enumerate() {
             let live = alive.iter().any(|n| *n == format!("actor-{a}"));
             if live {
