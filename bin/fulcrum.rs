@@ -16,6 +16,8 @@ mod faults;
 mod reproduce;
 #[path = "role_cli.rs"]
 mod role_cli;
+#[path = "fulcrum/scaling.rs"]
+mod scaling;
 #[path = "fulcrum/solve.rs"]
 mod solve;
 #[path = "fulcrum/train.rs"]
@@ -128,10 +130,21 @@ enum Command {
         /// Seeds per scenario [faults: 3; solve: 10].
         #[arg(long, value_parser = clap::value_parser!(u64).range(1..=100))]
         seeds: Option<u64>,
-        /// Algorithms (solve): `all` or a comma-separated list.
-        #[arg(long, default_value = "all")]
-        algos: String,
-        /// Hidden width (solve).
+        /// Algorithms (solve, scaling): `all` or a comma-separated list [solve: all; scaling:
+        /// a3c,a2c,ddqn].
+        #[arg(long)]
+        algos: Option<String>,
+        /// Actor counts (scaling), comma-separated.
+        #[arg(long, default_value = "1,2,4,8")]
+        actors: String,
+        /// Modes (scaling): `process`, `thread` or both, comma-separated.
+        #[arg(long, default_value = "process,thread")]
+        modes: String,
+        /// Envs per actor (scaling), comma-separated: each actor steps them at once with batched
+        /// inference.
+        #[arg(long, default_value = "1,16")]
+        envs_per_actor: String,
+        /// Hidden width (solve, scaling).
         #[arg(long, default_value_t = 32, value_parser = clap::value_parser!(u64).range(1..=4096))]
         hidden: u64,
         /// Backends (solve): `local`, `distributed` or both, comma-separated.
@@ -289,6 +302,9 @@ enum BenchTarget {
     Faults,
     /// Wall time, env steps and episodes to solve, every algorithm, local and distributed.
     Solve,
+    /// A3C, A2C and DDQN with 1-8 actors, processes and threads: env and learner steps/s,
+    /// policy lag, CPU use, and a prediction for bigger machines.
+    Scaling,
 }
 
 fn parse_algos(text: &str) -> anyhow::Result<Vec<rl::Algo>> {
@@ -312,6 +328,28 @@ fn parse_backends(text: &str) -> anyhow::Result<Vec<&'static str>> {
             other => Err(anyhow::anyhow!(
                 "--backends: unknown backend {other:?} (expected local, distributed or both)"
             )),
+        })
+        .collect()
+}
+
+fn parse_modes(text: &str) -> anyhow::Result<Vec<&'static str>> {
+    text.split(',')
+        .map(|m| match m.trim() {
+            "process" => Ok("process"),
+            "thread" => Ok("thread"),
+            other => Err(anyhow::anyhow!(
+                "--modes: unknown mode {other:?} (expected process, thread or both)"
+            )),
+        })
+        .collect()
+}
+
+/// A comma-separated list of counts in `1..=max`, for the flag `flag`.
+fn parse_counts(flag: &str, text: &str, max: usize) -> anyhow::Result<Vec<usize>> {
+    text.split(',')
+        .map(|n| match n.trim().parse::<usize>() {
+            Ok(v) if (1..=max).contains(&v) => Ok(v),
+            _ => Err(anyhow::anyhow!("{flag}: {n:?} is not a count in 1..={max}")),
         })
         .collect()
 }
@@ -477,14 +515,28 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             algos,
             hidden,
             backends,
+            actors,
+            modes,
+            envs_per_actor,
         } => {
             match target {
                 BenchTarget::Env => bench::env(seconds),
                 BenchTarget::Nn => bench::nn(seconds)?,
                 BenchTarget::Ipc => bench::ipc(seconds)?,
                 BenchTarget::Faults => faults::faults(seeds.unwrap_or(3))?,
+                BenchTarget::Scaling => scaling::scaling(&scaling::ScalingBench {
+                    algos: match algos {
+                        Some(list) => parse_algos(&list)?,
+                        None => scaling::DEFAULT_ALGOS.to_vec(),
+                    },
+                    hidden: hidden as usize,
+                    actors: parse_counts("--actors", &actors, 64)?,
+                    modes: parse_modes(&modes)?,
+                    envs_per_actor: parse_counts("--envs-per-actor", &envs_per_actor, 4096)?,
+                    seconds,
+                })?,
                 BenchTarget::Solve => solve::solve(&solve::SolveBench {
-                    algos: parse_algos(&algos)?,
+                    algos: parse_algos(algos.as_deref().unwrap_or("all"))?,
                     hidden: hidden as usize,
                     seeds: seeds.unwrap_or(10),
                     backends: parse_backends(&backends)?,

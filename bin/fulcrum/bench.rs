@@ -26,7 +26,7 @@ impl XorShift {
 
 /// Runs `chunk` (which does some work and returns how many units it did) repeatedly for three
 /// rounds of `seconds / 3` each; returns the best rate in units per second.
-fn best_rate(seconds: f64, mut chunk: impl FnMut() -> u64) -> f64 {
+pub(crate) fn best_rate(seconds: f64, mut chunk: impl FnMut() -> u64) -> f64 {
     let round = seconds / 3.0;
     let mut best = 0.0f64;
     for _ in 0..3 {

@@ -9,7 +9,8 @@
 //! - [`pg`]: actor-critic gradients (A2C, A3C) and the REINFORCE update;
 //! - [`local`]: the reference trainer composing the same parts in one thread;
 //! - [`metrics`]: the "solved" criterion, tracked incrementally;
-//! - [`seeds`]: one run seed, many independent RNG streams.
+//! - [`seeds`]: one run seed, many independent RNG streams;
+//! - [`throughput`]: a model of a configuration's env steps/s from its actor and learner costs.
 //!
 //! Invariants: no IPC, no threads, no files, no clocks, no logging. Actor parts and learner parts
 //! are separate values, because the distributed runtime runs them in different processes.
@@ -24,6 +25,7 @@ pub mod presets;
 pub mod replay;
 pub mod schedule;
 pub mod seeds;
+pub mod throughput;
 pub mod transition;
 
 pub use config::{Algo, Config, ConfigError, Preset};

@@ -1,0 +1,340 @@
+//! `fulcrum bench scaling`: how the distributed runtime scales with actors, and what it should do
+//! on a bigger machine.
+//!
+//! Three parts, one machine-readable line per figure:
+//!
+//! 1. `cost` — the work of one actor and of the learner, each alone on one thread (no IPC): env
+//!    steps/s of one actor with `M` envs and batched inference (for A3C including the gradient of
+//!    each rollout, which its actors compute), and learner steps/s (DDQN: replay sampling and one
+//!    update; A3C: one Adam step on a received gradient; A2C: the gradient of every actor's rollout
+//!    and one Adam step, which grows with the actor count).
+//! 2. `run` — `fulcrum train` (this binary) per algorithm × envs per actor × mode × actor count,
+//!    one after another: env steps/s and learner steps/s on the trainer's clock, mean policy lag,
+//!    and CPU utilisation (user + system time of the whole command over its wall time and the
+//!    machine's cores).
+//! 3. `model` — a prediction from the costs (`rl::throughput`) for `C` cores: `C - 1` actors and
+//!    the learner, each on a core of its own. It ignores IPC and scheduling costs, so the
+//!    prediction for this machine is printed beside its best measurement to show how far off it is.
+
+use std::path::Path;
+use std::process::{Command, Stdio};
+use std::time::Instant;
+
+use anyhow::{Context, bail};
+use rl::actor::{PolicyActor, ValueActor};
+use rl::dqn::DqnLearner;
+use rl::replay::{ReplayTable, SampledBatch};
+use rl::seeds::{self, Stream};
+use rl::throughput::{env_steps_per_learner_step, predict};
+use rl::{Algo, Config, EpisodeStats, Rollout, Transition, local, pg};
+use roles::run_dir::RunDir;
+
+use crate::bench::best_rate;
+
+/// What to run.
+#[derive(Debug, Clone)]
+pub struct ScalingBench {
+    pub algos: Vec<Algo>,
+    pub hidden: usize,
+    pub actors: Vec<usize>,
+    pub modes: Vec<&'static str>,
+    pub envs_per_actor: Vec<usize>,
+    /// Seconds per `cost` figure.
+    pub seconds: f64,
+}
+
+/// The algorithms the benchmark covers by default: one per data flow.
+pub const DEFAULT_ALGOS: [Algo; 3] = [Algo::A3c, Algo::A2c, Algo::Ddqn];
+
+/// Cores the `model` lines predict for.
+const MODEL_CORES: [usize; 3] = [2, 16, 64];
+
+/// The tuned config of `algo` with `actors` actors of `envs` envs each.
+fn config(algo: Algo, hidden: usize, actors: usize, envs: usize) -> Config {
+    let mut c = rl::presets::preset(algo, rl::Preset::Tuned, hidden);
+    c.actors = actors;
+    c.envs_per_actor = envs;
+    c
+}
+
+/// Env steps/s of one actor of `config`, alone on this thread.
+fn actor_rate(config: &Config, seconds: f64) -> f64 {
+    let params = local::initial_params(config);
+    let mut episodes: Vec<EpisodeStats> = Vec::new();
+    if config.algo.is_value_based() {
+        let mut actor = ValueActor::new(config, 0, &params);
+        let mut out: Vec<Transition> = Vec::with_capacity(256 * config.envs_per_actor);
+        return best_rate(seconds, || {
+            out.clear();
+            episodes.clear();
+            for _ in 0..256 {
+                actor.step(&mut out, &mut episodes);
+            }
+            (256 * config.envs_per_actor) as u64
+        });
+    }
+    let mut actor = PolicyActor::new(config, 0, &params);
+    let mut pw = pg::PgWorkspace::new(config);
+    let mut grads = vec![0.0f32; params.len()];
+    best_rate(seconds, || {
+        episodes.clear();
+        let rollout = local::collect_rollout(&mut actor, 0, config.pg.rollout_len, &mut episodes);
+        if config.algo == Algo::A3c {
+            pg::actor_critic_gradient(config, &mut pw, actor.params(), &[&rollout], &mut grads);
+        }
+        rollout.transitions.len() as u64
+    })
+}
+
+/// Rollouts of `n` actors of `config` at the initial params (inputs for the A2C learner).
+fn rollouts_of(config: &Config, n: usize) -> Vec<Rollout> {
+    let params = local::initial_params(config);
+    let mut episodes = Vec::new();
+    (0..n)
+        .map(|i| {
+            let mut actor = PolicyActor::new(config, i, &params);
+            local::collect_rollout(&mut actor, i, config.pg.rollout_len, &mut episodes)
+        })
+        .collect()
+}
+
+/// Learner steps/s of `config` (A2C: with `config.actors` rollouts per step), alone on this
+/// thread.
+fn learner_rate(config: &Config, seconds: f64) -> f64 {
+    let params = local::initial_params(config);
+    if config.algo.is_value_based() {
+        // A full table of real transitions, sampled as the replay server does.
+        let d = &config.dqn;
+        let capacity = d.replay_capacity.min(50_000);
+        let mut table = ReplayTable::new(capacity, None);
+        let mut actor = ValueActor::new(config, 0, &params);
+        let (mut out, mut episodes) = (Vec::new(), Vec::new());
+        while table.len() < capacity {
+            out.clear();
+            actor.step(&mut out, &mut episodes);
+            for t in out.drain(..) {
+                table.insert(t);
+            }
+        }
+        let mut learner = DqnLearner::new(config, params);
+        let mut rng = seeds::rng(0, Stream::Replay, 0);
+        let mut batch = SampledBatch::default();
+        return best_rate(seconds, || {
+            for _ in 0..64 {
+                table.sample(d.batch_size, 0.0, &mut rng, &mut batch);
+                learner.step(&batch);
+            }
+            64
+        });
+    }
+    let mut params = params;
+    let mut adam = local::make_adam(config);
+    let mut grads = vec![0.0f32; params.len()];
+    let mut pw = pg::PgWorkspace::new(config);
+    if config.algo == Algo::A3c {
+        // The learner only applies gradients the actors computed.
+        for (i, g) in grads.iter_mut().enumerate() {
+            *g = ((i % 17) as f32 - 8.0) * 1e-3;
+        }
+        return best_rate(seconds, || {
+            for _ in 0..64 {
+                adam.step(&mut params, &grads);
+            }
+            64
+        });
+    }
+    let rollouts = rollouts_of(config, config.actors);
+    let refs: Vec<&Rollout> = rollouts.iter().collect();
+    best_rate(seconds, || {
+        pg::actor_critic_gradient(config, &mut pw, &params, &refs, &mut grads);
+        adam.step(&mut params, &grads);
+        1
+    })
+}
+
+/// CPU seconds (user + system) of this process's waited-for children so far.
+fn children_cpu_s() -> f64 {
+    // SAFETY: getrusage writes into the struct we pass and nothing else.
+    let usage = unsafe {
+        let mut u: libc::rusage = std::mem::zeroed();
+        libc::getrusage(libc::RUSAGE_CHILDREN, &mut u);
+        u
+    };
+    let secs = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
+    secs(usage.ru_utime) + secs(usage.ru_stime)
+}
+
+/// Episodes per `run`: long enough for a few seconds of each data flow on 2 cores.
+fn episode_budget(algo: Algo) -> u64 {
+    match algo {
+        Algo::A3c => 3000,
+        Algo::A2c => 1500,
+        _ => 300,
+    }
+}
+
+/// What the learner of one configuration costs.
+#[derive(Debug, Clone, Copy)]
+struct LearnerCost {
+    /// Actors it serves (A2C: rollouts per step).
+    actors: usize,
+    steps_per_s: f64,
+    env_steps_per_step: f64,
+}
+
+/// One measured run.
+#[derive(Debug, Clone, Copy)]
+struct RunFigures {
+    env_steps_per_s: f64,
+}
+
+#[allow(clippy::too_many_arguments)]
+fn run_one(
+    exe: &Path,
+    algo: Algo,
+    hidden: usize,
+    mode: &str,
+    actors: usize,
+    envs: usize,
+    cores: usize,
+    dir: &Path,
+) -> anyhow::Result<RunFigures> {
+    let cpu_before = children_cpu_s();
+    let start = Instant::now();
+    let episodes = episode_budget(algo);
+    let status = Command::new(exe)
+        .args(["train", "--algo", algo.name(), "--seed", "0"])
+        .args(["--hidden", &hidden.to_string()])
+        .args(["--actors", &actors.to_string()])
+        .args(["--envs-per-actor", &envs.to_string()])
+        .args(["--episodes", &episodes.to_string(), "--mode", mode])
+        .arg("--run-dir")
+        .arg(dir)
+        .env("RUST_LOG", "error")
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .status()
+        .context("running fulcrum train")?;
+    let command_s = start.elapsed().as_secs_f64();
+    let cpu_s = children_cpu_s() - cpu_before;
+    if !status.success() {
+        bail!(
+            "fulcrum train --algo {} --actors {actors} --mode {mode} failed ({status}); see {}",
+            algo.name(),
+            dir.display()
+        );
+    }
+    let s = RunDir::open_existing(dir)?.read_summary()?;
+    let figures = RunFigures {
+        env_steps_per_s: s.env_steps as f64 / s.wall_s,
+    };
+    println!(
+        "bench scaling run algo={} hidden={hidden} mode={mode} actors={actors} envs_per_actor={envs} episodes={} env_steps={} learner_steps={} wall_s={:.3} env_steps_per_s={:.0} learner_steps_per_s={:.0} mean_policy_lag={:.2} command_s={:.2} cpu_s={:.2} cpu_util={:.2}",
+        algo.name(),
+        s.episodes,
+        s.env_steps,
+        s.learner_steps,
+        s.wall_s,
+        figures.env_steps_per_s,
+        s.learner_steps as f64 / s.wall_s,
+        s.mean_policy_lag,
+        command_s,
+        cpu_s,
+        cpu_s / (command_s * cores as f64),
+    );
+    Ok(figures)
+}
+
+/// Runs the benchmark.
+pub fn scaling(bench: &ScalingBench) -> anyhow::Result<()> {
+    if bench.algos.contains(&Algo::Reinforce) {
+        bail!(
+            "bench scaling covers A3C, A2C and the DQN family, not REINFORCE (an update is a whole episode per actor)"
+        );
+    }
+    let exe = std::env::current_exe().context("finding this binary")?;
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let root = std::env::temp_dir().join(format!("fulcrum-bench-scaling-{}", std::process::id()));
+    std::fs::create_dir_all(&root).with_context(|| format!("cannot create {}", root.display()))?;
+    println!("bench scaling machine cores={cores}");
+    for &algo in &bench.algos {
+        for &envs in &bench.envs_per_actor {
+            // Costs, alone on one thread.
+            let one = config(algo, bench.hidden, 1, envs);
+            let actor = actor_rate(&one, bench.seconds);
+            println!(
+                "bench scaling cost algo={} hidden={} envs_per_actor={envs} actor_env_steps_per_s={actor:.0}",
+                algo.name(),
+                bench.hidden
+            );
+            // The A2C learner's step grows with the actors it waits for; the others' does not.
+            let learner_actor_counts: Vec<usize> = if algo == Algo::A2c {
+                let mut n: Vec<usize> = bench.actors.clone();
+                n.extend(MODEL_CORES.iter().map(|c| c - 1));
+                n.sort_unstable();
+                n.dedup();
+                n
+            } else {
+                vec![1]
+            };
+            let mut learner_costs = Vec::new();
+            for &n in &learner_actor_counts {
+                let c = config(algo, bench.hidden, n, envs);
+                let cost = LearnerCost {
+                    actors: n,
+                    steps_per_s: learner_rate(&c, bench.seconds),
+                    env_steps_per_step: env_steps_per_learner_step(&c)
+                        .context("a rollout length for every actor-critic config")?,
+                };
+                println!(
+                    "bench scaling cost algo={} hidden={} envs_per_actor={envs} learner_actors={n} learner_steps_per_s={:.0} env_steps_per_learner_step={} learner_bound_env_steps_per_s={:.0}",
+                    algo.name(),
+                    bench.hidden,
+                    cost.steps_per_s,
+                    cost.env_steps_per_step,
+                    cost.steps_per_s * cost.env_steps_per_step
+                );
+                learner_costs.push(cost);
+            }
+            // Measured runs.
+            let mut best_measured = 0.0f64;
+            for &mode in &bench.modes {
+                for &actors in &bench.actors {
+                    let dir = root.join(format!("{}-{mode}-a{actors}-e{envs}", algo.name()));
+                    let f = run_one(&exe, algo, bench.hidden, mode, actors, envs, cores, &dir)?;
+                    best_measured = best_measured.max(f.env_steps_per_s);
+                    let _ = std::fs::remove_dir_all(&dir);
+                }
+            }
+            // The model.
+            for c in MODEL_CORES {
+                let actor_cores = c.saturating_sub(1).max(1);
+                let learner = learner_costs
+                    .iter()
+                    .find(|l| l.actors == actor_cores || algo != Algo::A2c)
+                    .expect("a learner cost for every modelled actor count");
+                let (predicted, bound) = predict(
+                    algo,
+                    actor_cores,
+                    actor,
+                    learner.steps_per_s,
+                    learner.env_steps_per_step,
+                );
+                let bound = bound.name();
+                let measured = if c == cores {
+                    format!(" measured_best={best_measured:.0}")
+                } else {
+                    String::new()
+                };
+                println!(
+                    "bench scaling model algo={} hidden={} envs_per_actor={envs} cores={c} actors={actor_cores} predicted_env_steps_per_s={predicted:.0} bound={bound}{measured}",
+                    algo.name(),
+                    bench.hidden
+                );
+            }
+        }
+    }
+    let _ = std::fs::remove_dir_all(&root);
+    Ok(())
+}
