@@ -12,6 +12,9 @@
 //! into the step size instead (`lr_t = lr sqrt(1-β2ᵗ)/(1-β1ᵗ)`, ε not corrected); the two differ
 //! only in how ε is scaled, which is 1e-8 against gradients of order 1e-3 and up.
 //!
+//! With `lr_decay`, every learning rate is scaled by `1 - (1 - f)·min(t₀/T, 1)` at the step whose
+//! counter was `t₀` before it (the first step at full rate; `f` of it from step `T + 1` on).
+//!
 //! Learning rates can differ by params range (e.g. an actor head at 1e-3 and a critic head at 5e-3
 //! in one network); the moments and the step counter are shared plain data, so a checkpoint is just
 //! these vectors.
@@ -31,6 +34,25 @@ pub struct AdamConfig {
     pub eps: f32,
     /// Clip the gradient to this global L2 norm, if set.
     pub max_grad_norm: Option<f32>,
+    /// Anneal every learning rate linearly, if set.
+    pub lr_decay: Option<LrDecay>,
+}
+
+/// Linear learning-rate decay over the optimiser's steps.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LrDecay {
+    /// Fraction of each learning rate left at the end, in (0, 1].
+    pub final_fraction: f32,
+    /// Steps over which the rates fall, at least 1.
+    pub steps: u64,
+}
+
+impl LrDecay {
+    /// The factor of the step taken when the counter is `t` (steps already taken).
+    pub fn factor(&self, t: u64) -> f32 {
+        let progress = (t as f64 / self.steps as f64).min(1.0);
+        (1.0 - (1.0 - f64::from(self.final_fraction)) * progress) as f32
+    }
 }
 
 impl Default for AdamConfig {
@@ -41,6 +63,7 @@ impl Default for AdamConfig {
             beta2: 0.999,
             eps: 1e-8,
             max_grad_norm: None,
+            lr_decay: None,
         }
     }
 }
@@ -65,6 +88,16 @@ pub enum AdamConfigError {
     /// Clip norm not finite and positive.
     #[error("max_grad_norm must be finite and positive, got {0}")]
     MaxGradNorm(f32),
+    /// A decay whose final fraction is outside (0, 1] or that lasts no step.
+    #[error(
+        "lr_decay needs final_fraction in (0, 1] and at least 1 step, got {final_fraction} over {steps}"
+    )]
+    LrDecay {
+        /// The fraction given.
+        final_fraction: f32,
+        /// The steps given.
+        steps: u64,
+    },
 }
 
 impl AdamConfigError {
@@ -75,6 +108,7 @@ impl AdamConfigError {
             Self::Beta { name, .. } => name,
             Self::Eps(_) => "eps",
             Self::MaxGradNorm(_) => "max_grad_norm",
+            Self::LrDecay { .. } => "lr_decay",
         }
     }
 }
@@ -95,6 +129,14 @@ impl AdamConfig {
             && !(c.is_finite() && c > 0.0)
         {
             return Err(AdamConfigError::MaxGradNorm(c));
+        }
+        if let Some(d) = self.lr_decay
+            && !(d.final_fraction > 0.0 && d.final_fraction <= 1.0 && d.steps >= 1)
+        {
+            return Err(AdamConfigError::LrDecay {
+                final_fraction: d.final_fraction,
+                steps: d.steps,
+            });
         }
         Ok(())
     }
@@ -173,6 +215,7 @@ impl Adam {
             Some(c) if grad_norm > c => c / (grad_norm + 1e-6),
             _ => 1.0,
         };
+        let lr_factor = self.config.lr_decay.map_or(1.0, |d| d.factor(self.t));
         self.t += 1;
         let AdamConfig {
             beta1, beta2, eps, ..
@@ -191,7 +234,7 @@ impl Adam {
                 let g = g * scale;
                 *m = flush_tiny(beta1 * *m + (1.0 - beta1) * g);
                 *v = flush_tiny(beta2 * *v + (1.0 - beta2) * g * g);
-                *p -= lr * (*m / correction1) / ((*v / correction2).sqrt() + eps);
+                *p -= lr * lr_factor * (*m / correction1) / ((*v / correction2).sqrt() + eps);
             }
         };
         // Walk the params in order (groups are kept sorted and disjoint); params outside every
@@ -276,6 +319,43 @@ mod tests {
     }
 
     #[test]
+    fn decay_scales_every_rate_linearly_then_holds() {
+        let decay = LrDecay {
+            final_fraction: 0.25,
+            steps: 4,
+        };
+        let factors: Vec<f32> = (0..7).map(|t| decay.factor(t)).collect();
+        assert_eq!(factors, [1.0, 0.8125, 0.625, 0.4375, 0.25, 0.25, 0.25]);
+        // Against an undecayed twin: with a constant gradient Adam's normalised step is the same
+        // every step, so each step of the decayed one is the factor times the twin's.
+        let config = AdamConfig {
+            lr: 0.1,
+            ..AdamConfig::default()
+        };
+        let mut plain = Adam::new(2, config).expect("valid");
+        let mut decayed = Adam::new(
+            2,
+            AdamConfig {
+                lr_decay: Some(decay),
+                ..config
+            },
+        )
+        .expect("valid");
+        decayed.set_group_lr(1..2, 0.2).expect("valid lr");
+        plain.set_group_lr(1..2, 0.2).expect("valid lr");
+        let (mut p, mut q) = ([0.0f32; 2], [0.0f32; 2]);
+        for &factor in &factors {
+            let (p0, q0) = (p, q);
+            plain.step(&mut p, &[1.0, 1.0]);
+            decayed.step(&mut q, &[1.0, 1.0]);
+            for i in 0..2 {
+                let expected = factor * (p[i] - p0[i]);
+                assert!(((q[i] - q0[i]) - expected).abs() < 1e-6, "{i}: {q:?} {p:?}");
+            }
+        }
+    }
+
+    #[test]
     fn vanishing_moments_become_zero_instead_of_subnormal() {
         let mut adam = Adam::new(1, AdamConfig::default()).expect("valid");
         let mut p = [0.0f32];
@@ -308,6 +388,20 @@ mod tests {
             },
             AdamConfig {
                 max_grad_norm: Some(0.0),
+                ..AdamConfig::default()
+            },
+            AdamConfig {
+                lr_decay: Some(LrDecay {
+                    final_fraction: 0.0,
+                    steps: 10,
+                }),
+                ..AdamConfig::default()
+            },
+            AdamConfig {
+                lr_decay: Some(LrDecay {
+                    final_fraction: 0.5,
+                    steps: 0,
+                }),
                 ..AdamConfig::default()
             },
         ];

@@ -16,7 +16,7 @@ pub mod kernels;
 pub mod loss;
 pub mod network;
 
-pub use adam::{Adam, AdamConfig, AdamConfigError, AdamStats};
+pub use adam::{Adam, AdamConfig, AdamConfigError, AdamStats, LrDecay};
 pub use loss::{PolicyLoss, QLoss, QTargets};
 pub use network::{HeadKind, HeadSpec, Init, LinearLayout, NetSpec, Network, SpecError, Workspace};
 

@@ -166,6 +166,20 @@ pub struct OptimConfig {
     /// Clip gradients to this global norm, if set.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub max_grad_norm: Option<f32>,
+    /// Anneal every learning rate linearly over Adam steps, if set.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lr_decay: Option<LrDecayConfig>,
+}
+
+/// Linear learning-rate decay: each rate falls to `final_fraction` of itself over `learner_steps`
+/// Adam steps (learner steps; REINFORCE: its mini-batches), then stays there.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LrDecayConfig {
+    /// Fraction of each rate left at the end, in (0, 1].
+    pub final_fraction: f32,
+    /// Adam steps the decay lasts.
+    pub learner_steps: u64,
 }
 
 /// How the target network follows the online network.
@@ -380,6 +394,7 @@ impl Config {
                 "beta1" => "optim.beta1",
                 "beta2" => "optim.beta2",
                 "eps" => "optim.eps",
+                "lr_decay" => "optim.lr_decay",
                 _ => "optim.max_grad_norm",
             };
             err(field, e.to_string())
@@ -502,6 +517,10 @@ impl Config {
             beta2: self.optim.beta2,
             eps: self.optim.eps,
             max_grad_norm: self.optim.max_grad_norm,
+            lr_decay: self.optim.lr_decay.map(|d| nn::LrDecay {
+                final_fraction: d.final_fraction,
+                steps: d.learner_steps,
+            }),
         }
     }
 

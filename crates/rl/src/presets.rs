@@ -57,6 +57,7 @@ fn base(algo: Algo, preset: Preset, hidden: usize) -> Config {
             beta2: 0.999,
             eps: 1e-8,
             max_grad_norm: None,
+            lr_decay: None,
         },
         dqn: DqnConfig {
             replay_capacity: 2000,

@@ -207,6 +207,11 @@ mod tests {
             ("algo = \"sarsa\"\n", "algo"),
             ("hidden = 0\n", "hidden"),
             ("gamma = 1.5\n", "gamma"),
+            (
+                "[optim.lr_decay]\nfinal_fraction = 0.0\nlearner_steps = 10\n",
+                "optim.lr_decay",
+            ),
+            ("[optim.lr_decay]\nfinal_fraction = 0.5\n", "learner_steps"),
             ("this is not toml", "TOML"),
         ];
         for (text, needle) in cases {
