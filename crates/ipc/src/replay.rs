@@ -198,7 +198,7 @@ pub fn validate_response(
             return Err(Rejection::NonFinite);
         }
         if t.action >= lim.n_actions
-            || !(t.discount == 0.0 || t.discount == 1.0)
+            || !(0.0..=1.0).contains(&t.discount)
             || t.flags & !FLAG_EPISODE_END != 0
             || r.weight < 0.0
         {

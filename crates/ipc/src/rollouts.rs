@@ -26,7 +26,8 @@ pub struct TransitionRecord {
     pub next_obs: [f32; 4],
     /// Reward.
     pub reward: f32,
-    /// 0 after a termination, 1 otherwise.
+    /// Multiplies γ in the target: 0 after a termination, 1 otherwise (n-step transitions of
+    /// the DQN family: γ^(m-1) over m steps, or 0); always in [0, 1].
     pub discount: f32,
     /// Action taken.
     pub action: u32,
@@ -54,7 +55,8 @@ pub struct RolloutHeader {
     pub n_envs: u32,
     /// Records that follow.
     pub n_records: u32,
-    /// How the records are arranged: [`LAYOUT_TIME_MAJOR`] or [`LAYOUT_EPISODES`].
+    /// How the records are arranged: [`LAYOUT_TIME_MAJOR`], [`LAYOUT_EPISODES`] or
+    /// [`LAYOUT_TRANSITIONS`].
     pub layout: u32,
 }
 
@@ -62,6 +64,9 @@ pub struct RolloutHeader {
 pub const LAYOUT_TIME_MAJOR: u32 = 0;
 /// Records are whole episodes one after another, each ending with [`FLAG_EPISODE_END`].
 pub const LAYOUT_EPISODES: u32 = 1;
+/// Records are transitions that stand alone, any number of them, none included: the n-step
+/// transitions of the DQN family, which leave an actor late and all at once at an episode's end.
+pub const LAYOUT_TRANSITIONS: u32 = 2;
 
 /// What the reader accepts.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -92,23 +97,19 @@ pub fn validate(
     }
     let n = records.len();
     let arranged = match h.layout {
-        LAYOUT_TIME_MAJOR => n.is_multiple_of(lim.n_envs.max(1) as usize),
+        LAYOUT_TIME_MAJOR => n > 0 && n.is_multiple_of(lim.n_envs.max(1) as usize),
         LAYOUT_EPISODES => records
             .last()
             .is_some_and(|r| r.flags & FLAG_EPISODE_END != 0),
+        LAYOUT_TRANSITIONS => true,
         _ => return Err(Rejection::Field),
     };
-    if h.n_records as usize != n
-        || n == 0
-        || n > lim.max_records
-        || h.n_envs != lim.n_envs
-        || !arranged
-    {
+    if h.n_records as usize != n || n > lim.max_records || h.n_envs != lim.n_envs || !arranged {
         return Err(Rejection::Size);
     }
     for r in records {
         if r.action >= lim.n_actions
-            || !(r.discount == 0.0 || r.discount == 1.0)
+            || !(0.0..=1.0).contains(&r.discount)
             || r.flags & !FLAG_EPISODE_END != 0
         {
             return Err(Rejection::Field);
@@ -343,13 +344,26 @@ mod tests {
             validate(
                 &h,
                 &[TransitionRecord {
-                    discount: 0.5,
+                    discount: 1.5,
                     ..record(0)
                 }],
                 &lim
             ),
             Err(Rejection::Field)
         );
+        for discount in [-0.1, f32::NAN] {
+            let bad = TransitionRecord {
+                discount,
+                ..record(0)
+            };
+            assert_eq!(validate(&h, &[bad], &lim), Err(Rejection::Field));
+        }
+        // An n-step transition's discount is γ^(m-1): anything in [0, 1].
+        let n_step = TransitionRecord {
+            discount: 0.5,
+            ..record(0)
+        };
+        assert_eq!(validate(&h, &[n_step], &lim), Ok(()));
         assert_eq!(
             validate(
                 &h,
@@ -363,5 +377,23 @@ mod tests {
         );
         let big = RolloutHeader { n_records: 5, ..h };
         assert_eq!(validate(&big, &[record(0); 5], &lim), Err(Rejection::Size));
+        // Time-major and episode rollouts are never empty; n-step transitions may be.
+        let empty = RolloutHeader { n_records: 0, ..h };
+        assert_eq!(validate(&empty, &[], &lim), Err(Rejection::Size));
+        let episodes = RolloutHeader {
+            layout: LAYOUT_EPISODES,
+            ..empty
+        };
+        assert_eq!(validate(&episodes, &[], &lim), Err(Rejection::Size));
+        let transitions = RolloutHeader {
+            layout: LAYOUT_TRANSITIONS,
+            ..empty
+        };
+        assert_eq!(validate(&transitions, &[], &lim), Ok(()));
+        let unknown = RolloutHeader { layout: 3, ..h };
+        assert_eq!(
+            validate(&unknown, &[record(0)], &lim),
+            Err(Rejection::Field)
+        );
     }
 }

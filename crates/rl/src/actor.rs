@@ -1,7 +1,8 @@
 //! The actor side: step a batch of envs with the current params and produce transitions.
 //!
 //! An actor owns `envs_per_actor` CartPole envs, a copy of the params and its own RNG stream. It
-//! never learns; it only acts and reports. [`ValueActor`] is ε-greedy on a Q head (DQN family);
+//! never learns; it only acts and reports. [`ValueActor`] is ε-greedy on a Q head (DQN family) and
+//! emits n-step transitions when `dqn.n_step` > 1;
 //! [`PolicyActor`] samples from a softmax policy head (REINFORCE, A2C, A3C). Both infer the whole
 //! batch of envs in one forward pass.
 
@@ -126,6 +127,14 @@ impl ActorCore {
 }
 
 /// ε-greedy actor on a Q network.
+///
+/// With `n_step = n > 1` it emits, for each step `t` of an env, the transition
+/// `(s_t, a_t, Σ_{k<m} γ^k r_{t+k}, discount = d·γ^(m-1), s_{t+m})` with `m = n`, or fewer when the
+/// episode ends first (`d` = 0 if it terminated, 1 if it was truncated, when `s_{t+m}` is the true
+/// final observation). The learner's target `r + γ·discount·V(s')` is then the n-step target. A
+/// transition leaves the actor `n - 1` steps late; an episode's last ones all leave at its end,
+/// the very last flagged `episode_end`. Over whole episodes the actor emits one transition per
+/// env step, as with `n = 1`.
 #[derive(Debug, Clone)]
 pub struct ValueActor {
     core: ActorCore,
@@ -133,6 +142,12 @@ pub struct ValueActor {
     n_actors: u64,
     /// Env steps of the run before this actor started.
     epsilon_start: u64,
+    n_step: usize,
+    gamma: f32,
+    /// Per env, the one-step transitions not yet emitted (n-step only).
+    pending: Vec<std::collections::VecDeque<Transition>>,
+    /// One step's one-step transitions (n-step only).
+    scratch: Vec<Transition>,
 }
 
 impl ValueActor {
@@ -143,11 +158,19 @@ impl ValueActor {
 
     /// Actor `actor_idx` in `life`.
     pub fn in_life(config: &Config, actor_idx: usize, initial_params: &[f32], life: Life) -> Self {
+        let n_step = config.dqn.n_step;
+        let pending_per_env = if n_step > 1 { config.envs_per_actor } else { 0 };
         Self {
             core: ActorCore::new(config, actor_idx, initial_params, life),
             epsilon: config.dqn.epsilon,
             n_actors: config.actors as u64,
             epsilon_start: life.run_env_steps,
+            n_step,
+            gamma: config.gamma,
+            pending: (0..pending_per_env)
+                .map(|_| std::collections::VecDeque::with_capacity(n_step))
+                .collect(),
+            scratch: Vec::new(),
         }
     }
 
@@ -178,8 +201,32 @@ impl ValueActor {
         epsilon(&self.epsilon, ticks)
     }
 
-    /// One step of every env: appends one transition per env to `out`.
+    /// One step of every env: appends one transition per env to `out` (n-step: the transitions
+    /// that became complete, between none and all of an env's pending ones).
     pub fn step(&mut self, out: &mut Vec<Transition>, episodes: &mut Vec<EpisodeStats>) {
+        if self.n_step == 1 {
+            return self.step_one(out, episodes);
+        }
+        let mut scratch = std::mem::take(&mut self.scratch);
+        scratch.clear();
+        self.step_one(&mut scratch, episodes);
+        for (e, t) in scratch.iter().enumerate() {
+            let pending = &mut self.pending[e];
+            pending.push_back(*t);
+            if t.episode_end {
+                while !pending.is_empty() {
+                    out.push(n_step_transition(pending, self.gamma, pending.len() == 1));
+                    pending.pop_front();
+                }
+            } else if pending.len() == self.n_step {
+                out.push(n_step_transition(pending, self.gamma, false));
+                pending.pop_front();
+            }
+        }
+        self.scratch = scratch;
+    }
+
+    fn step_one(&mut self, out: &mut Vec<Transition>, episodes: &mut Vec<EpisodeStats>) {
         let n = self.core.envs.len();
         // ε is fixed for the whole batch step; each env draws its own coin.
         let eps = self.current_epsilon();
@@ -194,6 +241,32 @@ impl ValueActor {
             };
         }
         self.core.step_envs(out, episodes);
+    }
+}
+
+/// The n-step transition from the first of `window` (consecutive one-step transitions of one env,
+/// only the last of which may end the episode) to the end of the window.
+fn n_step_transition(
+    window: &std::collections::VecDeque<Transition>,
+    gamma: f32,
+    episode_end: bool,
+) -> Transition {
+    let (first, last) = (window[0], window[window.len() - 1]);
+    let mut reward = 0.0f32;
+    let mut discount = 1.0f32;
+    for (k, t) in window.iter().enumerate() {
+        if k > 0 {
+            discount *= gamma;
+        }
+        reward += discount * t.reward;
+    }
+    Transition {
+        obs: first.obs,
+        action: first.action,
+        reward,
+        discount: discount * last.discount,
+        next_obs: last.next_obs,
+        episode_end,
     }
 }
 
@@ -315,6 +388,81 @@ mod tests {
             }
         }
         assert_eq!(actor.env_steps(), 600);
+    }
+
+    #[test]
+    fn n_step_transitions_equal_a_naive_sum_over_one_step_ones() {
+        let mut config = preset(Algo::Ddqn, Preset::Tuned, 24);
+        config.envs_per_actor = 3;
+        config.gamma = 0.9;
+        let net = Network::new(config.net_spec()).expect("valid");
+        let params = net.init_params(&mut seeds::rng(0, Stream::Init, 0));
+        // The same seed acts the same whatever n_step: the one-step actor is the reference.
+        let mut one = ValueActor::new(&config, 0, &params);
+        config.dqn.n_step = 3;
+        let mut three = ValueActor::new(&config, 0, &params);
+        let (mut steps, mut out, mut episodes) = (Vec::new(), Vec::new(), Vec::new());
+        for _ in 0..400 {
+            let mut step = Vec::new();
+            one.step(&mut step, &mut episodes);
+            steps.push(step);
+            three.step(&mut out, &mut episodes);
+        }
+        for e in 0..3 {
+            let env: Vec<Transition> = steps.iter().map(|s| s[e]).collect();
+            let mut expected = Vec::new();
+            // Only complete windows are expected: the last ones are still pending in `three`.
+            for t in 0..env.len() {
+                let window: Vec<&Transition> = env[t..]
+                    .iter()
+                    .take(3)
+                    .scan(false, |ended, tr| {
+                        (!*ended).then(|| {
+                            *ended = tr.episode_end;
+                            tr
+                        })
+                    })
+                    .collect();
+                if window.len() < 3 && !window.last().is_some_and(|w| w.episode_end) {
+                    break;
+                }
+                let m = window.len();
+                let reward: f32 = (0..m)
+                    .map(|k| 0.9f32.powi(k as i32) * window[k].reward)
+                    .sum();
+                expected.push(Transition {
+                    obs: env[t].obs,
+                    action: env[t].action,
+                    reward,
+                    discount: 0.9f32.powi(m as i32 - 1) * window[m - 1].discount,
+                    next_obs: window[m - 1].next_obs,
+                    episode_end: env[t].episode_end,
+                });
+            }
+            // `three` emits env by env within a step, so its transitions of env e, in order, are
+            // those whose obs came from env e's sequence: match them by start observation.
+            let got: Vec<&Transition> = out
+                .iter()
+                .filter(|t| env.iter().any(|s| s.obs == t.obs && s.action == t.action))
+                .collect();
+            assert_eq!(got.len(), expected.len(), "env {e}");
+            for (g, x) in got.iter().zip(&expected) {
+                assert_eq!(g.obs, x.obs);
+                assert_eq!(g.next_obs, x.next_obs);
+                assert_eq!(g.discount, x.discount);
+                assert_eq!(g.episode_end, x.episode_end);
+                assert!(
+                    (g.reward - x.reward).abs() < 1e-4,
+                    "{} vs {}",
+                    g.reward,
+                    x.reward
+                );
+            }
+        }
+        // Every episode end emitted exactly once; every env step accounted for once its episode ended.
+        let ends = out.iter().filter(|t| t.episode_end).count();
+        assert_eq!(ends, episodes.len() / 2);
+        assert!(ends > 5, "the test covers episode ends");
     }
 
     #[test]

@@ -266,8 +266,11 @@ pub struct DqnConfig {
     /// Rate limiter: transitions sampled per transition inserted (`batch_size` = one learner step
     /// per env step).
     pub samples_per_insert: f64,
-    /// Transitions per rollout an actor sends (per env).
+    /// Env steps per rollout an actor sends (per env).
     pub rollout_len: usize,
+    /// Steps of the return each transition carries (1: one-step Q-learning; n: the n-step target
+    /// `Σ_{k<n} γ^k r_{t+k} + γ^n max_a Q(s_{t+n}, a)`).
+    pub n_step: usize,
     /// Double DQN target: argmax from the online network, value from the target network.
     pub double: bool,
     /// Dueling head `V + A - mean(A)`.
@@ -439,6 +442,10 @@ impl Config {
             return Err(err("dqn.samples_per_insert", "must be finite and positive"));
         }
         at_least_one("dqn.rollout_len", d.rollout_len)?;
+        at_least_one("dqn.n_step", d.n_step)?;
+        if d.n_step > 64 {
+            return Err(err("dqn.n_step", format!("{} is more than 64", d.n_step)));
+        }
         if d.prioritized {
             if !(d.per_alpha.is_finite() && d.per_alpha >= 0.0) {
                 return Err(err("dqn.per_alpha", "must be finite and not negative"));

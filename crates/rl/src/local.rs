@@ -203,10 +203,12 @@ fn train_value(config: &Config, log: &mut EpisodeLog) -> Outcome {
             if actor.params_version() != learner.learner_steps() {
                 actor.set_params(learner.params(), learner.learner_steps());
             }
+            let steps_before = actor.env_steps();
             for _ in 0..d.rollout_len {
                 actor.step(&mut transitions, &mut finished);
             }
-            env_steps += transitions.len() as u64;
+            // Not the transitions: n-step ones leave the actor late.
+            env_steps += actor.env_steps() - steps_before;
             for t in transitions.drain(..) {
                 table.insert(t);
             }

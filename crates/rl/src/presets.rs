@@ -65,6 +65,7 @@ fn base(algo: Algo, preset: Preset, hidden: usize) -> Config {
             min_size: 1000,
             samples_per_insert: 64.0,
             rollout_len: 1,
+            n_step: 1,
             double: false,
             dueling: false,
             prioritized: false,

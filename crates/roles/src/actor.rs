@@ -21,7 +21,9 @@ use ipc::episodes::{self, EpisodeSender, EpisodesHeader};
 use ipc::gradients::{self, GradientHeader};
 use ipc::names::{self, InboxName};
 use ipc::params::{ParamsSubscriber, actor_bit};
-use ipc::rollouts::{LAYOUT_EPISODES, LAYOUT_TIME_MAJOR, RolloutHeader, RolloutSender};
+use ipc::rollouts::{
+    LAYOUT_EPISODES, LAYOUT_TIME_MAJOR, LAYOUT_TRANSITIONS, RolloutHeader, RolloutSender,
+};
 use ipc::wake::Inbox;
 use rl::actor::{Life, PolicyActor, ValueActor};
 use rl::local::{self, EpisodeCollector, collect_rollout};
@@ -30,6 +32,7 @@ use rl::{Algo, EpisodeStats, Transition};
 
 use crate::role::{
     A3C_SLACK_ROUNDS, POLL, RoleOptions, RunContext, dqn_slack_rollouts, needed_ack,
+    value_rollout_records,
 };
 use crate::wire;
 
@@ -314,14 +317,19 @@ fn run_value(link: &mut Link, report: &mut ActorReport) -> anyhow::Result<()> {
     let ctx = link.ctx;
     let config = &ctx.config;
     let n_actors = config.actors;
-    let records = config.dqn.rollout_len * config.envs_per_actor;
     let rollouts_out = RolloutSender::new(
         &link.node,
         &ctx.run,
         n_actors,
-        records,
+        value_rollout_records(config),
         InboxName::ReplayServer,
     )?;
+    // n-step transitions leave late and in bursts: a rollout of them has no fixed shape.
+    let layout = if config.dqn.n_step > 1 {
+        LAYOUT_TRANSITIONS
+    } else {
+        LAYOUT_TIME_MAJOR
+    };
     let mut actor = ValueActor::in_life(config, link.actor_idx, &link.params, link.life);
     actor.set_params(&link.params, link.version);
     let (mut transitions, mut finished) = (Vec::<Transition>::new(), Vec::new());
@@ -344,7 +352,7 @@ fn run_value(link: &mut Link, report: &mut ActorReport) -> anyhow::Result<()> {
             &finished,
             &transitions,
             sent,
-            LAYOUT_TIME_MAJOR,
+            layout,
             report,
         )?;
         transitions.clear();

@@ -697,7 +697,13 @@ fn train_value(hub: &mut Hub) -> anyhow::Result<Trained> {
             copy_targets(&mut learner, &mut target_copies);
         }
         // A rollout is consumed once every learner step its inserts allow is done; that is
-        // the actors' ack (what paces them, and what a lock-step actor waits for).
+        // the actors' ack (what paces them, and what a lock-step actor waits for). Caught up with
+        // every insert, every rollout is consumed (exact also for n-step rollouts, whose sizes
+        // vary); otherwise rollouts are counted at their nominal size.
+        let steps_done = learner.learner_steps() - epoch.learner_steps;
+        if limiter.allowed_learner_steps(seen.inserted) <= steps_done {
+            server_acked = server_acked.max(seen.rollouts);
+        }
         while server_acked < seen.rollouts
             && limiter.allowed_learner_steps((server_acked + 1) * records_per_rollout)
                 <= learner.learner_steps() - epoch.learner_steps

@@ -24,7 +24,7 @@ use rl::Transition;
 use rl::replay::{Prioritization, RateLimiter, ReplayTable, SampleKey, SampledBatch};
 use rl::seeds::{self, Stream};
 
-use crate::role::{POLL, RoleOptions, RunContext};
+use crate::role::{POLL, RoleOptions, RunContext, value_rollout_records};
 use crate::wire;
 
 /// What the replay server did, for its log.
@@ -76,7 +76,7 @@ pub fn run(ctx: &RunContext, opts: &RoleOptions) -> anyhow::Result<ReplayReport>
     let mut rollouts_in = RolloutReceiver::new(
         &node,
         &ctx.run,
-        ctx.rollout_limits(d.rollout_len * config.envs_per_actor),
+        ctx.rollout_limits(value_rollout_records(config)),
     )
     .context("opening the rollouts channel")?;
     let mut port = ReplayServerPort::new(&node, &ctx.run, replay_limits(ctx), n_actors)

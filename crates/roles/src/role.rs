@@ -191,13 +191,22 @@ pub const A3C_SLACK_ROUNDS: u64 = 2;
 /// the data stays fresh (a policy lag of a few dozen learner steps).
 pub const DQN_SLACK_STEPS: u64 = 64;
 
-/// Rollouts a DQN-family actor may be ahead of the learner's acks (0 in lock-step).
+/// Rollouts a DQN-family actor may be ahead of the learner's acks (0 in lock-step). With n-step
+/// transitions each env holds up to `n_step - 1` of them back, which the learner's acks (counted
+/// in `rollout_len × envs_per_actor` transitions a rollout) cannot see yet: as many rollouts more.
 pub fn dqn_slack_rollouts(config: &Config, lockstep: bool) -> u64 {
     if lockstep {
         return 0;
     }
     let records = (config.dqn.rollout_len * config.envs_per_actor).max(1) as u64;
-    (DQN_SLACK_STEPS / records).max(2)
+    let held_back = ((config.dqn.n_step - 1) * config.envs_per_actor) as u64;
+    (DQN_SLACK_STEPS / records).max(2) + held_back.div_ceil(records)
+}
+
+/// The largest rollout a DQN-family actor sends: one transition per env step, plus, with n-step
+/// transitions, the `n_step - 1` an env held back and lets go when its episode ends.
+pub fn value_rollout_records(config: &Config) -> usize {
+    (config.dqn.rollout_len + config.dqn.n_step - 1) * config.envs_per_actor
 }
 
 /// How the learner paces an actor: the number of messages (rollouts or gradients) it must have
