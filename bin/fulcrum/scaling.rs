@@ -168,8 +168,9 @@ fn children_cpu_s() -> f64 {
 fn episode_budget(algo: Algo) -> u64 {
     match algo {
         Algo::A3c => 3000,
-        Algo::A2c => 1500,
-        _ => 300,
+        Algo::A2c => 1000,
+        // Four learner steps per env step: the DQN family is learner-bound and slow per step.
+        _ => 100,
     }
 }
 

@@ -20,8 +20,8 @@
 use nn::Init;
 
 use crate::config::{
-    Algo, Config, Decay, DqnConfig, EpsilonConfig, NetworkConfig, OptimConfig, PgConfig, Preset,
-    QLossConfig, ScheduleClock, TargetUpdate,
+    Algo, Config, Decay, DqnConfig, EpsilonConfig, LrDecayConfig, NetworkConfig, OptimConfig,
+    PgConfig, Preset, QLossConfig, ScheduleClock, TargetUpdate,
 };
 
 /// The configuration of `algo` under `preset` with hidden layers of width `hidden`.
@@ -182,13 +182,20 @@ fn tuned(algo: Algo, hidden: usize) -> Config {
         // One actor: with two interleaved actors every variant measured worse (DDQN h32, 4 seeds:
         // mean 278 and rise 320 against 309 and 42); why is an open question.
         c.actors = 1;
-        // Measured (README, "Tuning"): the chapter's DDQN loop with a half learning rate, a
-        // 50 000-transition table and an earlier start beat every other variant we tried on mean
-        // reward and rise time; the −100 failure reward stays (it speeds learning markedly).
-        c.optim.lr = 5e-4;
+        // Measured (README, "Tuning", 10 seeds each, DDQN h32): 3-step returns made the curves
+        // stay at 500 once there (the one-step variants kept dipping to 200-300); four learner
+        // steps per env step, learning rate 1e-3, ε ×0.98 per env step (0.01 after 230 steps;
+        // 0.99: mean 450, rise 91; 0.97: 426 / 204) and an early start learn in fewer episodes;
+        // a table that never overwrites (250 000 > every run's env steps) keeps the early
+        // failures. The −100 failure reward stays (it speeds learning
+        // markedly; Huber loss with it does not learn at all).
+        c.optim.lr = 1e-3;
         c.failure_reward = Some(-100.0);
-        c.dqn.replay_capacity = 50_000;
-        c.dqn.min_size = 500;
+        c.dqn.replay_capacity = 250_000;
+        c.dqn.min_size = 200;
+        c.dqn.samples_per_insert = 256.0;
+        c.dqn.n_step = 3;
+        c.dqn.epsilon.decay = Decay::Exponential { factor: 0.98 };
         c.dqn.double = matches!(algo, Algo::Ddqn | Algo::D3qn);
         c.dqn.dueling = algo == Algo::D3qn;
         if algo == Algo::Per {
@@ -201,31 +208,53 @@ fn tuned(algo: Algo, hidden: usize) -> Config {
         return c;
     }
     match algo {
-        // Measured: REINFORCE with a learned baseline, two episodes per update (one per actor).
+        // Measured (README, "Tuning", 10 seeds at h64): one actor (an update per episode), a
+        // learned baseline, learning rate 7e-3 falling linearly to a tenth over 250 updates
+        // (mean 299, rise 239; constant 5e-3: 293 / 272, 2e-3 with two actors: 183 / 380).
         Algo::Reinforce => {
-            c.optim.lr = 2e-3;
+            c.actors = 1;
+            c.optim.lr = 7e-3;
+            c.optim.lr_decay = Some(LrDecayConfig {
+                final_fraction: 0.1,
+                learner_steps: 250,
+            });
             c.failure_reward = Some(-100.0);
             c.pg.baseline = true;
             c.pg.value_coef = 0.5;
             c.pg.standardize_returns = true;
         }
-        // Measured: the chapter's one-step actor-critic with a halved value loss weight and one
-        // actor (10 seeds, mean reward at h24/32/64: 155 / 206 / 218 with one actor against
-        // 142 / 122 / 226 with two at one barrier, which halves the updates per episode).
-        // (Global gradient-norm clipping broke every actor-critic variant we tried: the critic's
-        // large early gradients scale the actor's to nothing.)
+        // Measured (10 seeds at h64): one actor, 4-step rollouts, actor 2e-3 and critic 2e-2
+        // falling to a twentieth over 15 000 updates (mean 393, rise 156, settled at 205; the
+        // chapter's one-step updates at constant rates: 218 / 141 / never). With two actors at
+        // one barrier the updates per episode halve and every variant measured worse. (Global
+        // gradient-norm clipping broke every actor-critic variant we tried: the critic's large
+        // early gradients scale the actor's to nothing.)
         Algo::A2c => {
             c.actors = 1;
             c.network = SEPARATE_ONE_LAYER;
-            c.optim.value_lr = Some(5e-3);
-            c.pg.rollout_len = 1;
+            c.optim.lr = 2e-3;
+            c.optim.value_lr = Some(2e-2);
+            c.optim.lr_decay = Some(LrDecayConfig {
+                final_fraction: 0.05,
+                learner_steps: 15_000,
+            });
+            c.pg.rollout_len = 4;
             c.pg.value_coef = 0.5;
             c.failure_reward = Some(-100.0);
         }
+        // Measured (10 seeds at h64): four actors, 16-step rollouts, actor 3e-3 and critic 1e-2
+        // falling to a tenth over 8 000 gradients (mean 341, rise 216, settled at 393; 8-step
+        // rollouts at 1e-3 / 5e-3 with two actors: 225 / 371 / 437).
         Algo::A3c => {
+            c.actors = 4;
             c.network = SEPARATE_ONE_LAYER;
-            c.optim.value_lr = Some(5e-3);
-            c.pg.rollout_len = 8;
+            c.optim.lr = 3e-3;
+            c.optim.value_lr = Some(1e-2);
+            c.optim.lr_decay = Some(LrDecayConfig {
+                final_fraction: 0.1,
+                learner_steps: 8_000,
+            });
+            c.pg.rollout_len = 16;
             c.pg.value_coef = 0.5;
             c.pg.entropy_coef = 0.001;
             c.failure_reward = Some(-100.0);
