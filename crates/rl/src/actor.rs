@@ -395,6 +395,7 @@ mod tests {
         let mut config = preset(Algo::Ddqn, Preset::Tuned, 24);
         config.envs_per_actor = 3;
         config.gamma = 0.9;
+        config.dqn.n_step = 1;
         let net = Network::new(config.net_spec()).expect("valid");
         let params = net.init_params(&mut seeds::rng(0, Stream::Init, 0));
         // The same seed acts the same whatever n_step: the one-step actor is the reference.

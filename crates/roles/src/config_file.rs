@@ -203,7 +203,7 @@ mod tests {
             ("[optim]\nlr2 = 0.1\n", "lr2"),
             ("[optim]\nlr = \"fast\"\n", "optim.lr"),
             ("[optim]\nlr = -0.001\n", "optim.lr"),
-            ("[dqn]\nbatch_size = 100000\n", "dqn.batch_size"),
+            ("[dqn]\nbatch_size = 300000\n", "dqn.batch_size"),
             ("algo = \"sarsa\"\n", "algo"),
             ("hidden = 0\n", "hidden"),
             ("gamma = 1.5\n", "gamma"),
