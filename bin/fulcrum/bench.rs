@@ -24,6 +24,28 @@ impl XorShift {
     }
 }
 
+/// Runs `fulcrum train ARGS --run-dir DIR` (this binary) quietly and waits for it: the runs of
+/// `bench solve` and `bench scaling`.
+pub(crate) fn quiet_train(
+    exe: &std::path::Path,
+    args: &[&str],
+    dir: &std::path::Path,
+) -> anyhow::Result<std::process::ExitStatus> {
+    use anyhow::Context as _;
+    use std::process::{Command, Stdio};
+    Command::new(exe)
+        .arg("train")
+        .args(args)
+        .arg("--run-dir")
+        .arg(dir)
+        .env("RUST_LOG", "error")
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .status()
+        .context("running fulcrum train")
+}
+
 /// Runs `chunk` (which does some work and returns how many units it did) repeatedly for three
 /// rounds of `seconds / 3` each; returns the best rate in units per second.
 pub(crate) fn best_rate(seconds: f64, mut chunk: impl FnMut() -> u64) -> f64 {

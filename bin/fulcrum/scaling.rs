@@ -17,7 +17,6 @@
 //!    prediction for this machine is printed beside its best measurement to show how far off it is.
 
 use std::path::Path;
-use std::process::{Command, Stdio};
 use std::time::Instant;
 
 use anyhow::{Context, bail};
@@ -203,20 +202,29 @@ fn run_one(
     let cpu_before = children_cpu_s();
     let start = Instant::now();
     let episodes = episode_budget(algo);
-    let status = Command::new(exe)
-        .args(["train", "--algo", algo.name(), "--seed", "0"])
-        .args(["--hidden", &hidden.to_string()])
-        .args(["--actors", &actors.to_string()])
-        .args(["--envs-per-actor", &envs.to_string()])
-        .args(["--episodes", &episodes.to_string(), "--mode", mode])
-        .arg("--run-dir")
-        .arg(dir)
-        .env("RUST_LOG", "error")
-        .stdin(Stdio::null())
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .status()
-        .context("running fulcrum train")?;
+    let counts = [
+        hidden.to_string(),
+        actors.to_string(),
+        envs.to_string(),
+        episodes.to_string(),
+    ];
+    let args = [
+        "--algo",
+        algo.name(),
+        "--seed",
+        "0",
+        "--hidden",
+        &counts[0],
+        "--actors",
+        &counts[1],
+        "--envs-per-actor",
+        &counts[2],
+        "--episodes",
+        &counts[3],
+        "--mode",
+        mode,
+    ];
+    let status = crate::bench::quiet_train(exe, &args, dir)?;
     let command_s = start.elapsed().as_secs_f64();
     let cpu_s = children_cpu_s() - cpu_before;
     if !status.success() {

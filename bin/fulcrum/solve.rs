@@ -5,7 +5,6 @@
 //! counts as unsolved.
 
 use std::path::Path;
-use std::process::{Command, Stdio};
 use std::time::Instant;
 
 use anyhow::{Context, bail};
@@ -55,18 +54,19 @@ fn run_one(
     dir: &Path,
 ) -> anyhow::Result<Outcome> {
     let start = Instant::now();
-    let status = Command::new(exe)
-        .args(["train", "--until-solved", "--algo", algo.name()])
-        .args(["--hidden", &bench.hidden.to_string()])
-        .args(["--seed", &seed.to_string(), "--backend", backend])
-        .arg("--run-dir")
-        .arg(dir)
-        .env("RUST_LOG", "error")
-        .stdin(Stdio::null())
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .status()
-        .context("running fulcrum train")?;
+    let (hidden, seed_text) = (bench.hidden.to_string(), seed.to_string());
+    let args = [
+        "--until-solved",
+        "--algo",
+        algo.name(),
+        "--hidden",
+        &hidden,
+        "--seed",
+        &seed_text,
+        "--backend",
+        backend,
+    ];
+    let status = crate::bench::quiet_train(exe, &args, dir)?;
     let command_s = start.elapsed().as_secs_f64();
     if !status.success() {
         bail!(
