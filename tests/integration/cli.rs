@@ -76,6 +76,64 @@ fn bench_prints_machine_readable_lines() {
 }
 
 #[test]
+fn bench_scaling_prints_costs_runs_and_the_model() {
+    let out = fulcrum(&[
+        "bench",
+        "scaling",
+        "--algos",
+        "a2c",
+        "--actors",
+        "1",
+        "--modes",
+        "thread",
+        "--envs-per-actor",
+        "16",
+        "--seconds",
+        "0.03",
+    ]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let stdout = text(&out.stdout);
+    let value = |prefix: &str, key: &str| -> f64 {
+        let line = stdout
+            .lines()
+            .find(|l| l.starts_with(prefix) && l.contains(key))
+            .unwrap_or_else(|| panic!("no {prefix:?} line with {key} in {stdout}"));
+        line.split_whitespace()
+            .find_map(|kv| kv.strip_prefix(key))
+            .expect("the key")
+            .parse()
+            .expect("a number")
+    };
+    assert!(value("bench scaling cost algo=a2c", "actor_env_steps_per_s=") > 0.0);
+    assert!(value("bench scaling cost algo=a2c", "learner_steps_per_s=") > 0.0);
+    let run = "bench scaling run algo=a2c hidden=32 mode=thread actors=1 envs_per_actor=16";
+    assert!(value(run, "env_steps_per_s=") > 0.0);
+    let cpu = value(run, "cpu_util=");
+    assert!(cpu > 0.0 && cpu <= 1.05, "{cpu}");
+    assert!(
+        value(
+            "bench scaling model algo=a2c hidden=32 envs_per_actor=16 cores=64",
+            "predicted_env_steps_per_s="
+        ) > 0.0
+    );
+    for (args, needle) in [
+        (&["--algos", "reinforce"][..], "not REINFORCE"),
+        (&["--actors", "0"][..], "--actors"),
+        (&["--modes", "fiber"][..], "--modes"),
+    ] {
+        let mut all = vec!["bench", "scaling"];
+        all.extend_from_slice(args);
+        let out = fulcrum(&all);
+        assert_eq!(out.status.code(), Some(2), "{args:?}");
+        assert!(
+            text(&out.stderr).contains(needle),
+            "{args:?}: {}",
+            text(&out.stderr)
+        );
+    }
+}
+
+#[test]
 fn bench_ipc_measures_processes_threads_and_memcpy_and_cleans_up() {
     let child = std::process::Command::new(env!("CARGO_BIN_EXE_fulcrum"))
         .args(["bench", "ipc", "--seconds", "0.05"])
