@@ -320,26 +320,24 @@ fn parse_algos(text: &str) -> anyhow::Result<Vec<rl::Algo>> {
         .collect()
 }
 
-fn parse_backends(text: &str) -> anyhow::Result<Vec<&'static str>> {
+/// A comma-separated list of either or both of `choices`, for the flag `flag` (whose values are
+/// called `noun`s in the error).
+fn parse_either(
+    flag: &str,
+    noun: &str,
+    choices: [&'static str; 2],
+    text: &str,
+) -> anyhow::Result<Vec<&'static str>> {
     text.split(',')
-        .map(|b| match b.trim() {
-            "local" => Ok("local"),
-            "distributed" => Ok("distributed"),
-            other => Err(anyhow::anyhow!(
-                "--backends: unknown backend {other:?} (expected local, distributed or both)"
-            )),
-        })
-        .collect()
-}
-
-fn parse_modes(text: &str) -> anyhow::Result<Vec<&'static str>> {
-    text.split(',')
-        .map(|m| match m.trim() {
-            "process" => Ok("process"),
-            "thread" => Ok("thread"),
-            other => Err(anyhow::anyhow!(
-                "--modes: unknown mode {other:?} (expected process, thread or both)"
-            )),
+        .map(|name| {
+            let name = name.trim();
+            choices.into_iter().find(|c| *c == name).ok_or_else(|| {
+                anyhow::anyhow!(
+                    "{flag}: unknown {noun} {name:?} (expected {}, {} or both)",
+                    choices[0],
+                    choices[1]
+                )
+            })
         })
         .collect()
 }
@@ -531,7 +529,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                     },
                     hidden: hidden as usize,
                     actors: parse_counts("--actors", &actors, 64)?,
-                    modes: parse_modes(&modes)?,
+                    modes: parse_either("--modes", "mode", ["process", "thread"], &modes)?,
                     envs_per_actor: parse_counts("--envs-per-actor", &envs_per_actor, 4096)?,
                     seconds,
                 })?,
@@ -539,7 +537,12 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                     algos: parse_algos(algos.as_deref().unwrap_or("all"))?,
                     hidden: hidden as usize,
                     seeds: seeds.unwrap_or(10),
-                    backends: parse_backends(&backends)?,
+                    backends: parse_either(
+                        "--backends",
+                        "backend",
+                        ["local", "distributed"],
+                        &backends,
+                    )?,
                 })?,
             }
             Ok(ExitCode::SUCCESS)

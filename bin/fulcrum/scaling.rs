@@ -182,12 +182,6 @@ struct LearnerCost {
     env_steps_per_step: f64,
 }
 
-/// One measured run.
-#[derive(Debug, Clone, Copy)]
-struct RunFigures {
-    env_steps_per_s: f64,
-}
-
 #[allow(clippy::too_many_arguments)]
 fn run_one(
     exe: &Path,
@@ -198,7 +192,7 @@ fn run_one(
     envs: usize,
     cores: usize,
     dir: &Path,
-) -> anyhow::Result<RunFigures> {
+) -> anyhow::Result<f64> {
     let cpu_before = children_cpu_s();
     let start = Instant::now();
     let episodes = episode_budget(algo);
@@ -235,9 +229,7 @@ fn run_one(
         );
     }
     let s = RunDir::open_existing(dir)?.read_summary()?;
-    let figures = RunFigures {
-        env_steps_per_s: s.env_steps as f64 / s.wall_s,
-    };
+    let env_steps_per_s = s.env_steps as f64 / s.wall_s;
     println!(
         "bench scaling run algo={} hidden={hidden} mode={mode} actors={actors} envs_per_actor={envs} episodes={} env_steps={} learner_steps={} wall_s={:.3} env_steps_per_s={:.0} learner_steps_per_s={:.0} mean_policy_lag={:.2} command_s={:.2} cpu_s={:.2} cpu_util={:.2}",
         algo.name(),
@@ -245,14 +237,14 @@ fn run_one(
         s.env_steps,
         s.learner_steps,
         s.wall_s,
-        figures.env_steps_per_s,
+        env_steps_per_s,
         s.learner_steps as f64 / s.wall_s,
         s.mean_policy_lag,
         command_s,
         cpu_s,
         cpu_s / (command_s * cores as f64),
     );
-    Ok(figures)
+    Ok(env_steps_per_s)
 }
 
 /// Runs the benchmark.
@@ -311,8 +303,8 @@ pub fn scaling(bench: &ScalingBench) -> anyhow::Result<()> {
             for &mode in &bench.modes {
                 for &actors in &bench.actors {
                     let dir = root.join(format!("{}-{mode}-a{actors}-e{envs}", algo.name()));
-                    let f = run_one(&exe, algo, bench.hidden, mode, actors, envs, cores, &dir)?;
-                    best_measured = best_measured.max(f.env_steps_per_s);
+                    let rate = run_one(&exe, algo, bench.hidden, mode, actors, envs, cores, &dir)?;
+                    best_measured = best_measured.max(rate);
                     let _ = std::fs::remove_dir_all(&dir);
                 }
             }

@@ -155,7 +155,8 @@ fn actor_critic(c: &mut Criterion) {
     let rollout = local::collect_rollout(&mut actor, 0, config.pg.rollout_len, &mut episodes);
     let mut pw = pg::PgWorkspace::new(&config);
     let mut grads = vec![0.0f32; params.len()];
-    group.bench_function("gradient_rollout8", |b| {
+    let id = BenchmarkId::new("gradient_rollout", config.pg.rollout_len);
+    group.bench_function(id, |b| {
         b.iter(|| pg::actor_critic_gradient(&config, &mut pw, &params, &[&rollout], &mut grads))
     });
     let mut adam = local::make_adam(&config);

@@ -705,8 +705,7 @@ fn train_value(hub: &mut Hub) -> anyhow::Result<Trained> {
             server_acked = server_acked.max(seen.rollouts);
         }
         while server_acked < seen.rollouts
-            && limiter.allowed_learner_steps((server_acked + 1) * records_per_rollout)
-                <= learner.learner_steps() - epoch.learner_steps
+            && limiter.allowed_learner_steps((server_acked + 1) * records_per_rollout) <= steps_done
         {
             server_acked += 1;
         }
