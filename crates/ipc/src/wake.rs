@@ -5,8 +5,14 @@
 //! its [`Inbox`] with a timeout — so a dead peer is noticed — and then drains all its channels. A
 //! notification sent between a drain and the next wait is not lost: it stays queued in the
 //! listener and ends that wait at once.
+//!
+//! An inbox may look for a wake-up for a short while before it blocks ([`Inbox::with_spin`]),
+//! yielding its core meanwhile: a blocked role whose core goes idle pays the kernel's (and, on a
+//! VM, the hypervisor's) wake-up of that core when the message comes — tens of microseconds on
+//! the 2-core VM we measure on, against a few for a barrier round's actual work.
 
 use core::time::Duration;
+use std::time::Instant;
 
 use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::notifier::Notifier;
@@ -74,6 +80,7 @@ impl Waker {
 /// What a role waits on.
 pub struct Inbox {
     listener: Listener<ipc::Service>,
+    spin: Duration,
 }
 
 impl core::fmt::Debug for Inbox {
@@ -94,16 +101,92 @@ impl Inbox {
             .listener_builder()
             .create()
             .map_err(|e| PortError::new("creating a listener", e))?;
-        Ok(Self { listener })
+        Ok(Self {
+            listener,
+            spin: Duration::ZERO,
+        })
+    }
+
+    /// This inbox, looking for a wake-up for up to `spin` before each wait blocks, yielding the
+    /// core between looks (zero: block at once).
+    pub fn with_spin(self, spin: Duration) -> Self {
+        Self { spin, ..self }
     }
 
     /// Blocks until woken or `timeout` passes; true if woken. Consumes every queued wake-up. A
     /// signal that interrupts the wait counts as a wake-up: the caller looks at its stop flag.
     pub fn wait(&self, timeout: Duration) -> Result<bool, PortError> {
-        match self.listener.timed_wait(|_| {}, timeout) {
-            Ok(n) => Ok(n > 0),
-            Err(ListenerWaitError::InterruptSignal) => Ok(true),
-            Err(e) => Err(PortError::new("waiting on an inbox", e)),
+        let spin = self.spin.min(timeout);
+        let mut left = timeout;
+        if !spin.is_zero() {
+            let start = Instant::now();
+            loop {
+                if woken(self.listener.try_wait(|_| {}))? {
+                    return Ok(true);
+                }
+                let spent = start.elapsed();
+                if spent >= spin {
+                    left = timeout.saturating_sub(spent);
+                    break;
+                }
+                // Yield, not spin: on a machine with more roles than cores the peer this role
+                // waits for may need this core (a pure spin made 2-actor A2C 30 % slower).
+                std::thread::yield_now();
+            }
+        }
+        woken(self.listener.timed_wait(|_| {}, left))
+    }
+}
+
+fn woken(waited: Result<u64, ListenerWaitError>) -> Result<bool, PortError> {
+    match waited {
+        Ok(n) => Ok(n > 0),
+        Err(ListenerWaitError::InterruptSignal) => Ok(true),
+        Err(e) => Err(PortError::new("waiting on an inbox", e)),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn unique_run(tag: &str) -> RunId {
+        RunId::new(&format!("t{}-{tag}", std::process::id())).expect("valid")
+    }
+
+    #[test]
+    fn a_wake_up_ends_a_wait_once_and_a_quiet_inbox_times_out() {
+        let run = unique_run("wake");
+        let _clean = crate::cleanup::CleanOnDrop(run.clone());
+        let node = names::node(&run, "learner").expect("node");
+        let waker = Waker::new(&node, &run, InboxName::Learner, 1).expect("waker");
+        for spin in [Duration::ZERO, Duration::from_micros(50), Duration::from_millis(5)] {
+            let inbox = Inbox::new(&node, &run, InboxName::Learner, 1)
+                .expect("inbox")
+                .with_spin(spin);
+            // Two wake-ups before the wait: both are consumed by it.
+            waker.wake().expect("wake");
+            waker.wake().expect("wake");
+            assert!(inbox.wait(Duration::from_secs(5)).expect("wait"), "{spin:?}");
+            // Nothing queued: the wait lasts its timeout (spinning included), not less, and
+            // not much more.
+            let timeout = Duration::from_millis(20);
+            let start = Instant::now();
+            assert!(!inbox.wait(timeout).expect("wait"), "{spin:?}");
+            let waited = start.elapsed();
+            assert!(waited >= timeout, "{spin:?}: {waited:?}");
+            assert!(waited < Duration::from_secs(2), "{spin:?}: {waited:?}");
+            // A wake-up from another thread (its own node, as a peer role has) during the wait
+            // ends it.
+            std::thread::scope(|s| {
+                s.spawn(|| {
+                    let node = names::node(&run, "actor-0").expect("node");
+                    let waker = Waker::new(&node, &run, InboxName::Learner, 1).expect("waker");
+                    std::thread::sleep(Duration::from_millis(10));
+                    waker.wake().expect("wake");
+                });
+                assert!(inbox.wait(Duration::from_secs(5)).expect("wait"), "{spin:?}");
+            });
         }
     }
 }

@@ -20,6 +20,8 @@ use ipc::rollouts::{
 };
 use ipc::wake::Inbox;
 
+use crate::role::WAKE_SPIN;
+
 /// The config hash of a benchmark run.
 const BENCH_HASH: u64 = 0x00be_0c4b_e0c4_be0c;
 
@@ -83,7 +85,7 @@ pub struct Received {
 /// The reader side: takes rollouts until the driver says Stop.
 pub fn rollout_reader(run: &RunId, max_records: usize) -> anyhow::Result<Received> {
     let node = names::node(run, "actor-0")?;
-    let inbox = Inbox::new(&node, run, InboxName::Learner, 1)?;
+    let inbox = Inbox::new(&node, run, InboxName::Learner, 1)?.with_spin(WAKE_SPIN);
     let mut control = control(&node, run, 1, ControlRole::Actor, 0)?;
     let mut reader = RolloutReceiver::new(
         &node,
@@ -135,7 +137,7 @@ pub fn rollout_sender<T>(
     until_done: impl FnOnce() -> anyhow::Result<T>,
 ) -> anyhow::Result<(f64, T)> {
     let node = names::node(run, "launcher")?;
-    let inbox = Inbox::new(&node, run, InboxName::ReplayServer, 1)?;
+    let inbox = Inbox::new(&node, run, InboxName::ReplayServer, 1)?.with_spin(WAKE_SPIN);
     let mut control = control(&node, run, 1, ControlRole::Launcher, 0)?;
     let sender = RolloutSender::new(&node, run, 1, size, InboxName::Learner)?;
     await_ready(&mut control, &inbox, 1, Duration::from_secs(20))?;
@@ -195,7 +197,7 @@ pub fn params_reader(
     n_params: usize,
 ) -> anyhow::Result<Latencies> {
     let node = names::node(run, &format!("actor-{index}"))?;
-    let inbox = Inbox::new(&node, run, InboxName::Actors, readers)?;
+    let inbox = Inbox::new(&node, run, InboxName::Actors, readers)?.with_spin(WAKE_SPIN);
     let mut control = control(&node, run, readers, ControlRole::Actor, index)?;
     let expect = Expect {
         config_hash: BENCH_HASH,
@@ -233,7 +235,7 @@ pub fn params_publisher<T>(
     until_done: impl FnOnce() -> anyhow::Result<T>,
 ) -> anyhow::Result<(u64, T)> {
     let node = names::node(run, "learner")?;
-    let inbox = Inbox::new(&node, run, InboxName::Learner, readers)?;
+    let inbox = Inbox::new(&node, run, InboxName::Learner, readers)?.with_spin(WAKE_SPIN);
     let mut control = control(&node, run, readers, ControlRole::Launcher, 0)?;
     let expect = Expect {
         config_hash: BENCH_HASH,
