@@ -103,7 +103,7 @@ enum Command {
     /// The far side of a `bench ipc` measurement (started by it).
     #[command(hide = true)]
     BenchPeer {
-        /// `rollout-reader` or `params-reader`.
+        /// `rollout-reader`, `params-reader` or `gradient-echo`.
         kind: String,
         #[arg(long)]
         run_id: String,
@@ -115,6 +115,9 @@ enum Command {
         readers: usize,
         #[arg(long, default_value_t = 1)]
         n_params: usize,
+        /// Params readers report every version they take (a barrier).
+        #[arg(long)]
+        barrier: bool,
     },
     /// Run one role of a distributed run (what the launcher starts; also the `learner`,
     /// `actor` and `replay-server` binaries).
@@ -295,7 +298,7 @@ enum BenchTarget {
     Env,
     /// DQN-style updates per second and inference latency.
     Nn,
-    /// Rollout throughput and params broadcast latency over iceoryx2, processes and threads.
+    /// Rollout throughput, params broadcast latency and the gradient round trip over iceoryx2, processes and threads.
     Ipc,
     /// Distributed runs with actors, the learner, the replay server or everything SIGKILLed:
     /// do they complete and solve?
@@ -425,6 +428,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             index,
             readers,
             n_params,
+            barrier,
         } => {
             bench::peer(
                 &kind,
@@ -434,6 +438,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                     index,
                     readers,
                     n_params,
+                    barrier,
                 },
             )?;
             Ok(ExitCode::SUCCESS)

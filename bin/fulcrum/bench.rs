@@ -11,6 +11,7 @@ use cartpole::{CartPole, CartPoleBatch, N_ACTIONS, OBS_DIM};
 use nn::loss::{self, QLoss, QTargets};
 use nn::{Adam, AdamConfig, HeadKind, HeadSpec, Init, NetSpec, Network};
 use rand::SeedableRng;
+use roles::bench_ipc::Pacing;
 
 /// A cheap action source, so the benchmark measures the env and not the RNG.
 struct XorShift(u64);
@@ -245,6 +246,35 @@ fn bench_run(tag: &str) -> anyhow::Result<roles::role::RunId> {
     ))?)
 }
 
+/// Params readers idle between publications: one every millisecond.
+const IDLE_READERS: Pacing = Pacing::Period(std::time::Duration::from_millis(1));
+
+fn pacing_name(pacing: Pacing) -> &'static str {
+    match pacing {
+        Pacing::Period(_) => "idle",
+        Pacing::Barrier => "at_barrier",
+    }
+}
+
+/// The params cases: hidden size, readers, pacing, mode. Idle readers at every size and count;
+/// readers at a barrier (where a role waits for params, as A2C's actors do) at hidden 64.
+fn params_cases() -> Vec<(usize, usize, Pacing, PeerMode)> {
+    let mut cases = Vec::new();
+    for hidden in [24usize, 32, 64] {
+        for readers in [1usize, 4, 8] {
+            for pacing in [IDLE_READERS, Pacing::Barrier] {
+                if pacing == Pacing::Barrier && hidden != 64 {
+                    continue;
+                }
+                for mode in [PeerMode::Process, PeerMode::Thread] {
+                    cases.push((hidden, readers, pacing, mode));
+                }
+            }
+        }
+    }
+    cases
+}
+
 /// A peer process: `fulcrum bench-peer <args>`, its stdout as text.
 fn spawn_peer(args: &[String]) -> anyhow::Result<std::process::Child> {
     let exe = std::env::current_exe()?;
@@ -289,7 +319,8 @@ fn memcpy_rate(size: usize, seconds: f64) -> f64 {
 
 /// `fulcrum bench ipc`: rollout throughput between two processes (and two threads) for rollouts
 /// of 1, 32 and 256 records against memcpy of the same bytes; params broadcast latency to 1, 4
-/// and 8 readers at hidden 24, 32, 64. Throughput is records the reader received (and read) over
+/// and 8 readers at hidden 24, 32, 64; the gradient round trip (an A3C actor's gradient to the
+/// learner and the params that answer it) at hidden 24, 32, 64 against memcpy of the same bytes. Throughput is records the reader received (and read) over
 /// the sender's sending window.
 pub fn ipc(seconds: f64) -> anyhow::Result<()> {
     let mut runs = Vec::new();
@@ -349,94 +380,170 @@ fn ipc_cases(seconds: f64, runs: &mut Vec<roles::role::RunId>) -> anyhow::Result
             roles::role::clean_run(&run)?;
         }
     }
-    for hidden in [24usize, 32, 64] {
+    for (hidden, readers, pacing, mode) in params_cases() {
         let n_params = q_network(hidden)?.n_params();
-        for readers in [1usize, 4, 8] {
-            for mode in [PeerMode::Process, PeerMode::Thread] {
-                let run = bench_run(&format!("p{hidden}x{readers}{}", mode.name()))?;
-                runs.push(run.clone());
-                let period = std::time::Duration::from_millis(1);
-                let mut latencies: Vec<u64> = Vec::new();
-                match mode {
-                    PeerMode::Process => {
-                        let children = (0..readers)
-                            .map(|k| {
-                                spawn_peer(&[
-                                    "params-reader".into(),
-                                    "--run-id".into(),
-                                    run.as_str().into(),
-                                    "--index".into(),
-                                    k.to_string(),
-                                    "--readers".into(),
-                                    readers.to_string(),
-                                    "--n-params".into(),
-                                    n_params.to_string(),
-                                ])
-                            })
-                            .collect::<anyhow::Result<Vec<_>>>()?;
-                        let (_, outputs) = roles::bench_ipc::params_publisher(
-                            &run,
-                            readers,
-                            n_params,
-                            (period, seconds),
-                            || {
-                                children
-                                    .into_iter()
-                                    .map(peer_output)
-                                    .collect::<anyhow::Result<Vec<_>>>()
-                            },
-                        )?;
-                        for text in outputs {
-                            for v in text.split_whitespace() {
-                                latencies.push(v.parse()?);
-                            }
-                        }
-                    }
-                    PeerMode::Thread => {
-                        let threads: Vec<_> = (0..readers)
-                            .map(|k| {
-                                let run = run.clone();
-                                std::thread::spawn(move || {
-                                    roles::bench_ipc::params_reader(
-                                        &run, k as u32, readers, n_params,
-                                    )
-                                })
-                            })
-                            .collect();
-                        let (_, all) = roles::bench_ipc::params_publisher(
-                            &run,
-                            readers,
-                            n_params,
-                            (period, seconds),
-                            || {
-                                threads
-                                    .into_iter()
-                                    .map(|t| {
-                                        t.join().map_err(|_| {
-                                            anyhow::anyhow!("a reader thread panicked")
-                                        })?
-                                    })
-                                    .collect::<anyhow::Result<Vec<_>>>()
-                            },
-                        )?;
-                        latencies.extend(all.into_iter().flatten());
+        let run = bench_run(&format!(
+            "p{hidden}x{readers}{}{}",
+            &pacing_name(pacing)[..1],
+            mode.name()
+        ))?;
+        runs.push(run.clone());
+        let mut latencies: Vec<u64> = Vec::new();
+        match mode {
+            PeerMode::Process => {
+                let children = (0..readers)
+                    .map(|k| {
+                        spawn_peer(
+                            &[
+                                "params-reader".into(),
+                                "--run-id".into(),
+                                run.as_str().into(),
+                                "--index".into(),
+                                k.to_string(),
+                                "--readers".into(),
+                                readers.to_string(),
+                                "--n-params".into(),
+                                n_params.to_string(),
+                            ]
+                            .into_iter()
+                            .chain((pacing == Pacing::Barrier).then(|| "--barrier".into()))
+                            .collect::<Vec<String>>(),
+                        )
+                    })
+                    .collect::<anyhow::Result<Vec<_>>>()?;
+                let (_, outputs) = roles::bench_ipc::params_publisher(
+                    &run,
+                    readers,
+                    n_params,
+                    (pacing, seconds),
+                    || {
+                        children
+                            .into_iter()
+                            .map(peer_output)
+                            .collect::<anyhow::Result<Vec<_>>>()
+                    },
+                )?;
+                for text in outputs {
+                    for v in text.split_whitespace() {
+                        latencies.push(v.parse()?);
                     }
                 }
-                latencies.sort_unstable();
-                let q = |p| roles::bench_ipc::quantile(&latencies, p) as f64 / 1000.0;
-                println!(
-                    "bench ipc params hidden={hidden} n_params={n_params} readers={readers} mode={} p50_us={:.1} p99_us={:.1} max_us={:.1} samples={}",
-                    mode.name(),
-                    q(0.5),
-                    q(0.99),
-                    q(1.0),
-                    latencies.len()
-                );
-                roles::role::clean_run(&run)?;
             }
+            PeerMode::Thread => {
+                let threads: Vec<_> = (0..readers)
+                    .map(|k| {
+                        let run = run.clone();
+                        std::thread::spawn(move || {
+                            roles::bench_ipc::params_reader(
+                                &run, k as u32, readers, n_params, pacing,
+                            )
+                        })
+                    })
+                    .collect();
+                let (_, all) = roles::bench_ipc::params_publisher(
+                    &run,
+                    readers,
+                    n_params,
+                    (pacing, seconds),
+                    || {
+                        threads
+                            .into_iter()
+                            .map(|t| {
+                                t.join()
+                                    .map_err(|_| anyhow::anyhow!("a reader thread panicked"))?
+                            })
+                            .collect::<anyhow::Result<Vec<_>>>()
+                    },
+                )?;
+                latencies.extend(all.into_iter().flatten());
+            }
+        }
+        latencies.sort_unstable();
+        let q = |p| roles::bench_ipc::quantile(&latencies, p) as f64 / 1000.0;
+        println!(
+            "bench ipc params hidden={hidden} n_params={n_params} readers={readers} readers_are={} mode={} p50_us={:.1} p99_us={:.1} max_us={:.1} samples={}",
+            pacing_name(pacing),
+            mode.name(),
+            q(0.5),
+            q(0.99),
+            q(1.0),
+            latencies.len()
+        );
+        roles::role::clean_run(&run)?;
+    }
+    for hidden in [24usize, 32, 64] {
+        let n_params = q_network(hidden)?.n_params();
+        let memcpy = memcpy_round_trip_ns(n_params, seconds.min(1.0));
+        for mode in [PeerMode::Process, PeerMode::Thread] {
+            let run = bench_run(&format!("g{hidden}{}", mode.name()))?;
+            runs.push(run.clone());
+            let (trips, answered) = match mode {
+                PeerMode::Process => {
+                    let child = spawn_peer(&[
+                        "gradient-echo".into(),
+                        "--run-id".into(),
+                        run.as_str().into(),
+                        "--n-params".into(),
+                        n_params.to_string(),
+                    ])?;
+                    let (trips, text) =
+                        roles::bench_ipc::gradient_round_trips(&run, n_params, seconds, || {
+                            peer_output(child)
+                        })?;
+                    (trips, text.trim().parse::<u64>()?)
+                }
+                PeerMode::Thread => {
+                    let echo_run = run.clone();
+                    let echo = std::thread::spawn(move || {
+                        roles::bench_ipc::gradient_echo(&echo_run, n_params)
+                    });
+                    roles::bench_ipc::gradient_round_trips(&run, n_params, seconds, || {
+                        echo.join()
+                            .map_err(|_| anyhow::anyhow!("the echo thread panicked"))?
+                    })?
+                }
+            };
+            let q = |p| roles::bench_ipc::quantile(&trips, p) as f64 / 1000.0;
+            println!(
+                "bench ipc gradient hidden={hidden} n_params={n_params} mode={} rtt_p50_us={:.1} rtt_p99_us={:.1} max_us={:.1} round_trips={} answered={answered} memcpy_rtt_us={:.2}",
+                mode.name(),
+                q(0.5),
+                q(0.99),
+                q(1.0),
+                trips.len(),
+                memcpy / 1000.0,
+            );
+            roles::role::clean_run(&run)?;
         }
     }
     Ok(())
+}
+
+/// Nanoseconds a plain memcpy of a gradient of `n_params` floats one way and params of the same
+/// size back takes (the bytes a gradient round trip moves), best of three rounds, through 64 MiB
+/// rings like [`memcpy_rate`].
+fn memcpy_round_trip_ns(n_params: usize, seconds: f64) -> f64 {
+    const RING: usize = 64 << 20;
+    let bytes = n_params * 4;
+    let slots = RING / bytes;
+    let src = vec![7u8; slots * bytes];
+    let mut dst = vec![0u8; slots * bytes];
+    let mut slot = 0;
+    let trips_per_s = best_rate(seconds, || {
+        for _ in 0..100 {
+            let at = slot * bytes;
+            let next = ((slot + 1) % slots) * bytes;
+            dst[at..at + bytes].copy_from_slice(black_box(&src[at..at + bytes]));
+            black_box(&mut dst[at]);
+            // ...and back, into the next slot.
+            let (back, there) = (&mut dst[next..next + bytes], &src[at..at + bytes]);
+            back.copy_from_slice(black_box(there));
+            black_box(&mut dst[next]);
+            slot = (slot + 2) % slots;
+        }
+        100
+    });
+    1e9 / trips_per_s.max(1e-9)
 }
 
 /// `fulcrum bench-peer ...`: the far side of a process benchmark; prints what it measured.
@@ -448,10 +555,24 @@ pub fn peer(kind: &str, run_id: &str, args: &PeerArgs) -> anyhow::Result<()> {
             println!("{} {}", got.records, got.seconds);
         }
         "params-reader" => {
-            let lat =
-                roles::bench_ipc::params_reader(&run, args.index, args.readers, args.n_params)?;
+            let pacing = if args.barrier {
+                Pacing::Barrier
+            } else {
+                IDLE_READERS
+            };
+            let lat = roles::bench_ipc::params_reader(
+                &run,
+                args.index,
+                args.readers,
+                args.n_params,
+                pacing,
+            )?;
             let text: Vec<String> = lat.iter().map(u64::to_string).collect();
             println!("{}", text.join(" "));
+        }
+        "gradient-echo" => {
+            let answered = roles::bench_ipc::gradient_echo(&run, args.n_params)?;
+            println!("{answered}");
         }
         other => anyhow::bail!("unknown benchmark peer {other:?}"),
     }
@@ -469,4 +590,6 @@ pub struct PeerArgs {
     pub readers: usize,
     /// Params length.
     pub n_params: usize,
+    /// Params readers report every version (the publisher's barrier).
+    pub barrier: bool,
 }

@@ -168,10 +168,41 @@ fn bench_ipc_measures_processes_threads_and_memcpy_and_cleans_up() {
         .lines()
         .filter(|l| l.starts_with("bench ipc params "))
         .collect();
-    assert_eq!(params.len(), 3 * 3 * 2, "{stdout}");
-    for line in params {
+    // Idle readers at 3 sizes, readers at a barrier at hidden 64; 1, 4, 8 readers; 2 modes.
+    assert_eq!(params.len(), (3 + 1) * 3 * 2, "{stdout}");
+    for line in &params {
         assert!(field(line, "samples=") > 0.0, "{line}");
         assert!(field(line, "p99_us=") >= field(line, "p50_us="), "{line}");
+    }
+    assert_eq!(
+        params
+            .iter()
+            .filter(|l| l.contains(" readers_are=at_barrier "))
+            .count(),
+        3 * 2,
+        "{stdout}"
+    );
+    let gradients: Vec<&str> = stdout
+        .lines()
+        .filter(|l| l.starts_with("bench ipc gradient "))
+        .collect();
+    assert_eq!(gradients.len(), 3 * 2, "{stdout}");
+    for line in gradients {
+        // The echo answered the warm-up's gradient too; a round trip moves (at least) the
+        // bytes memcpy_rtt copies, so it cannot beat it.
+        assert!(field(line, "round_trips=") > 0.0, "{line}");
+        assert!(
+            field(line, "answered=") > field(line, "round_trips="),
+            "{line}"
+        );
+        assert!(
+            field(line, "rtt_p50_us=") > field(line, "memcpy_rtt_us="),
+            "{line}"
+        );
+        assert!(
+            field(line, "rtt_p99_us=") >= field(line, "rtt_p50_us="),
+            "{line}"
+        );
     }
     // Its runs (named after its pid) leave nothing in shared memory.
     let left: Vec<String> = fs::read_dir("/dev/shm")

@@ -160,14 +160,21 @@ mod tests {
         let _clean = crate::cleanup::CleanOnDrop(run.clone());
         let node = names::node(&run, "learner").expect("node");
         let waker = Waker::new(&node, &run, InboxName::Learner, 1).expect("waker");
-        for spin in [Duration::ZERO, Duration::from_micros(50), Duration::from_millis(5)] {
+        for spin in [
+            Duration::ZERO,
+            Duration::from_micros(50),
+            Duration::from_millis(5),
+        ] {
             let inbox = Inbox::new(&node, &run, InboxName::Learner, 1)
                 .expect("inbox")
                 .with_spin(spin);
             // Two wake-ups before the wait: both are consumed by it.
             waker.wake().expect("wake");
             waker.wake().expect("wake");
-            assert!(inbox.wait(Duration::from_secs(5)).expect("wait"), "{spin:?}");
+            assert!(
+                inbox.wait(Duration::from_secs(5)).expect("wait"),
+                "{spin:?}"
+            );
             // Nothing queued: the wait lasts its timeout (spinning included), not less, and
             // not much more.
             let timeout = Duration::from_millis(20);
@@ -185,7 +192,10 @@ mod tests {
                     std::thread::sleep(Duration::from_millis(10));
                     waker.wake().expect("wake");
                 });
-                assert!(inbox.wait(Duration::from_secs(5)).expect("wait"), "{spin:?}");
+                assert!(
+                    inbox.wait(Duration::from_secs(5)).expect("wait"),
+                    "{spin:?}"
+                );
             });
         }
     }

@@ -12,11 +12,12 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use anyhow::bail;
 use ipc::control::{Control, ControlKind, ControlRole};
+use ipc::gradients::{self, GradientHeader};
 use ipc::names::{self, InboxName, RunId};
 use ipc::params::{Expect, ParamsPublisher, ParamsStamp, ParamsSubscriber};
 use ipc::rollouts::{
-    LAYOUT_TIME_MAJOR, RolloutHeader, RolloutLimits, RolloutReceiver, RolloutSender,
-    TransitionRecord,
+    LAYOUT_TIME_MAJOR, LAYOUT_TRANSITIONS, RolloutHeader, RolloutLimits, RolloutReceiver,
+    RolloutSender, TransitionRecord,
 };
 use ipc::wake::Inbox;
 
@@ -189,22 +190,31 @@ pub fn rollout_sender<T>(
 /// Latencies one params reader saw, in nanoseconds, sorted.
 pub type Latencies = Vec<u64>;
 
-/// A params reader: records the latency of every publication until Stop.
+/// How the params publisher paces its publications.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Pacing {
+    /// One every period: the readers are idle (blocked) when params come.
+    Period(Duration),
+    /// The next as soon as every reader has reported the last (an empty rollout stamped with
+    /// its version, as A2C actors send theirs): the readers wait at a barrier when params come.
+    Barrier,
+}
+
+/// A params reader: records the latency of every publication until Stop; at a barrier it reports
+/// every version it takes.
 pub fn params_reader(
     run: &RunId,
     index: u32,
     readers: usize,
     n_params: usize,
+    pacing: Pacing,
 ) -> anyhow::Result<Latencies> {
     let node = names::node(run, &format!("actor-{index}"))?;
     let inbox = Inbox::new(&node, run, InboxName::Actors, readers)?.with_spin(WAKE_SPIN);
     let mut control = control(&node, run, readers, ControlRole::Actor, index)?;
-    let expect = Expect {
-        config_hash: BENCH_HASH,
-        layout_hash: 1,
-        n_params,
-    };
+    let expect = bench_expect(n_params);
     let mut sub = ParamsSubscriber::new(&node, run, expect, readers)?;
+    let reports = RolloutSender::new(&node, run, readers, 1, InboxName::Learner)?;
     let mut out = vec![0.0f32; n_params];
     let mut lat = Vec::new();
     control.send(ControlKind::Ready, 0)?;
@@ -213,6 +223,18 @@ pub fn params_reader(
             let now = now_ns();
             if r.acked > 0 {
                 lat.push(now.saturating_sub(r.acked));
+            }
+            if pacing == Pacing::Barrier {
+                let header = RolloutHeader {
+                    config_hash: BENCH_HASH,
+                    params_version: r.params_version,
+                    seq: r.params_version,
+                    actor_idx: index,
+                    n_envs: 1,
+                    n_records: 0,
+                    layout: LAYOUT_TRANSITIONS,
+                };
+                reports.send(header, 0, |_| unreachable!("an empty rollout"))?;
             }
         } else if stopped(&mut control)? {
             break;
@@ -224,29 +246,37 @@ pub fn params_reader(
     Ok(lat)
 }
 
-/// The publisher: once `readers` readers are ready, publishes params of `n_params` floats every
-/// `period` for `seconds` (the send time in the header), then says Stop and runs `until_done`
+/// The publisher: once `readers` readers are ready, publishes params of `n_params` floats paced
+/// by `pacing` for `seconds` (the send time in the header), then says Stop and runs `until_done`
 /// (which waits for the readers) while its ports still exist.
 pub fn params_publisher<T>(
     run: &RunId,
     readers: usize,
     n_params: usize,
-    (period, seconds): (Duration, f64),
+    (pacing, seconds): (Pacing, f64),
     until_done: impl FnOnce() -> anyhow::Result<T>,
 ) -> anyhow::Result<(u64, T)> {
     let node = names::node(run, "learner")?;
     let inbox = Inbox::new(&node, run, InboxName::Learner, readers)?.with_spin(WAKE_SPIN);
     let mut control = control(&node, run, readers, ControlRole::Launcher, 0)?;
-    let expect = Expect {
-        config_hash: BENCH_HASH,
-        layout_hash: 1,
-        n_params,
-    };
+    let expect = bench_expect(n_params);
     let publisher = ParamsPublisher::new(&node, run, expect, readers)?;
+    let mut reports = RolloutReceiver::new(
+        &node,
+        run,
+        RolloutLimits {
+            config_hash: BENCH_HASH,
+            n_actors: readers as u32,
+            n_envs: 1,
+            n_actions: 2,
+            max_records: 1,
+        },
+    )?;
     await_ready(&mut control, &inbox, readers, Duration::from_secs(20))?;
     publisher.update_connections()?;
     std::thread::sleep(Duration::from_millis(20));
     let params: Vec<f32> = (0..n_params).map(|i| i as f32 * 1e-3).collect();
+    let mut reported = vec![false; readers];
     let start = Instant::now();
     let mut sent = 0u64;
     while start.elapsed().as_secs_f64() < seconds {
@@ -256,13 +286,147 @@ pub fn params_publisher<T>(
             ..ParamsStamp::at(sent)
         };
         publisher.publish(&params, stamp)?;
+        match pacing {
+            Pacing::Period(period) => std::thread::sleep(period),
+            Pacing::Barrier => {
+                reported.fill(false);
+                let asked = Instant::now();
+                while reported.iter().any(|r| !r) {
+                    reports.drain(|h, _| {
+                        if h.params_version == sent {
+                            reported[h.actor_idx as usize] = true;
+                        }
+                    })?;
+                    if reported.iter().any(|r| !r) && !inbox.wait(Duration::from_millis(50))? {
+                        if asked.elapsed() > Duration::from_secs(1) {
+                            bail!("a params reader did not report version {sent} within 1 s");
+                        }
+                        // A reader that attached late has not seen this version: it is in
+                        // history, handed over now.
+                        publisher.update_connections()?;
+                    }
+                }
+            }
+        }
         sent += 1;
-        std::thread::sleep(period);
     }
     control.send(ControlKind::Stop, sent)?;
     let done = until_done()?;
     drop(publisher);
     Ok((sent, done))
+}
+
+/// The learner side of the gradient round trip: reads every gradient (applying it to its params,
+/// as a learner reads one) and answers each with params of the same size whose version is the
+/// gradient's sequence number + 1, until Stop. Returns the gradients answered.
+pub fn gradient_echo(run: &RunId, n_params: usize) -> anyhow::Result<u64> {
+    let node = names::node(run, "learner")?;
+    let inbox = Inbox::new(&node, run, InboxName::Learner, 1)?.with_spin(WAKE_SPIN);
+    let mut control = control(&node, run, 1, ControlRole::Actor, 0)?;
+    let expect = bench_expect(n_params);
+    let mut gradients_in = gradients::receiver(&node, run, expect, 1)?;
+    let params_out = ParamsPublisher::new(&node, run, expect, 1)?;
+    let mut params = vec![0.0f32; n_params];
+    let mut answered = 0u64;
+    control.send(ControlKind::Ready, 0)?;
+    loop {
+        let mut newest = None;
+        gradients_in.drain(|h, g| {
+            for (p, g) in params.iter_mut().zip(g) {
+                *p -= 1e-3 * g;
+            }
+            newest = Some(h.seq);
+        })?;
+        if let Some(seq) = newest {
+            params_out.publish(&params, ParamsStamp::at(seq + 1))?;
+            answered += 1;
+        } else if stopped(&mut control)? {
+            break;
+        } else if !inbox.wait(Duration::from_millis(50))? {
+            control.update_connections()?;
+            params_out.update_connections()?;
+        }
+    }
+    Ok(answered)
+}
+
+/// The actor side of the gradient round trip: once the echo is ready, sends a gradient of
+/// `n_params` floats and waits for the params that answer it, again and again for `seconds`
+/// (after a warm-up that lasts until the first answer: both ends attach lazily). Then says Stop
+/// and runs `until_done` while its ports still exist. Returns every round trip in nanoseconds,
+/// sorted, and what `until_done` returned.
+pub fn gradient_round_trips<T>(
+    run: &RunId,
+    n_params: usize,
+    seconds: f64,
+    until_done: impl FnOnce() -> anyhow::Result<T>,
+) -> anyhow::Result<(Latencies, T)> {
+    let node = names::node(run, "actor-0")?;
+    let inbox = Inbox::new(&node, run, InboxName::Actors, 1)?.with_spin(WAKE_SPIN);
+    let mut control = control(&node, run, 1, ControlRole::Launcher, 0)?;
+    let expect = bench_expect(n_params);
+    let sender = gradients::sender(&node, run, &expect, 1)?;
+    let mut params_in = ParamsSubscriber::new(&node, run, expect, 1)?;
+    await_ready(&mut control, &inbox, 1, Duration::from_secs(20))?;
+    sender.update_connections()?;
+    let gradient: Vec<f32> = (0..n_params).map(|i| (i % 7) as f32 * 1e-3).collect();
+    let mut params = vec![0.0f32; n_params];
+    let header = |seq| GradientHeader {
+        config_hash: expect.config_hash,
+        layout_hash: expect.layout_hash,
+        seq,
+        n_params: n_params as u64,
+        n_transitions: 16,
+        ..GradientHeader::default()
+    };
+    // Sends gradient `seq` and waits up to `patience` for its answer.
+    let mut round = |seq: u64, patience: Duration| -> anyhow::Result<bool> {
+        sender.send_slice(header(seq), &gradient)?;
+        let start = Instant::now();
+        loop {
+            if let Some(stamp) = params_in.latest(&mut params)?
+                && stamp.params_version == seq + 1
+            {
+                return Ok(true);
+            }
+            let spent = start.elapsed();
+            if spent >= patience {
+                return Ok(false);
+            }
+            inbox.wait(patience - spent)?;
+        }
+    };
+    let mut seq = 0u64;
+    let warm_up = Instant::now();
+    while !round(seq, Duration::from_millis(20))? {
+        if warm_up.elapsed() > Duration::from_secs(20) {
+            bail!("the gradient echo never answered");
+        }
+        seq += 1;
+    }
+    let mut trips = Vec::new();
+    let start = Instant::now();
+    while start.elapsed().as_secs_f64() < seconds {
+        seq += 1;
+        let sent = Instant::now();
+        if !round(seq, Duration::from_secs(1))? {
+            bail!("gradient {seq} got no answer within 1 s");
+        }
+        trips.push(sent.elapsed().as_nanos() as u64);
+    }
+    control.send(ControlKind::Stop, seq)?;
+    let done = until_done()?;
+    drop(sender);
+    trips.sort_unstable();
+    Ok((trips, done))
+}
+
+fn bench_expect(n_params: usize) -> Expect {
+    Expect {
+        config_hash: BENCH_HASH,
+        layout_hash: 1,
+        n_params,
+    }
 }
 
 /// The value at quantile `q` of sorted `values`.
