@@ -153,6 +153,10 @@ enum Command {
         /// Backends (solve): `local`, `distributed` or both, comma-separated.
         #[arg(long, default_value = "local,distributed")]
         backends: String,
+        /// A TOML file overriding each algorithm's tuned preset field by field, as `fulcrum train
+        /// --config` does (solve).
+        #[arg(long)]
+        config: Option<PathBuf>,
     },
 }
 
@@ -521,6 +525,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             actors,
             modes,
             envs_per_actor,
+            config,
         } => {
             match target {
                 BenchTarget::Env => bench::env(seconds),
@@ -548,6 +553,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                         ["local", "distributed"],
                         &backends,
                     )?,
+                    config,
                 })?,
             }
             Ok(ExitCode::SUCCESS)

@@ -2,8 +2,9 @@
 //!
 //! `reproduce` runs the grid (algorithms × hidden sizes × seeds) with the local backend, one run
 //! per worker thread, each into its own run directory under `OUT/runs/`, then writes the report.
-//! A run whose directory already has a `summary.json` is reused, so an interrupted reproduction
-//! continues where it stopped; an unfinished run's directory is removed and the run redone (it is
+//! A run whose directory already has a `summary.json` of the same config is reused, so an
+//! interrupted reproduction continues where it stopped (one of another config is refused, not
+//! reused or overwritten); an unfinished run's directory is removed and the run redone (it is
 //! deterministic, so nothing is lost).
 
 use std::fs;
@@ -50,14 +51,8 @@ pub struct Grid {
     pub config: Option<PathBuf>,
 }
 
-fn run_job(job: &Job, grid: &Grid) -> anyhow::Result<()> {
-    if job.dir.join("summary.json").is_file() {
-        return Ok(());
-    }
-    if job.dir.exists() {
-        fs::remove_dir_all(&job.dir)
-            .with_context(|| format!("removing the unfinished run {}", job.dir.display()))?;
-    }
+/// The config of `job`'s run.
+fn job_config(job: &Job, grid: &Grid) -> anyhow::Result<rl::Config> {
     let overrides = Overrides {
         algo: Some(job.algo),
         preset: Some(grid.preset),
@@ -66,7 +61,34 @@ fn run_job(job: &Job, grid: &Grid) -> anyhow::Result<()> {
         episodes: Some(grid.episodes),
         ..Overrides::default()
     };
-    let config = config_file::resolve(grid.config.as_deref(), &overrides)?;
+    config_file::resolve(grid.config.as_deref(), &overrides)
+}
+
+/// True when `job`'s directory holds its finished run; an error when it holds a finished run of
+/// another config (another --config, or an older build's preset), whose numbers must not go into
+/// this report, nor be overwritten.
+fn finished(job: &Job, config: &rl::Config) -> anyhow::Result<bool> {
+    if !job.dir.join("summary.json").is_file() {
+        return Ok(false);
+    }
+    let existing = RunDir::open_existing(&job.dir)?.read_config()?;
+    anyhow::ensure!(
+        existing.config_hash() == config.config_hash(),
+        "{} holds a finished run of another config than this reproduction's; pass another --out, or remove the directory to run it again",
+        job.dir.display()
+    );
+    Ok(true)
+}
+
+fn run_job(job: &Job, grid: &Grid) -> anyhow::Result<()> {
+    let config = job_config(job, grid)?;
+    if finished(job, &config)? {
+        return Ok(());
+    }
+    if job.dir.exists() {
+        fs::remove_dir_all(&job.dir)
+            .with_context(|| format!("removing the unfinished run {}", job.dir.display()))?;
+    }
     let run_dir = RunDir::create_new(&job.dir)?;
     local_run::run(&config, &run_dir, false, &mut Quiet)?;
     Ok(())
@@ -97,6 +119,10 @@ pub fn reproduce(grid: &Grid) -> anyhow::Result<()> {
         }
     }
     jobs.sort_by_key(|j| (!j.algo.is_value_based(), std::cmp::Reverse(j.hidden)));
+    // Before any run starts: a bad --config, or finished runs of another config in OUT.
+    for job in &jobs {
+        finished(job, &job_config(job, grid)?)?;
+    }
     let start = Instant::now();
     let next = AtomicUsize::new(0);
     let done = AtomicUsize::new(0);

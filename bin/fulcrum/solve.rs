@@ -4,7 +4,7 @@
 //! after another, so runs do not share the cores; a run not solved within its episode budget
 //! counts as unsolved.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{Context, bail};
@@ -17,6 +17,8 @@ pub struct SolveBench {
     pub hidden: usize,
     pub seeds: u64,
     pub backends: Vec<&'static str>,
+    /// Overrides of the tuned presets (`fulcrum train --config`).
+    pub config: Option<PathBuf>,
 }
 
 /// One run's outcome.
@@ -55,7 +57,7 @@ fn run_one(
 ) -> anyhow::Result<Outcome> {
     let start = Instant::now();
     let (hidden, seed_text) = (bench.hidden.to_string(), seed.to_string());
-    let args = [
+    let mut args = vec![
         "--until-solved",
         "--algo",
         algo.name(),
@@ -66,6 +68,11 @@ fn run_one(
         "--backend",
         backend,
     ];
+    let config_text;
+    if let Some(config) = &bench.config {
+        config_text = config.to_string_lossy();
+        args.extend(["--config", &config_text]);
+    }
     let status = crate::bench::quiet_train(exe, &args, dir)?;
     let command_s = start.elapsed().as_secs_f64();
     if !status.success() {
@@ -86,6 +93,21 @@ fn run_one(
 
 /// Runs the benchmark and prints one line per run and per (algorithm, backend).
 pub fn solve(bench: &SolveBench) -> anyhow::Result<()> {
+    // A bad config file is refused here, by name, not by every run failing.
+    if let Some(config) = &bench.config {
+        for &algo in &bench.algos {
+            roles::config_file::resolve(
+                Some(config),
+                &roles::config_file::Overrides {
+                    algo: Some(algo),
+                    hidden: Some(bench.hidden),
+                    default_actors: Some(2),
+                    ..Default::default()
+                },
+            )
+            .with_context(|| format!("bench solve --config for {}", algo.name()))?;
+        }
+    }
     let exe = std::env::current_exe().context("finding this binary")?;
     let root = std::env::temp_dir().join(format!("fulcrum-bench-solve-{}", std::process::id()));
     std::fs::create_dir_all(&root).with_context(|| format!("cannot create {}", root.display()))?;

@@ -213,3 +213,45 @@ fn bench_ipc_measures_processes_threads_and_memcpy_and_cleans_up() {
         .collect();
     assert!(left.is_empty(), "{left:?}");
 }
+
+#[test]
+fn reproduce_reuses_its_own_finished_runs_and_refuses_another_configs() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = dir.path().join("repro");
+    let out_text = out.to_string_lossy().into_owned();
+    let grid = [
+        "reproduce",
+        "--algos",
+        "reinforce",
+        "--hidden",
+        "24",
+        "--seeds",
+        "2",
+        "--episodes",
+        "5",
+        "--out",
+        &out_text,
+    ];
+    let first = fulcrum(&grid);
+    assert!(first.status.success(), "{}", text(&first.stderr));
+    let summary = out.join("runs/reinforce-paper-h24-s1/summary.json");
+    let written = fs::read(&summary).expect("a finished run");
+    // The same grid again: the finished runs are reused as they are.
+    let again = fulcrum(&grid);
+    assert!(again.status.success(), "{}", text(&again.stderr));
+    assert_eq!(fs::read(&summary).expect("still there"), written);
+    // Another config over the same directory: refused before any run, nothing overwritten.
+    let config = dir.path().join("lr.toml");
+    fs::write(&config, "[optim]\nlr = 0.05\n").expect("write");
+    let config_text = config.to_string_lossy().into_owned();
+    let mut other = grid.to_vec();
+    other.extend(["--config", &config_text]);
+    let refused = fulcrum(&other);
+    assert_eq!(refused.status.code(), Some(2), "{}", text(&refused.stderr));
+    assert!(
+        text(&refused.stderr).contains("holds a finished run of another config"),
+        "{}",
+        text(&refused.stderr)
+    );
+    assert_eq!(fs::read(&summary).expect("still there"), written);
+}
