@@ -493,7 +493,7 @@ fn messages_with_another_config_or_non_finite_values_are_rejected() {
 }
 
 #[test]
-fn deploy_configs_are_the_tuned_presets_resolved() {
+fn deploy_configs_are_the_tuned_presets_resolved_and_the_override_fits_the_dqn_family() {
     for algo in rl::Algo::ALL {
         let file = crate::repo_root().join(format!("deploy/configs/{}.toml", algo.name()));
         let text = fs::read_to_string(&file).expect("a deploy config per algorithm");
@@ -514,6 +514,21 @@ fn deploy_configs_are_the_tuned_presets_resolved() {
             file.display(),
             algo.name()
         );
+    }
+    // The override file applies to every DQN-family preset and changes only its replay ratio.
+    let fast = crate::repo_root().join("deploy/overrides/fast-solve.toml");
+    for algo in rl::Algo::ALL.into_iter().filter(|a| a.is_value_based()) {
+        let overrides = roles::config_file::Overrides {
+            algo: Some(algo),
+            default_actors: Some(2),
+            ..roles::config_file::Overrides::default()
+        };
+        let tuned = roles::config_file::resolve(None, &overrides).expect("preset");
+        let fast = roles::config_file::resolve(Some(&fast), &overrides).expect("override");
+        assert_eq!(fast.dqn.samples_per_insert, 64.0, "{}", algo.name());
+        let mut back = fast.clone();
+        back.dqn.samples_per_insert = tuned.dqn.samples_per_insert;
+        assert_eq!(back, tuned, "{}", algo.name());
     }
 }
 
