@@ -296,12 +296,11 @@ fn peer_output(child: std::process::Child) -> anyhow::Result<String> {
     Ok(String::from_utf8_lossy(&out.stdout).into_owned())
 }
 
-/// Records per second a plain memcpy of `size` 48-byte records reaches (the physical limit of
-/// moving the same bytes), best of three rounds. Source and destination walk through 64 MiB
-/// rings, so the copy meets memory as a stream of messages does, not a cache-hot buffer.
-fn memcpy_rate(size: usize, seconds: f64) -> f64 {
+/// Messages of `bytes` bytes per second a plain memcpy moves (the physical limit of moving the
+/// same bytes), best of three rounds. Source and destination walk through 64 MiB rings, so the
+/// copy meets memory as a stream of messages does, not a cache-hot buffer.
+fn memcpy_messages_per_s(bytes: usize, seconds: f64) -> f64 {
     const RING: usize = 64 << 20;
-    let bytes = size * 48;
     let slots = RING / bytes;
     let src = vec![7u8; slots * bytes];
     let mut dst = vec![0u8; slots * bytes];
@@ -313,15 +312,15 @@ fn memcpy_rate(size: usize, seconds: f64) -> f64 {
             black_box(&mut dst[at]);
             slot = (slot + 1) % slots;
         }
-        1000 * size as u64
+        1000
     })
 }
 
 /// `fulcrum bench ipc`: rollout throughput between two processes (and two threads) for rollouts
 /// of 1, 32 and 256 records against memcpy of the same bytes; params broadcast latency to 1, 4
 /// and 8 readers at hidden 24, 32, 64; the gradient round trip (an A3C actor's gradient to the
-/// learner and the params that answer it) at hidden 24, 32, 64 against memcpy of the same bytes. Throughput is records the reader received (and read) over
-/// the sender's sending window.
+/// learner and the params that answer it) at hidden 24, 32, 64 against memcpy of the same bytes.
+/// Throughput is records the reader received (and read) over the sender's sending window.
 pub fn ipc(seconds: f64) -> anyhow::Result<()> {
     let mut runs = Vec::new();
     let result = ipc_cases(seconds, &mut runs);
@@ -335,7 +334,7 @@ pub fn ipc(seconds: f64) -> anyhow::Result<()> {
 
 fn ipc_cases(seconds: f64, runs: &mut Vec<roles::role::RunId>) -> anyhow::Result<()> {
     for size in [1usize, 32, 256] {
-        let memcpy = memcpy_rate(size, seconds.min(1.0));
+        let memcpy = memcpy_messages_per_s(size * 48, seconds.min(1.0)) * size as f64;
         for mode in [PeerMode::Process, PeerMode::Thread] {
             let run = bench_run(&format!("r{size}{}", mode.name()))?;
             runs.push(run.clone());
@@ -473,7 +472,8 @@ fn ipc_cases(seconds: f64, runs: &mut Vec<roles::role::RunId>) -> anyhow::Result
     }
     for hidden in [24usize, 32, 64] {
         let n_params = q_network(hidden)?.n_params();
-        let memcpy = memcpy_round_trip_ns(n_params, seconds.min(1.0));
+        // A round trip moves a gradient one way and params of the same size back.
+        let memcpy_rtt_ns = 2e9 / memcpy_messages_per_s(n_params * 4, seconds.min(1.0));
         for mode in [PeerMode::Process, PeerMode::Thread] {
             let run = bench_run(&format!("g{hidden}{}", mode.name()))?;
             runs.push(run.clone());
@@ -511,39 +511,12 @@ fn ipc_cases(seconds: f64, runs: &mut Vec<roles::role::RunId>) -> anyhow::Result
                 q(0.99),
                 q(1.0),
                 trips.len(),
-                memcpy / 1000.0,
+                memcpy_rtt_ns / 1000.0,
             );
             roles::role::clean_run(&run)?;
         }
     }
     Ok(())
-}
-
-/// Nanoseconds a plain memcpy of a gradient of `n_params` floats one way and params of the same
-/// size back takes (the bytes a gradient round trip moves), best of three rounds, through 64 MiB
-/// rings like [`memcpy_rate`].
-fn memcpy_round_trip_ns(n_params: usize, seconds: f64) -> f64 {
-    const RING: usize = 64 << 20;
-    let bytes = n_params * 4;
-    let slots = RING / bytes;
-    let src = vec![7u8; slots * bytes];
-    let mut dst = vec![0u8; slots * bytes];
-    let mut slot = 0;
-    let trips_per_s = best_rate(seconds, || {
-        for _ in 0..100 {
-            let at = slot * bytes;
-            let next = ((slot + 1) % slots) * bytes;
-            dst[at..at + bytes].copy_from_slice(black_box(&src[at..at + bytes]));
-            black_box(&mut dst[at]);
-            // ...and back, into the next slot.
-            let (back, there) = (&mut dst[next..next + bytes], &src[at..at + bytes]);
-            back.copy_from_slice(black_box(there));
-            black_box(&mut dst[next]);
-            slot = (slot + 2) % slots;
-        }
-        100
-    });
-    1e9 / trips_per_s.max(1e-9)
 }
 
 /// `fulcrum bench-peer ...`: the far side of a process benchmark; prints what it measured.
