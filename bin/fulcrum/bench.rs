@@ -347,12 +347,13 @@ fn ipc_cases(seconds: f64, runs: &mut Vec<roles::role::RunId>) -> anyhow::Result
                         "--max-records".into(),
                         size.to_string(),
                     ])?;
-                    let (_, text) = roles::bench_ipc::rollout_sender(&run, size, seconds, || {
-                        peer_output(child)
-                    })?;
-                    let mut it = text.split_whitespace();
-                    let records: u64 = it.next().unwrap_or("0").parse()?;
-                    let secs: f64 = it.next().unwrap_or("0").parse()?;
+                    let (secs, text) =
+                        roles::bench_ipc::rollout_sender(&run, size, seconds, || {
+                            peer_output(child)
+                        })?;
+                    // The reader says what it received; the rate is over the sender's window
+                    // in both modes (the reader's own span can be shorter than the sending).
+                    let records: u64 = text.split_whitespace().next().unwrap_or("0").parse()?;
                     (records, secs)
                 }
                 PeerMode::Thread => {
@@ -366,7 +367,7 @@ fn ipc_cases(seconds: f64, runs: &mut Vec<roles::role::RunId>) -> anyhow::Result
                                 .join()
                                 .map_err(|_| anyhow::anyhow!("the reader thread panicked"))?
                         })?;
-                    (got.records, secs)
+                    (got, secs)
                 }
             };
             let rate = records as f64 / secs.max(1e-9);
@@ -525,7 +526,7 @@ pub fn peer(kind: &str, run_id: &str, args: &PeerArgs) -> anyhow::Result<()> {
     match kind {
         "rollout-reader" => {
             let got = roles::bench_ipc::rollout_reader(&run, args.max_records)?;
-            println!("{} {}", got.records, got.seconds);
+            println!("{got}");
         }
         "params-reader" => {
             let pacing = if args.barrier {

@@ -74,17 +74,8 @@ fn stopped(control: &mut Control) -> anyhow::Result<bool> {
         .any(|m| m.kind == ControlKind::Stop && m.role == ControlRole::Launcher))
 }
 
-/// What the rollout reader measured.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Received {
-    /// Records received.
-    pub records: u64,
-    /// Seconds from the first to the last message (on the reader's clock).
-    pub seconds: f64,
-}
-
-/// The reader side: takes rollouts until the driver says Stop.
-pub fn rollout_reader(run: &RunId, max_records: usize) -> anyhow::Result<Received> {
+/// The reader side: takes rollouts until the driver says Stop; returns the records it received.
+pub fn rollout_reader(run: &RunId, max_records: usize) -> anyhow::Result<u64> {
     let node = names::node(run, "actor-0")?;
     let inbox = Inbox::new(&node, run, InboxName::Learner, 1)?.with_spin(WAKE_SPIN);
     let mut control = control(&node, run, 1, ControlRole::Actor, 0)?;
@@ -100,7 +91,7 @@ pub fn rollout_reader(run: &RunId, max_records: usize) -> anyhow::Result<Receive
         },
     )?;
     control.send(ControlKind::Ready, 0)?;
-    let (mut records, mut first, mut last) = (0u64, None, Instant::now());
+    let mut records = 0u64;
     let mut checksum = 0.0f32;
     loop {
         // Every record is read (as a learner reads it), not only counted.
@@ -108,10 +99,7 @@ pub fn rollout_reader(run: &RunId, max_records: usize) -> anyhow::Result<Receive
             records += r.len() as u64;
             checksum += r.iter().map(|t| t.reward + t.obs[0]).sum::<f32>();
         })?;
-        if got > 0 {
-            last = Instant::now();
-            first.get_or_insert(last);
-        } else {
+        if got == 0 {
             if stopped(&mut control)? {
                 break;
             }
@@ -121,10 +109,7 @@ pub fn rollout_reader(run: &RunId, max_records: usize) -> anyhow::Result<Receive
         }
     }
     std::hint::black_box(checksum);
-    Ok(Received {
-        records,
-        seconds: first.map_or(0.0, |f| (last - f).as_secs_f64()),
-    })
+    Ok(records)
 }
 
 /// The sender side: once the reader is ready, sends rollouts of `size` records for `seconds`
