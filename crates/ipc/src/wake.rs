@@ -134,6 +134,11 @@ impl Inbox {
                 std::thread::yield_now();
             }
         }
+        if left < Duration::from_micros(1) {
+            // The socket timeout has microsecond resolution and zero means "never": a wait of
+            // less than that would block until woken.
+            return woken(self.listener.try_wait(|_| {}));
+        }
         woken(self.listener.timed_wait(|_| {}, left))
     }
 }
@@ -183,6 +188,34 @@ mod tests {
             let waited = start.elapsed();
             assert!(waited >= timeout, "{spin:?}: {waited:?}");
             assert!(waited < Duration::from_secs(2), "{spin:?}: {waited:?}");
+            // Waits shorter than the socket timeout's resolution, and than the spin, end too. A
+            // watchdog wakes the inbox after a second, so a wait that would block forever fails
+            // the test instead of hanging it.
+            let (done, watching) = std::sync::mpsc::channel::<()>();
+            std::thread::scope(|s| {
+                let run = &run;
+                s.spawn(move || {
+                    let node = names::node(run, "watchdog").expect("node");
+                    let waker = Waker::new(&node, &run, InboxName::Learner, 1).expect("waker");
+                    if watching.recv_timeout(Duration::from_secs(1)).is_err() {
+                        waker.wake().expect("wake");
+                    }
+                });
+                for short in [
+                    Duration::ZERO,
+                    Duration::from_nanos(500),
+                    Duration::from_micros(10),
+                ] {
+                    let start = Instant::now();
+                    let woken = inbox.wait(short).expect("wait");
+                    let waited = start.elapsed();
+                    assert!(
+                        !woken && waited < Duration::from_secs(1),
+                        "{spin:?} {short:?}"
+                    );
+                }
+                done.send(()).expect("the watchdog listens");
+            });
             // A wake-up from another thread (its own node, as a peer role has) during the wait
             // ends it.
             std::thread::scope(|s| {
