@@ -196,7 +196,7 @@ mod tests {
                 let run = &run;
                 s.spawn(move || {
                     let node = names::node(run, "watchdog").expect("node");
-                    let waker = Waker::new(&node, &run, InboxName::Learner, 1).expect("waker");
+                    let waker = Waker::new(&node, run, InboxName::Learner, 1).expect("waker");
                     if watching.recv_timeout(Duration::from_secs(1)).is_err() {
                         waker.wake().expect("wake");
                     }
