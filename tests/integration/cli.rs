@@ -255,3 +255,28 @@ fn reproduce_reuses_its_own_finished_runs_and_refuses_another_configs() {
     );
     assert_eq!(fs::read(&summary).expect("still there"), written);
 }
+
+#[test]
+fn bench_solve_refuses_a_bad_config_file_by_name_before_any_run() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let bad = dir.path().join("bad.toml");
+    fs::write(&bad, "[dqn]\nbatch_size = \"x\"\n").expect("write");
+    let missing = dir.path().join("missing.toml");
+    for (file, needle) in [
+        (&bad, "dqn.batch_size"),
+        (&missing, "cannot read config file"),
+    ] {
+        let path = file.to_string_lossy().into_owned();
+        let out = fulcrum(&[
+            "bench", "solve", "--algos", "dqn", "--seeds", "1", "--config", &path,
+        ]);
+        assert_eq!(out.status.code(), Some(2), "{}", text(&out.stderr));
+        let stderr = text(&out.stderr);
+        assert!(
+            stderr.contains(needle) && stderr.contains(&path),
+            "{stderr}"
+        );
+        // Refused up front: no run was started, so nothing was printed.
+        assert!(text(&out.stdout).is_empty(), "{}", text(&out.stdout));
+    }
+}
