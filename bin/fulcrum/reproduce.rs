@@ -24,10 +24,11 @@ use roles::run_log::{Progress, ProgressUpdate};
 /// One cell of the grid.
 #[derive(Debug, Clone)]
 struct Job {
-    algo: rl::Algo,
-    hidden: usize,
-    seed: u64,
     dir: PathBuf,
+    /// The run's resolved config (its algorithm, hidden size and seed among it).
+    config: rl::Config,
+    /// `dir` already holds this run, finished.
+    finished: bool,
 }
 
 struct Quiet;
@@ -51,38 +52,37 @@ pub struct Grid {
     pub config: Option<PathBuf>,
 }
 
-/// The config of `job`'s run.
-fn job_config(job: &Job, grid: &Grid) -> anyhow::Result<rl::Config> {
+/// The config of the grid's run of `algo` at `hidden` with `seed`.
+fn job_config(algo: rl::Algo, hidden: usize, seed: u64, grid: &Grid) -> anyhow::Result<rl::Config> {
     let overrides = Overrides {
-        algo: Some(job.algo),
+        algo: Some(algo),
         preset: Some(grid.preset),
-        hidden: Some(job.hidden),
-        seed: Some(job.seed),
+        hidden: Some(hidden),
+        seed: Some(seed),
         episodes: Some(grid.episodes),
         ..Overrides::default()
     };
     config_file::resolve(grid.config.as_deref(), &overrides)
 }
 
-/// True when `job`'s directory holds its finished run; an error when it holds a finished run of
+/// True when `dir` holds a finished run of `config`; an error when it holds a finished run of
 /// another config (another --config, or an older build's preset), whose numbers must not go into
 /// this report, nor be overwritten.
-fn finished(job: &Job, config: &rl::Config) -> anyhow::Result<bool> {
-    if !job.dir.join("summary.json").is_file() {
+fn finished(dir: &Path, config: &rl::Config) -> anyhow::Result<bool> {
+    if !dir.join("summary.json").is_file() {
         return Ok(false);
     }
-    let existing = RunDir::open_existing(&job.dir)?.read_config()?;
+    let existing = RunDir::open_existing(dir)?.read_config()?;
     anyhow::ensure!(
         existing.config_hash() == config.config_hash(),
         "{} holds a finished run of another config than this reproduction's; pass another --out, or remove the directory to run it again",
-        job.dir.display()
+        dir.display()
     );
     Ok(true)
 }
 
-fn run_job(job: &Job, grid: &Grid) -> anyhow::Result<()> {
-    let config = job_config(job, grid)?;
-    if finished(job, &config)? {
+fn run_job(job: &Job) -> anyhow::Result<()> {
+    if job.finished {
         return Ok(());
     }
     if job.dir.exists() {
@@ -90,7 +90,7 @@ fn run_job(job: &Job, grid: &Grid) -> anyhow::Result<()> {
             .with_context(|| format!("removing the unfinished run {}", job.dir.display()))?;
     }
     let run_dir = RunDir::create_new(&job.dir)?;
-    local_run::run(&config, &run_dir, false, &mut Quiet)?;
+    local_run::run(&job.config, &run_dir, false, &mut Quiet)?;
     Ok(())
 }
 
@@ -98,6 +98,8 @@ pub fn reproduce(grid: &Grid) -> anyhow::Result<()> {
     let runs_root = grid.out.join("runs");
     fs::create_dir_all(&runs_root)
         .with_context(|| format!("cannot create {}", runs_root.display()))?;
+    // Every config is resolved and every existing run checked before any run starts: a bad
+    // --config, or finished runs of another config in OUT, stop the reproduction here.
     let mut jobs = Vec::new();
     // Slowest first (the DQN family at hidden 64), so the workers finish together.
     let mut hidden = grid.hidden.clone();
@@ -105,24 +107,27 @@ pub fn reproduce(grid: &Grid) -> anyhow::Result<()> {
     for &h in &hidden {
         for &algo in &grid.algos {
             for seed in 0..grid.seeds {
+                let dir = runs_root.join(format!(
+                    "{}-{}-h{h}-s{seed}",
+                    algo.name(),
+                    grid.preset.name()
+                ));
+                let config = job_config(algo, h, seed, grid)?;
+                let finished = finished(&dir, &config)?;
                 jobs.push(Job {
-                    algo,
-                    hidden: h,
-                    seed,
-                    dir: runs_root.join(format!(
-                        "{}-{}-h{h}-s{seed}",
-                        algo.name(),
-                        grid.preset.name()
-                    )),
+                    dir,
+                    config,
+                    finished,
                 });
             }
         }
     }
-    jobs.sort_by_key(|j| (!j.algo.is_value_based(), std::cmp::Reverse(j.hidden)));
-    // Before any run starts: a bad --config, or finished runs of another config in OUT.
-    for job in &jobs {
-        finished(job, &job_config(job, grid)?)?;
-    }
+    jobs.sort_by_key(|j| {
+        (
+            !j.config.algo.is_value_based(),
+            std::cmp::Reverse(j.config.hidden),
+        )
+    });
     let start = Instant::now();
     let next = AtomicUsize::new(0);
     let done = AtomicUsize::new(0);
@@ -145,7 +150,7 @@ pub fn reproduce(grid: &Grid) -> anyhow::Result<()> {
                 loop {
                     let i = next.fetch_add(1, Ordering::Relaxed);
                     let Some(job) = jobs.get(i) else { break };
-                    if let Err(e) = run_job(job, grid) {
+                    if let Err(e) = run_job(job) {
                         failures
                             .lock()
                             .unwrap_or_else(|p| p.into_inner())
