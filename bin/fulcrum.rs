@@ -281,6 +281,9 @@ enum ModeArg {
     Thread,
 }
 
+/// Actors of a `fulcrum train` run when neither `--actors` nor the config file sets them.
+pub(crate) const TRAIN_DEFAULT_ACTORS: usize = 2;
+
 impl TrainArgs {
     fn overrides(&self) -> roles::config_file::Overrides {
         roles::config_file::Overrides {
@@ -291,7 +294,7 @@ impl TrainArgs {
             episodes: self.episodes,
             actors: self.actors.map(|a| a as usize),
             envs_per_actor: self.envs_per_actor.map(|e| e as usize),
-            default_actors: Some(2),
+            default_actors: Some(TRAIN_DEFAULT_ACTORS),
         }
     }
 }

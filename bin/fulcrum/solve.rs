@@ -93,7 +93,8 @@ fn run_one(
 
 /// Runs the benchmark and prints one line per run and per (algorithm, backend).
 pub fn solve(bench: &SolveBench) -> anyhow::Result<()> {
-    // A bad config file is refused here, by name, not by every run failing.
+    // A bad config file is refused here, by name, not by every run failing (resolved as each
+    // run's `fulcrum train` will resolve it).
     if let Some(config) = &bench.config {
         for &algo in &bench.algos {
             roles::config_file::resolve(
@@ -101,7 +102,7 @@ pub fn solve(bench: &SolveBench) -> anyhow::Result<()> {
                 &roles::config_file::Overrides {
                     algo: Some(algo),
                     hidden: Some(bench.hidden),
-                    default_actors: Some(2),
+                    default_actors: Some(crate::TRAIN_DEFAULT_ACTORS),
                     ..Default::default()
                 },
             )
