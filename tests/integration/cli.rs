@@ -75,6 +75,15 @@ fn bench_prints_machine_readable_lines() {
     assert!(text(&out.stderr).contains("--seconds"));
 }
 
+/// The number after `key` (which ends in `=`) in a machine-readable bench line.
+fn field(line: &str, key: &str) -> f64 {
+    line.split_whitespace()
+        .find_map(|kv| kv.strip_prefix(key))
+        .unwrap_or_else(|| panic!("no {key} in {line}"))
+        .parse()
+        .expect("a number")
+}
+
 #[test]
 fn bench_scaling_prints_costs_runs_and_the_model() {
     let out = fulcrum(&[
@@ -98,11 +107,7 @@ fn bench_scaling_prints_costs_runs_and_the_model() {
             .lines()
             .find(|l| l.starts_with(prefix) && l.contains(key))
             .unwrap_or_else(|| panic!("no {prefix:?} line with {key} in {stdout}"));
-        line.split_whitespace()
-            .find_map(|kv| kv.strip_prefix(key))
-            .expect("the key")
-            .parse()
-            .expect("a number")
+        field(line, key)
     };
     assert!(value("bench scaling cost algo=a2c", "actor_env_steps_per_s=") > 0.0);
     assert!(value("bench scaling cost algo=a2c", "learner_steps_per_s=") > 0.0);
@@ -146,13 +151,6 @@ fn bench_ipc_measures_processes_threads_and_memcpy_and_cleans_up() {
     let out = child.wait_with_output().expect("wait");
     assert!(out.status.success(), "{}", text(&out.stderr));
     let stdout = text(&out.stdout);
-    let field = |line: &str, key: &str| -> f64 {
-        line.split_whitespace()
-            .find_map(|kv| kv.strip_prefix(key))
-            .unwrap_or_else(|| panic!("no {key} in {line}"))
-            .parse()
-            .expect("a number")
-    };
     for size in [1, 32, 256] {
         for mode in ["process", "thread"] {
             let case = format!("bench ipc rollout size={size} mode={mode} ");
