@@ -6,10 +6,11 @@
 //! notification sent between a drain and the next wait is not lost: it stays queued in the
 //! listener and ends that wait at once.
 //!
-//! An inbox may look for a wake-up for a short while before it blocks ([`Inbox::with_spin`]),
-//! yielding its core meanwhile: a blocked role whose core goes idle pays the kernel's (and, on a
-//! VM, the hypervisor's) wake-up of that core when the message comes — tens of microseconds on
-//! the 2-core VM we measure on, against a few for a barrier round's actual work.
+//! An inbox looks for a wake-up for [`WAKE_SPIN`] before it blocks ([`Inbox::with_spin`] sets
+//! another bound), yielding its core meanwhile: a blocked role whose core goes idle pays the
+//! kernel's (and, on a VM, the hypervisor's) wake-up of that core when the message comes — tens
+//! of microseconds on the 2-core VM we measure on, against a few for a barrier round's actual
+//! work.
 
 use core::time::Duration;
 use std::time::Instant;
@@ -77,6 +78,12 @@ impl Waker {
     }
 }
 
+/// How long an inbox looks for a wake-up before its wait blocks (yielding its core to any
+/// runnable peer meanwhile). A barrier round's answer mostly comes sooner than this. Measured with
+/// `fulcrum bench scaling` on the 2-core VM (README, *Scaling*): 0, 50 and 200 µs; 50 was best or
+/// level everywhere.
+pub const WAKE_SPIN: Duration = Duration::from_micros(50);
+
 /// What a role waits on.
 pub struct Inbox {
     listener: Listener<ipc::Service>,
@@ -90,7 +97,8 @@ impl core::fmt::Debug for Inbox {
 }
 
 impl Inbox {
-    /// Listens on `inbox` of `run` (a run of `n_actors` actors).
+    /// Listens on `inbox` of `run` (a run of `n_actors` actors), looking for [`WAKE_SPIN`] before
+    /// each wait blocks.
     pub fn new(
         node: &Node<ipc::Service>,
         run: &RunId,
@@ -103,7 +111,7 @@ impl Inbox {
             .map_err(|e| PortError::new("creating a listener", e))?;
         Ok(Self {
             listener,
-            spin: Duration::ZERO,
+            spin: WAKE_SPIN,
         })
     }
 

@@ -31,7 +31,7 @@ use rl::pg::{self, PgWorkspace};
 use rl::{Algo, EpisodeStats, Transition};
 
 use crate::role::{
-    A3C_SLACK_ROUNDS, POLL, RoleOptions, RunContext, WAKE_SPIN, dqn_slack_rollouts, needed_ack,
+    A3C_SLACK_ROUNDS, POLL, RoleOptions, RunContext, dqn_slack_rollouts, needed_ack,
     value_rollout_records,
 };
 use crate::wire;
@@ -76,7 +76,7 @@ impl<'a> Link<'a> {
         let n_actors = config.actors;
         let node = names::node(&ctx.run, &format!("actor-{actor_idx}"))?;
         Ok(Self {
-            inbox: Inbox::new(&node, &ctx.run, InboxName::Actors, n_actors)?.with_spin(WAKE_SPIN),
+            inbox: Inbox::new(&node, &ctx.run, InboxName::Actors, n_actors)?,
             control: Control::new(
                 &node,
                 &ctx.run,

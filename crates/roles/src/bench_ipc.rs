@@ -21,8 +21,6 @@ use ipc::rollouts::{
 };
 use ipc::wake::Inbox;
 
-use crate::role::WAKE_SPIN;
-
 /// The config hash of a benchmark run.
 const BENCH_HASH: u64 = 0x00be_0c4b_e0c4_be0c;
 
@@ -77,19 +75,9 @@ fn stopped(control: &mut Control) -> anyhow::Result<bool> {
 /// The reader side: takes rollouts until the driver says Stop; returns the records it received.
 pub fn rollout_reader(run: &RunId, max_records: usize) -> anyhow::Result<u64> {
     let node = names::node(run, "actor-0")?;
-    let inbox = Inbox::new(&node, run, InboxName::Learner, 1)?.with_spin(WAKE_SPIN);
+    let inbox = Inbox::new(&node, run, InboxName::Learner, 1)?;
     let mut control = control(&node, run, 1, ControlRole::Actor, 0)?;
-    let mut reader = RolloutReceiver::new(
-        &node,
-        run,
-        RolloutLimits {
-            config_hash: BENCH_HASH,
-            n_actors: 1,
-            n_envs: 1,
-            n_actions: 2,
-            max_records,
-        },
-    )?;
+    let mut reader = rollouts_in(&node, run, 1, max_records)?;
     control.send(ControlKind::Ready, 0)?;
     let mut records = 0u64;
     let mut checksum = 0.0f32;
@@ -123,7 +111,7 @@ pub fn rollout_sender<T>(
     until_done: impl FnOnce() -> anyhow::Result<T>,
 ) -> anyhow::Result<(f64, T)> {
     let node = names::node(run, "launcher")?;
-    let inbox = Inbox::new(&node, run, InboxName::ReplayServer, 1)?.with_spin(WAKE_SPIN);
+    let inbox = Inbox::new(&node, run, InboxName::ReplayServer, 1)?;
     let mut control = control(&node, run, 1, ControlRole::Launcher, 0)?;
     let sender = RolloutSender::new(&node, run, 1, size, InboxName::Learner)?;
     await_ready(&mut control, &inbox, 1, Duration::from_secs(20))?;
@@ -195,11 +183,14 @@ pub fn params_reader(
     pacing: Pacing,
 ) -> anyhow::Result<Latencies> {
     let node = names::node(run, &format!("actor-{index}"))?;
-    let inbox = Inbox::new(&node, run, InboxName::Actors, readers)?.with_spin(WAKE_SPIN);
+    let inbox = Inbox::new(&node, run, InboxName::Actors, readers)?;
     let mut control = control(&node, run, readers, ControlRole::Actor, index)?;
     let expect = bench_expect(n_params);
     let mut sub = ParamsSubscriber::new(&node, run, expect, readers)?;
-    let reports = RolloutSender::new(&node, run, readers, 1, InboxName::Learner)?;
+    // At a barrier: where this reader reports the versions it takes.
+    let reports = (pacing == Pacing::Barrier)
+        .then(|| RolloutSender::new(&node, run, readers, 1, InboxName::Learner))
+        .transpose()?;
     let mut out = vec![0.0f32; n_params];
     let mut lat = Vec::new();
     control.send(ControlKind::Ready, 0)?;
@@ -209,7 +200,7 @@ pub fn params_reader(
             if r.acked > 0 {
                 lat.push(now.saturating_sub(r.acked));
             }
-            if pacing == Pacing::Barrier {
+            if let Some(reports) = &reports {
                 let header = RolloutHeader {
                     config_hash: BENCH_HASH,
                     params_version: r.params_version,
@@ -242,21 +233,14 @@ pub fn params_publisher<T>(
     until_done: impl FnOnce() -> anyhow::Result<T>,
 ) -> anyhow::Result<(u64, T)> {
     let node = names::node(run, "learner")?;
-    let inbox = Inbox::new(&node, run, InboxName::Learner, readers)?.with_spin(WAKE_SPIN);
+    let inbox = Inbox::new(&node, run, InboxName::Learner, readers)?;
     let mut control = control(&node, run, readers, ControlRole::Launcher, 0)?;
     let expect = bench_expect(n_params);
     let publisher = ParamsPublisher::new(&node, run, expect, readers)?;
-    let mut reports = RolloutReceiver::new(
-        &node,
-        run,
-        RolloutLimits {
-            config_hash: BENCH_HASH,
-            n_actors: readers as u32,
-            n_envs: 1,
-            n_actions: 2,
-            max_records: 1,
-        },
-    )?;
+    // At a barrier: the readers' reports of the versions they took.
+    let mut reports = (pacing == Pacing::Barrier)
+        .then(|| rollouts_in(&node, run, readers, 1))
+        .transpose()?;
     await_ready(&mut control, &inbox, readers, Duration::from_secs(20))?;
     publisher.update_connections()?;
     std::thread::sleep(Duration::from_millis(20));
@@ -271,27 +255,29 @@ pub fn params_publisher<T>(
             ..ParamsStamp::at(sent)
         };
         publisher.publish(&params, stamp)?;
-        match pacing {
-            Pacing::Period(period) => std::thread::sleep(period),
-            Pacing::Barrier => {
-                reported.fill(false);
-                let asked = Instant::now();
-                while reported.iter().any(|r| !r) {
-                    reports.drain(|h, _| {
-                        if h.params_version == sent {
-                            reported[h.actor_idx as usize] = true;
-                        }
-                    })?;
-                    if reported.iter().any(|r| !r) && !inbox.wait(Duration::from_millis(50))? {
-                        if asked.elapsed() > Duration::from_secs(1) {
-                            bail!("a params reader did not report version {sent} within 1 s");
-                        }
-                        // A reader that attached late has not seen this version: it is in
-                        // history, handed over now.
-                        publisher.update_connections()?;
+        if let Some(reports) = &mut reports {
+            reported.fill(false);
+            let asked = Instant::now();
+            loop {
+                reports.drain(|h, _| {
+                    if h.params_version == sent {
+                        reported[h.actor_idx as usize] = true;
                     }
+                })?;
+                if reported.iter().all(|r| *r) {
+                    break;
+                }
+                if !inbox.wait(Duration::from_millis(50))? {
+                    if asked.elapsed() > Duration::from_secs(1) {
+                        bail!("a params reader did not report version {sent} within 1 s");
+                    }
+                    // A reader that attached late has not seen this version: it is in
+                    // history, handed over now.
+                    publisher.update_connections()?;
                 }
             }
+        } else if let Pacing::Period(period) = pacing {
+            std::thread::sleep(period);
         }
         sent += 1;
     }
@@ -306,7 +292,7 @@ pub fn params_publisher<T>(
 /// gradient's sequence number + 1, until Stop. Returns the gradients answered.
 pub fn gradient_echo(run: &RunId, n_params: usize) -> anyhow::Result<u64> {
     let node = names::node(run, "learner")?;
-    let inbox = Inbox::new(&node, run, InboxName::Learner, 1)?.with_spin(WAKE_SPIN);
+    let inbox = Inbox::new(&node, run, InboxName::Learner, 1)?;
     let mut control = control(&node, run, 1, ControlRole::Actor, 0)?;
     let expect = bench_expect(n_params);
     let mut gradients_in = gradients::receiver(&node, run, expect, 1)?;
@@ -347,7 +333,7 @@ pub fn gradient_round_trips<T>(
     until_done: impl FnOnce() -> anyhow::Result<T>,
 ) -> anyhow::Result<(Latencies, T)> {
     let node = names::node(run, "actor-0")?;
-    let inbox = Inbox::new(&node, run, InboxName::Actors, 1)?.with_spin(WAKE_SPIN);
+    let inbox = Inbox::new(&node, run, InboxName::Actors, 1)?;
     let mut control = control(&node, run, 1, ControlRole::Launcher, 0)?;
     let expect = bench_expect(n_params);
     let sender = gradients::sender(&node, run, &expect, 1)?;
@@ -404,6 +390,26 @@ pub fn gradient_round_trips<T>(
     drop(sender);
     trips.sort_unstable();
     Ok((trips, done))
+}
+
+/// A rollout reader of a benchmark run with `n_actors` one-env senders.
+fn rollouts_in(
+    node: &names::RoleNode,
+    run: &RunId,
+    n_actors: usize,
+    max_records: usize,
+) -> anyhow::Result<RolloutReceiver> {
+    Ok(RolloutReceiver::new(
+        node,
+        run,
+        RolloutLimits {
+            config_hash: BENCH_HASH,
+            n_actors: n_actors as u32,
+            n_envs: 1,
+            n_actions: 2,
+            max_records,
+        },
+    )?)
 }
 
 fn bench_expect(n_params: usize) -> Expect {

@@ -40,7 +40,7 @@ use rl::{Algo, EpisodeStats, Rollout};
 use crate::actor::max_synchronous_records;
 use crate::checkpoint::{self, Checkpoint};
 use crate::replay_server::{rate_limiter, replay_limits};
-use crate::role::{POLL, RoleOptions, RunContext, WAKE_SPIN, dqn_slack_rollouts};
+use crate::role::{POLL, RoleOptions, RunContext, dqn_slack_rollouts};
 use crate::run_log::{Ending, Progress, RunLog, Summary};
 use crate::wire;
 
@@ -117,7 +117,7 @@ impl<'a, 'p> Hub<'a, 'p> {
         let (log, resumed, base) = open_logs(ctx, opts, progress)?;
         let node = names::node(&ctx.run, "learner")?;
         let hub = Self {
-            inbox: Inbox::new(&node, &ctx.run, InboxName::Learner, n_actors)?.with_spin(WAKE_SPIN),
+            inbox: Inbox::new(&node, &ctx.run, InboxName::Learner, n_actors)?,
             control: Control::new(
                 &node,
                 &ctx.run,

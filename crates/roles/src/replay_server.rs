@@ -24,7 +24,7 @@ use rl::Transition;
 use rl::replay::{Prioritization, RateLimiter, ReplayTable, SampleKey, SampledBatch};
 use rl::seeds::{self, Stream};
 
-use crate::role::{POLL, RoleOptions, RunContext, WAKE_SPIN, value_rollout_records};
+use crate::role::{POLL, RoleOptions, RunContext, value_rollout_records};
 use crate::wire;
 
 /// What the replay server did, for its log.
@@ -72,8 +72,7 @@ pub fn run(ctx: &RunContext, opts: &RoleOptions) -> anyhow::Result<ReplayReport>
     let d = &config.dqn;
     let n_actors = config.actors;
     let node = names::node(&ctx.run, "replay-server")?;
-    let inbox =
-        Inbox::new(&node, &ctx.run, InboxName::ReplayServer, n_actors)?.with_spin(WAKE_SPIN);
+    let inbox = Inbox::new(&node, &ctx.run, InboxName::ReplayServer, n_actors)?;
     let mut rollouts_in = RolloutReceiver::new(
         &node,
         &ctx.run,

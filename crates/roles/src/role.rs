@@ -183,12 +183,6 @@ impl Default for RoleOptions {
 /// How long a role blocks on its inbox before it looks around (stop flag, peers alive).
 pub const POLL: Duration = Duration::from_millis(100);
 
-/// How long a role looks for a wake-up before its wait blocks (yielding its core to any runnable
-/// peer meanwhile). A blocked role's idle core takes tens of microseconds to wake on a VM; a
-/// barrier round's answer mostly comes sooner than this. Measured with `fulcrum bench scaling`
-/// on the 2-core VM (README, *Scaling*): 0, 50 and 200 µs; 50 was best or level everywhere.
-pub const WAKE_SPIN: Duration = Duration::from_micros(50);
-
 /// Gradients an A3C actor may be ahead of the learner when not in lock-step.
 pub const A3C_SLACK_ROUNDS: u64 = 2;
 
