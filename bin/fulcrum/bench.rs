@@ -297,23 +297,34 @@ fn peer_output(child: std::process::Child) -> anyhow::Result<String> {
 }
 
 /// Messages of `bytes` bytes per second a plain memcpy moves (the physical limit of moving the
-/// same bytes), best of three rounds. Source and destination walk through 64 MiB rings, so the
-/// copy meets memory as a stream of messages does, not a cache-hot buffer.
+/// same bytes). Source and destination walk through 64 MiB rings, so the copy meets memory as a
+/// stream of messages does, not a cache-hot buffer. The rate is that of the fastest chunk of
+/// about 1 MiB of copies: being preempted (by the tests or benches run beside it) only makes a
+/// chunk slower, so the fastest chunk is the limit even on a busy machine. A rate over whole
+/// rounds was not: under a parallel test run it once came out 28x slow, slower than the IPC
+/// round trip it bounds.
 fn memcpy_messages_per_s(bytes: usize, seconds: f64) -> f64 {
     const RING: usize = 64 << 20;
-    let slots = RING / bytes;
+    const CHUNK: usize = 1 << 20;
+    let slots = (RING / bytes).max(1);
+    let per_chunk = (CHUNK / bytes).max(1);
     let src = vec![7u8; slots * bytes];
-    let mut dst = vec![0u8; slots * bytes];
+    // Written once so the copies below do not also pay for first-touch page faults.
+    let mut dst = vec![1u8; slots * bytes];
     let mut slot = 0;
-    best_rate(seconds, || {
-        for _ in 0..1000 {
+    let mut fastest = f64::INFINITY;
+    let start = Instant::now();
+    while fastest.is_infinite() || start.elapsed().as_secs_f64() < seconds {
+        let chunk = Instant::now();
+        for _ in 0..per_chunk {
             let at = slot * bytes;
             dst[at..at + bytes].copy_from_slice(black_box(&src[at..at + bytes]));
             black_box(&mut dst[at]);
             slot = (slot + 1) % slots;
         }
-        1000
-    })
+        fastest = fastest.min(chunk.elapsed().as_secs_f64());
+    }
+    per_chunk as f64 / fastest.max(1e-12)
 }
 
 /// `fulcrum bench ipc`: rollout throughput between two processes (and two threads) for rollouts
