@@ -298,11 +298,11 @@ fn peer_output(child: std::process::Child) -> anyhow::Result<String> {
 
 /// Messages of `bytes` bytes per second a plain memcpy moves (the physical limit of moving the
 /// same bytes). Source and destination walk through 64 MiB rings, so the copy meets memory as a
-/// stream of messages does, not a cache-hot buffer. The rate is that of the fastest chunk of
-/// about 1 MiB of copies: being preempted (by the tests or benches run beside it) only makes a
-/// chunk slower, so the fastest chunk is the limit even on a busy machine. A rate over whole
-/// rounds was not: under a parallel test run it once came out 28x slow, slower than the IPC
-/// round trip it bounds.
+/// stream of messages does, not a cache-hot buffer. The rate is that of the median chunk of about
+/// 1 MiB of copies (~0.1 ms): a chunk is preempted only when a time slice ends inside it, so the
+/// median stays the machine's own rate even while the tests or benches beside it take the cores.
+/// A rate over whole rounds did not: under a parallel test run it once came out 28x slow, slower
+/// than the IPC round trip it bounds.
 fn memcpy_messages_per_s(bytes: usize, seconds: f64) -> f64 {
     const RING: usize = 64 << 20;
     const CHUNK: usize = 1 << 20;
@@ -312,9 +312,9 @@ fn memcpy_messages_per_s(bytes: usize, seconds: f64) -> f64 {
     // Written once so the copies below do not also pay for first-touch page faults.
     let mut dst = vec![1u8; slots * bytes];
     let mut slot = 0;
-    let mut fastest = f64::INFINITY;
+    let mut chunk_ns = Vec::new();
     let start = Instant::now();
-    while fastest.is_infinite() || start.elapsed().as_secs_f64() < seconds {
+    while chunk_ns.len() < 3 || start.elapsed().as_secs_f64() < seconds {
         let chunk = Instant::now();
         for _ in 0..per_chunk {
             let at = slot * bytes;
@@ -322,9 +322,10 @@ fn memcpy_messages_per_s(bytes: usize, seconds: f64) -> f64 {
             black_box(&mut dst[at]);
             slot = (slot + 1) % slots;
         }
-        fastest = fastest.min(chunk.elapsed().as_secs_f64());
+        chunk_ns.push(chunk.elapsed().as_nanos().max(1) as u64);
     }
-    per_chunk as f64 / fastest.max(1e-12)
+    chunk_ns.sort_unstable();
+    per_chunk as f64 * 1e9 / chunk_ns[chunk_ns.len() / 2] as f64
 }
 
 /// `fulcrum bench ipc`: rollout throughput between two processes (and two threads) for rollouts
