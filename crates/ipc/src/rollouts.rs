@@ -107,8 +107,19 @@ pub fn validate(
     if h.n_records as usize != n || n > lim.max_records || h.n_envs != lim.n_envs || !arranged {
         return Err(Rejection::Size);
     }
+    // The branch-free pass vouches for a good rollout in about half the exact check's time (a
+    // quarter of a reader's time per rollout of 256 went to the exact check); a rollout it cannot
+    // vouch for is walked by the exact check, which names what is wrong with the first bad record.
+    if records_surely_valid(records, lim.n_actions) {
+        return Ok(());
+    }
+    check_records(records, lim.n_actions)
+}
+
+/// The exact per-record check: action, discount and flags first, then finite values.
+fn check_records(records: &[TransitionRecord], n_actions: u32) -> Result<(), Rejection> {
     for r in records {
-        if r.action >= lim.n_actions
+        if r.action >= n_actions
             || !(0.0..=1.0).contains(&r.discount)
             || r.flags & !FLAG_EPISODE_END != 0
         {
@@ -119,6 +130,51 @@ pub fn validate(
         }
     }
     Ok(())
+}
+
+/// True only when [`check_records`] would pass every record; false when it might not (and for a
+/// discount of -0.0, which it passes). No branches and no early exit, lane by lane over each
+/// record's twelve 32-bit words, so the compiler vectorizes it:
+/// - a float word (obs, next_obs, reward) with all exponent bits set is infinite or NaN;
+/// - the bits of non-negative floats order as the floats do, so the largest discount word is at
+///   most 1.0's bits exactly when every discount is in [+0, 1] (a sign bit makes a word larger);
+/// - the largest action word is below `n_actions`;
+/// - the flags words, OR-ed, hold no bit but the episode end's.
+fn records_surely_valid(records: &[TransitionRecord], n_actions: u32) -> bool {
+    const EXPONENT: u32 = 0x7f80_0000;
+    const WORDS: usize = 12;
+    const DISCOUNT: usize = 9;
+    const ACTION: usize = 10;
+    const FLAGS: usize = 11;
+    let mut non_finite = [0u32; WORDS];
+    let mut largest = [0u32; WORDS];
+    let mut any_bits = [0u32; WORDS];
+    for r in records {
+        let (o, n) = (&r.obs, &r.next_obs);
+        let words: [u32; WORDS] = [
+            o[0].to_bits(),
+            o[1].to_bits(),
+            o[2].to_bits(),
+            o[3].to_bits(),
+            n[0].to_bits(),
+            n[1].to_bits(),
+            n[2].to_bits(),
+            n[3].to_bits(),
+            r.reward.to_bits(),
+            r.discount.to_bits(),
+            r.action,
+            r.flags,
+        ];
+        for lane in 0..WORDS {
+            non_finite[lane] |= u32::from(words[lane] & EXPONENT == EXPONENT);
+            largest[lane] = largest[lane].max(words[lane]);
+            any_bits[lane] |= words[lane];
+        }
+    }
+    non_finite[..DISCOUNT].iter().all(|&bad| bad == 0)
+        && largest[DISCOUNT] <= 1.0f32.to_bits()
+        && largest[ACTION] < n_actions
+        && any_bits[FLAGS] & !FLAG_EPISODE_END == 0
 }
 
 /// Rollouts a reader buffers before senders are told it is full.
@@ -310,6 +366,83 @@ mod tests {
             Rejection::NonFinite,
         ] {
             assert_eq!(receiver.rejected().get(reason), 1, "{reason:?}");
+        }
+    }
+
+    /// Values at and around every boundary the checks draw, for every field.
+    fn edge_records() -> Vec<TransitionRecord> {
+        let floats = [
+            0.0,
+            -0.0,
+            0.5,
+            1.0,
+            -3.0,
+            f32::MAX,
+            f32::MIN,
+            f32::MIN_POSITIVE,
+            1e-45,
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+            f32::NAN,
+            -f32::NAN,
+        ];
+        let discounts = [0.0, -0.0, 0.5, 1.0, 1.000_000_1, -1e-45, -0.1, 2.0];
+        let mut out = Vec::new();
+        for &v in floats.iter().chain(&discounts) {
+            for slot in 0..10 {
+                let mut r = record(1);
+                match slot {
+                    0..4 => r.obs[slot] = v,
+                    4..8 => r.next_obs[slot - 4] = v,
+                    8 => r.reward = v,
+                    _ => r.discount = v,
+                }
+                out.push(r);
+            }
+        }
+        for action in [0, 1, 2, 3, 0x7f80_0000, u32::MAX] {
+            out.push(TransitionRecord {
+                action,
+                ..record(1)
+            });
+        }
+        for flags in [0, 1, 2, 3, 0x8000_0000, u32::MAX] {
+            out.push(TransitionRecord { flags, ..record(1) });
+        }
+        out
+    }
+
+    #[test]
+    fn the_fast_check_vouches_only_for_what_the_exact_check_passes() {
+        let n_actions = 2;
+        for r in edge_records() {
+            let exact = check_records(&[r], n_actions);
+            let fast = records_surely_valid(&[r], n_actions);
+            assert!(!fast || exact.is_ok(), "{r:?}");
+            // It vouches for every good record but one with a discount of -0.0.
+            let negative_zero = r.discount.to_bits() == (-0.0f32).to_bits();
+            assert_eq!(fast, exact.is_ok() && !negative_zero, "{r:?}");
+            // In a rollout, one bad record anywhere is seen, and validate agrees with the exact
+            // check either way.
+            let lim = RolloutLimits {
+                config_hash: 1,
+                n_actors: 1,
+                n_envs: 1,
+                n_actions,
+                max_records: 256,
+            };
+            for at in [0, 100, 255] {
+                let mut rollout = vec![record(1); 256];
+                rollout[at] = r;
+                let h = RolloutHeader {
+                    config_hash: 1,
+                    n_envs: 1,
+                    n_records: 256,
+                    ..RolloutHeader::default()
+                };
+                assert_eq!(records_surely_valid(&rollout, n_actions), fast, "{r:?}");
+                assert_eq!(validate(&h, &rollout, &lim), exact, "{r:?} at {at}");
+            }
         }
     }
 
