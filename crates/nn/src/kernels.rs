@@ -12,8 +12,9 @@
 //! Why not `nalgebra`'s `gemm`: for shapes above 5×5 it calls `matrixmultiply`, which allocates and
 //! packs a buffer on every call; at 32×32×64 that overhead dominates and breaks the crate's promise
 //! of no allocation in forward/backward. All three products here go through one register-tiled
-//! kernel, `C (+)= A B` with `A` column-major: an 8×4 tile of `C` stays in registers while the
-//! shared dimension streams through, so each load of `A` feeds four multiply-adds. The input
+//! kernel, `C (+)= A B` with `A` column-major: a 16×4 tile of `C` (8×4 without AVX2) stays in
+//! registers while the shared dimension streams through, so each load of `A` feeds four
+//! multiply-adds. The input
 //! gradient needs `Wᵀ` column-major, so it first transposes `W` into a caller-provided scratch
 //! buffer (n_in·n_out floats, far cheaper than the product). They are tested against `nalgebra`'s
 //! `gemm` on the same views.
@@ -82,11 +83,28 @@ fn gemm_avx2(
     c: &mut [f32],
     accumulate: bool,
 ) {
-    gemm_portable(m, n, kdim, a, b, c, accumulate);
+    gemm_tiled::<16>(m, n, kdim, a, b, c, accumulate);
 }
 
-#[inline(always)]
 fn gemm_portable(
+    m: usize,
+    n: usize,
+    kdim: usize,
+    a: &[f32],
+    b: Strided,
+    c: &mut [f32],
+    accumulate: bool,
+) {
+    gemm_tiled::<8>(m, n, kdim, a, b, c, accumulate);
+}
+
+/// `C (+)= A B` in tiles of at most `MAX_ROWS` rows × 4 columns. AVX2's sixteen 8-lane registers
+/// hold a 16×4 tile's accumulators (8 registers) with room for the loads: 12–15 % faster DQN
+/// updates and forwards than 8×4 tiles (`cargo bench -p rl`, README). SSE's sixteen 4-lane
+/// registers would spill a 16×4 tile, so the portable path stays at 8×4. Every element of `C`
+/// sums the same products in the same order whatever the tile, so the results are bit-identical.
+#[inline(always)]
+fn gemm_tiled<const MAX_ROWS: usize>(
     m: usize,
     n: usize,
     kdim: usize,
@@ -98,6 +116,10 @@ fn gemm_portable(
     debug_assert_eq!(a.len(), m * kdim);
     debug_assert_eq!(c.len(), m * n);
     let mut r0 = 0;
+    while MAX_ROWS >= 16 && r0 + 16 <= m {
+        tile_columns::<16>(m, n, kdim, a, r0, b, c, accumulate);
+        r0 += 16;
+    }
     while r0 + 8 <= m {
         tile_columns::<8>(m, n, kdim, a, r0, b, c, accumulate);
         r0 += 8;
@@ -314,20 +336,37 @@ mod tests {
 
     #[test]
     fn the_avx2_path_is_bit_identical_to_the_portable_one() {
-        for &(m, n, kdim) in &[(32, 64, 32), (2, 64, 32), (33, 7, 19), (64, 64, 64)] {
+        // Rows around the tile heights (16, 8, 4, 2, 1 and their sums), both layouts of B.
+        let shapes = [
+            (32, 64, 32),
+            (2, 64, 32),
+            (33, 7, 19),
+            (64, 64, 64),
+            (24, 9, 24),
+            (31, 5, 3),
+        ];
+        for &(m, n, kdim) in &shapes {
             let a = filled(m, kdim, 11);
             let bm = filled(kdim, n, 12);
-            let b = Strided {
+            let by_columns = Strided {
                 data: bm.as_slice(),
                 row_stride: 1,
                 col_stride: kdim,
             };
-            let mut portable = vec![0.5f32; m * n];
-            let mut dispatched = portable.clone();
-            gemm_portable(m, n, kdim, a.as_slice(), b, &mut portable, true);
-            gemm(m, n, kdim, a.as_slice(), b, &mut dispatched, true);
-            let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-            assert_eq!(bits(&portable), bits(&dispatched), "{m}x{n}x{kdim}");
+            let bt = bm.transpose();
+            let by_rows = Strided {
+                data: bt.as_slice(),
+                row_stride: n,
+                col_stride: 1,
+            };
+            for b in [by_columns, by_rows] {
+                let mut portable = vec![0.5f32; m * n];
+                let mut dispatched = portable.clone();
+                gemm_portable(m, n, kdim, a.as_slice(), b, &mut portable, true);
+                gemm(m, n, kdim, a.as_slice(), b, &mut dispatched, true);
+                let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(&portable), bits(&dispatched), "{m}x{n}x{kdim}");
+            }
         }
     }
 
