@@ -7,6 +7,7 @@
 use std::hint::black_box;
 use std::time::Instant;
 
+use anyhow::Context as _;
 use cartpole::{CartPole, CartPoleBatch, N_ACTIONS, OBS_DIM};
 use nn::loss::{self, QLoss, QTargets};
 use nn::{Adam, AdamConfig, HeadKind, HeadSpec, Init, NetSpec, Network};
@@ -32,7 +33,6 @@ pub(crate) fn quiet_train(
     args: &[&str],
     dir: &std::path::Path,
 ) -> anyhow::Result<std::process::ExitStatus> {
-    use anyhow::Context as _;
     use std::process::{Command, Stdio};
     Command::new(exe)
         .arg("train")
@@ -333,7 +333,12 @@ fn memcpy_messages_per_s(bytes: usize, seconds: f64) -> f64 {
 /// and 8 readers at hidden 24, 32, 64; the gradient round trip (an A3C actor's gradient to the
 /// learner and the params that answer it) at hidden 24, 32, 64 against memcpy of the same bytes.
 /// Throughput is records the reader received (and read) over the sender's sending window.
+///
+/// Ctrl-C or SIGTERM ends the case that is running early (its peers stopped as at its end), prints
+/// no figure for it, removes every case's shared memory and fails naming the case.
 pub fn ipc(seconds: f64) -> anyhow::Result<()> {
+    ctrlc::set_handler(roles::bench_ipc::interrupt)
+        .context("installing the Ctrl-C/SIGTERM handler")?;
     let mut runs = Vec::new();
     let result = ipc_cases(seconds, &mut runs);
     // A last sweep: a node torn down on another thread can leave its run's 16-byte management
@@ -382,6 +387,7 @@ fn ipc_cases(seconds: f64, runs: &mut Vec<roles::role::RunId>) -> anyhow::Result
                     (got, secs)
                 }
             };
+            stop_if_interrupted(&run)?;
             let rate = records as f64 / secs.max(1e-9);
             println!(
                 "bench ipc rollout size={size} mode={} transitions_per_s={rate:.0} bytes_per_s={:.0} memcpy_transitions_per_s={memcpy:.0} memcpy_ratio={:.2}",
@@ -470,6 +476,7 @@ fn ipc_cases(seconds: f64, runs: &mut Vec<roles::role::RunId>) -> anyhow::Result
                 latencies.extend(all.into_iter().flatten());
             }
         }
+        stop_if_interrupted(&run)?;
         latencies.sort_unstable();
         let q = |p| roles::bench_ipc::quantile(&latencies, p) as f64 / 1000.0;
         println!(
@@ -516,6 +523,7 @@ fn ipc_cases(seconds: f64, runs: &mut Vec<roles::role::RunId>) -> anyhow::Result
                     })?
                 }
             };
+            stop_if_interrupted(&run)?;
             let q = |p| roles::bench_ipc::quantile(&trips, p) as f64 / 1000.0;
             println!(
                 "bench ipc gradient hidden={hidden} n_params={n_params} mode={} rtt_p50_us={:.1} rtt_p99_us={:.1} max_us={:.1} round_trips={} answered={answered} memcpy_rtt_us={:.2}",
@@ -532,8 +540,23 @@ fn ipc_cases(seconds: f64, runs: &mut Vec<roles::role::RunId>) -> anyhow::Result
     Ok(())
 }
 
+/// Fails naming the case that was running when Ctrl-C or SIGTERM arrived (its figure would cover
+/// only part of its time, so it is not printed).
+fn stop_if_interrupted(run: &roles::role::RunId) -> anyhow::Result<()> {
+    if roles::bench_ipc::interrupted() {
+        anyhow::bail!(
+            "interrupted during case {}: its figure is not printed; the shared memory of every case is removed",
+            run.as_str()
+        );
+    }
+    Ok(())
+}
+
 /// `fulcrum bench-peer ...`: the far side of a process benchmark; prints what it measured.
 pub fn peer(kind: &str, run_id: &str, args: &PeerArgs) -> anyhow::Result<()> {
+    // A Ctrl-C at the terminal reaches the whole process group: the driver stops its peers in
+    // order (or they give up when it is gone), so a peer does not die of it mid-case.
+    ctrlc::set_handler(|| {}).context("installing the Ctrl-C/SIGTERM handler")?;
     let run = roles::role::RunId::new(run_id)?;
     match kind {
         "rollout-reader" => {

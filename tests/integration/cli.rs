@@ -138,6 +138,81 @@ fn bench_scaling_prints_costs_runs_and_the_model() {
     }
 }
 
+/// Processes whose command line mentions `needle` (peers of a benchmark name their run in it).
+fn processes_mentioning(needle: &str) -> Vec<String> {
+    fs::read_dir("/proc")
+        .expect("/proc")
+        .flatten()
+        .filter_map(|e| fs::read(e.path().join("cmdline")).ok())
+        .map(|c| String::from_utf8_lossy(&c).replace('\0', " "))
+        .filter(|c| c.contains(needle))
+        .collect()
+}
+
+#[test]
+fn an_interrupted_bench_ipc_stops_its_peers_names_the_case_and_cleans_up() {
+    use std::io::BufRead;
+    use std::os::unix::process::CommandExt;
+    // In its own process group, so that SIGINT to the group reaches the driver and its peers as
+    // a Ctrl-C at a terminal does.
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_fulcrum"))
+        .args(["bench", "ipc", "--seconds", "0.3"])
+        .env("RUST_LOG", "warn")
+        .process_group(0)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("spawn");
+    let pid = child.id();
+    let prefix = format!("bench-{pid}-");
+    let stdout = child.stdout.take().expect("stdout");
+    let (tx, lines) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        for line in std::io::BufReader::new(stdout)
+            .lines()
+            .map_while(Result::ok)
+        {
+            let _ = tx.send(line);
+        }
+    });
+    // Two figures printed: the third case (rollouts of 32 between processes) is under way.
+    for _ in 0..2 {
+        lines
+            .recv_timeout(std::time::Duration::from_secs(60))
+            .expect("a figure within a minute");
+    }
+    std::thread::sleep(std::time::Duration::from_millis(500));
+    assert!(
+        !processes_mentioning(&prefix).is_empty(),
+        "no peer of the bench found to interrupt"
+    );
+    // SAFETY: kill(2) on the process group of the child we spawned.
+    unsafe {
+        libc::kill(-(pid as libc::pid_t), libc::SIGINT);
+    }
+    let out = child.wait_with_output().expect("wait");
+    assert_eq!(out.status.code(), Some(2), "{}", text(&out.stderr));
+    assert!(
+        text(&out.stderr).contains(&format!("interrupted during case {prefix}")),
+        "{}",
+        text(&out.stderr)
+    );
+    // The peers were stopped by the driver, not killed by the signal, and nothing is left.
+    assert!(
+        !text(&out.stderr).contains("peer failed"),
+        "{}",
+        text(&out.stderr)
+    );
+    assert_eq!(processes_mentioning(&prefix), Vec::<String>::new());
+    let left: Vec<String> = fs::read_dir("/dev/shm")
+        .expect("/dev/shm")
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| n.starts_with(&format!("fulcrum_{prefix}")))
+        .collect();
+    assert!(left.is_empty(), "{left:?}");
+}
+
 #[test]
 fn bench_ipc_measures_processes_threads_and_memcpy_and_cleans_up() {
     let child = std::process::Command::new(env!("CARGO_BIN_EXE_fulcrum"))

@@ -4,10 +4,12 @@
 //! processes or threads; this module only measures.
 //!
 //! Coordination uses the control channel: a peer says Ready once its ports exist, the driver
-//! sends Stop when the time is up. Clocks: throughput is taken on the reader's own clock; a
+//! sends Stop when the time is up or it is interrupted ([`interrupt`]); a peer whose driver is
+//! gone gives up. Clocks: throughput is records the reader received over the sender's window; a
 //! latency is the reader's receive time minus the send time the publisher wrote into the params
 //! header's `acked` field (CLOCK_REALTIME, common to every process of the machine).
 
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use anyhow::bail;
@@ -20,6 +22,39 @@ use ipc::rollouts::{
     RolloutSender, TransitionRecord,
 };
 use ipc::wake::Inbox;
+
+/// Set when the driver is asked to stop (Ctrl-C, SIGTERM).
+static INTERRUPTED: AtomicBool = AtomicBool::new(false);
+
+/// Asks every measuring loop of this process to end early: the case that is running then stops
+/// its peers and returns as a finished one does, so its shared memory can be removed.
+pub fn interrupt() {
+    INTERRUPTED.store(true, Ordering::Relaxed);
+}
+
+/// True once [`interrupt`] was called.
+pub fn interrupted() -> bool {
+    INTERRUPTED.load(Ordering::Relaxed)
+}
+
+/// The process that drives a peer. A peer waits for the driver's Stop; one whose driver died
+/// before saying it (killed, or failed between its ports and its Stop) gives up instead of
+/// waiting for ever. An orphaned process is adopted by another, so its parent changes; a thread
+/// peer's parent is its driver's, which does not change while the driver lives.
+struct Driver(u32);
+
+impl Driver {
+    fn of_this_peer() -> Self {
+        Self(std::os::unix::process::parent_id())
+    }
+
+    fn check(&self) -> anyhow::Result<()> {
+        if std::os::unix::process::parent_id() != self.0 {
+            bail!("the benchmark's driver (pid {}) is gone", self.0);
+        }
+        Ok(())
+    }
+}
 
 /// The config hash of a benchmark run.
 const BENCH_HASH: u64 = 0x00be_0c4b_e0c4_be0c;
@@ -78,6 +113,7 @@ pub fn rollout_reader(run: &RunId, max_records: usize) -> anyhow::Result<u64> {
     let inbox = Inbox::new(&node, run, InboxName::Learner, 1)?;
     let mut control = control(&node, run, 1, ControlRole::Actor, 0)?;
     let mut reader = rollouts_in(&node, run, 1, max_records)?;
+    let driver = Driver::of_this_peer();
     control.send(ControlKind::Ready, 0)?;
     let mut records = 0u64;
     let mut checksum = 0.0f32;
@@ -92,6 +128,7 @@ pub fn rollout_reader(run: &RunId, max_records: usize) -> anyhow::Result<u64> {
                 break;
             }
             if !inbox.wait(Duration::from_millis(50))? {
+                driver.check()?;
                 control.update_connections()?;
             }
         }
@@ -135,7 +172,7 @@ pub fn rollout_sender<T>(
     sender.update_connections()?;
     let start = Instant::now();
     let mut sent = 0u64;
-    while start.elapsed().as_secs_f64() < seconds {
+    while start.elapsed().as_secs_f64() < seconds && !interrupted() {
         if sender.send(
             RolloutHeader {
                 seq: sent,
@@ -193,6 +230,7 @@ pub fn params_reader(
         .transpose()?;
     let mut out = vec![0.0f32; n_params];
     let mut lat = Vec::new();
+    let driver = Driver::of_this_peer();
     control.send(ControlKind::Ready, 0)?;
     loop {
         if let Some(r) = sub.latest(&mut out)? {
@@ -215,6 +253,7 @@ pub fn params_reader(
         } else if stopped(&mut control)? {
             break;
         } else if !inbox.wait(Duration::from_millis(50))? {
+            driver.check()?;
             control.update_connections()?;
         }
     }
@@ -248,7 +287,7 @@ pub fn params_publisher<T>(
     let mut reported = vec![false; readers];
     let start = Instant::now();
     let mut sent = 0u64;
-    while start.elapsed().as_secs_f64() < seconds {
+    while start.elapsed().as_secs_f64() < seconds && !interrupted() {
         // The send time travels in the ack field (the bench's readers know).
         let stamp = ParamsStamp {
             acked: now_ns(),
@@ -299,6 +338,7 @@ pub fn gradient_echo(run: &RunId, n_params: usize) -> anyhow::Result<u64> {
     let params_out = ParamsPublisher::new(&node, run, expect, 1)?;
     let mut params = vec![0.0f32; n_params];
     let mut answered = 0u64;
+    let driver = Driver::of_this_peer();
     control.send(ControlKind::Ready, 0)?;
     loop {
         let mut newest = None;
@@ -314,6 +354,7 @@ pub fn gradient_echo(run: &RunId, n_params: usize) -> anyhow::Result<u64> {
         } else if stopped(&mut control)? {
             break;
         } else if !inbox.wait(Duration::from_millis(50))? {
+            driver.check()?;
             control.update_connections()?;
             params_out.update_connections()?;
         }
@@ -377,7 +418,7 @@ pub fn gradient_round_trips<T>(
     }
     let mut trips = Vec::new();
     let start = Instant::now();
-    while start.elapsed().as_secs_f64() < seconds {
+    while start.elapsed().as_secs_f64() < seconds && !interrupted() {
         seq += 1;
         let sent = Instant::now();
         if !round(seq, Duration::from_secs(1))? {
