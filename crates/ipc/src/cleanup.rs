@@ -66,7 +66,12 @@ pub fn cleanup_dead_nodes(run: &RunId) -> Result<usize, PortError> {
     let config = names::config(run)?;
     let mut removed = 0;
     Node::<ipc::Service>::list(&config, |state| {
+        // A dead node whose details cannot be read (torn down half-way) would be cleaned with
+        // iceoryx2's global config, which looks up config files and names another prefix (so it
+        // cannot find this run's services, and warns). It is skipped: the prefix sweep of
+        // `remove_run_files` removes its files.
         if let NodeState::Dead(view) = state
+            && view.details().is_some()
             && view.try_remove_stale_resources().is_ok()
         {
             removed += 1;
