@@ -118,6 +118,9 @@ enum Command {
         /// Params readers report every version they take (a barrier).
         #[arg(long)]
         barrier: bool,
+        /// The driving `fulcrum bench ipc`: the peer gives up when it is gone.
+        #[arg(long)]
+        driver_pid: u32,
     },
     /// Run one role of a distributed run (what the launcher starts; also the `learner`,
     /// `actor` and `replay-server` binaries).
@@ -436,6 +439,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             readers,
             n_params,
             barrier,
+            driver_pid,
         } => {
             bench::peer(
                 &kind,
@@ -446,6 +450,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                     readers,
                     n_params,
                     barrier,
+                    driver_pid,
                 },
             )?;
             Ok(ExitCode::SUCCESS)

@@ -12,7 +12,7 @@ use cartpole::{CartPole, CartPoleBatch, N_ACTIONS, OBS_DIM};
 use nn::loss::{self, QLoss, QTargets};
 use nn::{Adam, AdamConfig, HeadKind, HeadSpec, Init, NetSpec, Network};
 use rand::SeedableRng;
-use roles::bench_ipc::Pacing;
+use roles::bench_ipc::{Driver, Pacing};
 
 /// A cheap action source, so the benchmark measures the env and not the RNG.
 struct XorShift(u64);
@@ -281,6 +281,7 @@ fn spawn_peer(args: &[String]) -> anyhow::Result<std::process::Child> {
     Ok(std::process::Command::new(exe)
         .arg("bench-peer")
         .args(args)
+        .args(["--driver-pid".to_string(), std::process::id().to_string()])
         .stdout(std::process::Stdio::piped())
         .stderr(std::process::Stdio::inherit())
         .spawn()?)
@@ -376,7 +377,7 @@ fn ipc_cases(seconds: f64, runs: &mut Vec<roles::role::RunId>) -> anyhow::Result
                 PeerMode::Thread => {
                     let reader_run = run.clone();
                     let reader = std::thread::spawn(move || {
-                        roles::bench_ipc::rollout_reader(&reader_run, size)
+                        roles::bench_ipc::rollout_reader(&reader_run, size, Driver(None))
                     });
                     let (secs, got) =
                         roles::bench_ipc::rollout_sender(&run, size, seconds, || {
@@ -453,7 +454,12 @@ fn ipc_cases(seconds: f64, runs: &mut Vec<roles::role::RunId>) -> anyhow::Result
                         let run = run.clone();
                         std::thread::spawn(move || {
                             roles::bench_ipc::params_reader(
-                                &run, k as u32, readers, n_params, pacing,
+                                &run,
+                                k as u32,
+                                readers,
+                                n_params,
+                                pacing,
+                                Driver(None),
                             )
                         })
                     })
@@ -515,7 +521,7 @@ fn ipc_cases(seconds: f64, runs: &mut Vec<roles::role::RunId>) -> anyhow::Result
                 PeerMode::Thread => {
                     let echo_run = run.clone();
                     let echo = std::thread::spawn(move || {
-                        roles::bench_ipc::gradient_echo(&echo_run, n_params)
+                        roles::bench_ipc::gradient_echo(&echo_run, n_params, Driver(None))
                     });
                     roles::bench_ipc::gradient_round_trips(&run, n_params, seconds, || {
                         echo.join()
@@ -558,9 +564,25 @@ pub fn peer(kind: &str, run_id: &str, args: &PeerArgs) -> anyhow::Result<()> {
     // order (or they give up when it is gone), so a peer does not die of it mid-case.
     ctrlc::set_handler(|| {}).context("installing the Ctrl-C/SIGTERM handler")?;
     let run = roles::role::RunId::new(run_id)?;
+    let driver = Driver(Some(args.driver_pid));
+    let measured = peer_measure(kind, &run, args, driver);
+    // A driver that is gone cannot remove the run's files; the last of its peers does (while
+    // another is alive the removal is refused, and that one tries in turn).
+    if driver.is_gone() {
+        let _ = roles::role::clean_run(&run);
+    }
+    measured
+}
+
+fn peer_measure(
+    kind: &str,
+    run: &roles::role::RunId,
+    args: &PeerArgs,
+    driver: Driver,
+) -> anyhow::Result<()> {
     match kind {
         "rollout-reader" => {
-            let got = roles::bench_ipc::rollout_reader(&run, args.max_records)?;
+            let got = roles::bench_ipc::rollout_reader(run, args.max_records, driver)?;
             println!("{got}");
         }
         "params-reader" => {
@@ -570,17 +592,18 @@ pub fn peer(kind: &str, run_id: &str, args: &PeerArgs) -> anyhow::Result<()> {
                 IDLE_READERS
             };
             let lat = roles::bench_ipc::params_reader(
-                &run,
+                run,
                 args.index,
                 args.readers,
                 args.n_params,
                 pacing,
+                driver,
             )?;
             let text: Vec<String> = lat.iter().map(u64::to_string).collect();
             println!("{}", text.join(" "));
         }
         "gradient-echo" => {
-            let answered = roles::bench_ipc::gradient_echo(&run, args.n_params)?;
+            let answered = roles::bench_ipc::gradient_echo(run, args.n_params, driver)?;
             println!("{answered}");
         }
         other => anyhow::bail!("unknown benchmark peer {other:?}"),
@@ -601,4 +624,6 @@ pub struct PeerArgs {
     pub n_params: usize,
     /// Params readers report every version (the publisher's barrier).
     pub barrier: bool,
+    /// The driver's pid: the peer gives up when it is no longer its parent.
+    pub driver_pid: u32,
 }

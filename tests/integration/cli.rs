@@ -150,6 +150,42 @@ fn processes_mentioning(needle: &str) -> Vec<String> {
 }
 
 #[test]
+fn a_bench_peer_whose_driver_is_gone_gives_up_and_removes_the_runs_files() {
+    // No process has this pid, so the peer's parent (this test) is not its driver.
+    let run = format!("bench-{}-lone", std::process::id());
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_fulcrum"))
+        .args(["bench-peer", "rollout-reader", "--run-id", &run])
+        .args(["--driver-pid", "4294967295"])
+        .env("RUST_LOG", "warn")
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("spawn");
+    let started = std::time::Instant::now();
+    while child.try_wait().expect("try_wait").is_none() {
+        if started.elapsed() > std::time::Duration::from_secs(20) {
+            let _ = child.kill();
+            panic!("the peer still waits for a driver that is gone, after 20 s");
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    let out = child.wait_with_output().expect("wait");
+    assert_eq!(out.status.code(), Some(2), "{}", text(&out.stderr));
+    assert!(
+        text(&out.stderr).contains("the benchmark's driver (pid 4294967295) is gone"),
+        "{}",
+        text(&out.stderr)
+    );
+    let left: Vec<String> = fs::read_dir("/dev/shm")
+        .expect("/dev/shm")
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| n.starts_with(&format!("fulcrum_{run}_")))
+        .collect();
+    assert!(left.is_empty(), "{left:?}");
+}
+
+#[test]
 fn an_interrupted_bench_ipc_stops_its_peers_names_the_case_and_cleans_up() {
     use std::io::BufRead;
     use std::os::unix::process::CommandExt;

@@ -37,22 +37,26 @@ pub fn interrupted() -> bool {
     INTERRUPTED.load(Ordering::Relaxed)
 }
 
-/// The process that drives a peer. A peer waits for the driver's Stop; one whose driver died
-/// before saying it (killed, or failed between its ports and its Stop) gives up instead of
-/// waiting for ever. An orphaned process is adopted by another, so its parent changes; a thread
-/// peer's parent is its driver's, which does not change while the driver lives.
-struct Driver(u32);
+/// The process that drives a peer process (`None` for a peer thread, which dies with its driver).
+/// A peer waits for the driver's Stop; a peer process whose driver died before saying it (killed,
+/// or failed between its ports and its Stop) gives up instead of waiting for ever. An orphaned
+/// process is adopted by another, so its parent is no longer the driver; the driver's pid comes
+/// from the driver itself, so a driver that died before the peer started is noticed too.
+#[derive(Debug, Clone, Copy)]
+pub struct Driver(pub Option<u32>);
 
 impl Driver {
-    fn of_this_peer() -> Self {
-        Self(std::os::unix::process::parent_id())
+    /// True when this is a peer process and its driver is no longer its parent.
+    pub fn is_gone(self) -> bool {
+        self.0
+            .is_some_and(|pid| std::os::unix::process::parent_id() != pid)
     }
 
-    fn check(&self) -> anyhow::Result<()> {
-        if std::os::unix::process::parent_id() != self.0 {
-            bail!("the benchmark's driver (pid {}) is gone", self.0);
+    fn check(self) -> anyhow::Result<()> {
+        match self.0 {
+            Some(pid) if self.is_gone() => bail!("the benchmark's driver (pid {pid}) is gone"),
+            _ => Ok(()),
         }
-        Ok(())
     }
 }
 
@@ -108,12 +112,11 @@ fn stopped(control: &mut Control) -> anyhow::Result<bool> {
 }
 
 /// The reader side: takes rollouts until the driver says Stop; returns the records it received.
-pub fn rollout_reader(run: &RunId, max_records: usize) -> anyhow::Result<u64> {
+pub fn rollout_reader(run: &RunId, max_records: usize, driver: Driver) -> anyhow::Result<u64> {
     let node = names::node(run, "actor-0")?;
     let inbox = Inbox::new(&node, run, InboxName::Learner, 1)?;
     let mut control = control(&node, run, 1, ControlRole::Actor, 0)?;
     let mut reader = rollouts_in(&node, run, 1, max_records)?;
-    let driver = Driver::of_this_peer();
     control.send(ControlKind::Ready, 0)?;
     let mut records = 0u64;
     let mut checksum = 0.0f32;
@@ -218,6 +221,7 @@ pub fn params_reader(
     readers: usize,
     n_params: usize,
     pacing: Pacing,
+    driver: Driver,
 ) -> anyhow::Result<Latencies> {
     let node = names::node(run, &format!("actor-{index}"))?;
     let inbox = Inbox::new(&node, run, InboxName::Actors, readers)?;
@@ -230,7 +234,6 @@ pub fn params_reader(
         .transpose()?;
     let mut out = vec![0.0f32; n_params];
     let mut lat = Vec::new();
-    let driver = Driver::of_this_peer();
     control.send(ControlKind::Ready, 0)?;
     loop {
         if let Some(r) = sub.latest(&mut out)? {
@@ -329,7 +332,7 @@ pub fn params_publisher<T>(
 /// The learner side of the gradient round trip: reads every gradient (applying it to its params,
 /// as a learner reads one) and answers each with params of the same size whose version is the
 /// gradient's sequence number + 1, until Stop. Returns the gradients answered.
-pub fn gradient_echo(run: &RunId, n_params: usize) -> anyhow::Result<u64> {
+pub fn gradient_echo(run: &RunId, n_params: usize, driver: Driver) -> anyhow::Result<u64> {
     let node = names::node(run, "learner")?;
     let inbox = Inbox::new(&node, run, InboxName::Learner, 1)?;
     let mut control = control(&node, run, 1, ControlRole::Actor, 0)?;
@@ -338,7 +341,6 @@ pub fn gradient_echo(run: &RunId, n_params: usize) -> anyhow::Result<u64> {
     let params_out = ParamsPublisher::new(&node, run, expect, 1)?;
     let mut params = vec![0.0f32; n_params];
     let mut answered = 0u64;
-    let driver = Driver::of_this_peer();
     control.send(ControlKind::Ready, 0)?;
     loop {
         let mut newest = None;
