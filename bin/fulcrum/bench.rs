@@ -341,7 +341,13 @@ pub fn ipc(seconds: f64) -> anyhow::Result<()> {
     ctrlc::set_handler(roles::bench_ipc::interrupt)
         .context("installing the Ctrl-C/SIGTERM handler")?;
     let mut runs = Vec::new();
-    let result = ipc_cases(seconds, &mut runs);
+    let mut result = ipc_cases(seconds, &mut runs);
+    // The signal can also interrupt a system call of the running case (iceoryx2 then fails with
+    // `Interrupt`): that failure is the interruption, reported as one.
+    if let (Err(e), true, Some(run)) = (&result, roles::bench_ipc::interrupted(), runs.last()) {
+        tracing::debug!("the interrupted case ended with: {e:#}");
+        result = Err(interrupted_error(run));
+    }
     // A last sweep: a node torn down on another thread can leave its run's 16-byte management
     // file after the per-case cleanup (seen once in a while in thread mode).
     for run in &runs {
@@ -550,19 +556,29 @@ fn ipc_cases(seconds: f64, runs: &mut Vec<roles::role::RunId>) -> anyhow::Result
 /// only part of its time, so it is not printed).
 fn stop_if_interrupted(run: &roles::role::RunId) -> anyhow::Result<()> {
     if roles::bench_ipc::interrupted() {
-        anyhow::bail!(
-            "interrupted during case {}: its figure is not printed; the shared memory of every case is removed",
-            run.as_str()
-        );
+        return Err(interrupted_error(run));
     }
     Ok(())
+}
+
+fn interrupted_error(run: &roles::role::RunId) -> anyhow::Error {
+    anyhow::anyhow!(
+        "interrupted during case {}: its figure is not printed; the shared memory of every case is removed",
+        run.as_str()
+    )
 }
 
 /// `fulcrum bench-peer ...`: the far side of a process benchmark; prints what it measured.
 pub fn peer(kind: &str, run_id: &str, args: &PeerArgs) -> anyhow::Result<()> {
     // A Ctrl-C at the terminal reaches the whole process group: the driver stops its peers in
-    // order (or they give up when it is gone), so a peer does not die of it mid-case.
-    ctrlc::set_handler(|| {}).context("installing the Ctrl-C/SIGTERM handler")?;
+    // order (or they give up when it is gone), so a peer ignores it. Ignored, not caught: a caught
+    // signal would interrupt the system call under way, and iceoryx2 fails on that (`Interrupt`).
+    for signal in [libc::SIGINT, libc::SIGTERM] {
+        // SAFETY: signal(2) setting a disposition of SIG_IGN; no handler runs.
+        if unsafe { libc::signal(signal, libc::SIG_IGN) } == libc::SIG_ERR {
+            anyhow::bail!("could not ignore signal {signal}");
+        }
+    }
     let run = roles::role::RunId::new(run_id)?;
     let driver = Driver(Some(args.driver_pid));
     let measured = peer_measure(kind, &run, args, driver);

@@ -138,6 +138,16 @@ fn bench_scaling_prints_costs_runs_and_the_model() {
     }
 }
 
+/// Files in /dev/shm whose names start with `prefix`.
+fn shm_files_starting_with(prefix: &str) -> Vec<String> {
+    fs::read_dir("/dev/shm")
+        .expect("/dev/shm")
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| n.starts_with(prefix))
+        .collect()
+}
+
 /// Processes whose command line mentions `needle` (peers of a benchmark name their run in it).
 fn processes_mentioning(needle: &str) -> Vec<String> {
     fs::read_dir("/proc")
@@ -176,12 +186,7 @@ fn a_bench_peer_whose_driver_is_gone_gives_up_and_removes_the_runs_files() {
         "{}",
         text(&out.stderr)
     );
-    let left: Vec<String> = fs::read_dir("/dev/shm")
-        .expect("/dev/shm")
-        .flatten()
-        .map(|e| e.file_name().to_string_lossy().into_owned())
-        .filter(|n| n.starts_with(&format!("fulcrum_{run}_")))
-        .collect();
+    let left = shm_files_starting_with(&format!("fulcrum_{run}_"));
     assert!(left.is_empty(), "{left:?}");
 }
 
@@ -240,12 +245,7 @@ fn an_interrupted_bench_ipc_stops_its_peers_names_the_case_and_cleans_up() {
         text(&out.stderr)
     );
     assert_eq!(processes_mentioning(&prefix), Vec::<String>::new());
-    let left: Vec<String> = fs::read_dir("/dev/shm")
-        .expect("/dev/shm")
-        .flatten()
-        .map(|e| e.file_name().to_string_lossy().into_owned())
-        .filter(|n| n.starts_with(&format!("fulcrum_{prefix}")))
-        .collect();
+    let left = shm_files_starting_with(&format!("fulcrum_{prefix}"));
     assert!(left.is_empty(), "{left:?}");
 }
 
@@ -314,12 +314,7 @@ fn bench_ipc_measures_processes_threads_and_memcpy_and_cleans_up() {
         );
     }
     // Its runs (named after its pid) leave nothing in shared memory.
-    let left: Vec<String> = fs::read_dir("/dev/shm")
-        .expect("/dev/shm")
-        .flatten()
-        .map(|e| e.file_name().to_string_lossy().into_owned())
-        .filter(|n| n.starts_with(&prefix))
-        .collect();
+    let left = shm_files_starting_with(&prefix);
     assert!(left.is_empty(), "{left:?}");
 }
 
