@@ -111,6 +111,32 @@ fn stopped(control: &mut Control) -> anyhow::Result<bool> {
         .any(|m| m.kind == ControlKind::Stop && m.role == ControlRole::Launcher))
 }
 
+/// What a peer with nothing to take found.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Idle {
+    /// The driver said Stop.
+    Stop,
+    /// A wake-up came.
+    Woken,
+    /// Nothing came for a while: the driver is still there (else an error) and the peer's
+    /// control ports are connected to any that appeared late.
+    Quiet,
+}
+
+/// A peer's step when it has nothing to take: ends at the driver's Stop, else waits for a
+/// wake-up.
+fn idle(control: &mut Control, inbox: &Inbox, driver: Driver) -> anyhow::Result<Idle> {
+    if stopped(control)? {
+        return Ok(Idle::Stop);
+    }
+    if inbox.wait(Duration::from_millis(50))? {
+        return Ok(Idle::Woken);
+    }
+    driver.check()?;
+    control.update_connections()?;
+    Ok(Idle::Quiet)
+}
+
 /// The reader side: takes rollouts until the driver says Stop; returns the records it received.
 pub fn rollout_reader(run: &RunId, max_records: usize, driver: Driver) -> anyhow::Result<u64> {
     let node = names::node(run, "actor-0")?;
@@ -126,14 +152,8 @@ pub fn rollout_reader(run: &RunId, max_records: usize, driver: Driver) -> anyhow
             records += r.len() as u64;
             checksum += r.iter().map(|t| t.reward + t.obs[0]).sum::<f32>();
         })?;
-        if got == 0 {
-            if stopped(&mut control)? {
-                break;
-            }
-            if !inbox.wait(Duration::from_millis(50))? {
-                driver.check()?;
-                control.update_connections()?;
-            }
+        if got == 0 && idle(&mut control, &inbox, driver)? == Idle::Stop {
+            break;
         }
     }
     std::hint::black_box(checksum);
@@ -253,11 +273,8 @@ pub fn params_reader(
                 };
                 reports.send(header, 0, |_| unreachable!("an empty rollout"))?;
             }
-        } else if stopped(&mut control)? {
+        } else if idle(&mut control, &inbox, driver)? == Idle::Stop {
             break;
-        } else if !inbox.wait(Duration::from_millis(50))? {
-            driver.check()?;
-            control.update_connections()?;
         }
     }
     lat.sort_unstable();
@@ -353,12 +370,12 @@ pub fn gradient_echo(run: &RunId, n_params: usize, driver: Driver) -> anyhow::Re
         if let Some(seq) = newest {
             params_out.publish(&params, ParamsStamp::at(seq + 1))?;
             answered += 1;
-        } else if stopped(&mut control)? {
-            break;
-        } else if !inbox.wait(Duration::from_millis(50))? {
-            driver.check()?;
-            control.update_connections()?;
-            params_out.update_connections()?;
+        } else {
+            match idle(&mut control, &inbox, driver)? {
+                Idle::Stop => break,
+                Idle::Woken => {}
+                Idle::Quiet => params_out.update_connections()?,
+            }
         }
     }
     Ok(answered)
