@@ -342,11 +342,15 @@ pub fn ipc(seconds: f64) -> anyhow::Result<()> {
         .context("installing the Ctrl-C/SIGTERM handler")?;
     let mut runs = Vec::new();
     let mut result = ipc_cases(seconds, &mut runs);
-    // The signal can also interrupt a system call of the running case (iceoryx2 then fails with
-    // `Interrupt`): that failure is the interruption, reported as one.
+    // A case ends early when interrupted (`stop_if_interrupted`), or fails because the signal
+    // interrupted one of its system calls (iceoryx2 then fails with `Interrupt`): either way the
+    // interruption is what is reported.
     if let (Err(e), true, Some(run)) = (&result, roles::bench_ipc::interrupted(), runs.last()) {
         tracing::debug!("the interrupted case ended with: {e:#}");
-        result = Err(interrupted_error(run));
+        result = Err(anyhow::anyhow!(
+            "interrupted during case {}: its figure is not printed; the shared memory of every case is removed",
+            run.as_str()
+        ));
     }
     // A last sweep: a node torn down on another thread can leave its run's 16-byte management
     // file after the per-case cleanup (seen once in a while in thread mode).
@@ -394,7 +398,7 @@ fn ipc_cases(seconds: f64, runs: &mut Vec<roles::role::RunId>) -> anyhow::Result
                     (got, secs)
                 }
             };
-            stop_if_interrupted(&run)?;
+            stop_if_interrupted()?;
             let rate = records as f64 / secs.max(1e-9);
             println!(
                 "bench ipc rollout size={size} mode={} transitions_per_s={rate:.0} bytes_per_s={:.0} memcpy_transitions_per_s={memcpy:.0} memcpy_ratio={:.2}",
@@ -488,7 +492,7 @@ fn ipc_cases(seconds: f64, runs: &mut Vec<roles::role::RunId>) -> anyhow::Result
                 latencies.extend(all.into_iter().flatten());
             }
         }
-        stop_if_interrupted(&run)?;
+        stop_if_interrupted()?;
         latencies.sort_unstable();
         let q = |p| roles::bench_ipc::quantile(&latencies, p) as f64 / 1000.0;
         println!(
@@ -535,7 +539,7 @@ fn ipc_cases(seconds: f64, runs: &mut Vec<roles::role::RunId>) -> anyhow::Result
                     })?
                 }
             };
-            stop_if_interrupted(&run)?;
+            stop_if_interrupted()?;
             let q = |p| roles::bench_ipc::quantile(&trips, p) as f64 / 1000.0;
             println!(
                 "bench ipc gradient hidden={hidden} n_params={n_params} mode={} rtt_p50_us={:.1} rtt_p99_us={:.1} max_us={:.1} round_trips={} answered={answered} memcpy_rtt_us={:.2}",
@@ -552,20 +556,13 @@ fn ipc_cases(seconds: f64, runs: &mut Vec<roles::role::RunId>) -> anyhow::Result
     Ok(())
 }
 
-/// Fails naming the case that was running when Ctrl-C or SIGTERM arrived (its figure would cover
-/// only part of its time, so it is not printed).
-fn stop_if_interrupted(run: &roles::role::RunId) -> anyhow::Result<()> {
+/// Ends the case when Ctrl-C or SIGTERM arrived during it: its figure would cover only part of
+/// its time, so it is not printed (`ipc` names the case in the error).
+fn stop_if_interrupted() -> anyhow::Result<()> {
     if roles::bench_ipc::interrupted() {
-        return Err(interrupted_error(run));
+        anyhow::bail!("interrupted");
     }
     Ok(())
-}
-
-fn interrupted_error(run: &roles::role::RunId) -> anyhow::Error {
-    anyhow::anyhow!(
-        "interrupted during case {}: its figure is not printed; the shared memory of every case is removed",
-        run.as_str()
-    )
 }
 
 /// `fulcrum bench-peer ...`: the far side of a process benchmark; prints what it measured.
