@@ -222,11 +222,16 @@ fn an_interrupted_bench_ipc_stops_its_peers_names_the_case_and_cleans_up() {
             .recv_timeout(std::time::Duration::from_secs(60))
             .expect("a figure within a minute");
     }
-    std::thread::sleep(std::time::Duration::from_millis(500));
-    assert!(
-        !processes_mentioning(&prefix).is_empty(),
-        "no peer of the bench found to interrupt"
-    );
+    // Interrupted while a peer process of its is running (the case starts with its memcpy
+    // baseline, then spawns the peer).
+    let looking = std::time::Instant::now();
+    while processes_mentioning(&prefix).is_empty() {
+        assert!(
+            looking.elapsed() < std::time::Duration::from_secs(20),
+            "no peer of the bench found to interrupt"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
     // SAFETY: kill(2) on the process group of the child we spawned.
     unsafe {
         libc::kill(-(pid as libc::pid_t), libc::SIGINT);
