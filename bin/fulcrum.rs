@@ -8,18 +8,10 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand, ValueEnum};
 
-#[path = "fulcrum/bench.rs"]
-mod bench;
-#[path = "fulcrum/faults.rs"]
-mod faults;
 #[path = "fulcrum/reproduce.rs"]
 mod reproduce;
 #[path = "role_cli.rs"]
 mod role_cli;
-#[path = "fulcrum/scaling.rs"]
-mod scaling;
-#[path = "fulcrum/solve.rs"]
-mod solve;
 #[path = "fulcrum/train.rs"]
 mod train;
 
@@ -284,9 +276,6 @@ enum ModeArg {
     Thread,
 }
 
-/// Actors of a `fulcrum train` run when neither `--actors` nor the config file sets them.
-pub(crate) const TRAIN_DEFAULT_ACTORS: usize = 2;
-
 impl TrainArgs {
     fn overrides(&self) -> roles::config_file::Overrides {
         roles::config_file::Overrides {
@@ -297,7 +286,7 @@ impl TrainArgs {
             episodes: self.episodes,
             actors: self.actors.map(|a| a as usize),
             envs_per_actor: self.envs_per_actor.map(|e| e as usize),
-            default_actors: Some(TRAIN_DEFAULT_ACTORS),
+            default_actors: Some(roles::config_file::TRAIN_DEFAULT_ACTORS),
         }
     }
 }
@@ -441,10 +430,10 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             barrier,
             driver_pid,
         } => {
-            bench::peer(
+            bench::ipc::peer(
                 &kind,
                 &run_id,
-                &bench::PeerArgs {
+                &bench::ipc::PeerArgs {
                     max_records,
                     index,
                     readers,
@@ -536,14 +525,14 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             config,
         } => {
             match target {
-                BenchTarget::Env => bench::env(seconds),
-                BenchTarget::Nn => bench::nn(seconds)?,
-                BenchTarget::Ipc => bench::ipc(seconds)?,
-                BenchTarget::Faults => faults::faults(seeds.unwrap_or(3))?,
-                BenchTarget::Scaling => scaling::scaling(&scaling::ScalingBench {
+                BenchTarget::Env => bench::kernels::env(seconds),
+                BenchTarget::Nn => bench::kernels::nn(seconds)?,
+                BenchTarget::Ipc => bench::ipc::ipc(seconds)?,
+                BenchTarget::Faults => bench::faults::faults(seeds.unwrap_or(3))?,
+                BenchTarget::Scaling => bench::scaling::scaling(&bench::scaling::ScalingBench {
                     algos: match algos {
                         Some(list) => parse_algos(&list)?,
-                        None => scaling::DEFAULT_ALGOS.to_vec(),
+                        None => bench::scaling::DEFAULT_ALGOS.to_vec(),
                     },
                     hidden: hidden as usize,
                     actors: parse_counts("--actors", &actors, 64)?,
@@ -551,7 +540,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                     envs_per_actor: parse_counts("--envs-per-actor", &envs_per_actor, 4096)?,
                     seconds,
                 })?,
-                BenchTarget::Solve => solve::solve(&solve::SolveBench {
+                BenchTarget::Solve => bench::solve::solve(&bench::solve::SolveBench {
                     algos: parse_algos(algos.as_deref().unwrap_or("all"))?,
                     hidden: hidden as usize,
                     seeds: seeds.unwrap_or(10),

@@ -1,14 +1,19 @@
 //! The dependency arrows of DESIGN.md §1, checked on `cargo metadata`.
 //!
-//! Allowed: `rl -> nn, cartpole`; `roles -> rl, ipc`; `launch -> roles`; root -> roles, launch,
-//! report. Forbidden: `nn`/`cartpole` -> any workspace crate; `rl -> ipc`; `ipc -> rl, nn`; tokio in
-//! any package but `launch`.
+//! Allowed: `rl -> nn, cartpole`; `roles -> rl, ipc`; `launch -> roles`; `bench -> roles, report`;
+//! root -> roles, launch, report, bench. Forbidden: `nn`/`cartpole` -> any workspace crate;
+//! `rl -> ipc`; `ipc -> rl, nn`; tokio in any package but `launch`; `bench` in any package but the
+//! root. And no edge is declared that the package's code does not use.
 
 use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
 use std::process::Command;
 
 /// Package name -> names of its declared (normal, build and dev) dependencies.
 type Graph = BTreeMap<String, Vec<String>>;
+
+/// Package name -> the directories its code lives in.
+type Sources = BTreeMap<String, Vec<PathBuf>>;
 
 fn forbidden_edges(graph: &Graph) -> Vec<String> {
     let members: Vec<&str> = graph.keys().map(String::as_str).collect();
@@ -21,6 +26,7 @@ fn forbidden_edges(graph: &Graph) -> Vec<String> {
                 ("rl", "ipc") => true,
                 ("ipc", "rl" | "nn") => true,
                 (p, "tokio") if p != "launch" => true,
+                (p, "bench") if p != "fulcrum" => true,
                 _ => false,
             };
             if forbidden {
@@ -31,7 +37,38 @@ fn forbidden_edges(graph: &Graph) -> Vec<String> {
     problems
 }
 
-fn workspace_graph() -> Graph {
+/// The edges of `graph` whose dependency no source file of the package names (as `dep::` or
+/// `use dep`, with `-` read as `_`).
+fn unused_edges(graph: &Graph, code: impl Fn(&str) -> String) -> Vec<String> {
+    let mut problems = Vec::new();
+    for (package, deps) in graph {
+        let text = code(package);
+        for dep in deps {
+            let ident = dep.replace('-', "_");
+            if !text.contains(&format!("{ident}::")) && !text.contains(&format!("use {ident}")) {
+                problems.push(format!("{package} -> {dep}"));
+            }
+        }
+    }
+    problems
+}
+
+/// Every `.rs` file below `dir`, concatenated.
+fn rust_text(dir: &Path, out: &mut String) {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return;
+    };
+    for entry in entries.flatten() {
+        let path = entry.path();
+        if path.is_dir() {
+            rust_text(&path, out);
+        } else if path.extension().is_some_and(|e| e == "rs") {
+            out.push_str(&std::fs::read_to_string(&path).unwrap_or_default());
+        }
+    }
+}
+
+fn workspace_metadata() -> (Graph, Sources) {
     let output = Command::new(env!("CARGO"))
         .args([
             "metadata",
@@ -51,25 +88,38 @@ fn workspace_graph() -> Graph {
     let metadata: serde_json::Value =
         serde_json::from_slice(&output.stdout).expect("cargo metadata prints JSON");
     let packages = metadata["packages"].as_array().expect("packages array");
-    packages
-        .iter()
-        .map(|p| {
-            let name = p["name"].as_str().expect("package name").to_owned();
-            let deps = p["dependencies"]
-                .as_array()
-                .expect("dependencies array")
-                .iter()
-                .map(|d| d["name"].as_str().expect("dependency name").to_owned())
-                .collect();
-            (name, deps)
-        })
-        .collect()
+    let mut graph = Graph::new();
+    let mut sources = Sources::new();
+    for p in packages {
+        let name = p["name"].as_str().expect("package name").to_owned();
+        let deps = p["dependencies"]
+            .as_array()
+            .expect("dependencies array")
+            .iter()
+            .map(|d| d["name"].as_str().expect("dependency name").to_owned())
+            .collect();
+        let dir = Path::new(p["manifest_path"].as_str().expect("manifest path"))
+            .parent()
+            .expect("a manifest's directory")
+            .to_owned();
+        // The root package's code is its binaries and tests; crates/ holds the other packages.
+        let dirs = if name == "fulcrum" {
+            vec![dir.join("bin"), dir.join("tests/integration")]
+        } else {
+            vec![dir]
+        };
+        graph.insert(name.clone(), deps);
+        sources.insert(name, dirs);
+    }
+    (graph, sources)
 }
 
 #[test]
 fn workspace_has_no_forbidden_dependency_edge() {
-    let graph = workspace_graph();
-    for crate_name in ["fulcrum", "cartpole", "nn", "rl", "ipc", "roles", "report"] {
+    let (graph, _) = workspace_metadata();
+    for crate_name in [
+        "fulcrum", "cartpole", "nn", "rl", "ipc", "roles", "launch", "report", "bench",
+    ] {
         assert!(
             graph.contains_key(crate_name),
             "{crate_name} is a workspace member"
@@ -106,9 +156,40 @@ fn the_rule_catches_each_forbidden_edge() {
         ("ipc", "rl"),
         ("ipc", "nn"),
         ("roles", "tokio"),
+        ("roles", "bench"),
+        ("launch", "bench"),
     ] {
         let mut bad = allowed.clone();
         bad.get_mut(package).expect("package").push(dep.to_owned());
         assert_eq!(forbidden_edges(&bad), [format!("{package} -> {dep}")]);
     }
+}
+
+#[test]
+fn every_declared_dependency_is_used() {
+    let (graph, sources) = workspace_metadata();
+    let problems = unused_edges(&graph, |package| {
+        let mut text = String::new();
+        for dir in &sources[package] {
+            rust_text(dir, &mut text);
+        }
+        text
+    });
+    assert!(
+        problems.is_empty(),
+        "dependencies declared but not used: {problems:?}"
+    );
+}
+
+#[test]
+fn the_unused_rule_catches_an_edge_no_code_names() {
+    let graph: Graph = [(
+        "launch".to_owned(),
+        vec!["roles".to_owned(), "rl".to_owned()],
+    )]
+    .into();
+    let code = |_: &str| "use roles::role::RunContext;\nlet x = tokio_util::x();".to_owned();
+    assert_eq!(unused_edges(&graph, code), ["launch -> rl"]);
+    let graph: Graph = [("p".to_owned(), vec!["tiny-skia".to_owned()])].into();
+    assert!(unused_edges(&graph, |_| "tiny_skia::Pixmap".to_owned()).is_empty());
 }

@@ -77,19 +77,28 @@ pub fn settling_time(curve: &[f64], band: f64) -> Option<usize> {
     Some(last_outside.map_or(0, |i| i + 1))
 }
 
-/// Median (mean of the two middle values for an even count).
-pub fn median(values: &[f64]) -> Option<f64> {
+/// Quantile `q` (0 to 1) of `values` by linear interpolation between the closest ranks (numpy's
+/// default, Hyndman & Fan's type 7); `None` for no values. The one quantile of the workspace:
+/// medians, quartiles and latency percentiles all use it.
+pub fn quantile(values: &[f64], q: f64) -> Option<f64> {
     if values.is_empty() {
         return None;
     }
     let mut v = values.to_vec();
     v.sort_by(f64::total_cmp);
-    let mid = v.len() / 2;
-    Some(if v.len() % 2 == 1 {
-        v[mid]
-    } else {
-        (v[mid - 1] + v[mid]) / 2.0
-    })
+    let pos = q.clamp(0.0, 1.0) * (v.len() - 1) as f64;
+    let (lo, hi) = (pos.floor() as usize, pos.ceil() as usize);
+    if lo == hi {
+        return Some(v[lo]);
+    }
+    // At 0.5 this is exactly the mean of the two middle values (halving is exact).
+    let frac = pos - lo as f64;
+    Some(v[lo] * (1.0 - frac) + v[hi] * frac)
+}
+
+/// Median (mean of the two middle values for an even count).
+pub fn median(values: &[f64]) -> Option<f64> {
+    quantile(values, 0.5)
 }
 
 /// Median where `None` counts as +∞ (e.g. "never solved"): undefined when more than half are None.
@@ -208,6 +217,20 @@ mod tests {
     fn statistics_across_seeds() {
         assert_eq!(median(&[3.0, 1.0, 2.0]), Some(2.0));
         assert_eq!(median(&[4.0, 1.0, 2.0, 3.0]), Some(2.5));
+        // Type 7 against a naive loop over ranks: numpy.quantile([1, 2, 4, 8, 16], q).
+        let v = [16.0, 1.0, 8.0, 2.0, 4.0];
+        for (q, want) in [
+            (0.0, 1.0),
+            (0.25, 2.0),
+            (0.3, 2.4),
+            (0.5, 4.0),
+            (0.9, 12.8),
+            (1.0, 16.0),
+        ] {
+            let got = quantile(&v, q).expect("values");
+            assert!((got - want).abs() < 1e-12, "q {q}: {got} against {want}");
+        }
+        assert_eq!(quantile(&[], 0.5), None);
         assert_eq!(
             median_with_unsolved(&[Some(1.0), None, Some(3.0)]),
             Some(3.0)

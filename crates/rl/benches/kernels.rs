@@ -12,7 +12,7 @@ use rl::actor::{PolicyActor, ValueActor};
 use rl::dqn::DqnLearner;
 use rl::replay::{Prioritization, ReplayTable, SampledBatch};
 use rl::seeds::{self, Stream};
-use rl::{Algo, Config, Preset, Transition, local, pg};
+use rl::{Algo, Config, Preset, Transition, collect, init, pg};
 
 fn tuned(algo: Algo, hidden: usize, envs: usize) -> Config {
     let mut c = rl::presets::preset(algo, Preset::Tuned, hidden);
@@ -23,7 +23,7 @@ fn tuned(algo: Algo, hidden: usize, envs: usize) -> Config {
 /// A table of `n` transitions an actor of `config` produced.
 fn filled_table(config: &Config, n: usize, prioritization: Option<Prioritization>) -> ReplayTable {
     let mut table = ReplayTable::new(n, prioritization);
-    let mut actor = ValueActor::new(config, 0, &local::initial_params(config));
+    let mut actor = ValueActor::new(config, 0, &init::initial_params(config));
     let (mut out, mut episodes) = (Vec::new(), Vec::new());
     while table.len() < n {
         out.clear();
@@ -54,7 +54,7 @@ fn network(c: &mut Criterion) {
         for n in [1usize, 64] {
             let config = tuned(Algo::Ddqn, hidden, 1);
             let net = nn::Network::new(config.net_spec()).expect("valid network");
-            let params = local::initial_params(&config);
+            let params = init::initial_params(&config);
             let mut ws = net.workspace(n);
             let obs = CartPoleBatch::new(n, 3).obs().to_vec();
             group.throughput(Throughput::Elements(n as u64));
@@ -71,7 +71,7 @@ fn dqn_update(c: &mut Criterion) {
     for hidden in [24usize, 32, 64] {
         let config = tuned(Algo::Ddqn, hidden, 1);
         let table = filled_table(&config, 10_000, None);
-        let mut learner = DqnLearner::new(&config, local::initial_params(&config));
+        let mut learner = DqnLearner::new(&config, init::initial_params(&config));
         let mut rng = seeds::rng(0, Stream::Replay, 0);
         let mut batch = SampledBatch::default();
         table.sample(64, 0.0, &mut rng, &mut batch);
@@ -124,7 +124,7 @@ fn actors(c: &mut Criterion) {
     for envs in [1usize, 16, 64] {
         group.throughput(Throughput::Elements(envs as u64));
         let config = tuned(Algo::Ddqn, 32, envs);
-        let mut actor = ValueActor::new(&config, 0, &local::initial_params(&config));
+        let mut actor = ValueActor::new(&config, 0, &init::initial_params(&config));
         let (mut out, mut episodes) = (Vec::new(), Vec::new());
         group.bench_function(BenchmarkId::new("value", envs), |b| {
             b.iter(|| {
@@ -134,7 +134,7 @@ fn actors(c: &mut Criterion) {
             })
         });
         let config = tuned(Algo::A3c, 32, envs);
-        let mut actor = PolicyActor::new(&config, 0, &local::initial_params(&config));
+        let mut actor = PolicyActor::new(&config, 0, &init::initial_params(&config));
         group.bench_function(BenchmarkId::new("policy", envs), |b| {
             b.iter(|| {
                 out.clear();
@@ -149,17 +149,17 @@ fn actors(c: &mut Criterion) {
 fn actor_critic(c: &mut Criterion) {
     let mut group = c.benchmark_group("actor_critic_h32");
     let config = tuned(Algo::A3c, 32, 1);
-    let mut params = local::initial_params(&config);
+    let mut params = init::initial_params(&config);
     let mut actor = PolicyActor::new(&config, 0, &params);
     let mut episodes = Vec::new();
-    let rollout = local::collect_rollout(&mut actor, 0, config.pg.rollout_len, &mut episodes);
+    let rollout = collect::collect_rollout(&mut actor, 0, config.pg.rollout_len, &mut episodes);
     let mut pw = pg::PgWorkspace::new(&config);
     let mut grads = vec![0.0f32; params.len()];
     let id = BenchmarkId::new("gradient_rollout", config.pg.rollout_len);
     group.bench_function(id, |b| {
         b.iter(|| pg::actor_critic_gradient(&config, &mut pw, &params, &[&rollout], &mut grads))
     });
-    let mut adam = local::make_adam(&config);
+    let mut adam = init::make_adam(&config);
     group.bench_function("adam_step", |b| {
         b.iter(|| adam.step(&mut params, black_box(&grads)))
     });

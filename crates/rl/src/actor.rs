@@ -11,6 +11,7 @@ use nn::{Network, Workspace};
 use rand::RngExt;
 use rand_pcg::Pcg64Mcg;
 
+use crate::adder::NStepAdder;
 use crate::config::{Config, EpsilonConfig, ScheduleClock};
 use crate::schedule::epsilon;
 use crate::seeds::{self, Stream};
@@ -126,15 +127,8 @@ impl ActorCore {
     }
 }
 
-/// ε-greedy actor on a Q network.
-///
-/// With `n_step = n > 1` it emits, for each step `t` of an env, the transition
-/// `(s_t, a_t, Σ_{k<m} γ^k r_{t+k}, discount = d·γ^(m-1), s_{t+m})` with `m = n`, or fewer when the
-/// episode ends first (`d` = 0 if it terminated, 1 if it was truncated, when `s_{t+m}` is the true
-/// final observation). The learner's target `r + γ·discount·V(s')` is then the n-step target. A
-/// transition leaves the actor `n - 1` steps late; an episode's last ones all leave at its end,
-/// the very last flagged `episode_end`. Over whole episodes the actor emits one transition per
-/// env step, as with `n = 1`.
+/// ε-greedy actor on a Q network. With `dqn.n_step` > 1 its transitions go through an
+/// [`NStepAdder`]: n-step returns, each transition `n - 1` env steps late.
 #[derive(Debug, Clone)]
 pub struct ValueActor {
     core: ActorCore,
@@ -142,10 +136,8 @@ pub struct ValueActor {
     n_actors: u64,
     /// Env steps of the run before this actor started.
     epsilon_start: u64,
-    n_step: usize,
-    gamma: f32,
-    /// Per env, the one-step transitions not yet emitted (n-step only).
-    pending: Vec<std::collections::VecDeque<Transition>>,
+    /// The n-step adder (n-step only).
+    adder: Option<NStepAdder>,
     /// One step's one-step transitions (n-step only).
     scratch: Vec<Transition>,
 }
@@ -159,17 +151,13 @@ impl ValueActor {
     /// Actor `actor_idx` in `life`.
     pub fn in_life(config: &Config, actor_idx: usize, initial_params: &[f32], life: Life) -> Self {
         let n_step = config.dqn.n_step;
-        let pending_per_env = if n_step > 1 { config.envs_per_actor } else { 0 };
         Self {
             core: ActorCore::new(config, actor_idx, initial_params, life),
             epsilon: config.dqn.epsilon,
             n_actors: config.actors as u64,
             epsilon_start: life.run_env_steps,
-            n_step,
-            gamma: config.gamma,
-            pending: (0..pending_per_env)
-                .map(|_| std::collections::VecDeque::with_capacity(n_step))
-                .collect(),
+            adder: (n_step > 1)
+                .then(|| NStepAdder::new(config.envs_per_actor, n_step, config.gamma)),
             scratch: Vec::new(),
         }
     }
@@ -204,26 +192,14 @@ impl ValueActor {
     /// One step of every env: appends one transition per env to `out` (n-step: the transitions
     /// that became complete, between none and all of an env's pending ones).
     pub fn step(&mut self, out: &mut Vec<Transition>, episodes: &mut Vec<EpisodeStats>) {
-        if self.n_step == 1 {
+        let Some(mut adder) = self.adder.take() else {
             return self.step_one(out, episodes);
-        }
+        };
         let mut scratch = std::mem::take(&mut self.scratch);
         scratch.clear();
         self.step_one(&mut scratch, episodes);
-        for (e, t) in scratch.iter().enumerate() {
-            let pending = &mut self.pending[e];
-            pending.push_back(*t);
-            if t.episode_end {
-                while !pending.is_empty() {
-                    out.push(n_step_transition(pending, self.gamma, pending.len() == 1));
-                    pending.pop_front();
-                }
-            } else if pending.len() == self.n_step {
-                out.push(n_step_transition(pending, self.gamma, false));
-                pending.pop_front();
-            }
-        }
-        self.scratch = scratch;
+        adder.add_step(&scratch, out);
+        (self.adder, self.scratch) = (Some(adder), scratch);
     }
 
     fn step_one(&mut self, out: &mut Vec<Transition>, episodes: &mut Vec<EpisodeStats>) {
@@ -241,32 +217,6 @@ impl ValueActor {
             };
         }
         self.core.step_envs(out, episodes);
-    }
-}
-
-/// The n-step transition from the first of `window` (consecutive one-step transitions of one env,
-/// only the last of which may end the episode) to the end of the window.
-fn n_step_transition(
-    window: &std::collections::VecDeque<Transition>,
-    gamma: f32,
-    episode_end: bool,
-) -> Transition {
-    let (first, last) = (window[0], window[window.len() - 1]);
-    let mut reward = 0.0f32;
-    let mut discount = 1.0f32;
-    for (k, t) in window.iter().enumerate() {
-        if k > 0 {
-            discount *= gamma;
-        }
-        reward += discount * t.reward;
-    }
-    Transition {
-        obs: first.obs,
-        action: first.action,
-        reward,
-        discount: discount * last.discount,
-        next_obs: last.next_obs,
-        episode_end,
     }
 }
 

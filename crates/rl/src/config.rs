@@ -68,13 +68,36 @@ impl Algo {
 
     /// A value-based algorithm (the DQN family, through a replay table).
     pub fn is_value_based(self) -> bool {
-        matches!(self, Algo::Dqn | Algo::Per | Algo::Ddqn | Algo::D3qn)
+        self.family() == Family::Replay
+    }
+
+    /// How the algorithm's data flows between actors and the learner (DESIGN §2).
+    pub fn family(self) -> Family {
+        match self {
+            Algo::Dqn | Algo::Per | Algo::Ddqn | Algo::D3qn => Family::Replay,
+            Algo::A3c => Family::Gradients,
+            Algo::A2c | Algo::Reinforce => Family::Barrier,
+        }
     }
 
     /// Parses a name as written by [`Algo::name`].
     pub fn parse(name: &str) -> Option<Algo> {
         Algo::ALL.into_iter().find(|a| a.name() == name)
     }
+}
+
+/// The three data flows of DESIGN §2: what an actor sends, and how the learner takes it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Family {
+    /// The DQN family: actors send rollouts to the replay server, the learner samples batches
+    /// from it under the rate limiter.
+    Replay,
+    /// A3C: actors send the gradients of their own rollouts; the learner applies each as it
+    /// arrives.
+    Gradients,
+    /// A2C and REINFORCE: one message per actor at each params version; one update on their
+    /// union, in actor order.
+    Barrier,
 }
 
 /// Which preset a config started from.

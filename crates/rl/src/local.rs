@@ -18,59 +18,20 @@
 //! The trainer reports through an [`Observer`] (episode records, periodic learner records) and
 //! owns no clock and no file: the caller stamps times and writes logs.
 
-use nn::{Adam, Network};
+use nn::Adam;
 
-use crate::actor::{PolicyActor, ValueActor, greedy};
-use crate::config::{Algo, Config};
+use crate::actor::{PolicyActor, ValueActor};
+use crate::collect::{EpisodeCollector, collect_episodes, collect_rollout};
+use crate::config::{Algo, Config, Family};
 use crate::dqn::DqnLearner;
-use crate::pg::{self, Episode, PgWorkspace};
+use crate::init::{initial_params, make_adam};
+use crate::pacing::TargetCopies;
+use crate::pg::{self, PgWorkspace};
+use crate::record::{EpisodeRecord, LearnerRecord, PG_LOG_EVERY, VALUE_LOG_EVERY};
 use crate::replay::{Prioritization, RateLimiter, ReplayTable, SampledBatch};
 use crate::schedule::per_beta;
 use crate::seeds::{self, Stream};
 use crate::transition::{EpisodeStats, Rollout, Transition};
-
-/// One finished episode, as written to `episodes.jsonl` (minus the wall time).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct EpisodeRecord {
-    /// Actor that ran it.
-    pub actor: usize,
-    /// Index among all episodes of the run, in order of completion.
-    pub episode: u64,
-    /// The env's return.
-    pub episode_return: f32,
-    /// Steps.
-    pub length: u32,
-    /// Env steps of the whole run when it ended.
-    pub env_steps: u64,
-    /// Params version the actor held.
-    pub params_version: u64,
-}
-
-/// Periodic learner metrics, as written to `learner.jsonl` (minus times and rates).
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct LearnerRecord {
-    /// Learner steps so far (the params version).
-    pub learner_steps: u64,
-    /// Env steps so far.
-    pub env_steps: u64,
-    /// Episodes so far.
-    pub episodes: u64,
-    /// Loss of the last learner step (policy loss for the policy-gradient family).
-    pub loss: f32,
-    /// Value loss of the last step (actor-critic, baseline), else 0.
-    pub value_loss: f32,
-    /// Mean policy entropy of the last step (policy-gradient family), else 0.
-    pub entropy: f32,
-    /// ε of actor 0 (DQN family).
-    pub epsilon: Option<f64>,
-    /// Mean Q(s, a) of the last batch (DQN family).
-    pub mean_q: Option<f32>,
-    /// Gradient norm of the last step, before clipping (DQN family).
-    pub grad_norm: Option<f32>,
-    /// Mean policy lag of the data in the last learner step (0 in the local trainer's
-    /// synchronous families).
-    pub policy_lag: f64,
-}
 
 /// Receives what the trainer reports.
 pub trait Observer {
@@ -97,31 +58,6 @@ pub struct Outcome {
     pub learner_steps: u64,
     /// The run ended because the observer asked.
     pub stopped_early: bool,
-}
-
-/// Learner records are reported every this many learner steps (DQN family).
-pub const VALUE_LOG_EVERY: u64 = 250;
-/// Learner records are reported every this many updates (policy-gradient family).
-pub const PG_LOG_EVERY: u64 = 10;
-
-/// The initial params of a run (the `Init` stream of its seed).
-pub fn initial_params(config: &Config) -> Vec<f32> {
-    let net = Network::new(config.net_spec()).expect("a validated config gives a valid network");
-    net.init_params(&mut seeds::rng(config.seed, Stream::Init, 0))
-}
-
-/// Adam for the network of `config`, with the value head's own learning rate if set.
-pub fn make_adam(config: &Config) -> Adam {
-    let net = Network::new(config.net_spec()).expect("a validated config gives a valid network");
-    let mut adam =
-        Adam::new(net.n_params(), config.adam()).expect("a validated config gives a valid Adam");
-    if let Some(value_lr) = config.optim.value_lr
-        && config.has_value_head()
-    {
-        adam.set_group_lr(net.head_params(1), value_lr)
-            .expect("a validated config gives a valid learning rate");
-    }
-    adam
 }
 
 /// Counts episodes against the budget and forwards records to the observer.
@@ -165,11 +101,11 @@ pub fn train(config: &Config, observer: &mut dyn Observer) -> Outcome {
         budget: config.episodes,
         episodes: 0,
     };
-    match config.algo {
-        Algo::Dqn | Algo::Per | Algo::Ddqn | Algo::D3qn => train_value(config, &mut log),
-        Algo::A2c => train_a2c(config, &mut log),
-        Algo::A3c => train_a3c(config, &mut log),
-        Algo::Reinforce => train_reinforce(config, &mut log),
+    match config.algo.family() {
+        Family::Replay => train_value(config, &mut log),
+        Family::Gradients => train_a3c(config, &mut log),
+        Family::Barrier if config.algo == Algo::Reinforce => train_reinforce(config, &mut log),
+        Family::Barrier => train_a2c(config, &mut log),
     }
 }
 
@@ -196,6 +132,7 @@ fn train_value(config: &Config, log: &mut EpisodeLog) -> Outcome {
     let mut finished: Vec<EpisodeStats> = Vec::new();
     let mut env_steps = 0u64;
     let mut last = LearnerRecord::default();
+    let mut target_copies = TargetCopies::new();
     let mut stopped_early = false;
 
     'run: while !log.full() {
@@ -230,6 +167,10 @@ fn train_value(config: &Config, log: &mut EpisodeLog) -> Outcome {
             }
             // Copies of the target at the same point are one copy: once however many ended.
             if !finished.is_empty() {
+                target_copies
+                    .on_round_with_episode_ends(limiter.allowed_learner_steps(table.inserted()));
+            }
+            for _ in 0..target_copies.due(learner.learner_steps()) {
                 learner.on_episode_end();
             }
             log.record(&finished, env_steps);
@@ -249,37 +190,6 @@ fn train_value(config: &Config, log: &mut EpisodeLog) -> Outcome {
         env_steps,
         learner_steps: learner.learner_steps(),
         stopped_early,
-    }
-}
-
-/// Collects one rollout: `rollout_len` steps of every env, or (0) until every env ended an episode.
-pub fn collect_rollout(
-    actor: &mut PolicyActor,
-    actor_idx: usize,
-    rollout_len: usize,
-    finished: &mut Vec<EpisodeStats>,
-) -> Rollout {
-    let mut transitions = Vec::new();
-    if rollout_len > 0 {
-        for _ in 0..rollout_len {
-            actor.step(&mut transitions, finished);
-        }
-    } else {
-        let n_envs = actor.n_envs();
-        let mut ended = vec![false; n_envs];
-        let start = finished.len();
-        while !ended.iter().all(|&e| e) {
-            actor.step(&mut transitions, finished);
-            for s in &finished[start..] {
-                ended[s.env_idx] = true;
-            }
-        }
-    }
-    Rollout {
-        actor_idx,
-        params_version: actor.params_version(),
-        n_envs: actor.n_envs(),
-        transitions,
     }
 }
 
@@ -410,48 +320,6 @@ fn train_a3c(config: &Config, log: &mut EpisodeLog) -> Outcome {
     run.outcome(log, stopped_early)
 }
 
-/// Cuts a stream of batch steps into complete episodes, per env.
-#[derive(Debug, Clone, Default)]
-pub struct EpisodeCollector {
-    in_progress: Vec<Vec<Transition>>,
-}
-
-impl EpisodeCollector {
-    /// For an actor with `n_envs` envs.
-    pub fn new(n_envs: usize) -> Self {
-        Self {
-            in_progress: vec![Vec::new(); n_envs],
-        }
-    }
-
-    /// Takes one batch step (`n_envs` transitions, env order); appends completed episodes.
-    pub fn push_step(&mut self, step: &[Transition], completed: &mut Vec<Episode>) {
-        for (buffer, t) in self.in_progress.iter_mut().zip(step) {
-            buffer.push(*t);
-            if t.episode_end {
-                completed.push(std::mem::take(buffer));
-            }
-        }
-    }
-}
-
-/// Runs `actor` until `collector` has produced `n_episodes` complete episodes.
-pub fn collect_episodes(
-    actor: &mut PolicyActor,
-    collector: &mut EpisodeCollector,
-    n_episodes: usize,
-    finished: &mut Vec<EpisodeStats>,
-) -> Vec<Episode> {
-    let mut completed = Vec::new();
-    let mut step = Vec::with_capacity(actor.n_envs());
-    while completed.len() < n_episodes {
-        step.clear();
-        actor.step(&mut step, finished);
-        collector.push_step(&step, &mut completed);
-    }
-    completed
-}
-
 fn train_reinforce(config: &Config, log: &mut EpisodeLog) -> Outcome {
     let mut run = PgRun::new(config);
     let mut collectors: Vec<EpisodeCollector> = run
@@ -489,29 +357,4 @@ fn train_reinforce(config: &Config, log: &mut EpisodeLog) -> Outcome {
         }
     }
     run.outcome(log, stopped_early)
-}
-
-/// Greedy evaluation of `params`: `episodes` episodes, one env, seeds from the run's `Eval`
-/// stream. Returns each episode's return.
-pub fn evaluate(config: &Config, params: &[f32], episodes: u32) -> Vec<f32> {
-    let net = Network::new(config.net_spec()).expect("a validated config gives a valid network");
-    let mut ws = net.workspace(1);
-    let seed = seeds::derive_seed(config.seed, Stream::Eval, 0) & 0xffff_ffff;
-    let mut env = cartpole::CartPole::new(seed);
-    let mut returns = Vec::with_capacity(episodes as usize);
-    for _ in 0..episodes {
-        let mut obs = env.reset_unseeded();
-        let mut total = 0.0;
-        loop {
-            net.forward(params, &obs, 1, &mut ws);
-            let step = env.step(greedy(ws.output(0)));
-            total += step.reward;
-            obs = step.obs;
-            if step.done() {
-                break;
-            }
-        }
-        returns.push(total);
-    }
-    returns
 }

@@ -6,7 +6,7 @@
 //! - REINFORCE: `pg.episodes_per_update` whole episodes per params version, then waits.
 //!
 //! Before each rollout (or gradient) an actor sends the episodes that ended in it. DQN and A3C
-//! actors may run ahead of the learner by a few messages ([`crate::role::needed_ack`]); in
+//! actors may run ahead of the learner by a few messages ([`rl::pacing::needed_ack`]); in
 //! lock-step they wait for their turn, which reproduces `rl::local` exactly. An actor never
 //! blocks on a dead peer: every wait has a timeout, a learner that never appears or disappears
 //! ends the actor with an error naming the run.
@@ -26,14 +26,12 @@ use ipc::rollouts::{
 };
 use ipc::wake::Inbox;
 use rl::actor::{Life, PolicyActor, ValueActor};
-use rl::local::{self, EpisodeCollector, collect_rollout};
+use rl::collect::{EpisodeCollector, collect_episodes, collect_rollout};
+use rl::pacing::{a3c_slack_rounds, dqn_slack_rollouts, needed_ack, value_rollout_records};
 use rl::pg::{self, PgWorkspace};
-use rl::{Algo, EpisodeStats, Transition};
+use rl::{Algo, EpisodeStats, Family, Transition};
 
-use crate::role::{
-    A3C_SLACK_ROUNDS, POLL, RoleOptions, RunContext, dqn_slack_rollouts, needed_ack,
-    value_rollout_records,
-};
+use crate::role::{POLL, RoleOptions, RunContext};
 use crate::wire;
 
 /// What an actor did, for its log.
@@ -261,10 +259,10 @@ pub fn run(ctx: &RunContext, actor_idx: usize, opts: &RoleOptions) -> anyhow::Re
         run_env_steps = link.life.run_env_steps,
         "actor started"
     );
-    match config.algo {
-        Algo::Dqn | Algo::Per | Algo::Ddqn | Algo::D3qn => run_value(&mut link, &mut report)?,
-        Algo::A3c => run_a3c(&mut link, &mut report)?,
-        Algo::A2c | Algo::Reinforce => run_synchronous(&mut link, &mut report)?,
+    match config.algo.family() {
+        Family::Replay => run_value(&mut link, &mut report)?,
+        Family::Gradients => run_a3c(&mut link, &mut report)?,
+        Family::Barrier => run_synchronous(&mut link, &mut report)?,
     }
     report.rejected = link.params_in.rejected().total();
     tracing::info!(
@@ -370,11 +368,7 @@ fn run_a3c(link: &mut Link, report: &mut ActorReport) -> anyhow::Result<()> {
     let mut pw = PgWorkspace::new(config);
     let mut grads = vec![0.0f32; ctx.expect.n_params];
     let mut finished = Vec::new();
-    let slack = if link.opts.lockstep {
-        0
-    } else {
-        A3C_SLACK_ROUNDS
-    };
+    let slack = a3c_slack_rounds(link.opts.lockstep);
     for seq in first_turn(link, n_actors).. {
         let need = needed_ack(seq, link.actor_idx, n_actors, slack);
         if !link.wait_until(|l| l.acked >= need)? {
@@ -443,7 +437,7 @@ fn run_synchronous(link: &mut Link, report: &mut ActorReport) -> anyhow::Result<
         }
         actor.set_params(&link.params, link.version);
         let (transitions, layout) = if config.algo == Algo::Reinforce {
-            let episodes = local::collect_episodes(
+            let episodes = collect_episodes(
                 &mut actor,
                 &mut collector,
                 config.pg.episodes_per_update,

@@ -208,7 +208,7 @@ mod tests {
     fn sample(algo: Algo) -> (rl::Config, Checkpoint) {
         let config = rl::presets::preset(algo, Preset::Tuned, 24);
         let net = Network::new(config.net_spec()).expect("valid");
-        let params = rl::local::initial_params(&config);
+        let params = rl::init::initial_params(&config);
         let n = params.len();
         let cp = Checkpoint {
             algo,

@@ -35,6 +35,9 @@ pub struct Overrides {
     pub default_actors: Option<usize>,
 }
 
+/// Actors of a `fulcrum train` run when neither `--actors` nor the config file sets them.
+pub const TRAIN_DEFAULT_ACTORS: usize = 2;
+
 fn merge(base: &mut toml::Table, over: toml::Table) {
     for (key, value) in over {
         match (base.get_mut(&key), value) {

@@ -4,7 +4,6 @@
 //! - [`learner`], [`actor`], [`replay_server`]: the distributed roles' loops, built from the `rl`
 //!   parts and the `ipc` channels;
 //! - [`wire`]: rl ↔ wire conversions;
-//! - [`bench_ipc`]: the two sides of `fulcrum bench ipc`, on the run's real channels;
 //! - [`run_log`]: the files every backend writes while a run goes on, and its summary;
 //! - [`local_run`]: the local backend (the reference trainer writing a run directory);
 //! - [`config_file`]: preset, then config file, then flags, validated once;
@@ -16,7 +15,6 @@
 //! This crate is where `rl` meets the outside world (files, clocks, logging, IPC); `rl` stays pure.
 
 pub mod actor;
-pub mod bench_ipc;
 pub mod binfile;
 pub mod checkpoint;
 pub mod config_file;

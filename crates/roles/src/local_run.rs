@@ -1,7 +1,8 @@
 //! The local backend: `rl::local` in this process, writing a run directory through [`RunLog`].
 
 use rl::Config;
-use rl::local::{self, EpisodeRecord, LearnerRecord, Observer};
+use rl::local::{self, Observer};
+use rl::record::{EpisodeRecord, LearnerRecord};
 
 use crate::run_dir::RunDir;
 use crate::run_log::{Ending, Progress, RunLog, Summary};
@@ -87,5 +88,5 @@ pub fn evaluate_snapshot(
     if snap.net_spec != config.net_spec() {
         anyhow::bail!("the snapshot's network does not match its run's config");
     }
-    Ok(local::evaluate(config, &snap.params, episodes))
+    Ok(rl::eval::evaluate(config, &snap.params, episodes))
 }

@@ -17,14 +17,16 @@ use anyhow::{Context, bail};
 use ipc::cleanup;
 use ipc::control::{Control, ControlKind, ControlRole};
 use ipc::names::{self, InboxName};
-use ipc::replay::{ReplayLimits, ReplayServerPort, SampleResponseHeader, SampleStatus};
+use ipc::replay::{ReplayLimits, ReplayServerPort, Request, SampleResponseHeader, SampleStatus};
 use ipc::rollouts::RolloutReceiver;
 use ipc::wake::Inbox;
 use rl::Transition;
 use rl::replay::{Prioritization, RateLimiter, ReplayTable, SampleKey, SampledBatch};
 use rl::seeds::{self, Stream};
 
-use crate::role::{POLL, RoleOptions, RunContext, value_rollout_records};
+use rl::pacing::value_rollout_records;
+
+use crate::role::{POLL, RoleOptions, RunContext};
 use crate::wire;
 
 /// What the replay server did, for its log.
@@ -61,79 +63,144 @@ pub fn replay_limits(ctx: &RunContext) -> ReplayLimits {
 
 /// Runs the replay server of the run until the learner stops it.
 pub fn run(ctx: &RunContext, opts: &RoleOptions) -> anyhow::Result<ReplayReport> {
-    let config = &ctx.config;
-    if !config.algo.is_value_based() {
+    if !ctx.config.algo.is_value_based() {
         bail!(
             "{} trains {}, which uses no replay server",
             ctx.describe(),
-            config.algo.name()
+            ctx.config.algo.name()
         );
     }
-    let d = &config.dqn;
-    let n_actors = config.actors;
-    let node = names::node(&ctx.run, "replay-server")?;
-    let inbox = Inbox::new(&node, &ctx.run, InboxName::ReplayServer, n_actors)?;
-    let mut rollouts_in = RolloutReceiver::new(
-        &node,
-        &ctx.run,
-        ctx.rollout_limits(value_rollout_records(config)),
-    )
-    .context("opening the rollouts channel")?;
-    let mut port = ReplayServerPort::new(&node, &ctx.run, replay_limits(ctx), n_actors)
-        .context("opening the replay channels")?;
-    let mut control = Control::new(
-        &node,
-        &ctx.run,
-        ctx.expect.config_hash,
-        n_actors,
-        ControlRole::ReplayServer,
-        0,
-    )?;
-
-    let prioritization = d.prioritized.then_some(Prioritization {
-        alpha: d.per_alpha,
-        eps: d.per_eps,
-    });
-    let mut table = ReplayTable::new(d.replay_capacity, prioritization);
-    let limiter = rate_limiter(config);
-    let mut rng = seeds::rng(config.seed, Stream::Replay, 0);
-    let mut batches: Vec<SampledBatch> = Vec::new();
-    let mut keys: Vec<SampleKey> = Vec::new();
-    let mut td: Vec<f32> = Vec::new();
-    let mut report = ReplayReport::default();
-    let mut episode_end_rollouts = 0u64;
-    let mut newest_version = 0u64;
-    // The priority updates applied, counted as the learner counts them; a resumed learner counts
-    // on from its checkpoint, so the count is taken from its first request.
-    let mut priorities_applied: Option<u64> = None;
-    // The learner generation this server serves (its table belongs to it).
-    let mut generation: Option<u64> = None;
-    let mut waiting = None;
-    let mut arrivals: VecDeque<(u64, Vec<Transition>)> = VecDeque::new();
-    let mut spare: Vec<Vec<Transition>> = Vec::new();
-    let mut learner_seen = Instant::now();
-    // This server among the run's servers (a replacement has another id, and the learner then
-    // knows that the counters start again).
-    let server_id = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(1, |d| d.as_nanos() as u64)
-        ^ (u64::from(std::process::id()) << 40);
-
-    crate::role::restrict_run_files(&ctx.run);
-    control.send(ControlKind::Ready, 0)?;
+    let mut server = ReplayServer::open(ctx, opts)?;
+    server.control.send(ControlKind::Ready, 0)?;
     tracing::info!(run = ctx.run.as_str(), "replay server ready");
     loop {
-        // Rollouts wait in arrival order until the priority updates that came before them
-        // are applied: with prioritized replay the learner sends one update per learner step
-        // before it publishes that step's params, so a rollout acted on params version V is
-        // inserted after update V, as in rl::local.
-        rollouts_in.drain(|h, records| {
+        server.receive()?;
+        server.insert_ready()?;
+        server.answer_requests()?;
+        if server.stop_requested()? {
+            break;
+        }
+        server.wait()?;
+    }
+    let report = server.finish();
+    tracing::info!(
+        inserted = report.inserted,
+        rollouts = report.rollouts,
+        batches = report.batches,
+        rejected = report.rejected,
+        "replay server finished"
+    );
+    Ok(report)
+}
+
+/// The replay server: its ports, its table and what it has counted.
+struct ReplayServer<'a> {
+    ctx: &'a RunContext,
+    opts: &'a RoleOptions,
+    inbox: Inbox,
+    rollouts_in: RolloutReceiver,
+    port: ReplayServerPort,
+    control: Control,
+    table: ReplayTable,
+    limiter: RateLimiter,
+    prioritized: bool,
+    rng: rand_pcg::Pcg64Mcg,
+    report: ReplayReport,
+    /// Rollouts inserted that ended an episode.
+    episode_end_rollouts: u64,
+    /// The newest params version the inserted data was acted on.
+    newest_version: u64,
+    /// The priority updates applied, counted as the learner counts them; a resumed learner
+    /// counts on from its checkpoint, so the count is taken from its first request.
+    priorities_applied: Option<u64>,
+    /// The learner generation this server serves (its table belongs to it).
+    generation: Option<u64>,
+    /// A request waiting for the priority updates it follows.
+    waiting: Option<Request>,
+    /// Rollouts received (params version, transitions), waiting to be inserted.
+    arrivals: VecDeque<(u64, Vec<Transition>)>,
+    /// Transition buffers of inserted rollouts, for reuse.
+    spare: Vec<Vec<Transition>>,
+    /// When the learner was last seen (a request, or its node alive).
+    learner_seen: Instant,
+    /// This server among the run's servers (a replacement has another id, and the learner then
+    /// knows that the counters start again).
+    server_id: u64,
+    // Buffers kept between calls.
+    batches: Vec<SampledBatch>,
+    keys: Vec<SampleKey>,
+    td: Vec<f32>,
+}
+
+impl<'a> ReplayServer<'a> {
+    fn open(ctx: &'a RunContext, opts: &'a RoleOptions) -> anyhow::Result<Self> {
+        let config = &ctx.config;
+        let d = &config.dqn;
+        let n_actors = config.actors;
+        let node = names::node(&ctx.run, "replay-server")?;
+        let server = Self {
+            inbox: Inbox::new(&node, &ctx.run, InboxName::ReplayServer, n_actors)?,
+            rollouts_in: RolloutReceiver::new(
+                &node,
+                &ctx.run,
+                ctx.rollout_limits(value_rollout_records(config)),
+            )
+            .context("opening the rollouts channel")?,
+            port: ReplayServerPort::new(&node, &ctx.run, replay_limits(ctx), n_actors)
+                .context("opening the replay channels")?,
+            control: Control::new(
+                &node,
+                &ctx.run,
+                ctx.expect.config_hash,
+                n_actors,
+                ControlRole::ReplayServer,
+                0,
+            )?,
+            table: ReplayTable::new(
+                d.replay_capacity,
+                d.prioritized.then_some(Prioritization {
+                    alpha: d.per_alpha,
+                    eps: d.per_eps,
+                }),
+            ),
+            limiter: rate_limiter(config),
+            prioritized: d.prioritized,
+            rng: seeds::rng(config.seed, Stream::Replay, 0),
+            report: ReplayReport::default(),
+            episode_end_rollouts: 0,
+            newest_version: 0,
+            priorities_applied: None,
+            generation: None,
+            waiting: None,
+            arrivals: VecDeque::new(),
+            spare: Vec::new(),
+            learner_seen: Instant::now(),
+            server_id: std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map_or(1, |d| d.as_nanos() as u64)
+                ^ (u64::from(std::process::id()) << 40),
+            batches: Vec::new(),
+            keys: Vec::new(),
+            td: Vec::new(),
+            ctx,
+            opts,
+        };
+        crate::role::restrict_run_files(&ctx.run);
+        Ok(server)
+    }
+
+    /// Takes the rollouts that arrived (into the queue) and applies the priority updates.
+    fn receive(&mut self) -> anyhow::Result<()> {
+        let (arrivals, spare) = (&mut self.arrivals, &mut self.spare);
+        self.rollouts_in.drain(|h, records| {
             let mut buffer = spare.pop().unwrap_or_default();
             buffer.clear();
             buffer.extend(records.iter().map(wire::from_record));
             arrivals.push_back((h.params_version, buffer));
         })?;
-        port.drain_priorities(|h, records| {
+        let (keys, td, table) = (&mut self.keys, &mut self.td, &mut self.table);
+        let applied = &mut self.priorities_applied;
+        self.port.drain_priorities(|h, records| {
             keys.clear();
             td.clear();
             for r in records {
@@ -143,126 +210,155 @@ pub fn run(ctx: &RunContext, opts: &RoleOptions) -> anyhow::Result<ReplayReport>
                 });
                 td.push(r.td_error);
             }
-            table.update_priorities(&keys, &td);
-            priorities_applied = Some(priorities_applied.unwrap_or(0).max(h.seq));
+            table.update_priorities(keys, td);
+            *applied = Some(applied.unwrap_or(0).max(h.seq));
         })?;
+        Ok(())
+    }
+
+    /// Inserts the queued rollouts whose turn has come, and wakes the learner if any was.
+    ///
+    /// Rollouts wait in arrival order until the priority updates that came before them are
+    /// applied: with prioritized replay the learner sends one update per learner step before it
+    /// publishes that step's params, so a rollout acted on params version V is inserted after
+    /// update V, as in rl::local.
+    fn insert_ready(&mut self) -> anyhow::Result<()> {
         let mut inserted_any = false;
-        while arrivals.front().is_some_and(|(version, _)| {
-            !d.prioritized || priorities_applied.is_some_and(|applied| *version <= applied)
+        while self.arrivals.front().is_some_and(|(version, _)| {
+            !self.prioritized
+                || self
+                    .priorities_applied
+                    .is_some_and(|applied| *version <= applied)
         }) {
-            let Some((version, transitions)) = arrivals.pop_front() else {
+            let Some((version, transitions)) = self.arrivals.pop_front() else {
                 break;
             };
             let mut ended = false;
             for t in &transitions {
                 ended |= t.episode_end;
-                table.insert(*t);
+                self.table.insert(*t);
             }
-            report.inserted += transitions.len() as u64;
-            report.rollouts += 1;
-            episode_end_rollouts += u64::from(ended);
-            newest_version = newest_version.max(version);
+            self.report.inserted += transitions.len() as u64;
+            self.report.rollouts += 1;
+            self.episode_end_rollouts += u64::from(ended);
+            self.newest_version = self.newest_version.max(version);
             inserted_any = true;
-            spare.push(transitions);
+            self.spare.push(transitions);
         }
         if inserted_any {
-            port.wake_learner()?;
+            self.port.wake_learner()?;
         }
+        Ok(())
+    }
+
+    /// Answers every request whose priority updates are applied: with batches while the rate
+    /// limiter allows more learner steps, "limited" otherwise.
+    fn answer_requests(&mut self) -> anyhow::Result<()> {
         loop {
-            let request = match waiting.take() {
+            let request = match self.waiting.take() {
                 Some(r) => r,
-                None => match port.next_request()? {
+                None => match self.port.next_request()? {
                     Some(r) => r,
-                    None => break,
+                    None => return Ok(()),
                 },
             };
             let req = *request.get();
-            let served = *generation.get_or_insert(req.generation);
+            let served = *self.generation.get_or_insert(req.generation);
             if req.generation != served {
                 bail!(
                     "replay server: the learner of {} was resumed (generation {} after {served}); this server's table belongs to the run before it: start the replay server again",
-                    ctx.describe(),
+                    self.ctx.describe(),
                     req.generation
                 );
             }
-            let applied = *priorities_applied.get_or_insert(req.priorities_sent);
+            let applied = *self.priorities_applied.get_or_insert(req.priorities_sent);
             if req.priorities_sent > applied {
                 // The priorities this request follows are still on their way.
-                waiting = Some(request);
-                break;
+                self.waiting = Some(request);
+                return Ok(());
             }
-            learner_seen = Instant::now();
+            self.learner_seen = Instant::now();
             let counters = SampleResponseHeader {
-                config_hash: ctx.expect.config_hash,
-                inserted: table.inserted(),
-                rollouts: report.rollouts,
-                episode_end_rollouts,
-                params_version: newest_version,
-                server_id,
+                config_hash: self.ctx.expect.config_hash,
+                inserted: self.table.inserted(),
+                rollouts: self.report.rollouts,
+                episode_end_rollouts: self.episode_end_rollouts,
+                params_version: self.newest_version,
+                server_id: self.server_id,
                 status: SampleStatus::Limited as u32,
                 n_records: 0,
                 n_batches: 0,
                 reserved: 0,
             };
-            let allowed = limiter
-                .allowed_learner_steps(table.inserted())
+            let allowed = self
+                .limiter
+                .allowed_learner_steps(self.table.inserted())
                 .saturating_sub(req.learner_steps)
                 .min(u64::from(req.max_batches));
-            if allowed > 0 && !table.is_empty() {
+            if allowed > 0 && !self.table.is_empty() {
                 // Several batches are drawn one after another from the same table; with
                 // prioritized replay the later ones do not see the earlier ones' new priorities
                 // (the learner asks for one at a time in lock-step, where that matters).
                 let k = allowed as usize;
-                if batches.len() < k {
-                    batches.resize_with(k, SampledBatch::default);
+                if self.batches.len() < k {
+                    self.batches.resize_with(k, SampledBatch::default);
                 }
-                for b in &mut batches[..k] {
-                    table.sample(req.batch_size as usize, req.beta, &mut rng, b);
+                for b in &mut self.batches[..k] {
+                    self.table
+                        .sample(req.batch_size as usize, req.beta, &mut self.rng, b);
                 }
-                let per = batches[0].len();
+                let per = self.batches[0].len();
                 let header = SampleResponseHeader {
                     status: SampleStatus::Batch as u32,
                     n_batches: allowed as u32,
                     ..counters
                 };
-                port.answer(request, header, per * k, |i| {
+                let batches = &self.batches;
+                self.port.answer(request, header, per * k, |i| {
                     wire::to_sampled(&batches[i / per], i % per)
                 })?;
-                report.batches += allowed;
+                self.report.batches += allowed;
             } else {
-                port.answer(request, counters, 0, |_| unreachable_record())?;
-            }
-        }
-        let mut stop = opts.stop.is_set();
-        for msg in control.receive()? {
-            stop |= msg.kind == ControlKind::Stop;
-        }
-        if stop {
-            break;
-        }
-        if !inbox.wait(POLL)? {
-            control.update_connections()?;
-            rollouts_in.update_connections()?;
-            if cleanup::is_alive(&ctx.run, "learner")? {
-                learner_seen = Instant::now();
-            } else if learner_seen.elapsed() > opts.connect_timeout {
-                bail!(
-                    "replay server: no live learner in {} for {:.0} s",
-                    ctx.describe(),
-                    opts.connect_timeout.as_secs_f64()
-                );
+                self.port
+                    .answer(request, counters, 0, |_| unreachable_record())?;
             }
         }
     }
-    report.rejected = rollouts_in.rejected().total() + port.rejected().total();
-    tracing::info!(
-        inserted = report.inserted,
-        rollouts = report.rollouts,
-        batches = report.batches,
-        rejected = report.rejected,
-        "replay server finished"
-    );
-    Ok(report)
+
+    /// True once the learner (or a signal) asked the server to stop.
+    fn stop_requested(&mut self) -> anyhow::Result<bool> {
+        let mut stop = self.opts.stop.is_set();
+        for msg in self.control.receive()? {
+            stop |= msg.kind == ControlKind::Stop;
+        }
+        Ok(stop)
+    }
+
+    /// Blocks until woken or the poll interval passes; after a quiet wait connects to late
+    /// peers, and gives up when no learner has been alive for the connect timeout.
+    fn wait(&mut self) -> anyhow::Result<()> {
+        if self.inbox.wait(POLL)? {
+            return Ok(());
+        }
+        self.control.update_connections()?;
+        self.rollouts_in.update_connections()?;
+        if cleanup::is_alive(&self.ctx.run, "learner")? {
+            self.learner_seen = Instant::now();
+        } else if self.learner_seen.elapsed() > self.opts.connect_timeout {
+            bail!(
+                "replay server: no live learner in {} for {:.0} s",
+                self.ctx.describe(),
+                self.opts.connect_timeout.as_secs_f64()
+            );
+        }
+        Ok(())
+    }
+
+    /// What the server did, with the messages its ports rejected.
+    fn finish(mut self) -> ReplayReport {
+        self.report.rejected = self.rollouts_in.rejected().total() + self.port.rejected().total();
+        self.report
+    }
 }
 
 /// A "limited" answer has no records; its fill function is never called.

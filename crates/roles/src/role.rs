@@ -183,41 +183,6 @@ impl Default for RoleOptions {
 /// How long a role blocks on its inbox before it looks around (stop flag, peers alive).
 pub const POLL: Duration = Duration::from_millis(100);
 
-/// Gradients an A3C actor may be ahead of the learner when not in lock-step.
-pub const A3C_SLACK_ROUNDS: u64 = 2;
-
-/// Env steps a DQN-family actor may be ahead of the learner's consumption when not in
-/// lock-step: enough to keep the pipeline actor → replay server → learner full, few enough that
-/// the data stays fresh (a policy lag of a few dozen learner steps).
-pub const DQN_SLACK_STEPS: u64 = 64;
-
-/// Rollouts a DQN-family actor may be ahead of the learner's acks (0 in lock-step). With n-step
-/// transitions each env holds up to `n_step - 1` of them back, which the learner's acks (counted
-/// in `rollout_len × envs_per_actor` transitions a rollout) cannot see yet: as many rollouts more.
-pub fn dqn_slack_rollouts(config: &Config, lockstep: bool) -> u64 {
-    if lockstep {
-        return 0;
-    }
-    let records = (config.dqn.rollout_len * config.envs_per_actor).max(1) as u64;
-    let held_back = ((config.dqn.n_step - 1) * config.envs_per_actor) as u64;
-    (DQN_SLACK_STEPS / records).max(2) + held_back.div_ceil(records)
-}
-
-/// The largest rollout a DQN-family actor sends: one transition per env step, plus, with n-step
-/// transitions, the `n_step - 1` an env held back and lets go when its episode ends.
-pub fn value_rollout_records(config: &Config) -> usize {
-    (config.dqn.rollout_len + config.dqn.n_step - 1) * config.envs_per_actor
-}
-
-/// How the learner paces an actor: the number of messages (rollouts or gradients) it must have
-/// consumed before actor `actor_idx` of `n_actors` may send its message number `sent` (0-based).
-/// In lock-step that is exactly its turn in the round-robin order of `rl::local`; otherwise the
-/// actor may be `slack_rounds` rounds ahead.
-pub fn needed_ack(sent: u64, actor_idx: usize, n_actors: usize, slack_rounds: u64) -> u64 {
-    let turn = sent * n_actors as u64 + actor_idx as u64;
-    turn.saturating_sub(slack_rounds * n_actors as u64)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -230,16 +195,5 @@ mod tests {
         assert_eq!(id_a, run_id_of(&a.path().join(".")).expect("id"));
         assert_ne!(id_a, run_id_of(b.path()).expect("id"));
         assert!(run_id_of(&a.path().join("missing")).is_err());
-    }
-
-    #[test]
-    fn lockstep_turns_are_round_robin() {
-        // Two actors: actor 0 sends at acks 0, 2, 4...; actor 1 at 1, 3, 5...
-        assert_eq!(needed_ack(0, 0, 2, 0), 0);
-        assert_eq!(needed_ack(0, 1, 2, 0), 1);
-        assert_eq!(needed_ack(3, 1, 2, 0), 7);
-        // Two rounds of slack: four messages of two actors.
-        assert_eq!(needed_ack(3, 1, 2, 2), 3);
-        assert_eq!(needed_ack(1, 0, 2, 2), 0);
     }
 }

@@ -11,8 +11,8 @@ use std::time::Instant;
 use anyhow::{Context, bail};
 use nn::Network;
 use rl::Config;
-use rl::local::{self, EpisodeRecord, LearnerRecord};
 use rl::metrics::SolveTracker;
+use rl::record::{EpisodeRecord, LearnerRecord};
 use serde::Serialize;
 
 use crate::run_dir::{JsonlWriter, RunDir};
@@ -418,7 +418,7 @@ impl<'a> RunLog<'a> {
     /// Ends the run: greedy evaluation of the final params, `snapshot.bin`, `summary.json`.
     pub fn finish(self, config: &Config, run_dir: &RunDir, end: Ending) -> anyhow::Result<Summary> {
         let wall_s = self.wall_s();
-        let eval = local::evaluate(config, &end.params, config.eval_episodes);
+        let eval = rl::eval::evaluate(config, &end.params, config.eval_episodes);
         let eval_mean = if eval.is_empty() {
             0.0
         } else {

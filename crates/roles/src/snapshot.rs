@@ -83,7 +83,7 @@ mod tests {
             net_spec: config.net_spec(),
             config_hash: config.config_hash(),
             params_version: 3,
-            params: rl::local::initial_params(&config),
+            params: rl::init::initial_params(&config),
         }
     }
 

@@ -66,7 +66,7 @@ fn with_roles(f: impl FnOnce(&mut Roles)) {
             let mut config = rl::presets::preset(rl::Algo::Per, rl::Preset::Tuned, 24);
             config.dqn.replay_capacity = 64;
             config.dqn.batch_size = 8;
-            let params = rl::local::initial_params(&config);
+            let params = rl::init::initial_params(&config);
             let net = nn::Network::new(config.net_spec()).expect("net");
             Roles {
                 table: ReplayTable::new(
@@ -77,7 +77,7 @@ fn with_roles(f: impl FnOnce(&mut Roles)) {
                     }),
                 ),
                 learner: DqnLearner::new(&config, params.clone()),
-                adam: rl::local::make_adam(&config),
+                adam: rl::init::make_adam(&config),
                 expect: Expect {
                     config_hash: CONFIG_HASH,
                     layout_hash: net.layout_hash(),

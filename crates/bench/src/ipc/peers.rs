@@ -1,7 +1,7 @@
 //! The two sides of `fulcrum bench ipc`, on the run's real channels (validation and wake-ups
 //! included): rollout throughput from one sender to one reader, and params broadcast latency from
-//! the learner's publisher to K readers. The driver (`bin/fulcrum/bench.rs`) runs the peers as
-//! processes or threads; this module only measures.
+//! the learner's publisher to K readers. The driver (`super`) runs the peers as processes or
+//! threads; this module only measures.
 //!
 //! Coordination uses the control channel: a peer says Ready once its ports exist, the driver
 //! sends Stop when the time is up or it is interrupted ([`interrupt`]); a peer whose driver is
@@ -478,12 +478,4 @@ fn bench_expect(n_params: usize) -> Expect {
         layout_hash: 1,
         n_params,
     }
-}
-
-/// The value at quantile `q` of sorted `values`.
-pub fn quantile(values: &[u64], q: f64) -> u64 {
-    if values.is_empty() {
-        return 0;
-    }
-    values[((values.len() - 1) as f64 * q).round() as usize]
 }

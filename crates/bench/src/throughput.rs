@@ -12,7 +12,7 @@
 //! It leaves out IPC and scheduling costs; the benchmark prints its prediction for the machine it
 //! ran on beside the measurement, so the gap is visible.
 
-use crate::config::{Algo, Config};
+use rl::{Algo, Config};
 
 /// Env steps per learner step: a gradient's rollout (A3C), every actor's rollout (A2C), or the
 /// rate limiter's ratio (DQN family). REINFORCE: every actor's episodes, unknown in advance, so
@@ -85,8 +85,8 @@ pub fn predict(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::config::Preset;
-    use crate::presets::preset;
+    use rl::Preset;
+    use rl::presets::preset;
 
     #[test]
     fn env_steps_per_learner_step_follow_each_data_flow() {

@@ -8,6 +8,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{Context, bail};
+use report::metrics::quantile;
 use roles::run_dir::RunDir;
 
 /// What to run.
@@ -30,17 +31,6 @@ struct Outcome {
     episodes: Option<u64>,
     /// Seconds of the whole command (process start to exit: roles started, solved, evaluated).
     command_s: f64,
-}
-
-/// Quantile `q` by linear interpolation.
-fn quantile(mut v: Vec<f64>, q: f64) -> Option<f64> {
-    if v.is_empty() {
-        return None;
-    }
-    v.sort_by(f64::total_cmp);
-    let pos = q * (v.len() - 1) as f64;
-    let (lo, hi) = (pos.floor() as usize, pos.ceil() as usize);
-    Some(v[lo] + (v[hi] - v[lo]) * (pos - lo as f64))
 }
 
 fn fmt(v: Option<f64>, digits: usize) -> String {
@@ -73,7 +63,7 @@ fn run_one(
         config_text = config.to_string_lossy();
         args.extend(["--config", &config_text]);
     }
-    let status = crate::bench::quiet_train(exe, &args, dir)?;
+    let status = crate::measure::quiet_train(exe, &args, dir)?;
     let command_s = start.elapsed().as_secs_f64();
     if !status.success() {
         bail!(
@@ -102,7 +92,7 @@ pub fn solve(bench: &SolveBench) -> anyhow::Result<()> {
                 &roles::config_file::Overrides {
                     algo: Some(algo),
                     hidden: Some(bench.hidden),
-                    default_actors: Some(crate::TRAIN_DEFAULT_ACTORS),
+                    default_actors: Some(roles::config_file::TRAIN_DEFAULT_ACTORS),
                     ..Default::default()
                 },
             )
@@ -134,9 +124,12 @@ pub fn solve(bench: &SolveBench) -> anyhow::Result<()> {
             }
             let solved: Vec<&Outcome> = outcomes.iter().filter(|o| o.solve_s.is_some()).collect();
             let times: Vec<f64> = solved.iter().filter_map(|o| o.solve_s).collect();
-            let med = quantile(times.clone(), 0.5);
+            let med = quantile(&times, 0.5);
             let median_of = |field: fn(&Outcome) -> Option<f64>| {
-                quantile(solved.iter().filter_map(|o| field(o)).collect(), 0.5)
+                quantile(
+                    &solved.iter().filter_map(|o| field(o)).collect::<Vec<_>>(),
+                    0.5,
+                )
             };
             medians.push((algo, backend, med));
             println!(
@@ -146,8 +139,8 @@ pub fn solve(bench: &SolveBench) -> anyhow::Result<()> {
                 bench.seeds,
                 solved.len(),
                 fmt(med, 3),
-                fmt(quantile(times.clone(), 0.25), 3),
-                fmt(quantile(times, 0.75), 3),
+                fmt(quantile(&times, 0.25), 3),
+                fmt(quantile(&times, 0.75), 3),
                 fmt(median_of(|o| o.env_steps.map(|v| v as f64)), 0),
                 fmt(median_of(|o| o.episodes.map(|v| v as f64)), 0),
                 fmt(median_of(|o| Some(o.command_s)), 2),

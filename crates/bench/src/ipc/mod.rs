@@ -1,227 +1,17 @@
-//! `fulcrum bench env|nn`: throughput of the kernels everything else stands on.
-//!
-//! Every figure runs single-threaded for a time budget split into three rounds and reports the best
-//! round (the machine is shared; the best round is the one least disturbed). Output lines are
-//! `bench <group> <case> key=value ...`, meant for scripts.
+//! `fulcrum bench ipc`: the driver of the IPC measurements, and the `fulcrum bench-peer`
+//! entry point of its peer processes. The peers' measuring loops are in [`peers`].
+
+mod peers;
 
 use std::hint::black_box;
 use std::time::Instant;
 
 use anyhow::Context as _;
-use cartpole::{CartPole, CartPoleBatch, N_ACTIONS, OBS_DIM};
-use nn::loss::{self, QLoss, QTargets};
-use nn::{Adam, AdamConfig, HeadKind, HeadSpec, Init, NetSpec, Network};
-use rand::SeedableRng;
-use roles::bench_ipc::{Driver, Pacing};
+use ipc::names::RunId;
 
-/// A cheap action source, so the benchmark measures the env and not the RNG.
-struct XorShift(u64);
-
-impl XorShift {
-    fn next_bit(&mut self) -> u8 {
-        self.0 ^= self.0 << 13;
-        self.0 ^= self.0 >> 7;
-        self.0 ^= self.0 << 17;
-        (self.0 >> 40) as u8 & 1
-    }
-}
-
-/// Runs `fulcrum train ARGS --run-dir DIR` (this binary) quietly and waits for it: the runs of
-/// `bench solve` and `bench scaling`.
-pub(crate) fn quiet_train(
-    exe: &std::path::Path,
-    args: &[&str],
-    dir: &std::path::Path,
-) -> anyhow::Result<std::process::ExitStatus> {
-    use std::process::{Command, Stdio};
-    Command::new(exe)
-        .arg("train")
-        .args(args)
-        .arg("--run-dir")
-        .arg(dir)
-        .env("RUST_LOG", "error")
-        .stdin(Stdio::null())
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .status()
-        .context("running fulcrum train")
-}
-
-/// Runs `chunk` (which does some work and returns how many units it did) repeatedly for three
-/// rounds of `seconds / 3` each; returns the best rate in units per second.
-pub(crate) fn best_rate(seconds: f64, mut chunk: impl FnMut() -> u64) -> f64 {
-    let round = seconds / 3.0;
-    let mut best = 0.0f64;
-    for _ in 0..3 {
-        let start = Instant::now();
-        let mut units = 0u64;
-        while start.elapsed().as_secs_f64() < round {
-            units += chunk();
-        }
-        best = best.max(units as f64 / start.elapsed().as_secs_f64());
-    }
-    best
-}
-
-pub fn env(seconds: f64) {
-    let mut env = CartPole::new(0);
-    let mut actions = XorShift(0x9e37_79b9_7f4a_7c15);
-    let single = best_rate(seconds, || {
-        const STEPS: u64 = 100_000;
-        for _ in 0..STEPS {
-            let step = env.step(actions.next_bit());
-            if step.terminated || step.truncated {
-                env.reset_unseeded();
-            }
-            black_box(&step);
-        }
-        STEPS
-    });
-    println!(
-        "bench env single steps_per_s={single:.0} ns_per_step={:.2}",
-        1e9 / single
-    );
-
-    const N_ENVS: usize = 64;
-    let mut batch = CartPoleBatch::new(N_ENVS, 0);
-    let mut batch_actions = [0u8; N_ENVS];
-    let batched = best_rate(seconds, || {
-        const STEPS: u64 = 2_000;
-        for _ in 0..STEPS {
-            for a in &mut batch_actions {
-                *a = actions.next_bit();
-            }
-            batch.step(&batch_actions);
-            black_box(batch.obs());
-        }
-        STEPS * N_ENVS as u64
-    });
-    println!(
-        "bench env batch64 steps_per_s={batched:.0} ns_per_step={:.2}",
-        1e9 / batched
-    );
-}
-
-fn q_network(hidden: usize) -> anyhow::Result<Network> {
-    Ok(Network::new(NetSpec {
-        n_inputs: OBS_DIM,
-        trunk: vec![hidden, hidden],
-        trunk_init: Init::HeUniform,
-        heads: vec![HeadSpec {
-            kind: HeadKind::Q {
-                n_actions: N_ACTIONS,
-            },
-            hidden: vec![],
-            init: Init::HeUniform,
-        }],
-    })?)
-}
-
-/// Observations of real cart-pole states, `n` of them, so activations look like training's.
-fn observations(n: usize, seed: u64) -> Vec<f32> {
-    let mut batch = CartPoleBatch::new(n, seed);
-    let mut actions = XorShift(seed | 1);
-    let mut acts = vec![0u8; n];
-    for _ in 0..20 {
-        for a in &mut acts {
-            *a = actions.next_bit();
-        }
-        batch.step(&acts);
-    }
-    batch.obs().to_vec()
-}
-
-pub fn nn(seconds: f64) -> anyhow::Result<()> {
-    const BATCH: usize = 64;
-    const GAMMA: f32 = 0.99;
-    for hidden in [24, 32, 64] {
-        let net = q_network(hidden)?;
-        let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(hidden as u64);
-        let mut params = net.init_params(&mut rng);
-        let target_params = params.clone();
-        let mut adam = Adam::new(net.n_params(), AdamConfig::default())?;
-        let mut grads = vec![0.0; net.n_params()];
-        let mut ws = net.workspace(BATCH);
-        let mut ws_target = net.workspace(BATCH);
-        let obs = observations(BATCH, 1);
-        let next_obs = observations(BATCH, 2);
-        let actions: Vec<u32> = (0..BATCH as u32).map(|i| i % 2).collect();
-        let rewards = vec![1.0f32; BATCH];
-        let discounts: Vec<f32> = (0..BATCH)
-            .map(|i| if i % 10 == 0 { 0.0 } else { 1.0 })
-            .collect();
-        let mut targets = vec![0.0f32; BATCH];
-        let mut td_errors = vec![0.0f32; BATCH];
-
-        // One DQN-style update: target forward, online forward, loss, backward, Adam step.
-        let updates = best_rate(seconds, || {
-            const UPDATES: u64 = 200;
-            for _ in 0..UPDATES {
-                net.forward(&target_params, &next_obs, BATCH, &mut ws_target);
-                for (i, q_next) in ws_target.output(0).chunks_exact(N_ACTIONS).enumerate() {
-                    let best = q_next.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-                    targets[i] = rewards[i] + GAMMA * discounts[i] * best;
-                }
-                net.forward(&params, &obs, BATCH, &mut ws);
-                let (q, d_q) = ws.output_and_grad_mut(0);
-                let l = loss::q_regression(
-                    q,
-                    N_ACTIONS,
-                    QTargets {
-                        actions: &actions,
-                        targets: &targets,
-                        weights: None,
-                    },
-                    QLoss::Squared,
-                    d_q,
-                    &mut td_errors,
-                );
-                black_box(l);
-                net.backward(&params, &mut ws, &mut grads);
-                adam.step(&mut params, &grads);
-            }
-            UPDATES
-        });
-        println!(
-            "bench nn update batch={BATCH} hidden={hidden} params={} updates_per_s={updates:.0} us_per_update={:.2}",
-            net.n_params(),
-            1e6 / updates
-        );
-
-        // Acting: one observation in, greedy action out.
-        let mut ws_one = net.workspace(1);
-        let one = observations(1, 3);
-        let infer = best_rate(seconds, || {
-            const CALLS: u64 = 10_000;
-            for _ in 0..CALLS {
-                net.forward(&params, black_box(&one), 1, &mut ws_one);
-                let q = ws_one.output(0);
-                black_box(u8::from(q[1] > q[0]));
-            }
-            CALLS
-        });
-        println!(
-            "bench nn infer batch=1 hidden={hidden} latency_ns={:.0}",
-            1e9 / infer
-        );
-
-        // Batched acting, as an actor stepping 64 envs does.
-        let mut ws_many = net.workspace(BATCH);
-        let batched = best_rate(seconds, || {
-            const CALLS: u64 = 500;
-            for _ in 0..CALLS {
-                net.forward(&params, black_box(&obs), BATCH, &mut ws_many);
-                black_box(ws_many.output(0));
-            }
-            CALLS * BATCH as u64
-        });
-        println!(
-            "bench nn infer batch={BATCH} hidden={hidden} samples_per_s={batched:.0} ns_per_sample={:.1}",
-            1e9 / batched
-        );
-    }
-    Ok(())
-}
+use crate::kernels::q_network;
+pub use peers::{Driver, Pacing};
+use report::metrics::quantile;
 
 /// How a benchmark peer runs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -239,11 +29,8 @@ impl PeerMode {
     }
 }
 
-fn bench_run(tag: &str) -> anyhow::Result<roles::role::RunId> {
-    Ok(roles::role::RunId::new(&format!(
-        "bench-{}-{tag}",
-        std::process::id()
-    ))?)
+fn bench_run(tag: &str) -> anyhow::Result<RunId> {
+    Ok(RunId::new(&format!("bench-{}-{tag}", std::process::id()))?)
 }
 
 /// Params readers idle between publications: one every millisecond.
@@ -338,14 +125,13 @@ fn memcpy_messages_per_s(bytes: usize, seconds: f64) -> f64 {
 /// Ctrl-C or SIGTERM ends the case that is running early (its peers stopped as at its end), prints
 /// no figure for it, removes every case's shared memory and fails naming the case.
 pub fn ipc(seconds: f64) -> anyhow::Result<()> {
-    ctrlc::set_handler(roles::bench_ipc::interrupt)
-        .context("installing the Ctrl-C/SIGTERM handler")?;
+    ctrlc::set_handler(peers::interrupt).context("installing the Ctrl-C/SIGTERM handler")?;
     let mut runs = Vec::new();
     let mut result = ipc_cases(seconds, &mut runs);
     // A case ends early when interrupted (`stop_if_interrupted`), or fails because the signal
     // interrupted one of its system calls (iceoryx2 then fails with `Interrupt`): either way the
     // interruption is what is reported.
-    if let (Err(e), true, Some(run)) = (&result, roles::bench_ipc::interrupted(), runs.last()) {
+    if let (Err(e), true, Some(run)) = (&result, peers::interrupted(), runs.last()) {
         tracing::debug!("the interrupted case ended with: {e:#}");
         result = Err(anyhow::anyhow!(
             "interrupted during case {}: its figure is not printed; the shared memory of every case is removed",
@@ -355,12 +141,12 @@ pub fn ipc(seconds: f64) -> anyhow::Result<()> {
     // A last sweep: a node torn down on another thread can leave its run's 16-byte management
     // file after the per-case cleanup (seen once in a while in thread mode).
     for run in &runs {
-        let _ = roles::role::clean_run(run);
+        let _ = ipc::cleanup::remove_run_files(run);
     }
     result
 }
 
-fn ipc_cases(seconds: f64, runs: &mut Vec<roles::role::RunId>) -> anyhow::Result<()> {
+fn ipc_cases(seconds: f64, runs: &mut Vec<RunId>) -> anyhow::Result<()> {
     for size in [1usize, 32, 256] {
         let memcpy = memcpy_messages_per_s(size * 48, seconds.min(1.0)) * size as f64;
         for mode in [PeerMode::Process, PeerMode::Thread] {
@@ -376,9 +162,7 @@ fn ipc_cases(seconds: f64, runs: &mut Vec<roles::role::RunId>) -> anyhow::Result
                         size.to_string(),
                     ])?;
                     let (secs, text) =
-                        roles::bench_ipc::rollout_sender(&run, size, seconds, || {
-                            peer_output(child)
-                        })?;
+                        peers::rollout_sender(&run, size, seconds, || peer_output(child))?;
                     // The reader says what it received; the rate is over the sender's window
                     // in both modes (the reader's own span can be shorter than the sending).
                     let records: u64 = text.split_whitespace().next().unwrap_or("0").parse()?;
@@ -387,14 +171,13 @@ fn ipc_cases(seconds: f64, runs: &mut Vec<roles::role::RunId>) -> anyhow::Result
                 PeerMode::Thread => {
                     let reader_run = run.clone();
                     let reader = std::thread::spawn(move || {
-                        roles::bench_ipc::rollout_reader(&reader_run, size, Driver(None))
+                        peers::rollout_reader(&reader_run, size, Driver(None))
                     });
-                    let (secs, got) =
-                        roles::bench_ipc::rollout_sender(&run, size, seconds, || {
-                            reader
-                                .join()
-                                .map_err(|_| anyhow::anyhow!("the reader thread panicked"))?
-                        })?;
+                    let (secs, got) = peers::rollout_sender(&run, size, seconds, || {
+                        reader
+                            .join()
+                            .map_err(|_| anyhow::anyhow!("the reader thread panicked"))?
+                    })?;
                     (got, secs)
                 }
             };
@@ -406,7 +189,7 @@ fn ipc_cases(seconds: f64, runs: &mut Vec<roles::role::RunId>) -> anyhow::Result
                 rate * 48.0,
                 memcpy / rate.max(1e-9)
             );
-            roles::role::clean_run(&run)?;
+            ipc::cleanup::remove_run_files(&run)?;
         }
     }
     for (hidden, readers, pacing, mode) in params_cases() {
@@ -440,18 +223,13 @@ fn ipc_cases(seconds: f64, runs: &mut Vec<roles::role::RunId>) -> anyhow::Result
                         )
                     })
                     .collect::<anyhow::Result<Vec<_>>>()?;
-                let (_, outputs) = roles::bench_ipc::params_publisher(
-                    &run,
-                    readers,
-                    n_params,
-                    (pacing, seconds),
-                    || {
+                let (_, outputs) =
+                    peers::params_publisher(&run, readers, n_params, (pacing, seconds), || {
                         children
                             .into_iter()
                             .map(peer_output)
                             .collect::<anyhow::Result<Vec<_>>>()
-                    },
-                )?;
+                    })?;
                 for text in outputs {
                     for v in text.split_whitespace() {
                         latencies.push(v.parse()?);
@@ -463,7 +241,7 @@ fn ipc_cases(seconds: f64, runs: &mut Vec<roles::role::RunId>) -> anyhow::Result
                     .map(|k| {
                         let run = run.clone();
                         std::thread::spawn(move || {
-                            roles::bench_ipc::params_reader(
+                            peers::params_reader(
                                 &run,
                                 k as u32,
                                 readers,
@@ -474,12 +252,8 @@ fn ipc_cases(seconds: f64, runs: &mut Vec<roles::role::RunId>) -> anyhow::Result
                         })
                     })
                     .collect();
-                let (_, all) = roles::bench_ipc::params_publisher(
-                    &run,
-                    readers,
-                    n_params,
-                    (pacing, seconds),
-                    || {
+                let (_, all) =
+                    peers::params_publisher(&run, readers, n_params, (pacing, seconds), || {
                         threads
                             .into_iter()
                             .map(|t| {
@@ -487,14 +261,13 @@ fn ipc_cases(seconds: f64, runs: &mut Vec<roles::role::RunId>) -> anyhow::Result
                                     .map_err(|_| anyhow::anyhow!("a reader thread panicked"))?
                             })
                             .collect::<anyhow::Result<Vec<_>>>()
-                    },
-                )?;
+                    })?;
                 latencies.extend(all.into_iter().flatten());
             }
         }
         stop_if_interrupted()?;
-        latencies.sort_unstable();
-        let q = |p| roles::bench_ipc::quantile(&latencies, p) as f64 / 1000.0;
+        let latencies_ns: Vec<f64> = latencies.iter().map(|&ns| ns as f64).collect();
+        let q = |p| quantile(&latencies_ns, p).unwrap_or(0.0) / 1000.0;
         println!(
             "bench ipc params hidden={hidden} n_params={n_params} readers={readers} readers_are={} mode={} p50_us={:.1} p99_us={:.1} max_us={:.1} samples={}",
             pacing_name(pacing),
@@ -504,7 +277,7 @@ fn ipc_cases(seconds: f64, runs: &mut Vec<roles::role::RunId>) -> anyhow::Result
             q(1.0),
             latencies.len()
         );
-        roles::role::clean_run(&run)?;
+        ipc::cleanup::remove_run_files(&run)?;
     }
     for hidden in [24usize, 32, 64] {
         let n_params = q_network(hidden)?.n_params();
@@ -523,7 +296,7 @@ fn ipc_cases(seconds: f64, runs: &mut Vec<roles::role::RunId>) -> anyhow::Result
                         n_params.to_string(),
                     ])?;
                     let (trips, text) =
-                        roles::bench_ipc::gradient_round_trips(&run, n_params, seconds, || {
+                        peers::gradient_round_trips(&run, n_params, seconds, || {
                             peer_output(child)
                         })?;
                     (trips, text.trim().parse::<u64>()?)
@@ -531,16 +304,17 @@ fn ipc_cases(seconds: f64, runs: &mut Vec<roles::role::RunId>) -> anyhow::Result
                 PeerMode::Thread => {
                     let echo_run = run.clone();
                     let echo = std::thread::spawn(move || {
-                        roles::bench_ipc::gradient_echo(&echo_run, n_params, Driver(None))
+                        peers::gradient_echo(&echo_run, n_params, Driver(None))
                     });
-                    roles::bench_ipc::gradient_round_trips(&run, n_params, seconds, || {
+                    peers::gradient_round_trips(&run, n_params, seconds, || {
                         echo.join()
                             .map_err(|_| anyhow::anyhow!("the echo thread panicked"))?
                     })?
                 }
             };
             stop_if_interrupted()?;
-            let q = |p| roles::bench_ipc::quantile(&trips, p) as f64 / 1000.0;
+            let trips_ns: Vec<f64> = trips.iter().map(|&ns| ns as f64).collect();
+            let q = |p| quantile(&trips_ns, p).unwrap_or(0.0) / 1000.0;
             println!(
                 "bench ipc gradient hidden={hidden} n_params={n_params} mode={} rtt_p50_us={:.1} rtt_p99_us={:.1} max_us={:.1} round_trips={} answered={answered} memcpy_rtt_us={:.2}",
                 mode.name(),
@@ -550,7 +324,7 @@ fn ipc_cases(seconds: f64, runs: &mut Vec<roles::role::RunId>) -> anyhow::Result
                 trips.len(),
                 memcpy_rtt_ns / 1000.0,
             );
-            roles::role::clean_run(&run)?;
+            ipc::cleanup::remove_run_files(&run)?;
         }
     }
     Ok(())
@@ -559,7 +333,7 @@ fn ipc_cases(seconds: f64, runs: &mut Vec<roles::role::RunId>) -> anyhow::Result
 /// Ends the case when Ctrl-C or SIGTERM arrived during it: its figure would cover only part of
 /// its time, so it is not printed (`ipc` names the case in the error).
 fn stop_if_interrupted() -> anyhow::Result<()> {
-    if roles::bench_ipc::interrupted() {
+    if peers::interrupted() {
         anyhow::bail!("interrupted");
     }
     Ok(())
@@ -576,26 +350,21 @@ pub fn peer(kind: &str, run_id: &str, args: &PeerArgs) -> anyhow::Result<()> {
             anyhow::bail!("could not ignore signal {signal}");
         }
     }
-    let run = roles::role::RunId::new(run_id)?;
+    let run = RunId::new(run_id)?;
     let driver = Driver(Some(args.driver_pid));
     let measured = peer_measure(kind, &run, args, driver);
     // A driver that is gone cannot remove the run's files; the last of its peers does (while
     // another is alive the removal is refused, and that one tries in turn).
     if driver.is_gone() {
-        let _ = roles::role::clean_run(&run);
+        let _ = ipc::cleanup::remove_run_files(&run);
     }
     measured
 }
 
-fn peer_measure(
-    kind: &str,
-    run: &roles::role::RunId,
-    args: &PeerArgs,
-    driver: Driver,
-) -> anyhow::Result<()> {
+fn peer_measure(kind: &str, run: &RunId, args: &PeerArgs, driver: Driver) -> anyhow::Result<()> {
     match kind {
         "rollout-reader" => {
-            let got = roles::bench_ipc::rollout_reader(run, args.max_records, driver)?;
+            let got = peers::rollout_reader(run, args.max_records, driver)?;
             println!("{got}");
         }
         "params-reader" => {
@@ -604,19 +373,13 @@ fn peer_measure(
             } else {
                 IDLE_READERS
             };
-            let lat = roles::bench_ipc::params_reader(
-                run,
-                args.index,
-                args.readers,
-                args.n_params,
-                pacing,
-                driver,
-            )?;
+            let lat =
+                peers::params_reader(run, args.index, args.readers, args.n_params, pacing, driver)?;
             let text: Vec<String> = lat.iter().map(u64::to_string).collect();
             println!("{}", text.join(" "));
         }
         "gradient-echo" => {
-            let answered = roles::bench_ipc::gradient_echo(run, args.n_params, driver)?;
+            let answered = peers::gradient_echo(run, args.n_params, driver)?;
             println!("{answered}");
         }
         other => anyhow::bail!("unknown benchmark peer {other:?}"),

@@ -12,23 +12,23 @@
 //!    one after another: env steps/s and learner steps/s on the trainer's clock, mean policy lag,
 //!    and CPU utilisation (user + system time of the whole command over its wall time and the
 //!    machine's cores).
-//! 3. `model` — a prediction from the costs (`rl::throughput`) for `C` cores: `C - 1` actors and
+//! 3. `model` — a prediction from the costs ([`crate::throughput`]) for `C` cores: `C - 1` actors and
 //!    the learner, each on a core of its own. It ignores IPC and scheduling costs, so the
 //!    prediction for this machine is printed beside its best measurement to show how far off it is.
 
 use std::path::Path;
 use std::time::Instant;
 
+use crate::throughput::{env_steps_per_learner_step, predict};
 use anyhow::{Context, bail};
 use rl::actor::{PolicyActor, ValueActor};
 use rl::dqn::DqnLearner;
 use rl::replay::{ReplayTable, SampledBatch};
 use rl::seeds::{self, Stream};
-use rl::throughput::{env_steps_per_learner_step, predict};
-use rl::{Algo, Config, EpisodeStats, Rollout, Transition, local, pg};
+use rl::{Algo, Config, EpisodeStats, Rollout, Transition, collect, init, pg};
 use roles::run_dir::RunDir;
 
-use crate::bench::best_rate;
+use crate::measure::best_rate;
 
 /// What to run.
 #[derive(Debug, Clone)]
@@ -58,7 +58,7 @@ fn config(algo: Algo, hidden: usize, actors: usize, envs: usize) -> Config {
 
 /// Env steps/s of one actor of `config`, alone on this thread.
 fn actor_rate(config: &Config, seconds: f64) -> f64 {
-    let params = local::initial_params(config);
+    let params = init::initial_params(config);
     let mut episodes: Vec<EpisodeStats> = Vec::new();
     if config.algo.is_value_based() {
         let mut actor = ValueActor::new(config, 0, &params);
@@ -77,7 +77,7 @@ fn actor_rate(config: &Config, seconds: f64) -> f64 {
     let mut grads = vec![0.0f32; params.len()];
     best_rate(seconds, || {
         episodes.clear();
-        let rollout = local::collect_rollout(&mut actor, 0, config.pg.rollout_len, &mut episodes);
+        let rollout = collect::collect_rollout(&mut actor, 0, config.pg.rollout_len, &mut episodes);
         if config.algo == Algo::A3c {
             pg::actor_critic_gradient(config, &mut pw, actor.params(), &[&rollout], &mut grads);
         }
@@ -87,12 +87,12 @@ fn actor_rate(config: &Config, seconds: f64) -> f64 {
 
 /// Rollouts of `n` actors of `config` at the initial params (inputs for the A2C learner).
 fn rollouts_of(config: &Config, n: usize) -> Vec<Rollout> {
-    let params = local::initial_params(config);
+    let params = init::initial_params(config);
     let mut episodes = Vec::new();
     (0..n)
         .map(|i| {
             let mut actor = PolicyActor::new(config, i, &params);
-            local::collect_rollout(&mut actor, i, config.pg.rollout_len, &mut episodes)
+            collect::collect_rollout(&mut actor, i, config.pg.rollout_len, &mut episodes)
         })
         .collect()
 }
@@ -100,7 +100,7 @@ fn rollouts_of(config: &Config, n: usize) -> Vec<Rollout> {
 /// Learner steps/s of `config` (A2C: with `config.actors` rollouts per step), alone on this
 /// thread.
 fn learner_rate(config: &Config, seconds: f64) -> f64 {
-    let params = local::initial_params(config);
+    let params = init::initial_params(config);
     if config.algo.is_value_based() {
         // A full table of real transitions, sampled as the replay server does.
         let d = &config.dqn;
@@ -127,7 +127,7 @@ fn learner_rate(config: &Config, seconds: f64) -> f64 {
         });
     }
     let mut params = params;
-    let mut adam = local::make_adam(config);
+    let mut adam = init::make_adam(config);
     let mut grads = vec![0.0f32; params.len()];
     let mut pw = pg::PgWorkspace::new(config);
     if config.algo == Algo::A3c {
@@ -218,7 +218,7 @@ fn run_one(
         "--mode",
         mode,
     ];
-    let status = crate::bench::quiet_train(exe, &args, dir)?;
+    let status = crate::measure::quiet_train(exe, &args, dir)?;
     let command_s = start.elapsed().as_secs_f64();
     let cpu_s = children_cpu_s() - cpu_before;
     if !status.success() {

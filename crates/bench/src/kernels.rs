@@ -1,0 +1,189 @@
+//! `fulcrum bench env|nn`: throughput of the kernels everything else stands on.
+//!
+//! Every figure runs single-threaded for a time budget split into three rounds and reports the best
+//! round (the machine is shared; the best round is the one least disturbed). Output lines are
+//! `bench <group> <case> key=value ...`, meant for scripts.
+
+use std::hint::black_box;
+
+use cartpole::{CartPole, CartPoleBatch, N_ACTIONS, OBS_DIM};
+use nn::loss::{self, QLoss, QTargets};
+use nn::{Adam, AdamConfig, HeadKind, HeadSpec, Init, NetSpec, Network};
+use rand::SeedableRng;
+
+use crate::measure::best_rate;
+
+/// A cheap action source, so the benchmark measures the env and not the RNG.
+struct XorShift(u64);
+
+impl XorShift {
+    fn next_bit(&mut self) -> u8 {
+        self.0 ^= self.0 << 13;
+        self.0 ^= self.0 >> 7;
+        self.0 ^= self.0 << 17;
+        (self.0 >> 40) as u8 & 1
+    }
+}
+
+/// `fulcrum bench env`: CartPole steps per second, one env and a batch of 64.
+pub fn env(seconds: f64) {
+    let mut env = CartPole::new(0);
+    let mut actions = XorShift(0x9e37_79b9_7f4a_7c15);
+    let single = best_rate(seconds, || {
+        const STEPS: u64 = 100_000;
+        for _ in 0..STEPS {
+            let step = env.step(actions.next_bit());
+            if step.terminated || step.truncated {
+                env.reset_unseeded();
+            }
+            black_box(&step);
+        }
+        STEPS
+    });
+    println!(
+        "bench env single steps_per_s={single:.0} ns_per_step={:.2}",
+        1e9 / single
+    );
+
+    const N_ENVS: usize = 64;
+    let mut batch = CartPoleBatch::new(N_ENVS, 0);
+    let mut batch_actions = [0u8; N_ENVS];
+    let batched = best_rate(seconds, || {
+        const STEPS: u64 = 2_000;
+        for _ in 0..STEPS {
+            for a in &mut batch_actions {
+                *a = actions.next_bit();
+            }
+            batch.step(&batch_actions);
+            black_box(batch.obs());
+        }
+        STEPS * N_ENVS as u64
+    });
+    println!(
+        "bench env batch64 steps_per_s={batched:.0} ns_per_step={:.2}",
+        1e9 / batched
+    );
+}
+
+/// The Q network the kernel and IPC figures are measured with (two hidden layers of `hidden`).
+pub(crate) fn q_network(hidden: usize) -> anyhow::Result<Network> {
+    Ok(Network::new(NetSpec {
+        n_inputs: OBS_DIM,
+        trunk: vec![hidden, hidden],
+        trunk_init: Init::HeUniform,
+        heads: vec![HeadSpec {
+            kind: HeadKind::Q {
+                n_actions: N_ACTIONS,
+            },
+            hidden: vec![],
+            init: Init::HeUniform,
+        }],
+    })?)
+}
+
+/// Observations of real cart-pole states, `n` of them, so activations look like training's.
+fn observations(n: usize, seed: u64) -> Vec<f32> {
+    let mut batch = CartPoleBatch::new(n, seed);
+    let mut actions = XorShift(seed | 1);
+    let mut acts = vec![0u8; n];
+    for _ in 0..20 {
+        for a in &mut acts {
+            *a = actions.next_bit();
+        }
+        batch.step(&acts);
+    }
+    batch.obs().to_vec()
+}
+
+/// `fulcrum bench nn`: DQN-style updates per second and inference latency, hidden 24, 32, 64.
+pub fn nn(seconds: f64) -> anyhow::Result<()> {
+    const BATCH: usize = 64;
+    const GAMMA: f32 = 0.99;
+    for hidden in [24, 32, 64] {
+        let net = q_network(hidden)?;
+        let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(hidden as u64);
+        let mut params = net.init_params(&mut rng);
+        let target_params = params.clone();
+        let mut adam = Adam::new(net.n_params(), AdamConfig::default())?;
+        let mut grads = vec![0.0; net.n_params()];
+        let mut ws = net.workspace(BATCH);
+        let mut ws_target = net.workspace(BATCH);
+        let obs = observations(BATCH, 1);
+        let next_obs = observations(BATCH, 2);
+        let actions: Vec<u32> = (0..BATCH as u32).map(|i| i % 2).collect();
+        let rewards = vec![1.0f32; BATCH];
+        let discounts: Vec<f32> = (0..BATCH)
+            .map(|i| if i % 10 == 0 { 0.0 } else { 1.0 })
+            .collect();
+        let mut targets = vec![0.0f32; BATCH];
+        let mut td_errors = vec![0.0f32; BATCH];
+
+        // One DQN-style update: target forward, online forward, loss, backward, Adam step.
+        let updates = best_rate(seconds, || {
+            const UPDATES: u64 = 200;
+            for _ in 0..UPDATES {
+                net.forward(&target_params, &next_obs, BATCH, &mut ws_target);
+                for (i, q_next) in ws_target.output(0).chunks_exact(N_ACTIONS).enumerate() {
+                    let best = q_next.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+                    targets[i] = rewards[i] + GAMMA * discounts[i] * best;
+                }
+                net.forward(&params, &obs, BATCH, &mut ws);
+                let (q, d_q) = ws.output_and_grad_mut(0);
+                let l = loss::q_regression(
+                    q,
+                    N_ACTIONS,
+                    QTargets {
+                        actions: &actions,
+                        targets: &targets,
+                        weights: None,
+                    },
+                    QLoss::Squared,
+                    d_q,
+                    &mut td_errors,
+                );
+                black_box(l);
+                net.backward(&params, &mut ws, &mut grads);
+                adam.step(&mut params, &grads);
+            }
+            UPDATES
+        });
+        println!(
+            "bench nn update batch={BATCH} hidden={hidden} params={} updates_per_s={updates:.0} us_per_update={:.2}",
+            net.n_params(),
+            1e6 / updates
+        );
+
+        // Acting: one observation in, greedy action out.
+        let mut ws_one = net.workspace(1);
+        let one = observations(1, 3);
+        let infer = best_rate(seconds, || {
+            const CALLS: u64 = 10_000;
+            for _ in 0..CALLS {
+                net.forward(&params, black_box(&one), 1, &mut ws_one);
+                let q = ws_one.output(0);
+                black_box(u8::from(q[1] > q[0]));
+            }
+            CALLS
+        });
+        println!(
+            "bench nn infer batch=1 hidden={hidden} latency_ns={:.0}",
+            1e9 / infer
+        );
+
+        // Batched acting, as an actor stepping 64 envs does.
+        let mut ws_many = net.workspace(BATCH);
+        let batched = best_rate(seconds, || {
+            const CALLS: u64 = 500;
+            for _ in 0..CALLS {
+                net.forward(&params, black_box(&obs), BATCH, &mut ws_many);
+                black_box(ws_many.output(0));
+            }
+            CALLS * BATCH as u64
+        });
+        println!(
+            "bench nn infer batch={BATCH} hidden={hidden} samples_per_s={batched:.0} ns_per_sample={:.1}",
+            1e9 / batched
+        );
+    }
+    Ok(())
+}

@@ -1,0 +1,44 @@
+//! How the whole-system benches measure: a rate as the best of three rounds (the machine is
+//! shared; the best round is the one least disturbed), and runs of `fulcrum train` as quiet child
+//! processes.
+
+use std::time::Instant;
+
+use anyhow::Context as _;
+
+/// Runs `fulcrum train ARGS --run-dir DIR` (this binary) quietly and waits for it: the runs of
+/// `bench solve` and `bench scaling`.
+pub fn quiet_train(
+    exe: &std::path::Path,
+    args: &[&str],
+    dir: &std::path::Path,
+) -> anyhow::Result<std::process::ExitStatus> {
+    use std::process::{Command, Stdio};
+    Command::new(exe)
+        .arg("train")
+        .args(args)
+        .arg("--run-dir")
+        .arg(dir)
+        .env("RUST_LOG", "error")
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .status()
+        .context("running fulcrum train")
+}
+
+/// Runs `chunk` (which does some work and returns how many units it did) repeatedly for three
+/// rounds of `seconds / 3` each; returns the best rate in units per second.
+pub fn best_rate(seconds: f64, mut chunk: impl FnMut() -> u64) -> f64 {
+    let round = seconds / 3.0;
+    let mut best = 0.0f64;
+    for _ in 0..3 {
+        let start = Instant::now();
+        let mut units = 0u64;
+        while start.elapsed().as_secs_f64() < round {
+            units += chunk();
+        }
+        best = best.max(units as f64 / start.elapsed().as_secs_f64());
+    }
+    best
+}

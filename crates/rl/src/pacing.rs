@@ -1,0 +1,344 @@
+//! Pacing: how far an actor may run ahead of the learner, when the learner has consumed an actor's
+//! message (its *ack*), when the DQN family's target network is copied, and when new params go out.
+//!
+//! The distributed learner and actors agree on these rules without a clock: everything is counted
+//! in messages, inserts and learner steps. In lock-step (no slack) the counts reproduce the
+//! round-robin order of [`crate::local`] exactly; otherwise an actor may be a few messages ahead.
+//!
+//! - [`needed_ack`]: the acks actor `k` must see before it sends its message number `sent`;
+//! - [`dqn_slack_rollouts`], [`A3C_SLACK_ROUNDS`]: how many messages ahead each family may be;
+//! - [`ReplayAcks`]: which rollouts of a replay server the learner has consumed, from the server's
+//!   counters and the rate limiter (a rollout is consumed once every learner step its inserts
+//!   allow is done);
+//! - [`TargetCopies`]: the learner steps at which the target network is copied (once per round
+//!   that ended episodes, when the steps its data allows are done, as `rl::local` copies);
+//! - [`Publication`]: when the learner publishes params (every few steps while it catches up,
+//!   whenever it is caught up, and in lock-step whenever the ack moves).
+
+use std::collections::VecDeque;
+
+use crate::config::Config;
+use crate::replay::RateLimiter;
+
+/// Gradients an A3C actor may be ahead of the learner when not in lock-step.
+pub const A3C_SLACK_ROUNDS: u64 = 2;
+
+/// Env steps a DQN-family actor may be ahead of the learner's consumption when not in
+/// lock-step: enough to keep the pipeline actor → replay server → learner full, few enough that
+/// the data stays fresh (a policy lag of a few dozen learner steps).
+pub const DQN_SLACK_STEPS: u64 = 64;
+
+/// Learner steps between two params publications while the learner catches up.
+pub const PUBLISH_EVERY: u64 = 8;
+
+/// How the learner paces an actor: the number of messages (rollouts or gradients) it must have
+/// consumed before actor `actor_idx` of `n_actors` may send its message number `sent` (0-based).
+/// In lock-step that is exactly its turn in the round-robin order of `rl::local`; otherwise the
+/// actor may be `slack_rounds` rounds ahead.
+pub fn needed_ack(sent: u64, actor_idx: usize, n_actors: usize, slack_rounds: u64) -> u64 {
+    let turn = sent * n_actors as u64 + actor_idx as u64;
+    turn.saturating_sub(slack_rounds * n_actors as u64)
+}
+
+/// Rollouts a DQN-family actor may be ahead of the learner's acks (0 in lock-step). With n-step
+/// transitions each env holds up to `n_step - 1` of them back, which the learner's acks (counted
+/// in `rollout_len × envs_per_actor` transitions a rollout) cannot see yet: as many rollouts more.
+pub fn dqn_slack_rollouts(config: &Config, lockstep: bool) -> u64 {
+    if lockstep {
+        return 0;
+    }
+    let records = (config.dqn.rollout_len * config.envs_per_actor).max(1) as u64;
+    let held_back = ((config.dqn.n_step - 1) * config.envs_per_actor) as u64;
+    (DQN_SLACK_STEPS / records).max(2) + held_back.div_ceil(records)
+}
+
+/// The slack of an A3C actor, in gradients (0 in lock-step).
+pub fn a3c_slack_rounds(lockstep: bool) -> u64 {
+    if lockstep { 0 } else { A3C_SLACK_ROUNDS }
+}
+
+/// Rollouts that a dead replay server may have taken with it unconsumed: every actor's slack and
+/// the rollout it was sending. The learner counts them as consumed, so no actor waits for an ack
+/// that cannot come.
+pub fn rollouts_lost_with_a_server(n_actors: usize, slack_rollouts: u64) -> u64 {
+    n_actors as u64 * (slack_rollouts + 1)
+}
+
+/// The largest rollout a DQN-family actor sends: one transition per env step, plus, with n-step
+/// transitions, the `n_step - 1` an env held back and lets go when its episode ends.
+pub fn value_rollout_records(config: &Config) -> usize {
+    (config.dqn.rollout_len + config.dqn.n_step - 1) * config.envs_per_actor
+}
+
+/// Which rollouts of one replay server the learner has consumed.
+///
+/// A rollout is consumed once every learner step its inserts allow is done. Caught up with every
+/// insert, every rollout is consumed (exact also for n-step rollouts, whose sizes vary);
+/// otherwise rollouts are counted at their nominal size, `records_per_rollout`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ReplayAcks {
+    limiter: RateLimiter,
+    records_per_rollout: u64,
+    consumed: u64,
+}
+
+impl ReplayAcks {
+    /// For a server fed with rollouts of `records_per_rollout` transitions, under `limiter`.
+    pub fn new(limiter: RateLimiter, records_per_rollout: u64) -> Self {
+        Self {
+            limiter,
+            records_per_rollout,
+            consumed: 0,
+        }
+    }
+
+    /// The rollouts consumed once the learner has taken `steps_done` steps from this server, which
+    /// has inserted `inserted` transitions in `rollouts` rollouts. Never goes back.
+    pub fn update(&mut self, inserted: u64, rollouts: u64, steps_done: u64) -> u64 {
+        let allowed = |records| self.limiter.allowed_learner_steps(records);
+        if allowed(inserted) <= steps_done {
+            self.consumed = self.consumed.max(rollouts);
+        }
+        while self.consumed < rollouts
+            && allowed((self.consumed + 1) * self.records_per_rollout) <= steps_done
+        {
+            self.consumed += 1;
+        }
+        self.consumed
+    }
+
+    /// Rollouts consumed so far.
+    pub fn consumed(&self) -> u64 {
+        self.consumed
+    }
+
+    /// A new server: its counters start at zero.
+    pub fn new_server(&mut self) {
+        self.consumed = 0;
+    }
+}
+
+/// The learner steps at which the DQN family copies its target network: one copy for every
+/// round that ended episodes, once the learner steps its data allows are done.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct TargetCopies {
+    /// Learner steps at which a copy is due, in order.
+    at: VecDeque<u64>,
+    /// The server's count of rollouts that ended an episode, when last seen.
+    episode_ends_seen: u64,
+}
+
+impl TargetCopies {
+    /// No copy scheduled.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// The replay server has now inserted `episode_end_rollouts` rollouts that ended an episode;
+    /// if that is more than before, one copy is due when the learner reaches `allowed_steps`
+    /// (the steps the data up to them allows).
+    pub fn on_counters(&mut self, episode_end_rollouts: u64, allowed_steps: u64) {
+        if episode_end_rollouts > self.episode_ends_seen {
+            self.episode_ends_seen = episode_end_rollouts;
+            self.at.push_back(allowed_steps);
+        }
+    }
+
+    /// A round that ended episodes, seen directly (the local trainer): one copy due at
+    /// `allowed_steps`.
+    pub fn on_round_with_episode_ends(&mut self, allowed_steps: u64) {
+        self.at.push_back(allowed_steps);
+    }
+
+    /// How many copies are due now that the learner has taken `learner_steps` steps (each is
+    /// taken off the schedule).
+    pub fn due(&mut self, learner_steps: u64) -> usize {
+        let mut due = 0;
+        while self.at.front().is_some_and(|&s| learner_steps >= s) {
+            self.at.pop_front();
+            due += 1;
+        }
+        due
+    }
+
+    /// A new replay server counts its rollouts from zero; the copies already due stay due.
+    pub fn new_server(&mut self) {
+        self.episode_ends_seen = 0;
+    }
+}
+
+/// When the DQN-family learner publishes params: every [`PUBLISH_EVERY`] learner steps while it
+/// catches up (and only if the ack moved, since no actor waits for anything else), whenever it has
+/// caught up with the data (the server answered "limited"), and in lock-step whenever the ack
+/// moves (an actor waits for exactly that). Fewer publications mean fewer wake-ups of actors that
+/// would each step once and wait again.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Publication {
+    version: u64,
+    acked: u64,
+}
+
+impl Publication {
+    /// Nothing published yet (counted as version 0, ack 0).
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// True when params at `version` with ack `acked` should go out; `caught_up` when the last
+    /// answer had no batch.
+    pub fn due(&self, version: u64, acked: u64, caught_up: bool, lockstep: bool) -> bool {
+        let ack_moved = acked != self.acked;
+        (ack_moved && (lockstep || caught_up))
+            || (version >= self.version + PUBLISH_EVERY && (ack_moved || caught_up))
+            || (caught_up && version != self.version)
+    }
+
+    /// Params at `version` with ack `acked` went out.
+    pub fn published(&mut self, version: u64, acked: u64) {
+        (self.version, self.acked) = (version, acked);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn lockstep_turns_are_round_robin() {
+        // (sent, actor, actors, slack) -> acks needed.
+        let table = [
+            // Two actors: actor 0 sends at acks 0, 2, 4...; actor 1 at 1, 3, 5...
+            ((0, 0, 2, 0), 0),
+            ((0, 1, 2, 0), 1),
+            ((3, 1, 2, 0), 7),
+            // Two rounds of slack: four messages of two actors.
+            ((3, 1, 2, 2), 3),
+            ((1, 0, 2, 2), 0),
+            ((2, 0, 2, 2), 0),
+            // One actor, no slack: every message waits for the one before.
+            ((5, 0, 1, 0), 5),
+        ];
+        for ((sent, actor, n, slack), want) in table {
+            assert_eq!(
+                needed_ack(sent, actor, n, slack),
+                want,
+                "{sent} {actor} {n} {slack}"
+            );
+        }
+    }
+
+    #[test]
+    fn slack_follows_the_rollout_size_and_the_held_back_transitions() {
+        let mut config = crate::presets::preset(crate::Algo::Ddqn, crate::Preset::Tuned, 32);
+        // (rollout_len, envs, n_step) -> slack rollouts, largest rollout.
+        let table = [
+            ((1, 1, 1), (64, 1)),
+            ((8, 1, 1), (8, 8)),
+            ((64, 1, 1), (2, 64)),
+            ((256, 1, 1), (2, 256)),
+            ((1, 1, 3), (66, 3)),
+            ((4, 16, 3), (2 + 1, 96)),
+        ];
+        for ((rollout_len, envs, n_step), (slack, largest)) in table {
+            config.dqn.rollout_len = rollout_len;
+            config.envs_per_actor = envs;
+            config.dqn.n_step = n_step;
+            assert_eq!(
+                dqn_slack_rollouts(&config, false),
+                slack,
+                "{rollout_len} {envs} {n_step}"
+            );
+            assert_eq!(dqn_slack_rollouts(&config, true), 0);
+            assert_eq!(value_rollout_records(&config), largest);
+        }
+        assert_eq!(a3c_slack_rounds(false), A3C_SLACK_ROUNDS);
+        assert_eq!(a3c_slack_rounds(true), 0);
+        assert_eq!(rollouts_lost_with_a_server(2, 64), 130);
+    }
+
+    fn limiter(min_size: u64, samples_per_insert: f64, batch_size: u64) -> RateLimiter {
+        RateLimiter {
+            min_size,
+            samples_per_insert,
+            batch_size,
+        }
+    }
+
+    #[test]
+    fn a_rollout_is_acked_once_the_steps_its_inserts_allow_are_done() {
+        // One learner step per insert from the 4th insert on; rollouts of 2 transitions.
+        // (inserted, rollouts, steps done) -> consumed, in sequence on one ledger.
+        let mut acks = ReplayAcks::new(limiter(4, 1.0, 1), 2);
+        let table = [
+            ((2, 1, 0), 1), // below min size: nothing to learn, consumed
+            ((4, 2, 0), 1), // 4 inserts allow 1 step, none done
+            ((4, 2, 1), 2), // caught up
+            ((8, 4, 2), 2), // 8 inserts allow 5; rollout 3 (6 inserts) needs 3 steps
+            ((8, 4, 3), 3),
+            ((8, 4, 4), 3), // rollout 4 (8 inserts) needs 5
+            ((8, 4, 5), 4),
+            ((7, 3, 5), 4), // never goes back
+        ];
+        for ((inserted, rollouts, steps), want) in table {
+            assert_eq!(
+                acks.update(inserted, rollouts, steps),
+                want,
+                "{inserted} {rollouts} {steps}"
+            );
+        }
+        acks.new_server();
+        assert_eq!(acks.consumed(), 0);
+        // Rollouts of another size than nominal (n-step): exact once caught up.
+        let mut acks = ReplayAcks::new(limiter(1, 1.0, 1), 4);
+        assert_eq!(acks.update(5, 3, 4), 1, "nominal sizes: 8 inserts for two");
+        assert_eq!(acks.update(5, 3, 5), 3, "caught up: all three");
+    }
+
+    #[test]
+    fn target_copies_are_due_when_the_learner_reaches_them() {
+        let mut copies = TargetCopies::new();
+        assert_eq!(copies.due(100), 0);
+        copies.on_counters(1, 10);
+        copies.on_counters(1, 12); // no new episode end: no copy
+        copies.on_counters(3, 20); // two more in one answer: one copy
+        assert_eq!(copies.due(9), 0);
+        assert_eq!(copies.due(10), 1);
+        assert_eq!(copies.due(19), 0);
+        assert_eq!(copies.due(25), 1);
+        copies.on_counters(4, 30);
+        copies.new_server();
+        copies.on_counters(1, 31); // the new server counts from zero
+        assert_eq!(copies.due(40), 2, "the old server's copy stays due");
+        copies.on_round_with_episode_ends(40);
+        copies.on_round_with_episode_ends(40);
+        assert_eq!(copies.due(40), 2);
+    }
+
+    #[test]
+    fn params_go_out_when_an_actor_can_use_them() {
+        // (published (version, acked), now (version, acked, caught_up, lockstep)) -> due
+        let table = [
+            // Learning from batches, ack unchanged: only every PUBLISH_EVERY steps, if the ack moved.
+            (((0, 0), (3, 0, false, false)), false),
+            (((0, 0), (8, 0, false, false)), false),
+            (((0, 0), (8, 1, false, false)), true),
+            (((0, 0), (7, 1, false, false)), false),
+            // Lock-step: whenever the ack moves.
+            (((0, 0), (1, 1, false, true)), true),
+            (((0, 0), (1, 0, false, true)), false),
+            // Caught up: whenever anything changed.
+            (((4, 1), (5, 1, true, false)), true),
+            (((4, 1), (4, 2, true, false)), true),
+            (((4, 1), (4, 1, true, false)), false),
+        ];
+        for (((pv, pa), (v, a, caught_up, lockstep)), want) in table {
+            let mut p = Publication::new();
+            p.published(pv, pa);
+            assert_eq!(
+                p.due(v, a, caught_up, lockstep),
+                want,
+                "{pv} {pa} {v} {a} {caught_up} {lockstep}"
+            );
+        }
+    }
+}

@@ -1,0 +1,99 @@
+//! A3C's learner loop: applies each actor's gradient as it arrives (asynchronous), publishes
+//! params after each drain, and logs a gradient's episodes once it is applied, as `rl::local`.
+
+use ipc::gradients;
+use rl::record::{LearnerRecord, PG_LOG_EVERY};
+
+use super::Trained;
+use super::checkpointing::{LearnerState, restored_adam};
+use super::hub::Hub;
+
+pub(super) fn train(hub: &mut Hub) -> anyhow::Result<Trained> {
+    let ctx = hub.ctx;
+    let config = &ctx.config;
+    let mut gradients_in = gradients::receiver(&hub.node, &ctx.run, ctx.expect, config.actors)?;
+    let mut params = rl::init::initial_params(config);
+    let mut adam = rl::init::make_adam(config);
+    if let Some(cp) = hub.resumed.take() {
+        params.copy_from_slice(&cp.params);
+        adam = restored_adam(config, &cp);
+    }
+    // Acks count the gradients this learner applied (the actors' message numbers start at 0
+    // with it).
+    let base_steps = hub.base.learner_steps;
+    let mut version = base_steps;
+    let mut env_steps = hub.base.env_steps;
+    hub.offer_checkpoint(&state(&params, &adam, (version, env_steps, 0)));
+    hub.publish(&params, version, 0, env_steps)?;
+    loop {
+        let mut records = Vec::new();
+        let mut applied_seqs = Vec::new();
+        let applied = gradients_in.drain(|h, grads| {
+            let lag = version.saturating_sub(h.params_version) as f64;
+            adam.step(&mut params, grads);
+            version += 1;
+            env_steps += u64::from(h.n_transitions);
+            applied_seqs.push((h.actor_idx as usize, h.seq, env_steps));
+            if version.is_multiple_of(PG_LOG_EVERY) {
+                records.push(LearnerRecord {
+                    learner_steps: version,
+                    env_steps,
+                    loss: h.policy_loss,
+                    value_loss: h.value_loss,
+                    entropy: h.entropy,
+                    policy_lag: lag,
+                    ..LearnerRecord::default()
+                });
+            }
+        })?;
+        if applied > 0 {
+            // Every gradient taken is consumed: that is the actors' ack.
+            hub.publish(&params, version, version - base_steps, env_steps)?;
+            let rejected = gradients_in.rejected().total();
+            hub.checkpoint_if_due(&state(&params, &adam, (version, env_steps, rejected)));
+        }
+        for mut r in records {
+            r.episodes = hub.log.episodes();
+            let rejected = hub.rejected() + gradients_in.rejected().total();
+            hub.learner_record(&r, rejected);
+        }
+        // A gradient's episodes were sent before it: log them once it is applied, as rl::local.
+        hub.receive_episodes()?;
+        for (actor, seq, steps) in applied_seqs {
+            hub.log_actor_upto(actor, seq, steps);
+        }
+        if hub.done()? {
+            break;
+        }
+        if applied == 0 {
+            hub.wait()?;
+        }
+    }
+    let rejected = gradients_in.rejected().total();
+    let checkpoint = hub.checkpoint_of(&state(&params, &adam, (version, env_steps, rejected)));
+    Ok(Trained {
+        params,
+        env_steps,
+        learner_steps: version,
+        rejected,
+        checkpoint,
+    })
+}
+
+/// The A3C learner's state at (learner steps, env steps, messages rejected).
+fn state<'s>(
+    params: &'s [f32],
+    adam: &'s nn::Adam,
+    (learner_steps, env_steps, rejected): (u64, u64, u64),
+) -> LearnerState<'s> {
+    LearnerState {
+        learner_steps,
+        env_steps,
+        params,
+        target: None,
+        adam,
+        rng: None,
+        epsilon: None,
+        rejected,
+    }
+}

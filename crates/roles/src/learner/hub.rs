@@ -1,0 +1,255 @@
+//! The learner's hub: its connection to the run (inbox, control, params out, episodes in) and to
+//! the run's logs. Every family's loop goes through it to publish params, log episodes and
+//! learner records, wait for a wake-up, and know when the run is over.
+
+use std::time::{Duration, Instant};
+
+use cartpole::MAX_EPISODE_STEPS;
+use ipc::cleanup;
+use ipc::control::{Control, ControlKind, ControlRole};
+use ipc::episodes::{self, EpisodeLimits, EpisodeReceiver};
+use ipc::names::{self, InboxName};
+use ipc::params::{ParamsPublisher, ParamsStamp, actor_bit};
+use ipc::wake::Inbox;
+use rl::EpisodeStats;
+use rl::record::{EpisodeRecord, LearnerRecord};
+
+use super::checkpointing::{Base, Checkpointing};
+use super::ledger::EpisodeLedger;
+use crate::checkpoint::Checkpoint;
+use crate::role::{POLL, RoleOptions, RunContext};
+use crate::run_log::{Progress, RunLog};
+use crate::wire;
+
+/// How long the learner waits for the other roles to leave after telling them to stop.
+const STOP_WAIT: Duration = Duration::from_secs(5);
+
+/// The learner's connection to the run and its logs.
+pub(super) struct Hub<'a, 'p> {
+    pub ctx: &'a RunContext,
+    pub opts: &'a RoleOptions,
+    pub node: names::RoleNode,
+    pub inbox: Inbox,
+    pub control: Control,
+    params_out: ParamsPublisher,
+    episodes_in: EpisodeReceiver,
+    pub log: RunLog<'p>,
+    ledger: EpisodeLedger,
+    /// Replay servers that replaced a dead one (in the whole run).
+    pub replay_server_restarts: u64,
+    stop_requested: bool,
+    pub write_error: Option<anyhow::Error>,
+    /// Where this learner took the run over.
+    pub base: Base,
+    /// The checkpoint this learner resumes from, until its family's loop takes it.
+    pub resumed: Option<Checkpoint>,
+    pub checkpoints: Checkpointing,
+    /// Episodes released by the ledger, to be logged (a buffer kept between calls).
+    released: Vec<EpisodeStats>,
+}
+
+impl<'a, 'p> Hub<'a, 'p> {
+    /// Opens the learner's ports and the run's logs (resuming them when the run directory holds
+    /// a checkpoint).
+    pub fn new(
+        ctx: &'a RunContext,
+        opts: &'a RoleOptions,
+        progress: &'p mut dyn Progress,
+    ) -> anyhow::Result<Self> {
+        let config = &ctx.config;
+        let n_actors = config.actors;
+        let (log, resumed, base) = super::checkpointing::open_logs(ctx, opts, progress)?;
+        let node = names::node(&ctx.run, "learner")?;
+        let hub = Self {
+            inbox: Inbox::new(&node, &ctx.run, InboxName::Learner, n_actors)?,
+            control: Control::new(
+                &node,
+                &ctx.run,
+                ctx.expect.config_hash,
+                n_actors,
+                ControlRole::Learner,
+                0,
+            )?,
+            params_out: ParamsPublisher::new(&node, &ctx.run, ctx.expect, n_actors)?,
+            episodes_in: episodes::receiver(
+                &node,
+                &ctx.run,
+                EpisodeLimits {
+                    config_hash: ctx.expect.config_hash,
+                    n_actors: n_actors as u32,
+                    n_envs: config.envs_per_actor as u32,
+                    max_length: MAX_EPISODE_STEPS,
+                },
+            )?,
+            log,
+            node,
+            ctx,
+            opts,
+            ledger: EpisodeLedger::new(n_actors, resumed.as_ref().map_or(0, |c| c.actor_restarts)),
+            replay_server_restarts: resumed.as_ref().map_or(0, |c| c.replay_server_restarts),
+            stop_requested: false,
+            write_error: None,
+            base,
+            resumed,
+            checkpoints: Checkpointing::new(
+                &ctx.run_dir.checkpoint_path(),
+                opts.checkpoint_every,
+                base.learner_steps,
+            )?,
+            released: Vec::new(),
+        };
+        crate::role::restrict_run_files(&ctx.run);
+        Ok(hub)
+    }
+
+    /// Env steps of the run as the actors' episodes report them.
+    pub fn actor_env_total(&self) -> u64 {
+        self.base.env_steps + self.ledger.actor_env_steps()
+    }
+
+    /// Actor processes that replaced a dead one (in the whole run).
+    pub fn actor_restarts(&self) -> u64 {
+        self.ledger.restarts()
+    }
+
+    /// Takes every episode message waiting into the ledger; logs at once the episodes of an
+    /// actor process that was replaced.
+    pub fn receive_episodes(&mut self) -> anyhow::Result<()> {
+        let (ledger, released) = (&mut self.ledger, &mut self.released);
+        self.episodes_in.drain(|h, entries| {
+            let actor = h.actor_idx as usize;
+            let reports = entries
+                .iter()
+                .map(|e| (wire::from_entry(e, actor), e.actor_env_steps));
+            ledger.report((actor, h.incarnation, h.rollout_seq), reports, released);
+        })?;
+        let env_steps = self.actor_env_total();
+        self.log_released(env_steps);
+        Ok(())
+    }
+
+    /// Logs every episode in the ledger, per actor in order of arrival, actors in turn; `env_steps`
+    /// `None` uses the actors' own counts.
+    pub fn log_all_pending(&mut self, env_steps: Option<u64>) {
+        self.ledger.release_all(&mut self.released);
+        let steps = env_steps.unwrap_or_else(|| self.actor_env_total());
+        self.log_released(steps);
+    }
+
+    /// Logs the episodes of `actor` that ended in its messages up to `seq`.
+    pub fn log_actor_upto(&mut self, actor: usize, seq: u64, env_steps: u64) {
+        self.ledger.release_upto(actor, seq, &mut self.released);
+        self.log_released(env_steps);
+    }
+
+    /// Logs what the ledger released (until the budget is full), at `env_steps`.
+    fn log_released(&mut self, env_steps: u64) {
+        for stats in std::mem::take(&mut self.released) {
+            self.log_episode(&stats, env_steps);
+        }
+    }
+
+    /// Logs one episode (until the budget is full).
+    fn log_episode(&mut self, stats: &EpisodeStats, env_steps: u64) {
+        if self.log.full() || self.write_error.is_some() {
+            return;
+        }
+        let record = EpisodeRecord {
+            actor: stats.actor_idx,
+            episode: self.log.episodes(),
+            episode_return: stats.episode_return,
+            length: stats.length,
+            env_steps,
+            params_version: stats.params_version,
+        };
+        if let Err(e) = self.log.episode(&record) {
+            self.write_error = Some(e);
+        }
+    }
+
+    /// Writes a line of `learner.jsonl`.
+    pub fn learner_record(&mut self, record: &LearnerRecord, rejected: u64) {
+        self.log.policy_lag(record.policy_lag);
+        if self.write_error.is_none()
+            && let Err(e) = self.log.learner(record, rejected, self.ledger.restarts())
+        {
+            self.write_error = Some(e);
+        }
+    }
+
+    /// Publishes `params` at `version`, with the ack count since this learner started and the
+    /// run's env steps.
+    pub fn publish(
+        &self,
+        params: &[f32],
+        version: u64,
+        acked: u64,
+        env_steps: u64,
+    ) -> anyhow::Result<()> {
+        let actors_seen = self.ledger.seen().fold(0, |bits, k| bits | actor_bit(k));
+        let stamp = ParamsStamp {
+            params_version: version,
+            acked,
+            run_env_steps: env_steps,
+            generation: self.base.generation,
+            actors_seen,
+        };
+        self.params_out.publish(params, stamp)?;
+        Ok(())
+    }
+
+    /// True when the run should end: budget logged, a stop asked for, or a log write failed.
+    pub fn done(&mut self) -> anyhow::Result<bool> {
+        for msg in self.control.receive()? {
+            if msg.kind == ControlKind::Stop && msg.role != ControlRole::Learner {
+                self.stop_requested = true;
+            }
+        }
+        if self.opts.stop.is_set() || self.log.interrupted() {
+            self.stop_requested = true;
+        }
+        Ok(self.log.full() || self.stop_requested || self.write_error.is_some())
+    }
+
+    /// Blocks until woken or the poll interval passes; on a timeout hands params history to
+    /// late joiners and connects to new senders.
+    pub fn wait(&self) -> anyhow::Result<bool> {
+        let woken = self.inbox.wait(POLL)?;
+        if !woken {
+            self.params_out.update_connections()?;
+            self.control.update_connections()?;
+        }
+        Ok(woken)
+    }
+
+    /// Tells every role to stop and waits (a few seconds at most) until their nodes are gone,
+    /// saying it again meanwhile: a role that misses one message still hears the next, and the
+    /// learner's ports outlive every reader.
+    pub fn stop_others(&mut self, version: u64) -> anyhow::Result<()> {
+        let start = Instant::now();
+        loop {
+            self.control.send(ControlKind::Stop, version)?;
+            let others: Vec<String> = cleanup::nodes(&self.ctx.run)?
+                .into_iter()
+                .filter(|n| n.alive && n.name.as_deref() != Some("learner"))
+                .filter_map(|n| n.name)
+                .collect();
+            if others.is_empty() {
+                return Ok(());
+            }
+            if start.elapsed() > STOP_WAIT {
+                tracing::warn!(
+                    roles = others.join(", "),
+                    "roles still running after the stop"
+                );
+                return Ok(());
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+
+    /// Messages rejected in the run (before this learner, and by its episode and control ports).
+    pub fn rejected(&self) -> u64 {
+        self.base.rejected + self.episodes_in.rejected().total() + self.control.rejected().total()
+    }
+}
