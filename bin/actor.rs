@@ -3,9 +3,8 @@
 use std::process::ExitCode;
 
 use clap::Parser;
-
-#[path = "role_cli.rs"]
-mod role_cli;
+use roles::cli::RoleArgs;
+use roles::role::Role;
 
 /// One actor of a run: steps its envs with the learner's params and sends what it saw.
 #[derive(Debug, Parser)]
@@ -15,12 +14,10 @@ struct Cli {
     #[arg(long)]
     actor_idx: usize,
     #[command(flatten)]
-    role: role_cli::RoleArgs,
+    role: RoleArgs,
 }
 
 fn main() -> ExitCode {
-    role_cli::main_of(|| {
-        let cli = Cli::parse();
-        (role_cli::RoleKind::Actor(cli.actor_idx), cli.role)
-    })
+    let cli = Cli::parse();
+    roles::cli::role_main(Role::Actor(cli.actor_idx), &cli.role)
 }

@@ -10,8 +10,6 @@ use clap::{Parser, Subcommand, ValueEnum};
 
 #[path = "fulcrum/reproduce.rs"]
 mod reproduce;
-#[path = "role_cli.rs"]
-mod role_cli;
 #[path = "fulcrum/train.rs"]
 mod train;
 
@@ -158,17 +156,17 @@ enum Command {
 #[derive(Debug, Subcommand)]
 enum RoleCommand {
     /// The learner.
-    Learner(role_cli::RoleArgs),
+    Learner(roles::cli::RoleArgs),
     /// An actor.
     Actor {
         /// This actor's index (0 to actors - 1).
         #[arg(long)]
         actor_idx: usize,
         #[command(flatten)]
-        role: role_cli::RoleArgs,
+        role: roles::cli::RoleArgs,
     },
     /// The replay server.
-    ReplayServer(role_cli::RoleArgs),
+    ReplayServer(roles::cli::RoleArgs),
 }
 
 #[derive(Debug, clap::Args)]
@@ -445,14 +443,14 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
         Command::Role(role) => {
-            let (kind, args) = match role {
-                RoleCommand::Learner(args) => (role_cli::RoleKind::Learner, args),
+            let (role, args) = match role {
+                RoleCommand::Learner(args) => (roles::role::Role::Learner, args),
                 RoleCommand::Actor { actor_idx, role } => {
-                    (role_cli::RoleKind::Actor(actor_idx), role)
+                    (roles::role::Role::Actor(actor_idx), role)
                 }
-                RoleCommand::ReplayServer(args) => (role_cli::RoleKind::ReplayServer, args),
+                RoleCommand::ReplayServer(args) => (roles::role::Role::ReplayServer, args),
             };
-            role_cli::run_role(kind, &args)?;
+            roles::cli::run_role(role, &args)?;
             Ok(ExitCode::SUCCESS)
         }
         Command::Eval { target, episodes } => {
@@ -560,7 +558,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    role_cli::init_tracing();
+    roles::cli::init_tracing();
     match run(cli) {
         Ok(code) => code,
         Err(err) => {

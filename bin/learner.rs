@@ -4,18 +4,17 @@
 use std::process::ExitCode;
 
 use clap::Parser;
-
-#[path = "role_cli.rs"]
-mod role_cli;
+use roles::cli::RoleArgs;
+use roles::role::Role;
 
 /// The learner of a run: learns from the actors, publishes params, writes the run's logs.
 #[derive(Debug, Parser)]
 #[command(name = "learner", version, about)]
 struct Cli {
     #[command(flatten)]
-    role: role_cli::RoleArgs,
+    role: RoleArgs,
 }
 
 fn main() -> ExitCode {
-    role_cli::main_of(|| (role_cli::RoleKind::Learner, Cli::parse().role))
+    roles::cli::role_main(Role::Learner, &Cli::parse().role)
 }

@@ -3,18 +3,17 @@
 use std::process::ExitCode;
 
 use clap::Parser;
-
-#[path = "role_cli.rs"]
-mod role_cli;
+use roles::cli::RoleArgs;
+use roles::role::Role;
 
 /// The replay server of a run: inserts the actors' rollouts, serves the learner's batches.
 #[derive(Debug, Parser)]
 #[command(name = "replay-server", version, about)]
 struct Cli {
     #[command(flatten)]
-    role: role_cli::RoleArgs,
+    role: RoleArgs,
 }
 
 fn main() -> ExitCode {
-    role_cli::main_of(|| (role_cli::RoleKind::ReplayServer, Cli::parse().role))
+    roles::cli::role_main(Role::ReplayServer, &Cli::parse().role)
 }

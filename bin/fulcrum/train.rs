@@ -10,7 +10,7 @@ use anyhow::{Context, bail};
 use indicatif::{ProgressBar, ProgressStyle};
 use roles::config_file::{self, Overrides};
 use roles::local_run;
-use roles::role::RunContext;
+use roles::role::{RoleOptions, RunContext};
 use roles::run_dir::RunDir;
 use roles::run_log::{Progress, ProgressUpdate, Summary};
 use roles::snapshot;
@@ -269,15 +269,19 @@ fn run_distributed(
         "training (distributed backend)"
     );
     let exe = std::env::current_exe().context("finding this binary to start the roles")?;
+    let options = RoleOptions {
+        lockstep,
+        connect_timeout,
+        until_solved,
+        checkpoint_every,
+        ..RoleOptions::default()
+    };
     launch::run(
         &launch::Launch {
             ctx,
             mode,
-            lockstep,
-            connect_timeout,
-            until_solved,
+            options,
             exe,
-            checkpoint_every,
             resume,
         },
         progress,

@@ -444,7 +444,7 @@ fn messages_with_another_config_or_non_finite_values_are_rejected() {
     let child = start_endless_run(&dir, "a2c");
     wait_for_episodes(&dir, 5);
     let ctx = roles::role::RunContext::open(&dir, None).expect("run");
-    let node = ipc::names::node(&ctx.run, "intruder").expect("node");
+    let node = ipc::names::tool_node(&ctx.run).expect("node");
     let sender =
         RolloutSender::new(&node, &ctx.run, 2, 8, ipc::names::InboxName::Learner).expect("sender");
     let record = TransitionRecord {

@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 use iceoryx2::node::NodeView;
 use iceoryx2::prelude::*;
 
-use crate::names::{self, RunId};
+use crate::names::{self, Role, RunId};
 use crate::port::PortError;
 
 /// A node of a run as iceoryx2 sees it.
@@ -45,19 +45,26 @@ pub fn nodes(run: &RunId) -> Result<Vec<NodeInfo>, PortError> {
     Ok(out)
 }
 
-/// True when a live node of `run` has the name `name`.
-pub fn is_alive(run: &RunId, name: &str) -> Result<bool, PortError> {
-    Ok(nodes(run)?
-        .iter()
-        .any(|n| n.alive && n.name.as_deref() == Some(name)))
+impl NodeInfo {
+    /// The role whose node this is, if its name is a role's.
+    pub fn role(&self) -> Option<Role> {
+        self.name.as_deref().and_then(Role::from_name)
+    }
 }
 
-/// The process id of the live node of `run` named `name` (`Some(0)` if alive with no pid known),
-/// `None` if there is none.
-pub fn live_pid(run: &RunId, name: &str) -> Result<Option<i32>, PortError> {
+/// True when the node of `role` in `run` is alive.
+pub fn is_alive(run: &RunId, role: Role) -> Result<bool, PortError> {
     Ok(nodes(run)?
         .iter()
-        .find(|n| n.alive && n.name.as_deref() == Some(name))
+        .any(|n| n.alive && n.role() == Some(role)))
+}
+
+/// The process id of the live node of `role` in `run` (`Some(0)` if alive with no pid known),
+/// `None` if there is none.
+pub fn live_pid(run: &RunId, role: Role) -> Result<Option<i32>, PortError> {
+    Ok(nodes(run)?
+        .iter()
+        .find(|n| n.alive && n.role() == Some(role))
         .map(|n| n.pid.unwrap_or(0)))
 }
 

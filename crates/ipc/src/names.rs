@@ -108,6 +108,59 @@ pub fn max_roles(n_actors: usize) -> usize {
     n_actors + 4
 }
 
+/// A role of a run: the one place its node name and inbox are decided.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum Role {
+    /// The learner (the run's owner).
+    Learner,
+    /// The replay server (DQN family).
+    ReplayServer,
+    /// Actor `k`.
+    Actor(usize),
+}
+
+impl Role {
+    /// The role's name: its iceoryx2 node name, and the name of its log (`learner`,
+    /// `replay-server`, `actor-3`).
+    pub fn name(self) -> String {
+        match self {
+            Role::Learner => "learner".into(),
+            Role::ReplayServer => "replay-server".into(),
+            Role::Actor(k) => format!("actor-{k}"),
+        }
+    }
+
+    /// The role named `name` (as [`Role::name`] writes it).
+    pub fn from_name(name: &str) -> Option<Role> {
+        match name {
+            "learner" => Some(Role::Learner),
+            "replay-server" => Some(Role::ReplayServer),
+            _ => {
+                let k = name.strip_prefix("actor-")?;
+                // No sign, no leading zero: exactly what `name` writes.
+                let canonical =
+                    k.bytes().all(|b| b.is_ascii_digit()) && (k == "0" || !k.starts_with('0'));
+                canonical.then(|| k.parse().ok().map(Role::Actor)).flatten()
+            }
+        }
+    }
+
+    /// The inbox the role blocks on.
+    pub fn inbox(self) -> InboxName {
+        match self {
+            Role::Learner => InboxName::Learner,
+            Role::ReplayServer => InboxName::ReplayServer,
+            Role::Actor(_) => InboxName::Actors,
+        }
+    }
+}
+
+impl std::fmt::Display for Role {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.name())
+    }
+}
+
 /// The roles that receive messages, each with one inbox to wait on.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum InboxName {
@@ -147,24 +200,53 @@ pub fn config(run: &RunId) -> Result<Config, NameError> {
 /// The iceoryx2 node a role opens its ports on (one per role; a process may hold several).
 pub type RoleNode = Node<ipc::Service>;
 
-/// A node of role `role` (e.g. `learner`, `actor-3`) in the run, with iceoryx2's signal handling
-/// off (the launcher handles signals).
-pub fn node(run: &RunId, role: &str) -> Result<RoleNode, crate::port::PortError> {
+/// The node of `role` in the run (named after it: `learner`, `actor-3`), with iceoryx2's signal
+/// handling off (the launcher handles signals).
+pub fn node(run: &RunId, role: Role) -> Result<RoleNode, crate::port::PortError> {
+    build_node(run, Some(&role.name()))
+}
+
+/// A node of the run that is no role of it (a tool; a test playing an intruder): unnamed, so no
+/// role's liveness check mistakes it for a role.
+pub fn tool_node(run: &RunId) -> Result<RoleNode, crate::port::PortError> {
+    build_node(run, None)
+}
+
+fn build_node(run: &RunId, name: Option<&str>) -> Result<RoleNode, crate::port::PortError> {
     let config = config(run)?;
     let mut builder = NodeBuilder::new()
         .config(&config)
         .signal_handling_mode(SignalHandlingMode::Disabled);
-    if let Ok(name) = NodeName::new(role) {
-        builder = builder.name(&name);
+    if let Some(node_name) = name.and_then(|n| NodeName::new(n).ok()) {
+        builder = builder.name(&node_name);
     }
+    let what = name.unwrap_or("of a tool");
     builder
         .create::<ipc::Service>()
-        .map_err(|e| crate::port::PortError::new(format!("creating the iceoryx2 node {role}"), e))
+        .map_err(|e| crate::port::PortError::new(format!("creating the iceoryx2 node {what}"), e))
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn role_names_round_trip_and_nothing_else_parses() {
+        for role in [
+            Role::Learner,
+            Role::ReplayServer,
+            Role::Actor(0),
+            Role::Actor(17),
+        ] {
+            assert_eq!(Role::from_name(&role.name()), Some(role));
+        }
+        for name in [
+            "", "actor-", "actor-01", "actor--1", "actor-x", "Learner", "launcher",
+        ] {
+            assert_eq!(Role::from_name(name), None, "{name}");
+        }
+        assert_eq!(Role::Actor(3).inbox(), InboxName::Actors);
+    }
 
     #[test]
     fn run_ids_are_checked_and_names_are_built_from_them() {

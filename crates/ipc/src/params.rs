@@ -248,8 +248,8 @@ mod tests {
             layout_hash: 2,
             n_params: 5,
         };
-        let learner = names::node(&run, "learner").expect("node");
-        let actor = names::node(&run, "actor-0").expect("node");
+        let learner = names::node(&run, names::Role::Learner).expect("node");
+        let actor = names::node(&run, names::Role::Actor(0)).expect("node");
         let publisher = ParamsPublisher::new(&learner, &run, expect, 2).expect("publisher");
         publisher
             .publish(&[1.0, 2.0, 3.0, 4.0, 5.0], ParamsStamp::at(7))
@@ -363,8 +363,8 @@ mod tests {
             layout_hash: 2,
             n_params: 3,
         };
-        let node_a = names::node(&a, "learner").expect("node");
-        let node_b = names::node(&b, "actor-0").expect("node");
+        let node_a = names::node(&a, names::Role::Learner).expect("node");
+        let node_b = names::node(&b, names::Role::Actor(0)).expect("node");
         let publisher = ParamsPublisher::new(&node_a, &a, expect, 2).expect("publisher");
         let mut subscriber = ParamsSubscriber::new(&node_b, &b, expect, 2).expect("subscriber");
         publisher

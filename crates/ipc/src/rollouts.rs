@@ -307,10 +307,10 @@ mod tests {
             n_actions: 2,
             max_records: 64,
         };
-        let learner = names::node(&run, "learner").expect("node");
+        let learner = names::node(&run, names::Role::Learner).expect("node");
         let mut receiver = RolloutReceiver::new(&learner, &run, limits).expect("receiver");
         let nodes: Vec<_> = (0..2)
-            .map(|i| names::node(&run, &format!("actor-{i}")).expect("node"))
+            .map(|i| names::node(&run, names::Role::Actor(i)).expect("node"))
             .collect();
         let senders: Vec<RolloutSender> = nodes
             .iter()

@@ -171,7 +171,7 @@ mod tests {
     fn a_wake_up_ends_a_wait_once_and_a_quiet_inbox_times_out() {
         let run = unique_run("wake");
         let _clean = crate::cleanup::CleanOnDrop(run.clone());
-        let node = names::node(&run, "learner").expect("node");
+        let node = names::node(&run, names::Role::Learner).expect("node");
         let waker = Waker::new(&node, &run, InboxName::Learner, 1).expect("waker");
         for spin in [
             Duration::ZERO,
@@ -203,7 +203,7 @@ mod tests {
             std::thread::scope(|s| {
                 let run = &run;
                 s.spawn(move || {
-                    let node = names::node(run, "watchdog").expect("node");
+                    let node = names::tool_node(run).expect("node");
                     let waker = Waker::new(&node, run, InboxName::Learner, 1).expect("waker");
                     if watching.recv_timeout(Duration::from_secs(1)).is_err() {
                         waker.wake().expect("wake");
@@ -228,7 +228,7 @@ mod tests {
             // ends it.
             std::thread::scope(|s| {
                 s.spawn(|| {
-                    let node = names::node(&run, "actor-0").expect("node");
+                    let node = names::node(&run, names::Role::Actor(0)).expect("node");
                     let waker = Waker::new(&node, &run, InboxName::Learner, 1).expect("waker");
                     std::thread::sleep(Duration::from_millis(10));
                     waker.wake().expect("wake");

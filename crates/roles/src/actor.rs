@@ -19,7 +19,7 @@ use ipc::cleanup;
 use ipc::control::{Control, ControlKind, ControlRole};
 use ipc::episodes::{self, EpisodeSender, EpisodesHeader};
 use ipc::gradients::{self, GradientHeader};
-use ipc::names::{self, InboxName};
+use ipc::names::{self, InboxName, Role};
 use ipc::params::{ParamsSubscriber, actor_bit};
 use ipc::rollouts::{
     LAYOUT_EPISODES, LAYOUT_TIME_MAJOR, LAYOUT_TRANSITIONS, RolloutHeader, RolloutSender,
@@ -72,7 +72,7 @@ impl<'a> Link<'a> {
     fn new(ctx: &'a RunContext, actor_idx: usize, opts: &'a RoleOptions) -> anyhow::Result<Self> {
         let config = &ctx.config;
         let n_actors = config.actors;
-        let node = names::node(&ctx.run, &format!("actor-{actor_idx}"))?;
+        let node = names::node(&ctx.run, Role::Actor(actor_idx))?;
         Ok(Self {
             inbox: Inbox::new(&node, &ctx.run, InboxName::Actors, n_actors)?,
             control: Control::new(
@@ -179,7 +179,7 @@ impl<'a> Link<'a> {
                         timeout.as_secs_f64()
                     );
                 }
-            } else if cleanup::is_alive(&self.ctx.run, "learner")? {
+            } else if cleanup::is_alive(&self.ctx.run, Role::Learner)? {
                 learner_seen = Instant::now();
             } else if learner_seen.elapsed() > timeout {
                 bail!(

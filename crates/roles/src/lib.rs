@@ -1,6 +1,7 @@
 //! The roles of a run and what they share: the only crate that sees both `rl` and `ipc`.
 //!
 //! - [`role`]: a role's view of its run (config, run id, message shapes), options, stop flag;
+//! - [`cli`]: the flags of a role process, read by the role binaries and written by the launcher;
 //! - [`learner`], [`actor`], [`replay_server`]: the distributed roles' loops, built from the `rl`
 //!   parts and the `ipc` channels;
 //! - [`wire`]: rl ↔ wire conversions;
@@ -17,6 +18,7 @@
 pub mod actor;
 pub mod binfile;
 pub mod checkpoint;
+pub mod cli;
 pub mod config_file;
 pub mod learner;
 pub mod local_run;

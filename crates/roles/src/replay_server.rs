@@ -16,7 +16,7 @@ use std::time::Instant;
 use anyhow::{Context, bail};
 use ipc::cleanup;
 use ipc::control::{Control, ControlKind, ControlRole};
-use ipc::names::{self, InboxName};
+use ipc::names::{self, InboxName, Role};
 use ipc::replay::{ReplayLimits, ReplayServerPort, Request, SampleResponseHeader, SampleStatus};
 use ipc::rollouts::RolloutReceiver;
 use ipc::wake::Inbox;
@@ -137,7 +137,7 @@ impl<'a> ReplayServer<'a> {
         let config = &ctx.config;
         let d = &config.dqn;
         let n_actors = config.actors;
-        let node = names::node(&ctx.run, "replay-server")?;
+        let node = names::node(&ctx.run, Role::ReplayServer)?;
         let server = Self {
             inbox: Inbox::new(&node, &ctx.run, InboxName::ReplayServer, n_actors)?,
             rollouts_in: RolloutReceiver::new(
@@ -342,7 +342,7 @@ impl<'a> ReplayServer<'a> {
         }
         self.control.update_connections()?;
         self.rollouts_in.update_connections()?;
-        if cleanup::is_alive(&self.ctx.run, "learner")? {
+        if cleanup::is_alive(&self.ctx.run, Role::Learner)? {
             self.learner_seen = Instant::now();
         } else if self.learner_seen.elapsed() > self.opts.connect_timeout {
             bail!(

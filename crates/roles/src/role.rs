@@ -13,7 +13,7 @@ use rl::Config;
 
 use crate::run_dir::RunDir;
 
-pub use ipc::names::RunId;
+pub use ipc::names::{Role, RunId};
 
 /// A run's id from its directory: the same directory always gives the same id, two directories
 /// (two runs at once) give different ones. FNV-1a of the canonical path, 12 hex digits.
@@ -178,6 +178,29 @@ impl Default for RoleOptions {
             restart: 0,
         }
     }
+}
+
+/// Runs `role` of the run to its end (the learner writes the run's summary; the others report
+/// in their logs).
+pub fn run(role: Role, ctx: &RunContext, options: &RoleOptions) -> anyhow::Result<()> {
+    match role {
+        Role::Learner => {
+            let summary = crate::learner::run(ctx, options, &mut crate::run_log::NoProgress)?;
+            tracing::info!(
+                episodes = summary.episodes,
+                solved_episode = summary.solved_episode,
+                eval_return_mean = summary.eval_return_mean,
+                "run finished; summary written"
+            );
+        }
+        Role::Actor(k) => {
+            crate::actor::run(ctx, k, options)?;
+        }
+        Role::ReplayServer => {
+            crate::replay_server::run(ctx, options)?;
+        }
+    }
+    Ok(())
 }
 
 /// How long a role blocks on its inbox before it looks around (stop flag, peers alive).

@@ -15,7 +15,7 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 use anyhow::bail;
 use ipc::control::{Control, ControlKind, ControlRole};
 use ipc::gradients::{self, GradientHeader};
-use ipc::names::{self, InboxName, RunId};
+use ipc::names::{self, InboxName, Role, RunId};
 use ipc::params::{Expect, ParamsPublisher, ParamsStamp, ParamsSubscriber};
 use ipc::rollouts::{
     LAYOUT_TIME_MAJOR, LAYOUT_TRANSITIONS, RolloutHeader, RolloutLimits, RolloutReceiver,
@@ -139,7 +139,7 @@ fn idle(control: &mut Control, inbox: &Inbox, driver: Driver) -> anyhow::Result<
 
 /// The reader side: takes rollouts until the driver says Stop; returns the records it received.
 pub fn rollout_reader(run: &RunId, max_records: usize, driver: Driver) -> anyhow::Result<u64> {
-    let node = names::node(run, "actor-0")?;
+    let node = names::node(run, Role::Actor(0))?;
     let inbox = Inbox::new(&node, run, InboxName::Learner, 1)?;
     let mut control = control(&node, run, 1, ControlRole::Actor, 0)?;
     let mut reader = rollouts_in(&node, run, 1, max_records)?;
@@ -170,7 +170,7 @@ pub fn rollout_sender<T>(
     seconds: f64,
     until_done: impl FnOnce() -> anyhow::Result<T>,
 ) -> anyhow::Result<(f64, T)> {
-    let node = names::node(run, "launcher")?;
+    let node = names::tool_node(run)?;
     let inbox = Inbox::new(&node, run, InboxName::ReplayServer, 1)?;
     let mut control = control(&node, run, 1, ControlRole::Launcher, 0)?;
     let sender = RolloutSender::new(&node, run, 1, size, InboxName::Learner)?;
@@ -243,7 +243,7 @@ pub fn params_reader(
     pacing: Pacing,
     driver: Driver,
 ) -> anyhow::Result<Latencies> {
-    let node = names::node(run, &format!("actor-{index}"))?;
+    let node = names::node(run, Role::Actor(index as usize))?;
     let inbox = Inbox::new(&node, run, InboxName::Actors, readers)?;
     let mut control = control(&node, run, readers, ControlRole::Actor, index)?;
     let expect = bench_expect(n_params);
@@ -291,7 +291,7 @@ pub fn params_publisher<T>(
     (pacing, seconds): (Pacing, f64),
     until_done: impl FnOnce() -> anyhow::Result<T>,
 ) -> anyhow::Result<(u64, T)> {
-    let node = names::node(run, "learner")?;
+    let node = names::node(run, Role::Learner)?;
     let inbox = Inbox::new(&node, run, InboxName::Learner, readers)?;
     let mut control = control(&node, run, readers, ControlRole::Launcher, 0)?;
     let expect = bench_expect(n_params);
@@ -350,7 +350,7 @@ pub fn params_publisher<T>(
 /// as a learner reads one) and answers each with params of the same size whose version is the
 /// gradient's sequence number + 1, until Stop. Returns the gradients answered.
 pub fn gradient_echo(run: &RunId, n_params: usize, driver: Driver) -> anyhow::Result<u64> {
-    let node = names::node(run, "learner")?;
+    let node = names::node(run, Role::Learner)?;
     let inbox = Inbox::new(&node, run, InboxName::Learner, 1)?;
     let mut control = control(&node, run, 1, ControlRole::Actor, 0)?;
     let expect = bench_expect(n_params);
@@ -392,7 +392,7 @@ pub fn gradient_round_trips<T>(
     seconds: f64,
     until_done: impl FnOnce() -> anyhow::Result<T>,
 ) -> anyhow::Result<(Latencies, T)> {
-    let node = names::node(run, "actor-0")?;
+    let node = names::node(run, Role::Actor(0))?;
     let inbox = Inbox::new(&node, run, InboxName::Actors, 1)?;
     let mut control = control(&node, run, 1, ControlRole::Launcher, 0)?;
     let expect = bench_expect(n_params);

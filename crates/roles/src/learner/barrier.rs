@@ -7,6 +7,7 @@
 
 use std::time::{Duration, Instant};
 
+use ipc::names::Role;
 use ipc::rollouts::{LAYOUT_EPISODES, RolloutReceiver};
 use rl::pg::{self, Episode, PgWorkspace};
 use rl::record::{LearnerRecord, PG_LOG_EVERY};
@@ -207,9 +208,11 @@ impl Barrier {
         if self.round_start.elapsed() < POLL * 5 {
             return Ok(());
         }
-        let alive = crate::role::live_roles(&hub.ctx.run)?;
+        let nodes = ipc::cleanup::nodes(&hub.ctx.run)?;
         for (a, r) in round.iter().enumerate() {
-            let live = alive.iter().any(|n| *n == format!("actor-{a}"));
+            let live = nodes
+                .iter()
+                .any(|n| n.alive && n.role() == Some(Role::Actor(a)));
             if live {
                 self.absent_since[a] = None;
             } else if r.is_none() && self.absent_since[a].is_none() {

@@ -8,7 +8,7 @@ use cartpole::MAX_EPISODE_STEPS;
 use ipc::cleanup;
 use ipc::control::{Control, ControlKind, ControlRole};
 use ipc::episodes::{self, EpisodeLimits, EpisodeReceiver};
-use ipc::names::{self, InboxName};
+use ipc::names::{self, InboxName, Role};
 use ipc::params::{ParamsPublisher, ParamsStamp, actor_bit};
 use ipc::wake::Inbox;
 use rl::EpisodeStats;
@@ -59,7 +59,7 @@ impl<'a, 'p> Hub<'a, 'p> {
         let config = &ctx.config;
         let n_actors = config.actors;
         let (log, resumed, base) = super::checkpointing::open_logs(ctx, opts, progress)?;
-        let node = names::node(&ctx.run, "learner")?;
+        let node = names::node(&ctx.run, Role::Learner)?;
         let hub = Self {
             inbox: Inbox::new(&node, &ctx.run, InboxName::Learner, n_actors)?,
             control: Control::new(
@@ -231,7 +231,7 @@ impl<'a, 'p> Hub<'a, 'p> {
             self.control.send(ControlKind::Stop, version)?;
             let others: Vec<String> = cleanup::nodes(&self.ctx.run)?
                 .into_iter()
-                .filter(|n| n.alive && n.name.as_deref() != Some("learner"))
+                .filter(|n| n.alive && n.role() != Some(Role::Learner))
                 .filter_map(|n| n.name)
                 .collect();
             if others.is_empty() {

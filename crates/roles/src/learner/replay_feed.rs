@@ -21,6 +21,7 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, bail};
 use ipc::cleanup;
 use ipc::control::{ControlKind, ControlRole};
+use ipc::names::Role;
 use ipc::replay::{
     MAX_BATCHES_PER_ANSWER, PriorityRecord, ReplayClient, SampleResponseHeader, SampleStatus,
 };
@@ -144,7 +145,7 @@ impl ReplayFeed {
                 waiting_since: Instant::now(),
                 server_gone_since: None,
                 last_look: Instant::now(),
-                server_pid: cleanup::live_pid(&ctx.run, "replay-server")?,
+                server_pid: cleanup::live_pid(&ctx.run, Role::ReplayServer)?,
             },
             answers: (0, 0),
             priorities: Vec::new(),
@@ -228,7 +229,7 @@ impl ReplayFeed {
             return Ok(());
         }
         live.last_look = Instant::now();
-        let pid = cleanup::live_pid(&hub.ctx.run, "replay-server")?;
+        let pid = cleanup::live_pid(&hub.ctx.run, Role::ReplayServer)?;
         let lost = match pid {
             None => {
                 let since = *live.server_gone_since.get_or_insert_with(Instant::now);

@@ -1,0 +1,206 @@
+//! The flags of a role process, defined once: the `learner`, `actor` and `replay-server` binaries
+//! and `fulcrum role ...` read them ([`RoleArgs`], with clap), the launcher writes them
+//! ([`RoleArgs::to_args`]), and a round-trip test keeps the two sides in step. Parsed flags
+//! become [`RoleOptions`] once ([`RoleArgs::options`]); no code past that reads a flag.
+
+use std::ffi::OsString;
+use std::path::PathBuf;
+use std::time::Duration;
+
+use anyhow::Context;
+
+use crate::role::{CHECKPOINT_EVERY, Role, RoleOptions, RunContext, StopFlag};
+
+/// Flags every role takes.
+#[derive(Debug, Clone, PartialEq, clap::Args)]
+pub struct RoleArgs {
+    /// The run directory (its config.toml is the run's resolved config).
+    #[arg(long)]
+    pub run_dir: PathBuf,
+    /// The run id [default: derived from the run directory, the same for every role].
+    #[arg(long)]
+    pub run_id: Option<String>,
+    /// Actors wait for the learner after every message, in turn (exact equality with the local
+    /// backend).
+    #[arg(long)]
+    pub lockstep: bool,
+    /// The learner ends the run as soon as it is solved (trailing 10-episode mean >= 475).
+    #[arg(long)]
+    pub until_solved: bool,
+    /// Seconds to wait for a peer (the learner's first params, the replay server) before giving up.
+    #[arg(long, default_value_t = 30.0, value_parser = seconds, allow_negative_numbers = true)]
+    pub connect_timeout: f64,
+    /// Learner: steps between two checkpoints (checkpoint.bin in the run directory; a learner
+    /// started on a run directory that holds one resumes the run from it).
+    #[arg(long, default_value_t = CHECKPOINT_EVERY, value_parser = clap::value_parser!(u64).range(1..))]
+    pub checkpoint_every: u64,
+    /// Actor: how many processes of this actor index ran before this one (a supervisor that
+    /// restarts it counts them); a replacement draws fresh random streams.
+    #[arg(long, default_value_t = 0)]
+    pub restart: u64,
+}
+
+fn seconds(text: &str) -> Result<f64, String> {
+    match text.parse::<f64>() {
+        Ok(v) if v.is_finite() && v > 0.0 && v < 1e6 => Ok(v),
+        _ => Err(format!(
+            "expected a positive number of seconds, got {text:?}"
+        )),
+    }
+}
+
+impl RoleArgs {
+    /// The flags that start a process of a role of `ctx` with `options` (its restart count
+    /// included).
+    pub fn of(ctx: &RunContext, options: &RoleOptions) -> Self {
+        Self {
+            run_dir: ctx.run_dir.path().to_owned(),
+            run_id: Some(ctx.run.as_str().to_owned()),
+            lockstep: options.lockstep,
+            until_solved: options.until_solved,
+            connect_timeout: options.connect_timeout.as_secs_f64(),
+            checkpoint_every: options.checkpoint_every,
+            restart: options.restart,
+        }
+    }
+
+    /// The command line that parses back into `self` (the launcher's side).
+    pub fn to_args(&self) -> Vec<OsString> {
+        let mut args: Vec<OsString> = vec!["--run-dir".into(), self.run_dir.clone().into()];
+        if let Some(id) = &self.run_id {
+            args.extend(["--run-id".into(), id.into()]);
+        }
+        if self.lockstep {
+            args.push("--lockstep".into());
+        }
+        if self.until_solved {
+            args.push("--until-solved".into());
+        }
+        args.extend([
+            "--connect-timeout".into(),
+            self.connect_timeout.to_string().into(),
+            "--checkpoint-every".into(),
+            self.checkpoint_every.to_string().into(),
+            "--restart".into(),
+            self.restart.to_string().into(),
+        ]);
+        args
+    }
+
+    /// The role options these flags mean, with `stop` as the role's stop flag.
+    pub fn options(&self, stop: StopFlag) -> RoleOptions {
+        RoleOptions {
+            lockstep: self.lockstep,
+            connect_timeout: Duration::from_secs_f64(self.connect_timeout),
+            stop,
+            until_solved: self.until_solved,
+            checkpoint_every: self.checkpoint_every,
+            restart: self.restart,
+        }
+    }
+}
+
+/// Logs to stderr (a role's log file when the launcher started it: no colour codes then), at the
+/// level `RUST_LOG` says (info by default). Called once by each binary's `main`.
+pub fn init_tracing() {
+    use std::io::IsTerminal as _;
+    tracing_subscriber::fmt()
+        .with_ansi(std::io::stderr().is_terminal())
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+        )
+        .with_writer(std::io::stderr)
+        .with_target(false)
+        .init();
+}
+
+/// Runs `role` of the run in `args.run_dir` to its end; Ctrl-C or SIGTERM asks it to finish
+/// cleanly.
+pub fn run_role(role: Role, args: &RoleArgs) -> anyhow::Result<()> {
+    let ctx = RunContext::open(&args.run_dir, args.run_id.as_deref())?;
+    let stop = StopFlag::new();
+    let flag = stop.clone();
+    ctrlc::set_handler(move || flag.set()).context("installing the Ctrl-C/SIGTERM handler")?;
+    let result = crate::role::run(role, &ctx, &args.options(stop));
+    // The last role of a run to leave removes its files, however it ended (an actor that gave up
+    // waiting for a learner leaves nothing behind either); while others live this is refused.
+    if let Err(e) = crate::role::clean_run(&ctx.run) {
+        tracing::debug!("run files left to the other roles: {e:#}");
+    }
+    result
+}
+
+/// The whole `main` of a role binary once its flags are parsed: installs the log subscriber, runs
+/// the role, and maps the outcome to the exit code (0, or 2 with the error and its causes).
+pub fn role_main(role: Role, args: &RoleArgs) -> std::process::ExitCode {
+    init_tracing();
+    match run_role(role, args) {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(err) => {
+            eprintln!("error: {err:#}");
+            std::process::ExitCode::from(2)
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(Debug, Parser)]
+    struct Cli {
+        #[command(flatten)]
+        role: RoleArgs,
+    }
+
+    fn parse(args: &RoleArgs) -> RoleArgs {
+        let mut argv: Vec<OsString> = vec!["role".into()];
+        argv.extend(args.to_args());
+        Cli::try_parse_from(argv)
+            .expect("the launcher's flags parse")
+            .role
+    }
+
+    #[test]
+    fn what_the_launcher_writes_a_role_reads() {
+        let all = RoleArgs {
+            run_dir: PathBuf::from("runs/a b"),
+            run_id: Some("r0123456789ab".into()),
+            lockstep: true,
+            until_solved: true,
+            connect_timeout: 2.5,
+            checkpoint_every: 17,
+            restart: 3,
+        };
+        assert_eq!(parse(&all), all);
+        let defaults = RoleArgs {
+            run_id: None,
+            lockstep: false,
+            until_solved: false,
+            connect_timeout: 30.0,
+            checkpoint_every: CHECKPOINT_EVERY,
+            restart: 0,
+            ..all.clone()
+        };
+        assert_eq!(parse(&defaults), defaults);
+        let options = all.options(StopFlag::new());
+        assert_eq!(options.connect_timeout, Duration::from_millis(2500));
+        assert_eq!((options.checkpoint_every, options.restart), (17, 3));
+    }
+
+    #[test]
+    fn bad_flags_are_refused_by_name() {
+        for bad in [
+            &["--run-dir", "d", "--connect-timeout", "0"][..],
+            &["--run-dir", "d", "--connect-timeout", "-1"],
+            &["--run-dir", "d", "--checkpoint-every", "0"],
+            &["--lockstep"],
+        ] {
+            let argv = std::iter::once("role").chain(bad.iter().copied());
+            let err = Cli::try_parse_from(argv).expect_err("refused").to_string();
+            assert!(err.contains("--"), "{bad:?}: {err}");
+        }
+    }
+}
