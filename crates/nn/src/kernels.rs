@@ -334,9 +334,35 @@ mod tests {
         }
     }
 
+    /// `C (+)= A B` by the textbook loop: each element sums its products in `k` order from zero,
+    /// then is added to `C` (the order every tile keeps).
+    fn gemm_naive(
+        m: usize,
+        n: usize,
+        kdim: usize,
+        a: &[f32],
+        b: Strided,
+        c: &mut [f32],
+        acc: bool,
+    ) {
+        for j in 0..n {
+            for i in 0..m {
+                let mut sum = 0.0f32;
+                for k in 0..kdim {
+                    sum += a[i + k * m] * b.data[k * b.row_stride + j * b.col_stride];
+                }
+                let c_ij = &mut c[i + j * m];
+                *c_ij = if acc { *c_ij + sum } else { sum };
+            }
+        }
+    }
+
     #[test]
-    fn the_avx2_path_is_bit_identical_to_the_portable_one() {
-        // Rows around the tile heights (16, 8, 4, 2, 1 and their sums), both layouts of B.
+    fn every_tiled_path_is_bit_identical_to_a_naive_loop() {
+        // Rows around the tile heights (16, 8, 4, 2, 1 and their sums), both layouts of B, with
+        // and without accumulation. The portable path is always checked; the AVX2 path where the
+        // CPU has it (then the dispatcher must pick it). Each is compared with the naive loop,
+        // not with the other, so neither can pass by comparing with itself.
         let shapes = [
             (32, 64, 32),
             (2, 64, 32),
@@ -345,6 +371,7 @@ mod tests {
             (24, 9, 24),
             (31, 5, 3),
         ];
+        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
         for &(m, n, kdim) in &shapes {
             let a = filled(m, kdim, 11);
             let bm = filled(kdim, n, 12);
@@ -359,13 +386,23 @@ mod tests {
                 row_stride: n,
                 col_stride: 1,
             };
-            for b in [by_columns, by_rows] {
-                let mut portable = vec![0.5f32; m * n];
-                let mut dispatched = portable.clone();
-                gemm_portable(m, n, kdim, a.as_slice(), b, &mut portable, true);
-                gemm(m, n, kdim, a.as_slice(), b, &mut dispatched, true);
-                let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-                assert_eq!(bits(&portable), bits(&dispatched), "{m}x{n}x{kdim}");
+            for (b, accumulate) in [(by_columns, true), (by_rows, true), (by_columns, false)] {
+                let start = vec![0.5f32; m * n];
+                let mut naive = start.clone();
+                gemm_naive(m, n, kdim, a.as_slice(), b, &mut naive, accumulate);
+                let mut portable = start.clone();
+                gemm_portable(m, n, kdim, a.as_slice(), b, &mut portable, accumulate);
+                assert_eq!(bits(&portable), bits(&naive), "portable {m}x{n}x{kdim}");
+                let mut dispatched = start.clone();
+                gemm(m, n, kdim, a.as_slice(), b, &mut dispatched, accumulate);
+                assert_eq!(bits(&dispatched), bits(&naive), "dispatched {m}x{n}x{kdim}");
+                #[cfg(target_arch = "x86_64")]
+                if std::arch::is_x86_feature_detected!("avx2") {
+                    let mut avx2 = start.clone();
+                    // SAFETY: the CPU supports AVX2, checked just above.
+                    unsafe { gemm_avx2(m, n, kdim, a.as_slice(), b, &mut avx2, accumulate) };
+                    assert_eq!(bits(&avx2), bits(&naive), "avx2 {m}x{n}x{kdim}");
+                }
             }
         }
     }
