@@ -18,6 +18,7 @@ use anyhow::Context;
 use indicatif::{ProgressBar, ProgressStyle};
 use roles::config_file::{self, Overrides};
 use roles::local_run;
+use roles::role::StopFlag;
 use roles::run_dir::RunDir;
 use roles::run_log::{Progress, ProgressUpdate};
 
@@ -90,7 +91,7 @@ fn run_job(job: &Job) -> anyhow::Result<()> {
             .with_context(|| format!("removing the unfinished run {}", job.dir.display()))?;
     }
     let run_dir = RunDir::create_new(&job.dir)?;
-    local_run::run(&job.config, &run_dir, false, &mut Quiet)?;
+    local_run::run(&job.config, &run_dir, false, &mut Quiet, &StopFlag::new())?;
     Ok(())
 }
 

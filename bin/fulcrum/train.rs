@@ -2,15 +2,13 @@
 
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use anyhow::{Context, bail};
 use indicatif::{ProgressBar, ProgressStyle};
 use roles::config_file::{self, Overrides};
 use roles::local_run;
-use roles::role::{RoleOptions, RunContext};
+use roles::role::{RoleOptions, RunContext, StopFlag};
 use roles::run_dir::RunDir;
 use roles::run_log::{Progress, ProgressUpdate, Summary};
 use roles::snapshot;
@@ -34,11 +32,10 @@ pub fn default_run_dir(config: &rl::Config) -> PathBuf {
 struct ProgressDisplay {
     bar: Option<ProgressBar>,
     last_line: Instant,
-    interrupted: Arc<AtomicBool>,
 }
 
 impl ProgressDisplay {
-    fn new(budget: u64, interrupted: Arc<AtomicBool>) -> Self {
+    fn new(budget: u64) -> Self {
         let bar = std::io::stderr().is_terminal().then(|| {
             let bar = ProgressBar::new(budget);
             let style = ProgressStyle::with_template(
@@ -51,7 +48,6 @@ impl ProgressDisplay {
         Self {
             bar,
             last_line: Instant::now(),
-            interrupted,
         }
     }
 
@@ -63,10 +59,6 @@ impl ProgressDisplay {
 }
 
 impl Progress for ProgressDisplay {
-    fn interrupted(&mut self) -> bool {
-        self.interrupted.load(Ordering::Relaxed)
-    }
-
     fn update(&mut self, u: &ProgressUpdate) {
         match &self.bar {
             Some(bar) => {
@@ -132,12 +124,13 @@ pub fn train(
     {
         return prepare(&config, &run_dir, *lockstep, until_solved);
     }
-    let mut progress = interruptible_progress(config.episodes)?;
+    let stop = stop_on_signals()?;
+    let mut progress = ProgressDisplay::new(config.episodes);
     let summary = match backend {
-        Backend::Local => local_run::run(&config, &run_dir, until_solved, &mut progress),
+        Backend::Local => local_run::run(&config, &run_dir, until_solved, &mut progress, &stop),
         Backend::Distributed { .. } => {
             run_dir.write_config(&config)?;
-            run_distributed(&run_dir, backend, until_solved, false, &mut progress)
+            run_distributed(&run_dir, backend, until_solved, false, &mut progress, &stop)
         }
     };
     finish(progress, summary, &run_dir)
@@ -205,20 +198,20 @@ pub fn resume(path: &Path, backend: &Backend, until_solved: bool) -> anyhow::Res
         cp.env_steps,
         roles::run_log::read_episodes(&run_dir.episodes_path())?.len()
     );
-    let mut progress = interruptible_progress(config.episodes)?;
-    let summary = run_distributed(&run_dir, backend, until_solved, true, &mut progress);
+    let stop = stop_on_signals()?;
+    let mut progress = ProgressDisplay::new(config.episodes);
+    let summary = run_distributed(&run_dir, backend, until_solved, true, &mut progress, &stop);
     finish(progress, summary, &run_dir)
 }
 
-/// The progress display, told when Ctrl-C or SIGTERM asks to end the run: the trainer then stops
+/// The run's stop flag, set when Ctrl-C or SIGTERM asks to end the run: the trainer then stops
 /// between steps, and the summary and snapshot are written as for a finished run (marked
 /// `stopped_early`).
-fn interruptible_progress(budget: u64) -> anyhow::Result<ProgressDisplay> {
-    let interrupted = Arc::new(AtomicBool::new(false));
-    let flag = Arc::clone(&interrupted);
-    ctrlc::set_handler(move || flag.store(true, Ordering::Relaxed))
-        .context("installing the Ctrl-C/SIGTERM handler")?;
-    Ok(ProgressDisplay::new(budget, interrupted))
+fn stop_on_signals() -> anyhow::Result<StopFlag> {
+    let stop = StopFlag::new();
+    let flag = stop.clone();
+    ctrlc::set_handler(move || flag.set()).context("installing the Ctrl-C/SIGTERM handler")?;
+    Ok(stop)
 }
 
 /// Ends the display and prints how the run ended.
@@ -245,6 +238,7 @@ fn run_distributed(
     until_solved: bool,
     resume: bool,
     progress: &mut ProgressDisplay,
+    stop: &StopFlag,
 ) -> anyhow::Result<Summary> {
     let Backend::Distributed {
         mode,
@@ -274,6 +268,7 @@ fn run_distributed(
         connect_timeout,
         until_solved,
         checkpoint_every,
+        stop: stop.clone(),
         ..RoleOptions::default()
     };
     launch::run(

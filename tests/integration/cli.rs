@@ -173,9 +173,10 @@ fn a_bench_peer_whose_driver_is_gone_gives_up_and_removes_the_runs_files() {
         .expect("spawn");
     let started = std::time::Instant::now();
     while child.try_wait().expect("try_wait").is_none() {
-        if started.elapsed() > std::time::Duration::from_secs(20) {
+        // A watchdog: the peer gives up within ~50 ms; the limit only has to outlast a loaded CI.
+        if started.elapsed() > std::time::Duration::from_secs(120) {
             let _ = child.kill();
-            panic!("the peer still waits for a driver that is gone, after 20 s");
+            panic!("the peer still waits for a driver that is gone, after 120 s");
         }
         std::thread::sleep(std::time::Duration::from_millis(20));
     }
@@ -219,15 +220,15 @@ fn an_interrupted_bench_ipc_stops_its_peers_names_the_case_and_cleans_up() {
     // Two figures printed: the third case (rollouts of 32 between processes) is under way.
     for _ in 0..2 {
         lines
-            .recv_timeout(std::time::Duration::from_secs(60))
-            .expect("a figure within a minute");
+            .recv_timeout(std::time::Duration::from_secs(300))
+            .expect("a figure within five minutes");
     }
     // Interrupted while a peer process of its is running (the case starts with its memcpy
     // baseline, then spawns the peer).
     let looking = std::time::Instant::now();
     while processes_mentioning(&prefix).is_empty() {
         assert!(
-            looking.elapsed() < std::time::Duration::from_secs(20),
+            looking.elapsed() < std::time::Duration::from_secs(120),
             "no peer of the bench found to interrupt"
         );
         std::thread::sleep(std::time::Duration::from_millis(10));

@@ -301,16 +301,29 @@ pub(crate) fn interrupt(mut run: RunningTrain) {
     );
 }
 
-/// Waits (a minute at most) until the run in `dir` has logged `n` episodes.
-pub(crate) fn wait_for_episodes(dir: &Path, n: usize) {
+/// How long a test waits for a condition before it fails: generous, so that a loaded 2-core
+/// machine (CI runs the tests in parallel) meets it; a condition that holds ends the wait at once.
+pub(crate) const LOADED_MACHINE_LIMIT: Duration = Duration::from_secs(300);
+
+/// Waits until `condition` holds, looking every 20 ms; fails naming `what` after `limit`.
+pub(crate) fn wait_for(limit: Duration, what: &str, mut condition: impl FnMut() -> bool) {
     let start = Instant::now();
-    while fs::read_to_string(dir.join("episodes.jsonl")).map_or(0, |t| t.lines().count()) < n {
+    while !condition() {
         assert!(
-            start.elapsed() < Duration::from_secs(60),
-            "the run did not start"
+            start.elapsed() < limit,
+            "waited {:.0} s for {what}",
+            limit.as_secs_f64()
         );
         std::thread::sleep(Duration::from_millis(20));
     }
+}
+
+/// Waits until the run in `dir` has logged `n` episodes.
+pub(crate) fn wait_for_episodes(dir: &Path, n: usize) {
+    let logged = || fs::read_to_string(dir.join("episodes.jsonl")).map_or(0, |t| t.lines().count());
+    wait_for(LOADED_MACHINE_LIMIT, &format!("{n} episodes"), || {
+        logged() >= n
+    });
 }
 
 /// A run directory with a resolved config, as `fulcrum train` writes it (for the binaries
@@ -394,7 +407,8 @@ fn an_actor_without_a_learner_gives_up_naming_the_run() {
         err.contains("no learner of run") && err.contains(run.as_str()),
         "{err}"
     );
-    assert!(start.elapsed() < Duration::from_secs(20));
+    // It gave up because its wait ran out, not before (a lower bound: no wall-clock maximum).
+    assert!(start.elapsed() >= Duration::from_secs(1));
     assert_no_files_left(&dir);
     // An index beyond the run's actors, a missing and a corrupt run directory.
     let out = Command::new(env!("CARGO_BIN_EXE_actor"))
@@ -477,9 +491,18 @@ fn messages_with_another_config_or_non_finite_values_are_rejected() {
             ..record
         })
         .expect("send");
-    // The sender stays until the learner has read: a reader attaches to a sender lazily, and
-    // what a sender that is already gone sent is lost.
-    std::thread::sleep(Duration::from_millis(300));
+    // The sender stays until the learner has read (its log says so): a reader attaches to a
+    // sender lazily, and what a sender that is already gone sent is lost.
+    let learner_log = dir.join("logs/learner.log");
+    wait_for(
+        LOADED_MACHINE_LIMIT,
+        "the learner to reject both messages",
+        || {
+            let log = fs::read_to_string(&learner_log).unwrap_or_default();
+            log.contains("its config hash is not this run's")
+                && log.contains("it holds a NaN or an infinity")
+        },
+    );
     drop(sender);
     drop(node);
     interrupt(child);

@@ -4,8 +4,8 @@
 //! in shared memory.
 
 use crate::distributed::{
-    RunningTrain, assert_no_files_left, episodes, interrupt, path, pids_with, start_endless_run,
-    summary, wait_for_episodes,
+    LOADED_MACHINE_LIMIT, RunningTrain, assert_no_files_left, episodes, interrupt, path, pids_with,
+    start_endless_run, summary, wait_for, wait_for_episodes,
 };
 use crate::{fulcrum, text};
 use std::fs;
@@ -32,7 +32,7 @@ fn kill_roles(dir: &Path, needles: &[&str]) -> usize {
     pids.len()
 }
 
-/// Waits for the run (a few minutes at most).
+/// Waits for the run (ten minutes at most: a watchdog that only has to outlast a loaded CI).
 fn wait_ok(mut run: RunningTrain, what: &str) {
     let mut child = run.0.take().expect("a running train");
     let start = Instant::now();
@@ -41,9 +41,9 @@ fn wait_ok(mut run: RunningTrain, what: &str) {
             assert!(status.success(), "{what}: {status}");
             return;
         }
-        if start.elapsed() > Duration::from_secs(240) {
+        if start.elapsed() > Duration::from_secs(600) {
             let _ = child.kill();
-            panic!("{what}: did not finish in 240 s");
+            panic!("{what}: did not finish in 600 s");
         }
         std::thread::sleep(Duration::from_millis(50));
     }
@@ -102,7 +102,11 @@ fn killed_actors_are_restarted_and_the_run_goes_on() {
             let before = episodes(&dir).len();
             // The run goes on: more episodes, from both actors again.
             wait_for_episodes(&dir, before + 30);
-            std::thread::sleep(Duration::from_millis(300));
+            // The next kill needs the replacement to be there.
+            let what = format!("{algo}: a replacement for actor 1");
+            wait_for(LOADED_MACHINE_LIMIT, &what, || {
+                !pids_with(&["role actor --actor-idx 1 ", path(&dir)]).is_empty()
+            });
         }
         assert!(kills >= 1, "{algo}: no actor process found to kill");
         interrupt(child);

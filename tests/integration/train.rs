@@ -260,7 +260,7 @@ fn an_interrupted_run_stops_cleanly_and_keeps_its_logs() {
             .spawn()
             .expect("spawn");
         // Watchdog, not a synchronisation sleep: wait (bounded) until episodes are being written.
-        let deadline = Instant::now() + Duration::from_secs(60);
+        let deadline = Instant::now() + Duration::from_secs(300);
         while fs::read_to_string(dir.join("episodes.jsonl")).map_or(0, |t| t.lines().count()) < 5 {
             assert!(Instant::now() < deadline, "the run never started logging");
             std::thread::sleep(Duration::from_millis(20));

@@ -4,7 +4,8 @@
 //! processes of this binary ([`process`]); `--mode thread` runs the same role functions on
 //! threads of this process ([`thread`]). One state machine supervises either ([`supervisor`]):
 //! it shows progress by following `episodes.jsonl` ([`follower`]), asks the learner to stop on
-//! Ctrl-C/SIGTERM (the learner then stops every role and writes the summary), restarts a dead
+//! Ctrl-C/SIGTERM (the launch's stop flag; the learner then stops every role and writes the
+//! summary), restarts a dead
 //! actor or replay server within a restart intensity ([`intensity`]), resumes the run from its
 //! checkpoint when the learner is killed, ends stragglers, and removes every shared-memory file
 //! of the run when all are gone.
@@ -44,7 +45,9 @@ pub struct Launch {
     pub ctx: RunContext,
     /// Processes or threads.
     pub mode: Mode,
-    /// How every role behaves (their stop flag is the threads' one, in thread mode).
+    /// How every role behaves. Its stop flag is the user's request to end the run (Ctrl-C,
+    /// SIGTERM): the launcher then asks the learner to stop (SIGTERM to its process; role threads
+    /// share the flag).
     pub options: RoleOptions,
     /// The binary that runs a role as `<exe> role <name> ...` (process mode).
     pub exe: PathBuf,
@@ -91,6 +94,7 @@ async fn supervise_run(launch: &Launch, progress: &mut dyn Progress) -> anyhow::
                 let mut workers = process::Processes::new(launch, exits_tx.clone());
                 supervisor::supervise(
                     ctx,
+                    &launch.options.stop,
                     &mut workers,
                     &mut exits,
                     progress,
@@ -104,6 +108,7 @@ async fn supervise_run(launch: &Launch, progress: &mut dyn Progress) -> anyhow::
                     thread::Threads::new(ctx.clone(), launch.options.clone(), exits_tx.clone());
                 supervisor::supervise(
                     ctx,
+                    &launch.options.stop,
                     &mut workers,
                     &mut exits,
                     progress,

@@ -12,7 +12,7 @@
 use std::collections::BTreeSet;
 use std::time::{Duration, Instant};
 
-use roles::role::{Role, RunContext};
+use roles::role::{Role, RunContext, StopFlag};
 use roles::run_log::Progress;
 use tokio::sync::mpsc::UnboundedReceiver;
 
@@ -150,9 +150,11 @@ pub(crate) fn roles_of(ctx: &RunContext) -> Vec<Role> {
 }
 
 /// Runs one generation: starts every role, handles events until every role has ended (or the
-/// learner was killed), and says how it ended.
+/// learner was killed), and says how it ended. `stop` is the user's request to end the run
+/// (Ctrl-C, SIGTERM).
 pub(crate) async fn supervise(
     ctx: &RunContext,
+    stop: &StopFlag,
     workers: &mut impl Workers,
     exits: &mut UnboundedReceiver<Exit>,
     progress: &mut dyn Progress,
@@ -184,7 +186,7 @@ pub(crate) async fn supervise(
         match event {
             Event::Tick => {
                 follower.poll(progress);
-                if !asked_to_stop && (progress.interrupted() || failure.is_some()) {
+                if !asked_to_stop && (stop.is_set() || failure.is_some()) {
                     workers.ask_learner_to_stop();
                     asked_to_stop = true;
                 }

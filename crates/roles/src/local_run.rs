@@ -4,6 +4,7 @@ use rl::Config;
 use rl::local::{self, Observer};
 use rl::record::{EpisodeRecord, LearnerRecord};
 
+use crate::role::StopFlag;
 use crate::run_dir::RunDir;
 use crate::run_log::{Ending, Progress, RunLog, Summary};
 use crate::snapshot::Snapshot;
@@ -12,6 +13,7 @@ use crate::snapshot::Snapshot;
 struct FileObserver<'a> {
     log: RunLog<'a>,
     error: Option<anyhow::Error>,
+    stop: &'a StopFlag,
 }
 
 impl Observer for FileObserver<'_> {
@@ -33,21 +35,24 @@ impl Observer for FileObserver<'_> {
     }
 
     fn stop_requested(&mut self) -> bool {
-        self.error.is_some() || self.log.full() || self.log.interrupted()
+        self.error.is_some() || self.log.full() || self.stop.is_set()
     }
 }
 
-/// Trains `config` with the local backend into a new run directory (until solved, if asked).
+/// Trains `config` with the local backend into a new run directory (until solved, if asked;
+/// `stop` ends it early, between steps).
 pub fn run(
     config: &Config,
     run_dir: &RunDir,
     until_solved: bool,
     progress: &mut dyn Progress,
+    stop: &StopFlag,
 ) -> anyhow::Result<Summary> {
     run_dir.write_config(config)?;
     let mut observer = FileObserver {
         log: RunLog::open(run_dir, config.episodes, until_solved, progress)?,
         error: None,
+        stop,
     };
     tracing::info!(
         algo = config.algo.name(),

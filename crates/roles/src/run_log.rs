@@ -37,10 +37,6 @@ pub struct ProgressUpdate {
 pub trait Progress {
     /// Called after every episode.
     fn update(&mut self, update: &ProgressUpdate);
-    /// True when the user asked to stop (Ctrl-C).
-    fn interrupted(&mut self) -> bool {
-        false
-    }
 }
 
 /// A display that shows nothing.
@@ -344,11 +340,6 @@ impl<'a> RunLog<'a> {
     /// True once the run is complete: its budget logged, or solved when it runs until solved.
     pub fn full(&self) -> bool {
         self.episode_count >= self.budget || (self.until_solved && self.solve.solved_at().is_some())
-    }
-
-    /// True when the user asked to stop.
-    pub fn interrupted(&mut self) -> bool {
-        self.progress.interrupted()
     }
 
     /// Logs one finished episode (none once the run is complete).

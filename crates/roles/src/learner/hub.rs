@@ -205,7 +205,7 @@ impl<'a, 'p> Hub<'a, 'p> {
                 self.stop_requested = true;
             }
         }
-        if self.opts.stop.is_set() || self.log.interrupted() {
+        if self.opts.stop.is_set() {
             self.stop_requested = true;
         }
         Ok(self.log.full() || self.stop_requested || self.write_error.is_some())
