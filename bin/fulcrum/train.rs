@@ -10,8 +10,9 @@ use roles::config_file::{self, Overrides};
 use roles::local_run;
 use roles::role::{RoleOptions, RunContext, StopFlag};
 use roles::run_dir::RunDir;
-use roles::run_log::{Progress, ProgressUpdate, Summary};
+use roles::run_log::{Progress, ProgressUpdate};
 use roles::snapshot;
+use runfiles::Summary;
 
 /// Where a train run writes, when `--run-dir` is not given.
 pub fn default_run_dir(config: &rl::Config) -> PathBuf {

@@ -1,7 +1,8 @@
 //! The dependency arrows of DESIGN.md §1, checked on `cargo metadata`.
 //!
-//! Allowed: `rl -> nn, cartpole`; `roles -> rl, ipc`; `launch -> roles`; `bench -> roles, report`;
-//! root -> roles, launch, report, bench. Forbidden: `nn`/`cartpole` -> any workspace crate;
+//! Allowed: `rl -> nn, cartpole`; `roles -> rl, ipc, runfiles`; `launch -> roles, runfiles`;
+//! `report -> runfiles`; `bench -> roles, report`; root -> roles, launch, report, bench.
+//! Forbidden: `nn`/`cartpole`/`runfiles` -> any workspace crate;
 //! `rl -> ipc`; `ipc -> rl, nn`; tokio in any package but `launch`; `bench` in any package but the
 //! root. And no edge is declared that the package's code does not use.
 
@@ -22,7 +23,7 @@ fn forbidden_edges(graph: &Graph) -> Vec<String> {
         for dep in deps {
             let is_member = members.contains(&dep.as_str());
             let forbidden = match (package.as_str(), dep.as_str()) {
-                ("nn" | "cartpole", _) if is_member => true,
+                ("nn" | "cartpole" | "runfiles", _) if is_member => true,
                 ("rl", "ipc") => true,
                 ("ipc", "rl" | "nn") => true,
                 (p, "tokio") if p != "launch" => true,
@@ -118,7 +119,7 @@ fn workspace_metadata() -> (Graph, Sources) {
 fn workspace_has_no_forbidden_dependency_edge() {
     let (graph, _) = workspace_metadata();
     for crate_name in [
-        "fulcrum", "cartpole", "nn", "rl", "ipc", "roles", "launch", "report", "bench",
+        "fulcrum", "cartpole", "nn", "rl", "ipc", "roles", "launch", "report", "runfiles", "bench",
     ] {
         assert!(
             graph.contains_key(crate_name),

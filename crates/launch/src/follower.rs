@@ -7,7 +7,8 @@ use std::io::{BufRead, BufReader, Seek, SeekFrom};
 use std::path::PathBuf;
 use std::time::Instant;
 
-use roles::run_log::{EpisodeLine, Progress, ProgressUpdate};
+use roles::run_log::{Progress, ProgressUpdate};
+use runfiles::EpisodeLine;
 
 /// Reads the complete lines appended since the last look.
 pub(crate) struct Follower {

@@ -23,7 +23,8 @@ use std::path::PathBuf;
 
 use anyhow::{Context, bail};
 use roles::role::{RoleOptions, RunContext};
-use roles::run_log::{Progress, Summary};
+use roles::run_log::Progress;
+use runfiles::Summary;
 use tokio::sync::mpsc::unbounded_channel;
 
 use follower::Follower;

@@ -85,64 +85,37 @@ pub struct RunLog {
     pub eval_return_mean: Option<f64>,
 }
 
-/// Reads a run directory.
+/// Reads a run directory through the run files' schema (`runfiles`).
 pub fn load_run(dir: &Path) -> anyhow::Result<RunLog> {
-    let summary_path = dir.join("summary.json");
+    let summary_path = dir.join(runfiles::SUMMARY);
     let text = fs::read_to_string(&summary_path).with_context(|| {
         format!(
-            "{} is not a finished run (cannot read summary.json)",
-            dir.display()
+            "{} is not a finished run (cannot read {})",
+            dir.display(),
+            runfiles::SUMMARY
         )
     })?;
-    let summary: serde_json::Value = serde_json::from_str(&text)
-        .with_context(|| format!("{} is not valid JSON", summary_path.display()))?;
-    let field_str = |name: &str| -> anyhow::Result<String> {
-        summary[name].as_str().map(str::to_owned).with_context(|| {
-            format!(
-                "{}: field `{name}` missing or not a string",
-                summary_path.display()
-            )
-        })
-    };
-    let field_u64 = |name: &str| -> anyhow::Result<u64> {
-        summary[name].as_u64().with_context(|| {
-            format!(
-                "{}: field `{name}` missing or not an integer",
-                summary_path.display()
-            )
-        })
-    };
-    let opt_f64 = |name: &str| summary[name].as_f64();
-    let episodes_path = dir.join("episodes.jsonl");
+    let summary: runfiles::Summary = serde_json::from_str(&text)
+        .with_context(|| format!("{} is not a run's summary", summary_path.display()))?;
+    let episodes_path = dir.join(runfiles::EPISODES);
     let text = fs::read_to_string(&episodes_path)
         .with_context(|| format!("cannot read {}", episodes_path.display()))?;
-    let mut returns = Vec::new();
-    for (i, line) in text.lines().enumerate() {
-        if line.trim().is_empty() {
-            continue;
-        }
-        let value: serde_json::Value = serde_json::from_str(line)
-            .with_context(|| format!("{}: line {} is not JSON", episodes_path.display(), i + 1))?;
-        let r = value["return"].as_f64().with_context(|| {
-            format!(
-                "{}: line {}: field `return` missing or not a number",
-                episodes_path.display(),
-                i + 1
-            )
-        })?;
-        returns.push(r);
-    }
+    let episodes = runfiles::parse_episodes(&text)
+        .with_context(|| format!("reading {}", episodes_path.display()))?;
     Ok(RunLog {
         dir: dir.to_owned(),
-        algo: field_str("algo")?,
-        preset: field_str("preset")?,
-        hidden: field_u64("hidden")? as usize,
-        seed: field_u64("seed")?,
-        returns,
-        solved_episode: opt_f64("solved_episode"),
-        solved_env_steps: opt_f64("solved_env_steps"),
-        solved_wall_s: opt_f64("solved_wall_s"),
-        eval_return_mean: opt_f64("eval_return_mean"),
+        algo: summary.algo,
+        preset: summary.preset,
+        hidden: summary.hidden,
+        seed: summary.seed,
+        returns: episodes
+            .iter()
+            .map(|e| f64::from(e.episode_return))
+            .collect(),
+        solved_episode: summary.solved_episode.map(|v| v as f64),
+        solved_env_steps: summary.solved_env_steps.map(|v| v as f64),
+        solved_wall_s: summary.solved_wall_s,
+        eval_return_mean: Some(summary.eval_return_mean),
     })
 }
 

@@ -6,7 +6,9 @@ use rl::record::{EpisodeRecord, LearnerRecord};
 
 use crate::role::StopFlag;
 use crate::run_dir::RunDir;
-use crate::run_log::{Ending, Progress, RunLog, Summary};
+use runfiles::Summary;
+
+use crate::run_log::{Ending, Progress, RunLog};
 use crate::snapshot::Snapshot;
 
 /// The trainer's observer: forwards to the run log, keeps the first write error.

@@ -33,7 +33,7 @@ pub struct RunDir {
 impl RunDir {
     /// Creates `path` (and parents) for a new run; refuses a directory that already holds one.
     pub fn create_new(path: &Path) -> anyhow::Result<Self> {
-        for existing in ["config.toml", "episodes.jsonl"] {
+        for existing in ["config.toml", runfiles::EPISODES] {
             if path.join(existing).exists() {
                 bail!(
                     "run directory {} already holds a run ({existing} exists); choose another --run-dir",
@@ -76,17 +76,17 @@ impl RunDir {
 
     /// `episodes.jsonl`.
     pub fn episodes_path(&self) -> PathBuf {
-        self.root.join("episodes.jsonl")
+        self.root.join(runfiles::EPISODES)
     }
 
     /// `learner.jsonl`.
     pub fn learner_path(&self) -> PathBuf {
-        self.root.join("learner.jsonl")
+        self.root.join(runfiles::LEARNER)
     }
 
     /// `summary.json`.
     pub fn summary_path(&self) -> PathBuf {
-        self.root.join("summary.json")
+        self.root.join(runfiles::SUMMARY)
     }
 
     /// `snapshot.bin`.
@@ -116,7 +116,7 @@ impl RunDir {
     }
 
     /// Reads `summary.json`.
-    pub fn read_summary(&self) -> anyhow::Result<crate::run_log::Summary> {
+    pub fn read_summary(&self) -> anyhow::Result<runfiles::Summary> {
         let path = self.summary_path();
         let text =
             fs::read_to_string(&path).with_context(|| format!("cannot read {}", path.display()))?;

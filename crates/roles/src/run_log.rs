@@ -8,12 +8,12 @@
 use std::path::Path;
 use std::time::Instant;
 
-use anyhow::{Context, bail};
+use anyhow::Context;
 use nn::Network;
 use rl::Config;
 use rl::metrics::SolveTracker;
 use rl::record::{EpisodeRecord, LearnerRecord};
-use serde::Serialize;
+use runfiles::{EpisodeLine, LearnerLine, Summary};
 
 use crate::run_dir::{JsonlWriter, RunDir};
 use crate::snapshot::{self, Snapshot};
@@ -45,119 +45,6 @@ pub struct NoProgress;
 
 impl Progress for NoProgress {
     fn update(&mut self, _: &ProgressUpdate) {}
-}
-
-/// One line of `episodes.jsonl`.
-#[derive(Debug, Clone, Serialize, serde::Deserialize, PartialEq)]
-pub struct EpisodeLine {
-    /// Actor index.
-    pub actor: usize,
-    /// Episode index in the run.
-    pub episode: u64,
-    /// The env's return.
-    #[serde(rename = "return")]
-    pub episode_return: f32,
-    /// Steps.
-    pub length: u32,
-    /// Env steps of the run so far.
-    pub env_steps: u64,
-    /// Params version the actor held.
-    pub params_version: u64,
-    /// Seconds since the start of the run.
-    pub wall_s: f64,
-}
-
-/// One line of `learner.jsonl`.
-#[derive(Debug, Clone, Serialize)]
-pub struct LearnerLine {
-    /// Learner steps (params version).
-    pub learner_steps: u64,
-    /// Env steps.
-    pub env_steps: u64,
-    /// Episodes.
-    pub episodes: u64,
-    /// Loss of the last step.
-    pub loss: f32,
-    /// Value loss of the last step.
-    pub value_loss: f32,
-    /// Policy entropy of the last step.
-    pub entropy: f32,
-    /// ε of actor 0 (DQN family).
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub epsilon: Option<f64>,
-    /// Mean Q(s, a) of the last batch (DQN family).
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub mean_q: Option<f32>,
-    /// Gradient norm of the last step (DQN family).
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub grad_norm: Option<f32>,
-    /// Policy lag of the last step's data.
-    pub policy_lag: f64,
-    /// Env steps per second since the start.
-    pub env_steps_per_s: f64,
-    /// Learner steps per second since the start.
-    pub learner_steps_per_s: f64,
-    /// Messages rejected so far (distributed backend).
-    pub rejected_messages: u64,
-    /// Actor processes that replaced a dead one so far (distributed backend).
-    pub actor_restarts: u64,
-    /// Seconds since the start.
-    pub wall_s: f64,
-}
-
-/// `summary.json`.
-#[derive(Debug, Clone, Serialize, serde::Deserialize, PartialEq)]
-pub struct Summary {
-    /// Algorithm.
-    pub algo: String,
-    /// Preset.
-    pub preset: String,
-    /// Hidden width.
-    pub hidden: usize,
-    /// Seed.
-    pub seed: u64,
-    /// `local` or `distributed`.
-    pub backend: String,
-    /// Actors.
-    pub actors: usize,
-    /// Episodes run.
-    pub episodes: u64,
-    /// Env steps taken.
-    pub env_steps: u64,
-    /// Learner steps taken.
-    pub learner_steps: u64,
-    /// Seconds of training (evaluation excluded).
-    pub wall_s: f64,
-    /// Episodes run when the trailing 10-episode mean first reached 475 (null if never).
-    pub solved_episode: Option<u64>,
-    /// Env steps at that episode.
-    pub solved_env_steps: Option<u64>,
-    /// Seconds at that episode.
-    pub solved_wall_s: Option<f64>,
-    /// Mean return of the greedy evaluation of the final params.
-    pub eval_return_mean: f64,
-    /// Episodes of that evaluation.
-    pub eval_episodes: u32,
-    /// Mean return over all training episodes.
-    pub mean_return: f64,
-    /// Mean policy lag of the learner's data (0 where the algorithm is synchronous).
-    pub mean_policy_lag: f64,
-    /// Messages the learner rejected (distributed backend).
-    pub rejected_messages: u64,
-    /// Actor processes that replaced a dead one (distributed backend).
-    #[serde(default)]
-    pub actor_restarts: u64,
-    /// Replay servers that replaced a dead one (distributed backend, DQN family).
-    #[serde(default)]
-    pub replay_server_restarts: u64,
-    /// Times the run was resumed from its checkpoint (`--resume`, or the launcher after its
-    /// learner was killed).
-    #[serde(default)]
-    pub resumes: u64,
-    /// The run ended early (interrupted).
-    pub stopped_early: bool,
-    /// Hash of the resolved config.
-    pub config_hash: String,
 }
 
 /// How a run ended, as its trainer knows it.
@@ -219,22 +106,7 @@ pub fn read_episodes(path: &Path) -> anyhow::Result<Vec<EpisodeLine>> {
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => String::new(),
         Err(e) => return Err(e).with_context(|| format!("cannot read {}", path.display())),
     };
-    let mut episodes = Vec::new();
-    for (i, line) in text.lines().enumerate() {
-        let e: EpisodeLine = serde_json::from_str(line).with_context(|| {
-            format!("{} line {} is not an episode record", path.display(), i + 1)
-        })?;
-        if e.episode != i as u64 {
-            bail!(
-                "{} line {} holds episode {}, expected {i}",
-                path.display(),
-                i + 1,
-                e.episode
-            );
-        }
-        episodes.push(e);
-    }
-    Ok(episodes)
+    runfiles::parse_episodes(&text).with_context(|| format!("reading {}", path.display()))
 }
 
 /// The run's logs while it goes on.

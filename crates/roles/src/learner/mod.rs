@@ -30,7 +30,9 @@ use rl::Family;
 
 use crate::checkpoint::Checkpoint;
 use crate::role::{RoleOptions, RunContext};
-use crate::run_log::{Ending, Progress, Summary};
+use runfiles::Summary;
+
+use crate::run_log::{Ending, Progress};
 use hub::Hub;
 
 /// What a family's loop ends with.

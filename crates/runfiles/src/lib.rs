@@ -1,0 +1,236 @@
+//! The schema of a run directory's files, shared by what writes them (the local backend and the
+//! distributed learner), what follows them while the run goes on (the launcher's progress
+//! display) and what reads them afterwards (`fulcrum report`, resuming a run). One type per file
+//! format; a change to a format is a change here, seen by every side at once.
+//!
+//! ```text
+//! episodes.jsonl   one EpisodeLine per finished episode, numbered from 0 in order
+//! learner.jsonl    one LearnerLine every few learner steps
+//! summary.json     the Summary, written once when the run ends
+//! ```
+
+use serde::{Deserialize, Serialize};
+
+/// `episodes.jsonl`, in a run directory.
+pub const EPISODES: &str = "episodes.jsonl";
+/// `learner.jsonl`, in a run directory.
+pub const LEARNER: &str = "learner.jsonl";
+/// `summary.json`, in a run directory.
+pub const SUMMARY: &str = "summary.json";
+
+/// One line of `episodes.jsonl`.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct EpisodeLine {
+    /// Actor index.
+    pub actor: usize,
+    /// Episode index in the run.
+    pub episode: u64,
+    /// The env's return.
+    #[serde(rename = "return")]
+    pub episode_return: f32,
+    /// Steps.
+    pub length: u32,
+    /// Env steps of the run so far.
+    pub env_steps: u64,
+    /// Params version the actor held.
+    pub params_version: u64,
+    /// Seconds since the start of the run.
+    pub wall_s: f64,
+}
+
+/// One line of `learner.jsonl`.
+#[derive(Debug, Clone, Serialize)]
+pub struct LearnerLine {
+    /// Learner steps (params version).
+    pub learner_steps: u64,
+    /// Env steps.
+    pub env_steps: u64,
+    /// Episodes.
+    pub episodes: u64,
+    /// Loss of the last step.
+    pub loss: f32,
+    /// Value loss of the last step.
+    pub value_loss: f32,
+    /// Policy entropy of the last step.
+    pub entropy: f32,
+    /// ε of actor 0 (DQN family).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub epsilon: Option<f64>,
+    /// Mean Q(s, a) of the last batch (DQN family).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub mean_q: Option<f32>,
+    /// Gradient norm of the last step (DQN family).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub grad_norm: Option<f32>,
+    /// Policy lag of the last step's data.
+    pub policy_lag: f64,
+    /// Env steps per second since the start.
+    pub env_steps_per_s: f64,
+    /// Learner steps per second since the start.
+    pub learner_steps_per_s: f64,
+    /// Messages rejected so far (distributed backend).
+    pub rejected_messages: u64,
+    /// Actor processes that replaced a dead one so far (distributed backend).
+    pub actor_restarts: u64,
+    /// Seconds since the start.
+    pub wall_s: f64,
+}
+
+/// `summary.json`.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct Summary {
+    /// Algorithm.
+    pub algo: String,
+    /// Preset.
+    pub preset: String,
+    /// Hidden width.
+    pub hidden: usize,
+    /// Seed.
+    pub seed: u64,
+    /// `local` or `distributed`.
+    pub backend: String,
+    /// Actors.
+    pub actors: usize,
+    /// Episodes run.
+    pub episodes: u64,
+    /// Env steps taken.
+    pub env_steps: u64,
+    /// Learner steps taken.
+    pub learner_steps: u64,
+    /// Seconds of training (evaluation excluded).
+    pub wall_s: f64,
+    /// Episodes run when the trailing 10-episode mean first reached 475 (null if never).
+    pub solved_episode: Option<u64>,
+    /// Env steps at that episode.
+    pub solved_env_steps: Option<u64>,
+    /// Seconds at that episode.
+    pub solved_wall_s: Option<f64>,
+    /// Mean return of the greedy evaluation of the final params.
+    pub eval_return_mean: f64,
+    /// Episodes of that evaluation.
+    pub eval_episodes: u32,
+    /// Mean return over all training episodes.
+    pub mean_return: f64,
+    /// Mean policy lag of the learner's data (0 where the algorithm is synchronous).
+    pub mean_policy_lag: f64,
+    /// Messages the learner rejected (distributed backend).
+    pub rejected_messages: u64,
+    /// Actor processes that replaced a dead one (distributed backend).
+    #[serde(default)]
+    pub actor_restarts: u64,
+    /// Replay servers that replaced a dead one (distributed backend, DQN family).
+    #[serde(default)]
+    pub replay_server_restarts: u64,
+    /// Times the run was resumed from its checkpoint (`--resume`, or the launcher after its
+    /// learner was killed).
+    #[serde(default)]
+    pub resumes: u64,
+    /// The run ended early (interrupted).
+    pub stopped_early: bool,
+    /// Hash of the resolved config.
+    pub config_hash: String,
+}
+
+/// Why the text of an `episodes.jsonl` is not one.
+#[derive(Debug, thiserror::Error)]
+pub enum EpisodesError {
+    /// A line that is not an episode record.
+    #[error("line {line} is not an episode record: {source}")]
+    NotARecord {
+        /// 1-based.
+        line: usize,
+        /// What the JSON parser said.
+        source: serde_json::Error,
+    },
+    /// A record out of order.
+    #[error("line {line} holds episode {found}, expected {expected}")]
+    OutOfOrder {
+        /// 1-based.
+        line: usize,
+        /// The episode number it holds.
+        found: u64,
+        /// The one that belongs there.
+        expected: u64,
+    },
+}
+
+/// Parses the text of an `episodes.jsonl`: every line an episode record, numbered from 0 in
+/// order.
+pub fn parse_episodes(text: &str) -> Result<Vec<EpisodeLine>, EpisodesError> {
+    text.lines()
+        .enumerate()
+        .map(|(i, line)| {
+            let e: EpisodeLine =
+                serde_json::from_str(line).map_err(|source| EpisodesError::NotARecord {
+                    line: i + 1,
+                    source,
+                })?;
+            if e.episode != i as u64 {
+                return Err(EpisodesError::OutOfOrder {
+                    line: i + 1,
+                    found: e.episode,
+                    expected: i as u64,
+                });
+            }
+            Ok(e)
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn line(episode: u64) -> String {
+        serde_json::to_string(&EpisodeLine {
+            actor: 1,
+            episode,
+            episode_return: 17.0,
+            length: 17,
+            env_steps: 17 * (episode + 1),
+            params_version: 3,
+            wall_s: 0.25,
+        })
+        .expect("serialises")
+    }
+
+    #[test]
+    fn episodes_round_trip_and_bad_lines_are_named() {
+        let text = format!("{}\n{}\n", line(0), line(1));
+        assert!(
+            text.contains("\"return\":17.0"),
+            "the file's field name: {text}"
+        );
+        let episodes = parse_episodes(&text).expect("parses");
+        assert_eq!(episodes.len(), 2);
+        assert_eq!(episodes[1].env_steps, 34);
+        let gap = format!("{}\n{}\n", line(0), line(2));
+        assert!(matches!(
+            parse_episodes(&gap),
+            Err(EpisodesError::OutOfOrder {
+                line: 2,
+                found: 2,
+                expected: 1
+            })
+        ));
+        let cut = format!("{}\n{}", line(0), &line(1)[..20]);
+        let err = parse_episodes(&cut).expect_err("a cut line");
+        assert!(
+            err.to_string()
+                .starts_with("line 2 is not an episode record"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn a_summary_of_an_older_run_reads_with_its_missing_counters_at_zero() {
+        let old = r#"{"algo":"ddqn","preset":"tuned","hidden":32,"seed":0,"backend":"local",
+            "actors":2,"episodes":500,"env_steps":1000,"learner_steps":900,"wall_s":1.5,
+            "solved_episode":null,"solved_env_steps":null,"solved_wall_s":null,
+            "eval_return_mean":500.0,"eval_episodes":100,"mean_return":250.0,
+            "mean_policy_lag":0.0,"rejected_messages":0,"stopped_early":false,
+            "config_hash":"00ff"}"#;
+        let s: Summary = serde_json::from_str(old).expect("reads");
+        assert_eq!((s.actor_restarts, s.resumes), (0, 0));
+    }
+}
