@@ -495,15 +495,14 @@ impl Network {
     }
 }
 
+/// FNV-1a over the little-endian bytes of `words`.
 fn fnv1a(words: &[u64]) -> u64 {
-    let mut hash = 0xcbf2_9ce4_8422_2325u64;
+    use std::hash::Hasher as _;
+    let mut hasher = fnv::FnvHasher::default();
     for word in words {
-        for byte in word.to_le_bytes() {
-            hash ^= u64::from(byte);
-            hash = hash.wrapping_mul(0x0100_0000_01b3);
-        }
+        hasher.write(&word.to_le_bytes());
     }
-    hash
+    hasher.finish()
 }
 
 fn apply_layer(layer: &LinearLayout, params: &[f32], x: &[f32], y: &mut [f32], batch: usize) {
@@ -661,6 +660,14 @@ mod tests {
                 init: Init::GlorotUniform,
             }],
         }
+    }
+
+    #[test]
+    fn the_layout_hash_is_pinned() {
+        // FNV-1a 64 over the words [4, 2, 32, 32, 1, 2, 0] as little-endian bytes (computed by a
+        // separate Python loop): checkpoints written by earlier builds must still be recognised.
+        let net = Network::new(spec(4, vec![32, 32], HeadKind::Q { n_actions: 2 })).expect("net");
+        assert_eq!(net.layout_hash(), 0x6f58_1750_e2c6_ec60);
     }
 
     #[test]

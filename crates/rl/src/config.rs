@@ -608,12 +608,10 @@ impl Config {
     pub fn config_hash(&self) -> u64 {
         // serde_json writes fields in declaration order and floats in shortest round-trip form,
         // so equal configs give equal text.
+        use std::hash::Hasher as _;
         let text = serde_json::to_string(self).unwrap_or_default();
-        let mut hash = 0xcbf2_9ce4_8422_2325u64;
-        for byte in text.bytes() {
-            hash ^= u64::from(byte);
-            hash = hash.wrapping_mul(0x0100_0000_01b3);
-        }
-        hash
+        let mut hasher = fnv::FnvHasher::default();
+        hasher.write(text.as_bytes());
+        hasher.finish()
     }
 }

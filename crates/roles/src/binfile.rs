@@ -27,12 +27,10 @@ fn bincode_config() -> impl bincode::config::Config {
 /// FNV-1a, 64 bit: enough to tell a damaged file from a good one (not a defence against an
 /// attacker, who can recompute it).
 fn fnv1a(bytes: &[u8]) -> u64 {
-    let mut h = 0xcbf2_9ce4_8422_2325u64;
-    for &b in bytes {
-        h ^= u64::from(b);
-        h = h.wrapping_mul(0x0100_0000_01b3);
-    }
-    h
+    use std::hash::Hasher as _;
+    let mut hasher = fnv::FnvHasher::default();
+    hasher.write(bytes);
+    hasher.finish()
 }
 
 /// Encodes `value` behind `magic` and `version`.
@@ -119,6 +117,14 @@ mod tests {
             "{:#}",
             decode::<Sample>(bytes, MAGIC, 3, "test file").expect_err("must be refused")
         )
+    }
+
+    #[test]
+    fn the_checksum_is_fnv1a_64() {
+        // The published FNV-1a 64-bit test vectors (the offset basis for no input).
+        assert_eq!(fnv1a(b""), 0xcbf2_9ce4_8422_2325);
+        assert_eq!(fnv1a(b"a"), 0xaf63_dc4c_8601_ec8c);
+        assert_eq!(fnv1a(b"foobar"), 0x8594_4171_f739_67e8);
     }
 
     #[test]

@@ -21,11 +21,10 @@ pub fn run_id_of(dir: &Path) -> anyhow::Result<RunId> {
     let canonical = dir
         .canonicalize()
         .with_context(|| format!("cannot resolve run directory {}", dir.display()))?;
-    let mut hash: u64 = 0xcbf2_9ce4_8422_2325;
-    for b in canonical.as_os_str().as_encoded_bytes() {
-        hash ^= u64::from(*b);
-        hash = hash.wrapping_mul(0x0100_0000_01b3);
-    }
+    use std::hash::Hasher as _;
+    let mut hasher = fnv::FnvHasher::default();
+    hasher.write(canonical.as_os_str().as_encoded_bytes());
+    let hash = hasher.finish();
     Ok(RunId::new(&format!("r{:012x}", hash & 0xffff_ffff_ffff))?)
 }
 
