@@ -1,12 +1,12 @@
 //! Follows `episodes.jsonl` as the learner appends to it, for the progress display: the launcher
 //! reads the run's own log instead of asking the learner, so it touches no role's data.
 
-use std::collections::VecDeque;
 use std::fs::File;
 use std::io::{BufRead, BufReader, Seek, SeekFrom};
 use std::path::PathBuf;
 use std::time::Instant;
 
+use rl::metrics::SolveTracker;
 use roles::run_log::{Progress, ProgressUpdate};
 use runfiles::EpisodeLine;
 
@@ -15,7 +15,8 @@ pub(crate) struct Follower {
     path: PathBuf,
     offset: u64,
     partial: String,
-    recent: VecDeque<f32>,
+    /// The trailing mean, as the learner's own solved test computes it.
+    solve: SolveTracker,
     start: Instant,
     budget: u64,
 }
@@ -26,7 +27,7 @@ impl Follower {
             path,
             offset: 0,
             partial: String::new(),
-            recent: VecDeque::new(),
+            solve: SolveTracker::new(),
             start: Instant::now(),
             budget,
         }
@@ -54,17 +55,12 @@ impl Follower {
                     }
                     let full = std::mem::take(&mut self.partial) + &line;
                     if let Ok(e) = serde_json::from_str::<EpisodeLine>(&full) {
-                        self.recent.push_back(e.episode_return);
-                        if self.recent.len() > 10 {
-                            self.recent.pop_front();
-                        }
-                        let mean = self.recent.iter().map(|&r| f64::from(r)).sum::<f64>()
-                            / self.recent.len() as f64;
+                        self.solve.push(e.episode_return);
                         progress.update(&ProgressUpdate {
                             episodes: e.episode + 1,
                             budget: self.budget,
                             env_steps: e.env_steps,
-                            trailing_mean: mean,
+                            trailing_mean: self.solve.trailing_mean(),
                             wall_s: self.start.elapsed().as_secs_f64(),
                         });
                     }
