@@ -28,7 +28,7 @@ use runfiles::Summary;
 use tokio::sync::mpsc::unbounded_channel;
 
 use follower::Follower;
-use supervisor::{Budgets, Generation};
+use supervisor::{Budgets, Generation, RunState};
 
 /// How roles are run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -82,9 +82,13 @@ pub fn run(launch: &Launch, progress: &mut dyn Progress) -> anyhow::Result<Summa
 /// from the run's checkpoint).
 async fn supervise_run(launch: &Launch, progress: &mut dyn Progress) -> anyhow::Result<()> {
     let ctx = &launch.ctx;
-    let (exits_tx, mut exits) = unbounded_channel();
-    let mut follower = Follower::new(ctx.run_dir.episodes_path(), ctx.config.episodes);
-    let mut budgets = Budgets::new();
+    let stop = &launch.options.stop;
+    let (exits_tx, exits) = unbounded_channel();
+    let mut state = RunState {
+        exits,
+        follower: Follower::new(ctx.run_dir.episodes_path(), ctx.config.episodes),
+        budgets: Budgets::new(),
+    };
     let mut resumes = 0u64;
     if launch.mode == Mode::Process {
         process::prepare_logs(launch)?;
@@ -93,39 +97,21 @@ async fn supervise_run(launch: &Launch, progress: &mut dyn Progress) -> anyhow::
         let generation = match launch.mode {
             Mode::Process => {
                 let mut workers = process::Processes::new(launch, exits_tx.clone());
-                supervisor::supervise(
-                    ctx,
-                    &launch.options.stop,
-                    &mut workers,
-                    &mut exits,
-                    progress,
-                    &mut follower,
-                    &mut budgets,
-                )
-                .await?
+                supervisor::supervise(ctx, stop, &mut workers, progress, &mut state).await?
             }
             Mode::Thread => {
-                let mut workers =
-                    thread::Threads::new(ctx.clone(), launch.options.clone(), exits_tx.clone());
-                supervisor::supervise(
-                    ctx,
-                    &launch.options.stop,
-                    &mut workers,
-                    &mut exits,
-                    progress,
-                    &mut follower,
-                    &mut budgets,
-                )
-                .await?
+                let options = launch.options.clone();
+                let mut workers = thread::Threads::new(ctx.clone(), options, exits_tx.clone());
+                supervisor::supervise(ctx, stop, &mut workers, progress, &mut state).await?
             }
         };
         match generation {
             Generation::Ended => break,
             Generation::LearnerKilled(what) => {
-                if !budgets.resumes.allow(std::time::Instant::now()) {
+                if !state.budgets.resumes.allow(std::time::Instant::now()) {
                     bail!(
                         "{what}; the run was resumed {resumes} times already ({} at most), giving up",
-                        budgets.resumes.limit()
+                        state.budgets.resumes.limit()
                     );
                 }
                 if !ctx.run_dir.checkpoint_path().exists() {
@@ -138,7 +124,8 @@ async fn supervise_run(launch: &Launch, progress: &mut dyn Progress) -> anyhow::
             }
         }
     }
-    follower.poll(progress);
+    state.follower.poll(progress);
+    let budgets = &state.budgets;
     let (actors, servers) = (budgets.actors.total(), budgets.replay_servers.total());
     if actors > 0 || servers > 0 {
         tracing::warn!(

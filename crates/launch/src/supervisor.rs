@@ -129,6 +129,16 @@ impl Budgets {
     }
 }
 
+/// What the supervisor keeps from one generation of the run to the next.
+pub(crate) struct RunState {
+    /// Where the workers report exits.
+    pub exits: UnboundedReceiver<Exit>,
+    /// The progress display's reader of `episodes.jsonl`.
+    pub follower: Follower,
+    /// Restarts so far.
+    pub budgets: Budgets,
+}
+
 /// How a generation of the run (its roles from one start or resume) ended.
 #[derive(Debug)]
 pub(crate) enum Generation {
@@ -156,11 +166,14 @@ pub(crate) async fn supervise(
     ctx: &RunContext,
     stop: &StopFlag,
     workers: &mut impl Workers,
-    exits: &mut UnboundedReceiver<Exit>,
     progress: &mut dyn Progress,
-    follower: &mut Follower,
-    budgets: &mut Budgets,
+    state: &mut RunState,
 ) -> anyhow::Result<Generation> {
+    let RunState {
+        exits,
+        follower,
+        budgets,
+    } = state;
     let mut running = BTreeSet::new();
     for role in roles_of(ctx) {
         workers.start(role, 0)?;

@@ -70,30 +70,13 @@ pub(super) fn train(hub: &mut Hub) -> anyhow::Result<Trained> {
         }
     }
     let rejected = gradients_in.rejected().total();
-    let checkpoint = hub.checkpoint_of(&state(&params, &adam, (version, env_steps, rejected)));
-    Ok(Trained {
-        params,
-        env_steps,
-        learner_steps: version,
-        rejected,
-        checkpoint,
-    })
+    Ok(Trained::at(
+        hub,
+        &state(&params, &adam, (version, env_steps, rejected)),
+    ))
 }
 
 /// The A3C learner's state at (learner steps, env steps, messages rejected).
-fn state<'s>(
-    params: &'s [f32],
-    adam: &'s nn::Adam,
-    (learner_steps, env_steps, rejected): (u64, u64, u64),
-) -> LearnerState<'s> {
-    LearnerState {
-        learner_steps,
-        env_steps,
-        params,
-        target: None,
-        adam,
-        rng: None,
-        epsilon: None,
-        rejected,
-    }
+fn state<'s>(params: &'s [f32], adam: &'s nn::Adam, counts: (u64, u64, u64)) -> LearnerState<'s> {
+    LearnerState::policy_gradient(params, adam, None, counts)
 }

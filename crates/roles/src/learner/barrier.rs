@@ -138,15 +138,8 @@ pub(super) fn train(hub: &mut Hub) -> anyhow::Result<Trained> {
         }
     }
     let rejected = rollouts_in.rejected().total();
-    let checkpoint =
-        hub.checkpoint_of(&state(&params, &adam, &rng, (version, env_steps, rejected)));
-    Ok(Trained {
-        params,
-        env_steps,
-        learner_steps: version,
-        rejected,
-        checkpoint,
-    })
+    let end = state(&params, &adam, &rng, (version, env_steps, rejected));
+    Ok(Trained::at(hub, &end))
 }
 
 /// The barrier learner's state at (learner steps, env steps, messages rejected).
@@ -154,18 +147,9 @@ fn state<'s>(
     params: &'s [f32],
     adam: &'s nn::Adam,
     rng: &'s rand_pcg::Pcg64Mcg,
-    (learner_steps, env_steps, rejected): (u64, u64, u64),
+    counts: (u64, u64, u64),
 ) -> LearnerState<'s> {
-    LearnerState {
-        learner_steps,
-        env_steps,
-        params,
-        target: None,
-        adam,
-        rng: Some(rng),
-        epsilon: None,
-        rejected,
-    }
+    LearnerState::policy_gradient(params, adam, Some(rng), counts)
 }
 
 /// How long the barrier waits for a dead actor (to be restarted) before it goes on without it.

@@ -37,6 +37,29 @@ pub(super) struct LearnerState<'s> {
     pub rejected: u64,
 }
 
+impl<'s> LearnerState<'s> {
+    /// A policy-gradient learner's state (no target network, no ε) at (learner steps, env steps,
+    /// messages rejected); `rng` is the learner's own stream, where it has one (REINFORCE's
+    /// shuffles).
+    pub fn policy_gradient(
+        params: &'s [f32],
+        adam: &'s nn::Adam,
+        rng: Option<&'s rand_pcg::Pcg64Mcg>,
+        (learner_steps, env_steps, rejected): (u64, u64, u64),
+    ) -> Self {
+        Self {
+            learner_steps,
+            env_steps,
+            params,
+            target: None,
+            adam,
+            rng,
+            epsilon: None,
+            rejected,
+        }
+    }
+}
+
 /// The checkpoint writer and its schedule.
 pub(super) struct Checkpointing {
     writer: Option<checkpoint::Writer>,

@@ -46,6 +46,19 @@ struct Trained {
     checkpoint: Checkpoint,
 }
 
+impl Trained {
+    /// What a loop that ends in `state` hands back.
+    fn at(hub: &Hub, state: &checkpointing::LearnerState) -> Self {
+        Self {
+            params: state.params.to_vec(),
+            env_steps: state.env_steps,
+            learner_steps: state.learner_steps,
+            rejected: state.rejected,
+            checkpoint: hub.checkpoint_of(state),
+        }
+    }
+}
+
 /// Runs the learner of the run to its episode budget (or a stop) and writes its summary. As the
 /// run's owner it is the last role to leave; then it removes the run's files from shared memory
 /// (unless another process of the run is still alive, e.g. the launcher's other threads, which

@@ -91,14 +91,10 @@ pub(super) fn train(hub: &mut Hub) -> anyhow::Result<Trained> {
     }
     feed.log_summary(learner.learner_steps());
     let env_steps = feed.env_steps().max(hub.actor_env_total());
-    let rejected = feed.rejected();
-    Ok(Trained {
-        params: learner.params().to_vec(),
-        env_steps,
-        learner_steps: learner.learner_steps(),
-        rejected,
-        checkpoint: hub.checkpoint_of(&state(&learner, d, env_steps, rejected)),
-    })
+    Ok(Trained::at(
+        hub,
+        &state(&learner, d, env_steps, feed.rejected()),
+    ))
 }
 
 /// A DQN-family learner's state when the run has taken `env_steps`.
