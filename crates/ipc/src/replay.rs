@@ -549,3 +549,245 @@ impl ReplayServerPort {
         all
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A change that spoils a message, and the reason it must be refused for.
+    type Spoil<T> = (fn(&mut T), Rejection);
+
+    const LIMITS: ReplayLimits = ReplayLimits {
+        config_hash: 7,
+        capacity: 100,
+        max_batch: 4,
+        n_actions: 2,
+    };
+
+    fn request() -> SampleRequest {
+        SampleRequest {
+            config_hash: 7,
+            learner_steps: 3,
+            priorities_sent: 3,
+            beta: 0.4,
+            batch_size: 4,
+            max_batches: MAX_BATCHES_PER_ANSWER,
+            generation: 0,
+        }
+    }
+
+    #[test]
+    fn requests_out_of_shape_are_refused_with_their_reason() {
+        assert_eq!(validate_request(&request(), &LIMITS), Ok(()));
+        let cases: [Spoil<SampleRequest>; 8] = [
+            (|r| r.config_hash = 8, Rejection::ConfigHash),
+            (|r| r.batch_size = 0, Rejection::Size),
+            (|r| r.batch_size = 5, Rejection::Size),
+            (|r| r.max_batches = 0, Rejection::Size),
+            (
+                |r| r.max_batches = MAX_BATCHES_PER_ANSWER + 1,
+                Rejection::Size,
+            ),
+            (|r| r.beta = -0.1, Rejection::Field),
+            (|r| r.beta = 1.5, Rejection::Field),
+            (|r| r.beta = f64::NAN, Rejection::Field),
+        ];
+        for (i, (spoil, why)) in cases.into_iter().enumerate() {
+            let mut r = request();
+            spoil(&mut r);
+            assert_eq!(validate_request(&r, &LIMITS), Err(why), "case {i}");
+        }
+    }
+
+    fn batch_answer(
+        n_batches: u32,
+        per_batch: usize,
+    ) -> (SampleResponseHeader, Vec<SampledRecord>) {
+        let record = SampledRecord {
+            transition: TransitionRecord {
+                obs: [0.1; 4],
+                next_obs: [0.2; 4],
+                reward: 1.0,
+                discount: 1.0,
+                action: 1,
+                flags: FLAG_EPISODE_END,
+            },
+            insertion: 9,
+            slot: 99,
+            weight: 0.5,
+        };
+        let records = vec![record; n_batches as usize * per_batch];
+        let header = SampleResponseHeader {
+            config_hash: 7,
+            inserted: 50,
+            rollouts: 5,
+            episode_end_rollouts: 5,
+            params_version: 2,
+            server_id: 1,
+            status: SampleStatus::Batch as u32,
+            n_records: records.len() as u32,
+            n_batches,
+            reserved: 0,
+        };
+        (header, records)
+    }
+
+    #[test]
+    fn answers_out_of_shape_are_refused_with_their_reason() {
+        let (good, records) = batch_answer(2, 4);
+        assert_eq!(validate_response(&good, &records, &LIMITS), Ok(()));
+        let limited = SampleResponseHeader {
+            status: SampleStatus::Limited as u32,
+            n_records: 0,
+            n_batches: 0,
+            ..good
+        };
+        assert_eq!(validate_response(&limited, &[], &LIMITS), Ok(()));
+        // Header changes.
+        let header_cases: [(SampleResponseHeader, Rejection); 6] = [
+            (
+                SampleResponseHeader {
+                    config_hash: 8,
+                    ..good
+                },
+                Rejection::ConfigHash,
+            ),
+            (SampleResponseHeader { status: 2, ..good }, Rejection::Field),
+            (
+                SampleResponseHeader {
+                    n_records: 7,
+                    ..good
+                },
+                Rejection::Size,
+            ),
+            (
+                SampleResponseHeader {
+                    n_batches: 3,
+                    ..good
+                },
+                Rejection::Size,
+            ),
+            (
+                SampleResponseHeader {
+                    episode_end_rollouts: 6,
+                    ..good
+                },
+                Rejection::Size,
+            ),
+            (
+                SampleResponseHeader {
+                    n_batches: 1,
+                    ..good
+                },
+                Rejection::Size,
+            ),
+        ];
+        for (i, (h, why)) in header_cases.into_iter().enumerate() {
+            assert_eq!(
+                validate_response(&h, &records, &LIMITS),
+                Err(why),
+                "header case {i}"
+            );
+        }
+        // A "limited" answer carries nothing; a batch answer carries something.
+        assert_eq!(
+            validate_response(&limited, &records, &LIMITS),
+            Err(Rejection::Size)
+        );
+        let empty = SampleResponseHeader {
+            n_records: 0,
+            ..good
+        };
+        assert_eq!(
+            validate_response(&empty, &[], &LIMITS),
+            Err(Rejection::Size)
+        );
+        // Record changes, at the last record.
+        let record_cases: [Spoil<SampledRecord>; 8] = [
+            (|r| r.slot = 100, Rejection::Index),
+            (|r| r.transition.obs[3] = f32::NAN, Rejection::NonFinite),
+            (
+                |r| r.transition.next_obs[0] = f32::INFINITY,
+                Rejection::NonFinite,
+            ),
+            (|r| r.transition.reward = f32::NAN, Rejection::NonFinite),
+            (|r| r.weight = f32::NAN, Rejection::NonFinite),
+            (|r| r.transition.action = 2, Rejection::Field),
+            (|r| r.transition.discount = 1.5, Rejection::Field),
+            (|r| r.weight = -1.0, Rejection::Field),
+        ];
+        for (i, (spoil, why)) in record_cases.into_iter().enumerate() {
+            let mut bad = records.clone();
+            spoil(bad.last_mut().expect("records"));
+            assert_eq!(
+                validate_response(&good, &bad, &LIMITS),
+                Err(why),
+                "record case {i}"
+            );
+        }
+        let mut flags = records.clone();
+        flags[0].transition.flags = 2;
+        assert_eq!(
+            validate_response(&good, &flags, &LIMITS),
+            Err(Rejection::Field)
+        );
+    }
+
+    #[test]
+    fn priorities_out_of_shape_are_refused_with_their_reason() {
+        let records = vec![
+            PriorityRecord {
+                insertion: 1,
+                slot: 99,
+                td_error: 0.5,
+            };
+            4
+        ];
+        let good = PrioritiesHeader {
+            config_hash: 7,
+            seq: 1,
+            n_records: 4,
+            reserved: 0,
+        };
+        assert_eq!(validate_priorities(&good, &records, &LIMITS), Ok(()));
+        let other = PrioritiesHeader {
+            config_hash: 8,
+            ..good
+        };
+        assert_eq!(
+            validate_priorities(&other, &records, &LIMITS),
+            Err(Rejection::ConfigHash)
+        );
+        let miscounted = PrioritiesHeader {
+            n_records: 3,
+            ..good
+        };
+        assert_eq!(
+            validate_priorities(&miscounted, &records, &LIMITS),
+            Err(Rejection::Size)
+        );
+        let too_many = vec![records[0]; 5];
+        let five = PrioritiesHeader {
+            n_records: 5,
+            ..good
+        };
+        assert_eq!(
+            validate_priorities(&five, &too_many, &LIMITS),
+            Err(Rejection::Size)
+        );
+        let mut bad = records.clone();
+        bad[2].slot = 100;
+        assert_eq!(
+            validate_priorities(&good, &bad, &LIMITS),
+            Err(Rejection::Index)
+        );
+        bad[2] = PriorityRecord {
+            td_error: f32::NEG_INFINITY,
+            ..records[2]
+        };
+        assert_eq!(
+            validate_priorities(&good, &bad, &LIMITS),
+            Err(Rejection::NonFinite)
+        );
+    }
+}
