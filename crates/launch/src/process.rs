@@ -129,8 +129,14 @@ impl Workers for Processes<'_> {
                                 }
                             }
                         }
-                        Some(Signal::Kill) | None => {
+                        Some(Signal::Kill) => {
                             let _ = child.start_kill();
+                        }
+                        // The supervisor is gone (it failed): the child goes with it. Waiting on
+                        // a closed channel again would spin.
+                        None => {
+                            let _ = child.start_kill();
+                            break child.wait().await;
                         }
                     },
                 }

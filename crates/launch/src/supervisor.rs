@@ -221,11 +221,11 @@ pub(crate) async fn supervise(
                 if role == Role::Learner {
                     learner_done = Some(Instant::now());
                 }
-                let what = match &outcome {
+                let (what, killed) = match outcome {
                     Outcome::Success => continue,
-                    Outcome::Failed(what) | Outcome::Killed(what) => what.clone(),
+                    Outcome::Failed(what) => (what, false),
+                    Outcome::Killed(what) => (what, true),
                 };
-                let killed = matches!(outcome, Outcome::Killed(_));
                 match on_death(role) {
                     OnDeath::Resume if killed && during_run && workers.restartable() => {
                         end_all(workers, exits, &mut running).await;

@@ -6,7 +6,7 @@
 use std::panic::AssertUnwindSafe;
 
 use anyhow::Context;
-use roles::role::{Role, RoleOptions, RunContext, StopFlag};
+use roles::role::{Role, RoleOptions, RunContext};
 use tokio::sync::mpsc::UnboundedSender;
 
 use crate::supervisor::{Exit, Outcome, Workers};
@@ -14,8 +14,8 @@ use crate::supervisor::{Exit, Outcome, Workers};
 /// The run's roles as threads.
 pub(crate) struct Threads {
     ctx: RunContext,
+    /// Every thread's options; their stop flag is the one the threads share.
     options: RoleOptions,
-    stop: StopFlag,
     exits: UnboundedSender<Exit>,
 }
 
@@ -24,7 +24,6 @@ impl Threads {
     /// `exits`.
     pub(crate) fn new(ctx: RunContext, options: RoleOptions, exits: UnboundedSender<Exit>) -> Self {
         Self {
-            stop: options.stop.clone(),
             ctx,
             options,
             exits,
@@ -57,12 +56,12 @@ impl Workers for Threads {
     }
 
     fn ask_learner_to_stop(&mut self) {
-        self.stop.set();
+        self.options.stop.set();
     }
 
     fn end_all(&mut self) -> bool {
         // Threads cannot be killed: ask once more and leave them to end with the process.
-        self.stop.set();
+        self.options.stop.set();
         false
     }
 
