@@ -452,7 +452,7 @@ fn an_actor_without_a_learner_gives_up_naming_the_run() {
 
 #[test]
 fn messages_with_another_config_or_non_finite_values_are_rejected() {
-    use ipc::rollouts::{LAYOUT_TIME_MAJOR, RolloutHeader, RolloutSender, TransitionRecord};
+    use ipc::rollouts::{Layout, RolloutHeader, RolloutSender, TransitionRecord};
     let root = tempfile::tempdir().expect("tempdir");
     let dir = root.path().join("attacked");
     let child = start_endless_run(&dir, "a2c");
@@ -476,7 +476,7 @@ fn messages_with_another_config_or_non_finite_values_are_rejected() {
         actor_idx: 0,
         n_envs: 1,
         n_records: 0,
-        layout: LAYOUT_TIME_MAJOR,
+        layout: Layout::TimeMajor as u32,
     };
     sender.update_connections().expect("connect");
     let reached = sender.send(header, 1, |_| record).expect("send");

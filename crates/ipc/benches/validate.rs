@@ -5,7 +5,8 @@
 use std::hint::black_box;
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
-use ipc::rollouts::{LAYOUT_TIME_MAJOR, RolloutHeader, RolloutLimits, TransitionRecord, validate};
+use ipc::channel::Channel;
+use ipc::rollouts::{Layout, RolloutHeader, RolloutLimits, RolloutsChannel, TransitionRecord};
 
 fn rollout_validation(c: &mut Criterion) {
     let mut group = c.benchmark_group("rollout_validation");
@@ -32,17 +33,17 @@ fn rollout_validation(c: &mut Criterion) {
             actor_idx: 0,
             n_envs: 1,
             n_records: n as u32,
-            layout: LAYOUT_TIME_MAJOR,
+            layout: Layout::TimeMajor as u32,
         };
         let records = vec![good; n];
         let mut last_bad = records.clone();
         last_bad[n - 1].reward = f32::NAN;
         group.throughput(Throughput::Elements(n as u64));
         group.bench_with_input(BenchmarkId::new("good", n), &records, |b, r| {
-            b.iter(|| validate(black_box(&header), black_box(r), &limits))
+            b.iter(|| RolloutsChannel::validate(black_box(&header), black_box(r), &limits))
         });
         group.bench_with_input(BenchmarkId::new("last_record_bad", n), &last_bad, |b, r| {
-            b.iter(|| validate(black_box(&header), black_box(r), &limits))
+            b.iter(|| RolloutsChannel::validate(black_box(&header), black_box(r), &limits))
         });
     }
     group.finish();

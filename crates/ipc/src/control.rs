@@ -8,8 +8,9 @@
 
 use iceoryx2::prelude::*;
 
+use crate::channel::{Channel, Qos, RejectCounts, Rejection};
 use crate::names::{self, InboxName, RunId};
-use crate::port::{PortError, Qos, Receiver, Rejection, Sender};
+use crate::port::{PortError, Receiver, Sender};
 use crate::wake::Waker;
 
 /// What a control message says.
@@ -66,54 +67,81 @@ pub struct ControlMsg {
     pub value: u64,
 }
 
-fn kind(v: u32) -> Option<ControlKind> {
-    match v {
-        1 => Some(ControlKind::Ready),
-        2 => Some(ControlKind::Stop),
-        _ => None,
+impl ControlKind {
+    /// The kind a header's `kind` field names, if any.
+    pub fn from_wire(v: u32) -> Option<Self> {
+        match v {
+            1 => Some(ControlKind::Ready),
+            2 => Some(ControlKind::Stop),
+            _ => None,
+        }
     }
 }
 
-fn role(v: u32) -> Option<ControlRole> {
-    match v {
-        1 => Some(ControlRole::Learner),
-        2 => Some(ControlRole::ReplayServer),
-        3 => Some(ControlRole::Actor),
-        4 => Some(ControlRole::Launcher),
-        _ => None,
+impl ControlRole {
+    /// The role a header's `role` field names, if any.
+    pub fn from_wire(v: u32) -> Option<Self> {
+        match v {
+            1 => Some(ControlRole::Learner),
+            2 => Some(ControlRole::ReplayServer),
+            3 => Some(ControlRole::Actor),
+            4 => Some(ControlRole::Launcher),
+            _ => None,
+        }
     }
 }
 
-/// Checks a received control message.
-pub fn validate(h: &ControlHeader, values: &[u64], config_hash: u64) -> Result<(), Rejection> {
-    if h.config_hash != config_hash {
-        return Err(Rejection::ConfigHash);
-    }
-    if values.len() != 1 {
-        return Err(Rejection::Size);
-    }
-    if kind(h.kind).is_none() || role(h.role).is_none() {
-        return Err(Rejection::Field);
-    }
-    Ok(())
-}
+/// The control channel.
+#[derive(Debug)]
+pub struct ControlChannel;
 
-fn qos(n_actors: usize) -> Qos {
-    let roles = names::max_roles(n_actors);
-    Qos {
-        max_publishers: roles,
-        max_subscribers: roles,
-        history: 1,
-        buffer: 8,
-        overwrite_oldest: true,
+impl Channel for ControlChannel {
+    const NAME: &'static str = "control";
+    const SERVICE: &'static str = "control";
+    type Header = ControlHeader;
+    type Record = u64;
+    /// The run's config hash.
+    type Limits = u64;
+    type Decoded = (ControlKind, ControlRole);
+
+    fn qos(n_actors: usize) -> Qos {
+        let roles = names::max_roles(n_actors);
+        Qos {
+            max_publishers: roles,
+            max_subscribers: roles,
+            history: 1,
+            buffer: 8,
+            overwrite_oldest: true,
+        }
+    }
+
+    /// Checks the run's hash and the size, and decodes the kind and the sender's role.
+    fn validate(
+        h: &ControlHeader,
+        values: &[u64],
+        config_hash: &u64,
+    ) -> Result<(ControlKind, ControlRole), Rejection> {
+        if h.config_hash != *config_hash {
+            return Err(Rejection::ConfigHash);
+        }
+        if values.len() != 1 {
+            return Err(Rejection::Size);
+        }
+        match (
+            ControlKind::from_wire(h.kind),
+            ControlRole::from_wire(h.role),
+        ) {
+            (Some(kind), Some(role)) => Ok((kind, role)),
+            _ => Err(Rejection::Field),
+        }
     }
 }
 
 /// One role's end of the control channel: it publishes and reads.
 #[derive(Debug)]
 pub struct Control {
-    sender: Sender<u64, ControlHeader>,
-    receiver: Receiver<u64, ControlHeader>,
+    sender: Sender<ControlChannel>,
+    receiver: Receiver<ControlChannel>,
     wakers: Vec<Waker>,
     config_hash: u64,
     role: ControlRole,
@@ -131,8 +159,6 @@ impl Control {
         role: ControlRole,
         index: u32,
     ) -> Result<Self, PortError> {
-        let name = names::control(run)?;
-        let qos = qos(n_actors);
         let wakers = [
             InboxName::Learner,
             InboxName::ReplayServer,
@@ -142,14 +168,8 @@ impl Control {
         .map(|inbox| Waker::new(node, run, inbox, n_actors))
         .collect::<Result<Vec<_>, _>>()?;
         Ok(Self {
-            sender: Sender::new(node, &name, &qos, 1, None, "control")?,
-            receiver: Receiver::new(
-                node,
-                &name,
-                &qos,
-                Box::new(move |h, v| validate(h, v, config_hash)),
-                "control",
-            )?,
+            sender: Sender::open(node, run, n_actors, 1, None)?,
+            receiver: Receiver::open(node, run, n_actors, config_hash)?,
             wakers,
             config_hash,
             role,
@@ -176,15 +196,13 @@ impl Control {
     /// Every valid control message waiting, in arrival order (the role's own included).
     pub fn receive(&mut self) -> Result<Vec<ControlMsg>, PortError> {
         let mut out = Vec::new();
-        self.receiver.drain(|h, v| {
-            if let (Some(kind), Some(role)) = (kind(h.kind), role(h.role)) {
-                out.push(ControlMsg {
-                    kind,
-                    role,
-                    index: h.index,
-                    value: v[0],
-                });
-            }
+        self.receiver.drain(|h, v, (kind, role)| {
+            out.push(ControlMsg {
+                kind,
+                role,
+                index: h.index,
+                value: v[0],
+            });
         })?;
         Ok(out)
     }
@@ -196,7 +214,61 @@ impl Control {
     }
 
     /// Messages dropped so far.
-    pub fn rejected(&self) -> &crate::port::RejectCounts {
+    pub fn rejected(&self) -> &RejectCounts {
         self.receiver.rejected()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn checks_name_each_problem_and_decode_the_kind_and_the_sender() {
+        let good = ControlHeader {
+            config_hash: 3,
+            kind: ControlKind::Stop as u32,
+            role: ControlRole::Actor as u32,
+            index: 1,
+            reserved: 0,
+        };
+        assert_eq!(
+            ControlChannel::validate(&good, &[7], &3),
+            Ok((ControlKind::Stop, ControlRole::Actor))
+        );
+        for (kind, want) in [(1, ControlKind::Ready), (2, ControlKind::Stop)] {
+            assert_eq!(ControlKind::from_wire(kind), Some(want));
+            assert_eq!(ControlKind::from_wire(want as u32), Some(want));
+        }
+        for role in [
+            ControlRole::Learner,
+            ControlRole::ReplayServer,
+            ControlRole::Actor,
+            ControlRole::Launcher,
+        ] {
+            assert_eq!(ControlRole::from_wire(role as u32), Some(role));
+        }
+        let cases: [(ControlHeader, &[u64], Rejection); 6] = [
+            (
+                ControlHeader {
+                    config_hash: 4,
+                    ..good
+                },
+                &[7],
+                Rejection::ConfigHash,
+            ),
+            (good, &[], Rejection::Size),
+            (good, &[7, 8], Rejection::Size),
+            (ControlHeader { kind: 0, ..good }, &[7], Rejection::Field),
+            (ControlHeader { kind: 3, ..good }, &[7], Rejection::Field),
+            (ControlHeader { role: 5, ..good }, &[7], Rejection::Field),
+        ];
+        for (i, (h, values, why)) in cases.into_iter().enumerate() {
+            assert_eq!(
+                ControlChannel::validate(&h, values, &3),
+                Err(why),
+                "case {i}"
+            );
+        }
     }
 }

@@ -8,9 +8,9 @@
 
 use iceoryx2::prelude::*;
 
+use crate::channel::{Channel, Qos, Rejection};
 use crate::names::{self, InboxName, RunId};
-use crate::port::{PortError, Qos, Receiver, Rejection, Sender};
-use crate::wake::Waker;
+use crate::port::{PortError, Receiver, Sender};
 
 /// One finished episode on the wire.
 #[repr(C)]
@@ -62,65 +62,72 @@ pub struct EpisodeLimits {
     pub max_length: u32,
 }
 
-/// Checks a received episodes message.
-pub fn validate(
-    h: &EpisodesHeader,
-    entries: &[EpisodeEntry],
-    lim: &EpisodeLimits,
-) -> Result<(), Rejection> {
-    if h.config_hash != lim.config_hash {
-        return Err(Rejection::ConfigHash);
+/// The episodes channel.
+#[derive(Debug)]
+pub struct EpisodesChannel;
+
+impl Channel for EpisodesChannel {
+    const NAME: &'static str = "episodes";
+    const SERVICE: &'static str = "episodes";
+    type Header = EpisodesHeader;
+    type Record = EpisodeEntry;
+    type Limits = EpisodeLimits;
+    type Decoded = ();
+
+    fn qos(n_actors: usize) -> Qos {
+        Qos {
+            max_publishers: names::max_roles(n_actors),
+            max_subscribers: 2,
+            history: 0,
+            buffer: 256,
+            overwrite_oldest: false,
+        }
     }
-    if h.actor_idx >= lim.n_actors {
-        return Err(Rejection::Index);
-    }
-    if h.n_entries as usize != entries.len() || entries.is_empty() {
-        return Err(Rejection::Size);
-    }
-    for e in entries {
-        if e.env_idx >= lim.n_envs {
+
+    /// Checks the run's hash, the sender, the count, and each entry's env, length and return.
+    fn validate(
+        h: &EpisodesHeader,
+        entries: &[EpisodeEntry],
+        lim: &EpisodeLimits,
+    ) -> Result<(), Rejection> {
+        if h.config_hash != lim.config_hash {
+            return Err(Rejection::ConfigHash);
+        }
+        if h.actor_idx >= lim.n_actors {
             return Err(Rejection::Index);
         }
-        if e.length == 0 || e.length > lim.max_length {
-            return Err(Rejection::Field);
+        if h.n_entries as usize != entries.len() || entries.is_empty() {
+            return Err(Rejection::Size);
         }
-        if !e.episode_return.is_finite() {
-            return Err(Rejection::NonFinite);
+        for e in entries {
+            if e.env_idx >= lim.n_envs {
+                return Err(Rejection::Index);
+            }
+            if e.length == 0 || e.length > lim.max_length {
+                return Err(Rejection::Field);
+            }
+            if !e.episode_return.is_finite() {
+                return Err(Rejection::NonFinite);
+            }
         }
-    }
-    Ok(())
-}
-
-fn qos(n_actors: usize) -> Qos {
-    Qos {
-        max_publishers: names::max_roles(n_actors),
-        max_subscribers: 2,
-        history: 0,
-        buffer: 256,
-        overwrite_oldest: false,
+        Ok(())
     }
 }
 
 /// An actor's end.
-pub type EpisodeSender = Sender<EpisodeEntry, EpisodesHeader>;
+pub type EpisodeSender = Sender<EpisodesChannel>;
 /// The learner's end.
-pub type EpisodeReceiver = Receiver<EpisodeEntry, EpisodesHeader>;
+pub type EpisodeReceiver = Receiver<EpisodesChannel>;
 
-/// Opens the episodes service of `run` for sending.
+/// Opens the episodes service of `run` for sending to the learner (up to `n_envs` entries a
+/// message without growing).
 pub fn sender(
     node: &Node<ipc::Service>,
     run: &RunId,
     n_actors: usize,
     n_envs: usize,
 ) -> Result<EpisodeSender, PortError> {
-    Sender::new(
-        node,
-        &names::episodes(run)?,
-        &qos(n_actors),
-        n_envs,
-        Some(Waker::new(node, run, InboxName::Learner, n_actors)?),
-        "episodes",
-    )
+    Sender::open(node, run, n_actors, n_envs, Some(InboxName::Learner))
 }
 
 /// Opens the episodes service of `run` for reading.
@@ -129,13 +136,7 @@ pub fn receiver(
     run: &RunId,
     limits: EpisodeLimits,
 ) -> Result<EpisodeReceiver, PortError> {
-    Receiver::new(
-        node,
-        &names::episodes(run)?,
-        &qos(limits.n_actors as usize),
-        Box::new(move |h, e| validate(h, e, &limits)),
-        "episodes",
-    )
+    Receiver::open(node, run, limits.n_actors as usize, limits)
 }
 
 #[cfg(test)]
@@ -162,23 +163,41 @@ mod tests {
             length: 20,
             ..EpisodeEntry::default()
         };
-        assert_eq!(validate(&h, &[e], &lim), Ok(()));
+        assert_eq!(EpisodesChannel::validate(&h, &[e], &lim), Ok(()));
         let other = EpisodesHeader {
             config_hash: 2,
             ..h
         };
-        assert_eq!(validate(&other, &[e], &lim), Err(Rejection::ConfigHash));
+        assert_eq!(
+            EpisodesChannel::validate(&other, &[e], &lim),
+            Err(Rejection::ConfigHash)
+        );
         let stranger = EpisodesHeader { actor_idx: 2, ..h };
-        assert_eq!(validate(&stranger, &[e], &lim), Err(Rejection::Index));
-        assert_eq!(validate(&h, &[e, e], &lim), Err(Rejection::Size));
+        assert_eq!(
+            EpisodesChannel::validate(&stranger, &[e], &lim),
+            Err(Rejection::Index)
+        );
+        assert_eq!(
+            EpisodesChannel::validate(&h, &[e, e], &lim),
+            Err(Rejection::Size)
+        );
         let long = EpisodeEntry { length: 501, ..e };
-        assert_eq!(validate(&h, &[long], &lim), Err(Rejection::Field));
+        assert_eq!(
+            EpisodesChannel::validate(&h, &[long], &lim),
+            Err(Rejection::Field)
+        );
         let env = EpisodeEntry { env_idx: 1, ..e };
-        assert_eq!(validate(&h, &[env], &lim), Err(Rejection::Index));
+        assert_eq!(
+            EpisodesChannel::validate(&h, &[env], &lim),
+            Err(Rejection::Index)
+        );
         let nan = EpisodeEntry {
             episode_return: f32::NAN,
             ..e
         };
-        assert_eq!(validate(&h, &[nan], &lim), Err(Rejection::NonFinite));
+        assert_eq!(
+            EpisodesChannel::validate(&h, &[nan], &lim),
+            Err(Rejection::NonFinite)
+        );
     }
 }

@@ -8,10 +8,10 @@
 
 use iceoryx2::prelude::*;
 
+use crate::channel::{Channel, Qos, Rejection, all_finite};
 use crate::names::{self, InboxName, RunId};
 use crate::params::Expect;
-use crate::port::{PortError, Qos, Receiver, Rejection, Sender, all_finite};
-use crate::wake::Waker;
+use crate::port::{PortError, Receiver, Sender};
 
 /// What travels with every gradient.
 #[repr(C)]
@@ -42,60 +42,77 @@ pub struct GradientHeader {
     pub reserved: u32,
 }
 
-/// Checks a received gradient.
-pub fn validate(
-    h: &GradientHeader,
-    grads: &[f32],
-    expect: &Expect,
-    n_actors: usize,
-) -> Result<(), Rejection> {
-    if h.config_hash != expect.config_hash {
-        return Err(Rejection::ConfigHash);
-    }
-    if h.layout_hash != expect.layout_hash {
-        return Err(Rejection::LayoutHash);
-    }
-    if h.actor_idx as usize >= n_actors {
-        return Err(Rejection::Index);
-    }
-    if h.n_params != expect.n_params as u64 || grads.len() != expect.n_params {
-        return Err(Rejection::Size);
-    }
-    if !(all_finite(grads) && all_finite(&[h.policy_loss, h.value_loss, h.entropy])) {
-        return Err(Rejection::NonFinite);
-    }
-    Ok(())
+/// What the learner accepts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct GradientLimits {
+    /// The run's hashes and the network's param count.
+    pub expect: Expect,
+    /// Actors in the run (valid indices are below).
+    pub n_actors: usize,
 }
 
-fn qos(n_actors: usize) -> Qos {
-    Qos {
-        max_publishers: names::max_roles(n_actors),
-        max_subscribers: 2,
-        history: 0,
-        buffer: 64,
-        overwrite_oldest: false,
+/// The gradients channel.
+#[derive(Debug)]
+pub struct GradientsChannel;
+
+impl Channel for GradientsChannel {
+    const NAME: &'static str = "gradient";
+    const SERVICE: &'static str = "gradients";
+    type Header = GradientHeader;
+    type Record = f32;
+    type Limits = GradientLimits;
+    type Decoded = ();
+
+    fn qos(n_actors: usize) -> Qos {
+        Qos {
+            max_publishers: names::max_roles(n_actors),
+            max_subscribers: 2,
+            history: 0,
+            buffer: 64,
+            overwrite_oldest: false,
+        }
+    }
+
+    /// Checks the run's hashes, the sender, the length and that every value is finite.
+    fn validate(h: &GradientHeader, grads: &[f32], lim: &GradientLimits) -> Result<(), Rejection> {
+        let expect = &lim.expect;
+        if h.config_hash != expect.config_hash {
+            return Err(Rejection::ConfigHash);
+        }
+        if h.layout_hash != expect.layout_hash {
+            return Err(Rejection::LayoutHash);
+        }
+        if h.actor_idx as usize >= lim.n_actors {
+            return Err(Rejection::Index);
+        }
+        if h.n_params != expect.n_params as u64 || grads.len() != expect.n_params {
+            return Err(Rejection::Size);
+        }
+        if !(all_finite(grads) && all_finite(&[h.policy_loss, h.value_loss, h.entropy])) {
+            return Err(Rejection::NonFinite);
+        }
+        Ok(())
     }
 }
 
 /// An actor's end.
-pub type GradientSender = Sender<f32, GradientHeader>;
+pub type GradientSender = Sender<GradientsChannel>;
 /// The learner's end.
-pub type GradientReceiver = Receiver<f32, GradientHeader>;
+pub type GradientReceiver = Receiver<GradientsChannel>;
 
-/// Opens the gradients service of `run` for sending gradients of `expect`'s shape.
+/// Opens the gradients service of `run` for sending gradients of `expect`'s shape to the learner.
 pub fn sender(
     node: &Node<ipc::Service>,
     run: &RunId,
     expect: &Expect,
     n_actors: usize,
 ) -> Result<GradientSender, PortError> {
-    Sender::new(
+    Sender::open(
         node,
-        &names::gradients(run)?,
-        &qos(n_actors),
+        run,
+        n_actors,
         expect.n_params,
-        Some(Waker::new(node, run, InboxName::Learner, n_actors)?),
-        "gradient",
+        Some(InboxName::Learner),
     )
 }
 
@@ -106,13 +123,7 @@ pub fn receiver(
     expect: Expect,
     n_actors: usize,
 ) -> Result<GradientReceiver, PortError> {
-    Receiver::new(
-        node,
-        &names::gradients(run)?,
-        &qos(n_actors),
-        Box::new(move |h, g| validate(h, g, &expect, n_actors)),
-        "gradient",
-    )
+    Receiver::open(node, run, n_actors, GradientLimits { expect, n_actors })
 }
 
 #[cfg(test)]
@@ -134,8 +145,12 @@ mod tests {
             ..GradientHeader::default()
         };
         let g = [0.5f32, -1.0, 2.0];
-        assert_eq!(validate(&good, &g, &expect, 2), Ok(()));
-        let bad = |h: GradientHeader, g: &[f32]| validate(&h, g, &expect, 2);
+        let lim = GradientLimits {
+            expect,
+            n_actors: 2,
+        };
+        assert_eq!(GradientsChannel::validate(&good, &g, &lim), Ok(()));
+        let bad = |h: GradientHeader, g: &[f32]| GradientsChannel::validate(&h, g, &lim);
         assert_eq!(
             bad(
                 GradientHeader {

@@ -1,7 +1,9 @@
 //! The thin iceoryx2 layer of fulcrum: names, headers and validated ports. It knows no RL.
 //!
 //! - [`names`]: every service name and the iceoryx2 config of a run, built from its run id;
-//! - [`port`]: the validated publish-subscribe port pair every channel is built on;
+//! - [`channel`]: what a channel is, as data ([`channel::Channel`]: service, header and record
+//!   types, quality of service, the check that decodes a message), apart from any transport;
+//! - [`port`]: the validated publish-subscribe port pair that carries any channel over iceoryx2;
 //! - [`wake`]: one inbox per receiving role, so every role blocks instead of polling;
 //! - channels: [`params`] (learner → actors, latest only), [`rollouts`] (actors → learner or
 //!   replay server), [`gradients`] (A3C actors → learner), [`episodes`] (actors → learner),
@@ -12,6 +14,7 @@
 //! Invariants: no dependency on `rl` or `nn`; every service name comes from `names`; every received
 //! message is validated before use and a bad one is dropped and counted, never a panic.
 
+pub mod channel;
 pub mod cleanup;
 pub mod control;
 pub mod episodes;

@@ -51,52 +51,22 @@ pub struct NameError(pub String);
 
 impl From<NameError> for crate::port::PortError {
     fn from(e: NameError) -> Self {
-        crate::port::PortError {
-            what: "naming a service".into(),
-            detail: e.0,
-        }
+        crate::port::PortError::new("naming a service", e)
     }
 }
 
-fn service(run: &RunId, suffix: &str) -> Result<ServiceName, NameError> {
+/// `fulcrum/<run-id>/<suffix>`: a service of the run. Every channel names its own suffix
+/// ([`crate::channel::Channel::SERVICE`]): `params`, `rollouts`, `gradients`, `episodes`,
+/// `replay/priorities`, `control`; and [`REPLAY_SAMPLE`], [`wake`].
+pub fn service(run: &RunId, suffix: &str) -> Result<ServiceName, NameError> {
     let name = format!("fulcrum/{}/{suffix}", run.as_str());
     ServiceName::new(&name).map_err(|_| NameError(name))
 }
 
-/// `fulcrum/<run-id>/params`: the learner's params, latest only.
-pub fn params(run: &RunId) -> Result<ServiceName, NameError> {
-    service(run, "params")
-}
-
-/// `fulcrum/<run-id>/rollouts`: actors' transitions.
-pub fn rollouts(run: &RunId) -> Result<ServiceName, NameError> {
-    service(run, "rollouts")
-}
-
-/// `fulcrum/<run-id>/gradients`: A3C actors' gradients.
-pub fn gradients(run: &RunId) -> Result<ServiceName, NameError> {
-    service(run, "gradients")
-}
-
-/// `fulcrum/<run-id>/episodes`: episode records.
-pub fn episodes(run: &RunId) -> Result<ServiceName, NameError> {
-    service(run, "episodes")
-}
-
-/// `fulcrum/<run-id>/replay/sample`: the learner's sample requests to the replay server.
-pub fn replay_sample(run: &RunId) -> Result<ServiceName, NameError> {
-    service(run, "replay/sample")
-}
-
-/// `fulcrum/<run-id>/replay/priorities`: priority updates to the replay server.
-pub fn replay_priorities(run: &RunId) -> Result<ServiceName, NameError> {
-    service(run, "replay/priorities")
-}
-
-/// `fulcrum/<run-id>/control`: readiness and stop.
-pub fn control(run: &RunId) -> Result<ServiceName, NameError> {
-    service(run, "control")
-}
+/// The learner's sample requests to the replay server (request-response, not a [`Channel`]).
+///
+/// [`Channel`]: crate::channel::Channel
+pub const REPLAY_SAMPLE: &str = "replay/sample";
 
 /// Most actors a run can have.
 pub const MAX_ACTORS: usize = 256;
@@ -259,9 +229,12 @@ mod tests {
         ));
         assert!(matches!(RunId::new("a/b"), Err(RunIdError::Character(_))));
         let run = RunId::new("r7").expect("valid");
-        assert_eq!(params(&run).expect("name").as_str(), "fulcrum/r7/params");
         assert_eq!(
-            replay_sample(&run).expect("name").as_str(),
+            service(&run, "params").expect("name").as_str(),
+            "fulcrum/r7/params"
+        );
+        assert_eq!(
+            service(&run, REPLAY_SAMPLE).expect("name").as_str(),
             "fulcrum/r7/replay/sample"
         );
         assert_eq!(

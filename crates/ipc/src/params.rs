@@ -11,9 +11,9 @@
 
 use iceoryx2::prelude::*;
 
+use crate::channel::{Channel, Qos, RejectCounts, Rejection, all_finite};
 use crate::names::{self, InboxName, RunId};
-use crate::port::{PortError, Qos, Receiver, RejectCounts, Rejection, Sender, all_finite};
-use crate::wake::Waker;
+use crate::port::{PortError, Receiver, Sender};
 
 /// What travels with every params message.
 #[repr(C)]
@@ -83,38 +83,52 @@ pub struct Expect {
     pub n_params: usize,
 }
 
-/// Checks a received header and payload against what this end expects.
-pub fn validate(header: &ParamsHeader, payload: &[f32], expect: &Expect) -> Result<(), Rejection> {
-    if header.config_hash != expect.config_hash {
-        return Err(Rejection::ConfigHash);
-    }
-    if header.layout_hash != expect.layout_hash {
-        return Err(Rejection::LayoutHash);
-    }
-    if header.n_params != expect.n_params as u64 || payload.len() != expect.n_params {
-        return Err(Rejection::Size);
-    }
-    if !all_finite(payload) {
-        return Err(Rejection::NonFinite);
-    }
-    Ok(())
-}
+/// The params channel.
+#[derive(Debug)]
+pub struct ParamsChannel;
 
-fn qos(n_actors: usize) -> Qos {
-    Qos {
-        // Two, so that a restarted learner (or an intruder, which is then rejected) can open it.
-        max_publishers: 2,
-        max_subscribers: names::max_roles(n_actors),
-        history: 1,
-        buffer: 1,
-        overwrite_oldest: true,
+impl Channel for ParamsChannel {
+    const NAME: &'static str = "params";
+    const SERVICE: &'static str = "params";
+    type Header = ParamsHeader;
+    type Record = f32;
+    type Limits = Expect;
+    type Decoded = ();
+
+    fn qos(n_actors: usize) -> Qos {
+        Qos {
+            // Two, so that a restarted learner (or an intruder, which is then rejected) can open
+            // it.
+            max_publishers: 2,
+            max_subscribers: names::max_roles(n_actors),
+            history: 1,
+            buffer: 1,
+            overwrite_oldest: true,
+        }
+    }
+
+    /// Checks the run's hashes, the length and that every value is finite.
+    fn validate(header: &ParamsHeader, payload: &[f32], expect: &Expect) -> Result<(), Rejection> {
+        if header.config_hash != expect.config_hash {
+            return Err(Rejection::ConfigHash);
+        }
+        if header.layout_hash != expect.layout_hash {
+            return Err(Rejection::LayoutHash);
+        }
+        if header.n_params != expect.n_params as u64 || payload.len() != expect.n_params {
+            return Err(Rejection::Size);
+        }
+        if !all_finite(payload) {
+            return Err(Rejection::NonFinite);
+        }
+        Ok(())
     }
 }
 
 /// The learner's end.
 #[derive(Debug)]
 pub struct ParamsPublisher {
-    sender: Sender<f32, ParamsHeader>,
+    sender: Sender<ParamsChannel>,
     expect: Expect,
 }
 
@@ -127,13 +141,12 @@ impl ParamsPublisher {
         expect: Expect,
         n_actors: usize,
     ) -> Result<Self, PortError> {
-        let sender = Sender::new(
+        let sender = Sender::open(
             node,
-            &names::params(run)?,
-            &qos(n_actors),
+            run,
+            n_actors,
             expect.n_params,
-            Some(Waker::new(node, run, InboxName::Actors, n_actors)?),
-            "params",
+            Some(InboxName::Actors),
         )?;
         Ok(Self { sender, expect })
     }
@@ -168,7 +181,7 @@ impl ParamsPublisher {
 /// An actor's end.
 #[derive(Debug)]
 pub struct ParamsSubscriber {
-    receiver: Receiver<f32, ParamsHeader>,
+    receiver: Receiver<ParamsChannel>,
 }
 
 impl ParamsSubscriber {
@@ -180,13 +193,7 @@ impl ParamsSubscriber {
         expect: Expect,
         n_actors: usize,
     ) -> Result<Self, PortError> {
-        let receiver = Receiver::new(
-            node,
-            &names::params(run)?,
-            &qos(n_actors),
-            Box::new(move |h, p| validate(h, p, &expect)),
-            "params",
-        )?;
+        let receiver = Receiver::open(node, run, n_actors, expect)?;
         Ok(Self { receiver })
     }
 
@@ -194,7 +201,7 @@ impl ParamsSubscriber {
     /// arrived. Invalid messages are counted and dropped.
     pub fn latest(&mut self, out: &mut [f32]) -> Result<Option<ParamsStamp>, PortError> {
         let mut newest = None;
-        self.receiver.drain(|h, payload| {
+        self.receiver.drain(|h, payload, ()| {
             out.copy_from_slice(payload);
             newest = Some(ParamsStamp {
                 params_version: h.params_version,
@@ -321,9 +328,9 @@ mod tests {
             generation: 0,
             actors_seen: 0,
         };
-        assert_eq!(validate(&good, &[0.0, 1.0], &expect), Ok(()));
+        assert_eq!(ParamsChannel::validate(&good, &[0.0, 1.0], &expect), Ok(()));
         assert_eq!(
-            validate(
+            ParamsChannel::validate(
                 &ParamsHeader {
                     config_hash: 3,
                     ..good
@@ -334,7 +341,7 @@ mod tests {
             Err(Rejection::ConfigHash)
         );
         assert_eq!(
-            validate(
+            ParamsChannel::validate(
                 &ParamsHeader {
                     layout_hash: 3,
                     ..good
@@ -344,9 +351,12 @@ mod tests {
             ),
             Err(Rejection::LayoutHash)
         );
-        assert_eq!(validate(&good, &[0.0], &expect), Err(Rejection::Size));
         assert_eq!(
-            validate(&good, &[0.0, f32::NAN], &expect),
+            ParamsChannel::validate(&good, &[0.0], &expect),
+            Err(Rejection::Size)
+        );
+        assert_eq!(
+            ParamsChannel::validate(&good, &[0.0, f32::NAN], &expect),
             Err(Rejection::NonFinite)
         );
     }

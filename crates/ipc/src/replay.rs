@@ -19,9 +19,10 @@ use iceoryx2::port::client::Client;
 use iceoryx2::port::server::Server;
 use iceoryx2::prelude::*;
 
+use crate::channel::{Channel, Qos, RejectCounts, Rejection};
 use crate::names::{self, InboxName, RunId};
-use crate::port::{PortError, Qos, Receiver, RejectCounts, Rejection, Sender, all_finite};
-use crate::rollouts::{FLAG_EPISODE_END, TransitionRecord};
+use crate::port::{PortError, Receiver, Sender};
+use crate::rollouts::{TransitionRecord, check_transition};
 use crate::wake::Waker;
 
 /// The learner asks for one batch.
@@ -71,6 +72,17 @@ pub enum SampleStatus {
     Batch = 0,
     /// The rate limiter does not allow another learner step yet; no records.
     Limited = 1,
+}
+
+impl SampleStatus {
+    /// The status a header's `status` field names, if any.
+    pub fn from_wire(v: u32) -> Option<Self> {
+        match v {
+            0 => Some(SampleStatus::Batch),
+            1 => Some(SampleStatus::Limited),
+            _ => None,
+        }
+    }
 }
 
 /// What travels with every answer.
@@ -160,75 +172,92 @@ pub fn validate_request(r: &SampleRequest, lim: &ReplayLimits) -> Result<(), Rej
     Ok(())
 }
 
-/// Checks an answer.
+/// Checks an answer, and decodes its status.
 pub fn validate_response(
     h: &SampleResponseHeader,
     records: &[SampledRecord],
     lim: &ReplayLimits,
-) -> Result<(), Rejection> {
+) -> Result<SampleStatus, Rejection> {
     if h.config_hash != lim.config_hash {
         return Err(Rejection::ConfigHash);
     }
-    let limited = h.status == SampleStatus::Limited as u32;
-    if !(limited || h.status == SampleStatus::Batch as u32) {
+    let Some(status) = SampleStatus::from_wire(h.status) else {
         return Err(Rejection::Field);
-    }
+    };
     let n = records.len();
-    let batches_fit = if limited {
-        n == 0 && h.n_batches == 0
-    } else {
-        (1..=MAX_BATCHES_PER_ANSWER).contains(&h.n_batches)
-            && n > 0
-            && n.is_multiple_of(h.n_batches as usize)
-            && n / h.n_batches as usize <= lim.max_batch as usize
+    let batches_fit = match status {
+        SampleStatus::Limited => n == 0 && h.n_batches == 0,
+        SampleStatus::Batch => {
+            (1..=MAX_BATCHES_PER_ANSWER).contains(&h.n_batches)
+                && n > 0
+                && n.is_multiple_of(h.n_batches as usize)
+                && n / h.n_batches as usize <= lim.max_batch as usize
+        }
     };
     if h.n_records as usize != n || !batches_fit || h.episode_end_rollouts > h.rollouts {
         return Err(Rejection::Size);
     }
     for r in records {
-        let t = &r.transition;
         if r.slot >= lim.capacity {
             return Err(Rejection::Index);
         }
-        if !(all_finite(&t.obs)
-            && all_finite(&t.next_obs)
-            && t.reward.is_finite()
-            && r.weight.is_finite())
-        {
+        // The transition passes the rollouts' own check: what the server hands back is what an
+        // actor may send.
+        check_transition(&r.transition, lim.n_actions)?;
+        if !r.weight.is_finite() {
             return Err(Rejection::NonFinite);
         }
-        if t.action >= lim.n_actions
-            || !(0.0..=1.0).contains(&t.discount)
-            || t.flags & !FLAG_EPISODE_END != 0
-            || r.weight < 0.0
-        {
+        if r.weight < 0.0 {
             return Err(Rejection::Field);
         }
     }
-    Ok(())
+    Ok(status)
 }
 
-/// Checks a priorities message.
-pub fn validate_priorities(
-    h: &PrioritiesHeader,
-    records: &[PriorityRecord],
-    lim: &ReplayLimits,
-) -> Result<(), Rejection> {
-    if h.config_hash != lim.config_hash {
-        return Err(Rejection::ConfigHash);
-    }
-    if h.n_records as usize != records.len() || records.len() > lim.max_batch as usize {
-        return Err(Rejection::Size);
-    }
-    for r in records {
-        if r.slot >= lim.capacity {
-            return Err(Rejection::Index);
+/// The priorities channel.
+#[derive(Debug)]
+pub struct PrioritiesChannel;
+
+impl Channel for PrioritiesChannel {
+    const NAME: &'static str = "priorities";
+    const SERVICE: &'static str = "replay/priorities";
+    type Header = PrioritiesHeader;
+    type Record = PriorityRecord;
+    type Limits = ReplayLimits;
+    type Decoded = ();
+
+    fn qos(_n_actors: usize) -> Qos {
+        Qos {
+            max_publishers: 2,
+            max_subscribers: 2,
+            history: 0,
+            buffer: 64,
+            overwrite_oldest: false,
         }
-        if !r.td_error.is_finite() {
-            return Err(Rejection::NonFinite);
-        }
     }
-    Ok(())
+
+    /// Checks the run's hash, the count, and each record's slot and TD error.
+    fn validate(
+        h: &PrioritiesHeader,
+        records: &[PriorityRecord],
+        lim: &ReplayLimits,
+    ) -> Result<(), Rejection> {
+        if h.config_hash != lim.config_hash {
+            return Err(Rejection::ConfigHash);
+        }
+        if h.n_records as usize != records.len() || records.len() > lim.max_batch as usize {
+            return Err(Rejection::Size);
+        }
+        for r in records {
+            if r.slot >= lim.capacity {
+                return Err(Rejection::Index);
+            }
+            if !r.td_error.is_finite() {
+                return Err(Rejection::NonFinite);
+            }
+        }
+        Ok(())
+    }
 }
 
 type SampleFactory = iceoryx2::service::port_factory::request_response::PortFactory<
@@ -240,7 +269,7 @@ type SampleFactory = iceoryx2::service::port_factory::request_response::PortFact
 >;
 
 fn open_sample(node: &Node<ipc::Service>, run: &RunId) -> Result<SampleFactory, PortError> {
-    let name = names::replay_sample(run)?;
+    let name = names::service(run, names::REPLAY_SAMPLE)?;
     node.service_builder(&name)
         .request_response::<SampleRequest, [SampledRecord]>()
         .response_user_header::<SampleResponseHeader>()
@@ -255,16 +284,6 @@ fn open_sample(node: &Node<ipc::Service>, run: &RunId) -> Result<SampleFactory, 
         .map_err(|e| PortError::new(format!("opening service {}", name.as_str()), e))
 }
 
-fn priorities_qos() -> Qos {
-    Qos {
-        max_publishers: 2,
-        max_subscribers: 2,
-        history: 0,
-        buffer: 64,
-        overwrite_oldest: false,
-    }
-}
-
 type Pending =
     PendingResponse<ipc::Service, SampleRequest, (), [SampledRecord], SampleResponseHeader>;
 
@@ -272,7 +291,7 @@ type Pending =
 pub struct ReplayClient {
     client: Client<ipc::Service, SampleRequest, (), [SampledRecord], SampleResponseHeader>,
     pending: Option<Pending>,
-    priorities: Sender<PriorityRecord, PrioritiesHeader>,
+    priorities: Sender<PrioritiesChannel>,
     priorities_sent: u64,
     generation: u64,
     waker: Waker,
@@ -301,14 +320,7 @@ impl ReplayClient {
             .client_builder()
             .create()
             .map_err(|e| PortError::new("creating the replay client", e))?;
-        let priorities = Sender::new(
-            node,
-            &names::replay_priorities(run)?,
-            &priorities_qos(),
-            limits.max_batch as usize,
-            None,
-            "priorities",
-        )?;
+        let priorities = Sender::open(node, run, n_actors, limits.max_batch as usize, None)?;
         Ok(Self {
             client,
             pending: None,
@@ -359,12 +371,12 @@ impl ReplayClient {
         self.waker.wake()
     }
 
-    /// Takes the answer to the pending request if it has come: `take(header, records)` is called
-    /// for a valid one and true returned. A bad answer is dropped and counted, and the request
+    /// Takes the answer to the pending request if it has come: `take(header, records, status)`
+    /// is called for a valid one and true returned. A bad answer is dropped and counted, and the request
     /// stays pending until [`ReplayClient::abandon`].
     pub fn poll(
         &mut self,
-        take: impl FnOnce(&SampleResponseHeader, &[SampledRecord]),
+        take: impl FnOnce(&SampleResponseHeader, &[SampledRecord], SampleStatus),
     ) -> Result<bool, PortError> {
         let Some(pending) = &self.pending else {
             return Ok(false);
@@ -376,8 +388,8 @@ impl ReplayClient {
             return Ok(false);
         };
         match validate_response(response.user_header(), response.payload(), &self.limits) {
-            Ok(()) => {
-                take(response.user_header(), response.payload());
+            Ok(status) => {
+                take(response.user_header(), response.payload(), status);
                 drop(response);
                 self.pending = None;
                 Ok(true)
@@ -438,7 +450,7 @@ impl Request {
 /// The replay server's end: answers requests, receives priorities.
 pub struct ReplayServerPort {
     server: Server<ipc::Service, SampleRequest, (), [SampledRecord], SampleResponseHeader>,
-    priorities: Receiver<PriorityRecord, PrioritiesHeader>,
+    priorities: Receiver<PrioritiesChannel>,
     waker: Waker,
     limits: ReplayLimits,
     rejected: RejectCounts,
@@ -466,13 +478,7 @@ impl ReplayServerPort {
             .allocation_strategy(AllocationStrategy::PowerOfTwo)
             .create()
             .map_err(|e| PortError::new("creating the replay server port", e))?;
-        let priorities = Receiver::new(
-            node,
-            &names::replay_priorities(run)?,
-            &priorities_qos(),
-            Box::new(move |h, r| validate_priorities(h, r, &limits)),
-            "priorities",
-        )?;
+        let priorities = Receiver::open(node, run, n_actors, limits)?;
         Ok(Self {
             server,
             priorities,
@@ -533,7 +539,7 @@ impl ReplayServerPort {
         &mut self,
         mut take: impl FnMut(&PrioritiesHeader, &[PriorityRecord]),
     ) -> Result<(), PortError> {
-        self.priorities.drain(|h, r| take(h, r))?;
+        self.priorities.drain(|h, r, ()| take(h, r))?;
         Ok(())
     }
 
@@ -610,7 +616,7 @@ mod tests {
                 reward: 1.0,
                 discount: 1.0,
                 action: 1,
-                flags: FLAG_EPISODE_END,
+                flags: crate::rollouts::FLAG_EPISODE_END,
             },
             insertion: 9,
             slot: 99,
@@ -635,14 +641,20 @@ mod tests {
     #[test]
     fn answers_out_of_shape_are_refused_with_their_reason() {
         let (good, records) = batch_answer(2, 4);
-        assert_eq!(validate_response(&good, &records, &LIMITS), Ok(()));
+        assert_eq!(
+            validate_response(&good, &records, &LIMITS),
+            Ok(SampleStatus::Batch)
+        );
         let limited = SampleResponseHeader {
             status: SampleStatus::Limited as u32,
             n_records: 0,
             n_batches: 0,
             ..good
         };
-        assert_eq!(validate_response(&limited, &[], &LIMITS), Ok(()));
+        assert_eq!(
+            validate_response(&limited, &[], &LIMITS),
+            Ok(SampleStatus::Limited)
+        );
         // Header changes.
         let header_cases: [(SampleResponseHeader, Rejection); 6] = [
             (
@@ -749,13 +761,16 @@ mod tests {
             n_records: 4,
             reserved: 0,
         };
-        assert_eq!(validate_priorities(&good, &records, &LIMITS), Ok(()));
+        assert_eq!(
+            PrioritiesChannel::validate(&good, &records, &LIMITS),
+            Ok(())
+        );
         let other = PrioritiesHeader {
             config_hash: 8,
             ..good
         };
         assert_eq!(
-            validate_priorities(&other, &records, &LIMITS),
+            PrioritiesChannel::validate(&other, &records, &LIMITS),
             Err(Rejection::ConfigHash)
         );
         let miscounted = PrioritiesHeader {
@@ -763,7 +778,7 @@ mod tests {
             ..good
         };
         assert_eq!(
-            validate_priorities(&miscounted, &records, &LIMITS),
+            PrioritiesChannel::validate(&miscounted, &records, &LIMITS),
             Err(Rejection::Size)
         );
         let too_many = vec![records[0]; 5];
@@ -772,13 +787,13 @@ mod tests {
             ..good
         };
         assert_eq!(
-            validate_priorities(&five, &too_many, &LIMITS),
+            PrioritiesChannel::validate(&five, &too_many, &LIMITS),
             Err(Rejection::Size)
         );
         let mut bad = records.clone();
         bad[2].slot = 100;
         assert_eq!(
-            validate_priorities(&good, &bad, &LIMITS),
+            PrioritiesChannel::validate(&good, &bad, &LIMITS),
             Err(Rejection::Index)
         );
         bad[2] = PriorityRecord {
@@ -786,7 +801,7 @@ mod tests {
             ..records[2]
         };
         assert_eq!(
-            validate_priorities(&good, &bad, &LIMITS),
+            PrioritiesChannel::validate(&good, &bad, &LIMITS),
             Err(Rejection::NonFinite)
         );
     }

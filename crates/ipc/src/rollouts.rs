@@ -11,9 +11,9 @@
 
 use iceoryx2::prelude::*;
 
+use crate::channel::{Channel, Qos, RejectCounts, Rejection};
 use crate::names::{self, InboxName, RunId};
-use crate::port::{PortError, Qos, Receiver, RejectCounts, Rejection, Sender};
-use crate::wake::Waker;
+use crate::port::{PortError, Receiver, Sender};
 
 /// One env step on the wire.
 #[repr(C)]
@@ -55,18 +55,36 @@ pub struct RolloutHeader {
     pub n_envs: u32,
     /// Records that follow.
     pub n_records: u32,
-    /// How the records are arranged: [`LAYOUT_TIME_MAJOR`], [`LAYOUT_EPISODES`] or
-    /// [`LAYOUT_TRANSITIONS`].
+    /// How the records are arranged: a [`Layout`].
     pub layout: u32,
 }
 
-/// Records are time-major: step `t` of env `e` is record `t * n_envs + e`.
-pub const LAYOUT_TIME_MAJOR: u32 = 0;
-/// Records are whole episodes one after another, each ending with [`FLAG_EPISODE_END`].
-pub const LAYOUT_EPISODES: u32 = 1;
-/// Records are transitions that stand alone, any number of them, none included: the n-step
-/// transitions of the DQN family, which leave an actor late and all at once at an episode's end.
-pub const LAYOUT_TRANSITIONS: u32 = 2;
+/// How a rollout's records are arranged: its header's `layout` field on the wire (a `u32`, so
+/// that no bit pattern in shared memory is an invalid value), decoded by the check.
+#[repr(u32)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Layout {
+    /// Records are time-major: step `t` of env `e` is record `t * n_envs + e`.
+    TimeMajor = 0,
+    /// Records are whole episodes one after another, each ending with [`FLAG_EPISODE_END`].
+    Episodes = 1,
+    /// Records are transitions that stand alone, any number of them, none included: the n-step
+    /// transitions of the DQN family, which leave an actor late and all at once at an episode's
+    /// end.
+    Transitions = 2,
+}
+
+impl Layout {
+    /// The layout a header's `layout` field names, if any.
+    pub fn from_wire(v: u32) -> Option<Self> {
+        match v {
+            0 => Some(Layout::TimeMajor),
+            1 => Some(Layout::Episodes),
+            2 => Some(Layout::Transitions),
+            _ => None,
+        }
+    }
+}
 
 /// What the reader accepts.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -83,56 +101,21 @@ pub struct RolloutLimits {
     pub max_records: usize,
 }
 
-/// Checks a received rollout.
-pub fn validate(
-    h: &RolloutHeader,
-    records: &[TransitionRecord],
-    lim: &RolloutLimits,
-) -> Result<(), Rejection> {
-    if h.config_hash != lim.config_hash {
-        return Err(Rejection::ConfigHash);
+/// The exact check of one record: action, discount and flags first, then finite values.
+pub(crate) fn check_transition(r: &TransitionRecord, n_actions: u32) -> Result<(), Rejection> {
+    if r.action >= n_actions
+        || !(0.0..=1.0).contains(&r.discount)
+        || r.flags & !FLAG_EPISODE_END != 0
+    {
+        return Err(Rejection::Field);
     }
-    if h.actor_idx >= lim.n_actors {
-        return Err(Rejection::Index);
-    }
-    let n = records.len();
-    let arranged = match h.layout {
-        LAYOUT_TIME_MAJOR => n > 0 && n.is_multiple_of(lim.n_envs.max(1) as usize),
-        LAYOUT_EPISODES => records
-            .last()
-            .is_some_and(|r| r.flags & FLAG_EPISODE_END != 0),
-        LAYOUT_TRANSITIONS => true,
-        _ => return Err(Rejection::Field),
-    };
-    if h.n_records as usize != n || n > lim.max_records || h.n_envs != lim.n_envs || !arranged {
-        return Err(Rejection::Size);
-    }
-    // The branch-free pass vouches for a good rollout in about half the exact check's time (a
-    // quarter of a reader's time per rollout of 256 went to the exact check); a rollout it cannot
-    // vouch for is walked by the exact check, which names what is wrong with the first bad record.
-    if records_surely_valid(records, lim.n_actions) {
-        return Ok(());
-    }
-    check_records(records, lim.n_actions)
-}
-
-/// The exact per-record check: action, discount and flags first, then finite values.
-fn check_records(records: &[TransitionRecord], n_actions: u32) -> Result<(), Rejection> {
-    for r in records {
-        if r.action >= n_actions
-            || !(0.0..=1.0).contains(&r.discount)
-            || r.flags & !FLAG_EPISODE_END != 0
-        {
-            return Err(Rejection::Field);
-        }
-        if !(r.obs.iter().chain(&r.next_obs).all(|v| v.is_finite()) && r.reward.is_finite()) {
-            return Err(Rejection::NonFinite);
-        }
+    if !(r.obs.iter().chain(&r.next_obs).all(|v| v.is_finite()) && r.reward.is_finite()) {
+        return Err(Rejection::NonFinite);
     }
     Ok(())
 }
 
-/// True only when [`check_records`] would pass every record; false when it might not (and for a
+/// True only when [`check_transition`] would pass every record; false when it might not (and for a
 /// discount of -0.0, which it passes). No branches and no early exit, lane by lane over each
 /// record's twelve 32-bit words, so the compiler vectorizes it:
 /// - a float word (obs, next_obs, reward) with all exponent bits set is infinite or NaN;
@@ -180,20 +163,81 @@ fn records_surely_valid(records: &[TransitionRecord], n_actions: u32) -> bool {
 /// Rollouts a reader buffers before senders are told it is full.
 pub const READER_BUFFER: usize = 256;
 
-fn qos(n_actors: usize) -> Qos {
-    Qos {
-        max_publishers: names::max_roles(n_actors),
-        max_subscribers: 2,
-        history: 0,
-        buffer: READER_BUFFER,
-        overwrite_oldest: false,
+/// The rollouts channel.
+#[derive(Debug)]
+pub struct RolloutsChannel;
+
+impl Channel for RolloutsChannel {
+    const NAME: &'static str = "rollout";
+    const SERVICE: &'static str = "rollouts";
+    type Header = RolloutHeader;
+    type Record = TransitionRecord;
+    type Limits = RolloutLimits;
+    type Decoded = Layout;
+
+    fn qos(n_actors: usize) -> Qos {
+        Qos {
+            max_publishers: names::max_roles(n_actors),
+            max_subscribers: 2,
+            history: 0,
+            buffer: READER_BUFFER,
+            overwrite_oldest: false,
+        }
     }
+
+    /// Checks the run's hash, the sender, the sizes and arrangement, and every record
+    /// ([`check_transitions`]); decodes the layout.
+    fn validate(
+        h: &RolloutHeader,
+        records: &[TransitionRecord],
+        lim: &RolloutLimits,
+    ) -> Result<Layout, Rejection> {
+        if h.config_hash != lim.config_hash {
+            return Err(Rejection::ConfigHash);
+        }
+        if h.actor_idx >= lim.n_actors {
+            return Err(Rejection::Index);
+        }
+        let Some(layout) = Layout::from_wire(h.layout) else {
+            return Err(Rejection::Field);
+        };
+        let n = records.len();
+        let arranged = match layout {
+            Layout::TimeMajor => n > 0 && n.is_multiple_of(lim.n_envs.max(1) as usize),
+            Layout::Episodes => records
+                .last()
+                .is_some_and(|r| r.flags & FLAG_EPISODE_END != 0),
+            Layout::Transitions => true,
+        };
+        if h.n_records as usize != n || n > lim.max_records || h.n_envs != lim.n_envs || !arranged {
+            return Err(Rejection::Size);
+        }
+        check_transitions(records, lim.n_actions)?;
+        Ok(layout)
+    }
+}
+
+/// Checks every record of a rollout or a replay answer: an action below `n_actions`, a discount
+/// in [0, 1], no flag but the episode end's, finite values.
+pub(crate) fn check_transitions(
+    records: &[TransitionRecord],
+    n_actions: u32,
+) -> Result<(), Rejection> {
+    // The branch-free pass vouches for a good rollout in about half the exact check's time (a
+    // quarter of a reader's time per rollout of 256 went to the exact check); a rollout it cannot
+    // vouch for is walked by the exact check, which names what is wrong with the first bad record.
+    if records_surely_valid(records, n_actions) {
+        return Ok(());
+    }
+    records
+        .iter()
+        .try_for_each(|r| check_transition(r, n_actions))
 }
 
 /// An actor's end.
 #[derive(Debug)]
 pub struct RolloutSender {
-    sender: Sender<TransitionRecord, RolloutHeader>,
+    sender: Sender<RolloutsChannel>,
 }
 
 impl RolloutSender {
@@ -206,14 +250,7 @@ impl RolloutSender {
         max_records: usize,
         inbox: InboxName,
     ) -> Result<Self, PortError> {
-        let sender = Sender::new(
-            node,
-            &names::rollouts(run)?,
-            &qos(n_actors),
-            max_records,
-            Some(Waker::new(node, run, inbox, n_actors)?),
-            "rollout",
-        )?;
+        let sender = Sender::open(node, run, n_actors, max_records, Some(inbox))?;
         Ok(Self { sender })
     }
 
@@ -241,7 +278,7 @@ impl RolloutSender {
 /// The reader's end (learner or replay server).
 #[derive(Debug)]
 pub struct RolloutReceiver {
-    receiver: Receiver<TransitionRecord, RolloutHeader>,
+    receiver: Receiver<RolloutsChannel>,
 }
 
 impl RolloutReceiver {
@@ -251,21 +288,15 @@ impl RolloutReceiver {
         run: &RunId,
         limits: RolloutLimits,
     ) -> Result<Self, PortError> {
-        let receiver = Receiver::new(
-            node,
-            &names::rollouts(run)?,
-            &qos(limits.n_actors as usize),
-            Box::new(move |h, r| validate(h, r, &limits)),
-            "rollout",
-        )?;
+        let receiver = Receiver::open(node, run, limits.n_actors as usize, limits)?;
         Ok(Self { receiver })
     }
 
-    /// Hands every valid rollout waiting (in arrival order) to `take`; drops and counts bad ones.
-    /// Returns how many were taken.
+    /// Hands every valid rollout waiting (in arrival order) to `take` with its layout; drops and
+    /// counts bad ones. Returns how many were taken.
     pub fn drain(
         &mut self,
-        take: impl FnMut(&RolloutHeader, &[TransitionRecord]),
+        take: impl FnMut(&RolloutHeader, &[TransitionRecord], Layout),
     ) -> Result<usize, PortError> {
         self.receiver.drain(take)
     }
@@ -317,7 +348,7 @@ mod tests {
             .map(|n| RolloutSender::new(n, &run, 2, 64, InboxName::Learner).expect("sender"))
             .collect();
         // Lazy attach: the reader connects on receive; each sender on update_connections.
-        receiver.drain(|_, _| {}).expect("drain");
+        receiver.drain(|_, _, _| {}).expect("drain");
         for s in &senders {
             s.update_connections().expect("update");
         }
@@ -328,7 +359,7 @@ mod tests {
             actor_idx: actor,
             n_envs: 2,
             n_records: 0,
-            layout: LAYOUT_TIME_MAJOR,
+            layout: Layout::TimeMajor as u32,
         };
         for (a, s) in senders.iter().enumerate() {
             assert_eq!(s.send(header(a as u32, 0), 8, record).expect("send"), 1);
@@ -354,7 +385,7 @@ mod tests {
             .expect("send");
         let mut got = Vec::new();
         let taken = receiver
-            .drain(|h, r| got.push((h.actor_idx, h.seq, r.len(), r[3])))
+            .drain(|h, r, _| got.push((h.actor_idx, h.seq, r.len(), r[3])))
             .expect("drain");
         assert_eq!(taken, 2);
         got.sort_by_key(|g| g.0);
@@ -416,7 +447,7 @@ mod tests {
     fn the_fast_check_vouches_only_for_what_the_exact_check_passes() {
         let n_actions = 2;
         for r in edge_records() {
-            let exact = check_records(&[r], n_actions);
+            let exact = check_transition(&r, n_actions);
             let fast = records_surely_valid(&[r], n_actions);
             assert!(!fast || exact.is_ok(), "{r:?}");
             // It vouches for every good record but one with a discount of -0.0.
@@ -441,7 +472,11 @@ mod tests {
                     ..RolloutHeader::default()
                 };
                 assert_eq!(records_surely_valid(&rollout, n_actions), fast, "{r:?}");
-                assert_eq!(validate(&h, &rollout, &lim), exact, "{r:?} at {at}");
+                assert_eq!(
+                    RolloutsChannel::validate(&h, &rollout, &lim).map(|_| ()),
+                    exact,
+                    "{r:?} at {at}"
+                );
             }
         }
     }
@@ -461,9 +496,12 @@ mod tests {
             n_records: 1,
             ..RolloutHeader::default()
         };
-        assert_eq!(validate(&h, &[record(0)], &lim), Ok(()));
         assert_eq!(
-            validate(
+            RolloutsChannel::validate(&h, &[record(0)], &lim),
+            Ok(Layout::TimeMajor)
+        );
+        assert_eq!(
+            RolloutsChannel::validate(
                 &h,
                 &[TransitionRecord {
                     action: 2,
@@ -474,7 +512,7 @@ mod tests {
             Err(Rejection::Field)
         );
         assert_eq!(
-            validate(
+            RolloutsChannel::validate(
                 &h,
                 &[TransitionRecord {
                     discount: 1.5,
@@ -489,16 +527,22 @@ mod tests {
                 discount,
                 ..record(0)
             };
-            assert_eq!(validate(&h, &[bad], &lim), Err(Rejection::Field));
+            assert_eq!(
+                RolloutsChannel::validate(&h, &[bad], &lim),
+                Err(Rejection::Field)
+            );
         }
         // An n-step transition's discount is γ^(m-1): anything in [0, 1].
         let n_step = TransitionRecord {
             discount: 0.5,
             ..record(0)
         };
-        assert_eq!(validate(&h, &[n_step], &lim), Ok(()));
         assert_eq!(
-            validate(
+            RolloutsChannel::validate(&h, &[n_step], &lim),
+            Ok(Layout::TimeMajor)
+        );
+        assert_eq!(
+            RolloutsChannel::validate(
                 &h,
                 &[TransitionRecord {
                     flags: 2,
@@ -509,23 +553,35 @@ mod tests {
             Err(Rejection::Field)
         );
         let big = RolloutHeader { n_records: 5, ..h };
-        assert_eq!(validate(&big, &[record(0); 5], &lim), Err(Rejection::Size));
+        assert_eq!(
+            RolloutsChannel::validate(&big, &[record(0); 5], &lim),
+            Err(Rejection::Size)
+        );
         // Time-major and episode rollouts are never empty; n-step transitions may be.
         let empty = RolloutHeader { n_records: 0, ..h };
-        assert_eq!(validate(&empty, &[], &lim), Err(Rejection::Size));
+        assert_eq!(
+            RolloutsChannel::validate(&empty, &[], &lim),
+            Err(Rejection::Size)
+        );
         let episodes = RolloutHeader {
-            layout: LAYOUT_EPISODES,
+            layout: Layout::Episodes as u32,
             ..empty
         };
-        assert_eq!(validate(&episodes, &[], &lim), Err(Rejection::Size));
+        assert_eq!(
+            RolloutsChannel::validate(&episodes, &[], &lim),
+            Err(Rejection::Size)
+        );
         let transitions = RolloutHeader {
-            layout: LAYOUT_TRANSITIONS,
+            layout: Layout::Transitions as u32,
             ..empty
         };
-        assert_eq!(validate(&transitions, &[], &lim), Ok(()));
+        assert_eq!(
+            RolloutsChannel::validate(&transitions, &[], &lim),
+            Ok(Layout::Transitions)
+        );
         let unknown = RolloutHeader { layout: 3, ..h };
         assert_eq!(
-            validate(&unknown, &[record(0)], &lim),
+            RolloutsChannel::validate(&unknown, &[record(0)], &lim),
             Err(Rejection::Field)
         );
     }

@@ -21,9 +21,7 @@ use ipc::episodes::{self, EpisodeSender, EpisodesHeader};
 use ipc::gradients::{self, GradientHeader};
 use ipc::names::{self, InboxName, Role};
 use ipc::params::{ParamsSubscriber, actor_bit};
-use ipc::rollouts::{
-    LAYOUT_EPISODES, LAYOUT_TIME_MAJOR, LAYOUT_TRANSITIONS, RolloutHeader, RolloutSender,
-};
+use ipc::rollouts::{Layout, RolloutHeader, RolloutSender};
 use ipc::wake::Inbox;
 use rl::actor::{Life, PolicyActor, ValueActor};
 use rl::collect::{EpisodeCollector, collect_episodes, collect_rollout};
@@ -283,7 +281,7 @@ fn send_rollout(
     finished: &[EpisodeStats],
     transitions: &[Transition],
     (seq, params_version, env_steps): (u64, u64, u64),
-    layout: u32,
+    layout: Layout,
     report: &mut ActorReport,
 ) -> anyhow::Result<()> {
     link.send_episodes(finished, seq, env_steps)?;
@@ -294,7 +292,7 @@ fn send_rollout(
         actor_idx: link.actor_idx as u32,
         n_envs: link.ctx.config.envs_per_actor as u32,
         n_records: 0,
-        layout,
+        layout: layout as u32,
     };
     let reached = out.send(header, transitions.len(), |i| {
         wire::to_record(&transitions[i])
@@ -324,9 +322,9 @@ fn run_value(link: &mut Link, report: &mut ActorReport) -> anyhow::Result<()> {
     )?;
     // n-step transitions leave late and in bursts: a rollout of them has no fixed shape.
     let layout = if config.dqn.n_step > 1 {
-        LAYOUT_TRANSITIONS
+        Layout::Transitions
     } else {
-        LAYOUT_TIME_MAJOR
+        Layout::TimeMajor
     };
     let mut actor = ValueActor::in_life(config, link.actor_idx, &link.params, link.life);
     actor.set_params(&link.params, link.version);
@@ -443,7 +441,7 @@ fn run_synchronous(link: &mut Link, report: &mut ActorReport) -> anyhow::Result<
                 config.pg.episodes_per_update,
                 &mut finished,
             );
-            (episodes.concat(), LAYOUT_EPISODES)
+            (episodes.concat(), Layout::Episodes)
         } else {
             let rollout = collect_rollout(
                 &mut actor,
@@ -451,7 +449,7 @@ fn run_synchronous(link: &mut Link, report: &mut ActorReport) -> anyhow::Result<
                 config.pg.rollout_len,
                 &mut finished,
             );
-            (rollout.transitions, LAYOUT_TIME_MAJOR)
+            (rollout.transitions, Layout::TimeMajor)
         };
         let sent = (seq, actor.params_version(), actor.env_steps());
         send_rollout(

@@ -192,7 +192,7 @@ impl<'a> ReplayServer<'a> {
     /// Takes the rollouts that arrived (into the queue) and applies the priority updates.
     fn receive(&mut self) -> anyhow::Result<()> {
         let (arrivals, spare) = (&mut self.arrivals, &mut self.spare);
-        self.rollouts_in.drain(|h, records| {
+        self.rollouts_in.drain(|h, records, _| {
             let mut buffer = spare.pop().unwrap_or_default();
             buffer.clear();
             buffer.extend(records.iter().map(wire::from_record));

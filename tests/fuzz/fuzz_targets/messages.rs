@@ -7,15 +7,16 @@
 
 use std::cell::RefCell;
 
-use ipc::control::ControlHeader;
-use ipc::episodes::{EpisodeEntry, EpisodeLimits, EpisodesHeader};
-use ipc::gradients::GradientHeader;
-use ipc::params::{Expect, ParamsHeader};
+use ipc::channel::Channel;
+use ipc::control::{ControlChannel, ControlHeader};
+use ipc::episodes::{EpisodeEntry, EpisodeLimits, EpisodesChannel, EpisodesHeader};
+use ipc::gradients::{GradientHeader, GradientLimits, GradientsChannel};
+use ipc::params::{Expect, ParamsChannel, ParamsHeader};
 use ipc::replay::{
-    PrioritiesHeader, PriorityRecord, ReplayLimits, SampleRequest, SampleResponseHeader,
-    SampledRecord,
+    PrioritiesChannel, PrioritiesHeader, PriorityRecord, ReplayLimits, SampleRequest,
+    SampleResponseHeader, SampleStatus, SampledRecord,
 };
-use ipc::rollouts::{RolloutHeader, RolloutLimits, TransitionRecord};
+use ipc::rollouts::{RolloutHeader, RolloutLimits, RolloutsChannel, TransitionRecord};
 use libfuzzer_sys::fuzz_target;
 use rl::dqn::DqnLearner;
 use rl::replay::{Prioritization, ReplayTable, SampleKey, SampledBatch};
@@ -113,7 +114,7 @@ fuzz_target!(|data: &[u8]| {
                     n_actions: 2,
                     max_records: 64,
                 };
-                if ipc::rollouts::validate(&h, &recs, &lim).is_ok() {
+                if RolloutsChannel::validate(&h, &recs, &lim).is_ok() {
                     for rec in &recs {
                         r.table.insert(wire::from_record(rec));
                     }
@@ -128,7 +129,7 @@ fuzz_target!(|data: &[u8]| {
                     n_envs: 2,
                     max_length: 500,
                 };
-                if ipc::episodes::validate(&h, &entries, &lim).is_ok() {
+                if EpisodesChannel::validate(&h, &entries, &lim).is_ok() {
                     for e in &entries {
                         let _ = wire::from_entry(e, h.actor_idx as usize);
                     }
@@ -137,14 +138,18 @@ fuzz_target!(|data: &[u8]| {
             2 => {
                 let (h, body) = take::<GradientHeader>(rest);
                 let grads = records::<f32>(body);
-                if ipc::gradients::validate(&h, &grads, &r.expect, 2).is_ok() {
+                let lim = GradientLimits {
+                    expect: r.expect,
+                    n_actors: 2,
+                };
+                if GradientsChannel::validate(&h, &grads, &lim).is_ok() {
                     r.adam.step(&mut r.params, &grads);
                 }
             }
             3 => {
                 let (h, body) = take::<ParamsHeader>(rest);
                 let params = records::<f32>(body);
-                if ipc::params::validate(&h, &params, &r.expect).is_ok() {
+                if ParamsChannel::validate(&h, &params, &r.expect).is_ok() {
                     let mut actor = rl::actor::PolicyActor::new(&r.config, 0, &params);
                     actor.set_params(&params, h.params_version);
                 }
@@ -163,8 +168,8 @@ fuzz_target!(|data: &[u8]| {
             5 => {
                 let (h, body) = take::<SampleResponseHeader>(rest);
                 let recs = records::<SampledRecord>(body);
-                if ipc::replay::validate_response(&h, &recs, &replay_limits).is_ok()
-                    && h.n_batches > 0
+                if ipc::replay::validate_response(&h, &recs, &replay_limits)
+                    == Ok(SampleStatus::Batch)
                 {
                     let per = recs.len() / h.n_batches as usize;
                     let mut batch = SampledBatch::default();
@@ -177,7 +182,7 @@ fuzz_target!(|data: &[u8]| {
             6 => {
                 let (h, body) = take::<PrioritiesHeader>(rest);
                 let recs = records::<PriorityRecord>(body);
-                if ipc::replay::validate_priorities(&h, &recs, &replay_limits).is_ok() {
+                if PrioritiesChannel::validate(&h, &recs, &replay_limits).is_ok() {
                     let keys: Vec<SampleKey> = recs
                         .iter()
                         .map(|p| SampleKey {
@@ -192,7 +197,7 @@ fuzz_target!(|data: &[u8]| {
             _ => {
                 let (h, body) = take::<ControlHeader>(rest);
                 let values = records::<u64>(body);
-                let _ = ipc::control::validate(&h, &values, CONFIG_HASH);
+                let _ = ControlChannel::validate(&h, &values, &CONFIG_HASH);
             }
         }
     });

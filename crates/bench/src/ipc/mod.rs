@@ -2,6 +2,7 @@
 //! entry point of its peer processes. The peers' measuring loops are in [`peers`].
 
 mod peers;
+mod timed;
 
 use std::hint::black_box;
 use std::time::Instant;

@@ -6,8 +6,9 @@
 //! Coordination uses the control channel: a peer says Ready once its ports exist, the driver
 //! sends Stop when the time is up or it is interrupted ([`interrupt`]); a peer whose driver is
 //! gone gives up. Clocks: throughput is records the reader received over the sender's window; a
-//! latency is the reader's receive time minus the send time the publisher wrote into the params
-//! header's `acked` field (CLOCK_REALTIME, common to every process of the machine).
+//! latency is the reader's receive time minus the send time the publisher wrote into the header
+//! of the benchmark's own params channel ([`super::timed`]; CLOCK_REALTIME, common to every
+//! process of the machine).
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
@@ -17,11 +18,13 @@ use ipc::control::{Control, ControlKind, ControlRole};
 use ipc::gradients::{self, GradientHeader};
 use ipc::names::{self, InboxName, Role, RunId};
 use ipc::params::{Expect, ParamsPublisher, ParamsStamp, ParamsSubscriber};
+use ipc::port::{Receiver, Sender};
 use ipc::rollouts::{
-    LAYOUT_TIME_MAJOR, LAYOUT_TRANSITIONS, RolloutHeader, RolloutLimits, RolloutReceiver,
-    RolloutSender, TransitionRecord,
+    Layout, RolloutHeader, RolloutLimits, RolloutReceiver, RolloutSender, TransitionRecord,
 };
 use ipc::wake::Inbox;
+
+use super::timed::{TimedParamsChannel, TimedParamsHeader, TimedParamsLimits};
 
 /// Set when the driver is asked to stop (Ctrl-C, SIGTERM).
 static INTERRUPTED: AtomicBool = AtomicBool::new(false);
@@ -148,7 +151,7 @@ pub fn rollout_reader(run: &RunId, max_records: usize, driver: Driver) -> anyhow
     let mut checksum = 0.0f32;
     loop {
         // Every record is read (as a learner reads it), not only counted.
-        let got = reader.drain(|_, r| {
+        let got = reader.drain(|_, r, _| {
             records += r.len() as u64;
             checksum += r.iter().map(|t| t.reward + t.obs[0]).sum::<f32>();
         })?;
@@ -190,7 +193,7 @@ pub fn rollout_sender<T>(
         actor_idx: 0,
         n_envs: 1,
         n_records: 0,
-        layout: LAYOUT_TIME_MAJOR,
+        layout: Layout::TimeMajor as u32,
     };
     sender.update_connections()?;
     let start = Instant::now();
@@ -246,8 +249,11 @@ pub fn params_reader(
     let node = names::node(run, Role::Actor(index as usize))?;
     let inbox = Inbox::new(&node, run, InboxName::Actors, readers)?;
     let mut control = control(&node, run, readers, ControlRole::Actor, index)?;
-    let expect = bench_expect(n_params);
-    let mut sub = ParamsSubscriber::new(&node, run, expect, readers)?;
+    let limits = TimedParamsLimits {
+        config_hash: BENCH_HASH,
+        n_params,
+    };
+    let mut sub = Receiver::<TimedParamsChannel>::open(&node, run, readers, limits)?;
     // At a barrier: where this reader reports the versions it takes.
     let reports = (pacing == Pacing::Barrier)
         .then(|| RolloutSender::new(&node, run, readers, 1, InboxName::Learner))
@@ -256,20 +262,23 @@ pub fn params_reader(
     let mut lat = Vec::new();
     control.send(ControlKind::Ready, 0)?;
     loop {
-        if let Some(r) = sub.latest(&mut out)? {
-            let now = now_ns();
-            if r.acked > 0 {
-                lat.push(now.saturating_sub(r.acked));
-            }
+        // The newest publication waiting, copied out as an actor takes its params.
+        let mut newest = None;
+        sub.drain(|h, params, ()| {
+            out.copy_from_slice(params);
+            newest = Some(*h);
+        })?;
+        if let Some(r) = newest {
+            lat.push(now_ns().saturating_sub(r.sent_ns));
             if let Some(reports) = &reports {
                 let header = RolloutHeader {
                     config_hash: BENCH_HASH,
-                    params_version: r.params_version,
-                    seq: r.params_version,
+                    params_version: r.version,
+                    seq: r.version,
                     actor_idx: index,
                     n_envs: 1,
                     n_records: 0,
-                    layout: LAYOUT_TRANSITIONS,
+                    layout: Layout::Transitions as u32,
                 };
                 reports.send(header, 0, |_| unreachable!("an empty rollout"))?;
             }
@@ -294,8 +303,8 @@ pub fn params_publisher<T>(
     let node = names::node(run, Role::Learner)?;
     let inbox = Inbox::new(&node, run, InboxName::Learner, readers)?;
     let mut control = control(&node, run, readers, ControlRole::Launcher, 0)?;
-    let expect = bench_expect(n_params);
-    let publisher = ParamsPublisher::new(&node, run, expect, readers)?;
+    let publisher =
+        Sender::<TimedParamsChannel>::open(&node, run, readers, n_params, Some(InboxName::Actors))?;
     // At a barrier: the readers' reports of the versions they took.
     let mut reports = (pacing == Pacing::Barrier)
         .then(|| rollouts_in(&node, run, readers, 1))
@@ -308,17 +317,18 @@ pub fn params_publisher<T>(
     let start = Instant::now();
     let mut sent = 0u64;
     while start.elapsed().as_secs_f64() < seconds && !interrupted() {
-        // The send time travels in the ack field (the bench's readers know).
-        let stamp = ParamsStamp {
-            acked: now_ns(),
-            ..ParamsStamp::at(sent)
+        let header = TimedParamsHeader {
+            config_hash: BENCH_HASH,
+            version: sent,
+            sent_ns: now_ns(),
+            n_params: n_params as u64,
         };
-        publisher.publish(&params, stamp)?;
+        publisher.send_slice(header, &params)?;
         if let Some(reports) = &mut reports {
             reported.fill(false);
             let asked = Instant::now();
             loop {
-                reports.drain(|h, _| {
+                reports.drain(|h, _, _| {
                     if h.params_version == sent {
                         reported[h.actor_idx as usize] = true;
                     }
@@ -361,7 +371,7 @@ pub fn gradient_echo(run: &RunId, n_params: usize, driver: Driver) -> anyhow::Re
     control.send(ControlKind::Ready, 0)?;
     loop {
         let mut newest = None;
-        gradients_in.drain(|h, g| {
+        gradients_in.drain(|h, g, ()| {
             for (p, g) in params.iter_mut().zip(g) {
                 *p -= 1e-3 * g;
             }

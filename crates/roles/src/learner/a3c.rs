@@ -28,7 +28,7 @@ pub(super) fn train(hub: &mut Hub) -> anyhow::Result<Trained> {
     loop {
         let mut records = Vec::new();
         let mut applied_seqs = Vec::new();
-        let applied = gradients_in.drain(|h, grads| {
+        let applied = gradients_in.drain(|h, grads, ()| {
             let lag = version.saturating_sub(h.params_version) as f64;
             adam.step(&mut params, grads);
             version += 1;

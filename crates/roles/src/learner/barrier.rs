@@ -8,7 +8,7 @@
 use std::time::{Duration, Instant};
 
 use ipc::names::Role;
-use ipc::rollouts::{LAYOUT_EPISODES, RolloutReceiver};
+use ipc::rollouts::{Layout, RolloutReceiver};
 use rl::pg::{self, Episode, PgWorkspace};
 use rl::record::{LearnerRecord, PG_LOG_EVERY};
 use rl::seeds::{self, Stream};
@@ -54,7 +54,7 @@ pub(super) fn train(hub: &mut Hub) -> anyhow::Result<Trained> {
     loop {
         // Rollouts first: an actor sends a rollout's episodes before the rollout, so once a
         // rollout is here its episodes are too.
-        rollouts_in.drain(|h, records| {
+        rollouts_in.drain(|h, records, layout| {
             let actor = h.actor_idx as usize;
             // A message proves its actor alive: the barrier waits for it again.
             barrier.absent_since[actor] = None;
@@ -66,7 +66,7 @@ pub(super) fn train(hub: &mut Hub) -> anyhow::Result<Trained> {
             round[actor] = Some(Rollout {
                 actor_idx: actor,
                 params_version: h.params_version,
-                n_envs: if h.layout == LAYOUT_EPISODES {
+                n_envs: if layout == Layout::Episodes {
                     1
                 } else {
                     h.n_envs as usize

@@ -116,7 +116,7 @@ impl<'a, 'p> Hub<'a, 'p> {
     /// actor process that was replaced.
     pub fn receive_episodes(&mut self) -> anyhow::Result<()> {
         let (ledger, released) = (&mut self.ledger, &mut self.released);
-        self.episodes_in.drain(|h, entries| {
+        self.episodes_in.drain(|h, entries, ()| {
             let actor = h.actor_idx as usize;
             let reports = entries
                 .iter()

@@ -179,17 +179,17 @@ impl ReplayFeed {
         if !self.client.has_pending() {
             self.request(learner_steps, 0)?;
         }
-        let mut answer: Option<SampleResponseHeader> = None;
-        self.client.poll(|h, records| {
-            if h.status == SampleStatus::Batch as u32 {
+        let mut answer: Option<(SampleResponseHeader, SampleStatus)> = None;
+        self.client.poll(|h, records, status| {
+            if status == SampleStatus::Batch {
                 let per = records.len() / h.n_batches as usize;
                 for (b, chunk) in batches.iter_mut().zip(records.chunks(per)) {
                     wire::from_sampled(chunk, b);
                 }
             }
-            answer = Some(*h);
+            answer = Some((*h, status));
         })?;
-        let Some(h) = answer else {
+        let Some((h, status)) = answer else {
             hub.wait()?;
             self.look_after_silence(hub)?;
             return Ok(None);
@@ -199,7 +199,7 @@ impl ReplayFeed {
             return Ok(None);
         }
         self.epoch.server_id = Some(h.server_id);
-        let n_batches = if h.status == SampleStatus::Batch as u32 {
+        let n_batches = if status == SampleStatus::Batch {
             self.answers.0 += 1;
             if !self.lockstep {
                 self.request(learner_steps, u64::from(h.n_batches))?;
