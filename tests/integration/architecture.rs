@@ -1,10 +1,12 @@
 //! The dependency arrows of DESIGN.md §1, checked on `cargo metadata`.
 //!
 //! Allowed: `rl -> nn, cartpole`; `roles -> rl, ipc, runfiles`; `launch -> roles, runfiles`;
-//! `report -> runfiles`; `bench -> roles, report`; root -> roles, launch, report, bench.
+//! `report -> runfiles`; `bench -> roles, report`; `properties -> roles`; root -> roles, launch,
+//! report, bench, and (its tests) properties.
 //! Forbidden: `nn`/`cartpole`/`runfiles` -> any workspace crate;
-//! `rl -> ipc`; `ipc -> rl, nn`; tokio in any package but `launch`; `bench` in any package but the
-//! root. And no edge is declared that the package's code does not use.
+//! `rl -> ipc`; `ipc -> rl, nn`; tokio in any package but `launch`; `bench` and `properties` (test
+//! code) in any package but the root. And no edge is declared that the package's code does not
+//! use.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -27,7 +29,7 @@ fn forbidden_edges(graph: &Graph) -> Vec<String> {
                 ("rl", "ipc") => true,
                 ("ipc", "rl" | "nn") => true,
                 (p, "tokio") if p != "launch" => true,
-                (p, "bench") if p != "fulcrum" => true,
+                (p, "bench" | "properties") if p != "fulcrum" => true,
                 _ => false,
             };
             if forbidden {
@@ -119,7 +121,17 @@ fn workspace_metadata() -> (Graph, Sources) {
 fn workspace_has_no_forbidden_dependency_edge() {
     let (graph, _) = workspace_metadata();
     for crate_name in [
-        "fulcrum", "cartpole", "nn", "rl", "ipc", "roles", "launch", "report", "runfiles", "bench",
+        "fulcrum",
+        "cartpole",
+        "nn",
+        "rl",
+        "ipc",
+        "roles",
+        "launch",
+        "report",
+        "runfiles",
+        "bench",
+        "properties",
     ] {
         assert!(
             graph.contains_key(crate_name),
@@ -159,6 +171,7 @@ fn the_rule_catches_each_forbidden_edge() {
         ("roles", "tokio"),
         ("roles", "bench"),
         ("launch", "bench"),
+        ("roles", "properties"),
     ] {
         let mut bad = allowed.clone();
         bad.get_mut(package).expect("package").push(dep.to_owned());

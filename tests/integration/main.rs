@@ -6,6 +6,7 @@
 mod architecture;
 mod cli;
 mod distributed;
+mod properties;
 mod recovery;
 mod train;
 
