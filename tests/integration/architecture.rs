@@ -1,6 +1,6 @@
 //! The dependency arrows of DESIGN.md §1, checked on `cargo metadata`.
 //!
-//! Allowed: `rl -> nn, cartpole`; `roles -> rl, ipc, runfiles`; `launch -> roles, runfiles`;
+//! Allowed: `rl -> nn, cartpole, runfiles`; `roles -> rl, ipc, runfiles`; `launch -> roles, runfiles`;
 //! `report -> runfiles`; `bench -> roles, report`; `properties -> roles`; root -> roles, launch,
 //! report, bench, and (its tests) properties.
 //! Forbidden: `nn`/`cartpole`/`runfiles` -> any workspace crate;

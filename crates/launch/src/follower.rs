@@ -55,11 +55,11 @@ impl Follower {
                     }
                     let full = std::mem::take(&mut self.partial) + &line;
                     if let Ok(e) = serde_json::from_str::<EpisodeLine>(&full) {
-                        self.solve.push(e.episode_return);
+                        self.solve.push(e.record.episode_return);
                         progress.update(&ProgressUpdate {
-                            episodes: e.episode + 1,
+                            episodes: e.record.episode + 1,
                             budget: self.budget,
-                            env_steps: e.env_steps,
+                            env_steps: e.record.env_steps,
                             trailing_mean: self.solve.trailing_mean(),
                             wall_s: self.start.elapsed().as_secs_f64(),
                         });

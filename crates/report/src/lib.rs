@@ -110,7 +110,7 @@ pub fn load_run(dir: &Path) -> anyhow::Result<RunLog> {
         seed: summary.seed,
         returns: episodes
             .iter()
-            .map(|e| f64::from(e.episode_return))
+            .map(|e| f64::from(e.record.episode_return))
             .collect(),
         solved_episode: summary.solved_episode.map(|v| v as f64),
         solved_env_steps: summary.solved_env_steps.map(|v| v as f64),

@@ -180,11 +180,11 @@ impl<'a> RunLog<'a> {
         repair_jsonl_tail(&run_dir.learner_path())?;
         let mut log = Self::open(run_dir, budget, until_solved, progress)?;
         for e in &episodes {
-            if log.solve.push(e.episode_return) {
-                log.solved_env_steps = Some(e.env_steps);
+            if log.solve.push(e.record.episode_return) {
+                log.solved_env_steps = Some(e.record.env_steps);
                 log.solved_wall_s = Some(e.wall_s);
             }
-            log.return_sum += f64::from(e.episode_return);
+            log.return_sum += f64::from(e.record.episode_return);
         }
         log.episode_count = episodes.len() as u64;
         log.wall_base = episodes
@@ -227,12 +227,7 @@ impl<'a> RunLog<'a> {
         self.return_sum += f64::from(record.episode_return);
         self.episode_count += 1;
         self.episodes.write(&EpisodeLine {
-            actor: record.actor,
-            episode: record.episode,
-            episode_return: record.episode_return,
-            length: record.length,
-            env_steps: record.env_steps,
-            params_version: record.params_version,
+            record: *record,
             wall_s,
         })?;
         self.progress.update(&ProgressUpdate {
@@ -260,16 +255,7 @@ impl<'a> RunLog<'a> {
     ) -> anyhow::Result<()> {
         let wall_s = self.wall_s().max(1e-9);
         self.learner.write(&LearnerLine {
-            learner_steps: record.learner_steps,
-            env_steps: record.env_steps,
-            episodes: record.episodes,
-            loss: record.loss,
-            value_loss: record.value_loss,
-            entropy: record.entropy,
-            epsilon: record.epsilon,
-            mean_q: record.mean_q,
-            grad_norm: record.grad_norm,
-            policy_lag: record.policy_lag,
+            record: *record,
             env_steps_per_s: record.env_steps as f64 / wall_s,
             learner_steps_per_s: record.learner_steps as f64 / wall_s,
             rejected_messages,
@@ -357,7 +343,7 @@ mod tests {
         std::fs::write(&path, format!("{whole}{cut}")).expect("write");
         let episodes = read_episodes(&path).expect("read");
         assert_eq!(episodes.len(), 3);
-        assert_eq!(episodes[2].env_steps, 60);
+        assert_eq!(episodes[2].record.env_steps, 60);
         assert_eq!(std::fs::read_to_string(&path).expect("read"), whole);
         assert_eq!(repair_jsonl_tail(&path).expect("repair"), 0, "nothing more");
 

@@ -4,8 +4,10 @@
 //! format; a change to a format is a change here, seen by every side at once.
 //!
 //! ```text
-//! episodes.jsonl   one EpisodeLine per finished episode, numbered from 0 in order
-//! learner.jsonl    one LearnerLine every few learner steps
+//! episodes.jsonl   one EpisodeLine (an EpisodeRecord and its time) per finished episode,
+//!                  numbered from 0 in order
+//! learner.jsonl    one LearnerLine (a LearnerRecord, rates, counters, time) every few learner
+//!                  steps
 //! summary.json     the Summary, written once when the run ends
 //! ```
 
@@ -18,52 +20,71 @@ pub const LEARNER: &str = "learner.jsonl";
 /// `summary.json`, in a run directory.
 pub const SUMMARY: &str = "summary.json";
 
-/// One line of `episodes.jsonl`.
-#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
-pub struct EpisodeLine {
-    /// Actor index.
+/// One finished episode, as a trainer reports it (the local trainer and the distributed learner
+/// alike).
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
+pub struct EpisodeRecord {
+    /// Actor that ran it.
     pub actor: usize,
-    /// Episode index in the run.
+    /// Index among all episodes of the run, in order of completion.
     pub episode: u64,
     /// The env's return.
     #[serde(rename = "return")]
     pub episode_return: f32,
     /// Steps.
     pub length: u32,
-    /// Env steps of the run so far.
+    /// Env steps of the whole run when it ended.
     pub env_steps: u64,
     /// Params version the actor held.
     pub params_version: u64,
+}
+
+/// One line of `episodes.jsonl`: the record and when it was written.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
+pub struct EpisodeLine {
+    /// The episode.
+    #[serde(flatten)]
+    pub record: EpisodeRecord,
     /// Seconds since the start of the run.
     pub wall_s: f64,
 }
 
-/// One line of `learner.jsonl`.
-#[derive(Debug, Clone, Serialize)]
-pub struct LearnerLine {
-    /// Learner steps (params version).
+/// Periodic learner metrics, as a trainer reports them.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Default)]
+pub struct LearnerRecord {
+    /// Learner steps so far (the params version).
     pub learner_steps: u64,
-    /// Env steps.
+    /// Env steps so far.
     pub env_steps: u64,
-    /// Episodes.
+    /// Episodes so far.
     pub episodes: u64,
-    /// Loss of the last step.
+    /// Loss of the last learner step (policy loss for the policy-gradient family).
     pub loss: f32,
-    /// Value loss of the last step.
+    /// Value loss of the last step (actor-critic, baseline), else 0.
     pub value_loss: f32,
-    /// Policy entropy of the last step.
+    /// Mean policy entropy of the last step (policy-gradient family), else 0.
     pub entropy: f32,
     /// ε of actor 0 (DQN family).
-    #[serde(skip_serializing_if = "Option::is_none")]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub epsilon: Option<f64>,
     /// Mean Q(s, a) of the last batch (DQN family).
-    #[serde(skip_serializing_if = "Option::is_none")]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub mean_q: Option<f32>,
-    /// Gradient norm of the last step (DQN family).
-    #[serde(skip_serializing_if = "Option::is_none")]
+    /// Gradient norm of the last step, before clipping (DQN family).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub grad_norm: Option<f32>,
-    /// Policy lag of the last step's data.
+    /// Mean policy lag of the data in the last learner step (0 in the local trainer's
+    /// synchronous families).
     pub policy_lag: f64,
+}
+
+/// One line of `learner.jsonl`: the record, the run's rates and counters, and when it was
+/// written.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
+pub struct LearnerLine {
+    /// The metrics.
+    #[serde(flatten)]
+    pub record: LearnerRecord,
     /// Env steps per second since the start.
     pub env_steps_per_s: f64,
     /// Learner steps per second since the start.
@@ -165,10 +186,10 @@ pub fn parse_episodes(text: &str) -> Result<Vec<EpisodeLine>, EpisodesError> {
                     line: i + 1,
                     source,
                 })?;
-            if e.episode != i as u64 {
+            if e.record.episode != i as u64 {
                 return Err(EpisodesError::OutOfOrder {
                     line: i + 1,
-                    found: e.episode,
+                    found: e.record.episode,
                     expected: i as u64,
                 });
             }
@@ -183,12 +204,14 @@ mod tests {
 
     fn line(episode: u64) -> String {
         serde_json::to_string(&EpisodeLine {
-            actor: 1,
-            episode,
-            episode_return: 17.0,
-            length: 17,
-            env_steps: 17 * (episode + 1),
-            params_version: 3,
+            record: EpisodeRecord {
+                actor: 1,
+                episode,
+                episode_return: 17.0,
+                length: 17,
+                env_steps: 17 * (episode + 1),
+                params_version: 3,
+            },
             wall_s: 0.25,
         })
         .expect("serialises")
@@ -203,7 +226,7 @@ mod tests {
         );
         let episodes = parse_episodes(&text).expect("parses");
         assert_eq!(episodes.len(), 2);
-        assert_eq!(episodes[1].env_steps, 34);
+        assert_eq!(episodes[1].record.env_steps, 34);
         let gap = format!("{}\n{}\n", line(0), line(2));
         assert!(matches!(
             parse_episodes(&gap),

@@ -183,7 +183,9 @@ pub(super) fn open_logs<'p>(
     )?;
     let base = Base {
         learner_steps: cp.learner_steps,
-        env_steps: cp.env_steps.max(last.as_ref().map_or(0, |e| e.env_steps)),
+        env_steps: cp
+            .env_steps
+            .max(last.as_ref().map_or(0, |e| e.record.env_steps)),
         generation: cp.resumes + 1,
         rejected: cp.rejected_messages,
     };
