@@ -107,6 +107,21 @@ pub struct Qos {
     pub overwrite_oldest: bool,
 }
 
+impl Qos {
+    /// Every role may send (the actors, with room for a restarted one and a tool) to one reader
+    /// (and a restarted one); nothing is kept for a late reader and nothing overwritten: a sender
+    /// whose reader has `buffer` messages waiting is told it reached nobody.
+    pub fn to_one_reader(n_actors: usize, buffer: usize) -> Qos {
+        Qos {
+            max_publishers: crate::names::max_roles(n_actors),
+            max_subscribers: 2,
+            history: 0,
+            buffer,
+            overwrite_oldest: false,
+        }
+    }
+}
+
 /// A header or record type: plain `#[repr(C)]` data that travels as it is.
 pub trait Record: Debug + Copy + ZeroCopySend + 'static {}
 impl<T: Debug + Copy + ZeroCopySend + 'static> Record for T {}

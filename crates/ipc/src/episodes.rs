@@ -9,7 +9,7 @@
 use iceoryx2::prelude::*;
 
 use crate::channel::{Channel, Qos, Rejection};
-use crate::names::{self, InboxName, RunId};
+use crate::names::{InboxName, RunId};
 use crate::port::{PortError, Receiver, Sender};
 
 /// One finished episode on the wire.
@@ -75,13 +75,7 @@ impl Channel for EpisodesChannel {
     type Decoded = ();
 
     fn qos(n_actors: usize) -> Qos {
-        Qos {
-            max_publishers: names::max_roles(n_actors),
-            max_subscribers: 2,
-            history: 0,
-            buffer: 256,
-            overwrite_oldest: false,
-        }
+        Qos::to_one_reader(n_actors, 256)
     }
 
     /// Checks the run's hash, the sender, the count, and each entry's env, length and return.

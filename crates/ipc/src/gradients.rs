@@ -9,7 +9,7 @@
 use iceoryx2::prelude::*;
 
 use crate::channel::{Channel, Qos, Rejection, all_finite};
-use crate::names::{self, InboxName, RunId};
+use crate::names::{InboxName, RunId};
 use crate::params::Expect;
 use crate::port::{PortError, Receiver, Sender};
 
@@ -64,13 +64,7 @@ impl Channel for GradientsChannel {
     type Decoded = ();
 
     fn qos(n_actors: usize) -> Qos {
-        Qos {
-            max_publishers: names::max_roles(n_actors),
-            max_subscribers: 2,
-            history: 0,
-            buffer: 64,
-            overwrite_oldest: false,
-        }
+        Qos::to_one_reader(n_actors, 64)
     }
 
     /// Checks the run's hashes, the sender, the length and that every value is finite.

@@ -12,7 +12,7 @@
 use iceoryx2::prelude::*;
 
 use crate::channel::{Channel, Qos, RejectCounts, Rejection};
-use crate::names::{self, InboxName, RunId};
+use crate::names::{InboxName, RunId};
 use crate::port::{PortError, Receiver, Sender};
 
 /// One env step on the wire.
@@ -176,13 +176,7 @@ impl Channel for RolloutsChannel {
     type Decoded = Layout;
 
     fn qos(n_actors: usize) -> Qos {
-        Qos {
-            max_publishers: names::max_roles(n_actors),
-            max_subscribers: 2,
-            history: 0,
-            buffer: READER_BUFFER,
-            overwrite_oldest: false,
-        }
+        Qos::to_one_reader(n_actors, READER_BUFFER)
     }
 
     /// Checks the run's hash, the sender, the sizes and arrangement, and every record
@@ -315,6 +309,7 @@ impl RolloutReceiver {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::names;
 
     fn record(i: usize) -> TransitionRecord {
         TransitionRecord {

@@ -120,6 +120,8 @@ impl Budgets {
         }
     }
 
+    /// The intensity a death of `role` draws on: an actor's or the replay server's is a restart
+    /// of its kind; the learner's is a resume of the whole run.
     fn of(&mut self, role: Role) -> &mut Intensity {
         match role {
             Role::Actor(_) => &mut self.actors,

@@ -50,7 +50,9 @@ pub(super) fn train(hub: &mut Hub) -> anyhow::Result<Trained> {
             // Every gradient taken is consumed: that is the actors' ack.
             hub.publish(&params, version, version - base_steps, env_steps)?;
             let rejected = gradients_in.rejected().total();
-            hub.checkpoint_if_due(&state(&params, &adam, (version, env_steps, rejected)));
+            hub.checkpoint_if_due(version, || {
+                state(&params, &adam, (version, env_steps, rejected))
+            });
         }
         for mut r in records {
             r.episodes = hub.log.episodes();

@@ -101,7 +101,9 @@ pub(super) fn train(hub: &mut Hub) -> anyhow::Result<Trained> {
             version += 1;
             hub.publish(&params, version, version - base_steps, env_steps)?;
             let rejected = rollouts_in.rejected().total();
-            hub.checkpoint_if_due(&state(&params, &adam, &rng, (version, env_steps, rejected)));
+            hub.checkpoint_if_due(version, || {
+                state(&params, &adam, &rng, (version, env_steps, rejected))
+            });
             if version.is_multiple_of(PG_LOG_EVERY) {
                 let rejected = hub.rejected() + rollouts_in.rejected().total();
                 hub.learner_record(

@@ -112,11 +112,15 @@ impl Hub<'_, '_> {
         }
     }
 
-    /// Hands a checkpoint of `state` to the writer when `--checkpoint-every` learner steps have
-    /// passed since the last one.
-    pub fn checkpoint_if_due(&mut self, state: &LearnerState) {
-        if state.learner_steps >= self.checkpoints.at + self.checkpoints.every {
-            self.offer_checkpoint(state);
+    /// Hands a checkpoint of `state()` to the writer when `--checkpoint-every` learner steps
+    /// have passed since the last one (at `learner_steps` now; the state is only gathered then).
+    pub fn checkpoint_if_due<'s>(
+        &mut self,
+        learner_steps: u64,
+        state: impl FnOnce() -> LearnerState<'s>,
+    ) {
+        if learner_steps >= self.checkpoints.at + self.checkpoints.every {
+            self.offer_checkpoint(&state());
         }
     }
 

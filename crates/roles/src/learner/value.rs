@@ -73,7 +73,9 @@ pub(super) fn train(hub: &mut Hub) -> anyhow::Result<Trained> {
                 last.epsilon = state(&learner, d, env_steps, 0).epsilon;
                 hub.learner_record(&last, hub.rejected() + feed.rejected());
             }
-            hub.checkpoint_if_due(&state(&learner, d, env_steps, feed.rejected()));
+            hub.checkpoint_if_due(learner.learner_steps(), || {
+                state(&learner, d, env_steps, feed.rejected())
+            });
         }
         if answer.caught_up() {
             for _ in 0..feed.target_copies_due(learner.learner_steps()) {

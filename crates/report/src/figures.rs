@@ -1,0 +1,65 @@
+//! The figures like the chapter's 10.7 (value-based) and 10.8 (policy-based).
+
+use crate::plot::{Chart, PALETTE, Series};
+use crate::{GroupReport, paper_name};
+
+/// The figures: per preset, the value-based and the policy-based algorithms, each at its best
+/// hidden size (largest mean reward). Returns (file stem, chart).
+pub fn figures(groups: &[GroupReport]) -> Vec<(String, Chart)> {
+    let mut out = Vec::new();
+    let mut presets: Vec<&str> = groups.iter().map(|g| g.preset.as_str()).collect();
+    presets.sort_unstable();
+    presets.dedup();
+    let families: [(&str, &str, &[&str]); 2] = [
+        (
+            "fig_10_7_value_based",
+            "value-based",
+            &["dqn", "per", "ddqn", "d3qn"],
+        ),
+        (
+            "fig_10_8_policy_based",
+            "policy-based",
+            &["reinforce", "a3c", "a2c"],
+        ),
+    ];
+    for preset in presets {
+        for (stem, family, algos) in families {
+            let mut series = Vec::new();
+            for (k, algo) in algos.iter().enumerate() {
+                let best = groups
+                    .iter()
+                    .filter(|g| g.preset == preset && g.algo == *algo)
+                    .max_by(|a, b| a.mean_reward.total_cmp(&b.mean_reward));
+                if let Some(g) = best {
+                    series.push(Series {
+                        label: format!("{} ({})", paper_name(algo), g.hidden),
+                        color: PALETTE[k],
+                        mean: g.curve.clone(),
+                        low: g.curve_low.clone(),
+                        high: g.curve_high.clone(),
+                    });
+                }
+            }
+            if series.is_empty() {
+                continue;
+            }
+            let seeds = groups
+                .iter()
+                .filter(|g| g.preset == preset)
+                .map(|g| g.seeds)
+                .max()
+                .unwrap_or(0);
+            out.push((
+                format!("{stem}_{preset}"),
+                Chart {
+                    title: format!("{family} algorithms, {preset} preset, mean of {seeds} seeds (band: min-max)"),
+                    x_label: "episode".to_owned(),
+                    y_label: "return".to_owned(),
+                    y_max: 520.0,
+                    series,
+                },
+            ));
+        }
+    }
+    out
+}

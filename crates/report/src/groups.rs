@@ -1,0 +1,160 @@
+//! Runs grouped by (algorithm, preset, hidden) in the chapter's order, and each group's metrics
+//! across seeds.
+
+use std::collections::BTreeMap;
+
+use anyhow::{Context, bail};
+
+use crate::RunLog;
+use crate::metrics::{
+    SMOOTHING, bootstrap_ci, iqm, mean_curve, median, median_with_unsolved, rise_time,
+    settling_time, trailing_mean,
+};
+
+/// The chapter's algorithms in its table's order, with its names.
+pub const ALGOS: [(&str, &str); 7] = [
+    ("dqn", "DQN"),
+    ("per", "DQN + Per"),
+    ("ddqn", "DDQN"),
+    ("d3qn", "D3QN"),
+    ("reinforce", "Reinforce"),
+    ("a3c", "A3C"),
+    ("a2c", "A2C"),
+];
+
+/// The metrics of one (algorithm, preset, hidden) group.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GroupReport {
+    /// Algorithm name.
+    pub algo: String,
+    /// Preset name.
+    pub preset: String,
+    /// Hidden width.
+    pub hidden: usize,
+    /// Runs (seeds) in the group.
+    pub seeds: usize,
+    /// Episodes per run used (the shortest run's).
+    pub episodes: usize,
+    /// Mean of all returns.
+    pub mean_reward: f64,
+    /// Largest return.
+    pub max_reward: f64,
+    /// Rise time of the smoothed mean curve.
+    pub rise_time: Option<usize>,
+    /// Settling time of the smoothed mean curve.
+    pub settling_time: Option<usize>,
+    /// Runs that solved.
+    pub solved_runs: usize,
+    /// Median episodes to solve (unsolved counted as never).
+    pub solved_episode_median: Option<f64>,
+    /// Median env steps to solve.
+    pub solved_env_steps_median: Option<f64>,
+    /// Median seconds to solve.
+    pub solved_wall_s_median: Option<f64>,
+    /// Median evaluation return.
+    pub eval_return_median: Option<f64>,
+    /// IQM of the per-run mean returns.
+    pub mean_reward_iqm: f64,
+    /// 95 % bootstrap interval of the mean of per-run mean returns.
+    pub mean_reward_ci: (f64, f64),
+    /// The smoothed mean learning curve.
+    pub curve: Vec<f64>,
+    /// Per episode, the smallest smoothed per-run curve.
+    pub curve_low: Vec<f64>,
+    /// Per episode, the largest smoothed per-run curve.
+    pub curve_high: Vec<f64>,
+}
+
+/// Metrics of a group of runs of one (algorithm, preset, hidden); `band` is the settling band.
+pub fn group_report(runs: &[&RunLog], band: f64) -> anyhow::Result<GroupReport> {
+    let first = runs.first().context("a group needs at least one run")?;
+    let series: Vec<Vec<f64>> = runs.iter().map(|r| r.returns.clone()).collect();
+    let episodes = series.iter().map(Vec::len).min().unwrap_or(0);
+    if episodes == 0 {
+        bail!("run {} has no episodes", first.dir.display());
+    }
+    let truncated: Vec<Vec<f64>> = series.iter().map(|s| s[..episodes].to_vec()).collect();
+    let all: Vec<f64> = truncated.iter().flatten().copied().collect();
+    let mean_reward = all.iter().sum::<f64>() / all.len() as f64;
+    let max_reward = all.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    let curve = trailing_mean(&mean_curve(&truncated), SMOOTHING);
+    let smoothed: Vec<Vec<f64>> = truncated
+        .iter()
+        .map(|s| trailing_mean(s, SMOOTHING))
+        .collect();
+    let curve_low = (0..episodes)
+        .map(|i| smoothed.iter().map(|s| s[i]).fold(f64::INFINITY, f64::min))
+        .collect();
+    let curve_high = (0..episodes)
+        .map(|i| {
+            smoothed
+                .iter()
+                .map(|s| s[i])
+                .fold(f64::NEG_INFINITY, f64::max)
+        })
+        .collect();
+    let per_run_means: Vec<f64> = truncated
+        .iter()
+        .map(|s| s.iter().sum::<f64>() / s.len() as f64)
+        .collect();
+    let evals: Vec<f64> = runs.iter().filter_map(|r| r.eval_return_mean).collect();
+    Ok(GroupReport {
+        algo: first.algo.clone(),
+        preset: first.preset.clone(),
+        hidden: first.hidden,
+        seeds: runs.len(),
+        episodes,
+        mean_reward,
+        max_reward,
+        rise_time: rise_time(&curve),
+        settling_time: settling_time(&curve, band),
+        solved_runs: runs.iter().filter(|r| r.solved_episode.is_some()).count(),
+        solved_episode_median: median_with_unsolved(
+            &runs.iter().map(|r| r.solved_episode).collect::<Vec<_>>(),
+        ),
+        solved_env_steps_median: median_with_unsolved(
+            &runs.iter().map(|r| r.solved_env_steps).collect::<Vec<_>>(),
+        ),
+        solved_wall_s_median: median_with_unsolved(
+            &runs.iter().map(|r| r.solved_wall_s).collect::<Vec<_>>(),
+        ),
+        eval_return_median: median(&evals),
+        mean_reward_iqm: iqm(&per_run_means).unwrap_or(mean_reward),
+        mean_reward_ci: bootstrap_ci(&per_run_means, 2000).unwrap_or((mean_reward, mean_reward)),
+        curve,
+        curve_low,
+        curve_high,
+    })
+}
+
+fn algo_rank(algo: &str) -> usize {
+    ALGOS
+        .iter()
+        .position(|(a, _)| *a == algo)
+        .unwrap_or(ALGOS.len())
+}
+
+/// Display name of an algorithm.
+pub fn paper_name(algo: &str) -> &str {
+    ALGOS
+        .iter()
+        .find(|(a, _)| *a == algo)
+        .map_or(algo, |(_, n)| n)
+}
+
+/// Groups runs by (algorithm, preset, hidden), in the chapter's order.
+pub fn group_runs(runs: &[RunLog], band: f64) -> anyhow::Result<Vec<GroupReport>> {
+    let mut groups: BTreeMap<(usize, String, String, usize), Vec<&RunLog>> = BTreeMap::new();
+    for run in runs {
+        groups
+            .entry((
+                algo_rank(&run.algo),
+                run.algo.clone(),
+                run.preset.clone(),
+                run.hidden,
+            ))
+            .or_default()
+            .push(run);
+    }
+    groups.values().map(|g| group_report(g, band)).collect()
+}

@@ -1,0 +1,65 @@
+//! Reading a run directory as a report sees it (through `runfiles`).
+
+use std::fs;
+use std::path::{Path, PathBuf};
+
+use anyhow::Context;
+
+/// One run as a report sees it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunLog {
+    /// Where it was read from.
+    pub dir: PathBuf,
+    /// Algorithm name.
+    pub algo: String,
+    /// Preset name.
+    pub preset: String,
+    /// Hidden width.
+    pub hidden: usize,
+    /// Seed.
+    pub seed: u64,
+    /// Episode returns in order.
+    pub returns: Vec<f64>,
+    /// Episodes to solve (None: never).
+    pub solved_episode: Option<f64>,
+    /// Env steps to solve.
+    pub solved_env_steps: Option<f64>,
+    /// Seconds to solve.
+    pub solved_wall_s: Option<f64>,
+    /// Mean greedy evaluation return.
+    pub eval_return_mean: Option<f64>,
+}
+
+/// Reads a run directory through the run files' schema (`runfiles`).
+pub fn load_run(dir: &Path) -> anyhow::Result<RunLog> {
+    let summary_path = dir.join(runfiles::SUMMARY);
+    let text = fs::read_to_string(&summary_path).with_context(|| {
+        format!(
+            "{} is not a finished run (cannot read {})",
+            dir.display(),
+            runfiles::SUMMARY
+        )
+    })?;
+    let summary: runfiles::Summary = serde_json::from_str(&text)
+        .with_context(|| format!("{} is not a run's summary", summary_path.display()))?;
+    let episodes_path = dir.join(runfiles::EPISODES);
+    let text = fs::read_to_string(&episodes_path)
+        .with_context(|| format!("cannot read {}", episodes_path.display()))?;
+    let episodes = runfiles::parse_episodes(&text)
+        .with_context(|| format!("reading {}", episodes_path.display()))?;
+    Ok(RunLog {
+        dir: dir.to_owned(),
+        algo: summary.algo,
+        preset: summary.preset,
+        hidden: summary.hidden,
+        seed: summary.seed,
+        returns: episodes
+            .iter()
+            .map(|e| f64::from(e.record.episode_return))
+            .collect(),
+        solved_episode: summary.solved_episode.map(|v| v as f64),
+        solved_env_steps: summary.solved_env_steps.map(|v| v as f64),
+        solved_wall_s: summary.solved_wall_s,
+        eval_return_mean: Some(summary.eval_return_mean),
+    })
+}
