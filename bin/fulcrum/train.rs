@@ -326,7 +326,10 @@ pub fn clean(run_id: Option<&str>) -> anyhow::Result<()> {
     for id in ids {
         let run = roles::role::RunId::new(&id).with_context(|| format!("--run-id {id:?}"))?;
         match roles::role::clean_run(&run) {
-            Ok(n) => println!("clean: run {id}: removed {n} files"),
+            Ok(n) => println!(
+                "clean: run {id}: removed {n} file{}",
+                if n == 1 { "" } else { "s" }
+            ),
             Err(e) => {
                 failed += 1;
                 eprintln!("clean: run {id}: {e:#}");

@@ -651,15 +651,13 @@ fn clean_removes_what_a_killed_run_left() {
         child.wait().expect("reaped");
     }
     let run = roles::role::run_id_of(&dir).expect("id");
-    assert!(
-        !roles::role::run_files(&run).expect("listing").is_empty(),
-        "a killed run leaves files"
-    );
+    let left = roles::role::run_file_count(&run).expect("counting");
+    assert!(left > 1, "a killed run leaves files ({left})");
     let out = fulcrum(&["clean", "--run-id", run.as_str()]);
     assert!(out.status.success(), "{}", text(&out.stderr));
     assert!(
-        text(&out.stdout).contains("removed"),
-        "{}",
+        text(&out.stdout).contains(&format!("removed {left} files")),
+        "{left} files were left: {}",
         text(&out.stdout)
     );
     assert_no_files_left(&dir);

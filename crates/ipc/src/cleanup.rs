@@ -120,6 +120,18 @@ pub fn run_files(run: &RunId) -> Result<Vec<PathBuf>, PortError> {
     Ok(out)
 }
 
+/// How many files `run` has: every file with its prefix, and each file inside a directory with its
+/// prefix (a node directory holds several), counted on disk.
+pub fn run_file_count(run: &RunId) -> Result<usize, PortError> {
+    fn count(path: &Path) -> usize {
+        match std::fs::read_dir(path) {
+            Ok(entries) => entries.flatten().map(|e| count(&e.path())).sum(),
+            Err(_) => usize::from(path.exists()),
+        }
+    }
+    Ok(run_files(run)?.iter().map(|p| count(p)).sum())
+}
+
 /// Takes group and other permissions off every file of `run` and off the node directories that
 /// hold its node files, so that only the owning user can open them. iceoryx2 creates them
 /// owner-only already, except its 16-byte `…global_mgmt` file (`rw-rw-rw-`) and the node
@@ -192,8 +204,10 @@ pub enum CleanError {
 }
 
 /// Cleans dead nodes, then removes every file with the run's prefix; refuses while a node of the
-/// run is alive. Returns the number of files removed.
+/// run is alive. Returns the number of files removed (by either way, those inside removed
+/// directories included).
 pub fn remove_run_files(run: &RunId) -> Result<usize, CleanError> {
+    let before = run_file_count(run)?;
     cleanup_dead_nodes(run)?;
     let alive: Vec<String> = nodes(run)?
         .into_iter()
@@ -206,7 +220,6 @@ pub fn remove_run_files(run: &RunId) -> Result<usize, CleanError> {
             names: alive.join(", "),
         });
     }
-    let mut removed = 0;
     for path in run_files(run)? {
         let result = if path.is_dir() {
             std::fs::remove_dir_all(&path)
@@ -214,12 +227,14 @@ pub fn remove_run_files(run: &RunId) -> Result<usize, CleanError> {
             std::fs::remove_file(&path)
         };
         match result {
-            Ok(()) => removed += 1,
+            Ok(()) => {}
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
             Err(source) => return Err(CleanError::Io { path, source }),
         }
     }
-    Ok(removed)
+    // Counted as files on disk before and after, whichever way they went: iceoryx2's dead-node
+    // cleanup removes most of them, and a node directory is one path but several files.
+    Ok(before.saturating_sub(run_file_count(run)?))
 }
 
 /// Run ids that have files in shared memory (for `fulcrum clean` without `--run-id`).

@@ -120,6 +120,12 @@ pub fn run_files(run: &RunId) -> anyhow::Result<Vec<std::path::PathBuf>> {
     Ok(ipc::cleanup::run_files(run)?)
 }
 
+/// How many files `run` has in shared memory and iceoryx2's directories (those inside a node
+/// directory counted one by one).
+pub fn run_file_count(run: &RunId) -> anyhow::Result<usize> {
+    Ok(ipc::cleanup::run_file_count(run)?)
+}
+
 /// Set when a role should finish (a signal, or the launcher in thread mode).
 #[derive(Debug, Clone, Default)]
 pub struct StopFlag(Arc<AtomicBool>);
