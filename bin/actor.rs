@@ -2,13 +2,12 @@
 
 use std::process::ExitCode;
 
-use clap::Parser;
 use roles::cli::RoleArgs;
 use roles::role::Role;
 
 /// One actor of a run: steps its envs with the learner's params and sends what it saw.
-#[derive(Debug, Parser)]
-#[command(name = "actor", version, about)]
+#[derive(Debug, clap::Parser)]
+#[command(name = "actor", version)]
 struct Cli {
     /// This actor's index (0 to actors - 1).
     #[arg(long)]
@@ -18,6 +17,7 @@ struct Cli {
 }
 
 fn main() -> ExitCode {
-    let cli = Cli::parse();
+    // Any index will do for choosing the flags its `--help` shows.
+    let cli: Cli = roles::cli::parse_for(Role::Actor(0));
     roles::cli::role_main(Role::Actor(cli.actor_idx), &cli.role)
 }

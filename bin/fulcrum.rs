@@ -1,12 +1,15 @@
 //! `fulcrum`: the command line. Parses flags, runs one command, maps the outcome to an exit code.
 //!
 //! Exit codes: 0 success, 1 a check failed (e.g. parity found a mismatch), 2 an error (bad flags,
-//! unreadable or malformed input), printed with its chain of causes.
+//! unreadable or malformed input), printed with its chain of causes, 130 a training run
+//! interrupted (Ctrl-C, SIGTERM). Output goes through `roles::say!`, so a closed pipe drops lines
+//! instead of panicking.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use clap::{Parser, Subcommand, ValueEnum};
+use clap::parser::ValueSource;
+use clap::{ArgMatches, CommandFactory as _, FromArgMatches as _, Parser, Subcommand, ValueEnum};
 
 #[path = "fulcrum/reproduce.rs"]
 mod reproduce;
@@ -15,7 +18,16 @@ mod train;
 
 /// Deep-RL on CartPole-v1 with actors and learners as separate processes.
 #[derive(Debug, Parser)]
-#[command(name = "fulcrum", version, about)]
+#[command(
+    name = "fulcrum",
+    version,
+    about,
+    after_help = "The role binaries learner, actor and replay-server (beside this one) start a \
+                  run's roles by hand: `train --prepare` prints their commands; see \
+                  deploy/README.md.\n\nExit codes: 0 success; 1 a check failed (parity); 2 an \
+                  error; 130 a training run interrupted by Ctrl-C or SIGTERM (train --resume \
+                  continues it)."
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -199,7 +211,9 @@ struct TrainArgs {
     #[arg(long)]
     run_dir: Option<PathBuf>,
     /// `distributed`: learner, actors (and replay server) as separate roles over shared memory;
-    /// `local`: the single-process reference trainer.
+    /// `local`: the single-process reference trainer (it refuses the flags that only the
+    /// distributed backend reads: --mode, --lockstep, --connect-timeout, --checkpoint-every,
+    /// --prepare, --resume).
     #[arg(long, value_enum, default_value_t = Backend::Distributed)]
     backend: Backend,
     /// Distributed roles as separate processes or as threads of this process.
@@ -220,9 +234,10 @@ struct TrainArgs {
     /// its roles by hand; start nothing (distributed backend; see deploy/README.md).
     #[arg(long)]
     prepare: bool,
-    /// Go on with the stopped or crashed run in this directory from its checkpoint.bin, with its
-    /// own config.toml (params version, episode and step counters continue; its logs are
-    /// appended to).
+    /// Go on with the stopped or crashed distributed run in this directory from its
+    /// checkpoint.bin, with its own config.toml (params version, episode and step counters
+    /// continue; its logs are appended to). With it, only --mode, --lockstep, --connect-timeout,
+    /// --checkpoint-every and --until-solved apply; the run's config sets everything else.
     #[arg(
         long,
         value_name = "RUN_DIR",
@@ -397,22 +412,16 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 },
             };
             if let Some(dir) = &args.resume {
-                train::resume(dir, &backend, args.until_solved)?;
-                return Ok(ExitCode::SUCCESS);
+                return Ok(train::resume(dir, &backend, args.until_solved)?.exit_code());
             }
-            if args.prepare && args.backend == Backend::Local {
-                anyhow::bail!(
-                    "--prepare writes a run for the distributed backend; drop --backend local"
-                );
-            }
-            train::train(
+            let ended = train::train(
                 args.config.as_deref(),
                 &args.overrides(),
                 args.run_dir.clone(),
                 &backend,
                 args.until_solved,
             )?;
-            Ok(ExitCode::SUCCESS)
+            Ok(ended.exit_code())
         }
         Command::Clean { run_id } => {
             train::clean(run_id.as_deref())?;
@@ -494,7 +503,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             ulp_tolerance,
         } => {
             let report = cartpole::reference::check_file(&file)?;
-            println!("{}", report.summary_line());
+            roles::say!("{}", report.summary_line());
             if report.passed(ulp_tolerance) {
                 Ok(ExitCode::SUCCESS)
             } else {
@@ -556,8 +565,46 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     }
 }
 
+/// The flags only the distributed backend reads (argument id, flag).
+const DISTRIBUTED_ONLY: [(&str, &str); 6] = [
+    ("mode", "--mode"),
+    ("lockstep", "--lockstep"),
+    ("connect_timeout", "--connect-timeout"),
+    ("checkpoint_every", "--checkpoint-every"),
+    ("prepare", "--prepare"),
+    ("resume", "--resume"),
+];
+
+/// The distributed-only flags given on the command line of a `train --backend local`, which
+/// would do nothing there.
+fn ignored_by_local(train: &ArgMatches) -> Vec<&'static str> {
+    if train.get_one::<Backend>("backend") != Some(&Backend::Local) {
+        return Vec::new();
+    }
+    DISTRIBUTED_ONLY
+        .iter()
+        .filter(|(id, _)| train.value_source(id) == Some(ValueSource::CommandLine))
+        .map(|(_, flag)| *flag)
+        .collect()
+}
+
 fn main() -> ExitCode {
-    let cli = Cli::parse();
+    let matches = Cli::command().get_matches();
+    let cli = Cli::from_arg_matches(&matches).unwrap_or_else(|e| e.exit());
+    if let Some(train) = matches.subcommand_matches("train") {
+        let ignored = ignored_by_local(train);
+        if !ignored.is_empty() {
+            Cli::command()
+                .error(
+                    clap::error::ErrorKind::ArgumentConflict,
+                    format!(
+                        "{} only apply to the distributed backend; drop them, or --backend local",
+                        ignored.join(", ")
+                    ),
+                )
+                .exit();
+        }
+    }
     roles::cli::init_tracing();
     match run(cli) {
         Ok(code) => code,

@@ -3,18 +3,18 @@
 
 use std::process::ExitCode;
 
-use clap::Parser;
 use roles::cli::RoleArgs;
 use roles::role::Role;
 
 /// The learner of a run: learns from the actors, publishes params, writes the run's logs.
-#[derive(Debug, Parser)]
-#[command(name = "learner", version, about)]
+#[derive(Debug, clap::Parser)]
+#[command(name = "learner", version)]
 struct Cli {
     #[command(flatten)]
     role: RoleArgs,
 }
 
 fn main() -> ExitCode {
-    roles::cli::role_main(Role::Learner, &Cli::parse().role)
+    let cli: Cli = roles::cli::parse_for(Role::Learner);
+    roles::cli::role_main(Role::Learner, &cli.role)
 }

@@ -2,18 +2,18 @@
 
 use std::process::ExitCode;
 
-use clap::Parser;
 use roles::cli::RoleArgs;
 use roles::role::Role;
 
 /// The replay server of a run: inserts the actors' rollouts, serves the learner's batches.
-#[derive(Debug, Parser)]
-#[command(name = "replay-server", version, about)]
+#[derive(Debug, clap::Parser)]
+#[command(name = "replay-server", version)]
 struct Cli {
     #[command(flatten)]
     role: RoleArgs,
 }
 
 fn main() -> ExitCode {
-    roles::cli::role_main(Role::ReplayServer, &Cli::parse().role)
+    let cli: Cli = roles::cli::parse_for(Role::ReplayServer);
+    roles::cli::role_main(Role::ReplayServer, &cli.role)
 }

@@ -185,7 +185,7 @@ pub fn reproduce(grid: &Grid) -> anyhow::Result<()> {
     let wall_s = start.elapsed().as_secs_f64();
     let dirs: Vec<PathBuf> = jobs.iter().map(|j| j.dir.clone()).collect();
     report(&dirs, &grid.out, grid.band)?;
-    println!(
+    roles::say!(
         "reproduce: {} runs in {wall_s:.1} s with {} workers; report in {}",
         jobs.len(),
         grid.jobs,
@@ -202,9 +202,9 @@ pub fn report(dirs: &[PathBuf], out: &Path, band: f64) -> anyhow::Result<()> {
         .collect::<anyhow::Result<Vec<_>>>()?;
     let groups = report::group_runs(&runs, band)?;
     let written = report::write_report(&groups, out)?;
-    print!("{}", report::table_md(&groups));
+    roles::stdout::text(&report::table_md(&groups));
     for path in written {
-        println!("wrote {}", path.display());
+        roles::say!("wrote {}", path.display());
     }
     Ok(())
 }

@@ -106,14 +106,15 @@ pub enum Backend {
     },
 }
 
-/// Trains with `backend` and prints the summary.
+/// Trains with `backend` and prints the summary (`--prepare`: writes the run and prints how to
+/// start its roles, which is complete).
 pub fn train(
     config_file: Option<&Path>,
     overrides: &Overrides,
     run_dir: Option<PathBuf>,
     backend: &Backend,
     until_solved: bool,
-) -> anyhow::Result<()> {
+) -> anyhow::Result<Ended> {
     let config = config_file::resolve(config_file, overrides)?;
     let path = run_dir.unwrap_or_else(|| default_run_dir(&config));
     let run_dir = RunDir::create_new(&path)?;
@@ -123,7 +124,8 @@ pub fn train(
         ..
     } = backend
     {
-        return prepare(&config, &run_dir, *lockstep, until_solved);
+        prepare(&config, &run_dir, *lockstep, until_solved)?;
+        return Ok(Ended::Complete);
     }
     let stop = stop_on_signals()?;
     let mut progress = ProgressDisplay::new(config.episodes);
@@ -139,7 +141,7 @@ pub fn train(
 
 /// `train --resume DIR`: goes on with the stopped (or crashed) distributed run in DIR from its
 /// checkpoint, with its own config.toml; `episodes.jsonl` and the logs are appended to.
-pub fn resume(path: &Path, backend: &Backend, until_solved: bool) -> anyhow::Result<()> {
+pub fn resume(path: &Path, backend: &Backend, until_solved: bool) -> anyhow::Result<Ended> {
     if !matches!(
         backend,
         Backend::Distributed {
@@ -168,8 +170,18 @@ pub fn resume(path: &Path, backend: &Backend, until_solved: bool) -> anyhow::Res
     }
     let checkpoint_path = run_dir.checkpoint_path();
     if !checkpoint_path.exists() {
+        if let Ok(summary) = run_dir.read_summary()
+            && summary.backend == "local"
+        {
+            bail!(
+                "{} was trained with the local backend, which keeps no checkpoint: --resume \
+                 continues distributed runs only",
+                path.display()
+            );
+        }
         bail!(
-            "{} has no checkpoint.bin: nothing to resume from (its learner never started)",
+            "{} has no checkpoint.bin: nothing to resume from (a distributed run's learner \
+             writes one as it starts; the local backend writes none)",
             path.display()
         );
     }
@@ -192,7 +204,7 @@ pub fn resume(path: &Path, backend: &Backend, until_solved: bool) -> anyhow::Res
         "resuming {}",
         path.display()
     );
-    println!(
+    roles::say!(
         "resuming {} from its checkpoint: learner step {}, {} env steps, {} episodes logged",
         path.display(),
         cp.learner_steps,
@@ -215,22 +227,49 @@ fn stop_on_signals() -> anyhow::Result<StopFlag> {
     Ok(stop)
 }
 
+/// How a training command ended (its exit code tells a script which).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Ended {
+    /// The run did what it was asked: its episode budget, or solved with `--until-solved`.
+    Complete,
+    /// Ctrl-C or SIGTERM stopped it early (its files are written, `--resume` continues it).
+    Interrupted,
+}
+
+impl Ended {
+    /// 0 for a complete run; 130 for an interrupted one, as a shell reports a command ended by
+    /// SIGINT (SIGTERM too: the stop is the same).
+    pub fn exit_code(self) -> std::process::ExitCode {
+        match self {
+            Ended::Complete => std::process::ExitCode::SUCCESS,
+            Ended::Interrupted => std::process::ExitCode::from(INTERRUPTED_EXIT),
+        }
+    }
+}
+
+/// The exit code of an interrupted run.
+pub const INTERRUPTED_EXIT: u8 = 130;
+
 /// Ends the display and prints how the run ended.
 fn finish(
     progress: ProgressDisplay,
     summary: anyhow::Result<Summary>,
     run_dir: &RunDir,
-) -> anyhow::Result<()> {
+) -> anyhow::Result<Ended> {
     progress.finish();
     let summary = summary?;
     if summary.stopped_early {
-        println!(
+        roles::say!(
             "interrupted: the run stopped early after {} episodes",
             summary.episodes
         );
     }
     print_summary(&summary, run_dir.path());
-    Ok(())
+    Ok(if summary.stopped_early {
+        Ended::Interrupted
+    } else {
+        Ended::Complete
+    })
 }
 
 fn run_distributed(
@@ -295,21 +334,32 @@ fn prepare(
     let ctx = RunContext::open(run_dir.path(), None)?;
     let dir = run_dir.path().display();
     let flag = if lockstep { " --lockstep" } else { "" };
-    println!(
+    roles::say!(
         "prepared run {} in {dir} ({} actors); start its roles, in any order:",
         ctx.run.as_str(),
         config.actors
     );
+    let bin = |name: &str| role_binary(name);
     if config.algo.is_value_based() {
-        println!("  replay-server --run-dir {dir}");
+        roles::say!("  {} --run-dir {dir}", bin("replay-server"));
     }
     let until = if until_solved { " --until-solved" } else { "" };
-    println!("  learner --run-dir {dir}{until}");
+    roles::say!("  {} --run-dir {dir}{until}", bin("learner"));
     for k in 0..config.actors {
-        println!("  actor --run-dir {dir} --actor-idx {k}{flag}");
+        roles::say!("  {} --run-dir {dir} --actor-idx {k}{flag}", bin("actor"));
     }
-    println!("the learner writes the summary when the run ends; stop it early with SIGTERM");
+    roles::say!("the learner writes the summary when the run ends; stop it early with SIGTERM");
     Ok(())
+}
+
+/// How to call the role binary `name`: its path beside this `fulcrum` (cargo builds them into
+/// one directory), or the bare name (on the PATH) when it is not there.
+fn role_binary(name: &str) -> String {
+    std::env::current_exe()
+        .ok()
+        .and_then(|exe| Some(exe.parent()?.join(name)))
+        .filter(|path| path.is_file())
+        .map_or_else(|| name.to_owned(), |path| path.display().to_string())
 }
 
 /// `fulcrum clean`: removes the shared-memory files of `run_id`, or of every run that has files
@@ -320,13 +370,13 @@ pub fn clean(run_id: Option<&str>) -> anyhow::Result<()> {
         None => roles::role::runs_with_files(),
     };
     if ids.is_empty() {
-        println!("clean: no run has files left in shared memory");
+        roles::say!("clean: no run has files left in shared memory");
     }
     let mut failed = 0;
     for id in ids {
         let run = roles::role::RunId::new(&id).with_context(|| format!("--run-id {id:?}"))?;
         match roles::role::clean_run(&run) {
-            Ok(n) => println!(
+            Ok(n) => roles::say!(
                 "clean: run {id}: removed {n} file{}",
                 if n == 1 { "" } else { "s" }
             ),
@@ -344,7 +394,7 @@ pub fn clean(run_id: Option<&str>) -> anyhow::Result<()> {
 }
 
 fn print_summary(s: &Summary, dir: &Path) {
-    println!(
+    roles::say!(
         "{} ({} preset, hidden {}, seed {}, {} backend): {} episodes, {} env steps, {} learner steps in {:.2} s ({:.0} env steps/s)",
         s.algo,
         s.preset,
@@ -358,16 +408,18 @@ fn print_summary(s: &Summary, dir: &Path) {
         s.env_steps as f64 / s.wall_s.max(1e-9)
     );
     match (s.solved_episode, s.solved_env_steps, s.solved_wall_s) {
-        (Some(ep), Some(steps), Some(secs)) => println!(
+        (Some(ep), Some(steps), Some(secs)) => roles::say!(
             "solved (10-episode mean >= 475) at episode {ep}, {steps} env steps, {secs:.2} s"
         ),
-        _ => println!("not solved (the 10-episode mean never reached 475)"),
+        _ => roles::say!("not solved (the 10-episode mean never reached 475)"),
     }
-    println!(
+    roles::say!(
         "mean training return {:.1}; greedy evaluation: mean return {:.1} over {} episodes",
-        s.mean_return, s.eval_return_mean, s.eval_episodes
+        s.mean_return,
+        s.eval_return_mean,
+        s.eval_episodes
     );
-    println!("run directory: {}", dir.display());
+    roles::say!("run directory: {}", dir.display());
 }
 
 /// `fulcrum eval`: a run directory (its snapshot.bin) or a snapshot file inside a run directory.
@@ -401,7 +453,7 @@ pub fn eval(target: &Path, episodes: u32) -> anyhow::Result<()> {
     let mean = returns.iter().map(|&r| f64::from(r)).sum::<f64>() / n;
     let min = returns.iter().copied().fold(f32::INFINITY, f32::min);
     let max = returns.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-    println!(
+    roles::say!(
         "eval: episodes={} mean_return={mean:.1} min_return={min} max_return={max} params_version={}",
         returns.len(),
         snap.params_version

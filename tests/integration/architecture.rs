@@ -1,4 +1,4 @@
-//! The dependency arrows of DESIGN.md §1, checked on `cargo metadata`.
+//! The dependency arrows of ARCHITECTURE.md §2, checked on `cargo metadata`.
 //!
 //! Allowed: `rl -> nn, cartpole, runfiles`; `roles -> rl, ipc, runfiles`; `launch -> roles, runfiles`;
 //! `report -> runfiles`; `bench -> roles, report`; `properties -> roles`; root -> roles, launch,
@@ -206,4 +206,38 @@ fn the_unused_rule_catches_an_edge_no_code_names() {
     assert_eq!(unused_edges(&graph, code), ["launch -> rl"]);
     let graph: Graph = [("p".to_owned(), vec!["tiny-skia".to_owned()])].into();
     assert!(unused_edges(&graph, |_| "tiny_skia::Pixmap".to_owned()).is_empty());
+}
+
+#[test]
+fn the_documents_cite_only_documents_that_exist() {
+    // The README once cited a design document the repository did not have.
+    let root = crate::repo_root();
+    let docs = [
+        "README.md",
+        "ARCHITECTURE.md",
+        "deploy/README.md",
+        "tests/fuzz/README.md",
+        "tests/data/README.md",
+    ];
+    // Files the commands write, named in the documents as outputs.
+    let outputs = ["table.md"];
+    let mut missing = Vec::new();
+    for doc in docs {
+        let path = root.join(doc);
+        let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{doc}: {e}"));
+        let dir = path.parent().expect("a document's directory").to_path_buf();
+        for word in text.split(|c: char| !(c.is_ascii_alphanumeric() || "_./-".contains(c))) {
+            let name = word.trim_end_matches('.');
+            if !name.ends_with(".md") || outputs.contains(&name) || name.starts_with("../") {
+                continue;
+            }
+            if !root.join(name).exists() && !dir.join(name).exists() {
+                missing.push(format!("{doc} cites {name}"));
+            }
+        }
+    }
+    assert!(
+        missing.is_empty(),
+        "documents that do not exist: {missing:?}"
+    );
 }

@@ -390,3 +390,107 @@ fn bench_solve_refuses_a_bad_config_file_by_name_before_any_run() {
         assert!(text(&out.stdout).is_empty(), "{}", text(&out.stdout));
     }
 }
+
+/// Runs `fulcrum args` with its standard output a pipe whose reader is already gone (`| head`
+/// that has had its lines).
+fn with_stdout_closed(args: &[&str]) -> std::process::Output {
+    use std::process::{Command, Stdio};
+    let mut child = Command::new(env!("CARGO_BIN_EXE_fulcrum"))
+        .args(args)
+        .env("RUST_LOG", "warn")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("fulcrum runs");
+    drop(child.stdout.take());
+    child.wait_with_output().expect("wait")
+}
+
+#[test]
+fn a_closed_standard_output_is_not_an_error() {
+    // It panicked (exit 101) on the first line it could not write.
+    let file = super::reference_file();
+    let out = with_stdout_closed(&["parity", file.to_str().expect("utf-8 path")]);
+    assert_eq!(out.status.code(), Some(0), "{}", text(&out.stderr));
+    assert!(
+        !text(&out.stderr).contains("panicked"),
+        "{}",
+        text(&out.stderr)
+    );
+    // A run goes on to its end and writes its files.
+    let dir = tempfile::tempdir().expect("tempdir");
+    let run = dir.path().join("run");
+    let run_arg = run.to_str().expect("utf-8 path");
+    let out = with_stdout_closed(&[
+        "train",
+        "--backend",
+        "local",
+        "--algo",
+        "a2c",
+        "--episodes",
+        "5",
+        "--run-dir",
+        run_arg,
+    ]);
+    assert_eq!(out.status.code(), Some(0), "{}", text(&out.stderr));
+    assert!(run.join("summary.json").is_file());
+    let out = with_stdout_closed(&["report", run_arg, "--out", run_arg]);
+    assert_eq!(out.status.code(), Some(0), "{}", text(&out.stderr));
+    assert!(run.join("table.md").is_file());
+}
+
+#[test]
+fn each_role_binary_describes_itself_and_shows_only_the_flags_it_reads() {
+    let help = |bin: &str| {
+        let out = std::process::Command::new(bin)
+            .arg("--help")
+            .output()
+            .expect("runs");
+        assert!(out.status.success(), "{bin}: {}", text(&out.stderr));
+        text(&out.stdout)
+    };
+    // (binary, its description's start, flags it reads, flags it does not)
+    let cases = [
+        (
+            env!("CARGO_BIN_EXE_actor"),
+            "One actor of a run",
+            &[
+                "--actor-idx",
+                "--lockstep",
+                "--connect-timeout",
+                "--restart",
+            ][..],
+            &["--checkpoint-every", "--until-solved"][..],
+        ),
+        (
+            env!("CARGO_BIN_EXE_learner"),
+            "The learner of a run",
+            &["--checkpoint-every", "--until-solved", "--lockstep"][..],
+            &["--restart"][..],
+        ),
+        (
+            env!("CARGO_BIN_EXE_replay-server"),
+            "The replay server of a run",
+            &["--connect-timeout"][..],
+            &[
+                "--lockstep",
+                "--checkpoint-every",
+                "--until-solved",
+                "--restart",
+            ][..],
+        ),
+    ];
+    for (bin, about, shown, hidden) in cases {
+        let text = help(bin);
+        assert!(text.starts_with(about), "{bin}: {text}");
+        for flag in shown {
+            assert!(text.contains(flag), "{bin} --help lacks {flag}: {text}");
+        }
+        for flag in hidden {
+            assert!(!text.contains(flag), "{bin} --help shows {flag}: {text}");
+        }
+    }
+    let fulcrum_help = help(env!("CARGO_BIN_EXE_fulcrum"));
+    assert!(fulcrum_help.contains("learner, actor and replay-server"));
+    assert!(fulcrum_help.contains("130"));
+}

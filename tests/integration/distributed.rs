@@ -146,7 +146,7 @@ fn synchronous_families_equal_the_local_backend_in_process_and_thread_mode() {
     let cases: [(&str, &[&str]); 5] = [
         ("a2c", &["--episodes", "80"]),
         ("reinforce", &["--episodes", "80"]),
-        // The DQN family and A3C in lock-step: DDQN with one actor as DESIGN §5 asks, prioritized
+        // The DQN family and A3C in lock-step: DDQN with one actor as ARCHITECTURE §5 asks, prioritized
         // replay (priority updates cross to the replay server) with two, A3C with two.
         ("ddqn", &["--episodes", "40", "--actors", "1", "--lockstep"]),
         ("per", &["--episodes", "50", "--lockstep"]),
@@ -287,7 +287,7 @@ pub(crate) fn start_endless_run(dir: &Path, algo: &str) -> RunningTrain {
     )
 }
 
-/// Ctrl-C to a `fulcrum train`: it must end cleanly.
+/// Ctrl-C to a `fulcrum train`: it must end cleanly, with the exit code of an interrupted run.
 pub(crate) fn interrupt(mut run: RunningTrain) {
     let mut child = run.0.take().expect("a running train");
     // SAFETY: kill(2) on the child we spawned: SIGINT, as Ctrl-C would.
@@ -295,9 +295,10 @@ pub(crate) fn interrupt(mut run: RunningTrain) {
         libc::kill(child.id() as libc::pid_t, libc::SIGINT);
     }
     let status = child.wait().expect("wait");
-    assert!(
-        status.success(),
-        "an interrupted run must end cleanly: {status}"
+    assert_eq!(
+        status.code(),
+        Some(130),
+        "an interrupted run must end cleanly, saying it was interrupted: {status}"
     );
 }
 
@@ -552,6 +553,39 @@ fn deploy_configs_are_the_tuned_presets_resolved_and_the_override_fits_the_dqn_f
         let mut back = fast.clone();
         back.dqn.samples_per_insert = tuned.dqn.samples_per_insert;
         assert_eq!(back, tuned, "{}", algo.name());
+        // The README's figure for what a resumed run refills is the presets' own.
+        let readme = fs::read_to_string(crate::repo_root().join("README.md")).expect("README");
+        let readme = readme.split_whitespace().collect::<Vec<_>>().join(" ");
+        let claim = format!(
+            "`dqn.min_size`: {} transitions in the tuned presets",
+            tuned.dqn.min_size
+        );
+        assert!(readme.contains(&claim), "the README does not say {claim:?}");
+    }
+}
+
+#[test]
+fn prepare_prints_the_commands_that_start_the_roles_with_their_paths() {
+    let root = tempfile::tempdir().expect("tempdir");
+    let dir = root.path().join("by-hand");
+    let out = fulcrum(&[
+        "train",
+        "--algo",
+        "ddqn",
+        "--prepare",
+        "--run-dir",
+        path(&dir),
+    ]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let stdout = text(&out.stdout);
+    // The binaries beside this fulcrum, as deploy/README.md calls them.
+    for (bin, rest) in [
+        (env!("CARGO_BIN_EXE_replay-server"), String::new()),
+        (env!("CARGO_BIN_EXE_learner"), String::new()),
+        (env!("CARGO_BIN_EXE_actor"), " --actor-idx 1".to_owned()),
+    ] {
+        let line = format!("  {bin} --run-dir {}{rest}", path(&dir));
+        assert!(stdout.lines().any(|l| l == line), "no {line:?} in {stdout}");
     }
 }
 

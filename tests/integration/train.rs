@@ -225,6 +225,35 @@ fn bad_train_input_gets_clear_errors_and_keeps_existing_runs() {
         "{}",
         text(&out.stderr)
     );
+    // The distributed backend's flags would do nothing with the local one: refused by name.
+    for (flag, value) in [
+        ("--mode", Some("thread")),
+        ("--lockstep", None),
+        ("--connect-timeout", Some("5")),
+        ("--checkpoint-every", Some("10")),
+        ("--prepare", None),
+    ] {
+        let run_dir = root.path().join("ignored");
+        let mut args = vec!["train", "--backend", "local", "--episodes", "2", flag];
+        args.extend(value);
+        args.extend(["--run-dir", run_dir.to_str().expect("utf-8")]);
+        let out = fulcrum(&args);
+        assert_eq!(out.status.code(), Some(2), "{flag}");
+        assert!(
+            text(&out.stderr).contains(&format!("{flag} only apply to the distributed backend")),
+            "{flag}: {}",
+            text(&out.stderr)
+        );
+        assert!(!run_dir.exists(), "{flag}: nothing written");
+    }
+    // A local run keeps no checkpoint: resuming it says so (it said its learner never started).
+    let out = fulcrum(&["train", "--resume", dir.to_str().expect("utf-8")]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        text(&out.stderr).contains("trained with the local backend"),
+        "{}",
+        text(&out.stderr)
+    );
     fs::write(dir.join("snapshot.bin"), b"garbage").expect("write");
     let out = fulcrum(&["eval", dir.to_str().expect("utf-8")]);
     assert_eq!(out.status.code(), Some(2));
@@ -272,9 +301,11 @@ fn an_interrupted_run_stops_cleanly_and_keeps_its_logs() {
             .expect("kill");
         assert!(status.success());
         let out = child.wait_with_output().expect("wait");
-        assert!(
-            out.status.success(),
-            "{signal}: clean exit, got {:?}",
+        // Not 0: a script can tell an interrupted run from a finished one.
+        assert_eq!(
+            out.status.code(),
+            Some(130),
+            "{signal}: the exit code of an interrupted run, got {:?}",
             out.status
         );
         assert!(

@@ -258,7 +258,7 @@ pub fn faults(seeds: u64) -> anyhow::Result<()> {
             }
             clean += u64::from(files_left == 0);
             let Ok(sum) = summary else {
-                println!(
+                roles::say!(
                     "faults scenario={} algo={} seed={seed} kills={kills} completed=false files_left={files_left} error={}",
                     s.name,
                     s.algo,
@@ -270,7 +270,7 @@ pub fn faults(seeds: u64) -> anyhow::Result<()> {
             completed += u64::from(done);
             solved += u64::from(sum.solved_episode.is_some());
             let opt = |v: Option<u64>| v.map_or("none".to_owned(), |v| v.to_string());
-            println!(
+            roles::say!(
                 "faults scenario={} algo={} seed={seed} kills={kills} completed={done} episodes={} solved_episode={} solved_wall_s={} wall_s={:.2} actor_restarts={} replay_server_restarts={} resumes={} eval_return_mean={:.1} files_left={files_left}",
                 s.name,
                 s.algo,
@@ -285,7 +285,7 @@ pub fn faults(seeds: u64) -> anyhow::Result<()> {
                 sum.eval_return_mean,
             );
         }
-        println!(
+        roles::say!(
             "faults scenario={} seeds={seeds} completed={completed} solved={solved} clean={clean}",
             s.name
         );

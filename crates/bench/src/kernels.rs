@@ -40,7 +40,7 @@ pub fn env(seconds: f64) {
         }
         STEPS
     });
-    println!(
+    roles::say!(
         "bench env single steps_per_s={single:.0} ns_per_step={:.2}",
         1e9 / single
     );
@@ -59,7 +59,7 @@ pub fn env(seconds: f64) {
         }
         STEPS * N_ENVS as u64
     });
-    println!(
+    roles::say!(
         "bench env batch64 steps_per_s={batched:.0} ns_per_step={:.2}",
         1e9 / batched
     );
@@ -147,7 +147,7 @@ pub fn nn(seconds: f64) -> anyhow::Result<()> {
             }
             UPDATES
         });
-        println!(
+        roles::say!(
             "bench nn update batch={BATCH} hidden={hidden} params={} updates_per_s={updates:.0} us_per_update={:.2}",
             net.n_params(),
             1e6 / updates
@@ -165,7 +165,7 @@ pub fn nn(seconds: f64) -> anyhow::Result<()> {
             }
             CALLS
         });
-        println!(
+        roles::say!(
             "bench nn infer batch=1 hidden={hidden} latency_ns={:.0}",
             1e9 / infer
         );
@@ -180,7 +180,7 @@ pub fn nn(seconds: f64) -> anyhow::Result<()> {
             }
             CALLS * BATCH as u64
         });
-        println!(
+        roles::say!(
             "bench nn infer batch={BATCH} hidden={hidden} samples_per_s={batched:.0} ns_per_sample={:.1}",
             1e9 / batched
         );

@@ -230,7 +230,7 @@ fn run_one(
     }
     let s = RunDir::open_existing(dir)?.read_summary()?;
     let env_steps_per_s = s.env_steps as f64 / s.wall_s;
-    println!(
+    roles::say!(
         "bench scaling run algo={} hidden={hidden} mode={mode} actors={actors} envs_per_actor={envs} episodes={} env_steps={} learner_steps={} wall_s={:.3} env_steps_per_s={:.0} learner_steps_per_s={:.0} mean_policy_lag={:.2} command_s={:.2} cpu_s={:.2} cpu_util={:.2}",
         algo.name(),
         s.episodes,
@@ -258,13 +258,13 @@ pub fn scaling(bench: &ScalingBench) -> anyhow::Result<()> {
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     let root = std::env::temp_dir().join(format!("fulcrum-bench-scaling-{}", std::process::id()));
     std::fs::create_dir_all(&root).with_context(|| format!("cannot create {}", root.display()))?;
-    println!("bench scaling machine cores={cores}");
+    roles::say!("bench scaling machine cores={cores}");
     for &algo in &bench.algos {
         for &envs in &bench.envs_per_actor {
             // Costs, alone on one thread.
             let one = config(algo, bench.hidden, 1, envs);
             let actor = actor_rate(&one, bench.seconds);
-            println!(
+            roles::say!(
                 "bench scaling cost algo={} hidden={} envs_per_actor={envs} actor_env_steps_per_s={actor:.0}",
                 algo.name(),
                 bench.hidden
@@ -288,7 +288,7 @@ pub fn scaling(bench: &ScalingBench) -> anyhow::Result<()> {
                     env_steps_per_step: env_steps_per_learner_step(&c)
                         .context("a rollout length for every actor-critic config")?,
                 };
-                println!(
+                roles::say!(
                     "bench scaling cost algo={} hidden={} envs_per_actor={envs} learner_actors={n} learner_steps_per_s={:.0} env_steps_per_learner_step={} learner_bound_env_steps_per_s={:.0}",
                     algo.name(),
                     bench.hidden,
@@ -328,7 +328,7 @@ pub fn scaling(bench: &ScalingBench) -> anyhow::Result<()> {
                 } else {
                     String::new()
                 };
-                println!(
+                roles::say!(
                     "bench scaling model algo={} hidden={} envs_per_actor={envs} cores={c} actors={actor_cores} predicted_env_steps_per_s={predicted:.0} bound={bound}{measured}",
                     algo.name(),
                     bench.hidden

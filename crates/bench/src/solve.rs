@@ -109,7 +109,7 @@ pub fn solve(bench: &SolveBench) -> anyhow::Result<()> {
             for seed in 0..bench.seeds {
                 let dir = root.join(format!("{}-{backend}-s{seed}", algo.name()));
                 let o = run_one(&exe, bench, algo, seed, backend, &dir)?;
-                println!(
+                roles::say!(
                     "solve algo={} backend={backend} hidden={} seed={seed} solved={} solve_s={} env_steps={} episodes={} command_s={:.2}",
                     algo.name(),
                     bench.hidden,
@@ -132,7 +132,7 @@ pub fn solve(bench: &SolveBench) -> anyhow::Result<()> {
                 )
             };
             medians.push((algo, backend, med));
-            println!(
+            roles::say!(
                 "solve algo={} backend={backend} hidden={} seeds={} solved={} median_solve_s={} p25_solve_s={} p75_solve_s={} median_env_steps={} median_episodes={} median_command_s={}",
                 algo.name(),
                 bench.hidden,
@@ -156,7 +156,7 @@ pub fn solve(bench: &SolveBench) -> anyhow::Result<()> {
                 .and_then(|m| m.2)
         };
         if let (Some(l), Some(d)) = (of("local"), of("distributed")) {
-            println!(
+            roles::say!(
                 "solve algo={} distributed_over_local={:.2}",
                 algo.name(),
                 d / l

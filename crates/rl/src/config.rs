@@ -71,7 +71,7 @@ impl Algo {
         self.family() == Family::Replay
     }
 
-    /// How the algorithm's data flows between actors and the learner (DESIGN §2).
+    /// How the algorithm's data flows between actors and the learner (ARCHITECTURE §3).
     pub fn family(self) -> Family {
         match self {
             Algo::Dqn | Algo::Per | Algo::Ddqn | Algo::D3qn => Family::Replay,
@@ -86,7 +86,7 @@ impl Algo {
     }
 }
 
-/// The three data flows of DESIGN §2: what an actor sends, and how the learner takes it.
+/// The three data flows of ARCHITECTURE §3: what an actor sends, and how the learner takes it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Family {
     /// The DQN family: actors send rollouts to the replay server, the learner samples batches

@@ -131,6 +131,32 @@ pub fn run_role(role: Role, args: &RoleArgs) -> anyhow::Result<()> {
     result
 }
 
+/// The flags of [`RoleArgs`] that `role` does not read. They are accepted (the launcher writes
+/// one set of flags to every role) but hidden from its `--help`.
+fn unread_by(role: Role) -> &'static [&'static str] {
+    match role {
+        Role::Learner => &["restart"],
+        Role::Actor(_) => &["until_solved", "checkpoint_every"],
+        Role::ReplayServer => &["lockstep", "until_solved", "checkpoint_every", "restart"],
+    }
+}
+
+/// `command` (a role binary's clap command, with [`RoleArgs`] flattened in) with the flags `role`
+/// does not read hidden from its `--help`.
+pub fn command_for(role: Role, mut command: clap::Command) -> clap::Command {
+    for id in unread_by(role) {
+        command = command.mut_arg(*id, |arg| arg.hide(true));
+    }
+    command
+}
+
+/// Parses a role binary's command line: `C` flattens [`RoleArgs`] in, and its `--help` shows only
+/// the flags `role` reads.
+pub fn parse_for<C: clap::Parser>(role: Role) -> C {
+    let matches = command_for(role, C::command()).get_matches();
+    C::from_arg_matches(&matches).unwrap_or_else(|e| e.exit())
+}
+
 /// The whole `main` of a role binary once its flags are parsed: installs the log subscriber, runs
 /// the role, and maps the outcome to the exit code (0, or 2 with the error and its causes).
 pub fn role_main(role: Role, args: &RoleArgs) -> std::process::ExitCode {

@@ -11,7 +11,8 @@
 //! - [`run_dir`]: the run directory's files, atomic writes, JSON Lines;
 //! - [`snapshot`]: final params with their layout;
 //! - [`checkpoint`]: the learner's whole state, to resume a run;
-//! - [`binfile`]: the framing of both (the one module that knows the encoding).
+//! - [`binfile`]: the framing of both (the one module that knows the encoding);
+//! - [`stdout`]: a command's lines for its user ([`say!`]), which a closed pipe does not break.
 //!
 //! This crate is where `rl` meets the outside world (files, clocks, logging, IPC); `rl` stays pure.
 
@@ -27,4 +28,5 @@ pub mod role;
 pub mod run_dir;
 pub mod run_log;
 pub mod snapshot;
+pub mod stdout;
 pub mod wire;

@@ -184,7 +184,7 @@ fn ipc_cases(seconds: f64, runs: &mut Vec<RunId>) -> anyhow::Result<()> {
             };
             stop_if_interrupted()?;
             let rate = records as f64 / secs.max(1e-9);
-            println!(
+            roles::say!(
                 "bench ipc rollout size={size} mode={} transitions_per_s={rate:.0} bytes_per_s={:.0} memcpy_transitions_per_s={memcpy:.0} memcpy_ratio={:.2}",
                 mode.name(),
                 rate * 48.0,
@@ -269,7 +269,7 @@ fn ipc_cases(seconds: f64, runs: &mut Vec<RunId>) -> anyhow::Result<()> {
         stop_if_interrupted()?;
         let latencies_ns: Vec<f64> = latencies.iter().map(|&ns| ns as f64).collect();
         let q = |p| quantile(&latencies_ns, p).unwrap_or(0.0) / 1000.0;
-        println!(
+        roles::say!(
             "bench ipc params hidden={hidden} n_params={n_params} readers={readers} readers_are={} mode={} p50_us={:.1} p99_us={:.1} max_us={:.1} samples={}",
             pacing_name(pacing),
             mode.name(),
@@ -316,7 +316,7 @@ fn ipc_cases(seconds: f64, runs: &mut Vec<RunId>) -> anyhow::Result<()> {
             stop_if_interrupted()?;
             let trips_ns: Vec<f64> = trips.iter().map(|&ns| ns as f64).collect();
             let q = |p| quantile(&trips_ns, p).unwrap_or(0.0) / 1000.0;
-            println!(
+            roles::say!(
                 "bench ipc gradient hidden={hidden} n_params={n_params} mode={} rtt_p50_us={:.1} rtt_p99_us={:.1} max_us={:.1} round_trips={} answered={answered} memcpy_rtt_us={:.2}",
                 mode.name(),
                 q(0.5),
@@ -366,7 +366,7 @@ fn peer_measure(kind: &str, run: &RunId, args: &PeerArgs, driver: Driver) -> any
     match kind {
         "rollout-reader" => {
             let got = peers::rollout_reader(run, args.max_records, driver)?;
-            println!("{got}");
+            roles::say!("{got}");
         }
         "params-reader" => {
             let pacing = if args.barrier {
@@ -377,11 +377,11 @@ fn peer_measure(kind: &str, run: &RunId, args: &PeerArgs, driver: Driver) -> any
             let lat =
                 peers::params_reader(run, args.index, args.readers, args.n_params, pacing, driver)?;
             let text: Vec<String> = lat.iter().map(u64::to_string).collect();
-            println!("{}", text.join(" "));
+            roles::say!("{}", text.join(" "));
         }
         "gradient-echo" => {
             let answered = peers::gradient_echo(run, args.n_params, driver)?;
-            println!("{answered}");
+            roles::say!("{answered}");
         }
         other => anyhow::bail!("unknown benchmark peer {other:?}"),
     }

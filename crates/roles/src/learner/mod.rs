@@ -10,7 +10,7 @@
 //! - [`ledger`]: the episodes the actors reported, released in order for logging;
 //! - [`checkpointing`]: checkpoints while the run goes on, and resuming from one;
 //! - [`replay_feed`]: batches from the replay server (pipelining, liveness, server epochs);
-//! - [`value`], [`a3c`], [`barrier`]: one loop per family of DESIGN §2 — the DQN family's TD
+//! - [`value`], [`a3c`], [`barrier`]: one loop per family of ARCHITECTURE §3 — the DQN family's TD
 //!   steps on sampled batches, A3C's gradients applied as they arrive, and the A2C / REINFORCE
 //!   barrier.
 //!
