@@ -597,10 +597,17 @@ fn main() -> ExitCode {
             Cli::command()
                 .error(
                     clap::error::ErrorKind::ArgumentConflict,
-                    format!(
-                        "{} only apply to the distributed backend; drop them, or --backend local",
-                        ignored.join(", ")
-                    ),
+                    if ignored.len() == 1 {
+                        format!(
+                            "{} only applies to the distributed backend: drop it, or drop --backend local",
+                            ignored[0]
+                        )
+                    } else {
+                        format!(
+                            "{} only apply to the distributed backend: drop them, or drop --backend local",
+                            ignored.join(", ")
+                        )
+                    },
                 )
                 .exit();
         }

@@ -40,7 +40,7 @@ impl ProgressDisplay {
         let bar = std::io::stderr().is_terminal().then(|| {
             let bar = ProgressBar::new(budget);
             let style = ProgressStyle::with_template(
-                "{elapsed_precise} [{bar:30}] {pos}/{len} episodes  {msg}",
+                "{elapsed_precise} [{bar:30}] {pos}/{len} episodes, about {eta} left  {msg}",
             )
             .unwrap_or_else(|_| ProgressStyle::default_bar());
             bar.set_style(style.progress_chars("=> "));
@@ -64,10 +64,7 @@ impl Progress for ProgressDisplay {
         match &self.bar {
             Some(bar) => {
                 bar.set_position(u.episodes);
-                bar.set_message(format!(
-                    "mean10 {:.1}  {} env steps",
-                    u.trailing_mean, u.env_steps
-                ));
+                bar.set_message(u.describe());
             }
             None => {
                 if self.last_line.elapsed().as_secs_f64() >= 5.0 || u.episodes == u.budget {
@@ -75,10 +72,9 @@ impl Progress for ProgressDisplay {
                     tracing::info!(
                         episodes = u.episodes,
                         budget = u.budget,
-                        mean10 = format!("{:.1}", u.trailing_mean),
-                        env_steps = u.env_steps,
                         wall_s = format!("{:.1}", u.wall_s),
-                        "progress"
+                        "progress: {}",
+                        u.describe()
                     );
                 }
             }

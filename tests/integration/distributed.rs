@@ -155,7 +155,8 @@ fn synchronous_families_equal_the_local_backend_in_process_and_thread_mode() {
     for (algo, extra) in cases {
         let local = root.path().join(format!("{algo}-local"));
         let mut args = vec!["--algo", algo, "--seed", "3", "--backend", "local"];
-        args.extend_from_slice(extra);
+        // The local backend is always in lock-step (and refuses the flag).
+        args.extend(extra.iter().filter(|a| **a != "--lockstep"));
         train(&local, &args);
         for mode in ["process", "thread"] {
             let dir = root.path().join(format!("{algo}-{mode}"));
@@ -449,6 +450,35 @@ fn an_actor_without_a_learner_gives_up_naming_the_run() {
         "{}",
         text(&out.stderr)
     );
+}
+
+#[test]
+fn a_learner_without_actors_says_what_it_waits_for_and_gives_up() {
+    // It waited 11 minutes without a word.
+    let root = tempfile::tempdir().expect("tempdir");
+    let dir = root.path().join("no-actors");
+    prepare_run(&dir, rl::Algo::A2c, 10);
+    let start = Instant::now();
+    let out = Command::new(env!("CARGO_BIN_EXE_learner"))
+        .args(["--run-dir", path(&dir), "--connect-timeout", "2"])
+        .env("RUST_LOG", "warn")
+        .output()
+        .expect("learner runs");
+    let err = text(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("learner: waiting for a message from any actor for"),
+        "no word while it waited: {err}"
+    );
+    let run = roles::role::run_id_of(&dir).expect("id");
+    assert!(
+        err.contains("learner waited 2 s in run")
+            && err.contains(run.as_str())
+            && err.contains("for a message from any actor; giving up (--connect-timeout)"),
+        "{err}"
+    );
+    assert!(start.elapsed() >= Duration::from_secs(2));
+    assert_no_files_left(&dir);
 }
 
 #[test]

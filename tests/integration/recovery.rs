@@ -223,7 +223,10 @@ fn a_crashed_run_resumes_from_its_checkpoint_and_solves() {
     );
     for (flags, needle) in [
         (&["--seed", "3"][..], "cannot be used with"),
-        (&["--backend", "local"][..], "distributed run"),
+        (
+            &["--backend", "local"][..],
+            "--resume only applies to the distributed backend",
+        ),
     ] {
         let mut args = vec!["train", "--resume", path(&dir)];
         args.extend_from_slice(flags);

@@ -240,7 +240,7 @@ fn bad_train_input_gets_clear_errors_and_keeps_existing_runs() {
         let out = fulcrum(&args);
         assert_eq!(out.status.code(), Some(2), "{flag}");
         assert!(
-            text(&out.stderr).contains(&format!("{flag} only apply to the distributed backend")),
+            text(&out.stderr).contains(&format!("{flag} only applies to the distributed backend")),
             "{flag}: {}",
             text(&out.stderr)
         );

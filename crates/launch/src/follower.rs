@@ -62,6 +62,7 @@ impl Follower {
                             env_steps: e.record.env_steps,
                             trailing_mean: self.solve.trailing_mean(),
                             wall_s: self.start.elapsed().as_secs_f64(),
+                            solved_at: self.solve.solved_at(),
                         });
                     }
                 }

@@ -1,7 +1,11 @@
 //! The figures like the chapter's 10.7 (value-based) and 10.8 (policy-based).
 
+use crate::metrics::SMOOTHING;
 use crate::plot::{Chart, PALETTE, Series};
 use crate::{GroupReport, paper_name};
+
+/// The trailing mean return at which a run counts as solved, drawn on every figure.
+const SOLVED_RETURN: f64 = 475.0;
 
 /// The figures: per preset, the value-based and the policy-based algorithms, each at its best
 /// hidden size (largest mean reward). Returns (file stem, chart).
@@ -25,14 +29,16 @@ pub fn figures(groups: &[GroupReport]) -> Vec<(String, Chart)> {
     for preset in presets {
         for (stem, family, algos) in families {
             let mut series = Vec::new();
+            let mut seeds = Vec::new();
             for (k, algo) in algos.iter().enumerate() {
                 let best = groups
                     .iter()
                     .filter(|g| g.preset == preset && g.algo == *algo)
                     .max_by(|a, b| a.mean_reward.total_cmp(&b.mean_reward));
                 if let Some(g) = best {
+                    seeds.push(g.seeds);
                     series.push(Series {
-                        label: format!("{} ({})", paper_name(algo), g.hidden),
+                        label: format!("{}, hidden {}", paper_name(algo), g.hidden),
                         color: PALETTE[k],
                         mean: g.curve.clone(),
                         low: g.curve_low.clone(),
@@ -43,19 +49,26 @@ pub fn figures(groups: &[GroupReport]) -> Vec<(String, Chart)> {
             if series.is_empty() {
                 continue;
             }
-            let seeds = groups
-                .iter()
-                .filter(|g| g.preset == preset)
-                .map(|g| g.seeds)
-                .max()
-                .unwrap_or(0);
+            // The seeds of the curves drawn (not of the preset's other groups).
+            let (fewest, most) = (
+                seeds.iter().min().copied().unwrap_or(0),
+                seeds.iter().max().copied().unwrap_or(0),
+            );
+            let seeds = match (fewest, most) {
+                (1, 1) => "1 seed".to_owned(),
+                (a, b) if a == b => format!("{a} seeds"),
+                (a, b) => format!("{a}-{b} seeds"),
+            };
             out.push((
                 format!("{stem}_{preset}"),
                 Chart {
-                    title: format!("{family} algorithms, {preset} preset, mean of {seeds} seeds (band: min-max)"),
+                    title: format!(
+                        "{family} algorithms, {preset} preset, mean of {seeds} (band: min-max)"
+                    ),
                     x_label: "episode".to_owned(),
-                    y_label: "return".to_owned(),
+                    y_label: format!("return ({SMOOTHING}-episode trailing mean)"),
                     y_max: 520.0,
+                    reference: Some((SOLVED_RETURN, format!("solved ({SOLVED_RETURN})"))),
                     series,
                 },
             ));

@@ -63,6 +63,9 @@ pub struct GroupReport {
     pub curve_low: Vec<f64>,
     /// Per episode, the largest smoothed per-run curve.
     pub curve_high: Vec<f64>,
+    /// Every run follows the chapter's protocol (500 episodes, no early stop), so the row may
+    /// stand beside the chapter's.
+    pub follows_the_chapter: bool,
 }
 
 /// Metrics of a group of runs of one (algorithm, preset, hidden); `band` is the settling band.
@@ -73,15 +76,18 @@ pub fn group_report(runs: &[&RunLog], band: f64) -> anyhow::Result<GroupReport> 
     if episodes == 0 {
         bail!("run {} has no episodes", first.dir.display());
     }
-    let truncated: Vec<Vec<f64>> = series.iter().map(|s| s[..episodes].to_vec()).collect();
-    let all: Vec<f64> = truncated.iter().flatten().copied().collect();
+    if let Some(other) = runs.iter().find(|r| r.returns.len() != episodes) {
+        bail!(
+            "runs {} and {} have different lengths",
+            first.dir.display(),
+            other.dir.display()
+        );
+    }
+    let all: Vec<f64> = series.iter().flatten().copied().collect();
     let mean_reward = all.iter().sum::<f64>() / all.len() as f64;
     let max_reward = all.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-    let curve = trailing_mean(&mean_curve(&truncated), SMOOTHING);
-    let smoothed: Vec<Vec<f64>> = truncated
-        .iter()
-        .map(|s| trailing_mean(s, SMOOTHING))
-        .collect();
+    let curve = trailing_mean(&mean_curve(&series), SMOOTHING);
+    let smoothed: Vec<Vec<f64>> = series.iter().map(|s| trailing_mean(s, SMOOTHING)).collect();
     let curve_low = (0..episodes)
         .map(|i| smoothed.iter().map(|s| s[i]).fold(f64::INFINITY, f64::min))
         .collect();
@@ -93,7 +99,7 @@ pub fn group_report(runs: &[&RunLog], band: f64) -> anyhow::Result<GroupReport> 
                 .fold(f64::NEG_INFINITY, f64::max)
         })
         .collect();
-    let per_run_means: Vec<f64> = truncated
+    let per_run_means: Vec<f64> = series
         .iter()
         .map(|s| s.iter().sum::<f64>() / s.len() as f64)
         .collect();
@@ -103,6 +109,7 @@ pub fn group_report(runs: &[&RunLog], band: f64) -> anyhow::Result<GroupReport> 
         preset: first.preset.clone(),
         hidden: first.hidden,
         seeds: runs.len(),
+        follows_the_chapter: runs.iter().all(|r| r.follows_the_chapter()),
         episodes,
         mean_reward,
         max_reward,
@@ -142,7 +149,57 @@ pub fn paper_name(algo: &str) -> &str {
         .map_or(algo, |(_, n)| n)
 }
 
-/// Groups runs by (algorithm, preset, hidden), in the chapter's order.
+/// Refuses a group whose runs cannot make one row: the same seed twice (two backends of one
+/// seed are not two seeds), configs that differ beyond the seed, or runs of different lengths
+/// (the metrics average episode by episode). The message names the runs.
+fn check_group(runs: &[&RunLog]) -> anyhow::Result<()> {
+    let Some(first) = runs.first() else {
+        return Ok(());
+    };
+    let what = format!(
+        "{} ({} preset, hidden {})",
+        first.algo, first.preset, first.hidden
+    );
+    let list = |runs: &[&RunLog], describe: &dyn Fn(&RunLog) -> String| {
+        runs.iter()
+            .map(|r| format!("{} ({})", r.dir.display(), describe(r)))
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    let mut by_seed: BTreeMap<u64, Vec<&RunLog>> = BTreeMap::new();
+    for r in runs {
+        by_seed.entry(r.seed).or_default().push(r);
+    }
+    if let Some((seed, twice)) = by_seed.iter().find(|(_, rs)| rs.len() > 1) {
+        bail!(
+            "{what}: seed {seed} appears {} times — {}; a row's runs are its seeds: report one of them",
+            twice.len(),
+            list(twice, &|r| format!("{} backend", r.backend))
+        );
+    }
+    let known: Vec<&RunLog> = runs
+        .iter()
+        .copied()
+        .filter(|r| !r.setup_hash.is_empty())
+        .collect();
+    if known.iter().any(|r| r.setup_hash != known[0].setup_hash) {
+        bail!(
+            "{what}: runs of different configs (not only their seeds) — {}; report them apart",
+            list(&known, &|r| format!("setup {}", r.setup_hash))
+        );
+    }
+    if runs.iter().any(|r| r.returns.len() != first.returns.len()) {
+        bail!(
+            "{what}: runs of different lengths — {}; the metrics compare runs episode by episode: \
+             report them apart, or continue an interrupted run with `train --resume`",
+            list(runs, &RunLog::describe_length)
+        );
+    }
+    Ok(())
+}
+
+/// Groups runs by (algorithm, preset, hidden), in the chapter's order; refuses a group whose runs
+/// cannot make one row (see [`check_group`]).
 pub fn group_runs(runs: &[RunLog], band: f64) -> anyhow::Result<Vec<GroupReport>> {
     let mut groups: BTreeMap<(usize, String, String, usize), Vec<&RunLog>> = BTreeMap::new();
     for run in runs {
@@ -156,5 +213,11 @@ pub fn group_runs(runs: &[RunLog], band: f64) -> anyhow::Result<Vec<GroupReport>
             .or_default()
             .push(run);
     }
-    groups.values().map(|g| group_report(g, band)).collect()
+    groups
+        .values()
+        .map(|g| {
+            check_group(g)?;
+            group_report(g, band)
+        })
+        .collect()
 }

@@ -62,24 +62,81 @@ mod tests {
             solved_wall_s: None,
             eval_return_mean: Some(500.0),
             returns,
+            stopped_early: false,
+            until_solved: false,
+            setup_hash: format!("{algo}-{hidden}"),
+            backend: "local".to_owned(),
         }
+    }
+
+    fn ramp(episodes: usize) -> Vec<f64> {
+        (0..episodes).map(|i| (i as f64 * 5.0).min(500.0)).collect()
+    }
+
+    #[test]
+    fn runs_that_cannot_make_one_row_are_refused_by_name() {
+        let refused = |runs: Vec<RunLog>| {
+            format!(
+                "{:#}",
+                group_runs(&runs, DEFAULT_BAND).expect_err("refused")
+            )
+        };
+        // It averaged the first 79 episodes of both.
+        let short = RunLog {
+            stopped_early: true,
+            ..run("ddqn", 32, 1, ramp(79))
+        };
+        let err = refused(vec![run("ddqn", 32, 0, ramp(500)), short]);
+        assert!(
+            err.contains("different lengths")
+                && err.contains("ddqn-0 (500 episodes)")
+                && err.contains("ddqn-1 (79 episodes, interrupted)"),
+            "{err}"
+        );
+        let solved = RunLog {
+            until_solved: true,
+            ..run("ddqn", 32, 1, ramp(120))
+        };
+        let err = refused(vec![run("ddqn", 32, 0, ramp(500)), solved]);
+        assert!(
+            err.contains("stopped when solved (--until-solved)"),
+            "{err}"
+        );
+        // One seed on both backends is not two seeds.
+        let other_backend = RunLog {
+            backend: "distributed".to_owned(),
+            dir: PathBuf::from("ddqn-0-distributed"),
+            ..run("ddqn", 32, 0, ramp(500))
+        };
+        let err = refused(vec![run("ddqn", 32, 0, ramp(500)), other_backend]);
+        assert!(
+            err.contains("seed 0 appears 2 times")
+                && err.contains("ddqn-0 (local backend)")
+                && err.contains("ddqn-0-distributed (distributed backend)"),
+            "{err}"
+        );
+        let other_config = RunLog {
+            setup_hash: "another".to_owned(),
+            ..run("ddqn", 32, 1, ramp(500))
+        };
+        let err = refused(vec![run("ddqn", 32, 0, ramp(500)), other_config]);
+        assert!(
+            err.contains("different configs") && err.contains("setup another"),
+            "{err}"
+        );
+        // A summary that predates the setup hash is not refused for it.
+        let old = RunLog {
+            setup_hash: String::new(),
+            ..run("ddqn", 32, 1, ramp(500))
+        };
+        assert!(group_runs(&[run("ddqn", 32, 0, ramp(500)), old], DEFAULT_BAND).is_ok());
     }
 
     #[test]
     fn groups_tables_and_figures() {
         let runs = vec![
-            run(
-                "ddqn",
-                32,
-                0,
-                (0..200).map(|i| (i as f64 * 5.0).min(500.0)).collect(),
-            ),
-            run(
-                "ddqn",
-                32,
-                1,
-                (0..200).map(|i| (i as f64 * 5.0).min(500.0)).collect(),
-            ),
+            run("ddqn", 32, 0, ramp(500)),
+            run("ddqn", 32, 1, ramp(500)),
             run("a2c", 64, 0, vec![20.0; 200]),
         ];
         let groups = group_runs(&runs, DEFAULT_BAND).expect("groups");
@@ -93,12 +150,34 @@ mod tests {
             csv.lines()
                 .nth(1)
                 .expect("row")
-                .starts_with("ddqn,paper,32,2,200,")
+                .starts_with("ddqn,paper,32,2,500,")
         );
         let md = table_md(&groups);
         assert!(md.contains("| DDQN | 32 | paper | 2 | 207.12 / "), "{md}");
+        // A 200-episode run is not the chapter's protocol: no chapter numbers beside it.
+        assert!(md.contains("| A2C | 64 | paper | 1 | – / 20.00 |"), "{md}");
+        assert!(
+            md.contains("Not beside the chapter's numbers (its protocol is 500 episodes, no early stop): A2C hidden 64 (200 episodes)."),
+            "{md}"
+        );
         let figs = figures(&groups);
         assert_eq!(figs.len(), 2);
+        // One seed is "1 seed"; every figure marks the solved threshold and names the hidden size.
+        assert!(
+            figs[1].1.title.contains("mean of 1 seed (band"),
+            "{}",
+            figs[1].1.title
+        );
+        assert!(
+            figs[0].1.title.contains("mean of 2 seeds"),
+            "{}",
+            figs[0].1.title
+        );
+        for (_, chart) in &figs {
+            assert_eq!(chart.reference.as_ref().map(|r| r.0), Some(475.0));
+            assert!(chart.y_label.contains("10-episode trailing mean"));
+            assert!(chart.series[0].label.contains(", hidden "));
+        }
         let dir = tempfile::tempdir().expect("tempdir");
         let written = write_report(&groups, dir.path()).expect("written");
         assert_eq!(written.len(), 3 + 4);

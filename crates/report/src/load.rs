@@ -28,7 +28,37 @@ pub struct RunLog {
     pub solved_wall_s: Option<f64>,
     /// Mean greedy evaluation return.
     pub eval_return_mean: Option<f64>,
+    /// The run was interrupted before its budget.
+    pub stopped_early: bool,
+    /// The run was to end as soon as it was solved.
+    pub until_solved: bool,
+    /// Hash of its config without the seed (empty when its summary predates it).
+    pub setup_hash: String,
+    /// `local` or `distributed`.
+    pub backend: String,
 }
+
+impl RunLog {
+    /// True when the run follows the chapter's protocol: 500 episodes, no early stop.
+    pub fn follows_the_chapter(&self) -> bool {
+        self.returns.len() == CHAPTER_EPISODES && !self.stopped_early && !self.until_solved
+    }
+
+    /// Its length, and why it has it when that is not its budget.
+    pub fn describe_length(&self) -> String {
+        let why = if self.stopped_early {
+            ", interrupted"
+        } else if self.until_solved {
+            ", stopped when solved (--until-solved)"
+        } else {
+            ""
+        };
+        format!("{} episodes{why}", self.returns.len())
+    }
+}
+
+/// Episodes per run in the chapter's protocol (and no early stop).
+pub const CHAPTER_EPISODES: usize = 500;
 
 /// Reads a run directory through the run files' schema (`runfiles`).
 pub fn load_run(dir: &Path) -> anyhow::Result<RunLog> {
@@ -61,5 +91,9 @@ pub fn load_run(dir: &Path) -> anyhow::Result<RunLog> {
         solved_env_steps: summary.solved_env_steps.map(|v| v as f64),
         solved_wall_s: summary.solved_wall_s,
         eval_return_mean: Some(summary.eval_return_mean),
+        stopped_early: summary.stopped_early,
+        until_solved: summary.until_solved,
+        setup_hash: summary.setup_hash,
+        backend: summary.backend,
     })
 }

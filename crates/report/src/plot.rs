@@ -32,9 +32,14 @@ pub struct Chart {
     pub y_label: String,
     /// Top of the y axis.
     pub y_max: f64,
+    /// A horizontal reference line (value, label), e.g. the solved threshold.
+    pub reference: Option<(f64, String)>,
     /// The curves.
     pub series: Vec<Series>,
 }
+
+/// The grey of a reference line.
+const REFERENCE_GREY: (u8, u8, u8) = (110, 110, 110);
 
 /// A palette that stays distinguishable for up to seven curves.
 pub const PALETTE: [(u8, u8, u8); 7] = [
@@ -169,6 +174,17 @@ pub fn render_svg(chart: &Chart) -> String {
         (TOP + HEIGHT - BOTTOM) / 2.0,
         escape(&chart.y_label)
     ));
+    if let Some((value, label)) = &chart.reference {
+        let y = f.y(*value);
+        let (r, g, b) = REFERENCE_GREY;
+        s.push_str(&format!(
+            "<line x1=\"{LEFT}\" y1=\"{y:.1}\" x2=\"{:.1}\" y2=\"{y:.1}\" stroke=\"rgb({r},{g},{b})\" stroke-width=\"1.5\" stroke-dasharray=\"6 4\"/>\n<text x=\"{:.1}\" y=\"{:.1}\" font-size=\"12\" text-anchor=\"end\" fill=\"rgb({r},{g},{b})\">{}</text>\n",
+            WIDTH - RIGHT,
+            WIDTH - RIGHT - 6.0,
+            y - 6.0,
+            escape(label)
+        ));
+    }
     for (k, series) in chart.series.iter().enumerate() {
         let (r, g, b) = series.color;
         let mut band = String::new();
@@ -327,6 +343,27 @@ pub fn render_png(chart: &Chart) -> anyhow::Result<Vec<u8>> {
             );
         }
     }
+    if let Some((value, label)) = &chart.reference {
+        let y = f.y(*value);
+        let (r, g, b) = REFERENCE_GREY;
+        let grey = Color::from_rgba8(r, g, b, 255);
+        // Dashed: 6 px drawn, 4 px left out.
+        let mut x = LEFT;
+        while x < WIDTH - RIGHT {
+            let end = (x + 6.0).min(WIDTH - RIGHT);
+            stroke_line(&mut pixmap, &[(x, y), (end, y)], grey, 1.5);
+            x += 10.0;
+        }
+        let width = text_width(label, 1.0);
+        draw_text(
+            &mut pixmap,
+            label,
+            WIDTH - RIGHT - 6.0 - width,
+            y - 8.0,
+            1.0,
+            grey,
+        );
+    }
     for (k, series) in chart.series.iter().enumerate() {
         let (r, g, b) = series.color;
         let color = Color::from_rgba8(r, g, b, 255);
@@ -401,6 +438,7 @@ mod tests {
             x_label: "episode".to_owned(),
             y_label: "return".to_owned(),
             y_max: 500.0,
+            reference: Some((475.0, "solved (475)".to_owned())),
             series: vec![Series {
                 label: "DQN".to_owned(),
                 color: PALETTE[0],
@@ -416,6 +454,7 @@ mod tests {
         let svg = render_svg(&chart());
         assert!(svg.starts_with("<svg") && svg.trim_end().ends_with("</svg>"));
         assert!(svg.contains("<polyline") && svg.contains("Test &lt;chart&gt;"));
+        assert!(svg.contains("stroke-dasharray") && svg.contains("solved (475)"));
     }
 
     #[test]
@@ -429,5 +468,15 @@ mod tests {
             .filter(|p| p.blue() > 150 && p.red() < 80)
             .count();
         assert!(blue > 200, "the curve is drawn: {blue} blue pixels");
+        // The reference line: grey pixels along its row, left of where the curve reaches it.
+        let c = chart();
+        let row = Frame::of(&c).y(475.0).round() as u32;
+        let grey = (LEFT as u32 + 2..LEFT as u32 + 200)
+            .filter(|&x| {
+                let p = pixmap.pixel(x, row).expect("inside");
+                p.red() == p.green() && p.green() == p.blue() && p.red() < 200
+            })
+            .count();
+        assert!(grey > 60, "a dashed line at 475: {grey} grey pixels");
     }
 }

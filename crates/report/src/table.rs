@@ -2,6 +2,7 @@
 
 use std::fmt::Write as _;
 
+use crate::load::CHAPTER_EPISODES;
 use crate::metrics::{DEFAULT_BAND, SMOOTHING};
 use crate::{GroupReport, paper_name};
 
@@ -71,9 +72,11 @@ pub fn table_md(groups: &[GroupReport]) -> String {
         "| Method | Hidden | Preset | Seeds | Mean reward (chapter / ours) | IQM [95 % CI] of run means | Max reward (chapter / ours) | Rise time (chapter / ours) | Settling time (chapter / ours) | Solved runs | Median episodes to solve |\n|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for g in groups {
+        // The chapter's numbers stand beside runs of its protocol only.
         let paper = PAPER_TABLE
             .iter()
-            .find(|(a, h, ..)| *a == g.algo && *h == g.hidden);
+            .find(|(a, h, ..)| *a == g.algo && *h == g.hidden)
+            .filter(|_| g.follows_the_chapter);
         let (pm, px, pr, ps) = paper.map_or(
             (
                 "–".to_owned(),
@@ -114,6 +117,25 @@ pub fn table_md(groups: &[GroupReport]) -> String {
         "\nMean reward: mean of all episode returns over all episodes and seeds. Curves: mean over seeds per episode, {SMOOTHING}-episode trailing mean. Rise time: episodes from 10 % to 90 % of the steady state (mean of the curve's last 50 points). Settling time: first episode from which the curve stays within ±{:.0} % of the steady state. Solved: trailing 10-episode mean return ≥ 475; the median counts unsolved runs as never.\n",
         DEFAULT_BAND * 100.0
     ));
+    let apart: Vec<String> = groups
+        .iter()
+        .filter(|g| !g.follows_the_chapter)
+        .map(|g| {
+            format!(
+                "{} hidden {} ({} episodes)",
+                paper_name(&g.algo),
+                g.hidden,
+                g.episodes
+            )
+        })
+        .collect();
+    if !apart.is_empty() {
+        let _ = writeln!(
+            s,
+            "\nNot beside the chapter's numbers (its protocol is {CHAPTER_EPISODES} episodes, no early stop): {}.",
+            apart.join(", ")
+        );
+    }
     s
 }
 

@@ -606,6 +606,20 @@ impl Config {
     /// A stable 64-bit hash of the whole resolved config: two processes of one run agree on it,
     /// and a message or checkpoint from another config is refused by it.
     pub fn config_hash(&self) -> u64 {
+        self.hash_of_text()
+    }
+
+    /// The hash of the config with the seed left out: two runs with the same one differ only in
+    /// their seed (the seeds of one experiment).
+    pub fn setup_hash(&self) -> u64 {
+        Config {
+            seed: 0,
+            ..self.clone()
+        }
+        .hash_of_text()
+    }
+
+    fn hash_of_text(&self) -> u64 {
         // serde_json writes fields in declaration order and floats in shortest round-trip form,
         // so equal configs give equal text.
         use std::hash::Hasher as _;

@@ -29,6 +29,7 @@ use rl::pacing::{a3c_slack_rounds, dqn_slack_rollouts, needed_ack, value_rollout
 use rl::pg::{self, PgWorkspace};
 use rl::{Algo, EpisodeStats, Family, Transition};
 
+use crate::patience::Patience;
 use crate::role::{POLL, RoleOptions, RunContext};
 use crate::wire;
 
@@ -154,6 +155,10 @@ impl<'a> Link<'a> {
     fn wait_until(&mut self, ready: impl Fn(&Self) -> bool) -> anyhow::Result<bool> {
         let start = Instant::now();
         let mut learner_seen = Instant::now();
+        let timeout = self.opts.connect_timeout;
+        let waiter = format!("actor {}", self.actor_idx);
+        let mut first_params = Patience::new(waiter.clone(), "the learner's first params", timeout);
+        let mut live_learner = Patience::new(waiter, "a live learner", timeout);
         loop {
             self.poll()?;
             if self.stopped {
@@ -167,8 +172,8 @@ impl<'a> Link<'a> {
             }
             // Nothing for a while: connect to late peers, then look for the learner.
             self.control.update_connections()?;
-            let timeout = self.opts.connect_timeout;
             if !self.have_params {
+                first_params.notice();
                 if start.elapsed() > timeout {
                     bail!(
                         "actor {}: no learner of {} published params within {:.0} s; start the learner (or `fulcrum train`) for this run directory",
@@ -179,6 +184,7 @@ impl<'a> Link<'a> {
                 }
             } else if cleanup::is_alive(&self.ctx.run, Role::Learner)? {
                 learner_seen = Instant::now();
+                live_learner.heard();
             } else if learner_seen.elapsed() > timeout {
                 bail!(
                     "actor {}: the learner of {} is gone (no live learner for {:.0} s)",
@@ -186,6 +192,8 @@ impl<'a> Link<'a> {
                     self.ctx.describe(),
                     timeout.as_secs_f64()
                 );
+            } else {
+                live_learner.notice();
             }
         }
     }

@@ -12,6 +12,7 @@
 //! - [`snapshot`]: final params with their layout;
 //! - [`checkpoint`]: the learner's whole state, to resume a run;
 //! - [`binfile`]: the framing of both (the one module that knows the encoding);
+//! - [`patience`]: a wait for another role, said in the log and given up after a limit;
 //! - [`stdout`]: a command's lines for its user ([`say!`]), which a closed pipe does not break.
 //!
 //! This crate is where `rl` meets the outside world (files, clocks, logging, IPC); `rl` stays pure.
@@ -23,6 +24,7 @@ pub mod cli;
 pub mod config_file;
 pub mod learner;
 pub mod local_run;
+pub mod patience;
 pub mod replay_server;
 pub mod role;
 pub mod run_dir;

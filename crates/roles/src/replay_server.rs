@@ -11,7 +11,6 @@
 //! took since it started.
 
 use std::collections::VecDeque;
-use std::time::Instant;
 
 use anyhow::{Context, bail};
 use ipc::cleanup;
@@ -26,6 +25,7 @@ use rl::seeds::{self, Stream};
 
 use rl::pacing::value_rollout_records;
 
+use crate::patience::Patience;
 use crate::role::{POLL, RoleOptions, RunContext};
 use crate::wire;
 
@@ -121,8 +121,8 @@ struct ReplayServer<'a> {
     arrivals: VecDeque<(u64, Vec<Transition>)>,
     /// Transition buffers of inserted rollouts, for reuse.
     spare: Vec<Vec<Transition>>,
-    /// When the learner was last seen (a request, or its node alive).
-    learner_seen: Instant,
+    /// The wait for a live learner (a request, or its node alive, ends it).
+    learner: Patience,
     /// This server among the run's servers (a replacement has another id, and the learner then
     /// knows that the counters start again).
     server_id: u64,
@@ -174,7 +174,7 @@ impl<'a> ReplayServer<'a> {
             waiting: None,
             arrivals: VecDeque::new(),
             spare: Vec::new(),
-            learner_seen: Instant::now(),
+            learner: Patience::new("replay server", "a live learner", opts.connect_timeout),
             server_id: std::time::SystemTime::now()
                 .duration_since(std::time::UNIX_EPOCH)
                 .map_or(1, |d| d.as_nanos() as u64)
@@ -277,7 +277,7 @@ impl<'a> ReplayServer<'a> {
                 self.waiting = Some(request);
                 return Ok(());
             }
-            self.learner_seen = Instant::now();
+            self.learner.heard();
             let counters = SampleResponseHeader {
                 config_hash: self.ctx.expect.config_hash,
                 inserted: self.table.inserted(),
@@ -343,13 +343,15 @@ impl<'a> ReplayServer<'a> {
         self.control.update_connections()?;
         self.rollouts_in.update_connections()?;
         if cleanup::is_alive(&self.ctx.run, Role::Learner)? {
-            self.learner_seen = Instant::now();
-        } else if self.learner_seen.elapsed() > self.opts.connect_timeout {
+            self.learner.heard();
+        } else if self.learner.waited() > self.opts.connect_timeout {
             bail!(
                 "replay server: no live learner in {} for {:.0} s",
                 self.ctx.describe(),
                 self.opts.connect_timeout.as_secs_f64()
             );
+        } else {
+            self.learner.notice();
         }
         Ok(())
     }

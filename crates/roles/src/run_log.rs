@@ -31,6 +31,27 @@ pub struct ProgressUpdate {
     pub trailing_mean: f64,
     /// Seconds since the start.
     pub wall_s: f64,
+    /// Episodes run when the run was solved (trailing 10-episode mean first at 475), if it was.
+    pub solved_at: Option<u64>,
+}
+
+impl ProgressUpdate {
+    /// What a progress bar says beside the bar: the trailing mean, env steps and their rate, and
+    /// the solve once it happened.
+    pub fn describe(&self) -> String {
+        let rate = if self.wall_s > 0.0 {
+            self.env_steps as f64 / self.wall_s
+        } else {
+            0.0
+        };
+        let solved = self
+            .solved_at
+            .map_or_else(String::new, |e| format!("  solved at episode {e}"));
+        format!(
+            "mean10 {:.1}  {} env steps ({rate:.0}/s){solved}",
+            self.trailing_mean, self.env_steps
+        )
+    }
 }
 
 /// Shows progress (a bar on a terminal, log lines otherwise); implemented by the binary.
@@ -236,6 +257,7 @@ impl<'a> RunLog<'a> {
             env_steps: record.env_steps,
             trailing_mean: self.solve.trailing_mean(),
             wall_s,
+            solved_at: self.solve.solved_at(),
         });
         Ok(())
     }
@@ -317,6 +339,9 @@ impl<'a> RunLog<'a> {
             resumes: end.resumes,
             stopped_early: end.stopped_early,
             config_hash: format!("{:016x}", config.config_hash()),
+            episode_budget: self.budget,
+            until_solved: self.until_solved,
+            setup_hash: format!("{:016x}", config.setup_hash()),
         };
         run_dir.write_summary(&summary)?;
         Ok(summary)
@@ -326,6 +351,24 @@ impl<'a> RunLog<'a> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_progress_line_gives_the_rate_and_marks_the_solve() {
+        let mut u = ProgressUpdate {
+            episodes: 90,
+            budget: 500,
+            env_steps: 20_000,
+            trailing_mean: 300.04,
+            wall_s: 4.0,
+            solved_at: None,
+        };
+        assert_eq!(u.describe(), "mean10 300.0  20000 env steps (5000/s)");
+        u.solved_at = Some(87);
+        assert_eq!(
+            u.describe(),
+            "mean10 300.0  20000 env steps (5000/s)  solved at episode 87"
+        );
+    }
 
     fn line(episode: u64) -> String {
         format!(

@@ -150,6 +150,16 @@ pub struct Summary {
     pub stopped_early: bool,
     /// Hash of the resolved config.
     pub config_hash: String,
+    /// The run's episode budget (0 in a summary written before it was recorded).
+    #[serde(default)]
+    pub episode_budget: u64,
+    /// The run was to end as soon as it was solved (`--until-solved`).
+    #[serde(default)]
+    pub until_solved: bool,
+    /// Hash of the resolved config with the seed left out: runs with the same one differ only in
+    /// their seed (empty in a summary written before it was recorded).
+    #[serde(default)]
+    pub setup_hash: String,
 }
 
 /// Why the text of an `episodes.jsonl` is not one.

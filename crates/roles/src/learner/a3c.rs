@@ -47,6 +47,7 @@ pub(super) fn train(hub: &mut Hub) -> anyhow::Result<Trained> {
             }
         })?;
         if applied > 0 {
+            hub.heard_from_actors();
             // Every gradient taken is consumed: that is the actors' ack.
             hub.publish(&params, version, version - base_steps, env_steps)?;
             let rejected = gradients_in.rejected().total();

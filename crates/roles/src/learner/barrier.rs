@@ -54,7 +54,7 @@ pub(super) fn train(hub: &mut Hub) -> anyhow::Result<Trained> {
     loop {
         // Rollouts first: an actor sends a rollout's episodes before the rollout, so once a
         // rollout is here its episodes are too.
-        rollouts_in.drain(|h, records, layout| {
+        let taken = rollouts_in.drain(|h, records, layout| {
             let actor = h.actor_idx as usize;
             // A message proves its actor alive: the barrier waits for it again.
             barrier.absent_since[actor] = None;
@@ -74,6 +74,9 @@ pub(super) fn train(hub: &mut Hub) -> anyhow::Result<Trained> {
                 transitions: records.iter().map(wire::from_record).collect(),
             });
         })?;
+        if taken > 0 {
+            hub.heard_from_actors();
+        }
         hub.receive_episodes()?;
         if barrier.complete(&round) {
             let rollouts: Vec<Rollout> = round.iter_mut().filter_map(Option::take).collect();

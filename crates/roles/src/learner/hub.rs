@@ -17,6 +17,7 @@ use rl::record::{EpisodeRecord, LearnerRecord};
 use super::checkpointing::{Base, Checkpointing};
 use super::ledger::EpisodeLedger;
 use crate::checkpoint::Checkpoint;
+use crate::patience::Patience;
 use crate::role::{POLL, RoleOptions, RunContext};
 use crate::run_log::{Progress, RunLog};
 use crate::wire;
@@ -46,6 +47,8 @@ pub(super) struct Hub<'a, 'p> {
     pub checkpoints: Checkpointing,
     /// Episodes released by the ledger, to be logged (a buffer kept between calls).
     released: Vec<EpisodeStats>,
+    /// The wait for the actors' messages (said in the log, given up after the connect timeout).
+    actors: Patience,
 }
 
 impl<'a, 'p> Hub<'a, 'p> {
@@ -97,6 +100,7 @@ impl<'a, 'p> Hub<'a, 'p> {
                 base.learner_steps,
             )?,
             released: Vec::new(),
+            actors: Patience::new("learner", "a message from any actor", opts.connect_timeout),
         };
         crate::role::restrict_run_files(&ctx.run);
         Ok(hub)
@@ -116,13 +120,16 @@ impl<'a, 'p> Hub<'a, 'p> {
     /// actor process that was replaced.
     pub fn receive_episodes(&mut self) -> anyhow::Result<()> {
         let (ledger, released) = (&mut self.ledger, &mut self.released);
-        self.episodes_in.drain(|h, entries, ()| {
+        let taken = self.episodes_in.drain(|h, entries, ()| {
             let actor = h.actor_idx as usize;
             let reports = entries
                 .iter()
                 .map(|e| (wire::from_entry(e, actor), e.actor_env_steps));
             ledger.report((actor, h.incarnation, h.rollout_seq), reports, released);
         })?;
+        if taken > 0 {
+            self.actors.heard();
+        }
         let env_steps = self.actor_env_total();
         self.log_released(env_steps);
         Ok(())
@@ -212,14 +219,22 @@ impl<'a, 'p> Hub<'a, 'p> {
     }
 
     /// Blocks until woken or the poll interval passes; on a timeout hands params history to
-    /// late joiners and connects to new senders.
-    pub fn wait(&self) -> anyhow::Result<bool> {
+    /// late joiners and connects to new senders, and looks at how long no actor has sent
+    /// anything: said in the log after a few seconds, an error after the connect timeout.
+    pub fn wait(&mut self) -> anyhow::Result<bool> {
         let woken = self.inbox.wait(POLL)?;
         if !woken {
             self.params_out.update_connections()?;
             self.control.update_connections()?;
+            self.actors.still_waiting(&self.ctx.describe())?;
         }
         Ok(woken)
+    }
+
+    /// A message from an actor (a rollout, a gradient, or rollouts the replay server counted)
+    /// came: the wait for the actors starts again.
+    pub fn heard_from_actors(&mut self) {
+        self.actors.heard();
     }
 
     /// Tells every role to stop and waits (a few seconds at most) until their nodes are gone,

@@ -199,6 +199,11 @@ impl ReplayFeed {
             return Ok(None);
         }
         self.epoch.server_id = Some(h.server_id);
+        if h.rollouts > 0 && (h.server_id, h.rollouts) != (self.seen.server_id, self.seen.rollouts)
+        {
+            // The server took rollouts since its last answer: the actors are sending.
+            hub.heard_from_actors();
+        }
         let n_batches = if status == SampleStatus::Batch {
             self.answers.0 += 1;
             if !self.lockstep {
