@@ -632,6 +632,7 @@ fn the_main_job_learns_and_says_where_its_run_is() {
         stdout.contains(&format!("run directory: {}", dir.display())),
         "{stdout}"
     );
+    readme_example_has_the_shape_of(&stdout);
     let s = summary(&dir);
     assert_eq!(
         (s["algo"].as_str(), s["actors"].as_u64()),
@@ -649,6 +650,57 @@ fn the_main_job_learns_and_says_where_its_run_is() {
         "the main job did not learn: last 100 episodes {last:.1}"
     );
     assert_no_files_left(&dir);
+}
+
+/// A line with every number (digits, with any decimal point between them) masked.
+fn shape(line: &str) -> String {
+    let mut out = String::new();
+    let mut chars = line.chars().peekable();
+    while let Some(c) = chars.next() {
+        if c.is_ascii_digit() {
+            while chars
+                .peek()
+                .is_some_and(|n| n.is_ascii_digit() || *n == '.')
+            {
+                chars.next();
+            }
+            out.push('#');
+        } else {
+            out.push(c);
+        }
+    }
+    out
+}
+
+/// Asserts that the README's example of what the main job prints is what it printed (`stdout`)
+/// but for the numbers, which are the README's machine's and commit's.
+fn readme_example_has_the_shape_of(stdout: &str) {
+    let readme = fs::read_to_string(crate::repo_root().join("README.md")).expect("README");
+    let after = readme
+        .split_once("prints a summary\nand the run directory")
+        .or_else(|| readme.split_once("prints a summary and the run directory"))
+        .map(|(_, rest)| rest)
+        .expect("the README's main-job example");
+    let block = after.split("```").nth(1).expect("the example's code block");
+    let example: Vec<&str> = block.lines().filter(|l| !l.is_empty()).collect();
+    let printed: Vec<&str> = stdout.lines().collect();
+    assert_eq!(example.len(), printed.len(), "{example:?}\n{printed:?}");
+    for (e, p) in example.iter().zip(&printed) {
+        if p.starts_with("not solved") {
+            // The one outcome the example (a solved run) does not show.
+            continue;
+        }
+        if let (Some(e), Some(p)) = (
+            e.strip_prefix("run directory: "),
+            p.strip_prefix("run directory: "),
+        ) {
+            assert!(!e.is_empty() && !p.is_empty());
+            continue;
+        }
+        assert_eq!(shape(e), shape(p), "README: {e}\nprinted: {p}");
+    }
+    // The budget the example shows is the main job's.
+    assert!(example[0].contains(": 500 episodes,"), "{}", example[0]);
 }
 
 #[test]
