@@ -138,15 +138,8 @@ pub fn train(
 /// `train --resume DIR`: goes on with the stopped (or crashed) distributed run in DIR from its
 /// checkpoint, with its own config.toml; `episodes.jsonl` and the logs are appended to.
 pub fn resume(path: &Path, backend: &Backend, until_solved: bool) -> anyhow::Result<Ended> {
-    if !matches!(
-        backend,
-        Backend::Distributed {
-            prepare_only: false,
-            ..
-        }
-    ) {
-        bail!("--resume continues a distributed run: drop --backend local and --prepare");
-    }
+    // `--backend local` and `--prepare` never come here: the command line refuses them with
+    // `--resume` (`ignored_by_local`, clap's conflicts).
     let run_dir = RunDir::open_existing(path)?;
     let config = run_dir.read_config()?;
     let ctx = RunContext::open(path, None)?;

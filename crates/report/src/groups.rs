@@ -69,19 +69,14 @@ pub struct GroupReport {
 }
 
 /// Metrics of a group of runs of one (algorithm, preset, hidden); `band` is the settling band.
+/// Runs that cannot make one row are refused by name ([`check_group`]).
 pub fn group_report(runs: &[&RunLog], band: f64) -> anyhow::Result<GroupReport> {
     let first = runs.first().context("a group needs at least one run")?;
+    check_group(runs)?;
     let series: Vec<Vec<f64>> = runs.iter().map(|r| r.returns.clone()).collect();
-    let episodes = series.iter().map(Vec::len).min().unwrap_or(0);
+    let episodes = first.returns.len();
     if episodes == 0 {
         bail!("run {} has no episodes", first.dir.display());
-    }
-    if let Some(other) = runs.iter().find(|r| r.returns.len() != episodes) {
-        bail!(
-            "runs {} and {} have different lengths",
-            first.dir.display(),
-            other.dir.display()
-        );
     }
     let all: Vec<f64> = series.iter().flatten().copied().collect();
     let mean_reward = all.iter().sum::<f64>() / all.len() as f64;
@@ -198,8 +193,8 @@ fn check_group(runs: &[&RunLog]) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Groups runs by (algorithm, preset, hidden), in the chapter's order; refuses a group whose runs
-/// cannot make one row (see [`check_group`]).
+/// Groups runs by (algorithm, preset, hidden), in the chapter's order; a group whose runs cannot
+/// make one row is refused ([`check_group`]).
 pub fn group_runs(runs: &[RunLog], band: f64) -> anyhow::Result<Vec<GroupReport>> {
     let mut groups: BTreeMap<(usize, String, String, usize), Vec<&RunLog>> = BTreeMap::new();
     for run in runs {
@@ -213,11 +208,5 @@ pub fn group_runs(runs: &[RunLog], band: f64) -> anyhow::Result<Vec<GroupReport>
             .or_default()
             .push(run);
     }
-    groups
-        .values()
-        .map(|g| {
-            check_group(g)?;
-            group_report(g, band)
-        })
-        .collect()
+    groups.values().map(|g| group_report(g, band)).collect()
 }

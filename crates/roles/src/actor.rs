@@ -11,8 +11,6 @@
 //! blocks on a dead peer: every wait has a timeout, a learner that never appears or disappears
 //! ends the actor with an error naming the run.
 
-use std::time::Instant;
-
 use anyhow::{Context, bail};
 use cartpole::MAX_EPISODE_STEPS;
 use ipc::cleanup;
@@ -65,6 +63,10 @@ struct Link<'a> {
     stopped: bool,
     /// This actor process among the restarts of its index.
     incarnation: u64,
+    /// The wait for the learner's first params, and then for a live learner (each restarts with
+    /// every wait).
+    first_params: Patience,
+    live_learner: Patience,
 }
 
 impl<'a> Link<'a> {
@@ -97,6 +99,16 @@ impl<'a> Link<'a> {
             incarnation: std::time::SystemTime::now()
                 .duration_since(std::time::UNIX_EPOCH)
                 .map_or(1, |d| d.as_nanos() as u64 | 1),
+            first_params: Patience::new(
+                format!("actor {actor_idx}"),
+                "the learner's first params",
+                opts.connect_timeout,
+            ),
+            live_learner: Patience::new(
+                format!("actor {actor_idx}"),
+                "a live learner",
+                opts.connect_timeout,
+            ),
         })
     }
 
@@ -153,12 +165,9 @@ impl<'a> Link<'a> {
     /// Blocks until `ready(self)` (true) or the run stops (false). Gives up with an error when the
     /// learner does not appear, or disappears, for the connect timeout.
     fn wait_until(&mut self, ready: impl Fn(&Self) -> bool) -> anyhow::Result<bool> {
-        let start = Instant::now();
-        let mut learner_seen = Instant::now();
         let timeout = self.opts.connect_timeout;
-        let waiter = format!("actor {}", self.actor_idx);
-        let mut first_params = Patience::new(waiter.clone(), "the learner's first params", timeout);
-        let mut live_learner = Patience::new(waiter, "a live learner", timeout);
+        self.first_params.heard();
+        self.live_learner.heard();
         loop {
             self.poll()?;
             if self.stopped {
@@ -173,8 +182,8 @@ impl<'a> Link<'a> {
             // Nothing for a while: connect to late peers, then look for the learner.
             self.control.update_connections()?;
             if !self.have_params {
-                first_params.notice();
-                if start.elapsed() > timeout {
+                self.first_params.notice();
+                if self.first_params.waited() > timeout {
                     bail!(
                         "actor {}: no learner of {} published params within {:.0} s; start the learner (or `fulcrum train`) for this run directory",
                         self.actor_idx,
@@ -183,9 +192,8 @@ impl<'a> Link<'a> {
                     );
                 }
             } else if cleanup::is_alive(&self.ctx.run, Role::Learner)? {
-                learner_seen = Instant::now();
-                live_learner.heard();
-            } else if learner_seen.elapsed() > timeout {
+                self.live_learner.heard();
+            } else if self.live_learner.waited() > timeout {
                 bail!(
                     "actor {}: the learner of {} is gone (no live learner for {:.0} s)",
                     self.actor_idx,
@@ -193,7 +201,7 @@ impl<'a> Link<'a> {
                     timeout.as_secs_f64()
                 );
             } else {
-                live_learner.notice();
+                self.live_learner.notice();
             }
         }
     }

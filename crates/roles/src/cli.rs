@@ -143,7 +143,7 @@ fn unread_by(role: Role) -> &'static [&'static str] {
 
 /// `command` (a role binary's clap command, with [`RoleArgs`] flattened in) with the flags `role`
 /// does not read hidden from its `--help`.
-pub fn command_for(role: Role, mut command: clap::Command) -> clap::Command {
+fn command_for(role: Role, mut command: clap::Command) -> clap::Command {
     for id in unread_by(role) {
         command = command.mut_arg(*id, |arg| arg.hide(true));
     }

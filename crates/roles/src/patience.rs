@@ -49,14 +49,16 @@ impl Patience {
         self.since.elapsed()
     }
 
-    /// Called while still waiting (in `what`, e.g. the run's description): says so in the log
-    /// once the wait has lasted [`SAY_AFTER`], and is an error once it has lasted the limit.
-    pub fn still_waiting(&mut self, what: &str) -> anyhow::Result<()> {
+    /// Called while still waiting (in `what()`, e.g. the run's description, made only for the
+    /// error): says so in the log once the wait has lasted [`SAY_AFTER`], and is an error once it
+    /// has lasted the limit.
+    pub fn still_waiting(&mut self, what: impl FnOnce() -> String) -> anyhow::Result<()> {
         if self.since.elapsed() > self.limit {
             anyhow::bail!(
-                "{} waited {:.0} s in {what} for {}; giving up (--connect-timeout)",
+                "{} waited {:.0} s in {} for {}; giving up (--connect-timeout)",
                 self.waiter,
                 self.limit.as_secs_f64(),
+                what(),
                 self.awaited
             );
         }
@@ -92,15 +94,16 @@ mod tests {
             "a message from any actor",
             Duration::from_millis(40),
         );
-        assert!(p.still_waiting("run r").is_ok());
+        let what = || "run r".to_owned();
+        assert!(p.still_waiting(what).is_ok());
         std::thread::sleep(Duration::from_millis(60));
-        let err = p.still_waiting("run r").expect_err("past the limit");
+        let err = p.still_waiting(what).expect_err("past the limit");
         assert_eq!(
             format!("{err:#}"),
             "learner waited 0 s in run r for a message from any actor; giving up (--connect-timeout)"
         );
         p.heard();
         assert!(p.waited() < Duration::from_millis(40));
-        assert!(p.still_waiting("run r").is_ok());
+        assert!(p.still_waiting(what).is_ok());
     }
 }

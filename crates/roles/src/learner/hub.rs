@@ -226,7 +226,8 @@ impl<'a, 'p> Hub<'a, 'p> {
         if !woken {
             self.params_out.update_connections()?;
             self.control.update_connections()?;
-            self.actors.still_waiting(&self.ctx.describe())?;
+            let ctx = self.ctx;
+            self.actors.still_waiting(|| ctx.describe())?;
         }
         Ok(woken)
     }
