@@ -39,8 +39,12 @@ enum Command {
     Train(TrainArgs),
     /// Evaluate a trained policy greedily.
     Eval {
-        /// A run directory (its snapshot.bin) or a snapshot file in a run directory.
+        /// A run directory (its best params, snapshot_best.bin, or snapshot.bin when it has no
+        /// evaluation during training) or a snapshot file in a run directory.
         target: PathBuf,
+        /// The run directory's final params (snapshot.bin) rather than its best ones.
+        #[arg(long)]
+        final_params: bool,
         /// Episodes to run.
         #[arg(long, default_value_t = 100, value_parser = clap::value_parser!(u32).range(1..=1_000_000))]
         episodes: u32,
@@ -183,7 +187,7 @@ enum RoleCommand {
 
 #[derive(Debug, clap::Args)]
 struct TrainArgs {
-    /// Algorithm [default: ddqn, or the config file's].
+    /// Algorithm [default: a2c, or the config file's].
     #[arg(long, value_parser = algo_parser())]
     algo: Option<rl::Algo>,
     /// Preset the other settings start from [default: tuned, or the config file's].
@@ -230,6 +234,15 @@ struct TrainArgs {
     /// episode budget (which stays the limit).
     #[arg(long)]
     until_solved: bool,
+    /// End the run at the first evaluation during training (every eval.every_episodes
+    /// episodes, greedy, on eval.episodes validation episodes) whose mean return reaches R;
+    /// `off` trains to the episode budget. The best evaluated params are kept either way
+    /// (snapshot_best.bin) and evaluated at the end on eval.final_episodes fresh episodes.
+    #[arg(long, value_name = "R|off", default_value = "500")]
+    stop_on_eval: roles::cli::StopOnEval,
+    /// Write no TensorBoard event files (RUN_DIR/tb/; `tensorboard --logdir runs` shows them).
+    #[arg(long)]
+    no_tensorboard: bool,
     /// Only write the run directory (its resolved config.toml) and print the commands that start
     /// its roles by hand; start nothing (distributed backend; see deploy/README.md).
     #[arg(long)]
@@ -237,7 +250,7 @@ struct TrainArgs {
     /// Go on with the stopped or crashed distributed run in this directory from its
     /// checkpoint.bin, with its own config.toml (params version, episode and step counters
     /// continue; its logs are appended to). With it, only --mode, --lockstep, --connect-timeout,
-    /// --checkpoint-every and --until-solved apply; the run's config sets everything else.
+    /// --checkpoint-every, --until-solved and --stop-on-eval apply; the run's config sets everything else.
     #[arg(
         long,
         value_name = "RUN_DIR",
@@ -290,6 +303,13 @@ enum ModeArg {
 }
 
 impl TrainArgs {
+    fn ends_early(&self) -> roles::run_log::EndsEarly {
+        roles::run_log::EndsEarly {
+            when_solved: self.until_solved,
+            at_eval: self.stop_on_eval.0,
+        }
+    }
+
     fn overrides(&self) -> roles::config_file::Overrides {
         roles::config_file::Overrides {
             algo: self.algo,
@@ -411,15 +431,19 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                     checkpoint_every: args.checkpoint_every,
                 },
             };
+            let tensorboard = !args.no_tensorboard;
             if let Some(dir) = &args.resume {
-                return Ok(train::resume(dir, &backend, args.until_solved)?.exit_code());
+                return Ok(
+                    train::resume(dir, &backend, args.ends_early(), tensorboard)?.exit_code(),
+                );
             }
             let ended = train::train(
                 args.config.as_deref(),
                 &args.overrides(),
                 args.run_dir.clone(),
                 &backend,
-                args.until_solved,
+                args.ends_early(),
+                tensorboard,
             )?;
             Ok(ended.exit_code())
         }
@@ -462,8 +486,12 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             roles::cli::run_role(role, &args)?;
             Ok(ExitCode::SUCCESS)
         }
-        Command::Eval { target, episodes } => {
-            train::eval(&target, episodes)?;
+        Command::Eval {
+            target,
+            final_params,
+            episodes,
+        } => {
+            train::eval(&target, final_params, episodes)?;
             Ok(ExitCode::SUCCESS)
         }
         Command::Reproduce {

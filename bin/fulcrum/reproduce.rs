@@ -91,7 +91,16 @@ fn run_job(job: &Job) -> anyhow::Result<()> {
             .with_context(|| format!("removing the unfinished run {}", job.dir.display()))?;
     }
     let run_dir = RunDir::create_new(&job.dir)?;
-    local_run::run(&job.config, &run_dir, false, &mut Quiet, &StopFlag::new())?;
+    // The chapter's protocol: every run to its budget (the best evaluated params are kept
+    // and reported beside the final ones all the same).
+    local_run::run(
+        &job.config,
+        &run_dir,
+        roles::run_log::EndsEarly::default(),
+        true,
+        &mut Quiet,
+        &StopFlag::new(),
+    )?;
     Ok(())
 }
 

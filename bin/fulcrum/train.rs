@@ -10,7 +10,7 @@ use roles::config_file::{self, Overrides};
 use roles::local_run;
 use roles::role::{RoleOptions, RunContext, StopFlag};
 use roles::run_dir::RunDir;
-use roles::run_log::{Progress, ProgressUpdate};
+use roles::run_log::{EndsEarly, Progress, ProgressUpdate};
 use roles::snapshot;
 use runfiles::Summary;
 
@@ -109,9 +109,11 @@ pub fn train(
     overrides: &Overrides,
     run_dir: Option<PathBuf>,
     backend: &Backend,
-    until_solved: bool,
+    ends_early: EndsEarly,
+    tensorboard: bool,
 ) -> anyhow::Result<Ended> {
     let config = config_file::resolve(config_file, overrides)?;
+    check_ends_early(&config, ends_early)?;
     let path = run_dir.unwrap_or_else(|| default_run_dir(&config));
     let run_dir = RunDir::create_new(&path)?;
     if let Backend::Distributed {
@@ -120,16 +122,24 @@ pub fn train(
         ..
     } = backend
     {
-        prepare(&config, &run_dir, *lockstep, until_solved)?;
+        prepare(&config, &run_dir, *lockstep, ends_early)?;
         return Ok(Ended::Complete);
     }
     let stop = stop_on_signals()?;
     let mut progress = ProgressDisplay::new(config.episodes);
     let summary = match backend {
-        Backend::Local => local_run::run(&config, &run_dir, until_solved, &mut progress, &stop),
+        Backend::Local => local_run::run(
+            &config,
+            &run_dir,
+            ends_early,
+            tensorboard,
+            &mut progress,
+            &stop,
+        ),
         Backend::Distributed { .. } => {
             run_dir.write_config(&config)?;
-            run_distributed(&run_dir, backend, until_solved, false, &mut progress, &stop)
+            let logs = (ends_early, tensorboard);
+            run_distributed(&run_dir, backend, logs, false, &mut progress, &stop)
         }
     };
     finish(progress, summary, &run_dir)
@@ -137,11 +147,17 @@ pub fn train(
 
 /// `train --resume DIR`: goes on with the stopped (or crashed) distributed run in DIR from its
 /// checkpoint, with its own config.toml; `episodes.jsonl` and the logs are appended to.
-pub fn resume(path: &Path, backend: &Backend, until_solved: bool) -> anyhow::Result<Ended> {
+pub fn resume(
+    path: &Path,
+    backend: &Backend,
+    ends_early: EndsEarly,
+    tensorboard: bool,
+) -> anyhow::Result<Ended> {
     // `--backend local` and `--prepare` never come here: the command line refuses them with
     // `--resume` (`ignored_by_local`, clap's conflicts).
     let run_dir = RunDir::open_existing(path)?;
     let config = run_dir.read_config()?;
+    check_ends_early(&config, ends_early)?;
     let ctx = RunContext::open(path, None)?;
     // Roles killed a moment ago may take a little while to be gone.
     let mut alive = roles::role::live_roles(&ctx.run)?;
@@ -202,7 +218,8 @@ pub fn resume(path: &Path, backend: &Backend, until_solved: bool) -> anyhow::Res
     );
     let stop = stop_on_signals()?;
     let mut progress = ProgressDisplay::new(config.episodes);
-    let summary = run_distributed(&run_dir, backend, until_solved, true, &mut progress, &stop);
+    let logs = (ends_early, tensorboard);
+    let summary = run_distributed(&run_dir, backend, logs, true, &mut progress, &stop);
     finish(progress, summary, &run_dir)
 }
 
@@ -261,10 +278,25 @@ fn finish(
     })
 }
 
+/// `--stop-on-eval` needs evaluation during training: refused before anything is written.
+fn check_ends_early(config: &rl::Config, ends_early: EndsEarly) -> anyhow::Result<()> {
+    if let Some(r) = ends_early.at_eval
+        && config.eval.every_episodes == 0
+    {
+        bail!(
+            "--stop-on-eval {r} needs evaluation during training, but the config's \
+             eval.every_episodes is 0 (give --stop-on-eval off, or an eval.every_episodes)"
+        );
+    }
+    Ok(())
+}
+
+/// Runs the roles of `run_dir`; `logs`: when the run ends early, and whether it writes
+/// TensorBoard files.
 fn run_distributed(
     run_dir: &RunDir,
     backend: &Backend,
-    until_solved: bool,
+    (ends_early, tensorboard): (EndsEarly, bool),
     resume: bool,
     progress: &mut ProgressDisplay,
     stop: &StopFlag,
@@ -295,7 +327,8 @@ fn run_distributed(
     let options = RoleOptions {
         lockstep,
         connect_timeout,
-        until_solved,
+        ends_early,
+        tensorboard,
         checkpoint_every,
         stop: stop.clone(),
         ..RoleOptions::default()
@@ -317,7 +350,7 @@ fn prepare(
     config: &rl::Config,
     run_dir: &RunDir,
     lockstep: bool,
-    until_solved: bool,
+    ends_early: EndsEarly,
 ) -> anyhow::Result<()> {
     run_dir.write_config(config)?;
     let ctx = RunContext::open(run_dir.path(), None)?;
@@ -332,8 +365,16 @@ fn prepare(
     if config.algo.is_value_based() {
         roles::say!("  {} --run-dir {dir}", bin("replay-server"));
     }
-    let until = if until_solved { " --until-solved" } else { "" };
-    roles::say!("  {} --run-dir {dir}{until}", bin("learner"));
+    let until = if ends_early.when_solved {
+        " --until-solved"
+    } else {
+        ""
+    };
+    let at_eval = roles::cli::StopOnEval(ends_early.at_eval);
+    roles::say!(
+        "  {} --run-dir {dir}{until} --stop-on-eval {at_eval}",
+        bin("learner")
+    );
     for k in 0..config.actors {
         roles::say!("  {} --run-dir {dir} --actor-idx {k}{flag}", bin("actor"));
     }
@@ -396,26 +437,59 @@ fn print_summary(s: &Summary, dir: &Path) {
         s.wall_s,
         s.env_steps as f64 / s.wall_s.max(1e-9)
     );
-    match (s.solved_episode, s.solved_env_steps, s.solved_wall_s) {
-        (Some(ep), Some(steps), Some(secs)) => roles::say!(
+    let solved = match (s.solved_episode, s.solved_env_steps, s.solved_wall_s) {
+        (Some(ep), Some(steps), Some(secs)) => format!(
             "solved (10-episode mean >= 475) at episode {ep}, {steps} env steps, {secs:.2} s"
         ),
-        _ => roles::say!("not solved (the 10-episode mean never reached 475)"),
+        _ => "the 10-episode mean never reached 475".to_owned(),
+    };
+    roles::say!("training returns: mean {:.1}; {solved}", s.mean_return);
+    match &s.best_eval {
+        Some(best) => {
+            let line = &best.chosen_by;
+            let stopped = s
+                .stop_on_eval
+                .filter(|&r| line.mean >= f64::from(r) && !s.stopped_early)
+                .map_or_else(String::new, |r| {
+                    format!("; the run stopped there (--stop-on-eval {r})")
+                });
+            roles::say!(
+                "evaluation during training: best of {}, greedy mean {:.1} (min {}) at episode {}, {:.2} s, params version {}{stopped}",
+                s.evaluations,
+                line.mean,
+                line.min,
+                line.episodes,
+                line.wall_s,
+                line.params_version
+            );
+            roles::say!(
+                "greedy evaluation over {} fresh episodes: best params (snapshot_best.bin) mean {:.1}, min {}; final params mean {:.1}",
+                s.eval_episodes,
+                best.final_return_mean,
+                best.final_return_min,
+                s.eval_return_mean
+            );
+        }
+        None => roles::say!(
+            "greedy evaluation over {} fresh episodes: final params mean {:.1}",
+            s.eval_episodes,
+            s.eval_return_mean
+        ),
     }
-    roles::say!(
-        "mean training return {:.1}; greedy evaluation: mean return {:.1} over {} episodes",
-        s.mean_return,
-        s.eval_return_mean,
-        s.eval_episodes
-    );
     roles::say!("run directory: {}", dir.display());
 }
 
-/// `fulcrum eval`: a run directory (its snapshot.bin) or a snapshot file inside a run directory.
-pub fn eval(target: &Path, episodes: u32) -> anyhow::Result<()> {
+/// `fulcrum eval`: a run directory (its best params, unless `final_params` or it has none) or a
+/// snapshot file inside a run directory.
+pub fn eval(target: &Path, final_params: bool, episodes: u32) -> anyhow::Result<()> {
     let (run_dir, snapshot_path) = if target.is_dir() {
         let run_dir = RunDir::open_existing(target)?;
-        let snap = run_dir.snapshot_path();
+        let best = run_dir.best_snapshot_path();
+        let snap = if final_params || !best.exists() {
+            run_dir.snapshot_path()
+        } else {
+            best
+        };
         (run_dir, snap)
     } else {
         let parent = target
@@ -438,13 +512,16 @@ pub fn eval(target: &Path, episodes: u32) -> anyhow::Result<()> {
         );
     }
     let returns = local_run::evaluate_snapshot(&config, &snap, episodes)?;
-    let n = returns.len().max(1) as f64;
-    let mean = returns.iter().map(|&r| f64::from(r)).sum::<f64>() / n;
-    let min = returns.iter().copied().fold(f32::INFINITY, f32::min);
-    let max = returns.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+    let r = rl::eval::Returns::of(&returns);
     roles::say!(
-        "eval: episodes={} mean_return={mean:.1} min_return={min} max_return={max} params_version={}",
+        "eval {}: episodes={} mean_return={:.1} min_return={} max_return={} params_version={}",
+        snapshot_path
+            .file_name()
+            .map_or_else(String::new, |n| n.to_string_lossy().into_owned()),
         returns.len(),
+        r.mean,
+        r.min,
+        r.max,
         snap.params_version
     );
     Ok(())

@@ -6,7 +6,9 @@
 mod architecture;
 mod cli;
 mod distributed;
+mod interop;
 mod properties;
+mod python;
 mod recovery;
 mod train;
 

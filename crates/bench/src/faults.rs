@@ -127,6 +127,8 @@ fn train(exe: &Path, args: &[String], log: &Path) -> anyhow::Result<Child> {
         .with_context(|| format!("cannot open {}", log.display()))?;
     Command::new(exe)
         .arg("train")
+        // The scenarios run to their budget: do they complete and solve?
+        .args(["--stop-on-eval", "off"])
         .args(args)
         .env("RUST_LOG", "error")
         .stdin(Stdio::null())

@@ -16,6 +16,8 @@ pub fn quiet_train(
     use std::process::{Command, Stdio};
     Command::new(exe)
         .arg("train")
+        // What these benches measure is the run to its solve or budget, not to a verified agent.
+        .args(["--stop-on-eval", "off"])
         .args(args)
         .arg("--run-dir")
         .arg(dir)

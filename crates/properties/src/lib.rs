@@ -39,11 +39,11 @@ pub fn config_text(text: &str) -> bool {
 }
 
 /// The main job's config (`fulcrum train` with its defaults: a checkpoint of it passes the config
-/// check) and an A2C one.
+/// check) and a DDQN one (a learner with a target network and a replay feed).
 fn checkpoint_configs() -> &'static [rl::Config] {
     static CONFIGS: OnceLock<Vec<rl::Config>> = OnceLock::new();
     CONFIGS.get_or_init(|| {
-        [rl::Algo::Ddqn, rl::Algo::A2c]
+        [config_file::MAIN_JOB_ALGO, rl::Algo::Ddqn]
             .into_iter()
             .map(|algo| {
                 let overrides = Overrides {

@@ -144,8 +144,8 @@ pub struct Config {
     /// The logged return is always the environment's own.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub failure_reward: Option<f32>,
-    /// Episodes of the greedy evaluation at the end of a run.
-    pub eval_episodes: u32,
+    /// Greedy evaluation during training and at the end.
+    pub eval: EvalConfig,
     /// Network shape.
     pub network: NetworkConfig,
     /// Optimiser.
@@ -154,6 +154,19 @@ pub struct Config {
     pub dqn: DqnConfig,
     /// Settings of the policy-gradient algorithms (REINFORCE, A2C, A3C).
     pub pg: PgConfig,
+}
+
+/// Greedy evaluation (`rl::eval`): during training on the validation episodes, at the end on
+/// the final ones.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EvalConfig {
+    /// Evaluate the learner's params every this many episodes of training (0: never).
+    pub every_episodes: u64,
+    /// Episodes of each evaluation during training (the same validation episodes every time).
+    pub episodes: u32,
+    /// Episodes of the evaluation at the end of the run (of the final params, and of the best).
+    pub final_episodes: u32,
 }
 
 /// Network shape: `trunk_layers` shared hidden layers, then `head_layers` per head, all of width
@@ -413,6 +426,18 @@ impl Config {
             && !r.is_finite()
         {
             return Err(err("failure_reward", "must be finite"));
+        }
+        if !(1..=1000).contains(&self.eval.episodes) {
+            return Err(err(
+                "eval.episodes",
+                format!("must be in [1, 1000], got {}", self.eval.episodes),
+            ));
+        }
+        if self.eval.final_episodes > 100_000 {
+            return Err(err(
+                "eval.final_episodes",
+                format!("{} is more than 100000", self.eval.final_episodes),
+            ));
         }
         self.adam().validate().map_err(|e| {
             let field = match e.field() {

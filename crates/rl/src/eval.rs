@@ -1,34 +1,146 @@
 //! Greedy evaluation: a policy's return over episodes of its own seed stream, one env, the
 //! action with the largest output (Q value or logit) at every step. Every backend evaluates
 //! through it, so a run's figure does not depend on how it was trained.
+//!
+//! Two sets of episodes, from two streams no actor draws from: the **validation** episodes that
+//! evaluation during training plays (the same `eval.episodes` start states every time, so two
+//! evaluations of one run compare params, not luck), and the **final** episodes of the
+//! evaluation at the end of a run (`eval.final_episodes`), which no choice made during training
+//! has seen — the best params are chosen on the first set and reported on the second.
 
-use nn::Network;
+use nn::{Network, Workspace};
 
 use crate::actor::greedy;
 use crate::config::Config;
 use crate::seeds::{self, Stream};
 
-/// Greedy evaluation of `params`: `episodes` episodes, one env, seeds from the run's `Eval`
-/// stream. Returns each episode's return.
-pub fn evaluate(config: &Config, params: &[f32], episodes: u32) -> Vec<f32> {
-    let net = Network::new(config.net_spec()).expect("a validated config gives a valid network");
-    let mut ws = net.workspace(1);
-    let seed = seeds::derive_seed(config.seed, Stream::Eval, 0) & 0xffff_ffff;
-    let mut env = cartpole::CartPole::new(seed);
-    let mut returns = Vec::with_capacity(episodes as usize);
-    for _ in 0..episodes {
-        let mut obs = env.reset_unseeded();
-        let mut total = 0.0;
-        loop {
-            net.forward(params, &obs, 1, &mut ws);
-            let step = env.step(greedy(ws.output(0)));
-            total += step.reward;
-            obs = step.obs;
-            if step.done() {
-                break;
-            }
-        }
-        returns.push(total);
+/// Which episodes an evaluation plays.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum EpisodeSet {
+    /// The evaluation at the end of a run (and `fulcrum eval`).
+    Final,
+    /// Evaluation during training.
+    Validation,
+}
+
+impl EpisodeSet {
+    /// The seed of the set's first episode (the others continue its stream).
+    pub fn seed(self, run_seed: u64) -> u64 {
+        let index = match self {
+            EpisodeSet::Final => 0,
+            EpisodeSet::Validation => 1,
+        };
+        seeds::derive_seed(run_seed, Stream::Eval, index) & 0xffff_ffff
     }
-    returns
+}
+
+/// Mean, minimum and maximum of an evaluation's returns.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Returns {
+    /// Mean return.
+    pub mean: f64,
+    /// Lowest return.
+    pub min: f32,
+    /// Highest return.
+    pub max: f32,
+}
+
+impl Returns {
+    /// The figures of `returns` (all zero when there are none).
+    pub fn of(returns: &[f32]) -> Self {
+        if returns.is_empty() {
+            return Self {
+                mean: 0.0,
+                min: 0.0,
+                max: 0.0,
+            };
+        }
+        Self {
+            mean: returns.iter().map(|&r| f64::from(r)).sum::<f64>() / returns.len() as f64,
+            min: returns.iter().copied().fold(f32::INFINITY, f32::min),
+            max: returns.iter().copied().fold(f32::NEG_INFINITY, f32::max),
+        }
+    }
+}
+
+/// Plays greedy episodes of one set with one network, reusing its buffers.
+#[derive(Debug)]
+pub struct GreedyEvaluator {
+    net: Network,
+    ws: Workspace,
+    seed: u64,
+}
+
+impl GreedyEvaluator {
+    /// An evaluator of `config`'s network on `set`.
+    pub fn new(config: &Config, set: EpisodeSet) -> Self {
+        let net =
+            Network::new(config.net_spec()).expect("a validated config gives a valid network");
+        let ws = net.workspace(1);
+        Self {
+            net,
+            ws,
+            seed: set.seed(config.seed),
+        }
+    }
+
+    /// The returns of `params` over the set's first `episodes` episodes.
+    pub fn returns(&mut self, params: &[f32], episodes: u32) -> Vec<f32> {
+        let mut env = cartpole::CartPole::new(self.seed);
+        let mut returns = Vec::with_capacity(episodes as usize);
+        for _ in 0..episodes {
+            let mut obs = env.reset_unseeded();
+            let mut total = 0.0;
+            loop {
+                self.net.forward(params, &obs, 1, &mut self.ws);
+                let step = env.step(greedy(self.ws.output(0)));
+                total += step.reward;
+                obs = step.obs;
+                if step.done() {
+                    break;
+                }
+            }
+            returns.push(total);
+        }
+        returns
+    }
+}
+
+/// Greedy evaluation of `params` on the final set: each of the first `episodes` episodes' return.
+pub fn evaluate(config: &Config, params: &[f32], episodes: u32) -> Vec<f32> {
+    GreedyEvaluator::new(config, EpisodeSet::Final).returns(params, episodes)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::{Algo, Preset};
+    use crate::init::initial_params;
+
+    #[test]
+    fn the_two_sets_are_different_episodes_and_each_is_the_same_every_time() {
+        let config = crate::presets::preset(Algo::Dqn, Preset::Tuned, 32);
+        let params = initial_params(&config);
+        let final_set = evaluate(&config, &params, 20);
+        assert_eq!(final_set, evaluate(&config, &params, 20));
+        let mut validation = GreedyEvaluator::new(&config, EpisodeSet::Validation);
+        let v = validation.returns(&params, 20);
+        assert_eq!(
+            v,
+            validation.returns(&params, 20),
+            "the same start states each time"
+        );
+        assert_ne!(v, final_set, "another stream");
+        assert_ne!(
+            EpisodeSet::Final.seed(config.seed),
+            EpisodeSet::Validation.seed(config.seed)
+        );
+    }
+
+    #[test]
+    fn returns_of_a_set() {
+        let r = Returns::of(&[10.0, 30.0, 20.0]);
+        assert_eq!((r.mean, r.min, r.max), (20.0, 10.0, 30.0));
+        assert_eq!(Returns::of(&[]).mean, 0.0);
+    }
 }

@@ -39,10 +39,23 @@ pub trait Observer {
     fn episode(&mut self, record: &EpisodeRecord);
     /// Periodic learner metrics.
     fn learner(&mut self, record: &LearnerRecord);
-    /// Polled between steps: true ends the run early (e.g. Ctrl-C).
-    fn stop_requested(&mut self) -> bool {
+    /// Polled between steps with the learner's current params (an observer may evaluate
+    /// them): true ends the run early (e.g. Ctrl-C, or an evaluation that reached its goal).
+    fn stop_requested(&mut self, current: Current<'_>) -> bool {
+        let _ = current;
         false
     }
+}
+
+/// The learner's params between two steps, and where the run is.
+#[derive(Debug, Clone, Copy)]
+pub struct Current<'a> {
+    /// The params.
+    pub params: &'a [f32],
+    /// Their version (learner steps).
+    pub params_version: u64,
+    /// Env steps of the run.
+    pub env_steps: u64,
 }
 
 /// The result of a run.
@@ -178,7 +191,12 @@ fn train_value(config: &Config, log: &mut EpisodeLog) -> Outcome {
             if log.full() {
                 break 'run;
             }
-            if log.observer.stop_requested() {
+            let current = Current {
+                params: learner.params(),
+                params_version: learner.learner_steps(),
+                env_steps,
+            };
+            if log.observer.stop_requested(current) {
                 stopped_early = true;
                 break 'run;
             }
@@ -234,7 +252,15 @@ impl PgRun {
         report_pg(log, self.version, self.env_steps, stats, 0.0);
         log.record(&self.finished, self.env_steps);
         self.finished.clear();
-        log.observer.stop_requested()
+        log.observer.stop_requested(self.current())
+    }
+
+    fn current(&self) -> Current<'_> {
+        Current {
+            params: &self.params,
+            params_version: self.version,
+            env_steps: self.env_steps,
+        }
     }
 
     fn outcome(self, log: &EpisodeLog, stopped_early: bool) -> Outcome {
@@ -311,7 +337,12 @@ fn train_a3c(config: &Config, log: &mut EpisodeLog) -> Outcome {
             if log.full() {
                 break 'run;
             }
-            if log.observer.stop_requested() {
+            let current = Current {
+                params: &run.params,
+                params_version: run.version,
+                env_steps: run.env_steps,
+            };
+            if log.observer.stop_requested(current) {
                 stopped_early = true;
                 break 'run;
             }

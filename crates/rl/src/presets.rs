@@ -20,8 +20,8 @@
 use nn::Init;
 
 use crate::config::{
-    Algo, Config, Decay, DqnConfig, EpsilonConfig, LrDecayConfig, NetworkConfig, OptimConfig,
-    PgConfig, Preset, QLossConfig, ScheduleClock, TargetUpdate,
+    Algo, Config, Decay, DqnConfig, EpsilonConfig, EvalConfig, LrDecayConfig, NetworkConfig,
+    OptimConfig, PgConfig, Preset, QLossConfig, ScheduleClock, TargetUpdate,
 };
 
 /// The configuration of `algo` under `preset` with hidden layers of width `hidden`.
@@ -43,7 +43,11 @@ fn base(algo: Algo, preset: Preset, hidden: usize) -> Config {
         envs_per_actor: 1,
         gamma: 0.99,
         failure_reward: None,
-        eval_episodes: 100,
+        eval: EvalConfig {
+            every_episodes: 5,
+            episodes: 100,
+            final_episodes: 100,
+        },
         network: NetworkConfig {
             trunk_layers: 2,
             head_layers: 0,

@@ -10,6 +10,7 @@ use std::time::Duration;
 use anyhow::Context;
 
 use crate::role::{CHECKPOINT_EVERY, Role, RoleOptions, RunContext, StopFlag};
+use crate::run_log::EndsEarly;
 
 /// Flags every role takes.
 #[derive(Debug, Clone, PartialEq, clap::Args)]
@@ -27,6 +28,13 @@ pub struct RoleArgs {
     /// The learner ends the run as soon as it is solved (trailing 10-episode mean >= 475).
     #[arg(long)]
     pub until_solved: bool,
+    /// The learner ends the run at an evaluation during training whose mean greedy return
+    /// reaches R (a number in (0, 500]), or `off`.
+    #[arg(long, value_name = "R|off", default_value = "off")]
+    pub stop_on_eval: StopOnEval,
+    /// The learner writes no TensorBoard event files (RUN_DIR/tb/).
+    #[arg(long)]
+    pub no_tensorboard: bool,
     /// Seconds to wait for a peer (the learner's first params, the replay server) before giving up.
     #[arg(long, default_value_t = 30.0, value_parser = seconds, allow_negative_numbers = true)]
     pub connect_timeout: f64,
@@ -38,6 +46,36 @@ pub struct RoleArgs {
     /// restarts it counts them); a replacement draws fresh random streams.
     #[arg(long, default_value_t = 0)]
     pub restart: u64,
+}
+
+/// `--stop-on-eval`: a mean greedy return that ends the run, or `off`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StopOnEval(pub Option<f32>);
+
+impl std::str::FromStr for StopOnEval {
+    type Err = String;
+
+    fn from_str(text: &str) -> Result<Self, String> {
+        if text == "off" {
+            return Ok(Self(None));
+        }
+        let max = cartpole::MAX_EPISODE_STEPS as f32;
+        match text.parse::<f32>() {
+            Ok(r) if r > 0.0 && r <= max => Ok(Self(Some(r))),
+            _ => Err(format!(
+                "expected a mean return in (0, {max}] (CartPole-v1's returns are 1 to {max}) or off, got {text:?}"
+            )),
+        }
+    }
+}
+
+impl std::fmt::Display for StopOnEval {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self.0 {
+            Some(r) => write!(f, "{r}"),
+            None => f.write_str("off"),
+        }
+    }
 }
 
 fn seconds(text: &str) -> Result<f64, String> {
@@ -57,7 +95,9 @@ impl RoleArgs {
             run_dir: ctx.run_dir.path().to_owned(),
             run_id: Some(ctx.run.as_str().to_owned()),
             lockstep: options.lockstep,
-            until_solved: options.until_solved,
+            until_solved: options.ends_early.when_solved,
+            stop_on_eval: StopOnEval(options.ends_early.at_eval),
+            no_tensorboard: !options.tensorboard,
             connect_timeout: options.connect_timeout.as_secs_f64(),
             checkpoint_every: options.checkpoint_every,
             restart: options.restart,
@@ -76,7 +116,12 @@ impl RoleArgs {
         if self.until_solved {
             args.push("--until-solved".into());
         }
+        if self.no_tensorboard {
+            args.push("--no-tensorboard".into());
+        }
         args.extend([
+            "--stop-on-eval".into(),
+            self.stop_on_eval.to_string().into(),
             "--connect-timeout".into(),
             self.connect_timeout.to_string().into(),
             "--checkpoint-every".into(),
@@ -93,7 +138,11 @@ impl RoleArgs {
             lockstep: self.lockstep,
             connect_timeout: Duration::from_secs_f64(self.connect_timeout),
             stop,
-            until_solved: self.until_solved,
+            ends_early: EndsEarly {
+                when_solved: self.until_solved,
+                at_eval: self.stop_on_eval.0,
+            },
+            tensorboard: !self.no_tensorboard,
             checkpoint_every: self.checkpoint_every,
             restart: self.restart,
         }
@@ -136,8 +185,20 @@ pub fn run_role(role: Role, args: &RoleArgs) -> anyhow::Result<()> {
 fn unread_by(role: Role) -> &'static [&'static str] {
     match role {
         Role::Learner => &["restart"],
-        Role::Actor(_) => &["until_solved", "checkpoint_every"],
-        Role::ReplayServer => &["lockstep", "until_solved", "checkpoint_every", "restart"],
+        Role::Actor(_) => &[
+            "until_solved",
+            "stop_on_eval",
+            "no_tensorboard",
+            "checkpoint_every",
+        ],
+        Role::ReplayServer => &[
+            "lockstep",
+            "until_solved",
+            "stop_on_eval",
+            "no_tensorboard",
+            "checkpoint_every",
+            "restart",
+        ],
     }
 }
 
@@ -196,6 +257,8 @@ mod tests {
             run_id: Some("r0123456789ab".into()),
             lockstep: true,
             until_solved: true,
+            stop_on_eval: StopOnEval(Some(487.5)),
+            no_tensorboard: true,
             connect_timeout: 2.5,
             checkpoint_every: 17,
             restart: 3,
@@ -205,6 +268,8 @@ mod tests {
             run_id: None,
             lockstep: false,
             until_solved: false,
+            stop_on_eval: StopOnEval(None),
+            no_tensorboard: false,
             connect_timeout: 30.0,
             checkpoint_every: CHECKPOINT_EVERY,
             restart: 0,
@@ -222,6 +287,9 @@ mod tests {
             &["--run-dir", "d", "--connect-timeout", "0"][..],
             &["--run-dir", "d", "--connect-timeout", "-1"],
             &["--run-dir", "d", "--checkpoint-every", "0"],
+            &["--run-dir", "d", "--stop-on-eval", "0"],
+            &["--run-dir", "d", "--stop-on-eval", "501"],
+            &["--run-dir", "d", "--stop-on-eval", "NaN"],
             &["--lockstep"],
         ] {
             let argv = std::iter::once("role").chain(bad.iter().copied());

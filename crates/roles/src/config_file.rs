@@ -35,6 +35,11 @@ pub struct Overrides {
     pub default_actors: Option<usize>,
 }
 
+/// The algorithm of a run whose flags and config file name none: the main job's. A2C, because
+/// it gives a verified agent (greedy 500 over 100 fresh episodes) on every seed measured, in
+/// under a second; the tuned DDQN does on 7 of 10 (README, *Results*).
+pub const MAIN_JOB_ALGO: Algo = Algo::A2c;
+
 /// Actors of a `fulcrum train` run when neither `--actors` nor the config file sets them.
 pub const TRAIN_DEFAULT_ACTORS: usize = 2;
 
@@ -101,7 +106,7 @@ pub fn resolve_text(text: &str, overrides: &Overrides) -> anyhow::Result<Config>
 fn resolve_table(file_table: toml::Table, overrides: &Overrides) -> anyhow::Result<Config> {
     let algo = match overrides.algo {
         Some(a) => a,
-        None => pick(&file_table, "algo")?.unwrap_or(Algo::Ddqn),
+        None => pick(&file_table, "algo")?.unwrap_or(MAIN_JOB_ALGO),
     };
     let chosen_preset = match overrides.preset {
         Some(p) => p,

@@ -6,6 +6,7 @@
 //!   parts and the `ipc` channels;
 //! - [`wire`]: rl ↔ wire conversions;
 //! - [`run_log`]: the files every backend writes while a run goes on, and its summary;
+//! - [`evaluation`]: greedy evaluation of the learner's params during training, the best kept;
 //! - [`local_run`]: the local backend (the reference trainer writing a run directory);
 //! - [`config_file`]: preset, then config file, then flags, validated once;
 //! - [`run_dir`]: the run directory's files, atomic writes, JSON Lines;
@@ -22,6 +23,7 @@ pub mod binfile;
 pub mod checkpoint;
 pub mod cli;
 pub mod config_file;
+pub mod evaluation;
 pub mod learner;
 pub mod local_run;
 pub mod patience;

@@ -1,14 +1,14 @@
 //! The local backend: `rl::local` in this process, writing a run directory through [`RunLog`].
 
 use rl::Config;
-use rl::local::{self, Observer};
+use rl::local::{self, Current, Observer};
 use rl::record::{EpisodeRecord, LearnerRecord};
 
 use crate::role::StopFlag;
 use crate::run_dir::RunDir;
 use runfiles::Summary;
 
-use crate::run_log::{Ending, Progress, RunLog};
+use crate::run_log::{Ending, EndsEarly, LogOptions, Placement, Progress, RunLog};
 use crate::snapshot::Snapshot;
 
 /// The trainer's observer: forwards to the run log, keeps the first write error.
@@ -36,23 +36,37 @@ impl Observer for FileObserver<'_> {
         }
     }
 
-    fn stop_requested(&mut self) -> bool {
+    fn stop_requested(&mut self, current: Current<'_>) -> bool {
+        if let Err(e) = self
+            .log
+            .params(current.params, current.params_version, current.env_steps)
+            && self.error.is_none()
+        {
+            self.error = Some(e);
+        }
         self.error.is_some() || self.log.full() || self.stop.is_set()
     }
 }
 
-/// Trains `config` with the local backend into a new run directory (until solved, if asked;
-/// `stop` ends it early, between steps).
+/// Trains `config` with the local backend into a new run directory (its budget, or earlier as
+/// `ends_early` says; `stop` ends it early, between steps), with TensorBoard event files if
+/// `tensorboard`. Evaluation during training is inline: the run stays one run per seed.
 pub fn run(
     config: &Config,
     run_dir: &RunDir,
-    until_solved: bool,
+    ends_early: EndsEarly,
+    tensorboard: bool,
     progress: &mut dyn Progress,
     stop: &StopFlag,
 ) -> anyhow::Result<Summary> {
     run_dir.write_config(config)?;
+    let options = LogOptions {
+        ends_early,
+        placement: Placement::Inline,
+        tensorboard,
+    };
     let mut observer = FileObserver {
-        log: RunLog::open(run_dir, config.episodes, until_solved, progress)?,
+        log: RunLog::open(config, run_dir, options, progress)?,
         error: None,
         stop,
     };

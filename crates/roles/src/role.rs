@@ -158,8 +158,10 @@ pub struct RoleOptions {
     pub connect_timeout: Duration,
     /// Asks the role to finish.
     pub stop: StopFlag,
-    /// The learner ends the run as soon as it is solved (trailing 10-episode mean ≥ 475).
-    pub until_solved: bool,
+    /// When the learner ends the run before its budget (`--until-solved`, `--stop-on-eval`).
+    pub ends_early: crate::run_log::EndsEarly,
+    /// The learner writes TensorBoard event files (`RUN_DIR/tb/`).
+    pub tensorboard: bool,
     /// The learner writes `checkpoint.bin` every this many learner steps (and when it starts and
     /// stops).
     pub checkpoint_every: u64,
@@ -175,7 +177,8 @@ pub const CHECKPOINT_EVERY: u64 = 5000;
 impl Default for RoleOptions {
     fn default() -> Self {
         Self {
-            until_solved: false,
+            ends_early: crate::run_log::EndsEarly::default(),
+            tensorboard: true,
             lockstep: false,
             connect_timeout: Duration::from_secs(30),
             stop: StopFlag::new(),

@@ -94,6 +94,21 @@ impl RunDir {
         self.root.join("snapshot.bin")
     }
 
+    /// `snapshot_best.bin`: the params of the best evaluation during training.
+    pub fn best_snapshot_path(&self) -> PathBuf {
+        self.root.join("snapshot_best.bin")
+    }
+
+    /// `tb/`: the run's TensorBoard event files.
+    pub fn tensorboard_dir(&self) -> PathBuf {
+        self.root.join("tb")
+    }
+
+    /// `eval.jsonl`.
+    pub fn eval_path(&self) -> PathBuf {
+        self.root.join(runfiles::EVAL)
+    }
+
     /// `checkpoint.bin`.
     pub fn checkpoint_path(&self) -> PathBuf {
         self.root.join("checkpoint.bin")

@@ -1,22 +1,47 @@
 //! What every backend writes while a run goes on, and how it ends.
 //!
 //! [`RunLog`] stamps wall times, writes `episodes.jsonl` and `learner.jsonl` line by line, tracks
-//! when the run is solved and drives a [`Progress`] display. [`RunLog::finish`] evaluates the final
-//! params greedily and writes `snapshot.bin` and `summary.json`. The local backend and the
-//! distributed learner write the very same files through it.
+//! when the run is solved, evaluates the learner's params during training ([`Evaluation`]:
+//! `eval.jsonl`, `snapshot_best.bin`) and drives a [`Progress`] display. [`RunLog::finish`]
+//! evaluates the final params, and the best ones, greedily on the final episodes and writes
+//! `snapshot.bin` and `summary.json`. The local backend and the distributed learner write the
+//! very same files through it.
 
 use std::path::Path;
 use std::time::Instant;
 
-use anyhow::Context;
-use nn::Network;
 use rl::Config;
+use rl::eval::Returns;
 use rl::metrics::SolveTracker;
 use rl::record::{EpisodeRecord, LearnerRecord};
-use runfiles::{EpisodeLine, LearnerLine, Summary};
+use runfiles::{BestEval, EpisodeLine, LearnerLine, Summary};
 
+use anyhow::Context;
+
+pub use crate::evaluation::Placement;
+use crate::evaluation::{Evaluation, Taken};
 use crate::run_dir::{JsonlWriter, RunDir};
 use crate::snapshot::{self, Snapshot};
+
+/// How a run's logs are kept, beyond its config.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LogOptions {
+    /// When the run ends before its budget.
+    pub ends_early: EndsEarly,
+    /// Where evaluation during training runs.
+    pub placement: Placement,
+    /// TensorBoard event files in `RUN_DIR/tb/` (`--no-tensorboard` turns them off).
+    pub tensorboard: bool,
+}
+
+/// When a run ends before its episode budget (besides a stop request).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct EndsEarly {
+    /// As soon as it is solved (trailing 10-episode mean first at 475): `--until-solved`.
+    pub when_solved: bool,
+    /// At an evaluation whose mean return reaches this: `--stop-on-eval`.
+    pub at_eval: Option<f32>,
+}
 
 /// What a progress display is told.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -139,7 +164,9 @@ pub struct RunLog<'a> {
     /// Seconds the run had already lasted when this learner took it over (resumed runs).
     wall_base: f64,
     budget: u64,
-    until_solved: bool,
+    ends_early: EndsEarly,
+    evaluation: Evaluation,
+    tensorboard: Option<Board>,
     solve: SolveTracker,
     solved_env_steps: Option<u64>,
     solved_wall_s: Option<f64>,
@@ -159,21 +186,44 @@ impl std::fmt::Debug for RunLog<'_> {
 
 impl<'a> RunLog<'a> {
     /// Opens the logs of `run_dir` for appending; the clock starts now. The run is complete at
-    /// `budget` episodes, or (`until_solved`) as soon as it is solved.
+    /// `config.episodes` episodes, or earlier as `options.ends_early` says.
     pub fn open(
+        config: &Config,
         run_dir: &RunDir,
-        budget: u64,
-        until_solved: bool,
+        options: LogOptions,
         progress: &'a mut dyn Progress,
     ) -> anyhow::Result<Self> {
+        Self::open_after(config, run_dir, options, progress, 0)
+    }
+
+    fn open_after(
+        config: &Config,
+        run_dir: &RunDir,
+        options: LogOptions,
+        progress: &'a mut dyn Progress,
+        episodes: u64,
+    ) -> anyhow::Result<Self> {
+        let ends_early = options.ends_early;
         Ok(Self {
+            evaluation: Evaluation::open(
+                config,
+                run_dir,
+                episodes,
+                ends_early.at_eval,
+                options.placement,
+            )?,
+            tensorboard: if options.tensorboard {
+                Some(Board::create(run_dir, config)?)
+            } else {
+                None
+            },
             episodes: JsonlWriter::append(&run_dir.episodes_path())?,
             learner: JsonlWriter::append(&run_dir.learner_path())?,
             progress,
             start: Instant::now(),
             wall_base: 0.0,
-            budget,
-            until_solved,
+            budget: config.episodes,
+            ends_early,
             solve: SolveTracker::new(),
             solved_env_steps: None,
             solved_wall_s: None,
@@ -190,16 +240,16 @@ impl<'a> RunLog<'a> {
     /// steps before are `policy_lag` (sum, count). A line cut short when the last learner died is
     /// removed (it was never a whole record); any other bad line is an error naming it.
     pub fn resume(
+        config: &Config,
         run_dir: &RunDir,
-        budget: u64,
-        until_solved: bool,
+        options: LogOptions,
         progress: &'a mut dyn Progress,
         wall_base: f64,
         policy_lag: (f64, u64),
     ) -> anyhow::Result<(Self, Option<EpisodeLine>)> {
         let episodes = read_episodes(&run_dir.episodes_path())?;
         repair_jsonl_tail(&run_dir.learner_path())?;
-        let mut log = Self::open(run_dir, budget, until_solved, progress)?;
+        let mut log = Self::open_after(config, run_dir, options, progress, episodes.len() as u64)?;
         for e in &episodes {
             if log.solve.push(e.record.episode_return) {
                 log.solved_env_steps = Some(e.record.env_steps);
@@ -230,9 +280,52 @@ impl<'a> RunLog<'a> {
         self.episode_count
     }
 
-    /// True once the run is complete: its budget logged, or solved when it runs until solved.
+    /// True once the run is complete: its budget logged, solved when it runs until solved, or
+    /// an evaluation reached `--stop-on-eval`.
     pub fn full(&self) -> bool {
-        self.episode_count >= self.budget || (self.until_solved && self.solve.solved_at().is_some())
+        self.episode_count >= self.budget
+            || (self.ends_early.when_solved && self.solve.solved_at().is_some())
+            || self.evaluation.reached()
+    }
+
+    /// Takes the evaluations a thread finished (so that [`RunLog::full`] sees one that reached
+    /// `--stop-on-eval`).
+    pub fn poll_evaluations(&mut self) -> anyhow::Result<()> {
+        self.evaluation.poll()?;
+        self.board_evaluations()
+    }
+
+    /// The evaluations finished since the last call, on TensorBoard.
+    fn board_evaluations(&mut self) -> anyhow::Result<()> {
+        let lines = self.evaluation.take_finished();
+        if let Some(board) = &mut self.tensorboard {
+            for line in lines {
+                board.evaluation(&line)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// The learner's current params, at `params_version` and the run's `env_steps`: evaluated if
+    /// an evaluation is due (in a thread, if the evaluation has one and it is free). Also takes
+    /// the evaluations a thread finished. An error is a failed write of the evaluation's files.
+    pub fn params(
+        &mut self,
+        params: &[f32],
+        params_version: u64,
+        env_steps: u64,
+    ) -> anyhow::Result<()> {
+        if !self.evaluation.due(self.episode_count) || self.full() {
+            return self.poll_evaluations();
+        }
+        let taken = Taken {
+            params_version,
+            env_steps,
+            episodes: self.episode_count,
+            wall_s: self.wall_s(),
+        };
+        self.evaluation.offer(taken, params)?;
+        self.board_evaluations()
     }
 
     /// Logs one finished episode (none once the run is complete).
@@ -251,6 +344,9 @@ impl<'a> RunLog<'a> {
             record: *record,
             wall_s,
         })?;
+        if let Some(board) = &mut self.tensorboard {
+            board.episode(record)?;
+        }
         self.progress.update(&ProgressUpdate {
             episodes: record.episode + 1,
             budget: self.budget,
@@ -276,36 +372,49 @@ impl<'a> RunLog<'a> {
         actor_restarts: u64,
     ) -> anyhow::Result<()> {
         let wall_s = self.wall_s().max(1e-9);
-        self.learner.write(&LearnerLine {
+        let line = LearnerLine {
             record: *record,
             env_steps_per_s: record.env_steps as f64 / wall_s,
             learner_steps_per_s: record.learner_steps as f64 / wall_s,
             rejected_messages,
             actor_restarts,
             wall_s,
-        })
+        };
+        self.learner.write(&line)?;
+        if let Some(board) = &mut self.tensorboard {
+            board.learner(&line)?;
+        }
+        Ok(())
     }
 
-    /// Ends the run: greedy evaluation of the final params, `snapshot.bin`, `summary.json`.
+    /// Ends the run: the evaluation during training finishes; greedy evaluation of the final
+    /// params, and of the best evaluated ones, on the final episodes; `snapshot.bin`,
+    /// `summary.json`.
     pub fn finish(self, config: &Config, run_dir: &RunDir, end: Ending) -> anyhow::Result<Summary> {
         let wall_s = self.wall_s();
-        let eval = rl::eval::evaluate(config, &end.params, config.eval_episodes);
-        let eval_mean = if eval.is_empty() {
-            0.0
-        } else {
-            eval.iter().map(|&r| f64::from(r)).sum::<f64>() / eval.len() as f64
-        };
-        let net = Network::new(config.net_spec()).context("building the network")?;
+        let episodes = config.eval.final_episodes;
+        let (evaluations, best, last) = self
+            .evaluation
+            .finish()
+            .context("finishing the evaluation during training")?;
+        let mut board = self.tensorboard;
+        if let Some(board) = &mut board {
+            for line in &last {
+                board.evaluation(line)?;
+            }
+        }
+        let best_eval = best.map(|best| {
+            let returns = Returns::of(&rl::eval::evaluate(config, &best.params, episodes));
+            BestEval {
+                chosen_by: best.line,
+                final_return_mean: returns.mean,
+                final_return_min: returns.min,
+            }
+        });
+        let eval_mean = Returns::of(&rl::eval::evaluate(config, &end.params, episodes)).mean;
         snapshot::write(
             &run_dir.snapshot_path(),
-            &Snapshot {
-                algo: config.algo,
-                net_spec: config.net_spec(),
-                layout_hash: net.layout_hash(),
-                config_hash: config.config_hash(),
-                params_version: end.learner_steps,
-                params: end.params,
-            },
+            &Snapshot::of(config, end.learner_steps, end.params)?,
         )?;
         let summary = Summary {
             algo: config.algo.name().to_owned(),
@@ -322,7 +431,7 @@ impl<'a> RunLog<'a> {
             solved_env_steps: self.solved_env_steps,
             solved_wall_s: self.solved_wall_s,
             eval_return_mean: eval_mean,
-            eval_episodes: config.eval_episodes,
+            eval_episodes: episodes,
             mean_return: if self.episode_count == 0 {
                 0.0
             } else {
@@ -340,12 +449,113 @@ impl<'a> RunLog<'a> {
             stopped_early: end.stopped_early,
             config_hash: format!("{:016x}", config.config_hash()),
             episode_budget: self.budget,
-            until_solved: self.until_solved,
+            until_solved: self.ends_early.when_solved,
+            stop_on_eval: self.ends_early.at_eval,
+            evaluations,
+            best_eval,
             setup_hash: format!("{:016x}", config.setup_hash()),
         };
         run_dir.write_summary(&summary)?;
         Ok(summary)
     }
+}
+
+/// The run's TensorBoard event file: every scalar against the run's env steps.
+struct Board {
+    writer: interop::tensorboard::EventWriter,
+    value_based: bool,
+}
+
+impl Board {
+    fn create(run_dir: &RunDir, config: &Config) -> anyhow::Result<Self> {
+        let dir = run_dir.tensorboard_dir();
+        let writer = interop::tensorboard::EventWriter::create(
+            &dir,
+            &format!("fulcrum.{}", std::process::id()),
+        )
+        .with_context(|| format!("cannot create an event file in {}", dir.display()))?;
+        Ok(Self {
+            writer,
+            value_based: config.algo.is_value_based(),
+        })
+    }
+
+    fn write(&mut self, step: u64, values: &[(&str, f32)]) -> anyhow::Result<()> {
+        self.writer
+            .scalars(step, values)
+            .with_context(|| format!("cannot write {}", self.writer.path().display()))
+    }
+
+    fn episode(&mut self, record: &EpisodeRecord) -> anyhow::Result<()> {
+        self.write(
+            record.env_steps,
+            &[
+                (tags::EPISODE_RETURN, record.episode_return),
+                (tags::EPISODE_LENGTH, record.length as f32),
+            ],
+        )
+    }
+
+    fn learner(&mut self, line: &LearnerLine) -> anyhow::Result<()> {
+        let r = &line.record;
+        let mut values = vec![
+            (tags::LOSS, r.loss),
+            (tags::POLICY_LAG, r.policy_lag as f32),
+            (tags::ENV_STEPS_PER_S, line.env_steps_per_s as f32),
+            (tags::LEARNER_STEPS_PER_S, line.learner_steps_per_s as f32),
+        ];
+        if self.value_based {
+            values.extend(r.epsilon.map(|e| (tags::EPSILON, e as f32)));
+            values.extend(r.mean_q.map(|q| (tags::MEAN_Q, q)));
+            values.extend(r.grad_norm.map(|g| (tags::GRAD_NORM, g)));
+        } else {
+            values.extend([(tags::VALUE_LOSS, r.value_loss), (tags::ENTROPY, r.entropy)]);
+        }
+        self.write(r.env_steps, &values)
+    }
+
+    fn evaluation(&mut self, line: &runfiles::EvalLine) -> anyhow::Result<()> {
+        self.write(
+            line.env_steps,
+            &[
+                (tags::EVAL_MEAN, line.mean as f32),
+                (tags::EVAL_MIN, line.min),
+                (tags::EVAL_MAX, line.max),
+            ],
+        )
+    }
+}
+
+/// The TensorBoard tags a run writes (each against env steps).
+pub mod tags {
+    /// An episode's return (`episodes.jsonl`'s `return`).
+    pub const EPISODE_RETURN: &str = "episode/return";
+    /// An episode's length.
+    pub const EPISODE_LENGTH: &str = "episode/length";
+    /// The last learner step's loss (the policy loss for the policy-gradient family).
+    pub const LOSS: &str = "train/loss";
+    /// The value loss (policy-gradient family).
+    pub const VALUE_LOSS: &str = "train/value_loss";
+    /// The policy's entropy (policy-gradient family).
+    pub const ENTROPY: &str = "train/entropy";
+    /// ε of actor 0 (DQN family).
+    pub const EPSILON: &str = "train/epsilon";
+    /// Mean Q of the last batch (DQN family).
+    pub const MEAN_Q: &str = "train/mean_q";
+    /// Gradient norm before clipping (DQN family).
+    pub const GRAD_NORM: &str = "train/grad_norm";
+    /// Mean policy lag of the last step's data.
+    pub const POLICY_LAG: &str = "train/policy_lag";
+    /// Env steps per second since the start.
+    pub const ENV_STEPS_PER_S: &str = "rate/env_steps_per_s";
+    /// Learner steps per second since the start.
+    pub const LEARNER_STEPS_PER_S: &str = "rate/learner_steps_per_s";
+    /// An evaluation's mean greedy return (`eval.jsonl`'s `mean`).
+    pub const EVAL_MEAN: &str = "eval/mean_return";
+    /// Its lowest return.
+    pub const EVAL_MIN: &str = "eval/min_return";
+    /// Its highest return.
+    pub const EVAL_MAX: &str = "eval/max_return";
 }
 
 #[cfg(test)]

@@ -36,6 +36,21 @@ pub struct Snapshot {
     pub params: Vec<f32>,
 }
 
+impl Snapshot {
+    /// The snapshot of `params` at `params_version`, trained by `config`.
+    pub fn of(config: &rl::Config, params_version: u64, params: Vec<f32>) -> anyhow::Result<Self> {
+        let net = Network::new(config.net_spec()).context("building the network")?;
+        Ok(Self {
+            algo: config.algo,
+            net_spec: config.net_spec(),
+            layout_hash: net.layout_hash(),
+            config_hash: config.config_hash(),
+            params_version,
+            params,
+        })
+    }
+}
+
 /// Writes `snapshot` to `path` atomically.
 pub fn write(path: &Path, snapshot: &Snapshot) -> anyhow::Result<()> {
     write_atomic(path, &binfile::encode(MAGIC, FORMAT_VERSION, snapshot)?)
@@ -76,15 +91,7 @@ mod tests {
 
     fn sample() -> Snapshot {
         let config = rl::presets::preset(Algo::Ddqn, Preset::Tuned, 24);
-        let net = Network::new(config.net_spec()).expect("valid");
-        Snapshot {
-            algo: config.algo,
-            layout_hash: net.layout_hash(),
-            net_spec: config.net_spec(),
-            config_hash: config.config_hash(),
-            params_version: 3,
-            params: rl::init::initial_params(&config),
-        }
+        Snapshot::of(&config, 3, rl::init::initial_params(&config)).expect("valid")
     }
 
     #[test]

@@ -8,6 +8,7 @@
 //!                  numbered from 0 in order
 //! learner.jsonl    one LearnerLine (a LearnerRecord, rates, counters, time) every few learner
 //!                  steps
+//! eval.jsonl       one EvalLine per evaluation of the learner's params during training
 //! summary.json     the Summary, written once when the run ends
 //! ```
 
@@ -17,6 +18,8 @@ use serde::{Deserialize, Serialize};
 pub const EPISODES: &str = "episodes.jsonl";
 /// `learner.jsonl`, in a run directory.
 pub const LEARNER: &str = "learner.jsonl";
+/// `eval.jsonl`, in a run directory.
+pub const EVAL: &str = "eval.jsonl";
 /// `summary.json`, in a run directory.
 pub const SUMMARY: &str = "summary.json";
 
@@ -97,6 +100,40 @@ pub struct LearnerLine {
     pub wall_s: f64,
 }
 
+/// One line of `eval.jsonl`: a greedy evaluation of the learner's params during training, on the
+/// run's validation episodes.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
+pub struct EvalLine {
+    /// The params version evaluated.
+    pub params_version: u64,
+    /// Env steps of the run when the params were taken.
+    pub env_steps: u64,
+    /// Episodes logged when the params were taken.
+    pub episodes: u64,
+    /// Seconds since the start of the run when the params were taken.
+    pub wall_s: f64,
+    /// Mean return over the validation episodes.
+    pub mean: f64,
+    /// Lowest return.
+    pub min: f32,
+    /// Highest return.
+    pub max: f32,
+    /// The best evaluation of the run so far (its params are `snapshot_best.bin`).
+    pub best: bool,
+}
+
+/// The best evaluation of a run, and the evaluation of its params on the final episodes.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
+pub struct BestEval {
+    /// The evaluation during training that chose them.
+    #[serde(flatten)]
+    pub chosen_by: EvalLine,
+    /// Mean return of those params over the final episodes (`eval_episodes` of them).
+    pub final_return_mean: f64,
+    /// Lowest return over the final episodes.
+    pub final_return_min: f32,
+}
+
 /// `summary.json`.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 pub struct Summary {
@@ -156,6 +193,15 @@ pub struct Summary {
     /// The run was to end as soon as it was solved (`--until-solved`).
     #[serde(default)]
     pub until_solved: bool,
+    /// The run was to end as soon as an evaluation's mean return reached this (`--stop-on-eval`).
+    #[serde(default)]
+    pub stop_on_eval: Option<f32>,
+    /// Evaluations during training.
+    #[serde(default)]
+    pub evaluations: u64,
+    /// The best of them and its params' final evaluation (none: no evaluation during training).
+    #[serde(default)]
+    pub best_eval: Option<BestEval>,
     /// Hash of the resolved config with the seed left out: runs with the same one differ only in
     /// their seed (empty in a summary written before it was recorded).
     #[serde(default)]

@@ -12,7 +12,16 @@ use anyhow::bail;
 use super::hub::Hub;
 use crate::checkpoint::{self, Checkpoint};
 use crate::role::{RoleOptions, RunContext};
-use crate::run_log::{Progress, RunLog};
+use crate::run_log::{LogOptions, Placement, Progress, RunLog};
+
+/// The learner's logs: evaluation in a thread of its own, off the learner's hot path.
+fn log_options(opts: &RoleOptions) -> LogOptions {
+    LogOptions {
+        ends_early: opts.ends_early,
+        placement: Placement::Thread,
+        tensorboard: opts.tensorboard,
+    }
+}
 
 /// The run's counters when this learner started (all zero in a new run).
 #[derive(Debug, Clone, Copy, Default)]
@@ -164,7 +173,7 @@ pub(super) fn open_logs<'p>(
                 run_dir.path().display()
             );
         }
-        let log = RunLog::open(run_dir, config.episodes, opts.until_solved, progress)?;
+        let log = RunLog::open(config, run_dir, log_options(opts), progress)?;
         return Ok((log, None, Base::default()));
     }
     if let Ok(summary) = run_dir.read_summary()
@@ -178,9 +187,9 @@ pub(super) fn open_logs<'p>(
     }
     let cp = checkpoint::read_for(&path, config)?;
     let (log, last) = RunLog::resume(
+        config,
         run_dir,
-        config.episodes,
-        opts.until_solved,
+        log_options(opts),
         progress,
         cp.wall_s,
         cp.policy_lag,

@@ -185,14 +185,19 @@ impl<'a, 'p> Hub<'a, 'p> {
     }
 
     /// Publishes `params` at `version`, with the ack count since this learner started and the
-    /// run's env steps.
+    /// run's env steps; they are evaluated too when an evaluation is due.
     pub fn publish(
-        &self,
+        &mut self,
         params: &[f32],
         version: u64,
         acked: u64,
         env_steps: u64,
     ) -> anyhow::Result<()> {
+        if self.write_error.is_none()
+            && let Err(e) = self.log.params(params, version, env_steps)
+        {
+            self.write_error = Some(e);
+        }
         let actors_seen = self.ledger.seen().fold(0, |bits, k| bits | actor_bit(k));
         let stamp = ParamsStamp {
             params_version: version,
@@ -214,6 +219,11 @@ impl<'a, 'p> Hub<'a, 'p> {
         }
         if self.opts.stop.is_set() {
             self.stop_requested = true;
+        }
+        if self.write_error.is_none()
+            && let Err(e) = self.log.poll_evaluations()
+        {
+            self.write_error = Some(e);
         }
         Ok(self.log.full() || self.stop_requested || self.write_error.is_some())
     }
