@@ -11,6 +11,8 @@ use std::process::ExitCode;
 use clap::parser::ValueSource;
 use clap::{ArgMatches, CommandFactory as _, FromArgMatches as _, Parser, Subcommand, ValueEnum};
 
+#[path = "fulcrum/export.rs"]
+mod export;
 #[path = "fulcrum/reproduce.rs"]
 mod reproduce;
 #[path = "fulcrum/train.rs"]
@@ -48,6 +50,42 @@ enum Command {
         /// Episodes to run.
         #[arg(long, default_value_t = 100, value_parser = clap::value_parser!(u32).range(1..=1_000_000))]
         episodes: u32,
+    },
+    /// Export a trained policy for another runtime (ONNX) or its raw weights (safetensors).
+    Export {
+        /// A run directory (its best params, or snapshot.bin when it has none) or a snapshot file
+        /// in a run directory.
+        target: PathBuf,
+        /// The run directory's final params (snapshot.bin) rather than its best ones.
+        #[arg(long)]
+        final_params: bool,
+        /// The file format.
+        #[arg(long, value_enum, default_value_t = export::Format::Onnx)]
+        format: export::Format,
+        /// The file to write (it must not exist).
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Play greedy episodes of a trained policy and draw them as an animated GIF.
+    Render {
+        /// A run directory (its best params, or snapshot.bin when it has none) or a snapshot file
+        /// in a run directory.
+        target: PathBuf,
+        /// The run directory's final params (snapshot.bin) rather than its best ones.
+        #[arg(long)]
+        final_params: bool,
+        /// The GIF to write (it must not exist).
+        #[arg(long, default_value = "episode.gif")]
+        out: PathBuf,
+        /// The first episode's reset seed (as Gymnasium's env.reset(seed=...)).
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Episodes to play, one after the other.
+        #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=100))]
+        episodes: u32,
+        /// Steps of an episode at most.
+        #[arg(long, default_value_t = 500, value_parser = clap::value_parser!(u32).range(1..=500))]
+        max_steps: u32,
     },
     /// Run the chapter's grid (algorithms x hidden sizes x seeds) and write its Table 10.6 and figures.
     Reproduce {
@@ -492,6 +530,31 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             episodes,
         } => {
             train::eval(&target, final_params, episodes)?;
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Export {
+            target,
+            final_params,
+            format,
+            out,
+        } => {
+            export::export(&target, final_params, format, &out)?;
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Render {
+            target,
+            final_params,
+            out,
+            seed,
+            episodes,
+            max_steps,
+        } => {
+            let opts = export::RenderOptions {
+                seed,
+                episodes,
+                max_steps,
+            };
+            export::render(&target, final_params, opts, &out)?;
             Ok(ExitCode::SUCCESS)
         }
         Command::Reproduce {

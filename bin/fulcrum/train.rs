@@ -482,47 +482,17 @@ fn print_summary(s: &Summary, dir: &Path) {
 /// `fulcrum eval`: a run directory (its best params, unless `final_params` or it has none) or a
 /// snapshot file inside a run directory.
 pub fn eval(target: &Path, final_params: bool, episodes: u32) -> anyhow::Result<()> {
-    let (run_dir, snapshot_path) = if target.is_dir() {
-        let run_dir = RunDir::open_existing(target)?;
-        let best = run_dir.best_snapshot_path();
-        let snap = if final_params || !best.exists() {
-            run_dir.snapshot_path()
-        } else {
-            best
-        };
-        (run_dir, snap)
-    } else {
-        let parent = target
-            .parent()
-            .filter(|p| !p.as_os_str().is_empty())
-            .unwrap_or_else(|| Path::new("."));
-        (
-            RunDir::open_existing(parent)
-                .context("a snapshot is evaluated with its run's config.toml beside it")?,
-            target.to_owned(),
-        )
-    };
-    let config = run_dir.read_config()?;
-    let snap = snapshot::read(&snapshot_path)?;
-    if snap.config_hash != config.config_hash() {
-        anyhow::bail!(
-            "snapshot {} was made by another config than {}",
-            snapshot_path.display(),
-            run_dir.config_path().display()
-        );
-    }
-    let returns = local_run::evaluate_snapshot(&config, &snap, episodes)?;
+    let policy = snapshot::Policy::load(target, final_params)?;
+    let returns = rl::eval::evaluate(&policy.config, &policy.snapshot.params, episodes);
     let r = rl::eval::Returns::of(&returns);
     roles::say!(
         "eval {}: episodes={} mean_return={:.1} min_return={} max_return={} params_version={}",
-        snapshot_path
-            .file_name()
-            .map_or_else(String::new, |n| n.to_string_lossy().into_owned()),
+        policy.file_name(),
         returns.len(),
         r.mean,
         r.min,
         r.max,
-        snap.params_version
+        policy.snapshot.params_version
     );
     Ok(())
 }

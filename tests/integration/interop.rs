@@ -110,3 +110,272 @@ fn tensorboard_reads_every_scalar_a_run_logs_for_both_backends() {
     );
     assert!(!dir.join("tb").exists());
 }
+
+/// 1000 observations a policy meets: states of episodes played at random from seeded resets
+/// (every reachable region of the state space, the edges included).
+fn observations() -> Vec<[f32; 4]> {
+    let mut env = cartpole::CartPole::new(7);
+    let mut obs = Vec::with_capacity(1000);
+    let mut action = 0u8;
+    let mut state = env.reset_unseeded();
+    while obs.len() < 1000 {
+        obs.push(state);
+        // A cheap, deterministic, unbalanced choice: the runs reach the failure bounds.
+        action = if obs.len() % 7 < 4 {
+            action
+        } else {
+            1 - action
+        };
+        let step = env.step(action);
+        state = if step.done() {
+            env.reset_unseeded()
+        } else {
+            step.obs
+        };
+    }
+    obs
+}
+
+#[test]
+fn an_exported_policy_acts_in_onnxruntime_as_it_does_in_fulcrum() {
+    let root = tempfile::tempdir().expect("tempdir");
+    let obs = observations();
+    // A policy head with separate networks, a Q head on a trunk, a dueling head.
+    for algo in ["a2c", "dqn", "d3qn"] {
+        let dir = root.path().join(algo);
+        train(
+            &dir,
+            &[
+                "--backend",
+                "local",
+                "--algo",
+                algo,
+                "--episodes",
+                "20",
+                "--stop-on-eval",
+                "off",
+            ],
+        );
+        let model = root.path().join(format!("{algo}.onnx"));
+        let weights = root.path().join(format!("{algo}.safetensors"));
+        let d = dir.to_str().expect("utf-8");
+        for (format, out) in [("onnx", &model), ("safetensors", &weights)] {
+            let run = fulcrum(&[
+                "export",
+                d,
+                "--format",
+                format,
+                "--out",
+                out.to_str().expect("utf-8"),
+            ]);
+            assert!(
+                run.status.success(),
+                "{algo} {format}: {}",
+                text(&run.stderr)
+            );
+        }
+        // fulcrum's own forward pass of the same params, on every observation.
+        let policy = roles::snapshot::Policy::load(&dir, false).expect("the best params");
+        let net = nn::Network::new(policy.snapshot.net_spec.clone()).expect("net");
+        let mut ws = net.workspace(1);
+        let mut outputs = Vec::new();
+        let mut actions = Vec::new();
+        for o in &obs {
+            net.forward(&policy.snapshot.params, o, 1, &mut ws);
+            outputs.push(ws.output(0).to_vec());
+            actions.push(rl::actor::greedy(ws.output(0)));
+        }
+        let cases = root.path().join(format!("{algo}.json"));
+        let dueling = matches!(net.head_kind(0), nn::HeadKind::DuelingQ { .. });
+        let json = serde_json::json!({
+            "obs": obs,
+            "outputs": outputs,
+            "actions": actions,
+            "dueling": dueling,
+        });
+        fs::write(&cases, json.to_string()).expect("write cases");
+        let report: serde_json::Value = serde_json::from_str(&run_script(
+            "onnx_parity.py",
+            &[
+                model.to_str().expect("utf-8"),
+                cases.to_str().expect("utf-8"),
+                weights.to_str().expect("utf-8"),
+            ],
+        ))
+        .expect("the script's JSON");
+        eprintln!("{algo}: {report}");
+        assert_eq!(report["n"], 1000);
+        let diff = report["max_abs_diff"].as_f64().expect("diff");
+        assert!(diff <= 1e-5, "{algo}: max abs difference {diff}");
+        assert_eq!(report["action_mismatches"], 0, "{algo}: {report}");
+        let st = report["safetensors_max_abs_diff"].as_f64().expect("diff");
+        assert!(st <= 1e-5, "{algo}: safetensors forward differs by {st}");
+    }
+}
+
+#[test]
+fn export_and_render_refuse_bad_input_and_change_nothing() {
+    let root = tempfile::tempdir().expect("tempdir");
+    let dir = root.path().join("run");
+    train(
+        &dir,
+        &[
+            "--backend",
+            "local",
+            "--episodes",
+            "5",
+            "--stop-on-eval",
+            "off",
+        ],
+    );
+    let d = dir.to_str().expect("utf-8");
+    let before: Vec<(String, Vec<u8>)> = {
+        let mut files: Vec<_> = fs::read_dir(&dir)
+            .expect("dir")
+            .filter_map(Result::ok)
+            .filter(|e| e.path().is_file())
+            .map(|e| {
+                (
+                    e.file_name().to_string_lossy().into_owned(),
+                    fs::read(e.path()).expect("read"),
+                )
+            })
+            .collect();
+        files.sort();
+        files
+    };
+    let out = |name: &str| root.path().join(name).to_str().expect("utf-8").to_owned();
+    // A damaged snapshot beside the run's config.
+    let damaged = root.path().join("run/damaged.bin");
+    let mut bytes = fs::read(dir.join("snapshot.bin")).expect("snapshot");
+    let last = bytes.len() - 1;
+    bytes[last] ^= 0xff;
+    fs::write(&damaged, bytes).expect("write");
+    // A snapshot of another network: another run's, beside this run's config.
+    let other = root.path().join("other");
+    train(
+        &other,
+        &[
+            "--backend",
+            "local",
+            "--episodes",
+            "2",
+            "--hidden",
+            "24",
+            "--stop-on-eval",
+            "off",
+        ],
+    );
+    let foreign = dir.join("foreign.bin");
+    fs::copy(other.join("snapshot.bin"), &foreign).expect("copy");
+    let unwritable = format!("{}/no/such/dir/p.onnx", out("x"));
+    let cases: Vec<(Vec<String>, &str)> = vec![
+        (
+            vec![
+                "export".into(),
+                damaged.to_str().expect("utf-8").into(),
+                "--out".into(),
+                out("a.onnx"),
+            ],
+            "checksum",
+        ),
+        (
+            vec![
+                "export".into(),
+                foreign.to_str().expect("utf-8").into(),
+                "--out".into(),
+                out("b.onnx"),
+            ],
+            "another config",
+        ),
+        (
+            vec![
+                "export".into(),
+                d.into(),
+                "--format".into(),
+                "tflite".into(),
+                "--out".into(),
+                out("c"),
+            ],
+            "tflite",
+        ),
+        (
+            vec![
+                "export".into(),
+                d.into(),
+                "--out".into(),
+                unwritable.clone(),
+            ],
+            "no/such/dir",
+        ),
+        (
+            vec![
+                "export".into(),
+                d.into(),
+                "--out".into(),
+                dir.join("config.toml").to_str().expect("utf-8").into(),
+            ],
+            "exists",
+        ),
+        (
+            vec!["render".into(), d.into(), "--out".into(), out("e.png")],
+            "GIF",
+        ),
+        (
+            vec![
+                "render".into(),
+                root.path().join("nowhere").to_str().expect("utf-8").into(),
+                "--out".into(),
+                out("f.gif"),
+            ],
+            "nowhere",
+        ),
+        (
+            vec!["train".into(), "--stop-on-eval".into(), "600".into()],
+            "(0, 500]",
+        ),
+    ];
+    for (args, needle) in cases {
+        let argv: Vec<&str> = args.iter().map(String::as_str).collect();
+        let run = fulcrum(&argv);
+        assert_eq!(run.status.code(), Some(2), "{args:?}");
+        let err = text(&run.stderr);
+        assert!(err.contains(needle), "{args:?}: {err}");
+    }
+    fs::remove_file(&damaged).expect("rm");
+    fs::remove_file(&foreign).expect("rm");
+    let after: Vec<(String, Vec<u8>)> = {
+        let mut files: Vec<_> = fs::read_dir(&dir)
+            .expect("dir")
+            .filter_map(Result::ok)
+            .filter(|e| e.path().is_file())
+            .map(|e| {
+                (
+                    e.file_name().to_string_lossy().into_owned(),
+                    fs::read(e.path()).expect("read"),
+                )
+            })
+            .collect();
+        files.sort();
+        files
+    };
+    assert!(before == after, "the run's files changed");
+    // And a picture of a greedy episode: one frame per state, the last one held.
+    let gif = root.path().join("episode.gif");
+    let run = fulcrum(&[
+        "render",
+        d,
+        "--out",
+        gif.to_str().expect("utf-8"),
+        "--max-steps",
+        "30",
+    ]);
+    assert!(run.status.success(), "{}", text(&run.stderr));
+    let bytes = fs::read(&gif).expect("the gif");
+    assert_eq!(&bytes[..6], b"GIF89a");
+    assert!(
+        text(&run.stdout).contains("frames at 50 per second"),
+        "{}",
+        text(&run.stdout)
+    );
+}

@@ -130,10 +130,9 @@ mod tests {
     fn crc32c_and_its_mask_match_the_references() {
         // The CRC-32C check value (RFC 3720's polynomial): "123456789" gives 0xe3069283.
         assert_eq!(crc32c::crc32c(b"123456789"), 0xe306_9283);
-        // TFRecord's mask, computed by hand: rotate right 15, add 0xa282ead8.
-        let crc: u32 = 0xe306_9283;
-        let masked = ((crc >> 15) | (crc << 17)).wrapping_add(0xa282_ead8);
-        assert_eq!(masked_crc32c(b"123456789"), masked);
+        // TFRecord's mask, worked out by hand: 0xe3069283 rotated right by 15 is 0x2507c60d,
+        // plus 0xa282ead8 (mod 2^32) is 0xc78ab0e5.
+        assert_eq!(masked_crc32c(b"123456789"), 0xc78a_b0e5);
     }
 
     /// Reads records back as TensorBoard's reader does, checking both CRCs.

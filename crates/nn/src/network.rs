@@ -286,6 +286,16 @@ impl Network {
             .chain(self.heads.iter().flat_map(|h| h.layers.iter()))
     }
 
+    /// The trunk's linear layers, input first.
+    pub fn trunk_layers(&self) -> &[LinearLayout] {
+        &self.trunk
+    }
+
+    /// Head `head`'s linear layers (its hidden ones, then its output layer).
+    pub fn head_layers(&self, head: usize) -> &[LinearLayout] {
+        &self.heads[head].layers
+    }
+
     /// The params that only head `head` uses (its hidden and output layers).
     pub fn head_params(&self, head: usize) -> Range<usize> {
         let layers = &self.heads[head].layers;

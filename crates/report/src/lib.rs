@@ -8,6 +8,7 @@
 //! (algorithm, preset, hidden), and writes `table.csv`, `table.md`, `curves.csv` and the figures.
 //! It knows the file formats, not the code that wrote them.
 
+pub mod episode;
 mod figures;
 mod groups;
 mod load;

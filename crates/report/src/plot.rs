@@ -223,7 +223,8 @@ pub fn render_svg(chart: &Chart) -> String {
 }
 
 /// Text in the 8×8 bitmap font, scaled, with its left edge at `x` and its vertical centre at `y`.
-fn draw_text(pixmap: &mut Pixmap, text: &str, x: f64, y: f64, scale: f64, color: Color) {
+/// Draws `text` with its left edge at `x`, centred on `y`, 8 × 8 pixels a character at `scale` 1.
+pub(crate) fn draw_text(pixmap: &mut Pixmap, text: &str, x: f64, y: f64, scale: f64, color: Color) {
     let mut paint = Paint::default();
     paint.set_color(color);
     paint.anti_alias = false;

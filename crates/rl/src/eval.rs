@@ -84,25 +84,53 @@ impl GreedyEvaluator {
         }
     }
 
+    /// An evaluator of `config`'s network whose episodes start from `seed` (as
+    /// `env.reset(seed=seed)` does, the next ones continuing its stream).
+    pub fn with_seed(config: &Config, seed: u64) -> Self {
+        Self {
+            seed,
+            ..Self::new(config, EpisodeSet::Final)
+        }
+    }
+
     /// The returns of `params` over the set's first `episodes` episodes.
     pub fn returns(&mut self, params: &[f32], episodes: u32) -> Vec<f32> {
         let mut env = cartpole::CartPole::new(self.seed);
-        let mut returns = Vec::with_capacity(episodes as usize);
-        for _ in 0..episodes {
-            let mut obs = env.reset_unseeded();
-            let mut total = 0.0;
-            loop {
-                self.net.forward(params, &obs, 1, &mut self.ws);
-                let step = env.step(greedy(self.ws.output(0)));
-                total += step.reward;
-                obs = step.obs;
-                if step.done() {
-                    break;
-                }
+        (0..episodes)
+            .map(|_| {
+                env.reset_unseeded();
+                self.play(params, &mut env, u32::MAX, |_, _, _| {}).0
+            })
+            .collect()
+    }
+
+    /// Plays one greedy episode of `params` in `env` (just reset), at most `max_steps` steps;
+    /// `visit` sees every state with the action taken from it and the return before it, and
+    /// the last state with no action. Returns the return and whether the episode terminated
+    /// (rather than reaching the time limit or `max_steps`).
+    pub fn play(
+        &mut self,
+        params: &[f32],
+        env: &mut cartpole::CartPole,
+        max_steps: u32,
+        mut visit: impl FnMut(&cartpole::State, Option<u8>, f32),
+    ) -> (f32, bool) {
+        let mut obs = env.obs();
+        let mut total = 0.0;
+        for _ in 0..max_steps {
+            self.net.forward(params, &obs, 1, &mut self.ws);
+            let action = greedy(self.ws.output(0));
+            visit(env.state(), Some(action), total);
+            let step = env.step(action);
+            total += step.reward;
+            obs = step.obs;
+            if step.done() {
+                visit(env.state(), None, total);
+                return (total, step.terminated);
             }
-            returns.push(total);
         }
-        returns
+        visit(env.state(), None, total);
+        (total, false)
     }
 }
 

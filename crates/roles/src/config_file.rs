@@ -211,7 +211,13 @@ mod tests {
             ("[optim]\nlr2 = 0.1\n", "lr2"),
             ("[optim]\nlr = \"fast\"\n", "optim.lr"),
             ("[optim]\nlr = -0.001\n", "optim.lr"),
-            ("[dqn]\nbatch_size = 300000\n", "dqn.batch_size"),
+            (
+                "algo = \"ddqn\"\n[dqn]\nbatch_size = 300000\n",
+                "dqn.batch_size",
+            ),
+            ("[eval]\nepisodes = 0\n", "eval.episodes"),
+            ("[eval]\nfinal_episodes = 100001\n", "eval.final_episodes"),
+            ("[eval]\nevery = 5\n", "every"),
             ("algo = \"sarsa\"\n", "algo"),
             ("hidden = 0\n", "hidden"),
             ("gamma = 1.5\n", "gamma"),
@@ -219,7 +225,10 @@ mod tests {
                 "[optim.lr_decay]\nfinal_fraction = 0.0\nlearner_steps = 10\n",
                 "optim.lr_decay",
             ),
-            ("[optim.lr_decay]\nfinal_fraction = 0.5\n", "learner_steps"),
+            (
+                "algo = \"dqn\"\n[optim.lr_decay]\nfinal_fraction = 0.5\n",
+                "learner_steps",
+            ),
             ("this is not toml", "TOML"),
         ];
         for (text, needle) in cases {

@@ -148,11 +148,9 @@ impl Evaluation {
         }
         let mut this = Self {
             every,
-            next_at: if every == 0 {
-                u64::MAX
-            } else {
-                (episodes / every + 1) * every
-            },
+            next_at: episodes
+                .checked_div(every)
+                .map_or(u64::MAX, |k| (k + 1) * every),
             stop_at,
             worker: None,
             count: 0,

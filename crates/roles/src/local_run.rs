@@ -9,7 +9,6 @@ use crate::run_dir::RunDir;
 use runfiles::Summary;
 
 use crate::run_log::{Ending, EndsEarly, LogOptions, Placement, Progress, RunLog};
-use crate::snapshot::Snapshot;
 
 /// The trainer's observer: forwards to the run log, keeps the first write error.
 struct FileObserver<'a> {
@@ -98,16 +97,4 @@ pub fn run(
             resumes: 0,
         },
     )
-}
-
-/// Greedy evaluation of a snapshot with the config of its run.
-pub fn evaluate_snapshot(
-    config: &Config,
-    snap: &Snapshot,
-    episodes: u32,
-) -> anyhow::Result<Vec<f32>> {
-    if snap.net_spec != config.net_spec() {
-        anyhow::bail!("the snapshot's network does not match its run's config");
-    }
-    Ok(rl::eval::evaluate(config, &snap.params, episodes))
 }

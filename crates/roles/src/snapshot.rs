@@ -51,6 +51,75 @@ impl Snapshot {
     }
 }
 
+/// A trained policy as a command finds it: a snapshot and the config of its run.
+#[derive(Debug, Clone)]
+pub struct Policy {
+    /// The run's config.
+    pub config: rl::Config,
+    /// The snapshot.
+    pub snapshot: Snapshot,
+    /// Where the snapshot was read from.
+    pub path: std::path::PathBuf,
+}
+
+impl Policy {
+    /// The policy at `target`: a run directory (its best params, `snapshot_best.bin`, unless
+    /// `final_params` or the run has none; else `snapshot.bin`) or a snapshot file in a run
+    /// directory. Refused: a target that is neither, a damaged snapshot, or one made by another
+    /// config or network than the run's.
+    pub fn load(target: &Path, final_params: bool) -> anyhow::Result<Self> {
+        use crate::run_dir::RunDir;
+        let (run_dir, path) = if target.is_dir() {
+            let run_dir = RunDir::open_existing(target)?;
+            let best = run_dir.best_snapshot_path();
+            let path = if final_params || !best.exists() {
+                run_dir.snapshot_path()
+            } else {
+                best
+            };
+            (run_dir, path)
+        } else {
+            let parent = target
+                .parent()
+                .filter(|p| !p.as_os_str().is_empty())
+                .unwrap_or_else(|| Path::new("."));
+            (
+                RunDir::open_existing(parent)
+                    .context("a snapshot is read with its run's config.toml beside it")?,
+                target.to_owned(),
+            )
+        };
+        let config = run_dir.read_config()?;
+        let snapshot = read(&path)?;
+        if snapshot.config_hash != config.config_hash() {
+            bail!(
+                "snapshot {} was made by another config than {}",
+                path.display(),
+                run_dir.config_path().display()
+            );
+        }
+        if snapshot.net_spec != config.net_spec() {
+            bail!(
+                "snapshot {} holds another network than {} describes",
+                path.display(),
+                run_dir.config_path().display()
+            );
+        }
+        Ok(Self {
+            config,
+            snapshot,
+            path,
+        })
+    }
+
+    /// The snapshot's file name (`snapshot_best.bin`, `snapshot.bin`, ...).
+    pub fn file_name(&self) -> String {
+        self.path
+            .file_name()
+            .map_or_else(String::new, |n| n.to_string_lossy().into_owned())
+    }
+}
+
 /// Writes `snapshot` to `path` atomically.
 pub fn write(path: &Path, snapshot: &Snapshot) -> anyhow::Result<()> {
     write_atomic(path, &binfile::encode(MAGIC, FORMAT_VERSION, snapshot)?)

@@ -1,0 +1,172 @@
+//! `fulcrum export` and `fulcrum render`: what a user takes out of a run — a policy for another
+//! runtime, and a picture of it playing.
+
+use std::path::Path;
+
+use anyhow::{Context, bail};
+use roles::snapshot::Policy;
+
+/// `--format` of `fulcrum export`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Format {
+    /// The trunk and the acting head as an ONNX model (opset 13): input `obs`, outputs
+    /// `q_values` or `logits` and the greedy `action`.
+    Onnx,
+    /// Every layer's raw weights, named and shaped as PyTorch's `nn.Linear` holds them.
+    Safetensors,
+}
+
+/// Writes `bytes` to `out`, which must not exist (nothing is overwritten), atomically.
+fn write_new(out: &Path, bytes: &[u8]) -> anyhow::Result<()> {
+    if out.exists() {
+        bail!(
+            "{} exists: give another --out or remove it first (nothing is overwritten)",
+            out.display()
+        );
+    }
+    roles::run_dir::write_atomic(out, bytes).with_context(|| format!("writing {}", out.display()))
+}
+
+/// What trained the policy, for a file's own description.
+fn provenance(policy: &Policy) -> String {
+    let c = &policy.config;
+    format!(
+        "fulcrum {} policy: {} preset, hidden {}, seed {}, params version {} ({})",
+        c.algo.name(),
+        c.preset.name(),
+        c.hidden,
+        c.seed,
+        policy.snapshot.params_version,
+        policy.file_name()
+    )
+}
+
+/// `fulcrum export TARGET --format F --out FILE`.
+pub fn export(target: &Path, final_params: bool, format: Format, out: &Path) -> anyhow::Result<()> {
+    let policy = Policy::load(target, final_params)?;
+    let net =
+        nn::Network::new(policy.snapshot.net_spec.clone()).context("the snapshot's network")?;
+    let params = &policy.snapshot.params;
+    let bytes = match format {
+        Format::Onnx => interop::onnx::model(&net, params, &provenance(&policy))?,
+        Format::Safetensors => {
+            let heads: Vec<String> = (0..net.n_heads())
+                .map(|h| format!("{:?}", net.head_kind(h)))
+                .collect();
+            interop::safetensors::file(
+                &net,
+                params,
+                &[
+                    ("description", provenance(&policy)),
+                    ("heads", heads.join("; ")),
+                    (
+                        "layout",
+                        "head.0 is the acting head; ReLU after every layer but each head's last"
+                            .to_owned(),
+                    ),
+                ],
+            )?
+        }
+    };
+    write_new(out, &bytes)?;
+    let what = match format {
+        Format::Onnx => {
+            let output = interop::onnx::output_name(net.head_kind(0)).unwrap_or("?");
+            format!(
+                "ONNX opset {}: input {} [batch, {}] float32, outputs {output} [batch, {}] and {} [batch] int64",
+                interop::onnx::OPSET,
+                interop::onnx::INPUT,
+                net.spec().n_inputs,
+                net.head_kind(0).output_len(),
+                interop::onnx::ACTION
+            )
+        }
+        Format::Safetensors => format!("safetensors, {} layers", net.layers().count()),
+    };
+    roles::say!(
+        "exported {} to {} ({what}, {} bytes)",
+        provenance(&policy),
+        out.display(),
+        bytes.len()
+    );
+    Ok(())
+}
+
+/// What `fulcrum render` plays.
+#[derive(Debug, Clone, Copy)]
+pub struct RenderOptions {
+    /// `env.reset(seed=...)` of the first episode (the others continue its stream).
+    pub seed: u64,
+    /// Episodes, one after the other.
+    pub episodes: u32,
+    /// Steps of an episode at most.
+    pub max_steps: u32,
+}
+
+/// `fulcrum render TARGET --out FILE.gif`.
+pub fn render(
+    target: &Path,
+    final_params: bool,
+    opts: RenderOptions,
+    out: &Path,
+) -> anyhow::Result<()> {
+    if out.extension().and_then(|e| e.to_str()) != Some("gif") {
+        bail!(
+            "--out {}: render writes an animated GIF; name it *.gif",
+            out.display()
+        );
+    }
+    let policy = Policy::load(target, final_params)?;
+    let mut player = rl::eval::GreedyEvaluator::with_seed(&policy.config, opts.seed);
+    let mut env = cartpole::CartPole::new(opts.seed);
+    let mut episodes = Vec::new();
+    let mut summary = Vec::new();
+    for _ in 0..opts.episodes {
+        env.reset_unseeded();
+        let mut frames = Vec::new();
+        let (total, terminated) = player.play(
+            &policy.snapshot.params,
+            &mut env,
+            opts.max_steps,
+            |state, action, total| {
+                frames.push(report::episode::Frame {
+                    x: state[0],
+                    theta: state[2],
+                    step: frames.len() as u32,
+                    total,
+                    action,
+                });
+            },
+        );
+        summary.push(format!(
+            "{total} ({})",
+            if terminated {
+                "terminated"
+            } else {
+                "not terminated"
+            }
+        ));
+        episodes.push((frames, terminated));
+    }
+    let c = &policy.config;
+    let title = format!(
+        "{} h{} seed {}, params v{}, greedy",
+        c.algo.name(),
+        c.hidden,
+        c.seed,
+        policy.snapshot.params_version
+    );
+    let bytes = report::episode::gif(&episodes, &title)?;
+    write_new(out, &bytes)?;
+    let frames: usize = episodes.iter().map(|(f, _)| f.len()).sum();
+    roles::say!(
+        "rendered {} episode{} of {} to {} ({frames} frames at 50 per second, {} bytes): returns {}",
+        opts.episodes,
+        if opts.episodes == 1 { "" } else { "s" },
+        provenance(&policy),
+        out.display(),
+        bytes.len(),
+        summary.join(", ")
+    );
+    Ok(())
+}
