@@ -370,11 +370,10 @@ fn prepare(
     } else {
         ""
     };
-    let at_eval = roles::cli::StopOnEval(ends_early.at_eval);
-    roles::say!(
-        "  {} --run-dir {dir}{until} --stop-on-eval {at_eval}",
-        bin("learner")
-    );
+    let at_eval = ends_early
+        .at_eval
+        .map_or_else(String::new, |r| format!(" --stop-on-eval {r}"));
+    roles::say!("  {} --run-dir {dir}{until}{at_eval}", bin("learner"));
     for k in 0..config.actors {
         roles::say!("  {} --run-dir {dir} --actor-idx {k}{flag}", bin("actor"));
     }

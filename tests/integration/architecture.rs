@@ -1,9 +1,10 @@
 //! The dependency arrows of ARCHITECTURE.md §2, checked on `cargo metadata`.
 //!
-//! Allowed: `rl -> nn, cartpole, runfiles`; `roles -> rl, ipc, runfiles`; `launch -> roles, runfiles`;
-//! `report -> runfiles`; `bench -> roles, report`; `properties -> roles`; root -> roles, launch,
-//! report, bench, and (its tests) properties.
-//! Forbidden: `nn`/`cartpole`/`runfiles` -> any workspace crate;
+//! Allowed: `rl -> nn, cartpole, runfiles`; `roles -> rl, ipc, runfiles, interop`; `launch ->
+//! roles, runfiles`; `report -> runfiles`; `interop -> nn`; `bench -> roles, report`;
+//! `properties -> roles`; root -> roles, launch, report, bench, interop, and (its tests)
+//! properties.
+//! Forbidden: `nn`/`cartpole`/`runfiles` -> any workspace crate; `interop` -> any but `nn`;
 //! `rl -> ipc`; `ipc -> rl, nn`; tokio in any package but `launch`; `bench` and `properties` (test
 //! code) in any package but the root. And no edge is declared that the package's code does not
 //! use.
@@ -26,6 +27,7 @@ fn forbidden_edges(graph: &Graph) -> Vec<String> {
             let is_member = members.contains(&dep.as_str());
             let forbidden = match (package.as_str(), dep.as_str()) {
                 ("nn" | "cartpole" | "runfiles", _) if is_member => true,
+                ("interop", d) if is_member && d != "nn" => true,
                 ("rl", "ipc") => true,
                 ("ipc", "rl" | "nn") => true,
                 (p, "tokio") if p != "launch" => true,
@@ -124,6 +126,7 @@ fn workspace_has_no_forbidden_dependency_edge() {
         "fulcrum",
         "cartpole",
         "nn",
+        "interop",
         "rl",
         "ipc",
         "roles",
@@ -160,6 +163,7 @@ fn the_rule_catches_each_forbidden_edge() {
         ("ipc", &["iceoryx2"]),
         ("roles", &["rl", "ipc"]),
         ("launch", &["roles", "tokio"]),
+        ("interop", &["nn", "crc32c"]),
     ]);
     assert!(forbidden_edges(&allowed).is_empty());
     for (package, dep) in [
@@ -172,6 +176,8 @@ fn the_rule_catches_each_forbidden_edge() {
         ("roles", "bench"),
         ("launch", "bench"),
         ("roles", "properties"),
+        ("interop", "rl"),
+        ("interop", "roles"),
     ] {
         let mut bad = allowed.clone();
         bad.get_mut(package).expect("package").push(dep.to_owned());

@@ -62,8 +62,13 @@ pub(crate) fn assert_no_files_left(dir: &Path) {
     assert!(left.is_empty(), "run {} left {left:?}", run.as_str());
 }
 
+/// `fulcrum train --run-dir DIR EXTRA` to its budget (`--stop-on-eval off` unless `extra` says
+/// otherwise: these tests look at whole runs).
 fn train(dir: &Path, extra: &[&str]) -> Output {
     let mut args = vec!["train", "--run-dir", path(dir)];
+    if !extra.contains(&"--stop-on-eval") {
+        args.extend(["--stop-on-eval", "off"]);
+    }
     args.extend_from_slice(extra);
     let out = fulcrum(&args);
     assert!(
@@ -611,7 +616,11 @@ fn prepare_prints_the_commands_that_start_the_roles_with_their_paths() {
     // The binaries beside this fulcrum, as deploy/README.md calls them.
     for (bin, rest) in [
         (env!("CARGO_BIN_EXE_replay-server"), String::new()),
-        (env!("CARGO_BIN_EXE_learner"), String::new()),
+        // `train`'s default goal, which a learner started by hand has only when told.
+        (
+            env!("CARGO_BIN_EXE_learner"),
+            " --stop-on-eval 500".to_owned(),
+        ),
         (env!("CARGO_BIN_EXE_actor"), " --actor-idx 1".to_owned()),
     ] {
         let line = format!("  {bin} --run-dir {}{rest}", path(&dir));
@@ -620,14 +629,14 @@ fn prepare_prints_the_commands_that_start_the_roles_with_their_paths() {
 }
 
 #[test]
-fn the_main_job_learns_and_says_where_its_run_is() {
+fn the_main_job_ends_with_a_verified_agent_and_says_where_its_run_is() {
     let root = tempfile::tempdir().expect("tempdir");
     let dir = root.path().join("main-job");
-    // `fulcrum train` with nothing but a run directory: tuned DDQN, hidden 32, 2 actor
-    // processes, the replay server and the learner.
-    let out = train(&dir, &[]);
+    // `fulcrum train` with nothing but a run directory: tuned A2C, hidden 32, 2 actor
+    // processes and the learner, to an evaluation at 500.
+    let out = train(&dir, &["--stop-on-eval", "500"]);
     let stdout = text(&out.stdout);
-    assert!(stdout.contains("ddqn (tuned preset, hidden 32"), "{stdout}");
+    assert!(stdout.contains("a2c (tuned preset, hidden 32"), "{stdout}");
     assert!(
         stdout.contains(&format!("run directory: {}", dir.display())),
         "{stdout}"
@@ -636,19 +645,30 @@ fn the_main_job_learns_and_says_where_its_run_is() {
     let s = summary(&dir);
     assert_eq!(
         (s["algo"].as_str(), s["actors"].as_u64()),
-        (Some("ddqn"), Some(2))
+        (Some("a2c"), Some(2))
     );
-    for log in ["learner", "replay-server", "actor-0", "actor-1"] {
+    assert_eq!(
+        (s["episode_budget"].as_u64(), s["stop_on_eval"].as_f64()),
+        (Some(500), Some(500.0))
+    );
+    for log in ["learner", "actor-0", "actor-1"] {
         assert!(dir.join(format!("logs/{log}.log")).is_file(), "{log}");
     }
-    // The run is asynchronous, so its outcome varies from run to run; it solved in every one of
-    // the runs measured (README), here it must at least have learned far beyond random play.
-    let returns: Vec<f64> = episodes(&dir).iter().map(|e| e.1).collect();
-    let last = mean(&returns[400..]);
+    // A2C's rounds are synchronous: seed 0's training is the same run however loaded the machine
+    // is, and its evaluations reach 500 long before the budget (README: every seed measured did,
+    // and its best params held 500 over the 100 fresh episodes). Which evaluation sees it
+    // depends on when the evaluation thread is free, so the figures are checked, not equated.
+    let best = &s["best_eval"];
+    assert_eq!(best["mean"].as_f64(), Some(500.0), "{s}");
+    assert!(s["episodes"].as_u64().expect("episodes") < 500, "{s}");
+    let verified = best["final_return_mean"]
+        .as_f64()
+        .expect("the best params' figure");
     assert!(
-        last >= 200.0,
-        "the main job did not learn: last 100 episodes {last:.1}"
+        verified >= 475.0,
+        "the verified agent returned {verified}: {s}"
     );
+    assert!(dir.join("snapshot_best.bin").is_file() && dir.join("eval.jsonl").is_file());
     assert_no_files_left(&dir);
 }
 
@@ -699,8 +719,13 @@ fn readme_example_has_the_shape_of(stdout: &str) {
         }
         assert_eq!(shape(e), shape(p), "README: {e}\nprinted: {p}");
     }
-    // The budget the example shows is the main job's.
-    assert!(example[0].contains(": 500 episodes,"), "{}", example[0]);
+    // The example shows a run that stopped at its evaluation, as the main job does.
+    assert!(
+        example
+            .iter()
+            .any(|l| l.contains("the run stopped there (--stop-on-eval 500)")),
+        "{example:?}"
+    );
 }
 
 #[test]

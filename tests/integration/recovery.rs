@@ -49,10 +49,12 @@ fn wait_ok(mut run: RunningTrain, what: &str) {
     }
 }
 
+/// `fulcrum train --run-dir DIR EXTRA --stop-on-eval off` (these tests look at whole runs),
+/// started.
 fn train(dir: &Path, extra: &[&str]) -> RunningTrain {
     RunningTrain::new(
         Command::new(env!("CARGO_BIN_EXE_fulcrum"))
-            .args(["train", "--run-dir", path(dir)])
+            .args(["train", "--run-dir", path(dir), "--stop-on-eval", "off"])
             .args(extra)
             .env("RUST_LOG", "warn")
             .stdout(Stdio::null())
@@ -169,10 +171,11 @@ fn a_killed_learner_is_resumed_and_a_dead_replay_server_restarted_by_the_launche
 #[test]
 fn a_crashed_run_resumes_from_its_checkpoint_and_solves() {
     let root = tempfile::tempdir().expect("tempdir");
-    let dir = root.path().join("main-job");
-    // The main job (tuned DDQN, hidden 32, 2 actors), then a crash of everything: launcher and
-    // every role SIGKILLed at once, as a machine that loses power.
-    let child = train(&dir, &[]);
+    let dir = root.path().join("ddqn");
+    // Tuned DDQN, hidden 32, 2 actors (the learner, the replay server and the actors all hold
+    // state), then a crash of everything: launcher and every role SIGKILLed at once, as a
+    // machine that loses power.
+    let child = train(&dir, &["--algo", "ddqn"]);
     wait_for_episodes(&dir, 150);
     assert!(kill_roles(&dir, &[]) >= 4, "launcher and roles");
     drop(child);
@@ -184,7 +187,7 @@ fn a_crashed_run_resumes_from_its_checkpoint_and_solves() {
     );
     let logged = episodes(&dir).len();
 
-    let out = fulcrum(&["train", "--resume", path(&dir)]);
+    let out = fulcrum(&["train", "--resume", path(&dir), "--stop-on-eval", "off"]);
     let stdout = text(&out.stdout);
     assert!(out.status.success(), "{stdout}{}", text(&out.stderr));
     let at = stdout.find("learner step ").expect("the resume point") + 13;
@@ -214,7 +217,7 @@ fn a_crashed_run_resumes_from_its_checkpoint_and_solves() {
     assert_no_files_left(&dir);
 
     // A complete run is not resumed; nor with flags that would change its config, nor locally.
-    let again = fulcrum(&["train", "--resume", path(&dir)]);
+    let again = fulcrum(&["train", "--resume", path(&dir), "--stop-on-eval", "off"]);
     assert!(!again.status.success());
     assert!(
         text(&again.stderr).contains("is complete"),

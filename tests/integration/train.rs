@@ -91,7 +91,12 @@ fn every_algorithm_runs_a_few_episodes_and_writes_its_run_directory() {
             assert!(config.contains(&format!("algo = \"{algo}\"")));
             let out = fulcrum(&["eval", dir.to_str().expect("utf-8"), "--episodes", "3"]);
             assert!(out.status.success(), "eval {algo}: {}", text(&out.stderr));
-            assert!(text(&out.stdout).starts_with("eval: episodes=3 "));
+            // Too short a run for an evaluation during training: the final params.
+            assert!(
+                text(&out.stdout).starts_with("eval snapshot.bin: episodes=3 "),
+                "{}",
+                text(&out.stdout)
+            );
         }
     }
 }

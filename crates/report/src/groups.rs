@@ -51,8 +51,11 @@ pub struct GroupReport {
     pub solved_env_steps_median: Option<f64>,
     /// Median seconds to solve.
     pub solved_wall_s_median: Option<f64>,
-    /// Median evaluation return.
+    /// Median evaluation return of the final params.
     pub eval_return_median: Option<f64>,
+    /// Median evaluation return of the best evaluated params (none: no run evaluated during
+    /// training).
+    pub best_eval_return_median: Option<f64>,
     /// IQM of the per-run mean returns.
     pub mean_reward_iqm: f64,
     /// 95 % bootstrap interval of the mean of per-run mean returns.
@@ -99,6 +102,10 @@ pub fn group_report(runs: &[&RunLog], band: f64) -> anyhow::Result<GroupReport> 
         .map(|s| s.iter().sum::<f64>() / s.len() as f64)
         .collect();
     let evals: Vec<f64> = runs.iter().filter_map(|r| r.eval_return_mean).collect();
+    let best_evals: Vec<f64> = runs
+        .iter()
+        .filter_map(|r| r.best_eval_return_mean)
+        .collect();
     Ok(GroupReport {
         algo: first.algo.clone(),
         preset: first.preset.clone(),
@@ -121,6 +128,7 @@ pub fn group_report(runs: &[&RunLog], band: f64) -> anyhow::Result<GroupReport> 
             &runs.iter().map(|r| r.solved_wall_s).collect::<Vec<_>>(),
         ),
         eval_return_median: median(&evals),
+        best_eval_return_median: median(&best_evals),
         mean_reward_iqm: iqm(&per_run_means).unwrap_or(mean_reward),
         mean_reward_ci: bootstrap_ci(&per_run_means, 2000).unwrap_or((mean_reward, mean_reward)),
         curve,

@@ -62,6 +62,8 @@ mod tests {
             solved_env_steps: None,
             solved_wall_s: None,
             eval_return_mean: Some(500.0),
+            best_eval_return_mean: None,
+            stop_on_eval: None,
             returns,
             stopped_early: false,
             until_solved: false,

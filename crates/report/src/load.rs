@@ -26,8 +26,13 @@ pub struct RunLog {
     pub solved_env_steps: Option<f64>,
     /// Seconds to solve.
     pub solved_wall_s: Option<f64>,
-    /// Mean greedy evaluation return.
+    /// Mean greedy evaluation return of the final params.
     pub eval_return_mean: Option<f64>,
+    /// Mean greedy evaluation return of the best evaluated params, on the same episodes (none:
+    /// no evaluation during training).
+    pub best_eval_return_mean: Option<f64>,
+    /// The run was to end at an evaluation reaching this (`--stop-on-eval`).
+    pub stop_on_eval: Option<f32>,
     /// The run was interrupted before its budget.
     pub stopped_early: bool,
     /// The run was to end as soon as it was solved.
@@ -41,7 +46,10 @@ pub struct RunLog {
 impl RunLog {
     /// True when the run follows the chapter's protocol: 500 episodes, no early stop.
     pub fn follows_the_chapter(&self) -> bool {
-        self.returns.len() == CHAPTER_EPISODES && !self.stopped_early && !self.until_solved
+        self.returns.len() == CHAPTER_EPISODES
+            && !self.stopped_early
+            && !self.until_solved
+            && self.stop_on_eval.is_none()
     }
 
     /// Its length, and why it has it when that is not its budget.
@@ -50,6 +58,8 @@ impl RunLog {
             ", interrupted"
         } else if self.until_solved {
             ", stopped when solved (--until-solved)"
+        } else if self.stop_on_eval.is_some() {
+            ", to stop at an evaluation (--stop-on-eval)"
         } else {
             ""
         };
@@ -91,6 +101,8 @@ pub fn load_run(dir: &Path) -> anyhow::Result<RunLog> {
         solved_env_steps: summary.solved_env_steps.map(|v| v as f64),
         solved_wall_s: summary.solved_wall_s,
         eval_return_mean: Some(summary.eval_return_mean),
+        best_eval_return_mean: summary.best_eval.map(|b| b.final_return_mean),
+        stop_on_eval: summary.stop_on_eval,
         stopped_early: summary.stopped_early,
         until_solved: summary.until_solved,
         setup_hash: summary.setup_hash,

@@ -42,12 +42,12 @@ fn opt_usize(v: Option<usize>) -> String {
 /// `table.csv`.
 pub fn table_csv(groups: &[GroupReport]) -> String {
     let mut s = String::from(
-        "algo,preset,hidden,seeds,episodes,mean_reward,max_reward,rise_time,settling_time,solved_episode_median,solved_env_steps_median,solved_wall_s_median,eval_return_median\n",
+        "algo,preset,hidden,seeds,episodes,mean_reward,max_reward,rise_time,settling_time,solved_episode_median,solved_env_steps_median,solved_wall_s_median,eval_return_median,best_eval_return_median\n",
     );
     for g in groups {
         let _ = writeln!(
             s,
-            "{},{},{},{},{},{:.2},{:.0},{},{},{},{},{},{}",
+            "{},{},{},{},{},{:.2},{:.0},{},{},{},{},{},{},{}",
             g.algo,
             g.preset,
             g.hidden,
@@ -61,6 +61,7 @@ pub fn table_csv(groups: &[GroupReport]) -> String {
             opt(g.solved_env_steps_median, 0),
             opt(g.solved_wall_s_median, 3),
             opt(g.eval_return_median, 1),
+            opt(g.best_eval_return_median, 1),
         );
     }
     s
@@ -69,7 +70,7 @@ pub fn table_csv(groups: &[GroupReport]) -> String {
 /// `table.md`: the chapter's Table 10.6 beside ours.
 pub fn table_md(groups: &[GroupReport]) -> String {
     let mut s = String::from(
-        "| Method | Hidden | Preset | Seeds | Mean reward (chapter / ours) | IQM [95 % CI] of run means | Max reward (chapter / ours) | Rise time (chapter / ours) | Settling time (chapter / ours) | Solved runs | Median episodes to solve |\n|---|---|---|---|---|---|---|---|---|---|---|\n",
+        "| Method | Hidden | Preset | Seeds | Mean reward (chapter / ours) | IQM [95 % CI] of run means | Max reward (chapter / ours) | Rise time (chapter / ours) | Settling time (chapter / ours) | Solved runs | Median episodes to solve | Greedy return, final / best params (median) |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for g in groups {
         // The chapter's numbers stand beside runs of its protocol only.
@@ -96,7 +97,7 @@ pub fn table_md(groups: &[GroupReport]) -> String {
         let dash = |v: String| if v.is_empty() { "–".to_owned() } else { v };
         let _ = writeln!(
             s,
-            "| {} | {} | {} | {} | {pm} / {:.2} | {:.1} [{:.1}, {:.1}] | {px} / {:.0} | {pr} / {} | {ps} / {} | {}/{} | {} |",
+            "| {} | {} | {} | {} | {pm} / {:.2} | {:.1} [{:.1}, {:.1}] | {px} / {:.0} | {pr} / {} | {ps} / {} | {}/{} | {} | {} / {} |",
             paper_name(&g.algo),
             g.hidden,
             g.preset,
@@ -111,10 +112,12 @@ pub fn table_md(groups: &[GroupReport]) -> String {
             g.solved_runs,
             g.seeds,
             dash(opt(g.solved_episode_median, 1)),
+            dash(opt(g.eval_return_median, 1)),
+            dash(opt(g.best_eval_return_median, 1)),
         );
     }
     s.push_str(&format!(
-        "\nMean reward: mean of all episode returns over all episodes and seeds. Curves: mean over seeds per episode, {SMOOTHING}-episode trailing mean. Rise time: episodes from 10 % to 90 % of the steady state (mean of the curve's last 50 points). Settling time: first episode from which the curve stays within ±{:.0} % of the steady state. Solved: trailing 10-episode mean return ≥ 475; the median counts unsolved runs as never.\n",
+        "\nMean reward: mean of all episode returns over all episodes and seeds. Curves: mean over seeds per episode, {SMOOTHING}-episode trailing mean. Rise time: episodes from 10 % to 90 % of the steady state (mean of the curve's last 50 points). Settling time: first episode from which the curve stays within ±{:.0} % of the steady state. Solved: trailing 10-episode mean return ≥ 475; the median counts unsolved runs as never. Greedy return: each run's params evaluated greedily on its final episodes (100 fresh ones), the final params and the best of its evaluations during training.\n",
         DEFAULT_BAND * 100.0
     ));
     let apart: Vec<String> = groups

@@ -69,6 +69,12 @@ impl Policy {
     /// config or network than the run's.
     pub fn load(target: &Path, final_params: bool) -> anyhow::Result<Self> {
         use crate::run_dir::RunDir;
+        if !target.exists() {
+            bail!(
+                "{} does not exist (give a run directory or a snapshot file in one)",
+                target.display()
+            );
+        }
         let (run_dir, path) = if target.is_dir() {
             let run_dir = RunDir::open_existing(target)?;
             let best = run_dir.best_snapshot_path();
