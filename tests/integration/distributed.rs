@@ -706,8 +706,21 @@ fn readme_example_has_the_shape_of(stdout: &str) {
     let printed: Vec<&str> = stdout.lines().collect();
     assert_eq!(example.len(), printed.len(), "{example:?}\n{printed:?}");
     for (e, p) in example.iter().zip(&printed) {
-        if p.starts_with("not solved") {
-            // The one outcome the example (a solved run) does not show.
+        if let (Some(e), Some(p)) = (
+            e.strip_prefix("training returns: "),
+            p.strip_prefix("training returns: "),
+        ) {
+            // Whether the training curve (not the greedy policy) got solved before the stop
+            // varies from run to run: the mean's shape is compared, the rest is one of two.
+            let (e_mean, _) = e.split_once(';').expect("the README's line");
+            let (p_mean, p_rest) = p.split_once(';').expect("the printed line");
+            assert_eq!(shape(e_mean), shape(p_mean));
+            assert!(
+                p_rest == " the 10-episode mean never reached 475"
+                    || shape(p_rest)
+                        == " solved (#-episode mean >= #) at episode #, # env steps, # s",
+                "{p}"
+            );
             continue;
         }
         if let (Some(e), Some(p)) = (
