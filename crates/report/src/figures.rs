@@ -29,6 +29,7 @@ pub fn figures(groups: &[GroupReport]) -> Vec<(String, Chart)> {
     for preset in presets {
         for (stem, family, algos) in families {
             let mut series = Vec::new();
+            let mut eval_series = Vec::new();
             let mut seeds = Vec::new();
             for (k, algo) in algos.iter().enumerate() {
                 let best = groups
@@ -37,8 +38,18 @@ pub fn figures(groups: &[GroupReport]) -> Vec<(String, Chart)> {
                     .max_by(|a, b| a.mean_reward.total_cmp(&b.mean_reward));
                 if let Some(g) = best {
                     seeds.push(g.seeds);
+                    let label = format!("{}, hidden {}", paper_name(algo), g.hidden);
+                    if let Some([mean, low, high]) = &g.eval_curve {
+                        eval_series.push(Series {
+                            label: label.clone(),
+                            color: PALETTE[k],
+                            mean: mean.clone(),
+                            low: low.clone(),
+                            high: high.clone(),
+                        });
+                    }
                     series.push(Series {
-                        label: format!("{}, hidden {}", paper_name(algo), g.hidden),
+                        label,
                         color: PALETTE[k],
                         mean: g.curve.clone(),
                         low: g.curve_low.clone(),
@@ -72,6 +83,22 @@ pub fn figures(groups: &[GroupReport]) -> Vec<(String, Chart)> {
                     series,
                 },
             ));
+            // The greedy policy's curve, where the runs evaluated during training.
+            if !eval_series.is_empty() {
+                out.push((
+                    format!("{stem}_{preset}_eval"),
+                    Chart {
+                        title: format!(
+                            "{family} algorithms, {preset} preset: greedy evaluation, mean of {seeds} (band: min-max)"
+                        ),
+                        x_label: "episode".to_owned(),
+                        y_label: "greedy return (latest evaluation)".to_owned(),
+                        y_max: 520.0,
+                        reference: Some((SOLVED_RETURN, format!("solved ({SOLVED_RETURN})"))),
+                        series: eval_series,
+                    },
+                ));
+            }
         }
     }
     out

@@ -53,6 +53,10 @@ pub struct GroupReport {
     pub solved_wall_s_median: Option<f64>,
     /// Median evaluation return of the final params.
     pub eval_return_median: Option<f64>,
+    /// The evaluation curve: per episode index, the mean over seeds of each run's latest
+    /// evaluation during training (held from its first before it), with the min and max over
+    /// seeds; none unless every run of the group evaluated.
+    pub eval_curve: Option<[Vec<f64>; 3]>,
     /// Median evaluation return of the best evaluated params (none: no run evaluated during
     /// training).
     pub best_eval_return_median: Option<f64>,
@@ -128,6 +132,7 @@ pub fn group_report(runs: &[&RunLog], band: f64) -> anyhow::Result<GroupReport> 
             &runs.iter().map(|r| r.solved_wall_s).collect::<Vec<_>>(),
         ),
         eval_return_median: median(&evals),
+        eval_curve: eval_curve(runs, episodes),
         best_eval_return_median: median(&best_evals),
         mean_reward_iqm: iqm(&per_run_means).unwrap_or(mean_reward),
         mean_reward_ci: bootstrap_ci(&per_run_means, 2000).unwrap_or((mean_reward, mean_reward)),
@@ -217,4 +222,73 @@ pub fn group_runs(runs: &[RunLog], band: f64) -> anyhow::Result<Vec<GroupReport>
             .push(run);
     }
     groups.values().map(|g| group_report(g, band)).collect()
+}
+
+/// Each run's latest evaluation at every episode index below `episodes` (held from the first
+/// before it), then their mean, min and max across runs; none unless every run evaluated.
+fn eval_curve(runs: &[&RunLog], episodes: usize) -> Option<[Vec<f64>; 3]> {
+    if runs.is_empty() || runs.iter().any(|r| r.evaluations.is_empty()) {
+        return None;
+    }
+    let held: Vec<Vec<f64>> = runs
+        .iter()
+        .map(|r| {
+            let mut k = 0;
+            let mut value = r.evaluations[0].1;
+            (0..episodes as u64)
+                .map(|e| {
+                    while k < r.evaluations.len() && r.evaluations[k].0 <= e {
+                        value = r.evaluations[k].1;
+                        k += 1;
+                    }
+                    value
+                })
+                .collect()
+        })
+        .collect();
+    let at = |i: usize| held.iter().map(move |h| h[i]);
+    let n = held.len() as f64;
+    Some([
+        (0..episodes).map(|i| at(i).sum::<f64>() / n).collect(),
+        (0..episodes)
+            .map(|i| at(i).fold(f64::INFINITY, f64::min))
+            .collect(),
+        (0..episodes)
+            .map(|i| at(i).fold(f64::NEG_INFINITY, f64::max))
+            .collect(),
+    ])
+}
+
+#[cfg(test)]
+mod eval_curve_tests {
+    use super::*;
+
+    #[test]
+    fn the_latest_evaluation_is_held_and_averaged_over_runs() {
+        let run = |evaluations: Vec<(u64, f64)>| RunLog {
+            dir: std::path::PathBuf::new(),
+            algo: "a2c".into(),
+            preset: "tuned".into(),
+            hidden: 32,
+            seed: 0,
+            returns: vec![1.0; 6],
+            solved_episode: None,
+            solved_env_steps: None,
+            solved_wall_s: None,
+            eval_return_mean: None,
+            best_eval_return_mean: None,
+            stop_on_eval: None,
+            evaluations,
+            stopped_early: false,
+            until_solved: false,
+            setup_hash: String::new(),
+            backend: "local".into(),
+        };
+        let (a, b) = (run(vec![(2, 10.0), (4, 30.0)]), run(vec![(1, 20.0)]));
+        let [mean, low, high] = eval_curve(&[&a, &b], 6).expect("both evaluated");
+        assert_eq!(mean, [15.0, 15.0, 15.0, 15.0, 25.0, 25.0]);
+        assert_eq!(low, [10.0, 10.0, 10.0, 10.0, 20.0, 20.0]);
+        assert_eq!(high, [20.0, 20.0, 20.0, 20.0, 30.0, 30.0]);
+        assert!(eval_curve(&[&run(vec![])], 6).is_none());
+    }
 }

@@ -64,6 +64,7 @@ mod tests {
             eval_return_mean: Some(500.0),
             best_eval_return_mean: None,
             stop_on_eval: None,
+            evaluations: Vec::new(),
             returns,
             stopped_early: false,
             until_solved: false,

@@ -33,6 +33,9 @@ pub struct RunLog {
     pub best_eval_return_mean: Option<f64>,
     /// The run was to end at an evaluation reaching this (`--stop-on-eval`).
     pub stop_on_eval: Option<f32>,
+    /// Its evaluations during training (`eval.jsonl`): episodes logged when the params were
+    /// taken, and the mean greedy return.
+    pub evaluations: Vec<(u64, f64)>,
     /// The run was interrupted before its budget.
     pub stopped_early: bool,
     /// The run was to end as soon as it was solved.
@@ -87,7 +90,28 @@ pub fn load_run(dir: &Path) -> anyhow::Result<RunLog> {
         .with_context(|| format!("cannot read {}", episodes_path.display()))?;
     let episodes = runfiles::parse_episodes(&text)
         .with_context(|| format!("reading {}", episodes_path.display()))?;
+    let eval_path = dir.join(runfiles::EVAL);
+    let evaluations = match fs::read_to_string(&eval_path) {
+        Ok(text) => text
+            .lines()
+            .enumerate()
+            .map(|(i, line)| {
+                serde_json::from_str::<runfiles::EvalLine>(line)
+                    .map(|l| (l.episodes, l.mean))
+                    .with_context(|| {
+                        format!(
+                            "{} line {} is not an evaluation",
+                            eval_path.display(),
+                            i + 1
+                        )
+                    })
+            })
+            .collect::<anyhow::Result<Vec<_>>>()?,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Vec::new(),
+        Err(e) => return Err(e).with_context(|| format!("cannot read {}", eval_path.display())),
+    };
     Ok(RunLog {
+        evaluations,
         dir: dir.to_owned(),
         algo: summary.algo,
         preset: summary.preset,
