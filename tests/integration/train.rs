@@ -226,7 +226,7 @@ fn bad_train_input_gets_clear_errors_and_keeps_existing_runs() {
     let out = fulcrum(&["eval", root.path().join("nowhere").to_str().expect("utf-8")]);
     assert_eq!(out.status.code(), Some(2));
     assert!(
-        text(&out.stderr).contains("not a run directory"),
+        text(&out.stderr).contains("nowhere does not exist"),
         "{}",
         text(&out.stderr)
     );
