@@ -593,7 +593,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             file,
             ulp_tolerance,
         } => {
-            let report = cartpole::reference::check_file(&file)?;
+            let report = envs::reference::check_file(&file)?;
             roles::say!("{}", report.summary_line());
             if report.passed(ulp_tolerance) {
                 Ok(ExitCode::SUCCESS)

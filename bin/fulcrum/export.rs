@@ -118,7 +118,7 @@ pub fn render(
     }
     let policy = Policy::load(target, final_params)?;
     let mut player = rl::eval::GreedyEvaluator::with_seed(&policy.config, opts.seed);
-    let mut env = cartpole::CartPole::new(opts.seed);
+    let mut env = envs::cartpole::CartPole::new(opts.seed);
     let mut episodes = Vec::new();
     let mut summary = Vec::new();
     for _ in 0..opts.episodes {

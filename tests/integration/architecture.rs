@@ -1,10 +1,10 @@
 //! The dependency arrows of ARCHITECTURE.md §2, checked on `cargo metadata`.
 //!
-//! Allowed: `rl -> nn, cartpole, runfiles`; `roles -> rl, ipc, runfiles, interop`; `launch ->
+//! Allowed: `rl -> nn, envs, runfiles`; `roles -> rl, ipc, runfiles, interop`; `launch ->
 //! roles, runfiles`; `report -> runfiles`; `interop -> nn`; `bench -> roles, report`;
 //! `properties -> roles`; root -> roles, launch, report, bench, interop, and (its tests)
 //! properties.
-//! Forbidden: `nn`/`cartpole`/`runfiles` -> any workspace crate; `interop` -> any but `nn`;
+//! Forbidden: `nn`/`envs`/`runfiles` -> any workspace crate; `interop` -> any but `nn`;
 //! `rl -> ipc`; `ipc -> rl, nn`; tokio in any package but `launch`; `bench` and `properties` (test
 //! code) in any package but the root. And no edge is declared that the package's code does not
 //! use.
@@ -26,7 +26,7 @@ fn forbidden_edges(graph: &Graph) -> Vec<String> {
         for dep in deps {
             let is_member = members.contains(&dep.as_str());
             let forbidden = match (package.as_str(), dep.as_str()) {
-                ("nn" | "cartpole" | "runfiles", _) if is_member => true,
+                ("nn" | "envs" | "runfiles", _) if is_member => true,
                 ("interop", d) if is_member && d != "nn" => true,
                 ("rl", "ipc") => true,
                 ("ipc", "rl" | "nn") => true,
@@ -124,7 +124,7 @@ fn workspace_has_no_forbidden_dependency_edge() {
     let (graph, _) = workspace_metadata();
     for crate_name in [
         "fulcrum",
-        "cartpole",
+        "envs",
         "nn",
         "interop",
         "rl",
@@ -157,9 +157,9 @@ fn the_rule_catches_each_forbidden_edge() {
             .collect()
     };
     let allowed = graph(&[
-        ("cartpole", &["serde"]),
+        ("envs", &["serde"]),
         ("nn", &["nalgebra"]),
-        ("rl", &["nn", "cartpole"]),
+        ("rl", &["nn", "envs"]),
         ("ipc", &["iceoryx2"]),
         ("roles", &["rl", "ipc"]),
         ("launch", &["roles", "tokio"]),
@@ -167,8 +167,8 @@ fn the_rule_catches_each_forbidden_edge() {
     ]);
     assert!(forbidden_edges(&allowed).is_empty());
     for (package, dep) in [
-        ("nn", "cartpole"),
-        ("cartpole", "nn"),
+        ("nn", "envs"),
+        ("envs", "nn"),
         ("rl", "ipc"),
         ("ipc", "rl"),
         ("ipc", "nn"),

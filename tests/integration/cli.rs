@@ -15,6 +15,25 @@ fn parity_reproduces_gymnasium_bit_exactly() {
 }
 
 #[test]
+fn parity_reads_the_env_from_the_file_and_reproduces_acrobot_and_mountain_car() {
+    for (file, line) in [
+        (
+            "acrobot_v1_trajectories.jsonl",
+            "parity: env=Acrobot-v1 episodes=9 steps=3262 max_ulp=0 flag_mismatches=0 reset_mismatches=0 reset_obs_ulp1=0",
+        ),
+        (
+            "mountaincar_v0_trajectories.jsonl",
+            "parity: env=MountainCar-v0 episodes=9 steps=1559 max_ulp=0 flag_mismatches=0 reset_mismatches=0",
+        ),
+    ] {
+        let path = crate::repo_root().join("tests/data").join(file);
+        let out = fulcrum(&["parity", path.to_str().expect("utf-8 path")]);
+        assert!(out.status.success(), "{file}: {}", text(&out.stderr));
+        assert_eq!(text(&out.stdout).trim(), line);
+    }
+}
+
+#[test]
 fn parity_fails_on_a_wrong_record_and_names_malformed_fields() {
     let dir = tempfile::tempdir().expect("temp dir");
     let original = fs::read_to_string(super::reference_file()).expect("reference file");

@@ -114,7 +114,7 @@ fn tensorboard_reads_every_scalar_a_run_logs_for_both_backends() {
 /// 1000 observations a policy meets: states of episodes played at random from seeded resets
 /// (every reachable region of the state space, the edges included).
 fn observations() -> Vec<[f32; 4]> {
-    let mut env = cartpole::CartPole::new(7);
+    let mut env = envs::cartpole::CartPole::new(7);
     let mut obs = Vec::with_capacity(1000);
     let mut action = 0u8;
     let mut state = env.reset_unseeded();

@@ -6,7 +6,7 @@
 
 use std::hint::black_box;
 
-use cartpole::{CartPole, CartPoleBatch, N_ACTIONS, OBS_DIM};
+use envs::cartpole::{CartPole, CartPoleBatch, N_ACTIONS, OBS_DIM};
 use nn::loss::{self, QLoss, QTargets};
 use nn::{Adam, AdamConfig, HeadKind, HeadSpec, Init, NetSpec, Network};
 use rand::SeedableRng;

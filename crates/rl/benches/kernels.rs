@@ -6,8 +6,8 @@
 
 use std::hint::black_box;
 
-use cartpole::CartPoleBatch;
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
+use envs::cartpole::CartPoleBatch;
 use rl::actor::{PolicyActor, ValueActor};
 use rl::dqn::DqnLearner;
 use rl::replay::{Prioritization, ReplayTable, SampledBatch};

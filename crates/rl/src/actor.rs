@@ -6,7 +6,7 @@
 //! [`PolicyActor`] samples from a softmax policy head (REINFORCE, A2C, A3C). Both infer the whole
 //! batch of envs in one forward pass.
 
-use cartpole::{CartPoleBatch, N_ACTIONS, OBS_DIM};
+use envs::cartpole::{CartPoleBatch, N_ACTIONS, OBS_DIM};
 use nn::{Network, Workspace};
 use rand::RngExt;
 use rand_pcg::Pcg64Mcg;

@@ -582,7 +582,7 @@ impl Config {
     /// The network this config describes.
     pub fn net_spec(&self) -> NetSpec {
         let n = &self.network;
-        let n_actions = cartpole::N_ACTIONS;
+        let n_actions = envs::cartpole::N_ACTIONS;
         let trunk = vec![self.hidden; n.trunk_layers];
         let head_hidden = vec![self.hidden; n.head_layers];
         let heads = if self.algo.is_value_based() {
@@ -612,7 +612,7 @@ impl Config {
             heads
         };
         NetSpec {
-            n_inputs: cartpole::OBS_DIM,
+            n_inputs: envs::cartpole::OBS_DIM,
             trunk,
             trunk_init: n.init,
             heads,

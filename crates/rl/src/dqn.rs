@@ -121,7 +121,7 @@ impl DqnLearner {
     pub fn step(&mut self, batch: &SampledBatch) -> DqnStepStats {
         let n = batch.len();
         assert!(n > 0 && n <= self.targets.len(), "batch size");
-        let n_actions = cartpole::N_ACTIONS;
+        let n_actions = envs::cartpole::N_ACTIONS;
 
         self.net
             .forward(&self.target, &batch.next_obs, n, &mut self.ws_target);

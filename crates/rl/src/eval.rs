@@ -95,7 +95,7 @@ impl GreedyEvaluator {
 
     /// The returns of `params` over the set's first `episodes` episodes.
     pub fn returns(&mut self, params: &[f32], episodes: u32) -> Vec<f32> {
-        let mut env = cartpole::CartPole::new(self.seed);
+        let mut env = envs::cartpole::CartPole::new(self.seed);
         (0..episodes)
             .map(|_| {
                 env.reset_unseeded();
@@ -111,9 +111,9 @@ impl GreedyEvaluator {
     pub fn play(
         &mut self,
         params: &[f32],
-        env: &mut cartpole::CartPole,
+        env: &mut envs::cartpole::CartPole,
         max_steps: u32,
-        mut visit: impl FnMut(&cartpole::State, Option<u8>, f32),
+        mut visit: impl FnMut(&envs::cartpole::State, Option<u8>, f32),
     ) -> (f32, bool) {
         let mut obs = env.obs();
         let mut total = 0.0;

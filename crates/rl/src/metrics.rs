@@ -3,7 +3,7 @@
 //! Tracked incrementally, so a learner can put it in its summary without keeping the whole log.
 //! Only full windows count: a single 500-step episode among the first ten does not solve a run.
 
-use cartpole::REWARD_THRESHOLD;
+use envs::cartpole::REWARD_THRESHOLD;
 
 /// Episodes in the trailing window.
 pub const SOLVE_WINDOW: usize = 10;

@@ -28,8 +28,8 @@ use rand::seq::SliceRandom;
 use crate::config::Config;
 use crate::transition::{Rollout, Transition};
 
-const N_ACTIONS: usize = cartpole::N_ACTIONS;
-const OBS_DIM: usize = cartpole::OBS_DIM;
+const N_ACTIONS: usize = envs::cartpole::N_ACTIONS;
+const OBS_DIM: usize = envs::cartpole::OBS_DIM;
 
 /// What a policy-gradient computation measured.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]

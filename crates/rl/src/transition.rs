@@ -6,7 +6,7 @@
 //! learner bootstraps through it. `episode_end` marks the last step of an episode for either
 //! reason; returns and advantages never flow across it.
 
-use cartpole::Obs;
+use envs::cartpole::Obs;
 
 /// One env step as a learner sees it.
 #[derive(Debug, Clone, Copy, PartialEq)]

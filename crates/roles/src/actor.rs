@@ -12,7 +12,7 @@
 //! ends the actor with an error naming the run.
 
 use anyhow::{Context, bail};
-use cartpole::MAX_EPISODE_STEPS;
+use envs::cartpole::MAX_EPISODE_STEPS;
 use ipc::cleanup;
 use ipc::control::{Control, ControlKind, ControlRole};
 use ipc::episodes::{self, EpisodeSender, EpisodesHeader};

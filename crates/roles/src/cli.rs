@@ -59,7 +59,7 @@ impl std::str::FromStr for StopOnEval {
         if text == "off" {
             return Ok(Self(None));
         }
-        let max = cartpole::MAX_EPISODE_STEPS as f32;
+        let max = envs::cartpole::MAX_EPISODE_STEPS as f32;
         match text.parse::<f32>() {
             Ok(r) if r > 0.0 && r <= max => Ok(Self(Some(r))),
             _ => Err(format!(

@@ -57,7 +57,7 @@ pub fn replay_limits(ctx: &RunContext) -> ReplayLimits {
         config_hash: ctx.expect.config_hash,
         capacity: ctx.config.dqn.replay_capacity as u32,
         max_batch: ctx.config.dqn.batch_size as u32,
-        n_actions: cartpole::N_ACTIONS as u32,
+        n_actions: envs::cartpole::N_ACTIONS as u32,
     }
 }
 

@@ -71,7 +71,7 @@ impl RunContext {
             config_hash: self.expect.config_hash,
             n_actors: self.config.actors as u32,
             n_envs: self.config.envs_per_actor as u32,
-            n_actions: cartpole::N_ACTIONS as u32,
+            n_actions: envs::cartpole::N_ACTIONS as u32,
             max_records,
         }
     }

@@ -1,6 +1,6 @@
 //! rl ↔ wire: the conversions between the learner's and actors' values and the ipc records.
 
-use cartpole::OBS_DIM;
+use envs::cartpole::OBS_DIM;
 use ipc::episodes::EpisodeEntry;
 use ipc::replay::{PriorityRecord, SampledRecord};
 use ipc::rollouts::{FLAG_EPISODE_END, TransitionRecord};

@@ -4,7 +4,7 @@
 
 use std::time::{Duration, Instant};
 
-use cartpole::MAX_EPISODE_STEPS;
+use envs::cartpole::MAX_EPISODE_STEPS;
 use ipc::cleanup;
 use ipc::control::{Control, ControlKind, ControlRole};
 use ipc::episodes::{self, EpisodeLimits, EpisodeReceiver};

@@ -5,7 +5,7 @@
 //! `terminated` (pole fell, cart left) and `truncated` (500 steps) are kept apart: learners must
 //! bootstrap through a truncation and must not through a termination.
 
-use crate::dynamics::{MAX_EPISODE_STEPS, Obs, State, is_terminal, observe, step_state};
+use crate::cartpole::dynamics::{MAX_EPISODE_STEPS, Obs, State, is_terminal, observe, step_state};
 use crate::seeding::Pcg64;
 
 /// What one `step` returns.
@@ -41,6 +41,11 @@ pub struct CartPole {
 const INITIAL_LOW: f64 = -0.05;
 const INITIAL_HIGH: f64 = 0.05;
 
+/// The state `reset` draws: four `uniform(-0.05, 0.05)` in order.
+pub(crate) fn initial_state(rng: &mut Pcg64) -> State {
+    std::array::from_fn(|_| rng.uniform(INITIAL_LOW, INITIAL_HIGH))
+}
+
 impl CartPole {
     /// A new env, already reset with `seed` (as `env.reset(seed=seed)`).
     pub fn new(seed: u64) -> Self {
@@ -62,9 +67,7 @@ impl CartPole {
 
     /// `env.reset()`: a new initial state from the continuing RNG stream.
     pub fn reset_unseeded(&mut self) -> Obs {
-        for component in &mut self.state {
-            *component = self.rng.uniform(INITIAL_LOW, INITIAL_HIGH);
-        }
+        self.state = initial_state(&mut self.rng);
         self.elapsed_steps = 0;
         self.done = false;
         observe(&self.state)

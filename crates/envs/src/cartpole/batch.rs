@@ -9,8 +9,8 @@
 //!
 //! Buffers are laid out env-major: env `i`'s observation is `obs()[4 * i..4 * i + 4]`.
 
-use crate::dynamics::{OBS_DIM, Obs};
-use crate::env::CartPole;
+use crate::cartpole::dynamics::{OBS_DIM, Obs};
+use crate::cartpole::env::CartPole;
 
 /// An episode that ended during the last `step`.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -1,0 +1,59 @@
+//! The environments, exactly as Gymnasium 1.x computes them: its classic-control family.
+//!
+//! - [`cartpole`]: CartPole-v1, alone and in batches (what fulcrum trains on);
+//! - [`acrobot`]: Acrobot-v1 (book dynamics, RK4), with its float32 reset;
+//! - [`mountain_car`]: MountainCar-v0, the car that must rock out of a valley;
+//! - [`seeding`]: numpy's `SeedSequence` + `PCG64`, so `reset(seed)` gives Gymnasium's initial
+//!   state for every env;
+//! - [`reference`]: replays recorded Gymnasium trajectories of any of them (the env named by the
+//!   file's meta line) and measures the deviation in ULPs.
+//!
+//! The crate knows nothing of learning, networks or processes: it is the environments and only
+//! that.
+
+pub mod acrobot;
+pub mod cartpole;
+pub mod mountain_car;
+pub mod reference;
+pub mod seeding;
+
+/// An environment's dynamics as pure functions on its float64 state: what every env of this
+/// crate is, and what the reference check replays. `reset_state`/`step` are exactly Gymnasium's
+/// `reset`/`step` without the time limit (`MAX_EPISODE_STEPS` truncates).
+pub trait Dynamics {
+    /// Gymnasium's id (`CartPole-v1`), as reference files name it.
+    const ID: &'static str;
+    /// Discrete actions `0..N_ACTIONS`.
+    const N_ACTIONS: usize;
+    /// Length of an observation.
+    const OBS_DIM: usize;
+    /// The time limit (truncation) of Gymnasium's registration.
+    const MAX_EPISODE_STEPS: u32;
+    /// The return at which Gymnasium's registration calls the env solved.
+    const REWARD_THRESHOLD: f64;
+    /// The reset observation is computed by numpy in float32 (whose `cos`/`sin` are not
+    /// correctly rounded), not from the float64 state: a one-ULP difference there is the one
+    /// deviation a port may show, and the reference check counts it apart.
+    const FLOAT32_RESET_OBSERVATION: bool = false;
+    /// The float64 state.
+    type State: Copy + PartialEq + std::fmt::Debug + AsRef<[f64]>;
+    /// The float32 observation.
+    type Obs: Copy + AsRef<[f32]>;
+
+    /// The state from its components (`None`: not the state's length).
+    fn state_from(values: &[f64]) -> Option<Self::State>;
+    /// The initial state `reset` draws from `rng`.
+    fn reset_state(rng: &mut seeding::Pcg64) -> Self::State;
+    /// The observation `reset` returns.
+    fn reset_observation(state: &Self::State) -> Self::Obs {
+        Self::observe(state)
+    }
+    /// The state after `action` from `state`.
+    fn step(state: &Self::State, action: u8) -> Self::State;
+    /// The episode is over (not by the time limit) in `state`.
+    fn terminated(state: &Self::State) -> bool;
+    /// The reward of the step into a state that is (or is not) terminal.
+    fn reward(terminated: bool) -> f32;
+    /// The observation of `state`.
+    fn observe(state: &Self::State) -> Self::Obs;
+}
