@@ -95,9 +95,12 @@ enum Command {
         /// Hidden sizes, comma-separated.
         #[arg(long, default_value = "24,32,64")]
         hidden: String,
-        /// Seeds per cell (0, 1, ... N-1).
+        /// Seeds per cell (B, B+1, ... B+N-1, B the --seed-base).
         #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u64).range(1..=1000))]
         seeds: u64,
+        /// The first seed: a set of seeds no tuning has seen is e.g. --seed-base 200.
+        #[arg(long, default_value_t = 0, value_parser = clap::value_parser!(u64).range(0..=1_000_000_000))]
+        seed_base: u64,
         /// Episodes per run.
         #[arg(long, default_value_t = 500, value_parser = clap::value_parser!(u64).range(1..))]
         episodes: u64,
@@ -561,6 +564,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             algos,
             hidden,
             seeds,
+            seed_base,
             episodes,
             preset,
             out,
@@ -571,7 +575,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             let grid = reproduce::Grid {
                 algos: parse_algos(&algos)?,
                 hidden: parse_hidden(&hidden)?,
-                seeds,
+                seeds: seed_base..seed_base + seeds,
                 episodes,
                 preset: preset.into(),
                 out,

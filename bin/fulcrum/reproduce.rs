@@ -43,7 +43,8 @@ impl Progress for Quiet {
 pub struct Grid {
     pub algos: Vec<rl::Algo>,
     pub hidden: Vec<usize>,
-    pub seeds: u64,
+    /// The seeds of every cell.
+    pub seeds: std::ops::Range<u64>,
     pub episodes: u64,
     pub preset: rl::Preset,
     pub out: PathBuf,
@@ -116,7 +117,7 @@ pub fn reproduce(grid: &Grid) -> anyhow::Result<()> {
     hidden.sort_unstable_by(|a, b| b.cmp(a));
     for &h in &hidden {
         for &algo in &grid.algos {
-            for seed in 0..grid.seeds {
+            for seed in grid.seeds.clone() {
                 let dir = runs_root.join(format!(
                     "{}-{}-h{h}-s{seed}",
                     algo.name(),

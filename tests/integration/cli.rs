@@ -383,6 +383,18 @@ fn reproduce_reuses_its_own_finished_runs_and_refuses_another_configs() {
         text(&refused.stderr)
     );
     assert_eq!(fs::read(&summary).expect("still there"), written);
+    // Another set of seeds beside them: --seed-base 7 with --seeds 2 runs seeds 7 and 8.
+    let mut held_out = grid.to_vec();
+    held_out.extend(["--seed-base", "7"]);
+    let third = fulcrum(&held_out);
+    assert!(third.status.success(), "{}", text(&third.stderr));
+    for seed in [7, 8] {
+        let dir = out.join(format!("runs/reinforce-paper-h24-s{seed}"));
+        let s: serde_json::Value =
+            serde_json::from_str(&fs::read_to_string(dir.join("summary.json")).expect("run"))
+                .expect("json");
+        assert_eq!(s["seed"], seed);
+    }
 }
 
 #[test]
