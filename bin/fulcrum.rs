@@ -279,8 +279,9 @@ struct TrainArgs {
     /// episodes, greedy, on eval.episodes validation episodes) whose mean return reaches R;
     /// `off` trains to the episode budget. The best evaluated params are kept either way
     /// (snapshot_best.bin) and evaluated at the end on eval.final_episodes fresh episodes.
-    #[arg(long, value_name = "R|off", default_value = "500")]
-    stop_on_eval: roles::cli::StopOnEval,
+    /// [default: 500; a resumed run keeps its own]
+    #[arg(long, value_name = "R|off")]
+    stop_on_eval: Option<roles::cli::StopOnEval>,
     /// Write no TensorBoard event files (RUN_DIR/tb/; `tensorboard --logdir runs` shows them).
     #[arg(long)]
     no_tensorboard: bool,
@@ -291,7 +292,8 @@ struct TrainArgs {
     /// Go on with the stopped or crashed distributed run in this directory from its
     /// checkpoint.bin, with its own config.toml (params version, episode and step counters
     /// continue; its logs are appended to). With it, only --mode, --lockstep, --connect-timeout,
-    /// --checkpoint-every, --until-solved and --stop-on-eval apply; the run's config sets everything else.
+    /// --checkpoint-every, --until-solved, --stop-on-eval and --no-tensorboard apply (the
+    /// run keeps its own --until-solved and --stop-on-eval unless they are given); the run's config sets everything else.
     #[arg(
         long,
         value_name = "RUN_DIR",
@@ -344,10 +346,13 @@ enum ModeArg {
 }
 
 impl TrainArgs {
+    /// When a new run ends early: `--until-solved`, and `--stop-on-eval` (500 unless given).
     fn ends_early(&self) -> roles::run_log::EndsEarly {
         roles::run_log::EndsEarly {
             when_solved: self.until_solved,
-            at_eval: self.stop_on_eval.0,
+            at_eval: self
+                .stop_on_eval
+                .map_or(Some(train::MAIN_JOB_STOP_ON_EVAL), |s| s.0),
         }
     }
 
@@ -474,9 +479,13 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             };
             let tensorboard = !args.no_tensorboard;
             if let Some(dir) = &args.resume {
-                return Ok(
-                    train::resume(dir, &backend, args.ends_early(), tensorboard)?.exit_code(),
-                );
+                return Ok(train::resume(
+                    dir,
+                    &backend,
+                    (args.until_solved, args.stop_on_eval),
+                    tensorboard,
+                )?
+                .exit_code());
             }
             let ended = train::train(
                 args.config.as_deref(),

@@ -16,15 +16,35 @@ pub enum Format {
     Safetensors,
 }
 
-/// Writes `bytes` to `out`, which must not exist (nothing is overwritten), atomically.
+/// Writes `bytes` to `out`, which must not exist (nothing is overwritten, even by a race):
+/// written whole beside it, then linked to its name, which fails if the name exists.
 fn write_new(out: &Path, bytes: &[u8]) -> anyhow::Result<()> {
-    if out.exists() {
-        bail!(
+    let exists = || {
+        anyhow::anyhow!(
             "{} exists: give another --out or remove it first (nothing is overwritten)",
             out.display()
-        );
+        )
+    };
+    if out.exists() {
+        return Err(exists());
     }
-    roles::run_dir::write_atomic(out, bytes).with_context(|| format!("writing {}", out.display()))
+    let name = out
+        .file_name()
+        .with_context(|| format!("--out {} names no file", out.display()))?;
+    let tmp = out.with_file_name(format!(
+        ".{}.{}.tmp",
+        name.to_string_lossy(),
+        std::process::id()
+    ));
+    roles::run_dir::write_atomic(&tmp, bytes)
+        .with_context(|| format!("writing {}", out.display()))?;
+    let linked = std::fs::hard_link(&tmp, out);
+    let _ = std::fs::remove_file(&tmp);
+    match linked {
+        Ok(()) => Ok(()),
+        Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => Err(exists()),
+        Err(e) => Err(e).with_context(|| format!("writing {}", out.display())),
+    }
 }
 
 /// What trained the policy, for a file's own description.
@@ -118,11 +138,14 @@ pub fn render(
     }
     let policy = Policy::load(target, final_params)?;
     let mut player = rl::eval::GreedyEvaluator::with_seed(&policy.config, opts.seed);
+    // Reset with the seed (as `env.reset(seed=...)`); the next episodes continue its stream.
     let mut env = envs::cartpole::CartPole::new(opts.seed);
     let mut episodes = Vec::new();
     let mut summary = Vec::new();
-    for _ in 0..opts.episodes {
-        env.reset_unseeded();
+    for k in 0..opts.episodes {
+        if k > 0 {
+            env.reset_unseeded();
+        }
         let mut frames = Vec::new();
         let (total, terminated) = player.play(
             &policy.snapshot.params,

@@ -122,7 +122,7 @@ pub fn train(
         ..
     } = backend
     {
-        prepare(&config, &run_dir, *lockstep, ends_early)?;
+        prepare(&config, &run_dir, *lockstep, (ends_early, tensorboard))?;
         return Ok(Ended::Complete);
     }
     let stop = stop_on_signals()?;
@@ -145,19 +145,23 @@ pub fn train(
     finish(progress, summary, &run_dir)
 }
 
+/// `train`'s `--stop-on-eval` unless it is given: the main job stops at a greedy 500.
+pub const MAIN_JOB_STOP_ON_EVAL: f32 = 500.0;
+
 /// `train --resume DIR`: goes on with the stopped (or crashed) distributed run in DIR from its
-/// checkpoint, with its own config.toml; `episodes.jsonl` and the logs are appended to.
+/// checkpoint, with its own config.toml; `episodes.jsonl` and the logs are appended to. `flags`:
+/// `--until-solved`, and `--stop-on-eval` if given; otherwise the run keeps its own (from its
+/// checkpoint).
 pub fn resume(
     path: &Path,
     backend: &Backend,
-    ends_early: EndsEarly,
+    flags: (bool, Option<roles::cli::StopOnEval>),
     tensorboard: bool,
 ) -> anyhow::Result<Ended> {
     // `--backend local` and `--prepare` never come here: the command line refuses them with
     // `--resume` (`ignored_by_local`, clap's conflicts).
     let run_dir = RunDir::open_existing(path)?;
     let config = run_dir.read_config()?;
-    check_ends_early(&config, ends_early)?;
     let ctx = RunContext::open(path, None)?;
     // Roles killed a moment ago may take a little while to be gone.
     let mut alive = roles::role::live_roles(&ctx.run)?;
@@ -191,6 +195,12 @@ pub fn resume(
         );
     }
     let cp = roles::checkpoint::read_for(&checkpoint_path, &config)?;
+    let (until_solved, stop_on_eval) = flags;
+    let ends_early = EndsEarly {
+        when_solved: until_solved || cp.ends_early.when_solved,
+        at_eval: stop_on_eval.map_or(cp.ends_early.at_eval, |s| s.0),
+    };
+    check_ends_early(&config, ends_early)?;
     if let Ok(summary) = run_dir.read_summary()
         && !summary.stopped_early
     {
@@ -278,15 +288,23 @@ fn finish(
     })
 }
 
-/// `--stop-on-eval` needs evaluation during training: refused before anything is written.
+/// `--stop-on-eval` needs evaluation during training: refused before anything is written; said
+/// when the budget is too short for any evaluation.
 fn check_ends_early(config: &rl::Config, ends_early: EndsEarly) -> anyhow::Result<()> {
-    if let Some(r) = ends_early.at_eval
-        && config.eval.every_episodes == 0
-    {
-        bail!(
-            "--stop-on-eval {r} needs evaluation during training, but the config's \
-             eval.every_episodes is 0 (give --stop-on-eval off, or an eval.every_episodes)"
-        );
+    if let Some(r) = ends_early.at_eval {
+        if config.eval.every_episodes == 0 {
+            bail!(
+                "--stop-on-eval {r} needs evaluation during training, but the config's \
+                 eval.every_episodes is 0 (give --stop-on-eval off, or an eval.every_episodes)"
+            );
+        }
+        if config.eval.every_episodes >= config.episodes {
+            tracing::warn!(
+                every_episodes = config.eval.every_episodes,
+                episodes = config.episodes,
+                "no evaluation comes before the budget: --stop-on-eval {r} cannot end this run"
+            );
+        }
     }
     Ok(())
 }
@@ -350,7 +368,7 @@ fn prepare(
     config: &rl::Config,
     run_dir: &RunDir,
     lockstep: bool,
-    ends_early: EndsEarly,
+    (ends_early, tensorboard): (EndsEarly, bool),
 ) -> anyhow::Result<()> {
     run_dir.write_config(config)?;
     let ctx = RunContext::open(run_dir.path(), None)?;
@@ -373,7 +391,11 @@ fn prepare(
     let at_eval = ends_early
         .at_eval
         .map_or_else(String::new, |r| format!(" --stop-on-eval {r}"));
-    roles::say!("  {} --run-dir {dir}{until}{at_eval}", bin("learner"));
+    let board = if tensorboard { "" } else { " --no-tensorboard" };
+    roles::say!(
+        "  {} --run-dir {dir}{until}{at_eval}{board}",
+        bin("learner")
+    );
     for k in 0..config.actors {
         roles::say!("  {} --run-dir {dir} --actor-idx {k}{flag}", bin("actor"));
     }

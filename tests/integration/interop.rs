@@ -68,7 +68,15 @@ fn tensorboard_reads_every_scalar_a_run_logs_for_both_backends() {
         assert_eq!(tb["episode/return"], from_log("return"), "{backend}");
         assert_eq!(tb["episode/length"], from_log("length"), "{backend}");
         let evals = jsonl(&dir.join("eval.jsonl"));
-        assert!(evals.len() >= 4, "{backend}: {} evaluations", evals.len());
+        // The local backend evaluates inline (due at episodes 5, 10, ... 35; the 40th ends the
+        // run); the learner's thread skips what comes while it is busy, so a loaded machine
+        // sees fewer, never none.
+        let least = if backend == "local" { 7 } else { 1 };
+        assert!(
+            evals.len() >= least,
+            "{backend}: {} evaluations",
+            evals.len()
+        );
         let eval_means = as_f32(evals.iter().map(|e| {
             (
                 e["env_steps"].as_u64().expect("steps"),

@@ -187,7 +187,8 @@ fn a_crashed_run_resumes_from_its_checkpoint_and_solves() {
     );
     let logged = episodes(&dir).len();
 
-    let out = fulcrum(&["train", "--resume", path(&dir), "--stop-on-eval", "off"]);
+    // No --stop-on-eval: the resumed run keeps its own (off, from its checkpoint).
+    let out = fulcrum(&["train", "--resume", path(&dir)]);
     let stdout = text(&out.stdout);
     assert!(out.status.success(), "{stdout}{}", text(&out.stderr));
     let at = stdout.find("learner step ").expect("the resume point") + 13;
@@ -201,6 +202,10 @@ fn a_crashed_run_resumes_from_its_checkpoint_and_solves() {
 
     let s = summary(&dir);
     assert_eq!(s["episodes"], 500, "{s}");
+    assert!(
+        s["stop_on_eval"].is_null(),
+        "the run's own --stop-on-eval off: {s}"
+    );
     assert_eq!(s["resumes"], 1, "{s}");
     assert!(s["solved_episode"].as_u64().is_some(), "not solved: {s}");
     assert!(s["learner_steps"].as_u64().expect("steps") > resumed_at);

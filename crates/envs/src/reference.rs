@@ -276,6 +276,9 @@ fn check_episodes<D: Dynamics>(
         env_id: D::ID.to_owned(),
         ..ParityReport::default()
     };
+    if lines.is_empty() {
+        return Err((meta_line, "the file holds no episode".to_owned()));
+    }
     for (n, &(idx, line)) in lines.iter().enumerate() {
         let line_no = idx + 1;
         let kind: KindOnly = parse(line).map_err(|m| (line_no, m))?;
@@ -377,6 +380,9 @@ impl<D: Dynamics> Parsed<D> {
             states.push((s, s2));
             previous = s2;
         }
+        if episode.steps[0].s32 != episode.reset_obs32 {
+            return Err("field `steps[0].s32`: differs from `reset_obs32`".to_owned());
+        }
         Ok(Self { reset, states })
     }
 }
@@ -406,7 +412,8 @@ fn check_episode<D: Dynamics>(
     for (step, (s, s2)) in episode.steps.iter().zip(&parsed.states) {
         let next = D::step(s, step.a);
         let before = if step.t == 0 {
-            // The reset observation, checked above.
+            // The reset observation: checked above, with its float32 rule (the record's
+            // first `s32` is `reset_obs32`, which its parsing checked).
             0
         } else {
             max_obs_ulp(D::observe(s).as_ref(), &step.s32)

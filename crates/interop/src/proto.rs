@@ -1,7 +1,7 @@
 //! Protobuf's wire format (proto3), write-only: enough to encode TensorBoard's `Event` and ONNX's
 //! `ModelProto`. A field is a key (`field << 3 | wire type`) and a value; a nested message is
 //! length-delimited bytes. Fields are written in the order the caller writes them (any order is
-//! valid protobuf; readers take the last value of a repeated scalar).
+//! valid protobuf; readers take the last value of a singular field written twice).
 
 /// A message being encoded.
 #[derive(Debug, Clone, Default, PartialEq, Eq)]

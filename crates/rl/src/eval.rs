@@ -84,8 +84,8 @@ impl GreedyEvaluator {
         }
     }
 
-    /// An evaluator of `config`'s network whose episodes start from `seed` (as
-    /// `env.reset(seed=seed)` does, the next ones continuing its stream).
+    /// An evaluator of `config`'s network whose episodes come from the stream of `seed` (an env
+    /// made with `seed`, each episode then reset from its continuing stream).
     pub fn with_seed(config: &Config, seed: u64) -> Self {
         Self {
             seed,

@@ -25,7 +25,8 @@ use crate::run_dir::write_atomic;
 /// The first bytes of every checkpoint file.
 pub const MAGIC: &[u8; 8] = b"FULCRUMC";
 /// Version of the checkpoint format written by this build.
-pub const FORMAT_VERSION: u32 = 1;
+/// (2: the run's early end, `--until-solved` and `--stop-on-eval`, which a resume keeps.)
+pub const FORMAT_VERSION: u32 = 2;
 
 /// The learner's state at one learner step.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -68,6 +69,8 @@ pub struct Checkpoint {
     pub adam_t: u64,
     /// The learner's own RNG (A2C and REINFORCE shuffle with it).
     pub rng: Option<Pcg64Mcg>,
+    /// When the run ends before its budget: a resume keeps it unless told otherwise.
+    pub ends_early: crate::run_log::EndsEarly,
 }
 
 /// Encodes a checkpoint (what [`write`] puts in the file).
@@ -230,6 +233,10 @@ mod tests {
             adam_second_moment: vec![0.001; n],
             adam_t: 1234,
             rng: (!algo.is_value_based()).then(|| rl::seeds::rng(0, rl::seeds::Stream::Learner, 0)),
+            ends_early: crate::run_log::EndsEarly {
+                when_solved: false,
+                at_eval: Some(500.0),
+            },
         };
         (config, cp)
     }

@@ -3,8 +3,8 @@
 //! of `eval.jsonl`, the best one's params are `snapshot_best.bin`, and `--stop-on-eval R` ends
 //! the run when an evaluation's mean return reaches R.
 //!
-//! The local backend evaluates in its own thread, at the point the params were taken, so a seed
-//! still gives exactly one run, its stop included. The distributed learner hands a copy of its
+//! The local backend evaluates in the trainer's thread, at the point the params were taken, so a
+//! seed still gives exactly one run, its stop included. The distributed learner hands a copy of its
 //! params to a thread of its own and goes on learning; while that thread is busy no new
 //! evaluation is started (the next publication after it is free is evaluated), so evaluation
 //! never queues up behind a fast learner.
@@ -235,9 +235,7 @@ impl Evaluation {
                 match requests.try_send((taken, params.to_vec())) {
                     Ok(()) => true,
                     Err(TrySendError::Full(_)) => false,
-                    Err(TrySendError::Disconnected(_)) => {
-                        anyhow::bail!("the evaluation thread is gone")
-                    }
+                    Err(TrySendError::Disconnected(_)) => return Err(self.thread_gone()),
                 }
             }
         };
@@ -253,10 +251,28 @@ impl Evaluation {
             match results.try_recv() {
                 Ok(line) => self.judged(line?),
                 Err(TryRecvError::Empty) => break,
-                Err(TryRecvError::Disconnected) => anyhow::bail!("the evaluation thread is gone"),
+                Err(TryRecvError::Disconnected) => return Err(self.thread_gone()),
             }
         }
         Ok(())
+    }
+
+    /// Why the evaluation thread ended (it only ends early by a panic): its message.
+    fn thread_gone(&mut self) -> anyhow::Error {
+        match self.worker.take() {
+            Some(Worker::Thread { handle, .. }) => match handle.join() {
+                Err(panic) => {
+                    let why = panic
+                        .downcast_ref::<&str>()
+                        .map(|s| (*s).to_owned())
+                        .or_else(|| panic.downcast_ref::<String>().cloned())
+                        .unwrap_or_else(|| "no message".to_owned());
+                    anyhow::anyhow!("the evaluation thread panicked: {why}")
+                }
+                Ok(_) => anyhow::anyhow!("the evaluation thread ended early"),
+            },
+            _ => anyhow::anyhow!("the evaluation thread is gone"),
+        }
     }
 
     fn judged(&mut self, line: EvalLine) {

@@ -35,7 +35,7 @@ pub struct LogOptions {
 }
 
 /// When a run ends before its episode budget (besides a stop request).
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize, serde::Deserialize)]
 pub struct EndsEarly {
     /// As soon as it is solved (trailing 10-episode mean first at 475): `--until-solved`.
     pub when_solved: bool,
@@ -288,6 +288,17 @@ impl<'a> RunLog<'a> {
             || self.evaluation.reached()
     }
 
+    /// Writes to the TensorBoard file; a failed write is said once and ends the file, not the
+    /// run (TensorBoard is a view of the logs, which stay whole).
+    fn board(&mut self, write: impl FnOnce(&mut Board) -> anyhow::Result<()>) {
+        if let Some(board) = &mut self.tensorboard
+            && let Err(e) = write(board)
+        {
+            tracing::warn!("TensorBoard file not written further: {e:#}");
+            self.tensorboard = None;
+        }
+    }
+
     /// Takes the evaluations a thread finished (so that [`RunLog::full`] sees one that reached
     /// `--stop-on-eval`).
     pub fn poll_evaluations(&mut self) -> anyhow::Result<()> {
@@ -298,10 +309,8 @@ impl<'a> RunLog<'a> {
     /// The evaluations finished since the last call, on TensorBoard.
     fn board_evaluations(&mut self) -> anyhow::Result<()> {
         let lines = self.evaluation.take_finished();
-        if let Some(board) = &mut self.tensorboard {
-            for line in lines {
-                board.evaluation(&line)?;
-            }
+        for line in lines {
+            self.board(|b| b.evaluation(&line));
         }
         Ok(())
     }
@@ -344,9 +353,7 @@ impl<'a> RunLog<'a> {
             record: *record,
             wall_s,
         })?;
-        if let Some(board) = &mut self.tensorboard {
-            board.episode(record)?;
-        }
+        self.board(|b| b.episode(record));
         self.progress.update(&ProgressUpdate {
             episodes: record.episode + 1,
             budget: self.budget,
@@ -381,9 +388,7 @@ impl<'a> RunLog<'a> {
             wall_s,
         };
         self.learner.write(&line)?;
-        if let Some(board) = &mut self.tensorboard {
-            board.learner(&line)?;
-        }
+        self.board(|b| b.learner(&line));
         Ok(())
     }
 
@@ -397,10 +402,12 @@ impl<'a> RunLog<'a> {
             .evaluation
             .finish()
             .context("finishing the evaluation during training")?;
-        let mut board = self.tensorboard;
-        if let Some(board) = &mut board {
+        if let Some(mut board) = self.tensorboard {
             for line in &last {
-                board.evaluation(line)?;
+                if let Err(e) = board.evaluation(line) {
+                    tracing::warn!("TensorBoard file not written further: {e:#}");
+                    break;
+                }
             }
         }
         let best_eval = best.map(|best| {

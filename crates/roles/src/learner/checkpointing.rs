@@ -118,6 +118,7 @@ impl Hub<'_, '_> {
             adam_second_moment: state.adam.second_moment.clone(),
             adam_t: state.adam.t,
             rng: state.rng.cloned(),
+            ends_early: self.opts.ends_early,
         }
     }
 
