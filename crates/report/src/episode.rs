@@ -214,6 +214,31 @@ fn indexed(pixmap: &Pixmap, palette: &[(u8, u8, u8)]) -> Vec<u8> {
         .collect()
 }
 
+/// The smallest rectangle `(left, top, width, height)` holding every pixel where `after`
+/// differs from `before` (frames of `WIDTH × HEIGHT` palette indices); `None` when none does.
+fn changed(before: &[u8], after: &[u8]) -> Option<(u16, u16, u16, u16)> {
+    let w = WIDTH as usize;
+    let rows: Vec<usize> = (0..HEIGHT as usize)
+        .filter(|y| before[y * w..(y + 1) * w] != after[y * w..(y + 1) * w])
+        .collect();
+    let (first, last) = (*rows.first()?, *rows.last()?);
+    let mut lo = w;
+    let mut hi = 0;
+    for y in first..=last {
+        let (b, a) = (&before[y * w..(y + 1) * w], &after[y * w..(y + 1) * w]);
+        if let Some(x) = (0..w).find(|&x| b[x] != a[x]) {
+            lo = lo.min(x);
+            hi = hi.max((0..w).rev().find(|&x| b[x] != a[x]).unwrap_or(x));
+        }
+    }
+    Some((
+        lo as u16,
+        first as u16,
+        (hi - lo + 1) as u16,
+        (last - first + 1) as u16,
+    ))
+}
+
 /// The episodes' frames as one animated GIF (looping), each episode after the other; `terminated`
 /// says for each whether it ended by termination (rather than the time limit).
 pub fn gif(episodes: &[(Vec<Frame>, bool)], title: &str) -> anyhow::Result<Vec<u8>> {
@@ -223,6 +248,7 @@ pub fn gif(episodes: &[(Vec<Frame>, bool)], title: &str) -> anyhow::Result<Vec<u
     {
         let mut encoder = gif::Encoder::new(&mut out, WIDTH as u16, HEIGHT as u16, &flat)?;
         encoder.set_repeat(gif::Repeat::Infinite)?;
+        let mut previous: Option<Vec<u8>> = None;
         for (k, (frames, terminated)) in episodes.iter().enumerate() {
             let last_step = frames.last().map_or(0, |f| f.step);
             let title = if episodes.len() > 1 {
@@ -233,15 +259,27 @@ pub fn gif(episodes: &[(Vec<Frame>, bool)], title: &str) -> anyhow::Result<Vec<u
             for (i, frame) in frames.iter().enumerate() {
                 let terminated_at = terminated.then_some(last_step);
                 let pixmap = draw(frame, &title, terminated_at)?;
-                let mut f = gif::Frame::from_indexed_pixels(
-                    WIDTH as u16,
-                    HEIGHT as u16,
-                    indexed(&pixmap, &colours),
-                    None,
-                );
+                let pixels = indexed(&pixmap, &colours);
+                // Only the rectangle that changed since the last frame is stored (each frame is
+                // kept on screen under the next: `DisposalMethod::Keep`).
+                let (left, top, width, height) = match &previous {
+                    Some(before) => changed(before, &pixels).unwrap_or((0, 0, 1, 1)),
+                    None => (0, 0, WIDTH as u16, HEIGHT as u16),
+                };
+                let mut sub = Vec::with_capacity(usize::from(width) * usize::from(height));
+                for y in top..top + height {
+                    let row = usize::from(y) * WIDTH as usize;
+                    sub.extend_from_slice(
+                        &pixels[row + usize::from(left)..row + usize::from(left + width)],
+                    );
+                }
+                let mut f = gif::Frame::from_indexed_pixels(width, height, sub, None);
+                (f.left, f.top) = (left, top);
+                f.dispose = gif::DisposalMethod::Keep;
                 // The last frame of an episode stays a second, so its end can be read.
                 f.delay = if i + 1 == frames.len() { 100 } else { DELAY };
                 encoder.write_frame(&f)?;
+                previous = Some(pixels);
             }
         }
     }
@@ -295,6 +333,40 @@ mod tests {
     }
 
     #[test]
+    fn the_frames_put_together_are_the_drawn_ones() {
+        let episode = frames(6);
+        let bytes = gif(&[(episode.clone(), true)], "t").expect("gif");
+        let mut options = gif::DecodeOptions::new();
+        options.set_color_output(gif::ColorOutput::Indexed);
+        let mut decoder = options.read_info(bytes.as_slice()).expect("decodes");
+        let colours = palette();
+        let mut screen = vec![0u8; (WIDTH * HEIGHT) as usize];
+        let mut k = 0;
+        while let Some(f) = decoder.read_next_frame().expect("a frame") {
+            for y in 0..usize::from(f.height) {
+                for x in 0..usize::from(f.width) {
+                    let at = (usize::from(f.top) + y) * WIDTH as usize + usize::from(f.left) + x;
+                    screen[at] = f.buffer[y * usize::from(f.width) + x];
+                }
+            }
+            let drawn = draw(&episode[k], "t", Some(6)).expect("draw");
+            assert!(screen == indexed(&drawn, &colours), "frame {k} differs");
+            k += 1;
+        }
+        assert_eq!(k, episode.len());
+    }
+
+    #[test]
+    fn the_changed_rectangle_bounds_every_difference() {
+        let before = vec![0u8; (WIDTH * HEIGHT) as usize];
+        assert_eq!(changed(&before, &before), None);
+        let mut after = before.clone();
+        after[10 * WIDTH as usize + 20] = 1;
+        after[30 * WIDTH as usize + 5] = 2;
+        assert_eq!(changed(&before, &after), Some((5, 10, 16, 21)));
+    }
+
+    #[test]
     fn a_gif_has_a_frame_per_state_at_fifty_per_second() {
         let bytes = gif(&[(frames(5), true), (frames(3), false)], "test").expect("gif");
         assert_eq!(&bytes[..6], b"GIF89a");
@@ -302,10 +374,16 @@ mod tests {
         options.set_color_output(gif::ColorOutput::Indexed);
         let mut decoder = options.read_info(bytes.as_slice()).expect("decodes");
         let mut delays = Vec::new();
+        let mut sizes = Vec::new();
         while let Some(frame) = decoder.read_next_frame().expect("a frame") {
-            assert_eq!((frame.width, frame.height), (600, 400));
+            sizes.push((frame.width, frame.height));
             delays.push(frame.delay);
         }
+        assert_eq!(sizes[0], (600, 400), "the first frame is whole");
+        assert!(
+            sizes[1..].iter().all(|&(w, h)| w <= 600 && h < 400),
+            "later frames hold what changed: {sizes:?}"
+        );
         assert_eq!(delays.len(), 6 + 4);
         assert_eq!(delays[0], 2, "0.02 s a frame");
         assert_eq!(
