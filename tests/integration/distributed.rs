@@ -201,7 +201,16 @@ fn two_runs_at_once_do_not_interfere() {
         .enumerate()
         .map(|(i, dir)| {
             Command::new(env!("CARGO_BIN_EXE_fulcrum"))
-                .args(["train", "--algo", "a2c", "--episodes", "150", "--seed"])
+                .args([
+                    "train",
+                    "--stop-on-eval",
+                    "off",
+                    "--algo",
+                    "a2c",
+                    "--episodes",
+                    "150",
+                ])
+                .arg("--seed")
                 .arg(i.to_string())
                 .args(["--run-dir", path(dir)])
                 .env("RUST_LOG", "warn")
@@ -271,13 +280,15 @@ impl Drop for RunningTrain {
     }
 }
 
-/// `fulcrum train --algo ALGO` into `dir` with a budget it never reaches (end it with
-/// [`interrupt`]).
+/// `fulcrum train --algo ALGO` into `dir` with a budget it never reaches and no stop at an
+/// evaluation (end it with [`interrupt`]).
 pub(crate) fn start_endless_run(dir: &Path, algo: &str) -> RunningTrain {
     RunningTrain::new(
         Command::new(env!("CARGO_BIN_EXE_fulcrum"))
             .args([
                 "train",
+                "--stop-on-eval",
+                "off",
                 "--algo",
                 algo,
                 "--episodes",

@@ -286,6 +286,8 @@ fn an_interrupted_run_stops_cleanly_and_keeps_its_logs() {
                 "dqn",
                 "--episodes",
                 "1000000",
+                "--stop-on-eval",
+                "off",
                 "--run-dir",
             ])
             .arg(&dir)
