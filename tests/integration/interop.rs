@@ -221,6 +221,23 @@ fn an_exported_policy_acts_in_onnxruntime_as_it_does_in_fulcrum() {
     }
 }
 
+/// Every file of `dir` (not its subdirectories) with its bytes, by name.
+fn files_of(dir: &Path) -> Vec<(String, Vec<u8>)> {
+    let mut files: Vec<_> = fs::read_dir(dir)
+        .expect("dir")
+        .filter_map(Result::ok)
+        .filter(|e| e.path().is_file())
+        .map(|e| {
+            (
+                e.file_name().to_string_lossy().into_owned(),
+                fs::read(e.path()).expect("read"),
+            )
+        })
+        .collect();
+    files.sort();
+    files
+}
+
 #[test]
 fn export_and_render_refuse_bad_input_and_change_nothing() {
     let root = tempfile::tempdir().expect("tempdir");
@@ -237,21 +254,7 @@ fn export_and_render_refuse_bad_input_and_change_nothing() {
         ],
     );
     let d = dir.to_str().expect("utf-8");
-    let before: Vec<(String, Vec<u8>)> = {
-        let mut files: Vec<_> = fs::read_dir(&dir)
-            .expect("dir")
-            .filter_map(Result::ok)
-            .filter(|e| e.path().is_file())
-            .map(|e| {
-                (
-                    e.file_name().to_string_lossy().into_owned(),
-                    fs::read(e.path()).expect("read"),
-                )
-            })
-            .collect();
-        files.sort();
-        files
-    };
+    let before = files_of(&dir);
     let out = |name: &str| root.path().join(name).to_str().expect("utf-8").to_owned();
     // A damaged snapshot beside the run's config.
     let damaged = root.path().join("run/damaged.bin");
@@ -352,21 +355,7 @@ fn export_and_render_refuse_bad_input_and_change_nothing() {
     }
     fs::remove_file(&damaged).expect("rm");
     fs::remove_file(&foreign).expect("rm");
-    let after: Vec<(String, Vec<u8>)> = {
-        let mut files: Vec<_> = fs::read_dir(&dir)
-            .expect("dir")
-            .filter_map(Result::ok)
-            .filter(|e| e.path().is_file())
-            .map(|e| {
-                (
-                    e.file_name().to_string_lossy().into_owned(),
-                    fs::read(e.path()).expect("read"),
-                )
-            })
-            .collect();
-        files.sort();
-        files
-    };
+    let after = files_of(&dir);
     assert!(before == after, "the run's files changed");
     // And a picture of a greedy episode: one frame per state, the last one held.
     let gif = root.path().join("episode.gif");
