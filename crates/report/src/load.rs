@@ -92,21 +92,11 @@ pub fn load_run(dir: &Path) -> anyhow::Result<RunLog> {
         .with_context(|| format!("reading {}", episodes_path.display()))?;
     let eval_path = dir.join(runfiles::EVAL);
     let evaluations = match fs::read_to_string(&eval_path) {
-        Ok(text) => text
-            .lines()
-            .enumerate()
-            .map(|(i, line)| {
-                serde_json::from_str::<runfiles::EvalLine>(line)
-                    .map(|l| (l.episodes, l.mean))
-                    .with_context(|| {
-                        format!(
-                            "{} line {} is not an evaluation",
-                            eval_path.display(),
-                            i + 1
-                        )
-                    })
-            })
-            .collect::<anyhow::Result<Vec<_>>>()?,
+        Ok(text) => runfiles::parse_evaluations(&text)
+            .with_context(|| format!("reading {}", eval_path.display()))?
+            .iter()
+            .map(|l| (l.episodes, l.mean))
+            .collect(),
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => Vec::new(),
         Err(e) => return Err(e).with_context(|| format!("cannot read {}", eval_path.display())),
     };

@@ -335,13 +335,7 @@ pub fn read_evaluations(path: &std::path::Path) -> anyhow::Result<Vec<EvalLine>>
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
         Err(e) => return Err(e).with_context(|| format!("cannot read {}", path.display())),
     };
-    text.lines()
-        .enumerate()
-        .map(|(i, line)| {
-            serde_json::from_str(line)
-                .with_context(|| format!("{} line {} is not an evaluation", path.display(), i + 1))
-        })
-        .collect()
+    runfiles::parse_evaluations(&text).with_context(|| format!("reading {}", path.display()))
 }
 
 #[cfg(test)]

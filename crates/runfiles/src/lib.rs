@@ -231,6 +231,29 @@ pub enum EpisodesError {
     },
 }
 
+/// A line of an `eval.jsonl` that is not an evaluation.
+#[derive(Debug, thiserror::Error)]
+#[error("line {line} is not an evaluation: {source}")]
+pub struct EvalsError {
+    /// 1-based.
+    pub line: usize,
+    /// What the JSON parser said.
+    pub source: serde_json::Error,
+}
+
+/// Parses the text of an `eval.jsonl`: every line an evaluation.
+pub fn parse_evaluations(text: &str) -> Result<Vec<EvalLine>, EvalsError> {
+    text.lines()
+        .enumerate()
+        .map(|(i, line)| {
+            serde_json::from_str(line).map_err(|source| EvalsError {
+                line: i + 1,
+                source,
+            })
+        })
+        .collect()
+}
+
 /// Parses the text of an `episodes.jsonl`: every line an episode record, numbered from 0 in
 /// order.
 pub fn parse_episodes(text: &str) -> Result<Vec<EpisodeLine>, EpisodesError> {
@@ -271,6 +294,24 @@ mod tests {
             wall_s: 0.25,
         })
         .expect("serialises")
+    }
+
+    #[test]
+    fn evaluations_parse_and_a_bad_line_is_named() {
+        let line = EvalLine {
+            params_version: 7,
+            env_steps: 140,
+            episodes: 5,
+            wall_s: 0.5,
+            mean: 20.5,
+            min: 9.0,
+            max: 31.0,
+            best: true,
+        };
+        let text = format!("{}\n", serde_json::to_string(&line).expect("serialises"));
+        assert_eq!(parse_evaluations(&text).expect("parses"), [line]);
+        let err = parse_evaluations(&format!("{text}{{\"mean\":1}}\n")).expect_err("bad");
+        assert_eq!(err.line, 2, "{err}");
     }
 
     #[test]
