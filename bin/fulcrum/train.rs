@@ -291,20 +291,15 @@ fn finish(
 /// `--stop-on-eval` needs evaluation during training: refused before anything is written; said
 /// when the budget is too short for any evaluation.
 fn check_ends_early(config: &rl::Config, ends_early: EndsEarly) -> anyhow::Result<()> {
-    if let Some(r) = ends_early.at_eval {
-        if config.eval.every_episodes == 0 {
-            bail!(
-                "--stop-on-eval {r} needs evaluation during training, but the config's \
-                 eval.every_episodes is 0 (give --stop-on-eval off, or an eval.every_episodes)"
-            );
-        }
-        if config.eval.every_episodes >= config.episodes {
-            tracing::warn!(
-                every_episodes = config.eval.every_episodes,
-                episodes = config.episodes,
-                "no evaluation comes before the budget: --stop-on-eval {r} cannot end this run"
-            );
-        }
+    roles::evaluation::check_stop(config, ends_early.at_eval)?;
+    if let Some(r) = ends_early.at_eval
+        && config.eval.every_episodes >= config.episodes
+    {
+        tracing::warn!(
+            every_episodes = config.eval.every_episodes,
+            episodes = config.episodes,
+            "no evaluation comes before the budget: --stop-on-eval {r} cannot end this run"
+        );
     }
     Ok(())
 }

@@ -138,19 +138,11 @@ impl Evaluation {
         stop_at: Option<f32>,
         placement: Placement,
     ) -> anyhow::Result<Self> {
+        check_stop(config, stop_at)?;
         let every = config.eval.every_episodes;
-        if let Some(r) = stop_at
-            && every == 0
-        {
-            anyhow::bail!(
-                "--stop-on-eval {r} needs evaluation during training, but eval.every_episodes is 0"
-            );
-        }
         let mut this = Self {
             every,
-            next_at: episodes
-                .checked_div(every)
-                .map_or(u64::MAX, |k| (k + 1) * every),
+            next_at: next_due(episodes, every),
             stop_at,
             worker: None,
             count: 0,
@@ -240,7 +232,7 @@ impl Evaluation {
             }
         };
         if accepted {
-            self.next_at = (taken.episodes / self.every + 1) * self.every;
+            self.next_at = next_due(taken.episodes, self.every);
         }
         Ok(accepted)
     }
@@ -326,6 +318,28 @@ impl Evaluation {
         };
         Ok((self.count, judge.best, self.finished))
     }
+}
+
+/// The first multiple of `every` after `episodes` (never, for `every` 0): when the next
+/// evaluation is due.
+fn next_due(episodes: u64, every: u64) -> u64 {
+    episodes
+        .checked_div(every)
+        .map_or(u64::MAX, |k| (k + 1) * every)
+}
+
+/// `--stop-on-eval` needs evaluation during training: the one check, made by `train` before it
+/// writes anything and by every learner that opens a run.
+pub fn check_stop(config: &Config, stop_at: Option<f32>) -> anyhow::Result<()> {
+    if let Some(r) = stop_at
+        && config.eval.every_episodes == 0
+    {
+        anyhow::bail!(
+            "--stop-on-eval {r} needs evaluation during training, but the config's \
+             eval.every_episodes is 0 (give --stop-on-eval off, or an eval.every_episodes)"
+        );
+    }
+    Ok(())
 }
 
 /// Reads `eval.jsonl` (missing: no evaluation yet); a bad line is an error naming it.
