@@ -114,20 +114,6 @@ impl Dynamics for AcrobotV1 {
         std::array::from_fn(|_| f64::from(rng.uniform(-0.1, 0.1) as f32))
     }
 
-    fn reset_observation(s: &State) -> Obs {
-        let angle = |x: f64| x as f32;
-        let (c1, s1) = (f64::from(angle(s[0])).cos(), f64::from(angle(s[0])).sin());
-        let (c2, s2) = (f64::from(angle(s[1])).cos(), f64::from(angle(s[1])).sin());
-        [
-            c1 as f32,
-            s1 as f32,
-            c2 as f32,
-            s2 as f32,
-            s[2] as f32,
-            s[3] as f32,
-        ]
-    }
-
     fn step(s: &State, action: u8) -> State {
         let torque = AVAIL_TORQUE[usize::from(action).min(2)];
         let ns = rk4(&[s[0], s[1], s[2], s[3], torque]);

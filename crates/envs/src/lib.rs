@@ -44,10 +44,6 @@ pub trait Dynamics {
     fn state_from(values: &[f64]) -> Option<Self::State>;
     /// The initial state `reset` draws from `rng`.
     fn reset_state(rng: &mut seeding::Pcg64) -> Self::State;
-    /// The observation `reset` returns.
-    fn reset_observation(state: &Self::State) -> Self::Obs {
-        Self::observe(state)
-    }
     /// The state after `action` from `state`.
     fn step(state: &Self::State, action: u8) -> Self::State;
     /// The episode is over (not by the time limit) in `state`.

@@ -398,7 +398,9 @@ fn check_episode<D: Dynamics>(
     let max_steps = D::MAX_EPISODE_STEPS as usize;
 
     // The reset observation: bit-exact, or (float32-computed ones) one ULP counted apart.
-    let reset_obs = D::reset_observation(&parsed.reset);
+    // This port's reset observation is its `observe` of the reset state (for Acrobot, whose
+    // reset state holds float32 values, the float64 `cos`/`sin` rounded to float32).
+    let reset_obs = D::observe(&parsed.reset);
     let mut reset_ok = true;
     for ulp in obs_ulps(reset_obs.as_ref(), &episode.reset_obs32) {
         match ulp {
