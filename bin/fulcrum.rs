@@ -228,6 +228,9 @@ enum RoleCommand {
 
 #[derive(Debug, clap::Args)]
 struct TrainArgs {
+    /// Environment [default: cartpole, or the config file's].
+    #[arg(long, value_parser = env_parser())]
+    env: Option<envs::EnvKind>,
     /// Algorithm [default: a2c, or the config file's].
     #[arg(long, value_parser = algo_parser())]
     algo: Option<rl::Algo>,
@@ -271,16 +274,17 @@ struct TrainArgs {
     /// Seconds roles wait for each other before giving up.
     #[arg(long, default_value_t = 30.0, value_parser = positive_seconds, allow_negative_numbers = true)]
     connect_timeout: f64,
-    /// End the run as soon as it is solved (trailing 10-episode mean >= 475) instead of at the
-    /// episode budget (which stays the limit).
+    /// End the run as soon as it is solved (trailing 10-episode mean at the env's threshold:
+    /// CartPole 475, Acrobot −100, MountainCar −110) instead of at the episode budget (which
+    /// stays the limit).
     #[arg(long)]
     until_solved: bool,
     /// End the run at the first evaluation during training (every eval.every_episodes
     /// episodes, greedy, on eval.episodes validation episodes) whose mean return reaches R;
     /// `off` trains to the episode budget. The best evaluated params are kept either way
     /// (snapshot_best.bin) and evaluated at the end on eval.final_episodes fresh episodes.
-    /// [default: 500; a resumed run keeps its own]
-    #[arg(long, value_name = "R|off")]
+    /// [default: CartPole 500, Acrobot −100, MountainCar −110; a resumed run keeps its own]
+    #[arg(long, value_name = "R|off", allow_negative_numbers = true)]
     stop_on_eval: Option<roles::cli::StopOnEval>,
     /// Write no TensorBoard event files (RUN_DIR/tb/; `tensorboard --logdir runs` shows them).
     #[arg(long)]
@@ -307,6 +311,13 @@ struct TrainArgs {
 }
 
 /// `--algo`: one of the names `rl::Algo` knows, listed in `--help`.
+fn env_parser() -> impl clap::builder::TypedValueParser<Value = envs::EnvKind> {
+    use clap::builder::TypedValueParser as _;
+    clap::builder::PossibleValuesParser::new(envs::EnvKind::ALL.map(envs::EnvKind::name))
+        // Proven invariant: clap admitted only the names listed above.
+        .map(|name: String| envs::EnvKind::parse(&name).expect("a listed env name"))
+}
+
 fn algo_parser() -> impl clap::builder::TypedValueParser<Value = rl::Algo> {
     use clap::builder::TypedValueParser as _;
     clap::builder::PossibleValuesParser::new(rl::Algo::ALL.map(rl::Algo::name))
@@ -346,18 +357,9 @@ enum ModeArg {
 }
 
 impl TrainArgs {
-    /// When a new run ends early: `--until-solved`, and `--stop-on-eval` (500 unless given).
-    fn ends_early(&self) -> roles::run_log::EndsEarly {
-        roles::run_log::EndsEarly {
-            when_solved: self.until_solved,
-            at_eval: self
-                .stop_on_eval
-                .map_or(Some(train::MAIN_JOB_STOP_ON_EVAL), |s| s.0),
-        }
-    }
-
     fn overrides(&self) -> roles::config_file::Overrides {
         roles::config_file::Overrides {
+            env: self.env,
             algo: self.algo,
             preset: self.preset.map(Into::into),
             hidden: self.hidden.map(|h| h as usize),
@@ -492,7 +494,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 &args.overrides(),
                 args.run_dir.clone(),
                 &backend,
-                args.ends_early(),
+                (args.until_solved, args.stop_on_eval),
                 tensorboard,
             )?;
             Ok(ended.exit_code())

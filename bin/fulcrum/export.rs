@@ -137,9 +137,16 @@ pub fn render(
         );
     }
     let policy = Policy::load(target, final_params)?;
+    if policy.config.env != envs::EnvKind::CartPole {
+        bail!(
+            "{} trained on {}: render draws CartPole-v1 episodes only, so far",
+            target.display(),
+            policy.config.env.gym_id()
+        );
+    }
     let mut player = rl::eval::GreedyEvaluator::with_seed(&policy.config, opts.seed);
     // Reset with the seed (as `env.reset(seed=...)`); the next episodes continue its stream.
-    let mut env = envs::cartpole::CartPole::new(opts.seed);
+    let mut env = policy.config.env.single(opts.seed);
     let mut episodes = Vec::new();
     let mut summary = Vec::new();
     for k in 0..opts.episodes {

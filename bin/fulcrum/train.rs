@@ -103,16 +103,22 @@ pub enum Backend {
 }
 
 /// Trains with `backend` and prints the summary (`--prepare`: writes the run and prints how to
-/// start its roles, which is complete).
+/// start its roles, which is complete). `flags`: `--until-solved`, and `--stop-on-eval` if given
+/// (otherwise the main job's, [`main_job_stop_on_eval`]).
 pub fn train(
     config_file: Option<&Path>,
     overrides: &Overrides,
     run_dir: Option<PathBuf>,
     backend: &Backend,
-    ends_early: EndsEarly,
+    flags: (bool, Option<roles::cli::StopOnEval>),
     tensorboard: bool,
 ) -> anyhow::Result<Ended> {
     let config = config_file::resolve(config_file, overrides)?;
+    let (until_solved, stop_on_eval) = flags;
+    let ends_early = EndsEarly {
+        when_solved: until_solved,
+        at_eval: stop_on_eval.map_or(Some(main_job_stop_on_eval(config.env)), |s| s.0),
+    };
     check_ends_early(&config, ends_early)?;
     let path = run_dir.unwrap_or_else(|| default_run_dir(&config));
     let run_dir = RunDir::create_new(&path)?;
@@ -145,8 +151,15 @@ pub fn train(
     finish(progress, summary, &run_dir)
 }
 
-/// `train`'s `--stop-on-eval` unless it is given: the main job stops at a greedy 500.
-pub const MAIN_JOB_STOP_ON_EVAL: f32 = 500.0;
+/// `train`'s `--stop-on-eval` unless it is given: on CartPole a greedy 500, every episode
+/// balanced to the time limit (the main job's verified agent); on the other envs, which have no
+/// perfect return, Gymnasium's solved threshold (Acrobot −100, MountainCar −110).
+pub fn main_job_stop_on_eval(env: envs::EnvKind) -> f32 {
+    match env {
+        envs::EnvKind::CartPole => env.max_episode_steps() as f32,
+        _ => env.reward_threshold() as f32,
+    }
+}
 
 /// `train --resume DIR`: goes on with the stopped (or crashed) distributed run in DIR from its
 /// checkpoint, with its own config.toml; `episodes.jsonl` and the logs are appended to. `flags`:
@@ -440,8 +453,14 @@ pub fn clean(run_id: Option<&str>) -> anyhow::Result<()> {
 }
 
 fn print_summary(s: &Summary, dir: &Path) {
+    let env = envs::EnvKind::parse(&s.env).unwrap_or_default();
+    let on_env = if env == envs::EnvKind::CartPole {
+        String::new()
+    } else {
+        format!(" on {}", env.gym_id())
+    };
     roles::say!(
-        "{} ({} preset, hidden {}, seed {}, {} backend): {} episodes, {} env steps, {} learner steps in {:.2} s ({:.0} env steps/s)",
+        "{}{on_env} ({} preset, hidden {}, seed {}, {} backend): {} episodes, {} env steps, {} learner steps in {:.2} s ({:.0} env steps/s)",
         s.algo,
         s.preset,
         s.hidden,
@@ -455,9 +474,13 @@ fn print_summary(s: &Summary, dir: &Path) {
     );
     let solved = match (s.solved_episode, s.solved_env_steps, s.solved_wall_s) {
         (Some(ep), Some(steps), Some(secs)) => format!(
-            "solved (10-episode mean >= 475) at episode {ep}, {steps} env steps, {secs:.2} s"
+            "solved (10-episode mean >= {}) at episode {ep}, {steps} env steps, {secs:.2} s",
+            env.reward_threshold()
         ),
-        _ => "the 10-episode mean never reached 475".to_owned(),
+        _ => format!(
+            "the 10-episode mean never reached {}",
+            env.reward_threshold()
+        ),
     };
     roles::say!("training returns: mean {:.1}; {solved}", s.mean_return);
     match &s.best_eval {

@@ -509,8 +509,8 @@ fn messages_with_another_config_or_non_finite_values_are_rejected() {
     let sender =
         RolloutSender::new(&node, &ctx.run, 2, 8, ipc::names::InboxName::Learner).expect("sender");
     let record = TransitionRecord {
-        obs: [0.0; 4],
-        next_obs: [0.0; 4],
+        obs: [0.0; ipc::rollouts::OBS_LANES],
+        next_obs: [0.0; ipc::rollouts::OBS_LANES],
         reward: 1.0,
         discount: 1.0,
         action: 0,

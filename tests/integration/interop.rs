@@ -122,7 +122,7 @@ fn tensorboard_reads_every_scalar_a_run_logs_for_both_backends() {
 /// 1000 observations a policy meets: states of episodes played at random from seeded resets
 /// (every reachable region of the state space, the edges included).
 fn observations() -> Vec<[f32; 4]> {
-    let mut env = envs::cartpole::CartPole::new(7);
+    let mut env = envs::Env::<envs::cartpole::CartPoleV1>::new(7);
     let mut obs = Vec::with_capacity(1000);
     let mut action = 0u8;
     let mut state = env.reset_unseeded();
@@ -343,7 +343,21 @@ fn export_and_render_refuse_bad_input_and_change_nothing() {
         ),
         (
             vec!["train".into(), "--stop-on-eval".into(), "600".into()],
-            "(0, 500]",
+            "CartPole-v1's returns are 1 to 500",
+        ),
+        (
+            vec![
+                "train".into(),
+                "--env".into(),
+                "acrobot".into(),
+                "--stop-on-eval".into(),
+                "1".into(),
+            ],
+            "Acrobot-v1's returns are -500 to 0",
+        ),
+        (
+            vec!["train".into(), "--env".into(), "pendulum".into()],
+            "[possible values: cartpole, acrobot, mountaincar]",
         ),
     ];
     for (args, needle) in cases {

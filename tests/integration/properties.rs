@@ -15,7 +15,7 @@ use ipc::params::ParamsHeader;
 use ipc::replay::{
     PrioritiesHeader, PriorityRecord, SampleRequest, SampleResponseHeader, SampledRecord,
 };
-use ipc::rollouts::{RolloutHeader, TransitionRecord};
+use ipc::rollouts::{OBS_LANES, RolloutHeader, TransitionRecord};
 use properties::{CONFIG_HASH, MAX_RECORDS, Message};
 use proptest::prelude::*;
 use proptest::test_runner::{Config, RngAlgorithm, TestRng, TestRunner};
@@ -104,9 +104,17 @@ fn payload(len: usize) -> BoxedStrategy<Vec<f32>> {
         .boxed()
 }
 
+/// The wire's lanes of a CartPole observation: four values, then zeros.
+fn lanes(values: [f32; 4], padding: [f32; 4]) -> [f32; OBS_LANES] {
+    let mut out = [0.0; OBS_LANES];
+    out[..4].copy_from_slice(&values);
+    out[4..].copy_from_slice(&padding);
+    out
+}
+
 /// A transition every check passes.
 fn good_transition() -> BoxedStrategy<TransitionRecord> {
-    let obs = || prop::array::uniform4(-3.0f32..3.0);
+    let obs = || prop::array::uniform4(-3.0f32..3.0).prop_map(|v| lanes(v, [0.0; 4]));
     (obs(), obs(), -1.0f32..1.0, 0.0f32..=1.0, 0u32..2, 0u32..2)
         .prop_map(
             |(obs, next_obs, reward, discount, action, flags)| TransitionRecord {
@@ -121,9 +129,17 @@ fn good_transition() -> BoxedStrategy<TransitionRecord> {
         .boxed()
 }
 
-/// A transition with any of its fields near or past the edges.
+/// A transition with any of its fields near or past the edges (the lanes past the
+/// observation's width mostly empty, as they must be).
 fn any_transition() -> BoxedStrategy<TransitionRecord> {
-    let obs = || prop::array::uniform4(float());
+    let padding = || prop_oneof![8 => Just(0.0f32), 1 => float()];
+    let obs = || {
+        (
+            prop::array::uniform4(float()),
+            prop::array::uniform4(padding()),
+        )
+            .prop_map(|(v, p)| lanes(v, p))
+    };
     (
         obs(),
         obs(),

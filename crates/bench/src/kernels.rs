@@ -6,7 +6,8 @@
 
 use std::hint::black_box;
 
-use envs::cartpole::{CartPole, CartPoleBatch, N_ACTIONS, OBS_DIM};
+use envs::cartpole::{CartPoleV1, N_ACTIONS, OBS_DIM};
+use envs::{Dynamics, Env, EnvKind};
 use nn::loss::{self, QLoss, QTargets};
 use nn::{Adam, AdamConfig, HeadKind, HeadSpec, Init, NetSpec, Network};
 use rand::SeedableRng;
@@ -17,52 +18,74 @@ use crate::measure::best_rate;
 struct XorShift(u64);
 
 impl XorShift {
-    fn next_bit(&mut self) -> u8 {
+    fn next(&mut self) -> u64 {
         self.0 ^= self.0 << 13;
         self.0 ^= self.0 >> 7;
         self.0 ^= self.0 << 17;
-        (self.0 >> 40) as u8 & 1
+        self.0 >> 40
+    }
+
+    fn next_bit(&mut self) -> u8 {
+        self.next() as u8 & 1
+    }
+
+    /// An action below `n_actions`.
+    fn next_action(&mut self, n_actions: usize) -> u8 {
+        (self.next() % n_actions as u64) as u8
     }
 }
 
-/// `fulcrum bench env`: CartPole steps per second, one env and a batch of 64.
+/// `fulcrum bench env`: steps per second of every env, one env and a batch of 64 (the batch as
+/// actors step it, through [`envs::EnvBatch`]).
 pub fn env(seconds: f64) {
-    let mut env = CartPole::new(0);
+    for kind in EnvKind::ALL {
+        let single = match kind {
+            EnvKind::CartPole => single_rate::<CartPoleV1>(seconds),
+            EnvKind::Acrobot => single_rate::<envs::acrobot::AcrobotV1>(seconds),
+            EnvKind::MountainCar => single_rate::<envs::mountain_car::MountainCarV0>(seconds),
+        };
+        roles::say!(
+            "bench env single env={kind} steps_per_s={single:.0} ns_per_step={:.2}",
+            1e9 / single
+        );
+
+        const N_ENVS: usize = 64;
+        let mut batch = kind.batch(N_ENVS, 0);
+        let mut actions = XorShift(0x9e37_79b9_7f4a_7c15);
+        let mut batch_actions = [0u8; N_ENVS];
+        let batched = best_rate(seconds, || {
+            const STEPS: u64 = 2_000;
+            for _ in 0..STEPS {
+                for a in &mut batch_actions {
+                    *a = actions.next_action(kind.n_actions());
+                }
+                batch.step(&batch_actions);
+                black_box(batch.obs());
+            }
+            STEPS * N_ENVS as u64
+        });
+        roles::say!(
+            "bench env batch64 env={kind} steps_per_s={batched:.0} ns_per_step={:.2}",
+            1e9 / batched
+        );
+    }
+}
+
+/// Steps per second of one env of `D` with random actions, reset when its episode ends.
+fn single_rate<D: Dynamics>(seconds: f64) -> f64 {
+    let mut env = Env::<D>::new(0);
     let mut actions = XorShift(0x9e37_79b9_7f4a_7c15);
-    let single = best_rate(seconds, || {
+    best_rate(seconds, || {
         const STEPS: u64 = 100_000;
         for _ in 0..STEPS {
-            let step = env.step(actions.next_bit());
-            if step.terminated || step.truncated {
+            let step = env.step(actions.next_action(D::N_ACTIONS));
+            if step.done() {
                 env.reset_unseeded();
             }
             black_box(&step);
         }
         STEPS
-    });
-    roles::say!(
-        "bench env single steps_per_s={single:.0} ns_per_step={:.2}",
-        1e9 / single
-    );
-
-    const N_ENVS: usize = 64;
-    let mut batch = CartPoleBatch::new(N_ENVS, 0);
-    let mut batch_actions = [0u8; N_ENVS];
-    let batched = best_rate(seconds, || {
-        const STEPS: u64 = 2_000;
-        for _ in 0..STEPS {
-            for a in &mut batch_actions {
-                *a = actions.next_bit();
-            }
-            batch.step(&batch_actions);
-            black_box(batch.obs());
-        }
-        STEPS * N_ENVS as u64
-    });
-    roles::say!(
-        "bench env batch64 steps_per_s={batched:.0} ns_per_step={:.2}",
-        1e9 / batched
-    );
+    })
 }
 
 /// The Q network the kernel and IPC figures are measured with (two hidden layers of `hidden`).
@@ -83,7 +106,7 @@ pub(crate) fn q_network(hidden: usize) -> anyhow::Result<Network> {
 
 /// Observations of real cart-pole states, `n` of them, so activations look like training's.
 fn observations(n: usize, seed: u64) -> Vec<f32> {
-    let mut batch = CartPoleBatch::new(n, seed);
+    let mut batch = EnvKind::CartPole.batch(n, seed);
     let mut actions = XorShift(seed | 1);
     let mut acts = vec![0u8; n];
     for _ in 0..20 {

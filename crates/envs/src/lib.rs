@@ -1,8 +1,12 @@
 //! The environments, exactly as Gymnasium 1.x computes them: its classic-control family.
 //!
-//! - [`cartpole`]: CartPole-v1, alone and in batches (what fulcrum trains on);
+//! - [`cartpole`]: CartPole-v1, the chapter's inverted pendulum;
 //! - [`acrobot`]: Acrobot-v1 (book dynamics, RK4), with its float32 reset;
 //! - [`mountain_car`]: MountainCar-v0, the car that must rock out of a valley;
+//! - [`env`]: one env of any of them with Gymnasium's time limit; [`batch`]: M of them stepped
+//!   together with auto-reset that keeps each episode's final observation;
+//! - [`kind`]: which env a run trains on ([`EnvKind`]), and its envs behind one statically
+//!   dispatched type — what the layers above work through;
 //! - [`seeding`]: numpy's `SeedSequence` + `PCG64`, so `reset(seed)` gives Gymnasium's initial
 //!   state for every env;
 //! - [`reference`]: replays recorded Gymnasium trajectories of any of them (the env named by the
@@ -12,15 +16,22 @@
 //! that.
 
 pub mod acrobot;
+pub mod batch;
 pub mod cartpole;
+pub mod env;
+pub mod kind;
 pub mod mountain_car;
 pub mod reference;
 pub mod seeding;
 
+pub use batch::{Batch, FinishedEpisode};
+pub use env::{Env, Step};
+pub use kind::{EnvBatch, EnvKind, MAX_OBS_DIM, Observation, SingleEnv, UnknownEnv};
+
 /// An environment's dynamics as pure functions on its float64 state: what every env of this
 /// crate is, and what the reference check replays. `reset_state`/`step` are exactly Gymnasium's
 /// `reset`/`step` without the time limit (`MAX_EPISODE_STEPS` truncates).
-pub trait Dynamics {
+pub trait Dynamics: Copy + std::fmt::Debug + Send + Sync + 'static {
     /// Gymnasium's id (`CartPole-v1`), as reference files name it.
     const ID: &'static str;
     /// Discrete actions `0..N_ACTIONS`.

@@ -11,8 +11,8 @@ use ipc::rollouts::{Layout, RolloutHeader, RolloutLimits, RolloutsChannel, Trans
 fn rollout_validation(c: &mut Criterion) {
     let mut group = c.benchmark_group("rollout_validation");
     let good = TransitionRecord {
-        obs: [0.01, -0.2, 0.03, 0.4],
-        next_obs: [0.02, -0.1, 0.04, 0.3],
+        obs: [0.01, -0.2, 0.03, 0.4, 0.0, 0.0, 0.0, 0.0],
+        next_obs: [0.02, -0.1, 0.04, 0.3, 0.0, 0.0, 0.0, 0.0],
         reward: 1.0,
         discount: 1.0,
         action: 1,
@@ -24,6 +24,7 @@ fn rollout_validation(c: &mut Criterion) {
             n_actors: 1,
             n_envs: 1,
             n_actions: 2,
+            obs_dim: 4,
             max_records: n,
         };
         let header = RolloutHeader {

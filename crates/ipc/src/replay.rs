@@ -22,7 +22,7 @@ use iceoryx2::prelude::*;
 use crate::channel::{Channel, Qos, RejectCounts, Rejection};
 use crate::names::{self, InboxName, RunId};
 use crate::port::{PortError, Receiver, Sender};
-use crate::rollouts::{TransitionRecord, check_transition};
+use crate::rollouts::{RecordLimits, TransitionRecord, check_transition};
 use crate::wake::Waker;
 
 /// The learner asks for one batch.
@@ -152,6 +152,8 @@ pub struct ReplayLimits {
     pub max_batch: u32,
     /// Number of actions.
     pub n_actions: u32,
+    /// Values of an observation (the record lanes past them are zero).
+    pub obs_dim: u32,
 }
 
 /// Checks a request.
@@ -203,7 +205,11 @@ pub fn validate_response(
         }
         // The transition passes the rollouts' own check: what the server hands back is what an
         // actor may send.
-        check_transition(&r.transition, lim.n_actions)?;
+        let record_limits = RecordLimits {
+            n_actions: lim.n_actions,
+            obs_dim: lim.obs_dim,
+        };
+        check_transition(&r.transition, record_limits)?;
         if !r.weight.is_finite() {
             return Err(Rejection::NonFinite);
         }
@@ -568,6 +574,7 @@ mod tests {
         capacity: 100,
         max_batch: 4,
         n_actions: 2,
+        obs_dim: 4,
     };
 
     fn request() -> SampleRequest {
@@ -611,8 +618,8 @@ mod tests {
     ) -> (SampleResponseHeader, Vec<SampledRecord>) {
         let record = SampledRecord {
             transition: TransitionRecord {
-                obs: [0.1; 4],
-                next_obs: [0.2; 4],
+                obs: [0.1, 0.1, 0.1, 0.1, 0.0, 0.0, 0.0, 0.0],
+                next_obs: [0.2, 0.2, 0.2, 0.2, 0.0, 0.0, 0.0, 0.0],
                 reward: 1.0,
                 discount: 1.0,
                 action: 1,
@@ -715,7 +722,7 @@ mod tests {
             Err(Rejection::Size)
         );
         // Record changes, at the last record.
-        let record_cases: [Spoil<SampledRecord>; 8] = [
+        let record_cases: [Spoil<SampledRecord>; 10] = [
             (|r| r.slot = 100, Rejection::Index),
             (|r| r.transition.obs[3] = f32::NAN, Rejection::NonFinite),
             (
@@ -727,6 +734,9 @@ mod tests {
             (|r| r.transition.action = 2, Rejection::Field),
             (|r| r.transition.discount = 1.5, Rejection::Field),
             (|r| r.weight = -1.0, Rejection::Field),
+            // A value in a lane past the run's observation width (4).
+            (|r| r.transition.obs[4] = 1.0, Rejection::Field),
+            (|r| r.transition.next_obs[7] = -0.0, Rejection::Field),
         ];
         for (i, (spoil, why)) in record_cases.into_iter().enumerate() {
             let mut bad = records.clone();

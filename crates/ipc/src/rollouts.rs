@@ -1,6 +1,6 @@
 //! The rollouts channel: many actors publish batches of transition records, one reader takes them.
 //!
-//! Publish-subscribe of `[TransitionRecord]` (48-byte `#[repr(C)]` records, written straight into
+//! Publish-subscribe of `[TransitionRecord]` (80-byte `#[repr(C)]` records, written straight into
 //! loaned shared memory) with a [`RolloutHeader`]. No overflow: a full reader buffer is not
 //! silently overwritten; a send to a full (or dead) reader returns without blocking and reports
 //! that it reached nobody, so an actor never hangs on a dead learner. The sender wakes the
@@ -15,15 +15,22 @@ use crate::channel::{Channel, Qos, RejectCounts, Rejection};
 use crate::names::{InboxName, RunId};
 use crate::port::{PortError, Receiver, Sender};
 
+/// Lanes of an observation on the wire: a run's observation (its `obs_dim` values, fixed by its
+/// config) fills the first lanes, and the rest are zero. Fixed-size records keep the rollout a
+/// typed slice written in place and checked lane by lane; 8 lanes hold every env fulcrum ships.
+pub const OBS_LANES: usize = 8;
+
 /// One env step on the wire.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
 #[type_name("fulcrum::TransitionRecord")]
 pub struct TransitionRecord {
-    /// Observation before the step.
-    pub obs: [f32; 4],
-    /// Observation after the step.
-    pub next_obs: [f32; 4],
+    // The lengths are written out: rustc 1.95 fails (an internal compiler error) on struct update
+    // syntax over these fields in another crate when they are written `[f32; OBS_LANES]`.
+    /// Observation before the step (`obs_dim` values, then zeros; [`OBS_LANES`] in all).
+    pub obs: [f32; 8],
+    /// Observation after the step (`obs_dim` values, then zeros; [`OBS_LANES`] in all).
+    pub next_obs: [f32; 8],
     /// Reward.
     pub reward: f32,
     /// Multiplies γ in the target: 0 after a termination, 1 otherwise (n-step transitions of
@@ -34,6 +41,8 @@ pub struct TransitionRecord {
     /// Bit 0: the step ended an episode.
     pub flags: u32,
 }
+
+const _: () = assert!(size_of::<TransitionRecord>() == (2 * OBS_LANES + 4) * 4);
 
 /// Flag bit: the step ended an episode.
 pub const FLAG_EPISODE_END: u32 = 1;
@@ -97,15 +106,31 @@ pub struct RolloutLimits {
     pub n_envs: u32,
     /// Number of actions (valid actions are below).
     pub n_actions: u32,
+    /// Values of an observation (at most [`OBS_LANES`]; the lanes past them must be zero).
+    pub obs_dim: u32,
     /// Largest rollout in records.
     pub max_records: usize,
 }
 
-/// The exact check of one record: action, discount and flags first, then finite values.
-pub(crate) fn check_transition(r: &TransitionRecord, n_actions: u32) -> Result<(), Rejection> {
-    if r.action >= n_actions
+/// What every record is checked against (of a rollout, or of a replay answer).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) struct RecordLimits {
+    pub(crate) n_actions: u32,
+    pub(crate) obs_dim: u32,
+}
+
+/// The exact check of one record: action, discount, flags and empty lanes first, then finite
+/// values.
+pub(crate) fn check_transition(r: &TransitionRecord, lim: RecordLimits) -> Result<(), Rejection> {
+    let dim = (lim.obs_dim as usize).min(OBS_LANES);
+    let padding_empty = r.obs[dim..]
+        .iter()
+        .chain(&r.next_obs[dim..])
+        .all(|v| v.to_bits() == 0);
+    if r.action >= lim.n_actions
         || !(0.0..=1.0).contains(&r.discount)
         || r.flags & !FLAG_EPISODE_END != 0
+        || !padding_empty
     {
         return Err(Rejection::Field);
     }
@@ -117,47 +142,49 @@ pub(crate) fn check_transition(r: &TransitionRecord, n_actions: u32) -> Result<(
 
 /// True only when [`check_transition`] would pass every record; false when it might not (and for a
 /// discount of -0.0, which it passes). No branches and no early exit, lane by lane over each
-/// record's twelve 32-bit words, so the compiler vectorizes it:
+/// record's twenty 32-bit words, so the compiler vectorizes it:
 /// - a float word (obs, next_obs, reward) with all exponent bits set is infinite or NaN;
 /// - the bits of non-negative floats order as the floats do, so the largest discount word is at
 ///   most 1.0's bits exactly when every discount is in [+0, 1] (a sign bit makes a word larger);
 /// - the largest action word is below `n_actions`;
-/// - the flags words, OR-ed, hold no bit but the episode end's.
-fn records_surely_valid(records: &[TransitionRecord], n_actions: u32) -> bool {
+/// - the flags words, OR-ed, hold no bit but the episode end's;
+/// - the observation lanes past `obs_dim`, OR-ed, hold no bit at all.
+fn records_surely_valid(records: &[TransitionRecord], lim: RecordLimits) -> bool {
     const EXPONENT: u32 = 0x7f80_0000;
-    const WORDS: usize = 12;
-    const DISCOUNT: usize = 9;
-    const ACTION: usize = 10;
-    const FLAGS: usize = 11;
+    const WORDS: usize = 2 * OBS_LANES + 4;
+    const NEXT_OBS: usize = OBS_LANES;
+    const DISCOUNT: usize = 2 * OBS_LANES + 1;
+    const ACTION: usize = DISCOUNT + 1;
+    const FLAGS: usize = ACTION + 1;
     let mut non_finite = [0u32; WORDS];
     let mut largest = [0u32; WORDS];
     let mut any_bits = [0u32; WORDS];
     for r in records {
-        let (o, n) = (&r.obs, &r.next_obs);
-        let words: [u32; WORDS] = [
-            o[0].to_bits(),
-            o[1].to_bits(),
-            o[2].to_bits(),
-            o[3].to_bits(),
-            n[0].to_bits(),
-            n[1].to_bits(),
-            n[2].to_bits(),
-            n[3].to_bits(),
-            r.reward.to_bits(),
-            r.discount.to_bits(),
-            r.action,
-            r.flags,
-        ];
+        let mut words = [0u32; WORDS];
+        for lane in 0..OBS_LANES {
+            words[lane] = r.obs[lane].to_bits();
+            words[NEXT_OBS + lane] = r.next_obs[lane].to_bits();
+        }
+        words[DISCOUNT - 1] = r.reward.to_bits();
+        words[DISCOUNT] = r.discount.to_bits();
+        words[ACTION] = r.action;
+        words[FLAGS] = r.flags;
         for lane in 0..WORDS {
             non_finite[lane] |= u32::from(words[lane] & EXPONENT == EXPONENT);
             largest[lane] = largest[lane].max(words[lane]);
             any_bits[lane] |= words[lane];
         }
     }
+    let dim = (lim.obs_dim as usize).min(OBS_LANES);
+    let padding = any_bits[dim..OBS_LANES]
+        .iter()
+        .chain(&any_bits[NEXT_OBS + dim..NEXT_OBS + OBS_LANES])
+        .fold(0, |acc, &bits| acc | bits);
     non_finite[..DISCOUNT].iter().all(|&bad| bad == 0)
         && largest[DISCOUNT] <= 1.0f32.to_bits()
-        && largest[ACTION] < n_actions
+        && largest[ACTION] < lim.n_actions
         && any_bits[FLAGS] & !FLAG_EPISODE_END == 0
+        && padding == 0
 }
 
 /// Rollouts a reader buffers before senders are told it is full.
@@ -206,26 +233,30 @@ impl Channel for RolloutsChannel {
         if h.n_records as usize != n || n > lim.max_records || h.n_envs != lim.n_envs || !arranged {
             return Err(Rejection::Size);
         }
-        check_transitions(records, lim.n_actions)?;
+        check_transitions(
+            records,
+            RecordLimits {
+                n_actions: lim.n_actions,
+                obs_dim: lim.obs_dim,
+            },
+        )?;
         Ok(layout)
     }
 }
 
 /// Checks every record of a rollout or a replay answer: an action below `n_actions`, a discount
-/// in [0, 1], no flag but the episode end's, finite values.
+/// in [0, 1], no flag but the episode end's, zeros past the observation's width, finite values.
 pub(crate) fn check_transitions(
     records: &[TransitionRecord],
-    n_actions: u32,
+    lim: RecordLimits,
 ) -> Result<(), Rejection> {
     // The branch-free pass vouches for a good rollout in about half the exact check's time (a
     // quarter of a reader's time per rollout of 256 went to the exact check); a rollout it cannot
     // vouch for is walked by the exact check, which names what is wrong with the first bad record.
-    if records_surely_valid(records, n_actions) {
+    if records_surely_valid(records, lim) {
         return Ok(());
     }
-    records
-        .iter()
-        .try_for_each(|r| check_transition(r, n_actions))
+    records.iter().try_for_each(|r| check_transition(r, lim))
 }
 
 /// An actor's end.
@@ -311,10 +342,17 @@ mod tests {
     use super::*;
     use crate::names;
 
+    /// The observation width of the tests' runs.
+    const OBS_DIM: u32 = 4;
+
     fn record(i: usize) -> TransitionRecord {
+        let mut obs = [0.0; OBS_LANES];
+        obs[0] = i as f32;
+        let mut next_obs = [0.0; OBS_LANES];
+        next_obs[0] = i as f32 + 1.0;
         TransitionRecord {
-            obs: [i as f32, 0.0, 0.0, 0.0],
-            next_obs: [i as f32 + 1.0, 0.0, 0.0, 0.0],
+            obs,
+            next_obs,
             reward: 1.0,
             discount: 1.0,
             action: (i % 2) as u32,
@@ -331,6 +369,7 @@ mod tests {
             n_actors: 2,
             n_envs: 2,
             n_actions: 2,
+            obs_dim: OBS_DIM,
             max_records: 64,
         };
         let learner = names::node(&run, names::Role::Learner).expect("node");
@@ -414,13 +453,15 @@ mod tests {
         ];
         let discounts = [0.0, -0.0, 0.5, 1.0, 1.000_000_1, -1e-45, -0.1, 2.0];
         let mut out = Vec::new();
+        // Every lane of both observations (those past the width must stay zero), the reward and
+        // the discount.
         for &v in floats.iter().chain(&discounts) {
-            for slot in 0..10 {
+            for slot in 0..2 * OBS_LANES + 2 {
                 let mut r = record(1);
                 match slot {
-                    0..4 => r.obs[slot] = v,
-                    4..8 => r.next_obs[slot - 4] = v,
-                    8 => r.reward = v,
+                    s if s < OBS_LANES => r.obs[s] = v,
+                    s if s < 2 * OBS_LANES => r.next_obs[s - OBS_LANES] = v,
+                    s if s == 2 * OBS_LANES => r.reward = v,
                     _ => r.discount = v,
                 }
                 out.push(r);
@@ -441,9 +482,13 @@ mod tests {
     #[test]
     fn the_fast_check_vouches_only_for_what_the_exact_check_passes() {
         let n_actions = 2;
+        let record_limits = RecordLimits {
+            n_actions,
+            obs_dim: OBS_DIM,
+        };
         for r in edge_records() {
-            let exact = check_transition(&r, n_actions);
-            let fast = records_surely_valid(&[r], n_actions);
+            let exact = check_transition(&r, record_limits);
+            let fast = records_surely_valid(&[r], record_limits);
             assert!(!fast || exact.is_ok(), "{r:?}");
             // It vouches for every good record but one with a discount of -0.0.
             let negative_zero = r.discount.to_bits() == (-0.0f32).to_bits();
@@ -455,6 +500,7 @@ mod tests {
                 n_actors: 1,
                 n_envs: 1,
                 n_actions,
+                obs_dim: OBS_DIM,
                 max_records: 256,
             };
             for at in [0, 100, 255] {
@@ -466,7 +512,7 @@ mod tests {
                     n_records: 256,
                     ..RolloutHeader::default()
                 };
-                assert_eq!(records_surely_valid(&rollout, n_actions), fast, "{r:?}");
+                assert_eq!(records_surely_valid(&rollout, record_limits), fast, "{r:?}");
                 assert_eq!(
                     RolloutsChannel::validate(&h, &rollout, &lim).map(|_| ()),
                     exact,
@@ -483,6 +529,7 @@ mod tests {
             n_actors: 1,
             n_envs: 1,
             n_actions: 2,
+            obs_dim: OBS_DIM,
             max_records: 4,
         };
         let h = RolloutHeader {

@@ -86,7 +86,11 @@ async fn supervise_run(launch: &Launch, progress: &mut dyn Progress) -> anyhow::
     let (exits_tx, exits) = unbounded_channel();
     let mut state = RunState {
         exits,
-        follower: Follower::new(ctx.run_dir.episodes_path(), ctx.config.episodes),
+        follower: Follower::new(
+            ctx.run_dir.episodes_path(),
+            ctx.config.episodes,
+            ctx.config.env.reward_threshold(),
+        ),
         budgets: Budgets::new(),
     };
     let mut resumes = 0u64;

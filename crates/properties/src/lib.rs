@@ -160,7 +160,8 @@ pub fn replay_limits() -> ReplayLimits {
             config_hash: CONFIG_HASH,
             capacity: config.dqn.replay_capacity as u32,
             max_batch: config.dqn.batch_size as u32,
-            n_actions: 2,
+            n_actions: config.env.n_actions() as u32,
+            obs_dim: config.env.obs_dim() as u32,
         }
     })
 }
@@ -178,13 +179,15 @@ pub fn receive(message: &Message) -> bool {
                     config_hash: CONFIG_HASH,
                     n_actors: N_ACTORS,
                     n_envs: N_ENVS,
-                    n_actions: 2,
+                    n_actions: r.config.env.n_actions() as u32,
+                    obs_dim: r.config.env.obs_dim() as u32,
                     max_records: MAX_RECORDS,
                 };
                 let ok = RolloutsChannel::validate(h, recs, &lim).is_ok();
                 if ok {
                     for rec in recs {
-                        r.table.insert(wire::from_record(rec));
+                        r.table
+                            .insert(wire::from_record(rec, r.config.env.obs_dim()));
                     }
                 }
                 ok
@@ -239,7 +242,7 @@ pub fn receive(message: &Message) -> bool {
                         let per = recs.len() / h.n_batches as usize;
                         let mut batch = SampledBatch::default();
                         for chunk in recs.chunks(per) {
-                            wire::from_sampled(chunk, &mut batch);
+                            wire::from_sampled(chunk, r.config.env.obs_dim(), &mut batch);
                             r.learner.step(&batch);
                         }
                         true

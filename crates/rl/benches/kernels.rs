@@ -7,7 +7,7 @@
 use std::hint::black_box;
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
-use envs::cartpole::CartPoleBatch;
+use envs::EnvKind;
 use rl::actor::{PolicyActor, ValueActor};
 use rl::dqn::DqnLearner;
 use rl::replay::{Prioritization, ReplayTable, SampledBatch};
@@ -38,7 +38,7 @@ fn filled_table(config: &Config, n: usize, prioritization: Option<Prioritization
 fn env(c: &mut Criterion) {
     let mut group = c.benchmark_group("cartpole");
     for n in [1usize, 64] {
-        let mut batch = CartPoleBatch::new(n, 7);
+        let mut batch = EnvKind::CartPole.batch(n, 7);
         let actions: Vec<u8> = (0..n).map(|i| (i % 2) as u8).collect();
         group.throughput(Throughput::Elements(n as u64));
         group.bench_function(BenchmarkId::new("step_batch", n), |b| {
@@ -56,7 +56,7 @@ fn network(c: &mut Criterion) {
             let net = nn::Network::new(config.net_spec()).expect("valid network");
             let params = init::initial_params(&config);
             let mut ws = net.workspace(n);
-            let obs = CartPoleBatch::new(n, 3).obs().to_vec();
+            let obs = EnvKind::CartPole.batch(n, 3).obs().to_vec();
             group.throughput(Throughput::Elements(n as u64));
             group.bench_function(BenchmarkId::new(format!("h{hidden}"), n), |b| {
                 b.iter(|| net.forward(black_box(&params), black_box(&obs), n, &mut ws))
@@ -107,11 +107,11 @@ fn replay(c: &mut Criterion) {
         b.iter(|| prioritized.update_priorities(black_box(&keys), black_box(&td)))
     });
     let t = Transition {
-        obs: [0.1; 4],
+        obs: [0.1; 4].into(),
         action: 1,
         reward: 1.0,
         discount: 1.0,
-        next_obs: [0.2; 4],
+        next_obs: [0.2; 4].into(),
         episode_end: false,
     };
     group.throughput(Throughput::Elements(1));

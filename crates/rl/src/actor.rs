@@ -1,12 +1,12 @@
 //! The actor side: step a batch of envs with the current params and produce transitions.
 //!
-//! An actor owns `envs_per_actor` CartPole envs, a copy of the params and its own RNG stream. It
+//! An actor owns `envs_per_actor` envs of the run's kind, a copy of the params and its own RNG stream. It
 //! never learns; it only acts and reports. [`ValueActor`] is ε-greedy on a Q head (DQN family) and
 //! emits n-step transitions when `dqn.n_step` > 1;
 //! [`PolicyActor`] samples from a softmax policy head (REINFORCE, A2C, A3C). Both infer the whole
 //! batch of envs in one forward pass.
 
-use envs::cartpole::{CartPoleBatch, N_ACTIONS, OBS_DIM};
+use envs::{EnvBatch, Observation};
 use nn::{Network, Workspace};
 use rand::RngExt;
 use rand_pcg::Pcg64Mcg;
@@ -43,7 +43,9 @@ impl Life {
 #[derive(Debug, Clone)]
 struct ActorCore {
     actor_idx: usize,
-    envs: CartPoleBatch,
+    envs: EnvBatch,
+    obs_dim: usize,
+    n_actions: usize,
     net: Network,
     ws: Workspace,
     params: Vec<f32>,
@@ -63,7 +65,11 @@ impl ActorCore {
         let stream = life.stream_index(actor_idx);
         Self {
             actor_idx,
-            envs: CartPoleBatch::new(n_envs, seeds::env_seed(config.seed, stream)),
+            envs: config
+                .env
+                .batch(n_envs, seeds::env_seed(config.seed, stream)),
+            obs_dim: config.env.obs_dim(),
+            n_actions: config.env.n_actions(),
             ws: net.workspace(n_envs),
             net,
             params: initial_params.to_vec(),
@@ -72,7 +78,7 @@ impl ActorCore {
             failure_reward: config.failure_reward,
             env_steps: 0,
             actions: vec![0; n_envs],
-            obs_before: vec![0.0; n_envs * OBS_DIM],
+            obs_before: vec![0.0; n_envs * config.env.obs_dim()],
         }
     }
 
@@ -102,16 +108,13 @@ impl ActorCore {
             if terminated && let Some(r) = self.failure_reward {
                 reward = r;
             }
-            let mut obs = [0.0; OBS_DIM];
-            let mut next_obs = [0.0; OBS_DIM];
-            obs.copy_from_slice(&self.obs_before[e * OBS_DIM..(e + 1) * OBS_DIM]);
-            next_obs.copy_from_slice(&self.envs.final_obs()[e * OBS_DIM..(e + 1) * OBS_DIM]);
+            let span = e * self.obs_dim..(e + 1) * self.obs_dim;
             out.push(Transition {
-                obs,
+                obs: Observation::new(&self.obs_before[span.clone()]),
                 action: self.actions[e],
                 reward,
                 discount: if terminated { 0.0 } else { 1.0 },
-                next_obs,
+                next_obs: Observation::new(&self.envs.final_obs()[span]),
                 episode_end: terminated || truncated,
             });
         }
@@ -207,18 +210,22 @@ impl ValueActor {
         // ε is fixed for the whole batch step; each env draws its own coin.
         let eps = self.current_epsilon();
         self.core.infer();
+        let n_actions = self.core.n_actions;
         for e in 0..n {
             let explore = self.core.rng.random::<f64>() < eps;
             self.core.actions[e] = if explore {
-                self.core.rng.random_range(0..N_ACTIONS as u8)
+                self.core.rng.random_range(0..n_actions as u8)
             } else {
-                let q = &self.core.ws.output(0)[e * N_ACTIONS..(e + 1) * N_ACTIONS];
+                let q = &self.core.ws.output(0)[e * n_actions..(e + 1) * n_actions];
                 greedy(q)
             };
         }
         self.core.step_envs(out, episodes);
     }
 }
+
+/// The most actions a policy actor samples from (an env's actions are a `u8`).
+const MAX_ACTIONS: usize = 256;
 
 /// The action with the largest value (the first on ties).
 pub fn greedy(values: &[f32]) -> u8 {
@@ -279,12 +286,14 @@ impl PolicyActor {
     pub fn step(&mut self, out: &mut Vec<Transition>, episodes: &mut Vec<EpisodeStats>) {
         let n = self.core.envs.len();
         self.core.infer();
-        let mut log_pi = [0.0f32; N_ACTIONS];
+        let n_actions = self.core.n_actions;
+        let mut log_pi_buffer = [0.0f32; MAX_ACTIONS];
+        let log_pi = &mut log_pi_buffer[..n_actions];
         for e in 0..n {
-            let logits = &self.core.ws.output(0)[e * N_ACTIONS..(e + 1) * N_ACTIONS];
-            nn::loss::log_softmax(logits, &mut log_pi);
+            let logits = &self.core.ws.output(0)[e * n_actions..(e + 1) * n_actions];
+            nn::loss::log_softmax(logits, log_pi);
             let u = self.core.rng.random::<f32>();
-            let mut action = N_ACTIONS - 1;
+            let mut action = n_actions - 1;
             let mut cumulative = 0.0;
             for (a, lp) in log_pi.iter().enumerate() {
                 cumulative += lp.exp();

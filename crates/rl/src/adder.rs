@@ -86,11 +86,11 @@ mod tests {
     /// terminated, 2: truncated.
     fn step(s: f32, r: f32, end: u8) -> Transition {
         Transition {
-            obs: [s; 4],
+            obs: [s; 4].into(),
             action: (s as u8) % 2,
             reward: r,
             discount: if end == 1 { 0.0 } else { 1.0 },
-            next_obs: [s + 1.0; 4],
+            next_obs: [s + 1.0; 4].into(),
             episode_end: end != 0,
         }
     }

@@ -5,6 +5,7 @@
 //! validation never re-checks. Every field has a doc comment; it is what `config.toml` in a run
 //! directory means.
 
+use envs::EnvKind;
 use nn::{AdamConfig, HeadKind, HeadSpec, Init, NetSpec};
 use serde::{Deserialize, Serialize};
 
@@ -124,6 +125,8 @@ impl Preset {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Config {
+    /// The environment.
+    pub env: EnvKind,
     /// The algorithm.
     pub algo: Algo,
     /// The preset the other values started from.
@@ -140,8 +143,9 @@ pub struct Config {
     pub envs_per_actor: usize,
     /// Discount factor γ.
     pub gamma: f32,
-    /// Reward that replaces +1 on a terminating step (the chapter's code used -100); absent: +1.
-    /// The logged return is always the environment's own.
+    /// Reward that replaces CartPole's +1 on a terminating step (the chapter's code used -100);
+    /// absent: +1. The logged return is always the environment's own. CartPole only: the other
+    /// envs terminate by reaching their goal.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub failure_reward: Option<f32>,
     /// Greedy evaluation during training and at the end.
@@ -422,10 +426,19 @@ impl Config {
                 format!("must be in (0, 1], got {}", self.gamma),
             ));
         }
-        if let Some(r) = self.failure_reward
-            && !r.is_finite()
-        {
-            return Err(err("failure_reward", "must be finite"));
+        if let Some(r) = self.failure_reward {
+            if !r.is_finite() {
+                return Err(err("failure_reward", "must be finite"));
+            }
+            if self.env != EnvKind::CartPole {
+                return Err(err(
+                    "failure_reward",
+                    format!(
+                        "replaces the reward of a terminating step, and {} terminates by reaching its goal: leave it out",
+                        self.env.gym_id()
+                    ),
+                ));
+            }
         }
         if !(1..=1000).contains(&self.eval.episodes) {
             return Err(err(
@@ -582,7 +595,7 @@ impl Config {
     /// The network this config describes.
     pub fn net_spec(&self) -> NetSpec {
         let n = &self.network;
-        let n_actions = envs::cartpole::N_ACTIONS;
+        let n_actions = self.env.n_actions();
         let trunk = vec![self.hidden; n.trunk_layers];
         let head_hidden = vec![self.hidden; n.head_layers];
         let heads = if self.algo.is_value_based() {
@@ -612,7 +625,7 @@ impl Config {
             heads
         };
         NetSpec {
-            n_inputs: envs::cartpole::OBS_DIM,
+            n_inputs: self.env.obs_dim(),
             trunk,
             trunk_init: n.init,
             heads,

@@ -121,7 +121,7 @@ impl DqnLearner {
     pub fn step(&mut self, batch: &SampledBatch) -> DqnStepStats {
         let n = batch.len();
         assert!(n > 0 && n <= self.targets.len(), "batch size");
-        let n_actions = envs::cartpole::N_ACTIONS;
+        let n_actions = self.net.spec().heads[0].kind.output_len();
 
         self.net
             .forward(&self.target, &batch.next_obs, n, &mut self.ws_target);
@@ -227,11 +227,11 @@ mod tests {
         let obs = [0.01, 0.02, 0.03, 0.04];
         let next_obs = [0.05, 0.1, -0.02, 0.3];
         let truncated = Transition {
-            obs,
+            obs: obs.into(),
             action: 0,
             reward: 1.0,
             discount: 1.0,
-            next_obs,
+            next_obs: next_obs.into(),
             episode_end: true,
         };
         let terminated = Transition {
@@ -262,11 +262,11 @@ mod tests {
         let mut learner = DqnLearner::new(&config, params);
         let transitions: Vec<Transition> = (0..8)
             .map(|i| Transition {
-                obs: [i as f32 * 0.01, 0.0, 0.0, 0.0],
+                obs: [i as f32 * 0.01, 0.0, 0.0, 0.0].into(),
                 action: (i % 2) as u8,
                 reward: 1.0,
                 discount: 0.0,
-                next_obs: [0.0; 4],
+                next_obs: [0.0; 4].into(),
                 episode_end: true,
             })
             .collect();

@@ -8,6 +8,7 @@
 //! evaluation at the end of a run (`eval.final_episodes`), which no choice made during training
 //! has seen — the best params are chosen on the first set and reported on the second.
 
+use envs::{EnvKind, SingleEnv};
 use nn::{Network, Workspace};
 
 use crate::actor::greedy;
@@ -68,6 +69,7 @@ impl Returns {
 pub struct GreedyEvaluator {
     net: Network,
     ws: Workspace,
+    env: EnvKind,
     seed: u64,
 }
 
@@ -80,6 +82,7 @@ impl GreedyEvaluator {
         Self {
             net,
             ws,
+            env: config.env,
             seed: set.seed(config.seed),
         }
     }
@@ -95,7 +98,7 @@ impl GreedyEvaluator {
 
     /// The returns of `params` over the set's first `episodes` episodes.
     pub fn returns(&mut self, params: &[f32], episodes: u32) -> Vec<f32> {
-        let mut env = envs::cartpole::CartPole::new(self.seed);
+        let mut env = self.env.single(self.seed);
         (0..episodes)
             .map(|_| {
                 env.reset_unseeded();
@@ -111,9 +114,9 @@ impl GreedyEvaluator {
     pub fn play(
         &mut self,
         params: &[f32],
-        env: &mut envs::cartpole::CartPole,
+        env: &mut SingleEnv,
         max_steps: u32,
-        mut visit: impl FnMut(&envs::cartpole::State, Option<u8>, f32),
+        mut visit: impl FnMut(&[f64], Option<u8>, f32),
     ) -> (f32, bool) {
         let mut obs = env.obs();
         let mut total = 0.0;

@@ -1,16 +1,16 @@
-//! "Solved": the trailing 10-episode mean return first reaches CartPole-v1's threshold of 475.
+//! "Solved": the trailing 10-episode mean return first reaches the env's threshold (Gymnasium's
+//! `reward_threshold`: CartPole-v1 475, Acrobot-v1 −100, MountainCar-v0 −110).
 //!
 //! Tracked incrementally, so a learner can put it in its summary without keeping the whole log.
 //! Only full windows count: a single 500-step episode among the first ten does not solve a run.
-
-use envs::cartpole::REWARD_THRESHOLD;
 
 /// Episodes in the trailing window.
 pub const SOLVE_WINDOW: usize = 10;
 
 /// Watches episode returns for the first full window whose mean reaches the threshold.
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Clone)]
 pub struct SolveTracker {
+    threshold: f64,
     window: [f32; SOLVE_WINDOW],
     seen: u64,
     sum: f64,
@@ -18,9 +18,15 @@ pub struct SolveTracker {
 }
 
 impl SolveTracker {
-    /// A tracker that has seen nothing.
-    pub fn new() -> Self {
-        Self::default()
+    /// A tracker of `threshold` that has seen nothing.
+    pub fn new(threshold: f64) -> Self {
+        Self {
+            threshold,
+            window: [0.0; SOLVE_WINDOW],
+            seen: 0,
+            sum: 0.0,
+            solved_at: None,
+        }
     }
 
     /// Takes the next episode's return; returns true on the episode that solves the run.
@@ -34,7 +40,7 @@ impl SolveTracker {
         self.seen += 1;
         if self.solved_at.is_none()
             && self.seen >= SOLVE_WINDOW as u64
-            && self.sum / SOLVE_WINDOW as f64 >= REWARD_THRESHOLD
+            && self.sum / SOLVE_WINDOW as f64 >= self.threshold
         {
             self.solved_at = Some(self.seen);
             return true;
@@ -60,7 +66,7 @@ mod tests {
 
     #[test]
     fn needs_a_full_window_at_the_threshold() {
-        let mut t = SolveTracker::new();
+        let mut t = SolveTracker::new(475.0);
         for _ in 0..9 {
             assert!(!t.push(500.0));
         }
@@ -68,7 +74,7 @@ mod tests {
         assert_eq!(t.solved_at(), Some(10));
         assert!(!t.push(500.0), "only the first solving episode reports");
 
-        let mut t = SolveTracker::new();
+        let mut t = SolveTracker::new(475.0);
         for _ in 0..10 {
             t.push(474.0);
         }
@@ -78,5 +84,16 @@ mod tests {
         }
         // Window: five of 474 and five of 476: mean 475.
         assert_eq!(t.solved_at(), Some(15));
+
+        // A threshold below zero (Acrobot's −100): reached from below.
+        let mut t = SolveTracker::new(-100.0);
+        for _ in 0..10 {
+            t.push(-101.0);
+        }
+        assert_eq!(t.solved_at(), None);
+        for _ in 0..10 {
+            t.push(-99.0);
+        }
+        assert!(t.solved_at().is_some());
     }
 }

@@ -28,9 +28,6 @@ use rand::seq::SliceRandom;
 use crate::config::Config;
 use crate::transition::{Rollout, Transition};
 
-const N_ACTIONS: usize = envs::cartpole::N_ACTIONS;
-const OBS_DIM: usize = envs::cartpole::OBS_DIM;
-
 /// What a policy-gradient computation measured.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct PgStats {
@@ -48,6 +45,7 @@ pub struct PgStats {
 #[derive(Debug, Clone)]
 pub struct PgWorkspace {
     net: Network,
+    n_actions: usize,
     ws: Workspace,
     ws_next: Workspace,
     obs: Vec<f32>,
@@ -66,6 +64,7 @@ impl PgWorkspace {
             ws: net.workspace(64),
             ws_next: net.workspace(64),
             net,
+            n_actions: config.env.n_actions(),
             obs: Vec::new(),
             next_obs: Vec::new(),
             actions: Vec::new(),
@@ -100,7 +99,7 @@ impl PgWorkspace {
         let (logits, d_logits) = self.ws.output_and_grad_mut(0);
         let policy = loss::policy_gradient(
             logits,
-            N_ACTIONS,
+            self.n_actions,
             &self.actions,
             &self.advantages,
             settings.entropy_coef,
@@ -221,7 +220,7 @@ pub fn reinforce_update(
     let gamma = config.gamma;
 
     // Values of s (baseline) and of the final observation of truncated episodes (bootstrap).
-    let mut all_obs = Vec::with_capacity(n * OBS_DIM);
+    let mut all_obs = Vec::with_capacity(n * config.env.obs_dim());
     for t in episodes.iter().flatten() {
         all_obs.extend_from_slice(&t.obs);
     }
@@ -229,10 +228,10 @@ pub fn reinforce_update(
         pw.net.forward(params, &all_obs, n, &mut pw.ws_next);
         let values = pw.ws_next.output(1).to_vec();
         // One batched pass over the episodes' final observations (fewer than `n`, so they fit).
-        let final_obs: Vec<f32> = episodes
-            .iter()
-            .flat_map(|e| e.last().expect("episodes are not empty").next_obs)
-            .collect();
+        let mut final_obs = Vec::with_capacity(episodes.len() * config.env.obs_dim());
+        for e in episodes {
+            final_obs.extend_from_slice(&e.last().expect("episodes are not empty").next_obs);
+        }
         pw.net
             .forward(params, &final_obs, episodes.len(), &mut pw.ws);
         (values, pw.ws.output(1).to_vec())
@@ -312,11 +311,11 @@ mod tests {
 
     fn step(reward: f32, discount: f32, end: bool, x: f32) -> Transition {
         Transition {
-            obs: [x, 0.0, 0.0, 0.0],
+            obs: [x, 0.0, 0.0, 0.0].into(),
             action: 0,
             reward,
             discount,
-            next_obs: [x + 0.01, 0.0, 0.0, 0.0],
+            next_obs: [x + 0.01, 0.0, 0.0, 0.0].into(),
             episode_end: end,
         }
     }
@@ -348,7 +347,7 @@ mod tests {
         let mut grads = vec![0.0; pw.net().n_params()];
         actor_critic_gradient(&config, &mut pw, &params, &[&rollout], &mut grads);
 
-        let value = |x: &[f32; 4]| {
+        let value = |x: &[f32]| {
             let mut ws = pw.net().workspace(1);
             pw.net().forward(&params, x, 1, &mut ws);
             ws.output(1)[0]

@@ -16,7 +16,12 @@
 //! Lengths of runs follow the chapter's protocol (500 episodes, no early stop), not the code's
 //! budgets and early exits. `tuned` holds fulcrum's settings, chosen by measurement (the README's
 //! Results section has the numbers).
+//!
+//! Both are CartPole's. On the other envs ([`preset_for`]) a preset starts from CartPole's with
+//! what cannot carry over changed: no failure reward (Acrobot and MountainCar terminate at their
+//! goal), and an episode budget for the env's own episode lengths. They are not yet tuned there.
 
+use envs::EnvKind;
 use nn::Init;
 
 use crate::config::{
@@ -24,7 +29,8 @@ use crate::config::{
     OptimConfig, PgConfig, Preset, QLossConfig, ScheduleClock, TargetUpdate,
 };
 
-/// The configuration of `algo` under `preset` with hidden layers of width `hidden`.
+/// The configuration of `algo` on CartPole-v1 under `preset` with hidden layers of width
+/// `hidden`.
 pub fn preset(algo: Algo, preset: Preset, hidden: usize) -> Config {
     match preset {
         Preset::Paper => paper(algo, hidden),
@@ -32,8 +38,28 @@ pub fn preset(algo: Algo, preset: Preset, hidden: usize) -> Config {
     }
 }
 
+/// The configuration of `algo` on `env` under `preset` with hidden layers of width `hidden`.
+pub fn preset_for(env: EnvKind, algo: Algo, chosen: Preset, hidden: usize) -> Config {
+    let mut config = preset(algo, chosen, hidden);
+    config.env = env;
+    match env {
+        EnvKind::CartPole => {}
+        EnvKind::Acrobot | EnvKind::MountainCar => {
+            config.failure_reward = None;
+            // About RL Zoo's budgets (Acrobot DQN 100 k env steps, MountainCar 120 k) at the
+            // length of an unsolved episode (500 and 200 steps).
+            config.episodes = match env {
+                EnvKind::Acrobot => 200,
+                _ => 600,
+            };
+        }
+    }
+    config
+}
+
 fn base(algo: Algo, preset: Preset, hidden: usize) -> Config {
     Config {
+        env: EnvKind::CartPole,
         algo,
         preset,
         hidden,

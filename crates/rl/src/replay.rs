@@ -301,11 +301,11 @@ mod tests {
 
     fn transition(tag: f32) -> Transition {
         Transition {
-            obs: [tag, 0.0, 0.0, 0.0],
+            obs: [tag, 0.0, 0.0, 0.0].into(),
             action: 1,
             reward: tag,
             discount: 1.0,
-            next_obs: [tag + 1.0, 0.0, 0.0, 0.0],
+            next_obs: [tag + 1.0, 0.0, 0.0, 0.0].into(),
             episode_end: false,
         }
     }

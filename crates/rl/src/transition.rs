@@ -2,25 +2,25 @@
 //!
 //! `Transition { obs, action, reward, discount, next_obs, episode_end }` with `discount = 0` when
 //! the step terminated the episode (no bootstrap) and 1 otherwise. When the 500-step limit
-//! truncated the episode, `discount` stays 1 and `next_obs` is the true final observation, so a
+//! truncated the episode (the time limit), `discount` stays 1 and `next_obs` is the true final observation, so a
 //! learner bootstraps through it. `episode_end` marks the last step of an episode for either
 //! reason; returns and advantages never flow across it.
 
-use envs::cartpole::Obs;
+use envs::Observation;
 
 /// One env step as a learner sees it.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Transition {
     /// Observation the action was chosen on.
-    pub obs: Obs,
-    /// Action taken (0 or 1).
+    pub obs: Observation,
+    /// Action taken (below the env's action count).
     pub action: u8,
     /// Reward used for learning (the env's, or the failure reward on termination).
     pub reward: f32,
     /// 0 after a termination, 1 otherwise (γ is applied by the learner).
     pub discount: f32,
     /// Observation after the step (the true final one when the episode ended).
-    pub next_obs: Obs,
+    pub next_obs: Observation,
     /// This was the last step of an episode (terminated or truncated).
     pub episode_end: bool,
 }
@@ -53,7 +53,7 @@ pub struct EpisodeStats {
     pub actor_idx: usize,
     /// Which env of the actor's batch.
     pub env_idx: usize,
-    /// The env's own return (sum of +1 rewards; never shaped).
+    /// The env's own return (the sum of its rewards; never shaped).
     pub episode_return: f32,
     /// Steps in the episode.
     pub length: u32,

@@ -12,7 +12,6 @@
 //! ends the actor with an error naming the run.
 
 use anyhow::{Context, bail};
-use envs::cartpole::MAX_EPISODE_STEPS;
 use ipc::cleanup;
 use ipc::control::{Control, ControlKind, ControlRole};
 use ipc::episodes::{self, EpisodeSender, EpisodesHeader};
@@ -422,7 +421,7 @@ fn run_a3c(link: &mut Link, report: &mut ActorReport) -> anyhow::Result<()> {
 
 /// Longest message a synchronous actor sends, in records.
 pub fn max_synchronous_records(config: &rl::Config) -> usize {
-    let longest = MAX_EPISODE_STEPS as usize;
+    let longest = config.env.max_episode_steps() as usize;
     match config.algo {
         Algo::Reinforce => (config.pg.episodes_per_update + config.envs_per_actor) * longest,
         _ if config.pg.rollout_len == 0 => longest * config.envs_per_actor,

@@ -25,12 +25,18 @@ pub struct RoleArgs {
     /// backend).
     #[arg(long)]
     pub lockstep: bool,
-    /// The learner ends the run as soon as it is solved (trailing 10-episode mean >= 475).
+    /// The learner ends the run as soon as it is solved (trailing 10-episode mean at the env's
+    /// threshold).
     #[arg(long)]
     pub until_solved: bool,
     /// The learner ends the run at an evaluation during training whose mean greedy return
-    /// reaches R (a number in (0, 500]), or `off`.
-    #[arg(long, value_name = "R|off", default_value = "off")]
+    /// reaches R (a return the env's episodes can have), or `off`.
+    #[arg(
+        long,
+        value_name = "R|off",
+        default_value = "off",
+        allow_negative_numbers = true
+    )]
     pub stop_on_eval: StopOnEval,
     /// The learner writes no TensorBoard event files (RUN_DIR/tb/).
     #[arg(long)]
@@ -48,7 +54,8 @@ pub struct RoleArgs {
     pub restart: u64,
 }
 
-/// `--stop-on-eval`: a mean greedy return that ends the run, or `off`.
+/// `--stop-on-eval`: a mean greedy return that ends the run, or `off` (the return is checked
+/// against the env's returns once the config is known: [`crate::evaluation::check_stop`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct StopOnEval(pub Option<f32>);
 
@@ -59,12 +66,9 @@ impl std::str::FromStr for StopOnEval {
         if text == "off" {
             return Ok(Self(None));
         }
-        let max = envs::cartpole::MAX_EPISODE_STEPS as f32;
         match text.parse::<f32>() {
-            Ok(r) if r > 0.0 && r <= max => Ok(Self(Some(r))),
-            _ => Err(format!(
-                "expected a mean return in (0, {max}] (CartPole-v1's returns are 1 to {max}) or off, got {text:?}"
-            )),
+            Ok(r) if r.is_finite() => Ok(Self(Some(r))),
+            _ => Err(format!("expected a mean return or off, got {text:?}")),
         }
     }
 }
@@ -120,8 +124,8 @@ impl RoleArgs {
             args.push("--no-tensorboard".into());
         }
         args.extend([
-            "--stop-on-eval".into(),
-            self.stop_on_eval.to_string().into(),
+            // One argument: a return below zero (Acrobot's) would read as a flag.
+            format!("--stop-on-eval={}", self.stop_on_eval).into(),
             "--connect-timeout".into(),
             self.connect_timeout.to_string().into(),
             "--checkpoint-every".into(),
@@ -264,6 +268,12 @@ mod tests {
             restart: 3,
         };
         assert_eq!(parse(&all), all);
+        // A return below zero (Acrobot's threshold) is a value, not a flag.
+        let negative = RoleArgs {
+            stop_on_eval: StopOnEval(Some(-100.0)),
+            ..all.clone()
+        };
+        assert_eq!(parse(&negative), negative);
         let defaults = RoleArgs {
             run_id: None,
             lockstep: false,
@@ -287,9 +297,9 @@ mod tests {
             &["--run-dir", "d", "--connect-timeout", "0"][..],
             &["--run-dir", "d", "--connect-timeout", "-1"],
             &["--run-dir", "d", "--checkpoint-every", "0"],
-            &["--run-dir", "d", "--stop-on-eval", "0"],
-            &["--run-dir", "d", "--stop-on-eval", "501"],
+            &["--run-dir", "d", "--stop-on-eval", "inf"],
             &["--run-dir", "d", "--stop-on-eval", "NaN"],
+            &["--run-dir", "d", "--stop-on-eval", "never"],
             &["--lockstep"],
         ] {
             let argv = std::iter::once("role").chain(bad.iter().copied());

@@ -1,7 +1,7 @@
 //! Resolving a run's configuration: preset, then config file, then flags.
 //!
-//! The preset is chosen by `algo`, `preset` and `hidden` (flags first, then the file, then the
-//! defaults: tuned DDQN at hidden 32). The file's values replace the preset's field by field (a
+//! The preset is chosen by `env`, `algo`, `preset` and `hidden` (flags first, then the file,
+//! then the defaults: CartPole, tuned A2C at hidden 32). The file's values replace the preset's field by field (a
 //! nested table replaces only the keys it names), flags replace both, and the result is
 //! validated once. Unknown keys, wrong types and out-of-range values are errors that name the
 //! field.
@@ -10,12 +10,15 @@ use std::fs;
 use std::path::Path;
 
 use anyhow::{Context, bail};
-use rl::presets::preset;
+use envs::EnvKind;
+use rl::presets::preset_for;
 use rl::{Algo, Config, Preset};
 
 /// Values given on the command line; `None` leaves the file's or preset's value.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Overrides {
+    /// `--env`.
+    pub env: Option<EnvKind>,
     /// `--algo`.
     pub algo: Option<Algo>,
     /// `--preset`.
@@ -104,6 +107,10 @@ pub fn resolve_text(text: &str, overrides: &Overrides) -> anyhow::Result<Config>
 }
 
 fn resolve_table(file_table: toml::Table, overrides: &Overrides) -> anyhow::Result<Config> {
+    let env = match overrides.env {
+        Some(e) => e,
+        None => pick(&file_table, "env")?.unwrap_or_default(),
+    };
     let algo = match overrides.algo {
         Some(a) => a,
         None => pick(&file_table, "algo")?.unwrap_or(MAIN_JOB_ALGO),
@@ -119,7 +126,7 @@ fn resolve_table(file_table: toml::Table, overrides: &Overrides) -> anyhow::Resu
     if hidden == 0 {
         bail!("config field `hidden`: must be at least 1");
     }
-    let base = preset(algo, chosen_preset, hidden);
+    let base = preset_for(env, algo, chosen_preset, hidden);
     let mut table = match toml::Value::try_from(&base).context("serialising the preset")? {
         toml::Value::Table(t) => t,
         _ => bail!("a preset serialises to a table"),
@@ -128,6 +135,7 @@ fn resolve_table(file_table: toml::Table, overrides: &Overrides) -> anyhow::Resu
     merge(&mut table, file_table);
     let mut config = from_table(table)?;
     // The file may not contradict the choice made by flags.
+    config.env = env;
     config.algo = algo;
     config.preset = chosen_preset;
     config.hidden = hidden;
@@ -184,24 +192,44 @@ mod tests {
         assert_eq!(config.seed, 9);
         assert_eq!(config.dqn.batch_size, 32);
         assert_eq!(config.optim.lr, 0.01);
-        let untouched = preset(Algo::Dqn, Preset::Tuned, 32);
+        let untouched = rl::presets::preset(Algo::Dqn, Preset::Tuned, 32);
         assert_eq!(config.dqn.replay_capacity, untouched.dqn.replay_capacity);
     }
 
     #[test]
     fn resolved_config_round_trips_through_toml() {
-        for algo in Algo::ALL {
-            let config = resolve(
-                None,
-                &Overrides {
-                    algo: Some(algo),
-                    ..Overrides::default()
-                },
-            )
-            .expect("valid");
-            let text = to_toml(&config).expect("toml");
-            assert_eq!(parse_complete(&text).expect("parses"), config, "{text}");
+        for env in EnvKind::ALL {
+            for algo in Algo::ALL {
+                let config = resolve(
+                    None,
+                    &Overrides {
+                        env: Some(env),
+                        algo: Some(algo),
+                        ..Overrides::default()
+                    },
+                )
+                .expect("valid");
+                assert_eq!(config.env, env);
+                assert_eq!(config.net_spec().n_inputs, env.obs_dim());
+                let text = to_toml(&config).expect("toml");
+                assert_eq!(parse_complete(&text).expect("parses"), config, "{text}");
+            }
         }
+    }
+
+    #[test]
+    fn the_env_comes_from_the_flag_then_the_file() {
+        let from_file = resolve_text("env = \"mountaincar\"\n", &Overrides::default());
+        assert_eq!(from_file.expect("valid").env, EnvKind::MountainCar);
+        let flag = Overrides {
+            env: Some(EnvKind::Acrobot),
+            ..Overrides::default()
+        };
+        let config = resolve_text("env = \"mountaincar\"\n", &flag).expect("valid");
+        assert_eq!(config.env, EnvKind::Acrobot);
+        assert_eq!(config.failure_reward, None, "Acrobot's preset has none");
+        let default = resolve_text("", &Overrides::default()).expect("valid");
+        assert_eq!(default.env, EnvKind::CartPole);
     }
 
     #[test]
@@ -219,6 +247,14 @@ mod tests {
             ("[eval]\nfinal_episodes = 100001\n", "eval.final_episodes"),
             ("[eval]\nevery = 5\n", "every"),
             ("algo = \"sarsa\"\n", "algo"),
+            (
+                "env = \"pendulum\"\n",
+                "`cartpole`, `acrobot`, `mountaincar`",
+            ),
+            (
+                "env = \"acrobot\"\nfailure_reward = -100.0\n",
+                "failure_reward",
+            ),
             ("hidden = 0\n", "hidden"),
             ("gamma = 1.5\n", "gamma"),
             (

@@ -328,12 +328,21 @@ fn next_due(episodes: u64, every: u64) -> u64 {
         .map_or(u64::MAX, |k| (k + 1) * every)
 }
 
-/// `--stop-on-eval` needs evaluation during training: the one check, made by `train` before it
-/// writes anything and by every learner that opens a run.
+/// `--stop-on-eval` is a return the env's episodes can have, and needs evaluation during
+/// training: the one check, made by `train` before it writes anything and by every learner that
+/// opens a run.
 pub fn check_stop(config: &Config, stop_at: Option<f32>) -> anyhow::Result<()> {
-    if let Some(r) = stop_at
-        && config.eval.every_episodes == 0
-    {
+    let Some(r) = stop_at else {
+        return Ok(());
+    };
+    let (lo, hi) = config.env.return_range();
+    if !(lo..=hi).contains(&r) {
+        anyhow::bail!(
+            "--stop-on-eval {r}: {}'s returns are {lo} to {hi} (give a return among them, or off)",
+            config.env.gym_id()
+        );
+    }
+    if config.eval.every_episodes == 0 {
         anyhow::bail!(
             "--stop-on-eval {r} needs evaluation during training, but the config's \
              eval.every_episodes is 0 (give --stop-on-eval off, or an eval.every_episodes)"
@@ -434,6 +443,31 @@ mod tests {
             Evaluation::open(&config, &run_dir, 0, Some(1.0), Placement::Inline).expect("open");
         eval.offer(at(10, 1), &params).expect("due");
         assert!(eval.reached(), "every episode returns at least 1");
+        // A return the env's episodes cannot have, named with the env's range.
+        for (env, bad) in [
+            (envs::EnvKind::CartPole, 0.0),
+            (envs::EnvKind::CartPole, 501.0),
+            (envs::EnvKind::Acrobot, 1.0),
+            (envs::EnvKind::MountainCar, -201.0),
+        ] {
+            let other = Config {
+                env,
+                ..config.clone()
+            };
+            let e = check_stop(&other, Some(bad)).expect_err("out of range");
+            assert!(
+                format!("{e}").contains(&format!("{}'s returns are", env.gym_id())),
+                "{e}"
+            );
+        }
+        check_stop(
+            &Config {
+                env: envs::EnvKind::Acrobot,
+                ..config.clone()
+            },
+            Some(-100.0),
+        )
+        .expect("Acrobot's threshold is a return it can have");
         config.eval.every_episodes = 0;
         let e = Evaluation::open(&config, &run_dir, 0, Some(400.0), Placement::Inline)
             .expect_err("no evaluation to stop on");

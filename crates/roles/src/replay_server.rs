@@ -57,7 +57,8 @@ pub fn replay_limits(ctx: &RunContext) -> ReplayLimits {
         config_hash: ctx.expect.config_hash,
         capacity: ctx.config.dqn.replay_capacity as u32,
         max_batch: ctx.config.dqn.batch_size as u32,
-        n_actions: envs::cartpole::N_ACTIONS as u32,
+        n_actions: ctx.config.env.n_actions() as u32,
+        obs_dim: ctx.config.env.obs_dim() as u32,
     }
 }
 
@@ -192,10 +193,11 @@ impl<'a> ReplayServer<'a> {
     /// Takes the rollouts that arrived (into the queue) and applies the priority updates.
     fn receive(&mut self) -> anyhow::Result<()> {
         let (arrivals, spare) = (&mut self.arrivals, &mut self.spare);
+        let obs_dim = self.ctx.config.env.obs_dim();
         self.rollouts_in.drain(|h, records, _| {
             let mut buffer = spare.pop().unwrap_or_default();
             buffer.clear();
-            buffer.extend(records.iter().map(wire::from_record));
+            buffer.extend(records.iter().map(|r| wire::from_record(r, obs_dim)));
             arrivals.push_back((h.params_version, buffer));
         })?;
         let (keys, td, table) = (&mut self.keys, &mut self.td, &mut self.table);
@@ -314,8 +316,9 @@ impl<'a> ReplayServer<'a> {
                     ..counters
                 };
                 let batches = &self.batches;
+                let obs_dim = self.ctx.config.env.obs_dim();
                 self.port.answer(request, header, per * k, |i| {
-                    wire::to_sampled(&batches[i / per], i % per)
+                    wire::to_sampled(&batches[i / per], obs_dim, i % per)
                 })?;
                 self.report.batches += allowed;
             } else {

@@ -64,14 +64,15 @@ impl RunContext {
         })
     }
 
-    /// What a rollout reader of this run accepts: this run's hash, actors, envs and actions, and
-    /// rollouts of at most `max_records` records.
+    /// What a rollout reader of this run accepts: this run's hash, actors, envs, actions and
+    /// observation width, and rollouts of at most `max_records` records.
     pub fn rollout_limits(&self, max_records: usize) -> ipc::rollouts::RolloutLimits {
         ipc::rollouts::RolloutLimits {
             config_hash: self.expect.config_hash,
             n_actors: self.config.actors as u32,
             n_envs: self.config.envs_per_actor as u32,
-            n_actions: envs::cartpole::N_ACTIONS as u32,
+            n_actions: self.config.env.n_actions() as u32,
+            obs_dim: self.config.env.obs_dim() as u32,
             max_records,
         }
     }

@@ -224,7 +224,7 @@ impl<'a> RunLog<'a> {
             wall_base: 0.0,
             budget: config.episodes,
             ends_early,
-            solve: SolveTracker::new(),
+            solve: SolveTracker::new(config.env.reward_threshold()),
             solved_env_steps: None,
             solved_wall_s: None,
             return_sum: 0.0,
@@ -424,6 +424,7 @@ impl<'a> RunLog<'a> {
             &Snapshot::of(config, end.learner_steps, end.params)?,
         )?;
         let summary = Summary {
+            env: config.env.name().to_owned(),
             algo: config.algo.name().to_owned(),
             preset: config.preset.name().to_owned(),
             hidden: config.hidden,

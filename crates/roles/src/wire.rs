@@ -1,17 +1,30 @@
 //! rl ↔ wire: the conversions between the learner's and actors' values and the ipc records.
+//!
+//! An observation fills the first lanes of a record's `obs` (its env's width, which the run's
+//! config fixes and every reader checks), the rest are zero.
 
-use envs::cartpole::OBS_DIM;
+use envs::{MAX_OBS_DIM, Observation};
 use ipc::episodes::EpisodeEntry;
 use ipc::replay::{PriorityRecord, SampledRecord};
-use ipc::rollouts::{FLAG_EPISODE_END, TransitionRecord};
+use ipc::rollouts::{FLAG_EPISODE_END, OBS_LANES, TransitionRecord};
 use rl::replay::{SampleKey, SampledBatch};
 use rl::{EpisodeStats, Transition};
+
+// Every observation an env can have fits the wire's lanes.
+const _: () = assert!(MAX_OBS_DIM <= OBS_LANES);
+
+/// An observation in the wire's lanes.
+fn lanes(obs: &[f32]) -> [f32; OBS_LANES] {
+    let mut out = [0.0; OBS_LANES];
+    out[..obs.len()].copy_from_slice(obs);
+    out
+}
 
 /// A transition as a wire record.
 pub fn to_record(t: &Transition) -> TransitionRecord {
     TransitionRecord {
-        obs: t.obs,
-        next_obs: t.next_obs,
+        obs: lanes(&t.obs),
+        next_obs: lanes(&t.next_obs),
         reward: t.reward,
         discount: t.discount,
         action: u32::from(t.action),
@@ -19,14 +32,15 @@ pub fn to_record(t: &Transition) -> TransitionRecord {
     }
 }
 
-/// A validated wire record as a transition (the action was checked against the action count).
-pub fn from_record(r: &TransitionRecord) -> Transition {
+/// A validated wire record of a run whose observations have `obs_dim` values as a transition
+/// (the action was checked against the action count, the width against the run's).
+pub fn from_record(r: &TransitionRecord, obs_dim: usize) -> Transition {
     Transition {
-        obs: r.obs,
+        obs: Observation::new(&r.obs[..obs_dim]),
         action: r.action as u8,
         reward: r.reward,
         discount: r.discount,
-        next_obs: r.next_obs,
+        next_obs: Observation::new(&r.next_obs[..obs_dim]),
         episode_end: r.flags & FLAG_EPISODE_END != 0,
     }
 }
@@ -55,16 +69,13 @@ pub fn from_entry(e: &EpisodeEntry, actor_idx: usize) -> EpisodeStats {
     }
 }
 
-/// Item `i` of a sampled batch as a wire record.
-pub fn to_sampled(batch: &SampledBatch, i: usize) -> SampledRecord {
-    let mut obs = [0.0; OBS_DIM];
-    let mut next_obs = [0.0; OBS_DIM];
-    obs.copy_from_slice(&batch.obs[i * OBS_DIM..(i + 1) * OBS_DIM]);
-    next_obs.copy_from_slice(&batch.next_obs[i * OBS_DIM..(i + 1) * OBS_DIM]);
+/// Item `i` of a sampled batch of observations of `obs_dim` values as a wire record.
+pub fn to_sampled(batch: &SampledBatch, obs_dim: usize, i: usize) -> SampledRecord {
+    let span = i * obs_dim..(i + 1) * obs_dim;
     SampledRecord {
         transition: TransitionRecord {
-            obs,
-            next_obs,
+            obs: lanes(&batch.obs[span.clone()]),
+            next_obs: lanes(&batch.next_obs[span]),
             reward: batch.rewards[i],
             discount: batch.discounts[i],
             action: batch.actions[i],
@@ -76,8 +87,8 @@ pub fn to_sampled(batch: &SampledBatch, i: usize) -> SampledRecord {
     }
 }
 
-/// Rebuilds a sampled batch from validated wire records.
-pub fn from_sampled(records: &[SampledRecord], out: &mut SampledBatch) {
+/// Rebuilds a sampled batch from validated wire records of observations of `obs_dim` values.
+pub fn from_sampled(records: &[SampledRecord], obs_dim: usize, out: &mut SampledBatch) {
     out.clear();
     for r in records {
         out.push(
@@ -85,7 +96,7 @@ pub fn from_sampled(records: &[SampledRecord], out: &mut SampledBatch) {
                 slot: r.slot,
                 insertion: r.insertion,
             },
-            &from_record(&r.transition),
+            &from_record(&r.transition, obs_dim),
             r.weight,
         );
     }
@@ -108,14 +119,25 @@ mod tests {
     #[test]
     fn transitions_survive_the_wire() {
         let t = Transition {
-            obs: [0.1, -0.2, 0.3, -0.4],
+            obs: [0.1, -0.2, 0.3, -0.4].into(),
             action: 1,
             reward: -100.0,
             discount: 0.0,
-            next_obs: [1.0, 2.0, 3.0, 4.0],
+            next_obs: [1.0, 2.0, 3.0, 4.0].into(),
             episode_end: true,
         };
-        assert_eq!(from_record(&to_record(&t)), t);
+        assert_eq!(from_record(&to_record(&t), 4), t);
+        // Acrobot's six values and MountainCar's two, each in its own width.
+        for values in [&[0.5f32, -0.5, 1.0, 0.0, 3.0, -12.5][..], &[-0.5, 0.07]] {
+            let t = Transition {
+                obs: Observation::new(values),
+                next_obs: Observation::new(values),
+                ..t
+            };
+            let record = to_record(&t);
+            assert!(record.obs[values.len()..].iter().all(|&v| v == 0.0));
+            assert_eq!(from_record(&record, values.len()), t);
+        }
         let mut batch = SampledBatch::default();
         batch.push(
             SampleKey {
@@ -125,9 +147,9 @@ mod tests {
             &t,
             0.5,
         );
-        let wire = to_sampled(&batch, 0);
+        let wire = to_sampled(&batch, 4, 0);
         let mut back = SampledBatch::default();
-        from_sampled(&[wire], &mut back);
+        from_sampled(&[wire], 4, &mut back);
         assert_eq!(back, batch);
         let stats = EpisodeStats {
             actor_idx: 1,

@@ -134,9 +134,18 @@ pub struct BestEval {
     pub final_return_min: f32,
 }
 
+/// The env of a summary that names none.
+fn cartpole() -> String {
+    "cartpole".to_owned()
+}
+
 /// `summary.json`.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 pub struct Summary {
+    /// The env's name (`cartpole`, `acrobot`, `mountaincar`); a summary written before there
+    /// were other envs is a CartPole run's.
+    #[serde(default = "cartpole")]
+    pub env: String,
     /// Algorithm.
     pub algo: String,
     /// Preset.
@@ -157,7 +166,8 @@ pub struct Summary {
     pub learner_steps: u64,
     /// Seconds of training (evaluation excluded).
     pub wall_s: f64,
-    /// Episodes run when the trailing 10-episode mean first reached 475 (null if never).
+    /// Episodes run when the trailing 10-episode mean first reached the env's threshold
+    /// (CartPole 475; null if never).
     pub solved_episode: Option<u64>,
     /// Env steps at that episode.
     pub solved_env_steps: Option<u64>,

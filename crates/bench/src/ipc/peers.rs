@@ -179,8 +179,8 @@ pub fn rollout_sender<T>(
     let sender = RolloutSender::new(&node, run, 1, size, InboxName::Learner)?;
     await_ready(&mut control, &inbox, 1, Duration::from_secs(20))?;
     let record = TransitionRecord {
-        obs: [0.1, 0.2, 0.3, 0.4],
-        next_obs: [0.5, 0.6, 0.7, 0.8],
+        obs: [0.1, 0.2, 0.3, 0.4, 0.0, 0.0, 0.0, 0.0],
+        next_obs: [0.5, 0.6, 0.7, 0.8, 0.0, 0.0, 0.0, 0.0],
         reward: 1.0,
         discount: 1.0,
         action: 1,
@@ -477,6 +477,7 @@ fn rollouts_in(
             n_actors: n_actors as u32,
             n_envs: 1,
             n_actions: 2,
+            obs_dim: 4,
             max_records,
         },
     )?)

@@ -1,21 +1,16 @@
-//! CartPole-v1 exactly as Gymnasium 1.x computes it, alone and in batches.
-//!
-//! - [`dynamics`]: the equations of motion on the float64 state, in Gymnasium's operation order;
-//! - [`env`]: one env with the 500-step time limit, `terminated` and `truncated` kept apart;
-//! - [`batch`]: M envs stepped together with auto-reset that keeps each episode's final observation.
+//! CartPole-v1 exactly as Gymnasium 1.x computes it: [`dynamics`] holds the equations of motion
+//! on the float64 state, in Gymnasium's operation order; [`CartPoleV1`] is them as [`Dynamics`]
+//! (one env is `Env<CartPoleV1>`, a batch `Batch<CartPoleV1>`). Reset draws four
+//! `uniform(−0.05, 0.05)`; every step gives reward 1.0, the terminating one included.
 
-pub mod batch;
 pub mod dynamics;
-pub mod env;
 
-pub use batch::{CartPoleBatch, FinishedEpisode};
 pub use dynamics::{MAX_EPISODE_STEPS, N_ACTIONS, OBS_DIM, Obs, REWARD_THRESHOLD, State};
-pub use env::{CartPole, Step};
 
 use crate::Dynamics;
 use crate::seeding::Pcg64;
 
-/// CartPole-v1 as pure dynamics (what [`CartPole`] steps, and the reference check replays).
+/// CartPole-v1 as pure dynamics.
 #[derive(Debug, Clone, Copy)]
 pub struct CartPoleV1;
 
@@ -33,7 +28,7 @@ impl Dynamics for CartPoleV1 {
     }
 
     fn reset_state(rng: &mut Pcg64) -> State {
-        env::initial_state(rng)
+        std::array::from_fn(|_| rng.uniform(-0.05, 0.05))
     }
 
     fn step(state: &State, action: u8) -> State {

@@ -54,6 +54,7 @@ pub(super) fn train(hub: &mut Hub) -> anyhow::Result<Trained> {
     loop {
         // Rollouts first: an actor sends a rollout's episodes before the rollout, so once a
         // rollout is here its episodes are too.
+        let obs_dim = ctx.config.env.obs_dim();
         let taken = rollouts_in.drain(|h, records, layout| {
             let actor = h.actor_idx as usize;
             // A message proves its actor alive: the barrier waits for it again.
@@ -71,7 +72,10 @@ pub(super) fn train(hub: &mut Hub) -> anyhow::Result<Trained> {
                 } else {
                     h.n_envs as usize
                 },
-                transitions: records.iter().map(wire::from_record).collect(),
+                transitions: records
+                    .iter()
+                    .map(|r| wire::from_record(r, obs_dim))
+                    .collect(),
             });
         })?;
         if taken > 0 {

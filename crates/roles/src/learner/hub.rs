@@ -4,7 +4,6 @@
 
 use std::time::{Duration, Instant};
 
-use envs::cartpole::MAX_EPISODE_STEPS;
 use ipc::cleanup;
 use ipc::control::{Control, ControlKind, ControlRole};
 use ipc::episodes::{self, EpisodeLimits, EpisodeReceiver};
@@ -81,7 +80,7 @@ impl<'a, 'p> Hub<'a, 'p> {
                     config_hash: ctx.expect.config_hash,
                     n_actors: n_actors as u32,
                     n_envs: config.envs_per_actor as u32,
-                    max_length: MAX_EPISODE_STEPS,
+                    max_length: config.env.max_episode_steps(),
                 },
             )?,
             log,

@@ -100,6 +100,8 @@ pub(super) struct ReplayFeed {
     /// What a dead server may have taken with it, in rollouts.
     lost_with_a_server: u64,
     batch_size: u32,
+    /// Values of an observation.
+    obs_dim: usize,
     per_beta: (f64, u64),
     liveness: Liveness,
     /// Answers with batches and answers "limited", for the log.
@@ -140,6 +142,7 @@ impl ReplayFeed {
                 pacing::dqn_slack_rollouts(config, lockstep),
             ),
             batch_size: d.batch_size as u32,
+            obs_dim: config.env.obs_dim(),
             per_beta: (d.per_beta_start, d.per_beta_steps),
             liveness: Liveness {
                 waiting_since: Instant::now(),
@@ -180,11 +183,12 @@ impl ReplayFeed {
             self.request(learner_steps, 0)?;
         }
         let mut answer: Option<(SampleResponseHeader, SampleStatus)> = None;
+        let obs_dim = self.obs_dim;
         self.client.poll(|h, records, status| {
             if status == SampleStatus::Batch {
                 let per = records.len() / h.n_batches as usize;
                 for (b, chunk) in batches.iter_mut().zip(records.chunks(per)) {
-                    wire::from_sampled(chunk, b);
+                    wire::from_sampled(chunk, obs_dim, b);
                 }
             }
             answer = Some((*h, status));

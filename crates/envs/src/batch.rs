@@ -1,4 +1,5 @@
-//! M CartPole-v1 envs stepped together, with auto-reset, for actors that batch their inference.
+//! M envs of one dynamics stepped together, with auto-reset, for actors that batch their
+//! inference.
 //!
 //! After `step`, an env whose episode ended has already been reset: `obs()` holds its new initial
 //! observation, while `final_obs()` keeps the true last observation of the episode that just ended.
@@ -7,10 +8,11 @@
 //! Gym vector-env users ran into. Env `i` of a batch seeded with `seed` is seeded with `seed + i`,
 //! as Gymnasium's vector envs do; later resets continue each env's own RNG stream.
 //!
-//! Buffers are laid out env-major: env `i`'s observation is `obs()[4 * i..4 * i + 4]`.
+//! Buffers are laid out env-major: env `i`'s observation is `obs()[d * i..d * (i + 1)]` with
+//! `d = D::OBS_DIM`.
 
-use crate::cartpole::dynamics::{OBS_DIM, Obs};
-use crate::cartpole::env::CartPole;
+use crate::Dynamics;
+use crate::env::Env;
 
 /// An episode that ended during the last `step`.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -21,14 +23,14 @@ pub struct FinishedEpisode {
     pub episode_return: f32,
     /// Number of steps in the episode.
     pub length: u32,
-    /// True when the pole fell or the cart left; false when the time limit truncated it.
+    /// True when the dynamics ended it; false when the time limit truncated it.
     pub terminated: bool,
 }
 
 /// A batch of envs with auto-reset.
 #[derive(Debug, Clone)]
-pub struct CartPoleBatch {
-    envs: Vec<CartPole>,
+pub struct Batch<D: Dynamics> {
+    envs: Vec<Env<D>>,
     obs: Vec<f32>,
     final_obs: Vec<f32>,
     rewards: Vec<f32>,
@@ -38,15 +40,15 @@ pub struct CartPoleBatch {
     finished: Vec<FinishedEpisode>,
 }
 
-impl CartPoleBatch {
+impl<D: Dynamics> Batch<D> {
     /// `n_envs` envs, env `i` reset with seed `seed + i` (wrapping).
     pub fn new(n_envs: usize, seed: u64) -> Self {
-        let envs: Vec<CartPole> = (0..n_envs)
-            .map(|i| CartPole::new(seed.wrapping_add(i as u64)))
+        let envs: Vec<Env<D>> = (0..n_envs)
+            .map(|i| Env::new(seed.wrapping_add(i as u64)))
             .collect();
-        let mut obs = vec![0.0; n_envs * OBS_DIM];
-        for (chunk, env) in obs.chunks_exact_mut(OBS_DIM).zip(&envs) {
-            chunk.copy_from_slice(&env.obs());
+        let mut obs = vec![0.0; n_envs * D::OBS_DIM];
+        for (chunk, env) in obs.chunks_exact_mut(D::OBS_DIM).zip(&envs) {
+            chunk.copy_from_slice(env.obs().as_ref());
         }
         Self {
             final_obs: obs.clone(),
@@ -81,8 +83,8 @@ impl CartPoleBatch {
         self.finished.clear();
         for (env_idx, (env, &action)) in self.envs.iter_mut().zip(actions).enumerate() {
             let step = env.step(action);
-            let span = env_idx * OBS_DIM..(env_idx + 1) * OBS_DIM;
-            self.final_obs[span.clone()].copy_from_slice(&step.obs);
+            let span = env_idx * D::OBS_DIM..(env_idx + 1) * D::OBS_DIM;
+            self.final_obs[span.clone()].copy_from_slice(step.obs.as_ref());
             self.rewards[env_idx] = step.reward;
             self.terminated[env_idx] = step.terminated;
             self.truncated[env_idx] = step.truncated;
@@ -95,15 +97,15 @@ impl CartPoleBatch {
                     terminated: step.terminated,
                 });
                 self.running_return[env_idx] = 0.0;
-                let reset_obs: Obs = env.reset_unseeded();
-                self.obs[span].copy_from_slice(&reset_obs);
+                let reset_obs = env.reset_unseeded();
+                self.obs[span].copy_from_slice(reset_obs.as_ref());
             } else {
-                self.obs[span].copy_from_slice(&step.obs);
+                self.obs[span].copy_from_slice(step.obs.as_ref());
             }
         }
     }
 
-    /// Current observations (after auto-reset), `4 * len()` values.
+    /// Current observations (after auto-reset), `D::OBS_DIM * len()` values.
     pub fn obs(&self) -> &[f32] {
         &self.obs
     }
@@ -135,7 +137,7 @@ impl CartPoleBatch {
     }
 
     /// Env `env_idx` itself (read-only), e.g. for its float64 state.
-    pub fn env(&self, env_idx: usize) -> &CartPole {
+    pub fn env(&self, env_idx: usize) -> &Env<D> {
         &self.envs[env_idx]
     }
 }
@@ -143,21 +145,29 @@ impl CartPoleBatch {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::acrobot::AcrobotV1;
+    use crate::cartpole::CartPoleV1;
 
     #[test]
     fn batch_matches_independent_envs_including_final_obs() {
-        let n = 3;
-        let mut batch = CartPoleBatch::new(n, 10);
-        let mut singles: Vec<CartPole> = (0..n).map(|i| CartPole::new(10 + i as u64)).collect();
+        matches_independent_envs::<CartPoleV1>(400);
+        matches_independent_envs::<AcrobotV1>(1500);
+    }
+
+    fn matches_independent_envs<D: Dynamics>(steps: u32) {
+        let (n, d) = (3, D::OBS_DIM);
+        let mut batch = Batch::<D>::new(n, 10);
+        let mut singles: Vec<Env<D>> = (0..n).map(|i| Env::new(10 + i as u64)).collect();
         let mut finished_seen = 0;
-        for t in 0..400u32 {
+        for t in 0..steps {
             let actions: Vec<u8> = (0..n)
-                .map(|i| (t as usize + i).is_multiple_of(3) as u8)
+                .map(|i| ((t as usize + i) % D::N_ACTIONS) as u8)
                 .collect();
             batch.step(&actions);
             for (i, env) in singles.iter_mut().enumerate() {
                 let step = env.step(actions[i]);
-                assert_eq!(&batch.final_obs()[4 * i..4 * i + 4], &step.obs);
+                let span = d * i..d * (i + 1);
+                assert_eq!(&batch.final_obs()[span.clone()], step.obs.as_ref());
                 assert_eq!(batch.terminated()[i], step.terminated);
                 assert_eq!(batch.truncated()[i], step.truncated);
                 if step.done() {
@@ -166,13 +176,13 @@ mod tests {
                         .iter()
                         .find(|f| f.env_idx == i)
                         .expect("a done env is reported as finished");
-                    assert_eq!(finished.length as f32, finished.episode_return);
+                    assert_eq!(finished.length, env.elapsed_steps());
                     let reset = env.reset_unseeded();
-                    assert_eq!(&batch.obs()[4 * i..4 * i + 4], &reset);
-                    assert_ne!(&batch.final_obs()[4 * i..4 * i + 4], &reset);
+                    assert_eq!(&batch.obs()[span.clone()], reset.as_ref());
+                    assert_ne!(&batch.final_obs()[span], reset.as_ref());
                     finished_seen += 1;
                 } else {
-                    assert_eq!(&batch.obs()[4 * i..4 * i + 4], &step.obs);
+                    assert_eq!(&batch.obs()[span], step.obs.as_ref());
                 }
             }
         }

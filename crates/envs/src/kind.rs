@@ -1,0 +1,427 @@
+//! Which environment a run trains on, and that env's instances behind one type: what every layer
+//! above this crate works through.
+//!
+//! [`EnvKind`] is the run's choice (`env = "acrobot"` in a config file, `--env acrobot`), with the
+//! figures a learner and a validator need (observation width, action count, time limit, solved
+//! threshold). [`EnvBatch`] and [`SingleEnv`] hold the envs of one kind. Dispatch is static: a
+//! batch step is one `match` on the kind, then the kind's own monomorphic loop over its envs
+//! (no virtual call per env step). [`Observation`] carries any shipped env's observation inline,
+//! so the transitions above this crate stay `Copy` and heap-free.
+
+use std::ops::Deref;
+
+use serde::{Deserialize, Serialize};
+
+use crate::Dynamics;
+use crate::acrobot::AcrobotV1;
+use crate::batch::{Batch, FinishedEpisode};
+use crate::cartpole::CartPoleV1;
+use crate::env::{Env, Step};
+use crate::mountain_car::MountainCarV0;
+
+/// The widest observation an [`Observation`] holds: every shipped env fits (CartPole 4, Acrobot
+/// 6, MountainCar 2), and so would LunarLander's 8.
+pub const MAX_OBS_DIM: usize = 8;
+
+/// An env fulcrum trains on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum EnvKind {
+    /// CartPole-v1 (the chapter's inverted pendulum).
+    #[default]
+    CartPole,
+    /// Acrobot-v1.
+    Acrobot,
+    /// MountainCar-v0.
+    MountainCar,
+}
+
+/// Runs `$body` with `$d` the [`Dynamics`] type of `$kind`.
+macro_rules! with_dynamics {
+    ($kind:expr, $d:ident => $body:expr) => {
+        match $kind {
+            EnvKind::CartPole => {
+                type $d = CartPoleV1;
+                $body
+            }
+            EnvKind::Acrobot => {
+                type $d = AcrobotV1;
+                $body
+            }
+            EnvKind::MountainCar => {
+                type $d = MountainCarV0;
+                $body
+            }
+        }
+    };
+}
+
+/// A name that is no env's.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("unknown env {name:?}: the envs are {}", EnvKind::names())]
+pub struct UnknownEnv {
+    /// The name given.
+    pub name: String,
+}
+
+impl EnvKind {
+    /// Every env, in the order help texts list them.
+    pub const ALL: [EnvKind; 3] = [EnvKind::CartPole, EnvKind::Acrobot, EnvKind::MountainCar];
+
+    /// The name config files and flags use (`cartpole`).
+    pub fn name(self) -> &'static str {
+        match self {
+            EnvKind::CartPole => "cartpole",
+            EnvKind::Acrobot => "acrobot",
+            EnvKind::MountainCar => "mountaincar",
+        }
+    }
+
+    /// Every env's name, comma-separated (for messages).
+    pub fn names() -> String {
+        Self::ALL.map(Self::name).join(", ")
+    }
+
+    /// The env called `name` (its config name, or its Gymnasium id).
+    pub fn parse(name: &str) -> Result<Self, UnknownEnv> {
+        Self::ALL
+            .into_iter()
+            .find(|k| k.name() == name || k.gym_id() == name)
+            .ok_or_else(|| UnknownEnv {
+                name: name.to_owned(),
+            })
+    }
+
+    /// Gymnasium's id (`CartPole-v1`).
+    pub fn gym_id(self) -> &'static str {
+        with_dynamics!(self, D => D::ID)
+    }
+
+    /// Length of an observation.
+    pub fn obs_dim(self) -> usize {
+        with_dynamics!(self, D => D::OBS_DIM)
+    }
+
+    /// Discrete actions `0..n_actions()`.
+    pub fn n_actions(self) -> usize {
+        with_dynamics!(self, D => D::N_ACTIONS)
+    }
+
+    /// The time limit: an episode is truncated after this many steps.
+    pub fn max_episode_steps(self) -> u32 {
+        with_dynamics!(self, D => D::MAX_EPISODE_STEPS)
+    }
+
+    /// The return at which Gymnasium calls the env solved (CartPole 475, Acrobot −100,
+    /// MountainCar −110).
+    pub fn reward_threshold(self) -> f64 {
+        with_dynamics!(self, D => D::REWARD_THRESHOLD)
+    }
+
+    /// The returns an episode can have: every step's reward is in `[lo, hi]` (or 0 on a
+    /// terminating step of Acrobot), so a return lies in `[steps·lo, steps·hi]`.
+    pub fn return_range(self) -> (f32, f32) {
+        let steps = self.max_episode_steps() as f32;
+        match self {
+            EnvKind::CartPole => (1.0, steps),
+            EnvKind::Acrobot => (-steps, 0.0),
+            EnvKind::MountainCar => (-steps, -1.0),
+        }
+    }
+
+    /// `n_envs` envs of this kind, env `i` reset with seed `seed + i`.
+    pub fn batch(self, n_envs: usize, seed: u64) -> EnvBatch {
+        match self {
+            EnvKind::CartPole => EnvBatch::CartPole(Batch::new(n_envs, seed)),
+            EnvKind::Acrobot => EnvBatch::Acrobot(Batch::new(n_envs, seed)),
+            EnvKind::MountainCar => EnvBatch::MountainCar(Batch::new(n_envs, seed)),
+        }
+    }
+
+    /// One env of this kind, reset with `seed`.
+    pub fn single(self, seed: u64) -> SingleEnv {
+        match self {
+            EnvKind::CartPole => SingleEnv::CartPole(Env::new(seed)),
+            EnvKind::Acrobot => SingleEnv::Acrobot(Env::new(seed)),
+            EnvKind::MountainCar => SingleEnv::MountainCar(Env::new(seed)),
+        }
+    }
+}
+
+impl std::fmt::Display for EnvKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for EnvKind {
+    type Err = UnknownEnv;
+
+    fn from_str(s: &str) -> Result<Self, UnknownEnv> {
+        Self::parse(s)
+    }
+}
+
+// Every shipped env's observation fits an `Observation`.
+const _: () = {
+    let mut i = 0;
+    while i < EnvKind::ALL.len() {
+        let dim = match EnvKind::ALL[i] {
+            EnvKind::CartPole => CartPoleV1::OBS_DIM,
+            EnvKind::Acrobot => AcrobotV1::OBS_DIM,
+            EnvKind::MountainCar => MountainCarV0::OBS_DIM,
+        };
+        assert!(dim <= MAX_OBS_DIM);
+        i += 1;
+    }
+};
+
+/// One observation of any env, inline (at most [`MAX_OBS_DIM`] values); it derefs to its values.
+#[derive(Clone, Copy)]
+pub struct Observation {
+    len: u8,
+    values: [f32; MAX_OBS_DIM],
+}
+
+impl Observation {
+    /// The observation `values` (at most [`MAX_OBS_DIM`] of them: longer is a bug of the caller).
+    pub fn new(values: &[f32]) -> Self {
+        assert!(
+            values.len() <= MAX_OBS_DIM,
+            "an observation of {} values is wider than {MAX_OBS_DIM}",
+            values.len()
+        );
+        let mut inline = [0.0; MAX_OBS_DIM];
+        inline[..values.len()].copy_from_slice(values);
+        Self {
+            len: values.len() as u8,
+            values: inline,
+        }
+    }
+}
+
+impl Default for Observation {
+    /// The empty observation.
+    fn default() -> Self {
+        Self::new(&[])
+    }
+}
+
+impl Deref for Observation {
+    type Target = [f32];
+
+    fn deref(&self) -> &[f32] {
+        &self.values[..usize::from(self.len)]
+    }
+}
+
+impl PartialEq for Observation {
+    fn eq(&self, other: &Self) -> bool {
+        **self == **other
+    }
+}
+
+impl std::fmt::Debug for Observation {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        (**self).fmt(f)
+    }
+}
+
+impl<const N: usize> From<[f32; N]> for Observation {
+    fn from(values: [f32; N]) -> Self {
+        Self::new(&values)
+    }
+}
+
+/// A batch of envs of one kind ([`Batch`] of its dynamics).
+#[derive(Debug, Clone)]
+pub enum EnvBatch {
+    /// CartPole-v1.
+    CartPole(Batch<CartPoleV1>),
+    /// Acrobot-v1.
+    Acrobot(Batch<AcrobotV1>),
+    /// MountainCar-v0.
+    MountainCar(Batch<MountainCarV0>),
+}
+
+/// Runs `$body` with `$b` the batch inside `$batch`.
+macro_rules! each_batch {
+    ($batch:expr, $b:ident => $body:expr) => {
+        match $batch {
+            EnvBatch::CartPole($b) => $body,
+            EnvBatch::Acrobot($b) => $body,
+            EnvBatch::MountainCar($b) => $body,
+        }
+    };
+}
+
+impl EnvBatch {
+    /// The kind of env.
+    pub fn kind(&self) -> EnvKind {
+        match self {
+            EnvBatch::CartPole(_) => EnvKind::CartPole,
+            EnvBatch::Acrobot(_) => EnvKind::Acrobot,
+            EnvBatch::MountainCar(_) => EnvKind::MountainCar,
+        }
+    }
+
+    /// Number of envs.
+    pub fn len(&self) -> usize {
+        each_batch!(self, b => b.len())
+    }
+
+    /// True for a batch of zero envs.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// [`Batch::step`].
+    #[inline]
+    pub fn step(&mut self, actions: &[u8]) {
+        each_batch!(self, b => b.step(actions))
+    }
+
+    /// [`Batch::obs`].
+    pub fn obs(&self) -> &[f32] {
+        each_batch!(self, b => b.obs())
+    }
+
+    /// [`Batch::final_obs`].
+    pub fn final_obs(&self) -> &[f32] {
+        each_batch!(self, b => b.final_obs())
+    }
+
+    /// [`Batch::rewards`].
+    pub fn rewards(&self) -> &[f32] {
+        each_batch!(self, b => b.rewards())
+    }
+
+    /// [`Batch::terminated`].
+    pub fn terminated(&self) -> &[bool] {
+        each_batch!(self, b => b.terminated())
+    }
+
+    /// [`Batch::truncated`].
+    pub fn truncated(&self) -> &[bool] {
+        each_batch!(self, b => b.truncated())
+    }
+
+    /// [`Batch::finished`].
+    pub fn finished(&self) -> &[FinishedEpisode] {
+        each_batch!(self, b => b.finished())
+    }
+}
+
+/// One env of any kind.
+#[derive(Debug, Clone)]
+pub enum SingleEnv {
+    /// CartPole-v1.
+    CartPole(Env<CartPoleV1>),
+    /// Acrobot-v1.
+    Acrobot(Env<AcrobotV1>),
+    /// MountainCar-v0.
+    MountainCar(Env<MountainCarV0>),
+}
+
+/// Runs `$body` with `$e` the env inside `$env`.
+macro_rules! each_env {
+    ($env:expr, $e:ident => $body:expr) => {
+        match $env {
+            SingleEnv::CartPole($e) => $body,
+            SingleEnv::Acrobot($e) => $body,
+            SingleEnv::MountainCar($e) => $body,
+        }
+    };
+}
+
+/// A step of any kind of env.
+fn erased<O: AsRef<[f32]>>(step: Step<O>) -> Step<Observation> {
+    Step {
+        obs: Observation::new(step.obs.as_ref()),
+        reward: step.reward,
+        terminated: step.terminated,
+        truncated: step.truncated,
+    }
+}
+
+impl SingleEnv {
+    /// The kind of env.
+    pub fn kind(&self) -> EnvKind {
+        match self {
+            SingleEnv::CartPole(_) => EnvKind::CartPole,
+            SingleEnv::Acrobot(_) => EnvKind::Acrobot,
+            SingleEnv::MountainCar(_) => EnvKind::MountainCar,
+        }
+    }
+
+    /// [`Env::reset_unseeded`].
+    pub fn reset_unseeded(&mut self) -> Observation {
+        each_env!(self, e => Observation::new(e.reset_unseeded().as_ref()))
+    }
+
+    /// [`Env::step`].
+    pub fn step(&mut self, action: u8) -> Step<Observation> {
+        each_env!(self, e => erased(e.step(action)))
+    }
+
+    /// [`Env::obs`].
+    pub fn obs(&self) -> Observation {
+        each_env!(self, e => Observation::new(e.obs().as_ref()))
+    }
+
+    /// [`Env::state`], as its float64 components.
+    pub fn state(&self) -> &[f64] {
+        each_env!(self, e => e.state().as_ref())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn names_parse_and_unknown_names_list_the_known_ones() {
+        for kind in EnvKind::ALL {
+            assert_eq!(EnvKind::parse(kind.name()), Ok(kind));
+            assert_eq!(EnvKind::parse(kind.gym_id()), Ok(kind));
+            assert_eq!(kind.batch(2, 0).kind(), kind);
+            assert_eq!(kind.single(0).kind(), kind);
+            assert_eq!(kind.batch(2, 0).obs().len(), 2 * kind.obs_dim());
+        }
+        let err = EnvKind::parse("pendulum")
+            .expect_err("no such env")
+            .to_string();
+        assert_eq!(
+            err,
+            "unknown env \"pendulum\": the envs are cartpole, acrobot, mountaincar"
+        );
+    }
+
+    #[test]
+    fn observations_compare_and_deref_as_their_values() {
+        let a = Observation::from([1.0, 2.0]);
+        assert_eq!(&*a, &[1.0, 2.0]);
+        assert_eq!(a, Observation::new(&[1.0, 2.0]));
+        assert_ne!(a, Observation::from([1.0, 2.0, 0.0]));
+        assert_eq!(format!("{a:?}"), "[1.0, 2.0]");
+    }
+
+    #[test]
+    fn a_single_env_steps_as_its_dynamics() {
+        for kind in EnvKind::ALL {
+            let mut env = kind.single(5);
+            let mut batch = kind.batch(1, 5);
+            assert_eq!(&*env.obs(), batch.obs());
+            for t in 0..50u8 {
+                let action = t % kind.n_actions() as u8;
+                let step = env.step(action);
+                batch.step(&[action]);
+                assert_eq!(&*step.obs, batch.final_obs(), "{kind} step {t}");
+                assert_eq!(step.reward, batch.rewards()[0]);
+                if step.done() {
+                    break;
+                }
+            }
+        }
+    }
+}
