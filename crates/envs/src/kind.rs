@@ -185,19 +185,31 @@ pub struct Observation {
 
 impl Observation {
     /// The observation `values` (at most [`MAX_OBS_DIM`] of them: longer is a bug of the caller).
+    #[inline]
     pub fn new(values: &[f32]) -> Self {
-        assert!(
-            values.len() <= MAX_OBS_DIM,
-            "an observation of {} values is wider than {MAX_OBS_DIM}",
-            values.len()
-        );
         let mut inline = [0.0; MAX_OBS_DIM];
-        inline[..values.len()].copy_from_slice(values);
+        copy_prefix(&mut inline, values);
         Self {
             len: values.len() as u8,
             values: inline,
         }
     }
+}
+
+/// `dst[..src.len()] = src`, as copies of a length known at compile time: an actor makes two
+/// observations per env step, and a copy of a length known only at run time is a call to
+/// `memcpy` that cost batched actors a fifth of their throughput (`fulcrum bench scaling`).
+#[inline]
+pub fn copy_prefix(dst: &mut [f32; MAX_OBS_DIM], src: &[f32]) {
+    macro_rules! fixed {
+        ($($n:literal)*) => {
+            match src.len() {
+                $($n => dst[..$n].copy_from_slice(&src[..$n]),)*
+                n => panic!("an observation of {n} values is wider than {MAX_OBS_DIM}"),
+            }
+        };
+    }
+    fixed!(0 1 2 3 4 5 6 7 8);
 }
 
 impl Default for Observation {

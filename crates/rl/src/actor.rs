@@ -217,17 +217,20 @@ impl ValueActor {
                 self.core.rng.random_range(0..n_actions as u8)
             } else {
                 let q = &self.core.ws.output(0)[e * n_actions..(e + 1) * n_actions];
-                greedy(q)
+                match n_actions {
+                    2 => greedy(&q[..2]),
+                    3 => greedy(&q[..3]),
+                    _ => greedy(q),
+                }
             };
         }
         self.core.step_envs(out, episodes);
     }
 }
 
-/// The most actions a policy actor samples from (an env's actions are a `u8`).
-const MAX_ACTIONS: usize = 256;
-
-/// The action with the largest value (the first on ties).
+/// The action with the largest value (the first on ties). Inlined, so a caller that slices a
+/// length known at compile time gets the loop unrolled.
+#[inline]
 pub fn greedy(values: &[f32]) -> u8 {
     let mut best = 0;
     for (a, v) in values.iter().enumerate() {
@@ -242,6 +245,32 @@ pub fn greedy(values: &[f32]) -> u8 {
 #[derive(Debug, Clone)]
 pub struct PolicyActor {
     core: ActorCore,
+    /// One env's log-probabilities (scratch, for action counts without a fixed-size path).
+    log_pi: Vec<f32>,
+}
+
+/// The action a softmax policy with `logits` takes for the uniform draw `u`: the first whose
+/// cumulative probability exceeds `u` (the last if rounding leaves none). `log_pi` is scratch
+/// of the logits' length.
+#[inline]
+fn sample_softmax(logits: &[f32], u: f32, log_pi: &mut [f32]) -> u8 {
+    nn::loss::log_softmax(logits, log_pi);
+    let mut cumulative = 0.0;
+    for (a, lp) in log_pi.iter().enumerate() {
+        cumulative += lp.exp();
+        if u < cumulative {
+            return a as u8;
+        }
+    }
+    (logits.len() - 1) as u8
+}
+
+/// [`sample_softmax`] for `N` actions known at compile time: the same arithmetic, unrolled (a
+/// loop over a run-time action count cost a batched actor a tenth of its throughput).
+#[inline]
+fn sample_softmax_of<const N: usize>(logits: &[f32], u: f32) -> u8 {
+    let mut log_pi = [0.0f32; N];
+    sample_softmax(&logits[..N], u, &mut log_pi)
 }
 
 impl PolicyActor {
@@ -254,6 +283,7 @@ impl PolicyActor {
     pub fn in_life(config: &Config, actor_idx: usize, initial_params: &[f32], life: Life) -> Self {
         Self {
             core: ActorCore::new(config, actor_idx, initial_params, life),
+            log_pi: vec![0.0; config.env.n_actions()],
         }
     }
 
@@ -287,22 +317,14 @@ impl PolicyActor {
         let n = self.core.envs.len();
         self.core.infer();
         let n_actions = self.core.n_actions;
-        let mut log_pi_buffer = [0.0f32; MAX_ACTIONS];
-        let log_pi = &mut log_pi_buffer[..n_actions];
         for e in 0..n {
             let logits = &self.core.ws.output(0)[e * n_actions..(e + 1) * n_actions];
-            nn::loss::log_softmax(logits, log_pi);
             let u = self.core.rng.random::<f32>();
-            let mut action = n_actions - 1;
-            let mut cumulative = 0.0;
-            for (a, lp) in log_pi.iter().enumerate() {
-                cumulative += lp.exp();
-                if u < cumulative {
-                    action = a;
-                    break;
-                }
-            }
-            self.core.actions[e] = action as u8;
+            self.core.actions[e] = match n_actions {
+                2 => sample_softmax_of::<2>(logits, u),
+                3 => sample_softmax_of::<3>(logits, u),
+                _ => sample_softmax(logits, u, &mut self.log_pi),
+            };
         }
         self.core.step_envs(out, episodes);
     }
@@ -423,6 +445,24 @@ mod tests {
         let ends = out.iter().filter(|t| t.episode_end).count();
         assert_eq!(ends, episodes.len() / 2);
         assert!(ends > 5, "the test covers episode ends");
+    }
+
+    #[test]
+    fn the_fixed_size_sampling_takes_the_actions_of_the_general_one() {
+        let mut rng = seeds::rng(3, Stream::Actor, 0);
+        for _ in 0..10_000 {
+            let logits: [f32; 3] = std::array::from_fn(|_| rng.random_range(-30.0f32..30.0));
+            let u = rng.random::<f32>();
+            let mut scratch = [0.0; 3];
+            assert_eq!(
+                sample_softmax_of::<2>(&logits, u),
+                sample_softmax(&logits[..2], u, &mut scratch[..2])
+            );
+            assert_eq!(
+                sample_softmax_of::<3>(&logits, u),
+                sample_softmax(&logits, u, &mut scratch)
+            );
+        }
     }
 
     #[test]

@@ -13,7 +13,7 @@ pub fn collect_rollout(
     rollout_len: usize,
     finished: &mut Vec<EpisodeStats>,
 ) -> Rollout {
-    let mut transitions = Vec::new();
+    let mut transitions = Vec::with_capacity(rollout_len * actor.n_envs());
     if rollout_len > 0 {
         for _ in 0..rollout_len {
             actor.step(&mut transitions, finished);

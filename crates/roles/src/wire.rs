@@ -3,20 +3,21 @@
 //! An observation fills the first lanes of a record's `obs` (its env's width, which the run's
 //! config fixes and every reader checks), the rest are zero.
 
-use envs::{MAX_OBS_DIM, Observation};
+use envs::{MAX_OBS_DIM, Observation, kind::copy_prefix};
 use ipc::episodes::EpisodeEntry;
 use ipc::replay::{PriorityRecord, SampledRecord};
 use ipc::rollouts::{FLAG_EPISODE_END, OBS_LANES, TransitionRecord};
 use rl::replay::{SampleKey, SampledBatch};
 use rl::{EpisodeStats, Transition};
 
-// Every observation an env can have fits the wire's lanes.
-const _: () = assert!(MAX_OBS_DIM <= OBS_LANES);
+// Every observation an env can have fills the wire's lanes exactly (an observation's lanes are
+// the record's).
+const _: () = assert!(MAX_OBS_DIM == OBS_LANES);
 
 /// An observation in the wire's lanes.
 fn lanes(obs: &[f32]) -> [f32; OBS_LANES] {
     let mut out = [0.0; OBS_LANES];
-    out[..obs.len()].copy_from_slice(obs);
+    copy_prefix(&mut out, obs);
     out
 }
 
