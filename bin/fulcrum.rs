@@ -89,6 +89,9 @@ enum Command {
     },
     /// Run the chapter's grid (algorithms x hidden sizes x seeds) and write its Table 10.6 and figures.
     Reproduce {
+        /// Environment of every run.
+        #[arg(long, value_parser = env_parser(), default_value = "cartpole")]
+        env: envs::EnvKind,
         /// Algorithms, comma-separated, or `all`.
         #[arg(long, default_value = "all")]
         algos: String,
@@ -101,9 +104,10 @@ enum Command {
         /// The first seed: a set of seeds no tuning has seen is e.g. --seed-base 200.
         #[arg(long, default_value_t = 0, value_parser = clap::value_parser!(u64).range(0..=1_000_000_000))]
         seed_base: u64,
-        /// Episodes per run.
-        #[arg(long, default_value_t = 500, value_parser = clap::value_parser!(u64).range(1..))]
-        episodes: u64,
+        /// Episodes per run [default: the preset's: CartPole 500 (the chapter's), Acrobot 200,
+        /// MountainCar 600].
+        #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
+        episodes: Option<u64>,
         /// Preset of every run.
         #[arg(long, value_enum, default_value_t = PresetArg::Paper)]
         preset: PresetArg,
@@ -183,6 +187,9 @@ enum Command {
         /// Seeds per scenario [faults: 3; solve: 10].
         #[arg(long, value_parser = clap::value_parser!(u64).range(1..=100))]
         seeds: Option<u64>,
+        /// Environment (solve).
+        #[arg(long, value_parser = env_parser(), default_value = "cartpole")]
+        env: envs::EnvKind,
         /// Algorithms (solve, scaling): `all` or a comma-separated list [solve: all; scaling:
         /// a3c,a2c,ddqn].
         #[arg(long)]
@@ -374,7 +381,7 @@ impl TrainArgs {
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
 enum BenchTarget {
-    /// CartPole steps per second, one env and a batch of 64.
+    /// Steps per second of every env, one env and a batch of 64.
     Env,
     /// DQN-style updates per second and inference latency.
     Nn,
@@ -572,6 +579,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
         Command::Reproduce {
+            env,
             algos,
             hidden,
             seeds,
@@ -584,6 +592,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             config,
         } => {
             let grid = reproduce::Grid {
+                env,
                 algos: parse_algos(&algos)?,
                 hidden: parse_hidden(&hidden)?,
                 seeds: seed_base..seed_base + seeds,
@@ -627,6 +636,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         }
         Command::Bench {
             target,
+            env,
             seconds,
             seeds,
             algos,
@@ -654,6 +664,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                     seconds,
                 })?,
                 BenchTarget::Solve => bench::solve::solve(&bench::solve::SolveBench {
+                    env,
                     algos: parse_algos(algos.as_deref().unwrap_or("all"))?,
                     hidden: hidden as usize,
                     seeds: seeds.unwrap_or(10),

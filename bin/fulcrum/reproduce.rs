@@ -41,11 +41,13 @@ impl Progress for Quiet {
 /// What `reproduce` was asked for.
 #[derive(Debug, Clone)]
 pub struct Grid {
+    pub env: envs::EnvKind,
     pub algos: Vec<rl::Algo>,
     pub hidden: Vec<usize>,
     /// The seeds of every cell.
     pub seeds: std::ops::Range<u64>,
-    pub episodes: u64,
+    /// Episodes per run (none: the preset's; CartPole's is the chapter's 500).
+    pub episodes: Option<u64>,
     pub preset: rl::Preset,
     pub out: PathBuf,
     pub jobs: usize,
@@ -57,11 +59,12 @@ pub struct Grid {
 /// The config of the grid's run of `algo` at `hidden` with `seed`.
 fn job_config(algo: rl::Algo, hidden: usize, seed: u64, grid: &Grid) -> anyhow::Result<rl::Config> {
     let overrides = Overrides {
+        env: Some(grid.env),
         algo: Some(algo),
         preset: Some(grid.preset),
         hidden: Some(hidden),
         seed: Some(seed),
-        episodes: Some(grid.episodes),
+        episodes: grid.episodes,
         ..Overrides::default()
     };
     config_file::resolve(grid.config.as_deref(), &overrides)
@@ -118,8 +121,13 @@ pub fn reproduce(grid: &Grid) -> anyhow::Result<()> {
     for &h in &hidden {
         for &algo in &grid.algos {
             for seed in grid.seeds.clone() {
+                // CartPole's runs keep the names they had before there were other envs.
+                let env = match grid.env {
+                    envs::EnvKind::CartPole => String::new(),
+                    other => format!("{other}-"),
+                };
                 let dir = runs_root.join(format!(
-                    "{}-{}-h{h}-s{seed}",
+                    "{env}{}-{}-h{h}-s{seed}",
                     algo.name(),
                     grid.preset.name()
                 ));

@@ -1,7 +1,7 @@
 //! The dependency arrows of ARCHITECTURE.md §2, checked on `cargo metadata`.
 //!
 //! Allowed: `rl -> nn, envs, runfiles`; `roles -> rl, ipc, runfiles, interop`; `launch ->
-//! roles, runfiles`; `report -> runfiles`; `interop -> nn`; `bench -> roles, report`;
+//! roles, runfiles`; `report -> runfiles, envs`; `interop -> nn`; `bench -> roles, report`;
 //! `properties -> roles`; root -> roles, launch, report, bench, interop, and (its tests)
 //! properties.
 //! Forbidden: `nn`/`envs`/`runfiles` -> any workspace crate; `interop` -> any but `nn`;

@@ -148,23 +148,48 @@ fn every_family_learns_with_two_actor_processes() {
 #[test]
 fn synchronous_families_equal_the_local_backend_in_process_and_thread_mode() {
     let root = tempfile::tempdir().expect("tempdir");
-    let cases: [(&str, &[&str]); 5] = [
-        ("a2c", &["--episodes", "80"]),
-        ("reinforce", &["--episodes", "80"]),
+    let cases: [(&str, &str, &[&str]); 7] = [
+        ("a2c", "a2c", &["--episodes", "80"]),
+        ("reinforce", "reinforce", &["--episodes", "80"]),
         // The DQN family and A3C in lock-step: DDQN with one actor as ARCHITECTURE §5 asks, prioritized
         // replay (priority updates cross to the replay server) with two, A3C with two.
-        ("ddqn", &["--episodes", "40", "--actors", "1", "--lockstep"]),
-        ("per", &["--episodes", "50", "--lockstep"]),
-        ("a3c", &["--episodes", "80", "--lockstep"]),
+        (
+            "ddqn",
+            "ddqn",
+            &["--episodes", "40", "--actors", "1", "--lockstep"],
+        ),
+        ("per", "per", &["--episodes", "50", "--lockstep"]),
+        ("a3c", "a3c", &["--episodes", "80", "--lockstep"]),
+        // The other envs' observation widths and action counts through every channel: rollouts
+        // to the learner (Acrobot: 6 values, 3 actions), and through the replay server and its
+        // sampled batches (MountainCar: 2 values).
+        (
+            "a2c-acrobot",
+            "a2c",
+            &["--env", "acrobot", "--episodes", "12"],
+        ),
+        (
+            "ddqn-mountaincar",
+            "ddqn",
+            &[
+                "--env",
+                "mountaincar",
+                "--episodes",
+                "8",
+                "--actors",
+                "1",
+                "--lockstep",
+            ],
+        ),
     ];
-    for (algo, extra) in cases {
-        let local = root.path().join(format!("{algo}-local"));
+    for (label, algo, extra) in cases {
+        let local = root.path().join(format!("{label}-local"));
         let mut args = vec!["--algo", algo, "--seed", "3", "--backend", "local"];
         // The local backend is always in lock-step (and refuses the flag).
         args.extend(extra.iter().filter(|a| **a != "--lockstep"));
         train(&local, &args);
         for mode in ["process", "thread"] {
-            let dir = root.path().join(format!("{algo}-{mode}"));
+            let dir = root.path().join(format!("{label}-{mode}"));
             let mut args = vec!["--algo", algo, "--seed", "3", "--mode", mode];
             args.extend_from_slice(extra);
             train(&dir, &args);
@@ -173,7 +198,7 @@ fn synchronous_families_equal_the_local_backend_in_process_and_thread_mode() {
                 assert_eq!(
                     per_actor(&a, actor),
                     per_actor(&b, actor),
-                    "{algo} {mode}: actor {actor}'s returns and lengths differ from the local backend"
+                    "{label} {mode}: actor {actor}'s returns and lengths differ from the local backend"
                 );
             }
             // The whole log is the same, env steps and params versions included, where the
@@ -182,7 +207,7 @@ fn synchronous_families_equal_the_local_backend_in_process_and_thread_mode() {
                 assert_eq!(
                     episode_lines_without_time(&local),
                     episode_lines_without_time(&dir),
-                    "{algo} {mode}"
+                    "{label} {mode}"
                 );
             }
             assert_no_files_left(&dir);

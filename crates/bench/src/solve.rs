@@ -1,6 +1,6 @@
-//! `fulcrum bench solve`: time, env steps and episodes to solve CartPole-v1 (trailing 10-episode
-//! mean ≥ 475) for each algorithm with its tuned preset, several seeds, on the local and the
-//! distributed backend. Every run is `fulcrum train --until-solved` (this binary) run alone, one
+//! `fulcrum bench solve`: time, env steps and episodes to solve an env (trailing 10-episode
+//! mean at its threshold: CartPole-v1 475, Acrobot-v1 −100, MountainCar-v0 −110) for each
+//! algorithm with its tuned preset, several seeds, on the local and the distributed backend. Every run is `fulcrum train --until-solved` (this binary) run alone, one
 //! after another, so runs do not share the cores; a run not solved within its episode budget
 //! counts as unsolved.
 
@@ -14,6 +14,7 @@ use roles::run_dir::RunDir;
 /// What to run.
 #[derive(Debug, Clone)]
 pub struct SolveBench {
+    pub env: envs::EnvKind,
     pub algos: Vec<rl::Algo>,
     pub hidden: usize,
     pub seeds: u64,
@@ -49,6 +50,8 @@ fn run_one(
     let (hidden, seed_text) = (bench.hidden.to_string(), seed.to_string());
     let mut args = vec![
         "--until-solved",
+        "--env",
+        bench.env.name(),
         "--algo",
         algo.name(),
         "--hidden",
@@ -90,6 +93,7 @@ pub fn solve(bench: &SolveBench) -> anyhow::Result<()> {
             roles::config_file::resolve(
                 Some(config),
                 &roles::config_file::Overrides {
+                    env: Some(bench.env),
                     algo: Some(algo),
                     hidden: Some(bench.hidden),
                     default_actors: Some(roles::config_file::TRAIN_DEFAULT_ACTORS),
@@ -110,7 +114,8 @@ pub fn solve(bench: &SolveBench) -> anyhow::Result<()> {
                 let dir = root.join(format!("{}-{backend}-s{seed}", algo.name()));
                 let o = run_one(&exe, bench, algo, seed, backend, &dir)?;
                 roles::say!(
-                    "solve algo={} backend={backend} hidden={} seed={seed} solved={} solve_s={} env_steps={} episodes={} command_s={:.2}",
+                    "solve env={} algo={} backend={backend} hidden={} seed={seed} solved={} solve_s={} env_steps={} episodes={} command_s={:.2}",
+                    bench.env,
                     algo.name(),
                     bench.hidden,
                     o.solve_s.is_some(),
@@ -133,7 +138,8 @@ pub fn solve(bench: &SolveBench) -> anyhow::Result<()> {
             };
             medians.push((algo, backend, med));
             roles::say!(
-                "solve algo={} backend={backend} hidden={} seeds={} solved={} median_solve_s={} p25_solve_s={} p75_solve_s={} median_env_steps={} median_episodes={} median_command_s={}",
+                "solve env={} algo={} backend={backend} hidden={} seeds={} solved={} median_solve_s={} p25_solve_s={} p75_solve_s={} median_env_steps={} median_episodes={} median_command_s={}",
+                bench.env,
                 algo.name(),
                 bench.hidden,
                 bench.seeds,
@@ -157,7 +163,8 @@ pub fn solve(bench: &SolveBench) -> anyhow::Result<()> {
         };
         if let (Some(l), Some(d)) = (of("local"), of("distributed")) {
             roles::say!(
-                "solve algo={} distributed_over_local={:.2}",
+                "solve env={} algo={} distributed_over_local={:.2}",
+                bench.env,
                 algo.name(),
                 d / l
             );

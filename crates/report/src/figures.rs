@@ -2,18 +2,44 @@
 
 use crate::metrics::SMOOTHING;
 use crate::plot::{Chart, PALETTE, Series};
-use crate::{GroupReport, paper_name};
+use crate::{GroupReport, paper_name, return_floor};
 
-/// The trailing mean return at which a run counts as solved, drawn on every figure.
-const SOLVED_RETURN: f64 = 475.0;
-
-/// The figures: per preset, the value-based and the policy-based algorithms, each at its best
-/// hidden size (largest mean reward). Returns (file stem, chart).
+/// The figures: per env and preset, the value-based and the policy-based algorithms, each at its
+/// best hidden size (largest mean reward), with the env's solved threshold drawn. CartPole's
+/// file stems are the chapter's figure names; another env's name follows. Returns (file stem,
+/// chart).
 pub fn figures(groups: &[GroupReport]) -> Vec<(String, Chart)> {
+    let mut out = Vec::new();
+    for env in envs::EnvKind::ALL {
+        let of_env: Vec<GroupReport> = groups.iter().filter(|g| g.env == env).cloned().collect();
+        out.extend(env_figures(env, &of_env));
+    }
+    out
+}
+
+fn env_figures(env: envs::EnvKind, groups: &[GroupReport]) -> Vec<(String, Chart)> {
     let mut out = Vec::new();
     let mut presets: Vec<&str> = groups.iter().map(|g| g.preset.as_str()).collect();
     presets.sort_unstable();
     presets.dedup();
+    let threshold = env.reward_threshold();
+    let reference = Some((threshold, format!("solved ({threshold})")));
+    // The axis spans the env's returns, with a margin above the best.
+    let (y_min, y_max) = match env {
+        envs::EnvKind::CartPole => (0.0, 520.0),
+        _ => (return_floor(env), 0.0),
+    };
+    // CartPole's titles are the chapter's; another env's name leads (the title has the room of
+    // CartPole's).
+    let (suffix, env_prefix, algorithms) = if env == envs::EnvKind::CartPole {
+        (String::new(), String::new(), " algorithms")
+    } else {
+        (
+            format!("_{}", env.name()),
+            format!("{}: ", env.gym_id()),
+            "",
+        )
+    };
     let families: [(&str, &str, &[&str]); 2] = [
         (
             "fig_10_7_value_based",
@@ -71,30 +97,32 @@ pub fn figures(groups: &[GroupReport]) -> Vec<(String, Chart)> {
                 (a, b) => format!("{a}-{b} seeds"),
             };
             out.push((
-                format!("{stem}_{preset}"),
+                format!("{stem}_{preset}{suffix}"),
                 Chart {
                     title: format!(
-                        "{family} algorithms, {preset} preset, mean of {seeds} (band: min-max)"
+                        "{env_prefix}{family}{algorithms}, {preset} preset, mean of {seeds} (band: min-max)"
                     ),
                     x_label: "episode".to_owned(),
                     y_label: format!("return ({SMOOTHING}-episode trailing mean)"),
-                    y_max: 520.0,
-                    reference: Some((SOLVED_RETURN, format!("solved ({SOLVED_RETURN})"))),
+                    y_min,
+                    y_max,
+                    reference: reference.clone(),
                     series,
                 },
             ));
             // The greedy policy's curve, where the runs evaluated during training.
             if !eval_series.is_empty() {
                 out.push((
-                    format!("{stem}_{preset}_eval"),
+                    format!("{stem}_{preset}{suffix}_eval"),
                     Chart {
                         title: format!(
-                            "{family} algorithms, {preset} preset: greedy evaluation, mean of {seeds} (band: min-max)"
+                            "{env_prefix}{family}{algorithms}, {preset} preset: greedy evaluation, mean of {seeds} (band: min-max)"
                         ),
                         x_label: "episode".to_owned(),
                         y_label: "greedy return (latest evaluation)".to_owned(),
-                        y_max: 520.0,
-                        reference: Some((SOLVED_RETURN, format!("solved ({SOLVED_RETURN})"))),
+                        y_min,
+                        y_max,
+                        reference: reference.clone(),
                         series: eval_series,
                     },
                 ));

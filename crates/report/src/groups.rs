@@ -1,5 +1,5 @@
-//! Runs grouped by (algorithm, preset, hidden) in the chapter's order, and each group's metrics
-//! across seeds.
+//! Runs grouped by (env, algorithm, preset, hidden) in the chapter's order, and each group's
+//! metrics across seeds.
 
 use std::collections::BTreeMap;
 
@@ -22,9 +22,11 @@ pub const ALGOS: [(&str, &str); 7] = [
     ("a2c", "A2C"),
 ];
 
-/// The metrics of one (algorithm, preset, hidden) group.
+/// The metrics of one (env, algorithm, preset, hidden) group.
 #[derive(Debug, Clone, PartialEq)]
 pub struct GroupReport {
+    /// The env.
+    pub env: envs::EnvKind,
     /// Algorithm name.
     pub algo: String,
     /// Preset name.
@@ -110,7 +112,9 @@ pub fn group_report(runs: &[&RunLog], band: f64) -> anyhow::Result<GroupReport> 
         .iter()
         .filter_map(|r| r.best_eval_return_mean)
         .collect();
+    let floor = return_floor(first.env);
     Ok(GroupReport {
+        env: first.env,
         algo: first.algo.clone(),
         preset: first.preset.clone(),
         hidden: first.hidden,
@@ -119,8 +123,8 @@ pub fn group_report(runs: &[&RunLog], band: f64) -> anyhow::Result<GroupReport> 
         episodes,
         mean_reward,
         max_reward,
-        rise_time: rise_time(&curve),
-        settling_time: settling_time(&curve, band),
+        rise_time: rise_time(&curve, floor),
+        settling_time: settling_time(&curve, band, floor),
         solved_runs: runs.iter().filter(|r| r.solved_episode.is_some()).count(),
         solved_episode_median: median_with_unsolved(
             &runs.iter().map(|r| r.solved_episode).collect::<Vec<_>>(),
@@ -140,6 +144,12 @@ pub fn group_report(runs: &[&RunLog], band: f64) -> anyhow::Result<GroupReport> 
         curve_low,
         curve_high,
     })
+}
+
+/// The lowest return `env` has, or 0 if that is higher: the level rise and settling times are
+/// measured from (CartPole's 0 keeps the chapter's definitions; Acrobot −500, MountainCar −200).
+pub fn return_floor(env: envs::EnvKind) -> f64 {
+    f64::from(env.return_range().0).min(0.0)
 }
 
 fn algo_rank(algo: &str) -> usize {
@@ -165,8 +175,11 @@ fn check_group(runs: &[&RunLog]) -> anyhow::Result<()> {
         return Ok(());
     };
     let what = format!(
-        "{} ({} preset, hidden {})",
-        first.algo, first.preset, first.hidden
+        "{} on {} ({} preset, hidden {})",
+        first.algo,
+        first.env.gym_id(),
+        first.preset,
+        first.hidden
     );
     let list = |runs: &[&RunLog], describe: &dyn Fn(&RunLog) -> String| {
         runs.iter()
@@ -206,13 +219,19 @@ fn check_group(runs: &[&RunLog]) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Groups runs by (algorithm, preset, hidden), in the chapter's order; a group whose runs cannot
-/// make one row is refused ([`check_group`]).
+/// Groups runs by (env, algorithm, preset, hidden), in the chapter's order within an env; a
+/// group whose runs cannot make one row is refused ([`check_group`]).
 pub fn group_runs(runs: &[RunLog], band: f64) -> anyhow::Result<Vec<GroupReport>> {
-    let mut groups: BTreeMap<(usize, String, String, usize), Vec<&RunLog>> = BTreeMap::new();
+    type Key = (usize, usize, String, String, usize);
+    let mut groups: BTreeMap<Key, Vec<&RunLog>> = BTreeMap::new();
     for run in runs {
+        let env_rank = envs::EnvKind::ALL
+            .iter()
+            .position(|&e| e == run.env)
+            .unwrap_or(0);
         groups
             .entry((
+                env_rank,
                 algo_rank(&run.algo),
                 run.algo.clone(),
                 run.preset.clone(),
@@ -267,6 +286,7 @@ mod eval_curve_tests {
     fn the_latest_evaluation_is_held_and_averaged_over_runs() {
         let run = |evaluations: Vec<(u64, f64)>| RunLog {
             dir: std::path::PathBuf::new(),
+            env: envs::EnvKind::CartPole,
             algo: "a2c".into(),
             preset: "tuned".into(),
             hidden: 32,

@@ -22,7 +22,7 @@ use std::path::{Path, PathBuf};
 use anyhow::Context;
 
 pub use crate::figures::figures;
-pub use crate::groups::{ALGOS, GroupReport, group_report, group_runs, paper_name};
+pub use crate::groups::{ALGOS, GroupReport, group_report, group_runs, paper_name, return_floor};
 pub use crate::load::{RunLog, load_run};
 pub use crate::table::{PAPER_TABLE, curves_csv, table_csv, table_md};
 
@@ -54,6 +54,7 @@ mod tests {
     fn run(algo: &str, hidden: usize, seed: u64, returns: Vec<f64>) -> RunLog {
         RunLog {
             dir: PathBuf::from(format!("{algo}-{seed}")),
+            env: envs::EnvKind::CartPole,
             algo: algo.to_owned(),
             preset: "paper".to_owned(),
             hidden,
@@ -137,6 +138,43 @@ mod tests {
     }
 
     #[test]
+    fn another_env_gets_its_own_rows_figures_and_axis() {
+        // An Acrobot run climbing from -500 to -100, beside a CartPole run of the same algorithm.
+        let climb: Vec<f64> = (0..200)
+            .map(|i| (-500.0 + 4.0 * i as f64).min(-100.0))
+            .collect();
+        let acrobot = RunLog {
+            env: envs::EnvKind::Acrobot,
+            ..run("dqn", 32, 0, climb)
+        };
+        let runs = vec![run("dqn", 32, 0, ramp(500)), acrobot];
+        let groups = group_runs(&runs, DEFAULT_BAND).expect("two rows, one per env");
+        assert_eq!(groups.len(), 2);
+        let g = groups
+            .iter()
+            .find(|g| g.env == envs::EnvKind::Acrobot)
+            .expect("the Acrobot row");
+        // Measured from the floor of -500: 10 % is -460 (episode 10), 90 % is -140 (episode 90).
+        assert_eq!(g.rise_time, Some(80));
+        assert!(!g.follows_the_chapter);
+        let md = table_md(&groups);
+        assert!(
+            md.contains("| DQN (Acrobot-v1) | 32 | paper | 1 | – / "),
+            "{md}"
+        );
+        assert!(table_csv(&groups).contains("\nacrobot,dqn,paper,32,1,200,"));
+        let figs = figures(&groups);
+        let (stem, chart) = figs
+            .iter()
+            .find(|(stem, _)| stem.ends_with("_acrobot"))
+            .expect("an Acrobot figure");
+        assert_eq!(stem, "fig_10_7_value_based_paper_acrobot");
+        assert_eq!((chart.y_min, chart.y_max), (-500.0, 0.0));
+        assert_eq!(chart.reference.as_ref().map(|r| r.0), Some(-100.0));
+        assert!(chart.title.starts_with("Acrobot-v1: "), "{}", chart.title);
+    }
+
+    #[test]
     fn groups_tables_and_figures() {
         let runs = vec![
             run("ddqn", 32, 0, ramp(500)),
@@ -154,14 +192,14 @@ mod tests {
             csv.lines()
                 .nth(1)
                 .expect("row")
-                .starts_with("ddqn,paper,32,2,500,")
+                .starts_with("cartpole,ddqn,paper,32,2,500,")
         );
         let md = table_md(&groups);
         assert!(md.contains("| DDQN | 32 | paper | 2 | 207.12 / "), "{md}");
         // A 200-episode run is not the chapter's protocol: no chapter numbers beside it.
         assert!(md.contains("| A2C | 64 | paper | 1 | – / 20.00 |"), "{md}");
         assert!(
-            md.contains("Not beside the chapter's numbers (its protocol is 500 episodes, no early stop): A2C hidden 64 (200 episodes)."),
+            md.contains("Not beside the chapter's numbers (its protocol is CartPole, 500 episodes, no early stop): A2C hidden 64 (200 episodes)."),
             "{md}"
         );
         let figs = figures(&groups);

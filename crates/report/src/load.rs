@@ -10,6 +10,8 @@ use anyhow::Context;
 pub struct RunLog {
     /// Where it was read from.
     pub dir: PathBuf,
+    /// The env it trained on.
+    pub env: envs::EnvKind,
     /// Algorithm name.
     pub algo: String,
     /// Preset name.
@@ -47,9 +49,10 @@ pub struct RunLog {
 }
 
 impl RunLog {
-    /// True when the run follows the chapter's protocol: 500 episodes, no early stop.
+    /// True when the run follows the chapter's protocol: CartPole, 500 episodes, no early stop.
     pub fn follows_the_chapter(&self) -> bool {
-        self.returns.len() == CHAPTER_EPISODES
+        self.env == envs::EnvKind::CartPole
+            && self.returns.len() == CHAPTER_EPISODES
             && !self.stopped_early
             && !self.until_solved
             && self.stop_on_eval.is_none()
@@ -100,9 +103,12 @@ pub fn load_run(dir: &Path) -> anyhow::Result<RunLog> {
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => Vec::new(),
         Err(e) => return Err(e).with_context(|| format!("cannot read {}", eval_path.display())),
     };
+    let env = envs::EnvKind::parse(&summary.env)
+        .with_context(|| format!("{} names an env this build has not", summary_path.display()))?;
     Ok(RunLog {
         evaluations,
         dir: dir.to_owned(),
+        env,
         algo: summary.algo,
         preset: summary.preset,
         hidden: summary.hidden,

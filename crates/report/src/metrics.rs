@@ -12,6 +12,10 @@
 //! - **settling time**: the first episode index from which the curve stays within `± band · y_ss`
 //!   of `y_ss` to the end (undefined when even the last point is outside).
 //!
+//! Levels are measured above the env's floor, the lowest return it has (`y - floor`): CartPole's
+//! is 0, so these are the chapter's definitions there; Acrobot's (−500) and MountainCar's (−200)
+//! make "10 % of the way up" mean the same on envs whose returns are negative.
+//!
 //! Episode indices are 0-based, so a settling time of 80 means the curve was inside the band from
 //! the 81st episode on.
 
@@ -53,22 +57,29 @@ pub fn steady_state(curve: &[f64]) -> Option<f64> {
     Some(tail.iter().sum::<f64>() / tail.len() as f64)
 }
 
-/// Rise time of a smoothed curve (10 % to 90 % of the steady state), in episodes.
-pub fn rise_time(curve: &[f64]) -> Option<usize> {
-    let y_ss = steady_state(curve)?;
+/// Rise time of a smoothed curve (10 % to 90 % of the way from `floor` to the steady state), in
+/// episodes.
+pub fn rise_time(curve: &[f64], floor: f64) -> Option<usize> {
+    let y_ss = steady_state(curve)? - floor;
     if y_ss <= 0.0 {
         return None;
     }
-    let first = |level: f64| curve.iter().position(|&c| c >= level);
+    let first = |level: f64| curve.iter().position(|&c| c - floor >= level);
     let low = first(0.1 * y_ss)?;
     let high = first(0.9 * y_ss)?;
     Some(high.saturating_sub(low))
 }
 
-/// Settling time of a smoothed curve: first index from which it stays within the band.
-pub fn settling_time(curve: &[f64], band: f64) -> Option<usize> {
+/// Settling time of a smoothed curve: first index from which it stays within the band (a
+/// fraction of the steady state's height above `floor`).
+pub fn settling_time(curve: &[f64], band: f64, floor: f64) -> Option<usize> {
     let y_ss = steady_state(curve)?;
-    let tolerance = band * y_ss.abs();
+    // A curve that never left the floor has settled nowhere: a band of zero height around it
+    // would call it settled from the start.
+    if y_ss <= floor {
+        return None;
+    }
+    let tolerance = band * (y_ss - floor);
     let inside = |c: f64| (c - y_ss).abs() <= tolerance;
     if !inside(*curve.last()?) {
         return None;
@@ -171,10 +182,10 @@ mod tests {
         let curve = trailing_mean(&raw, SMOOTHING);
         assert_eq!(steady_state(&curve), Some(500.0));
         // The smoothed step crosses 50 at index 100 (one tenth in) and 450 at index 108.
-        assert_eq!(rise_time(&curve), Some(8));
+        assert_eq!(rise_time(&curve, 0.0), Some(8));
         // Within ±5 % (475..525) from index 108 (mean of nine 500s and one 0 = 450: outside) on:
         // index 108 has 9/10 of the window at 500 = 450, index 109 is 500.
-        assert_eq!(settling_time(&curve, 0.05), Some(109));
+        assert_eq!(settling_time(&curve, 0.05, 0.0), Some(109));
     }
 
     #[test]
@@ -184,9 +195,29 @@ mod tests {
         let y_ss = steady_state(&raw).expect("defined");
         assert_eq!(y_ss, 500.0);
         // Reaches 50 at index 20, 450 at index 180.
-        assert_eq!(rise_time(&raw), Some(160));
+        assert_eq!(rise_time(&raw, 0.0), Some(160));
         // Inside 475..525 from 475 / 2.5 = 190 on.
-        assert_eq!(settling_time(&raw, 0.05), Some(190));
+        assert_eq!(settling_time(&raw, 0.05, 0.0), Some(190));
+    }
+
+    #[test]
+    fn levels_are_measured_above_the_floor() {
+        // Acrobot-like: from the floor of -500 to a plateau of -100, a ramp over 200 episodes.
+        // The same ramp as the one from 0 to 400: the same rise and settling.
+        let raw: Vec<f64> = (0..400).map(|i| (i as f64 * 2.0).min(400.0)).collect();
+        let shifted: Vec<f64> = raw.iter().map(|v| v - 500.0).collect();
+        assert_eq!(rise_time(&raw, 0.0), Some(160));
+        assert_eq!(rise_time(&shifted, -500.0), rise_time(&raw, 0.0));
+        assert_eq!(
+            settling_time(&shifted, 0.05, -500.0),
+            settling_time(&raw, 0.05, 0.0)
+        );
+        // Measured from 0, a curve below zero has no rise.
+        assert_eq!(rise_time(&shifted, 0.0), None);
+        // A curve that never leaves the floor (MountainCar's -200 every episode) neither rises
+        // nor settles.
+        assert_eq!(rise_time(&[-200.0; 100], -200.0), None);
+        assert_eq!(settling_time(&[-200.0; 100], 0.05, -200.0), None);
     }
 
     #[test]
@@ -196,21 +227,21 @@ mod tests {
             .map(|i| if i % 2 == 0 { 450.0 } else { 550.0 })
             .collect();
         assert_eq!(steady_state(&raw), Some(500.0));
-        assert_eq!(settling_time(&raw, 0.05), None);
-        assert_eq!(settling_time(&raw, 0.10), Some(0));
+        assert_eq!(settling_time(&raw, 0.05, 0.0), None);
+        assert_eq!(settling_time(&raw, 0.10, 0.0), Some(0));
         // Smoothing averages the noise away after the first point (450 alone is outside).
         let smoothed = trailing_mean(&raw, SMOOTHING);
-        assert_eq!(settling_time(&smoothed, 0.05), Some(1));
+        assert_eq!(settling_time(&smoothed, 0.05, 0.0), Some(1));
     }
 
     #[test]
     fn a_curve_that_never_settles() {
         // Keeps growing: the last point is outside ±5 % of the tail mean? Exponential growth.
         let raw: Vec<f64> = (0..300).map(|i| 1.05f64.powi(i / 4)).collect();
-        assert_eq!(settling_time(&raw, 0.05), None);
+        assert_eq!(settling_time(&raw, 0.05, 0.0), None);
         // A curve at zero has no rise.
-        assert_eq!(rise_time(&[0.0; 100]), None);
-        assert_eq!(rise_time(&[]), None);
+        assert_eq!(rise_time(&[0.0; 100], 0.0), None);
+        assert_eq!(rise_time(&[], 0.0), None);
     }
 
     #[test]

@@ -30,6 +30,8 @@ pub struct Chart {
     pub x_label: String,
     /// y-axis label.
     pub y_label: String,
+    /// Bottom of the y axis (0 for CartPole; below zero for envs whose returns are).
+    pub y_min: f64,
     /// Top of the y axis.
     pub y_max: f64,
     /// A horizontal reference line (value, label), e.g. the solved threshold.
@@ -61,6 +63,7 @@ const BOTTOM: f64 = 70.0;
 
 struct Frame {
     x_max: f64,
+    y_min: f64,
     y_max: f64,
 }
 
@@ -76,7 +79,8 @@ impl Frame {
         Self {
             // The axis ends at the episode count, so a 500-episode run shows its 500 tick.
             x_max: n as f64,
-            y_max: chart.y_max.max(1.0),
+            y_min: chart.y_min,
+            y_max: chart.y_max.max(chart.y_min + 1.0),
         }
     }
 
@@ -85,8 +89,8 @@ impl Frame {
     }
 
     fn y(&self, v: f64) -> f64 {
-        let v = v.clamp(0.0, self.y_max);
-        HEIGHT - BOTTOM - v / self.y_max * (HEIGHT - TOP - BOTTOM)
+        let v = v.clamp(self.y_min, self.y_max);
+        HEIGHT - BOTTOM - (v - self.y_min) / (self.y_max - self.y_min) * (HEIGHT - TOP - BOTTOM)
     }
 
     fn x_ticks(&self) -> Vec<f64> {
@@ -98,9 +102,10 @@ impl Frame {
     }
 
     fn y_ticks(&self) -> Vec<f64> {
-        let step = nice_step(self.y_max, 6);
+        let step = nice_step(self.y_max - self.y_min, 6);
+        let first = (self.y_min / step).ceil() * step;
         (0..)
-            .map(|k| k as f64 * step)
+            .map(|k| first + k as f64 * step)
             .take_while(|&t| t <= self.y_max + 1e-9)
             .collect()
     }
@@ -438,6 +443,7 @@ mod tests {
             title: "Test <chart>".to_owned(),
             x_label: "episode".to_owned(),
             y_label: "return".to_owned(),
+            y_min: 0.0,
             y_max: 500.0,
             reference: Some((475.0, "solved (475)".to_owned())),
             series: vec![Series {
@@ -479,5 +485,20 @@ mod tests {
             })
             .count();
         assert!(grey > 60, "a dashed line at 475: {grey} grey pixels");
+    }
+
+    #[test]
+    fn an_axis_below_zero_maps_its_ends_and_ticks_inside() {
+        let c = Chart {
+            y_min: -500.0,
+            y_max: 0.0,
+            ..chart()
+        };
+        let f = Frame::of(&c);
+        assert_eq!(f.y(-500.0), HEIGHT - BOTTOM);
+        assert_eq!(f.y(0.0), TOP);
+        let ticks = f.y_ticks();
+        assert_eq!(ticks.first(), Some(&-500.0));
+        assert_eq!(ticks.last(), Some(&0.0));
     }
 }

@@ -42,12 +42,13 @@ fn opt_usize(v: Option<usize>) -> String {
 /// `table.csv`.
 pub fn table_csv(groups: &[GroupReport]) -> String {
     let mut s = String::from(
-        "algo,preset,hidden,seeds,episodes,mean_reward,max_reward,rise_time,settling_time,solved_episode_median,solved_env_steps_median,solved_wall_s_median,eval_return_median,best_eval_return_median\n",
+        "env,algo,preset,hidden,seeds,episodes,mean_reward,max_reward,rise_time,settling_time,solved_episode_median,solved_env_steps_median,solved_wall_s_median,eval_return_median,best_eval_return_median\n",
     );
     for g in groups {
         let _ = writeln!(
             s,
-            "{},{},{},{},{},{:.2},{:.0},{},{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{:.2},{:.0},{},{},{},{},{},{},{}",
+            g.env,
             g.algo,
             g.preset,
             g.hidden,
@@ -95,10 +96,14 @@ pub fn table_md(groups: &[GroupReport]) -> String {
             },
         );
         let dash = |v: String| if v.is_empty() { "–".to_owned() } else { v };
+        let method = if g.env == envs::EnvKind::CartPole {
+            paper_name(&g.algo).to_owned()
+        } else {
+            format!("{} ({})", paper_name(&g.algo), g.env.gym_id())
+        };
         let _ = writeln!(
             s,
-            "| {} | {} | {} | {} | {pm} / {:.2} | {:.1} [{:.1}, {:.1}] | {px} / {:.0} | {pr} / {} | {ps} / {} | {}/{} | {} | {} / {} |",
-            paper_name(&g.algo),
+            "| {method} | {} | {} | {} | {pm} / {:.2} | {:.1} [{:.1}, {:.1}] | {px} / {:.0} | {pr} / {} | {ps} / {} | {}/{} | {} | {} / {} |",
             g.hidden,
             g.preset,
             g.seeds,
@@ -117,12 +122,12 @@ pub fn table_md(groups: &[GroupReport]) -> String {
         );
     }
     s.push_str(&format!(
-        "\nMean reward: mean of all episode returns over all episodes and seeds. Curves: mean over seeds per episode, {SMOOTHING}-episode trailing mean. Rise time: episodes from 10 % to 90 % of the steady state (mean of the curve's last 50 points). Settling time: first episode from which the curve stays within ±{:.0} % of the steady state. Solved: trailing 10-episode mean return ≥ 475; the median counts unsolved runs as never. Greedy return: each run's params evaluated greedily on its final episodes (100 fresh ones), the final params and the best of its evaluations during training.\n",
+        "\nMean reward: mean of all episode returns over all episodes and seeds. Curves: mean over seeds per episode, {SMOOTHING}-episode trailing mean. Rise time: episodes from 10 % to 90 % of the steady state (mean of the curve's last 50 points), measured above the env's lowest return (CartPole 0, Acrobot −500, MountainCar −200). Settling time: first episode from which the curve stays within ±{:.0} % of the steady state (of its height above that floor). Solved: trailing 10-episode mean return at the env's threshold (CartPole ≥ 475, Acrobot ≥ −100, MountainCar ≥ −110); the median counts unsolved runs as never. Greedy return: each run's params evaluated greedily on its final episodes (100 fresh ones), the final params and the best of its evaluations during training.\n",
         DEFAULT_BAND * 100.0
     ));
     let apart: Vec<String> = groups
         .iter()
-        .filter(|g| !g.follows_the_chapter)
+        .filter(|g| !g.follows_the_chapter && g.env == envs::EnvKind::CartPole)
         .map(|g| {
             format!(
                 "{} hidden {} ({} episodes)",
@@ -135,7 +140,7 @@ pub fn table_md(groups: &[GroupReport]) -> String {
     if !apart.is_empty() {
         let _ = writeln!(
             s,
-            "\nNot beside the chapter's numbers (its protocol is {CHAPTER_EPISODES} episodes, no early stop): {}.",
+            "\nNot beside the chapter's numbers (its protocol is CartPole, {CHAPTER_EPISODES} episodes, no early stop): {}.",
             apart.join(", ")
         );
     }
@@ -144,13 +149,13 @@ pub fn table_md(groups: &[GroupReport]) -> String {
 
 /// `curves.csv`: the smoothed mean curve and its min–max band per group.
 pub fn curves_csv(groups: &[GroupReport]) -> String {
-    let mut s = String::from("algo,preset,hidden,episode,mean,low,high\n");
+    let mut s = String::from("env,algo,preset,hidden,episode,mean,low,high\n");
     for g in groups {
         for i in 0..g.curve.len() {
             let _ = writeln!(
                 s,
-                "{},{},{},{i},{:.3},{:.3},{:.3}",
-                g.algo, g.preset, g.hidden, g.curve[i], g.curve_low[i], g.curve_high[i]
+                "{},{},{},{},{i},{:.3},{:.3},{:.3}",
+                g.env, g.algo, g.preset, g.hidden, g.curve[i], g.curve_low[i], g.curve_high[i]
             );
         }
     }

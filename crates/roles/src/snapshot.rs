@@ -97,6 +97,16 @@ impl Policy {
         };
         let config = run_dir.read_config()?;
         let snapshot = read(&path)?;
+        let (inputs, env) = (snapshot.net_spec.n_inputs, config.env);
+        if inputs != env.obs_dim() {
+            bail!(
+                "snapshot {} holds a network of {inputs} inputs, and {} is a run of {}, whose observations have {} values: the snapshot is of another env's run",
+                path.display(),
+                run_dir.config_path().display(),
+                env.gym_id(),
+                env.obs_dim()
+            );
+        }
         if snapshot.config_hash != config.config_hash() {
             bail!(
                 "snapshot {} was made by another config than {}",
@@ -205,5 +215,23 @@ mod tests {
             let message = format!("{:#}", read(&path).expect_err(needle));
             assert!(message.contains(needle), "{needle}: {message}");
         }
+    }
+
+    #[test]
+    fn a_snapshot_of_another_envs_run_is_refused_naming_both() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let run_dir = crate::run_dir::RunDir::create_new(&dir.path().join("run")).expect("run dir");
+        let acrobot =
+            rl::presets::preset_for(envs::EnvKind::Acrobot, Algo::Ddqn, Preset::Tuned, 24);
+        run_dir.write_config(&acrobot).expect("config");
+        let path = run_dir.path().join("snapshot.bin");
+        write(&path, &sample()).expect("a CartPole snapshot");
+        let message = format!("{:#}", Policy::load(&path, false).expect_err("another env"));
+        assert!(
+            message.contains("4 inputs")
+                && message.contains("Acrobot-v1")
+                && message.contains("6 values"),
+            "{message}"
+        );
     }
 }
