@@ -137,13 +137,7 @@ pub fn render(
         );
     }
     let policy = Policy::load(target, final_params)?;
-    if policy.config.env != envs::EnvKind::CartPole {
-        bail!(
-            "{} trained on {}: render draws CartPole-v1 episodes only, so far",
-            target.display(),
-            policy.config.env.gym_id()
-        );
-    }
+    let env_kind = policy.config.env;
     let mut player = rl::eval::GreedyEvaluator::with_seed(&policy.config, opts.seed);
     // Reset with the seed (as `env.reset(seed=...)`); the next episodes continue its stream.
     let mut env = policy.config.env.single(opts.seed);
@@ -160,8 +154,9 @@ pub fn render(
             opts.max_steps,
             |state, action, total| {
                 frames.push(report::episode::Frame {
-                    x: state[0],
-                    theta: state[2],
+                    // Proven invariant: the env's own state has its env's components.
+                    scene: report::episode::Scene::of(env_kind, state)
+                        .expect("an env's state has its components"),
                     step: frames.len() as u32,
                     total,
                     action,
@@ -170,10 +165,10 @@ pub fn render(
         );
         summary.push(format!(
             "{total} ({})",
-            if terminated {
-                "terminated"
-            } else {
-                "not terminated"
+            match (terminated, env_kind) {
+                (true, envs::EnvKind::CartPole) => "terminated",
+                (true, _) => "reached the goal",
+                (false, _) => "not terminated",
             }
         ));
         episodes.push((frames, terminated));
@@ -189,8 +184,14 @@ pub fn render(
     let bytes = report::episode::gif(&episodes, &title)?;
     write_new(out, &bytes)?;
     let frames: usize = episodes.iter().map(|(f, _)| f.len()).sum();
+    let rate = episodes
+        .first()
+        .and_then(|(f, _)| f.first())
+        .map_or(50.0, |f| f.scene.frames_per_second());
+    let rate = format!("{rate:.1}");
+    let rate = rate.trim_end_matches(".0");
     roles::say!(
-        "rendered {} episode{} of {} to {} ({frames} frames at 50 per second, {} bytes): returns {}",
+        "rendered {} episode{} of {} to {} ({frames} frames at {rate} per second, {} bytes): returns {}",
         opts.episodes,
         if opts.episodes == 1 { "" } else { "s" },
         provenance(&policy),

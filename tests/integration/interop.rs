@@ -119,24 +119,25 @@ fn tensorboard_reads_every_scalar_a_run_logs_for_both_backends() {
     assert!(!dir.join("tb").exists());
 }
 
-/// 1000 observations a policy meets: states of episodes played at random from seeded resets
-/// (every reachable region of the state space, the edges included).
-fn observations() -> Vec<[f32; 4]> {
-    let mut env = envs::Env::<envs::cartpole::CartPoleV1>::new(7);
+/// 1000 observations of `env` a policy meets: states of episodes played at random from seeded
+/// resets (every reachable region of the state space, CartPole's edges included).
+fn observations(env: envs::EnvKind) -> Vec<Vec<f32>> {
+    let mut game = env.single(7);
+    let n_actions = env.n_actions() as u8;
     let mut obs = Vec::with_capacity(1000);
     let mut action = 0u8;
-    let mut state = env.reset_unseeded();
+    let mut state = game.reset_unseeded();
     while obs.len() < 1000 {
-        obs.push(state);
-        // A cheap, deterministic, unbalanced choice: the runs reach the failure bounds.
+        obs.push(state.to_vec());
+        // A cheap, deterministic, unbalanced choice: CartPole's runs reach the failure bounds.
         action = if obs.len() % 7 < 4 {
             action
         } else {
-            1 - action
+            (action + 1) % n_actions
         };
-        let step = env.step(action);
+        let step = game.step(action);
         state = if step.done() {
-            env.reset_unseeded()
+            game.reset_unseeded()
         } else {
             step.obs
         };
@@ -147,17 +148,29 @@ fn observations() -> Vec<[f32; 4]> {
 #[test]
 fn an_exported_policy_acts_in_onnxruntime_as_it_does_in_fulcrum() {
     let root = tempfile::tempdir().expect("tempdir");
-    let obs = observations();
-    // A policy head with separate networks, a Q head on a trunk, a dueling head.
-    for algo in ["a2c", "dqn", "d3qn"] {
+    // A policy head with separate networks, a Q head on a trunk, a dueling head; and the other
+    // envs' widths (Acrobot: 6 inputs, 3 actions; MountainCar: 2 inputs).
+    let cases = [
+        ("a2c", envs::EnvKind::CartPole),
+        ("dqn", envs::EnvKind::CartPole),
+        ("d3qn", envs::EnvKind::CartPole),
+        ("a2c", envs::EnvKind::Acrobot),
+        ("dqn", envs::EnvKind::MountainCar),
+    ];
+    for (algo, env) in cases {
+        let obs = observations(env);
+        let algo_name = algo;
+        let algo = &*format!("{algo}-{env}");
         let dir = root.path().join(algo);
         train(
             &dir,
             &[
                 "--backend",
                 "local",
+                "--env",
+                env.name(),
                 "--algo",
-                algo,
+                algo_name,
                 "--episodes",
                 "20",
                 "--stop-on-eval",
@@ -182,6 +195,28 @@ fn an_exported_policy_acts_in_onnxruntime_as_it_does_in_fulcrum() {
                 text(&run.stderr)
             );
         }
+        // A picture of it, at the env's own frame rate.
+        let gif = root.path().join(format!("{algo}.gif"));
+        let run = fulcrum(&[
+            "render",
+            d,
+            "--out",
+            gif.to_str().expect("utf-8"),
+            "--max-steps",
+            "20",
+        ]);
+        assert!(run.status.success(), "{algo}: {}", text(&run.stderr));
+        assert_eq!(&fs::read(&gif).expect("the gif")[..6], b"GIF89a");
+        let rate = match env {
+            envs::EnvKind::CartPole => "50",
+            envs::EnvKind::Acrobot => "14.3",
+            envs::EnvKind::MountainCar => "33.3",
+        };
+        assert!(
+            text(&run.stdout).contains(&format!(" frames at {rate} per second")),
+            "{algo}: {}",
+            text(&run.stdout)
+        );
         // fulcrum's own forward pass of the same params, on every observation.
         let policy = roles::snapshot::Policy::load(&dir, false).expect("the best params");
         let net = nn::Network::new(policy.snapshot.net_spec.clone()).expect("net");

@@ -1,29 +1,127 @@
-//! Pictures of an episode: a cart-pole drawn frame by frame as an animated GIF, at CartPole's
-//! 50 frames per second (its `tau` is 0.02 s; a GIF counts delays in hundredths).
+//! Pictures of an episode: any env's states drawn frame by frame as an animated GIF, at the rate
+//! of Gymnasium's renderer (`render_fps`: CartPole 50, Acrobot 15, MountainCar 30 frames per
+//! second; a GIF counts delays in hundredths, so 50, 14.3 and 33.3).
 //!
-//! The scene is Gymnasium's `render_mode="rgb_array"` one: 600 × 400 pixels, the track 4.8 m
-//! wide (±2.4, where an episode terminates), 125 px per metre, a 50 × 30 px cart, a pole of
-//! 10 × 125 px (its full length, 1 m) hinged at the cart's top; with a caption of the step, the
-//! return so far and the action taken. The cart and the text are drawn without anti-aliasing in
-//! the palette's base colours; the pole and its axle are anti-aliased, and their edge pixels
-//! take the nearest of a few blends the palette holds, so the GIF needs no colour quantisation.
+//! Each scene is laid out as Gymnasium's `render_mode="rgb_array"` one, in a 600 × 400 frame:
+//! - CartPole: the track 4.8 m wide (±2.4, where an episode terminates), 125 px per metre, a
+//!   50 × 30 px cart, a pole of 10 × 125 px (its full length, 1 m) hinged at the cart's top;
+//! - Acrobot: two 1 m links from the fixed pivot (θ1 = θ2 = 0 hangs straight down), the line the
+//!   tip must rise above 1 m over the pivot, 2.2 m of room each way;
+//! - MountainCar: the hill `0.45 sin(3x) + 0.55` over x in [−1.2, 0.6], the flag at 0.5, a
+//!   40 × 20 px car tilted with the slope.
+//!
+//! With a caption of the step, the return so far and the action taken. Everything is drawn
+//! without anti-aliasing in the palette's base colours, but CartPole's pole and axle, whose edge
+//! pixels take the nearest of a few blends the palette holds: the GIF needs no colour
+//! quantisation.
 
-use tiny_skia::{Color, FillRule, Paint, PathBuilder, Pixmap, Rect, Transform};
+use tiny_skia::{Color, FillRule, LineCap, Paint, PathBuilder, Pixmap, Rect, Stroke, Transform};
 
 use crate::plot::draw_text;
+
+/// What a frame shows of an env's state.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Scene {
+    /// CartPole-v1.
+    CartPole {
+        /// Cart position (m).
+        x: f64,
+        /// Pole angle (rad, 0 upright, positive clockwise as Gymnasium draws it).
+        theta: f64,
+    },
+    /// Acrobot-v1.
+    Acrobot {
+        /// First link's angle from hanging down (rad).
+        theta1: f64,
+        /// Second link's angle relative to the first (rad).
+        theta2: f64,
+    },
+    /// MountainCar-v0.
+    MountainCar {
+        /// Position on the track (m).
+        position: f64,
+        /// Velocity (m per step).
+        velocity: f64,
+    },
+}
+
+impl Scene {
+    /// The scene of `env`'s float64 `state` (its components in Gymnasium's order); `None` when
+    /// the state has fewer components than the env's.
+    pub fn of(env: envs::EnvKind, state: &[f64]) -> Option<Self> {
+        Some(match env {
+            envs::EnvKind::CartPole => Scene::CartPole {
+                x: *state.first()?,
+                theta: *state.get(2)?,
+            },
+            envs::EnvKind::Acrobot => Scene::Acrobot {
+                theta1: *state.first()?,
+                theta2: *state.get(1)?,
+            },
+            envs::EnvKind::MountainCar => Scene::MountainCar {
+                position: *state.first()?,
+                velocity: *state.get(1)?,
+            },
+        })
+    }
+
+    /// Hundredths of a second per frame: the nearest to Gymnasium's `render_fps`.
+    fn delay(self) -> u16 {
+        match self {
+            Scene::CartPole { .. } => 2,
+            Scene::Acrobot { .. } => 7,
+            Scene::MountainCar { .. } => 3,
+        }
+    }
+
+    /// Frames a second of its GIF (50, 14.3, 33.3).
+    pub fn frames_per_second(self) -> f64 {
+        100.0 / f64::from(self.delay())
+    }
+
+    /// What action `a` does, for the caption.
+    fn action_label(self, a: u8) -> &'static str {
+        match (self, a) {
+            (Scene::CartPole { .. }, 0) => "push left",
+            (Scene::CartPole { .. }, _) => "push right",
+            (Scene::Acrobot { .. }, 0) => "torque -1",
+            (Scene::Acrobot { .. }, 1) => "torque 0",
+            (Scene::Acrobot { .. }, _) => "torque +1",
+            (Scene::MountainCar { .. }, 0) => "push left",
+            (Scene::MountainCar { .. }, 1) => "no push",
+            (Scene::MountainCar { .. }, _) => "push right",
+        }
+    }
+
+    /// The state, for the caption's second line.
+    fn describe(self) -> String {
+        match self {
+            Scene::CartPole { x, theta } => {
+                format!("x {x:+.3} m  theta {:+.2} deg", theta.to_degrees())
+            }
+            Scene::Acrobot { theta1, theta2 } => format!(
+                "theta1 {:+.1} deg  theta2 {:+.1} deg  tip {:+.2} m",
+                theta1.to_degrees(),
+                theta2.to_degrees(),
+                -theta1.cos() - (theta1 + theta2).cos()
+            ),
+            Scene::MountainCar { position, velocity } => {
+                format!("position {position:+.3}  velocity {velocity:+.4}")
+            }
+        }
+    }
+}
 
 /// One frame: the state drawn and what the caption says.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Frame {
-    /// Cart position (m).
-    pub x: f64,
-    /// Pole angle (rad, 0 upright, positive clockwise as Gymnasium draws it).
-    pub theta: f64,
+    /// The state drawn.
+    pub scene: Scene,
     /// Steps taken before this frame (0 at the reset).
     pub step: u32,
     /// Return so far.
     pub total: f32,
-    /// The action about to be taken (0 push left, 1 push right), none on the last frame.
+    /// The action about to be taken, none on the last frame.
     pub action: Option<u8>,
 }
 
@@ -33,18 +131,19 @@ pub const WIDTH: u32 = 600;
 pub const HEIGHT: u32 = 400;
 /// Pixels per metre: the 4.8 m track across the frame.
 const SCALE: f64 = WIDTH as f64 / 4.8;
-/// Hundredths of a second per frame: CartPole's 0.02 s step.
-const DELAY: u16 = 2;
-
 /// The palette: every colour a frame holds, by index.
-const PALETTE: [(u8, u8, u8); 6] = [
+const PALETTE: [(u8, u8, u8); 8] = [
     (255, 255, 255), // background
     (0, 0, 0),       // track, cart, text
     (202, 152, 101), // pole (Gymnasium's)
     (129, 132, 203), // axle (Gymnasium's)
     (150, 150, 150), // the termination bounds, the caption's second line
     (200, 40, 40),   // the last frame's note when the episode terminated
+    (0, 204, 204),   // Acrobot's links (Gymnasium's)
+    (204, 204, 0),   // Acrobot's joints, MountainCar's flag (Gymnasium's)
 ];
+const LINK: usize = 6;
+const JOINT: usize = 7;
 
 /// Blends between each anti-aliased shape's colour and what it is drawn over.
 const BLENDS: usize = 7;
@@ -89,29 +188,194 @@ fn rect(pixmap: &mut Pixmap, x: f64, y: f64, w: f64, h: f64, index: usize) {
     }
 }
 
-/// Draws `frame` of an episode of `total_steps` steps, titled `title`.
+/// Fills the polygon through `points` (pixels) without anti-aliasing.
+fn polygon(pixmap: &mut Pixmap, points: &[(f64, f64)], index: usize) {
+    let mut pb = PathBuilder::new();
+    for (k, &(x, y)) in points.iter().enumerate() {
+        if k == 0 {
+            pb.move_to(x as f32, y as f32);
+        } else {
+            pb.line_to(x as f32, y as f32);
+        }
+    }
+    pb.close();
+    if let Some(path) = pb.finish() {
+        pixmap.fill_path(
+            &path,
+            &paint(index),
+            FillRule::Winding,
+            Transform::identity(),
+            None,
+        );
+    }
+}
+
+/// Strokes the polyline through `points` (pixels), `width` wide with round ends, without
+/// anti-aliasing.
+fn polyline(pixmap: &mut Pixmap, points: &[(f64, f64)], width: f64, index: usize) {
+    let mut pb = PathBuilder::new();
+    for (k, &(x, y)) in points.iter().enumerate() {
+        if k == 0 {
+            pb.move_to(x as f32, y as f32);
+        } else {
+            pb.line_to(x as f32, y as f32);
+        }
+    }
+    if let Some(path) = pb.finish() {
+        let stroke = Stroke {
+            width: width as f32,
+            line_cap: LineCap::Round,
+            ..Stroke::default()
+        };
+        pixmap.stroke_path(&path, &paint(index), &stroke, Transform::identity(), None);
+    }
+}
+
+/// A disc of `radius` pixels at `(x, y)`, without anti-aliasing.
+fn disc(pixmap: &mut Pixmap, (x, y): (f64, f64), radius: f64, index: usize) {
+    if let Some(circle) = PathBuilder::from_circle(x as f32, y as f32, radius as f32) {
+        pixmap.fill_path(
+            &circle,
+            &paint(index),
+            FillRule::Winding,
+            Transform::identity(),
+            None,
+        );
+    }
+}
+
+/// Draws `frame` of an episode titled `title` (`terminated_at`: the steps of an episode that
+/// terminated).
 fn draw(frame: &Frame, title: &str, terminated_at: Option<u32>) -> anyhow::Result<Pixmap> {
     let mut pixmap = Pixmap::new(WIDTH, HEIGHT).ok_or_else(|| anyhow::anyhow!("no pixmap"))?;
     pixmap.fill(color(0));
+    match frame.scene {
+        Scene::CartPole { x, theta } => draw_cart_pole(&mut pixmap, x, theta),
+        Scene::Acrobot { theta1, theta2 } => draw_acrobot(&mut pixmap, theta1, theta2),
+        Scene::MountainCar { position, .. } => draw_mountain_car(&mut pixmap, position),
+    }
+    let h = f64::from(HEIGHT);
+    draw_text(&mut pixmap, title, 12.0, 22.0, 1.5, color(1));
+    let action = frame.action.map_or_else(String::new, |a| {
+        format!("  {}", frame.scene.action_label(a))
+    });
+    let caption = format!("step {:3}  return {:5.1}{action}", frame.step, frame.total);
+    draw_text(&mut pixmap, &caption, 12.0, 46.0, 1.5, color(1));
+    draw_text(
+        &mut pixmap,
+        &frame.scene.describe(),
+        12.0,
+        66.0,
+        1.0,
+        color(4),
+    );
+    if frame.action.is_none() {
+        let (note, index) = match (terminated_at, frame.scene) {
+            (Some(step), Scene::CartPole { .. }) => (format!("terminated after {step} steps"), 5),
+            // Acrobot and MountainCar terminate by reaching their goal.
+            (Some(step), _) => (format!("reached the goal after {step} steps"), 1),
+            (None, _) => (format!("{} steps: the time limit", frame.step), 1),
+        };
+        draw_text(&mut pixmap, &note, 12.0, h - 40.0, 1.5, color(index));
+    }
+    Ok(pixmap)
+}
+
+/// Pixels per metre of the Acrobot scene: 2.2 m from the pivot to the frame's top and bottom.
+const ACROBOT_SCALE: f64 = HEIGHT as f64 / 4.4;
+
+/// The Acrobot scene: the pivot at the frame's centre, the line the tip must rise above, the
+/// two links and their joints.
+fn draw_acrobot(pixmap: &mut Pixmap, theta1: f64, theta2: f64) {
+    let (w, h) = (f64::from(WIDTH), f64::from(HEIGHT));
+    let pivot = (w / 2.0, h / 2.0);
+    // Metres from the pivot (y up) to pixels (y down).
+    let at = |x: f64, y: f64| (pivot.0 + x * ACROBOT_SCALE, pivot.1 - y * ACROBOT_SCALE);
+    let goal = pivot.1 - ACROBOT_SCALE;
+    rect(
+        pixmap,
+        pivot.0 - 2.2 * ACROBOT_SCALE,
+        goal,
+        4.4 * ACROBOT_SCALE,
+        1.0,
+        1,
+    );
+    let elbow = (theta1.sin(), -theta1.cos());
+    let tip = (
+        elbow.0 + (theta1 + theta2).sin(),
+        elbow.1 - (theta1 + theta2).cos(),
+    );
+    let points = [at(0.0, 0.0), at(elbow.0, elbow.1), at(tip.0, tip.1)];
+    polyline(pixmap, &points, 0.1 * ACROBOT_SCALE, LINK);
+    for &p in &points[..2] {
+        disc(pixmap, p, 0.1 * ACROBOT_SCALE / 1.5, JOINT);
+    }
+}
+
+/// MountainCar's track: x in [−1.2, 0.6] across the frame.
+const CAR_MIN_X: f64 = -1.2;
+/// Pixels per unit of MountainCar's track.
+const CAR_SCALE: f64 = WIDTH as f64 / 1.8;
+
+/// The hill's height at `x`.
+fn hill(x: f64) -> f64 {
+    (3.0 * x).sin() * 0.45 + 0.55
+}
+
+/// The MountainCar scene: the hill, the flag at 0.5, the car tilted with the slope.
+fn draw_mountain_car(pixmap: &mut Pixmap, position: f64) {
+    let h = f64::from(HEIGHT);
+    // Track units to pixels, height 0 at the frame's bottom edge, as Gymnasium draws it.
+    let at = |x: f64, y: f64| ((x - CAR_MIN_X) * CAR_SCALE, h - y * CAR_SCALE);
+    let track: Vec<(f64, f64)> = (0..=100)
+        .map(|k| {
+            let x = CAR_MIN_X + 1.8 * f64::from(k) / 100.0;
+            at(x, hill(x))
+        })
+        .collect();
+    polyline(pixmap, &track, 2.0, 1);
+    let (fx, fy) = at(0.5, hill(0.5));
+    rect(pixmap, fx, fy - 50.0, 2.0, 50.0, 1);
+    polygon(
+        pixmap,
+        &[
+            (fx + 2.0, fy - 50.0),
+            (fx + 2.0, fy - 40.0),
+            (fx + 27.0, fy - 45.0),
+        ],
+        JOINT,
+    );
+    // The car: 40 × 20 px, 10 px above the track, turned by the slope's angle (Gymnasium's
+    // `cos(3 x)`); `(along, up)` in pixels of the car's own frame, up away from the track.
+    let (cx, cy) = at(position, hill(position));
+    let (sin, cos) = (3.0 * position).cos().sin_cos();
+    let turn = |along: f64, up: f64| (cx + along * cos - up * sin, cy - (along * sin + up * cos));
+    let body = [
+        turn(-20.0, 10.0),
+        turn(20.0, 10.0),
+        turn(20.0, 30.0),
+        turn(-20.0, 30.0),
+    ];
+    polygon(pixmap, &body, 1);
+    for along in [-10.0, 10.0] {
+        disc(pixmap, turn(along, 6.0), 5.0, 4);
+    }
+}
+
+/// The CartPole scene.
+fn draw_cart_pole(pixmap: &mut Pixmap, x: f64, theta: f64) {
     let (w, h) = (f64::from(WIDTH), f64::from(HEIGHT));
     // Gymnasium draws the cart's top at 100 px above the bottom (its y axis points up).
     let track_y = h - 100.0;
-    rect(&mut pixmap, 0.0, track_y, w, 1.0, 1);
+    rect(pixmap, 0.0, track_y, w, 1.0, 1);
     for bound in [-2.4, 2.4] {
         let bx = w / 2.0 + bound * SCALE;
-        rect(
-            &mut pixmap,
-            bx.clamp(0.0, w - 2.0),
-            track_y - 60.0,
-            2.0,
-            70.0,
-            4,
-        );
+        rect(pixmap, bx.clamp(0.0, w - 2.0), track_y - 60.0, 2.0, 70.0, 4);
     }
-    let cart_x = w / 2.0 + frame.x * SCALE;
+    let cart_x = w / 2.0 + x * SCALE;
     let (cart_w, cart_h) = (50.0, 30.0);
     rect(
-        &mut pixmap,
+        pixmap,
         cart_x - cart_w / 2.0,
         track_y - cart_h / 2.0,
         cart_w,
@@ -121,7 +385,7 @@ fn draw(frame: &Frame, title: &str, terminated_at: Option<u32>) -> anyhow::Resul
     // The pole: a 10 px wide, 125 px long bar from the axle, turned by theta.
     let axle_y = track_y - cart_h / 4.0;
     let (pole_w, pole_len) = (10.0, SCALE);
-    let (sin, cos) = frame.theta.sin_cos();
+    let (sin, cos) = theta.sin_cos();
     let corners = [
         (-pole_w / 2.0, 0.0),
         (pole_w / 2.0, 0.0),
@@ -158,34 +422,6 @@ fn draw(frame: &Frame, title: &str, terminated_at: Option<u32>) -> anyhow::Resul
             None,
         );
     }
-    draw_text(&mut pixmap, title, 12.0, 22.0, 1.5, color(1));
-    let action = match frame.action {
-        Some(0) => "  push left",
-        Some(_) => "  push right",
-        None => "",
-    };
-    let caption = format!("step {:3}  return {:5.1}{action}", frame.step, frame.total);
-    draw_text(&mut pixmap, &caption, 12.0, 46.0, 1.5, color(1));
-    draw_text(
-        &mut pixmap,
-        &format!(
-            "x {:+.3} m  theta {:+.2} deg",
-            frame.x,
-            frame.theta.to_degrees()
-        ),
-        12.0,
-        66.0,
-        1.0,
-        color(4),
-    );
-    if frame.action.is_none() {
-        let (note, index) = match terminated_at {
-            Some(step) => (format!("terminated after {step} steps"), 5),
-            None => (format!("{} steps: the time limit", frame.step), 1),
-        };
-        draw_text(&mut pixmap, &note, 12.0, h - 40.0, 1.5, color(index));
-    }
-    Ok(pixmap)
 }
 
 /// The palette index of every pixel of `pixmap`: the nearest colour of `palette` (the exact one
@@ -251,6 +487,7 @@ pub fn gif(episodes: &[(Vec<Frame>, bool)], title: &str) -> anyhow::Result<Vec<u
         let mut previous: Option<Vec<u8>> = None;
         for (k, (frames, terminated)) in episodes.iter().enumerate() {
             let last_step = frames.last().map_or(0, |f| f.step);
+            let delay = frames.first().map_or(2, |f| f.scene.delay());
             let title = if episodes.len() > 1 {
                 format!("{title}, episode {}", k + 1)
             } else {
@@ -277,7 +514,7 @@ pub fn gif(episodes: &[(Vec<Frame>, bool)], title: &str) -> anyhow::Result<Vec<u
                 (f.left, f.top) = (left, top);
                 f.dispose = gif::DisposalMethod::Keep;
                 // The last frame of an episode stays a second, so its end can be read.
-                f.delay = if i + 1 == frames.len() { 100 } else { DELAY };
+                f.delay = if i + 1 == frames.len() { 100 } else { delay };
                 encoder.write_frame(&f)?;
                 previous = Some(pixels);
             }
@@ -293,8 +530,10 @@ mod tests {
     fn frames(n: u32) -> Vec<Frame> {
         (0..=n)
             .map(|step| Frame {
-                x: -0.5 + f64::from(step) * 0.1,
-                theta: 0.05 * f64::from(step),
+                scene: Scene::CartPole {
+                    x: -0.5 + f64::from(step) * 0.1,
+                    theta: 0.05 * f64::from(step),
+                },
                 step,
                 total: step as f32,
                 action: (step < n).then_some((step % 2) as u8),
@@ -305,8 +544,7 @@ mod tests {
     #[test]
     fn the_cart_and_pole_are_where_the_state_says() {
         let f = Frame {
-            x: 1.0,
-            theta: 0.0,
+            scene: Scene::CartPole { x: 1.0, theta: 0.0 },
             step: 0,
             total: 0.0,
             action: Some(1),
@@ -323,13 +561,123 @@ mod tests {
         assert_eq!(at(445, 230), PALETTE[0], "nothing beside the pole");
         // Leaning right by 30 degrees: the pole's tip is to the right of the cart.
         let lean = Frame {
-            theta: 30f64.to_radians(),
+            scene: Scene::CartPole {
+                x: 1.0,
+                theta: 30f64.to_radians(),
+            },
             ..f
         };
         let p = draw(&lean, "t", None).expect("draw");
         let tip = (425.0 + 120.0 * 0.5, 292.5 - 120.0 * 0.866);
         let px = p.pixel(tip.0 as u32, tip.1 as u32).expect("inside");
         assert_eq!((px.red(), px.green(), px.blue()), PALETTE[2]);
+    }
+
+    fn rgb(p: &Pixmap, x: f64, y: f64) -> (u8, u8, u8) {
+        let px = p.pixel(x.round() as u32, y.round() as u32).expect("inside");
+        (px.red(), px.green(), px.blue())
+    }
+
+    #[test]
+    fn the_acrobot_links_are_where_the_state_says() {
+        let frame = |theta1: f64, theta2: f64| Frame {
+            scene: Scene::Acrobot { theta1, theta2 },
+            step: 0,
+            total: 0.0,
+            action: Some(2),
+        };
+        let (cx, cy) = (f64::from(WIDTH) / 2.0, f64::from(HEIGHT) / 2.0);
+        // Hanging straight down: both links below the pivot, nothing above it.
+        let p = draw(&frame(0.0, 0.0), "t", None).expect("draw");
+        assert_eq!(rgb(&p, cx, cy + 1.5 * ACROBOT_SCALE), PALETTE[LINK]);
+        assert_eq!(rgb(&p, cx, cy - 0.5 * ACROBOT_SCALE), PALETTE[0]);
+        // The elbow's joint, 1 m below the pivot.
+        assert_eq!(rgb(&p, cx, cy + ACROBOT_SCALE), PALETTE[JOINT]);
+        // The first link out to the right, the second folded up: the tip 1 m over the elbow.
+        let p = draw(
+            &frame(std::f64::consts::FRAC_PI_2, std::f64::consts::FRAC_PI_2),
+            "t",
+            None,
+        )
+        .expect("draw");
+        assert_eq!(rgb(&p, cx + 0.5 * ACROBOT_SCALE, cy), PALETTE[LINK]);
+        assert_eq!(
+            rgb(&p, cx + ACROBOT_SCALE, cy - 0.6 * ACROBOT_SCALE),
+            PALETTE[LINK]
+        );
+        assert_eq!(rgb(&p, cx, cy + 0.5 * ACROBOT_SCALE), PALETTE[0]);
+        // The goal line, 1 m above the pivot.
+        assert_eq!(
+            rgb(&p, cx - 1.5 * ACROBOT_SCALE, cy - ACROBOT_SCALE),
+            PALETTE[1]
+        );
+    }
+
+    #[test]
+    fn the_mountain_car_is_on_the_hill_where_the_state_says() {
+        let frame = |position: f64| Frame {
+            scene: Scene::MountainCar {
+                position,
+                velocity: 0.0,
+            },
+            step: 0,
+            total: 0.0,
+            action: Some(1),
+        };
+        let h = f64::from(HEIGHT);
+        let at = |x: f64, y: f64| ((x - CAR_MIN_X) * CAR_SCALE, h - y * CAR_SCALE);
+        for position in [-1.0, -0.6, 0.0, 0.3] {
+            let p = draw(&frame(position), "t", None).expect("draw");
+            let (x, y) = at(position, hill(position));
+            // The body's middle: 20 px up from the track along the car's normal.
+            let (sin, cos) = (3.0 * position).cos().sin_cos();
+            assert_eq!(
+                rgb(&p, x - 20.0 * sin, y - 20.0 * cos),
+                PALETTE[1],
+                "the car's body at {position}"
+            );
+            // The flag at 0.5.
+            let (fx, fy) = at(0.5, hill(0.5));
+            assert_eq!(rgb(&p, fx + 8.0, fy - 45.0), PALETTE[JOINT]);
+        }
+        // At the valley's bottom (x = -pi/6) the car sits level: nothing 35 px above it.
+        let p = draw(&frame(-std::f64::consts::FRAC_PI_6), "t", None).expect("draw");
+        let (x, y) = at(
+            -std::f64::consts::FRAC_PI_6,
+            hill(-std::f64::consts::FRAC_PI_6),
+        );
+        assert_eq!(rgb(&p, x, y - 35.0), PALETTE[0]);
+    }
+
+    #[test]
+    fn a_state_becomes_its_envs_scene() {
+        let state = [0.1, 0.2, 0.3, 0.4];
+        assert_eq!(
+            Scene::of(envs::EnvKind::CartPole, &state),
+            Some(Scene::CartPole { x: 0.1, theta: 0.3 })
+        );
+        assert_eq!(
+            Scene::of(envs::EnvKind::Acrobot, &state),
+            Some(Scene::Acrobot {
+                theta1: 0.1,
+                theta2: 0.2
+            })
+        );
+        assert_eq!(
+            Scene::of(envs::EnvKind::MountainCar, &state[..2]),
+            Some(Scene::MountainCar {
+                position: 0.1,
+                velocity: 0.2
+            })
+        );
+        assert_eq!(Scene::of(envs::EnvKind::CartPole, &state[..2]), None);
+        // Gymnasium's render rates: 50, 15 (14.3) and 30 (33.3) frames a second.
+        let delays = [
+            Scene::of(envs::EnvKind::CartPole, &state).map(Scene::delay),
+            Scene::of(envs::EnvKind::Acrobot, &state).map(Scene::delay),
+            Scene::of(envs::EnvKind::MountainCar, &state).map(Scene::delay),
+        ];
+        assert_eq!(delays, [Some(2), Some(7), Some(3)]);
     }
 
     #[test]
