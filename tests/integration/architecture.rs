@@ -2,12 +2,12 @@
 //!
 //! Allowed: `rl -> nn, envs, runfiles`; `roles -> rl, ipc, runfiles, interop`; `launch ->
 //! roles, runfiles`; `report -> runfiles, envs`; `interop -> nn`; `bench -> roles, report`;
-//! `properties -> roles`; root -> roles, launch, report, bench, interop, and (its tests)
-//! properties.
+//! `properties -> roles`; `cli -> roles, launch, report, bench, interop`; root -> cli, roles,
+//! and (its tests) properties.
 //! Forbidden: `nn`/`envs`/`runfiles` -> any workspace crate; `interop` -> any but `nn`;
-//! `rl -> ipc`; `ipc -> rl, nn`; tokio in any package but `launch`; `bench` and `properties` (test
-//! code) in any package but the root. And no edge is declared that the package's code does not
-//! use.
+//! `rl -> ipc`; `ipc -> rl, nn`; tokio in any package but `launch`; `bench` in any package but
+//! the command line (`cli`) and the root; `properties` (test code) and `cli` in any but the root.
+//! And no edge is declared that the package's code does not use.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -31,7 +31,8 @@ fn forbidden_edges(graph: &Graph) -> Vec<String> {
                 ("rl", "ipc") => true,
                 ("ipc", "rl" | "nn") => true,
                 (p, "tokio") if p != "launch" => true,
-                (p, "bench" | "properties") if p != "fulcrum" => true,
+                (p, "bench") if p != "fulcrum" && p != "cli" => true,
+                (p, "properties" | "cli") if p != "fulcrum" => true,
                 _ => false,
             };
             if forbidden {
@@ -135,6 +136,7 @@ fn workspace_has_no_forbidden_dependency_edge() {
         "runfiles",
         "bench",
         "properties",
+        "cli",
     ] {
         assert!(
             graph.contains_key(crate_name),
