@@ -118,15 +118,10 @@ impl EnvKind {
         with_dynamics!(self, D => D::REWARD_THRESHOLD)
     }
 
-    /// The returns an episode can have: every step's reward is in `[lo, hi]` (or 0 on a
-    /// terminating step of Acrobot), so a return lies in `[steps·lo, steps·hi]`.
+    /// The lowest and highest return an episode can have (CartPole 1 to 500, Acrobot −500 to 0,
+    /// MountainCar −200 to −1), from the env's rewards and time limit ([`return_range`]).
     pub fn return_range(self) -> (f32, f32) {
-        let steps = self.max_episode_steps() as f32;
-        match self {
-            EnvKind::CartPole => (1.0, steps),
-            EnvKind::Acrobot => (-steps, 0.0),
-            EnvKind::MountainCar => (-steps, -1.0),
-        }
+        with_dynamics!(self, D => return_range::<D>())
     }
 
     /// `n_envs` envs of this kind, env `i` reset with seed `seed + i`.
@@ -146,6 +141,20 @@ impl EnvKind {
             EnvKind::MountainCar => SingleEnv::MountainCar(Env::new(seed)),
         }
     }
+}
+
+/// The lowest and highest return of an episode of `D`: a step's reward is `D::reward(false)`,
+/// the terminating step's `D::reward(true)`, so an episode of `L` steps returns
+/// `(L − 1)·r + r_end` when it terminates and `T·r` when the time limit `T` truncates it. Both are
+/// linear in `L`, so the extremes are among the three episodes: terminated at once, terminated at
+/// the limit, truncated.
+pub fn return_range<D: Dynamics>() -> (f32, f32) {
+    let (step, end) = (D::reward(false), D::reward(true));
+    let limit = D::MAX_EPISODE_STEPS as f32;
+    let candidates = [end, (limit - 1.0) * step + end, limit * step];
+    let lo = candidates.into_iter().fold(f32::INFINITY, f32::min);
+    let hi = candidates.into_iter().fold(f32::NEG_INFINITY, f32::max);
+    (lo, hi)
 }
 
 impl std::fmt::Display for EnvKind {
@@ -407,6 +416,30 @@ mod tests {
             err,
             "unknown env \"pendulum\": the envs are cartpole, acrobot, mountaincar"
         );
+    }
+
+    #[test]
+    fn return_ranges_follow_from_the_rewards_and_the_time_limit() {
+        assert_eq!(EnvKind::CartPole.return_range(), (1.0, 500.0));
+        assert_eq!(EnvKind::Acrobot.return_range(), (-500.0, 0.0));
+        assert_eq!(EnvKind::MountainCar.return_range(), (-200.0, -1.0));
+        // And episodes played at random stay inside them.
+        for kind in EnvKind::ALL {
+            let (lo, hi) = kind.return_range();
+            let mut env = kind.single(11);
+            for episode in 0..20u32 {
+                env.reset_unseeded();
+                let mut total = 0.0;
+                for t in 0..kind.max_episode_steps() {
+                    let step = env.step(((t + episode) % kind.n_actions() as u32) as u8);
+                    total += step.reward;
+                    if step.done() {
+                        break;
+                    }
+                }
+                assert!((lo..=hi).contains(&total), "{kind}: {total}");
+            }
+        }
     }
 
     #[test]
