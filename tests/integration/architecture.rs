@@ -108,9 +108,13 @@ fn workspace_metadata() -> (Graph, Sources) {
             .parent()
             .expect("a manifest's directory")
             .to_owned();
-        // The root package's code is its binaries and tests; crates/ holds the other packages.
+        // The root package's code is its binaries, tests and examples; crates/ holds the other packages.
         let dirs = if name == "fulcrum" {
-            vec![dir.join("bin"), dir.join("tests/integration")]
+            vec![
+                dir.join("bin"),
+                dir.join("tests/integration"),
+                dir.join("examples"),
+            ]
         } else {
             vec![dir]
         };

@@ -210,7 +210,7 @@ fn an_exported_policy_acts_in_onnxruntime_as_it_does_in_fulcrum() {
         let rate = match env {
             envs::EnvKind::CartPole => "50",
             envs::EnvKind::Acrobot => "14.3",
-            envs::EnvKind::MountainCar => "33.3",
+            envs::EnvKind::MountainCar | envs::EnvKind::Registered(_) => "33.3",
         };
         assert!(
             text(&run.stdout).contains(&format!(" frames at {rate} per second")),
@@ -392,7 +392,7 @@ fn export_and_render_refuse_bad_input_and_change_nothing() {
         ),
         (
             vec!["train".into(), "--env".into(), "pendulum".into()],
-            "[possible values: cartpole, acrobot, mountaincar]",
+            "unknown env \"pendulum\": the envs are cartpole, acrobot, mountaincar",
         ),
     ];
     for (args, needle) in cases {

@@ -7,6 +7,7 @@ mod architecture;
 mod cli;
 mod distributed;
 mod interop;
+mod own_env;
 mod properties;
 mod python;
 mod recovery;

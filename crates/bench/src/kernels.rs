@@ -43,6 +43,8 @@ pub fn env(seconds: f64) {
             EnvKind::CartPole => single_rate::<CartPoleV1>(seconds),
             EnvKind::Acrobot => single_rate::<envs::acrobot::AcrobotV1>(seconds),
             EnvKind::MountainCar => single_rate::<envs::mountain_car::MountainCarV0>(seconds),
+            // The shipped envs only: a registered one has no type here.
+            EnvKind::Registered(_) => continue,
         };
         roles::say!(
             "bench env single env={kind} steps_per_s={single:.0} ns_per_step={:.2}",

@@ -138,6 +138,14 @@ pub fn render(
     }
     let policy = Policy::load(target, final_params)?;
     let env_kind = policy.config.env;
+    if let envs::EnvKind::Registered(_) = env_kind {
+        bail!(
+            "{} trained on {}, an env this program registered: render draws the envs fulcrum ships ({})",
+            target.display(),
+            env_kind.name(),
+            envs::EnvKind::ALL.map(envs::EnvKind::name).join(", ")
+        );
+    }
     let mut player = rl::eval::GreedyEvaluator::with_seed(&policy.config, opts.seed);
     // Reset with the seed (as `env.reset(seed=...)`); the next episodes continue its stream.
     let mut env = policy.config.env.single(opts.seed);

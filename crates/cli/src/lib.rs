@@ -89,7 +89,7 @@ enum Command {
     /// Run the chapter's grid (algorithms x hidden sizes x seeds) and write its Table 10.6 and figures.
     Reproduce {
         /// Environment of every run.
-        #[arg(long, value_parser = env_parser(), default_value = "cartpole")]
+        #[arg(long, value_parser = env_parser, default_value = "cartpole")]
         env: envs::EnvKind,
         /// Algorithms, comma-separated, or `all`.
         #[arg(long, default_value = "all")]
@@ -187,7 +187,7 @@ enum Command {
         #[arg(long, value_parser = clap::value_parser!(u64).range(1..=100))]
         seeds: Option<u64>,
         /// Environment (solve).
-        #[arg(long, value_parser = env_parser(), default_value = "cartpole")]
+        #[arg(long, value_parser = env_parser, default_value = "cartpole")]
         env: envs::EnvKind,
         /// Algorithms (solve, scaling): `all` or a comma-separated list [solve: all; scaling:
         /// a3c,a2c,ddqn].
@@ -234,8 +234,9 @@ enum RoleCommand {
 
 #[derive(Debug, clap::Args)]
 struct TrainArgs {
-    /// Environment [default: cartpole, or the config file's].
-    #[arg(long, value_parser = env_parser())]
+    /// Environment: cartpole, acrobot, mountaincar, or one this program registered [default:
+    /// cartpole, or the config file's].
+    #[arg(long, value_parser = env_parser)]
     env: Option<envs::EnvKind>,
     /// Algorithm [default: a2c, or the config file's].
     #[arg(long, value_parser = algo_parser())]
@@ -317,11 +318,10 @@ struct TrainArgs {
 }
 
 /// `--algo`: one of the names `rl::Algo` knows, listed in `--help`.
-fn env_parser() -> impl clap::builder::TypedValueParser<Value = envs::EnvKind> {
-    use clap::builder::TypedValueParser as _;
-    clap::builder::PossibleValuesParser::new(envs::EnvKind::ALL.map(envs::EnvKind::name))
-        // Proven invariant: clap admitted only the names listed above.
-        .map(|name: String| envs::EnvKind::parse(&name).expect("a listed env name"))
+/// `--env`: any env of this program (the shipped ones and those it registered); an unknown name
+/// is refused with the list.
+fn env_parser(text: &str) -> Result<envs::EnvKind, String> {
+    envs::EnvKind::parse(text).map_err(|e| e.to_string())
 }
 
 fn algo_parser() -> impl clap::builder::TypedValueParser<Value = rl::Algo> {

@@ -10,7 +10,7 @@
 
 use std::ops::Deref;
 
-use serde::{Deserialize, Serialize};
+use serde::{Deserialize, Deserializer, Serialize, Serializer};
 
 use crate::Dynamics;
 use crate::acrobot::AcrobotV1;
@@ -18,14 +18,15 @@ use crate::batch::{Batch, FinishedEpisode};
 use crate::cartpole::CartPoleV1;
 use crate::env::{Env, Step};
 use crate::mountain_car::MountainCarV0;
+use crate::registry::{self, DynBatch, DynEnv, RegisteredId};
 
 /// The widest observation an [`Observation`] holds: every shipped env fits (CartPole 4, Acrobot
 /// 6, MountainCar 2), and so would LunarLander's 8.
 pub const MAX_OBS_DIM: usize = 8;
 
-/// An env fulcrum trains on.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
+/// An env fulcrum trains on: a shipped one, or one this program registered
+/// ([`registry::register`]). Config files and flags name it ([`EnvKind::name`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
 pub enum EnvKind {
     /// CartPole-v1 (the chapter's inverted pendulum).
     #[default]
@@ -34,12 +35,19 @@ pub enum EnvKind {
     Acrobot,
     /// MountainCar-v0.
     MountainCar,
+    /// An env this program registered.
+    Registered(RegisteredId),
 }
 
-/// Runs `$body` with `$d` the [`Dynamics`] type of `$kind`.
+/// Runs `$body` with `$d` the [`Dynamics`] type of `$kind`, or `$registered` with `$spec` the
+/// registered env's spec.
 macro_rules! with_dynamics {
-    ($kind:expr, $d:ident => $body:expr) => {
+    ($kind:expr, $d:ident => $body:expr, $spec:ident => $registered:expr) => {
         match $kind {
+            EnvKind::Registered(id) => {
+                let $spec = registry::spec(id);
+                $registered
+            }
             EnvKind::CartPole => {
                 type $d = CartPoleV1;
                 $body
@@ -65,8 +73,15 @@ pub struct UnknownEnv {
 }
 
 impl EnvKind {
-    /// Every env, in the order help texts list them.
+    /// Every env fulcrum ships, in the order help texts list them.
     pub const ALL: [EnvKind; 3] = [EnvKind::CartPole, EnvKind::Acrobot, EnvKind::MountainCar];
+
+    /// Every env of this program: the shipped ones, then the ones it registered.
+    pub fn all() -> Vec<EnvKind> {
+        let mut all = Self::ALL.to_vec();
+        all.extend(registry::registered());
+        all
+    }
 
     /// The name config files and flags use (`cartpole`).
     pub fn name(self) -> &'static str {
@@ -74,17 +89,22 @@ impl EnvKind {
             EnvKind::CartPole => "cartpole",
             EnvKind::Acrobot => "acrobot",
             EnvKind::MountainCar => "mountaincar",
+            EnvKind::Registered(id) => registry::spec(id).name,
         }
     }
 
     /// Every env's name, comma-separated (for messages).
     pub fn names() -> String {
-        Self::ALL.map(Self::name).join(", ")
+        Self::all()
+            .into_iter()
+            .map(Self::name)
+            .collect::<Vec<_>>()
+            .join(", ")
     }
 
     /// The env called `name` (its config name, or its Gymnasium id).
     pub fn parse(name: &str) -> Result<Self, UnknownEnv> {
-        Self::ALL
+        Self::all()
             .into_iter()
             .find(|k| k.name() == name || k.gym_id() == name)
             .ok_or_else(|| UnknownEnv {
@@ -94,34 +114,34 @@ impl EnvKind {
 
     /// Gymnasium's id (`CartPole-v1`).
     pub fn gym_id(self) -> &'static str {
-        with_dynamics!(self, D => D::ID)
+        with_dynamics!(self, D => D::ID, spec => spec.gym_id)
     }
 
     /// Length of an observation.
     pub fn obs_dim(self) -> usize {
-        with_dynamics!(self, D => D::OBS_DIM)
+        with_dynamics!(self, D => D::OBS_DIM, spec => spec.obs_dim)
     }
 
     /// Discrete actions `0..n_actions()`.
     pub fn n_actions(self) -> usize {
-        with_dynamics!(self, D => D::N_ACTIONS)
+        with_dynamics!(self, D => D::N_ACTIONS, spec => spec.n_actions)
     }
 
     /// The time limit: an episode is truncated after this many steps.
     pub fn max_episode_steps(self) -> u32 {
-        with_dynamics!(self, D => D::MAX_EPISODE_STEPS)
+        with_dynamics!(self, D => D::MAX_EPISODE_STEPS, spec => spec.max_episode_steps)
     }
 
     /// The return at which Gymnasium calls the env solved (CartPole 475, Acrobot −100,
     /// MountainCar −110).
     pub fn reward_threshold(self) -> f64 {
-        with_dynamics!(self, D => D::REWARD_THRESHOLD)
+        with_dynamics!(self, D => D::REWARD_THRESHOLD, spec => spec.reward_threshold)
     }
 
     /// The lowest and highest return an episode can have (CartPole 1 to 500, Acrobot −500 to 0,
     /// MountainCar −200 to −1), from the env's rewards and time limit ([`return_range`]).
     pub fn return_range(self) -> (f32, f32) {
-        with_dynamics!(self, D => return_range::<D>())
+        with_dynamics!(self, D => return_range::<D>(), spec => spec.return_range)
     }
 
     /// `n_envs` envs of this kind, env `i` reset with seed `seed + i`.
@@ -130,6 +150,10 @@ impl EnvKind {
             EnvKind::CartPole => EnvBatch::CartPole(Batch::new(n_envs, seed)),
             EnvKind::Acrobot => EnvBatch::Acrobot(Batch::new(n_envs, seed)),
             EnvKind::MountainCar => EnvBatch::MountainCar(Batch::new(n_envs, seed)),
+            EnvKind::Registered(id) => EnvBatch::Registered {
+                kind: self,
+                envs: (registry::spec(id).make_batch)(n_envs, seed),
+            },
         }
     }
 
@@ -139,6 +163,10 @@ impl EnvKind {
             EnvKind::CartPole => SingleEnv::CartPole(Env::new(seed)),
             EnvKind::Acrobot => SingleEnv::Acrobot(Env::new(seed)),
             EnvKind::MountainCar => SingleEnv::MountainCar(Env::new(seed)),
+            EnvKind::Registered(id) => SingleEnv::Registered {
+                kind: self,
+                env: (registry::spec(id).make_single)(seed),
+            },
         }
     }
 }
@@ -163,6 +191,21 @@ impl std::fmt::Display for EnvKind {
     }
 }
 
+impl Serialize for EnvKind {
+    /// As its name.
+    fn serialize<S: Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+        serializer.serialize_str(self.name())
+    }
+}
+
+impl<'de> Deserialize<'de> for EnvKind {
+    /// From its name: an env this program has not (the message lists those it has).
+    fn deserialize<D: Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+        let name = String::deserialize(deserializer)?;
+        Self::parse(&name).map_err(serde::de::Error::custom)
+    }
+}
+
 impl std::str::FromStr for EnvKind {
     type Err = UnknownEnv;
 
@@ -179,6 +222,7 @@ const _: () = {
             EnvKind::CartPole => CartPoleV1::OBS_DIM,
             EnvKind::Acrobot => AcrobotV1::OBS_DIM,
             EnvKind::MountainCar => MountainCarV0::OBS_DIM,
+            EnvKind::Registered(_) => 0,
         };
         assert!(dim <= MAX_OBS_DIM);
         i += 1;
@@ -248,6 +292,12 @@ impl std::fmt::Debug for Observation {
     }
 }
 
+impl AsRef<[f32]> for Observation {
+    fn as_ref(&self) -> &[f32] {
+        self
+    }
+}
+
 impl<const N: usize> From<[f32; N]> for Observation {
     fn from(values: [f32; N]) -> Self {
         Self::new(&values)
@@ -263,6 +313,13 @@ pub enum EnvBatch {
     Acrobot(Batch<AcrobotV1>),
     /// MountainCar-v0.
     MountainCar(Batch<MountainCarV0>),
+    /// A registered env.
+    Registered {
+        /// Which.
+        kind: EnvKind,
+        /// Its batch.
+        envs: Box<dyn DynBatch>,
+    },
 }
 
 /// Runs `$body` with `$b` the batch inside `$batch`.
@@ -272,6 +329,7 @@ macro_rules! each_batch {
             EnvBatch::CartPole($b) => $body,
             EnvBatch::Acrobot($b) => $body,
             EnvBatch::MountainCar($b) => $body,
+            EnvBatch::Registered { envs: $b, .. } => $body,
         }
     };
 }
@@ -283,6 +341,7 @@ impl EnvBatch {
             EnvBatch::CartPole(_) => EnvKind::CartPole,
             EnvBatch::Acrobot(_) => EnvKind::Acrobot,
             EnvBatch::MountainCar(_) => EnvKind::MountainCar,
+            EnvBatch::Registered { kind, .. } => *kind,
         }
     }
 
@@ -342,6 +401,13 @@ pub enum SingleEnv {
     Acrobot(Env<AcrobotV1>),
     /// MountainCar-v0.
     MountainCar(Env<MountainCarV0>),
+    /// A registered env.
+    Registered {
+        /// Which.
+        kind: EnvKind,
+        /// The env.
+        env: Box<dyn DynEnv>,
+    },
 }
 
 /// Runs `$body` with `$e` the env inside `$env`.
@@ -351,6 +417,7 @@ macro_rules! each_env {
             SingleEnv::CartPole($e) => $body,
             SingleEnv::Acrobot($e) => $body,
             SingleEnv::MountainCar($e) => $body,
+            SingleEnv::Registered { env: $e, .. } => $body,
         }
     };
 }
@@ -372,6 +439,7 @@ impl SingleEnv {
             SingleEnv::CartPole(_) => EnvKind::CartPole,
             SingleEnv::Acrobot(_) => EnvKind::Acrobot,
             SingleEnv::MountainCar(_) => EnvKind::MountainCar,
+            SingleEnv::Registered { kind, .. } => *kind,
         }
     }
 
@@ -391,6 +459,8 @@ impl SingleEnv {
     }
 
     /// [`Env::state`], as its float64 components.
+    // The shipped envs' states are arrays, a registered env's is a slice already.
+    #[allow(clippy::useless_asref)]
     pub fn state(&self) -> &[f64] {
         each_env!(self, e => e.state().as_ref())
     }
@@ -412,9 +482,12 @@ mod tests {
         let err = EnvKind::parse("pendulum")
             .expect_err("no such env")
             .to_string();
-        assert_eq!(
-            err,
-            "unknown env \"pendulum\": the envs are cartpole, acrobot, mountaincar"
+        // (Tests of the registry may have added envs of their own after these.)
+        assert!(
+            err.starts_with(
+                "unknown env \"pendulum\": the envs are cartpole, acrobot, mountaincar"
+            ),
+            "{err}"
         );
     }
 

@@ -7,6 +7,7 @@
 //!   together with auto-reset that keeps each episode's final observation;
 //! - [`kind`]: which env a run trains on ([`EnvKind`]), and its envs behind one statically
 //!   dispatched type — what the layers above work through;
+//! - [`registry`]: a program's own envs, registered by name;
 //! - [`seeding`]: numpy's `SeedSequence` + `PCG64`, so `reset(seed)` gives Gymnasium's initial
 //!   state for every env;
 //! - [`reference`]: replays recorded Gymnasium trajectories of any of them (the env named by the
@@ -22,11 +23,13 @@ pub mod env;
 pub mod kind;
 pub mod mountain_car;
 pub mod reference;
+pub mod registry;
 pub mod seeding;
 
 pub use batch::{Batch, FinishedEpisode};
 pub use env::{Env, Step};
 pub use kind::{EnvBatch, EnvKind, MAX_OBS_DIM, Observation, SingleEnv, UnknownEnv};
+pub use registry::{RegisterError, register};
 
 /// An environment's dynamics as pure functions on its float64 state: what every env of this
 /// crate is, and what the reference check replays. `reset_state`/`step` are exactly Gymnasium's
@@ -47,7 +50,7 @@ pub trait Dynamics: Copy + std::fmt::Debug + Send + Sync + 'static {
     /// deviation a port may show, and the reference check counts it apart.
     const FLOAT32_RESET_OBSERVATION: bool = false;
     /// The float64 state.
-    type State: Copy + PartialEq + std::fmt::Debug + AsRef<[f64]>;
+    type State: Copy + PartialEq + std::fmt::Debug + AsRef<[f64]> + Send + Sync;
     /// The float32 observation.
     type Obs: Copy + AsRef<[f32]>;
 

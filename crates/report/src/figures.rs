@@ -10,7 +10,7 @@ use crate::{GroupReport, paper_name, return_floor};
 /// chart).
 pub fn figures(groups: &[GroupReport]) -> Vec<(String, Chart)> {
     let mut out = Vec::new();
-    for env in envs::EnvKind::ALL {
+    for env in envs::EnvKind::all() {
         let of_env: Vec<GroupReport> = groups.iter().filter(|g| g.env == env).cloned().collect();
         out.extend(env_figures(env, &of_env));
     }
@@ -24,11 +24,10 @@ fn env_figures(env: envs::EnvKind, groups: &[GroupReport]) -> Vec<(String, Chart
     presets.dedup();
     let threshold = env.reward_threshold();
     let reference = Some((threshold, format!("solved ({threshold})")));
-    // The axis spans the env's returns, with a margin above the best.
-    let (y_min, y_max) = match env {
-        envs::EnvKind::CartPole => (0.0, 520.0),
-        _ => (return_floor(env), 0.0),
-    };
+    // The axis spans the env's returns from its floor, with a margin above a best above zero
+    // (CartPole: 0 to 520).
+    let top = f64::from(env.return_range().1);
+    let (y_min, y_max) = (return_floor(env), if top > 0.0 { top * 1.04 } else { 0.0 });
     // CartPole's titles are the chapter's; another env's name leads (the title has the room of
     // CartPole's).
     let (suffix, env_prefix, algorithms) = if env == envs::EnvKind::CartPole {

@@ -225,7 +225,7 @@ pub fn group_runs(runs: &[RunLog], band: f64) -> anyhow::Result<Vec<GroupReport>
     type Key = (usize, usize, String, String, usize);
     let mut groups: BTreeMap<Key, Vec<&RunLog>> = BTreeMap::new();
     for run in runs {
-        let env_rank = envs::EnvKind::ALL
+        let env_rank = envs::EnvKind::all()
             .iter()
             .position(|&e| e == run.env)
             .unwrap_or(0);

@@ -144,8 +144,8 @@ pub struct Config {
     /// Discount factor γ.
     pub gamma: f32,
     /// Reward that replaces CartPole's +1 on a terminating step (the chapter's code used -100);
-    /// absent: +1. The logged return is always the environment's own. CartPole only: the other
-    /// envs terminate by reaching their goal.
+    /// absent: +1. The logged return is always the environment's own. Not for Acrobot and
+    /// MountainCar, which terminate by reaching their goal.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub failure_reward: Option<f32>,
     /// Greedy evaluation during training and at the end.
@@ -430,7 +430,7 @@ impl Config {
             if !r.is_finite() {
                 return Err(err("failure_reward", "must be finite"));
             }
-            if self.env != EnvKind::CartPole {
+            if matches!(self.env, EnvKind::Acrobot | EnvKind::MountainCar) {
                 return Err(err(
                     "failure_reward",
                     format!(

@@ -53,6 +53,9 @@ pub fn preset_for(env: EnvKind, algo: Algo, chosen: Preset, hidden: usize) -> Co
                 _ => 600,
             };
         }
+        // A program's own env: CartPole's preset without its failure reward (a termination is
+        // the env's own to define), 500 episodes.
+        EnvKind::Registered(_) => config.failure_reward = None,
     }
     config
 }

@@ -249,7 +249,7 @@ mod tests {
             ("algo = \"sarsa\"\n", "algo"),
             (
                 "env = \"pendulum\"\n",
-                "`cartpole`, `acrobot`, `mountaincar`",
+                "the envs are cartpole, acrobot, mountaincar",
             ),
             (
                 "env = \"acrobot\"\nfailure_reward = -100.0\n",
