@@ -30,8 +30,8 @@ pub(crate) fn episodes(dir: &Path) -> Vec<(u64, f64, u64)> {
         .collect()
 }
 
-/// Every line of `episodes.jsonl` minus its wall time.
-fn episode_lines_without_time(dir: &Path) -> Vec<serde_json::Value> {
+/// Every line of `episodes.jsonl` minus its wall time (two runs differ in their times only).
+pub(crate) fn episode_lines_without_time(dir: &Path) -> Vec<serde_json::Value> {
     fs::read_to_string(dir.join("episodes.jsonl"))
         .expect("episodes.jsonl")
         .lines()

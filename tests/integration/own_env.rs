@@ -6,6 +6,7 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
+use crate::distributed::episode_lines_without_time as episodes;
 use crate::{fulcrum, text};
 
 /// The example's binary, built beside the test binary by `cargo test`.
@@ -25,19 +26,6 @@ fn run_example(args: &[&str]) -> Output {
         .env("RUST_LOG", "warn")
         .output()
         .expect("the example runs")
-}
-
-fn episodes(dir: &Path) -> Vec<serde_json::Value> {
-    std::fs::read_to_string(dir.join("episodes.jsonl"))
-        .expect("episodes.jsonl")
-        .lines()
-        .map(|l| {
-            let mut v: serde_json::Value = serde_json::from_str(l).expect("a JSON line");
-            // Times differ between two runs; everything else must not.
-            v.as_object_mut().expect("an object").remove("wall_s");
-            v
-        })
-        .collect()
 }
 
 #[test]

@@ -190,8 +190,8 @@ fn rect(pixmap: &mut Pixmap, x: f64, y: f64, w: f64, h: f64, index: usize) {
     }
 }
 
-/// Fills the polygon through `points` (pixels) without anti-aliasing.
-fn polygon(pixmap: &mut Pixmap, points: &[(f64, f64)], index: usize) {
+/// The path through `points` (pixels), back to the first when `closed`.
+fn path_through(points: &[(f64, f64)], closed: bool) -> Option<tiny_skia::Path> {
     let mut pb = PathBuilder::new();
     for (k, &(x, y)) in points.iter().enumerate() {
         if k == 0 {
@@ -200,30 +200,23 @@ fn polygon(pixmap: &mut Pixmap, points: &[(f64, f64)], index: usize) {
             pb.line_to(x as f32, y as f32);
         }
     }
-    pb.close();
-    if let Some(path) = pb.finish() {
-        pixmap.fill_path(
-            &path,
-            &paint(index),
-            FillRule::Winding,
-            Transform::identity(),
-            None,
-        );
+    if closed {
+        pb.close();
+    }
+    pb.finish()
+}
+
+/// Fills the polygon through `points` (pixels) with `paint`.
+fn polygon(pixmap: &mut Pixmap, points: &[(f64, f64)], paint: &Paint) {
+    if let Some(path) = path_through(points, true) {
+        pixmap.fill_path(&path, paint, FillRule::Winding, Transform::identity(), None);
     }
 }
 
 /// Strokes the polyline through `points` (pixels), `width` wide with round ends, without
 /// anti-aliasing.
 fn polyline(pixmap: &mut Pixmap, points: &[(f64, f64)], width: f64, index: usize) {
-    let mut pb = PathBuilder::new();
-    for (k, &(x, y)) in points.iter().enumerate() {
-        if k == 0 {
-            pb.move_to(x as f32, y as f32);
-        } else {
-            pb.line_to(x as f32, y as f32);
-        }
-    }
-    if let Some(path) = pb.finish() {
+    if let Some(path) = path_through(points, false) {
         let stroke = Stroke {
             width: width as f32,
             line_cap: LineCap::Round,
@@ -345,7 +338,7 @@ fn draw_mountain_car(pixmap: &mut Pixmap, position: f64) {
             (fx + 2.0, fy - 40.0),
             (fx + 27.0, fy - 45.0),
         ],
-        JOINT,
+        &paint(JOINT),
     );
     // The car: 40 × 20 px, 10 px above the track, turned by the slope's angle (Gymnasium's
     // `cos(3 x)`); `(along, up)` in pixels of the car's own frame, up away from the track.
@@ -358,7 +351,7 @@ fn draw_mountain_car(pixmap: &mut Pixmap, position: f64) {
         turn(20.0, 30.0),
         turn(-20.0, 30.0),
     ];
-    polygon(pixmap, &body, 1);
+    polygon(pixmap, &body, &paint(1));
     for along in [-10.0, 10.0] {
         disc(pixmap, turn(along, 6.0), 5.0, 4);
     }
@@ -394,27 +387,9 @@ fn draw_cart_pole(pixmap: &mut Pixmap, x: f64, theta: f64) {
         (pole_w / 2.0, pole_len),
         (-pole_w / 2.0, pole_len),
     ];
-    let mut pb = PathBuilder::new();
-    for (k, (px, py)) in corners.iter().enumerate() {
-        // Up the screen is -y; a positive angle leans the pole to the right.
-        let sx = cart_x + px * cos + py * sin;
-        let sy = axle_y + px * sin - py * cos;
-        if k == 0 {
-            pb.move_to(sx as f32, sy as f32);
-        } else {
-            pb.line_to(sx as f32, sy as f32);
-        }
-    }
-    pb.close();
-    if let Some(path) = pb.finish() {
-        pixmap.fill_path(
-            &path,
-            &smooth_paint(2),
-            FillRule::Winding,
-            Transform::identity(),
-            None,
-        );
-    }
+    // Up the screen is -y; a positive angle leans the pole to the right.
+    let pole = corners.map(|(px, py)| (cart_x + px * cos + py * sin, axle_y + px * sin - py * cos));
+    polygon(pixmap, &pole, &smooth_paint(2));
     if let Some(circle) = PathBuilder::from_circle(cart_x as f32, axle_y as f32, 5.0) {
         pixmap.fill_path(
             &circle,
