@@ -55,11 +55,12 @@ pub fn env(seconds: f64) {
         let mut batch = kind.batch(N_ENVS, 0);
         let mut actions = XorShift(0x9e37_79b9_7f4a_7c15);
         let mut batch_actions = [0u8; N_ENVS];
+        let n_actions = kind.n_actions();
         let batched = best_rate(seconds, || {
             const STEPS: u64 = 2_000;
             for _ in 0..STEPS {
                 for a in &mut batch_actions {
-                    *a = actions.next_action(kind.n_actions());
+                    *a = actions.next_action(n_actions);
                 }
                 batch.step(&batch_actions);
                 black_box(batch.obs());

@@ -173,9 +173,9 @@ pub fn render(
         );
         summary.push(format!(
             "{total} ({})",
-            match (terminated, env_kind) {
-                (true, envs::EnvKind::CartPole) => "terminated",
-                (true, _) => "reached the goal",
+            match (terminated, env_kind.terminates_at_goal()) {
+                (true, true) => "reached the goal",
+                (true, false) => "terminated",
                 (false, _) => "not terminated",
             }
         ));

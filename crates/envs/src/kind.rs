@@ -3,9 +3,10 @@
 //!
 //! [`EnvKind`] is the run's choice (`env = "acrobot"` in a config file, `--env acrobot`), with the
 //! figures a learner and a validator need (observation width, action count, time limit, solved
-//! threshold). [`EnvBatch`] and [`SingleEnv`] hold the envs of one kind. Dispatch is static: a
-//! batch step is one `match` on the kind, then the kind's own monomorphic loop over its envs
-//! (no virtual call per env step). [`Observation`] carries any shipped env's observation inline,
+//! threshold). [`EnvBatch`] holds a batch of one kind's envs, what actors step: dispatch is
+//! static, one `match` on the kind per batch step, then the kind's own monomorphic loop over its
+//! envs (a registered env's batch: one virtual call). [`SingleEnv`], one env for evaluation and
+//! pictures, is boxed for every kind. [`Observation`] carries any shipped env's observation inline,
 //! so the transitions above this crate stay `Copy` and heap-free.
 
 use std::ops::Deref;
@@ -18,7 +19,7 @@ use crate::batch::{Batch, FinishedEpisode};
 use crate::cartpole::CartPoleV1;
 use crate::env::{Env, Step};
 use crate::mountain_car::MountainCarV0;
-use crate::registry::{self, DynBatch, DynEnv, RegisteredId};
+use crate::registry::{self, DynBatch, RegisteredId};
 
 /// The widest observation an [`Observation`] holds: every shipped env fits (CartPole 4, Acrobot
 /// 6, MountainCar 2), and so would LunarLander's 8.
@@ -144,6 +145,13 @@ impl EnvKind {
         with_dynamics!(self, D => return_range::<D>(), spec => spec.return_range)
     }
 
+    /// A termination is the goal reached (Acrobot's tip over the line, MountainCar's flag), not a
+    /// failure (CartPole's pole down). A registered env's termination means what its author made
+    /// it; it is not counted as a goal here.
+    pub fn terminates_at_goal(self) -> bool {
+        matches!(self, EnvKind::Acrobot | EnvKind::MountainCar)
+    }
+
     /// `n_envs` envs of this kind, env `i` reset with seed `seed + i`.
     pub fn batch(self, n_envs: usize, seed: u64) -> EnvBatch {
         match self {
@@ -159,15 +167,12 @@ impl EnvKind {
 
     /// One env of this kind, reset with `seed`.
     pub fn single(self, seed: u64) -> SingleEnv {
-        match self {
-            EnvKind::CartPole => SingleEnv::CartPole(Env::new(seed)),
-            EnvKind::Acrobot => SingleEnv::Acrobot(Env::new(seed)),
-            EnvKind::MountainCar => SingleEnv::MountainCar(Env::new(seed)),
-            EnvKind::Registered(id) => SingleEnv::Registered {
-                kind: self,
-                env: (registry::spec(id).make_single)(seed),
-            },
-        }
+        let env: Box<dyn DynEnv> = with_dynamics!(
+            self,
+            D => Box::new(Env::<D>::new(seed)),
+            spec => (spec.make_single)(seed)
+        );
+        SingleEnv { kind: self, env }
     }
 }
 
@@ -214,20 +219,13 @@ impl std::str::FromStr for EnvKind {
     }
 }
 
-// Every shipped env's observation fits an `Observation`.
-const _: () = {
-    let mut i = 0;
-    while i < EnvKind::ALL.len() {
-        let dim = match EnvKind::ALL[i] {
-            EnvKind::CartPole => CartPoleV1::OBS_DIM,
-            EnvKind::Acrobot => AcrobotV1::OBS_DIM,
-            EnvKind::MountainCar => MountainCarV0::OBS_DIM,
-            EnvKind::Registered(_) => 0,
-        };
-        assert!(dim <= MAX_OBS_DIM);
-        i += 1;
-    }
-};
+// Every shipped env's observation fits an `Observation` (a registered one is checked by
+// `registry::register`).
+const _: () = assert!(
+    CartPoleV1::OBS_DIM <= MAX_OBS_DIM
+        && AcrobotV1::OBS_DIM <= MAX_OBS_DIM
+        && MountainCarV0::OBS_DIM <= MAX_OBS_DIM
+);
 
 /// One observation of any env, inline (at most [`MAX_OBS_DIM`] values); it derefs to its values.
 #[derive(Clone, Copy)]
@@ -247,13 +245,18 @@ impl Observation {
             values: inline,
         }
     }
+
+    /// The values followed by zeros, [`MAX_OBS_DIM`] in all (the lanes of a wire record).
+    pub fn padded(&self) -> &[f32; MAX_OBS_DIM] {
+        &self.values
+    }
 }
 
 /// `dst[..src.len()] = src`, as copies of a length known at compile time: an actor makes two
 /// observations per env step, and a copy of a length known only at run time is a call to
 /// `memcpy` that cost batched actors a fifth of their throughput (`fulcrum bench scaling`).
 #[inline]
-pub fn copy_prefix(dst: &mut [f32; MAX_OBS_DIM], src: &[f32]) {
+fn copy_prefix(dst: &mut [f32; MAX_OBS_DIM], src: &[f32]) {
     macro_rules! fixed {
         ($($n:literal)*) => {
             match src.len() {
@@ -392,77 +395,83 @@ impl EnvBatch {
     }
 }
 
-/// One env of any kind.
+/// One env of any kind, behind a box: evaluation and pictures play it one step at a time, each
+/// after a forward pass of the network, so one virtual call a step buys every kind one path.
 #[derive(Debug, Clone)]
-pub enum SingleEnv {
-    /// CartPole-v1.
-    CartPole(Env<CartPoleV1>),
-    /// Acrobot-v1.
-    Acrobot(Env<AcrobotV1>),
-    /// MountainCar-v0.
-    MountainCar(Env<MountainCarV0>),
-    /// A registered env.
-    Registered {
-        /// Which.
-        kind: EnvKind,
-        /// The env.
-        env: Box<dyn DynEnv>,
-    },
-}
-
-/// Runs `$body` with `$e` the env inside `$env`.
-macro_rules! each_env {
-    ($env:expr, $e:ident => $body:expr) => {
-        match $env {
-            SingleEnv::CartPole($e) => $body,
-            SingleEnv::Acrobot($e) => $body,
-            SingleEnv::MountainCar($e) => $body,
-            SingleEnv::Registered { env: $e, .. } => $body,
-        }
-    };
-}
-
-/// A step of any kind of env.
-fn erased<O: AsRef<[f32]>>(step: Step<O>) -> Step<Observation> {
-    Step {
-        obs: Observation::new(step.obs.as_ref()),
-        reward: step.reward,
-        terminated: step.terminated,
-        truncated: step.truncated,
-    }
+pub struct SingleEnv {
+    kind: EnvKind,
+    env: Box<dyn DynEnv>,
 }
 
 impl SingleEnv {
     /// The kind of env.
     pub fn kind(&self) -> EnvKind {
-        match self {
-            SingleEnv::CartPole(_) => EnvKind::CartPole,
-            SingleEnv::Acrobot(_) => EnvKind::Acrobot,
-            SingleEnv::MountainCar(_) => EnvKind::MountainCar,
-            SingleEnv::Registered { kind, .. } => *kind,
-        }
+        self.kind
     }
 
     /// [`Env::reset_unseeded`].
     pub fn reset_unseeded(&mut self) -> Observation {
-        each_env!(self, e => Observation::new(e.reset_unseeded().as_ref()))
+        self.env.reset_unseeded()
     }
 
     /// [`Env::step`].
     pub fn step(&mut self, action: u8) -> Step<Observation> {
-        each_env!(self, e => erased(e.step(action)))
+        self.env.step(action)
     }
 
     /// [`Env::obs`].
     pub fn obs(&self) -> Observation {
-        each_env!(self, e => Observation::new(e.obs().as_ref()))
+        self.env.obs()
     }
 
     /// [`Env::state`], as its float64 components.
-    // The shipped envs' states are arrays, a registered env's is a slice already.
-    #[allow(clippy::useless_asref)]
     pub fn state(&self) -> &[f64] {
-        each_env!(self, e => e.state().as_ref())
+        self.env.state()
+    }
+}
+
+/// One env of any dynamics, behind a box: [`Env`]'s methods with the observation as an
+/// [`Observation`].
+pub trait DynEnv: Send + std::fmt::Debug {
+    /// [`Env::reset_unseeded`].
+    fn reset_unseeded(&mut self) -> Observation;
+    /// [`Env::step`].
+    fn step(&mut self, action: u8) -> Step<Observation>;
+    /// [`Env::obs`].
+    fn obs(&self) -> Observation;
+    /// [`Env::state`], as its float64 components.
+    fn state(&self) -> &[f64];
+    /// A copy in a box of its own.
+    fn clone_box(&self) -> Box<dyn DynEnv>;
+}
+
+impl<D: Dynamics> DynEnv for Env<D> {
+    fn reset_unseeded(&mut self) -> Observation {
+        Observation::new(Env::reset_unseeded(self).as_ref())
+    }
+    fn step(&mut self, action: u8) -> Step<Observation> {
+        let step = Env::step(self, action);
+        Step {
+            obs: Observation::new(step.obs.as_ref()),
+            reward: step.reward,
+            terminated: step.terminated,
+            truncated: step.truncated,
+        }
+    }
+    fn obs(&self) -> Observation {
+        Observation::new(Env::obs(self).as_ref())
+    }
+    fn state(&self) -> &[f64] {
+        Env::state(self).as_ref()
+    }
+    fn clone_box(&self) -> Box<dyn DynEnv> {
+        Box::new(self.clone())
+    }
+}
+
+impl Clone for Box<dyn DynEnv> {
+    fn clone(&self) -> Self {
+        self.clone_box()
     }
 }
 

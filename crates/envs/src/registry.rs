@@ -9,8 +9,8 @@ use std::sync::RwLock;
 
 use crate::Dynamics;
 use crate::batch::{Batch, FinishedEpisode};
-use crate::env::{Env, Step};
-use crate::kind::{EnvKind, MAX_OBS_DIM, Observation, return_range};
+use crate::env::Env;
+use crate::kind::{DynEnv, EnvKind, MAX_OBS_DIM, return_range};
 
 /// Which registered env (an index into this program's registry).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -206,53 +206,10 @@ impl Clone for Box<dyn DynBatch> {
     }
 }
 
-/// One env of a registered kind, behind a box: [`Env`]'s methods.
-pub trait DynEnv: Send + std::fmt::Debug {
-    /// [`Env::reset_unseeded`].
-    fn reset_unseeded(&mut self) -> Observation;
-    /// [`Env::step`].
-    fn step(&mut self, action: u8) -> Step<Observation>;
-    /// [`Env::obs`].
-    fn obs(&self) -> Observation;
-    /// [`Env::state`], as its float64 components.
-    fn state(&self) -> &[f64];
-    /// A copy in a box of its own.
-    fn clone_box(&self) -> Box<dyn DynEnv>;
-}
-
-impl<D: Dynamics> DynEnv for Env<D> {
-    fn reset_unseeded(&mut self) -> Observation {
-        Observation::new(Env::reset_unseeded(self).as_ref())
-    }
-    fn step(&mut self, action: u8) -> Step<Observation> {
-        let step = Env::step(self, action);
-        Step {
-            obs: Observation::new(step.obs.as_ref()),
-            reward: step.reward,
-            terminated: step.terminated,
-            truncated: step.truncated,
-        }
-    }
-    fn obs(&self) -> Observation {
-        Observation::new(Env::obs(self).as_ref())
-    }
-    fn state(&self) -> &[f64] {
-        Env::state(self).as_ref()
-    }
-    fn clone_box(&self) -> Box<dyn DynEnv> {
-        Box::new(self.clone())
-    }
-}
-
-impl Clone for Box<dyn DynEnv> {
-    fn clone(&self) -> Self {
-        self.clone_box()
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::kind::Observation;
     use crate::seeding::Pcg64;
 
     /// A walk on a line from 0 to ±5, `WIDTH` copies of the position observed; `TAG` tells

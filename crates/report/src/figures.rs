@@ -11,13 +11,13 @@ use crate::{GroupReport, paper_name, return_floor};
 pub fn figures(groups: &[GroupReport]) -> Vec<(String, Chart)> {
     let mut out = Vec::new();
     for env in envs::EnvKind::all() {
-        let of_env: Vec<GroupReport> = groups.iter().filter(|g| g.env == env).cloned().collect();
+        let of_env: Vec<&GroupReport> = groups.iter().filter(|g| g.env == env).collect();
         out.extend(env_figures(env, &of_env));
     }
     out
 }
 
-fn env_figures(env: envs::EnvKind, groups: &[GroupReport]) -> Vec<(String, Chart)> {
+fn env_figures(env: envs::EnvKind, groups: &[&GroupReport]) -> Vec<(String, Chart)> {
     let mut out = Vec::new();
     let mut presets: Vec<&str> = groups.iter().map(|g| g.preset.as_str()).collect();
     presets.sort_unstable();

@@ -430,7 +430,7 @@ impl Config {
             if !r.is_finite() {
                 return Err(err("failure_reward", "must be finite"));
             }
-            if matches!(self.env, EnvKind::Acrobot | EnvKind::MountainCar) {
+            if self.env.terminates_at_goal() {
                 return Err(err(
                     "failure_reward",
                     format!(

@@ -3,7 +3,7 @@
 //! An observation fills the first lanes of a record's `obs` (its env's width, which the run's
 //! config fixes and every reader checks), the rest are zero.
 
-use envs::{MAX_OBS_DIM, Observation, kind::copy_prefix};
+use envs::{MAX_OBS_DIM, Observation};
 use ipc::episodes::EpisodeEntry;
 use ipc::replay::{PriorityRecord, SampledRecord};
 use ipc::rollouts::{FLAG_EPISODE_END, OBS_LANES, TransitionRecord};
@@ -14,18 +14,11 @@ use rl::{EpisodeStats, Transition};
 // the record's).
 const _: () = assert!(MAX_OBS_DIM == OBS_LANES);
 
-/// An observation in the wire's lanes.
-fn lanes(obs: &[f32]) -> [f32; OBS_LANES] {
-    let mut out = [0.0; OBS_LANES];
-    copy_prefix(&mut out, obs);
-    out
-}
-
 /// A transition as a wire record.
 pub fn to_record(t: &Transition) -> TransitionRecord {
     TransitionRecord {
-        obs: lanes(&t.obs),
-        next_obs: lanes(&t.next_obs),
+        obs: *t.obs.padded(),
+        next_obs: *t.next_obs.padded(),
         reward: t.reward,
         discount: t.discount,
         action: u32::from(t.action),
@@ -75,8 +68,8 @@ pub fn to_sampled(batch: &SampledBatch, obs_dim: usize, i: usize) -> SampledReco
     let span = i * obs_dim..(i + 1) * obs_dim;
     SampledRecord {
         transition: TransitionRecord {
-            obs: lanes(&batch.obs[span.clone()]),
-            next_obs: lanes(&batch.next_obs[span]),
+            obs: *Observation::new(&batch.obs[span.clone()]).padded(),
+            next_obs: *Observation::new(&batch.next_obs[span]).padded(),
             reward: batch.rewards[i],
             discount: batch.discounts[i],
             action: batch.actions[i],
