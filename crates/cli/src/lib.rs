@@ -230,6 +230,9 @@ enum RoleCommand {
     },
     /// The replay server.
     ReplayServer(roles::cli::RoleArgs),
+    /// A bridge to other hosts (one per host: the learner's listens, each actor host's
+    /// connects).
+    Bridge(bridge::BridgeArgs),
 }
 
 #[derive(Debug, clap::Args)]
@@ -534,14 +537,18 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
         Command::Role(role) => {
-            let (role, args) = match role {
-                RoleCommand::Learner(args) => (roles::role::Role::Learner, args),
-                RoleCommand::Actor { actor_idx, role } => {
-                    (roles::role::Role::Actor(actor_idx), role)
+            match role {
+                RoleCommand::Learner(args) => {
+                    roles::cli::run_role(roles::role::Role::Learner, &args)?
                 }
-                RoleCommand::ReplayServer(args) => (roles::role::Role::ReplayServer, args),
-            };
-            roles::cli::run_role(role, &args)?;
+                RoleCommand::Actor { actor_idx, role } => {
+                    roles::cli::run_role(roles::role::Role::Actor(actor_idx), &role)?
+                }
+                RoleCommand::ReplayServer(args) => {
+                    roles::cli::run_role(roles::role::Role::ReplayServer, &args)?
+                }
+                RoleCommand::Bridge(args) => bridge::run_role(&args)?,
+            }
             Ok(ExitCode::SUCCESS)
         }
         Command::Eval {

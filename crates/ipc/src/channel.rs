@@ -122,9 +122,12 @@ impl Qos {
     }
 }
 
-/// A header or record type: plain `#[repr(C)]` data that travels as it is.
-pub trait Record: Debug + Copy + ZeroCopySend + 'static {}
-impl<T: Debug + Copy + ZeroCopySend + 'static> Record for T {}
+/// A header or record type: plain `#[repr(C)]` data that travels as it is. `Pod` (derived, so
+/// checked by the compiler: no padding, every bit pattern a value) lets a transport that carries
+/// bytes, such as the bridge to another host, turn them back into headers and records without
+/// `unsafe`; the channel's check then decides whether they are acceptable.
+pub trait Record: Debug + Copy + ZeroCopySend + bytemuck::Pod + 'static {}
+impl<T: Debug + Copy + ZeroCopySend + bytemuck::Pod + 'static> Record for T {}
 
 /// The description of one publish-subscribe channel.
 pub trait Channel: 'static {

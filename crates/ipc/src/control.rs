@@ -6,6 +6,7 @@
 //! on its next send or `update_connections`, which idle roles call). Overflow drops the oldest: a
 //! control message never blocks anyone.
 
+use bytemuck::{Pod, Zeroable};
 use iceoryx2::prelude::*;
 
 use crate::channel::{Channel, Qos, RejectCounts, Rejection};
@@ -39,7 +40,7 @@ pub enum ControlRole {
 
 /// What travels with every control message.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend, Pod, Zeroable)]
 #[type_name("fulcrum::ControlHeader")]
 pub struct ControlHeader {
     /// Hash of the run's resolved config.

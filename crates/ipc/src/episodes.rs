@@ -6,6 +6,7 @@
 //! rollout also has its episodes and can log them in a fixed order. Many senders, one reader, no
 //! overflow; the sender wakes the learner.
 
+use bytemuck::{Pod, Zeroable};
 use iceoryx2::prelude::*;
 
 use crate::channel::{Channel, Qos, Rejection};
@@ -14,7 +15,7 @@ use crate::port::{PortError, Receiver, Sender};
 
 /// One finished episode on the wire.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, Pod, Zeroable)]
 #[type_name("fulcrum::EpisodeEntry")]
 pub struct EpisodeEntry {
     /// The env's return.
@@ -33,7 +34,7 @@ pub struct EpisodeEntry {
 
 /// What travels with every episodes message.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend, Pod, Zeroable)]
 #[type_name("fulcrum::EpisodesHeader")]
 pub struct EpisodesHeader {
     /// Hash of the run's resolved config.

@@ -6,6 +6,7 @@
 //! sender wakes the learner. A received gradient is checked for the run's hashes, its length, the
 //! sender's index and finite values; a bad one is dropped and counted and never reaches Adam.
 
+use bytemuck::{Pod, Zeroable};
 use iceoryx2::prelude::*;
 
 use crate::channel::{Channel, Qos, Rejection, all_finite};
@@ -15,7 +16,7 @@ use crate::port::{PortError, Receiver, Sender};
 
 /// What travels with every gradient.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, Pod, Zeroable)]
 #[type_name("fulcrum::GradientHeader")]
 pub struct GradientHeader {
     /// Hash of the run's resolved config.

@@ -176,6 +176,15 @@ pub fn node(run: &RunId, role: Role) -> Result<RoleNode, crate::port::PortError>
     build_node(run, Some(&role.name()))
 }
 
+/// The node name of a bridge ([`bridge_node`]).
+pub const BRIDGE: &str = "bridge";
+
+/// The node of a bridge to other hosts (named `bridge`: no role, but the learner's stop waits
+/// for it to leave like any named node).
+pub fn bridge_node(run: &RunId) -> Result<RoleNode, crate::port::PortError> {
+    build_node(run, Some(BRIDGE))
+}
+
 /// A node of the run that is no role of it (a tool; a test playing an intruder): unnamed, so no
 /// role's liveness check mistakes it for a role.
 pub fn tool_node(run: &RunId) -> Result<RoleNode, crate::port::PortError> {

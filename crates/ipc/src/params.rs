@@ -9,6 +9,7 @@
 //! Every received sample is validated before use: config and layout hash, length, finite values.
 //! A bad one is dropped and counted, never used.
 
+use bytemuck::{Pod, Zeroable};
 use iceoryx2::prelude::*;
 
 use crate::channel::{Channel, Qos, RejectCounts, Rejection, all_finite};
@@ -17,7 +18,7 @@ use crate::port::{PortError, Receiver, Sender};
 
 /// What travels with every params message.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend, Pod, Zeroable)]
 #[type_name("fulcrum::ParamsHeader")]
 pub struct ParamsHeader {
     /// Hash of the run's resolved config.

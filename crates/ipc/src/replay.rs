@@ -13,6 +13,7 @@
 //! Both ends validate what they receive; a bad request gets no answer (the learner's wait times
 //! out and names the problem), a bad response or priority message is dropped and counted.
 
+use bytemuck::{Pod, Zeroable};
 use iceoryx2::active_request::ActiveRequest;
 use iceoryx2::pending_response::PendingResponse;
 use iceoryx2::port::client::Client;
@@ -27,7 +28,7 @@ use crate::wake::Waker;
 
 /// The learner asks for one batch.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, Pod, Zeroable)]
 #[type_name("fulcrum::SampleRequest")]
 pub struct SampleRequest {
     /// Hash of the run's resolved config.
@@ -51,7 +52,7 @@ pub const MAX_BATCHES_PER_ANSWER: u32 = 16;
 
 /// One sampled transition with its key and importance weight.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, Pod, Zeroable)]
 #[type_name("fulcrum::SampledRecord")]
 pub struct SampledRecord {
     /// The transition.
@@ -87,7 +88,7 @@ impl SampleStatus {
 
 /// What travels with every answer.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend, Pod, Zeroable)]
 #[type_name("fulcrum::SampleResponseHeader")]
 pub struct SampleResponseHeader {
     /// Hash of the run's resolved config.
@@ -115,7 +116,7 @@ pub struct SampleResponseHeader {
 
 /// A priority update for one sampled item.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, Pod, Zeroable)]
 #[type_name("fulcrum::PriorityRecord")]
 pub struct PriorityRecord {
     /// Insertion count of the item when it was sampled.
@@ -128,7 +129,7 @@ pub struct PriorityRecord {
 
 /// What travels with every priorities message.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend, Pod, Zeroable)]
 #[type_name("fulcrum::PrioritiesHeader")]
 pub struct PrioritiesHeader {
     /// Hash of the run's resolved config.

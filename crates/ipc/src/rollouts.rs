@@ -9,6 +9,7 @@
 //!
 //! The records are plain data: this crate gives them no meaning beyond their field names.
 
+use bytemuck::{Pod, Zeroable};
 use iceoryx2::prelude::*;
 
 use crate::channel::{Channel, Qos, RejectCounts, Rejection};
@@ -22,7 +23,7 @@ pub const OBS_LANES: usize = 8;
 
 /// One env step on the wire.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, Pod, Zeroable)]
 #[type_name("fulcrum::TransitionRecord")]
 pub struct TransitionRecord {
     // The lengths are written out: rustc 1.95 fails (an internal compiler error) on struct update
@@ -49,7 +50,7 @@ pub const FLAG_EPISODE_END: u32 = 1;
 
 /// What travels with every rollout.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend, Pod, Zeroable)]
 #[type_name("fulcrum::RolloutHeader")]
 pub struct RolloutHeader {
     /// Hash of the run's resolved config.

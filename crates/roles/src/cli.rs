@@ -82,7 +82,8 @@ impl std::fmt::Display for StopOnEval {
     }
 }
 
-fn seconds(text: &str) -> Result<f64, String> {
+/// Parses a number of seconds: positive, finite, under a million (`--connect-timeout`).
+pub fn seconds(text: &str) -> Result<f64, String> {
     match text.parse::<f64>() {
         Ok(v) if v.is_finite() && v > 0.0 && v < 1e6 => Ok(v),
         _ => Err(format!(

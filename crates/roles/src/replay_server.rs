@@ -23,8 +23,6 @@ use rl::Transition;
 use rl::replay::{Prioritization, RateLimiter, ReplayTable, SampleKey, SampledBatch};
 use rl::seeds::{self, Stream};
 
-use rl::pacing::value_rollout_records;
-
 use crate::patience::Patience;
 use crate::role::{POLL, RoleOptions, RunContext};
 use crate::wire;
@@ -144,7 +142,7 @@ impl<'a> ReplayServer<'a> {
             rollouts_in: RolloutReceiver::new(
                 &node,
                 &ctx.run,
-                ctx.rollout_limits(value_rollout_records(config)),
+                ctx.rollout_limits(ctx.rollout_records()),
             )
             .context("opening the rollouts channel")?,
             port: ReplayServerPort::new(&node, &ctx.run, replay_limits(ctx), n_actors)

@@ -77,6 +77,25 @@ impl RunContext {
         }
     }
 
+    /// The most records a rollout of this run's actors holds (A3C's actors send none).
+    pub fn rollout_records(&self) -> usize {
+        match self.config.algo.family() {
+            rl::Family::Replay => rl::pacing::value_rollout_records(&self.config),
+            rl::Family::Barrier => crate::actor::max_synchronous_records(&self.config),
+            rl::Family::Gradients => 1,
+        }
+    }
+
+    /// What an episodes reader of this run accepts.
+    pub fn episode_limits(&self) -> ipc::episodes::EpisodeLimits {
+        ipc::episodes::EpisodeLimits {
+            config_hash: self.expect.config_hash,
+            n_actors: self.config.actors as u32,
+            n_envs: self.config.envs_per_actor as u32,
+            max_length: self.config.env.max_episode_steps(),
+        }
+    }
+
     /// The run's name for messages: its id and directory.
     pub fn describe(&self) -> String {
         format!(

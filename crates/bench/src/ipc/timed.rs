@@ -2,12 +2,13 @@
 //! payload, its per-message check) with a header that carries the publication's send time, so the
 //! latency benchmark needs no field of the run's params header to mean something else.
 
+use bytemuck::{Pod, Zeroable};
 use ipc::channel::{Channel, Qos, Rejection, ZeroCopySend, all_finite};
 use ipc::params::ParamsChannel;
 
 /// What travels with every benchmark publication.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend, Pod, Zeroable)]
 #[type_name("fulcrum::bench::TimedParamsHeader")]
 pub struct TimedParamsHeader {
     /// The benchmark run's config hash.

@@ -17,7 +17,6 @@ use rl::{Algo, Rollout};
 use super::Trained;
 use super::checkpointing::{LearnerState, restored_adam};
 use super::hub::Hub;
-use crate::actor::max_synchronous_records;
 use crate::role::POLL;
 use crate::wire;
 
@@ -28,7 +27,7 @@ pub(super) fn train(hub: &mut Hub) -> anyhow::Result<Trained> {
     let mut rollouts_in = RolloutReceiver::new(
         &hub.node,
         &ctx.run,
-        ctx.rollout_limits(max_synchronous_records(config)),
+        ctx.rollout_limits(ctx.rollout_records()),
     )?;
     let mut params = rl::init::initial_params(config);
     let mut adam = rl::init::make_adam(config);

@@ -6,7 +6,7 @@ use std::time::{Duration, Instant};
 
 use ipc::cleanup;
 use ipc::control::{Control, ControlKind, ControlRole};
-use ipc::episodes::{self, EpisodeLimits, EpisodeReceiver};
+use ipc::episodes::{self, EpisodeReceiver};
 use ipc::names::{self, InboxName, Role};
 use ipc::params::{ParamsPublisher, ParamsStamp, actor_bit};
 use ipc::wake::Inbox;
@@ -73,16 +73,7 @@ impl<'a, 'p> Hub<'a, 'p> {
                 0,
             )?,
             params_out: ParamsPublisher::new(&node, &ctx.run, ctx.expect, n_actors)?,
-            episodes_in: episodes::receiver(
-                &node,
-                &ctx.run,
-                EpisodeLimits {
-                    config_hash: ctx.expect.config_hash,
-                    n_actors: n_actors as u32,
-                    n_envs: config.envs_per_actor as u32,
-                    max_length: config.env.max_episode_steps(),
-                },
-            )?,
+            episodes_in: episodes::receiver(&node, &ctx.run, ctx.episode_limits())?,
             log,
             node,
             ctx,

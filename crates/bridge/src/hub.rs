@@ -1,0 +1,357 @@
+//! The learner's host: params and control go down to the actor hosts, what their actors send
+//! comes up and is published here as if they were local.
+//!
+//! Two threads. The down thread blocks on the actors' inbox (every params publication and
+//! control message wakes it, as it wakes the local actors), sends what is new, mirrors the
+//! learner's and the replay server's liveness as tokens, and decides when the bridge ends. The up
+//! thread blocks on the queue Zenoh's callbacks fill, publishes each actor's messages through
+//! senders of its own, and holds a proxy node `actor-<k>` for each remote actor whose token is
+//! there, so the learner's barrier, its stop and `fulcrum clean` see remote actors as local ones.
+
+use std::collections::HashMap;
+use std::sync::Arc;
+use std::sync::atomic::Ordering;
+use std::sync::mpsc::{Receiver, RecvTimeoutError};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, bail};
+use ipc::channel::Channel;
+use ipc::cleanup;
+use ipc::control::{ControlChannel, ControlKind, ControlRole};
+use ipc::episodes::EpisodesChannel;
+use ipc::gradients::{GradientLimits, GradientsChannel};
+use ipc::names::{self, InboxName, Role};
+use ipc::params::ParamsChannel;
+use ipc::port::Receiver as LocalReceiver;
+use ipc::rollouts::RolloutsChannel;
+use ipc::wake::Inbox;
+use roles::role::{POLL, RunContext};
+
+use crate::ingest::{Ingest, Local};
+use crate::keys::{ControlOrigin, Keys, Parsed, Up};
+use crate::link::{self, Counters, Flow, Inbound, Shared};
+
+/// With nothing new, the latest params and control messages are sent again this often (a message
+/// lost when a link broke is then replaced, and a bridge that missed a join still gets them).
+const RESEND: Duration = Duration::from_secs(1);
+/// After the learner's stop, how long the hub waits for the remote actors to leave.
+const STOP_LINGER: Duration = Duration::from_secs(10);
+
+fn origin_of(role: ControlRole) -> Option<ControlOrigin> {
+    match role {
+        ControlRole::Learner => Some(ControlOrigin::Learner),
+        ControlRole::ReplayServer => Some(ControlOrigin::ReplayServer),
+        ControlRole::Launcher => Some(ControlOrigin::Launcher),
+        ControlRole::Actor => None,
+    }
+}
+
+/// The down thread: runs until the run is over (or the bridge is told to stop).
+pub fn down(
+    ctx: &RunContext,
+    session: &zenoh::Session,
+    keys: &Keys,
+    shared: &Shared,
+    connect_timeout: Duration,
+) -> anyhow::Result<()> {
+    let run = &ctx.run;
+    let n_actors = ctx.config.actors;
+    let node = names::bridge_node(run)?;
+    let inbox = Inbox::new(&node, run, InboxName::Actors, n_actors)?;
+    let mut params_in = LocalReceiver::<ParamsChannel>::open(&node, run, n_actors, ctx.expect)?;
+    let mut control_in =
+        LocalReceiver::<ControlChannel>::open(&node, run, n_actors, ctx.expect.config_hash)?;
+    roles::role::restrict_run_files(run);
+    let params_out = link::publisher(session, keys.params(), Flow::Down)?;
+    let control_out: HashMap<ControlOrigin, _> = ControlOrigin::ALL
+        .into_iter()
+        .map(|o| Ok((o, link::publisher(session, keys.control(o), Flow::Down)?)))
+        .collect::<anyhow::Result<_>>()?;
+
+    let mut latest_params: Option<Vec<u8>> = None;
+    let mut latest_control: HashMap<ControlOrigin, Vec<u8>> = HashMap::new();
+    let mut tokens: HashMap<Role, zenoh::liveliness::LivelinessToken> = HashMap::new();
+    let started = Instant::now();
+    let mut learner_seen = false;
+    let mut learner_gone_since: Option<Instant> = None;
+    let mut stopped_at: Option<Instant> = None;
+    let mut last_sent = Instant::now();
+    let mut last_look = Instant::now() - POLL;
+    let me = std::process::id() as i32;
+    loop {
+        inbox.wait(POLL)?;
+        let mut params = None;
+        params_in.drain(|h, p, ()| params = Some(crate::wire::encode::<ParamsChannel>(h, p)))?;
+        if let Some(bytes) = params {
+            link::put(&params_out, bytes.clone(), shared)?;
+            latest_params = Some(bytes);
+            last_sent = Instant::now();
+        }
+        let mut controls = Vec::new();
+        control_in.drain(|h, v, (kind, role)| {
+            // Actors' messages come from this bridge's own up thread (remote actors) or from
+            // local actors: neither goes down.
+            if let Some(origin) = origin_of(role) {
+                controls.push((origin, kind, crate::wire::encode::<ControlChannel>(h, v)));
+            }
+        })?;
+        for (origin, kind, bytes) in controls {
+            link::put(&control_out[&origin], bytes.clone(), shared)?;
+            latest_control.insert(origin, bytes);
+            last_sent = Instant::now();
+            if kind == ControlKind::Stop && origin == ControlOrigin::Learner {
+                stopped_at.get_or_insert_with(Instant::now);
+            }
+        }
+        if shared.resend.swap(false, Ordering::Relaxed) || last_sent.elapsed() > RESEND {
+            if let Some(bytes) = &latest_params {
+                link::put(&params_out, bytes.clone(), shared)?;
+            }
+            for (origin, bytes) in &latest_control {
+                link::put(&control_out[origin], bytes.clone(), shared)?;
+            }
+            last_sent = Instant::now();
+        }
+        if last_look.elapsed() < POLL {
+            continue;
+        }
+        last_look = Instant::now();
+        // Mirror the learner's and the replay server's liveness; count the remote actors (this
+        // process's proxies).
+        control_in.update_connections()?;
+        let nodes = cleanup::nodes(run)?;
+        let mut remote_actors = 0;
+        for role in [Role::Learner, Role::ReplayServer] {
+            let alive = nodes.iter().any(|n| n.alive && n.role() == Some(role));
+            if alive && !tokens.contains_key(&role) {
+                tokens.insert(role, link::token(session, keys.alive(role))?);
+                tracing::info!("{role} is alive here: announced to the actor hosts");
+            } else if !alive && tokens.remove(&role).is_some() {
+                tracing::info!("{role} is gone here: withdrawn from the actor hosts");
+            }
+        }
+        for n in &nodes {
+            if n.alive && n.pid == Some(me) && matches!(n.role(), Some(Role::Actor(_))) {
+                remote_actors += 1;
+            }
+        }
+        if shared.ending() {
+            return Ok(());
+        }
+        if tokens.contains_key(&Role::Learner) {
+            learner_seen = true;
+            learner_gone_since = None;
+        } else if learner_seen {
+            let since = *learner_gone_since.get_or_insert_with(Instant::now);
+            if stopped_at.is_some() || since.elapsed() > connect_timeout {
+                if stopped_at.is_none() {
+                    bail!(
+                        "the learner of {} is gone (no live learner for {:.0} s)",
+                        ctx.describe(),
+                        connect_timeout.as_secs_f64()
+                    );
+                }
+                return Ok(());
+            }
+        } else if started.elapsed() > connect_timeout {
+            bail!(
+                "no learner of {} started within {:.0} s; start the learner (or `fulcrum train`) for this run directory",
+                ctx.describe(),
+                connect_timeout.as_secs_f64()
+            );
+        }
+        if let Some(at) = stopped_at
+            && (remote_actors == 0 || at.elapsed() > STOP_LINGER)
+        {
+            if remote_actors > 0 {
+                tracing::warn!(
+                    remote_actors,
+                    "remote actors still there {:.0} s after the stop",
+                    STOP_LINGER.as_secs_f64()
+                );
+            }
+            return Ok(());
+        }
+    }
+}
+
+/// The ways in of the up thread, one per channel.
+struct Ways {
+    rollouts: Ingest<RolloutsChannel>,
+    episodes: Ingest<EpisodesChannel>,
+    gradients: Ingest<GradientsChannel>,
+    control: Ingest<ControlChannel>,
+}
+
+/// A remote actor's stand-in: its node (for liveness), while its host announces it.
+struct Proxy {
+    /// Announcements minus withdrawals (two hosts claiming one index make two).
+    count: usize,
+    node: Option<names::RoleNode>,
+}
+
+/// The up thread: runs until the down thread ends the bridge.
+pub fn up(ctx: &RunContext, queue: Receiver<Inbound>, shared: Arc<Shared>) -> anyhow::Result<()> {
+    let run = &ctx.run;
+    let config = &ctx.config;
+    let n_actors = config.actors;
+    let node = names::bridge_node(run)?;
+    let local = Local {
+        node: &node,
+        run,
+        n_actors,
+    };
+    // Rollouts wake the reader the actors' rollouts wake: the replay server for the DQN family.
+    let rollout_reader = match config.algo.family() {
+        rl::Family::Replay => InboxName::ReplayServer,
+        _ => InboxName::Learner,
+    };
+    let max_records = ctx.rollout_records();
+    let mut ways = Ways {
+        rollouts: Ingest::new(
+            local,
+            ctx.rollout_limits(max_records),
+            max_records,
+            &[rollout_reader],
+        )?,
+        episodes: Ingest::new(
+            local,
+            ctx.episode_limits(),
+            config.envs_per_actor,
+            &[InboxName::Learner],
+        )?,
+        gradients: Ingest::new(
+            local,
+            GradientLimits {
+                expect: ctx.expect,
+                n_actors,
+            },
+            ctx.expect.n_params,
+            &[InboxName::Learner],
+        )?,
+        control: Ingest::new(
+            local,
+            ctx.expect.config_hash,
+            1,
+            &[InboxName::Learner, InboxName::ReplayServer],
+        )?,
+    };
+    let mut proxies: HashMap<usize, Proxy> = HashMap::new();
+    let me = std::process::id() as i32;
+    loop {
+        let item = match queue.recv_timeout(POLL) {
+            Ok(item) => item,
+            Err(RecvTimeoutError::Timeout) => {
+                if shared.ending() {
+                    return Ok(());
+                }
+                continue;
+            }
+            Err(RecvTimeoutError::Disconnected) => return Ok(()),
+        };
+        match item {
+            Inbound::Message(Parsed::Up(up, k), bytes) => {
+                let s = &shared;
+                match up {
+                    Up::Rollouts => {
+                        ways.rollouts
+                            .take(local, s, k, &bytes, |h, _| h.actor_idx as usize)?;
+                    }
+                    Up::Episodes => {
+                        ways.episodes
+                            .take(local, s, k, &bytes, |h, _| h.actor_idx as usize)?;
+                    }
+                    Up::Gradients => {
+                        ways.gradients
+                            .take(local, s, k, &bytes, |h, _| h.actor_idx as usize)?;
+                    }
+                    Up::Control => {
+                        ways.control.take(local, s, k, &bytes, |h, (_, role)| {
+                            if role == ControlRole::Actor {
+                                h.index as usize
+                            } else {
+                                usize::MAX
+                            }
+                        })?;
+                    }
+                }
+            }
+            Inbound::Alive(Parsed::Alive(Role::Actor(k)), present) if k < n_actors => {
+                let proxy = proxies.entry(k).or_insert(Proxy {
+                    count: 0,
+                    node: None,
+                });
+                if present {
+                    proxy.count += 1;
+                    if proxy.count > 1 {
+                        tracing::error!(
+                            actor = k,
+                            "two actor hosts run actor {k}: give each host its own actor indices"
+                        );
+                    }
+                    let local_twin = cleanup::nodes(run)?
+                        .iter()
+                        .any(|n| n.alive && n.pid != Some(me) && n.role() == Some(Role::Actor(k)));
+                    if local_twin {
+                        tracing::error!(
+                            actor = k,
+                            "actor {k} runs on this host and on an actor host: the remote one is not mirrored"
+                        );
+                    } else if proxy.node.is_none() {
+                        proxy.node = Some(
+                            names::node(run, Role::Actor(k))
+                                .context("creating a remote actor's proxy node")?,
+                        );
+                        tracing::info!(actor = k, "remote actor {k} joined");
+                    }
+                } else {
+                    proxy.count = proxy.count.saturating_sub(1);
+                    if proxy.count == 0 && proxy.node.take().is_some() {
+                        tracing::info!(actor = k, "remote actor {k} left");
+                    }
+                }
+            }
+            Inbound::Alive(Parsed::Bridge, present) => {
+                if present {
+                    Counters::bump(&shared.counters.joins);
+                    shared.resend.store(true, Ordering::Relaxed);
+                    // Late joiners get the control history of the remote actors too.
+                    ways.control.update_connections()?;
+                    tracing::info!("an actor host's bridge joined");
+                } else {
+                    Counters::bump(&shared.counters.link_losses);
+                    tracing::warn!("an actor host's bridge left (or its link was lost)");
+                }
+            }
+            // Our own tokens (the learner's, the replay server's), an index out of range.
+            Inbound::Alive(..) => {}
+            // A message that only goes down.
+            Inbound::Message(..) => Counters::bump(&shared.counters.rejected),
+        }
+        if shared.ending() {
+            return Ok(());
+        }
+    }
+}
+
+/// The largest message of the run in bytes (the session refuses anything much larger).
+pub fn largest_message(ctx: &RunContext) -> usize {
+    let records = |n: usize, width: usize| n * width;
+    [
+        size_of::<<ParamsChannel as Channel>::Header>() + records(ctx.expect.n_params, 4),
+        size_of::<<GradientsChannel as Channel>::Header>() + records(ctx.expect.n_params, 4),
+        size_of::<<RolloutsChannel as Channel>::Header>()
+            + records(
+                ctx.rollout_records(),
+                size_of::<<RolloutsChannel as Channel>::Record>(),
+            ),
+        size_of::<<EpisodesChannel as Channel>::Header>()
+            + records(
+                ctx.config.envs_per_actor,
+                size_of::<<EpisodesChannel as Channel>::Record>(),
+            ),
+    ]
+    .into_iter()
+    .max()
+    .unwrap_or(0)
+}

@@ -1,0 +1,239 @@
+//! The bridge role: a run's channels across hosts, over Zenoh.
+//!
+//! One bridge per host, in a star: the learner's host listens (the hub), each actor host connects
+//! to it (a spoke). Every role keeps talking iceoryx2 on its own host; the bridge mirrors only the
+//! channels that must cross — rollouts, gradients, episodes and the actors' control up; params
+//! and the learner's, replay server's and launcher's control down — and the liveness of the roles
+//! on the other side, as proxy nodes, so the learner's barrier and stop, the actors' "learner
+//! gone" check and `fulcrum clean` work across hosts with no change to the roles. The replay
+//! server stays beside the learner.
+//!
+//! - [`keys`]: the Zenoh keys of a run (run id, config hash, wire version in every one);
+//! - [`wire`]: a message as bytes (its iceoryx2 bytes, checked again on arrival);
+//! - [`tls`]: the run's certificate authority, the hub's and the actor hosts' certificates, the
+//!   join bundle;
+//! - [`session`]: the Zenoh session, safe by default (mutual TLS, no scouting, one listening
+//!   address, an access-control list, a message size limit);
+//! - [`link`]: what both sides share (the queue from Zenoh's threads, QoS, tokens, counters);
+//! - [`ingest`]: messages from the other host, checked and published on this one;
+//! - [`hub`] and [`spoke`]: the two sides' threads.
+
+pub mod hub;
+pub mod ingest;
+pub mod keys;
+pub mod link;
+pub mod session;
+pub mod spoke;
+pub mod tls;
+pub mod wire;
+
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::time::Duration;
+
+use anyhow::{Context, bail};
+use roles::role::{RunContext, StopFlag};
+use zenoh::Wait as _;
+
+use crate::keys::Keys;
+use crate::link::Shared;
+use crate::session::{Endpoint, Security, Side, Tuning};
+
+/// The flags of a bridge (`fulcrum role bridge`, the `bridge` binary).
+#[derive(Debug, Clone, PartialEq, clap::Args)]
+pub struct BridgeArgs {
+    /// The run directory (its config.toml is the run's resolved config; on an actor host, a copy
+    /// of the hub's).
+    #[arg(long)]
+    pub run_dir: PathBuf,
+    /// The run id [default: derived from the run directory]; every host of a run uses the
+    /// learner host's.
+    #[arg(long)]
+    pub run_id: Option<String>,
+    /// The learner's host: listen on HOST:PORT for the actor hosts (writes the run's certificates
+    /// and its join bundle to RUN_DIR/tls/ unless --insecure).
+    #[arg(
+        long,
+        value_name = "HOST:PORT",
+        conflicts_with = "connect",
+        required_unless_present = "connect"
+    )]
+    pub listen: Option<Endpoint>,
+    /// An actor host: connect to the hub at HOST:PORT.
+    #[arg(long, value_name = "HOST:PORT")]
+    pub connect: Option<Endpoint>,
+    /// An actor host: the join bundle (the hub's RUN_DIR/tls/join.bundle, copied here).
+    #[arg(long, value_name = "FILE", conflicts_with = "listen")]
+    pub bundle: Option<PathBuf>,
+    /// Plain TCP: no authentication and no encryption. Only on a network you trust entirely.
+    #[arg(long)]
+    pub insecure: bool,
+    /// Seconds to wait for the hub (an actor host), or for the learner, before giving up; and
+    /// how long an actor host keeps a learner that went silent.
+    #[arg(long, default_value_t = 30.0, value_parser = roles::cli::seconds, allow_negative_numbers = true)]
+    pub connect_timeout: f64,
+}
+
+/// Runs a bridge process to its end; Ctrl-C or SIGTERM ends it cleanly. The last process of a
+/// run on this host to leave removes the run's shared-memory files.
+pub fn run_role(args: &BridgeArgs) -> anyhow::Result<()> {
+    let stop = StopFlag::new();
+    let flag = stop.clone();
+    ctrlc::set_handler(move || flag.set()).context("installing the Ctrl-C/SIGTERM handler")?;
+    let result = run(args, stop);
+    if let Ok(ctx) = RunContext::open(&args.run_dir, args.run_id.as_deref())
+        && let Err(e) = roles::role::clean_run(&ctx.run)
+    {
+        tracing::debug!("run files left to the other roles: {e:#}");
+    }
+    result
+}
+
+/// The join bundle of a run directory.
+pub fn bundle_path(run_dir: &std::path::Path) -> PathBuf {
+    run_dir.join("tls").join("join.bundle")
+}
+
+/// How long a silent peer is given before its tokens are withdrawn.
+const LEASE: Duration = Duration::from_secs(5);
+
+/// Runs a bridge to its end: the run's stop (or `stop`) on the hub, the run's stop and this
+/// host's actors gone on an actor host.
+pub fn run(args: &BridgeArgs, stop: StopFlag) -> anyhow::Result<()> {
+    let ctx = RunContext::open(&args.run_dir, args.run_id.as_deref())?;
+    let keys = Keys::new(&ctx.run, ctx.expect.config_hash);
+    let tls_dir = args.run_dir.join("tls");
+    let connect_timeout = Duration::from_secs_f64(args.connect_timeout);
+    let (side, security) = match (&args.listen, &args.connect) {
+        (Some(at), None) => {
+            let security = if args.insecure {
+                Security::Insecure
+            } else {
+                let identity = tls::hub_identity(&tls_dir, ctx.run.as_str(), &at.host)?;
+                let bundle = tls::Bundle::of_hub(
+                    &tls_dir,
+                    ctx.run.as_str(),
+                    ctx.expect.config_hash,
+                    &at.to_string(),
+                )?;
+                let path = bundle_path(&args.run_dir);
+                bundle.write(&path)?;
+                tracing::info!(bundle = %path.display(), "the join bundle for the actor hosts");
+                Security::Tls(identity)
+            };
+            (Side::Hub(at.clone()), security)
+        }
+        (None, Some(hub)) => {
+            let security = match (&args.bundle, args.insecure) {
+                (_, true) => Security::Insecure,
+                (Some(path), false) => {
+                    let bundle = tls::Bundle::read(path)?;
+                    if bundle.run_id != ctx.run.as_str() {
+                        bail!(
+                            "{} is the join bundle of run {}, and this is {}",
+                            path.display(),
+                            bundle.run_id,
+                            ctx.describe()
+                        );
+                    }
+                    if bundle.config_hash()? != ctx.expect.config_hash {
+                        bail!(
+                            "{} is for config {}, and {} has config {:016x}: copy the hub's config.toml",
+                            path.display(),
+                            bundle.config_hash,
+                            ctx.run_dir.config_path().display(),
+                            ctx.expect.config_hash
+                        );
+                    }
+                    Security::Tls(bundle.install(&tls_dir)?)
+                }
+                (None, false) => bail!(
+                    "an actor host's bridge needs the run's join bundle (--bundle FILE, the hub's {}), or --insecure",
+                    bundle_path(std::path::Path::new("RUN_DIR")).display()
+                ),
+            };
+            (Side::Spoke(hub.clone()), security)
+        }
+        _ => bail!(
+            "a bridge either listens (--listen, the learner's host) or connects (--connect, an actor host)"
+        ),
+    };
+    let tuning = Tuning {
+        max_message_size: 2 * hub::largest_message(&ctx) + 65536,
+        lease: LEASE,
+        connect_timeout,
+    };
+    let session = session::open(&side, &security, &keys, tuning)?;
+    tracing::info!(
+        run = ctx.run.as_str(),
+        zid = %session.zid(),
+        "bridge {} {}",
+        match &side {
+            Side::Hub(at) => format!("listening on {at}"),
+            Side::Spoke(hub) => format!("connected to the hub at {hub}"),
+        },
+        match &security {
+            Security::Tls(_) => "(mutual TLS)",
+            Security::Insecure => "(plain TCP, --insecure)",
+        }
+    );
+    let shared = Arc::new(Shared::default());
+    let (tx, rx) = link::queue();
+    let (subscriber, tokens) = match &side {
+        Side::Hub(_) => (
+            link::subscribe(&session, &keys, keys.all_up(), tx.clone(), shared.clone())?,
+            link::follow_tokens(&session, &keys, tx, shared.clone())?,
+        ),
+        Side::Spoke(_) => (
+            link::subscribe(&session, &keys, keys.all_down(), tx.clone(), shared.clone())?,
+            link::follow_tokens(&session, &keys, tx, shared.clone())?,
+        ),
+    };
+    // The stop flag (Ctrl-C, SIGTERM) ends the bridge like the run's end.
+    let watcher = {
+        let shared = shared.clone();
+        let stop = stop.clone();
+        std::thread::spawn(move || {
+            while !shared.ending() {
+                if stop.is_set() {
+                    shared.finish();
+                }
+                std::thread::sleep(roles::role::POLL);
+            }
+        })
+    };
+    let side = &side;
+    let result = std::thread::scope(|s| {
+        let inbound = {
+            let shared = shared.clone();
+            let ctx = &ctx;
+            s.spawn(move || {
+                let r = match side {
+                    Side::Hub(_) => hub::up(ctx, rx, shared.clone()),
+                    Side::Spoke(_) => spoke::down(ctx, rx, shared.clone(), connect_timeout),
+                };
+                shared.finish();
+                r
+            })
+        };
+        let outbound = match side {
+            Side::Hub(_) => hub::down(&ctx, &session, &keys, &shared, connect_timeout),
+            Side::Spoke(_) => spoke::up(&ctx, &session, &keys, &shared),
+        };
+        shared.finish();
+        let inbound = inbound
+            .join()
+            .map_err(|_| anyhow::anyhow!("the bridge's inbound thread panicked"))?;
+        outbound.and(inbound)
+    });
+    let _ = watcher.join();
+    drop(subscriber);
+    drop(tokens);
+    tracing::info!("bridge finished: {}", shared.counters.describe());
+    session
+        .close()
+        .wait()
+        .map_err(|e| anyhow::anyhow!("closing the Zenoh session: {e}"))
+        .context("ending the bridge")?;
+    result
+}

@@ -1,0 +1,317 @@
+//! The bridge's Zenoh session: an explicit config, safe by default.
+//!
+//! Zenoh's defaults suit a trusted LAN, not us (MULTIHOST-NOTES.md §2.2): multicast and gossip
+//! scouting with autoconnect, a peer listening on every interface, no authentication, messages of
+//! up to 1 GiB. The bridge's session is a peer with scouting off that listens on exactly one
+//! address (the hub) or on none (an actor host, which connects to the hub and retries when the
+//! link breaks); its links are TLS with a certificate on both sides, signed by the run's
+//! authority ([`crate::tls`]); an access-control list denies every key outside the run's; and
+//! a received message larger than the run's largest is refused by Zenoh before it is decoded.
+//! Plain TCP only with `--insecure`, said in the log.
+
+use std::net::IpAddr;
+use std::time::Duration;
+
+use anyhow::{Context, bail};
+use zenoh::Wait as _;
+
+use crate::keys::Keys;
+use crate::tls::{HUB_NAME, Identity, PEER_NAME};
+
+/// `HOST:PORT` of the hub: an IP address (IPv6 in brackets) or a DNS name, and a port.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Endpoint {
+    /// The address or name, without brackets.
+    pub host: String,
+    /// The port.
+    pub port: u16,
+}
+
+impl std::str::FromStr for Endpoint {
+    type Err = String;
+
+    fn from_str(text: &str) -> Result<Self, String> {
+        let bad =
+            |why: &str| format!("endpoint {text:?} {why}; expected HOST:PORT, e.g. 10.0.0.5:7447");
+        let (host, port) = text.rsplit_once(':').ok_or_else(|| bad("has no port"))?;
+        let port: u16 = port
+            .parse()
+            .ok()
+            .filter(|p| *p > 0)
+            .ok_or_else(|| bad("has no valid port (1 to 65535)"))?;
+        let host = match host.strip_prefix('[').and_then(|h| h.strip_suffix(']')) {
+            Some(v6) => {
+                v6.parse::<std::net::Ipv6Addr>()
+                    .map_err(|_| bad("has a bracketed host that is no IPv6 address"))?;
+                v6.to_owned()
+            }
+            None if host.parse::<IpAddr>().is_ok() => {
+                if host.contains(':') {
+                    return Err(bad("needs brackets around its IPv6 address"));
+                }
+                host.to_owned()
+            }
+            None => {
+                let dns = !host.is_empty()
+                    && host.len() <= 253
+                    && host.split('.').all(|label| {
+                        !label.is_empty()
+                            && label.len() <= 63
+                            && label
+                                .bytes()
+                                .all(|b| b.is_ascii_alphanumeric() || b == b'-')
+                            && !label.starts_with('-')
+                            && !label.ends_with('-')
+                    });
+                if !dns {
+                    return Err(bad(
+                        "has a host that is neither an IP address nor a DNS name",
+                    ));
+                }
+                host.to_owned()
+            }
+        };
+        Ok(Self { host, port })
+    }
+}
+
+impl std::fmt::Display for Endpoint {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        if self.host.contains(':') {
+            write!(f, "[{}]:{}", self.host, self.port)
+        } else {
+            write!(f, "{}:{}", self.host, self.port)
+        }
+    }
+}
+
+/// How the link is secured.
+#[derive(Debug, Clone)]
+pub enum Security {
+    /// Mutual TLS with the run's certificates.
+    Tls(Identity),
+    /// Plain TCP, no authentication (`--insecure`).
+    Insecure,
+}
+
+impl Security {
+    fn protocol(&self) -> &'static str {
+        match self {
+            Security::Tls(_) => "tls",
+            Security::Insecure => "tcp",
+        }
+    }
+}
+
+/// Which side of the star this session is.
+#[derive(Debug, Clone)]
+pub enum Side {
+    /// The learner's host: listens on one endpoint.
+    Hub(Endpoint),
+    /// An actor host: connects to the hub's endpoint.
+    Spoke(Endpoint),
+}
+
+/// What else the session is told.
+#[derive(Debug, Clone, Copy)]
+pub struct Tuning {
+    /// The largest message a peer may send (larger ones are refused on arrival).
+    pub max_message_size: usize,
+    /// A silent peer is declared gone after this (its liveliness tokens are withdrawn).
+    pub lease: Duration,
+    /// An actor host gives up its first connection after this.
+    pub connect_timeout: Duration,
+}
+
+fn json(value: impl serde::Serialize) -> String {
+    serde_json::to_string(&value).unwrap_or_default()
+}
+
+/// The session's Zenoh config (a function of its own so a test can read it).
+pub fn config(
+    side: &Side,
+    security: &Security,
+    keys: &Keys,
+    tuning: Tuning,
+) -> anyhow::Result<zenoh::Config> {
+    let mut c = zenoh::Config::default();
+    let mut set = |key: &str, value: String| {
+        c.insert_json5(key, &value)
+            .map_err(|e| anyhow::anyhow!("zenoh config {key} = {value}: {e}"))
+    };
+    let proto = security.protocol();
+    set("mode", json("peer"))?;
+    set("scouting/multicast/enabled", "false".into())?;
+    set("scouting/gossip/enabled", "false".into())?;
+    set("adminspace/enabled", "false".into())?;
+    set("transport/link/protocols", json([proto]))?;
+    set(
+        "transport/link/rx/max_message_size",
+        tuning.max_message_size.to_string(),
+    )?;
+    set(
+        "transport/link/tx/lease",
+        tuning.lease.as_millis().to_string(),
+    )?;
+    match side {
+        Side::Hub(at) => {
+            set("listen/endpoints", json([format!("{proto}/{at}")]))?;
+            set("connect/endpoints", "[]".into())?;
+        }
+        Side::Spoke(hub) => {
+            // No listening socket at all: an actor host only connects.
+            set("listen/endpoints", "[]".into())?;
+            set("connect/endpoints", json([format!("{proto}/{hub}")]))?;
+            set(
+                "connect/timeout_ms",
+                json(serde_json::json!({"peer": tuning.connect_timeout.as_millis() as u64})),
+            )?;
+            set(
+                "connect/exit_on_failure",
+                json(serde_json::json!({"peer": true})),
+            )?;
+            set(
+                "connect/retry",
+                json(serde_json::json!({
+                    "period_init_ms": 250, "period_max_ms": 1000, "period_increase_factor": 2
+                })),
+            )?;
+        }
+    }
+    if let Security::Tls(id) = security {
+        let path = |p: &std::path::Path| json(p.to_string_lossy());
+        set("transport/link/tls/root_ca_certificate", path(&id.ca))?;
+        set("transport/link/tls/enable_mtls", "true".into())?;
+        set("transport/link/tls/verify_name_on_connect", "true".into())?;
+        set("transport/link/tls/close_link_on_expiration", "true".into())?;
+        match side {
+            Side::Hub(_) => {
+                set(
+                    "transport/link/tls/listen_certificate",
+                    path(&id.certificate),
+                )?;
+                set("transport/link/tls/listen_private_key", path(&id.key))?;
+            }
+            Side::Spoke(_) => {
+                set(
+                    "transport/link/tls/connect_certificate",
+                    path(&id.certificate),
+                )?;
+                set("transport/link/tls/connect_private_key", path(&id.key))?;
+            }
+        }
+    }
+    // Deny every key but the run's, to and from every peer.
+    let mut subject = serde_json::json!({"id": "run-hosts"});
+    if let Security::Tls(_) = security {
+        subject["cert_common_names"] = serde_json::json!([HUB_NAME, PEER_NAME]);
+    } else {
+        subject["interfaces"] = serde_json::json!(interfaces());
+    }
+    let acl = serde_json::json!({
+        "enabled": true,
+        "default_permission": "deny",
+        "rules": [{
+            "id": "the-run",
+            "messages": [
+                "put", "delete", "declare_subscriber", "query", "reply", "declare_queryable",
+                "liveliness_token", "liveliness_query", "declare_liveliness_subscriber",
+            ],
+            "flows": ["egress", "ingress"],
+            "permission": "allow",
+            "key_exprs": [keys.all()],
+        }],
+        "subjects": [subject],
+        "policies": [{"rules": ["the-run"], "subjects": ["run-hosts"]}],
+    });
+    set("access_control", acl.to_string())?;
+    Ok(c)
+}
+
+/// The network interfaces of this host (an insecure session's access-control subjects: every
+/// interface, since there is no certificate to name a peer by).
+fn interfaces() -> Vec<String> {
+    let mut names: Vec<String> = std::fs::read_dir("/sys/class/net")
+        .map(|dir| {
+            dir.flatten()
+                .map(|e| e.file_name().to_string_lossy().into_owned())
+                .collect()
+        })
+        .unwrap_or_default();
+    names.sort();
+    if names.is_empty() {
+        names.push("lo".into());
+    }
+    names
+}
+
+/// Opens the session. A hub whose port is taken, or an actor host that cannot reach its hub
+/// within the connect timeout, is an error naming the endpoint.
+pub fn open(
+    side: &Side,
+    security: &Security,
+    keys: &Keys,
+    tuning: Tuning,
+) -> anyhow::Result<zenoh::Session> {
+    if let Security::Insecure = security {
+        tracing::warn!(
+            "the bridge's link is plain TCP: no authentication and no encryption (--insecure); anyone who can reach it can read and feed this run"
+        );
+    }
+    let config = config(side, security, keys, tuning)?;
+    match zenoh::open(config).wait() {
+        Ok(session) => Ok(session),
+        Err(e) => match side {
+            Side::Hub(at) => bail!(
+                "cannot listen on {at} ({}): {e} (is the port in use, or the address not this host's?)",
+                security.protocol()
+            ),
+            Side::Spoke(hub) => Err(anyhow::anyhow!("{e}")).with_context(|| {
+                format!(
+                    "cannot reach the hub at {hub} within {:.0} s ({}{})",
+                    tuning.connect_timeout.as_secs_f64(),
+                    security.protocol(),
+                    if matches!(security, Security::Tls(_)) {
+                        "; a hub of another run, or a certificate it does not accept, fails the same way"
+                    } else {
+                        ""
+                    }
+                )
+            }),
+        },
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn endpoints_parse_and_bad_ones_are_named() {
+        for (text, host, port) in [
+            ("10.99.0.1:7447", "10.99.0.1", 7447),
+            ("[::1]:9", "::1", 9),
+            ("hub.example.org:7447", "hub.example.org", 7447),
+            ("localhost:1", "localhost", 1),
+        ] {
+            let e: Endpoint = text.parse().expect(text);
+            assert_eq!((e.host.as_str(), e.port), (host, port), "{text}");
+            assert_eq!(e.to_string(), text);
+        }
+        for (text, says) in [
+            ("10.99.0.1", "no port"),
+            ("10.99.0.1:0", "no valid port"),
+            ("10.99.0.1:70000", "no valid port"),
+            ("10.99.0.1:x", "no valid port"),
+            (":7447", "neither"),
+            ("a b:7447", "neither"),
+            ("-a.b:7447", "neither"),
+            ("[10.0.0.1]:7447", "bracketed"),
+            ("::1:7447", "brackets"),
+            ("tls/10.0.0.1:7447", "neither"),
+        ] {
+            let err = text.parse::<Endpoint>().expect_err(text);
+            assert!(err.contains(says) && err.contains(text), "{text}: {err}");
+        }
+    }
+}
