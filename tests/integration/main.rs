@@ -7,6 +7,7 @@ mod architecture;
 mod cli;
 mod distributed;
 mod interop;
+mod multihost;
 mod own_env;
 mod properties;
 mod python;

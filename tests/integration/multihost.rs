@@ -1,0 +1,543 @@
+//! Runs across hosts: two network namespaces joined by a veth pair stand for two machines, each
+//! with a private `/dev/shm` and iceoryx2 root (MULTIHOST-NOTES.md §4), and the roles and their
+//! bridges run inside them. Only addresses inside the namespaces are used (10.99.N.0/24). Needs
+//! root (CI runs as root); without it the tests fail saying why — they never pass silently.
+//! Everything a test made is removed however it ends (the guard kills its processes and deletes
+//! its namespaces).
+
+use std::fs;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::time::{Duration, Instant};
+
+use crate::distributed::{episode_lines_without_time, path, summary};
+use crate::{fulcrum, text};
+
+/// Generous limits for two busy cores: conditions are waited for, never timed.
+const RUN_LIMIT: Duration = Duration::from_secs(600);
+const JOIN_LIMIT: Duration = Duration::from_secs(120);
+
+/// Runs `cmd`, failing the test with its output if it does not succeed.
+fn sh(cmd: &mut Command) {
+    let out = cmd.output().expect("the command runs");
+    assert!(
+        out.status.success(),
+        "{cmd:?} failed: {}{}",
+        text(&out.stdout),
+        text(&out.stderr)
+    );
+}
+
+/// One simulated machine: a network namespace, and a process holding its own mount namespace
+/// (private `/dev/shm` and `/tmp/iceoryx2`) that every process of the host enters.
+struct Host {
+    netns: String,
+    address: String,
+    holder: Child,
+    children: Vec<(String, Child)>,
+    logs: PathBuf,
+}
+
+impl Host {
+    fn enter(&self, program: &str) -> Command {
+        let mut cmd = Command::new("nsenter");
+        cmd.arg(format!("--target={}", self.holder.id()))
+            .args(["--mount", "--net", "--"])
+            .arg(program);
+        cmd
+    }
+
+    /// Starts `fulcrum args` on this host, its stderr in `LOGS/<name>.log`.
+    fn spawn(&mut self, name: &str, args: &[&str]) {
+        let log = fs::File::create(self.logs.join(format!("{name}.log"))).expect("log file");
+        let child = self
+            .enter(env!("CARGO_BIN_EXE_fulcrum"))
+            .args(args)
+            .env("RUST_LOG", "info")
+            .stdout(Stdio::null())
+            .stderr(log)
+            .spawn()
+            .expect("nsenter runs");
+        self.children.push((name.to_owned(), child));
+    }
+
+    fn log(&self, name: &str) -> String {
+        fs::read_to_string(self.logs.join(format!("{name}.log"))).unwrap_or_default()
+    }
+
+    /// Waits for `name` to exit (at most `limit`) and returns how.
+    fn wait(&mut self, name: &str, limit: Duration) -> ExitStatus {
+        let start = Instant::now();
+        let i = self
+            .children
+            .iter()
+            .position(|(n, _)| n == name)
+            .unwrap_or_else(|| panic!("no process {name}"));
+        loop {
+            if let Some(status) = self.children[i].1.try_wait().expect("try_wait") {
+                return status;
+            }
+            assert!(
+                start.elapsed() < limit,
+                "{name} on {} still running after {limit:?}; its log:\n{}",
+                self.netns,
+                self.log(name)
+            );
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    }
+
+    /// Waits until `name`'s log says `what`.
+    fn wait_for_log(&self, name: &str, what: &str, limit: Duration) {
+        let start = Instant::now();
+        while !self.log(name).contains(what) {
+            assert!(
+                start.elapsed() < limit,
+                "{name} on {} never said {what:?} in {limit:?}; its log:\n{}",
+                self.netns,
+                self.log(name)
+            );
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    }
+
+    /// The files left in this host's shared memory and iceoryx2 root.
+    fn shared_memory_files(&self) -> String {
+        let out = self
+            .enter("ls")
+            .args(["-A", "/dev/shm", "/tmp/iceoryx2"])
+            .output()
+            .expect("ls runs");
+        text(&out.stdout)
+            .lines()
+            .filter(|l| !l.is_empty() && !l.ends_with(':') && *l != "services" && *l != "nodes")
+            .collect::<Vec<_>>()
+            .join(" ")
+    }
+}
+
+/// Two hosts joined by a veth pair: `a` (10.99.N.1) and `b` (10.99.N.2).
+struct Hosts {
+    a: Host,
+    b: Host,
+}
+
+impl Hosts {
+    /// Makes the two hosts of test `n` (its own subnet and names), logs under `logs`.
+    fn new(n: u8, logs: &Path) -> Hosts {
+        let tag = format!("{}{n}", std::process::id() % 100_000);
+        let (ns_a, ns_b) = (format!("fzt{tag}a"), format!("fzt{tag}b"));
+        let (va, vb) = (format!("fzv{tag}a"), format!("fzv{tag}b"));
+        let made = Command::new("ip")
+            .args(["netns", "add", &ns_a])
+            .output()
+            .expect("ip runs");
+        assert!(
+            made.status.success(),
+            "the multi-host tests need root to create network namespaces (ip netns add failed: {}); run them as root, as CI does",
+            text(&made.stderr).trim()
+        );
+        let mut hosts_made = vec![ns_a.clone()];
+        let host = |ns: &str, address: String, logs: PathBuf| -> Host {
+            let holder = Command::new("ip")
+                .args([
+                    "netns",
+                    "exec",
+                    ns,
+                    "unshare",
+                    "--mount",
+                    "--propagation",
+                    "private",
+                ])
+                .args([
+                    "sh",
+                    "-c",
+                    "mount -t tmpfs -o size=64m,mode=1777 tmpfs /dev/shm && \
+                     mkdir -p /tmp/iceoryx2 && \
+                     mount -t tmpfs -o size=16m,mode=1777 tmpfs /tmp/iceoryx2 && \
+                     touch /dev/shm/.ready && exec sleep 100000",
+                ])
+                .stdin(Stdio::null())
+                .spawn()
+                .expect("the host's holder starts");
+            fs::create_dir_all(&logs).expect("logs");
+            let h = Host {
+                netns: ns.to_owned(),
+                address,
+                holder,
+                children: Vec::new(),
+                logs,
+            };
+            // Ready once its shared memory is its own.
+            let start = Instant::now();
+            while !h
+                .enter("test")
+                .args(["-e", "/dev/shm/.ready"])
+                .status()
+                .is_ok_and(|s| s.success())
+            {
+                assert!(start.elapsed() < JOIN_LIMIT, "host {ns} never came up");
+                std::thread::sleep(Duration::from_millis(20));
+            }
+            sh(h.enter("rm").arg("/dev/shm/.ready"));
+            h
+        };
+        sh(Command::new("ip").args(["netns", "add", &ns_b]));
+        hosts_made.push(ns_b.clone());
+        sh(Command::new("ip").args(["link", "add", &va, "type", "veth", "peer", "name", &vb]));
+        sh(Command::new("ip").args(["link", "set", &va, "netns", &ns_a]));
+        sh(Command::new("ip").args(["link", "set", &vb, "netns", &ns_b]));
+        let (addr_a, addr_b) = (format!("10.99.{n}.1"), format!("10.99.{n}.2"));
+        for (ns, dev, addr) in [(&ns_a, &va, &addr_a), (&ns_b, &vb, &addr_b)] {
+            sh(Command::new("ip").args([
+                "-n",
+                ns,
+                "addr",
+                "add",
+                &format!("{addr}/24"),
+                "dev",
+                dev,
+            ]));
+            sh(Command::new("ip").args(["-n", ns, "link", "set", dev, "up"]));
+            sh(Command::new("ip").args(["-n", ns, "link", "set", "lo", "up"]));
+        }
+        Hosts {
+            a: host(&ns_a, addr_a, logs.join("a")),
+            b: host(&ns_b, addr_b, logs.join("b")),
+        }
+    }
+}
+
+impl Drop for Hosts {
+    fn drop(&mut self) {
+        for host in [&mut self.a, &mut self.b] {
+            for (_, child) in &mut host.children {
+                let _ = child.kill();
+                let _ = child.wait();
+            }
+            let _ = host.holder.kill();
+            let _ = host.holder.wait();
+            // Deleting the namespace deletes its end of the veth pair, and with it the other.
+            let _ = Command::new("ip")
+                .args(["netns", "del", &host.netns])
+                .status();
+        }
+    }
+}
+
+/// Prepares run directory `dir` of `args` (`fulcrum train --prepare`) and a copy of its config
+/// for an actor host in `remote`; returns the run id.
+fn prepare(dir: &Path, remote: &Path, args: &[&str]) -> String {
+    let mut all = vec!["train", "--prepare", "--run-dir", path(dir)];
+    all.extend_from_slice(args);
+    let out = fulcrum(&all);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    fs::create_dir_all(remote).expect("remote dir");
+    fs::copy(dir.join("config.toml"), remote.join("config.toml")).expect("config copy");
+    roles::role::run_id_of(dir)
+        .expect("run id")
+        .as_str()
+        .to_owned()
+}
+
+/// Starts the hub's bridge on `a` and waits for its join bundle.
+fn start_hub(hosts: &mut Hosts, dir: &Path, port: u16) -> String {
+    let endpoint = format!("{}:{port}", hosts.a.address);
+    hosts.a.spawn(
+        "bridge",
+        &[
+            "role",
+            "bridge",
+            "--run-dir",
+            path(dir),
+            "--listen",
+            &endpoint,
+        ],
+    );
+    hosts
+        .a
+        .wait_for_log("bridge", "bridge listening", JOIN_LIMIT);
+    assert!(bridge::bundle_path(dir).is_file());
+    endpoint
+}
+
+fn start_spoke(hosts: &mut Hosts, dir: &Path, run_id: &str, hub: &str, bundle: &Path) {
+    hosts.b.spawn(
+        "bridge",
+        &[
+            "role",
+            "bridge",
+            "--run-dir",
+            path(dir),
+            "--run-id",
+            run_id,
+            "--connect",
+            hub,
+            "--bundle",
+            path(bundle),
+        ],
+    );
+}
+
+fn expect_success(host: &mut Host, name: &str) {
+    let status = host.wait(name, RUN_LIMIT);
+    assert!(
+        status.success(),
+        "{name} on {} ended with {status}; its log:\n{}",
+        host.netns,
+        host.log(name)
+    );
+}
+
+#[test]
+fn a2c_with_one_actor_on_each_host_equals_the_local_backend() {
+    let root = tempfile::tempdir().expect("tempdir");
+    let (dir_a, dir_b) = (root.path().join("a"), root.path().join("b"));
+    let run_args = [
+        "--algo",
+        "a2c",
+        "--actors",
+        "2",
+        "--episodes",
+        "120",
+        "--stop-on-eval",
+        "off",
+    ];
+    let run_id = prepare(&dir_a, &dir_b, &run_args);
+    let mut hosts = Hosts::new(1, &root.path().join("logs"));
+    let hub = start_hub(&mut hosts, &dir_a, 7447);
+    start_spoke(
+        &mut hosts,
+        &dir_b,
+        &run_id,
+        &hub,
+        &bridge::bundle_path(&dir_a),
+    );
+    hosts.b.spawn(
+        "actor-1",
+        &[
+            "role",
+            "actor",
+            "--run-dir",
+            path(&dir_b),
+            "--run-id",
+            &run_id,
+            "--actor-idx",
+            "1",
+        ],
+    );
+    // The remote actor is there before the first round, as a local one would be.
+    hosts
+        .a
+        .wait_for_log("bridge", "remote actor 1 joined", JOIN_LIMIT);
+    hosts.a.spawn(
+        "learner",
+        &[
+            "role",
+            "learner",
+            "--run-dir",
+            path(&dir_a),
+            "--stop-on-eval",
+            "off",
+        ],
+    );
+    hosts.a.spawn(
+        "actor-0",
+        &[
+            "role",
+            "actor",
+            "--run-dir",
+            path(&dir_a),
+            "--actor-idx",
+            "0",
+        ],
+    );
+    for name in ["learner", "actor-0", "bridge"] {
+        expect_success(&mut hosts.a, name);
+    }
+    for name in ["actor-1", "bridge"] {
+        expect_success(&mut hosts.b, name);
+    }
+    let hub_log = hosts.a.log("bridge");
+    assert!(hub_log.contains("rejected 0"), "{hub_log}");
+    assert!(hosts.b.log("bridge").contains("(mutual TLS)"));
+    let s = summary(&dir_a);
+    assert_eq!(s["rejected_messages"], 0);
+    assert_eq!(s["episodes"], 120);
+
+    let local = root.path().join("local");
+    let mut args = vec!["train", "--backend", "local", "--run-dir", path(&local)];
+    args.extend_from_slice(&run_args);
+    let out = fulcrum(&args);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let (across, alone) = (
+        episode_lines_without_time(&dir_a),
+        episode_lines_without_time(&local),
+    );
+    assert_eq!(across.len(), 120);
+    assert!(
+        across.iter().any(|l| l["actor"] == 1),
+        "the remote actor ran episodes"
+    );
+    assert_eq!(
+        across, alone,
+        "across hosts = the local backend, episode for episode"
+    );
+    for host in [&hosts.a, &hosts.b] {
+        assert_eq!(
+            host.shared_memory_files(),
+            "",
+            "left in {}'s shared memory",
+            host.netns
+        );
+    }
+}
+
+#[test]
+fn ddqn_with_its_actors_on_another_host_solves() {
+    let root = tempfile::tempdir().expect("tempdir");
+    let (dir_a, dir_b) = (root.path().join("a"), root.path().join("b"));
+    let run_id = prepare(
+        &dir_a,
+        &dir_b,
+        &[
+            "--algo",
+            "ddqn",
+            "--actors",
+            "2",
+            "--episodes",
+            "500",
+            "--stop-on-eval",
+            "off",
+        ],
+    );
+    let mut hosts = Hosts::new(2, &root.path().join("logs"));
+    let hub = start_hub(&mut hosts, &dir_a, 7447);
+    hosts.a.spawn(
+        "learner",
+        &[
+            "role",
+            "learner",
+            "--run-dir",
+            path(&dir_a),
+            "--until-solved",
+            "--stop-on-eval",
+            "off",
+        ],
+    );
+    hosts.a.spawn(
+        "replay-server",
+        &["role", "replay-server", "--run-dir", path(&dir_a)],
+    );
+    start_spoke(
+        &mut hosts,
+        &dir_b,
+        &run_id,
+        &hub,
+        &bridge::bundle_path(&dir_a),
+    );
+    for k in ["0", "1"] {
+        hosts.b.spawn(
+            &format!("actor-{k}"),
+            &[
+                "role",
+                "actor",
+                "--run-dir",
+                path(&dir_b),
+                "--run-id",
+                &run_id,
+                "--actor-idx",
+                k,
+            ],
+        );
+    }
+    for name in ["learner", "replay-server", "bridge"] {
+        expect_success(&mut hosts.a, name);
+    }
+    for name in ["actor-0", "actor-1", "bridge"] {
+        expect_success(&mut hosts.b, name);
+    }
+    let s = summary(&dir_a);
+    assert!(
+        s["solved_episode"].as_u64().is_some(),
+        "DDQN across hosts did not solve: {s}"
+    );
+    assert_eq!(s["rejected_messages"], 0);
+    for host in [&hosts.a, &hosts.b] {
+        assert_eq!(
+            host.shared_memory_files(),
+            "",
+            "left in {}'s shared memory",
+            host.netns
+        );
+    }
+}
+
+#[test]
+fn a_peer_without_this_runs_certificate_is_refused() {
+    let root = tempfile::tempdir().expect("tempdir");
+    let (dir_a, dir_b) = (root.path().join("a"), root.path().join("b"));
+    let run_id = prepare(&dir_a, &dir_b, &["--algo", "a2c", "--actors", "2"]);
+    // Another run's hub, never started: its bundle holds another authority's certificates.
+    let (other, other_b) = (root.path().join("other"), root.path().join("other-b"));
+    prepare(&other, &other_b, &["--algo", "a2c", "--actors", "2"]);
+    let mut hosts = Hosts::new(3, &root.path().join("logs"));
+    let hub = start_hub(&mut hosts, &dir_a, 7447);
+    let foreign = root.path().join("foreign.bundle");
+    {
+        // This run's id and config, another authority: as a stolen or stale bundle would be.
+        let dir = other.join("tls");
+        bridge::tls::hub_identity(&dir, &run_id, &hosts.a.address).expect("identity");
+        let mut bundle = bridge::tls::Bundle::read(&bridge::bundle_path(&dir_a)).expect("bundle");
+        let theirs = bridge::tls::Bundle::of_hub(&dir, &run_id, 0, &hub).expect("theirs");
+        bundle.ca = theirs.ca;
+        bundle.certificate = theirs.certificate;
+        bundle.key = theirs.key;
+        bundle.write(&foreign).expect("write");
+    }
+    for (name, extra) in [
+        ("foreign-ca", vec!["--bundle", path(&foreign)]),
+        ("plain-tcp", vec!["--insecure"]),
+    ] {
+        let mut args = vec![
+            "role",
+            "bridge",
+            "--run-dir",
+            path(&dir_b),
+            "--run-id",
+            &run_id,
+            "--connect",
+            &hub,
+            "--connect-timeout",
+            "3",
+        ];
+        args.extend(extra);
+        hosts.b.spawn(name, &args);
+        let status = hosts.b.wait(name, RUN_LIMIT);
+        let log = hosts.b.log(name);
+        assert_eq!(status.code(), Some(2), "{name}: {log}");
+        assert!(
+            log.contains(&format!("cannot reach the hub at {hub}")),
+            "{name}: {log}"
+        );
+    }
+    let hub_log = hosts.a.log("bridge");
+    assert!(!hub_log.contains("bridge joined"), "{hub_log}");
+    // A bundle of another run is refused before anything is sent.
+    let out = fulcrum(&[
+        "role",
+        "bridge",
+        "--run-dir",
+        path(&other_b),
+        "--connect",
+        &hub,
+        "--bundle",
+        path(&bridge::bundle_path(&dir_a)),
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        text(&out.stderr).contains(&format!("join bundle of run {run_id}")),
+        "{}",
+        text(&out.stderr)
+    );
+}
