@@ -54,7 +54,7 @@ impl Host {
             .enter(env!("CARGO_BIN_EXE_fulcrum"))
             .args(args)
             .env("RUST_LOG", "info")
-            .stdout(Stdio::null())
+            .stdout(log.try_clone().expect("log file"))
             .stderr(log)
             .spawn()
             .expect("nsenter runs");
@@ -394,75 +394,74 @@ fn a2c_with_one_actor_on_each_host_equals_the_local_backend() {
 }
 
 #[test]
-fn ddqn_with_its_actors_on_another_host_solves() {
+fn ddqn_with_its_actors_on_another_host_solves_as_a_user_starts_it() {
     let root = tempfile::tempdir().expect("tempdir");
     let (dir_a, dir_b) = (root.path().join("a"), root.path().join("b"));
-    let run_id = prepare(
-        &dir_a,
-        &dir_b,
+    let mut hosts = Hosts::new(2, &root.path().join("logs"));
+    let hub = format!("{}:7447", hosts.a.address);
+    // The learner's host: the replay server, the learner and a listening bridge; both actors
+    // are expected from the other host.
+    hosts.a.spawn(
+        "train",
         &[
+            "train",
             "--algo",
             "ddqn",
             "--actors",
             "2",
             "--episodes",
             "500",
-            "--stop-on-eval",
-            "off",
-        ],
-    );
-    let mut hosts = Hosts::new(2, &root.path().join("logs"));
-    let hub = start_hub(&mut hosts, &dir_a, 7447);
-    hosts.a.spawn(
-        "learner",
-        &[
-            "role",
-            "learner",
-            "--run-dir",
-            path(&dir_a),
             "--until-solved",
             "--stop-on-eval",
             "off",
+            "--run-dir",
+            path(&dir_a),
+            "--listen",
+            &hub,
+            "--remote-actors",
+            "2",
         ],
     );
-    hosts.a.spawn(
-        "replay-server",
-        &["role", "replay-server", "--run-dir", path(&dir_a)],
-    );
-    start_spoke(
-        &mut hosts,
-        &dir_b,
-        &run_id,
-        &hub,
-        &bridge::bundle_path(&dir_a),
-    );
-    for k in ["0", "1"] {
-        hosts.b.spawn(
-            &format!("actor-{k}"),
-            &[
-                "role",
-                "actor",
-                "--run-dir",
-                path(&dir_b),
-                "--run-id",
-                &run_id,
-                "--actor-idx",
-                k,
-            ],
+    hosts.a.wait_for_log("train", "fulcrum join", JOIN_LIMIT);
+    let bundle = root.path().join("join.bundle");
+    let start = Instant::now();
+    while !bridge::bundle_path(&dir_a).is_file() {
+        assert!(
+            start.elapsed() < JOIN_LIMIT,
+            "no join bundle: {}",
+            hosts.a.log("train")
         );
+        std::thread::sleep(Duration::from_millis(50));
     }
-    for name in ["learner", "replay-server", "bridge"] {
-        expect_success(&mut hosts.a, name);
-    }
-    for name in ["actor-0", "actor-1", "bridge"] {
-        expect_success(&mut hosts.b, name);
-    }
+    fs::copy(bridge::bundle_path(&dir_a), &bundle).expect("the bundle travels");
+    // The actor host: only the bundle.
+    hosts.b.spawn(
+        "join",
+        &["join", "--bundle", path(&bundle), "--run-dir", path(&dir_b)],
+    );
+    expect_success(&mut hosts.a, "train");
+    expect_success(&mut hosts.b, "join");
+    let train_log = hosts.a.log("train");
+    assert!(
+        train_log.contains("every remote actor joined"),
+        "{train_log}"
+    );
+    let join_log = hosts.b.log("join");
+    assert!(join_log.contains("actors 0,1 run here"), "{join_log}");
     let s = summary(&dir_a);
     assert!(
         s["solved_episode"].as_u64().is_some(),
         "DDQN across hosts did not solve: {s}"
     );
     assert_eq!(s["rejected_messages"], 0);
+    // The actor host's run directory: the hub's config, byte for byte, and its own logs.
+    assert_eq!(
+        fs::read(dir_b.join("config.toml")).expect("config"),
+        fs::read(dir_a.join("config.toml")).expect("config")
+    );
+    for log in ["bridge.log", "actor-0.log", "actor-1.log"] {
+        assert!(dir_b.join("logs").join(log).is_file(), "{log}");
+    }
     for host in [&hosts.a, &hosts.b] {
         assert_eq!(
             host.shared_memory_files(),
@@ -489,10 +488,8 @@ fn a_peer_without_this_runs_certificate_is_refused() {
         let dir = other.join("tls");
         bridge::tls::hub_identity(&dir, &run_id, &hosts.a.address).expect("identity");
         let mut bundle = bridge::tls::Bundle::read(&bridge::bundle_path(&dir_a)).expect("bundle");
-        let theirs = bridge::tls::Bundle::of_hub(&dir, &run_id, 0, &hub).expect("theirs");
-        bundle.ca = theirs.ca;
-        bundle.certificate = theirs.certificate;
-        bundle.key = theirs.key;
+        let theirs = bridge::tls::Bundle::of_hub(Some(&dir), &run_id, 0, &hub).expect("theirs");
+        bundle.tls = theirs.tls;
         bundle.write(&foreign).expect("write");
     }
     for (name, extra) in [
@@ -521,6 +518,50 @@ fn a_peer_without_this_runs_certificate_is_refused() {
             "{name}: {log}"
         );
     }
+    // `fulcrum join` with the foreign bundle: refused, and no run directory left behind.
+    let joined = root.path().join("joined");
+    hosts.b.spawn(
+        "join",
+        &[
+            "join",
+            "--bundle",
+            path(&foreign),
+            "--run-dir",
+            path(&joined),
+            "--connect-timeout",
+            "3",
+        ],
+    );
+    let status = hosts.b.wait("join", RUN_LIMIT);
+    let log = hosts.b.log("join");
+    assert_eq!(status.code(), Some(2), "{log}");
+    assert!(
+        log.contains(&format!("cannot reach the hub at {hub}")),
+        "{log}"
+    );
+    assert!(!joined.exists(), "a refused join leaves no run directory");
+    // An unreachable hub: given up after the connect timeout, naming it.
+    let nowhere = format!("{}:7448", hosts.a.address);
+    hosts.b.spawn(
+        "nowhere",
+        &[
+            "join",
+            &nowhere,
+            "--bundle",
+            path(&bridge::bundle_path(&dir_a)),
+            "--run-dir",
+            path(&joined),
+            "--connect-timeout",
+            "2",
+        ],
+    );
+    let status = hosts.b.wait("nowhere", RUN_LIMIT);
+    let log = hosts.b.log("nowhere");
+    assert_eq!(status.code(), Some(2), "{log}");
+    assert!(
+        log.contains(&format!("cannot reach the hub at {nowhere} within 2 s")),
+        "{log}"
+    );
     let hub_log = hosts.a.log("bridge");
     assert!(!hub_log.contains("bridge joined"), "{hub_log}");
     // A bundle of another run is refused before anything is sent.
@@ -539,5 +580,73 @@ fn a_peer_without_this_runs_certificate_is_refused() {
         text(&out.stderr).contains(&format!("join bundle of run {run_id}")),
         "{}",
         text(&out.stderr)
+    );
+}
+
+#[test]
+fn a_bridge_of_another_run_is_ignored() {
+    let root = tempfile::tempdir().expect("tempdir");
+    let (ours, ours_b) = (root.path().join("ours"), root.path().join("ours-b"));
+    let (theirs, theirs_b) = (root.path().join("theirs"), root.path().join("theirs-b"));
+    prepare(&ours, &ours_b, &["--algo", "a2c", "--actors", "2"]);
+    let their_id = prepare(&theirs, &theirs_b, &["--algo", "a2c", "--actors", "2"]);
+    let mut hosts = Hosts::new(4, &root.path().join("logs"));
+    // Plain TCP on both sides, so the link itself is up: only the run's keys keep them apart.
+    let hub = format!("{}:7447", hosts.a.address);
+    hosts.a.spawn(
+        "bridge",
+        &[
+            "role",
+            "bridge",
+            "--run-dir",
+            path(&ours),
+            "--listen",
+            &hub,
+            "--insecure",
+        ],
+    );
+    hosts
+        .a
+        .wait_for_log("bridge", "bridge listening", JOIN_LIMIT);
+    hosts.b.spawn(
+        "bridge",
+        &[
+            "role",
+            "bridge",
+            "--run-dir",
+            path(&theirs_b),
+            "--run-id",
+            &their_id,
+            "--connect",
+            &hub,
+            "--insecure",
+        ],
+    );
+    hosts.b.spawn(
+        "actor-1",
+        &[
+            "role",
+            "actor",
+            "--run-dir",
+            path(&theirs_b),
+            "--run-id",
+            &their_id,
+            "--actor-idx",
+            "1",
+        ],
+    );
+    hosts
+        .b
+        .wait_for_log("bridge", "connected to the hub", JOIN_LIMIT);
+    hosts
+        .b
+        .wait_for_log("bridge", "actor 1 is alive here", JOIN_LIMIT);
+    // Its token and its bridge's are declared; give them time to arrive if they were going to.
+    std::thread::sleep(Duration::from_secs(2));
+    let hub_log = hosts.a.log("bridge");
+    assert!(hub_log.contains("(plain TCP, --insecure)"), "{hub_log}");
+    assert!(
+        !hub_log.contains("joined"),
+        "another run's bridge met this one: {hub_log}"
     );
 }

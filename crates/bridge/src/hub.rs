@@ -191,7 +191,13 @@ struct Proxy {
 }
 
 /// The up thread: runs until the down thread ends the bridge.
-pub fn up(ctx: &RunContext, queue: Receiver<Inbound>, shared: Arc<Shared>) -> anyhow::Result<()> {
+/// `remote` lists the actors expected from other hosts (empty: any).
+pub fn up(
+    ctx: &RunContext,
+    queue: Receiver<Inbound>,
+    shared: Arc<Shared>,
+    remote: &[usize],
+) -> anyhow::Result<()> {
     let run = &ctx.run;
     let config = &ctx.config;
     let n_actors = config.actors;
@@ -275,6 +281,14 @@ pub fn up(ctx: &RunContext, queue: Receiver<Inbound>, shared: Arc<Shared>) -> an
                         })?;
                     }
                 }
+            }
+            Inbound::Alive(Parsed::Alive(Role::Actor(k)), _)
+                if !remote.is_empty() && !remote.contains(&k) =>
+            {
+                tracing::error!(
+                    actor = k,
+                    "an actor host runs actor {k}, which is not one of this run's remote actors {remote:?}: not mirrored"
+                );
             }
             Inbound::Alive(Parsed::Alive(Role::Actor(k)), present) if k < n_actors => {
                 let proxy = proxies.entry(k).or_insert(Proxy {

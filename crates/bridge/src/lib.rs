@@ -16,10 +16,12 @@
 //!   address, an access-control list, a message size limit);
 //! - [`link`]: what both sides share (the queue from Zenoh's threads, QoS, tokens, counters);
 //! - [`ingest`]: messages from the other host, checked and published on this one;
+//! - [`join`]: the run's config and remote actors, asked of the hub by `fulcrum join`;
 //! - [`hub`] and [`spoke`]: the two sides' threads.
 
 pub mod hub;
 pub mod ingest;
+pub mod join;
 pub mod keys;
 pub mod link;
 pub mod session;
@@ -72,6 +74,42 @@ pub struct BridgeArgs {
     /// how long an actor host keeps a learner that went silent.
     #[arg(long, default_value_t = 30.0, value_parser = roles::cli::seconds, allow_negative_numbers = true)]
     pub connect_timeout: f64,
+    /// The hub: the indices of the actors that run on other hosts (comma-separated), what
+    /// `fulcrum join` is told; tokens of other indices are ignored.
+    #[arg(long, value_delimiter = ',', conflicts_with = "connect")]
+    pub remote_actors: Vec<usize>,
+}
+
+impl BridgeArgs {
+    /// The command line that parses back into `self` (the launcher's side).
+    pub fn to_args(&self) -> Vec<std::ffi::OsString> {
+        let mut args: Vec<std::ffi::OsString> =
+            vec!["--run-dir".into(), self.run_dir.clone().into()];
+        if let Some(id) = &self.run_id {
+            args.extend(["--run-id".into(), id.into()]);
+        }
+        if let Some(at) = &self.listen {
+            args.extend(["--listen".into(), at.to_string().into()]);
+        }
+        if let Some(hub) = &self.connect {
+            args.extend(["--connect".into(), hub.to_string().into()]);
+        }
+        if let Some(bundle) = &self.bundle {
+            args.extend(["--bundle".into(), bundle.clone().into()]);
+        }
+        if self.insecure {
+            args.push("--insecure".into());
+        }
+        args.extend([
+            "--connect-timeout".into(),
+            self.connect_timeout.to_string().into(),
+        ]);
+        if !self.remote_actors.is_empty() {
+            let list: Vec<String> = self.remote_actors.iter().map(usize::to_string).collect();
+            args.extend(["--remote-actors".into(), list.join(",").into()]);
+        }
+        args
+    }
 }
 
 /// Runs a bridge process to its end; Ctrl-C or SIGTERM ends it cleanly. The last process of a
@@ -94,6 +132,32 @@ pub fn bundle_path(run_dir: &std::path::Path) -> PathBuf {
     run_dir.join("tls").join("join.bundle")
 }
 
+/// Checks that `bundle` (read from `path`) is of the run `ctx`.
+pub fn check_bundle(
+    bundle: &tls::Bundle,
+    path: &std::path::Path,
+    ctx: &RunContext,
+) -> anyhow::Result<()> {
+    if bundle.run_id != ctx.run.as_str() {
+        bail!(
+            "{} is the join bundle of run {}, and this is {}",
+            path.display(),
+            bundle.run_id,
+            ctx.describe()
+        );
+    }
+    if bundle.config_hash()? != ctx.expect.config_hash {
+        bail!(
+            "{} is for config {}, and {} has config {:016x}: copy the hub's config.toml",
+            path.display(),
+            bundle.config_hash,
+            ctx.run_dir.config_path().display(),
+            ctx.expect.config_hash
+        );
+    }
+    Ok(())
+}
+
 /// How long a silent peer is given before its tokens are withdrawn.
 const LEASE: Duration = Duration::from_secs(5);
 
@@ -106,50 +170,38 @@ pub fn run(args: &BridgeArgs, stop: StopFlag) -> anyhow::Result<()> {
     let connect_timeout = Duration::from_secs_f64(args.connect_timeout);
     let (side, security) = match (&args.listen, &args.connect) {
         (Some(at), None) => {
-            let security = if args.insecure {
-                Security::Insecure
-            } else {
-                let identity = tls::hub_identity(&tls_dir, ctx.run.as_str(), &at.host)?;
-                let bundle = tls::Bundle::of_hub(
-                    &tls_dir,
-                    ctx.run.as_str(),
-                    ctx.expect.config_hash,
-                    &at.to_string(),
-                )?;
-                let path = bundle_path(&args.run_dir);
-                bundle.write(&path)?;
-                tracing::info!(bundle = %path.display(), "the join bundle for the actor hosts");
-                Security::Tls(identity)
-            };
+            let identity = (!args.insecure)
+                .then(|| tls::hub_identity(&tls_dir, ctx.run.as_str(), &at.host))
+                .transpose()?;
+            let bundle = tls::Bundle::of_hub(
+                identity.as_ref().map(|_| tls_dir.as_path()),
+                ctx.run.as_str(),
+                ctx.expect.config_hash,
+                &at.to_string(),
+            )?;
+            let path = bundle_path(&args.run_dir);
+            if identity.is_none() {
+                std::fs::create_dir_all(&tls_dir)
+                    .with_context(|| format!("creating {}", tls_dir.display()))?;
+            }
+            bundle.write(&path)?;
+            tracing::info!(bundle = %path.display(), "the join bundle for the actor hosts");
+            let security = identity.map_or(Security::Insecure, Security::Tls);
             (Side::Hub(at.clone()), security)
         }
         (None, Some(hub)) => {
-            let security = match (&args.bundle, args.insecure) {
-                (_, true) => Security::Insecure,
-                (Some(path), false) => {
-                    let bundle = tls::Bundle::read(path)?;
-                    if bundle.run_id != ctx.run.as_str() {
-                        bail!(
-                            "{} is the join bundle of run {}, and this is {}",
-                            path.display(),
-                            bundle.run_id,
-                            ctx.describe()
-                        );
-                    }
-                    if bundle.config_hash()? != ctx.expect.config_hash {
-                        bail!(
-                            "{} is for config {}, and {} has config {:016x}: copy the hub's config.toml",
-                            path.display(),
-                            bundle.config_hash,
-                            ctx.run_dir.config_path().display(),
-                            ctx.expect.config_hash
-                        );
-                    }
-                    Security::Tls(bundle.install(&tls_dir)?)
-                }
+            let bundle = args.bundle.as_deref().map(tls::Bundle::read).transpose()?;
+            if let Some(bundle) = &bundle {
+                check_bundle(bundle, args.bundle.as_deref().unwrap_or(&tls_dir), &ctx)?;
+            }
+            let security = match (bundle.and_then(|b| b.tls), args.insecure) {
+                (Some(credentials), false) => Security::Tls(credentials.install(&tls_dir)?),
+                (None, true) => Security::Insecure,
+                (Some(_), true) => bail!(
+                    "the join bundle holds this run's certificates: the hub speaks TLS, drop --insecure"
+                ),
                 (None, false) => bail!(
-                    "an actor host's bridge needs the run's join bundle (--bundle FILE, the hub's {}), or --insecure",
-                    bundle_path(std::path::Path::new("RUN_DIR")).display()
+                    "an actor host's bridge needs the run's join bundle (--bundle FILE, the hub's RUN_DIR/tls/join.bundle) with its certificates; a hub on plain TCP needs --insecure here too"
                 ),
             };
             (Side::Spoke(hub.clone()), security)
@@ -177,6 +229,21 @@ pub fn run(args: &BridgeArgs, stop: StopFlag) -> anyhow::Result<()> {
             Security::Insecure => "(plain TCP, --insecure)",
         }
     );
+    let _answer = match side {
+        Side::Hub(_) => {
+            let config = std::fs::read_to_string(ctx.run_dir.config_path())
+                .with_context(|| format!("reading {}", ctx.run_dir.config_path().display()))?;
+            Some(join::answer(
+                &session,
+                &keys,
+                &join::RunAnswer {
+                    config,
+                    remote_actors: args.remote_actors.clone(),
+                },
+            )?)
+        }
+        Side::Spoke(_) => None,
+    };
     let shared = Arc::new(Shared::default());
     let (tx, rx) = link::queue();
     let (subscriber, tokens) = match &side {
@@ -209,7 +276,7 @@ pub fn run(args: &BridgeArgs, stop: StopFlag) -> anyhow::Result<()> {
             let ctx = &ctx;
             s.spawn(move || {
                 let r = match side {
-                    Side::Hub(_) => hub::up(ctx, rx, shared.clone()),
+                    Side::Hub(_) => hub::up(ctx, rx, shared.clone(), &args.remote_actors),
                     Side::Spoke(_) => spoke::down(ctx, rx, shared.clone(), connect_timeout),
                 };
                 shared.finish();

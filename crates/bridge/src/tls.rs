@@ -173,6 +173,15 @@ pub struct Bundle {
     pub config_hash: String,
     /// The hub's endpoint (`HOST:PORT`).
     pub hub: String,
+    /// The certificates, or none for a hub that listens on plain TCP (`--insecure`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tls: Option<Credentials>,
+}
+
+/// What an actor host proves itself with, and checks the hub against.
+#[derive(Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Credentials {
     /// The run authority's certificate (PEM).
     pub ca: String,
     /// The actor hosts' certificate (PEM).
@@ -195,21 +204,57 @@ impl std::fmt::Debug for Bundle {
 /// The bundle format this build writes and reads.
 pub const BUNDLE_FORMAT: u32 = 1;
 
-impl Bundle {
-    /// The bundle of the hub identity in `dir` (made by [`hub_identity`]).
-    pub fn of_hub(dir: &Path, run_id: &str, config_hash: u64, hub: &str) -> anyhow::Result<Self> {
-        let read = |name: &str| {
-            let path = dir.join(name);
-            fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))
+impl std::fmt::Debug for Credentials {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        // Never the key.
+        f.debug_struct("Credentials").finish_non_exhaustive()
+    }
+}
+
+impl Credentials {
+    /// Writes this identity into `dir` (owner-only) for Zenoh to read.
+    pub fn install(&self, dir: &Path) -> anyhow::Result<Identity> {
+        create_dir(dir)?;
+        let identity = Identity {
+            ca: dir.join("ca.pem"),
+            certificate: dir.join("peer.pem"),
+            key: dir.join("peer-key.pem"),
         };
+        write_public(&identity.ca, &self.ca)?;
+        write_public(&identity.certificate, &self.certificate)?;
+        write_private(&identity.key, &self.key)?;
+        Ok(identity)
+    }
+}
+
+impl Bundle {
+    /// The bundle of the hub identity in `dir` (made by [`hub_identity`]); with `dir` `None`, of
+    /// a hub on plain TCP.
+    pub fn of_hub(
+        dir: Option<&Path>,
+        run_id: &str,
+        config_hash: u64,
+        hub: &str,
+    ) -> anyhow::Result<Self> {
+        let tls = dir
+            .map(|dir| -> anyhow::Result<Credentials> {
+                let read = |name: &str| {
+                    let path = dir.join(name);
+                    fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))
+                };
+                Ok(Credentials {
+                    ca: read("ca.pem")?,
+                    certificate: read("peer.pem")?,
+                    key: read("peer-key.pem")?,
+                })
+            })
+            .transpose()?;
         Ok(Self {
             format: BUNDLE_FORMAT,
             run_id: run_id.to_owned(),
             config_hash: format!("{config_hash:016x}"),
             hub: hub.to_owned(),
-            ca: read("ca.pem")?,
-            certificate: read("peer.pem")?,
-            key: read("peer-key.pem")?,
+            tls,
         })
     }
 
@@ -239,13 +284,19 @@ impl Bundle {
         bundle.config_hash()?;
         ipc::names::RunId::new(&bundle.run_id)
             .with_context(|| format!("{}: the run id", path.display()))?;
-        for (what, pem, marker) in [
-            ("authority certificate", &bundle.ca, "CERTIFICATE"),
-            ("certificate", &bundle.certificate, "CERTIFICATE"),
-            ("key", &bundle.key, "PRIVATE KEY"),
-        ] {
-            if !pem.contains(&format!("-----BEGIN {marker}-----")) {
-                bail!("{}: its {what} is not PEM", path.display());
+        bundle
+            .hub
+            .parse::<crate::session::Endpoint>()
+            .map_err(|e| anyhow::anyhow!("{}: the hub's {e}", path.display()))?;
+        if let Some(tls) = &bundle.tls {
+            for (what, pem, marker) in [
+                ("authority certificate", &tls.ca, "CERTIFICATE"),
+                ("certificate", &tls.certificate, "CERTIFICATE"),
+                ("key", &tls.key, "PRIVATE KEY"),
+            ] {
+                if !pem.contains(&format!("-----BEGIN {marker}-----")) {
+                    bail!("{}: its {what} is not PEM", path.display());
+                }
             }
         }
         Ok(bundle)
@@ -261,20 +312,6 @@ impl Bundle {
         }
         u64::from_str_radix(&self.config_hash, 16)
             .with_context(|| format!("the bundle's config hash {:?} is not hex", self.config_hash))
-    }
-
-    /// Writes the bundle's identity into `dir` (owner-only) for Zenoh to read.
-    pub fn install(&self, dir: &Path) -> anyhow::Result<Identity> {
-        create_dir(dir)?;
-        let identity = Identity {
-            ca: dir.join("ca.pem"),
-            certificate: dir.join("peer.pem"),
-            key: dir.join("peer-key.pem"),
-        };
-        write_public(&identity.ca, &self.ca)?;
-        write_public(&identity.certificate, &self.certificate)?;
-        write_private(&identity.key, &self.key)?;
-        Ok(identity)
     }
 }
 
@@ -351,7 +388,7 @@ mod tests {
         let err = hub_identity(&tls, "r1", "10.99.0.7").expect_err("another address");
         assert!(format!("{err:#}").contains("10.99.0.1"), "{err:#}");
 
-        let bundle = Bundle::of_hub(&tls, "r1", 0xfeed, "10.99.0.1:7447").expect("bundle");
+        let bundle = Bundle::of_hub(Some(&tls), "r1", 0xfeed, "10.99.0.1:7447").expect("bundle");
         let path = dir.path().join("join.bundle");
         bundle.write(&path).expect("write");
         assert_eq!(
@@ -371,6 +408,7 @@ mod tests {
             ("format = 1", "format = 9", "format 9"),
             ("BEGIN PRIVATE KEY", "BEGIN NOTHING", "key is not PEM"),
             ("000000000000feed", "feed", "16 hex digits"),
+            ("10.99.0.1:7447", "10.99.0.1", "no port"),
         ] {
             let text = fs::read_to_string(&path).expect("text").replace(from, to);
             let bad = dir.path().join("bad.bundle");

@@ -14,6 +14,7 @@ use clap::parser::ValueSource;
 use clap::{ArgMatches, CommandFactory as _, FromArgMatches as _, Parser, Subcommand, ValueEnum};
 
 mod export;
+mod join;
 mod reproduce;
 mod train;
 
@@ -143,6 +144,29 @@ enum Command {
         /// libm; allow a few ULPs with another libm). Flag and reset mismatches are never accepted.
         #[arg(long, default_value_t = 0)]
         ulp_tolerance: u64,
+    },
+    /// Join a run whose learner is on another host: run this host's share of its actors (the
+    /// hub's `train --listen` prints the command).
+    Join {
+        /// The hub's HOST:PORT [default: the bundle's].
+        hub: Option<bridge::session::Endpoint>,
+        /// The run's join bundle (a copy of the hub's RUN_DIR/tls/join.bundle: its certificates
+        /// are this host's proof that it may join).
+        #[arg(long, value_name = "FILE")]
+        bundle: PathBuf,
+        /// This host's actors, comma-separated [default: every actor the run expects from other
+        /// hosts].
+        #[arg(long, value_delimiter = ',')]
+        actors: Option<Vec<usize>>,
+        /// This host's run directory, for its config and logs [default: runs/join-<run-id>].
+        #[arg(long)]
+        run_dir: Option<PathBuf>,
+        /// The hub speaks plain TCP (its `train --listen ... --insecure`).
+        #[arg(long)]
+        insecure: bool,
+        /// Seconds to wait for the hub, and for the learner, before giving up.
+        #[arg(long, default_value_t = 30.0, value_parser = positive_seconds, allow_negative_numbers = true)]
+        connect_timeout: f64,
     },
     /// Remove the shared-memory files of runs whose processes are all gone.
     Clean {
@@ -318,6 +342,19 @@ struct TrainArgs {
     /// when it stops).
     #[arg(long, default_value_t = roles::role::CHECKPOINT_EVERY, value_parser = clap::value_parser!(u64).range(1..))]
     checkpoint_every: u64,
+    /// Actors on other hosts: listen on HOST:PORT (an address of this host the actor hosts can
+    /// reach) for their bridges, over mutual TLS with certificates of this run (RUN_DIR/tls/);
+    /// the learner starts once --remote-actors have joined (`fulcrum join`, printed).
+    #[arg(long, value_name = "HOST:PORT", requires = "remote_actors", conflicts_with_all = ["resume", "prepare"])]
+    listen: Option<bridge::session::Endpoint>,
+    /// How many of the run's --actors run on other hosts (the last ones: with --actors 4
+    /// --remote-actors 2, actors 2 and 3).
+    #[arg(long, value_name = "R", requires = "listen", value_parser = clap::value_parser!(u64).range(1..=256))]
+    remote_actors: Option<u64>,
+    /// With --listen: plain TCP, no authentication and no encryption (only on a network you
+    /// trust entirely).
+    #[arg(long, requires = "listen")]
+    insecure: bool,
 }
 
 /// `--algo`: one of the names `rl::Algo` knows, listed in `--help`.
@@ -486,6 +523,11 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                     connect_timeout: std::time::Duration::from_secs_f64(args.connect_timeout),
                     prepare_only: args.prepare,
                     checkpoint_every: args.checkpoint_every,
+                    listen: args.listen.clone().map(|at| train::Listen {
+                        at,
+                        remote_actors: args.remote_actors.unwrap_or(0) as usize,
+                        insecure: args.insecure,
+                    }),
                 },
             };
             let tensorboard = !args.no_tensorboard;
@@ -507,6 +549,28 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 tensorboard,
             )?;
             Ok(ended.exit_code())
+        }
+        Command::Join {
+            hub,
+            bundle,
+            actors,
+            run_dir,
+            insecure,
+            connect_timeout,
+        } => {
+            let stop = train::stop_on_signals()?;
+            join::join(
+                &join::Join {
+                    hub,
+                    bundle,
+                    actors,
+                    run_dir,
+                    insecure,
+                    connect_timeout: std::time::Duration::from_secs_f64(connect_timeout),
+                },
+                &stop,
+            )?;
+            Ok(ExitCode::SUCCESS)
         }
         Command::Clean { run_id } => {
             train::clean(run_id.as_deref())?;
@@ -689,13 +753,16 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
 }
 
 /// The flags only the distributed backend reads (argument id, flag).
-const DISTRIBUTED_ONLY: [(&str, &str); 6] = [
+const DISTRIBUTED_ONLY: [(&str, &str); 9] = [
     ("mode", "--mode"),
     ("lockstep", "--lockstep"),
     ("connect_timeout", "--connect-timeout"),
     ("checkpoint_every", "--checkpoint-every"),
     ("prepare", "--prepare"),
     ("resume", "--resume"),
+    ("listen", "--listen"),
+    ("remote_actors", "--remote-actors"),
+    ("insecure", "--insecure"),
 ];
 
 /// The distributed-only flags given on the command line of a `train --backend local`, which

@@ -99,7 +99,20 @@ pub enum Backend {
         prepare_only: bool,
         /// Learner steps between two checkpoints.
         checkpoint_every: u64,
+        /// Some of the actors run on other hosts.
+        listen: Option<Listen>,
     },
+}
+
+/// `--listen`: the learner's host of a run whose last actors run on other hosts.
+#[derive(Debug, Clone)]
+pub struct Listen {
+    /// Where the bridge listens.
+    pub at: bridge::session::Endpoint,
+    /// How many actors run elsewhere.
+    pub remote_actors: usize,
+    /// Plain TCP.
+    pub insecure: bool,
 }
 
 /// Trains with `backend` and prints the summary (`--prepare`: writes the run and prints how to
@@ -249,7 +262,7 @@ pub fn resume(
 /// The run's stop flag, set when Ctrl-C or SIGTERM asks to end the run: the trainer then stops
 /// between steps, and the summary and snapshot are written as for a finished run (marked
 /// `stopped_early`).
-fn stop_on_signals() -> anyhow::Result<StopFlag> {
+pub(crate) fn stop_on_signals() -> anyhow::Result<StopFlag> {
     let stop = StopFlag::new();
     let flag = stop.clone();
     ctrlc::set_handler(move || flag.set()).context("installing the Ctrl-C/SIGTERM handler")?;
@@ -332,6 +345,7 @@ fn run_distributed(
         lockstep,
         connect_timeout,
         checkpoint_every,
+        ref listen,
         ..
     } = *backend
     else {
@@ -359,6 +373,10 @@ fn run_distributed(
         stop: stop.clone(),
         ..RoleOptions::default()
     };
+    let site = match listen {
+        None => launch::Site::Alone,
+        Some(listen) => hub_site(&ctx, listen, connect_timeout)?,
+    };
     launch::run(
         &launch::Launch {
             ctx,
@@ -366,9 +384,57 @@ fn run_distributed(
             options,
             exe,
             resume,
+            site,
         },
         progress,
-    )
+    )?
+    .context("the learner's host ended without a summary")
+}
+
+/// The learner's host of a run across hosts: its bridge's flags and the remote actors, and the
+/// command the actor hosts run (printed).
+fn hub_site(
+    ctx: &RunContext,
+    listen: &Listen,
+    connect_timeout: Duration,
+) -> anyhow::Result<launch::Site> {
+    let n = ctx.config.actors;
+    if listen.remote_actors > n {
+        bail!(
+            "--remote-actors {} is more than the run's {n} actors (--actors)",
+            listen.remote_actors
+        );
+    }
+    let remote_actors: Vec<usize> = (n - listen.remote_actors..n).collect();
+    let args = bridge::BridgeArgs {
+        run_dir: ctx.run_dir.path().to_owned(),
+        run_id: Some(ctx.run.as_str().to_owned()),
+        listen: Some(listen.at.clone()),
+        connect: None,
+        bundle: None,
+        insecure: listen.insecure,
+        connect_timeout: connect_timeout.as_secs_f64(),
+        remote_actors: remote_actors.clone(),
+    };
+    let list = remote_actors
+        .iter()
+        .map(usize::to_string)
+        .collect::<Vec<_>>()
+        .join(",");
+    roles::say!(
+        "actors on other hosts: {list}; the learner starts when they have joined. On each actor host, with a copy of {}:\n  fulcrum join {} --bundle join.bundle [--actors K,L,...]",
+        bridge::bundle_path(ctx.run_dir.path()).display(),
+        listen.at
+    );
+    if listen.insecure {
+        roles::say!(
+            "the link is plain TCP (--insecure): no authentication, no encryption; the bundle holds no certificates, and the actor hosts join with --insecure too"
+        );
+    }
+    Ok(launch::Site::Hub {
+        bridge: args.to_args(),
+        remote_actors,
+    })
 }
 
 /// `--prepare`: the run directory and the commands that start its roles by hand.

@@ -19,10 +19,11 @@ mod process;
 pub mod supervisor;
 mod thread;
 
+use std::ffi::OsString;
 use std::path::PathBuf;
 
 use anyhow::{Context, bail};
-use roles::role::{RoleOptions, RunContext};
+use roles::role::{Role, RoleOptions, RunContext};
 use roles::run_log::Progress;
 use runfiles::Summary;
 use tokio::sync::mpsc::unbounded_channel;
@@ -37,6 +38,47 @@ pub enum Mode {
     Process,
     /// Threads of this process.
     Thread,
+}
+
+/// What the launcher supervises: a role of the run, or this host's bridge to the others.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum Member {
+    /// A role (learner, replay server, actor).
+    Role(Role),
+    /// The bridge (`<exe> role bridge ...`).
+    Bridge,
+}
+
+impl std::fmt::Display for Member {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Member::Role(role) => write!(f, "{role}"),
+            Member::Bridge => f.write_str(ipc::names::BRIDGE),
+        }
+    }
+}
+
+/// Where this launch stands among the run's hosts.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Site {
+    /// Every role of the run on this host.
+    Alone,
+    /// The learner's host: the actors `remote_actors` run on other hosts, and a bridge started
+    /// with the flags `bridge` listens for them. The learner starts once they have all joined.
+    Hub {
+        /// The bridge's flags after `role bridge`.
+        bridge: Vec<OsString>,
+        /// The indices of the actors of other hosts.
+        remote_actors: Vec<usize>,
+    },
+    /// An actor host: its actors `actors` and a bridge (flags `bridge`) to the hub; the launch
+    /// ends when the bridge does (the run is over, or the hub is gone for good).
+    ActorHost {
+        /// The bridge's flags after `role bridge`.
+        bridge: Vec<OsString>,
+        /// The indices of this host's actors.
+        actors: Vec<usize>,
+    },
 }
 
 /// What to launch.
@@ -55,10 +97,17 @@ pub struct Launch {
     /// The run is resumed: its roles' logs are appended to, not started afresh (the learner
     /// resumes from `checkpoint.bin` by itself).
     pub resume: bool,
+    /// This host among the run's hosts.
+    pub site: Site,
 }
 
-/// Runs the launch to its end and returns the learner's summary.
-pub fn run(launch: &Launch, progress: &mut dyn Progress) -> anyhow::Result<Summary> {
+/// Runs the launch to its end and returns the learner's summary (none on an actor host).
+pub fn run(launch: &Launch, progress: &mut dyn Progress) -> anyhow::Result<Option<Summary>> {
+    if launch.mode == Mode::Thread && launch.site != Site::Alone {
+        bail!(
+            "a run across hosts runs its roles as processes (--mode process): the bridge cannot run on the launcher's threads"
+        );
+    }
     let runtime = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
@@ -71,10 +120,14 @@ pub fn run(launch: &Launch, progress: &mut dyn Progress) -> anyhow::Result<Summa
         Ok(n) => tracing::debug!(files = n, "removed the run's shared-memory files"),
         Err(e) => tracing::warn!("could not remove the run's shared-memory files: {e:#}"),
     }
+    if let Site::ActorHost { .. } = launch.site {
+        return Ok(None);
+    }
     launch
         .ctx
         .run_dir
         .read_summary()
+        .map(Some)
         .context("the learner ended without writing its summary")
 }
 
@@ -98,15 +151,18 @@ async fn supervise_run(launch: &Launch, progress: &mut dyn Progress) -> anyhow::
         process::prepare_logs(launch)?;
     }
     loop {
+        let (site, first) = (&launch.site, resumes == 0);
         let generation = match launch.mode {
             Mode::Process => {
                 let mut workers = process::Processes::new(launch, exits_tx.clone());
-                supervisor::supervise(ctx, stop, &mut workers, progress, &mut state).await?
+                supervisor::supervise(ctx, site, stop, &mut workers, progress, &mut state, first)
+                    .await?
             }
             Mode::Thread => {
                 let options = launch.options.clone();
                 let mut workers = thread::Threads::new(ctx.clone(), options, exits_tx.clone());
-                supervisor::supervise(ctx, stop, &mut workers, progress, &mut state).await?
+                supervisor::supervise(ctx, site, stop, &mut workers, progress, &mut state, first)
+                    .await?
             }
         };
         match generation {
@@ -131,10 +187,12 @@ async fn supervise_run(launch: &Launch, progress: &mut dyn Progress) -> anyhow::
     state.follower.poll(progress);
     let budgets = &state.budgets;
     let (actors, servers) = (budgets.actors.total(), budgets.replay_servers.total());
-    if actors > 0 || servers > 0 {
+    let bridges = budgets.bridges.total();
+    if actors > 0 || servers > 0 || bridges > 0 {
         tracing::warn!(
             actors,
             replay_servers = servers,
+            bridges,
             "roles were restarted during the run"
         );
     }

@@ -15,8 +15,8 @@ use roles::cli::RoleArgs;
 use roles::role::{Role, RoleOptions, RunContext};
 use tokio::sync::mpsc::{UnboundedSender, unbounded_channel};
 
-use crate::Launch;
 use crate::supervisor::{Exit, Outcome, Workers};
+use crate::{Launch, Member, Site};
 
 /// What the supervisor asks of a child.
 #[derive(Debug, Clone, Copy)]
@@ -32,7 +32,7 @@ pub(crate) struct Processes<'a> {
     launch: &'a Launch,
     exits: UnboundedSender<Exit>,
     /// The signal channel of each running child.
-    children: Vec<(Role, UnboundedSender<Signal>)>,
+    children: Vec<(Member, UnboundedSender<Signal>)>,
 }
 
 impl<'a> Processes<'a> {
@@ -45,10 +45,10 @@ impl<'a> Processes<'a> {
         }
     }
 
-    fn signal_all(&mut self, signal: Signal, only: Option<Role>) {
+    fn signal_all(&mut self, signal: Signal, only: Option<Member>) {
         self.children.retain(|(_, tx)| !tx.is_closed());
-        for (role, tx) in &self.children {
-            if only.is_none_or(|r| r == *role) {
+        for (member, tx) in &self.children {
+            if only.is_none_or(|m| m == *member) {
                 let _ = tx.send(signal);
             }
         }
@@ -62,17 +62,17 @@ pub(crate) fn prepare_logs(launch: &Launch) -> anyhow::Result<()> {
     let logs = ctx.run_dir.logs_dir();
     std::fs::create_dir_all(&logs).with_context(|| format!("cannot create {}", logs.display()))?;
     if !launch.resume {
-        for role in crate::supervisor::roles_of(ctx) {
-            File::create(log_path(ctx, role))
-                .with_context(|| format!("cannot create the log of {role}"))?;
+        for member in crate::supervisor::members_of(ctx, &launch.site) {
+            File::create(log_path(ctx, member))
+                .with_context(|| format!("cannot create the log of {member}"))?;
         }
     }
     Ok(())
 }
 
-/// The log of `role` in the run.
-pub(crate) fn log_path(ctx: &RunContext, role: Role) -> PathBuf {
-    ctx.run_dir.logs_dir().join(format!("{role}.log"))
+/// The log of `member` in the run.
+pub(crate) fn log_path(ctx: &RunContext, member: Member) -> PathBuf {
+    ctx.run_dir.logs_dir().join(format!("{member}.log"))
 }
 
 /// The last lines of a role's log, for an error message.
@@ -83,16 +83,27 @@ fn tail(path: &Path, lines: usize) -> String {
 }
 
 impl Workers for Processes<'_> {
-    fn start(&mut self, role: Role, restart: u64) -> anyhow::Result<()> {
+    fn start(&mut self, member: Member, restart: u64) -> anyhow::Result<()> {
         let launch = self.launch;
         let ctx = &launch.ctx;
         let log = std::fs::OpenOptions::new()
             .create(true)
             .append(true)
-            .open(log_path(ctx, role))
-            .with_context(|| format!("cannot open the log of {role}"))?;
+            .open(log_path(ctx, member))
+            .with_context(|| format!("cannot open the log of {member}"))?;
         let mut cmd = tokio::process::Command::new(&launch.exe);
         cmd.arg("role");
+        let role = match member {
+            Member::Role(role) => role,
+            Member::Bridge => {
+                let (Site::Hub { bridge, .. } | Site::ActorHost { bridge, .. }) = &launch.site
+                else {
+                    anyhow::bail!("a run on one host has no bridge");
+                };
+                cmd.arg("bridge").args(bridge);
+                return self.spawn(member, cmd, log);
+            }
+        };
         match role {
             Role::Learner => cmd.arg("learner"),
             Role::ReplayServer => cmd.arg("replay-server"),
@@ -103,6 +114,45 @@ impl Workers for Processes<'_> {
             ..launch.options.clone()
         };
         cmd.args(RoleArgs::of(ctx, &options).to_args());
+        self.spawn(member, cmd, log)
+    }
+
+    fn ask_to_stop(&mut self, member: Member) {
+        self.signal_all(Signal::Term, Some(member));
+    }
+
+    fn end_all(&mut self) -> bool {
+        self.signal_all(Signal::Kill, None);
+        true
+    }
+
+    fn restartable(&self) -> bool {
+        true
+    }
+
+    fn describe_failure(&self, member: Member, what: &str) -> String {
+        let path = log_path(&self.launch.ctx, member);
+        let lines = if member == Member::Role(Role::Learner) {
+            12
+        } else {
+            8
+        };
+        format!(
+            "{member} exited with {what}; the last lines of {}:\n{}",
+            path.display(),
+            tail(&path, lines)
+        )
+    }
+}
+
+impl Processes<'_> {
+    /// Starts `cmd` as `member`, its output in `log`, watched by a task of its own.
+    fn spawn(
+        &mut self,
+        member: Member,
+        mut cmd: tokio::process::Command,
+        log: File,
+    ) -> anyhow::Result<()> {
         // Role logs are files: info level unless FULCRUM_ROLE_LOG says otherwise.
         let level = std::env::var("FULCRUM_ROLE_LOG").unwrap_or_else(|_| "info".into());
         cmd.env("RUST_LOG", level)
@@ -112,7 +162,7 @@ impl Workers for Processes<'_> {
             .kill_on_drop(true);
         let mut child = cmd
             .spawn()
-            .with_context(|| format!("cannot start {role} ({})", launch.exe.display()))?;
+            .with_context(|| format!("cannot start {member} ({})", self.launch.exe.display()))?;
         let (signals, mut signal_rx) = unbounded_channel();
         let exits = self.exits.clone();
         tokio::spawn(async move {
@@ -153,32 +203,9 @@ impl Workers for Processes<'_> {
                 }
                 Err(e) => Outcome::Failed(format!("could not be watched: {e}")),
             };
-            let _ = exits.send(Exit { role, outcome });
+            let _ = exits.send(Exit { member, outcome });
         });
-        self.children.push((role, signals));
+        self.children.push((member, signals));
         Ok(())
-    }
-
-    fn ask_learner_to_stop(&mut self) {
-        self.signal_all(Signal::Term, Some(Role::Learner));
-    }
-
-    fn end_all(&mut self) -> bool {
-        self.signal_all(Signal::Kill, None);
-        true
-    }
-
-    fn restartable(&self) -> bool {
-        true
-    }
-
-    fn describe_failure(&self, role: Role, what: &str) -> String {
-        let path = log_path(&self.launch.ctx, role);
-        let lines = if role == Role::Learner { 12 } else { 8 };
-        format!(
-            "{role} exited with {what}; the last lines of {}:\n{}",
-            path.display(),
-            tail(&path, lines)
-        )
     }
 }

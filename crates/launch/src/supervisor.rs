@@ -13,6 +13,8 @@ use std::collections::BTreeSet;
 use std::time::{Duration, Instant};
 
 use roles::role::{Role, RunContext, StopFlag};
+
+use crate::{Member, Site};
 use roles::run_log::Progress;
 use tokio::sync::mpsc::UnboundedReceiver;
 
@@ -29,6 +31,12 @@ const TICK: Duration = Duration::from_millis(100);
 pub const ACTOR_RESTARTS: Limit = Limit {
     burst: 30,
     window: Duration::from_secs(10),
+};
+
+/// Restarts of a dead bridge a host allows within a window.
+pub const BRIDGE_RESTARTS: Limit = Limit {
+    burst: 5,
+    window: Duration::from_secs(60),
 };
 
 /// Restarts of a dead replay server a run allows within a window.
@@ -54,10 +62,10 @@ pub(crate) enum Outcome {
     Killed(String),
 }
 
-/// A role that ended, as its worker reports it.
+/// A member that ended, as its worker reports it.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub(crate) struct Exit {
-    pub role: Role,
+    pub member: Member,
     pub outcome: Outcome,
 }
 
@@ -79,28 +87,28 @@ pub(crate) enum OnDeath {
     Resume,
 }
 
-/// The supervision policy of each role.
-pub(crate) fn on_death(role: Role) -> OnDeath {
-    match role {
-        Role::Learner => OnDeath::Resume,
-        Role::ReplayServer | Role::Actor(_) => OnDeath::Restart,
+/// The supervision policy of each member.
+pub(crate) fn on_death(member: Member) -> OnDeath {
+    match member {
+        Member::Role(Role::Learner) => OnDeath::Resume,
+        Member::Role(Role::ReplayServer | Role::Actor(_)) | Member::Bridge => OnDeath::Restart,
     }
 }
 
-/// What runs the roles: child processes or threads.
+/// What runs the members: child processes or threads.
 pub(crate) trait Workers {
-    /// Starts `role`; `restart` counts the processes of the same role before it in this
+    /// Starts `member`; `restart` counts the processes of the same member before it in this
     /// generation. Its [`Exit`] arrives on the supervisor's channel.
-    fn start(&mut self, role: Role, restart: u64) -> anyhow::Result<()>;
-    /// Asks the learner to end the run (it then stops every role).
-    fn ask_learner_to_stop(&mut self);
+    fn start(&mut self, member: Member, restart: u64) -> anyhow::Result<()>;
+    /// Asks `member` to finish (the learner then stops every role of the run).
+    fn ask_to_stop(&mut self, member: Member);
     /// Ends every role still running; false when they cannot be ended (threads).
     fn end_all(&mut self) -> bool;
     /// Dead roles can be started again (processes; a failed thread shares the launcher's
     /// process, so it is not restarted).
     fn restartable(&self) -> bool;
-    /// How a failure of `role` is told to the user (with its log, where there is one).
-    fn describe_failure(&self, role: Role, what: &str) -> String;
+    /// How a failure of `member` is told to the user (with its log, where there is one).
+    fn describe_failure(&self, member: Member, what: &str) -> String;
 }
 
 /// The restart intensities of a run, over all its generations.
@@ -108,6 +116,7 @@ pub(crate) trait Workers {
 pub(crate) struct Budgets {
     pub actors: Intensity,
     pub replay_servers: Intensity,
+    pub bridges: Intensity,
     pub resumes: Intensity,
 }
 
@@ -116,17 +125,19 @@ impl Budgets {
         Self {
             actors: Intensity::new(ACTOR_RESTARTS),
             replay_servers: Intensity::new(REPLAY_SERVER_RESTARTS),
+            bridges: Intensity::new(BRIDGE_RESTARTS),
             resumes: Intensity::new(RESUMES),
         }
     }
 
-    /// The intensity a death of `role` draws on: an actor's or the replay server's is a restart
-    /// of its kind; the learner's is a resume of the whole run.
-    fn of(&mut self, role: Role) -> &mut Intensity {
-        match role {
-            Role::Actor(_) => &mut self.actors,
-            Role::ReplayServer => &mut self.replay_servers,
-            Role::Learner => &mut self.resumes,
+    /// The intensity a death of `member` draws on: an actor's, the replay server's or the
+    /// bridge's is a restart of its kind; the learner's is a resume of the whole run.
+    fn of(&mut self, member: Member) -> &mut Intensity {
+        match member {
+            Member::Role(Role::Actor(_)) => &mut self.actors,
+            Member::Role(Role::ReplayServer) => &mut self.replay_servers,
+            Member::Bridge => &mut self.bridges,
+            Member::Role(Role::Learner) => &mut self.resumes,
         }
     }
 }
@@ -150,47 +161,140 @@ pub(crate) enum Generation {
     LearnerKilled(String),
 }
 
-/// The roles of a run, in the order they start.
-pub(crate) fn roles_of(ctx: &RunContext) -> Vec<Role> {
-    let mut roles = Vec::new();
-    if ctx.config.algo.is_value_based() {
-        roles.push(Role::ReplayServer);
+/// The members this host runs, in the order they start: the bridge first (the hub's must listen
+/// before anyone joins), then the replay server, the learner and the actors of this host.
+pub(crate) fn members_of(ctx: &RunContext, site: &Site) -> Vec<Member> {
+    let mut members = Vec::new();
+    if !matches!(site, Site::Alone) {
+        members.push(Member::Bridge);
     }
-    roles.push(Role::Learner);
-    roles.extend((0..ctx.config.actors).map(Role::Actor));
-    roles
+    let actors: Vec<usize> = match site {
+        Site::Alone => (0..ctx.config.actors).collect(),
+        Site::Hub { remote_actors, .. } => (0..ctx.config.actors)
+            .filter(|k| !remote_actors.contains(k))
+            .collect(),
+        Site::ActorHost { actors, .. } => actors.clone(),
+    };
+    if !matches!(site, Site::ActorHost { .. }) {
+        if ctx.config.algo.is_value_based() {
+            members.push(Member::Role(Role::ReplayServer));
+        }
+        members.push(Member::Role(Role::Learner));
+    }
+    members.extend(actors.into_iter().map(|k| Member::Role(Role::Actor(k))));
+    members
 }
 
-/// Runs one generation: starts every role, handles events until every role has ended (or the
-/// learner was killed), and says how it ended. `stop` is the user's request to end the run
-/// (Ctrl-C, SIGTERM).
+/// The member whose end is the run's end on this host: the learner, or on an actor host the
+/// bridge (it ends when the learner's host has stopped the run).
+fn owner_of(site: &Site) -> Member {
+    match site {
+        Site::ActorHost { .. } => Member::Bridge,
+        _ => Member::Role(Role::Learner),
+    }
+}
+
+/// How often the hub's launcher says it is still waiting for remote actors.
+const WAITING_NOTE: Duration = Duration::from_secs(10);
+
+/// On the learner's host, before the learner starts: waits until every remote actor has joined
+/// (its proxy node is alive), so a synchronous run's first round has all its actors, as a local
+/// run's has. Returns false when the user stopped the run meanwhile.
+async fn wait_for_remote_actors(
+    ctx: &RunContext,
+    remote: &[usize],
+    stop: &StopFlag,
+    exits: &mut UnboundedReceiver<Exit>,
+    workers: &mut impl Workers,
+) -> anyhow::Result<bool> {
+    let start = Instant::now();
+    let mut noted = Instant::now();
+    let mut tick = tokio::time::interval(TICK);
+    loop {
+        tokio::select! {
+            Some(exit) = exits.recv() => {
+                anyhow::bail!(
+                    "{}",
+                    workers.describe_failure(exit.member, "ended before the remote actors joined")
+                );
+            }
+            _ = tick.tick() => {}
+        }
+        if stop.is_set() {
+            return Ok(false);
+        }
+        let nodes = ipc::cleanup::nodes(&ctx.run)?;
+        let joined = remote
+            .iter()
+            .filter(|&&k| {
+                nodes
+                    .iter()
+                    .any(|n| n.alive && n.role() == Some(Role::Actor(k)))
+            })
+            .count();
+        if joined == remote.len() {
+            tracing::info!(
+                remote_actors = joined,
+                waited_s = start.elapsed().as_secs_f64(),
+                "every remote actor joined; starting the learner"
+            );
+            return Ok(true);
+        }
+        if noted.elapsed() > WAITING_NOTE {
+            noted = Instant::now();
+            roles::say!(
+                "waiting for the remote actors: {joined} of {} joined ({:.0} s)",
+                remote.len(),
+                start.elapsed().as_secs_f64()
+            );
+        }
+    }
+}
+
+/// Runs one generation: starts every member of this host, handles events until every one has
+/// ended (or the learner was killed), and says how it ended. `stop` is the user's request to end
+/// the run (Ctrl-C, SIGTERM); `first` is the run's first generation.
 pub(crate) async fn supervise(
     ctx: &RunContext,
+    site: &Site,
     stop: &StopFlag,
     workers: &mut impl Workers,
     progress: &mut dyn Progress,
     state: &mut RunState,
+    first: bool,
 ) -> anyhow::Result<Generation> {
     let RunState {
         exits,
         follower,
         budgets,
     } = state;
+    let owner = owner_of(site);
     let mut running = BTreeSet::new();
-    for role in roles_of(ctx) {
-        workers.start(role, 0)?;
-        running.insert(role);
+    for member in members_of(ctx, site) {
+        if let (Member::Role(Role::ReplayServer | Role::Learner), Site::Hub { remote_actors, .. }) =
+            (member, site)
+            && first
+            && running.len() == 1
+            && !wait_for_remote_actors(ctx, remote_actors, stop, exits, workers).await?
+        {
+            // Stopped while waiting: only the bridge was started.
+            workers.ask_to_stop(Member::Bridge);
+            end_all(workers, exits, &mut running).await;
+            return Ok(Generation::Ended);
+        }
+        workers.start(member, 0)?;
+        running.insert(member);
     }
     tracing::info!(
         run = ctx.run.as_str(),
         roles = running.len(),
         "roles started"
     );
-    let mut restarts_of = std::collections::BTreeMap::<Role, u64>::new();
+    let mut restarts_of = std::collections::BTreeMap::<Member, u64>::new();
     let mut failure: Option<String> = None;
     let mut learner_failed: Option<String> = None;
     let mut asked_to_stop = false;
-    let mut learner_done: Option<Instant> = None;
+    let mut owner_done: Option<Instant> = None;
     let mut tick = tokio::time::interval(TICK);
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
     while !running.is_empty() {
@@ -202,33 +306,42 @@ pub(crate) async fn supervise(
             Event::Tick => {
                 follower.poll(progress);
                 if !asked_to_stop && (stop.is_set() || failure.is_some()) {
-                    workers.ask_learner_to_stop();
+                    match site {
+                        // The learner stops every role of the run (and the bridge then ends).
+                        Site::Alone | Site::Hub { .. } => workers.ask_to_stop(owner),
+                        // An actor host's members each finish: the run goes on without them.
+                        Site::ActorHost { .. } => {
+                            for &member in &running {
+                                workers.ask_to_stop(member);
+                            }
+                        }
+                    }
                     asked_to_stop = true;
                 }
-                if learner_done.is_some_and(|at| at.elapsed() > GRACE) {
-                    let stuck: Vec<String> = running.iter().map(|r| r.name()).collect();
-                    tracing::warn!(roles = stuck.join(", "), "did not stop after the learner");
+                if owner_done.is_some_and(|at| at.elapsed() > GRACE) {
+                    let stuck: Vec<String> = running.iter().map(|r| r.to_string()).collect();
+                    tracing::warn!(roles = stuck.join(", "), "did not stop after the {owner}");
                     if !end_all(workers, exits, &mut running).await {
                         failure.get_or_insert(format!(
-                            "roles did not stop after the learner: {}",
+                            "roles did not stop after the {owner}: {}",
                             stuck.join(", ")
                         ));
                         break;
                     }
                 }
             }
-            Event::Exited(Exit { role, outcome }) => {
-                running.remove(&role);
-                let during_run = learner_done.is_none() && !asked_to_stop;
-                if role == Role::Learner {
-                    learner_done = Some(Instant::now());
+            Event::Exited(Exit { member, outcome }) => {
+                running.remove(&member);
+                let during_run = owner_done.is_none() && !asked_to_stop;
+                if member == owner {
+                    owner_done = Some(Instant::now());
                 }
                 let (what, killed) = match outcome {
                     Outcome::Success => continue,
                     Outcome::Failed(what) => (what, false),
                     Outcome::Killed(what) => (what, true),
                 };
-                match on_death(role) {
+                match on_death(member) {
                     OnDeath::Resume if killed && during_run && workers.restartable() => {
                         end_all(workers, exits, &mut running).await;
                         return Ok(Generation::LearnerKilled(format!(
@@ -236,37 +349,40 @@ pub(crate) async fn supervise(
                         )));
                     }
                     OnDeath::Resume => {
-                        learner_failed = Some(workers.describe_failure(role, &what));
+                        learner_failed = Some(workers.describe_failure(member, &what));
                     }
                     OnDeath::Restart if during_run && workers.restartable() => {
-                        let budget = budgets.of(role);
+                        let budget = budgets.of(member);
                         if budget.allow(Instant::now()) {
-                            let count = restarts_of.entry(role).or_default();
+                            let count = restarts_of.entry(member).or_default();
                             *count += 1;
                             tracing::warn!(
-                                role = role.name(),
+                                role = %member,
                                 status = what,
                                 restarts = budget.total(),
                                 "role died; starting it again"
                             );
-                            workers.start(role, *count)?;
-                            running.insert(role);
+                            workers.start(member, *count)?;
+                            running.insert(member);
                         } else if failure.is_none() {
                             let limit = budget.limit();
                             failure = Some(workers.describe_failure(
-                                role,
+                                member,
                                 &format!("{what}, and restarts reached their limit ({limit})"),
                             ));
                         }
                     }
                     OnDeath::Restart if during_run => {
-                        failure.get_or_insert_with(|| workers.describe_failure(role, &what));
+                        failure.get_or_insert_with(|| workers.describe_failure(member, &what));
+                    }
+                    OnDeath::Restart if member == owner => {
+                        failure.get_or_insert_with(|| workers.describe_failure(member, &what));
                     }
                     OnDeath::Restart => {
                         tracing::warn!(
-                            role = role.name(),
+                            role = %member,
                             status = what,
-                            "ended after the learner"
+                            "ended after the {owner}"
                         );
                     }
                 }
@@ -286,7 +402,7 @@ pub(crate) async fn supervise(
 async fn end_all(
     workers: &mut impl Workers,
     exits: &mut UnboundedReceiver<Exit>,
-    running: &mut BTreeSet<Role>,
+    running: &mut BTreeSet<Member>,
 ) -> bool {
     if running.is_empty() {
         return true;
@@ -297,7 +413,7 @@ async fn end_all(
     while !running.is_empty() {
         match exits.recv().await {
             Some(exit) => {
-                running.remove(&exit.role);
+                running.remove(&exit.member);
             }
             None => break,
         }

@@ -6,9 +6,10 @@
 use std::panic::AssertUnwindSafe;
 
 use anyhow::Context;
-use roles::role::{Role, RoleOptions, RunContext};
+use roles::role::{RoleOptions, RunContext};
 use tokio::sync::mpsc::UnboundedSender;
 
+use crate::Member;
 use crate::supervisor::{Exit, Outcome, Workers};
 
 /// The run's roles as threads.
@@ -32,7 +33,10 @@ impl Threads {
 }
 
 impl Workers for Threads {
-    fn start(&mut self, role: Role, restart: u64) -> anyhow::Result<()> {
+    fn start(&mut self, member: Member, restart: u64) -> anyhow::Result<()> {
+        let Member::Role(role) = member else {
+            anyhow::bail!("the bridge runs as a process, not on a thread");
+        };
         let (ctx, exits) = (self.ctx.clone(), self.exits.clone());
         let options = RoleOptions {
             restart,
@@ -49,13 +53,14 @@ impl Workers for Threads {
                     Ok(Err(e)) => Outcome::Failed(format!("{e:#}")),
                     Err(_) => Outcome::Failed("the thread panicked".into()),
                 };
-                let _ = exits.send(Exit { role, outcome });
+                let _ = exits.send(Exit { member, outcome });
             })
             .with_context(|| format!("cannot start the {role} thread"))?;
         Ok(())
     }
 
-    fn ask_learner_to_stop(&mut self) {
+    fn ask_to_stop(&mut self, _member: Member) {
+        // One stop flag for every thread: the learner stops the others.
         self.options.stop.set();
     }
 
@@ -69,7 +74,7 @@ impl Workers for Threads {
         false
     }
 
-    fn describe_failure(&self, role: Role, what: &str) -> String {
-        format!("{role}: {what}")
+    fn describe_failure(&self, member: Member, what: &str) -> String {
+        format!("{member}: {what}")
     }
 }

@@ -158,11 +158,19 @@ impl RoleArgs {
 /// level `RUST_LOG` says (info by default). Called once by each binary's `main`.
 pub fn init_tracing() {
     use std::io::IsTerminal as _;
+    let wanted = std::env::var("RUST_LOG").unwrap_or_else(|_| "info".into());
+    // Zenoh's own lines in a bridge (its id, its listeners, the warning that gossip is off, which
+    // the bridge turns off on purpose) are noise; its errors are not. RUST_LOG naming zenoh wins.
+    let directives = if wanted.contains("zenoh") {
+        wanted
+    } else {
+        format!("{wanted},zenoh=error")
+    };
     tracing_subscriber::fmt()
         .with_ansi(std::io::stderr().is_terminal())
         .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+            tracing_subscriber::EnvFilter::try_new(directives)
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,zenoh=error")),
         )
         .with_writer(std::io::stderr)
         .with_target(false)
