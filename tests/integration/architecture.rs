@@ -2,11 +2,12 @@
 //!
 //! Allowed: `rl -> nn, envs, runfiles`; `roles -> rl, ipc, runfiles, interop`; `launch ->
 //! roles, runfiles`; `report -> runfiles, envs`; `interop -> nn`; `bench -> roles, report`;
-//! `properties -> roles`; `cli -> roles, launch, report, bench, interop`; root -> cli, roles,
-//! and (its tests) properties.
+//! `properties -> roles`; `bridge -> roles, ipc, rl`; `cli -> roles, launch, report, bench,
+//! interop, bridge`; root -> cli, roles, bridge, and (its tests) properties.
 //! Forbidden: `nn`/`envs`/`runfiles` -> any workspace crate; `interop` -> any but `nn`;
-//! `rl -> ipc`; `ipc -> rl, nn`; tokio in any package but `launch`; `bench` in any package but
-//! the command line (`cli`) and the root; `properties` (test code) and `cli` in any but the root.
+//! `rl -> ipc`; `ipc -> rl, nn`; tokio in any package but `launch`; zenoh (which brings its own
+//! tokio runtimes) in any package but `bridge`; `bench` and `bridge` in any package but the
+//! command line (`cli`) and the root; `properties` (test code) and `cli` in any but the root.
 //! And no edge is declared that the package's code does not use.
 
 use std::collections::BTreeMap;
@@ -31,7 +32,8 @@ fn forbidden_edges(graph: &Graph) -> Vec<String> {
                 ("rl", "ipc") => true,
                 ("ipc", "rl" | "nn") => true,
                 (p, "tokio") if p != "launch" => true,
-                (p, "bench") if p != "fulcrum" && p != "cli" => true,
+                (p, "zenoh") if p != "bridge" => true,
+                (p, "bench" | "bridge") if p != "fulcrum" && p != "cli" => true,
                 (p, "properties" | "cli") if p != "fulcrum" => true,
                 _ => false,
             };
@@ -141,6 +143,7 @@ fn workspace_has_no_forbidden_dependency_edge() {
         "bench",
         "properties",
         "cli",
+        "bridge",
     ] {
         assert!(
             graph.contains_key(crate_name),
@@ -170,6 +173,7 @@ fn the_rule_catches_each_forbidden_edge() {
         ("roles", &["rl", "ipc"]),
         ("launch", &["roles", "tokio"]),
         ("interop", &["nn", "crc32c"]),
+        ("bridge", &["roles", "zenoh"]),
     ]);
     assert!(forbidden_edges(&allowed).is_empty());
     for (package, dep) in [
@@ -184,6 +188,10 @@ fn the_rule_catches_each_forbidden_edge() {
         ("roles", "properties"),
         ("interop", "rl"),
         ("interop", "roles"),
+        ("roles", "zenoh"),
+        ("ipc", "zenoh"),
+        ("launch", "bridge"),
+        ("roles", "bridge"),
     ] {
         let mut bad = allowed.clone();
         bad.get_mut(package).expect("package").push(dep.to_owned());
