@@ -289,22 +289,33 @@ fn expect_success(host: &mut Host, name: &str) {
     );
 }
 
-#[test]
-fn a2c_with_one_actor_on_each_host_equals_the_local_backend() {
+/// An A2C run of `episodes` with actor 0 on host a (with the learner) and actor 1 on host b,
+/// started by hand: the bridges, the remote actor, then (once it has joined) the learner.
+struct SplitRun {
+    root: tempfile::TempDir,
+    hosts: Hosts,
+    dir_a: PathBuf,
+    args: Vec<String>,
+}
+
+fn split_a2c(n: u8, episodes: &str) -> SplitRun {
     let root = tempfile::tempdir().expect("tempdir");
     let (dir_a, dir_b) = (root.path().join("a"), root.path().join("b"));
-    let run_args = [
+    let args: Vec<String> = [
         "--algo",
         "a2c",
         "--actors",
         "2",
         "--episodes",
-        "120",
+        episodes,
         "--stop-on-eval",
         "off",
-    ];
-    let run_id = prepare(&dir_a, &dir_b, &run_args);
-    let mut hosts = Hosts::new(1, &root.path().join("logs"));
+    ]
+    .map(str::to_owned)
+    .to_vec();
+    let arg_refs: Vec<&str> = args.iter().map(String::as_str).collect();
+    let run_id = prepare(&dir_a, &dir_b, &arg_refs);
+    let mut hosts = Hosts::new(n, &root.path().join("logs"));
     let hub = start_hub(&mut hosts, &dir_a, 7447);
     start_spoke(
         &mut hosts,
@@ -352,6 +363,37 @@ fn a2c_with_one_actor_on_each_host_equals_the_local_backend() {
             "0",
         ],
     );
+    SplitRun {
+        root,
+        hosts,
+        dir_a,
+        args,
+    }
+}
+
+/// Waits until the run in `dir` has logged `n` episodes.
+fn wait_for_episodes(dir: &Path, n: usize) {
+    let start = Instant::now();
+    loop {
+        let lines = fs::read_to_string(dir.join("episodes.jsonl"))
+            .map(|t| t.lines().count())
+            .unwrap_or(0);
+        if lines >= n {
+            return;
+        }
+        assert!(start.elapsed() < RUN_LIMIT, "only {lines} of {n} episodes");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+#[test]
+fn a2c_with_one_actor_on_each_host_equals_the_local_backend() {
+    let SplitRun {
+        root,
+        mut hosts,
+        dir_a,
+        args,
+    } = split_a2c(1, "120");
     for name in ["learner", "actor-0", "bridge"] {
         expect_success(&mut hosts.a, name);
     }
@@ -366,9 +408,9 @@ fn a2c_with_one_actor_on_each_host_equals_the_local_backend() {
     assert_eq!(s["episodes"], 120);
 
     let local = root.path().join("local");
-    let mut args = vec!["train", "--backend", "local", "--run-dir", path(&local)];
-    args.extend_from_slice(&run_args);
-    let out = fulcrum(&args);
+    let mut all = vec!["train", "--backend", "local", "--run-dir", path(&local)];
+    all.extend(args.iter().map(String::as_str));
+    let out = fulcrum(&all);
     assert!(out.status.success(), "{}", text(&out.stderr));
     let (across, alone) = (
         episode_lines_without_time(&dir_a),
@@ -391,6 +433,85 @@ fn a2c_with_one_actor_on_each_host_equals_the_local_backend() {
             host.netns
         );
     }
+}
+
+#[test]
+fn a_link_cut_for_three_seconds_mid_run_is_ridden_out() {
+    let SplitRun {
+        root: _root,
+        mut hosts,
+        dir_a,
+        ..
+    } = split_a2c(5, "400");
+    wait_for_episodes(&dir_a, 40);
+    let cut = Instant::now();
+    let dev_a = hosts.a.netns.replace("fzt", "fzv");
+    sh(Command::new("ip").args(["-n", &hosts.a.netns, "link", "set", &dev_a, "down"]));
+    std::thread::sleep(Duration::from_secs(3));
+    assert!(
+        !dir_a.join("summary.json").exists(),
+        "the run ended during the cut: cut earlier or give it a larger budget"
+    );
+    sh(Command::new("ip").args(["-n", &hosts.a.netns, "link", "set", &dev_a, "up"]));
+    let healed = cut.elapsed();
+    for name in ["learner", "actor-0", "bridge"] {
+        expect_success(&mut hosts.a, name);
+    }
+    for name in ["actor-1", "bridge"] {
+        expect_success(&mut hosts.b, name);
+    }
+    let s = summary(&dir_a);
+    assert_eq!(s["episodes"], 400, "the run went on to its budget");
+    assert_eq!(s["rejected_messages"], 0);
+    let eps = crate::distributed::episodes(&dir_a);
+    assert!(eps.iter().any(|e| e.0 == 1), "the remote actor took part");
+    let walls: Vec<f64> = fs::read_to_string(dir_a.join("episodes.jsonl"))
+        .expect("episodes")
+        .lines()
+        .map(|l| {
+            serde_json::from_str::<serde_json::Value>(l).expect("JSON")["wall_s"]
+                .as_f64()
+                .expect("wall_s")
+        })
+        .collect();
+    let gap = walls.windows(2).map(|w| w[1] - w[0]).fold(0.0, f64::max);
+    eprintln!(
+        "link cut for {:.1} s; longest pause between two episodes {gap:.2} s; hub bridge: {}; actor host bridge: {}",
+        healed.as_secs_f64(),
+        hosts.a.log("bridge").lines().last().unwrap_or_default(),
+        hosts.b.log("bridge").lines().last().unwrap_or_default()
+    );
+}
+
+#[test]
+fn when_the_actor_host_dies_the_run_completes_on_the_learners_host() {
+    let SplitRun {
+        root: _root,
+        mut hosts,
+        dir_a,
+        ..
+    } = split_a2c(6, "300");
+    wait_for_episodes(&dir_a, 30);
+    for (_, child) in &mut hosts.b.children {
+        let _ = child.kill();
+    }
+    for name in ["learner", "actor-0", "bridge"] {
+        expect_success(&mut hosts.a, name);
+    }
+    let s = summary(&dir_a);
+    assert_eq!(s["episodes"], 300, "the run went on with the actor left");
+    let hub_log = hosts.a.log("bridge");
+    assert!(hub_log.contains("remote actor 1 left"), "{hub_log}");
+    let learner_log = hosts.a.log("learner");
+    assert!(
+        learner_log.contains("the barrier goes on without it"),
+        "{learner_log}"
+    );
+    assert_eq!(
+        hosts.a.shared_memory_files(),
+        "",
+        "left in the learner host's shared memory"
+    );
 }
 
 #[test]

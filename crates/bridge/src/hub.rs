@@ -101,6 +101,7 @@ pub fn down(
             last_sent = Instant::now();
             if kind == ControlKind::Stop && origin == ControlOrigin::Learner {
                 stopped_at.get_or_insert_with(Instant::now);
+                shared.run_over.store(true, Ordering::Relaxed);
             }
         }
         if shared.resend.swap(false, Ordering::Relaxed) || last_sent.elapsed() > RESEND {
@@ -332,9 +333,13 @@ pub fn up(
                     // Late joiners get the control history of the remote actors too.
                     ways.control.update_connections()?;
                     tracing::info!("an actor host's bridge joined");
+                } else if shared.run_over.load(Ordering::Relaxed) {
+                    tracing::info!("an actor host's bridge left after the run's end");
                 } else {
                     Counters::bump(&shared.counters.link_losses);
-                    tracing::warn!("an actor host's bridge left (or its link was lost)");
+                    tracing::warn!(
+                        "an actor host's bridge is gone during the run (its link broke, or it ended)"
+                    );
                 }
             }
             // Our own tokens (the learner's, the replay server's), an index out of range.

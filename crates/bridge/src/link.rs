@@ -43,7 +43,8 @@ pub struct Counters {
     pub dropped: AtomicU64,
     /// Ingested messages that reached no reader on this host (its buffer full, or none there).
     pub undelivered: AtomicU64,
-    /// Times a peer bridge's link went away (its token withdrawn).
+    /// Times a peer bridge went away during the run (its token withdrawn: its link broke, or it
+    /// ended or was killed).
     pub link_losses: AtomicU64,
     /// Peer bridges that joined (their token appeared).
     pub joins: AtomicU64,
@@ -78,6 +79,8 @@ pub struct Shared {
     pub end: AtomicBool,
     /// A peer bridge joined: the hub sends it the latest params and control messages at once.
     pub resend: AtomicBool,
+    /// The learner has stopped the run: a peer leaving now is the run's end, not a lost link.
+    pub run_over: AtomicBool,
     /// What happened.
     pub counters: Counters,
 }
