@@ -771,3 +771,79 @@ fn a_bridge_of_another_run_is_ignored() {
         "another run's bridge met this one: {hub_log}"
     );
 }
+
+#[test]
+fn a_killed_bridge_is_restarted_by_its_supervisor_and_the_run_completes() {
+    let root = tempfile::tempdir().expect("tempdir");
+    let (dir_a, dir_b) = (root.path().join("a"), root.path().join("b"));
+    let mut hosts = Hosts::new(7, &root.path().join("logs"));
+    let hub = format!("{}:7447", hosts.a.address);
+    hosts.a.spawn(
+        "train",
+        &[
+            "train",
+            "--algo",
+            "a2c",
+            "--actors",
+            "2",
+            "--episodes",
+            "400",
+            "--stop-on-eval",
+            "off",
+            "--run-dir",
+            path(&dir_a),
+            "--listen",
+            &hub,
+            "--remote-actors",
+            "1",
+        ],
+    );
+    let start = Instant::now();
+    while !bridge::bundle_path(&dir_a).is_file() {
+        assert!(
+            start.elapsed() < JOIN_LIMIT,
+            "no join bundle: {}",
+            hosts.a.log("train")
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let bundle = root.path().join("join.bundle");
+    fs::copy(bridge::bundle_path(&dir_a), &bundle).expect("the bundle travels");
+    hosts.b.spawn(
+        "join",
+        &["join", "--bundle", path(&bundle), "--run-dir", path(&dir_b)],
+    );
+    wait_for_episodes(&dir_a, 40);
+    // SIGKILL the actor host's bridge (the join's child), as a crash would.
+    let killed = Command::new("pkill")
+        .args([
+            "-KILL",
+            "-f",
+            &format!("role bridge --run-dir {}", path(&dir_b)),
+        ])
+        .status()
+        .expect("pkill runs");
+    assert!(killed.success(), "no bridge process to kill");
+    expect_success(&mut hosts.a, "train");
+    expect_success(&mut hosts.b, "join");
+    let s = summary(&dir_a);
+    assert_eq!(s["episodes"], 400, "the run went on to its budget");
+    let join_log = hosts.b.log("join");
+    let bridge_log = fs::read_to_string(dir_b.join("logs/bridge.log")).expect("bridge log");
+    assert!(
+        join_log.contains("starting it again")
+            || bridge_log.matches("connected to the hub").count() >= 2,
+        "the bridge was not restarted: {join_log}\n{bridge_log}"
+    );
+    assert_eq!(
+        bridge_log.matches("connected to the hub").count(),
+        2,
+        "{bridge_log}"
+    );
+    let eps = crate::distributed::episodes(&dir_a);
+    let last_quarter = &eps[300..];
+    assert!(
+        last_quarter.iter().any(|e| e.0 == 1),
+        "the remote actor came back after its bridge's restart"
+    );
+}
