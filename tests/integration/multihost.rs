@@ -406,6 +406,17 @@ fn a2c_with_one_actor_on_each_host_equals_the_local_backend() {
     let s = summary(&dir_a);
     assert_eq!(s["rejected_messages"], 0);
     assert_eq!(s["episodes"], 120);
+    let links = &s["across_hosts"];
+    assert_eq!(links["remote_actors_joined"], 1, "{s}");
+    assert_eq!(links["remote_actors_lost"], 0, "{s}");
+    assert_eq!(links["link_losses"], 0, "{s}");
+    assert_eq!(links["rejected"], 0, "{s}");
+    assert_eq!(links["dropped"], 0, "{s}");
+    assert_eq!(links["bridge_starts"], 1, "{s}");
+    let learner_lines = fs::read_to_string(dir_a.join("learner.jsonl")).expect("learner.jsonl");
+    let last: serde_json::Value =
+        serde_json::from_str(learner_lines.lines().last().expect("a line")).expect("JSON");
+    assert_eq!(last["across_hosts"]["remote_actors_joined"], 1, "{last}");
 
     let local = root.path().join("local");
     let mut all = vec!["train", "--backend", "local", "--run-dir", path(&local)];
@@ -463,6 +474,9 @@ fn a_link_cut_for_three_seconds_mid_run_is_ridden_out() {
     let s = summary(&dir_a);
     assert_eq!(s["episodes"], 400, "the run went on to its budget");
     assert_eq!(s["rejected_messages"], 0);
+    // Shorter than the lease: nobody was declared gone.
+    assert_eq!(s["across_hosts"]["link_losses"], 0, "{s}");
+    assert_eq!(s["across_hosts"]["remote_actors_lost"], 0, "{s}");
     let eps = crate::distributed::episodes(&dir_a);
     assert!(eps.iter().any(|e| e.0 == 1), "the remote actor took part");
     let walls: Vec<f64> = fs::read_to_string(dir_a.join("episodes.jsonl"))
@@ -500,6 +514,8 @@ fn when_the_actor_host_dies_the_run_completes_on_the_learners_host() {
     }
     let s = summary(&dir_a);
     assert_eq!(s["episodes"], 300, "the run went on with the actor left");
+    assert_eq!(s["across_hosts"]["remote_actors_lost"], 1, "{s}");
+    assert_eq!(s["across_hosts"]["link_losses"], 1, "{s}");
     let hub_log = hosts.a.log("bridge");
     assert!(hub_log.contains("remote actor 1 left"), "{hub_log}");
     let learner_log = hosts.a.log("learner");
@@ -828,6 +844,17 @@ fn a_killed_bridge_is_restarted_by_its_supervisor_and_the_run_completes() {
     expect_success(&mut hosts.b, "join");
     let s = summary(&dir_a);
     assert_eq!(s["episodes"], 400, "the run went on to its budget");
+    let hub_log = fs::read_to_string(dir_a.join("logs/bridge.log")).expect("hub log");
+    let spoke_log = fs::read_to_string(dir_b.join("logs/bridge.log")).expect("bridge log");
+    let actor_log = fs::read_to_string(dir_b.join("logs/actor-1.log")).expect("actor log");
+    assert_eq!(
+        s["across_hosts"]["remote_actors_joined"], 2,
+        "{s}\n{hub_log}"
+    );
+    assert_eq!(
+        s["across_hosts"]["link_losses"], 1,
+        "{s}\n{hub_log}\n{spoke_log}\n{actor_log}"
+    );
     let join_log = hosts.b.log("join");
     let bridge_log = fs::read_to_string(dir_b.join("logs/bridge.log")).expect("bridge log");
     assert!(

@@ -317,11 +317,15 @@ pub fn up(
                             names::node(run, Role::Actor(k))
                                 .context("creating a remote actor's proxy node")?,
                         );
+                        Counters::bump(&shared.counters.actors_joined);
                         tracing::info!(actor = k, "remote actor {k} joined");
                     }
                 } else {
                     proxy.count = proxy.count.saturating_sub(1);
                     if proxy.count == 0 && proxy.node.take().is_some() {
+                        if !shared.run_over.load(Ordering::Relaxed) {
+                            Counters::bump(&shared.counters.actors_lost);
+                        }
                         tracing::info!(actor = k, "remote actor {k} left");
                     }
                 }

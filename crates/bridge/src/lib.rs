@@ -256,12 +256,47 @@ pub fn run(args: &BridgeArgs, stop: StopFlag) -> anyhow::Result<()> {
             link::follow_tokens(&session, &keys, tx, shared.clone())?,
         ),
     };
-    // The stop flag (Ctrl-C, SIGTERM) ends the bridge like the run's end.
+    // The hub's counters for the learner (`bridge.json`), on top of an earlier bridge's.
+    let links_path = args.run_dir.join(runfiles::BRIDGE);
+    let base = matches!(side, Side::Hub(_)).then(|| {
+        let mut base: runfiles::HostLinks = std::fs::read_to_string(&links_path)
+            .ok()
+            .and_then(|text| serde_json::from_str(&text).ok())
+            .unwrap_or_default();
+        base.bridge_starts += 1;
+        base
+    });
+    let write_links = {
+        let shared = shared.clone();
+        let path = links_path.clone();
+        let mut written: Option<runfiles::HostLinks> = None;
+        move || {
+            if let Some(base) = &base {
+                let links = shared.counters.links(base);
+                if written != Some(links) {
+                    match serde_json::to_vec(&links)
+                        .map_err(anyhow::Error::from)
+                        .and_then(|bytes| roles::run_dir::write_atomic(&path, &bytes))
+                    {
+                        Ok(()) => written = Some(links),
+                        Err(e) => tracing::warn!("could not write {}: {e:#}", path.display()),
+                    }
+                }
+            }
+        }
+    };
+    // The stop flag (Ctrl-C, SIGTERM) ends the bridge like the run's end; the counters are
+    // written as they change.
     let watcher = {
         let shared = shared.clone();
         let stop = stop.clone();
+        let mut write_links = write_links;
         std::thread::spawn(move || {
-            while !shared.ending() {
+            loop {
+                write_links();
+                if shared.ending() {
+                    break;
+                }
                 if stop.is_set() {
                     shared.finish();
                 }

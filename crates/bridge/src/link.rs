@@ -48,12 +48,31 @@ pub struct Counters {
     pub link_losses: AtomicU64,
     /// Peer bridges that joined (their token appeared).
     pub joins: AtomicU64,
+    /// Remote actors that joined (the hub: a proxy made).
+    pub actors_joined: AtomicU64,
+    /// Remote actors that left before the run's end (the hub: a proxy dropped).
+    pub actors_lost: AtomicU64,
 }
 
 impl Counters {
     /// Adds one to `counter`.
     pub fn bump(counter: &AtomicU64) {
         counter.fetch_add(1, Ordering::Relaxed);
+    }
+
+    /// The counters as the learner reads them, on top of those of the bridges before this one
+    /// (`base`: this run's `bridge.json` when this bridge started, its start counted).
+    pub fn links(&self, base: &runfiles::HostLinks) -> runfiles::HostLinks {
+        let g = |c: &AtomicU64| c.load(Ordering::Relaxed);
+        runfiles::HostLinks {
+            remote_actors_joined: base.remote_actors_joined + g(&self.actors_joined),
+            remote_actors_lost: base.remote_actors_lost + g(&self.actors_lost),
+            link_losses: base.link_losses + g(&self.link_losses),
+            rejected: base.rejected + g(&self.rejected),
+            dropped: base.dropped + g(&self.dropped),
+            undelivered: base.undelivered + g(&self.undelivered),
+            bridge_starts: base.bridge_starts,
+        }
     }
 
     /// The counters as one line for the log.

@@ -333,14 +333,24 @@ pub(crate) async fn supervise(
             Event::Exited(Exit { member, outcome }) => {
                 running.remove(&member);
                 let during_run = owner_done.is_none() && !asked_to_stop;
-                if member == owner {
-                    owner_done = Some(Instant::now());
-                }
                 let (what, killed) = match outcome {
-                    Outcome::Success => continue,
+                    Outcome::Success => {
+                        if member == owner {
+                            owner_done = Some(Instant::now());
+                        }
+                        continue;
+                    }
                     Outcome::Failed(what) => (what, false),
                     Outcome::Killed(what) => (what, true),
                 };
+                // An owner that died is done unless it is started again below (a bridge).
+                let restarted_owner = member == owner
+                    && on_death(member) == OnDeath::Restart
+                    && during_run
+                    && workers.restartable();
+                if member == owner && !restarted_owner {
+                    owner_done = Some(Instant::now());
+                }
                 match on_death(member) {
                     OnDeath::Resume if killed && during_run && workers.restartable() => {
                         end_all(workers, exits, &mut running).await;

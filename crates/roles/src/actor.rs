@@ -41,6 +41,8 @@ pub struct ActorReport {
     pub undelivered: u64,
     /// Params messages rejected.
     pub rejected: u64,
+    /// Messages sent again because the next params did not come (the barrier).
+    pub resent: u64,
 }
 
 /// The actor's connection to the run: params in, episodes out, control.
@@ -164,9 +166,22 @@ impl<'a> Link<'a> {
     /// Blocks until `ready(self)` (true) or the run stops (false). Gives up with an error when the
     /// learner does not appear, or disappears, for the connect timeout.
     fn wait_until(&mut self, ready: impl Fn(&Self) -> bool) -> anyhow::Result<bool> {
+        self.wait_until_resending(ready, &mut |_| Ok(()))
+    }
+
+    /// [`Link::wait_until`], calling `resend(self)` whenever [`RESEND_AFTER`] passes with the
+    /// wait not over: a message lost on its way (a bridge to another host that died with it) is
+    /// sent again, and the learner, which takes one message per actor and round, drops a copy
+    /// that arrives after all.
+    fn wait_until_resending(
+        &mut self,
+        ready: impl Fn(&Self) -> bool,
+        resend: &mut dyn FnMut(&Self) -> anyhow::Result<()>,
+    ) -> anyhow::Result<bool> {
         let timeout = self.opts.connect_timeout;
         self.first_params.heard();
         self.live_learner.heard();
+        let mut quiet_since = std::time::Instant::now();
         loop {
             self.poll()?;
             if self.stopped {
@@ -175,7 +190,12 @@ impl<'a> Link<'a> {
             if ready(self) {
                 return Ok(true);
             }
-            if self.inbox.wait(POLL)? {
+            let woken = self.inbox.wait(POLL)?;
+            if quiet_since.elapsed() > RESEND_AFTER {
+                resend(self)?;
+                quiet_since = std::time::Instant::now();
+            }
+            if woken {
                 continue;
             }
             // Nothing for a while: connect to late peers, then look for the learner.
@@ -228,6 +248,11 @@ impl<'a> Link<'a> {
         Ok(())
     }
 }
+
+/// How long an actor at the barrier waits for the next params before it sends its message again.
+/// A round takes milliseconds; a second without one means the message was lost or the learner
+/// is gone (which the wait finds out on its own).
+const RESEND_AFTER: std::time::Duration = std::time::Duration::from_secs(1);
 
 /// Counts sends that reached nobody (warning on the first).
 fn count_delivery(report: &mut ActorReport, reached: usize, actor_idx: usize, what: &str) {
@@ -283,6 +308,7 @@ pub fn run(ctx: &RunContext, actor_idx: usize, opts: &RoleOptions) -> anyhow::Re
         env_steps = report.env_steps,
         sent = report.sent,
         undelivered = report.undelivered,
+        resent = report.resent,
         "actor finished"
     );
     Ok(report)
@@ -429,6 +455,17 @@ pub fn max_synchronous_records(config: &rl::Config) -> usize {
     }
 }
 
+/// A message an actor at the barrier sent: what it takes to send it again.
+struct SentMessage {
+    /// The episodes that ended in it.
+    finished: Vec<EpisodeStats>,
+    /// Its records.
+    transitions: Vec<Transition>,
+    /// (seq, params version, env steps).
+    numbers: (u64, u64, u64),
+    layout: Layout,
+}
+
 /// A2C and REINFORCE: one message per params version, then wait for the next version.
 fn run_synchronous(link: &mut Link, report: &mut ActorReport) -> anyhow::Result<()> {
     let ctx = link.ctx;
@@ -444,10 +481,45 @@ fn run_synchronous(link: &mut Link, report: &mut ActorReport) -> anyhow::Result<
     let mut collector = EpisodeCollector::new(actor.n_envs());
     let mut finished = Vec::new();
     let mut next_version = 0;
+    // The last message sent, sent again while the next params do not come.
+    let mut last: Option<SentMessage> = None;
     for seq in 0.. {
-        if !link.wait_until(|l| l.version >= next_version)? {
+        let mut resends = 0u64;
+        let mut resend = |link: &Link| -> anyhow::Result<()> {
+            if let Some(SentMessage {
+                finished,
+                transitions,
+                numbers: sent,
+                layout,
+            }) = &last
+            {
+                resends += 1;
+                if resends == 1 {
+                    tracing::warn!(
+                        actor = link.actor_idx,
+                        seq = sent.0,
+                        "no new params {:.0} s after message {}: sending it again",
+                        RESEND_AFTER.as_secs_f64(),
+                        sent.0
+                    );
+                }
+                let mut ignored = ActorReport::default();
+                send_rollout(
+                    link,
+                    &rollouts_out,
+                    finished,
+                    transitions,
+                    *sent,
+                    *layout,
+                    &mut ignored,
+                )?;
+            }
+            Ok(())
+        };
+        if !link.wait_until_resending(|l| l.version >= next_version, &mut resend)? {
             break;
         }
+        report.resent += resends;
         actor.set_params(&link.params, link.version);
         let (transitions, layout) = if config.algo == Algo::Reinforce {
             let episodes = collect_episodes(
@@ -476,7 +548,12 @@ fn run_synchronous(link: &mut Link, report: &mut ActorReport) -> anyhow::Result<
             layout,
             report,
         )?;
-        finished.clear();
+        last = Some(SentMessage {
+            finished: std::mem::take(&mut finished),
+            transitions,
+            numbers: sent,
+            layout,
+        });
         next_version = actor.params_version() + 1;
     }
     Ok(())

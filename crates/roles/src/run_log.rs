@@ -174,6 +174,44 @@ pub struct RunLog<'a> {
     episode_count: u64,
     lag_sum: f64,
     lag_count: u64,
+    across_hosts: AcrossHosts,
+}
+
+/// The bridge's counters of a run across hosts, read from `bridge.json` at most once a second.
+#[derive(Debug)]
+struct AcrossHosts {
+    path: std::path::PathBuf,
+    read_at: Option<Instant>,
+    last: Option<runfiles::HostLinks>,
+}
+
+impl AcrossHosts {
+    fn new(run_dir: &RunDir) -> Self {
+        Self {
+            path: run_dir.path().join(runfiles::BRIDGE),
+            read_at: None,
+            last: None,
+        }
+    }
+
+    /// The latest counters (none for a run on one host); `fresh` reads the file whatever its age.
+    fn get(&mut self, fresh: bool) -> Option<runfiles::HostLinks> {
+        if fresh
+            || self
+                .read_at
+                .is_none_or(|t| t.elapsed() > std::time::Duration::from_secs(1))
+        {
+            self.read_at = Some(Instant::now());
+            // A file being replaced reads as the old one or the new one (atomic rename); one
+            // that does not parse keeps the last counters.
+            if let Ok(text) = std::fs::read_to_string(&self.path)
+                && let Ok(links) = serde_json::from_str(&text)
+            {
+                self.last = Some(links);
+            }
+        }
+        self.last
+    }
 }
 
 impl std::fmt::Debug for RunLog<'_> {
@@ -231,6 +269,7 @@ impl<'a> RunLog<'a> {
             episode_count: 0,
             lag_sum: 0.0,
             lag_count: 0,
+            across_hosts: AcrossHosts::new(run_dir),
         })
     }
 
@@ -386,6 +425,7 @@ impl<'a> RunLog<'a> {
             rejected_messages,
             actor_restarts,
             wall_s,
+            across_hosts: self.across_hosts.get(false),
         };
         self.learner.write(&line)?;
         self.board(|b| b.learner(&line));
@@ -395,7 +435,12 @@ impl<'a> RunLog<'a> {
     /// Ends the run: the evaluation during training finishes; greedy evaluation of the final
     /// params, and of the best evaluated ones, on the final episodes; `snapshot.bin`,
     /// `summary.json`.
-    pub fn finish(self, config: &Config, run_dir: &RunDir, end: Ending) -> anyhow::Result<Summary> {
+    pub fn finish(
+        mut self,
+        config: &Config,
+        run_dir: &RunDir,
+        end: Ending,
+    ) -> anyhow::Result<Summary> {
         let wall_s = self.wall_s();
         let episodes = config.eval.final_episodes;
         let (evaluations, best, last) = self
@@ -462,6 +507,7 @@ impl<'a> RunLog<'a> {
             evaluations,
             best_eval,
             setup_hash: format!("{:016x}", config.setup_hash()),
+            across_hosts: self.across_hosts.get(true),
         };
         run_dir.write_summary(&summary)?;
         Ok(summary)

@@ -10,6 +10,7 @@
 //!                  steps
 //! eval.jsonl       one EvalLine per evaluation of the learner's params during training
 //! summary.json     the Summary, written once when the run ends
+//! bridge.json      HostLinks, rewritten by the learner host's bridge of a run across hosts
 //! ```
 
 use serde::{Deserialize, Serialize};
@@ -22,6 +23,30 @@ pub const LEARNER: &str = "learner.jsonl";
 pub const EVAL: &str = "eval.jsonl";
 /// `summary.json`, in a run directory.
 pub const SUMMARY: &str = "summary.json";
+/// `bridge.json`, in the run directory of a run across hosts: the hub's bridge's [`HostLinks`].
+pub const BRIDGE: &str = "bridge.json";
+
+/// What the learner host's bridge counted of a run across hosts (written by the bridge, read by
+/// the learner into `learner.jsonl` and the summary).
+#[derive(Debug, Clone, Copy, Default, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(deny_unknown_fields)]
+pub struct HostLinks {
+    /// Times a remote actor joined (its host announced it).
+    pub remote_actors_joined: u64,
+    /// Times a remote actor left before the run's end (its process or its host died, or the
+    /// link broke for longer than the lease).
+    pub remote_actors_lost: u64,
+    /// Times an actor host's bridge went away during the run.
+    pub link_losses: u64,
+    /// Messages from other hosts the bridge refused (another run's key, a failed check).
+    pub rejected: u64,
+    /// Messages from other hosts dropped because the bridge's queue was full.
+    pub dropped: u64,
+    /// Messages published here that reached no reader.
+    pub undelivered: u64,
+    /// Times the bridge started (1, plus its restarts).
+    pub bridge_starts: u64,
+}
 
 /// One finished episode, as a trainer reports it (the local trainer and the distributed learner
 /// alike).
@@ -98,6 +123,9 @@ pub struct LearnerLine {
     pub actor_restarts: u64,
     /// Seconds since the start.
     pub wall_s: f64,
+    /// A run across hosts: what the bridge counted so far.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub across_hosts: Option<HostLinks>,
 }
 
 /// One line of `eval.jsonl`: a greedy evaluation of the learner's params during training, on the
@@ -216,6 +244,9 @@ pub struct Summary {
     /// their seed (empty in a summary written before it was recorded).
     #[serde(default)]
     pub setup_hash: String,
+    /// A run across hosts: what the learner host's bridge counted.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub across_hosts: Option<HostLinks>,
 }
 
 /// Why the text of an `episodes.jsonl` is not one.

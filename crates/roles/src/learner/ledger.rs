@@ -28,6 +28,10 @@ pub struct EpisodeLedger {
     actor_env_steps: Vec<u64>,
     /// The process behind each actor index, as its episodes name it.
     incarnations: Vec<Option<u64>>,
+    /// The last message number each actor process reported episodes of (an actor at the barrier
+    /// sends a message again when the next params do not come: a copy of a report already taken
+    /// is dropped).
+    last_seq: Vec<Option<u64>>,
     /// Actor processes that replaced another (in the whole run).
     restarts: u64,
 }
@@ -40,6 +44,7 @@ impl EpisodeLedger {
             pending: vec![VecDeque::new(); n_actors],
             actor_env_steps: vec![0; n_actors],
             incarnations: vec![None; n_actors],
+            last_seq: vec![None; n_actors],
             restarts,
         }
     }
@@ -47,7 +52,8 @@ impl EpisodeLedger {
     /// Takes a report of actor `actor`'s process `incarnation`: the episodes that ended in its
     /// message `seq`, each with the actor's env steps when it ended. When the process is a new
     /// one for that index, its predecessor's unlogged episodes are appended to `released` (to be
-    /// logged now: their messages will never be used).
+    /// logged now: their messages will never be used). A report of a message this process
+    /// reported already (a copy sent again) is dropped.
     pub fn report(
         &mut self,
         (actor, incarnation, seq): (usize, u64, u64),
@@ -58,9 +64,14 @@ impl EpisodeLedger {
             self.restarts += 1;
             released.extend(self.pending[actor].drain(..).map(|p| p.stats));
             self.actor_env_steps[actor] = 0;
+            self.last_seq[actor] = None;
             tracing::warn!(actor, "actor restarted");
         }
         self.incarnations[actor] = Some(incarnation);
+        if self.last_seq[actor].is_some_and(|last| seq <= last) {
+            return;
+        }
+        self.last_seq[actor] = Some(seq);
         for (stats, env_steps) in episodes {
             self.pending[actor].push_back(Pending { seq, stats });
             self.actor_env_steps[actor] = self.actor_env_steps[actor].max(env_steps);
@@ -175,5 +186,22 @@ mod tests {
         // The same process again is no restart.
         ledger.report((1, 9, 1), [], &mut out);
         assert_eq!(ledger.restarts(), 4);
+    }
+
+    #[test]
+    fn a_copy_of_a_report_already_taken_is_dropped() {
+        let mut ledger = EpisodeLedger::new(1, 0);
+        let mut out = Vec::new();
+        ledger.report((0, 5, 0), [(ep(0, 20.0), 20)], &mut out);
+        // Message 0 sent again (its next params were late): its episodes are not taken twice.
+        ledger.report((0, 5, 0), [(ep(0, 20.0), 20)], &mut out);
+        ledger.report((0, 5, 1), [(ep(0, 21.0), 41)], &mut out);
+        ledger.report((0, 5, 1), [(ep(0, 21.0), 41)], &mut out);
+        ledger.release_all(&mut out);
+        assert_eq!(returns(&out), [20.0, 21.0]);
+        // A new process numbers its messages from 0 again: its reports are taken.
+        ledger.report((0, 6, 0), [(ep(0, 30.0), 30)], &mut out);
+        ledger.release_all(&mut out);
+        assert_eq!(returns(&out), [20.0, 21.0, 30.0]);
     }
 }
