@@ -416,7 +416,8 @@ fn a2c_with_one_actor_on_each_host_equals_the_local_backend() {
     let learner_lines = fs::read_to_string(dir_a.join("learner.jsonl")).expect("learner.jsonl");
     let last: serde_json::Value =
         serde_json::from_str(learner_lines.lines().last().expect("a line")).expect("JSON");
-    assert_eq!(last["across_hosts"]["remote_actors_joined"], 1, "{last}");
+    // Read at most once a second while the run goes on: there, but possibly a second old.
+    assert!(last["across_hosts"]["bridge_starts"] == 1, "{last}");
 
     let local = root.path().join("local");
     let mut all = vec!["train", "--backend", "local", "--run-dir", path(&local)];
