@@ -7,8 +7,10 @@
 
 use std::fs;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, ExitStatus, Stdio};
+use std::process::{Command, ExitStatus};
 use std::time::{Duration, Instant};
+
+use bench::hosts::{Host, Hosts};
 
 use crate::distributed::{episode_lines_without_time, path, summary};
 use crate::{fulcrum, text};
@@ -28,201 +30,37 @@ fn sh(cmd: &mut Command) {
     );
 }
 
-/// One simulated machine: a network namespace, and a process holding its own mount namespace
-/// (private `/dev/shm` and `/tmp/iceoryx2`) that every process of the host enters.
-struct Host {
-    netns: String,
-    address: String,
-    holder: Child,
-    children: Vec<(String, Child)>,
-    logs: PathBuf,
+/// The two hosts of test `n`: failing (with why) where namespaces cannot be made, never passing.
+fn hosts(n: u8, logs: &Path) -> Hosts {
+    Hosts::new(n, logs).unwrap_or_else(|e| {
+        panic!(
+            "the multi-host tests need two simulated hosts (run them as root, as CI does): {e:#}"
+        )
+    })
 }
 
-impl Host {
-    fn enter(&self, program: &str) -> Command {
-        let mut cmd = Command::new("nsenter");
-        cmd.arg(format!("--target={}", self.holder.id()))
-            .args(["--mount", "--net", "--"])
-            .arg(program);
-        cmd
-    }
-
-    /// Starts `fulcrum args` on this host, its stderr in `LOGS/<name>.log`.
-    fn spawn(&mut self, name: &str, args: &[&str]) {
-        let log = fs::File::create(self.logs.join(format!("{name}.log"))).expect("log file");
-        let child = self
-            .enter(env!("CARGO_BIN_EXE_fulcrum"))
-            .args(args)
-            .env("RUST_LOG", "info")
-            .stdout(log.try_clone().expect("log file"))
-            .stderr(log)
-            .spawn()
-            .expect("nsenter runs");
-        self.children.push((name.to_owned(), child));
-    }
-
-    fn log(&self, name: &str) -> String {
-        fs::read_to_string(self.logs.join(format!("{name}.log"))).unwrap_or_default()
-    }
-
-    /// Waits for `name` to exit (at most `limit`) and returns how.
-    fn wait(&mut self, name: &str, limit: Duration) -> ExitStatus {
-        let start = Instant::now();
-        let i = self
-            .children
-            .iter()
-            .position(|(n, _)| n == name)
-            .unwrap_or_else(|| panic!("no process {name}"));
-        loop {
-            if let Some(status) = self.children[i].1.try_wait().expect("try_wait") {
-                return status;
-            }
-            assert!(
-                start.elapsed() < limit,
-                "{name} on {} still running after {limit:?}; its log:\n{}",
-                self.netns,
-                self.log(name)
-            );
-            std::thread::sleep(Duration::from_millis(50));
-        }
-    }
-
-    /// Waits until `name`'s log says `what`.
-    fn wait_for_log(&self, name: &str, what: &str, limit: Duration) {
-        let start = Instant::now();
-        while !self.log(name).contains(what) {
-            assert!(
-                start.elapsed() < limit,
-                "{name} on {} never said {what:?} in {limit:?}; its log:\n{}",
-                self.netns,
-                self.log(name)
-            );
-            std::thread::sleep(Duration::from_millis(50));
-        }
-    }
-
-    /// The files left in this host's shared memory and iceoryx2 root.
-    fn shared_memory_files(&self) -> String {
-        let out = self
-            .enter("ls")
-            .args(["-A", "/dev/shm", "/tmp/iceoryx2"])
-            .output()
-            .expect("ls runs");
-        text(&out.stdout)
-            .lines()
-            .filter(|l| !l.is_empty() && !l.ends_with(':') && *l != "services" && *l != "nodes")
-            .collect::<Vec<_>>()
-            .join(" ")
-    }
+/// Starts `fulcrum args` on `host` as `name`.
+fn spawn(host: &mut Host, name: &str, args: &[&str]) {
+    host.spawn(name, Path::new(env!("CARGO_BIN_EXE_fulcrum")), args, "info")
+        .expect("the process starts");
 }
 
-/// Two hosts joined by a veth pair: `a` (10.99.N.1) and `b` (10.99.N.2).
-struct Hosts {
-    a: Host,
-    b: Host,
+fn wait(host: &mut Host, name: &str, limit: Duration) -> ExitStatus {
+    host.wait(name, limit).unwrap_or_else(|e| panic!("{e:#}"))
 }
 
-impl Hosts {
-    /// Makes the two hosts of test `n` (its own subnet and names), logs under `logs`.
-    fn new(n: u8, logs: &Path) -> Hosts {
-        let tag = format!("{}{n}", std::process::id() % 100_000);
-        let (ns_a, ns_b) = (format!("fzt{tag}a"), format!("fzt{tag}b"));
-        let (va, vb) = (format!("fzv{tag}a"), format!("fzv{tag}b"));
-        let made = Command::new("ip")
-            .args(["netns", "add", &ns_a])
-            .output()
-            .expect("ip runs");
-        assert!(
-            made.status.success(),
-            "the multi-host tests need root to create network namespaces (ip netns add failed: {}); run them as root, as CI does",
-            text(&made.stderr).trim()
-        );
-        let mut hosts_made = vec![ns_a.clone()];
-        let host = |ns: &str, address: String, logs: PathBuf| -> Host {
-            let holder = Command::new("ip")
-                .args([
-                    "netns",
-                    "exec",
-                    ns,
-                    "unshare",
-                    "--mount",
-                    "--propagation",
-                    "private",
-                ])
-                .args([
-                    "sh",
-                    "-c",
-                    "mount -t tmpfs -o size=64m,mode=1777 tmpfs /dev/shm && \
-                     mkdir -p /tmp/iceoryx2 && \
-                     mount -t tmpfs -o size=16m,mode=1777 tmpfs /tmp/iceoryx2 && \
-                     touch /dev/shm/.ready && exec sleep 100000",
-                ])
-                .stdin(Stdio::null())
-                .spawn()
-                .expect("the host's holder starts");
-            fs::create_dir_all(&logs).expect("logs");
-            let h = Host {
-                netns: ns.to_owned(),
-                address,
-                holder,
-                children: Vec::new(),
-                logs,
-            };
-            // Ready once its shared memory is its own.
-            let start = Instant::now();
-            while !h
-                .enter("test")
-                .args(["-e", "/dev/shm/.ready"])
-                .status()
-                .is_ok_and(|s| s.success())
-            {
-                assert!(start.elapsed() < JOIN_LIMIT, "host {ns} never came up");
-                std::thread::sleep(Duration::from_millis(20));
-            }
-            sh(h.enter("rm").arg("/dev/shm/.ready"));
-            h
-        };
-        sh(Command::new("ip").args(["netns", "add", &ns_b]));
-        hosts_made.push(ns_b.clone());
-        sh(Command::new("ip").args(["link", "add", &va, "type", "veth", "peer", "name", &vb]));
-        sh(Command::new("ip").args(["link", "set", &va, "netns", &ns_a]));
-        sh(Command::new("ip").args(["link", "set", &vb, "netns", &ns_b]));
-        let (addr_a, addr_b) = (format!("10.99.{n}.1"), format!("10.99.{n}.2"));
-        for (ns, dev, addr) in [(&ns_a, &va, &addr_a), (&ns_b, &vb, &addr_b)] {
-            sh(Command::new("ip").args([
-                "-n",
-                ns,
-                "addr",
-                "add",
-                &format!("{addr}/24"),
-                "dev",
-                dev,
-            ]));
-            sh(Command::new("ip").args(["-n", ns, "link", "set", dev, "up"]));
-            sh(Command::new("ip").args(["-n", ns, "link", "set", "lo", "up"]));
-        }
-        Hosts {
-            a: host(&ns_a, addr_a, logs.join("a")),
-            b: host(&ns_b, addr_b, logs.join("b")),
-        }
-    }
+fn wait_for_log(host: &Host, name: &str, what: &str, limit: Duration) {
+    host.wait_for_log(name, what, limit)
+        .unwrap_or_else(|e| panic!("{e:#}"));
 }
 
-impl Drop for Hosts {
-    fn drop(&mut self) {
-        for host in [&mut self.a, &mut self.b] {
-            for (_, child) in &mut host.children {
-                let _ = child.kill();
-                let _ = child.wait();
-            }
-            let _ = host.holder.kill();
-            let _ = host.holder.wait();
-            // Deleting the namespace deletes its end of the veth pair, and with it the other.
-            let _ = Command::new("ip")
-                .args(["netns", "del", &host.netns])
-                .status();
-        }
-    }
+fn no_files_left(host: &Host) {
+    assert_eq!(
+        host.shared_memory_files().expect("ls"),
+        "",
+        "left in {}'s shared memory",
+        host.netns
+    );
 }
 
 /// Prepares run directory `dir` of `args` (`fulcrum train --prepare`) and a copy of its config
@@ -243,7 +81,8 @@ fn prepare(dir: &Path, remote: &Path, args: &[&str]) -> String {
 /// Starts the hub's bridge on `a` and waits for its join bundle.
 fn start_hub(hosts: &mut Hosts, dir: &Path, port: u16) -> String {
     let endpoint = format!("{}:{port}", hosts.a.address);
-    hosts.a.spawn(
+    spawn(
+        &mut hosts.a,
         "bridge",
         &[
             "role",
@@ -254,15 +93,14 @@ fn start_hub(hosts: &mut Hosts, dir: &Path, port: u16) -> String {
             &endpoint,
         ],
     );
-    hosts
-        .a
-        .wait_for_log("bridge", "bridge listening", JOIN_LIMIT);
+    wait_for_log(&hosts.a, "bridge", "bridge listening", JOIN_LIMIT);
     assert!(bridge::bundle_path(dir).is_file());
     endpoint
 }
 
 fn start_spoke(hosts: &mut Hosts, dir: &Path, run_id: &str, hub: &str, bundle: &Path) {
-    hosts.b.spawn(
+    spawn(
+        &mut hosts.b,
         "bridge",
         &[
             "role",
@@ -280,7 +118,7 @@ fn start_spoke(hosts: &mut Hosts, dir: &Path, run_id: &str, hub: &str, bundle: &
 }
 
 fn expect_success(host: &mut Host, name: &str) {
-    let status = host.wait(name, RUN_LIMIT);
+    let status = wait(host, name, RUN_LIMIT);
     assert!(
         status.success(),
         "{name} on {} ended with {status}; its log:\n{}",
@@ -315,7 +153,7 @@ fn split_a2c(n: u8, episodes: &str) -> SplitRun {
     .to_vec();
     let arg_refs: Vec<&str> = args.iter().map(String::as_str).collect();
     let run_id = prepare(&dir_a, &dir_b, &arg_refs);
-    let mut hosts = Hosts::new(n, &root.path().join("logs"));
+    let mut hosts = hosts(n, &root.path().join("logs"));
     let hub = start_hub(&mut hosts, &dir_a, 7447);
     start_spoke(
         &mut hosts,
@@ -324,7 +162,8 @@ fn split_a2c(n: u8, episodes: &str) -> SplitRun {
         &hub,
         &bridge::bundle_path(&dir_a),
     );
-    hosts.b.spawn(
+    spawn(
+        &mut hosts.b,
         "actor-1",
         &[
             "role",
@@ -338,10 +177,9 @@ fn split_a2c(n: u8, episodes: &str) -> SplitRun {
         ],
     );
     // The remote actor is there before the first round, as a local one would be.
-    hosts
-        .a
-        .wait_for_log("bridge", "remote actor 1 joined", JOIN_LIMIT);
-    hosts.a.spawn(
+    wait_for_log(&hosts.a, "bridge", "remote actor 1 joined", JOIN_LIMIT);
+    spawn(
+        &mut hosts.a,
         "learner",
         &[
             "role",
@@ -352,7 +190,8 @@ fn split_a2c(n: u8, episodes: &str) -> SplitRun {
             "off",
         ],
     );
-    hosts.a.spawn(
+    spawn(
+        &mut hosts.a,
         "actor-0",
         &[
             "role",
@@ -437,14 +276,8 @@ fn a2c_with_one_actor_on_each_host_equals_the_local_backend() {
         across, alone,
         "across hosts = the local backend, episode for episode"
     );
-    for host in [&hosts.a, &hosts.b] {
-        assert_eq!(
-            host.shared_memory_files(),
-            "",
-            "left in {}'s shared memory",
-            host.netns
-        );
-    }
+    no_files_left(&hosts.a);
+    no_files_left(&hosts.b);
 }
 
 #[test]
@@ -457,7 +290,7 @@ fn a_link_cut_for_three_seconds_mid_run_is_ridden_out() {
     } = split_a2c(5, "400");
     wait_for_episodes(&dir_a, 40);
     let cut = Instant::now();
-    let dev_a = hosts.a.netns.replace("fzt", "fzv");
+    let dev_a = hosts.a.device.clone();
     sh(Command::new("ip").args(["-n", &hosts.a.netns, "link", "set", &dev_a, "down"]));
     std::thread::sleep(Duration::from_secs(3));
     assert!(
@@ -507,9 +340,7 @@ fn when_the_actor_host_dies_the_run_completes_on_the_learners_host() {
         ..
     } = split_a2c(6, "300");
     wait_for_episodes(&dir_a, 30);
-    for (_, child) in &mut hosts.b.children {
-        let _ = child.kill();
-    }
+    hosts.b.kill_all();
     for name in ["learner", "actor-0", "bridge"] {
         expect_success(&mut hosts.a, name);
     }
@@ -524,22 +355,19 @@ fn when_the_actor_host_dies_the_run_completes_on_the_learners_host() {
         learner_log.contains("the barrier goes on without it"),
         "{learner_log}"
     );
-    assert_eq!(
-        hosts.a.shared_memory_files(),
-        "",
-        "left in the learner host's shared memory"
-    );
+    no_files_left(&hosts.a);
 }
 
 #[test]
 fn ddqn_with_its_actors_on_another_host_solves_as_a_user_starts_it() {
     let root = tempfile::tempdir().expect("tempdir");
     let (dir_a, dir_b) = (root.path().join("a"), root.path().join("b"));
-    let mut hosts = Hosts::new(2, &root.path().join("logs"));
+    let mut hosts = hosts(2, &root.path().join("logs"));
     let hub = format!("{}:7447", hosts.a.address);
     // The learner's host: the replay server, the learner and a listening bridge; both actors
     // are expected from the other host.
-    hosts.a.spawn(
+    spawn(
+        &mut hosts.a,
         "train",
         &[
             "train",
@@ -560,7 +388,7 @@ fn ddqn_with_its_actors_on_another_host_solves_as_a_user_starts_it() {
             "2",
         ],
     );
-    hosts.a.wait_for_log("train", "fulcrum join", JOIN_LIMIT);
+    wait_for_log(&hosts.a, "train", "fulcrum join", JOIN_LIMIT);
     let bundle = root.path().join("join.bundle");
     let start = Instant::now();
     while !bridge::bundle_path(&dir_a).is_file() {
@@ -573,7 +401,8 @@ fn ddqn_with_its_actors_on_another_host_solves_as_a_user_starts_it() {
     }
     fs::copy(bridge::bundle_path(&dir_a), &bundle).expect("the bundle travels");
     // The actor host: only the bundle.
-    hosts.b.spawn(
+    spawn(
+        &mut hosts.b,
         "join",
         &["join", "--bundle", path(&bundle), "--run-dir", path(&dir_b)],
     );
@@ -600,14 +429,8 @@ fn ddqn_with_its_actors_on_another_host_solves_as_a_user_starts_it() {
     for log in ["bridge.log", "actor-0.log", "actor-1.log"] {
         assert!(dir_b.join("logs").join(log).is_file(), "{log}");
     }
-    for host in [&hosts.a, &hosts.b] {
-        assert_eq!(
-            host.shared_memory_files(),
-            "",
-            "left in {}'s shared memory",
-            host.netns
-        );
-    }
+    no_files_left(&hosts.a);
+    no_files_left(&hosts.b);
 }
 
 #[test]
@@ -618,7 +441,7 @@ fn a_peer_without_this_runs_certificate_is_refused() {
     // Another run's hub, never started: its bundle holds another authority's certificates.
     let (other, other_b) = (root.path().join("other"), root.path().join("other-b"));
     prepare(&other, &other_b, &["--algo", "a2c", "--actors", "2"]);
-    let mut hosts = Hosts::new(3, &root.path().join("logs"));
+    let mut hosts = hosts(3, &root.path().join("logs"));
     let hub = start_hub(&mut hosts, &dir_a, 7447);
     let foreign = root.path().join("foreign.bundle");
     {
@@ -647,8 +470,8 @@ fn a_peer_without_this_runs_certificate_is_refused() {
             "3",
         ];
         args.extend(extra);
-        hosts.b.spawn(name, &args);
-        let status = hosts.b.wait(name, RUN_LIMIT);
+        spawn(&mut hosts.b, name, &args);
+        let status = wait(&mut hosts.b, name, RUN_LIMIT);
         let log = hosts.b.log(name);
         assert_eq!(status.code(), Some(2), "{name}: {log}");
         assert!(
@@ -658,7 +481,8 @@ fn a_peer_without_this_runs_certificate_is_refused() {
     }
     // `fulcrum join` with the foreign bundle: refused, and no run directory left behind.
     let joined = root.path().join("joined");
-    hosts.b.spawn(
+    spawn(
+        &mut hosts.b,
         "join",
         &[
             "join",
@@ -670,7 +494,7 @@ fn a_peer_without_this_runs_certificate_is_refused() {
             "3",
         ],
     );
-    let status = hosts.b.wait("join", RUN_LIMIT);
+    let status = wait(&mut hosts.b, "join", RUN_LIMIT);
     let log = hosts.b.log("join");
     assert_eq!(status.code(), Some(2), "{log}");
     assert!(
@@ -680,7 +504,8 @@ fn a_peer_without_this_runs_certificate_is_refused() {
     assert!(!joined.exists(), "a refused join leaves no run directory");
     // An unreachable hub: given up after the connect timeout, naming it.
     let nowhere = format!("{}:7448", hosts.a.address);
-    hosts.b.spawn(
+    spawn(
+        &mut hosts.b,
         "nowhere",
         &[
             "join",
@@ -693,7 +518,7 @@ fn a_peer_without_this_runs_certificate_is_refused() {
             "2",
         ],
     );
-    let status = hosts.b.wait("nowhere", RUN_LIMIT);
+    let status = wait(&mut hosts.b, "nowhere", RUN_LIMIT);
     let log = hosts.b.log("nowhere");
     assert_eq!(status.code(), Some(2), "{log}");
     assert!(
@@ -728,10 +553,11 @@ fn a_bridge_of_another_run_is_ignored() {
     let (theirs, theirs_b) = (root.path().join("theirs"), root.path().join("theirs-b"));
     prepare(&ours, &ours_b, &["--algo", "a2c", "--actors", "2"]);
     let their_id = prepare(&theirs, &theirs_b, &["--algo", "a2c", "--actors", "2"]);
-    let mut hosts = Hosts::new(4, &root.path().join("logs"));
+    let mut hosts = hosts(4, &root.path().join("logs"));
     // Plain TCP on both sides, so the link itself is up: only the run's keys keep them apart.
     let hub = format!("{}:7447", hosts.a.address);
-    hosts.a.spawn(
+    spawn(
+        &mut hosts.a,
         "bridge",
         &[
             "role",
@@ -743,10 +569,9 @@ fn a_bridge_of_another_run_is_ignored() {
             "--insecure",
         ],
     );
-    hosts
-        .a
-        .wait_for_log("bridge", "bridge listening", JOIN_LIMIT);
-    hosts.b.spawn(
+    wait_for_log(&hosts.a, "bridge", "bridge listening", JOIN_LIMIT);
+    spawn(
+        &mut hosts.b,
         "bridge",
         &[
             "role",
@@ -760,7 +585,8 @@ fn a_bridge_of_another_run_is_ignored() {
             "--insecure",
         ],
     );
-    hosts.b.spawn(
+    spawn(
+        &mut hosts.b,
         "actor-1",
         &[
             "role",
@@ -773,12 +599,8 @@ fn a_bridge_of_another_run_is_ignored() {
             "1",
         ],
     );
-    hosts
-        .b
-        .wait_for_log("bridge", "connected to the hub", JOIN_LIMIT);
-    hosts
-        .b
-        .wait_for_log("bridge", "actor 1 is alive here", JOIN_LIMIT);
+    wait_for_log(&hosts.b, "bridge", "connected to the hub", JOIN_LIMIT);
+    wait_for_log(&hosts.b, "bridge", "actor 1 is alive here", JOIN_LIMIT);
     // Its token and its bridge's are declared; give them time to arrive if they were going to.
     std::thread::sleep(Duration::from_secs(2));
     let hub_log = hosts.a.log("bridge");
@@ -793,9 +615,10 @@ fn a_bridge_of_another_run_is_ignored() {
 fn a_killed_bridge_is_restarted_by_its_supervisor_and_the_run_completes() {
     let root = tempfile::tempdir().expect("tempdir");
     let (dir_a, dir_b) = (root.path().join("a"), root.path().join("b"));
-    let mut hosts = Hosts::new(7, &root.path().join("logs"));
+    let mut hosts = hosts(7, &root.path().join("logs"));
     let hub = format!("{}:7447", hosts.a.address);
-    hosts.a.spawn(
+    spawn(
+        &mut hosts.a,
         "train",
         &[
             "train",
@@ -826,7 +649,8 @@ fn a_killed_bridge_is_restarted_by_its_supervisor_and_the_run_completes() {
     }
     let bundle = root.path().join("join.bundle");
     fs::copy(bridge::bundle_path(&dir_a), &bundle).expect("the bundle travels");
-    hosts.b.spawn(
+    spawn(
+        &mut hosts.b,
         "join",
         &["join", "--bundle", path(&bundle), "--run-dir", path(&dir_b)],
     );

@@ -8,12 +8,16 @@
 //! - [`solve`]: `bench solve`, time and env steps to solve, local and distributed;
 //! - [`scaling`]: `bench scaling`, costs, runs with 1–8 actors, and a prediction for bigger
 //!   machines from [`throughput`], the model;
+//! - [`bridge`]: `bench bridge`, whole runs with actors on another (simulated) host against all on
+//!   one, over [`hosts`], two network namespaces as two machines (shared with the tests);
 //! - [`measure`]: what they share (the best of three rounds, quiet child runs).
 //!
 //! Every bench prints one machine-readable line per figure (`bench <group> <case> key=value ...`).
 //! Invariant: nothing but the root package depends on this crate (the architecture test checks).
 
+pub mod bridge;
 pub mod faults;
+pub mod hosts;
 pub mod ipc;
 pub mod kernels;
 pub mod measure;

@@ -207,19 +207,20 @@ enum Command {
         /// Seconds to spend on each figure (the best of three rounds is reported).
         #[arg(long, default_value_t = 1.0, value_parser = positive_seconds, allow_negative_numbers = true)]
         seconds: f64,
-        /// Seeds per scenario [faults: 3; solve: 10].
+        /// Seeds per scenario [faults: 3; solve: 10; bridge: 3].
         #[arg(long, value_parser = clap::value_parser!(u64).range(1..=100))]
         seeds: Option<u64>,
         /// Environment (solve).
         #[arg(long, value_parser = env_parser, default_value = "cartpole")]
         env: envs::EnvKind,
-        /// Algorithms (solve, scaling): `all` or a comma-separated list [solve: all; scaling:
-        /// a3c,a2c,ddqn].
+        /// Algorithms (solve, scaling, bridge): `all` or a comma-separated list [solve: all;
+        /// scaling, bridge: a3c,a2c,ddqn].
         #[arg(long)]
         algos: Option<String>,
-        /// Actor counts (scaling), comma-separated.
-        #[arg(long, default_value = "1,2,4,8")]
-        actors: String,
+        /// Actor counts (scaling), comma-separated [scaling: 1,2,4,8]; the actors of each run
+        /// (bridge: one count, half of them on the second host) [bridge: 4].
+        #[arg(long)]
+        actors: Option<String>,
         /// Modes (scaling): `process`, `thread` or both, comma-separated.
         #[arg(long, default_value = "process,thread")]
         modes: String,
@@ -434,6 +435,9 @@ enum BenchTarget {
     /// A3C, A2C and DDQN with 1-8 actors, processes and threads: env and learner steps/s,
     /// policy lag, CPU use, and a prediction for bigger machines.
     Scaling,
+    /// Runs with half their actors on a second simulated host (network namespaces; needs root)
+    /// against all on one: time to solve, env steps/s, policy lag.
+    Bridge,
 }
 
 fn parse_algos(text: &str) -> anyhow::Result<Vec<rl::Algo>> {
@@ -728,11 +732,27 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                         None => bench::scaling::DEFAULT_ALGOS.to_vec(),
                     },
                     hidden: hidden as usize,
-                    actors: parse_counts("--actors", &actors, 64)?,
+                    actors: parse_counts("--actors", actors.as_deref().unwrap_or("1,2,4,8"), 64)?,
                     modes: parse_either("--modes", "mode", ["process", "thread"], &modes)?,
                     envs_per_actor: parse_counts("--envs-per-actor", &envs_per_actor, 4096)?,
                     seconds,
                 })?,
+                BenchTarget::Bridge => {
+                    let counts = parse_counts("--actors", actors.as_deref().unwrap_or("4"), 64)?;
+                    let [actors] = counts.as_slice() else {
+                        anyhow::bail!("bench bridge takes one --actors count, got {counts:?}");
+                    };
+                    if *actors < 2 {
+                        anyhow::bail!(
+                            "bench bridge needs --actors 2 or more (half of them on the second host)"
+                        );
+                    }
+                    bench::bridge::run(&bench::bridge::BridgeBench {
+                        algos: parse_algos(algos.as_deref().unwrap_or("a3c,a2c,ddqn"))?,
+                        actors: *actors,
+                        seeds: seeds.unwrap_or(3),
+                    })?
+                }
                 BenchTarget::Solve => bench::solve::solve(&bench::solve::SolveBench {
                     env,
                     algos: parse_algos(algos.as_deref().unwrap_or("all"))?,
