@@ -672,10 +672,8 @@ fn a_killed_bridge_is_restarted_by_its_supervisor_and_the_run_completes() {
     let hub_log = fs::read_to_string(dir_a.join("logs/bridge.log")).expect("hub log");
     let spoke_log = fs::read_to_string(dir_b.join("logs/bridge.log")).expect("bridge log");
     let actor_log = fs::read_to_string(dir_b.join("logs/actor-1.log")).expect("actor log");
-    assert_eq!(
-        s["across_hosts"]["remote_actors_joined"], 2,
-        "{s}\n{hub_log}"
-    );
+    // Over QUIC a killed peer is noticed at the lease's end, maybe after its restarted bridge
+    // announced the actor again: the actor's proxy then stays, and only the link is lost.
     assert_eq!(
         s["across_hosts"]["link_losses"], 1,
         "{s}\n{hub_log}\n{spoke_log}\n{actor_log}"

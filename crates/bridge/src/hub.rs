@@ -37,15 +37,6 @@ const RESEND: Duration = Duration::from_secs(1);
 /// After the learner's stop, how long the hub waits for the remote actors to leave.
 const STOP_LINGER: Duration = Duration::from_secs(10);
 
-fn origin_of(role: ControlRole) -> Option<ControlOrigin> {
-    match role {
-        ControlRole::Learner => Some(ControlOrigin::Learner),
-        ControlRole::ReplayServer => Some(ControlOrigin::ReplayServer),
-        ControlRole::Launcher => Some(ControlOrigin::Launcher),
-        ControlRole::Actor => None,
-    }
-}
-
 /// The down thread: runs until the run is over (or the bridge is told to stop).
 pub fn down(
     ctx: &RunContext,
@@ -71,7 +62,6 @@ pub fn down(
     let mut latest_params: Option<Vec<u8>> = None;
     let mut latest_control: HashMap<ControlOrigin, Vec<u8>> = HashMap::new();
     let mut tokens: HashMap<Role, zenoh::liveliness::LivelinessToken> = HashMap::new();
-    let started = Instant::now();
     let mut learner_seen = false;
     let mut learner_gone_since: Option<Instant> = None;
     let mut stopped_at: Option<Instant> = None;
@@ -91,7 +81,7 @@ pub fn down(
         control_in.drain(|h, v, (kind, role)| {
             // Actors' messages come from this bridge's own up thread (remote actors) or from
             // local actors: neither goes down.
-            if let Some(origin) = origin_of(role) {
+            if let Some(origin) = ControlOrigin::of(role) {
                 controls.push((origin, kind, crate::wire::encode::<ControlChannel>(h, v)));
             }
         })?;
@@ -142,25 +132,23 @@ pub fn down(
         if tokens.contains_key(&Role::Learner) {
             learner_seen = true;
             learner_gone_since = None;
-        } else if learner_seen {
+        } else if learner_seen && stopped_at.is_none() {
+            // Gone without stopping the run (killed): under the launcher the whole host starts
+            // again; by hand, this bridge gives up like an actor would.
             let since = *learner_gone_since.get_or_insert_with(Instant::now);
-            if stopped_at.is_some() || since.elapsed() > connect_timeout {
-                if stopped_at.is_none() {
-                    bail!(
-                        "the learner of {} is gone (no live learner for {:.0} s)",
-                        ctx.describe(),
-                        connect_timeout.as_secs_f64()
-                    );
-                }
-                return Ok(());
+            if since.elapsed() > connect_timeout {
+                bail!(
+                    "the learner of {} is gone (no live learner for {:.0} s)",
+                    ctx.describe(),
+                    connect_timeout.as_secs_f64()
+                );
             }
-        } else if started.elapsed() > connect_timeout {
-            bail!(
-                "no learner of {} started within {:.0} s; start the learner (or `fulcrum train`) for this run directory",
-                ctx.describe(),
-                connect_timeout.as_secs_f64()
-            );
         }
+        // No learner yet is no reason to give up: the launcher starts it only once every remote
+        // actor has joined, which takes as long as the people starting them.
+        //
+        // After the stop, the bridge stays (sending the stop again while the down link is quiet)
+        // until the remote actors have left, or for STOP_LINGER.
         if let Some(at) = stopped_at
             && (remote_actors == 0 || at.elapsed() > STOP_LINGER)
         {
@@ -209,10 +197,7 @@ pub fn up(
         n_actors,
     };
     // Rollouts wake the reader the actors' rollouts wake: the replay server for the DQN family.
-    let rollout_reader = match config.algo.family() {
-        rl::Family::Replay => InboxName::ReplayServer,
-        _ => InboxName::Learner,
-    };
+    let rollout_reader = ctx.rollout_inbox();
     let max_records = ctx.rollout_records();
     let mut ways = Ways {
         rollouts: Ingest::new(
@@ -257,6 +242,13 @@ pub fn up(
             Err(RecvTimeoutError::Disconnected) => return Ok(()),
         };
         match item {
+            // Only the run's remote actors send up (a local actor's index, or one out of range,
+            // would duplicate or forge another's stream).
+            Inbound::Message(Parsed::Up(_, k), _)
+                if k >= n_actors || (!remote.is_empty() && !remote.contains(&k)) =>
+            {
+                Counters::bump(&shared.counters.rejected);
+            }
             Inbound::Message(Parsed::Up(up, k), bytes) => {
                 let s = &shared;
                 match up {
@@ -273,8 +265,10 @@ pub fn up(
                             .take(local, s, k, &bytes, |h, _| h.actor_idx as usize)?;
                     }
                     Up::Control => {
-                        ways.control.take(local, s, k, &bytes, |h, (_, role)| {
-                            if role == ControlRole::Actor {
+                        // An actor's only message is that it is ready; anything else (a stop,
+                        // another role's) from another host is refused.
+                        ways.control.take(local, s, k, &bytes, |h, (kind, role)| {
+                            if role == ControlRole::Actor && kind == ControlKind::Ready {
                                 h.index as usize
                             } else {
                                 usize::MAX
@@ -299,9 +293,9 @@ pub fn up(
                 if present {
                     proxy.count += 1;
                     if proxy.count > 1 {
-                        tracing::error!(
+                        tracing::warn!(
                             actor = k,
-                            "two actor hosts run actor {k}: give each host its own actor indices"
+                            "actor {k} is announced twice: two actor hosts run it (give each its own indices), or an actor host's bridge restarted before its old link timed out"
                         );
                     }
                     let local_twin = cleanup::nodes(run)?
@@ -334,8 +328,6 @@ pub fn up(
                 if present {
                     Counters::bump(&shared.counters.joins);
                     shared.resend.store(true, Ordering::Relaxed);
-                    // Late joiners get the control history of the remote actors too.
-                    ways.control.update_connections()?;
                     tracing::info!("an actor host's bridge joined");
                 } else if shared.run_over.load(Ordering::Relaxed) {
                     tracing::info!("an actor host's bridge left after the run's end");

@@ -95,13 +95,24 @@ impl<C: Channel> Ingest<C> {
         };
         let sender = match self.senders.entry(from) {
             std::collections::hash_map::Entry::Occupied(e) => e.into_mut(),
-            std::collections::hash_map::Entry::Vacant(e) => e.insert(Sender::open(
-                local.node,
-                local.run,
-                local.n_actors,
-                self.max_records,
-                None,
-            )?),
+            std::collections::hash_map::Entry::Vacant(e) => {
+                match Sender::open(
+                    local.node,
+                    local.run,
+                    local.n_actors,
+                    self.max_records,
+                    None,
+                ) {
+                    Ok(sender) => e.insert(sender),
+                    // The service has no room for another sender (more senders than the run
+                    // has roles): the message is refused, the bridge goes on.
+                    Err(err) => {
+                        tracing::warn!("a {} message from sender {from} refused: {err}", C::NAME);
+                        Counters::bump(&shared.counters.rejected);
+                        return Ok(false);
+                    }
+                }
+            }
         };
         let reached = sender.send_slice(header, &self.records)?;
         for waker in &self.wakers {

@@ -29,7 +29,7 @@ pub enum Up {
     Episodes,
     /// A3C's gradients to the learner.
     Gradients,
-    /// An actor's ready message.
+    /// An actor's control message (only `Ready` is taken: an actor has nothing else to say).
     Control,
 }
 
@@ -85,6 +85,22 @@ impl ControlOrigin {
         ControlOrigin::ReplayServer,
         ControlOrigin::Launcher,
     ];
+
+    /// The origin of a control message sent by `role` (none for an actor: its messages go up).
+    pub fn of(role: ipc::control::ControlRole) -> Option<ControlOrigin> {
+        use ipc::control::ControlRole;
+        match role {
+            ControlRole::Learner => Some(ControlOrigin::Learner),
+            ControlRole::ReplayServer => Some(ControlOrigin::ReplayServer),
+            ControlRole::Launcher => Some(ControlOrigin::Launcher),
+            ControlRole::Actor => None,
+        }
+    }
+
+    /// A small number for the origin (the index of its sender on the receiving host).
+    pub fn index(self) -> usize {
+        self as usize
+    }
 
     fn segment(self) -> &'static str {
         match self {

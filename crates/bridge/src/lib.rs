@@ -170,6 +170,11 @@ pub fn run(args: &BridgeArgs, stop: StopFlag) -> anyhow::Result<()> {
     let connect_timeout = Duration::from_secs_f64(args.connect_timeout);
     let (side, security) = match (&args.listen, &args.connect) {
         (Some(at), None) => {
+            if at.is_unspecified() {
+                bail!(
+                    "--listen {at}: listen on an address of this host that the actor hosts reach (the hub's certificate names it), not on every address"
+                );
+            }
             let identity = (!args.insecure)
                 .then(|| tls::hub_identity(&tls_dir, ctx.run.as_str(), &at.host))
                 .transpose()?;
@@ -194,16 +199,11 @@ pub fn run(args: &BridgeArgs, stop: StopFlag) -> anyhow::Result<()> {
             if let Some(bundle) = &bundle {
                 check_bundle(bundle, args.bundle.as_deref().unwrap_or(&tls_dir), &ctx)?;
             }
-            let security = match (bundle.and_then(|b| b.tls), args.insecure) {
-                (Some(credentials), false) => Security::Tls(credentials.install(&tls_dir)?),
-                (None, true) => Security::Insecure,
-                (Some(_), true) => bail!(
-                    "the join bundle holds this run's certificates: the hub speaks TLS, drop --insecure"
-                ),
-                (None, false) => bail!(
-                    "an actor host's bridge needs the run's join bundle (--bundle FILE, the hub's RUN_DIR/tls/join.bundle) with its certificates; a hub on plain TCP needs --insecure here too"
-                ),
-            };
+            let security = tls::security(
+                bundle.as_ref().zip(args.bundle.as_deref()),
+                args.insecure,
+                &tls_dir,
+            )?;
             (Side::Spoke(hub.clone()), security)
         }
         _ => bail!(
@@ -225,7 +225,7 @@ pub fn run(args: &BridgeArgs, stop: StopFlag) -> anyhow::Result<()> {
             Side::Spoke(hub) => format!("connected to the hub at {hub}"),
         },
         match &security {
-            Security::Tls(_) => "(mutual TLS)",
+            Security::Tls(_) => "(QUIC with mutual TLS)",
             Security::Insecure => "(plain TCP, --insecure)",
         }
     );
@@ -246,16 +246,13 @@ pub fn run(args: &BridgeArgs, stop: StopFlag) -> anyhow::Result<()> {
     };
     let shared = Arc::new(Shared::default());
     let (tx, rx) = link::queue();
-    let (subscriber, tokens) = match &side {
-        Side::Hub(_) => (
-            link::subscribe(&session, &keys, keys.all_up(), tx.clone(), shared.clone())?,
-            link::follow_tokens(&session, &keys, tx, shared.clone())?,
-        ),
-        Side::Spoke(_) => (
-            link::subscribe(&session, &keys, keys.all_down(), tx.clone(), shared.clone())?,
-            link::follow_tokens(&session, &keys, tx, shared.clone())?,
-        ),
+    // What the other side sends: the hub hears what goes up, an actor host what comes down.
+    let incoming = match &side {
+        Side::Hub(_) => keys.all_up(),
+        Side::Spoke(_) => keys.all_down(),
     };
+    let subscriber = link::subscribe(&session, &keys, incoming, tx.clone(), shared.clone())?;
+    let tokens = link::follow_tokens(&session, &keys, tx, shared.clone())?;
     // The hub's counters for the learner (`bridge.json`), on top of an earlier bridge's.
     let links_path = args.run_dir.join(runfiles::BRIDGE);
     let base = matches!(side, Side::Hub(_)).then(|| {
@@ -320,7 +317,7 @@ pub fn run(args: &BridgeArgs, stop: StopFlag) -> anyhow::Result<()> {
         };
         let outbound = match side {
             Side::Hub(_) => hub::down(&ctx, &session, &keys, &shared, connect_timeout),
-            Side::Spoke(_) => spoke::up(&ctx, &session, &keys, &shared),
+            Side::Spoke(hub) => spoke::up(&ctx, &session, &keys, &shared, (hub, connect_timeout)),
         };
         shared.finish();
         let inbound = inbound

@@ -4,9 +4,11 @@
 //! scouting with autoconnect, a peer listening on every interface, no authentication, messages of
 //! up to 1 GiB. The bridge's session is a peer with scouting off that listens on exactly one
 //! address (the hub) or on none (an actor host, which connects to the hub and retries when the
-//! link breaks); its links are TLS with a certificate on both sides, signed by the run's
-//! authority ([`crate::tls`]); an access-control list denies every key outside the run's; and
-//! a received message larger than the run's largest is refused by Zenoh before it is decoded.
+//! link breaks); its links are QUIC — TLS 1.3 with a certificate on both sides, signed by the
+//! run's authority ([`crate::tls`]) — (Zenoh's TLS-over-TCP link is unsound in 1.10:
+//! eclipse-zenoh/zenoh#2557); an access-control list denies every key outside the run's; and
+//! a received message larger than twice the run's largest (and 64 KiB) is refused by Zenoh
+//! before it is decoded.
 //! Plain TCP only with `--insecure`, said in the log.
 
 use std::net::IpAddr;
@@ -75,6 +77,16 @@ impl std::str::FromStr for Endpoint {
     }
 }
 
+impl Endpoint {
+    /// True for 0.0.0.0 or [::] (every address of the host): not an address a peer can check a
+    /// certificate against.
+    pub fn is_unspecified(&self) -> bool {
+        self.host
+            .parse::<IpAddr>()
+            .is_ok_and(|ip| ip.is_unspecified())
+    }
+}
+
 impl std::fmt::Display for Endpoint {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         if self.host.contains(':') {
@@ -95,9 +107,11 @@ pub enum Security {
 }
 
 impl Security {
+    /// The Zenoh link protocol: QUIC (TLS 1.3 over UDP, both sides' certificates checked) or
+    /// plain TCP.
     fn protocol(&self) -> &'static str {
         match self {
-            Security::Tls(_) => "tls",
+            Security::Tls(_) => "quic",
             Security::Insecure => "tcp",
         }
     }

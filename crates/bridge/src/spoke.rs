@@ -25,6 +25,7 @@ use ipc::port::Receiver as LocalReceiver;
 use ipc::rollouts::RolloutsChannel;
 use ipc::wake::Inbox;
 use roles::role::{POLL, RunContext};
+use zenoh::Wait as _;
 use zenoh::pubsub::Publisher;
 
 use crate::ingest::{Ingest, Local};
@@ -38,6 +39,7 @@ pub fn up(
     session: &zenoh::Session,
     keys: &Keys,
     shared: &Shared,
+    (hub, connect_timeout): (&crate::session::Endpoint, Duration),
 ) -> anyhow::Result<()> {
     let run = &ctx.run;
     let config = &ctx.config;
@@ -45,15 +47,7 @@ pub fn up(
     let family = config.algo.family();
     let node = names::bridge_node(run)?;
     // Every message of an actor ends with one that wakes this inbox (its episodes go first).
-    let inbox = Inbox::new(
-        &node,
-        run,
-        match family {
-            rl::Family::Replay => InboxName::ReplayServer,
-            _ => InboxName::Learner,
-        },
-        n_actors,
-    )?;
+    let inbox = Inbox::new(&node, run, ctx.rollout_inbox(), n_actors)?;
     let max_records = ctx.rollout_records();
     let mut rollouts_in = (family != rl::Family::Gradients)
         .then(|| {
@@ -98,6 +92,7 @@ pub fn up(
     let mut tokens: HashMap<usize, zenoh::liveliness::LivelinessToken> = HashMap::new();
     let mut stopped = false;
     let mut learner_seen = false;
+    let mut hub_gone_since: Option<Instant> = None;
     let mut last_look = Instant::now() - POLL;
     let me = std::process::id() as i32;
     let mut main = Vec::new();
@@ -191,6 +186,18 @@ pub fn up(
         if shared.ending() {
             return Ok(());
         }
+        // No link to the hub and no learner mirrored (the hub died, or never answers again):
+        // given up after the connect timeout, as an actor gives up on a learner.
+        let hub_linked = session.info().peers_zid().wait().next().is_some();
+        if hub_linked || learner_here {
+            hub_gone_since = None;
+        } else if hub_gone_since.get_or_insert_with(Instant::now).elapsed() > connect_timeout {
+            anyhow::bail!(
+                "the hub at {hub} of {} is gone (no link for {:.0} s)",
+                ctx.describe(),
+                connect_timeout.as_secs_f64()
+            );
+        }
         // The run is over for this host: the learner stopped it, or it is gone for good (its
         // proxy was dropped after the grace); the actors here have left.
         if (stopped || (learner_seen && !learner_here)) && local_actors.is_empty() {
@@ -203,23 +210,6 @@ pub fn up(
 struct Ways {
     params: Ingest<ParamsChannel>,
     control: Ingest<ControlChannel>,
-}
-
-fn origin_of(role: ControlRole) -> usize {
-    match role {
-        ControlRole::Learner => 0,
-        ControlRole::ReplayServer => 1,
-        ControlRole::Launcher => 2,
-        ControlRole::Actor => usize::MAX,
-    }
-}
-
-fn origin_index(origin: ControlOrigin) -> usize {
-    match origin {
-        ControlOrigin::Learner => 0,
-        ControlOrigin::ReplayServer => 1,
-        ControlOrigin::Launcher => 2,
-    }
 }
 
 /// A mirrored role of the hub's host: its proxy node while announced, and since when it is not.
@@ -264,13 +254,11 @@ pub fn down(
                 ways.params.take(local, &shared, 0, &bytes, |_, ()| 0)?;
             }
             Ok(Inbound::Message(Parsed::Control(origin), bytes)) => {
-                ways.control.take(
-                    local,
-                    &shared,
-                    origin_index(origin),
-                    &bytes,
-                    |_, (_, role)| origin_of(role),
-                )?;
+                // `usize::MAX` for an actor's message: no origin of the hub's host, refused.
+                ways.control
+                    .take(local, &shared, origin.index(), &bytes, |_, (_, role)| {
+                        ControlOrigin::of(role).map_or(usize::MAX, ControlOrigin::index)
+                    })?;
             }
             Ok(Inbound::Alive(
                 Parsed::Alive(role @ (Role::Learner | Role::ReplayServer)),
@@ -293,7 +281,11 @@ pub fn down(
             }
             Ok(Inbound::Message(..)) => link::Counters::bump(&shared.counters.rejected),
             Ok(Inbound::Alive(..)) => {}
-            Err(RecvTimeoutError::Timeout) => {}
+            // Quiet: hand the latest params and control to actors that started since.
+            Err(RecvTimeoutError::Timeout) => {
+                ways.params.update_connections()?;
+                ways.control.update_connections()?;
+            }
             Err(RecvTimeoutError::Disconnected) => return Ok(()),
         }
         for (role, mirror) in &mut mirrors {

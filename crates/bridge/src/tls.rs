@@ -315,6 +315,41 @@ impl Bundle {
     }
 }
 
+/// How an actor host secures its link, from its bundle (read from `path`, if any) and
+/// `--insecure`: TLS with the bundle's certificates (written into `dir`), or plain TCP only when
+/// both the hub's bundle and the flag say so.
+pub fn security(
+    bundle: Option<(&Bundle, &Path)>,
+    insecure: bool,
+    dir: &Path,
+) -> anyhow::Result<crate::session::Security> {
+    use crate::session::Security;
+    match (bundle, insecure) {
+        (
+            Some((
+                Bundle {
+                    tls: Some(credentials),
+                    ..
+                },
+                _,
+            )),
+            false,
+        ) => Ok(Security::Tls(credentials.install(dir)?)),
+        (Some((Bundle { tls: Some(_), .. }, path)), true) => bail!(
+            "{} holds this run's certificates: the hub speaks TLS, drop --insecure",
+            path.display()
+        ),
+        (Some((Bundle { tls: None, .. }, _)) | None, true) => Ok(Security::Insecure),
+        (Some((Bundle { tls: None, .. }, path)), false) => bail!(
+            "{} is the bundle of a hub on plain TCP: join it only with --insecure",
+            path.display()
+        ),
+        (None, false) => bail!(
+            "an actor host needs the run's join bundle (--bundle FILE: a copy of the hub's RUN_DIR/tls/join.bundle), or --insecure for a hub on plain TCP"
+        ),
+    }
+}
+
 fn create_dir(dir: &Path) -> anyhow::Result<()> {
     fs::DirBuilder::new()
         .recursive(true)

@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use anyhow::{Context, bail};
-use bridge::session::{Endpoint, Security};
+use bridge::session::Endpoint;
 use bridge::tls::Bundle;
 use roles::config_file;
 use roles::role::{RoleOptions, RunContext, StopFlag};
@@ -70,21 +70,21 @@ fn join_in(
         // Joining again (this host's earlier join of the same run): its config must be the
         // bundle's.
         let ctx = RunContext::open(dir, Some(run.as_str()))?;
-        bridge::check_bundle(bundle, &join.bundle, &ctx)?;
+        if ctx.expect.config_hash != config_hash {
+            bail!(
+                "{} holds a config of hash {:016x}, and {} is for {config_hash:016x}: join with another --run-dir",
+                dir.display(),
+                ctx.expect.config_hash,
+                join.bundle.display()
+            );
+        }
     }
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-    let security = match (&bundle.tls, join.insecure) {
-        (Some(credentials), false) => Security::Tls(credentials.install(&dir.join("tls"))?),
-        (None, true) => Security::Insecure,
-        (Some(_), true) => bail!(
-            "{} holds this run's certificates: the hub speaks TLS, drop --insecure",
-            join.bundle.display()
-        ),
-        (None, false) => bail!(
-            "{} is the bundle of a hub on plain TCP: join it only with --insecure",
-            join.bundle.display()
-        ),
-    };
+    let security = bridge::tls::security(
+        Some((bundle, &join.bundle)),
+        join.insecure,
+        &dir.join("tls"),
+    )?;
     let answer = bridge::join::ask(hub, &security, &run, config_hash, join.connect_timeout)?;
     let config = config_file::parse_complete(&answer.config)
         .context("the config the hub sent does not parse")?;
@@ -97,9 +97,23 @@ fn join_in(
     }
     roles::run_dir::write_atomic(&dir.join("config.toml"), answer.config.as_bytes())?;
     let ctx = RunContext::open(dir, Some(run.as_str()))?;
+    if let Some(k) = answer
+        .remote_actors
+        .iter()
+        .find(|&&k| k >= ctx.config.actors)
+    {
+        bail!(
+            "the hub at {hub} names remote actor {k}, and the run has {} actors",
+            ctx.config.actors
+        );
+    }
     let actors = match &join.actors {
         None => answer.remote_actors.clone(),
         Some(wanted) => {
+            let mut seen = std::collections::BTreeSet::new();
+            if let Some(k) = wanted.iter().find(|&&k| !seen.insert(k)) {
+                bail!("--actors names actor {k} twice");
+            }
             if let Some(k) = wanted.iter().find(|k| !answer.remote_actors.contains(k)) {
                 bail!(
                     "actor {k} is not one of the run's remote actors ({}): the learner's host runs the others",

@@ -133,6 +133,14 @@ pub fn train(
         at_eval: stop_on_eval.map_or(Some(main_job_stop_on_eval(config.env)), |s| s.0),
     };
     check_ends_early(&config, ends_early)?;
+    if let Backend::Distributed {
+        listen: Some(listen),
+        mode,
+        ..
+    } = backend
+    {
+        check_listen(listen, &config, *mode)?;
+    }
     let path = run_dir.unwrap_or_else(|| default_run_dir(&config));
     let run_dir = RunDir::create_new(&path)?;
     if let Backend::Distributed {
@@ -391,6 +399,27 @@ fn run_distributed(
     .context("the learner's host ended without a summary")
 }
 
+/// `--listen`'s flags against the run, before anything is written.
+fn check_listen(listen: &Listen, config: &rl::Config, mode: launch::Mode) -> anyhow::Result<()> {
+    if listen.remote_actors > config.actors {
+        bail!(
+            "--remote-actors {} is more than the run's {} actors (--actors)",
+            listen.remote_actors,
+            config.actors
+        );
+    }
+    if mode != launch::Mode::Process {
+        bail!("a run across hosts runs its roles as processes: --listen needs --mode process");
+    }
+    if listen.at.is_unspecified() {
+        bail!(
+            "--listen {}: listen on an address of this host that the actor hosts reach (the hub's certificate names it), not on every address",
+            listen.at
+        );
+    }
+    Ok(())
+}
+
 /// The learner's host of a run across hosts: its bridge's flags and the remote actors, and the
 /// command the actor hosts run (printed).
 fn hub_site(
@@ -399,12 +428,6 @@ fn hub_site(
     connect_timeout: Duration,
 ) -> anyhow::Result<launch::Site> {
     let n = ctx.config.actors;
-    if listen.remote_actors > n {
-        bail!(
-            "--remote-actors {} is more than the run's {n} actors (--actors)",
-            listen.remote_actors
-        );
-    }
     let remote_actors: Vec<usize> = (n - listen.remote_actors..n).collect();
     let args = bridge::BridgeArgs {
         run_dir: ctx.run_dir.path().to_owned(),

@@ -204,15 +204,26 @@ async fn wait_for_remote_actors(
     ctx: &RunContext,
     remote: &[usize],
     stop: &StopFlag,
-    exits: &mut UnboundedReceiver<Exit>,
+    (exits, budgets): (&mut UnboundedReceiver<Exit>, &mut Budgets),
     workers: &mut impl Workers,
 ) -> anyhow::Result<bool> {
     let start = Instant::now();
     let mut noted = Instant::now();
     let mut tick = tokio::time::interval(TICK);
+    let mut restarts = 0;
     loop {
         tokio::select! {
             Some(exit) = exits.recv() => {
+                // Only the bridge runs yet: a dead one is started again, as during the run.
+                if exit.member == Member::Bridge
+                    && workers.restartable()
+                    && budgets.bridges.allow(Instant::now())
+                {
+                    restarts += 1;
+                    tracing::warn!(status = ?exit.outcome, "the bridge died; starting it again");
+                    workers.start(Member::Bridge, restarts)?;
+                    continue;
+                }
                 anyhow::bail!(
                     "{}",
                     workers.describe_failure(exit.member, "ended before the remote actors joined")
@@ -275,7 +286,7 @@ pub(crate) async fn supervise(
             (member, site)
             && first
             && running.len() == 1
-            && !wait_for_remote_actors(ctx, remote_actors, stop, exits, workers).await?
+            && !wait_for_remote_actors(ctx, remote_actors, stop, (exits, budgets), workers).await?
         {
             // Stopped while waiting: only the bridge was started.
             workers.ask_to_stop(Member::Bridge);

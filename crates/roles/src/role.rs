@@ -86,6 +86,15 @@ impl RunContext {
         }
     }
 
+    /// The inbox an actor's rollouts wake: the replay server's for the DQN family, else the
+    /// learner's.
+    pub fn rollout_inbox(&self) -> ipc::names::InboxName {
+        match self.config.algo.family() {
+            rl::Family::Replay => ipc::names::InboxName::ReplayServer,
+            _ => ipc::names::InboxName::Learner,
+        }
+    }
+
     /// What an episodes reader of this run accepts.
     pub fn episode_limits(&self) -> ipc::episodes::EpisodeLimits {
         ipc::episodes::EpisodeLimits {

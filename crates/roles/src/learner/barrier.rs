@@ -130,7 +130,10 @@ pub(super) fn train(hub: &mut Hub) -> anyhow::Result<Trained> {
             }
             barrier.next_round();
             if stale > 0 {
-                tracing::warn!(stale, "dropped rollouts of another params version");
+                tracing::warn!(
+                    stale,
+                    "dropped rollouts of another params version, or second copies of this round's (an actor sends again when its next params are late)"
+                );
                 stale = 0;
             }
             if hub.done()? {
