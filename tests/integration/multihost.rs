@@ -241,7 +241,7 @@ fn a2c_with_one_actor_on_each_host_equals_the_local_backend() {
     }
     let hub_log = hosts.a.log("bridge");
     assert!(hub_log.contains("rejected 0"), "{hub_log}");
-    assert!(hosts.b.log("bridge").contains("(mutual TLS)"));
+    assert!(hosts.b.log("bridge").contains("(QUIC with mutual TLS)"));
     let s = summary(&dir_a);
     assert_eq!(s["rejected_messages"], 0);
     assert_eq!(s["episodes"], 120);
