@@ -358,38 +358,24 @@ fn when_the_actor_host_dies_the_run_completes_on_the_learners_host() {
     no_files_left(&hosts.a);
 }
 
-#[test]
-fn ddqn_with_its_actors_on_another_host_solves_as_a_user_starts_it() {
+/// A run as a user starts it: `fulcrum train ARGS --listen ... --remote-actors R` on host a
+/// (test `n`'s hosts), then, with a copy of its join bundle, `fulcrum join` on host b.
+struct UserRun {
+    root: tempfile::TempDir,
+    hosts: Hosts,
+    dir_a: PathBuf,
+    dir_b: PathBuf,
+}
+
+fn user_run(n: u8, args: &[&str], remote_actors: &str) -> UserRun {
     let root = tempfile::tempdir().expect("tempdir");
     let (dir_a, dir_b) = (root.path().join("a"), root.path().join("b"));
-    let mut hosts = hosts(2, &root.path().join("logs"));
+    let mut hosts = hosts(n, &root.path().join("logs"));
     let hub = format!("{}:7447", hosts.a.address);
-    // The learner's host: the replay server, the learner and a listening bridge; both actors
-    // are expected from the other host.
-    spawn(
-        &mut hosts.a,
-        "train",
-        &[
-            "train",
-            "--algo",
-            "ddqn",
-            "--actors",
-            "2",
-            "--episodes",
-            "500",
-            "--until-solved",
-            "--stop-on-eval",
-            "off",
-            "--run-dir",
-            path(&dir_a),
-            "--listen",
-            &hub,
-            "--remote-actors",
-            "2",
-        ],
-    );
-    wait_for_log(&hosts.a, "train", "fulcrum join", JOIN_LIMIT);
-    let bundle = root.path().join("join.bundle");
+    let mut all = vec!["train", "--stop-on-eval", "off", "--run-dir", path(&dir_a)];
+    all.extend_from_slice(args);
+    all.extend(["--listen", &hub, "--remote-actors", remote_actors]);
+    spawn(&mut hosts.a, "train", &all);
     let start = Instant::now();
     while !bridge::bundle_path(&dir_a).is_file() {
         assert!(
@@ -399,13 +385,44 @@ fn ddqn_with_its_actors_on_another_host_solves_as_a_user_starts_it() {
         );
         std::thread::sleep(Duration::from_millis(50));
     }
+    let bundle = root.path().join("join.bundle");
     fs::copy(bridge::bundle_path(&dir_a), &bundle).expect("the bundle travels");
-    // The actor host: only the bundle.
     spawn(
         &mut hosts.b,
         "join",
         &["join", "--bundle", path(&bundle), "--run-dir", path(&dir_b)],
     );
+    UserRun {
+        root,
+        hosts,
+        dir_a,
+        dir_b,
+    }
+}
+
+#[test]
+fn ddqn_with_its_actors_on_another_host_solves_as_a_user_starts_it() {
+    // The learner's host: the replay server, the learner and a listening bridge; both actors
+    // are expected from the other host, which has only the bundle.
+    let UserRun {
+        root: _root,
+        mut hosts,
+        dir_a,
+        dir_b,
+    } = user_run(
+        2,
+        &[
+            "--algo",
+            "ddqn",
+            "--actors",
+            "2",
+            "--episodes",
+            "500",
+            "--until-solved",
+        ],
+        "2",
+    );
+    wait_for_log(&hosts.a, "train", "fulcrum join", JOIN_LIMIT);
     expect_success(&mut hosts.a, "train");
     expect_success(&mut hosts.b, "join");
     let train_log = hosts.a.log("train");
@@ -613,46 +630,15 @@ fn a_bridge_of_another_run_is_ignored() {
 
 #[test]
 fn a_killed_bridge_is_restarted_by_its_supervisor_and_the_run_completes() {
-    let root = tempfile::tempdir().expect("tempdir");
-    let (dir_a, dir_b) = (root.path().join("a"), root.path().join("b"));
-    let mut hosts = hosts(7, &root.path().join("logs"));
-    let hub = format!("{}:7447", hosts.a.address);
-    spawn(
-        &mut hosts.a,
-        "train",
-        &[
-            "train",
-            "--algo",
-            "a2c",
-            "--actors",
-            "2",
-            "--episodes",
-            "400",
-            "--stop-on-eval",
-            "off",
-            "--run-dir",
-            path(&dir_a),
-            "--listen",
-            &hub,
-            "--remote-actors",
-            "1",
-        ],
-    );
-    let start = Instant::now();
-    while !bridge::bundle_path(&dir_a).is_file() {
-        assert!(
-            start.elapsed() < JOIN_LIMIT,
-            "no join bundle: {}",
-            hosts.a.log("train")
-        );
-        std::thread::sleep(Duration::from_millis(50));
-    }
-    let bundle = root.path().join("join.bundle");
-    fs::copy(bridge::bundle_path(&dir_a), &bundle).expect("the bundle travels");
-    spawn(
-        &mut hosts.b,
-        "join",
-        &["join", "--bundle", path(&bundle), "--run-dir", path(&dir_b)],
+    let UserRun {
+        root: _root,
+        mut hosts,
+        dir_a,
+        dir_b,
+    } = user_run(
+        7,
+        &["--algo", "a2c", "--actors", "2", "--episodes", "400"],
+        "1",
     );
     wait_for_episodes(&dir_a, 40);
     // SIGKILL the actor host's bridge (the join's child), as a crash would.
