@@ -451,6 +451,90 @@ fn ddqn_with_its_actors_on_another_host_solves_as_a_user_starts_it() {
 }
 
 #[test]
+fn reinforce_and_lockstep_a3c_and_ddqn_across_hosts_equal_the_local_backend() {
+    // REINFORCE at its barrier; A3C and DDQN (through the replay server beside the learner) in
+    // lock-step, whose actors on the other host learn it from the hub with the config.
+    let cases: [(u8, &[&str]); 3] = [
+        (
+            8,
+            &["--algo", "reinforce", "--actors", "2", "--episodes", "60"],
+        ),
+        (
+            9,
+            &[
+                "--algo",
+                "a3c",
+                "--actors",
+                "2",
+                "--episodes",
+                "60",
+                "--lockstep",
+            ],
+        ),
+        (
+            10,
+            &[
+                "--algo",
+                "ddqn",
+                "--actors",
+                "1",
+                "--episodes",
+                "30",
+                "--lockstep",
+            ],
+        ),
+    ];
+    for (n, args) in cases {
+        let mut all = vec!["--seed", "3"];
+        all.extend_from_slice(args);
+        let UserRun {
+            root,
+            mut hosts,
+            dir_a,
+            ..
+        } = user_run(n, &all, "1");
+        expect_success(&mut hosts.a, "train");
+        expect_success(&mut hosts.b, "join");
+        if args.contains(&"--lockstep") {
+            let join_log = hosts.b.log("join");
+            assert!(join_log.contains("in lock-step"), "{join_log}");
+        }
+        let local = root.path().join("local");
+        let mut local_args = vec![
+            "train",
+            "--backend",
+            "local",
+            "--stop-on-eval",
+            "off",
+            "--run-dir",
+            path(&local),
+        ];
+        local_args.extend(all.iter().filter(|a| **a != "--lockstep"));
+        let out = fulcrum(&local_args);
+        assert!(out.status.success(), "{}", text(&out.stderr));
+        let (across, alone) = (
+            episode_lines_without_time(&dir_a),
+            episode_lines_without_time(&local),
+        );
+        let at = args
+            .iter()
+            .position(|a| *a == "--actors")
+            .expect("--actors");
+        let remote: usize = args[at + 1].parse::<usize>().expect("a count") - 1;
+        assert!(
+            across.iter().any(|l| l["actor"] == remote),
+            "{args:?}: the remote actor ran episodes"
+        );
+        assert_eq!(
+            across, alone,
+            "{args:?}: across hosts = the local backend, episode for episode"
+        );
+        no_files_left(&hosts.a);
+        no_files_left(&hosts.b);
+    }
+}
+
+#[test]
 fn a_peer_without_this_runs_certificate_is_refused() {
     let root = tempfile::tempdir().expect("tempdir");
     let (dir_a, dir_b) = (root.path().join("a"), root.path().join("b"));

@@ -1,9 +1,16 @@
-//! `fulcrum bench bridge`: whole runs with half their actors on another host against all of them
-//! on one, across two simulated hosts ([`crate::hosts`]: network namespaces joined by a veth
-//! pair, so the "hosts" share this machine's cores — what this shows is the bridge's cost, not
-//! the capacity another machine would add). Each run is `fulcrum train --until-solved` on the
-//! first host, with `--listen ... --remote-actors` and a `fulcrum join` on the second for the
-//! two-host case; runs go one after another. Needs root.
+//! `fulcrum bench bridge`: what crossing to another host costs, across two simulated hosts
+//! ([`crate::hosts`]: network namespaces joined by a veth pair, so the "hosts" share this
+//! machine's cores — what this shows is the bridge's cost, not the capacity another machine
+//! would add). Needs root.
+//!
+//! - [`messages`]: single messages — rollouts, params, the gradient round trip — through both
+//!   bridges against shared memory, with their two sides in [`peers`];
+//! - whole runs (here): each is `fulcrum train --until-solved` on the first host, with `--listen
+//!   ... --remote-actors` and a `fulcrum join` on the second for the two-host case, against all
+//!   actors on one; runs go one after another.
+
+pub mod messages;
+pub mod peers;
 
 use std::path::Path;
 use std::time::{Duration, Instant};
@@ -17,6 +24,10 @@ use crate::hosts::Hosts;
 /// What to run.
 #[derive(Debug, Clone)]
 pub struct BridgeBench {
+    /// The message cases, each measured for this many seconds (`None`: not run).
+    pub messages: Option<f64>,
+    /// The whole runs.
+    pub runs: bool,
     /// Algorithms (tuned presets).
     pub algos: Vec<rl::Algo>,
     /// Actors in each run (half of them, rounded down, on the second host).
@@ -119,12 +130,30 @@ fn fmt(v: Option<f64>, digits: usize) -> String {
     v.map_or("none".to_owned(), |v| format!("{v:.digits$}"))
 }
 
-/// Runs the bench and prints one line per run, per case and per ratio.
+/// Runs the bench: the message cases, then the whole runs (a line per run, per case and per
+/// ratio).
 pub fn run(bench: &BridgeBench) -> anyhow::Result<()> {
     let exe = std::env::current_exe().context("finding this binary")?;
     let root = std::env::temp_dir().join(format!("fulcrum-bench-bridge-{}", std::process::id()));
     std::fs::create_dir_all(&root)?;
     let mut hosts = Hosts::new(250, &root.join("logs"))?;
+    if let Some(seconds) = bench.messages {
+        messages::run(&mut hosts, &exe, &root, seconds)?;
+    }
+    if bench.runs {
+        whole_runs(bench, &mut hosts, &exe, &root)?;
+    }
+    drop(hosts);
+    let _ = std::fs::remove_dir_all(&root);
+    Ok(())
+}
+
+fn whole_runs(
+    bench: &BridgeBench,
+    hosts: &mut Hosts,
+    exe: &Path,
+    root: &Path,
+) -> anyhow::Result<()> {
     let remote = bench.actors / 2;
     let mut port = 7447;
     for &algo in &bench.algos {
@@ -133,16 +162,9 @@ pub fn run(bench: &BridgeBench) -> anyhow::Result<()> {
             let mut runs = Vec::new();
             for seed in 0..bench.seeds {
                 port += 1;
-                let f = run_one(
-                    &mut hosts,
-                    &exe,
-                    &root,
-                    (algo, seed, remote),
-                    bench.actors,
-                    port,
-                )?;
+                let f = run_one(hosts, exe, root, (algo, seed, remote), bench.actors, port)?;
                 roles::say!(
-                    "bridge run algo={} placement={placement} actors={} remote_actors={remote} seed={seed} solve_s={} env_steps_per_s={:.0} policy_lag={:.2}",
+                    "bench bridge run algo={} placement={placement} actors={} remote_actors={remote} seed={seed} solve_s={} env_steps_per_s={:.0} policy_lag={:.2}",
                     algo.name(),
                     bench.actors,
                     fmt(f.solve_s, 3),
@@ -156,7 +178,7 @@ pub fn run(bench: &BridgeBench) -> anyhow::Result<()> {
             let lag: Vec<f64> = runs.iter().map(|f| f.policy_lag).collect();
             let (med_solve, med_rate) = (quantile(&solve, 0.5), quantile(&rate, 0.5));
             roles::say!(
-                "bridge case algo={} placement={placement} seeds={} solved={} median_solve_s={} median_env_steps_per_s={} median_policy_lag={}",
+                "bench bridge case algo={} placement={placement} seeds={} solved={} median_solve_s={} median_env_steps_per_s={} median_policy_lag={}",
                 algo.name(),
                 bench.seeds,
                 solve.len(),
@@ -168,14 +190,12 @@ pub fn run(bench: &BridgeBench) -> anyhow::Result<()> {
         }
         if let [(Some(s1), Some(r1)), (Some(s2), Some(r2))] = medians.as_slice() {
             roles::say!(
-                "bridge ratio algo={} two_hosts_over_one_host solve_s={:.2} env_steps_per_s={:.2}",
+                "bench bridge ratio algo={} two_hosts_over_one_host solve_s={:.2} env_steps_per_s={:.2}",
                 algo.name(),
                 s2 / s1,
                 r2 / r1
             );
         }
     }
-    drop(hosts);
-    let _ = std::fs::remove_dir_all(&root);
     Ok(())
 }

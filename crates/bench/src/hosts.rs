@@ -71,6 +71,14 @@ impl Host {
         Ok(())
     }
 
+    /// How `name` ended, or `None` while it runs.
+    pub fn try_wait(&mut self, name: &str) -> anyhow::Result<Option<ExitStatus>> {
+        match self.children.iter_mut().find(|(n, _)| n == name) {
+            Some((_, child)) => Ok(child.try_wait()?),
+            None => bail!("no process {name} on {}", self.netns),
+        }
+    }
+
     /// What `name` has logged so far.
     pub fn log(&self, name: &str) -> String {
         fs::read_to_string(self.logs.join(format!("{name}.log"))).unwrap_or_default()

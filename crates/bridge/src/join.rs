@@ -1,5 +1,5 @@
-//! What an actor host asks the hub before it starts: the run's resolved config, and which actors
-//! run on other hosts. The hub answers on its queryable `config`; the answer is checked against
+//! What an actor host asks the hub before it starts: the run's resolved config, which actors
+//! run on other hosts, and whether they run in lock-step. The hub answers on its queryable `config`; the answer is checked against
 //! the config hash of the join bundle, so an actor host only ever runs the config the bundle
 //! names.
 
@@ -22,6 +22,8 @@ pub struct RunAnswer {
     pub config: String,
     /// The actors of other hosts.
     pub remote_actors: Vec<usize>,
+    /// The run's actors wait for the learner after every message (`--lockstep`).
+    pub lockstep: bool,
 }
 
 /// The largest answer accepted (a config file is a few kilobytes).

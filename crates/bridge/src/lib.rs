@@ -78,6 +78,10 @@ pub struct BridgeArgs {
     /// `fulcrum join` is told; tokens of other indices are ignored.
     #[arg(long, value_delimiter = ',', conflicts_with = "connect")]
     pub remote_actors: Vec<usize>,
+    /// The hub: the run's actors run in lock-step (`--lockstep`), what `fulcrum join` is told
+    /// (its actors then wait for the learner as the local ones do).
+    #[arg(long, conflicts_with = "connect")]
+    pub lockstep: bool,
 }
 
 impl BridgeArgs {
@@ -107,6 +111,9 @@ impl BridgeArgs {
         if !self.remote_actors.is_empty() {
             let list: Vec<String> = self.remote_actors.iter().map(usize::to_string).collect();
             args.extend(["--remote-actors".into(), list.join(",").into()]);
+        }
+        if self.lockstep {
+            args.push("--lockstep".into());
         }
         args
     }
@@ -239,6 +246,7 @@ pub fn run(args: &BridgeArgs, stop: StopFlag) -> anyhow::Result<()> {
                 &join::RunAnswer {
                     config,
                     remote_actors: args.remote_actors.clone(),
+                    lockstep: args.lockstep,
                 },
             )?)
         }

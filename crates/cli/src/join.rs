@@ -139,14 +139,21 @@ fn join_in(
         insecure: join.insecure,
         connect_timeout: join.connect_timeout.as_secs_f64(),
         remote_actors: Vec::new(),
+        lockstep: false,
     };
     roles::say!(
-        "joined run {} at {hub}: actors {} run here (logs in {})",
+        "joined run {} at {hub}: actors {} run here{} (logs in {})",
         run.as_str(),
         list(&actors),
+        if answer.lockstep {
+            ", in lock-step"
+        } else {
+            ""
+        },
         ctx.run_dir.logs_dir().display()
     );
     let options = RoleOptions {
+        lockstep: answer.lockstep,
         connect_timeout: join.connect_timeout,
         stop: stop.clone(),
         ..RoleOptions::default()

@@ -196,6 +196,30 @@ enum Command {
         #[arg(long)]
         driver_pid: u32,
     },
+    /// A side of a `bench bridge` message case (started by it).
+    #[command(hide = true)]
+    BenchBridgePeer {
+        /// `learner` or `actor`.
+        side: String,
+        #[arg(long)]
+        run_dir: PathBuf,
+        #[arg(long)]
+        run_id: String,
+        /// `rollouts`, `params` or `gradients`.
+        #[arg(long)]
+        case: String,
+        #[arg(long, default_value_t = 0)]
+        index: usize,
+        #[arg(long, value_parser = positive_seconds)]
+        seconds: f64,
+        #[arg(long)]
+        stop_file: PathBuf,
+        #[arg(long)]
+        out: PathBuf,
+        /// The driving `fulcrum bench bridge`: the side gives up when it is gone.
+        #[arg(long)]
+        driver_pid: u32,
+    },
     /// Run one role of a distributed run (what the launcher starts; also the `learner`,
     /// `actor` and `replay-server` binaries).
     #[command(hide = true, subcommand)]
@@ -221,6 +245,10 @@ enum Command {
         /// (bridge: one count, half of them on the second host) [bridge: 4].
         #[arg(long)]
         actors: Option<String>,
+        /// Parts (bridge): `messages` (single messages across the link, --seconds each),
+        /// `runs` (whole runs) or both, comma-separated.
+        #[arg(long, default_value = "messages,runs")]
+        parts: String,
         /// Modes (scaling): `process`, `thread` or both, comma-separated.
         #[arg(long, default_value = "process,thread")]
         modes: String,
@@ -435,8 +463,9 @@ enum BenchTarget {
     /// A3C, A2C and DDQN with 1-8 actors, processes and threads: env and learner steps/s,
     /// policy lag, CPU use, and a prediction for bigger machines.
     Scaling,
-    /// Runs with half their actors on a second simulated host (network namespaces; needs root)
-    /// against all on one: time to solve, env steps/s, policy lag.
+    /// Across a second simulated host (network namespaces; needs root) against one: rollouts,
+    /// params and the gradient round trip through the bridges, and runs with half their actors
+    /// there (time to solve, env steps/s, policy lag).
     Bridge,
 }
 
@@ -604,6 +633,34 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             )?;
             Ok(ExitCode::SUCCESS)
         }
+        Command::BenchBridgePeer {
+            side,
+            run_dir,
+            run_id,
+            case,
+            index,
+            seconds,
+            stop_file,
+            out,
+            driver_pid,
+        } => {
+            let args = bench::bridge::peers::PeerArgs {
+                run_dir,
+                run_id,
+                case: bench::bridge::peers::Case::parse(&case)?,
+                index,
+                seconds,
+                stop_file,
+                out,
+                driver: bench::ipc::Driver(Some(driver_pid)),
+            };
+            match side.as_str() {
+                "learner" => bench::bridge::peers::learner(&args)?,
+                "actor" => bench::bridge::peers::actor(&args)?,
+                other => anyhow::bail!("unknown side {other:?} (learner or actor)"),
+            }
+            Ok(ExitCode::SUCCESS)
+        }
         Command::Role(role) => {
             match role {
                 RoleCommand::Learner(args) => {
@@ -718,6 +775,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             backends,
             actors,
             modes,
+            parts,
             envs_per_actor,
             config,
         } => {
@@ -747,7 +805,10 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                             "bench bridge needs --actors 2 or more (half of them on the second host)"
                         );
                     }
+                    let parts = parse_either("--parts", "part", ["messages", "runs"], &parts)?;
                     bench::bridge::run(&bench::bridge::BridgeBench {
+                        messages: parts.contains(&"messages").then_some(seconds),
+                        runs: parts.contains(&"runs"),
                         algos: parse_algos(algos.as_deref().unwrap_or("a3c,a2c,ddqn"))?,
                         actors: *actors,
                         seeds: seeds.unwrap_or(3),

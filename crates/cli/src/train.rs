@@ -383,7 +383,7 @@ fn run_distributed(
     };
     let site = match listen {
         None => launch::Site::Alone,
-        Some(listen) => hub_site(&ctx, listen, connect_timeout)?,
+        Some(listen) => hub_site(&ctx, listen, (connect_timeout, lockstep))?,
     };
     launch::run(
         &launch::Launch {
@@ -425,7 +425,7 @@ fn check_listen(listen: &Listen, config: &rl::Config, mode: launch::Mode) -> any
 fn hub_site(
     ctx: &RunContext,
     listen: &Listen,
-    connect_timeout: Duration,
+    (connect_timeout, lockstep): (Duration, bool),
 ) -> anyhow::Result<launch::Site> {
     let n = ctx.config.actors;
     let remote_actors: Vec<usize> = (n - listen.remote_actors..n).collect();
@@ -438,6 +438,7 @@ fn hub_site(
         insecure: listen.insecure,
         connect_timeout: connect_timeout.as_secs_f64(),
         remote_actors: remote_actors.clone(),
+        lockstep,
     };
     let list = remote_actors
         .iter()
