@@ -121,9 +121,10 @@ impl Host {
         Ok(())
     }
 
-    /// SIGKILLs every process this host started.
+    /// SIGKILLs every process this host started, and forgets them (their names can be used
+    /// again).
     pub fn kill_all(&mut self) {
-        for (_, child) in &mut self.children {
+        for (_, mut child) in self.children.drain(..) {
             let _ = child.kill();
             let _ = child.wait();
         }

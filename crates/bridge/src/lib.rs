@@ -264,10 +264,7 @@ pub fn run(args: &BridgeArgs, stop: StopFlag) -> anyhow::Result<()> {
     // The hub's counters for the learner (`bridge.json`), on top of an earlier bridge's.
     let links_path = args.run_dir.join(runfiles::BRIDGE);
     let base = matches!(side, Side::Hub(_)).then(|| {
-        let mut base: runfiles::HostLinks = std::fs::read_to_string(&links_path)
-            .ok()
-            .and_then(|text| serde_json::from_str(&text).ok())
-            .unwrap_or_default();
+        let mut base = ctx.run_dir.read_host_links().unwrap_or_default();
         base.bridge_starts += 1;
         base
     });

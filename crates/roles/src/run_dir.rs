@@ -139,6 +139,14 @@ impl RunDir {
             .with_context(|| format!("{} is not a run summary", path.display()))
     }
 
+    /// The counters of the run's bridge to other hosts (`bridge.json`, the learner host's
+    /// bridge writes it): none for a run on one host, or a file that does not parse (it is
+    /// replaced atomically, so that is one of another program).
+    pub fn read_host_links(&self) -> Option<runfiles::HostLinks> {
+        let text = fs::read_to_string(self.root.join(runfiles::BRIDGE)).ok()?;
+        serde_json::from_str(&text).ok()
+    }
+
     /// `logs/`: the roles' own logs (distributed backend).
     pub fn logs_dir(&self) -> PathBuf {
         self.root.join("logs")

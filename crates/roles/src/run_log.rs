@@ -180,7 +180,7 @@ pub struct RunLog<'a> {
 /// The bridge's counters of a run across hosts, read from `bridge.json` at most once a second.
 #[derive(Debug)]
 struct AcrossHosts {
-    path: std::path::PathBuf,
+    run_dir: RunDir,
     read_at: Option<Instant>,
     last: Option<runfiles::HostLinks>,
 }
@@ -188,7 +188,7 @@ struct AcrossHosts {
 impl AcrossHosts {
     fn new(run_dir: &RunDir) -> Self {
         Self {
-            path: run_dir.path().join(runfiles::BRIDGE),
+            run_dir: run_dir.clone(),
             read_at: None,
             last: None,
         }
@@ -204,9 +204,7 @@ impl AcrossHosts {
             self.read_at = Some(Instant::now());
             // A file being replaced reads as the old one or the new one (atomic rename); one
             // that does not parse keeps the last counters.
-            if let Ok(text) = std::fs::read_to_string(&self.path)
-                && let Ok(links) = serde_json::from_str(&text)
-            {
+            if let Some(links) = self.run_dir.read_host_links() {
                 self.last = Some(links);
             }
         }

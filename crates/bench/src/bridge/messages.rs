@@ -290,8 +290,7 @@ fn run_case(
     let result = match spec.case {
         Case::Rollouts => {
             let sent: u64 = case.figures(1, seconds)?[0].parse()?;
-            // What is still on its way arrives.
-            std::thread::sleep(Duration::from_secs(1));
+            // The learner's side counts what is still on its way before it ends.
             case.finish()?;
             let got = case.figures(0, seconds)?;
             let (records, messages, span): (u64, u64, f64) =
@@ -308,11 +307,13 @@ fn run_case(
         }
         Case::Params => {
             let published = case.figures(0, seconds)?;
+            // The readers write what they saw when the case ends.
+            std::thread::sleep(Duration::from_millis(500));
+            case.finish()?;
             let mut readers = Vec::new();
             for k in 0..n {
                 readers.push(case.figures(1 + k, seconds)?);
             }
-            case.finish()?;
             let sent: std::collections::HashMap<u64, u64> = published
                 .iter()
                 .map(|l| version_and_ns(l))
@@ -363,6 +364,18 @@ fn run_case(
         }
     };
     drop(case);
+    let (mut fields, headline) = result;
+    if placement != Placement::OneHost {
+        // What the hub's bridge lost on the way (it writes its counters as they change).
+        std::thread::sleep(3 * roles::role::POLL);
+        let links = RunDir::open_existing(&dir_a)?
+            .read_host_links()
+            .context("the hub's bridge wrote no counters")?;
+        fields.push_str(&format!(
+            " hub_dropped={} hub_undelivered={} hub_rejected={}",
+            links.dropped, links.undelivered, links.rejected
+        ));
+    }
     // The bridges (which wait for a run's end that never comes) and whatever a failed side left.
     hosts.a.kill_all();
     hosts.b.kill_all();
@@ -373,7 +386,7 @@ fn run_case(
             .output();
     }
     let _ = std::fs::remove_dir_all(&dir);
-    Ok(result)
+    Ok((fields, headline))
 }
 
 fn version_and_ns(line: &str) -> anyhow::Result<(u64, u64)> {

@@ -80,6 +80,9 @@ pub const PARAMS_PERIOD: Duration = Duration::from_millis(1);
 /// Params are published this long before the params case measures (every reader attached and
 /// the link warm).
 const WARM_UP: Duration = Duration::from_millis(500);
+/// After the stop, the rollouts' reader ends once nothing came for this long (the messages on
+/// their way when the sender stopped are counted).
+const DRAINED: Duration = Duration::from_millis(500);
 /// How long a side waits for its peer (its first message, every reader) before giving up.
 const PEER_LIMIT: Duration = Duration::from_secs(120);
 
@@ -133,7 +136,9 @@ pub fn learner(args: &PeerArgs) -> anyhow::Result<()> {
                     last = Instant::now();
                     continue;
                 }
-                if stopped(args)? {
+                // Once stopped, what is still on its way is counted: the side ends when
+                // nothing more came for a while.
+                if stopped(args)? && last.elapsed() > DRAINED {
                     break;
                 }
                 if first.is_none() && published.elapsed() > Duration::from_millis(100) {
