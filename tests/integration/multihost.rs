@@ -767,3 +767,45 @@ fn a_killed_bridge_is_restarted_by_its_supervisor_and_the_run_completes() {
         "the remote actor came back after its bridge's restart"
     );
 }
+
+#[test]
+fn bench_bridge_measures_every_message_case_on_one_host_and_across_two() {
+    let out = fulcrum(&["bench", "bridge", "--parts", "messages", "--seconds", "0.2"]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let stdout = text(&out.stdout);
+    let lines: Vec<&str> = stdout
+        .lines()
+        .filter(|l| l.starts_with("bench bridge "))
+        .collect();
+    // Five cases (rollouts of 32 and 256 records, params to 1 and 4 readers, the gradient round
+    // trip), each on shared memory, over QUIC and over TCP.
+    assert_eq!(lines.len(), 15, "{stdout}");
+    let field = |line: &str, key: &str| -> f64 {
+        line.split_whitespace()
+            .find_map(|kv| kv.strip_prefix(&format!("{key}=")))
+            .unwrap_or_else(|| panic!("no {key} in {line}"))
+            .parse()
+            .unwrap_or_else(|e| panic!("{key} in {line}: {e}"))
+    };
+    for line in &lines {
+        let across = !line.contains("link=shared_memory");
+        if line.contains(" rollouts ") {
+            assert!(field(line, "messages_sent") > 0.0, "{line}");
+            if !across {
+                // On one host no message is lost. (Across hosts a flood can overflow the
+                // learner's buffer, and has once stopped delivering part-way: README *Across
+                // hosts*; the line says how much arrived.)
+                assert_eq!(field(line, "delivered"), 1.0, "{line}");
+            }
+        } else if line.contains(" params ") {
+            assert!(field(line, "samples") > 0.0, "{line}");
+            assert!(field(line, "p50_us") > 0.0, "{line}");
+        } else {
+            assert!(field(line, "round_trips") > 0.0, "{line}");
+        }
+        if across {
+            // Every message through the bridges passed the hub's checks.
+            assert_eq!(field(line, "hub_rejected"), 0.0, "{line}");
+        }
+    }
+}

@@ -137,15 +137,19 @@ pub fn run(bench: &BridgeBench) -> anyhow::Result<()> {
     let root = std::env::temp_dir().join(format!("fulcrum-bench-bridge-{}", std::process::id()));
     std::fs::create_dir_all(&root)?;
     let mut hosts = Hosts::new(250, &root.join("logs"))?;
-    if let Some(seconds) = bench.messages {
-        messages::run(&mut hosts, &exe, &root, seconds)?;
-    }
-    if bench.runs {
-        whole_runs(bench, &mut hosts, &exe, &root)?;
-    }
+    let result = (|| {
+        if let Some(seconds) = bench.messages {
+            messages::run(&mut hosts, &exe, &root, seconds)?;
+        }
+        if bench.runs {
+            whole_runs(bench, &mut hosts, &exe, &root)?;
+        }
+        Ok(())
+    })();
+    // Whatever happened: the hosts' processes and namespaces go, then the runs' directories.
     drop(hosts);
     let _ = std::fs::remove_dir_all(&root);
-    Ok(())
+    result
 }
 
 fn whole_runs(

@@ -1,7 +1,7 @@
 //! What an actor host asks the hub before it starts: the run's resolved config, which actors
-//! run on other hosts, and whether they run in lock-step. The hub answers on its queryable `config`; the answer is checked against
-//! the config hash of the join bundle, so an actor host only ever runs the config the bundle
-//! names.
+//! run on other hosts, and whether they run in lock-step. The hub answers on its queryable
+//! `config`; the answer is checked against the config hash of the join bundle, so an actor host
+//! only ever runs the config the bundle names.
 
 use std::time::Duration;
 
@@ -22,7 +22,9 @@ pub struct RunAnswer {
     pub config: String,
     /// The actors of other hosts.
     pub remote_actors: Vec<usize>,
-    /// The run's actors wait for the learner after every message (`--lockstep`).
+    /// The run's actors wait for the learner after every message (`--lockstep`); absent from
+    /// an earlier hub's answer, which had no lock-step to tell.
+    #[serde(default)]
     pub lockstep: bool,
 }
 

@@ -341,3 +341,46 @@ pub fn run(args: &BridgeArgs, stop: StopFlag) -> anyhow::Result<()> {
         .context("ending the bridge")?;
     result
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser as _;
+
+    #[derive(Debug, clap::Parser)]
+    struct Line {
+        #[command(flatten)]
+        args: BridgeArgs,
+    }
+
+    #[test]
+    fn a_bridges_flags_parse_back_from_the_command_line_the_launcher_writes() {
+        let hub = BridgeArgs {
+            run_dir: PathBuf::from("runs/a"),
+            run_id: Some("r0123".into()),
+            listen: Some("10.99.0.1:7447".parse().expect("endpoint")),
+            connect: None,
+            bundle: None,
+            insecure: true,
+            connect_timeout: 2.5,
+            remote_actors: vec![2, 3],
+            lockstep: true,
+        };
+        let spoke = BridgeArgs {
+            run_dir: PathBuf::from("runs/b"),
+            listen: None,
+            connect: Some("10.99.0.1:7447".parse().expect("endpoint")),
+            bundle: Some(PathBuf::from("join.bundle")),
+            insecure: false,
+            remote_actors: Vec::new(),
+            lockstep: false,
+            ..hub.clone()
+        };
+        for args in [hub, spoke] {
+            let mut line = vec![std::ffi::OsString::from("bridge")];
+            line.extend(args.to_args());
+            let parsed = Line::try_parse_from(&line).unwrap_or_else(|e| panic!("{line:?}: {e}"));
+            assert_eq!(parsed.args, args);
+        }
+    }
+}

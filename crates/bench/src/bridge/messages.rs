@@ -151,11 +151,16 @@ impl CaseRun<'_> {
         let limit = SIDE_LIMIT + Duration::from_secs_f64(seconds);
         let start = Instant::now();
         while !out.is_file() {
-            if let Some(status) = self.host(on_a).try_wait(&name)? {
-                bail!(
-                    "{name} ended ({status}) before its figures: {}",
-                    self.host(on_a).log(&name)
-                );
+            // A side that ended early ends the case (its log says why), whichever it is.
+            for (other_on_a, other, other_out) in self.sides.clone() {
+                if let Some(status) = self.host(other_on_a).try_wait(&other)?
+                    && !(status.success() && other_out.is_file())
+                {
+                    bail!(
+                        "{other} ended ({status}) before its figures: {}",
+                        self.host(other_on_a).log(&other)
+                    );
+                }
             }
             if start.elapsed() > limit {
                 bail!(
@@ -216,7 +221,7 @@ fn start_bridges(
     hosts
         .a
         .wait_for_log("hub-bridge", "bridge listening", SIDE_LIMIT)?;
-    let bundle = dir_a.join("tls").join("join.bundle");
+    let bundle = super::bridge_bundle(dir_a);
     let bundle_text = bundle.to_string_lossy().into_owned();
     let mut args = vec![
         "role",
@@ -237,20 +242,25 @@ fn start_bridges(
     Ok(())
 }
 
-/// Microseconds of quantile `q` of `ns`.
-fn us(ns: &[f64], q: f64) -> f64 {
-    quantile(ns, q).unwrap_or(0.0) / 1000.0
+/// Microseconds of quantile `q` of `ns` (none without samples).
+fn us(ns: &[f64], q: f64) -> Option<f64> {
+    quantile(ns, q).map(|v| v / 1000.0)
+}
+
+/// Microseconds as a benchmark field: one decimal, or `none`.
+fn us_text(ns: &[f64], q: f64) -> String {
+    super::fmt(us(ns, q), 1)
 }
 
 /// Runs one case at one placement and returns its line's figures (and the headline figure, for
-/// the ratio to shared memory).
+/// the ratio to shared memory: none when nothing was measured).
 fn run_case(
     hosts: &mut Hosts,
     exe: &Path,
     root: &Path,
     (spec, placement, port): (&Spec, Placement, u16),
     seconds: f64,
-) -> anyhow::Result<(String, f64)> {
+) -> anyhow::Result<(String, Option<f64>)> {
     let dir = root.join(format!("{}-{port}", spec.case.name()));
     let (dir_a, dir_b) = (dir.join("a"), dir.join("b"));
     RunDir::create_new(&dir_a)?.write_config(&spec.config)?;
@@ -289,20 +299,24 @@ fn run_case(
     }
     let result = match spec.case {
         Case::Rollouts => {
-            let sent: u64 = case.figures(1, seconds)?[0].parse()?;
+            let sender = case.figures(1, seconds)?;
+            let (sent, sending_s): (u64, f64) = (sender[0].parse()?, sender[1].parse()?);
             // The learner's side counts what is still on its way before it ends.
             case.finish()?;
             let got = case.figures(0, seconds)?;
             let (records, messages, span): (u64, u64, f64) =
                 (got[0].parse()?, got[1].parse()?, got[2].parse()?);
-            let rate = records as f64 / span.max(1e-9);
+            // Over the longer of the sending and the receiving: a delivery that stopped early
+            // must not look fast over its short span.
+            let rate = records as f64 / span.max(sending_s).max(1e-9);
             let record_bytes = size_of::<ipc::rollouts::TransitionRecord>() as f64;
             (
                 format!(
-                    "transitions_per_s={rate:.0} bytes_per_s={:.0} messages_sent={sent} messages_received={messages} receiving_s={span:.2}",
-                    rate * record_bytes
+                    "transitions_per_s={rate:.0} bytes_per_s={:.0} messages_sent={sent} messages_received={messages} delivered={:.3} sending_s={sending_s:.2} receiving_s={span:.2}",
+                    rate * record_bytes,
+                    messages as f64 / sent.max(1) as f64
                 ),
-                rate,
+                Some(rate),
             )
         }
         Case::Params => {
@@ -331,12 +345,12 @@ fn run_case(
             let seen = latencies.len() as f64 / (sent.len() * n).max(1) as f64;
             (
                 format!(
-                    "n_params={} period_ms={} p50_us={:.1} p99_us={:.1} max_us={:.1} samples={} versions_seen={seen:.3}",
+                    "n_params={} period_ms={} p50_us={} p99_us={} max_us={} samples={} versions_seen={seen:.3}",
                     n_params,
                     PARAMS_PERIOD.as_millis(),
-                    us(&latencies, 0.5),
-                    us(&latencies, 0.99),
-                    us(&latencies, 1.0),
+                    us_text(&latencies, 0.5),
+                    us_text(&latencies, 0.99),
+                    us_text(&latencies, 1.0),
                     latencies.len()
                 ),
                 us(&latencies, 0.5),
@@ -352,11 +366,11 @@ fn run_case(
             trips.sort_by(f64::total_cmp);
             (
                 format!(
-                    "n_params={} rtt_p50_us={:.1} rtt_p99_us={:.1} max_us={:.1} round_trips={}",
+                    "n_params={} rtt_p50_us={} rtt_p99_us={} max_us={} round_trips={}",
                     n_params,
-                    us(&trips, 0.5),
-                    us(&trips, 0.99),
-                    us(&trips, 1.0),
+                    us_text(&trips, 0.5),
+                    us_text(&trips, 0.99),
+                    us_text(&trips, 1.0),
                     trips.len()
                 ),
                 us(&trips, 0.5),
@@ -406,12 +420,15 @@ pub fn run(hosts: &mut Hosts, exe: &Path, root: &Path, seconds: f64) -> anyhow::
             port += 1;
             let (fields, headline) = run_case(hosts, exe, root, (&spec, placement, port), seconds)?;
             let base = *baseline.get_or_insert(headline);
+            // This placement's headline figure over shared memory's: below 1 is slower for a
+            // rate, above 1 is slower for a latency.
+            let ratio = headline.zip(base).map(|(h, b)| h / b.max(1e-9));
             roles::say!(
-                "bench bridge {} {} {} {fields} over_shared_memory={:.2}",
+                "bench bridge {} {} {} {fields} over_shared_memory={}",
                 spec.case.name(),
                 spec.label,
                 placement.fields(),
-                headline / base.max(1e-9)
+                super::fmt(ratio, 2)
             );
         }
     }

@@ -11,17 +11,17 @@
 //! gone gives up.
 
 use std::path::{Path, PathBuf};
-use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
 use ipc::gradients::{self, GradientHeader};
 use ipc::names::{self, InboxName, Role};
 use ipc::params::{ParamsPublisher, ParamsStamp, ParamsSubscriber};
-use ipc::rollouts::{Layout, RolloutHeader, RolloutReceiver, RolloutSender, TransitionRecord};
+use ipc::rollouts::{Layout, RolloutHeader, RolloutReceiver, RolloutSender};
 use ipc::wake::Inbox;
 use roles::role::RunContext;
 
-use crate::ipc::Driver;
+use crate::ipc::{BENCH_RECORD, Driver, now_ns};
 
 /// What a case measures.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -86,17 +86,9 @@ const DRAINED: Duration = Duration::from_millis(500);
 /// How long a side waits for its peer (its first message, every reader) before giving up.
 const PEER_LIMIT: Duration = Duration::from_secs(120);
 
-fn now_ns() -> u64 {
-    SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .map_or(0, |d| d.as_nanos() as u64)
-}
-
 /// True once the driver has ended the case; an error when the driver is gone.
 fn stopped(args: &PeerArgs) -> anyhow::Result<bool> {
-    if args.driver.is_gone() {
-        bail!("the benchmark's driver is gone");
-    }
+    args.driver.check()?;
     Ok(args.stop_file.exists())
 }
 
@@ -253,14 +245,6 @@ pub fn actor(args: &PeerArgs) -> anyhow::Result<()> {
         Case::Rollouts => {
             let size = ctx.rollout_records();
             let sender = RolloutSender::new(&node, run, n, size, ctx.rollout_inbox())?;
-            let record = TransitionRecord {
-                obs: [0.1, 0.2, 0.3, 0.4, 0.0, 0.0, 0.0, 0.0],
-                next_obs: [0.5, 0.6, 0.7, 0.8, 0.0, 0.0, 0.0, 0.0],
-                reward: 1.0,
-                discount: 1.0,
-                action: 1,
-                flags: 0,
-            };
             let header = RolloutHeader {
                 config_hash: ctx.expect.config_hash,
                 params_version: seen,
@@ -277,14 +261,14 @@ pub fn actor(args: &PeerArgs) -> anyhow::Result<()> {
                     seq: sent,
                     ..header
                 };
-                if sender.send(header, size, |_| record)? == 1 {
+                if sender.send(header, size, |_| BENCH_RECORD)? == 1 {
                     sent += 1;
                 } else {
                     // The reader (the learner, or this host's bridge) is full.
                     std::thread::yield_now();
                 }
             }
-            vec![sent.to_string()]
+            vec![sent.to_string(), start.elapsed().as_secs_f64().to_string()]
         }
         Case::Params => {
             let mut got = Vec::new();
@@ -349,7 +333,7 @@ fn round_trips(
     let mut seq = 1u64;
     let warm_up = Instant::now();
     while !round(seq, Duration::from_millis(200))? {
-        if warm_up.elapsed() > PEER_LIMIT {
+        if warm_up.elapsed() > PEER_LIMIT || stopped(args)? {
             bail!("no gradient was answered in {PEER_LIMIT:?}");
         }
         seq += 1;

@@ -55,7 +55,8 @@ impl Driver {
             .is_some_and(|pid| std::os::unix::process::parent_id() != pid)
     }
 
-    fn check(self) -> anyhow::Result<()> {
+    /// An error once the driver is gone.
+    pub(crate) fn check(self) -> anyhow::Result<()> {
         match self.0 {
             Some(pid) if self.is_gone() => bail!("the benchmark's driver (pid {pid}) is gone"),
             _ => Ok(()),
@@ -66,7 +67,8 @@ impl Driver {
 /// The config hash of a benchmark run.
 const BENCH_HASH: u64 = 0x00be_0c4b_e0c4_be0c;
 
-fn now_ns() -> u64 {
+/// Now on CLOCK_REALTIME, which every process of the machine (and every network namespace) shares.
+pub(crate) fn now_ns() -> u64 {
     SystemTime::now()
         .duration_since(UNIX_EPOCH)
         .map_or(0, |d| d.as_nanos() as u64)
@@ -163,6 +165,16 @@ pub fn rollout_reader(run: &RunId, max_records: usize, driver: Driver) -> anyhow
     Ok(records)
 }
 
+/// The record every benchmark rollout is made of: a valid CartPole transition.
+pub(crate) const BENCH_RECORD: TransitionRecord = TransitionRecord {
+    obs: [0.1, 0.2, 0.3, 0.4, 0.0, 0.0, 0.0, 0.0],
+    next_obs: [0.5, 0.6, 0.7, 0.8, 0.0, 0.0, 0.0, 0.0],
+    reward: 1.0,
+    discount: 1.0,
+    action: 1,
+    flags: 0,
+};
+
 /// The sender side: once the reader is ready, sends rollouts of `size` records for `seconds`
 /// (a rollout refused by a full reader is sent again), then says Stop and runs `until_done` (which
 /// waits for the reader) while its ports still exist — a message whose sender is gone before the
@@ -178,14 +190,7 @@ pub fn rollout_sender<T>(
     let mut control = control(&node, run, 1, ControlRole::Launcher, 0)?;
     let sender = RolloutSender::new(&node, run, 1, size, InboxName::Learner)?;
     await_ready(&mut control, &inbox, 1, Duration::from_secs(20))?;
-    let record = TransitionRecord {
-        obs: [0.1, 0.2, 0.3, 0.4, 0.0, 0.0, 0.0, 0.0],
-        next_obs: [0.5, 0.6, 0.7, 0.8, 0.0, 0.0, 0.0, 0.0],
-        reward: 1.0,
-        discount: 1.0,
-        action: 1,
-        flags: 0,
-    };
+    let record = BENCH_RECORD;
     let header = RolloutHeader {
         config_hash: BENCH_HASH,
         params_version: 0,
