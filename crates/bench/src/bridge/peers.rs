@@ -21,7 +21,7 @@ use ipc::rollouts::{Layout, RolloutHeader, RolloutReceiver, RolloutSender};
 use ipc::wake::Inbox;
 use roles::role::RunContext;
 
-use crate::ipc::{BENCH_RECORD, Driver, now_ns};
+use crate::ipc::{BENCH_RECORD, Driver, now_ns, round_trip};
 
 /// What a case measures.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -313,22 +313,13 @@ fn round_trips(
     header: GradientHeader,
 ) -> anyhow::Result<Vec<String>> {
     let gradient: Vec<f32> = (0..params.len()).map(|i| (i % 7) as f32 * 1e-3).collect();
-    // Sends gradient `seq` and waits up to `patience` for its answer.
-    let mut round = |seq: u64, patience: Duration| -> anyhow::Result<bool> {
-        sender.send_slice(GradientHeader { seq, ..header }, &gradient)?;
-        let start = Instant::now();
-        loop {
-            if let Some(stamp) = params_in.latest(params)?
-                && stamp.params_version == seq + 1
-            {
-                return Ok(true);
-            }
-            let spent = start.elapsed();
-            if spent >= patience {
-                return Ok(false);
-            }
-            inbox.wait(patience - spent)?;
-        }
+    let mut round = |seq: u64, patience: Duration| {
+        round_trip(
+            (sender, &mut *params_in, inbox),
+            (GradientHeader { seq, ..header }, &gradient),
+            &mut *params,
+            patience,
+        )
     };
     let mut seq = 1u64;
     let warm_up = Instant::now();

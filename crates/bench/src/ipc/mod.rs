@@ -11,7 +11,7 @@ use anyhow::Context as _;
 use ipc::names::RunId;
 
 use crate::kernels::q_network;
-pub(crate) use peers::{BENCH_RECORD, now_ns};
+pub(crate) use peers::{BENCH_RECORD, now_ns, round_trip};
 pub use peers::{Driver, Pacing};
 use report::metrics::quantile;
 

@@ -425,22 +425,13 @@ pub fn gradient_round_trips<T>(
         n_transitions: 16,
         ..GradientHeader::default()
     };
-    // Sends gradient `seq` and waits up to `patience` for its answer.
-    let mut round = |seq: u64, patience: Duration| -> anyhow::Result<bool> {
-        sender.send_slice(header(seq), &gradient)?;
-        let start = Instant::now();
-        loop {
-            if let Some(stamp) = params_in.latest(&mut params)?
-                && stamp.params_version == seq + 1
-            {
-                return Ok(true);
-            }
-            let spent = start.elapsed();
-            if spent >= patience {
-                return Ok(false);
-            }
-            inbox.wait(patience - spent)?;
-        }
+    let mut round = |seq: u64, patience: Duration| {
+        round_trip(
+            (&sender, &mut params_in, &inbox),
+            (header(seq), &gradient),
+            &mut params,
+            patience,
+        )
     };
     let mut seq = 0u64;
     let warm_up = Instant::now();
@@ -465,6 +456,30 @@ pub fn gradient_round_trips<T>(
     drop(sender);
     trips.sort_unstable();
     Ok((trips, done))
+}
+
+/// Sends `gradient` with `header` and waits up to `patience` for the params that answer it
+/// (version `header.seq + 1`, copied into `params`); false when none came.
+pub(crate) fn round_trip(
+    (sender, params_in, inbox): (&gradients::GradientSender, &mut ParamsSubscriber, &Inbox),
+    (header, gradient): (GradientHeader, &[f32]),
+    params: &mut [f32],
+    patience: Duration,
+) -> anyhow::Result<bool> {
+    sender.send_slice(header, gradient)?;
+    let start = Instant::now();
+    loop {
+        if let Some(stamp) = params_in.latest(params)?
+            && stamp.params_version == header.seq + 1
+        {
+            return Ok(true);
+        }
+        let spent = start.elapsed();
+        if spent >= patience {
+            return Ok(false);
+        }
+        inbox.wait(patience - spent)?;
+    }
 }
 
 /// A rollout reader of a benchmark run with `n_actors` one-env senders.
