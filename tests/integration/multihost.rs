@@ -210,6 +210,35 @@ fn split_a2c(n: u8, episodes: &str) -> SplitRun {
     }
 }
 
+/// Runs `train --backend local ARGS` in `root/local` (ARGS with `--stop-on-eval off`, as the run
+/// across hosts had; a lock-step flag dropped: the local backend always is) and asserts that the run across hosts in `dir` logged
+/// the same episodes, with actor `remote` (on the other host) among them; returns them.
+fn assert_equals_the_local_backend(
+    root: &Path,
+    dir: &Path,
+    args: &[&str],
+    remote: usize,
+) -> Vec<serde_json::Value> {
+    let local = root.join("local");
+    let mut all = vec!["train", "--backend", "local", "--run-dir", path(&local)];
+    all.extend(args.iter().filter(|a| **a != "--lockstep"));
+    let out = fulcrum(&all);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let (across, alone) = (
+        episode_lines_without_time(dir),
+        episode_lines_without_time(&local),
+    );
+    assert!(
+        across.iter().any(|l| l["actor"] == remote),
+        "{args:?}: the remote actor ran episodes"
+    );
+    assert_eq!(
+        across, alone,
+        "{args:?}: across hosts = the local backend, episode for episode"
+    );
+    across
+}
+
 /// Waits until the run in `dir` has logged `n` episodes.
 fn wait_for_episodes(dir: &Path, n: usize) {
     let start = Instant::now();
@@ -258,24 +287,9 @@ fn a2c_with_one_actor_on_each_host_equals_the_local_backend() {
     // Read at most once a second while the run goes on: there, but possibly a second old.
     assert!(last["across_hosts"]["bridge_starts"] == 1, "{last}");
 
-    let local = root.path().join("local");
-    let mut all = vec!["train", "--backend", "local", "--run-dir", path(&local)];
-    all.extend(args.iter().map(String::as_str));
-    let out = fulcrum(&all);
-    assert!(out.status.success(), "{}", text(&out.stderr));
-    let (across, alone) = (
-        episode_lines_without_time(&dir_a),
-        episode_lines_without_time(&local),
-    );
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let across = assert_equals_the_local_backend(root.path(), &dir_a, &args, 1);
     assert_eq!(across.len(), 120);
-    assert!(
-        across.iter().any(|l| l["actor"] == 1),
-        "the remote actor ran episodes"
-    );
-    assert_eq!(
-        across, alone,
-        "across hosts = the local backend, episode for episode"
-    );
     no_files_left(&hosts.a);
     no_files_left(&hosts.b);
 }
@@ -499,36 +513,14 @@ fn reinforce_and_lockstep_a3c_and_ddqn_across_hosts_equal_the_local_backend() {
             let join_log = hosts.b.log("join");
             assert!(join_log.contains("in lock-step"), "{join_log}");
         }
-        let local = root.path().join("local");
-        let mut local_args = vec![
-            "train",
-            "--backend",
-            "local",
-            "--stop-on-eval",
-            "off",
-            "--run-dir",
-            path(&local),
-        ];
-        local_args.extend(all.iter().filter(|a| **a != "--lockstep"));
-        let out = fulcrum(&local_args);
-        assert!(out.status.success(), "{}", text(&out.stderr));
-        let (across, alone) = (
-            episode_lines_without_time(&dir_a),
-            episode_lines_without_time(&local),
-        );
         let at = args
             .iter()
             .position(|a| *a == "--actors")
             .expect("--actors");
         let remote: usize = args[at + 1].parse::<usize>().expect("a count") - 1;
-        assert!(
-            across.iter().any(|l| l["actor"] == remote),
-            "{args:?}: the remote actor ran episodes"
-        );
-        assert_eq!(
-            across, alone,
-            "{args:?}: across hosts = the local backend, episode for episode"
-        );
+        // `user_run` ended the run across hosts at its budget too.
+        all.extend(["--stop-on-eval", "off"]);
+        assert_equals_the_local_backend(root.path(), &dir_a, &all, remote);
         no_files_left(&hosts.a);
         no_files_left(&hosts.b);
     }
