@@ -545,6 +545,7 @@ fn messages_with_another_config_or_non_finite_values_are_rejected() {
         config_hash: ctx.expect.config_hash ^ 1,
         params_version: 0,
         seq: 0,
+        incarnation: 1,
         actor_idx: 0,
         n_envs: 1,
         n_records: 0,

@@ -373,7 +373,9 @@ fn when_the_actor_host_dies_the_run_completes_on_the_learners_host() {
 }
 
 /// A run as a user starts it: `fulcrum train ARGS --listen ... --remote-actors R` on host a
-/// (test `n`'s hosts), then, with a copy of its join bundle, `fulcrum join` on host b.
+/// (test `n`'s hosts), then, with a copy of its join bundle, `fulcrum join` on host b. With
+/// `lose_every`, the hub's bridge drops every so many rollouts or gradients that come up
+/// (`bridge::hub::LOSE_EVERY_VAR`), as a link torn down with messages in flight would.
 struct UserRun {
     root: tempfile::TempDir,
     hosts: Hosts,
@@ -381,10 +383,13 @@ struct UserRun {
     dir_b: PathBuf,
 }
 
-fn user_run(n: u8, args: &[&str], remote_actors: &str) -> UserRun {
+fn user_run(n: u8, args: &[&str], remote_actors: &str, lose_every: Option<&str>) -> UserRun {
     let root = tempfile::tempdir().expect("tempdir");
     let (dir_a, dir_b) = (root.path().join("a"), root.path().join("b"));
     let mut hosts = hosts(n, &root.path().join("logs"));
+    if let Some(every) = lose_every {
+        hosts.a.set_env(bridge::hub::LOSE_EVERY_VAR, every);
+    }
     let hub = format!("{}:7447", hosts.a.address);
     let mut all = vec!["train", "--stop-on-eval", "off", "--run-dir", path(&dir_a)];
     all.extend_from_slice(args);
@@ -415,9 +420,11 @@ fn user_run(n: u8, args: &[&str], remote_actors: &str) -> UserRun {
 }
 
 #[test]
-fn ddqn_with_its_actors_on_another_host_solves_as_a_user_starts_it() {
+fn ddqn_with_its_actors_on_another_host_solves_as_a_user_starts_it_though_rollouts_are_lost() {
     // The learner's host: the replay server, the learner and a listening bridge; both actors
-    // are expected from the other host, which has only the bundle.
+    // are expected from the other host, which has only the bundle. Its bridge drops every 25th
+    // rollout: the replay server counts the gaps as consumed (more than the actors' slack is
+    // lost), and an actor whose ack stalls sends its last rollout again.
     let UserRun {
         root: _root,
         mut hosts,
@@ -435,6 +442,7 @@ fn ddqn_with_its_actors_on_another_host_solves_as_a_user_starts_it() {
             "--until-solved",
         ],
         "2",
+        Some("25"),
     );
     wait_for_log(&hosts.a, "train", "fulcrum join", JOIN_LIMIT);
     expect_success(&mut hosts.a, "train");
@@ -452,6 +460,16 @@ fn ddqn_with_its_actors_on_another_host_solves_as_a_user_starts_it() {
         "DDQN across hosts did not solve: {s}"
     );
     assert_eq!(s["rejected_messages"], 0);
+    let (dropped, lost) = (
+        s["across_hosts"]["dropped"].as_u64().expect("dropped"),
+        s["messages_lost"].as_u64().expect("messages_lost"),
+    );
+    // More were lost than the two actors' slack (64 one-step rollouts each,
+    // `rl::pacing::dqn_slack_rollouts`): without the gaps counted the run would have stalled.
+    assert!(
+        dropped > 2 * 64 && (1..=dropped).contains(&lost),
+        "{dropped} rollouts dropped at the hub, {lost} counted as lost: {s}"
+    );
     // The actor host's run directory: the hub's config, byte for byte, and its own logs.
     assert_eq!(
         fs::read(dir_b.join("config.toml")).expect("config"),
@@ -465,16 +483,20 @@ fn ddqn_with_its_actors_on_another_host_solves_as_a_user_starts_it() {
 }
 
 #[test]
-fn reinforce_and_lockstep_a3c_and_ddqn_across_hosts_equal_the_local_backend() {
+fn with_messages_lost_reinforce_and_lockstep_a3c_and_ddqn_across_hosts_equal_the_local_backend() {
     // REINFORCE at its barrier; A3C and DDQN (through the replay server beside the learner) in
-    // lock-step, whose actors on the other host learn it from the hub with the config.
-    let cases: [(u8, &[&str]); 3] = [
+    // lock-step, whose actors on the other host learn it from the hub with the config. The hub's
+    // bridge drops every few messages that come up: each is sent again by its actor, whose wait
+    // stalls (in lock-step only the last message is ever in flight), and the run stays equal.
+    let cases: [(u8, &str, &[&str]); 3] = [
         (
             8,
+            "4",
             &["--algo", "reinforce", "--actors", "2", "--episodes", "60"],
         ),
         (
             9,
+            "15",
             &[
                 "--algo",
                 "a3c",
@@ -487,6 +509,7 @@ fn reinforce_and_lockstep_a3c_and_ddqn_across_hosts_equal_the_local_backend() {
         ),
         (
             10,
+            "100",
             &[
                 "--algo",
                 "ddqn",
@@ -498,7 +521,7 @@ fn reinforce_and_lockstep_a3c_and_ddqn_across_hosts_equal_the_local_backend() {
             ],
         ),
     ];
-    for (n, args) in cases {
+    for (n, lose_every, args) in cases {
         let mut all = vec!["--seed", "3"];
         all.extend_from_slice(args);
         let UserRun {
@@ -506,9 +529,18 @@ fn reinforce_and_lockstep_a3c_and_ddqn_across_hosts_equal_the_local_backend() {
             mut hosts,
             dir_a,
             ..
-        } = user_run(n, &all, "1");
+        } = user_run(n, &all, "1", Some(lose_every));
         expect_success(&mut hosts.a, "train");
         expect_success(&mut hosts.b, "join");
+        let s = summary(&dir_a);
+        assert!(
+            s["across_hosts"]["dropped"].as_u64() >= Some(1),
+            "{args:?}: nothing was dropped: {s}"
+        );
+        assert_eq!(
+            s["messages_lost"], 0,
+            "{args:?}: every loss was made up for by a copy: {s}"
+        );
         if args.contains(&"--lockstep") {
             let join_log = hosts.b.log("join");
             assert!(join_log.contains("in lock-step"), "{join_log}");
@@ -715,6 +747,7 @@ fn a_killed_bridge_is_restarted_by_its_supervisor_and_the_run_completes() {
         7,
         &["--algo", "a2c", "--actors", "2", "--episodes", "400"],
         "1",
+        None,
     );
     wait_for_episodes(&dir_a, 40);
     // SIGKILL the actor host's bridge (the join's child), as a crash would.

@@ -35,6 +35,8 @@ pub struct Host {
     holder: Child,
     children: Vec<(String, Child)>,
     logs: PathBuf,
+    /// Variables set in the environment of every process [`Host::spawn`] starts.
+    env: Vec<(String, String)>,
 }
 
 impl Host {
@@ -45,6 +47,11 @@ impl Host {
             .args(["--mount", "--net", "--"])
             .arg(program);
         cmd
+    }
+
+    /// Sets `key=value` in the environment of the processes started on this host from now on.
+    pub fn set_env(&mut self, key: &str, value: &str) {
+        self.env.push((key.to_owned(), value.to_owned()));
     }
 
     /// Starts `program args` on this host as `name`, its output in `LOGS/<name>.log`.
@@ -62,6 +69,7 @@ impl Host {
             .enter(program)
             .args(args)
             .env("RUST_LOG", log_level)
+            .envs(self.env.iter().map(|(k, v)| (k, v)))
             .stdin(Stdio::null())
             .stdout(log.try_clone()?)
             .stderr(log)
@@ -242,6 +250,7 @@ fn host(netns: &str, device: &str, address: String, logs: PathBuf) -> anyhow::Re
         address,
         holder,
         children: Vec::new(),
+        env: Vec::new(),
         logs,
     };
     // Ready once its shared memory is its own.

@@ -179,13 +179,56 @@ struct Proxy {
     node: Option<names::RoleNode>,
 }
 
+/// Fault injection, for the tests of what makes up for lost messages: with
+/// `FULCRUM_BRIDGE_LOSE_EVERY=N` in its environment the hub drops every N-th rollout or gradient
+/// that comes up (counted as dropped), as a link torn down with messages in flight loses them.
+pub const LOSE_EVERY_VAR: &str = "FULCRUM_BRIDGE_LOSE_EVERY";
+
+/// The hub's injected losses ([`LOSE_EVERY_VAR`]): none unless asked for.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Losses {
+    every: u64,
+    seen: u64,
+}
+
+impl Losses {
+    /// The losses [`LOSE_EVERY_VAR`] asks for (a value that is not a whole number ≥ 1 is an
+    /// error naming it).
+    pub fn from_env() -> anyhow::Result<Self> {
+        let Some(value) = std::env::var_os(LOSE_EVERY_VAR) else {
+            return Ok(Self::default());
+        };
+        let every = value
+            .to_str()
+            .and_then(|v| v.parse::<u64>().ok())
+            .filter(|&n| n >= 1)
+            .with_context(|| {
+                format!("{LOSE_EVERY_VAR}={value:?} is not a whole number of 1 or more")
+            })?;
+        tracing::warn!(
+            every,
+            "{LOSE_EVERY_VAR}: this bridge drops every {every}th rollout or gradient on purpose"
+        );
+        Ok(Self { every, seen: 0 })
+    }
+
+    /// True when the message that just came up is to be dropped.
+    fn lose_this(&mut self) -> bool {
+        if self.every == 0 {
+            return false;
+        }
+        self.seen += 1;
+        self.seen.is_multiple_of(self.every)
+    }
+}
+
 /// The up thread: runs until the down thread ends the bridge.
-/// `remote` lists the actors expected from other hosts (empty: any).
+/// `remote` lists the actors expected from other hosts (empty: any); `losses` are injected.
 pub fn up(
     ctx: &RunContext,
     queue: Receiver<Inbound>,
     shared: Arc<Shared>,
-    remote: &[usize],
+    (remote, mut losses): (&[usize], Losses),
 ) -> anyhow::Result<()> {
     let run = &ctx.run;
     let config = &ctx.config;
@@ -248,6 +291,12 @@ pub fn up(
                 if k >= n_actors || (!remote.is_empty() && !remote.contains(&k)) =>
             {
                 Counters::bump(&shared.counters.rejected);
+            }
+            Inbound::Message(Parsed::Up(up @ (Up::Rollouts | Up::Gradients), _), _)
+                if losses.lose_this() =>
+            {
+                tracing::debug!(?up, "dropped on purpose ({LOSE_EVERY_VAR})");
+                Counters::bump(&shared.counters.dropped);
             }
             Inbound::Message(Parsed::Up(up, k), bytes) => {
                 let s = &shared;

@@ -175,6 +175,7 @@ pub fn run(args: &BridgeArgs, stop: StopFlag) -> anyhow::Result<()> {
     let keys = Keys::new(&ctx.run, ctx.expect.config_hash);
     let tls_dir = args.run_dir.join("tls");
     let connect_timeout = Duration::from_secs_f64(args.connect_timeout);
+    let losses = hub::Losses::from_env()?;
     let (side, security) = match (&args.listen, &args.connect) {
         (Some(at), None) => {
             if at.is_unspecified() {
@@ -313,7 +314,7 @@ pub fn run(args: &BridgeArgs, stop: StopFlag) -> anyhow::Result<()> {
             let ctx = &ctx;
             s.spawn(move || {
                 let r = match side {
-                    Side::Hub(_) => hub::up(ctx, rx, shared.clone(), &args.remote_actors),
+                    Side::Hub(_) => hub::up(ctx, rx, shared.clone(), (&args.remote_actors, losses)),
                     Side::Spoke(_) => spoke::down(ctx, rx, shared.clone(), connect_timeout),
                 };
                 shared.finish();

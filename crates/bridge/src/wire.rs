@@ -52,6 +52,7 @@ mod tests {
             config_hash: 0x1234_5678_9abc_def0,
             params_version: 7,
             seq: 3,
+            incarnation: 1,
             actor_idx: 1,
             n_envs: 2,
             n_records: 3,

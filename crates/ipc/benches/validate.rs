@@ -31,6 +31,7 @@ fn rollout_validation(c: &mut Criterion) {
             config_hash: 7,
             params_version: 0,
             seq: 0,
+            incarnation: 1,
             actor_idx: 0,
             n_envs: 1,
             n_records: n as u32,

@@ -27,6 +27,8 @@ pub struct GradientHeader {
     pub params_version: u64,
     /// Per-actor sequence number.
     pub seq: u64,
+    /// The sending actor process: with `seq`, what tells a copy sent again from a new message.
+    pub incarnation: u64,
     /// Number of f32 that follow.
     pub n_params: u64,
     /// Sending actor.

@@ -101,6 +101,9 @@ pub struct SampleResponseHeader {
     pub episode_end_rollouts: u64,
     /// Params version of the newest rollout inserted.
     pub params_version: u64,
+    /// Rollouts this server never got: numbers an actor process skipped (a message lost on its
+    /// way, between two that arrived). The learner counts them as consumed.
+    pub rollouts_skipped: u64,
     /// Which server answered (each replay-server process draws one when it starts; the counters
     /// above are its own).
     pub server_id: u64,
@@ -637,6 +640,7 @@ mod tests {
             rollouts: 5,
             episode_end_rollouts: 5,
             params_version: 2,
+            rollouts_skipped: 0,
             server_id: 1,
             status: SampleStatus::Batch as u32,
             n_records: records.len() as u32,

@@ -59,6 +59,9 @@ pub struct RolloutHeader {
     pub params_version: u64,
     /// Per-actor sequence number of this rollout.
     pub seq: u64,
+    /// The sending actor process (a restarted actor is another one, and numbers its messages
+    /// from where the acks are): with `seq`, what tells a copy sent again from a new message.
+    pub incarnation: u64,
     /// Sending actor.
     pub actor_idx: u32,
     /// Envs per time step (records are time-major).
@@ -391,6 +394,7 @@ mod tests {
             config_hash: 5,
             params_version: 3,
             seq,
+            incarnation: 1,
             actor_idx: actor,
             n_envs: 2,
             n_records: 0,

@@ -13,7 +13,10 @@
 //! - [`TargetCopies`]: the learner steps at which the target network is copied (once per round
 //!   that ended episodes, when the steps its data allows are done, as `rl::local` copies);
 //! - [`Publication`]: when the learner publishes params (every few steps while it catches up,
-//!   whenever it is caught up, and in lock-step whenever the ack moves).
+//!   whenever it is caught up, and in lock-step whenever the ack moves);
+//! - [`Arrivals`]: which of an actor's messages reached the receiver — a copy of one it has is
+//!   dropped, and the numbers skipped (messages lost on their way) count as consumed, so no
+//!   actor waits for an ack that cannot come.
 
 use std::collections::VecDeque;
 
@@ -199,9 +202,107 @@ impl Publication {
     }
 }
 
+/// What a receiver makes of an actor's message.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Arrival {
+    /// A message it did not have; `skipped` of the process's numbers before it never came.
+    New {
+        /// Messages of this actor process lost on their way.
+        skipped: u64,
+    },
+    /// A copy of a message it has (an actor sends its last message again when the ack it waits
+    /// for does not come): dropped.
+    Copy,
+}
+
+/// The messages each actor process has delivered to one receiver (the learner, or the replay
+/// server), by their numbers.
+///
+/// An actor process numbers its messages one after another from where it starts (a new process
+/// starts from the acks, so its first number is not known in advance); they arrive in order (one
+/// iceoryx2 sender, or one Zenoh publisher, per actor), or not at all: a bridge that died with
+/// them, or a reader whose buffer was full. So a number below the next one expected is a copy,
+/// and a gap is that many messages lost. An actor that waits for an ack sends its last message
+/// again after a while ([`Arrival::Copy`] if it had arrived): with the gaps credited, every loss
+/// is made up for — in lock-step, where only the last message can be in flight, by the copy
+/// itself, so the order of `rl::local` holds.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Arrivals {
+    /// Per actor: the process and the number of the last message taken.
+    last: Vec<Option<(u64, u64)>>,
+    skipped: u64,
+    copies: u64,
+}
+
+impl Arrivals {
+    /// Nothing received from `n_actors` actors yet.
+    pub fn new(n_actors: usize) -> Self {
+        Self {
+            last: vec![None; n_actors],
+            skipped: 0,
+            copies: 0,
+        }
+    }
+
+    /// Message `seq` of actor `actor`'s process `incarnation` arrived (`actor` is in range: the
+    /// channel's check has seen to it).
+    pub fn take(&mut self, actor: usize, incarnation: u64, seq: u64) -> Arrival {
+        let arrival = match self.last[actor] {
+            Some((process, last)) if process == incarnation => {
+                if seq <= last {
+                    self.copies += 1;
+                    return Arrival::Copy;
+                }
+                Arrival::New {
+                    skipped: seq - last - 1,
+                }
+            }
+            // The first message of a process (a new one numbers from where the acks are).
+            _ => Arrival::New { skipped: 0 },
+        };
+        if let Arrival::New { skipped } = arrival {
+            self.skipped += skipped;
+        }
+        self.last[actor] = Some((incarnation, seq));
+        arrival
+    }
+
+    /// Messages lost on their way so far (numbers skipped).
+    pub fn skipped(&self) -> u64 {
+        self.skipped
+    }
+
+    /// Copies dropped so far.
+    pub fn copies(&self) -> u64 {
+        self.copies
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn arrivals_drop_copies_and_count_gaps_per_actor_process() {
+        let mut a = Arrivals::new(2);
+        let new = |skipped| Arrival::New { skipped };
+        // Actor 0's process 7 starts at 3 (its acks were there); actor 1's process 9 at 0.
+        assert_eq!(a.take(0, 7, 3), new(0));
+        assert_eq!(a.take(1, 9, 0), new(0));
+        assert_eq!(a.take(0, 7, 4), new(0));
+        // Message 4 again (its ack stalled): a copy.
+        assert_eq!(a.take(0, 7, 4), Arrival::Copy);
+        assert_eq!(a.take(0, 7, 2), Arrival::Copy, "an older one too");
+        // Actor 1's messages 1 and 2 were lost.
+        assert_eq!(a.take(1, 9, 3), new(2));
+        assert_eq!((a.skipped(), a.copies()), (2, 2));
+        // Actor 0 restarted: its new process numbers from the acks again, lower than before.
+        assert_eq!(a.take(0, 8, 1), new(0));
+        assert_eq!(a.take(0, 8, 2), new(0));
+        assert_eq!(a.take(0, 8, 4), new(1));
+        assert_eq!(a.take(1, 9, 4), new(0));
+        assert_eq!((a.skipped(), a.copies()), (3, 2));
+    }
 
     #[test]
     fn lockstep_turns_are_round_robin() {

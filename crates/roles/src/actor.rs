@@ -9,7 +9,9 @@
 //! actors may run ahead of the learner by a few messages ([`rl::pacing::needed_ack`]); in
 //! lock-step they wait for their turn, which reproduces `rl::local` exactly. An actor never
 //! blocks on a dead peer: every wait has a timeout, a learner that never appears or disappears
-//! ends the actor with an error naming the run.
+//! ends the actor with an error naming the run. Nor on a lost message: a wait that lasts
+//! [`RESEND_AFTER`] sends the last message again ([`rl::pacing::Arrivals`] on the other side drops
+//! a copy of one it has).
 
 use anyhow::{Context, bail};
 use ipc::cleanup;
@@ -41,7 +43,7 @@ pub struct ActorReport {
     pub undelivered: u64,
     /// Params messages rejected.
     pub rejected: u64,
-    /// Messages sent again because the next params did not come (the barrier).
+    /// Messages sent again because the ack (or, at the barrier, the next params) did not come.
     pub resent: u64,
 }
 
@@ -169,10 +171,40 @@ impl<'a> Link<'a> {
         self.wait_until_resending(ready, &mut |_| Ok(()))
     }
 
+    /// [`Link::wait_until`] after sending `last` (none before the first message): whenever
+    /// [`RESEND_AFTER`] passes with the wait not over, `last` is sent again (counted in
+    /// `report.resent`). A message lost on its way — a bridge to another host that died with it,
+    /// a reader whose buffer was full — would otherwise leave the ack (or the barrier's next
+    /// params) waiting for ever; the receiver drops a copy of one it has.
+    fn wait_after<M: Sent>(
+        &mut self,
+        ready: impl Fn(&Self) -> bool,
+        (last, out): (Option<&M>, &M::Out),
+        report: &mut ActorReport,
+    ) -> anyhow::Result<bool> {
+        let mut copies = 0u64;
+        let done = self.wait_until_resending(ready, &mut |link| {
+            let Some(message) = last else {
+                return Ok(());
+            };
+            copies += 1;
+            if copies == 1 {
+                tracing::warn!(
+                    actor = link.actor_idx,
+                    seq = message.seq(),
+                    "no answer {:.0} s after message {}: sending it again",
+                    RESEND_AFTER.as_secs_f64(),
+                    message.seq()
+                );
+            }
+            message.send(link, out, &mut ActorReport::default())
+        })?;
+        report.resent += copies;
+        Ok(done)
+    }
+
     /// [`Link::wait_until`], calling `resend(self)` whenever [`RESEND_AFTER`] passes with the
-    /// wait not over: a message lost on its way (a bridge to another host that died with it) is
-    /// sent again, and the learner, which takes one message per actor and round, drops a copy
-    /// that arrives after all.
+    /// wait not over.
     fn wait_until_resending(
         &mut self,
         ready: impl Fn(&Self) -> bool,
@@ -249,9 +281,9 @@ impl<'a> Link<'a> {
     }
 }
 
-/// How long an actor at the barrier waits for the next params before it sends its message again.
-/// A round takes milliseconds; a second without one means the message was lost or the learner
-/// is gone (which the wait finds out on its own).
+/// How long an actor waits for its ack (at the barrier: the next params) before it sends its last
+/// message again. Acks come within milliseconds; a second without one means the message was
+/// lost or the learner is gone (which the wait finds out on its own).
 const RESEND_AFTER: std::time::Duration = std::time::Duration::from_secs(1);
 
 /// Counts sends that reached nobody (warning on the first).
@@ -314,33 +346,90 @@ pub fn run(ctx: &RunContext, actor_idx: usize, opts: &RoleOptions) -> anyhow::Re
     Ok(report)
 }
 
-/// Sends the episodes that ended in rollout `seq`, then the rollout (acted on `params_version`;
-/// the actor had taken `env_steps` steps).
-fn send_rollout(
-    link: &Link,
-    out: &RolloutSender,
-    finished: &[EpisodeStats],
-    transitions: &[Transition],
-    (seq, params_version, env_steps): (u64, u64, u64),
+/// A message an actor sent, kept until the next so that it can be sent again.
+trait Sent {
+    /// The sender it goes out on.
+    type Out;
+    /// Its number.
+    fn seq(&self) -> u64;
+    /// Sends the episodes that ended in it, then the message.
+    fn send(&self, link: &Link, out: &Self::Out, report: &mut ActorReport) -> anyhow::Result<()>;
+}
+
+/// A rollout: its episodes, records and numbers.
+struct SentRollout {
+    /// The episodes that ended in it.
+    finished: Vec<EpisodeStats>,
+    /// Its records.
+    transitions: Vec<Transition>,
+    /// (seq, params version acted on, the actor's env steps then).
+    numbers: (u64, u64, u64),
     layout: Layout,
-    report: &mut ActorReport,
-) -> anyhow::Result<()> {
-    link.send_episodes(finished, seq, env_steps)?;
-    let header = RolloutHeader {
-        config_hash: link.ctx.expect.config_hash,
-        params_version,
-        seq,
-        actor_idx: link.actor_idx as u32,
-        n_envs: link.ctx.config.envs_per_actor as u32,
-        n_records: 0,
-        layout: layout as u32,
-    };
-    let reached = out.send(header, transitions.len(), |i| {
-        wire::to_record(&transitions[i])
-    })?;
-    count_delivery(report, reached, link.actor_idx, "rollout");
-    report.env_steps = env_steps;
-    Ok(())
+}
+
+impl Sent for SentRollout {
+    type Out = RolloutSender;
+
+    fn seq(&self) -> u64 {
+        self.numbers.0
+    }
+
+    fn send(
+        &self,
+        link: &Link,
+        out: &RolloutSender,
+        report: &mut ActorReport,
+    ) -> anyhow::Result<()> {
+        let (seq, params_version, env_steps) = self.numbers;
+        link.send_episodes(&self.finished, seq, env_steps)?;
+        let header = RolloutHeader {
+            config_hash: link.ctx.expect.config_hash,
+            params_version,
+            seq,
+            incarnation: link.incarnation,
+            actor_idx: link.actor_idx as u32,
+            n_envs: link.ctx.config.envs_per_actor as u32,
+            n_records: 0,
+            layout: self.layout as u32,
+        };
+        let transitions = &self.transitions;
+        let reached = out.send(header, transitions.len(), |i| {
+            wire::to_record(&transitions[i])
+        })?;
+        count_delivery(report, reached, link.actor_idx, "rollout");
+        report.env_steps = env_steps;
+        Ok(())
+    }
+}
+
+/// An A3C gradient: its episodes, header and values.
+struct SentGradient {
+    finished: Vec<EpisodeStats>,
+    header: GradientHeader,
+    grads: Vec<f32>,
+    /// The actor's env steps when it was sent.
+    env_steps: u64,
+}
+
+impl Sent for SentGradient {
+    type Out = gradients::GradientSender;
+
+    fn seq(&self) -> u64 {
+        self.header.seq
+    }
+
+    fn send(
+        &self,
+        link: &Link,
+        out: &gradients::GradientSender,
+        report: &mut ActorReport,
+    ) -> anyhow::Result<()> {
+        link.send_episodes(&self.finished, self.header.seq, self.env_steps)?;
+        let reached = out.send_slice(self.header, &self.grads)?;
+        count_delivery(report, reached, link.actor_idx, "gradient");
+        report.env_steps = self.env_steps;
+        Ok(())
+    }
 }
 
 /// The number of an actor's first message, for its pacing: the round the learner's acks have
@@ -369,31 +458,31 @@ fn run_value(link: &mut Link, report: &mut ActorReport) -> anyhow::Result<()> {
     };
     let mut actor = ValueActor::in_life(config, link.actor_idx, &link.params, link.life);
     actor.set_params(&link.params, link.version);
-    let (mut transitions, mut finished) = (Vec::<Transition>::new(), Vec::new());
+    let mut last: Option<SentRollout> = None;
     let slack = dqn_slack_rollouts(config, link.opts.lockstep);
     for seq in first_turn(link, n_actors).. {
         let need = needed_ack(seq, link.actor_idx, n_actors, slack);
-        if !link.wait_until(|l| l.acked >= need)? {
+        if !link.wait_after(|l| l.acked >= need, (last.as_ref(), &rollouts_out), report)? {
             break;
         }
         if link.version != actor.params_version() {
             actor.set_params(&link.params, link.version);
         }
-        for _ in 0..config.dqn.rollout_len {
-            actor.step(&mut transitions, &mut finished);
-        }
-        let sent = (seq, actor.params_version(), actor.env_steps());
-        send_rollout(
-            link,
-            &rollouts_out,
-            &finished,
-            &transitions,
-            sent,
+        // The last rollout is no longer needed: a later one shows the receiver any loss.
+        let mut rollout = last.take().unwrap_or(SentRollout {
+            finished: Vec::new(),
+            transitions: Vec::new(),
+            numbers: (0, 0, 0),
             layout,
-            report,
-        )?;
-        transitions.clear();
-        finished.clear();
+        });
+        rollout.transitions.clear();
+        rollout.finished.clear();
+        for _ in 0..config.dqn.rollout_len {
+            actor.step(&mut rollout.transitions, &mut rollout.finished);
+        }
+        rollout.numbers = (seq, actor.params_version(), actor.env_steps());
+        rollout.send(link, &rollouts_out, report)?;
+        last = Some(rollout);
     }
     Ok(())
 }
@@ -405,31 +494,42 @@ fn run_a3c(link: &mut Link, report: &mut ActorReport) -> anyhow::Result<()> {
     let gradients_out = gradients::sender(&link.node, &ctx.run, &ctx.expect, n_actors)?;
     let mut actor = PolicyActor::in_life(config, link.actor_idx, &link.params, link.life);
     let mut pw = PgWorkspace::new(config);
-    let mut grads = vec![0.0f32; ctx.expect.n_params];
-    let mut finished = Vec::new();
+    let mut last: Option<SentGradient> = None;
     let slack = a3c_slack_rounds(link.opts.lockstep);
     for seq in first_turn(link, n_actors).. {
         let need = needed_ack(seq, link.actor_idx, n_actors, slack);
-        if !link.wait_until(|l| l.acked >= need)? {
+        if !link.wait_after(|l| l.acked >= need, (last.as_ref(), &gradients_out), report)? {
             break;
         }
         // As in rl::local: the latest params before every rollout.
         actor.set_params(&link.params, link.version);
+        let mut sent = last.take().unwrap_or_else(|| SentGradient {
+            finished: Vec::new(),
+            header: GradientHeader::default(),
+            grads: vec![0.0f32; ctx.expect.n_params],
+            env_steps: 0,
+        });
+        sent.finished.clear();
         let rollout = collect_rollout(
             &mut actor,
             link.actor_idx,
             config.pg.rollout_len,
-            &mut finished,
+            &mut sent.finished,
         );
-        let stats =
-            pg::actor_critic_gradient(config, &mut pw, actor.params(), &[&rollout], &mut grads);
-        link.send_episodes(&finished, seq, actor.env_steps())?;
-        let header = GradientHeader {
+        let stats = pg::actor_critic_gradient(
+            config,
+            &mut pw,
+            actor.params(),
+            &[&rollout],
+            &mut sent.grads,
+        );
+        sent.header = GradientHeader {
             config_hash: ctx.expect.config_hash,
             layout_hash: ctx.expect.layout_hash,
             params_version: rollout.params_version,
             seq,
-            n_params: grads.len() as u64,
+            incarnation: link.incarnation,
+            n_params: sent.grads.len() as u64,
             actor_idx: link.actor_idx as u32,
             n_transitions: rollout.transitions.len() as u32,
             policy_loss: stats.policy_loss,
@@ -437,10 +537,9 @@ fn run_a3c(link: &mut Link, report: &mut ActorReport) -> anyhow::Result<()> {
             entropy: stats.entropy,
             reserved: 0,
         };
-        let reached = gradients_out.send_slice(header, &grads)?;
-        count_delivery(report, reached, link.actor_idx, "gradient");
-        report.env_steps = actor.env_steps();
-        finished.clear();
+        sent.env_steps = actor.env_steps();
+        sent.send(link, &gradients_out, report)?;
+        last = Some(sent);
     }
     Ok(())
 }
@@ -453,17 +552,6 @@ pub fn max_synchronous_records(config: &rl::Config) -> usize {
         _ if config.pg.rollout_len == 0 => longest * config.envs_per_actor,
         _ => config.pg.rollout_len * config.envs_per_actor,
     }
-}
-
-/// A message an actor at the barrier sent: what it takes to send it again.
-struct SentMessage {
-    /// The episodes that ended in it.
-    finished: Vec<EpisodeStats>,
-    /// Its records.
-    transitions: Vec<Transition>,
-    /// (seq, params version, env steps).
-    numbers: (u64, u64, u64),
-    layout: Layout,
 }
 
 /// A2C and REINFORCE: one message per params version, then wait for the next version.
@@ -481,45 +569,12 @@ fn run_synchronous(link: &mut Link, report: &mut ActorReport) -> anyhow::Result<
     let mut collector = EpisodeCollector::new(actor.n_envs());
     let mut finished = Vec::new();
     let mut next_version = 0;
-    // The last message sent, sent again while the next params do not come.
-    let mut last: Option<SentMessage> = None;
+    let mut last: Option<SentRollout> = None;
     for seq in 0.. {
-        let mut resends = 0u64;
-        let mut resend = |link: &Link| -> anyhow::Result<()> {
-            if let Some(SentMessage {
-                finished,
-                transitions,
-                numbers: sent,
-                layout,
-            }) = &last
-            {
-                resends += 1;
-                if resends == 1 {
-                    tracing::warn!(
-                        actor = link.actor_idx,
-                        seq = sent.0,
-                        "no new params {:.0} s after message {}: sending it again",
-                        RESEND_AFTER.as_secs_f64(),
-                        sent.0
-                    );
-                }
-                let mut ignored = ActorReport::default();
-                send_rollout(
-                    link,
-                    &rollouts_out,
-                    finished,
-                    transitions,
-                    *sent,
-                    *layout,
-                    &mut ignored,
-                )?;
-            }
-            Ok(())
-        };
-        if !link.wait_until_resending(|l| l.version >= next_version, &mut resend)? {
+        let ready = |l: &Link| l.version >= next_version;
+        if !link.wait_after(ready, (last.as_ref(), &rollouts_out), report)? {
             break;
         }
-        report.resent += resends;
         actor.set_params(&link.params, link.version);
         let (transitions, layout) = if config.algo == Algo::Reinforce {
             let episodes = collect_episodes(
@@ -538,22 +593,14 @@ fn run_synchronous(link: &mut Link, report: &mut ActorReport) -> anyhow::Result<
             );
             (rollout.transitions, Layout::TimeMajor)
         };
-        let sent = (seq, actor.params_version(), actor.env_steps());
-        send_rollout(
-            link,
-            &rollouts_out,
-            &finished,
-            &transitions,
-            sent,
-            layout,
-            report,
-        )?;
-        last = Some(SentMessage {
+        let message = SentRollout {
             finished: std::mem::take(&mut finished),
             transitions,
-            numbers: sent,
+            numbers: (seq, actor.params_version(), actor.env_steps()),
             layout,
-        });
+        };
+        message.send(link, &rollouts_out, report)?;
+        last = Some(message);
         next_version = actor.params_version() + 1;
     }
     Ok(())

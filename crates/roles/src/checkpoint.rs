@@ -25,8 +25,9 @@ use crate::run_dir::write_atomic;
 /// The first bytes of every checkpoint file.
 pub const MAGIC: &[u8; 8] = b"FULCRUMC";
 /// Version of the checkpoint format written by this build.
-/// (2: the run's early end, `--until-solved` and `--stop-on-eval`, which a resume keeps.)
-pub const FORMAT_VERSION: u32 = 2;
+/// (2: the run's early end, `--until-solved` and `--stop-on-eval`, which a resume keeps; 3: the
+/// actors' messages lost on their way.)
+pub const FORMAT_VERSION: u32 = 3;
 
 /// The learner's state at one learner step.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -53,6 +54,8 @@ pub struct Checkpoint {
     pub actor_restarts: u64,
     /// Replay servers that replaced a dead one so far.
     pub replay_server_restarts: u64,
+    /// Actors' messages lost on their way so far (counted as consumed).
+    pub messages_lost: u64,
     /// Sum and count of the policy lags of the learner steps so far (the summary's mean).
     pub policy_lag: (f64, u64),
     /// ε of the run's schedule at this point (DQN family; informative).
@@ -225,6 +228,7 @@ mod tests {
             rejected_messages: 2,
             actor_restarts: 3,
             replay_server_restarts: 1,
+            messages_lost: 5,
             policy_lag: (10.0, 4),
             epsilon: algo.is_value_based().then_some(0.05),
             target: algo.is_value_based().then(|| params.clone()),

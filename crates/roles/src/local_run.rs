@@ -28,7 +28,7 @@ impl Observer for FileObserver<'_> {
 
     fn learner(&mut self, record: &LearnerRecord) {
         self.log.policy_lag(record.policy_lag);
-        if let Err(e) = self.log.learner(record, 0, 0)
+        if let Err(e) = self.log.learner(record, 0, 0, 0)
             && self.error.is_none()
         {
             self.error = Some(e);
@@ -94,6 +94,7 @@ pub fn run(
             rejected_messages: 0,
             actor_restarts: 0,
             replay_server_restarts: 0,
+            messages_lost: 0,
             resumes: 0,
         },
     )

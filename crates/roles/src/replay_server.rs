@@ -6,6 +6,10 @@
 //! drawn only while the rate limiter allows another learner step, otherwise the answer is
 //! "limited" with the server's counters, and every insert wakes the learner to ask again.
 //!
+//! A rollout that arrives twice (its actor sent it again when its ack stalled) is inserted once;
+//! the numbers an actor skipped (rollouts lost on their way) are counted in every answer, and the
+//! learner counts them as consumed.
+//!
 //! The server's counters (inserts, rollouts, the learner steps a request names) start at zero
 //! with each server: a resumed run starts a new table, and its learner asks with the steps it
 //! took since it started.
@@ -20,6 +24,7 @@ use ipc::replay::{ReplayLimits, ReplayServerPort, Request, SampleResponseHeader,
 use ipc::rollouts::RolloutReceiver;
 use ipc::wake::Inbox;
 use rl::Transition;
+use rl::pacing::{Arrival, Arrivals};
 use rl::replay::{Prioritization, RateLimiter, ReplayTable, SampleKey, SampledBatch};
 use rl::seeds::{self, Stream};
 
@@ -34,6 +39,10 @@ pub struct ReplayReport {
     pub inserted: u64,
     /// Rollouts inserted.
     pub rollouts: u64,
+    /// Rollouts that never came (numbers their actors skipped).
+    pub skipped: u64,
+    /// Copies of rollouts it had, dropped.
+    pub copies: u64,
     /// Batches served.
     pub batches: u64,
     /// Messages rejected.
@@ -85,6 +94,8 @@ pub fn run(ctx: &RunContext, opts: &RoleOptions) -> anyhow::Result<ReplayReport>
     tracing::info!(
         inserted = report.inserted,
         rollouts = report.rollouts,
+        skipped = report.skipped,
+        copies = report.copies,
         batches = report.batches,
         rejected = report.rejected,
         "replay server finished"
@@ -116,6 +127,8 @@ struct ReplayServer<'a> {
     generation: Option<u64>,
     /// A request waiting for the priority updates it follows.
     waiting: Option<Request>,
+    /// Which of each actor's rollouts have come.
+    seen: Arrivals,
     /// Rollouts received (params version, transitions), waiting to be inserted.
     arrivals: VecDeque<(u64, Vec<Transition>)>,
     /// Transition buffers of inserted rollouts, for reuse.
@@ -171,6 +184,7 @@ impl<'a> ReplayServer<'a> {
             priorities_applied: None,
             generation: None,
             waiting: None,
+            seen: Arrivals::new(n_actors),
             arrivals: VecDeque::new(),
             spare: Vec::new(),
             learner: Patience::new("replay server", "a live learner", opts.connect_timeout),
@@ -190,9 +204,12 @@ impl<'a> ReplayServer<'a> {
 
     /// Takes the rollouts that arrived (into the queue) and applies the priority updates.
     fn receive(&mut self) -> anyhow::Result<()> {
-        let (arrivals, spare) = (&mut self.arrivals, &mut self.spare);
+        let (arrivals, spare, seen) = (&mut self.arrivals, &mut self.spare, &mut self.seen);
         let obs_dim = self.ctx.config.env.obs_dim();
         self.rollouts_in.drain(|h, records, _| {
+            if seen.take(h.actor_idx as usize, h.incarnation, h.seq) == Arrival::Copy {
+                return;
+            }
             let mut buffer = spare.pop().unwrap_or_default();
             buffer.clear();
             buffer.extend(records.iter().map(|r| wire::from_record(r, obs_dim)));
@@ -283,6 +300,7 @@ impl<'a> ReplayServer<'a> {
                 inserted: self.table.inserted(),
                 rollouts: self.report.rollouts,
                 episode_end_rollouts: self.episode_end_rollouts,
+                rollouts_skipped: self.seen.skipped(),
                 params_version: self.newest_version,
                 server_id: self.server_id,
                 status: SampleStatus::Limited as u32,
@@ -360,6 +378,8 @@ impl<'a> ReplayServer<'a> {
     /// What the server did, with the messages its ports rejected.
     fn finish(mut self) -> ReplayReport {
         self.report.rejected = self.rollouts_in.rejected().total() + self.port.rejected().total();
+        self.report.skipped = self.seen.skipped();
+        self.report.copies = self.seen.copies();
         self.report
     }
 }

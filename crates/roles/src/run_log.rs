@@ -112,6 +112,8 @@ pub struct Ending {
     pub actor_restarts: u64,
     /// Replay server restarts seen.
     pub replay_server_restarts: u64,
+    /// Actors' messages lost on their way (counted as consumed).
+    pub messages_lost: u64,
     /// Times the run was resumed.
     pub resumes: u64,
 }
@@ -414,6 +416,7 @@ impl<'a> RunLog<'a> {
         record: &LearnerRecord,
         rejected_messages: u64,
         actor_restarts: u64,
+        messages_lost: u64,
     ) -> anyhow::Result<()> {
         let wall_s = self.wall_s().max(1e-9);
         let line = LearnerLine {
@@ -422,6 +425,7 @@ impl<'a> RunLog<'a> {
             learner_steps_per_s: record.learner_steps as f64 / wall_s,
             rejected_messages,
             actor_restarts,
+            messages_lost,
             wall_s,
             across_hosts: self.across_hosts.get(false),
         };
@@ -496,6 +500,7 @@ impl<'a> RunLog<'a> {
             rejected_messages: end.rejected_messages,
             actor_restarts: end.actor_restarts,
             replay_server_restarts: end.replay_server_restarts,
+            messages_lost: end.messages_lost,
             resumes: end.resumes,
             stopped_early: end.stopped_early,
             config_hash: format!("{:016x}", config.config_hash()),

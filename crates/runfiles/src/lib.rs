@@ -121,6 +121,9 @@ pub struct LearnerLine {
     pub rejected_messages: u64,
     /// Actor processes that replaced a dead one so far (distributed backend).
     pub actor_restarts: u64,
+    /// Actors' messages lost on their way so far (distributed backend; see the summary's).
+    #[serde(default)]
+    pub messages_lost: u64,
     /// Seconds since the start.
     pub wall_s: f64,
     /// A run across hosts: what the bridge counted so far.
@@ -217,6 +220,12 @@ pub struct Summary {
     /// Replay servers that replaced a dead one (distributed backend, DQN family).
     #[serde(default)]
     pub replay_server_restarts: u64,
+    /// Actors' messages that never reached the learner or the replay server (a bridge to
+    /// another host that died with them, a reader's full buffer), counted as consumed so no
+    /// actor waited for them (distributed backend, DQN family and A3C; a lost A2C or REINFORCE
+    /// message is sent again instead).
+    #[serde(default)]
+    pub messages_lost: u64,
     /// Times the run was resumed from its checkpoint (`--resume`, or the launcher after its
     /// learner was killed).
     #[serde(default)]

@@ -249,6 +249,7 @@ pub fn actor(args: &PeerArgs) -> anyhow::Result<()> {
                 config_hash: ctx.expect.config_hash,
                 params_version: seen,
                 seq: 0,
+                incarnation: 1,
                 actor_idx: k as u32,
                 n_envs: ctx.config.envs_per_actor as u32,
                 n_records: 0,

@@ -1,7 +1,10 @@
 //! A3C's learner loop: applies each actor's gradient as it arrives (asynchronous), publishes
 //! params after each drain, and logs a gradient's episodes once it is applied, as `rl::local`.
+//! A copy of a gradient it applied (sent again when its ack stalled) is dropped; one that never
+//! came (a number its actor skipped) is counted as consumed in the ack.
 
 use ipc::gradients;
+use rl::pacing::{Arrival, Arrivals};
 use rl::record::{LearnerRecord, PG_LOG_EVERY};
 
 use super::Trained;
@@ -25,10 +28,14 @@ pub(super) fn train(hub: &mut Hub) -> anyhow::Result<Trained> {
     let mut env_steps = hub.base.env_steps;
     hub.offer_checkpoint(&state(&params, &adam, (version, env_steps, 0)));
     hub.publish(&params, version, 0, env_steps)?;
+    let mut seen = Arrivals::new(config.actors);
     loop {
         let mut records = Vec::new();
         let mut applied_seqs = Vec::new();
-        let applied = gradients_in.drain(|h, grads, ()| {
+        let taken = gradients_in.drain(|h, grads, ()| {
+            if seen.take(h.actor_idx as usize, h.incarnation, h.seq) == Arrival::Copy {
+                return;
+            }
             let lag = version.saturating_sub(h.params_version) as f64;
             adam.step(&mut params, grads);
             version += 1;
@@ -46,10 +53,16 @@ pub(super) fn train(hub: &mut Hub) -> anyhow::Result<Trained> {
                 });
             }
         })?;
-        if applied > 0 {
+        let applied = applied_seqs.len();
+        if taken > 0 {
             hub.heard_from_actors();
-            // Every gradient taken is consumed: that is the actors' ack.
-            hub.publish(&params, version, version - base_steps, env_steps)?;
+        }
+        if applied > 0 {
+            // Every gradient applied, and every one lost on its way, is consumed: that is the
+            // actors' ack.
+            hub.lost_on_the_way(seen.skipped());
+            let acked = version - base_steps + seen.skipped();
+            hub.publish(&params, version, acked, env_steps)?;
             let rejected = gradients_in.rejected().total();
             hub.checkpoint_if_due(version, || {
                 state(&params, &adam, (version, env_steps, rejected))
@@ -68,7 +81,7 @@ pub(super) fn train(hub: &mut Hub) -> anyhow::Result<Trained> {
         if hub.done()? {
             break;
         }
-        if applied == 0 {
+        if taken == 0 {
             hub.wait()?;
         }
     }

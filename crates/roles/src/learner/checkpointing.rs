@@ -31,6 +31,8 @@ pub(super) struct Base {
     /// Times the run had been resumed before this learner.
     pub generation: u64,
     pub rejected: u64,
+    /// Actors' messages lost on their way before this learner.
+    pub messages_lost: u64,
 }
 
 /// A family's state for a checkpoint.
@@ -110,6 +112,7 @@ impl Hub<'_, '_> {
             rejected_messages: self.rejected() + state.rejected,
             actor_restarts: self.actor_restarts(),
             replay_server_restarts: self.replay_server_restarts,
+            messages_lost: self.messages_lost(),
             policy_lag: self.log.policy_lag_totals(),
             epsilon: state.epsilon,
             params: state.params.to_vec(),
@@ -202,6 +205,7 @@ pub(super) fn open_logs<'p>(
             .max(last.as_ref().map_or(0, |e| e.record.env_steps)),
         generation: cp.resumes + 1,
         rejected: cp.rejected_messages,
+        messages_lost: cp.messages_lost,
     };
     tracing::info!(
         learner_steps = base.learner_steps,

@@ -37,6 +37,8 @@ pub(super) struct Hub<'a, 'p> {
     ledger: EpisodeLedger,
     /// Replay servers that replaced a dead one (in the whole run).
     pub replay_server_restarts: u64,
+    /// Actors' messages lost on their way since this learner started (counted as consumed).
+    lost_here: u64,
     stop_requested: bool,
     pub write_error: Option<anyhow::Error>,
     /// Where this learner took the run over.
@@ -80,6 +82,7 @@ impl<'a, 'p> Hub<'a, 'p> {
             opts,
             ledger: EpisodeLedger::new(n_actors, resumed.as_ref().map_or(0, |c| c.actor_restarts)),
             replay_server_restarts: resumed.as_ref().map_or(0, |c| c.replay_server_restarts),
+            lost_here: 0,
             stop_requested: false,
             write_error: None,
             base,
@@ -168,7 +171,12 @@ impl<'a, 'p> Hub<'a, 'p> {
     pub fn learner_record(&mut self, record: &LearnerRecord, rejected: u64) {
         self.log.policy_lag(record.policy_lag);
         if self.write_error.is_none()
-            && let Err(e) = self.log.learner(record, rejected, self.ledger.restarts())
+            && let Err(e) = self.log.learner(
+                record,
+                rejected,
+                self.ledger.restarts(),
+                self.messages_lost(),
+            )
         {
             self.write_error = Some(e);
         }
@@ -262,6 +270,24 @@ impl<'a, 'p> Hub<'a, 'p> {
             }
             std::thread::sleep(Duration::from_millis(20));
         }
+    }
+
+    /// The family's receiver has counted `lost` of the actors' messages lost on their way since
+    /// this learner started.
+    pub fn lost_on_the_way(&mut self, lost: u64) {
+        // The first, then every hundredth (a link torn down loses them in bursts).
+        if lost > self.lost_here && (self.lost_here == 0 || lost / 100 > self.lost_here / 100) {
+            tracing::warn!(
+                lost,
+                "an actor's message never came (lost on its way): counted as consumed"
+            );
+        }
+        self.lost_here = lost;
+    }
+
+    /// Actors' messages lost on their way in the run.
+    pub fn messages_lost(&self) -> u64 {
+        self.base.messages_lost + self.lost_here
     }
 
     /// Messages rejected in the run (before this learner, and by its episode and control ports).

@@ -125,6 +125,7 @@ fn learn(
         rejected_messages: rejected,
         actor_restarts: hub.actor_restarts(),
         replay_server_restarts: hub.replay_server_restarts,
+        messages_lost: hub.messages_lost(),
         resumes: hub.base.generation,
     };
     hub.log.finish(&ctx.config, &ctx.run_dir, ending)

@@ -13,6 +13,8 @@
 //! - **server epochs**: a replacement server (another id in its answers) has a new table and
 //!   counters from zero. Its limiter counts from where the learner is, and the rollouts lost
 //!   with the old one count as consumed, so no actor waits for an ack that cannot come;
+//! - **lost rollouts**: those the server never got (numbers an actor skipped, counted in its
+//!   answers) count as consumed too;
 //! - **counters**: the acks ([`ReplayAcks`]) and the target-copy schedule ([`TargetCopies`])
 //!   follow the server's counters in each answer.
 
@@ -51,6 +53,8 @@ struct ServerEpoch {
     learner_steps: u64,
     /// Acks given before this server.
     acked: u64,
+    /// Rollouts lost on their way before this server.
+    skipped: u64,
     /// Env steps of the run before this server.
     env_steps: u64,
 }
@@ -129,6 +133,7 @@ impl ReplayFeed {
                 server_id: None,
                 learner_steps: hub.base.learner_steps,
                 acked: 0,
+                skipped: 0,
                 env_steps: hub.base.env_steps,
             },
             seen: SampleResponseHeader::default(),
@@ -271,7 +276,11 @@ impl ReplayFeed {
         self.epoch = ServerEpoch {
             server_id: Some(server_id),
             learner_steps,
-            acked: self.epoch.acked + self.acks.consumed() + self.lost_with_a_server,
+            acked: self.epoch.acked
+                + self.acks.consumed()
+                + self.seen.rollouts_skipped
+                + self.lost_with_a_server,
+            skipped: self.messages_lost(),
             env_steps: self.env_steps(),
         };
         self.seen = SampleResponseHeader::default();
@@ -297,13 +306,19 @@ impl ReplayFeed {
     }
 
     /// The actors' ack once the learner has taken `learner_steps` steps: every rollout consumed
-    /// since the run started (or since this learner resumed it).
+    /// since the run started (or since this learner resumed it), the lost ones among them.
     pub fn acked(&mut self, learner_steps: u64) -> u64 {
         let steps_done = learner_steps - self.epoch.learner_steps;
         let consumed = self
             .acks
             .update(self.seen.inserted, self.seen.rollouts, steps_done);
-        self.epoch.acked + consumed
+        self.epoch.acked + consumed + self.seen.rollouts_skipped
+    }
+
+    /// Rollouts lost on their way to the servers (their numbers skipped), since this learner
+    /// started.
+    pub fn messages_lost(&self) -> u64 {
+        self.epoch.skipped + self.seen.rollouts_skipped
     }
 
     /// Env steps of the run as the servers' inserts count them.

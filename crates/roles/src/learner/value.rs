@@ -51,6 +51,7 @@ pub(super) fn train(hub: &mut Hub) -> anyhow::Result<Trained> {
         let Some(answer) = feed.next_answer(hub, learner.learner_steps(), &mut batches)? else {
             continue;
         };
+        hub.lost_on_the_way(feed.messages_lost());
         let env_steps = feed.env_steps();
         for batch in &batches[..answer.n_batches] {
             let stats = learner.step(batch);
