@@ -192,8 +192,8 @@ pub struct Losses {
 }
 
 impl Losses {
-    /// The losses [`LOSE_EVERY_VAR`] asks for (a value that is not a whole number ≥ 1 is an
-    /// error naming it).
+    /// The losses [`LOSE_EVERY_VAR`] asks for (a value that is not a whole number ≥ 2 is an
+    /// error naming it: with 1 every copy sent again would be lost too).
     pub fn from_env() -> anyhow::Result<Self> {
         let Some(value) = std::env::var_os(LOSE_EVERY_VAR) else {
             return Ok(Self::default());
@@ -201,9 +201,9 @@ impl Losses {
         let every = value
             .to_str()
             .and_then(|v| v.parse::<u64>().ok())
-            .filter(|&n| n >= 1)
+            .filter(|&n| n >= 2)
             .with_context(|| {
-                format!("{LOSE_EVERY_VAR}={value:?} is not a whole number of 1 or more")
+                format!("{LOSE_EVERY_VAR}={value:?} is not a whole number of 2 or more")
             })?;
         tracing::warn!(
             every,

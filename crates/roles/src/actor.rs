@@ -222,11 +222,13 @@ impl<'a> Link<'a> {
             if ready(self) {
                 return Ok(true);
             }
-            let woken = self.inbox.wait(POLL)?;
+            // Only right after a look at the params: a resumed learner's first params end this
+            // actor (another generation) before it could send its old message to the new one.
             if quiet_since.elapsed() > RESEND_AFTER {
                 resend(self)?;
                 quiet_since = std::time::Instant::now();
             }
+            let woken = self.inbox.wait(POLL)?;
             if woken {
                 continue;
             }
