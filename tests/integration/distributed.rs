@@ -90,6 +90,7 @@ fn every_family_learns_with_two_actor_processes() {
     for (algo, episodes_budget, floor) in [
         ("a3c", "300", 50.0),
         ("a2c", "300", 50.0),
+        ("ppo", "300", 100.0),
         ("ddqn", "150", 100.0),
         ("reinforce", "300", 50.0),
     ] {
@@ -148,8 +149,11 @@ fn every_family_learns_with_two_actor_processes() {
 #[test]
 fn synchronous_families_equal_the_local_backend_in_process_and_thread_mode() {
     let root = tempfile::tempdir().expect("tempdir");
-    let cases: [(&str, &str, &[&str]); 7] = [
+    let cases: [(&str, &str, &[&str]); 8] = [
         ("a2c", "a2c", &["--episodes", "80"]),
+        // Two actors at PPO's barrier: two batches of 256 a pass, shuffled by the learner's
+        // stream.
+        ("ppo", "ppo", &["--episodes", "60"]),
         ("reinforce", "reinforce", &["--episodes", "80"]),
         // The DQN family and A3C in lock-step: DDQN with one actor as ARCHITECTURE §5 asks, prioritized
         // replay (priority updates cross to the replay server) with two, A3C with two.

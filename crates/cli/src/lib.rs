@@ -331,7 +331,7 @@ struct TrainArgs {
     #[arg(long, value_enum, default_value_t = ModeArg::Process)]
     mode: ModeArg,
     /// Actors wait for the learner after every message, in turn: the distributed run then
-    /// equals the local backend exactly (DQN family, A3C; A2C and REINFORCE always do).
+    /// equals the local backend exactly (DQN family, A3C; A2C, REINFORCE and PPO always do).
     #[arg(long)]
     lockstep: bool,
     /// Seconds roles wait for each other before giving up.
@@ -476,7 +476,11 @@ fn parse_algos(text: &str) -> anyhow::Result<Vec<rl::Algo>> {
     text.split(',')
         .map(|name| {
             rl::Algo::parse(name.trim()).ok_or_else(|| {
-                anyhow::anyhow!("--algos: unknown algorithm {name:?} (expected all or a list of dqn, per, ddqn, d3qn, reinforce, a2c, a3c)")
+                let known: Vec<&str> = rl::Algo::ALL.iter().map(|a| a.name()).collect();
+                anyhow::anyhow!(
+                    "--algos: unknown algorithm {name:?} (expected all or a list of {})",
+                    known.join(", ")
+                )
             })
         })
         .collect()

@@ -20,6 +20,8 @@ enum HeadLoss {
     Q { loss: QLoss, weighted: bool },
     Policy { entropy_coef: f32 },
     Value { coef: f32 },
+    Surrogate { clip: f32, entropy_coef: f32 },
+    ClippedValue { coef: f32, clip: f32 },
 }
 
 struct Batch {
@@ -28,6 +30,10 @@ struct Batch {
     targets: Vec<f32>,
     weights: Vec<f32>,
     advantages: Vec<f32>,
+    /// Behaviour log-probabilities of the actions: offsets in ±0.6 until [`behaviour_near`]
+    /// puts them around the policy's own, so that ratios fall on both sides of a clip of 0.2.
+    old_log_probs: Vec<f32>,
+    old_values: Vec<f32>,
     n: usize,
 }
 
@@ -38,12 +44,16 @@ fn make_batch(rng: &mut Pcg64Mcg, n_inputs: usize, n: usize) -> Batch {
     let weights = (0..n).map(|_| 0.2 + sym(1.0).abs()).collect();
     let advantages = (0..n).map(|_| sym(2.0)).collect();
     let actions = (0..n).map(|i| (i % 2) as u32).collect();
+    let old_log_probs = (0..n).map(|_| sym(0.6)).collect();
+    let old_values = (0..n).map(|_| sym(3.0)).collect();
     Batch {
         inputs,
         actions,
         targets,
         weights,
         advantages,
+        old_log_probs,
+        old_values,
         n,
     }
 }
@@ -145,6 +155,24 @@ fn ref_loss(spec: &NetSpec, losses: &[HeadLoss], params: &[f64], batch: &Batch) 
                     let diff = out[0] - f64::from(batch.targets[i]);
                     f64::from(coef) * diff * diff
                 }
+                HeadLoss::Surrogate { clip, entropy_coef } => {
+                    let max = out.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+                    let lse = max + out.iter().map(|z| (z - max).exp()).sum::<f64>().ln();
+                    let log_pi: Vec<f64> = out.iter().map(|z| z - lse).collect();
+                    let entropy = -log_pi.iter().map(|lp| lp.exp() * lp).sum::<f64>();
+                    let ratio = (log_pi[a] - f64::from(batch.old_log_probs[i])).exp();
+                    let adv = f64::from(batch.advantages[i]);
+                    let clip = f64::from(clip);
+                    let bounded = ratio.clamp(1.0 - clip, 1.0 + clip);
+                    -(ratio * adv).min(bounded * adv) - f64::from(entropy_coef) * entropy
+                }
+                HeadLoss::ClippedValue { coef, clip } => {
+                    let (v, old) = (out[0], f64::from(batch.old_values[i]));
+                    let r = f64::from(batch.targets[i]);
+                    let clip = f64::from(clip);
+                    let bounded = old + (v - old).clamp(-clip, clip);
+                    f64::from(coef) * ((v - r).powi(2)).max((bounded - r).powi(2))
+                }
             };
         }
     }
@@ -193,6 +221,28 @@ fn analytic(
             HeadLoss::Value { coef } => {
                 loss::value_regression(out, &batch.targets, coef, d_out);
             }
+            HeadLoss::Surrogate { clip, entropy_coef } => {
+                let s = loss::Surrogate {
+                    actions: &batch.actions,
+                    advantages: &batch.advantages,
+                    old_log_probs: &batch.old_log_probs,
+                    clip,
+                    entropy_coef,
+                };
+                let measured = loss::clipped_surrogate(out, 2, &s, d_out);
+                assert!(
+                    measured.clip_fraction > 0.0 && measured.clip_fraction < 1.0,
+                    "both sides of the clip are checked: {measured:?}"
+                );
+            }
+            HeadLoss::ClippedValue { coef, clip } => {
+                loss::clipped_value_regression(
+                    out,
+                    (&batch.old_values, &batch.targets),
+                    (coef, clip),
+                    d_out,
+                );
+            }
         }
     }
     let mut grads = vec![f32::NAN; net.n_params()];
@@ -210,7 +260,8 @@ fn check(spec: NetSpec, losses: &[HeadLoss], seed: u64) {
             *b = (rng.random::<f32>() - 0.5) * 0.2;
         }
     }
-    let batch = make_batch(&mut rng, spec.n_inputs, 7);
+    let mut batch = make_batch(&mut rng, spec.n_inputs, 7);
+    behaviour_near(&spec, &params, &mut batch);
     let (outputs, grads) = analytic(&net, losses, &params, &batch);
 
     let p64: Vec<f64> = params.iter().map(|&p| f64::from(p)).collect();
@@ -252,6 +303,24 @@ fn check(spec: NetSpec, losses: &[HeadLoss], seed: u64) {
             (a - n).abs() <= tol,
             "param {j}: analytic {a} vs numeric {n} ({spec:?})"
         );
+    }
+}
+
+/// The behaviour log-probabilities: the first head's own `log π(a|s)` (when it is a policy) plus
+/// each sample's offset.
+fn behaviour_near(spec: &NetSpec, params: &[f32], batch: &mut Batch) {
+    let p64: Vec<f64> = params.iter().map(|&p| f64::from(p)).collect();
+    let n_in = spec.n_inputs;
+    for i in 0..batch.n {
+        let x: Vec<f64> = batch.inputs[i * n_in..(i + 1) * n_in]
+            .iter()
+            .map(|&v| f64::from(v))
+            .collect();
+        let logits = &ref_forward(spec, &p64, &x)[0];
+        let max = logits.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        let lse = max + logits.iter().map(|z| (z - max).exp()).sum::<f64>().ln();
+        let own = logits[batch.actions[i] as usize] - lse;
+        batch.old_log_probs[i] += own as f32;
     }
 }
 
@@ -337,6 +406,35 @@ fn actor_critic_with_shared_trunk_and_head_layers() {
             HeadLoss::Value { coef: 0.5 },
         ];
         check(spec, &losses, 50 + s as u64);
+    }
+}
+
+#[test]
+fn ppo_clipped_surrogate_and_clipped_value_losses() {
+    for (s, &h) in SIZES.iter().enumerate() {
+        // PPO on A2C's shapes: separate heads, and a shared trunk.
+        for trunk in [vec![], vec![h]] {
+            let spec = NetSpec {
+                n_inputs: 4,
+                trunk_init: Init::HeUniform,
+                heads: vec![
+                    head(HeadKind::Policy { n_actions: 2 }, vec![h], Init::HeUniform),
+                    head(HeadKind::Value, vec![h], Init::HeUniform),
+                ],
+                trunk,
+            };
+            let losses = [
+                HeadLoss::Surrogate {
+                    clip: 0.2,
+                    entropy_coef: 0.01,
+                },
+                HeadLoss::ClippedValue {
+                    coef: 0.5,
+                    clip: 0.5,
+                },
+            ];
+            check(spec, &losses, 80 + s as u64);
+        }
     }
 }
 

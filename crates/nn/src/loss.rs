@@ -102,6 +102,24 @@ pub struct PolicyLoss {
 /// Largest number of actions the policy loss handles without allocating.
 pub const MAX_ACTIONS: usize = 16;
 
+/// The shapes a policy loss's batch must have (one advantage per sample; a caller's bug
+/// otherwise).
+fn check_policy_batch(
+    (logits, n_actions): (&[f32], usize),
+    (actions, advantages): (&[u32], &[f32]),
+    d_logits: &[f32],
+) {
+    let n = actions.len();
+    assert!(n > 0, "empty batch");
+    assert_eq!(advantages.len(), n, "one advantage per sample");
+    assert!(
+        (1..=MAX_ACTIONS).contains(&n_actions),
+        "1..={MAX_ACTIONS} actions"
+    );
+    assert_eq!(logits.len(), n_actions * n, "logits shape");
+    assert_eq!(d_logits.len(), logits.len(), "d_logits shape");
+}
+
 /// `-A log π(a|s) - β H(π)`, averaged over the batch. Writes dL/dlogits into `d_logits`.
 pub fn policy_gradient(
     logits: &[f32],
@@ -112,14 +130,7 @@ pub fn policy_gradient(
     d_logits: &mut [f32],
 ) -> PolicyLoss {
     let n = actions.len();
-    assert!(n > 0, "empty batch");
-    assert!(
-        (1..=MAX_ACTIONS).contains(&n_actions),
-        "1..={MAX_ACTIONS} actions"
-    );
-    assert_eq!(logits.len(), n_actions * n, "logits shape");
-    assert_eq!(d_logits.len(), logits.len(), "d_logits shape");
-    assert_eq!(advantages.len(), n, "one advantage per sample");
+    check_policy_batch((logits, n_actions), (actions, advantages), d_logits);
     let inv_n = 1.0 / n as f32;
     let mut log_pi = [0.0f32; MAX_ACTIONS];
     let (mut loss, mut entropy_sum) = (0.0f32, 0.0f32);
@@ -145,6 +156,128 @@ pub fn policy_gradient(
         loss: loss * inv_n,
         entropy: entropy_sum * inv_n,
     }
+}
+
+/// PPO's clipped surrogate on one batch: per sample the action taken, its advantage and its
+/// log-probability under the params that acted (the behaviour policy, before this update).
+#[derive(Debug, Clone, Copy)]
+pub struct Surrogate<'a> {
+    /// Actions taken.
+    pub actions: &'a [u32],
+    /// Their advantages.
+    pub advantages: &'a [f32],
+    /// `log π_old(a|s)`.
+    pub old_log_probs: &'a [f32],
+    /// ε: the ratio is clipped to [1 - ε, 1 + ε].
+    pub clip: f32,
+    /// Entropy bonus β.
+    pub entropy_coef: f32,
+}
+
+/// What the clipped surrogate measured.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SurrogateLoss {
+    /// The loss, entropy bonus included.
+    pub loss: f32,
+    /// Mean entropy of the batch's policies (nats).
+    pub entropy: f32,
+    /// Mean of `(ρ - 1) - ln ρ`, an estimate of KL(π_old ‖ π) that is never negative.
+    pub approx_kl: f32,
+    /// Fraction of samples whose ratio lies outside [1 - ε, 1 + ε].
+    pub clip_fraction: f32,
+}
+
+/// `-min(ρ A, clip(ρ, 1 - ε, 1 + ε) A) - β H(π)` with `ρ = π(a|s) / π_old(a|s)`, averaged over
+/// the batch. Writes dL/dlogits into `d_logits`: a sample whose clipped term is the smaller one
+/// adds nothing but its entropy gradient.
+pub fn clipped_surrogate(
+    logits: &[f32],
+    n_actions: usize,
+    s: &Surrogate<'_>,
+    d_logits: &mut [f32],
+) -> SurrogateLoss {
+    let n = s.actions.len();
+    check_policy_batch((logits, n_actions), (s.actions, s.advantages), d_logits);
+    assert_eq!(
+        s.old_log_probs.len(),
+        n,
+        "one old log-probability per sample"
+    );
+    let inv_n = 1.0 / n as f32;
+    let mut log_pi = [0.0f32; MAX_ACTIONS];
+    let (mut loss, mut entropy_sum, mut kl_sum, mut clipped) = (0.0f32, 0.0f32, 0.0f32, 0usize);
+    for i in 0..n {
+        let z = &logits[i * n_actions..(i + 1) * n_actions];
+        let log_pi = &mut log_pi[..n_actions];
+        log_softmax(z, log_pi);
+        let a = s.actions[i] as usize;
+        assert!(a < n_actions, "action {a} out of range");
+        let entropy: f32 = -log_pi.iter().map(|&lp| lp.exp() * lp).sum::<f32>();
+        let log_ratio = log_pi[a] - s.old_log_probs[i];
+        let ratio = log_ratio.exp();
+        let adv = s.advantages[i];
+        let bounded = ratio.clamp(1.0 - s.clip, 1.0 + s.clip);
+        // The unclipped term is the smaller one (or they are equal): its gradient counts.
+        let unclipped = ratio * adv <= bounded * adv;
+        loss += -(ratio * adv).min(bounded * adv) - s.entropy_coef * entropy;
+        entropy_sum += entropy;
+        kl_sum += (ratio - 1.0) - log_ratio;
+        clipped += usize::from((ratio - 1.0).abs() > s.clip);
+        let d = &mut d_logits[i * n_actions..(i + 1) * n_actions];
+        for k in 0..n_actions {
+            let pi_k = log_pi[k].exp();
+            // d(-ρA)/dz_k = -ρA (1[k = a] - π_k)
+            let surrogate = if unclipped {
+                ratio * adv * (pi_k - if k == a { 1.0 } else { 0.0 })
+            } else {
+                0.0
+            };
+            let d_entropy = -pi_k * (log_pi[k] + entropy);
+            d[k] = (surrogate - s.entropy_coef * d_entropy) * inv_n;
+        }
+    }
+    SurrogateLoss {
+        loss: loss * inv_n,
+        entropy: entropy_sum * inv_n,
+        approx_kl: kl_sum * inv_n,
+        clip_fraction: clipped as f32 * inv_n,
+    }
+}
+
+/// PPO's clipped value loss: `coef · mean max((V - R)², (V_old + clip(V - V_old, ±ε) - R)²)`,
+/// where `V_old` is the value before this update. Writes dL/dV into `d_values`.
+pub fn clipped_value_regression(
+    values: &[f32],
+    (old_values, returns): (&[f32], &[f32]),
+    (coef, clip): (f32, f32),
+    d_values: &mut [f32],
+) -> f32 {
+    let n = values.len();
+    assert!(n > 0, "empty batch");
+    assert_eq!(returns.len(), n, "one return per sample");
+    assert_eq!(old_values.len(), n, "one old value per sample");
+    assert_eq!(d_values.len(), n, "d_values shape");
+    let inv_n = 1.0 / n as f32;
+    let mut total = 0.0f32;
+    for i in 0..n {
+        let step = values[i] - old_values[i];
+        let bounded = old_values[i] + step.clamp(-clip, clip);
+        let (diff, diff_bounded) = (values[i] - returns[i], bounded - returns[i]);
+        if diff * diff >= diff_bounded * diff_bounded {
+            total += diff * diff;
+            d_values[i] = coef * 2.0 * diff * inv_n;
+        } else {
+            total += diff_bounded * diff_bounded;
+            // The bounded value moves with V only inside the clip.
+            let inside = step.abs() < clip;
+            d_values[i] = if inside {
+                coef * 2.0 * diff_bounded * inv_n
+            } else {
+                0.0
+            };
+        }
+    }
+    coef * total * inv_n
 }
 
 /// `coef · mean (V - R)²`. Writes dL/dV into `d_values`.

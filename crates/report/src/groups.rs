@@ -11,8 +11,8 @@ use crate::metrics::{
     settling_time, trailing_mean,
 };
 
-/// The chapter's algorithms in its table's order, with its names.
-pub const ALGOS: [(&str, &str); 7] = [
+/// The chapter's algorithms in its table's order, with its names; then PPO (not in the chapter).
+pub const ALGOS: [(&str, &str); 8] = [
     ("dqn", "DQN"),
     ("per", "DQN + Per"),
     ("ddqn", "DDQN"),
@@ -20,6 +20,7 @@ pub const ALGOS: [(&str, &str); 7] = [
     ("reinforce", "Reinforce"),
     ("a3c", "A3C"),
     ("a2c", "A2C"),
+    ("ppo", "PPO"),
 ];
 
 /// The metrics of one (env, algorithm, preset, hidden) group.

@@ -9,7 +9,7 @@ use envs::EnvKind;
 use nn::{AdamConfig, HeadKind, HeadSpec, Init, NetSpec};
 use serde::{Deserialize, Serialize};
 
-/// The seven algorithms.
+/// The algorithms: the chapter's seven, then PPO.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Algo {
@@ -27,11 +27,14 @@ pub enum Algo {
     A2c,
     /// Asynchronous advantage actor-critic: actors send gradients.
     A3c,
+    /// Proximal policy optimisation: A2C's barrier, then several epochs of clipped updates on
+    /// each round's rollouts.
+    Ppo,
 }
 
 impl Algo {
-    /// Every algorithm, in the chapter's order.
-    pub const ALL: [Algo; 7] = [
+    /// Every algorithm: the chapter's, in its order, then PPO.
+    pub const ALL: [Algo; 8] = [
         Algo::Dqn,
         Algo::Per,
         Algo::Ddqn,
@@ -39,6 +42,7 @@ impl Algo {
         Algo::Reinforce,
         Algo::A3c,
         Algo::A2c,
+        Algo::Ppo,
     ];
 
     /// The lower-case name used on the command line and in files.
@@ -51,10 +55,11 @@ impl Algo {
             Algo::Reinforce => "reinforce",
             Algo::A2c => "a2c",
             Algo::A3c => "a3c",
+            Algo::Ppo => "ppo",
         }
     }
 
-    /// The chapter's name for it.
+    /// The chapter's name for it (PPO is not in the chapter).
     pub fn paper_name(self) -> &'static str {
         match self {
             Algo::Dqn => "DQN",
@@ -64,6 +69,7 @@ impl Algo {
             Algo::Reinforce => "Reinforce",
             Algo::A2c => "A2C",
             Algo::A3c => "A3C",
+            Algo::Ppo => "PPO",
         }
     }
 
@@ -77,7 +83,7 @@ impl Algo {
         match self {
             Algo::Dqn | Algo::Per | Algo::Ddqn | Algo::D3qn => Family::Replay,
             Algo::A3c => Family::Gradients,
-            Algo::A2c | Algo::Reinforce => Family::Barrier,
+            Algo::A2c | Algo::Reinforce | Algo::Ppo => Family::Barrier,
         }
     }
 
@@ -96,8 +102,8 @@ pub enum Family {
     /// A3C: actors send the gradients of their own rollouts; the learner applies each as it
     /// arrives.
     Gradients,
-    /// A2C and REINFORCE: one message per actor at each params version; one update on their
-    /// union, in actor order.
+    /// A2C, REINFORCE and PPO: one message per actor at each params version; one update (PPO:
+    /// one round of epochs) on their union, in actor order.
     Barrier,
 }
 
@@ -156,8 +162,11 @@ pub struct Config {
     pub optim: OptimConfig,
     /// Settings of the value-based algorithms (DQN, PER, DDQN, D3QN).
     pub dqn: DqnConfig,
-    /// Settings of the policy-gradient algorithms (REINFORCE, A2C, A3C).
+    /// Settings of the policy-gradient algorithms (REINFORCE, A2C, A3C, PPO).
     pub pg: PgConfig,
+    /// PPO's own settings (only in a PPO run's config).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ppo: Option<PpoConfig>,
 }
 
 /// Greedy evaluation (`rl::eval`): during training on the validation episodes, at the end on
@@ -356,6 +365,30 @@ pub struct PgConfig {
     pub batch_size: usize,
     /// REINFORCE: subtract a learned state value (adds a value head).
     pub baseline: bool,
+}
+
+/// PPO's settings, on top of `pg` (rollouts, GAE λ, entropy and value weights, advantage
+/// normalisation, which it shares with A2C).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PpoConfig {
+    /// ε of the clipped surrogate: the probability ratio is clipped to [1 - ε, 1 + ε].
+    pub clip: f32,
+    /// Passes over each round's rollouts.
+    pub epochs: usize,
+    /// Transitions per learner step (each pass is shuffled and split into batches of this
+    /// many; the last may be smaller).
+    pub batch_size: usize,
+    /// Clip each value's change to ±this around the value before the update (absent: a plain
+    /// squared error).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub value_clip: Option<f32>,
+    /// Stop a round's passes early once a pass's mean approximate KL divergence from the
+    /// acting policy exceeds this (absent: every pass runs).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub target_kl: Option<f32>,
+    /// ε falls with the learning rate (`optim.lr_decay`'s schedule).
+    pub anneal_clip: bool,
 }
 
 /// A value out of range in a [`Config`].
@@ -568,11 +601,56 @@ impl Config {
         if self.algo == Algo::Reinforce {
             at_least_one("pg.episodes_per_update", p.episodes_per_update)?;
         }
-        if self.algo == Algo::A2c && p.rollout_len == 0 {
+        if matches!(self.algo, Algo::A2c | Algo::Ppo) && p.rollout_len == 0 {
             return Err(err(
                 "pg.rollout_len",
-                "A2C needs rollouts of a fixed length (at least 1)",
+                format!(
+                    "{} needs rollouts of a fixed length (at least 1)",
+                    self.algo.paper_name()
+                ),
             ));
+        }
+        match (self.algo, &self.ppo) {
+            (Algo::Ppo, Some(ppo)) => self.validate_ppo(ppo),
+            (Algo::Ppo, None) => Err(err("ppo", "a PPO run needs its [ppo] settings")),
+            (algo, Some(_)) => Err(err(
+                "ppo",
+                format!("is PPO's, and this run trains {}", algo.paper_name()),
+            )),
+            (_, None) => Ok(()),
+        }
+    }
+
+    fn validate_ppo(&self, ppo: &PpoConfig) -> Result<(), ConfigError> {
+        if !(ppo.clip.is_finite() && ppo.clip > 0.0 && ppo.clip < 1.0) {
+            return Err(err(
+                "ppo.clip",
+                format!("must be in (0, 1), got {}", ppo.clip),
+            ));
+        }
+        at_least_one("ppo.epochs", ppo.epochs)?;
+        if ppo.epochs > 1000 {
+            return Err(err(
+                "ppo.epochs",
+                format!("{} is more than 1000", ppo.epochs),
+            ));
+        }
+        at_least_one("ppo.batch_size", ppo.batch_size)?;
+        let round = self.actors * self.envs_per_actor * self.pg.rollout_len;
+        if ppo.batch_size > round {
+            return Err(err(
+                "ppo.batch_size",
+                format!(
+                    "{} is more than a round's {round} transitions (actors × envs_per_actor × pg.rollout_len)",
+                    ppo.batch_size
+                ),
+            ));
+        }
+        if let Some(v) = ppo.value_clip {
+            positive_f32("ppo.value_clip", v)?;
+        }
+        if let Some(kl) = ppo.target_kl {
+            positive_f32("ppo.target_kl", kl)?;
         }
         Ok(())
     }
@@ -632,10 +710,10 @@ impl Config {
         }
     }
 
-    /// Actor-critic, or REINFORCE with a baseline.
+    /// Actor-critic (PPO too), or REINFORCE with a baseline.
     pub fn has_value_head(&self) -> bool {
         match self.algo {
-            Algo::A2c | Algo::A3c => true,
+            Algo::A2c | Algo::A3c | Algo::Ppo => true,
             Algo::Reinforce => self.pg.baseline,
             _ => false,
         }

@@ -274,8 +274,10 @@ impl PgRun {
     }
 }
 
+/// A2C and PPO: a round of every actor's rollout, then the synchronous update on them.
 fn train_a2c(config: &Config, log: &mut EpisodeLog) -> Outcome {
     let mut run = PgRun::new(config);
+    let mut rng = seeds::rng(config.seed, Stream::Learner, 0);
     let mut stopped_early = false;
     while !log.full() {
         let mut rollouts = Vec::with_capacity(run.actors.len());
@@ -285,9 +287,14 @@ fn train_a2c(config: &Config, log: &mut EpisodeLog) -> Outcome {
             rollouts.push(rollout);
         }
         let refs: Vec<&Rollout> = rollouts.iter().collect();
-        let stats =
-            pg::actor_critic_gradient(config, &mut run.pw, &run.params, &refs, &mut run.grads);
-        run.adam.step(&mut run.params, &run.grads);
+        let stats = pg::rollout_update(
+            config,
+            &mut run.pw,
+            (&mut run.params, &mut run.adam),
+            &refs,
+            &mut rng,
+            &mut run.grads,
+        );
         run.version += 1;
         if run.end_synchronous_update(log, &stats) {
             stopped_early = true;

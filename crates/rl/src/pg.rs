@@ -14,6 +14,11 @@
 //! union of all actors' rollouts at one params version; an A3C actor computes it on its own rollout
 //! and sends the gradient. The same function serves both.
 //!
+//! **PPO** on the same rollouts and the same GAE targets, computed at the params that acted:
+//! `ppo.epochs` passes, each shuffled and split into batches, one Adam step per batch on the
+//! clipped surrogate `-min(ρ A, clip(ρ, 1 ± ε) A) - β H(π)` (ρ = π(a|s) / π_old(a|s)) and the
+//! value loss (optionally clipped around the old values); advantages normalised per batch.
+//!
 //! **REINFORCE** on complete episodes: `G_t = Σ_k γ^k r_{t+k}` (bootstrapped from V(final
 //! observation) at a truncation when there is a value head), optionally standardised per episode
 //! (the chapter's code); with a baseline, `A_t = G_t - V(s_t)` and the value head regresses on
@@ -25,7 +30,7 @@ use nn::{Adam, Network, Workspace};
 use rand::Rng;
 use rand::seq::SliceRandom;
 
-use crate::config::Config;
+use crate::config::{Config, PpoConfig};
 use crate::transition::{Rollout, Transition};
 
 /// What a policy-gradient computation measured.
@@ -149,6 +154,178 @@ pub fn actor_critic_gradient(
     rollouts: &[&Rollout],
     grads: &mut [f32],
 ) -> PgStats {
+    gae_targets(config, pw, params, rollouts);
+    if config.pg.normalize_advantages {
+        standardize(&mut pw.advantages);
+    }
+    let settings = LossSettings {
+        entropy_coef: config.pg.entropy_coef,
+        value_coef: config.pg.value_coef,
+    };
+    pw.loss_and_backward(params, &settings, grads)
+}
+
+/// The synchronous update of a round's `rollouts` (in actor order): A2C's one Adam step on their
+/// actor-critic gradient, or PPO's passes ([`ppo_update`]). `rng` is the learner's own stream
+/// (PPO shuffles with it).
+pub fn rollout_update(
+    config: &Config,
+    pw: &mut PgWorkspace,
+    (params, adam): (&mut [f32], &mut Adam),
+    rollouts: &[&Rollout],
+    rng: &mut impl Rng,
+    grads: &mut [f32],
+) -> PgStats {
+    match &config.ppo {
+        Some(ppo) => ppo_update(config, ppo, pw, (params, adam), rollouts, rng, grads),
+        None => {
+            let stats = actor_critic_gradient(config, pw, params, rollouts, grads);
+            adam.step(params, grads);
+            stats
+        }
+    }
+}
+
+/// PPO's round on `rollouts`: GAE targets, the acting policy's log-probabilities and values at
+/// `params`, then `ppo.epochs` shuffled passes of batches of `ppo.batch_size`, one Adam step
+/// each; the passes stop early once one's mean approximate KL exceeds `ppo.target_kl`. ε falls
+/// with the learning rate when `ppo.anneal_clip`. Returns the mean over the steps taken.
+pub fn ppo_update(
+    config: &Config,
+    ppo: &PpoConfig,
+    pw: &mut PgWorkspace,
+    (params, adam): (&mut [f32], &mut Adam),
+    rollouts: &[&Rollout],
+    rng: &mut impl Rng,
+    grads: &mut [f32],
+) -> PgStats {
+    let values = gae_targets(config, pw, params, rollouts);
+    let n = pw.actions.len();
+    let n_actions = pw.n_actions;
+    let obs_dim = pw.obs.len() / n;
+    // The acting policy: the params every actor of the round acted with.
+    pw.net.forward(params, &pw.obs, n, &mut pw.ws_next);
+    let mut old_log_probs = Vec::with_capacity(n);
+    let mut log_pi = [0.0f32; loss::MAX_ACTIONS];
+    for (i, &a) in pw.actions.iter().enumerate() {
+        let logits = &pw.ws_next.output(0)[i * n_actions..(i + 1) * n_actions];
+        loss::log_softmax(logits, &mut log_pi[..n_actions]);
+        old_log_probs.push(log_pi[a as usize]);
+    }
+    let clip = match (ppo.anneal_clip, config.adam().lr_decay) {
+        (true, Some(decay)) => ppo.clip * decay.factor(adam.t),
+        _ => ppo.clip,
+    };
+    let mut batch = PpoBatch::default();
+    let mut order: Vec<usize> = (0..n).collect();
+    let (mut total, mut steps) = (PgStats::default(), 0usize);
+    for _ in 0..ppo.epochs {
+        order.shuffle(rng);
+        let mut kl_sum = 0.0f32;
+        let mut batches = 0usize;
+        for indices in order.chunks(ppo.batch_size) {
+            batch.gather(pw, indices, obs_dim, (&old_log_probs, &values));
+            if config.pg.normalize_advantages {
+                standardize(&mut batch.advantages);
+            }
+            let m = indices.len();
+            pw.net.forward(params, &batch.obs, m, &mut pw.ws);
+            let (logits, d_logits) = pw.ws.output_and_grad_mut(0);
+            let surrogate = loss::clipped_surrogate(
+                logits,
+                n_actions,
+                &loss::Surrogate {
+                    actions: &batch.actions,
+                    advantages: &batch.advantages,
+                    old_log_probs: &batch.old_log_probs,
+                    clip,
+                    entropy_coef: config.pg.entropy_coef,
+                },
+                d_logits,
+            );
+            let (v, d_v) = pw.ws.output_and_grad_mut(1);
+            let coef = config.pg.value_coef;
+            let value_loss = match ppo.value_clip {
+                Some(c) => loss::clipped_value_regression(
+                    v,
+                    (&batch.old_values, &batch.returns),
+                    (coef, c),
+                    d_v,
+                ),
+                None => loss::value_regression(v, &batch.returns, coef, d_v),
+            };
+            pw.net.backward(params, &mut pw.ws, grads);
+            adam.step(params, grads);
+            total.policy_loss += surrogate.loss;
+            total.value_loss += value_loss;
+            total.entropy += surrogate.entropy;
+            kl_sum += surrogate.approx_kl;
+            batches += 1;
+            steps += 1;
+        }
+        if ppo
+            .target_kl
+            .is_some_and(|target| kl_sum / batches as f32 > target)
+        {
+            break;
+        }
+    }
+    let k = steps as f32;
+    PgStats {
+        policy_loss: total.policy_loss / k,
+        value_loss: total.value_loss / k,
+        entropy: total.entropy / k,
+        samples: n,
+    }
+}
+
+/// One PPO batch, gathered from the round.
+#[derive(Debug, Default)]
+struct PpoBatch {
+    obs: Vec<f32>,
+    actions: Vec<u32>,
+    advantages: Vec<f32>,
+    returns: Vec<f32>,
+    old_log_probs: Vec<f32>,
+    old_values: Vec<f32>,
+}
+
+impl PpoBatch {
+    /// The round's samples at `indices` (the round's arrays are `pw`'s, with the acting
+    /// policy's log-probabilities and values).
+    fn gather(
+        &mut self,
+        pw: &PgWorkspace,
+        indices: &[usize],
+        obs_dim: usize,
+        (old_log_probs, old_values): (&[f32], &[f32]),
+    ) {
+        self.obs.clear();
+        self.actions.clear();
+        self.advantages.clear();
+        self.returns.clear();
+        self.old_log_probs.clear();
+        self.old_values.clear();
+        for &i in indices {
+            self.obs
+                .extend_from_slice(&pw.obs[i * obs_dim..(i + 1) * obs_dim]);
+            self.actions.push(pw.actions[i]);
+            self.advantages.push(pw.advantages[i]);
+            self.returns.push(pw.returns[i]);
+            self.old_log_probs.push(old_log_probs[i]);
+            self.old_values.push(old_values[i]);
+        }
+    }
+}
+
+/// GAE(λ) advantages and returns of `rollouts` at `params`, with their observations and actions,
+/// into `pw` (advantages not normalised); returns V(s) of every sample.
+fn gae_targets(
+    config: &Config,
+    pw: &mut PgWorkspace,
+    params: &[f32],
+    rollouts: &[&Rollout],
+) -> Vec<f32> {
     let n: usize = rollouts.iter().map(|r| r.transitions.len()).sum();
     assert!(n > 0, "empty rollouts");
     pw.ensure_capacity(n);
@@ -190,14 +367,7 @@ pub fn actor_critic_gradient(
     pw.returns.clear();
     pw.returns
         .extend(pw.advantages.iter().zip(&values).map(|(a, v)| a + v));
-    if config.pg.normalize_advantages {
-        standardize(&mut pw.advantages);
-    }
-    let settings = LossSettings {
-        entropy_coef: config.pg.entropy_coef,
-        value_coef: config.pg.value_coef,
-    };
-    pw.loss_and_backward(params, &settings, grads)
+    values
 }
 
 /// A complete episode as REINFORCE consumes it.
@@ -373,6 +543,148 @@ mod tests {
             );
             assert!((pw.returns[t] - expected_returns[t]).abs() < 1e-5);
         }
+    }
+
+    /// A round of two envs with mixed actions, rewards, a termination and a truncation.
+    fn mixed_rollout() -> Rollout {
+        let transitions = (0..12)
+            .map(|i| {
+                let x = i as f32 * 0.07 - 0.4;
+                Transition {
+                    obs: [x, -x, 0.5 * x, 0.1].into(),
+                    action: (i % 3 % 2) as u8,
+                    reward: if i == 7 { -1.0 } else { 1.0 },
+                    discount: if i == 7 { 0.0 } else { 1.0 },
+                    next_obs: [x + 0.01, -x, 0.5 * x, 0.1].into(),
+                    episode_end: i == 7 || i == 10,
+                }
+            })
+            .collect();
+        Rollout {
+            actor_idx: 0,
+            params_version: 0,
+            n_envs: 2,
+            transitions,
+        }
+    }
+
+    /// PPO's first step is A2C's: at the acting params every ratio is exactly 1, inside the
+    /// clip, so one pass of one batch of the whole round takes A2C's step (up to the order in
+    /// which the shuffled batch sums its samples).
+    #[test]
+    fn one_ppo_pass_of_one_batch_is_the_a2c_step() {
+        let mut a2c = preset(Algo::A2c, Preset::Tuned, 24);
+        a2c.pg.entropy_coef = 0.01;
+        a2c.pg.normalize_advantages = true;
+        a2c.optim.value_lr = None;
+        let mut ppo = a2c.clone();
+        ppo.algo = Algo::Ppo;
+        ppo.ppo = Some(PpoConfig {
+            clip: 0.2,
+            epochs: 1,
+            batch_size: 12,
+            value_clip: Some(0.5),
+            target_kl: None,
+            anneal_clip: true,
+        });
+        let rollout = mixed_rollout();
+        let init = PgWorkspace::new(&a2c)
+            .net()
+            .init_params(&mut seeds::rng(5, Stream::Init, 0));
+        let mut after = Vec::new();
+        for config in [&a2c, &ppo] {
+            let mut pw = PgWorkspace::new(config);
+            let mut params = init.clone();
+            let mut adam = Adam::new(params.len(), config.adam()).expect("valid");
+            let mut grads = vec![0.0; params.len()];
+            let mut rng = seeds::rng(1, Stream::Learner, 0);
+            rollout_update(
+                config,
+                &mut pw,
+                (&mut params, &mut adam),
+                &[&rollout],
+                &mut rng,
+                &mut grads,
+            );
+            after.push(params);
+        }
+        assert_ne!(after[0], init, "the step moved the params");
+        for (j, (a, p)) in after[0].iter().zip(&after[1]).enumerate() {
+            assert!(
+                (a - p).abs() <= 1e-6 * (1.0 + a.abs()),
+                "param {j}: A2C {a}, PPO {p}"
+            );
+        }
+    }
+
+    /// Later passes move the policy away from the acting one; a target KL cuts them short.
+    #[test]
+    fn ppo_passes_stay_near_the_acting_policy_and_stop_at_the_target_kl() {
+        let mut config = preset(Algo::Ppo, Preset::Tuned, 24);
+        config.actors = 1;
+        config.envs_per_actor = 2;
+        config.pg.rollout_len = 6;
+        let base = PpoConfig {
+            clip: 0.2,
+            epochs: 30,
+            batch_size: 4,
+            value_clip: None,
+            target_kl: None,
+            anneal_clip: false,
+        };
+        let rollout = mixed_rollout();
+        let kl_after = |ppo: PpoConfig| {
+            let mut config = config.clone();
+            config.ppo = Some(ppo);
+            let mut pw = PgWorkspace::new(&config);
+            let mut params = pw.net().init_params(&mut seeds::rng(2, Stream::Init, 0));
+            let before = params.clone();
+            let mut adam = Adam::new(params.len(), config.adam()).expect("valid");
+            let mut grads = vec![0.0; params.len()];
+            let mut rng = seeds::rng(1, Stream::Learner, 0);
+            rollout_update(
+                &config,
+                &mut pw,
+                (&mut params, &mut adam),
+                &[&rollout],
+                &mut rng,
+                &mut grads,
+            );
+            // KL(π_before ‖ π_after) over the round's states.
+            let n_actions = 2;
+            let mut ws = pw.net().workspace(rollout.transitions.len());
+            let mut kl = 0.0f32;
+            let obs: Vec<f32> = rollout
+                .transitions
+                .iter()
+                .flat_map(|t| t.obs.iter().copied())
+                .collect();
+            let n = rollout.transitions.len();
+            let mut logits = Vec::new();
+            for p in [&before, &params] {
+                pw.net().forward(p, &obs, n, &mut ws);
+                logits.push(ws.output(0).to_vec());
+            }
+            for i in 0..n {
+                let (mut lp, mut lq) = ([0.0f32; 2], [0.0f32; 2]);
+                loss::log_softmax(&logits[0][i * n_actions..(i + 1) * n_actions], &mut lp);
+                loss::log_softmax(&logits[1][i * n_actions..(i + 1) * n_actions], &mut lq);
+                kl += (0..n_actions)
+                    .map(|k| lp[k].exp() * (lp[k] - lq[k]))
+                    .sum::<f32>();
+            }
+            kl / n as f32
+        };
+        let free = kl_after(base);
+        let early = kl_after(PpoConfig {
+            target_kl: Some(1e-4),
+            ..base
+        });
+        assert!(free > 0.0 && early > 0.0, "{free} {early}");
+        assert!(
+            early < free,
+            "the target KL stops the passes early: {early} against {free}"
+        );
     }
 
     #[test]

@@ -26,7 +26,7 @@ use nn::Init;
 
 use crate::config::{
     Algo, Config, Decay, DqnConfig, EpsilonConfig, EvalConfig, LrDecayConfig, NetworkConfig,
-    OptimConfig, PgConfig, Preset, QLossConfig, ScheduleClock, TargetUpdate,
+    OptimConfig, PgConfig, PpoConfig, Preset, QLossConfig, ScheduleClock, TargetUpdate,
 };
 
 /// The configuration of `algo` on CartPole-v1 under `preset` with hidden layers of width
@@ -126,6 +126,14 @@ fn base(algo: Algo, preset: Preset, hidden: usize) -> Config {
             batch_size: 0,
             baseline: false,
         },
+        ppo: (algo == Algo::Ppo).then_some(PpoConfig {
+            clip: 0.2,
+            epochs: 10,
+            batch_size: 64,
+            value_clip: None,
+            target_kl: None,
+            anneal_clip: false,
+        }),
     }
 }
 
@@ -203,6 +211,18 @@ fn paper(algo: Algo, hidden: usize) -> Config {
             c.optim.value_lr = Some(5e-3);
             c.pg.rollout_len = 1;
             c.failure_reward = Some(-100.0);
+        }
+        // Not in the chapter: its A2C's separate one-layer networks under the PPO paper's
+        // settings (Schulman et al. 2017, as Stable-Baselines3's defaults keep them): rounds of
+        // 256 steps, 10 passes of batches of 64, lr 3e-4, ε 0.2, GAE λ 0.95, value weight 0.5,
+        // advantages normalised per batch.
+        Algo::Ppo => {
+            c.network = SEPARATE_ONE_LAYER;
+            c.optim.lr = 3e-4;
+            c.pg.rollout_len = 256;
+            c.pg.gae_lambda = 0.95;
+            c.pg.value_coef = 0.5;
+            c.pg.normalize_advantages = true;
         }
     }
     c
@@ -291,6 +311,38 @@ fn tuned(algo: Algo, hidden: usize) -> Config {
             c.pg.value_coef = 0.5;
             c.pg.entropy_coef = 0.001;
             c.failure_reward = Some(-100.0);
+        }
+        // RL Zoo's CartPole-v1 settings (what its users run; not yet swept here): 8 envs × 32
+        // steps a round (two actors of four envs), 20 passes of one batch of 256, lr 1e-3 and ε 0.2 falling linearly
+        // (to a hundredth over RL Zoo's 100 k env steps: 7 800 learner steps), γ 0.98, GAE λ 0.8,
+        // no entropy bonus; two hidden layers per network as its MlpPolicy has.
+        Algo::Ppo => {
+            c.actors = 2;
+            c.envs_per_actor = 4;
+            c.gamma = 0.98;
+            c.network = NetworkConfig {
+                trunk_layers: 0,
+                head_layers: 2,
+                init: Init::HeUniform,
+                value_init: Init::HeUniform,
+            };
+            c.optim.lr = 1e-3;
+            c.optim.lr_decay = Some(LrDecayConfig {
+                final_fraction: 0.01,
+                learner_steps: 7_800,
+            });
+            c.pg.rollout_len = 32;
+            c.pg.gae_lambda = 0.8;
+            c.pg.value_coef = 0.5;
+            c.pg.normalize_advantages = true;
+            c.ppo = Some(PpoConfig {
+                clip: 0.2,
+                epochs: 20,
+                batch_size: 256,
+                value_clip: None,
+                target_kl: None,
+                anneal_clip: true,
+            });
         }
         _ => unreachable!("value-based algorithms returned above"),
     }

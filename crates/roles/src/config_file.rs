@@ -266,6 +266,24 @@ mod tests {
                 "learner_steps",
             ),
             ("this is not toml", "TOML"),
+            ("algo = \"ppo\"\n[ppo]\nclip = 1.5\n", "ppo.clip"),
+            ("algo = \"ppo\"\n[ppo]\nclip = 0.0\n", "ppo.clip"),
+            ("algo = \"ppo\"\n[ppo]\nepochs = 0\n", "ppo.epochs"),
+            (
+                "algo = \"ppo\"\n[ppo]\nbatch_size = 257\n",
+                "`ppo.batch_size`: 257 is more than a round's 256 transitions",
+            ),
+            (
+                "algo = \"ppo\"\n[ppo]\nvalue_clip = -1.0\n",
+                "ppo.value_clip",
+            ),
+            ("algo = \"ppo\"\n[ppo]\ntarget_kl = 0.0\n", "ppo.target_kl"),
+            ("algo = \"ppo\"\n[pg]\ngae_lambda = 1.5\n", "pg.gae_lambda"),
+            ("algo = \"ppo\"\n[pg]\nrollout_len = 0\n", "pg.rollout_len"),
+            (
+                "algo = \"a2c\"\n[ppo]\nclip = 0.1\nepochs = 4\nbatch_size = 8\nanneal_clip = false\n",
+                "is PPO's, and this run trains A2C",
+            ),
         ];
         for (text, needle) in cases {
             let path = write(dir.path(), text);

@@ -100,9 +100,14 @@ pub(super) fn train(hub: &mut Hub) -> anyhow::Result<Trained> {
                 )
             } else {
                 let refs: Vec<&Rollout> = rollouts.iter().collect();
-                let stats = pg::actor_critic_gradient(config, &mut pw, &params, &refs, &mut grads);
-                adam.step(&mut params, &grads);
-                stats
+                pg::rollout_update(
+                    config,
+                    &mut pw,
+                    (&mut params, &mut adam),
+                    &refs,
+                    &mut rng,
+                    &mut grads,
+                )
             };
             version += 1;
             hub.publish(&params, version, version - base_steps, env_steps)?;
