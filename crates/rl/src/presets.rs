@@ -312,10 +312,14 @@ fn tuned(algo: Algo, hidden: usize) -> Config {
             c.pg.entropy_coef = 0.001;
             c.failure_reward = Some(-100.0);
         }
-        // RL Zoo's CartPole-v1 settings (what its users run; not yet swept here): 8 envs × 32
-        // steps a round (two actors of four envs), 20 passes of one batch of 256, lr 1e-3 and ε 0.2 falling linearly
-        // (to a hundredth over RL Zoo's 100 k env steps: 7 800 learner steps), γ 0.98, GAE λ 0.8,
-        // no entropy bonus; two hidden layers per network as its MlpPolicy has.
+        // From RL Zoo's CartPole-v1 settings (γ 0.98, GAE λ 0.8, 20 passes, no entropy bonus,
+        // lr and ε falling linearly, two hidden layers per network as its MlpPolicy has), then
+        // measured (README, "Tuning", 33 configurations on seeds 0-9, the best three checked on
+        // seeds 100-109): rounds of 8 envs × 8 steps (two actors of four envs) in batches of
+        // 64, lr 5e-3, gradients clipped to norm 0.5 — solved 10 of 10 on both seed sets in a
+        // median 0.36 s, 15.6 k and 18.7 k env steps, 93 and 114 episodes (RL Zoo's own rounds
+        // of 8 × 32 steps in one batch of 256 at lr 1e-3: 8 of 10, 1.04 s, 46 k, 417). The
+        // rates fall to a hundredth over 7 800 learner steps (390 rounds, 25 k env steps).
         Algo::Ppo => {
             c.actors = 2;
             c.envs_per_actor = 4;
@@ -326,19 +330,20 @@ fn tuned(algo: Algo, hidden: usize) -> Config {
                 init: Init::HeUniform,
                 value_init: Init::HeUniform,
             };
-            c.optim.lr = 1e-3;
+            c.optim.lr = 5e-3;
+            c.optim.max_grad_norm = Some(0.5);
             c.optim.lr_decay = Some(LrDecayConfig {
                 final_fraction: 0.01,
                 learner_steps: 7_800,
             });
-            c.pg.rollout_len = 32;
+            c.pg.rollout_len = 8;
             c.pg.gae_lambda = 0.8;
             c.pg.value_coef = 0.5;
             c.pg.normalize_advantages = true;
             c.ppo = Some(PpoConfig {
                 clip: 0.2,
                 epochs: 20,
-                batch_size: 256,
+                batch_size: 64,
                 value_clip: None,
                 target_kl: None,
                 anneal_clip: true,

@@ -270,8 +270,8 @@ mod tests {
             ("algo = \"ppo\"\n[ppo]\nclip = 0.0\n", "ppo.clip"),
             ("algo = \"ppo\"\n[ppo]\nepochs = 0\n", "ppo.epochs"),
             (
-                "algo = \"ppo\"\n[ppo]\nbatch_size = 257\n",
-                "`ppo.batch_size`: 257 is more than a round's 256 transitions",
+                "algo = \"ppo\"\n[ppo]\nbatch_size = 65\n",
+                "`ppo.batch_size`: 65 is more than a round's 64 transitions",
             ),
             (
                 "algo = \"ppo\"\n[ppo]\nvalue_clip = -1.0\n",
