@@ -31,7 +31,7 @@ struct Scenario {
     fault: Fault,
 }
 
-const SCENARIOS: [Scenario; 6] = [
+const SCENARIOS: [Scenario; 7] = [
     Scenario {
         name: "ddqn-no-faults",
         algo: "ddqn",
@@ -50,6 +50,14 @@ const SCENARIOS: [Scenario; 6] = [
         name: "a2c-actor-kills",
         algo: "a2c",
         episodes: 1000,
+        fault: Fault::Actors {
+            period: Duration::from_millis(1000),
+        },
+    },
+    Scenario {
+        name: "ppo-actor-kills",
+        algo: "ppo",
+        episodes: 500,
         fault: Fault::Actors {
             period: Duration::from_millis(1000),
         },
