@@ -151,9 +151,9 @@ fn synchronous_families_equal_the_local_backend_in_process_and_thread_mode() {
     let root = tempfile::tempdir().expect("tempdir");
     let cases: [(&str, &str, &[&str]); 8] = [
         ("a2c", "a2c", &["--episodes", "80"]),
-        // Two actors at PPO's barrier: two batches of 256 a pass, shuffled by the learner's
-        // stream.
-        ("ppo", "ppo", &["--episodes", "60"]),
+        // Two actors at PPO's barrier, rounds of 2 × 8 envs × 8 steps: two batches of 64 a pass,
+        // shuffled by the learner's stream.
+        ("ppo", "ppo", &["--episodes", "60", "--envs-per-actor", "8"]),
         ("reinforce", "reinforce", &["--episodes", "80"]),
         // The DQN family and A3C in lock-step: DDQN with one actor as ARCHITECTURE §5 asks, prioritized
         // replay (priority updates cross to the replay server) with two, A3C with two.

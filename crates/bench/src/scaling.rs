@@ -254,6 +254,11 @@ pub fn scaling(bench: &ScalingBench) -> anyhow::Result<()> {
             "bench scaling covers A3C, A2C and the DQN family, not REINFORCE (an update is a whole episode per actor)"
         );
     }
+    if bench.algos.contains(&Algo::Ppo) {
+        bail!(
+            "bench scaling covers A3C, A2C and the DQN family, not PPO yet (its model times one learner step, and a PPO round is many)"
+        );
+    }
     let exe = std::env::current_exe().context("finding this binary")?;
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     let root = std::env::temp_dir().join(format!("fulcrum-bench-scaling-{}", std::process::id()));

@@ -387,7 +387,8 @@ pub struct PpoConfig {
     /// acting policy exceeds this (absent: every pass runs).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub target_kl: Option<f32>,
-    /// ε falls with the learning rate (`optim.lr_decay`'s schedule).
+    /// ε falls with the learning rate (`optim.lr_decay`'s schedule, which counts Adam steps:
+    /// `epochs` × the batches of a round per round, where the params version counts rounds).
     pub anneal_clip: bool,
 }
 
@@ -651,6 +652,12 @@ impl Config {
         }
         if let Some(kl) = ppo.target_kl {
             positive_f32("ppo.target_kl", kl)?;
+        }
+        if ppo.anneal_clip && self.optim.lr_decay.is_none() {
+            return Err(err(
+                "ppo.anneal_clip",
+                "makes ε fall with optim.lr_decay, which this run does not have",
+            ));
         }
         Ok(())
     }

@@ -203,8 +203,8 @@ pub fn ppo_update(
     let n = pw.actions.len();
     let n_actions = pw.n_actions;
     let obs_dim = pw.obs.len() / n;
-    // The acting policy: the params every actor of the round acted with.
-    pw.net.forward(params, &pw.obs, n, &mut pw.ws_next);
+    // The acting policy: the params every actor of the round acted with (gae_targets' last pass
+    // was over the round's observations at them, so its logits are in ws_next).
     let mut old_log_probs = Vec::with_capacity(n);
     let mut log_pi = [0.0f32; loss::MAX_ACTIONS];
     for (i, &a) in pw.actions.iter().enumerate() {

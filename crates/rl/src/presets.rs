@@ -213,9 +213,10 @@ fn paper(algo: Algo, hidden: usize) -> Config {
             c.failure_reward = Some(-100.0);
         }
         // Not in the chapter: its A2C's separate one-layer networks under the PPO paper's
-        // settings (Schulman et al. 2017, as Stable-Baselines3's defaults keep them): rounds of
-        // 256 steps, 10 passes of batches of 64, lr 3e-4, ε 0.2, GAE λ 0.95, value weight 0.5,
-        // advantages normalised per batch.
+        // settings as Stable-Baselines3's defaults keep them (10 passes of batches of 64, lr
+        // 3e-4, ε 0.2, GAE λ 0.95, value weight 0.5, advantages normalised per batch), with
+        // rounds of 256 steps per actor instead of 2 048 (so that 500 CartPole episodes hold more
+        // than a handful of rounds) and without SB3's gradient clipping.
         Algo::Ppo => {
             c.network = SEPARATE_ONE_LAYER;
             c.optim.lr = 3e-4;
@@ -314,7 +315,7 @@ fn tuned(algo: Algo, hidden: usize) -> Config {
         }
         // From RL Zoo's CartPole-v1 settings (γ 0.98, GAE λ 0.8, 20 passes, no entropy bonus,
         // lr and ε falling linearly, two hidden layers per network as its MlpPolicy has), then
-        // measured (README, "Tuning", 33 configurations on seeds 0-9, the best three checked on
+        // measured (README, "Tuning", 31 configurations on seeds 0-9, the best three checked on
         // seeds 100-109): rounds of 8 envs × 8 steps (two actors of four envs) in batches of
         // 64, lr 5e-3, gradients clipped to norm 0.5 — solved 10 of 10 on both seed sets in a
         // median 0.36 s, 15.6 k and 18.7 k env steps, 93 and 114 episodes (RL Zoo's own rounds

@@ -556,7 +556,7 @@ pub fn max_synchronous_records(config: &rl::Config) -> usize {
     }
 }
 
-/// A2C and REINFORCE: one message per params version, then wait for the next version.
+/// A2C, REINFORCE and PPO: one message per params version, then wait for the next version.
 fn run_synchronous(link: &mut Link, report: &mut ActorReport) -> anyhow::Result<()> {
     let ctx = link.ctx;
     let config = &ctx.config;

@@ -279,6 +279,10 @@ mod tests {
             ),
             ("algo = \"ppo\"\n[ppo]\ntarget_kl = 0.0\n", "ppo.target_kl"),
             ("algo = \"ppo\"\n[pg]\ngae_lambda = 1.5\n", "pg.gae_lambda"),
+            (
+                "algo = \"ppo\"\npreset = \"paper\"\n[ppo]\nanneal_clip = true\n",
+                "ppo.anneal_clip",
+            ),
             ("algo = \"ppo\"\n[pg]\nrollout_len = 0\n", "pg.rollout_len"),
             (
                 "algo = \"a2c\"\n[ppo]\nclip = 0.1\nepochs = 4\nbatch_size = 8\nanneal_clip = false\n",

@@ -1,5 +1,6 @@
-//! The barrier loop of A2C and REINFORCE: one message per actor at the current params version,
-//! one update on their union in actor order, then the next version. The round's episodes are
+//! The barrier loop of A2C, REINFORCE and PPO: one message per actor at the current params
+//! version, one update (PPO: one round of passes) on their union in actor order, then the next
+//! version. The round's episodes are
 //! logged in actor order after the update, exactly as `rl::local` logs them.
 //!
 //! An actor whose process has been gone for [`ABSENT_GRACE`] is left out of the rounds until it
