@@ -120,6 +120,31 @@ fn check_policy_batch(
     assert_eq!(d_logits.len(), logits.len(), "d_logits shape");
 }
 
+/// One sample's `log π(·|s)` from its logits `z` into `log_pi`; returns the entropy H(π).
+fn policy_of(z: &[f32], a: usize, log_pi: &mut [f32]) -> f32 {
+    log_softmax(z, log_pi);
+    assert!(a < log_pi.len(), "action {a} out of range");
+    -log_pi.iter().map(|&lp| lp.exp() * lp).sum::<f32>()
+}
+
+/// One sample's dL/dlogits, for a loss `-c log π(a|s) - β H(π)` at this sample (`c` held
+/// constant: the advantage, or PPO's ρA where its unclipped term counts), scaled by `inv_n`.
+fn write_policy_gradient(
+    d: &mut [f32],
+    (log_pi, entropy): (&[f32], f32),
+    (a, c): (usize, f32),
+    entropy_coef: f32,
+    inv_n: f32,
+) {
+    for (k, d_k) in d.iter_mut().enumerate() {
+        let pi_k = log_pi[k].exp();
+        let pg = c * (pi_k - if k == a { 1.0 } else { 0.0 });
+        // dH/dz_k = -π_k (log π_k + H)
+        let d_entropy = -pi_k * (log_pi[k] + entropy);
+        *d_k = (pg - entropy_coef * d_entropy) * inv_n;
+    }
+}
+
 /// `-A log π(a|s) - β H(π)`, averaged over the batch. Writes dL/dlogits into `d_logits`.
 pub fn policy_gradient(
     logits: &[f32],
@@ -137,20 +162,18 @@ pub fn policy_gradient(
     for i in 0..n {
         let z = &logits[i * n_actions..(i + 1) * n_actions];
         let log_pi = &mut log_pi[..n_actions];
-        log_softmax(z, log_pi);
         let a = actions[i] as usize;
-        assert!(a < n_actions, "action {a} out of range");
-        let entropy: f32 = -log_pi.iter().map(|&lp| lp.exp() * lp).sum::<f32>();
+        let entropy = policy_of(z, a, log_pi);
         loss += -advantages[i] * log_pi[a] - entropy_coef * entropy;
         entropy_sum += entropy;
         let d = &mut d_logits[i * n_actions..(i + 1) * n_actions];
-        for k in 0..n_actions {
-            let pi_k = log_pi[k].exp();
-            let pg = advantages[i] * (pi_k - if k == a { 1.0 } else { 0.0 });
-            // dH/dz_k = -π_k (log π_k + H)
-            let d_entropy = -pi_k * (log_pi[k] + entropy);
-            d[k] = (pg - entropy_coef * d_entropy) * inv_n;
-        }
+        write_policy_gradient(
+            d,
+            (log_pi, entropy),
+            (a, advantages[i]),
+            entropy_coef,
+            inv_n,
+        );
     }
     PolicyLoss {
         loss: loss * inv_n,
@@ -209,10 +232,8 @@ pub fn clipped_surrogate(
     for i in 0..n {
         let z = &logits[i * n_actions..(i + 1) * n_actions];
         let log_pi = &mut log_pi[..n_actions];
-        log_softmax(z, log_pi);
         let a = s.actions[i] as usize;
-        assert!(a < n_actions, "action {a} out of range");
-        let entropy: f32 = -log_pi.iter().map(|&lp| lp.exp() * lp).sum::<f32>();
+        let entropy = policy_of(z, a, log_pi);
         let log_ratio = log_pi[a] - s.old_log_probs[i];
         let ratio = log_ratio.exp();
         let adv = s.advantages[i];
@@ -224,17 +245,9 @@ pub fn clipped_surrogate(
         kl_sum += (ratio - 1.0) - log_ratio;
         clipped += usize::from((ratio - 1.0).abs() > s.clip);
         let d = &mut d_logits[i * n_actions..(i + 1) * n_actions];
-        for k in 0..n_actions {
-            let pi_k = log_pi[k].exp();
-            // d(-ρA)/dz_k = -ρA (1[k = a] - π_k)
-            let surrogate = if unclipped {
-                ratio * adv * (pi_k - if k == a { 1.0 } else { 0.0 })
-            } else {
-                0.0
-            };
-            let d_entropy = -pi_k * (log_pi[k] + entropy);
-            d[k] = (surrogate - s.entropy_coef * d_entropy) * inv_n;
-        }
+        // d(-ρA)/dz = ρA d(-log π(a|s))/dz, with ρA held as the sample's weight.
+        let c = if unclipped { ratio * adv } else { 0.0 };
+        write_policy_gradient(d, (log_pi, entropy), (a, c), s.entropy_coef, inv_n);
     }
     SurrogateLoss {
         loss: loss * inv_n,
@@ -242,6 +255,14 @@ pub fn clipped_surrogate(
         approx_kl: kl_sum * inv_n,
         clip_fraction: clipped as f32 * inv_n,
     }
+}
+
+/// The shapes a value loss's batch must have (a caller's bug otherwise).
+fn check_value_batch(values: &[f32], returns: &[f32], d_values: &[f32]) {
+    let n = values.len();
+    assert!(n > 0, "empty batch");
+    assert_eq!(returns.len(), n, "one return per sample");
+    assert_eq!(d_values.len(), n, "d_values shape");
 }
 
 /// PPO's clipped value loss: `coef · mean max((V - R)², (V_old + clip(V - V_old, ±ε) - R)²)`,
@@ -253,10 +274,8 @@ pub fn clipped_value_regression(
     d_values: &mut [f32],
 ) -> f32 {
     let n = values.len();
-    assert!(n > 0, "empty batch");
-    assert_eq!(returns.len(), n, "one return per sample");
+    check_value_batch(values, returns, d_values);
     assert_eq!(old_values.len(), n, "one old value per sample");
-    assert_eq!(d_values.len(), n, "d_values shape");
     let inv_n = 1.0 / n as f32;
     let mut total = 0.0f32;
     for i in 0..n {
@@ -283,9 +302,7 @@ pub fn clipped_value_regression(
 /// `coef · mean (V - R)²`. Writes dL/dV into `d_values`.
 pub fn value_regression(values: &[f32], returns: &[f32], coef: f32, d_values: &mut [f32]) -> f32 {
     let n = values.len();
-    assert!(n > 0, "empty batch");
-    assert_eq!(returns.len(), n, "one return per sample");
-    assert_eq!(d_values.len(), n, "d_values shape");
+    check_value_batch(values, returns, d_values);
     let inv_n = 1.0 / n as f32;
     let mut total = 0.0f32;
     for i in 0..n {

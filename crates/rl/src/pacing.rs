@@ -247,24 +247,20 @@ impl Arrivals {
     /// Message `seq` of actor `actor`'s process `incarnation` arrived (`actor` is in range: the
     /// channel's check has seen to it).
     pub fn take(&mut self, actor: usize, incarnation: u64, seq: u64) -> Arrival {
-        let arrival = match self.last[actor] {
+        let skipped = match self.last[actor] {
             Some((process, last)) if process == incarnation => {
                 if seq <= last {
                     self.copies += 1;
                     return Arrival::Copy;
                 }
-                Arrival::New {
-                    skipped: seq - last - 1,
-                }
+                seq - last - 1
             }
             // The first message of a process (a new one numbers from where the acks are).
-            _ => Arrival::New { skipped: 0 },
+            _ => 0,
         };
-        if let Arrival::New { skipped } = arrival {
-            self.skipped += skipped;
-        }
+        self.skipped += skipped;
         self.last[actor] = Some((incarnation, seq));
-        arrival
+        Arrival::New { skipped }
     }
 
     /// Messages lost on their way so far (numbers skipped).
