@@ -91,6 +91,7 @@ fn every_family_learns_with_two_actor_processes() {
         ("a3c", "300", 50.0),
         ("a2c", "300", 50.0),
         ("ppo", "300", 100.0),
+        ("impala", "300", 50.0),
         ("ddqn", "150", 100.0),
         ("reinforce", "300", 50.0),
     ] {
@@ -129,8 +130,8 @@ fn every_family_learns_with_two_actor_processes() {
         assert!(dir.join("snapshot.bin").is_file());
         let learner_log = fs::read_to_string(dir.join("logs/learner.log")).expect("learner log");
         assert!(learner_log.contains("learner started"), "{learner_log}");
-        if algo == "a3c" {
-            // A3C is asynchronous: its learner log reports the policy lag.
+        if algo == "a3c" || algo == "impala" {
+            // A3C and IMPALA are asynchronous: the learner log reports the policy lag.
             let lags: Vec<f64> = fs::read_to_string(dir.join("learner.jsonl"))
                 .expect("learner.jsonl")
                 .lines()
@@ -147,9 +148,14 @@ fn every_family_learns_with_two_actor_processes() {
 }
 
 #[test]
-fn synchronous_families_equal_the_local_backend_in_process_and_thread_mode() {
+fn every_family_equals_the_local_backend_in_process_and_thread_mode() {
     let root = tempfile::tempdir().expect("tempdir");
-    let cases: [(&str, &str, &[&str]); 8] = [
+    // IMPALA's learner steps on three trajectories: batches that mix the two actors' and start
+    // with either.
+    let impala_config = root.path().join("impala-batches-of-3.toml");
+    fs::write(&impala_config, "[impala]\nbatch_trajectories = 3\n").expect("config file");
+    let impala_config = path(&impala_config);
+    let cases: [(&str, &str, &[&str]); 9] = [
         ("a2c", "a2c", &["--episodes", "80"]),
         // Two actors at PPO's barrier, rounds of 2 × 8 envs × 8 steps: two batches of 64 a pass,
         // shuffled by the learner's stream.
@@ -164,6 +170,11 @@ fn synchronous_families_equal_the_local_backend_in_process_and_thread_mode() {
         ),
         ("per", "per", &["--episodes", "50", "--lockstep"]),
         ("a3c", "a3c", &["--episodes", "80", "--lockstep"]),
+        (
+            "impala",
+            "impala",
+            &["--episodes", "80", "--lockstep", "--config", impala_config],
+        ),
         // The other envs' observation widths and action counts through every channel: rollouts
         // to the learner (Acrobot: 6 values, 3 actions), and through the replay server and its
         // sampled batches (MountainCar: 2 values).
@@ -541,6 +552,7 @@ fn messages_with_another_config_or_non_finite_values_are_rejected() {
         obs: [0.0; ipc::rollouts::OBS_LANES],
         next_obs: [0.0; ipc::rollouts::OBS_LANES],
         reward: 1.0,
+        log_prob: 0.0,
         discount: 1.0,
         action: 0,
         flags: 0,

@@ -115,12 +115,20 @@ fn lanes(values: [f32; 4], padding: [f32; 4]) -> [f32; OBS_LANES] {
 /// A transition every check passes.
 fn good_transition() -> BoxedStrategy<TransitionRecord> {
     let obs = || prop::array::uniform4(-3.0f32..3.0).prop_map(|v| lanes(v, [0.0; 4]));
-    (obs(), obs(), -1.0f32..1.0, 0.0f32..=1.0, 0u32..2, 0u32..2)
+    (
+        (obs(), obs()),
+        -1.0f32..1.0,
+        -20.0f32..=0.0,
+        0.0f32..=1.0,
+        0u32..2,
+        0u32..2,
+    )
         .prop_map(
-            |(obs, next_obs, reward, discount, action, flags)| TransitionRecord {
+            |((obs, next_obs), reward, log_prob, discount, action, flags)| TransitionRecord {
                 obs,
                 next_obs,
                 reward,
+                log_prob,
                 discount,
                 action,
                 flags,
@@ -141,18 +149,19 @@ fn any_transition() -> BoxedStrategy<TransitionRecord> {
             .prop_map(|(v, p)| lanes(v, p))
     };
     (
-        obs(),
-        obs(),
+        (obs(), obs()),
+        float(),
         float(),
         float(),
         mostly(0u32..3),
         mostly(0u32..3),
     )
         .prop_map(
-            |(obs, next_obs, reward, discount, action, flags)| TransitionRecord {
+            |((obs, next_obs), reward, log_prob, discount, action, flags)| TransitionRecord {
                 obs,
                 next_obs,
                 reward,
+                log_prob,
                 discount,
                 action,
                 flags,
@@ -344,6 +353,7 @@ fn answer() -> impl Strategy<Value = Message> {
                 insertion,
                 slot,
                 weight,
+                reserved: 0,
             })
             .boxed()
     };

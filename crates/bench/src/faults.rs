@@ -31,7 +31,7 @@ struct Scenario {
     fault: Fault,
 }
 
-const SCENARIOS: [Scenario; 7] = [
+const SCENARIOS: [Scenario; 8] = [
     Scenario {
         name: "ddqn-no-faults",
         algo: "ddqn",
@@ -65,6 +65,14 @@ const SCENARIOS: [Scenario; 7] = [
     Scenario {
         name: "a3c-actor-kills",
         algo: "a3c",
+        episodes: 3000,
+        fault: Fault::Actors {
+            period: Duration::from_millis(500),
+        },
+    },
+    Scenario {
+        name: "impala-actor-kills",
+        algo: "impala",
         episodes: 3000,
         fault: Fault::Actors {
             period: Duration::from_millis(500),

@@ -63,6 +63,7 @@ mod tests {
                 obs: [i as f32, -0.5, 1e-30, f32::MAX, 0.0, 0.0, 0.0, 0.0],
                 next_obs: [0.25; 8],
                 reward: 1.0,
+                log_prob: -0.25,
                 discount: 0.99,
                 action: i,
                 flags: 1,

@@ -14,6 +14,7 @@ fn rollout_validation(c: &mut Criterion) {
         obs: [0.01, -0.2, 0.03, 0.4, 0.0, 0.0, 0.0, 0.0],
         next_obs: [0.02, -0.1, 0.04, 0.3, 0.0, 0.0, 0.0, 0.0],
         reward: 1.0,
+        log_prob: -0.7,
         discount: 1.0,
         action: 1,
         flags: 0,

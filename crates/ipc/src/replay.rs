@@ -57,12 +57,14 @@ pub const MAX_BATCHES_PER_ANSWER: u32 = 16;
 pub struct SampledRecord {
     /// The transition.
     pub transition: TransitionRecord,
-    /// Insertion count of the item (with `slot`, its key).
-    pub insertion: u64,
     /// Table slot.
     pub slot: u32,
+    /// Insertion count of the item (with `slot`, its key).
+    pub insertion: u64,
     /// Importance-sampling weight (1 when uniform).
     pub weight: f32,
+    /// Zero: fills the record to its alignment, so that it has no padding.
+    pub reserved: u32,
 }
 
 /// Whether an answer holds a batch.
@@ -625,6 +627,7 @@ mod tests {
                 obs: [0.1, 0.1, 0.1, 0.1, 0.0, 0.0, 0.0, 0.0],
                 next_obs: [0.2, 0.2, 0.2, 0.2, 0.0, 0.0, 0.0, 0.0],
                 reward: 1.0,
+                log_prob: 0.0,
                 discount: 1.0,
                 action: 1,
                 flags: crate::rollouts::FLAG_EPISODE_END,
@@ -632,6 +635,7 @@ mod tests {
             insertion: 9,
             slot: 99,
             weight: 0.5,
+            reserved: 0,
         };
         let records = vec![record; n_batches as usize * per_batch];
         let header = SampleResponseHeader {

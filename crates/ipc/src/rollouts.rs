@@ -1,6 +1,6 @@
 //! The rollouts channel: many actors publish batches of transition records, one reader takes them.
 //!
-//! Publish-subscribe of `[TransitionRecord]` (80-byte `#[repr(C)]` records, written straight into
+//! Publish-subscribe of `[TransitionRecord]` (84-byte `#[repr(C)]` records, written straight into
 //! loaned shared memory) with a [`RolloutHeader`]. No overflow: a full reader buffer is not
 //! silently overwritten; a send to a full (or dead) reader returns without blocking and reports
 //! that it reached nobody, so an actor never hangs on a dead learner. The sender wakes the
@@ -34,6 +34,8 @@ pub struct TransitionRecord {
     pub next_obs: [f32; 8],
     /// Reward.
     pub reward: f32,
+    /// Log-probability of the action under the policy that chose it (finite, at most 0).
+    pub log_prob: f32,
     /// Multiplies γ in the target: 0 after a termination, 1 otherwise (n-step transitions of
     /// the DQN family: γ^(m-1) over m steps, or 0); always in [0, 1].
     pub discount: f32,
@@ -43,7 +45,7 @@ pub struct TransitionRecord {
     pub flags: u32,
 }
 
-const _: () = assert!(size_of::<TransitionRecord>() == (2 * OBS_LANES + 4) * 4);
+const _: () = assert!(size_of::<TransitionRecord>() == (2 * OBS_LANES + 5) * 4);
 
 /// Flag bit: the step ended an episode.
 pub const FLAG_EPISODE_END: u32 = 1;
@@ -123,8 +125,8 @@ pub(crate) struct RecordLimits {
     pub(crate) obs_dim: u32,
 }
 
-/// The exact check of one record: action, discount, flags and empty lanes first, then finite
-/// values.
+/// The exact check of one record: action, discount, log-probability, flags and empty lanes
+/// first, then finite values.
 pub(crate) fn check_transition(r: &TransitionRecord, lim: RecordLimits) -> Result<(), Rejection> {
     let dim = (lim.obs_dim as usize).min(OBS_LANES);
     let padding_empty = r.obs[dim..]
@@ -133,12 +135,16 @@ pub(crate) fn check_transition(r: &TransitionRecord, lim: RecordLimits) -> Resul
         .all(|v| v.to_bits() == 0);
     if r.action >= lim.n_actions
         || !(0.0..=1.0).contains(&r.discount)
+        || r.log_prob > 0.0
         || r.flags & !FLAG_EPISODE_END != 0
         || !padding_empty
     {
         return Err(Rejection::Field);
     }
-    if !(r.obs.iter().chain(&r.next_obs).all(|v| v.is_finite()) && r.reward.is_finite()) {
+    if !(r.obs.iter().chain(&r.next_obs).all(|v| v.is_finite())
+        && r.reward.is_finite()
+        && r.log_prob.is_finite())
+    {
         return Err(Rejection::NonFinite);
     }
     Ok(())
@@ -146,8 +152,11 @@ pub(crate) fn check_transition(r: &TransitionRecord, lim: RecordLimits) -> Resul
 
 /// True only when [`check_transition`] would pass every record; false when it might not (and for a
 /// discount of -0.0, which it passes). No branches and no early exit, lane by lane over each
-/// record's twenty 32-bit words, so the compiler vectorizes it:
-/// - a float word (obs, next_obs, reward) with all exponent bits set is infinite or NaN;
+/// record's twenty-one 32-bit words, so the compiler vectorizes it:
+/// - a float word (obs, next_obs, reward, log_prob) with all exponent bits set is infinite or
+///   NaN;
+/// - a log_prob word is at most 0 when it is +0 or has its sign bit set (1 less than it, as an
+///   unsigned word, is then at least 2^31 - 1);
 /// - the bits of non-negative floats order as the floats do, so the largest discount word is at
 ///   most 1.0's bits exactly when every discount is in [+0, 1] (a sign bit makes a word larger);
 /// - the largest action word is below `n_actions`;
@@ -155,21 +164,24 @@ pub(crate) fn check_transition(r: &TransitionRecord, lim: RecordLimits) -> Resul
 /// - the observation lanes past `obs_dim`, OR-ed, hold no bit at all.
 fn records_surely_valid(records: &[TransitionRecord], lim: RecordLimits) -> bool {
     const EXPONENT: u32 = 0x7f80_0000;
-    const WORDS: usize = 2 * OBS_LANES + 4;
+    const WORDS: usize = 2 * OBS_LANES + 5;
     const NEXT_OBS: usize = OBS_LANES;
-    const DISCOUNT: usize = 2 * OBS_LANES + 1;
+    const LOG_PROB: usize = 2 * OBS_LANES + 1;
+    const DISCOUNT: usize = LOG_PROB + 1;
     const ACTION: usize = DISCOUNT + 1;
     const FLAGS: usize = ACTION + 1;
     let mut non_finite = [0u32; WORDS];
     let mut largest = [0u32; WORDS];
     let mut any_bits = [0u32; WORDS];
+    let mut positive_log_prob = 0u32;
     for r in records {
         let mut words = [0u32; WORDS];
         for lane in 0..OBS_LANES {
             words[lane] = r.obs[lane].to_bits();
             words[NEXT_OBS + lane] = r.next_obs[lane].to_bits();
         }
-        words[DISCOUNT - 1] = r.reward.to_bits();
+        words[LOG_PROB - 1] = r.reward.to_bits();
+        words[LOG_PROB] = r.log_prob.to_bits();
         words[DISCOUNT] = r.discount.to_bits();
         words[ACTION] = r.action;
         words[FLAGS] = r.flags;
@@ -178,6 +190,7 @@ fn records_surely_valid(records: &[TransitionRecord], lim: RecordLimits) -> bool
             largest[lane] = largest[lane].max(words[lane]);
             any_bits[lane] |= words[lane];
         }
+        positive_log_prob |= u32::from(words[LOG_PROB].wrapping_sub(1) < 0x7fff_ffff);
     }
     let dim = (lim.obs_dim as usize).min(OBS_LANES);
     let padding = any_bits[dim..OBS_LANES]
@@ -185,6 +198,7 @@ fn records_surely_valid(records: &[TransitionRecord], lim: RecordLimits) -> bool
         .chain(&any_bits[NEXT_OBS + dim..NEXT_OBS + OBS_LANES])
         .fold(0, |acc, &bits| acc | bits);
     non_finite[..DISCOUNT].iter().all(|&bad| bad == 0)
+        && positive_log_prob == 0
         && largest[DISCOUNT] <= 1.0f32.to_bits()
         && largest[ACTION] < lim.n_actions
         && any_bits[FLAGS] & !FLAG_EPISODE_END == 0
@@ -249,7 +263,7 @@ impl Channel for RolloutsChannel {
 }
 
 /// Checks every record of a rollout or a replay answer: an action below `n_actions`, a discount
-/// in [0, 1], no flag but the episode end's, zeros past the observation's width, finite values.
+/// in [0, 1], a log-probability at most 0, no flag but the episode end's, zeros past the observation's width, finite values.
 pub(crate) fn check_transitions(
     records: &[TransitionRecord],
     lim: RecordLimits,
@@ -358,6 +372,7 @@ mod tests {
             obs,
             next_obs,
             reward: 1.0,
+            log_prob: -0.5,
             discount: 1.0,
             action: (i % 2) as u32,
             flags: 0,
@@ -458,15 +473,16 @@ mod tests {
         ];
         let discounts = [0.0, -0.0, 0.5, 1.0, 1.000_000_1, -1e-45, -0.1, 2.0];
         let mut out = Vec::new();
-        // Every lane of both observations (those past the width must stay zero), the reward and
-        // the discount.
+        // Every lane of both observations (those past the width must stay zero), the reward,
+        // the log-probability and the discount.
         for &v in floats.iter().chain(&discounts) {
-            for slot in 0..2 * OBS_LANES + 2 {
+            for slot in 0..2 * OBS_LANES + 3 {
                 let mut r = record(1);
                 match slot {
                     s if s < OBS_LANES => r.obs[s] = v,
                     s if s < 2 * OBS_LANES => r.next_obs[s - OBS_LANES] = v,
                     s if s == 2 * OBS_LANES => r.reward = v,
+                    s if s == 2 * OBS_LANES + 1 => r.log_prob = v,
                     _ => r.discount = v,
                 }
                 out.push(r);
@@ -572,6 +588,17 @@ mod tests {
         for discount in [-0.1, f32::NAN] {
             let bad = TransitionRecord {
                 discount,
+                ..record(0)
+            };
+            assert_eq!(
+                RolloutsChannel::validate(&h, &[bad], &lim),
+                Err(Rejection::Field)
+            );
+        }
+        // A log-probability above 0 is no probability.
+        for log_prob in [0.5, f32::MIN_POSITIVE] {
+            let bad = TransitionRecord {
+                log_prob,
                 ..record(0)
             };
             assert_eq!(

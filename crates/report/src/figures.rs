@@ -48,7 +48,7 @@ fn env_figures(env: envs::EnvKind, groups: &[&GroupReport]) -> Vec<(String, Char
         (
             "fig_10_8_policy_based",
             "policy-based",
-            &["reinforce", "a3c", "a2c", "ppo"],
+            &["reinforce", "a3c", "a2c", "ppo", "impala"],
         ),
     ];
     for preset in presets {

@@ -11,8 +11,9 @@ use crate::metrics::{
     settling_time, trailing_mean,
 };
 
-/// The chapter's algorithms in its table's order, with its names; then PPO (not in the chapter).
-pub const ALGOS: [(&str, &str); 8] = [
+/// The chapter's algorithms in its table's order, with its names; then PPO and IMPALA (not in
+/// the chapter).
+pub const ALGOS: [(&str, &str); 9] = [
     ("dqn", "DQN"),
     ("per", "DQN + Per"),
     ("ddqn", "DDQN"),
@@ -21,6 +22,7 @@ pub const ALGOS: [(&str, &str); 8] = [
     ("a3c", "A3C"),
     ("a2c", "A2C"),
     ("ppo", "PPO"),
+    ("impala", "IMPALA"),
 ];
 
 /// The metrics of one (env, algorithm, preset, hidden) group.

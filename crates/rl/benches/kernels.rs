@@ -109,6 +109,7 @@ fn replay(c: &mut Criterion) {
     let t = Transition {
         obs: [0.1; 4].into(),
         action: 1,
+        log_prob: 0.0,
         reward: 1.0,
         discount: 1.0,
         next_obs: [0.2; 4].into(),

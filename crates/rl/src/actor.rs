@@ -54,6 +54,8 @@ struct ActorCore {
     failure_reward: Option<f32>,
     env_steps: u64,
     actions: Vec<u8>,
+    /// Log-probability of each env's action under the behaviour policy.
+    log_probs: Vec<f32>,
     obs_before: Vec<f32>,
 }
 
@@ -78,6 +80,7 @@ impl ActorCore {
             failure_reward: config.failure_reward,
             env_steps: 0,
             actions: vec![0; n_envs],
+            log_probs: vec![0.0; n_envs],
             obs_before: vec![0.0; n_envs * config.env.obs_dim()],
         }
     }
@@ -112,6 +115,7 @@ impl ActorCore {
             out.push(Transition {
                 obs: Observation::new(&self.obs_before[span.clone()]),
                 action: self.actions[e],
+                log_prob: self.log_probs[e],
                 reward,
                 discount: if terminated { 0.0 } else { 1.0 },
                 next_obs: Observation::new(&self.envs.final_obs()[span]),
@@ -213,16 +217,26 @@ impl ValueActor {
         let n_actions = self.core.n_actions;
         for e in 0..n {
             let explore = self.core.rng.random::<f64>() < eps;
-            self.core.actions[e] = if explore {
+            let q = &self.core.ws.output(0)[e * n_actions..(e + 1) * n_actions];
+            let best = match n_actions {
+                2 => greedy(&q[..2]),
+                3 => greedy(&q[..3]),
+                _ => greedy(q),
+            };
+            let action = if explore {
                 self.core.rng.random_range(0..n_actions as u8)
             } else {
-                let q = &self.core.ws.output(0)[e * n_actions..(e + 1) * n_actions];
-                match n_actions {
-                    2 => greedy(&q[..2]),
-                    3 => greedy(&q[..3]),
-                    _ => greedy(q),
-                }
+                best
             };
+            self.core.actions[e] = action;
+            // ε-greedy: the greedy action 1 - ε + ε/n, any other ε/n.
+            let uniform = eps / n_actions as f64;
+            let p = if action == best {
+                1.0 - eps + uniform
+            } else {
+                uniform
+            };
+            self.core.log_probs[e] = p.ln() as f32;
         }
         self.core.step_envs(out, episodes);
     }
@@ -250,25 +264,26 @@ pub struct PolicyActor {
 }
 
 /// The action a softmax policy with `logits` takes for the uniform draw `u`: the first whose
-/// cumulative probability exceeds `u` (the last if rounding leaves none). `log_pi` is scratch
-/// of the logits' length.
+/// cumulative probability exceeds `u` (the last if rounding leaves none), with its
+/// log-probability. `log_pi` is scratch of the logits' length.
 #[inline]
-fn sample_softmax(logits: &[f32], u: f32, log_pi: &mut [f32]) -> u8 {
+fn sample_softmax(logits: &[f32], u: f32, log_pi: &mut [f32]) -> (u8, f32) {
     nn::loss::log_softmax(logits, log_pi);
     let mut cumulative = 0.0;
     for (a, lp) in log_pi.iter().enumerate() {
         cumulative += lp.exp();
         if u < cumulative {
-            return a as u8;
+            return (a as u8, *lp);
         }
     }
-    (logits.len() - 1) as u8
+    let last = logits.len() - 1;
+    (last as u8, log_pi[last])
 }
 
 /// [`sample_softmax`] for `N` actions known at compile time: the same arithmetic, unrolled (a
 /// loop over a run-time action count cost a batched actor a tenth of its throughput).
 #[inline]
-fn sample_softmax_of<const N: usize>(logits: &[f32], u: f32) -> u8 {
+fn sample_softmax_of<const N: usize>(logits: &[f32], u: f32) -> (u8, f32) {
     let mut log_pi = [0.0f32; N];
     sample_softmax(&logits[..N], u, &mut log_pi)
 }
@@ -320,7 +335,7 @@ impl PolicyActor {
         for e in 0..n {
             let logits = &self.core.ws.output(0)[e * n_actions..(e + 1) * n_actions];
             let u = self.core.rng.random::<f32>();
-            self.core.actions[e] = match n_actions {
+            (self.core.actions[e], self.core.log_probs[e]) = match n_actions {
                 2 => sample_softmax_of::<2>(logits, u),
                 3 => sample_softmax_of::<3>(logits, u),
                 _ => sample_softmax(logits, u, &mut self.log_pi),
@@ -415,6 +430,7 @@ mod tests {
                 expected.push(Transition {
                     obs: env[t].obs,
                     action: env[t].action,
+                    log_prob: env[t].log_prob,
                     reward,
                     discount: 0.9f32.powi(m as i32 - 1) * window[m - 1].discount,
                     next_obs: window[m - 1].next_obs,

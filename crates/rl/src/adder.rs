@@ -71,6 +71,7 @@ fn n_step_transition(window: &VecDeque<Transition>, gamma: f32, episode_end: boo
     Transition {
         obs: first.obs,
         action: first.action,
+        log_prob: first.log_prob,
         reward,
         discount: discount * last.discount,
         next_obs: last.next_obs,
@@ -88,6 +89,7 @@ mod tests {
         Transition {
             obs: [s; 4].into(),
             action: (s as u8) % 2,
+            log_prob: 0.0,
             reward: r,
             discount: if end == 1 { 0.0 } else { 1.0 },
             next_obs: [s + 1.0; 4].into(),

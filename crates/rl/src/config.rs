@@ -9,7 +9,7 @@ use envs::EnvKind;
 use nn::{AdamConfig, HeadKind, HeadSpec, Init, NetSpec};
 use serde::{Deserialize, Serialize};
 
-/// The algorithms: the chapter's seven, then PPO.
+/// The algorithms: the chapter's seven, then PPO and IMPALA.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Algo {
@@ -30,11 +30,15 @@ pub enum Algo {
     /// Proximal policy optimisation: A2C's barrier, then several epochs of clipped updates on
     /// each round's rollouts.
     Ppo,
+    /// Importance-weighted actor-learner: actors stream trajectories with their behaviour
+    /// policy's log-probabilities; the learner batches them as they come and corrects for the
+    /// policy lag with V-trace.
+    Impala,
 }
 
 impl Algo {
-    /// Every algorithm: the chapter's, in its order, then PPO.
-    pub const ALL: [Algo; 8] = [
+    /// Every algorithm: the chapter's, in its order, then PPO and IMPALA.
+    pub const ALL: [Algo; 9] = [
         Algo::Dqn,
         Algo::Per,
         Algo::Ddqn,
@@ -43,6 +47,7 @@ impl Algo {
         Algo::A3c,
         Algo::A2c,
         Algo::Ppo,
+        Algo::Impala,
     ];
 
     /// The lower-case name used on the command line and in files.
@@ -56,10 +61,11 @@ impl Algo {
             Algo::A2c => "a2c",
             Algo::A3c => "a3c",
             Algo::Ppo => "ppo",
+            Algo::Impala => "impala",
         }
     }
 
-    /// The chapter's name for it (PPO is not in the chapter).
+    /// The chapter's name for it (PPO and IMPALA are not in the chapter).
     pub fn paper_name(self) -> &'static str {
         match self {
             Algo::Dqn => "DQN",
@@ -70,6 +76,7 @@ impl Algo {
             Algo::A2c => "A2C",
             Algo::A3c => "A3C",
             Algo::Ppo => "PPO",
+            Algo::Impala => "IMPALA",
         }
     }
 
@@ -84,6 +91,7 @@ impl Algo {
             Algo::Dqn | Algo::Per | Algo::Ddqn | Algo::D3qn => Family::Replay,
             Algo::A3c => Family::Gradients,
             Algo::A2c | Algo::Reinforce | Algo::Ppo => Family::Barrier,
+            Algo::Impala => Family::Trajectories,
         }
     }
 
@@ -93,7 +101,7 @@ impl Algo {
     }
 }
 
-/// The three data flows of ARCHITECTURE §3: what an actor sends, and how the learner takes it.
+/// The four data flows of ARCHITECTURE §3: what an actor sends, and how the learner takes it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Family {
     /// The DQN family: actors send rollouts to the replay server, the learner samples batches
@@ -105,6 +113,9 @@ pub enum Family {
     /// A2C, REINFORCE and PPO: one message per actor at each params version; one update (PPO:
     /// one round of epochs) on their union, in actor order.
     Barrier,
+    /// IMPALA: actors send trajectories to the learner, which batches them from any actors as
+    /// they arrive; actors never wait for an update.
+    Trajectories,
 }
 
 /// Which preset a config started from.
@@ -167,6 +178,9 @@ pub struct Config {
     /// PPO's own settings (only in a PPO run's config).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub ppo: Option<PpoConfig>,
+    /// IMPALA's own settings (only in an IMPALA run's config).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub impala: Option<ImpalaConfig>,
 }
 
 /// Greedy evaluation (`rl::eval`): during training on the validation episodes, at the end on
@@ -352,7 +366,8 @@ pub struct PgConfig {
     pub entropy_coef: f32,
     /// Weight of the value loss (actor-critic, REINFORCE with baseline).
     pub value_coef: f32,
-    /// GAE λ (1: n-step returns).
+    /// GAE λ of A2C, A3C and PPO, and V-trace's λ (the traces' factor) of IMPALA (1: n-step
+    /// returns).
     pub gae_lambda: f32,
     /// Standardise advantages over each update's batch.
     pub normalize_advantages: bool,
@@ -392,6 +407,22 @@ pub struct PpoConfig {
     pub anneal_clip: bool,
 }
 
+/// IMPALA's settings, on top of `pg` (trajectories of `pg.rollout_len` steps per env, V-trace's
+/// λ in `pg.gae_lambda`, entropy and value weights, advantage normalisation).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ImpalaConfig {
+    /// ρ̄: the importance weight π/μ in the value targets' TD errors and in the policy gradient
+    /// is truncated at this (the fixed point of V-trace is the value of a policy between μ and
+    /// π, nearer π the larger ρ̄ is). At least `c_bar`.
+    pub rho_bar: f32,
+    /// c̄: the importance weight in the traces (how far a TD error reaches back) is truncated at
+    /// this.
+    pub c_bar: f32,
+    /// Trajectories per learner step, from whichever actors they came from, in arrival order.
+    pub batch_trajectories: usize,
+}
+
 /// A value out of range in a [`Config`].
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[error("config field `{field}`: {problem}")]
@@ -426,6 +457,28 @@ fn non_negative_f32(field: &'static str, v: f32) -> Result<(), ConfigError> {
             format!("must be finite and not negative, got {v}"),
         ))
     }
+}
+
+fn validate_impala(impala: &ImpalaConfig) -> Result<(), ConfigError> {
+    positive_f32("impala.rho_bar", impala.rho_bar)?;
+    positive_f32("impala.c_bar", impala.c_bar)?;
+    if impala.rho_bar < impala.c_bar {
+        return Err(err(
+            "impala.rho_bar",
+            format!(
+                "{} is below impala.c_bar {}: V-trace needs ρ̄ ≥ c̄ (its targets converge to a policy's value only then)",
+                impala.rho_bar, impala.c_bar
+            ),
+        ));
+    }
+    at_least_one("impala.batch_trajectories", impala.batch_trajectories)?;
+    if impala.batch_trajectories > 1024 {
+        return Err(err(
+            "impala.batch_trajectories",
+            format!("{} is more than 1024", impala.batch_trajectories),
+        ));
+    }
+    Ok(())
 }
 
 fn at_least_one(field: &'static str, v: usize) -> Result<(), ConfigError> {
@@ -602,7 +655,7 @@ impl Config {
         if self.algo == Algo::Reinforce {
             at_least_one("pg.episodes_per_update", p.episodes_per_update)?;
         }
-        if matches!(self.algo, Algo::A2c | Algo::Ppo) && p.rollout_len == 0 {
+        if matches!(self.algo, Algo::A2c | Algo::Ppo | Algo::Impala) && p.rollout_len == 0 {
             return Err(err(
                 "pg.rollout_len",
                 format!(
@@ -617,6 +670,15 @@ impl Config {
             (algo, Some(_)) => Err(err(
                 "ppo",
                 format!("is PPO's, and this run trains {}", algo.paper_name()),
+            )),
+            (_, None) => Ok(()),
+        }?;
+        match (self.algo, &self.impala) {
+            (Algo::Impala, Some(impala)) => validate_impala(impala),
+            (Algo::Impala, None) => Err(err("impala", "an IMPALA run needs its [impala] settings")),
+            (algo, Some(_)) => Err(err(
+                "impala",
+                format!("is IMPALA's, and this run trains {}", algo.paper_name()),
             )),
             (_, None) => Ok(()),
         }
@@ -717,10 +779,10 @@ impl Config {
         }
     }
 
-    /// Actor-critic (PPO too), or REINFORCE with a baseline.
+    /// Actor-critic (PPO and IMPALA too), or REINFORCE with a baseline.
     pub fn has_value_head(&self) -> bool {
         match self.algo {
-            Algo::A2c | Algo::A3c | Algo::Ppo => true,
+            Algo::A2c | Algo::A3c | Algo::Ppo | Algo::Impala => true,
             Algo::Reinforce => self.pg.baseline,
             _ => false,
         }

@@ -229,6 +229,7 @@ mod tests {
         let truncated = Transition {
             obs: obs.into(),
             action: 0,
+            log_prob: 0.0,
             reward: 1.0,
             discount: 1.0,
             next_obs: next_obs.into(),
@@ -264,6 +265,7 @@ mod tests {
             .map(|i| Transition {
                 obs: [i as f32 * 0.01, 0.0, 0.0, 0.0].into(),
                 action: (i % 2) as u8,
+                log_prob: 0.0,
                 reward: 1.0,
                 discount: 0.0,
                 next_obs: [0.0; 4].into(),

@@ -7,7 +7,8 @@
 //! - [`replay`]: the replay table (uniform, prioritized sum tree) and the rate limiter;
 //! - [`schedule`]: ε and β schedules;
 //! - [`dqn`]: the DQN-family learner (DQN, double, dueling, PER);
-//! - [`pg`]: actor-critic gradients (A2C, A3C) and the REINFORCE update;
+//! - [`pg`]: actor-critic gradients (A2C, A3C), PPO's and IMPALA's updates, REINFORCE's;
+//! - [`vtrace`]: IMPALA's V-trace targets and advantages, per env;
 //! - [`collect`]: a policy actor's rollouts and whole episodes, as actors send them;
 //! - [`eval`]: greedy evaluation of a policy;
 //! - [`init`]: a run's initial params and its Adam;
@@ -37,6 +38,7 @@ pub mod replay;
 pub mod schedule;
 pub mod seeds;
 pub mod transition;
+pub mod vtrace;
 
 pub use config::{Algo, Config, ConfigError, Family, Preset};
 pub use transition::{EpisodeStats, Rollout, Transition};

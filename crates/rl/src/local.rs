@@ -14,6 +14,9 @@
 //!   gradient, and the learner applies it at once.
 //! - **REINFORCE**: every actor collects `episodes_per_update` complete episodes; one update on the
 //!   union, in actor order.
+//! - **IMPALA**: actors take turns; each takes the latest params and collects a trajectory, which
+//!   the learner takes at once; every `impala.batch_trajectories` trajectories it takes one V-trace
+//!   step on them, in the order taken.
 //!
 //! The trainer reports through an [`Observer`] (episode records, periodic learner records) and
 //! owns no clock and no file: the caller stamps times and writes logs.
@@ -25,7 +28,7 @@ use crate::collect::{EpisodeCollector, collect_episodes, collect_rollout};
 use crate::config::{Algo, Config, Family};
 use crate::dqn::DqnLearner;
 use crate::init::{initial_params, make_adam};
-use crate::pacing::TargetCopies;
+use crate::pacing::{PolicyLag, TargetCopies};
 use crate::pg::{self, PgWorkspace};
 use crate::record::{EpisodeRecord, LearnerRecord, PG_LOG_EVERY, VALUE_LOG_EVERY};
 use crate::replay::{Prioritization, RateLimiter, ReplayTable, SampledBatch};
@@ -119,6 +122,7 @@ pub fn train(config: &Config, observer: &mut dyn Observer) -> Outcome {
         Family::Gradients => train_a3c(config, &mut log),
         Family::Barrier if config.algo == Algo::Reinforce => train_reinforce(config, &mut log),
         Family::Barrier => train_a2c(config, &mut log),
+        Family::Trajectories => train_impala(config, &mut log),
     }
 }
 
@@ -350,6 +354,50 @@ fn train_a3c(config: &Config, log: &mut EpisodeLog) -> Outcome {
                 env_steps: run.env_steps,
             };
             if log.observer.stop_requested(current) {
+                stopped_early = true;
+                break 'run;
+            }
+        }
+    }
+    run.outcome(log, stopped_early)
+}
+
+fn train_impala(config: &Config, log: &mut EpisodeLog) -> Outcome {
+    let impala = config
+        .impala
+        .expect("a validated IMPALA config has its [impala] settings");
+    let mut run = PgRun::new(config);
+    let mut batch: Vec<Rollout> = Vec::with_capacity(impala.batch_trajectories);
+    let mut stopped_early = false;
+    'run: while !log.full() {
+        for i in 0..run.actors.len() {
+            let actor = &mut run.actors[i];
+            actor.set_params(&run.params, run.version);
+            let trajectory = collect_rollout(actor, i, config.pg.rollout_len, &mut run.finished);
+            run.env_steps += trajectory.transitions.len() as u64;
+            batch.push(trajectory);
+            if batch.len() == impala.batch_trajectories {
+                let lag = PolicyLag::of(&batch, run.version);
+                let refs: Vec<&Rollout> = batch.iter().collect();
+                let stats = pg::impala_update(
+                    config,
+                    &impala,
+                    &mut run.pw,
+                    (&mut run.params, &mut run.adam),
+                    &refs,
+                    &mut run.grads,
+                );
+                run.version += 1;
+                report_pg(log, run.version, run.env_steps, &stats, lag.mean);
+                batch.clear();
+            }
+            // A trajectory's episodes are logged once the learner has taken it.
+            log.record(&run.finished, run.env_steps);
+            run.finished.clear();
+            if log.full() {
+                break 'run;
+            }
+            if log.observer.stop_requested(run.current()) {
                 stopped_early = true;
                 break 'run;
             }

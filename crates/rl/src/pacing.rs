@@ -6,7 +6,7 @@
 //! round-robin order of [`crate::local`] exactly; otherwise an actor may be a few messages ahead.
 //!
 //! - [`needed_ack`]: the acks actor `k` must see before it sends its message number `sent`;
-//! - [`dqn_slack_rollouts`], [`A3C_SLACK_ROUNDS`]: how many messages ahead each family may be;
+//! - [`dqn_slack_rollouts`], [`ASYNC_SLACK_ROUNDS`]: how many messages ahead each family may be;
 //! - [`ReplayAcks`]: which rollouts of a replay server the learner has consumed, from the server's
 //!   counters and the rate limiter (a rollout is consumed once every learner step its inserts
 //!   allow is done);
@@ -22,9 +22,11 @@ use std::collections::VecDeque;
 
 use crate::config::Config;
 use crate::replay::RateLimiter;
+use crate::transition::Rollout;
 
-/// Gradients an A3C actor may be ahead of the learner when not in lock-step.
-pub const A3C_SLACK_ROUNDS: u64 = 2;
+/// Rounds of messages (gradients, or trajectories) an A3C or IMPALA actor may be ahead of the
+/// learner when not in lock-step: what bounds the policy lag of the asynchronous families.
+pub const ASYNC_SLACK_ROUNDS: u64 = 2;
 
 /// Env steps a DQN-family actor may be ahead of the learner's consumption when not in
 /// lock-step: enough to keep the pipeline actor → replay server → learner full, few enough that
@@ -55,9 +57,9 @@ pub fn dqn_slack_rollouts(config: &Config, lockstep: bool) -> u64 {
     (DQN_SLACK_STEPS / records).max(2) + held_back.div_ceil(records)
 }
 
-/// The slack of an A3C actor, in gradients (0 in lock-step).
-pub fn a3c_slack_rounds(lockstep: bool) -> u64 {
-    if lockstep { 0 } else { A3C_SLACK_ROUNDS }
+/// The slack of an A3C or IMPALA actor, in rounds of messages (0 in lock-step).
+pub fn async_slack_rounds(lockstep: bool) -> u64 {
+    if lockstep { 0 } else { ASYNC_SLACK_ROUNDS }
 }
 
 /// Rollouts that a dead replay server may have taken with it unconsumed: every actor's slack and
@@ -274,6 +276,29 @@ impl Arrivals {
     }
 }
 
+/// The policy lag of a batch of trajectories (IMPALA's): learner steps between the params each trajectory was acted
+/// on and the params the step is taken at.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PolicyLag {
+    /// Mean over the batch's trajectories.
+    pub mean: f64,
+    /// The largest.
+    pub max: u64,
+}
+
+impl PolicyLag {
+    /// The lag of `batch` for a learner step at params version `version`.
+    pub fn of(batch: &[Rollout], version: u64) -> Self {
+        let lags = batch
+            .iter()
+            .map(|r| version.saturating_sub(r.params_version));
+        Self {
+            mean: lags.clone().sum::<u64>() as f64 / batch.len().max(1) as f64,
+            max: lags.max().unwrap_or(0),
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -348,8 +373,8 @@ mod tests {
             assert_eq!(dqn_slack_rollouts(&config, true), 0);
             assert_eq!(value_rollout_records(&config), largest);
         }
-        assert_eq!(a3c_slack_rounds(false), A3C_SLACK_ROUNDS);
-        assert_eq!(a3c_slack_rounds(true), 0);
+        assert_eq!(async_slack_rounds(false), ASYNC_SLACK_ROUNDS);
+        assert_eq!(async_slack_rounds(true), 0);
         assert_eq!(rollouts_lost_with_a_server(2, 64), 130);
     }
 

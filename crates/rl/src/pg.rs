@@ -19,6 +19,11 @@
 //! clipped surrogate `-min(ρ A, clip(ρ, 1 ± ε) A) - β H(π)` (ρ = π(a|s) / π_old(a|s)) and the
 //! value loss (optionally clipped around the old values); advantages normalised per batch.
 //!
+//! **IMPALA** on trajectories from any actors at any params versions: V-trace targets and
+//! advantages ([`crate::vtrace`]) at the learner's params against the behaviour policy's
+//! log-probabilities the actors recorded, then one Adam step on `-ρ A log π(a|s) - β H(π)` and the
+//! value regression on the targets.
+//!
 //! **REINFORCE** on complete episodes: `G_t = Σ_k γ^k r_{t+k}` (bootstrapped from V(final
 //! observation) at a truncation when there is a value head), optionally standardised per episode
 //! (the chapter's code); with a baseline, `A_t = G_t - V(s_t)` and the value head regresses on
@@ -30,8 +35,9 @@ use nn::{Adam, Network, Workspace};
 use rand::Rng;
 use rand::seq::SliceRandom;
 
-use crate::config::{Config, PpoConfig};
+use crate::config::{Config, ImpalaConfig, PpoConfig};
 use crate::transition::{Rollout, Transition};
+use crate::vtrace::{self, Truncation, VtraceStep};
 
 /// What a policy-gradient computation measured.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -326,17 +332,7 @@ fn gae_targets(
     params: &[f32],
     rollouts: &[&Rollout],
 ) -> Vec<f32> {
-    let n: usize = rollouts.iter().map(|r| r.transitions.len()).sum();
-    assert!(n > 0, "empty rollouts");
-    pw.ensure_capacity(n);
-    pw.obs.clear();
-    pw.next_obs.clear();
-    pw.actions.clear();
-    for t in rollouts.iter().flat_map(|r| &r.transitions) {
-        pw.obs.extend_from_slice(&t.obs);
-        pw.next_obs.extend_from_slice(&t.next_obs);
-        pw.actions.push(u32::from(t.action));
-    }
+    let n = fill_samples(pw, rollouts);
     // Values of s and s' at the current params.
     pw.net.forward(params, &pw.next_obs, n, &mut pw.ws_next);
     let next_values: Vec<f32> = pw.ws_next.output(1).to_vec();
@@ -368,6 +364,110 @@ fn gae_targets(
     pw.returns
         .extend(pw.advantages.iter().zip(&values).map(|(a, v)| a + v));
     values
+}
+
+/// IMPALA's learner step on `trajectories` (in arrival order, each acted on at its own params
+/// version): V-trace targets and advantages at `params` against the actors' recorded behaviour
+/// log-probabilities, then one Adam step on the policy gradient (advantages normalised when
+/// `pg.normalize_advantages`), the value regression on the targets and the entropy bonus.
+pub fn impala_update(
+    config: &Config,
+    impala: &ImpalaConfig,
+    pw: &mut PgWorkspace,
+    (params, adam): (&mut [f32], &mut Adam),
+    trajectories: &[&Rollout],
+    grads: &mut [f32],
+) -> PgStats {
+    vtrace_targets(config, impala, pw, params, trajectories);
+    if config.pg.normalize_advantages {
+        standardize(&mut pw.advantages);
+    }
+    let settings = LossSettings {
+        entropy_coef: config.pg.entropy_coef,
+        value_coef: config.pg.value_coef,
+    };
+    let stats = pw.loss_and_backward(params, &settings, grads);
+    adam.step(params, grads);
+    stats
+}
+
+/// V-trace targets (into `pw.returns`) and policy-gradient advantages (into `pw.advantages`) of
+/// `trajectories` at `params`, with their observations and actions.
+fn vtrace_targets(
+    config: &Config,
+    impala: &ImpalaConfig,
+    pw: &mut PgWorkspace,
+    params: &[f32],
+    trajectories: &[&Rollout],
+) {
+    let n = fill_samples(pw, trajectories);
+    pw.net.forward(params, &pw.next_obs, n, &mut pw.ws_next);
+    let next_values: Vec<f32> = pw.ws_next.output(1).to_vec();
+    pw.net.forward(params, &pw.obs, n, &mut pw.ws_next);
+    let values = pw.ws_next.output(1);
+    let logits = pw.ws_next.output(0);
+    let n_actions = pw.n_actions;
+    let truncation = Truncation {
+        rho_bar: impala.rho_bar,
+        c_bar: impala.c_bar,
+        lambda: config.pg.gae_lambda,
+    };
+    pw.advantages.clear();
+    pw.advantages.resize(n, 0.0);
+    pw.returns.clear();
+    pw.returns.resize(n, 0.0);
+    let mut log_pi = [0.0f32; loss::MAX_ACTIONS];
+    let (mut steps, mut targets, mut advantages) = (Vec::new(), Vec::new(), Vec::new());
+    let mut offset = 0;
+    for trajectory in trajectories {
+        let m = trajectory.n_envs;
+        let len = trajectory.n_steps();
+        for e in 0..m {
+            steps.clear();
+            for t in 0..len {
+                let i = offset + t * m + e;
+                let tr = &trajectory.transitions[t * m + e];
+                loss::log_softmax(
+                    &logits[i * n_actions..(i + 1) * n_actions],
+                    &mut log_pi[..n_actions],
+                );
+                steps.push(VtraceStep {
+                    value: values[i],
+                    next_value: next_values[i],
+                    reward: tr.reward,
+                    discount: config.gamma * tr.discount,
+                    log_ratio: log_pi[usize::from(tr.action)] - tr.log_prob,
+                    episode_end: tr.episode_end,
+                });
+            }
+            targets.resize(len, 0.0);
+            advantages.resize(len, 0.0);
+            vtrace::vtrace(&steps, truncation, &mut targets, &mut advantages);
+            for t in 0..len {
+                let i = offset + t * m + e;
+                pw.returns[i] = targets[t];
+                pw.advantages[i] = advantages[t];
+            }
+        }
+        offset += trajectory.transitions.len();
+    }
+}
+
+/// The observations, next observations and actions of `rollouts` (in order) into `pw`, which
+/// grows to hold them; returns their number.
+fn fill_samples(pw: &mut PgWorkspace, rollouts: &[&Rollout]) -> usize {
+    let n: usize = rollouts.iter().map(|r| r.transitions.len()).sum();
+    assert!(n > 0, "empty rollouts");
+    pw.ensure_capacity(n);
+    pw.obs.clear();
+    pw.next_obs.clear();
+    pw.actions.clear();
+    for t in rollouts.iter().flat_map(|r| &r.transitions) {
+        pw.obs.extend_from_slice(&t.obs);
+        pw.next_obs.extend_from_slice(&t.next_obs);
+        pw.actions.push(u32::from(t.action));
+    }
+    n
 }
 
 /// A complete episode as REINFORCE consumes it.
@@ -483,6 +583,7 @@ mod tests {
         Transition {
             obs: [x, 0.0, 0.0, 0.0].into(),
             action: 0,
+            log_prob: 0.0,
             reward,
             discount,
             next_obs: [x + 0.01, 0.0, 0.0, 0.0].into(),
@@ -553,6 +654,7 @@ mod tests {
                 Transition {
                     obs: [x, -x, 0.5 * x, 0.1].into(),
                     action: (i % 3 % 2) as u8,
+                    log_prob: 0.0,
                     reward: if i == 7 { -1.0 } else { 1.0 },
                     discount: if i == 7 { 0.0 } else { 1.0 },
                     next_obs: [x + 0.01, -x, 0.5 * x, 0.1].into(),
@@ -685,6 +787,138 @@ mod tests {
             early < free,
             "the target KL stops the passes early: {early} against {free}"
         );
+    }
+
+    /// `rollout` with every log-probability the one `params` give its action (on-policy data).
+    fn acted_on(config: &Config, params: &[f32], mut rollout: Rollout) -> Rollout {
+        let pw = PgWorkspace::new(config);
+        let mut ws = pw.net().workspace(1);
+        for t in &mut rollout.transitions {
+            pw.net().forward(params, &t.obs, 1, &mut ws);
+            let mut log_pi = [0.0f32; 2];
+            loss::log_softmax(ws.output(0), &mut log_pi);
+            t.log_prob = log_pi[usize::from(t.action)];
+        }
+        rollout
+    }
+
+    /// On-policy data: V-trace's targets are GAE(λ)'s returns, for any λ.
+    #[test]
+    fn on_policy_vtrace_targets_are_the_gae_returns() {
+        let mut config = preset(Algo::Impala, Preset::Tuned, 24);
+        config.gamma = 0.9;
+        config.pg.gae_lambda = 0.8;
+        let impala = config.impala.expect("IMPALA's settings");
+        let params =
+            PgWorkspace::new(&config)
+                .net()
+                .init_params(&mut seeds::rng(3, Stream::Init, 0));
+        let rollout = acted_on(&config, &params, mixed_rollout());
+        let mut gae = PgWorkspace::new(&config);
+        gae_targets(&config, &mut gae, &params, &[&rollout]);
+        let mut vt = PgWorkspace::new(&config);
+        vtrace_targets(&config, &impala, &mut vt, &params, &[&rollout]);
+        for (i, (g, v)) in gae.returns.iter().zip(&vt.returns).enumerate() {
+            assert!(
+                (g - v).abs() <= 1e-5 * (1.0 + g.abs()),
+                "sample {i}: GAE {g}, V-trace {v}"
+            );
+        }
+    }
+
+    /// On-policy data with λ = 1: IMPALA's learner step is A2C's (the same advantages, targets
+    /// and loss).
+    #[test]
+    fn an_on_policy_impala_step_is_the_a2c_step() {
+        let mut a2c = preset(Algo::A2c, Preset::Tuned, 24);
+        a2c.pg.entropy_coef = 0.01;
+        a2c.pg.gae_lambda = 1.0;
+        let mut impala = a2c.clone();
+        impala.algo = Algo::Impala;
+        impala.impala = Some(ImpalaConfig {
+            rho_bar: 1.0,
+            c_bar: 1.0,
+            batch_trajectories: 1,
+        });
+        let init = PgWorkspace::new(&a2c)
+            .net()
+            .init_params(&mut seeds::rng(5, Stream::Init, 0));
+        let rollout = acted_on(&a2c, &init, mixed_rollout());
+        let mut after = Vec::new();
+        for config in [&a2c, &impala] {
+            let mut pw = PgWorkspace::new(config);
+            let mut params = init.clone();
+            let mut adam = Adam::new(params.len(), config.adam()).expect("valid");
+            let mut grads = vec![0.0; params.len()];
+            match &config.impala {
+                Some(settings) => {
+                    impala_update(
+                        config,
+                        settings,
+                        &mut pw,
+                        (&mut params, &mut adam),
+                        &[&rollout],
+                        &mut grads,
+                    );
+                }
+                None => {
+                    let mut rng = seeds::rng(1, Stream::Learner, 0);
+                    rollout_update(
+                        config,
+                        &mut pw,
+                        (&mut params, &mut adam),
+                        &[&rollout],
+                        &mut rng,
+                        &mut grads,
+                    );
+                }
+            }
+            after.push(params);
+        }
+        assert_ne!(after[0], init, "the step moved the params");
+        for (j, (a, p)) in after[0].iter().zip(&after[1]).enumerate() {
+            assert!(
+                (a - p).abs() <= 1e-6 * (1.0 + a.abs()),
+                "param {j}: A2C {a}, IMPALA {p}"
+            );
+        }
+    }
+
+    /// Off-policy data: a behaviour policy that made the actions likelier than π does weighs
+    /// them less (ratios below 1, which ρ̄ = 1 leaves as they are); one that made them less
+    /// likely has its ratios truncated back to 1 (the on-policy step).
+    #[test]
+    fn impala_reads_the_behaviour_log_probabilities() {
+        let config = preset(Algo::Impala, Preset::Tuned, 24);
+        let impala = config.impala.expect("IMPALA's settings");
+        let init = PgWorkspace::new(&config)
+            .net()
+            .init_params(&mut seeds::rng(5, Stream::Init, 0));
+        let on = acted_on(&config, &init, mixed_rollout());
+        let shifted = |by: f32| {
+            let mut r = on.clone();
+            for t in &mut r.transitions {
+                t.log_prob += by;
+            }
+            r
+        };
+        let step = |rollout: &Rollout| {
+            let mut pw = PgWorkspace::new(&config);
+            let mut params = init.clone();
+            let mut adam = Adam::new(params.len(), config.adam()).expect("valid");
+            let mut grads = vec![0.0; params.len()];
+            impala_update(
+                &config,
+                &impala,
+                &mut pw,
+                (&mut params, &mut adam),
+                &[rollout],
+                &mut grads,
+            );
+            grads
+        };
+        assert_ne!(step(&on), step(&shifted(0.7)));
+        assert_eq!(step(&on), step(&shifted(-0.7)));
     }
 
     #[test]

@@ -25,8 +25,9 @@ use envs::EnvKind;
 use nn::Init;
 
 use crate::config::{
-    Algo, Config, Decay, DqnConfig, EpsilonConfig, EvalConfig, LrDecayConfig, NetworkConfig,
-    OptimConfig, PgConfig, PpoConfig, Preset, QLossConfig, ScheduleClock, TargetUpdate,
+    Algo, Config, Decay, DqnConfig, EpsilonConfig, EvalConfig, ImpalaConfig, LrDecayConfig,
+    NetworkConfig, OptimConfig, PgConfig, PpoConfig, Preset, QLossConfig, ScheduleClock,
+    TargetUpdate,
 };
 
 /// The configuration of `algo` on CartPole-v1 under `preset` with hidden layers of width
@@ -134,6 +135,11 @@ fn base(algo: Algo, preset: Preset, hidden: usize) -> Config {
             target_kl: None,
             anneal_clip: false,
         }),
+        impala: (algo == Algo::Impala).then_some(ImpalaConfig {
+            rho_bar: 1.0,
+            c_bar: 1.0,
+            batch_trajectories: 1,
+        }),
     }
 }
 
@@ -224,6 +230,27 @@ fn paper(algo: Algo, hidden: usize) -> Config {
             c.pg.gae_lambda = 0.95;
             c.pg.value_coef = 0.5;
             c.pg.normalize_advantages = true;
+        }
+        // Not in the chapter: its A3C (8 actors, a shared 24 layer then a 24 layer per head,
+        // entropy 0.01, raw rewards) under the IMPALA paper's V-trace settings (ρ̄ = c̄ = 1, λ =
+        // 1, value weight 0.5, trajectories of 20 steps), a learner step on 8 trajectories (the
+        // actors' number, where the paper batched 32 of its hundreds of actors).
+        Algo::Impala => {
+            c.actors = 8;
+            c.network = NetworkConfig {
+                trunk_layers: 1,
+                head_layers: 1,
+                init: Init::GlorotUniform,
+                value_init: Init::HeUniform,
+            };
+            c.pg.rollout_len = 20;
+            c.pg.entropy_coef = 0.01;
+            c.pg.value_coef = 0.5;
+            c.impala = Some(ImpalaConfig {
+                rho_bar: 1.0,
+                c_bar: 1.0,
+                batch_trajectories: 8,
+            });
         }
     }
     c
@@ -348,6 +375,27 @@ fn tuned(algo: Algo, hidden: usize) -> Config {
                 value_clip: None,
                 target_kl: None,
                 anneal_clip: true,
+            });
+        }
+        // Started from A3C's tuned settings (four actors of separate one-layer networks, 16-step
+        // trajectories, the same rates and decay), one trajectory per learner step.
+        Algo::Impala => {
+            c.actors = 4;
+            c.network = SEPARATE_ONE_LAYER;
+            c.optim.lr = 3e-3;
+            c.optim.value_lr = Some(1e-2);
+            c.optim.lr_decay = Some(LrDecayConfig {
+                final_fraction: 0.1,
+                learner_steps: 8_000,
+            });
+            c.pg.rollout_len = 16;
+            c.pg.value_coef = 0.5;
+            c.pg.entropy_coef = 0.001;
+            c.failure_reward = Some(-100.0);
+            c.impala = Some(ImpalaConfig {
+                rho_bar: 1.0,
+                c_bar: 1.0,
+                batch_trajectories: 1,
             });
         }
         _ => unreachable!("value-based algorithms returned above"),

@@ -303,6 +303,7 @@ mod tests {
         Transition {
             obs: [tag, 0.0, 0.0, 0.0].into(),
             action: 1,
+            log_prob: 0.0,
             reward: tag,
             discount: 1.0,
             next_obs: [tag + 1.0, 0.0, 0.0, 0.0].into(),

@@ -1,6 +1,6 @@
 //! What actors produce: transitions, rollouts and episode statistics.
 //!
-//! `Transition { obs, action, reward, discount, next_obs, episode_end }` with `discount = 0` when
+//! `Transition { obs, action, log_prob, reward, discount, next_obs, episode_end }` with `discount = 0` when
 //! the step terminated the episode (no bootstrap) and 1 otherwise. When the 500-step limit
 //! truncated the episode (the time limit), `discount` stays 1 and `next_obs` is the true final observation, so a
 //! learner bootstraps through it. `episode_end` marks the last step of an episode for either
@@ -15,6 +15,10 @@ pub struct Transition {
     pub obs: Observation,
     /// Action taken (below the env's action count).
     pub action: u8,
+    /// Log-probability of the action under the policy that chose it (the behaviour policy: the
+    /// softmax of the acting params, or the DQN family's ε-greedy one). IMPALA's learner weighs
+    /// its correction for the policy lag by it; the others do not read it.
+    pub log_prob: f32,
     /// Reward used for learning (the env's, or the failure reward on termination).
     pub reward: f32,
     /// 0 after a termination, 1 otherwise (γ is applied by the learner).

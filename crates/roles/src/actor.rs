@@ -4,9 +4,12 @@
 //! - A3C: the gradient of each of its own rollouts, computed at the params it acted with.
 //! - A2C: one rollout per params version, then waits for the next version (the barrier).
 //! - REINFORCE: `pg.episodes_per_update` whole episodes per params version, then waits.
+//! - PPO: as A2C.
+//! - IMPALA: trajectories of `pg.rollout_len` steps per env with the behaviour policy's
+//!   log-probabilities, each acted on with the latest params it has, to the learner.
 //!
-//! Before each rollout (or gradient) an actor sends the episodes that ended in it. DQN and A3C
-//! actors may run ahead of the learner by a few messages ([`rl::pacing::needed_ack`]); in
+//! Before each rollout (or gradient) an actor sends the episodes that ended in it. DQN, A3C and
+//! IMPALA actors may run ahead of the learner by a few messages ([`rl::pacing::needed_ack`]); in
 //! lock-step they wait for their turn, which reproduces `rl::local` exactly. An actor never
 //! blocks on a dead peer: every wait has a timeout, a learner that never appears or disappears
 //! ends the actor with an error naming the run. Nor on a lost message: a wait that lasts
@@ -24,7 +27,7 @@ use ipc::rollouts::{Layout, RolloutHeader, RolloutSender};
 use ipc::wake::Inbox;
 use rl::actor::{Life, PolicyActor, ValueActor};
 use rl::collect::{EpisodeCollector, collect_episodes, collect_rollout};
-use rl::pacing::{a3c_slack_rounds, dqn_slack_rollouts, needed_ack, value_rollout_records};
+use rl::pacing::{async_slack_rounds, dqn_slack_rollouts, needed_ack, value_rollout_records};
 use rl::pg::{self, PgWorkspace};
 use rl::{Algo, EpisodeStats, Family, Transition};
 
@@ -335,6 +338,7 @@ pub fn run(ctx: &RunContext, actor_idx: usize, opts: &RoleOptions) -> anyhow::Re
         Family::Replay => run_value(&mut link, &mut report)?,
         Family::Gradients => run_a3c(&mut link, &mut report)?,
         Family::Barrier => run_synchronous(&mut link, &mut report)?,
+        Family::Trajectories => run_trajectories(&mut link, &mut report)?,
     }
     report.rejected = link.params_in.rejected().total();
     tracing::info!(
@@ -497,7 +501,7 @@ fn run_a3c(link: &mut Link, report: &mut ActorReport) -> anyhow::Result<()> {
     let mut actor = PolicyActor::in_life(config, link.actor_idx, &link.params, link.life);
     let mut pw = PgWorkspace::new(config);
     let mut last: Option<SentGradient> = None;
-    let slack = a3c_slack_rounds(link.opts.lockstep);
+    let slack = async_slack_rounds(link.opts.lockstep);
     for seq in first_turn(link, n_actors).. {
         let need = needed_ack(seq, link.actor_idx, n_actors, slack);
         if !link.wait_after(|l| l.acked >= need, (last.as_ref(), &gradients_out), report)? {
@@ -542,6 +546,54 @@ fn run_a3c(link: &mut Link, report: &mut ActorReport) -> anyhow::Result<()> {
         sent.env_steps = actor.env_steps();
         sent.send(link, &gradients_out, report)?;
         last = Some(sent);
+    }
+    Ok(())
+}
+
+/// IMPALA: a trajectory at the latest params, sent to the learner; paced as A3C's gradients.
+fn run_trajectories(link: &mut Link, report: &mut ActorReport) -> anyhow::Result<()> {
+    let ctx = link.ctx;
+    let config = &ctx.config;
+    let n_actors = config.actors;
+    let trajectories_out = RolloutSender::new(
+        &link.node,
+        &ctx.run,
+        n_actors,
+        ctx.rollout_records(),
+        InboxName::Learner,
+    )?;
+    let mut actor = PolicyActor::in_life(config, link.actor_idx, &link.params, link.life);
+    let mut last: Option<SentRollout> = None;
+    let slack = async_slack_rounds(link.opts.lockstep);
+    for seq in first_turn(link, n_actors).. {
+        let need = needed_ack(seq, link.actor_idx, n_actors, slack);
+        if !link.wait_after(
+            |l| l.acked >= need,
+            (last.as_ref(), &trajectories_out),
+            report,
+        )? {
+            break;
+        }
+        // As in rl::local: the latest params before every trajectory.
+        if link.version != actor.params_version() {
+            actor.set_params(&link.params, link.version);
+        }
+        let mut finished = last.take().map(|l| l.finished).unwrap_or_default();
+        finished.clear();
+        let trajectory = collect_rollout(
+            &mut actor,
+            link.actor_idx,
+            config.pg.rollout_len,
+            &mut finished,
+        );
+        let message = SentRollout {
+            finished,
+            transitions: trajectory.transitions,
+            numbers: (seq, trajectory.params_version, actor.env_steps()),
+            layout: Layout::TimeMajor,
+        };
+        message.send(link, &trajectories_out, report)?;
+        last = Some(message);
     }
     Ok(())
 }

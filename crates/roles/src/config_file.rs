@@ -288,6 +288,35 @@ mod tests {
                 "algo = \"a2c\"\n[ppo]\nclip = 0.1\nepochs = 4\nbatch_size = 8\nanneal_clip = false\n",
                 "is PPO's, and this run trains A2C",
             ),
+            (
+                "algo = \"impala\"\n[impala]\nrho_bar = 0.5\nc_bar = 1.0\n",
+                "`impala.rho_bar`: 0.5 is below impala.c_bar 1",
+            ),
+            (
+                "algo = \"impala\"\n[impala]\nc_bar = -1.0\n",
+                "impala.c_bar",
+            ),
+            (
+                "algo = \"impala\"\n[impala]\nrho_bar = inf\n",
+                "impala.rho_bar",
+            ),
+            (
+                "algo = \"impala\"\n[impala]\nbatch_trajectories = 0\n",
+                "impala.batch_trajectories",
+            ),
+            ("algo = \"impala\"\n[impala]\nrho = 1.0\n", "rho"),
+            (
+                "algo = \"impala\"\n[pg]\ngae_lambda = -0.1\n",
+                "pg.gae_lambda",
+            ),
+            (
+                "algo = \"impala\"\n[pg]\nrollout_len = 0\n",
+                "pg.rollout_len",
+            ),
+            (
+                "algo = \"a3c\"\n[impala]\nrho_bar = 1.0\nc_bar = 1.0\nbatch_trajectories = 2\n",
+                "is IMPALA's, and this run trains A3C",
+            ),
         ];
         for (text, needle) in cases {
             let path = write(dir.path(), text);

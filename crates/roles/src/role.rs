@@ -83,6 +83,7 @@ impl RunContext {
             rl::Family::Replay => rl::pacing::value_rollout_records(&self.config),
             rl::Family::Barrier => crate::actor::max_synchronous_records(&self.config),
             rl::Family::Gradients => 1,
+            rl::Family::Trajectories => self.config.pg.rollout_len * self.config.envs_per_actor,
         }
     }
 

@@ -20,6 +20,7 @@ pub fn to_record(t: &Transition) -> TransitionRecord {
         obs: *t.obs.padded(),
         next_obs: *t.next_obs.padded(),
         reward: t.reward,
+        log_prob: t.log_prob,
         discount: t.discount,
         action: u32::from(t.action),
         flags: if t.episode_end { FLAG_EPISODE_END } else { 0 },
@@ -32,6 +33,7 @@ pub fn from_record(r: &TransitionRecord, obs_dim: usize) -> Transition {
     Transition {
         obs: Observation::new(&r.obs[..obs_dim]),
         action: r.action as u8,
+        log_prob: r.log_prob,
         reward: r.reward,
         discount: r.discount,
         next_obs: Observation::new(&r.next_obs[..obs_dim]),
@@ -71,6 +73,8 @@ pub fn to_sampled(batch: &SampledBatch, obs_dim: usize, i: usize) -> SampledReco
             obs: *Observation::new(&batch.obs[span.clone()]).padded(),
             next_obs: *Observation::new(&batch.next_obs[span]).padded(),
             reward: batch.rewards[i],
+            // The DQN family's learner never reads it, and the replay table does not keep it.
+            log_prob: 0.0,
             discount: batch.discounts[i],
             action: batch.actions[i],
             flags: 0,
@@ -78,6 +82,7 @@ pub fn to_sampled(batch: &SampledBatch, obs_dim: usize, i: usize) -> SampledReco
         insertion: batch.keys[i].insertion,
         slot: batch.keys[i].slot,
         weight: batch.weights[i],
+        reserved: 0,
     }
 }
 
@@ -115,6 +120,7 @@ mod tests {
         let t = Transition {
             obs: [0.1, -0.2, 0.3, -0.4].into(),
             action: 1,
+            log_prob: -1.25,
             reward: -100.0,
             discount: 0.0,
             next_obs: [1.0, 2.0, 3.0, 4.0].into(),

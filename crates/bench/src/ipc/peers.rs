@@ -170,6 +170,7 @@ pub(crate) const BENCH_RECORD: TransitionRecord = TransitionRecord {
     obs: [0.1, 0.2, 0.3, 0.4, 0.0, 0.0, 0.0, 0.0],
     next_obs: [0.5, 0.6, 0.7, 0.8, 0.0, 0.0, 0.0, 0.0],
     reward: 1.0,
+    log_prob: -0.7,
     discount: 1.0,
     action: 1,
     flags: 0,

@@ -21,6 +21,7 @@ mod a3c;
 mod barrier;
 mod checkpointing;
 mod hub;
+mod impala;
 mod ledger;
 mod replay_feed;
 mod value;
@@ -91,6 +92,7 @@ fn learn(
         Family::Replay => value::train(&mut hub),
         Family::Gradients => a3c::train(&mut hub),
         Family::Barrier => barrier::train(&mut hub),
+        Family::Trajectories => impala::train(&mut hub),
     };
     // Every role stops, whatever happened here.
     let version = trained.as_ref().map_or(0, |t| t.learner_steps);
