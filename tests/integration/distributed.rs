@@ -142,6 +142,15 @@ fn every_family_learns_with_two_actor_processes() {
                 .collect();
             assert!(!lags.is_empty());
             assert!(s["mean_policy_lag"].as_f64().is_some());
+            // And the largest lag since the record before, which no step's mean exceeds.
+            for line in fs::read_to_string(dir.join("learner.jsonl"))
+                .expect("learner.jsonl")
+                .lines()
+            {
+                let v: serde_json::Value = serde_json::from_str(line).expect("JSON");
+                let max = v["policy_lag_max"].as_f64().expect("policy_lag_max");
+                assert!(max >= v["policy_lag"].as_f64().expect("lag"), "{line}");
+            }
         }
         assert_no_files_left(&dir);
     }

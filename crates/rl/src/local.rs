@@ -253,7 +253,7 @@ impl PgRun {
         for actor in &mut self.actors {
             actor.set_params(&self.params, self.version);
         }
-        report_pg(log, self.version, self.env_steps, stats, 0.0);
+        report_pg(log, self.version, self.env_steps, stats, None);
         log.record(&self.finished, self.env_steps);
         self.finished.clear();
         log.observer.stop_requested(self.current())
@@ -308,7 +308,15 @@ fn train_a2c(config: &Config, log: &mut EpisodeLog) -> Outcome {
     run.outcome(log, stopped_early)
 }
 
-fn report_pg(log: &mut EpisodeLog, version: u64, env_steps: u64, stats: &pg::PgStats, lag: f64) {
+/// The learner record of step `version`, when one is due; `lag` is the step's data's policy lag
+/// (none in the synchronous families).
+fn report_pg(
+    log: &mut EpisodeLog,
+    version: u64,
+    env_steps: u64,
+    stats: &pg::PgStats,
+    lag: Option<PolicyLag>,
+) {
     if version.is_multiple_of(PG_LOG_EVERY) {
         log.observer.learner(&LearnerRecord {
             learner_steps: version,
@@ -317,7 +325,8 @@ fn report_pg(log: &mut EpisodeLog, version: u64, env_steps: u64, stats: &pg::PgS
             loss: stats.policy_loss,
             value_loss: stats.value_loss,
             entropy: stats.entropy,
-            policy_lag: lag,
+            policy_lag: lag.map_or(0.0, |l| l.mean),
+            policy_lag_max: lag.map(|l| l.max as f64),
             ..LearnerRecord::default()
         });
     }
@@ -339,10 +348,14 @@ fn train_a3c(config: &Config, log: &mut EpisodeLog) -> Outcome {
                 &[&rollout],
                 &mut run.grads,
             );
-            let lag = (run.version - rollout.params_version) as f64;
+            let lag = run.version - rollout.params_version;
+            let lag = PolicyLag {
+                mean: lag as f64,
+                max: lag,
+            };
             run.adam.step(&mut run.params, &run.grads);
             run.version += 1;
-            report_pg(log, run.version, run.env_steps, &stats, lag);
+            report_pg(log, run.version, run.env_steps, &stats, Some(lag));
             log.record(&run.finished, run.env_steps);
             run.finished.clear();
             if log.full() {
@@ -388,7 +401,7 @@ fn train_impala(config: &Config, log: &mut EpisodeLog) -> Outcome {
                     &mut run.grads,
                 );
                 run.version += 1;
-                report_pg(log, run.version, run.env_steps, &stats, lag.mean);
+                report_pg(log, run.version, run.env_steps, &stats, Some(lag));
                 batch.clear();
             }
             // A trajectory's episodes are logged once the learner has taken it.

@@ -377,20 +377,24 @@ fn tuned(algo: Algo, hidden: usize) -> Config {
                 anneal_clip: true,
             });
         }
-        // Started from A3C's tuned settings (four actors of separate one-layer networks, 16-step
-        // trajectories, the same rates and decay), one trajectory per learner step.
+        // From A3C's tuned settings (four actors of separate one-layer networks, 16-step
+        // trajectories, rates falling to a tenth over 8 000 learner steps), then measured
+        // (README, "Tuning", 32 configurations on seeds 0-9, the best three checked on seeds
+        // 100-109): one trajectory per learner step, actor 7e-3 and critic 3e-2, entropy 0.01 —
+        // solved 10 of 10 on both seed sets in a median 0.22 s and 0.43 s, 140 and 177 episodes
+        // (A3C's rates: 0.86 s, 331 episodes; two or four trajectories a step solved fewer).
         Algo::Impala => {
             c.actors = 4;
             c.network = SEPARATE_ONE_LAYER;
-            c.optim.lr = 3e-3;
-            c.optim.value_lr = Some(1e-2);
+            c.optim.lr = 7e-3;
+            c.optim.value_lr = Some(3e-2);
             c.optim.lr_decay = Some(LrDecayConfig {
                 final_fraction: 0.1,
                 learner_steps: 8_000,
             });
             c.pg.rollout_len = 16;
             c.pg.value_coef = 0.5;
-            c.pg.entropy_coef = 0.001;
+            c.pg.entropy_coef = 0.01;
             c.failure_reward = Some(-100.0);
             c.impala = Some(ImpalaConfig {
                 rho_bar: 1.0,

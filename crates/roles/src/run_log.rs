@@ -561,6 +561,7 @@ impl Board {
             (tags::ENV_STEPS_PER_S, line.env_steps_per_s as f32),
             (tags::LEARNER_STEPS_PER_S, line.learner_steps_per_s as f32),
         ];
+        values.extend(r.policy_lag_max.map(|m| (tags::POLICY_LAG_MAX, m as f32)));
         if self.value_based {
             values.extend(r.epsilon.map(|e| (tags::EPSILON, e as f32)));
             values.extend(r.mean_q.map(|q| (tags::MEAN_Q, q)));
@@ -603,6 +604,8 @@ pub mod tags {
     pub const GRAD_NORM: &str = "train/grad_norm";
     /// Mean policy lag of the last step's data.
     pub const POLICY_LAG: &str = "train/policy_lag";
+    /// The largest policy lag since the record before (A3C, IMPALA).
+    pub const POLICY_LAG_MAX: &str = "train/policy_lag_max";
     /// Env steps per second since the start.
     pub const ENV_STEPS_PER_S: &str = "rate/env_steps_per_s";
     /// Learner steps per second since the start.

@@ -104,6 +104,10 @@ pub struct LearnerRecord {
     /// Mean policy lag of the data in the last learner step (0 in the local trainer's
     /// synchronous families).
     pub policy_lag: f64,
+    /// The largest policy lag of any message the learner took since the record before
+    /// (asynchronous families: A3C, IMPALA).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub policy_lag_max: Option<f64>,
 }
 
 /// One line of `learner.jsonl`: the record, the run's rates and counters, and when it was

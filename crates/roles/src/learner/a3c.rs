@@ -29,6 +29,8 @@ pub(super) fn train(hub: &mut Hub) -> anyhow::Result<Trained> {
     hub.offer_checkpoint(&state(&params, &adam, (version, env_steps, 0)));
     hub.publish(&params, version, 0, env_steps)?;
     let mut seen = Arrivals::new(config.actors);
+    // The largest lag since the last learner record.
+    let mut lag_max = 0u64;
     loop {
         let mut records = Vec::new();
         let mut applied_seqs = Vec::new();
@@ -36,7 +38,8 @@ pub(super) fn train(hub: &mut Hub) -> anyhow::Result<Trained> {
             if seen.take(h.actor_idx as usize, h.incarnation, h.seq) == Arrival::Copy {
                 return;
             }
-            let lag = version.saturating_sub(h.params_version) as f64;
+            let lag = version.saturating_sub(h.params_version);
+            lag_max = lag_max.max(lag);
             adam.step(&mut params, grads);
             version += 1;
             env_steps += u64::from(h.n_transitions);
@@ -48,7 +51,8 @@ pub(super) fn train(hub: &mut Hub) -> anyhow::Result<Trained> {
                     loss: h.policy_loss,
                     value_loss: h.value_loss,
                     entropy: h.entropy,
-                    policy_lag: lag,
+                    policy_lag: lag as f64,
+                    policy_lag_max: Some(std::mem::take(&mut lag_max) as f64),
                     ..LearnerRecord::default()
                 });
             }

@@ -45,6 +45,8 @@ pub(super) fn train(hub: &mut Hub) -> anyhow::Result<Trained> {
     hub.offer_checkpoint(&state(&params, &adam, (version, env_steps, 0)));
     hub.publish(&params, version, 0, env_steps)?;
     let mut arrived: Vec<(Rollout, u64)> = Vec::new();
+    // The largest lag since the last learner record.
+    let mut lag_max = 0u64;
     loop {
         let drained = trajectories_in.drain(|h, records, _layout| {
             let actor = h.actor_idx as usize;
@@ -76,6 +78,7 @@ pub(super) fn train(hub: &mut Hub) -> anyhow::Result<Trained> {
                 continue;
             }
             let lag = PolicyLag::of(&batch, version);
+            lag_max = lag_max.max(lag.max);
             let refs: Vec<&Rollout> = batch.iter().collect();
             let stats = pg::impala_update(
                 config,
@@ -95,6 +98,7 @@ pub(super) fn train(hub: &mut Hub) -> anyhow::Result<Trained> {
                     value_loss: stats.value_loss,
                     entropy: stats.entropy,
                     policy_lag: lag.mean,
+                    policy_lag_max: Some(std::mem::take(&mut lag_max) as f64),
                     ..LearnerRecord::default()
                 });
             }
