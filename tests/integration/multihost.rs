@@ -483,12 +483,13 @@ fn ddqn_with_its_actors_on_another_host_solves_as_a_user_starts_it_though_rollou
 }
 
 #[test]
-fn with_messages_lost_reinforce_and_lockstep_a3c_and_ddqn_across_hosts_equal_the_local_backend() {
-    // REINFORCE at its barrier; A3C and DDQN (through the replay server beside the learner) in
-    // lock-step, whose actors on the other host learn it from the hub with the config. The hub's
-    // bridge drops every few messages that come up: each is sent again by its actor, whose wait
-    // stalls (in lock-step only the last message is ever in flight), and the run stays equal.
-    let cases: [(u8, &str, &[&str]); 3] = [
+fn with_messages_lost_reinforce_and_lockstep_runs_across_hosts_equal_the_local_backend() {
+    // REINFORCE at its barrier; A3C, IMPALA (trajectories with their behaviour log-probabilities)
+    // and DDQN (through the replay server beside the learner) in lock-step, whose actors on the
+    // other host learn it from the hub with the config. The hub's bridge drops every few messages
+    // that come up: each is sent again by its actor, whose wait stalls (in lock-step only the
+    // last message is ever in flight), and the run stays equal.
+    let cases: [(u8, &str, &[&str]); 4] = [
         (
             8,
             "4",
@@ -500,6 +501,19 @@ fn with_messages_lost_reinforce_and_lockstep_a3c_and_ddqn_across_hosts_equal_the
             &[
                 "--algo",
                 "a3c",
+                "--actors",
+                "2",
+                "--episodes",
+                "60",
+                "--lockstep",
+            ],
+        ),
+        (
+            11,
+            "30",
+            &[
+                "--algo",
+                "impala",
                 "--actors",
                 "2",
                 "--episodes",

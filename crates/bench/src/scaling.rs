@@ -7,11 +7,13 @@
 //!    steps/s of one actor with `M` envs and batched inference (for A3C including the gradient of
 //!    each rollout, which its actors compute), and learner steps/s (DDQN: replay sampling and one
 //!    update; A3C: one Adam step on a received gradient; A2C: the gradient of every actor's rollout
-//!    and one Adam step, which grows with the actor count).
-//! 2. `run` — `fulcrum train` (this binary) per algorithm × envs per actor × mode × actor count,
-//!    one after another: env steps/s and learner steps/s on the trainer's clock, mean policy lag,
-//!    and CPU utilisation (user + system time of the whole command over its wall time and the
-//!    machine's cores).
+//!    and one Adam step, which grows with the actor count, as PPO's round of passes does; IMPALA:
+//!    V-trace and one Adam step on a batch of trajectories).
+//! 2. `run` — `fulcrum train` (this binary) per algorithm × envs per actor × mode × actor count ×
+//!    seed, one after another: env steps/s and learner steps/s on the trainer's clock, the mean
+//!    and largest policy lag, the episode and seconds at which it was solved, the final greedy
+//!    return, and CPU utilisation (user + system time of the whole command over its wall time and
+//!    the machine's cores).
 //! 3. `model` — a prediction from the costs ([`crate::throughput`]) for `C` cores: `C - 1` actors and
 //!    the learner, each on a core of its own. It ignores IPC and scheduling costs, so the
 //!    prediction for this machine is printed beside its best measurement to show how far off it is.
@@ -19,7 +21,7 @@
 use std::path::Path;
 use std::time::Instant;
 
-use crate::throughput::{env_steps_per_learner_step, predict};
+use crate::throughput::{env_steps_per_learner_step, predict, takes_turns};
 use anyhow::{Context, bail};
 use rl::actor::{PolicyActor, ValueActor};
 use rl::dqn::DqnLearner;
@@ -38,6 +40,8 @@ pub struct ScalingBench {
     pub actors: Vec<usize>,
     pub modes: Vec<&'static str>,
     pub envs_per_actor: Vec<usize>,
+    /// Seeds of each `run` (0, 1, ...).
+    pub seeds: u64,
     /// Seconds per `cost` figure.
     pub seconds: f64,
 }
@@ -48,11 +52,16 @@ pub const DEFAULT_ALGOS: [Algo; 3] = [Algo::A3c, Algo::A2c, Algo::Ddqn];
 /// Cores the `model` lines predict for.
 const MODEL_CORES: [usize; 3] = [2, 16, 64];
 
-/// The tuned config of `algo` with `actors` actors of `envs` envs each.
+/// The tuned config of `algo` with `actors` actors of `envs` envs each (PPO: its batches no
+/// larger than the smaller rounds of fewer actors or envs than its preset's).
 fn config(algo: Algo, hidden: usize, actors: usize, envs: usize) -> Config {
     let mut c = rl::presets::preset(algo, rl::Preset::Tuned, hidden);
     c.actors = actors;
     c.envs_per_actor = envs;
+    let round = actors * envs * c.pg.rollout_len;
+    if let Some(ppo) = &mut c.ppo {
+        ppo.batch_size = ppo.batch_size.min(round);
+    }
     c
 }
 
@@ -85,7 +94,8 @@ fn actor_rate(config: &Config, seconds: f64) -> f64 {
     })
 }
 
-/// Rollouts of `n` actors of `config` at the initial params (inputs for the A2C learner).
+/// Rollouts of `n` actors of `config` at the initial params (inputs for the A2C and IMPALA
+/// learners).
 fn rollouts_of(config: &Config, n: usize) -> Vec<Rollout> {
     let params = init::initial_params(config);
     let mut episodes = Vec::new();
@@ -97,8 +107,8 @@ fn rollouts_of(config: &Config, n: usize) -> Vec<Rollout> {
         .collect()
 }
 
-/// Learner steps/s of `config` (A2C: with `config.actors` rollouts per step), alone on this
-/// thread.
+/// Learner steps/s of `config` (A2C: with `config.actors` rollouts per step; PPO: rounds of
+/// passes over them), alone on this thread.
 fn learner_rate(config: &Config, seconds: f64) -> f64 {
     let params = init::initial_params(config);
     if config.algo.is_value_based() {
@@ -130,6 +140,22 @@ fn learner_rate(config: &Config, seconds: f64) -> f64 {
     let mut adam = init::make_adam(config);
     let mut grads = vec![0.0f32; params.len()];
     let mut pw = pg::PgWorkspace::new(config);
+    if let Some(impala) = &config.impala {
+        // A batch of trajectories at the initial params, acted on by them.
+        let trajectories = rollouts_of(config, impala.batch_trajectories);
+        let refs: Vec<&Rollout> = trajectories.iter().collect();
+        return best_rate(seconds, || {
+            pg::impala_update(
+                config,
+                impala,
+                &mut pw,
+                (&mut params, &mut adam),
+                &refs,
+                &mut grads,
+            );
+            1
+        });
+    }
     if config.algo == Algo::A3c {
         // The learner only applies gradients the actors computed.
         for (i, g) in grads.iter_mut().enumerate() {
@@ -144,9 +170,16 @@ fn learner_rate(config: &Config, seconds: f64) -> f64 {
     }
     let rollouts = rollouts_of(config, config.actors);
     let refs: Vec<&Rollout> = rollouts.iter().collect();
+    let mut rng = seeds::rng(0, Stream::Learner, 0);
     best_rate(seconds, || {
-        pg::actor_critic_gradient(config, &mut pw, &params, &refs, &mut grads);
-        adam.step(&mut params, &grads);
+        pg::rollout_update(
+            config,
+            &mut pw,
+            (&mut params, &mut adam),
+            &refs,
+            &mut rng,
+            &mut grads,
+        );
         1
     })
 }
@@ -166,8 +199,8 @@ fn children_cpu_s() -> f64 {
 /// Episodes per `run`: long enough for a few seconds of each data flow on 2 cores.
 fn episode_budget(algo: Algo) -> u64 {
     match algo {
-        Algo::A3c => 3000,
-        Algo::A2c => 1000,
+        Algo::A3c | Algo::Impala => 3000,
+        Algo::A2c | Algo::Ppo => 1000,
         // Four learner steps per env step: the DQN family is learner-bound and slow per step.
         _ => 100,
     }
@@ -176,7 +209,7 @@ fn episode_budget(algo: Algo) -> u64 {
 /// What the learner of one configuration costs.
 #[derive(Debug, Clone, Copy)]
 struct LearnerCost {
-    /// Actors it serves (A2C: rollouts per step).
+    /// Actors it serves (A2C, PPO: rollouts per step).
     actors: usize,
     steps_per_s: f64,
     env_steps_per_step: f64,
@@ -190,34 +223,45 @@ fn run_one(
     mode: &str,
     actors: usize,
     envs: usize,
-    cores: usize,
+    (seed, cores): (u64, usize),
     dir: &Path,
 ) -> anyhow::Result<f64> {
     let cpu_before = children_cpu_s();
     let start = Instant::now();
     let episodes = episode_budget(algo);
     let counts = [
+        seed.to_string(),
         hidden.to_string(),
         actors.to_string(),
         envs.to_string(),
         episodes.to_string(),
     ];
-    let args = [
+    let mut args = vec![
         "--algo",
         algo.name(),
         "--seed",
-        "0",
-        "--hidden",
         &counts[0],
-        "--actors",
+        "--hidden",
         &counts[1],
-        "--envs-per-actor",
+        "--actors",
         &counts[2],
-        "--episodes",
+        "--envs-per-actor",
         &counts[3],
+        "--episodes",
+        &counts[4],
         "--mode",
         mode,
     ];
+    // PPO's batches as `config` sets them for this round's size.
+    let batches = dir.with_extension("toml");
+    if let Some(ppo) = config(algo, hidden, actors, envs).ppo {
+        std::fs::write(
+            &batches,
+            format!("[ppo]\nbatch_size = {}\n", ppo.batch_size),
+        )
+        .with_context(|| format!("cannot write {}", batches.display()))?;
+        args.extend(["--config", batches.to_str().context("a UTF-8 temp path")?]);
+    }
     let status = crate::measure::quiet_train(exe, &args, dir)?;
     let command_s = start.elapsed().as_secs_f64();
     let cpu_s = children_cpu_s() - cpu_before;
@@ -228,10 +272,13 @@ fn run_one(
             dir.display()
         );
     }
-    let s = RunDir::open_existing(dir)?.read_summary()?;
+    let run_dir = RunDir::open_existing(dir)?;
+    let s = run_dir.read_summary()?;
     let env_steps_per_s = s.env_steps as f64 / s.wall_s;
+    let max_lag = largest_policy_lag(&run_dir)?;
+    let or_none = |v: Option<String>| v.unwrap_or_else(|| "none".into());
     roles::say!(
-        "bench scaling run algo={} hidden={hidden} mode={mode} actors={actors} envs_per_actor={envs} episodes={} env_steps={} learner_steps={} wall_s={:.3} env_steps_per_s={:.0} learner_steps_per_s={:.0} mean_policy_lag={:.2} command_s={:.2} cpu_s={:.2} cpu_util={:.2}",
+        "bench scaling run algo={} hidden={hidden} mode={mode} actors={actors} envs_per_actor={envs} seed={seed} episodes={} env_steps={} learner_steps={} wall_s={:.3} env_steps_per_s={:.0} learner_steps_per_s={:.0} mean_policy_lag={:.2} max_policy_lag={} solved_episode={} solved_s={} eval_return_mean={:.1} command_s={:.2} cpu_s={:.2} cpu_util={:.2}",
         algo.name(),
         s.episodes,
         s.env_steps,
@@ -240,6 +287,10 @@ fn run_one(
         env_steps_per_s,
         s.learner_steps as f64 / s.wall_s,
         s.mean_policy_lag,
+        or_none(max_lag.map(|m| format!("{m:.0}"))),
+        or_none(s.solved_episode.map(|e| e.to_string())),
+        or_none(s.solved_wall_s.map(|w| format!("{w:.2}"))),
+        s.eval_return_mean,
         command_s,
         cpu_s,
         cpu_s / (command_s * cores as f64),
@@ -247,16 +298,21 @@ fn run_one(
     Ok(env_steps_per_s)
 }
 
+/// The largest policy lag a run's learner records name (none where they name none: the
+/// synchronous families).
+fn largest_policy_lag(run_dir: &RunDir) -> anyhow::Result<Option<f64>> {
+    Ok(run_dir
+        .read_learner_lines()?
+        .iter()
+        .filter_map(|l| l.record.policy_lag_max)
+        .reduce(f64::max))
+}
+
 /// Runs the benchmark.
 pub fn scaling(bench: &ScalingBench) -> anyhow::Result<()> {
     if bench.algos.contains(&Algo::Reinforce) {
         bail!(
-            "bench scaling covers A3C, A2C and the DQN family, not REINFORCE (an update is a whole episode per actor)"
-        );
-    }
-    if bench.algos.contains(&Algo::Ppo) {
-        bail!(
-            "bench scaling covers A3C, A2C and the DQN family, not PPO yet (its model times one learner step, and a PPO round is many)"
+            "bench scaling covers A3C, A2C, PPO, IMPALA and the DQN family, not REINFORCE (an update is a whole episode per actor)"
         );
     }
     let exe = std::env::current_exe().context("finding this binary")?;
@@ -274,8 +330,9 @@ pub fn scaling(bench: &ScalingBench) -> anyhow::Result<()> {
                 algo.name(),
                 bench.hidden
             );
-            // The A2C learner's step grows with the actors it waits for; the others' does not.
-            let learner_actor_counts: Vec<usize> = if algo == Algo::A2c {
+            // The A2C and PPO learners' step grows with the actors they wait for; the others'
+            // does not.
+            let learner_actor_counts: Vec<usize> = if takes_turns(algo) {
                 let mut n: Vec<usize> = bench.actors.clone();
                 n.extend(MODEL_CORES.iter().map(|c| c - 1));
                 n.sort_unstable();
@@ -307,10 +364,22 @@ pub fn scaling(bench: &ScalingBench) -> anyhow::Result<()> {
             let mut best_measured = 0.0f64;
             for &mode in &bench.modes {
                 for &actors in &bench.actors {
-                    let dir = root.join(format!("{}-{mode}-a{actors}-e{envs}", algo.name()));
-                    let rate = run_one(&exe, algo, bench.hidden, mode, actors, envs, cores, &dir)?;
-                    best_measured = best_measured.max(rate);
-                    let _ = std::fs::remove_dir_all(&dir);
+                    for seed in 0..bench.seeds {
+                        let dir =
+                            root.join(format!("{}-{mode}-a{actors}-e{envs}-s{seed}", algo.name()));
+                        let rate = run_one(
+                            &exe,
+                            algo,
+                            bench.hidden,
+                            mode,
+                            actors,
+                            envs,
+                            (seed, cores),
+                            &dir,
+                        )?;
+                        best_measured = best_measured.max(rate);
+                        let _ = std::fs::remove_dir_all(&dir);
+                    }
                 }
             }
             // The model.
@@ -318,7 +387,7 @@ pub fn scaling(bench: &ScalingBench) -> anyhow::Result<()> {
                 let actor_cores = c.saturating_sub(1).max(1);
                 let learner = learner_costs
                     .iter()
-                    .find(|l| l.actors == actor_cores || algo != Algo::A2c)
+                    .find(|l| l.actors == actor_cores || !takes_turns(algo))
                     .expect("a learner cost for every modelled actor count");
                 let (predicted, bound) = predict(
                     algo,

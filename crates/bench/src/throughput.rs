@@ -5,8 +5,8 @@
 //! learner on another core doing `r_l` learner steps/s of `k` env steps each:
 //!
 //! ```text
-//! A3C, DQN family (actors and learner overlap):  min(A · r_a, r_l · k)
-//! A2C (a barrier: they take turns):              k / (k / (A · r_a) + 1 / r_l)
+//! A3C, IMPALA, DQN family (actors and learner overlap):  min(A · r_a, r_l · k)
+//! A2C, PPO (a barrier: they take turns):         k / (k / (A · r_a) + 1 / r_l)
 //! ```
 //!
 //! It leaves out IPC and scheduling costs; the benchmark prints its prediction for the machine it
@@ -14,14 +14,20 @@
 
 use rl::{Algo, Config};
 
-/// Env steps per learner step: a gradient's rollout (A3C), every actor's rollout (A2C), or the
-/// rate limiter's ratio (DQN family). REINFORCE: every actor's episodes, unknown in advance, so
+/// Env steps per learner step: a gradient's rollout (A3C), every actor's rollout (A2C; PPO, whose
+/// "learner step" here is a round of passes, one params version), a batch of trajectories
+/// (IMPALA), or the rate limiter's ratio (DQN family). REINFORCE: every actor's episodes, unknown in advance, so
 /// `None`.
 pub fn env_steps_per_learner_step(config: &Config) -> Option<f64> {
     let per_rollout = (config.pg.rollout_len * config.envs_per_actor) as f64;
     match config.algo {
         Algo::A3c if config.pg.rollout_len > 0 => Some(per_rollout),
-        Algo::A2c if config.pg.rollout_len > 0 => Some(per_rollout * config.actors as f64),
+        Algo::A2c | Algo::Ppo if config.pg.rollout_len > 0 => {
+            Some(per_rollout * config.actors as f64)
+        }
+        Algo::Impala => config
+            .impala
+            .map(|i| per_rollout * i.batch_trajectories as f64),
         Algo::Dqn | Algo::Per | Algo::Ddqn | Algo::D3qn => {
             Some(config.dqn.batch_size as f64 / config.dqn.samples_per_insert)
         }
@@ -54,6 +60,12 @@ impl Bound {
     }
 }
 
+/// Whether the actors and the learner of `algo` take turns (a barrier: A2C, PPO), so that acting
+/// and learning add up, instead of overlapping.
+pub fn takes_turns(algo: Algo) -> bool {
+    matches!(algo, Algo::A2c | Algo::Ppo)
+}
+
 /// Predicted env steps/s of `algo` with `actors` actors at `actor_rate` env steps/s each and a
 /// learner at `learner_steps_per_s` steps of `env_steps_per_step` env steps each.
 pub fn predict(
@@ -63,7 +75,7 @@ pub fn predict(
     learner_steps_per_s: f64,
     env_steps_per_step: f64,
 ) -> (f64, Bound) {
-    if algo == Algo::A2c {
+    if takes_turns(algo) {
         let acting_s = env_steps_per_step / (actors as f64 * actor_rate);
         let learning_s = 1.0 / learner_steps_per_s;
         let bound = if acting_s >= learning_s {
@@ -105,6 +117,17 @@ mod tests {
         let mut ddqn = preset(Algo::Ddqn, Preset::Tuned, 32);
         ddqn.dqn.samples_per_insert = 128.0;
         assert_eq!(env_steps_per_learner_step(&ddqn), Some(0.5));
+        let mut ppo = preset(Algo::Ppo, Preset::Tuned, 32);
+        (ppo.actors, ppo.envs_per_actor) = (3, 2);
+        assert_eq!(
+            env_steps_per_learner_step(&ppo),
+            Some((ppo.pg.rollout_len * 2 * 3) as f64)
+        );
+        let impala = preset(Algo::Impala, Preset::Tuned, 32);
+        assert_eq!(
+            env_steps_per_learner_step(&impala),
+            Some((impala.pg.rollout_len * impala.envs_per_actor) as f64)
+        );
         let reinforce = preset(Algo::Reinforce, Preset::Tuned, 32);
         assert_eq!(env_steps_per_learner_step(&reinforce), None);
     }

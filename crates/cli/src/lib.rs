@@ -231,7 +231,7 @@ enum Command {
         /// Seconds to spend on each figure (the best of three rounds is reported).
         #[arg(long, default_value_t = 1.0, value_parser = positive_seconds, allow_negative_numbers = true)]
         seconds: f64,
-        /// Seeds per scenario [faults: 3; solve: 10; bridge: 3].
+        /// Seeds per scenario [faults: 3; solve: 10; bridge: 3; scaling: 1].
         #[arg(long, value_parser = clap::value_parser!(u64).range(1..=100))]
         seeds: Option<u64>,
         /// Environment (solve).
@@ -460,8 +460,9 @@ enum BenchTarget {
     Faults,
     /// Wall time, env steps and episodes to solve, every algorithm, local and distributed.
     Solve,
-    /// A3C, A2C and DDQN with 1-8 actors, processes and threads: env and learner steps/s,
-    /// policy lag, CPU use, and a prediction for bigger machines.
+    /// A3C, A2C and DDQN (or PPO, IMPALA, the DQN family) with 1-8 actors, processes and threads: env
+    /// and learner steps/s, policy lag, time to solve, CPU use, and a prediction for bigger
+    /// machines.
     Scaling,
     /// Across a second simulated host (network namespaces; needs root) against one: rollouts,
     /// params and the gradient round trip through the bridges, and runs with half their actors
@@ -797,6 +798,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                     actors: parse_counts("--actors", actors.as_deref().unwrap_or("1,2,4,8"), 64)?,
                     modes: parse_either("--modes", "mode", ["process", "thread"], &modes)?,
                     envs_per_actor: parse_counts("--envs-per-actor", &envs_per_actor, 4096)?,
+                    seeds: seeds.unwrap_or(1),
                     seconds,
                 })?,
                 BenchTarget::Bridge => {

@@ -139,6 +139,25 @@ impl RunDir {
             .with_context(|| format!("{} is not a run summary", path.display()))
     }
 
+    /// Reads `learner.jsonl`, every line.
+    pub fn read_learner_lines(&self) -> anyhow::Result<Vec<runfiles::LearnerLine>> {
+        let path = self.learner_path();
+        let text =
+            fs::read_to_string(&path).with_context(|| format!("cannot read {}", path.display()))?;
+        text.lines()
+            .enumerate()
+            .map(|(i, line)| {
+                serde_json::from_str(line).with_context(|| {
+                    format!(
+                        "line {} of {} is not a learner record",
+                        i + 1,
+                        path.display()
+                    )
+                })
+            })
+            .collect()
+    }
+
     /// The counters of the run's bridge to other hosts (`bridge.json`, the learner host's
     /// bridge writes it): none for a run on one host, or a file that does not parse (it is
     /// replaced atomically, so that is one of another program).
