@@ -1,4 +1,4 @@
-//! The Zenoh key expressions of a run: `fulcrum/v1/<run-id>/<config-hash>/...`.
+//! The Zenoh key expressions of a run: `fulcrum/v2/<run-id>/<config-hash>/...`.
 //!
 //! The run id and the config hash are in every key, so two runs, or two configs under one run id,
 //! never exchange a message (Zenoh does not even route it), and the access-control list names one
@@ -17,8 +17,9 @@
 
 use ipc::names::{Role, RunId};
 
-/// The wire version in every key.
-pub const WIRE_VERSION: &str = "v1";
+/// The wire version in every key: v2 since the transition record carries the action's
+/// log-probability (a bridge of an older binary then never meets a newer one).
+pub const WIRE_VERSION: &str = "v2";
 
 /// A channel that crosses from an actor's host to the learner's.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -210,7 +211,7 @@ mod tests {
         let keys = Keys::new(&run, 0xabc);
         assert_eq!(
             keys.params(),
-            "fulcrum/v1/r0123/0000000000000abc/down/params"
+            "fulcrum/v2/r0123/0000000000000abc/down/params"
         );
         for up in Up::ALL {
             for k in [0, 7, 255] {
@@ -234,15 +235,17 @@ mod tests {
         let other_run = Keys::new(&RunId::new("r0124").expect("valid"), 0xabc);
         assert_eq!(keys.parse(&other_run.params()), None);
         for bad in [
-            "fulcrum/v1/r0123/0000000000000abc",
-            "fulcrum/v1/r0123/0000000000000abc/up/rollouts",
-            "fulcrum/v1/r0123/0000000000000abc/up/rollouts/actor-01",
-            "fulcrum/v1/r0123/0000000000000abc/up/rollouts/learner",
-            "fulcrum/v1/r0123/0000000000000abc/up/params/actor-1",
-            "fulcrum/v1/r0123/0000000000000abc/down/control/actor-1",
-            "fulcrum/v1/r0123/0000000000000abc/down/params/x",
-            "fulcrum/v1/r0123/0000000000000abcd/down/params",
-            "fulcrum/v2/r0123/0000000000000abc/down/params",
+            "fulcrum/v2/r0123/0000000000000abc",
+            "fulcrum/v2/r0123/0000000000000abc/up/rollouts",
+            "fulcrum/v2/r0123/0000000000000abc/up/rollouts/actor-01",
+            "fulcrum/v2/r0123/0000000000000abc/up/rollouts/learner",
+            "fulcrum/v2/r0123/0000000000000abc/up/params/actor-1",
+            "fulcrum/v2/r0123/0000000000000abc/down/control/actor-1",
+            "fulcrum/v2/r0123/0000000000000abc/down/params/x",
+            "fulcrum/v2/r0123/0000000000000abcd/down/params",
+            // The wire before the transition record had its log-probability.
+            "fulcrum/v1/r0123/0000000000000abc/down/params",
+            "fulcrum/v3/r0123/0000000000000abc/down/params",
         ] {
             assert_eq!(keys.parse(bad), None, "{bad}");
         }

@@ -215,7 +215,7 @@ fn train_value(config: &Config, log: &mut EpisodeLog) -> Outcome {
     }
 }
 
-/// What the three policy-gradient trainers share: the learner's params and Adam, the actors,
+/// What the four policy-gradient trainers share: the learner's params and Adam, the actors,
 /// the gradient buffers and the run's counters.
 struct PgRun {
     params: Vec<f32>,
@@ -226,6 +226,8 @@ struct PgRun {
     finished: Vec<EpisodeStats>,
     env_steps: u64,
     version: u64,
+    /// The asynchronous trainers' largest policy lag since the last learner record.
+    lag_max: u64,
 }
 
 impl PgRun {
@@ -243,6 +245,7 @@ impl PgRun {
             finished: Vec::new(),
             env_steps: 0,
             version: 0,
+            lag_max: 0,
         }
     }
 
@@ -308,15 +311,20 @@ fn train_a2c(config: &Config, log: &mut EpisodeLog) -> Outcome {
     run.outcome(log, stopped_early)
 }
 
-/// The learner record of step `version`, when one is due; `lag` is the step's data's policy lag
-/// (none in the synchronous families).
+/// The learner record of step `version`, when one is due. `lag` (none in the synchronous
+/// families): the step's data's policy lag, and the largest since the last record, which a
+/// record takes back to 0.
 fn report_pg(
     log: &mut EpisodeLog,
     version: u64,
     env_steps: u64,
     stats: &pg::PgStats,
-    lag: Option<PolicyLag>,
+    lag: Option<(PolicyLag, &mut u64)>,
 ) {
+    let lag = lag.map(|(step, largest)| {
+        *largest = (*largest).max(step.max);
+        (step.mean, largest)
+    });
     if version.is_multiple_of(PG_LOG_EVERY) {
         log.observer.learner(&LearnerRecord {
             learner_steps: version,
@@ -325,8 +333,8 @@ fn report_pg(
             loss: stats.policy_loss,
             value_loss: stats.value_loss,
             entropy: stats.entropy,
-            policy_lag: lag.map_or(0.0, |l| l.mean),
-            policy_lag_max: lag.map(|l| l.max as f64),
+            policy_lag: lag.as_ref().map_or(0.0, |(mean, _)| *mean),
+            policy_lag_max: lag.map(|(_, largest)| std::mem::take(largest) as f64),
             ..LearnerRecord::default()
         });
     }
@@ -355,7 +363,13 @@ fn train_a3c(config: &Config, log: &mut EpisodeLog) -> Outcome {
             };
             run.adam.step(&mut run.params, &run.grads);
             run.version += 1;
-            report_pg(log, run.version, run.env_steps, &stats, Some(lag));
+            report_pg(
+                log,
+                run.version,
+                run.env_steps,
+                &stats,
+                Some((lag, &mut run.lag_max)),
+            );
             log.record(&run.finished, run.env_steps);
             run.finished.clear();
             if log.full() {
@@ -401,7 +415,13 @@ fn train_impala(config: &Config, log: &mut EpisodeLog) -> Outcome {
                     &mut run.grads,
                 );
                 run.version += 1;
-                report_pg(log, run.version, run.env_steps, &stats, Some(lag));
+                report_pg(
+                    log,
+                    run.version,
+                    run.env_steps,
+                    &stats,
+                    Some((lag, &mut run.lag_max)),
+                );
                 batch.clear();
             }
             // A trajectory's episodes are logged once the learner has taken it.

@@ -4,7 +4,7 @@
 //! never wait for an update: their ack counts the trajectories taken (a copy of one taken is
 //! dropped; one that never came counts as taken).
 
-use ipc::rollouts::RolloutReceiver;
+use ipc::rollouts::{Layout, RolloutReceiver};
 use rl::Rollout;
 use rl::pacing::{Arrival, Arrivals, PolicyLag};
 use rl::pg::{self, PgWorkspace};
@@ -47,9 +47,23 @@ pub(super) fn train(hub: &mut Hub) -> anyhow::Result<Trained> {
     let mut arrived: Vec<(Rollout, u64)> = Vec::new();
     // The largest lag since the last learner record.
     let mut lag_max = 0u64;
+    // Valid rollouts that are no trajectory (whole episodes, stand-alone transitions): another
+    // family's actor, or a broken one.
+    let mut misshapen = 0u64;
     loop {
-        let drained = trajectories_in.drain(|h, records, _layout| {
+        let drained = trajectories_in.drain(|h, records, layout| {
             let actor = h.actor_idx as usize;
+            if layout != Layout::TimeMajor {
+                misshapen += 1;
+                if misshapen == 1 {
+                    tracing::warn!(
+                        actor,
+                        ?layout,
+                        "dropped a rollout that is no trajectory (IMPALA's are time-major)"
+                    );
+                }
+                return;
+            }
             if seen.take(actor, h.incarnation, h.seq) == Arrival::Copy {
                 return;
             }
@@ -109,14 +123,14 @@ pub(super) fn train(hub: &mut Hub) -> anyhow::Result<Trained> {
             hub.lost_on_the_way(seen.skipped());
             let acked = taken_total + seen.skipped();
             hub.publish(&params, version, acked, env_steps)?;
-            let rejected = trajectories_in.rejected().total();
+            let rejected = trajectories_in.rejected().total() + misshapen;
             hub.checkpoint_if_due(version, || {
                 state(&params, &adam, (version, env_steps, rejected))
             });
         }
         for mut r in records {
             r.episodes = hub.log.episodes();
-            let rejected = hub.rejected() + trajectories_in.rejected().total();
+            let rejected = hub.rejected() + trajectories_in.rejected().total() + misshapen;
             hub.learner_record(&r, rejected);
         }
         // A trajectory's episodes were sent before it: log them once it is taken, as rl::local.
@@ -131,7 +145,7 @@ pub(super) fn train(hub: &mut Hub) -> anyhow::Result<Trained> {
             hub.wait()?;
         }
     }
-    let rejected = trajectories_in.rejected().total();
+    let rejected = trajectories_in.rejected().total() + misshapen;
     Ok(Trained::at(
         hub,
         &state(&params, &adam, (version, env_steps, rejected)),
