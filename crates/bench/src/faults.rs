@@ -255,13 +255,37 @@ fn run_once(
     Ok((kills, ok))
 }
 
-/// Runs every scenario for `seeds` seeds.
-pub fn faults(seeds: u64) -> anyhow::Result<()> {
+/// The scenarios' names, in the order they run.
+pub fn scenario_names() -> impl Iterator<Item = &'static str> {
+    SCENARIOS.iter().map(|s| s.name)
+}
+
+/// The scenarios a comma-separated list names (`all`: every one, in order), or an error naming
+/// the first unknown name and the known ones.
+pub fn parse_scenarios(text: &str) -> anyhow::Result<Vec<&'static str>> {
+    if text.trim() == "all" {
+        return Ok(scenario_names().collect());
+    }
+    text.split(',')
+        .map(|name| {
+            let name = name.trim();
+            scenario_names().find(|s| *s == name).ok_or_else(|| {
+                anyhow::anyhow!(
+                    "--scenarios: unknown scenario {name:?} (expected `all` or some of {})",
+                    scenario_names().collect::<Vec<_>>().join(", ")
+                )
+            })
+        })
+        .collect()
+}
+
+/// Runs the `chosen` scenarios (names of [`scenario_names`]) for `seeds` seeds each.
+pub fn faults(seeds: u64, chosen: &[&str]) -> anyhow::Result<()> {
     let exe = std::env::current_exe().context("finding this binary")?;
     let root: PathBuf =
         std::env::temp_dir().join(format!("fulcrum-bench-faults-{}", std::process::id()));
     std::fs::create_dir_all(&root).with_context(|| format!("cannot create {}", root.display()))?;
-    for s in &SCENARIOS {
+    for s in SCENARIOS.iter().filter(|s| chosen.contains(&s.name)) {
         let (mut completed, mut solved, mut clean) = (0, 0, 0);
         for seed in 0..seeds {
             let dir = root.join(format!("{}-s{seed}", s.name));
@@ -310,4 +334,27 @@ pub fn faults(seeds: u64) -> anyhow::Result<()> {
     }
     let _ = std::fs::remove_dir_all(&root);
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn scenarios_are_chosen_by_name_and_an_unknown_one_is_named() {
+        assert_eq!(
+            parse_scenarios("all").expect("all"),
+            scenario_names().collect::<Vec<_>>()
+        );
+        assert_eq!(
+            parse_scenarios("impala-actor-kills, ddqn-no-faults").expect("two"),
+            ["impala-actor-kills", "ddqn-no-faults"]
+        );
+        let err = parse_scenarios("impala-actor-kills,impala-kills").expect_err("unknown");
+        let message = err.to_string();
+        assert!(
+            message.contains("\"impala-kills\"") && message.contains("a3c-actor-kills"),
+            "{message}"
+        );
+    }
 }

@@ -249,6 +249,10 @@ enum Command {
         /// `runs` (whole runs) or both, comma-separated.
         #[arg(long, default_value = "messages,runs")]
         parts: String,
+        /// Scenarios (faults): `all` or a comma-separated list of their names (e.g.
+        /// `impala-actor-kills`).
+        #[arg(long, default_value = "all")]
+        scenarios: String,
         /// Modes (scaling): `process`, `thread` or both, comma-separated.
         #[arg(long, default_value = "process,thread")]
         modes: String,
@@ -781,6 +785,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             actors,
             modes,
             parts,
+            scenarios,
             envs_per_actor,
             config,
         } => {
@@ -788,7 +793,10 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 BenchTarget::Env => bench::kernels::env(seconds),
                 BenchTarget::Nn => bench::kernels::nn(seconds)?,
                 BenchTarget::Ipc => bench::ipc::ipc(seconds)?,
-                BenchTarget::Faults => bench::faults::faults(seeds.unwrap_or(3))?,
+                BenchTarget::Faults => bench::faults::faults(
+                    seeds.unwrap_or(3),
+                    &bench::faults::parse_scenarios(&scenarios)?,
+                )?,
                 BenchTarget::Scaling => bench::scaling::scaling(&bench::scaling::ScalingBench {
                     algos: match algos {
                         Some(list) => parse_algos(&list)?,
