@@ -398,6 +398,138 @@ fn reproduce_reuses_its_own_finished_runs_and_refuses_another_configs() {
 }
 
 #[test]
+fn a_sweep_runs_each_point_on_its_seeds_reuses_finished_runs_and_refuses_bad_files() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let (file, out) = (dir.path().join("grid.toml"), dir.path().join("sweep"));
+    let (file_text, out_text) = (
+        file.to_string_lossy().into_owned(),
+        out.to_string_lossy().into_owned(),
+    );
+    let grid = "[base]\nalgo = \"reinforce\"\nhidden = 24\nepisodes = 5\n[axes]\n\"optim.lr\" = [0.001, 0.002]\n";
+    fs::write(&file, grid).expect("write");
+    let sweep = |extra: &[&str]| {
+        let mut args = vec!["sweep", &file_text, "--seeds", "2", "--out", &out_text];
+        args.extend(extra);
+        fulcrum(&args)
+    };
+    let first = sweep(&[]);
+    assert!(first.status.success(), "{}", text(&first.stderr));
+    let table = text(&first.stdout);
+    assert!(table.contains("2 points, seeds 0–1"), "{table}");
+    for label in ["| 1 | optim.lr=0.001 | ", "| 2 | optim.lr=0.002 | "] {
+        assert!(table.contains(label), "{table}");
+    }
+    assert!(table.contains("sweep: 4 runs (0 reused)"), "{table}");
+    let csv = fs::read_to_string(out.join("sweep.csv")).expect("sweep.csv");
+    assert_eq!(csv.lines().count(), 3, "{csv}");
+    let md = fs::read_to_string(out.join("sweep.md")).expect("sweep.md");
+    assert!(table.starts_with(&md), "{md}\n---\n{table}");
+    // Each point's runs are its seeds, of its config.
+    let summary = out.join("runs/optim.lr=0.002-s1/summary.json");
+    let written = fs::read(&summary).expect("a finished run");
+    let s: serde_json::Value = serde_json::from_slice(&written).expect("json");
+    assert_eq!(
+        (s["seed"].as_u64(), s["algo"].as_str()),
+        (Some(1), Some("reinforce"))
+    );
+    let config =
+        fs::read_to_string(out.join("runs/optim.lr=0.002-s1/config.toml")).expect("config");
+    assert!(config.contains("lr = 0.002"), "{config}");
+    // The point's config file is one `train --config` takes.
+    let point = out.join("configs/optim.lr=0.002.toml");
+    let run = dir.path().join("run");
+    let trained = fulcrum(&[
+        "train",
+        "--backend",
+        "local",
+        "--seed",
+        "1",
+        "--no-tensorboard",
+        "--stop-on-eval",
+        "off",
+        "--config",
+        &point.to_string_lossy(),
+        "--run-dir",
+        &run.to_string_lossy(),
+    ]);
+    assert!(trained.status.success(), "{}", text(&trained.stderr));
+    assert_eq!(
+        fs::read_to_string(run.join("episodes.jsonl"))
+            .expect("episodes")
+            .lines()
+            .map(|l| l.split("\"wall_s\"").next().unwrap_or("").to_owned())
+            .collect::<Vec<_>>(),
+        fs::read_to_string(out.join("runs/optim.lr=0.002-s1/episodes.jsonl"))
+            .expect("episodes")
+            .lines()
+            .map(|l| l.split("\"wall_s\"").next().unwrap_or("").to_owned())
+            .collect::<Vec<_>>(),
+        "the same config and seed give the same episodes"
+    );
+    // Again, with one more value on the axis: only the new point runs.
+    fs::write(&file, grid.replace("0.002]", "0.002, 0.004]")).expect("write");
+    let grown = sweep(&["--rank-by", "final"]);
+    assert!(grown.status.success(), "{}", text(&grown.stderr));
+    assert!(
+        text(&grown.stdout).contains("sweep: 6 runs (4 reused)"),
+        "{}",
+        text(&grown.stdout)
+    );
+    assert_eq!(fs::read(&summary).expect("still there"), written);
+    // Chosen points on other seeds: point 3 on seeds 7 and 8.
+    let chosen = sweep(&["--points", "3", "--seed-base", "7"]);
+    assert!(chosen.status.success(), "{}", text(&chosen.stderr));
+    assert!(
+        text(&chosen.stdout).contains("1 points, seeds 7–8"),
+        "{}",
+        text(&chosen.stdout)
+    );
+    assert!(out.join("runs/optim.lr=0.004-s8/summary.json").is_file());
+    assert!(!out.join("runs/optim.lr=0.001-s8").exists());
+    // Refused before any run, naming the problem.
+    let bad = |grid: &str, extra: &[&str], needle: &str| {
+        fs::write(&file, grid).expect("write");
+        let refused = sweep(extra);
+        assert_eq!(
+            refused.status.code(),
+            Some(2),
+            "{grid}: {}",
+            text(&refused.stderr)
+        );
+        assert!(
+            text(&refused.stderr).contains(needle),
+            "{grid}: {}",
+            text(&refused.stderr)
+        );
+    };
+    bad("[axes]\n\"optim.lr\" = 0.1\n", &[], "not a list of values");
+    bad(
+        "[axes]\n\"optim.lr\" = [-0.1]\n",
+        &[],
+        "sweep point 1 (optim.lr=-0.1)",
+    );
+    bad("[axes]\n\"dqn.batch\" = [3]\n", &[], "batch");
+    bad(
+        "[base]\nalgo = \"a2c\"\n[[variants]]\nname = \"a\"\n[[variants]]\nname = \"b\"\nalgo = \"a2c\"\n",
+        &[],
+        "sweep points 1 (a) and 2 (b) are the same config",
+    );
+    bad(grid, &["--points", "3"], "--points 3: ");
+    bad(
+        grid,
+        &["--until-solved", "--rank-by", "mean"],
+        "--rank-by mean needs every run to its budget",
+    );
+    // A finished run of another config where a point's run would go: refused, kept.
+    bad(
+        &grid.replace("episodes = 5", "episodes = 6"),
+        &[],
+        "holds a finished run of another config",
+    );
+    assert_eq!(fs::read(&summary).expect("still there"), written);
+}
+
+#[test]
 fn bench_solve_refuses_a_bad_config_file_by_name_before_any_run() {
     let dir = tempfile::tempdir().expect("tempdir");
     let bad = dir.path().join("bad.toml");

@@ -15,7 +15,9 @@ use clap::{ArgMatches, CommandFactory as _, FromArgMatches as _, Parser, Subcomm
 
 mod export;
 mod join;
+mod local_runs;
 mod reproduce;
+mod sweep;
 mod train;
 
 /// Deep-RL on Gymnasium's classic control with actors and learners as separate processes.
@@ -123,6 +125,41 @@ enum Command {
         /// A TOML file overriding preset values of every run (as `train --config`).
         #[arg(long)]
         config: Option<PathBuf>,
+    },
+    /// Run every point of a sweep file on the same seeds and write one table row per point.
+    Sweep {
+        /// The sweep file: [base] (config keys of every point), [axes] (keys with a list of
+        /// values: every combination is a point), [[variants]] (named sets of keys, each crossed
+        /// with the axes).
+        file: PathBuf,
+        /// Seeds per point (B, B+1, ... B+N-1, B the --seed-base).
+        #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u64).range(1..=1000))]
+        seeds: u64,
+        /// The first seed: tune on one set, choose on another (e.g. --seed-base 100), report on a
+        /// third.
+        #[arg(long, default_value_t = 0, value_parser = clap::value_parser!(u64).range(0..=1_000_000_000))]
+        seed_base: u64,
+        /// Output directory (runs/ and configs/ inside, then sweep.md and sweep.csv) [default:
+        /// sweeps/ and the file's name without .toml].
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Runs at once [default: the number of cores].
+        #[arg(long, value_parser = clap::value_parser!(u64).range(1..=256))]
+        jobs: Option<u64>,
+        /// End each run when it is solved (time and env steps to solve; no mean reward, rise or
+        /// settling).
+        #[arg(long)]
+        until_solved: bool,
+        /// Only these points, by their number in the table (comma-separated), e.g. the best
+        /// three of one seed set run on another.
+        #[arg(long)]
+        points: Option<String>,
+        /// The table's order [default: mean, or env-steps with --until-solved].
+        #[arg(long, value_enum)]
+        rank_by: Option<sweep::RankBy>,
+        /// Settling band as a fraction of the steady state.
+        #[arg(long, default_value_t = 0.05)]
+        band: f64,
     },
     /// Compute the Table 10.6 metrics and figures from run directories already written.
     Report {
@@ -534,6 +571,14 @@ fn parse_hidden(text: &str) -> anyhow::Result<Vec<usize>> {
         .collect()
 }
 
+/// `--jobs`, or one run per core.
+fn jobs_or_cores(jobs: Option<u64>) -> usize {
+    jobs.map_or_else(
+        || std::thread::available_parallelism().map_or(1, usize::from),
+        |j| j as usize,
+    )
+}
+
 fn check_band(band: f64) -> anyhow::Result<f64> {
     anyhow::ensure!(
         band.is_finite() && band > 0.0 && band < 1.0,
@@ -739,14 +784,43 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 episodes,
                 preset: preset.into(),
                 out,
-                jobs: jobs.map_or_else(
-                    || std::thread::available_parallelism().map_or(1, usize::from),
-                    |j| j as usize,
-                ),
+                jobs: jobs_or_cores(jobs),
                 band: check_band(band)?,
                 config,
             };
             reproduce::reproduce(&grid)?;
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Sweep {
+            file,
+            seeds,
+            seed_base,
+            out,
+            jobs,
+            until_solved,
+            points,
+            rank_by,
+            band,
+        } => {
+            let out = out.unwrap_or_else(|| {
+                let stem = file
+                    .file_stem()
+                    .map_or_else(|| "sweep".to_owned(), |s| s.to_string_lossy().into_owned());
+                PathBuf::from("sweeps").join(stem)
+            });
+            let sweep = sweep::Sweep {
+                file,
+                out,
+                seeds: seed_base..seed_base + seeds,
+                jobs: jobs_or_cores(jobs),
+                until_solved,
+                points: points
+                    .map(|p| parse_counts("--points", &p, roles::sweep_grid::MAX_POINTS))
+                    .transpose()?,
+                rank_by,
+                band: check_band(band)?,
+            };
+            sweep::sweep(&sweep)?;
             Ok(ExitCode::SUCCESS)
         }
         Command::Report { runs, out, band } => {

@@ -2,41 +2,17 @@
 //!
 //! `reproduce` runs the grid (algorithms × hidden sizes × seeds) with the local backend, one run
 //! per worker thread, each into its own run directory under `OUT/runs/`, then writes the report.
-//! A run whose directory already has a `summary.json` of the same config is reused, so an
-//! interrupted reproduction continues where it stopped (one of another config is refused, not
-//! reused or overwritten); an unfinished run's directory is removed and the run redone (it is
-//! deterministic, so nothing is lost).
+//! Finished runs of the same config are reused, so an interrupted reproduction continues where
+//! it stopped ([`crate::local_runs`]).
 
 use std::fs;
-use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
-use std::sync::Mutex;
-use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
 use anyhow::Context;
-use indicatif::{ProgressBar, ProgressStyle};
 use roles::config_file::{self, Overrides};
-use roles::local_run;
-use roles::role::StopFlag;
-use roles::run_dir::RunDir;
-use roles::run_log::{Progress, ProgressUpdate};
 
-/// One cell of the grid.
-#[derive(Debug, Clone)]
-struct Job {
-    dir: PathBuf,
-    /// The run's resolved config (its algorithm, hidden size and seed among it).
-    config: rl::Config,
-    /// `dir` already holds this run, finished.
-    finished: bool,
-}
-
-struct Quiet;
-
-impl Progress for Quiet {
-    fn update(&mut self, _: &ProgressUpdate) {}
-}
+use crate::local_runs::{self, LocalRun};
 
 /// What `reproduce` was asked for.
 #[derive(Debug, Clone)]
@@ -70,44 +46,6 @@ fn job_config(algo: rl::Algo, hidden: usize, seed: u64, grid: &Grid) -> anyhow::
     config_file::resolve(grid.config.as_deref(), &overrides)
 }
 
-/// True when `dir` holds a finished run of `config`; an error when it holds a finished run of
-/// another config (another --config, or an older build's preset), whose numbers must not go into
-/// this report, nor be overwritten.
-fn finished(dir: &Path, config: &rl::Config) -> anyhow::Result<bool> {
-    if !dir.join("summary.json").is_file() {
-        return Ok(false);
-    }
-    let existing = RunDir::open_existing(dir)?.read_config()?;
-    anyhow::ensure!(
-        existing.config_hash() == config.config_hash(),
-        "{} holds a finished run of another config than this reproduction's; pass another --out, or remove the directory to run it again",
-        dir.display()
-    );
-    Ok(true)
-}
-
-fn run_job(job: &Job) -> anyhow::Result<()> {
-    if job.finished {
-        return Ok(());
-    }
-    if job.dir.exists() {
-        fs::remove_dir_all(&job.dir)
-            .with_context(|| format!("removing the unfinished run {}", job.dir.display()))?;
-    }
-    let run_dir = RunDir::create_new(&job.dir)?;
-    // The chapter's protocol: every run to its budget (the best evaluated params are kept
-    // and reported beside the final ones all the same).
-    local_run::run(
-        &job.config,
-        &run_dir,
-        roles::run_log::EndsEarly::default(),
-        true,
-        &mut Quiet,
-        &StopFlag::new(),
-    )?;
-    Ok(())
-}
-
 pub fn reproduce(grid: &Grid) -> anyhow::Result<()> {
     let runs_root = grid.out.join("runs");
     fs::create_dir_all(&runs_root)
@@ -132,12 +70,14 @@ pub fn reproduce(grid: &Grid) -> anyhow::Result<()> {
                     grid.preset.name()
                 ));
                 let config = job_config(algo, h, seed, grid)?;
-                let finished = finished(&dir, &config)?;
-                jobs.push(Job {
+                // The chapter's protocol: every run to its budget (the best evaluated params
+                // are kept and reported beside the final ones all the same).
+                jobs.push(LocalRun::new(
                     dir,
                     config,
-                    finished,
-                });
+                    roles::run_log::EndsEarly::default(),
+                    true,
+                )?);
             }
         }
     }
@@ -148,58 +88,8 @@ pub fn reproduce(grid: &Grid) -> anyhow::Result<()> {
         )
     });
     let start = Instant::now();
-    let next = AtomicUsize::new(0);
-    let done = AtomicUsize::new(0);
-    let failures: Mutex<Vec<String>> = Mutex::new(Vec::new());
-    let bar = std::io::stderr().is_terminal().then(|| {
-        let bar = ProgressBar::new(jobs.len() as u64);
-        bar.set_style(
-            ProgressStyle::with_template(
-                "{elapsed_precise} [{bar:30}] {pos}/{len} runs (eta {eta})",
-            )
-            .unwrap_or_else(|_| ProgressStyle::default_bar())
-            .progress_chars("=> "),
-        );
-        bar
-    });
-    tracing::info!(runs = jobs.len(), workers = grid.jobs, out = %grid.out.display(), "reproducing");
-    std::thread::scope(|scope| {
-        for _ in 0..grid.jobs.max(1) {
-            scope.spawn(|| {
-                loop {
-                    let i = next.fetch_add(1, Ordering::Relaxed);
-                    let Some(job) = jobs.get(i) else { break };
-                    if let Err(e) = run_job(job) {
-                        failures
-                            .lock()
-                            .unwrap_or_else(|p| p.into_inner())
-                            .push(format!("{}: {e:#}", job.dir.display()));
-                    }
-                    let finished = done.fetch_add(1, Ordering::Relaxed) + 1;
-                    match &bar {
-                        Some(bar) => bar.set_position(finished as u64),
-                        None => {
-                            if finished.is_multiple_of(10) || finished == jobs.len() {
-                                tracing::info!(
-                                    finished,
-                                    runs = jobs.len(),
-                                    wall_s = format!("{:.0}", start.elapsed().as_secs_f64()),
-                                    "progress"
-                                );
-                            }
-                        }
-                    }
-                }
-            });
-        }
-    });
-    if let Some(bar) = &bar {
-        bar.finish_and_clear();
-    }
-    let failures = failures.into_inner().unwrap_or_else(|p| p.into_inner());
-    if !failures.is_empty() {
-        anyhow::bail!("{} runs failed:\n{}", failures.len(), failures.join("\n"));
-    }
+    tracing::info!(out = %grid.out.display(), "reproducing");
+    local_runs::run_all(&jobs, grid.jobs)?;
     let wall_s = start.elapsed().as_secs_f64();
     let dirs: Vec<PathBuf> = jobs.iter().map(|j| j.dir.clone()).collect();
     report(&dirs, &grid.out, grid.band)?;

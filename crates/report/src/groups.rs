@@ -295,6 +295,7 @@ mod eval_curve_tests {
             hidden: 32,
             seed: 0,
             returns: vec![1.0; 6],
+            env_steps: 6,
             solved_episode: None,
             solved_env_steps: None,
             solved_wall_s: None,

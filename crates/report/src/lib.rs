@@ -66,6 +66,7 @@ mod tests {
             best_eval_return_mean: None,
             stop_on_eval: None,
             evaluations: Vec::new(),
+            env_steps: returns.iter().sum::<f64>() as u64,
             returns,
             stopped_early: false,
             until_solved: false,

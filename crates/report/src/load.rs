@@ -22,6 +22,8 @@ pub struct RunLog {
     pub seed: u64,
     /// Episode returns in order.
     pub returns: Vec<f64>,
+    /// Env steps of the whole run.
+    pub env_steps: u64,
     /// Episodes to solve (None: never).
     pub solved_episode: Option<f64>,
     /// Env steps to solve.
@@ -117,6 +119,7 @@ pub fn load_run(dir: &Path) -> anyhow::Result<RunLog> {
             .iter()
             .map(|e| f64::from(e.record.episode_return))
             .collect(),
+        env_steps: summary.env_steps,
         solved_episode: summary.solved_episode.map(|v| v as f64),
         solved_env_steps: summary.solved_env_steps.map(|v| v as f64),
         solved_wall_s: summary.solved_wall_s,

@@ -106,7 +106,9 @@ pub fn resolve_text(text: &str, overrides: &Overrides) -> anyhow::Result<Config>
     resolve_table(file_table, overrides)
 }
 
-fn resolve_table(file_table: toml::Table, overrides: &Overrides) -> anyhow::Result<Config> {
+/// The resolved configuration for a run whose config file's keys are `file_table` (as a sweep's
+/// point gives them).
+pub fn resolve_table(file_table: toml::Table, overrides: &Overrides) -> anyhow::Result<Config> {
     let env = match overrides.env {
         Some(e) => e,
         None => pick(&file_table, "env")?.unwrap_or_default(),

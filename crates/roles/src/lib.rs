@@ -9,6 +9,7 @@
 //! - [`evaluation`]: greedy evaluation of the learner's params during training, the best kept;
 //! - [`local_run`]: the local backend (the reference trainer writing a run directory);
 //! - [`config_file`]: preset, then config file, then flags, validated once;
+//! - [`sweep_grid`]: a sweep file's points, each a config file's keys;
 //! - [`run_dir`]: the run directory's files, atomic writes, JSON Lines;
 //! - [`snapshot`]: final params with their layout;
 //! - [`checkpoint`]: the learner's whole state, to resume a run;
@@ -33,4 +34,5 @@ pub mod run_dir;
 pub mod run_log;
 pub mod snapshot;
 pub mod stdout;
+pub mod sweep_grid;
 pub mod wire;
