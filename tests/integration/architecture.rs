@@ -240,7 +240,7 @@ fn the_documents_cite_only_documents_that_exist() {
         "tests/data/README.md",
     ];
     // Files the commands write, named in the documents as outputs.
-    let outputs = ["table.md"];
+    let outputs = ["table.md", "OUT/sweep.md"];
     let mut missing = Vec::new();
     for doc in docs {
         let path = root.join(doc);

@@ -19,7 +19,9 @@
 //!
 //! Both are CartPole's. On the other envs ([`preset_for`]) a preset starts from CartPole's with
 //! what cannot carry over changed: no failure reward (Acrobot and MountainCar terminate at their
-//! goal), and an episode budget for the env's own episode lengths. They are not yet tuned there.
+//! goal), and an episode budget for the env's own episode lengths; on Acrobot the tuned presets
+//! of the DQN family, A2C and PPO then change what sweeps there measured better
+//! ([`acrobot_tuned`]).
 
 use envs::EnvKind;
 use nn::Init;
@@ -53,12 +55,57 @@ pub fn preset_for(env: EnvKind, algo: Algo, chosen: Preset, hidden: usize) -> Co
                 EnvKind::Acrobot => 200,
                 _ => 600,
             };
+            if env == EnvKind::Acrobot && chosen == Preset::Tuned {
+                acrobot_tuned(&mut config);
+            }
         }
         // A program's own env: CartPole's preset without its failure reward (a termination is
         // the env's own to define), 500 episodes.
         EnvKind::Registered(_) => config.failure_reward = None,
     }
     config
+}
+
+/// What `fulcrum sweep` measured better on Acrobot-v1 than CartPole's tuned settings (README,
+/// "Tuning", seeds 0-9, the greedy return of the final params the criterion, as RL Zoo's
+/// benchmark has it). REINFORCE, A3C and IMPALA keep CartPole's settings: not swept there yet.
+fn acrobot_tuned(c: &mut Config) {
+    match c.algo {
+        // Huber loss (δ = 1; Acrobot's returns are −1 a step, so TD errors are large early) and
+        // 500 episodes (about half RL Zoo's 100 k env steps): at hidden 32 the final params'
+        // greedy median −82.9 (best params −80.0) where CartPole's settings gave −89.6 (−85.1)
+        // over 200 episodes; 3-step returns beat 1-step (mean −118 against −157), and a target
+        // copied every 250 steps, batches of 128 and a falling rate were no better.
+        Algo::Dqn | Algo::Per | Algo::Ddqn | Algo::D3qn => {
+            c.dqn.loss = QLossConfig::Huber { delta: 1.0 };
+            c.episodes = 500;
+        }
+        // Rates 7e-4 / 7e-3 (a third of CartPole's) and an entropy bonus of 0.01: at hidden 64
+        // solved 10 of 10 in a median 6.7 k env steps, mean −108.6, greedy −85.6 / −84.4
+        // (CartPole's: 6 of 10, −184.2, −90.9 / −91.4); 16-step rollouts were worse everywhere.
+        Algo::A2c => {
+            c.optim.lr = 7e-4;
+            c.optim.value_lr = Some(7e-3);
+            c.pg.entropy_coef = 0.01;
+        }
+        // CartPole's settings reach the line on 1 seed of 10 in 200 episodes: their rates fall to
+        // a hundredth within 25 k env steps, before most runs first swing up, and the global
+        // norm clip lets the critic's gradients (returns near −100) scale the actor's down. With
+        // rounds of 8 × 32 steps, GAE λ 0.95, the rates falling over 100 000 learner steps, lr
+        // 1e-3 and no clip: 9 of 10 solved, mean −200.5, greedy −97.1 / −92.2 (32
+        // configurations in three sweeps; far from RL Zoo's −73.5, which took 1 M env steps).
+        Algo::Ppo => {
+            c.optim.lr = 1e-3;
+            c.optim.max_grad_norm = None;
+            c.optim.lr_decay = Some(LrDecayConfig {
+                final_fraction: 0.01,
+                learner_steps: 100_000,
+            });
+            c.pg.rollout_len = 32;
+            c.pg.gae_lambda = 0.95;
+        }
+        _ => {}
+    }
 }
 
 fn base(algo: Algo, preset: Preset, hidden: usize) -> Config {
@@ -423,6 +470,37 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn every_env_preset_validates_and_only_acrobot_tuned_departs_from_the_shared_changes() {
+        for env in EnvKind::ALL {
+            for algo in Algo::ALL {
+                for p in [Preset::Paper, Preset::Tuned] {
+                    let c = preset_for(env, algo, p, 32);
+                    c.validate()
+                        .unwrap_or_else(|e| panic!("{env} {algo:?} {p:?}: {e}"));
+                    // What every env other than CartPole changes, and nothing else, except
+                    // Acrobot's tuned settings.
+                    let mut shared = preset(algo, p, 32);
+                    shared.env = env;
+                    if env != EnvKind::CartPole {
+                        shared.failure_reward = None;
+                        shared.episodes = c.episodes;
+                    }
+                    let acrobot_tuned = env == EnvKind::Acrobot && p == Preset::Tuned;
+                    let swept = algo.is_value_based() || matches!(algo, Algo::A2c | Algo::Ppo);
+                    assert_eq!(
+                        c == shared,
+                        !(acrobot_tuned && swept),
+                        "{env} {algo:?} {p:?}"
+                    );
+                }
+            }
+        }
+        let ddqn = preset_for(EnvKind::Acrobot, Algo::Ddqn, Preset::Tuned, 32);
+        assert_eq!(ddqn.dqn.loss, QLossConfig::Huber { delta: 1.0 });
+        assert_eq!(ddqn.episodes, 500);
     }
 
     #[test]

@@ -570,6 +570,24 @@ mod tests {
     }
 
     #[test]
+    fn the_shipped_sweep_files_parse_and_every_point_resolves() {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../deploy/sweeps");
+        let mut files = 0;
+        for entry in std::fs::read_dir(&dir).expect("deploy/sweeps") {
+            let path = entry.expect("entry").path();
+            let text = std::fs::read_to_string(&path).expect("read");
+            let grid =
+                SweepGrid::parse(&text).unwrap_or_else(|e| panic!("{}: {e:#}", path.display()));
+            for point in grid.points() {
+                crate::config_file::resolve_table(point.table, &Default::default())
+                    .unwrap_or_else(|e| panic!("{} {}: {e:#}", path.display(), point.label));
+            }
+            files += 1;
+        }
+        assert!(files >= 7, "{files} sweep files");
+    }
+
+    #[test]
     fn dotted_and_nested_keys_overlap_only_on_whole_parts() {
         assert!(overlaps("optim.lr", "optim"));
         assert!(overlaps("optim", "optim.lr"));
