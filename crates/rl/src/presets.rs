@@ -88,21 +88,15 @@ fn acrobot_tuned(c: &mut Config) {
             c.optim.value_lr = Some(7e-3);
             c.pg.entropy_coef = 0.01;
         }
-        // CartPole's settings reach the line on 1 seed of 10 in 200 episodes: their rates fall to
-        // a hundredth within 25 k env steps, before most runs first swing up, and the global
-        // norm clip lets the critic's gradients (returns near −100) scale the actor's down. With
-        // rounds of 8 × 32 steps, GAE λ 0.95, the rates falling over 100 000 learner steps, lr
-        // 1e-3 and no clip: 9 of 10 solved, mean −200.5, greedy −97.1 / −92.2 (32
-        // configurations in three sweeps; far from RL Zoo's −73.5, which took 1 M env steps).
+        // γ 0.99 (CartPole's 0.98 looks 50 steps ahead; a swing-up takes 60-100) and lr 1e-3
+        // (CartPole's 5e-3), the rest CartPole's: 10 of 10 solved, mean −120.5, greedy −85.0 /
+        // −83.4 (CartPole's settings: 8 of 10, −143.4, −86.7 / −82.3). The best of 32
+        // configurations in three sweeps; longer rounds, λ 0.95, slower schedules, more or
+        // fewer passes, an entropy bonus and no norm clip were no better. Far from RL Zoo's
+        // −73.5, which took 1 M env steps.
         Algo::Ppo => {
+            c.gamma = 0.99;
             c.optim.lr = 1e-3;
-            c.optim.max_grad_norm = None;
-            c.optim.lr_decay = Some(LrDecayConfig {
-                final_fraction: 0.01,
-                learner_steps: 100_000,
-            });
-            c.pg.rollout_len = 32;
-            c.pg.gae_lambda = 0.95;
         }
         _ => {}
     }
