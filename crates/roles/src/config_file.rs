@@ -46,7 +46,8 @@ pub const MAIN_JOB_ALGO: Algo = Algo::A2c;
 /// Actors of a `fulcrum train` run when neither `--actors` nor the config file sets them.
 pub const TRAIN_DEFAULT_ACTORS: usize = 2;
 
-fn merge(base: &mut toml::Table, over: toml::Table) {
+/// `over`'s keys replace `base`'s, a nested table key by key.
+pub(crate) fn merge(base: &mut toml::Table, over: toml::Table) {
     for (key, value) in over {
         match (base.get_mut(&key), value) {
             (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge(b, o),

@@ -16,6 +16,8 @@ use std::collections::BTreeSet;
 
 use anyhow::{Context, bail};
 
+use crate::config_file::merge;
+
 /// Points of one sweep at most: a grid larger than this is a typo more often than a plan.
 pub const MAX_POINTS: usize = 1000;
 
@@ -304,17 +306,6 @@ fn insert_dotted(table: &mut toml::Table, key: &str, value: toml::Value) -> anyh
         }
     }
     Ok(())
-}
-
-fn merge(base: &mut toml::Table, over: toml::Table) {
-    for (key, value) in over {
-        match (base.get_mut(&key), value) {
-            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge(b, o),
-            (_, value) => {
-                base.insert(key, value);
-            }
-        }
-    }
 }
 
 fn axes_of(table: toml::Table) -> anyhow::Result<Vec<(String, Vec<toml::Value>)>> {
