@@ -277,23 +277,21 @@ pub fn sweep(sweep: &Sweep) -> anyhow::Result<()> {
     let mut runs = Vec::new();
     let mut seen: Vec<(u64, &Point)> = Vec::new();
     for point in &points {
-        let mut first = None;
-        for seed in sweep.seeds.clone() {
-            let config = config_file::resolve_table(
-                point.table.clone(),
-                &Overrides {
-                    seed: Some(seed),
-                    ..Overrides::default()
-                },
-            )
+        // A point's runs differ only in their seed (a sweep file may not set it).
+        let config = config_file::resolve_table(point.table.clone(), &Overrides::default())
             .with_context(|| format!("sweep point {} ({})", point.index, point.label))?;
-            first.get_or_insert_with(|| config.clone());
-            let dir = runs_root.join(format!("{}-s{seed}", point.dir_name()));
+        let name = point.dir_name();
+        for seed in sweep.seeds.clone() {
+            let dir = runs_root.join(format!("{name}-s{seed}"));
+            let run = rl::Config {
+                seed,
+                ..config.clone()
+            };
             // A sweep compares configs, not tools: no TensorBoard files.
-            runs.push(LocalRun::new(dir, config, ends_early, false)?);
+            runs.push(LocalRun::new(dir, run, ends_early, false)?);
         }
-        let config = first.context("a sweep runs at least one seed")?;
-        if let Some((_, twin)) = seen.iter().find(|(h, _)| *h == config.setup_hash()) {
+        let setup = config.setup_hash();
+        if let Some((_, twin)) = seen.iter().find(|(h, _)| *h == setup) {
             bail!(
                 "sweep points {} ({}) and {} ({}) are the same config: drop one",
                 twin.index,
@@ -302,9 +300,9 @@ pub fn sweep(sweep: &Sweep) -> anyhow::Result<()> {
                 point.label
             );
         }
-        seen.push((config.setup_hash(), point));
+        seen.push((setup, point));
         write_file(
-            &configs.join(format!("{}.toml", point.dir_name())),
+            &configs.join(format!("{name}.toml")),
             &point.config_file_text(config.actors)?,
         )?;
     }
