@@ -614,7 +614,7 @@ fn messages_with_another_config_or_non_finite_values_are_rejected() {
 }
 
 #[test]
-fn deploy_configs_are_the_tuned_presets_resolved_and_the_override_fits_the_dqn_family() {
+fn deploy_configs_are_the_default_presets_resolved() {
     for algo in rl::Algo::ALL {
         let file = crate::repo_root().join(format!("deploy/configs/{}.toml", algo.name()));
         let text = fs::read_to_string(&file).expect("a deploy config per algorithm");
@@ -631,13 +631,11 @@ fn deploy_configs_are_the_tuned_presets_resolved_and_the_override_fits_the_dqn_f
         assert_eq!(
             shipped,
             expected,
-            "{} drifted from the tuned preset: regenerate it with `fulcrum train --algo {} --prepare --run-dir DIR` and copy DIR/config.toml",
+            "{} drifted from the fast preset: regenerate it with `fulcrum train --algo {} --prepare --run-dir DIR` and copy DIR/config.toml",
             file.display(),
             algo.name()
         );
     }
-    // The override file applies to every DQN-family preset and changes only its replay ratio.
-    let fast = crate::repo_root().join("deploy/overrides/fast-solve.toml");
     for algo in rl::Algo::ALL.into_iter().filter(|a| a.is_value_based()) {
         let overrides = roles::config_file::Overrides {
             algo: Some(algo),
@@ -645,11 +643,6 @@ fn deploy_configs_are_the_tuned_presets_resolved_and_the_override_fits_the_dqn_f
             ..roles::config_file::Overrides::default()
         };
         let tuned = roles::config_file::resolve(None, &overrides).expect("preset");
-        let fast = roles::config_file::resolve(Some(&fast), &overrides).expect("override");
-        assert_eq!(fast.dqn.samples_per_insert, 64.0, "{}", algo.name());
-        let mut back = fast.clone();
-        back.dqn.samples_per_insert = tuned.dqn.samples_per_insert;
-        assert_eq!(back, tuned, "{}", algo.name());
         // The README's figure for what a resumed run refills is the presets' own.
         let readme = fs::read_to_string(crate::repo_root().join("README.md")).expect("README");
         let readme = readme.split_whitespace().collect::<Vec<_>>().join(" ");
@@ -694,11 +687,11 @@ fn prepare_prints_the_commands_that_start_the_roles_with_their_paths() {
 fn the_main_job_ends_with_a_verified_agent_and_says_where_its_run_is() {
     let root = tempfile::tempdir().expect("tempdir");
     let dir = root.path().join("main-job");
-    // `fulcrum train` with nothing but a run directory: tuned A2C, hidden 32, 2 actor
+    // `fulcrum train` with nothing but a run directory: A2C (fast preset), hidden 32, 2 actor
     // processes and the learner, to an evaluation at 500.
     let out = train(&dir, &["--stop-on-eval", "500"]);
     let stdout = text(&out.stdout);
-    assert!(stdout.contains("a2c (tuned preset, hidden 32"), "{stdout}");
+    assert!(stdout.contains("a2c (fast preset, hidden 32"), "{stdout}");
     assert!(
         stdout.contains(&format!("run directory: {}", dir.display())),
         "{stdout}"

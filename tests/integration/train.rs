@@ -17,7 +17,7 @@ fn episodes(dir: &Path) -> Vec<serde_json::Value> {
 fn every_algorithm_runs_a_few_episodes_and_writes_its_run_directory() {
     let root = tempfile::tempdir().expect("tempdir");
     for algo in ["dqn", "per", "ddqn", "d3qn", "reinforce", "a2c", "a3c"] {
-        for preset in ["paper", "tuned"] {
+        for preset in ["paper", "tuned", "fast"] {
             let dir = root.path().join(format!("{algo}-{preset}"));
             let out = fulcrum(&[
                 "train",

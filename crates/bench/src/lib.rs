@@ -5,7 +5,8 @@
 //! - [`ipc`]: `bench ipc`, the run's real channels between processes and threads against memcpy,
 //!   with its peers (`fulcrum bench-peer`);
 //! - [`faults`]: `bench faults`, runs that lose processes on purpose;
-//! - [`solve`]: `bench solve`, time and env steps to solve, local and distributed;
+//! - [`solve`]: `bench solve`, time and env steps to solve, local and distributed, optionally
+//!   beside [`sb3`], Stable-Baselines3's PPO in a venv of its own;
 //! - [`scaling`]: `bench scaling`, costs, runs with 1–8 actors, and a prediction for bigger
 //!   machines from [`throughput`], the model;
 //! - [`bridge`]: `bench bridge`, whole runs with actors on another (simulated) host against all on
@@ -21,6 +22,7 @@ pub mod hosts;
 pub mod ipc;
 pub mod kernels;
 pub mod measure;
+pub mod sb3;
 pub mod scaling;
 pub mod solve;
 pub mod throughput;

@@ -1,14 +1,18 @@
 //! `fulcrum bench solve`: time, env steps and episodes to solve an env (trailing 10-episode
 //! mean at its threshold: CartPole-v1 475, Acrobot-v1 −100, MountainCar-v0 −110) for each
-//! algorithm with its tuned preset, several seeds, on the local and the distributed backend. Every run is `fulcrum train --until-solved` (this binary) run alone, one
-//! after another, so runs do not share the cores; a run not solved within its episode budget
-//! counts as unsolved.
-
+//! algorithm with its default preset (fast, as `train` runs it), several seeds, on the local and
+//! the distributed backend.
+//! Every run is `fulcrum train --until-solved` (this binary) run alone, one after another, so
+//! runs do not share the cores; a run not solved within its episode budget counts as unsolved.
+//! The seeds are the outer loop, so the machine's drift over the bench falls on every algorithm
+//! alike; with `--against sb3`, Stable-Baselines3's PPO ([`crate::sb3`]) runs each seed beside
+//! them and its median time to solve is printed over each algorithm's (the ratios compare medians
+//! that count unsolved runs as never, so none is printed where half or more are unsolved).
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{Context, bail};
-use report::metrics::quantile;
+use report::metrics::{median_with_unsolved, quantile};
 use roles::run_dir::RunDir;
 
 /// What to run.
@@ -19,8 +23,11 @@ pub struct SolveBench {
     pub hidden: usize,
     pub seeds: u64,
     pub backends: Vec<&'static str>,
-    /// Overrides of the tuned presets (`fulcrum train --config`).
+    /// Overrides of the presets (`fulcrum train --config`).
     pub config: Option<PathBuf>,
+    /// Runs SB3's PPO beside them (CartPole only), its venv in this directory (`None`: the
+    /// cache directory).
+    pub against_sb3: Option<Option<PathBuf>>,
 }
 
 /// One run's outcome.
@@ -84,6 +91,32 @@ fn run_one(
     })
 }
 
+/// The medians of one (algorithm, backend)'s runs, printed as its summary line (over the solved
+/// runs). Returns the median time to solve with the unsolved runs counted as never (undefined when
+/// half or more are unsolved): what the ratios to SB3 compare.
+fn summarize(label: &str, outcomes: &[Outcome], seeds: u64) -> Option<f64> {
+    let solved: Vec<&Outcome> = outcomes.iter().filter(|o| o.solve_s.is_some()).collect();
+    let times: Vec<f64> = solved.iter().filter_map(|o| o.solve_s).collect();
+    let med = quantile(&times, 0.5);
+    let median_of = |field: fn(&Outcome) -> Option<f64>| {
+        quantile(
+            &solved.iter().filter_map(|o| field(o)).collect::<Vec<_>>(),
+            0.5,
+        )
+    };
+    roles::say!(
+        "solve {label} seeds={seeds} solved={} median_solve_s={} p25_solve_s={} p75_solve_s={} median_env_steps={} median_episodes={} median_command_s={}",
+        solved.len(),
+        fmt(med, 3),
+        fmt(quantile(&times, 0.25), 3),
+        fmt(quantile(&times, 0.75), 3),
+        fmt(median_of(|o| o.env_steps.map(|v| v as f64)), 0),
+        fmt(median_of(|o| o.episodes.map(|v| v as f64)), 0),
+        fmt(median_of(|o| Some(o.command_s)), 2),
+    );
+    median_with_unsolved(&outcomes.iter().map(|o| o.solve_s).collect::<Vec<_>>())
+}
+
 /// Runs the benchmark and prints one line per run and per (algorithm, backend).
 pub fn solve(bench: &SolveBench) -> anyhow::Result<()> {
     // A bad config file is refused here, by name, not by every run failing (resolved as each
@@ -103,71 +136,104 @@ pub fn solve(bench: &SolveBench) -> anyhow::Result<()> {
             .with_context(|| format!("bench solve --config for {}", algo.name()))?;
         }
     }
+    let sb3 = match &bench.against_sb3 {
+        Some(_) if bench.env != envs::EnvKind::CartPole => bail!(
+            "bench solve --against sb3 runs RL Zoo's CartPole-v1 settings; it cannot run with --env {}",
+            bench.env
+        ),
+        Some(venv) => Some(crate::sb3::Sb3::prepare(venv.as_deref())?),
+        None => None,
+    };
     let exe = std::env::current_exe().context("finding this binary")?;
     let root = std::env::temp_dir().join(format!("fulcrum-bench-solve-{}", std::process::id()));
     std::fs::create_dir_all(&root).with_context(|| format!("cannot create {}", root.display()))?;
-    let mut medians: Vec<(rl::Algo, &str, Option<f64>)> = Vec::new();
-    for &algo in &bench.algos {
-        for &backend in &bench.backends {
-            let mut outcomes = Vec::new();
-            for seed in 0..bench.seeds {
-                let dir = root.join(format!("{}-{backend}-s{seed}", algo.name()));
-                let o = run_one(&exe, bench, algo, seed, backend, &dir)?;
-                roles::say!(
-                    "solve env={} algo={} backend={backend} hidden={} seed={seed} solved={} solve_s={} env_steps={} episodes={} command_s={:.2}",
-                    bench.env,
-                    algo.name(),
-                    bench.hidden,
-                    o.solve_s.is_some(),
-                    fmt(o.solve_s, 3),
-                    o.env_steps.map_or("none".into(), |v| v.to_string()),
-                    o.episodes.map_or("none".into(), |v| v.to_string()),
-                    o.command_s
-                );
-                let _ = std::fs::remove_dir_all(&dir);
-                outcomes.push(o);
-            }
-            let solved: Vec<&Outcome> = outcomes.iter().filter(|o| o.solve_s.is_some()).collect();
-            let times: Vec<f64> = solved.iter().filter_map(|o| o.solve_s).collect();
-            let med = quantile(&times, 0.5);
-            let median_of = |field: fn(&Outcome) -> Option<f64>| {
-                quantile(
-                    &solved.iter().filter_map(|o| field(o)).collect::<Vec<_>>(),
-                    0.5,
-                )
-            };
-            medians.push((algo, backend, med));
+    let cases: Vec<(rl::Algo, &str)> = bench
+        .algos
+        .iter()
+        .flat_map(|&algo| bench.backends.iter().map(move |&backend| (algo, backend)))
+        .collect();
+    let mut outcomes: Vec<Vec<Outcome>> = vec![Vec::new(); cases.len()];
+    let mut sb3_outcomes = Vec::new();
+    for seed in 0..bench.seeds {
+        for (&(algo, backend), runs) in cases.iter().zip(&mut outcomes) {
+            let dir = root.join(format!("{}-{backend}-s{seed}", algo.name()));
+            let o = run_one(&exe, bench, algo, seed, backend, &dir)?;
             roles::say!(
-                "solve env={} algo={} backend={backend} hidden={} seeds={} solved={} median_solve_s={} p25_solve_s={} p75_solve_s={} median_env_steps={} median_episodes={} median_command_s={}",
+                "solve env={} algo={} backend={backend} hidden={} seed={seed} solved={} solve_s={} env_steps={} episodes={} command_s={:.2}",
                 bench.env,
                 algo.name(),
                 bench.hidden,
-                bench.seeds,
-                solved.len(),
-                fmt(med, 3),
-                fmt(quantile(&times, 0.25), 3),
-                fmt(quantile(&times, 0.75), 3),
-                fmt(median_of(|o| o.env_steps.map(|v| v as f64)), 0),
-                fmt(median_of(|o| o.episodes.map(|v| v as f64)), 0),
-                fmt(median_of(|o| Some(o.command_s)), 2),
+                o.solve_s.is_some(),
+                fmt(o.solve_s, 3),
+                o.env_steps.map_or("none".into(), |v| v.to_string()),
+                o.episodes.map_or("none".into(), |v| v.to_string()),
+                o.command_s
             );
+            let _ = std::fs::remove_dir_all(&dir);
+            runs.push(o);
+        }
+        if let Some(sb3) = &sb3 {
+            let o = sb3.run_seed(seed)?;
+            roles::say!(
+                "solve env={} algo=sb3-ppo seed={seed} solved={} solve_s={} env_steps={} episodes={} torch_threads={} command_s={:.2}",
+                bench.env,
+                o.solve_s.is_some(),
+                fmt(o.solve_s, 3),
+                o.env_steps.map_or("none".into(), |v| v.to_string()),
+                o.episodes.map_or("none".into(), |v| v.to_string()),
+                o.torch_threads,
+                o.command_s
+            );
+            sb3_outcomes.push(Outcome {
+                solve_s: o.solve_s,
+                env_steps: o.env_steps,
+                episodes: o.episodes,
+                command_s: o.command_s,
+            });
         }
     }
+    let medians: Vec<Option<f64>> = cases
+        .iter()
+        .zip(&outcomes)
+        .map(|(&(algo, backend), runs)| {
+            let label = format!(
+                "env={} algo={} backend={backend} hidden={}",
+                bench.env,
+                algo.name(),
+                bench.hidden
+            );
+            summarize(&label, runs, bench.seeds)
+        })
+        .collect();
+    let of = |algo: rl::Algo, b: &str| {
+        cases
+            .iter()
+            .zip(&medians)
+            .find(|((a, backend), _)| *a == algo && *backend == b)
+            .and_then(|(_, m)| *m)
+    };
     // The distributed/local ratio of the median times, where both are defined.
     for &algo in &bench.algos {
-        let of = |b: &str| {
-            medians
-                .iter()
-                .find(|(a, backend, _)| *a == algo && *backend == b)
-                .and_then(|m| m.2)
-        };
-        if let (Some(l), Some(d)) = (of("local"), of("distributed")) {
+        if let (Some(l), Some(d)) = (of(algo, "local"), of(algo, "distributed")) {
             roles::say!(
                 "solve env={} algo={} distributed_over_local={:.2}",
                 bench.env,
                 algo.name(),
                 d / l
             );
+        }
+    }
+    if sb3.is_some() {
+        let label = format!("env={} algo=sb3-ppo", bench.env);
+        if let Some(anchor) = summarize(&label, &sb3_outcomes, bench.seeds) {
+            for (&(algo, backend), med) in cases.iter().zip(&medians) {
+                roles::say!(
+                    "solve env={} algo={} backend={backend} sb3_ppo_over_this={}",
+                    bench.env,
+                    algo.name(),
+                    med.map_or("none".into(), |m| format!("{:.1}", anchor / m))
+                );
+            }
         }
     }
     let _ = std::fs::remove_dir_all(&root);

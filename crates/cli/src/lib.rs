@@ -303,10 +303,20 @@ enum Command {
         /// Backends (solve): `local`, `distributed` or both, comma-separated.
         #[arg(long, default_value = "local,distributed")]
         backends: String,
-        /// A TOML file overriding each algorithm's tuned preset field by field, as `fulcrum train
-        /// --config` does (solve).
+        /// A TOML file overriding each algorithm's preset (fast, `train`'s default) field by
+        /// field, as `fulcrum train --config` does (solve).
         #[arg(long)]
         config: Option<PathBuf>,
+        /// Runs an anchor beside every seed (solve, CartPole): `sb3` is Stable-Baselines3's PPO
+        /// with RL Zoo's tuned settings, in a venv this command builds once with python3 from
+        /// PyPI (5.7 GB: PyPI's torch brings CUDA's libraries), and prints each algorithm's
+        /// median time to solve as a ratio to its median.
+        #[arg(long, value_parser = ["sb3"])]
+        against: Option<String>,
+        /// Where `--against sb3` keeps its venv [default: $XDG_CACHE_HOME/fulcrum or
+        /// ~/.cache/fulcrum].
+        #[arg(long, requires = "against")]
+        sb3_venv: Option<PathBuf>,
     },
 }
 
@@ -338,7 +348,7 @@ struct TrainArgs {
     /// Algorithm [default: a2c, or the config file's].
     #[arg(long, value_parser = algo_parser())]
     algo: Option<rl::Algo>,
-    /// Preset the other settings start from [default: tuned, or the config file's].
+    /// Preset the other settings start from [default: fast, or the config file's].
     #[arg(long, value_enum)]
     preset: Option<PresetArg>,
     /// Width of every hidden layer [default: 32, or the config file's].
@@ -443,8 +453,13 @@ fn algo_parser() -> impl clap::builder::TypedValueParser<Value = rl::Algo> {
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
 enum PresetArg {
+    /// The chapter's own settings (its bugs fixed).
     Paper,
+    /// Tuned for the chapter's metrics over 500 episodes (mean reward, rise, settling).
     Tuned,
+    /// Tuned for wall time to a solved run and a verified agent (`tuned`, but the DQN family
+    /// does one learner step per env step instead of four on CartPole).
+    Fast,
 }
 
 impl From<PresetArg> for rl::Preset {
@@ -452,6 +467,7 @@ impl From<PresetArg> for rl::Preset {
         match p {
             PresetArg::Paper => rl::Preset::Paper,
             PresetArg::Tuned => rl::Preset::Tuned,
+            PresetArg::Fast => rl::Preset::Fast,
         }
     }
 }
@@ -862,7 +878,12 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             scenarios,
             envs_per_actor,
             config,
+            against,
+            sb3_venv,
         } => {
+            if against.is_some() && !matches!(target, BenchTarget::Solve) {
+                anyhow::bail!("--against is a flag of bench solve only");
+            }
             match target {
                 BenchTarget::Env => bench::kernels::env(seconds),
                 BenchTarget::Nn => bench::kernels::nn(seconds)?,
@@ -914,6 +935,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                         &backends,
                     )?,
                     config,
+                    against_sb3: against.map(|_| sb3_venv),
                 })?,
             }
             Ok(ExitCode::SUCCESS)

@@ -124,8 +124,14 @@ pub enum Family {
 pub enum Preset {
     /// The chapter's settings (gaps filled from the code it was built on, its bugs fixed).
     Paper,
-    /// fulcrum's measured best settings.
+    /// fulcrum's measured best settings for the chapter's metrics over its 500 episodes (mean
+    /// reward, rise and settling time).
     Tuned,
+    /// fulcrum's measured best settings for wall time to a solved run and a verified agent: the
+    /// tuned ones, except that the DQN family on CartPole-v1 does one learner step per env step
+    /// instead of four (fewer updates: less time to solve, a lower mean over 500 episodes;
+    /// README, *Results*). What `fulcrum train` runs unless told otherwise.
+    Fast,
 }
 
 impl Preset {
@@ -134,6 +140,7 @@ impl Preset {
         match self {
             Preset::Paper => "paper",
             Preset::Tuned => "tuned",
+            Preset::Fast => "fast",
         }
     }
 }

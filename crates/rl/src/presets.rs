@@ -38,12 +38,21 @@ pub fn preset(algo: Algo, preset: Preset, hidden: usize) -> Config {
     match preset {
         Preset::Paper => paper(algo, hidden),
         Preset::Tuned => tuned(algo, hidden),
+        Preset::Fast => fast(algo, hidden),
     }
 }
 
 /// The configuration of `algo` on `env` under `preset` with hidden layers of width `hidden`.
 pub fn preset_for(env: EnvKind, algo: Algo, chosen: Preset, hidden: usize) -> Config {
-    let mut config = preset(algo, chosen, hidden);
+    // `fast` departs from `tuned` only where it was measured, on CartPole; elsewhere it is the
+    // tuned values under its own name.
+    let values = match (env, chosen) {
+        (EnvKind::CartPole, _) => chosen,
+        (_, Preset::Fast) => Preset::Tuned,
+        (_, other) => other,
+    };
+    let mut config = preset(algo, values, hidden);
+    config.preset = chosen;
     config.env = env;
     match env {
         EnvKind::CartPole => {}
@@ -55,7 +64,7 @@ pub fn preset_for(env: EnvKind, algo: Algo, chosen: Preset, hidden: usize) -> Co
                 EnvKind::Acrobot => 200,
                 _ => 600,
             };
-            if env == EnvKind::Acrobot && chosen == Preset::Tuned {
+            if env == EnvKind::Acrobot && values == Preset::Tuned {
                 acrobot_tuned(&mut config);
             }
         }
@@ -297,6 +306,19 @@ fn paper(algo: Algo, hidden: usize) -> Config {
     c
 }
 
+/// The tuned preset with the DQN family at one learner step of a batch per env step, not four:
+/// the learner is the DQN family's bottleneck, so this solves in several times less wall time, in
+/// about as many env steps, at a lower mean reward over 500 episodes (README, *Results*: time to
+/// solve beside SB3's PPO, and the fast preset's chapter table).
+fn fast(algo: Algo, hidden: usize) -> Config {
+    let mut c = tuned(algo, hidden);
+    c.preset = Preset::Fast;
+    if algo.is_value_based() {
+        c.dqn.samples_per_insert = c.dqn.batch_size as f64;
+    }
+    c
+}
+
 fn tuned(algo: Algo, hidden: usize) -> Config {
     let mut c = base(algo, Preset::Tuned, hidden);
     c.actors = 2;
@@ -455,7 +477,7 @@ mod tests {
     #[test]
     fn every_preset_validates_at_every_hidden_size() {
         for algo in Algo::ALL {
-            for p in [Preset::Paper, Preset::Tuned] {
+            for p in [Preset::Paper, Preset::Tuned, Preset::Fast] {
                 for hidden in [24, 32, 64] {
                     let c = preset(algo, p, hidden);
                     c.validate()
@@ -470,7 +492,7 @@ mod tests {
     fn every_env_preset_validates_and_only_acrobot_tuned_departs_from_the_shared_changes() {
         for env in EnvKind::ALL {
             for algo in Algo::ALL {
-                for p in [Preset::Paper, Preset::Tuned] {
+                for p in [Preset::Paper, Preset::Tuned, Preset::Fast] {
                     let c = preset_for(env, algo, p, 32);
                     c.validate()
                         .unwrap_or_else(|e| panic!("{env} {algo:?} {p:?}: {e}"));
@@ -482,7 +504,14 @@ mod tests {
                         shared.failure_reward = None;
                         shared.episodes = c.episodes;
                     }
-                    let acrobot_tuned = env == EnvKind::Acrobot && p == Preset::Tuned;
+                    if env != EnvKind::CartPole && p == Preset::Fast {
+                        // Fast is tuned under its own name off CartPole.
+                        shared = preset(algo, Preset::Tuned, 32);
+                        (shared.env, shared.preset) = (env, Preset::Fast);
+                        shared.failure_reward = None;
+                        shared.episodes = c.episodes;
+                    }
+                    let acrobot_tuned = env == EnvKind::Acrobot && p != Preset::Paper;
                     let swept = algo.is_value_based() || matches!(algo, Algo::A2c | Algo::Ppo);
                     assert_eq!(
                         c == shared,
@@ -495,6 +524,36 @@ mod tests {
         let ddqn = preset_for(EnvKind::Acrobot, Algo::Ddqn, Preset::Tuned, 32);
         assert_eq!(ddqn.dqn.loss, QLossConfig::Huber { delta: 1.0 });
         assert_eq!(ddqn.episodes, 500);
+    }
+
+    #[test]
+    fn fast_is_tuned_with_one_learner_step_per_env_step_for_the_dqn_family_on_cartpole() {
+        for algo in Algo::ALL {
+            let (tuned, fast) = (
+                preset(algo, Preset::Tuned, 32),
+                preset(algo, Preset::Fast, 32),
+            );
+            assert_eq!(fast.preset, Preset::Fast);
+            let mut back = fast.clone();
+            back.preset = Preset::Tuned;
+            if algo.is_value_based() {
+                assert_eq!(fast.dqn.samples_per_insert, fast.dqn.batch_size as f64);
+                assert_eq!(
+                    tuned.dqn.samples_per_insert,
+                    4.0 * tuned.dqn.batch_size as f64
+                );
+                back.dqn.samples_per_insert = tuned.dqn.samples_per_insert;
+            }
+            assert_eq!(back, tuned, "{algo:?}");
+            // Off CartPole, the tuned values under fast's name.
+            let mut acrobot = preset_for(EnvKind::Acrobot, algo, Preset::Fast, 32);
+            assert_eq!(acrobot.preset, Preset::Fast);
+            acrobot.preset = Preset::Tuned;
+            assert_eq!(
+                acrobot,
+                preset_for(EnvKind::Acrobot, algo, Preset::Tuned, 32)
+            );
+        }
     }
 
     #[test]

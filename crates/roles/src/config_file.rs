@@ -1,7 +1,7 @@
 //! Resolving a run's configuration: preset, then config file, then flags.
 //!
 //! The preset is chosen by `env`, `algo`, `preset` and `hidden` (flags first, then the file,
-//! then the defaults: CartPole, tuned A2C at hidden 32). The file's values replace the preset's field by field (a
+//! then the defaults: CartPole, the fast preset's A2C at hidden 32). The file's values replace the preset's field by field (a
 //! nested table replaces only the keys it names), flags replace both, and the result is
 //! validated once. Unknown keys, wrong types and out-of-range values are errors that name the
 //! field.
@@ -120,7 +120,7 @@ pub fn resolve_table(file_table: toml::Table, overrides: &Overrides) -> anyhow::
     };
     let chosen_preset = match overrides.preset {
         Some(p) => p,
-        None => pick(&file_table, "preset")?.unwrap_or(Preset::Tuned),
+        None => pick(&file_table, "preset")?.unwrap_or(Preset::Fast),
     };
     let hidden = match overrides.hidden {
         Some(h) => h,
