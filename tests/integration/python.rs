@@ -24,48 +24,9 @@ fn build() -> Result<PathBuf, String> {
         return Ok(PathBuf::from(p));
     }
     let requirements = repo_root().join("tests/python/requirements.txt");
-    let wanted = std::fs::read(&requirements).map_err(|e| format!("{e}"))?;
-    let hash = {
-        use std::hash::Hasher as _;
-        let mut h = fnv::FnvHasher::default();
-        h.write(&wanted);
-        h.finish()
-    };
-    let dir = repo_root().join(format!("target/pyenv-{hash:016x}"));
-    let python = dir.join("bin/python");
-    let done = dir.join(".complete");
-    if done.is_file() && python.is_file() {
-        return Ok(python);
-    }
-    let _ = std::fs::remove_dir_all(&dir);
-    run(Command::new("python3").args(["-m", "venv"]).arg(&dir))?;
-    run(Command::new(&python)
-        .args([
-            "-m",
-            "pip",
-            "install",
-            "--quiet",
-            "--disable-pip-version-check",
-            "-r",
-        ])
-        .arg(&requirements))?;
-    std::fs::write(&done, b"").map_err(|e| format!("{e}"))?;
-    Ok(python)
-}
-
-fn run(cmd: &mut Command) -> Result<(), String> {
-    let out = cmd
-        .output()
-        .map_err(|e| format!("cannot run {cmd:?}: {e} (is python3 installed?)"))?;
-    if out.status.success() {
-        Ok(())
-    } else {
-        Err(format!(
-            "{cmd:?} failed ({}): {}",
-            out.status,
-            text(&out.stderr)
-        ))
-    }
+    let wanted = std::fs::read_to_string(&requirements).map_err(|e| format!("{e}"))?;
+    bench::venv::ready(&repo_root().join("target/pyenv"), &wanted, |_| {})
+        .map_err(|e| format!("{e:#}"))
 }
 
 /// Runs the script `tests/python/<script>` with `args`; its standard output.

@@ -11,7 +11,9 @@
 //!   machines from [`throughput`], the model;
 //! - [`bridge`]: `bench bridge`, whole runs with actors on another (simulated) host against all on
 //!   one, over [`hosts`], two network namespaces as two machines (shared with the tests);
-//! - [`measure`]: what they share (the best of three rounds, quiet child runs).
+//! - [`measure`]: what they share (the best of three rounds, quiet child runs);
+//! - [`venv`]: a Python venv from pinned requirements, built once (the SB3 anchor's; the tests'
+//!   cross-checks use it too).
 //!
 //! Every bench prints one machine-readable line per figure (`bench <group> <case> key=value ...`).
 //! Invariant: nothing but the root package depends on this crate (the architecture test checks).
@@ -26,3 +28,4 @@ pub mod sb3;
 pub mod scaling;
 pub mod solve;
 pub mod throughput;
+pub mod venv;

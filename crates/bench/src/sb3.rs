@@ -3,10 +3,8 @@
 //! `python/requirements-sb3.txt` (both compiled into this binary, so the bench works from any
 //! directory), one seed per Python process, beside fulcrum's runs of the same seed.
 //!
-//! The venv is built once, with the machine's `python3` and PyPI, in `~/.cache/fulcrum/` (or
-//! `$XDG_CACHE_HOME/fulcrum/`, or the directory the user names), under a name that holds a hash
-//! of the requirements, so changed pins build a new one; a venv whose build did not finish (no
-//! marker file) is built again rather than used.
+//! The venv ([`crate::venv`]) is built once, in `~/.cache/fulcrum/` (or `$XDG_CACHE_HOME/fulcrum/`,
+//! or the directory the user names).
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
@@ -16,8 +14,6 @@ use anyhow::{Context, bail};
 
 const SCRIPT: &str = include_str!("../python/sb3_solve.py");
 const REQUIREMENTS: &str = include_str!("../python/requirements-sb3.txt");
-/// Written into the venv when its packages are installed, holding [`REQUIREMENTS`]' hash.
-const MARKER: &str = "fulcrum-ready";
 
 /// One SB3 run's outcome, as `sb3_solve.py` prints it.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -39,13 +35,6 @@ pub struct Sb3 {
     script: PathBuf,
 }
 
-/// FNV-1a of the requirements: names the venv after its pins.
-fn requirements_hash() -> u64 {
-    REQUIREMENTS.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| {
-        (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3)
-    })
-}
-
 /// The default home of the venv: `$XDG_CACHE_HOME/fulcrum` or `~/.cache/fulcrum`.
 fn default_parent() -> anyhow::Result<PathBuf> {
     if let Some(dir) = std::env::var_os("XDG_CACHE_HOME").filter(|d| !d.is_empty()) {
@@ -59,65 +48,21 @@ fn default_parent() -> anyhow::Result<PathBuf> {
     }
 }
 
-fn run_checked(what: &str, command: &mut Command) -> anyhow::Result<()> {
-    let status = command
-        .stdin(Stdio::null())
-        .status()
-        .with_context(|| format!("{what}: could not start it"))?;
-    if !status.success() {
-        bail!("{what} failed ({status})");
-    }
-    Ok(())
-}
-
 impl Sb3 {
     /// Finds or builds the venv in `parent` (default: the cache directory) and writes the script
-    /// into it.
+    /// beside its interpreter.
     pub fn prepare(parent: Option<&Path>) -> anyhow::Result<Self> {
         let parent = match parent {
             Some(p) => p.to_path_buf(),
             None => default_parent()?,
         };
-        let hash = format!("{:016x}", requirements_hash());
-        let dir = parent.join(format!("sb3-venv-{hash}"));
-        let python = dir.join("bin/python");
-        let marker = dir.join(MARKER);
-        let ready = std::fs::read_to_string(&marker).is_ok_and(|text| text.trim() == hash);
-        if !ready {
+        let python = crate::venv::ready(&parent.join("sb3-venv"), REQUIREMENTS, |dir| {
             roles::say!(
                 "solve sb3: building a venv in {} with python3 from PyPI (Stable-Baselines3 2.9.2, torch 2.16.0 with the CUDA libraries PyPI's wheel needs: about 3.5 GB to download, 5.7 GB on disk; once)",
                 dir.display()
-            );
-            if dir.exists() {
-                std::fs::remove_dir_all(&dir)
-                    .with_context(|| format!("removing the unfinished venv {}", dir.display()))?;
-            }
-            std::fs::create_dir_all(&parent)
-                .with_context(|| format!("cannot create {}", parent.display()))?;
-            run_checked(
-                "python3 -m venv (is python3 with venv installed?)",
-                Command::new("python3").arg("-m").arg("venv").arg(&dir),
-            )?;
-            let requirements = dir.join("requirements-sb3.txt");
-            std::fs::write(&requirements, REQUIREMENTS)
-                .with_context(|| format!("cannot write {}", requirements.display()))?;
-            run_checked(
-                "pip install -r requirements-sb3.txt (PyPI must be reachable)",
-                Command::new(&python)
-                    .args([
-                        "-m",
-                        "pip",
-                        "install",
-                        "--quiet",
-                        "--disable-pip-version-check",
-                        "-r",
-                    ])
-                    .arg(&requirements),
-            )?;
-            std::fs::write(&marker, &hash)
-                .with_context(|| format!("cannot write {}", marker.display()))?;
-        }
-        let script = dir.join("sb3_solve.py");
+            )
+        })?;
+        let script = python.with_file_name("sb3_solve.py");
         std::fs::write(&script, SCRIPT)
             .with_context(|| format!("cannot write {}", script.display()))?;
         Ok(Self { python, script })
