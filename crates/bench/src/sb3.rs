@@ -12,20 +12,18 @@ use std::time::Instant;
 
 use anyhow::{Context, bail};
 
+use crate::solve::Outcome;
+
 const SCRIPT: &str = include_str!("../python/sb3_solve.py");
 const REQUIREMENTS: &str = include_str!("../python/requirements-sb3.txt");
 
 /// One SB3 run's outcome, as `sb3_solve.py` prints it.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Sb3Outcome {
-    /// Seconds from the start of learning to the solving episode.
-    pub solve_s: Option<f64>,
-    pub env_steps: Option<u64>,
-    pub episodes: Option<u64>,
+    /// What every run of `bench solve` has (`command_s`: the whole Python process).
+    pub run: Outcome,
     /// The threads torch used.
     pub torch_threads: u64,
-    /// Seconds of the whole Python process (interpreter, imports, the run).
-    pub command_s: f64,
 }
 
 /// A ready venv and the script in it.
@@ -88,7 +86,7 @@ impl Sb3 {
             .find(|l| l.starts_with("sb3 "))
             .with_context(|| format!("sb3_solve.py printed no result line: {stdout:?}"))?;
         let mut outcome = parse_line(line)?;
-        outcome.command_s = command_s;
+        outcome.run.command_s = command_s;
         Ok(outcome)
     }
 }
@@ -114,18 +112,21 @@ pub fn parse_line(line: &str) -> anyhow::Result<Sb3Outcome> {
         "false" => false,
         other => bail!("SB3 result line: solved={other:?} is neither true nor false"),
     };
-    let outcome = Sb3Outcome {
+    let run = Outcome {
         solve_s: optional("solve_s", field("solve_s")?)?,
         env_steps: optional("env_steps", field("env_steps")?)?,
         episodes: optional("episodes", field("episodes")?)?,
-        torch_threads: optional("torch_threads", field("torch_threads")?)?
-            .context("SB3 result line: torch_threads=none")?,
         command_s: 0.0,
     };
+    let outcome = Sb3Outcome {
+        run,
+        torch_threads: optional("torch_threads", field("torch_threads")?)?
+            .context("SB3 result line: torch_threads=none")?,
+    };
     let complete = [
-        outcome.solve_s.is_some(),
-        outcome.env_steps.is_some(),
-        outcome.episodes.is_some(),
+        run.solve_s.is_some(),
+        run.env_steps.is_some(),
+        run.episodes.is_some(),
     ];
     if complete.iter().any(|&c| c != solved) {
         bail!(
@@ -143,11 +144,19 @@ mod tests {
     fn a_result_line_is_read_and_a_bad_one_is_refused_naming_the_field() {
         let o = parse_line("sb3 algo=ppo seed=3 solved=true solve_s=7.250 env_steps=26624 episodes=181 torch_threads=2 total_s=7.25").expect("valid");
         assert_eq!(
-            (o.solve_s, o.env_steps, o.episodes, o.torch_threads),
+            (
+                o.run.solve_s,
+                o.run.env_steps,
+                o.run.episodes,
+                o.torch_threads
+            ),
             (Some(7.25), Some(26624), Some(181), 2)
         );
         let o = parse_line("sb3 algo=ppo seed=3 solved=false solve_s=none env_steps=none episodes=none torch_threads=1 total_s=30.1").expect("valid");
-        assert_eq!((o.solve_s, o.env_steps, o.episodes), (None, None, None));
+        assert_eq!(
+            (o.run.solve_s, o.run.env_steps, o.run.episodes),
+            (None, None, None)
+        );
         for (line, names) in [
             (
                 "sb3 algo=ppo seed=3 solved=true solve_s=7.2 episodes=181 torch_threads=2",

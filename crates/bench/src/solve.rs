@@ -30,15 +30,31 @@ pub struct SolveBench {
     pub against_sb3: Option<Option<PathBuf>>,
 }
 
-/// One run's outcome.
-#[derive(Debug, Clone, Copy)]
-struct Outcome {
-    /// Seconds from the trainer's start to the solving episode (its own clock).
-    solve_s: Option<f64>,
-    env_steps: Option<u64>,
-    episodes: Option<u64>,
-    /// Seconds of the whole command (process start to exit: roles started, solved, evaluated).
-    command_s: f64,
+/// One run's outcome (fulcrum's or the SB3 anchor's).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Outcome {
+    /// Seconds from the trainer's start to the solving episode (its own clock; SB3: from the
+    /// start of learning).
+    pub solve_s: Option<f64>,
+    pub env_steps: Option<u64>,
+    pub episodes: Option<u64>,
+    /// Seconds of the whole command (process start to exit: roles started, solved, evaluated;
+    /// SB3: the Python process, its imports included).
+    pub command_s: f64,
+}
+
+impl Outcome {
+    /// `solved=... solve_s=... env_steps=... episodes=...`, the fields every run line has.
+    fn fields(&self) -> String {
+        let count = |v: Option<u64>| v.map_or("none".into(), |v| v.to_string());
+        format!(
+            "solved={} solve_s={} env_steps={} episodes={}",
+            self.solve_s.is_some(),
+            fmt(self.solve_s, 3),
+            count(self.env_steps),
+            count(self.episodes)
+        )
+    }
 }
 
 fn fmt(v: Option<f64>, digits: usize) -> String {
@@ -94,7 +110,7 @@ fn run_one(
 /// The medians of one (algorithm, backend)'s runs, printed as its summary line (over the solved
 /// runs). Returns the median time to solve with the unsolved runs counted as never (undefined when
 /// half or more are unsolved): what the ratios to SB3 compare.
-fn summarize(label: &str, outcomes: &[Outcome], seeds: u64) -> Option<f64> {
+fn summarize(label: &str, outcomes: &[Outcome]) -> Option<f64> {
     let solved: Vec<&Outcome> = outcomes.iter().filter(|o| o.solve_s.is_some()).collect();
     let times: Vec<f64> = solved.iter().filter_map(|o| o.solve_s).collect();
     let med = quantile(&times, 0.5);
@@ -105,7 +121,8 @@ fn summarize(label: &str, outcomes: &[Outcome], seeds: u64) -> Option<f64> {
         )
     };
     roles::say!(
-        "solve {label} seeds={seeds} solved={} median_solve_s={} p25_solve_s={} p75_solve_s={} median_env_steps={} median_episodes={} median_command_s={}",
+        "solve {label} seeds={} solved={} median_solve_s={} p25_solve_s={} p75_solve_s={} median_env_steps={} median_episodes={} median_command_s={}",
+        outcomes.len(),
         solved.len(),
         fmt(med, 3),
         fmt(quantile(&times, 0.25), 3),
@@ -159,14 +176,11 @@ pub fn solve(bench: &SolveBench) -> anyhow::Result<()> {
             let dir = root.join(format!("{}-{backend}-s{seed}", algo.name()));
             let o = run_one(&exe, bench, algo, seed, backend, &dir)?;
             roles::say!(
-                "solve env={} algo={} backend={backend} hidden={} seed={seed} solved={} solve_s={} env_steps={} episodes={} command_s={:.2}",
+                "solve env={} algo={} backend={backend} hidden={} seed={seed} {} command_s={:.2}",
                 bench.env,
                 algo.name(),
                 bench.hidden,
-                o.solve_s.is_some(),
-                fmt(o.solve_s, 3),
-                o.env_steps.map_or("none".into(), |v| v.to_string()),
-                o.episodes.map_or("none".into(), |v| v.to_string()),
+                o.fields(),
                 o.command_s
             );
             let _ = std::fs::remove_dir_all(&dir);
@@ -175,21 +189,13 @@ pub fn solve(bench: &SolveBench) -> anyhow::Result<()> {
         if let Some(sb3) = &sb3 {
             let o = sb3.run_seed(seed)?;
             roles::say!(
-                "solve env={} algo=sb3-ppo seed={seed} solved={} solve_s={} env_steps={} episodes={} torch_threads={} command_s={:.2}",
+                "solve env={} algo=sb3-ppo seed={seed} {} torch_threads={} command_s={:.2}",
                 bench.env,
-                o.solve_s.is_some(),
-                fmt(o.solve_s, 3),
-                o.env_steps.map_or("none".into(), |v| v.to_string()),
-                o.episodes.map_or("none".into(), |v| v.to_string()),
+                o.run.fields(),
                 o.torch_threads,
-                o.command_s
+                o.run.command_s
             );
-            sb3_outcomes.push(Outcome {
-                solve_s: o.solve_s,
-                env_steps: o.env_steps,
-                episodes: o.episodes,
-                command_s: o.command_s,
-            });
+            sb3_outcomes.push(o.run);
         }
     }
     let medians: Vec<Option<f64>> = cases
@@ -202,7 +208,7 @@ pub fn solve(bench: &SolveBench) -> anyhow::Result<()> {
                 algo.name(),
                 bench.hidden
             );
-            summarize(&label, runs, bench.seeds)
+            summarize(&label, runs)
         })
         .collect();
     let of = |algo: rl::Algo, b: &str| {
@@ -225,7 +231,7 @@ pub fn solve(bench: &SolveBench) -> anyhow::Result<()> {
     }
     if sb3.is_some() {
         let label = format!("env={} algo=sb3-ppo", bench.env);
-        if let Some(anchor) = summarize(&label, &sb3_outcomes, bench.seeds) {
+        if let Some(anchor) = summarize(&label, &sb3_outcomes) {
             for (&(algo, backend), med) in cases.iter().zip(&medians) {
                 roles::say!(
                     "solve env={} algo={} backend={backend} sb3_ppo_over_this={}",

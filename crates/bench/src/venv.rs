@@ -12,17 +12,13 @@ use anyhow::{Context, bail};
 /// Written into the venv once its packages are installed.
 const MARKER: &str = ".complete";
 
-/// FNV-1a (64 bits) of `bytes`: names a venv after its pins.
-pub fn fnv1a(bytes: &[u8]) -> u64 {
-    bytes.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, &b| {
-        (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3)
-    })
-}
-
-/// The directory of the venv of `requirements` under `prefix`: `<prefix>-<hash>`.
+/// The directory of the venv of `requirements` under `prefix`: `<prefix>-<hash>` (FNV-1a).
 pub fn dir_of(prefix: &Path, requirements: &str) -> PathBuf {
     let mut name = prefix.as_os_str().to_owned();
-    name.push(format!("-{:016x}", fnv1a(requirements.as_bytes())));
+    name.push(format!(
+        "-{:016x}",
+        roles::binfile::fnv1a(requirements.as_bytes())
+    ));
     PathBuf::from(name)
 }
 
@@ -33,8 +29,8 @@ fn run(what: &str, command: &mut Command) -> anyhow::Result<()> {
         .with_context(|| format!("{what}: cannot start it (is python3 installed?)"))?;
     if !out.status.success() {
         let stderr = String::from_utf8_lossy(&out.stderr);
-        let tail: Vec<&str> = stderr.lines().rev().take(12).collect();
-        let tail: Vec<&str> = tail.into_iter().rev().collect();
+        let lines: Vec<&str> = stderr.lines().collect();
+        let tail = &lines[lines.len().saturating_sub(12)..];
         bail!("{what} failed ({}):\n{}", out.status, tail.join("\n"));
     }
     Ok(())
@@ -91,11 +87,12 @@ mod tests {
     use super::*;
 
     #[test]
-    fn the_hash_is_fnv1a_and_names_the_directory_after_the_pins() {
-        // FNV-1a's published test vectors.
-        assert_eq!(fnv1a(b""), 0xcbf2_9ce4_8422_2325);
-        assert_eq!(fnv1a(b"a"), 0xaf63_dc4c_8601_ec8c);
-        assert_eq!(fnv1a(b"foobar"), 0x8594_4171_f739_67e8);
+    fn the_directory_is_named_after_the_pins() {
+        // The tests' venv kept its name when it moved here: FNV-1a of the requirements.
+        assert_eq!(
+            dir_of(Path::new("/t/pyenv"), "foobar"),
+            PathBuf::from("/t/pyenv-85944171f73967e8")
+        );
         let a = dir_of(Path::new("/cache/sb3-venv"), "torch==2.16.0\n");
         let b = dir_of(Path::new("/cache/sb3-venv"), "torch==2.17.0\n");
         assert!(a.to_string_lossy().starts_with("/cache/sb3-venv-"), "{a:?}");

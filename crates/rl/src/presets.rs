@@ -498,16 +498,15 @@ mod tests {
                         .unwrap_or_else(|e| panic!("{env} {algo:?} {p:?}: {e}"));
                     // What every env other than CartPole changes, and nothing else, except
                     // Acrobot's tuned settings.
-                    let mut shared = preset(algo, p, 32);
-                    shared.env = env;
+                    // Off CartPole, fast is tuned under its own name.
+                    let values = if env != EnvKind::CartPole && p == Preset::Fast {
+                        Preset::Tuned
+                    } else {
+                        p
+                    };
+                    let mut shared = preset(algo, values, 32);
+                    (shared.env, shared.preset) = (env, p);
                     if env != EnvKind::CartPole {
-                        shared.failure_reward = None;
-                        shared.episodes = c.episodes;
-                    }
-                    if env != EnvKind::CartPole && p == Preset::Fast {
-                        // Fast is tuned under its own name off CartPole.
-                        shared = preset(algo, Preset::Tuned, 32);
-                        (shared.env, shared.preset) = (env, Preset::Fast);
                         shared.failure_reward = None;
                         shared.episodes = c.episodes;
                     }

@@ -25,8 +25,9 @@ fn bincode_config() -> impl bincode::config::Config {
 }
 
 /// FNV-1a, 64 bit: enough to tell a damaged file from a good one (not a defence against an
-/// attacker, who can recompute it).
-fn fnv1a(bytes: &[u8]) -> u64 {
+/// attacker, who can recompute it), and a name stable across builds and platforms, which `std`'s
+/// hasher does not promise (a sweep point's long label, a venv's pins).
+pub fn fnv1a(bytes: &[u8]) -> u64 {
     use std::hash::Hasher as _;
     let mut hasher = fnv::FnvHasher::default();
     hasher.write(bytes);

@@ -70,12 +70,10 @@ impl Point {
         if name.len() <= 120 {
             return name;
         }
-        // FNV-1a: stable across builds and platforms, which `std`'s hasher does not promise.
-        let mut hash = 0xcbf2_9ce4_8422_2325u64;
-        for byte in self.label.bytes() {
-            hash = (hash ^ u64::from(byte)).wrapping_mul(0x0000_0100_0000_01b3);
-        }
-        format!("point-{hash:016x}")
+        format!(
+            "point-{:016x}",
+            crate::binfile::fnv1a(self.label.as_bytes())
+        )
     }
 }
 
