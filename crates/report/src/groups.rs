@@ -7,8 +7,8 @@ use anyhow::{Context, bail};
 
 use crate::RunLog;
 use crate::metrics::{
-    SMOOTHING, bootstrap_ci, iqm, mean_curve, median, median_with_unsolved, rise_time,
-    settling_time, trailing_mean,
+    SMOOTHING, bootstrap_ci, bootstrap_ci_of, iqm, mean_curve, median, median_with_unsolved,
+    rise_time, settling_time, trailing_mean,
 };
 
 /// The chapter's algorithms in its table's order, with its names; then PPO and IMPALA (not in
@@ -69,6 +69,9 @@ pub struct GroupReport {
     pub mean_reward_iqm: f64,
     /// 95 % bootstrap interval of the mean of per-run mean returns.
     pub mean_reward_ci: (f64, f64),
+    /// 95 % bootstrap interval of the IQM of per-run mean returns (the table's column: an
+    /// interval beside a statistic is that statistic's own).
+    pub mean_reward_iqm_ci: (f64, f64),
     /// The smoothed mean learning curve.
     pub curve: Vec<f64>,
     /// Per episode, the smallest smoothed per-run curve.
@@ -143,6 +146,10 @@ pub fn group_report(runs: &[&RunLog], band: f64) -> anyhow::Result<GroupReport> 
         best_eval_return_median: median(&best_evals),
         mean_reward_iqm: iqm(&per_run_means).unwrap_or(mean_reward),
         mean_reward_ci: bootstrap_ci(&per_run_means, 2000).unwrap_or((mean_reward, mean_reward)),
+        mean_reward_iqm_ci: bootstrap_ci_of(&per_run_means, 2000, |v| {
+            iqm(v).unwrap_or(mean_reward)
+        })
+        .unwrap_or((mean_reward, mean_reward)),
         curve,
         curve_low,
         curve_high,

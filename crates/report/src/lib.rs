@@ -189,6 +189,16 @@ mod tests {
         assert_eq!(groups[0].max_reward, 500.0);
         let csv = table_csv(&groups);
         assert_eq!(csv.lines().count(), 3);
+        let fields = |line: &str| line.split(',').count();
+        assert!(csv.lines().all(|l| fields(l) == 20), "{csv}");
+        // Two identical runs: every interval is the one value.
+        assert!(
+            csv.lines().nth(1).expect("row").ends_with(&format!(
+                "{0:.2},{0:.2},{0:.2},{0:.2},{0:.2}",
+                groups[0].mean_reward
+            )),
+            "{csv}"
+        );
         assert!(
             csv.lines()
                 .nth(1)

@@ -145,7 +145,20 @@ pub fn iqm(values: &[f64]) -> Option<f64> {
 /// A 95 % percentile bootstrap interval of the mean, with a fixed-seed resampler so reports are
 /// reproducible.
 pub fn bootstrap_ci(values: &[f64], resamples: usize) -> Option<(f64, f64)> {
-    if values.is_empty() {
+    bootstrap_ci_of(values, resamples, |v| {
+        v.iter().sum::<f64>() / v.len() as f64
+    })
+}
+
+/// A 95 % percentile bootstrap interval of `statistic` (e.g. [`iqm`]): the statistic of
+/// `resamples` resamples of `values` with replacement, drawn by a fixed-seed xorshift, their
+/// 2.5th and 97.5th percentiles.
+pub fn bootstrap_ci_of(
+    values: &[f64],
+    resamples: usize,
+    statistic: impl Fn(&[f64]) -> f64,
+) -> Option<(f64, f64)> {
+    if values.is_empty() || resamples == 0 {
         return None;
     }
     let mut state = 0x2545_f491_4f6c_dd1du64;
@@ -156,16 +169,17 @@ pub fn bootstrap_ci(values: &[f64], resamples: usize) -> Option<(f64, f64)> {
         state
     };
     let n = values.len();
-    let mut means: Vec<f64> = (0..resamples)
+    let mut resample = vec![0.0; n];
+    let mut stats: Vec<f64> = (0..resamples)
         .map(|_| {
-            (0..n)
-                .map(|_| values[(next() % n as u64) as usize])
-                .sum::<f64>()
-                / n as f64
+            for x in &mut resample {
+                *x = values[(next() % n as u64) as usize];
+            }
+            statistic(&resample)
         })
         .collect();
-    means.sort_by(f64::total_cmp);
-    let at = |q: f64| means[((q * (resamples - 1) as f64).round() as usize).min(resamples - 1)];
+    stats.sort_by(f64::total_cmp);
+    let at = |q: f64| stats[((q * (resamples - 1) as f64).round() as usize).min(resamples - 1)];
     Some((at(0.025), at(0.975)))
 }
 
@@ -279,5 +293,38 @@ mod tests {
             mean_curve(&[vec![1.0, 2.0, 3.0], vec![3.0, 4.0]]),
             vec![2.0, 3.0]
         );
+    }
+
+    #[test]
+    fn the_bootstrap_of_a_statistic_is_its_percentiles_over_resamples() {
+        // A naive loop with the same resampler: draw, compute, sort, read the 2.5th and 97.5th.
+        let values = [3.0, -1.0, 8.5, 2.0, 2.0, 7.25, 0.5, 11.0, -4.0, 6.0];
+        let naive = |statistic: &dyn Fn(&[f64]) -> f64| {
+            let mut state = 0x2545_f491_4f6c_dd1du64;
+            let mut stats = Vec::new();
+            for _ in 0..500 {
+                let mut resample = Vec::new();
+                for _ in 0..values.len() {
+                    state ^= state << 13;
+                    state ^= state >> 7;
+                    state ^= state << 17;
+                    resample.push(values[(state % values.len() as u64) as usize]);
+                }
+                stats.push(statistic(&resample));
+            }
+            stats.sort_by(f64::total_cmp);
+            (stats[12], stats[487])
+        };
+        let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+        let iqm_of = |v: &[f64]| iqm(v).expect("values");
+        assert_eq!(bootstrap_ci(&values, 500), Some(naive(&mean)));
+        assert_eq!(bootstrap_ci_of(&values, 500, iqm_of), Some(naive(&iqm_of)));
+        // The IQM's interval is not the mean's: the outliers 11 and -4 weigh less in it.
+        assert_ne!(
+            bootstrap_ci(&values, 500),
+            bootstrap_ci_of(&values, 500, iqm_of)
+        );
+        assert_eq!(bootstrap_ci_of(&[], 500, iqm_of), None);
+        assert_eq!(bootstrap_ci_of(&values, 0, iqm_of), None);
     }
 }

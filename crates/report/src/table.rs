@@ -42,12 +42,12 @@ fn opt_usize(v: Option<usize>) -> String {
 /// `table.csv`.
 pub fn table_csv(groups: &[GroupReport]) -> String {
     let mut s = String::from(
-        "env,algo,preset,hidden,seeds,episodes,mean_reward,max_reward,rise_time,settling_time,solved_episode_median,solved_env_steps_median,solved_wall_s_median,eval_return_median,best_eval_return_median\n",
+        "env,algo,preset,hidden,seeds,episodes,mean_reward,max_reward,rise_time,settling_time,solved_episode_median,solved_env_steps_median,solved_wall_s_median,eval_return_median,best_eval_return_median,mean_reward_ci_low,mean_reward_ci_high,mean_reward_iqm,mean_reward_iqm_ci_low,mean_reward_iqm_ci_high\n",
     );
     for g in groups {
         let _ = writeln!(
             s,
-            "{},{},{},{},{},{},{:.2},{:.0},{},{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{:.2},{:.0},{},{},{},{},{},{},{},{:.2},{:.2},{:.2},{:.2},{:.2}",
             g.env,
             g.algo,
             g.preset,
@@ -63,6 +63,11 @@ pub fn table_csv(groups: &[GroupReport]) -> String {
             opt(g.solved_wall_s_median, 3),
             opt(g.eval_return_median, 1),
             opt(g.best_eval_return_median, 1),
+            g.mean_reward_ci.0,
+            g.mean_reward_ci.1,
+            g.mean_reward_iqm,
+            g.mean_reward_iqm_ci.0,
+            g.mean_reward_iqm_ci.1,
         );
     }
     s
@@ -109,8 +114,8 @@ pub fn table_md(groups: &[GroupReport]) -> String {
             g.seeds,
             g.mean_reward,
             g.mean_reward_iqm,
-            g.mean_reward_ci.0,
-            g.mean_reward_ci.1,
+            g.mean_reward_iqm_ci.0,
+            g.mean_reward_iqm_ci.1,
             g.max_reward,
             dash(opt_usize(g.rise_time)),
             dash(opt_usize(g.settling_time)),
@@ -122,7 +127,7 @@ pub fn table_md(groups: &[GroupReport]) -> String {
         );
     }
     s.push_str(&format!(
-        "\nMean reward: mean of all episode returns over all episodes and seeds. Curves: mean over seeds per episode, {SMOOTHING}-episode trailing mean. Rise time: episodes from 10 % to 90 % of the steady state (mean of the curve's last 50 points), measured above the env's lowest return (CartPole 0, Acrobot −500, MountainCar −200). Settling time: first episode from which the curve stays within ±{:.0} % of the steady state (of its height above that floor). Solved: trailing 10-episode mean return at the env's threshold (CartPole ≥ 475, Acrobot ≥ −100, MountainCar ≥ −110); the median counts unsolved runs as never. Greedy return: each run's params evaluated greedily on its final episodes (100 fresh ones), the final params and the best of its evaluations during training.\n",
+        "\nMean reward: mean of all episode returns over all episodes and seeds. IQM: the interquartile mean of the runs' mean returns, with its 95 % percentile bootstrap interval (2 000 resamples of the runs). Curves: mean over seeds per episode, {SMOOTHING}-episode trailing mean. Rise time: episodes from 10 % to 90 % of the steady state (mean of the curve's last 50 points), measured above the env's lowest return (CartPole 0, Acrobot −500, MountainCar −200). Settling time: first episode from which the curve stays within ±{:.0} % of the steady state (of its height above that floor). Solved: trailing 10-episode mean return at the env's threshold (CartPole ≥ 475, Acrobot ≥ −100, MountainCar ≥ −110); the median counts unsolved runs as never. Greedy return: each run's params evaluated greedily on its final episodes (100 fresh ones), the final params and the best of its evaluations during training.\n",
         DEFAULT_BAND * 100.0
     ));
     let apart: Vec<String> = groups

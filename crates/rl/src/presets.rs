@@ -353,15 +353,13 @@ fn tuned(algo: Algo, hidden: usize) -> Config {
     }
     match algo {
         // Measured (README, "Tuning", 10 seeds at h64): one actor (an update per episode), a
-        // learned baseline, learning rate 7e-3 falling linearly to a tenth over 250 updates
-        // (mean 299, rise 239; constant 5e-3: 293 / 272, 2e-3 with two actors: 183 / 380).
+        // learned baseline, a constant learning rate of 7e-3. On the tuning seeds 0-9 the rate
+        // falling to a tenth over 250 updates ranked first (mean 299 against 267); on the
+        // choosing seeds 100-109 the constant rate did (299, 10 of 10 solved, against 257 and 5),
+        // so by the protocol it is the preset (2e-3 with two actors: 183 / 380 on 0-9).
         Algo::Reinforce => {
             c.actors = 1;
             c.optim.lr = 7e-3;
-            c.optim.lr_decay = Some(LrDecayConfig {
-                final_fraction: 0.1,
-                learner_steps: 250,
-            });
             c.failure_reward = Some(-100.0);
             c.pg.baseline = true;
             c.pg.value_coef = 0.5;
