@@ -4,6 +4,11 @@
 //! the distributed backend.
 //! Every run is `fulcrum train --until-solved` (this binary) run alone, one after another, so
 //! runs do not share the cores; a run not solved within its episode budget counts as unsolved.
+//! The runs evaluate nothing during training (`eval.every_episodes = 0`, `--stop-on-eval off`):
+//! the local backend's greedy evaluations run on the trainer's clock (every 5 episodes, 100
+//! episodes each by default, most of a fast learner's time) and the distributed learner's take a
+//! core, while SB3 evaluates nothing either; a run's final greedy evaluation comes after it has
+//! solved, in `command_s` only.
 //! The seeds are the outer loop, so the machine's drift over the bench falls on every algorithm
 //! alike; with `--against sb3`, Stable-Baselines3's PPO ([`crate::sb3`]) runs each seed beside
 //! them and its median time to solve is printed over each algorithm's (the ratios compare medians
@@ -64,6 +69,7 @@ fn fmt(v: Option<f64>, digits: usize) -> String {
 fn run_one(
     exe: &Path,
     bench: &SolveBench,
+    run_config: &Path,
     algo: rl::Algo,
     seed: u64,
     backend: &str,
@@ -73,6 +79,8 @@ fn run_one(
     let (hidden, seed_text) = (bench.hidden.to_string(), seed.to_string());
     let mut args = vec![
         "--until-solved",
+        "--stop-on-eval",
+        "off",
         "--env",
         bench.env.name(),
         "--algo",
@@ -84,11 +92,8 @@ fn run_one(
         "--backend",
         backend,
     ];
-    let config_text;
-    if let Some(config) = &bench.config {
-        config_text = config.to_string_lossy();
-        args.extend(["--config", &config_text]);
-    }
+    let config_text = run_config.to_string_lossy();
+    args.extend(["--config", &config_text]);
     let status = crate::measure::quiet_train(exe, &args, dir)?;
     let command_s = start.elapsed().as_secs_f64();
     if !status.success() {
@@ -134,24 +139,50 @@ fn summarize(label: &str, outcomes: &[Outcome]) -> Option<f64> {
     median_with_unsolved(&outcomes.iter().map(|o| o.solve_s).collect::<Vec<_>>())
 }
 
+/// The config file every run is given: the user's (`--config`), or none, with no evaluation
+/// during training (`eval.every_episodes = 0`).
+fn without_evaluation(user: Option<&Path>) -> anyhow::Result<String> {
+    let mut table = match user {
+        Some(path) => std::fs::read_to_string(path)
+            .with_context(|| format!("cannot read {}", path.display()))?
+            .parse::<toml::Table>()
+            .with_context(|| format!("{} is not TOML", path.display()))?,
+        None => toml::Table::new(),
+    };
+    let eval = table
+        .entry("eval")
+        .or_insert_with(|| toml::Value::Table(toml::Table::new()));
+    let Some(eval) = eval.as_table_mut() else {
+        bail!("the config's `eval` must be a table");
+    };
+    eval.insert("every_episodes".into(), toml::Value::Integer(0));
+    Ok(table.to_string())
+}
+
 /// Runs the benchmark and prints one line per run and per (algorithm, backend).
 pub fn solve(bench: &SolveBench) -> anyhow::Result<()> {
     // A bad config file is refused here, by name, not by every run failing (resolved as each
     // run's `fulcrum train` will resolve it).
-    if let Some(config) = &bench.config {
-        for &algo in &bench.algos {
-            roles::config_file::resolve(
-                Some(config),
-                &roles::config_file::Overrides {
-                    env: Some(bench.env),
-                    algo: Some(algo),
-                    hidden: Some(bench.hidden),
-                    default_actors: Some(roles::config_file::TRAIN_DEFAULT_ACTORS),
-                    ..Default::default()
-                },
-            )
-            .with_context(|| format!("bench solve --config for {}", algo.name()))?;
-        }
+    let run_config_text = without_evaluation(bench.config.as_deref())?;
+    for &algo in &bench.algos {
+        roles::config_file::resolve_text(
+            &run_config_text,
+            &roles::config_file::Overrides {
+                env: Some(bench.env),
+                algo: Some(algo),
+                hidden: Some(bench.hidden),
+                default_actors: Some(roles::config_file::TRAIN_DEFAULT_ACTORS),
+                ..Default::default()
+            },
+        )
+        .with_context(|| match &bench.config {
+            Some(path) => format!(
+                "bench solve --config {} for {}",
+                path.display(),
+                algo.name()
+            ),
+            None => format!("bench solve's config for {}", algo.name()),
+        })?;
     }
     let sb3 = match &bench.against_sb3 {
         Some(_) if bench.env != envs::EnvKind::CartPole => bail!(
@@ -164,6 +195,9 @@ pub fn solve(bench: &SolveBench) -> anyhow::Result<()> {
     let exe = std::env::current_exe().context("finding this binary")?;
     let root = std::env::temp_dir().join(format!("fulcrum-bench-solve-{}", std::process::id()));
     std::fs::create_dir_all(&root).with_context(|| format!("cannot create {}", root.display()))?;
+    let run_config = root.join("config.toml");
+    std::fs::write(&run_config, &run_config_text)
+        .with_context(|| format!("cannot write {}", run_config.display()))?;
     let cases: Vec<(rl::Algo, &str)> = bench
         .algos
         .iter()
@@ -174,7 +208,7 @@ pub fn solve(bench: &SolveBench) -> anyhow::Result<()> {
     for seed in 0..bench.seeds {
         for (&(algo, backend), runs) in cases.iter().zip(&mut outcomes) {
             let dir = root.join(format!("{}-{backend}-s{seed}", algo.name()));
-            let o = run_one(&exe, bench, algo, seed, backend, &dir)?;
+            let o = run_one(&exe, bench, &run_config, algo, seed, backend, &dir)?;
             roles::say!(
                 "solve env={} algo={} backend={backend} hidden={} seed={seed} {} command_s={:.2}",
                 bench.env,
@@ -244,4 +278,52 @@ pub fn solve(bench: &SolveBench) -> anyhow::Result<()> {
     }
     let _ = std::fs::remove_dir_all(&root);
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn resolved(text: &str) -> anyhow::Result<rl::Config> {
+        roles::config_file::resolve_text(
+            text,
+            &roles::config_file::Overrides {
+                algo: Some(rl::Algo::Ddqn),
+                default_actors: Some(roles::config_file::TRAIN_DEFAULT_ACTORS),
+                ..Default::default()
+            },
+        )
+    }
+
+    #[test]
+    fn runs_evaluate_nothing_during_training_and_keep_the_users_keys() {
+        let dir = std::env::temp_dir().join(format!("fulcrum-solve-test-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("dir");
+        let none = resolved(&without_evaluation(None).expect("table")).expect("resolves");
+        assert_eq!(none.eval.every_episodes, 0);
+        let mut preset = resolved("").expect("the preset");
+        assert_eq!(preset.eval.every_episodes, 5);
+        preset.eval.every_episodes = 0;
+        assert_eq!(none, preset, "nothing else changes");
+        let user = dir.join("user.toml");
+        std::fs::write(
+            &user,
+            "actors = 1\n[eval]\nevery_episodes = 5\nepisodes = 7\n",
+        )
+        .expect("file");
+        let c = resolved(&without_evaluation(Some(&user)).expect("table")).expect("resolves");
+        assert_eq!(
+            (c.actors, c.eval.every_episodes, c.eval.episodes),
+            (1, 0, 7)
+        );
+        std::fs::write(&user, "eval = 3\n").expect("file");
+        let e = without_evaluation(Some(&user)).expect_err("not a table");
+        assert!(format!("{e}").contains("`eval` must be a table"), "{e}");
+        std::fs::write(&user, "[eval\n").expect("file");
+        let e = without_evaluation(Some(&user)).expect_err("not TOML");
+        assert!(format!("{e}").contains("is not TOML"), "{e}");
+        let e = without_evaluation(Some(&dir.join("absent.toml"))).expect_err("absent");
+        assert!(format!("{e}").contains("cannot read"), "{e}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }

@@ -515,7 +515,8 @@ enum BenchTarget {
     /// Distributed runs with actors, the learner, the replay server or everything SIGKILLed:
     /// do they complete and solve?
     Faults,
-    /// Wall time, env steps and episodes to solve, every algorithm, local and distributed.
+    /// Wall time, env steps and episodes to solve, every algorithm, local and distributed (no
+    /// evaluation during training: its time is the learning's).
     Solve,
     /// A3C, A2C and DDQN (or PPO, IMPALA, the DQN family) with 1-8 actors, processes and threads: env
     /// and learner steps/s, policy lag, time to solve, CPU use, and a prediction for bigger

@@ -64,6 +64,11 @@ pub fn preset_for(env: EnvKind, algo: Algo, chosen: Preset, hidden: usize) -> Co
                 EnvKind::Acrobot => 200,
                 _ => 600,
             };
+            if values == Preset::Tuned && config.algo.is_value_based() {
+                // ε ×0.98 per env step, what every Acrobot and MountainCar table ran with:
+                // CartPole's ×0.99 for DQN, DDQN and D3QN was chosen later, on CartPole's seeds.
+                config.dqn.epsilon.decay = Decay::Exponential { factor: 0.98 };
+            }
             if env == EnvKind::Acrobot && values == Preset::Tuned {
                 acrobot_tuned(&mut config);
             }
@@ -328,8 +333,9 @@ fn tuned(algo: Algo, hidden: usize) -> Config {
         c.actors = 1;
         // Measured (README, "Tuning", 10 seeds each, DDQN h32): 3-step returns made the curves
         // stay at 500 once there (the one-step variants kept dipping to 200-300); four learner
-        // steps per env step, learning rate 1e-3, ε ×0.98 per env step (0.01 after 230 steps;
-        // 0.99: mean 450, rise 91; 0.97: 426 / 204) and an early start learn in fewer episodes;
+        // steps per env step, learning rate 1e-3, a fast ε decay (×0.98 per env step: 0.01 after
+        // 230 steps; 0.99: mean 450, rise 91; 0.97: 426 / 204) and an early start learn in fewer
+        // episodes;
         // a table that never overwrites (250 000 > every run's env steps) keeps the early
         // failures. The −100 failure reward stays (it speeds learning
         // markedly; Huber loss with it does not learn at all).
@@ -339,7 +345,14 @@ fn tuned(algo: Algo, hidden: usize) -> Config {
         c.dqn.min_size = 200;
         c.dqn.samples_per_insert = 256.0;
         c.dqn.n_step = 3;
-        c.dqn.epsilon.decay = Decay::Exponential { factor: 0.98 };
+        // ε ×0.98 ranked first on the tuning seeds 0-9 (DDQN: mean 458 against 450 at ×0.99);
+        // on the choosing seeds 100-109 ×0.99 ranked first for DQN, DDQN and D3QN (447 / 460 /
+        // 448 against 433 / 452 / 436) and ×0.98 for PER (455 against 423), so by the protocol
+        // each has the one its second seed set chose.
+        let epsilon_factor = if algo == Algo::Per { 0.98 } else { 0.99 };
+        c.dqn.epsilon.decay = Decay::Exponential {
+            factor: epsilon_factor,
+        };
         c.dqn.double = matches!(algo, Algo::Ddqn | Algo::D3qn);
         c.dqn.dueling = algo == Algo::D3qn;
         if algo == Algo::Per {
@@ -507,6 +520,9 @@ mod tests {
                     if env != EnvKind::CartPole {
                         shared.failure_reward = None;
                         shared.episodes = c.episodes;
+                        if values == Preset::Tuned && algo.is_value_based() {
+                            shared.dqn.epsilon.decay = Decay::Exponential { factor: 0.98 };
+                        }
                     }
                     let acrobot_tuned = env == EnvKind::Acrobot && p != Preset::Paper;
                     let swept = algo.is_value_based() || matches!(algo, Algo::A2c | Algo::Ppo);
@@ -521,6 +537,27 @@ mod tests {
         let ddqn = preset_for(EnvKind::Acrobot, Algo::Ddqn, Preset::Tuned, 32);
         assert_eq!(ddqn.dqn.loss, QLossConfig::Huber { delta: 1.0 });
         assert_eq!(ddqn.episodes, 500);
+    }
+
+    #[test]
+    fn the_dqn_family_has_the_epsilon_decay_its_choosing_seeds_chose_on_cartpole_only() {
+        for algo in Algo::ALL.into_iter().filter(|a| a.is_value_based()) {
+            let chosen = if algo == Algo::Per { 0.98 } else { 0.99 };
+            for p in [Preset::Tuned, Preset::Fast] {
+                assert_eq!(
+                    preset(algo, p, 32).dqn.epsilon.decay,
+                    Decay::Exponential { factor: chosen },
+                    "{algo:?} {p:?}"
+                );
+                for env in [EnvKind::Acrobot, EnvKind::MountainCar] {
+                    assert_eq!(
+                        preset_for(env, algo, p, 32).dqn.epsilon.decay,
+                        Decay::Exponential { factor: 0.98 },
+                        "{env} {algo:?} {p:?}"
+                    );
+                }
+            }
+        }
     }
 
     #[test]
