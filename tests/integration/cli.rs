@@ -554,6 +554,28 @@ fn bench_solve_refuses_a_bad_config_file_by_name_before_any_run() {
     }
 }
 
+#[test]
+fn bench_solve_runs_train_and_prints_a_line_per_run_and_a_summary() {
+    // One short case end to end: the bench's own arguments to `train` must be ones it accepts.
+    let out = fulcrum(&[
+        "bench",
+        "solve",
+        "--algos",
+        "a2c",
+        "--seeds",
+        "1",
+        "--backends",
+        "local",
+    ]);
+    let stdout = text(&out.stdout);
+    assert!(out.status.success(), "{}\n{stdout}", text(&out.stderr));
+    assert!(
+        stdout.contains("solve env=cartpole algo=a2c backend=local hidden=32 seed=0 solved=")
+            && stdout.contains("solve env=cartpole algo=a2c backend=local hidden=32 seeds=1 "),
+        "{stdout}"
+    );
+}
+
 /// Runs `fulcrum args` with its standard output a pipe whose reader is already gone (`| head`
 /// that has had its lines).
 fn with_stdout_closed(args: &[&str]) -> std::process::Output {

@@ -4,7 +4,8 @@
 //! the distributed backend.
 //! Every run is `fulcrum train --until-solved` (this binary) run alone, one after another, so
 //! runs do not share the cores; a run not solved within its episode budget counts as unsolved.
-//! The runs evaluate nothing during training (`eval.every_episodes = 0`, `--stop-on-eval off`):
+//! The runs evaluate nothing during training (`eval.every_episodes = 0`; `--stop-on-eval off`,
+//! as every bench run of `train`):
 //! the local backend's greedy evaluations run on the trainer's clock (every 5 episodes, 100
 //! episodes each by default, most of a fast learner's time) and the distributed learner's take a
 //! core, while SB3 evaluates nothing either; a run's final greedy evaluation comes after it has
@@ -79,8 +80,6 @@ fn run_one(
     let (hidden, seed_text) = (bench.hidden.to_string(), seed.to_string());
     let mut args = vec![
         "--until-solved",
-        "--stop-on-eval",
-        "off",
         "--env",
         bench.env.name(),
         "--algo",
@@ -144,7 +143,7 @@ fn summarize(label: &str, outcomes: &[Outcome]) -> Option<f64> {
 fn without_evaluation(user: Option<&Path>) -> anyhow::Result<String> {
     let mut table = match user {
         Some(path) => std::fs::read_to_string(path)
-            .with_context(|| format!("cannot read {}", path.display()))?
+            .with_context(|| format!("cannot read config file {}", path.display()))?
             .parse::<toml::Table>()
             .with_context(|| format!("{} is not TOML", path.display()))?,
         None => toml::Table::new(),

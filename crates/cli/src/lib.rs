@@ -458,7 +458,7 @@ enum PresetArg {
     /// Tuned for the chapter's metrics over 500 episodes (mean reward, rise, settling).
     Tuned,
     /// Tuned for wall time to a solved run and a verified agent (`tuned`, but the DQN family
-    /// does one learner step per env step instead of four on CartPole).
+    /// does one learner step per env step instead of four on CartPole, with ε ×0.98).
     Fast,
 }
 

@@ -129,7 +129,8 @@ pub enum Preset {
     Tuned,
     /// fulcrum's measured best settings for wall time to a solved run and a verified agent: the
     /// tuned ones, except that the DQN family on CartPole-v1 does one learner step per env step
-    /// instead of four (fewer updates: less time to solve, a lower mean over 500 episodes;
+    /// instead of four, with ε ×0.98 per env step (fewer updates: less time to solve, a lower
+    /// mean over 500 episodes;
     /// README, *Results*). What `fulcrum train` runs unless told otherwise.
     Fast,
 }

@@ -311,15 +311,19 @@ fn paper(algo: Algo, hidden: usize) -> Config {
     c
 }
 
-/// The tuned preset with the DQN family at one learner step of a batch per env step, not four:
-/// the learner is the DQN family's bottleneck, so this solves in several times less wall time, in
-/// about as many env steps, at a lower mean reward over 500 episodes (README, *Results*: time to
-/// solve beside SB3's PPO, and the fast preset's chapter table).
+/// The tuned preset with the DQN family at one learner step of a batch per env step, not four,
+/// and ε ×0.98 per env step: the learner is the DQN family's bottleneck, so this solves in
+/// several times less wall time, in about as many env steps, at a lower mean reward over 500
+/// episodes (README, *Results*: time to solve beside SB3's PPO, and the fast preset's chapter
+/// table). The ε factor is the one its time-to-solve measurements ran with; the ×0.99 that the
+/// tuned DQN, DDQN and D3QN took for the chapter's metrics solved fewer seeds at one step per env
+/// step (DQN on the local backend 8 of 10, against 10).
 fn fast(algo: Algo, hidden: usize) -> Config {
     let mut c = tuned(algo, hidden);
     c.preset = Preset::Fast;
     if algo.is_value_based() {
         c.dqn.samples_per_insert = c.dqn.batch_size as f64;
+        c.dqn.epsilon.decay = Decay::Exponential { factor: 0.98 };
     }
     c
 }
@@ -540,13 +544,13 @@ mod tests {
     }
 
     #[test]
-    fn the_dqn_family_has_the_epsilon_decay_its_choosing_seeds_chose_on_cartpole_only() {
+    fn the_tuned_dqn_family_has_the_epsilon_decay_its_choosing_seeds_chose_on_cartpole_only() {
         for algo in Algo::ALL.into_iter().filter(|a| a.is_value_based()) {
             let chosen = if algo == Algo::Per { 0.98 } else { 0.99 };
-            for p in [Preset::Tuned, Preset::Fast] {
+            for (p, factor) in [(Preset::Tuned, chosen), (Preset::Fast, 0.98)] {
                 assert_eq!(
                     preset(algo, p, 32).dqn.epsilon.decay,
-                    Decay::Exponential { factor: chosen },
+                    Decay::Exponential { factor },
                     "{algo:?} {p:?}"
                 );
                 for env in [EnvKind::Acrobot, EnvKind::MountainCar] {
@@ -561,7 +565,8 @@ mod tests {
     }
 
     #[test]
-    fn fast_is_tuned_with_one_learner_step_per_env_step_for_the_dqn_family_on_cartpole() {
+    fn fast_is_tuned_with_one_learner_step_per_env_step_and_epsilon_0_98_for_the_dqn_family_on_cartpole()
+     {
         for algo in Algo::ALL {
             let (tuned, fast) = (
                 preset(algo, Preset::Tuned, 32),
@@ -577,6 +582,7 @@ mod tests {
                     4.0 * tuned.dqn.batch_size as f64
                 );
                 back.dqn.samples_per_insert = tuned.dqn.samples_per_insert;
+                back.dqn.epsilon.decay = tuned.dqn.epsilon.decay;
             }
             assert_eq!(back, tuned, "{algo:?}");
             // Off CartPole, the tuned values under fast's name.
