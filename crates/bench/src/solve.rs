@@ -4,12 +4,11 @@
 //! the distributed backend.
 //! Every run is `fulcrum train --until-solved` (this binary) run alone, one after another, so
 //! runs do not share the cores; a run not solved within its episode budget counts as unsolved.
-//! The runs evaluate nothing during training (`eval.every_episodes = 0`; `--stop-on-eval off`,
-//! as every bench run of `train`):
-//! the local backend's greedy evaluations run on the trainer's clock (every 5 episodes, 100
-//! episodes each by default, most of a fast learner's time) and the distributed learner's take a
-//! core, while SB3 evaluates nothing either; a run's final greedy evaluation comes after it has
-//! solved, in `command_s` only.
+//! The runs evaluate nothing during training (`eval.every_episodes = 0`, and `--stop-on-eval off`
+//! as every bench run of `train`): the local backend's greedy evaluations run on the trainer's
+//! clock (every 5 episodes, 100 episodes each by default, most of a fast learner's time) and the
+//! distributed learner's take a core, while SB3 evaluates nothing either; a run's final greedy
+//! evaluation comes after it has solved, in `command_s` only.
 //! The seeds are the outer loop, so the machine's drift over the bench falls on every algorithm
 //! alike; with `--against sb3`, Stable-Baselines3's PPO ([`crate::sb3`]) runs each seed beside
 //! them and its median time to solve is printed over each algorithm's (the ratios compare medians

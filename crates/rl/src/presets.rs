@@ -67,7 +67,7 @@ pub fn preset_for(env: EnvKind, algo: Algo, chosen: Preset, hidden: usize) -> Co
             if values == Preset::Tuned && config.algo.is_value_based() {
                 // ε ×0.98 per env step, what every Acrobot and MountainCar table ran with:
                 // CartPole's ×0.99 for DQN, DDQN and D3QN was chosen later, on CartPole's seeds.
-                config.dqn.epsilon.decay = Decay::Exponential { factor: 0.98 };
+                config.dqn.epsilon.decay = TUNING_SEEDS_EPSILON;
             }
             if env == EnvKind::Acrobot && values == Preset::Tuned {
                 acrobot_tuned(&mut config);
@@ -311,6 +311,10 @@ fn paper(algo: Algo, hidden: usize) -> Config {
     c
 }
 
+/// The DQN family's ε decay per env step that *Tuning* chose on seeds 0-9 (×0.98): what `fast`
+/// and every table off CartPole ran with, and PER's tuned preset (its choosing seeds kept it).
+const TUNING_SEEDS_EPSILON: Decay = Decay::Exponential { factor: 0.98 };
+
 /// The tuned preset with the DQN family at one learner step of a batch per env step, not four,
 /// and ε ×0.98 per env step: the learner is the DQN family's bottleneck, so this solves in
 /// several times less wall time, in about as many env steps, at a lower mean reward over 500
@@ -323,7 +327,7 @@ fn fast(algo: Algo, hidden: usize) -> Config {
     c.preset = Preset::Fast;
     if algo.is_value_based() {
         c.dqn.samples_per_insert = c.dqn.batch_size as f64;
-        c.dqn.epsilon.decay = Decay::Exponential { factor: 0.98 };
+        c.dqn.epsilon.decay = TUNING_SEEDS_EPSILON;
     }
     c
 }
@@ -353,9 +357,10 @@ fn tuned(algo: Algo, hidden: usize) -> Config {
         // on the choosing seeds 100-109 ×0.99 ranked first for DQN, DDQN and D3QN (447 / 460 /
         // 448 against 433 / 452 / 436) and ×0.98 for PER (455 against 423), so by the protocol
         // each has the one its second seed set chose.
-        let epsilon_factor = if algo == Algo::Per { 0.98 } else { 0.99 };
-        c.dqn.epsilon.decay = Decay::Exponential {
-            factor: epsilon_factor,
+        c.dqn.epsilon.decay = if algo == Algo::Per {
+            TUNING_SEEDS_EPSILON
+        } else {
+            Decay::Exponential { factor: 0.99 }
         };
         c.dqn.double = matches!(algo, Algo::Ddqn | Algo::D3qn);
         c.dqn.dueling = algo == Algo::D3qn;
@@ -525,7 +530,7 @@ mod tests {
                         shared.failure_reward = None;
                         shared.episodes = c.episodes;
                         if values == Preset::Tuned && algo.is_value_based() {
-                            shared.dqn.epsilon.decay = Decay::Exponential { factor: 0.98 };
+                            shared.dqn.epsilon.decay = TUNING_SEEDS_EPSILON;
                         }
                     }
                     let acrobot_tuned = env == EnvKind::Acrobot && p != Preset::Paper;
