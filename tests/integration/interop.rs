@@ -149,19 +149,30 @@ fn observations(env: envs::EnvKind) -> Vec<Vec<f32>> {
 fn an_exported_policy_acts_in_onnxruntime_as_it_does_in_fulcrum() {
     let root = tempfile::tempdir().expect("tempdir");
     // A policy head with separate networks, a Q head on a trunk, a dueling head; and the other
-    // envs' widths (Acrobot: 6 inputs, 3 actions; MountainCar: 2 inputs).
+    // envs' widths (Acrobot: 6 inputs, 3 actions; MountainCar: 2 inputs); and networks with an
+    // input map (`network.obs_norm = "bounds"`), which the exports fold into the first layer:
+    // a trunk's, and each of two separate networks'.
     let cases = [
-        ("a2c", envs::EnvKind::CartPole),
-        ("dqn", envs::EnvKind::CartPole),
-        ("d3qn", envs::EnvKind::CartPole),
-        ("a2c", envs::EnvKind::Acrobot),
-        ("dqn", envs::EnvKind::MountainCar),
+        ("a2c", envs::EnvKind::CartPole, false),
+        ("dqn", envs::EnvKind::CartPole, false),
+        ("d3qn", envs::EnvKind::CartPole, false),
+        ("a2c", envs::EnvKind::Acrobot, false),
+        ("dqn", envs::EnvKind::MountainCar, false),
+        ("dqn", envs::EnvKind::Acrobot, true),
+        ("a2c", envs::EnvKind::MountainCar, true),
     ];
-    for (algo, env) in cases {
+    for (algo, env, obs_norm) in cases {
         let obs = observations(env);
         let algo_name = algo;
-        let algo = &*format!("{algo}-{env}");
+        let algo = &*format!("{algo}-{env}{}", if obs_norm { "-bounds" } else { "" });
         let dir = root.path().join(algo);
+        let config = root.path().join(format!("{algo}.toml"));
+        let network = if obs_norm {
+            "[network]\nobs_norm = \"bounds\"\n"
+        } else {
+            ""
+        };
+        fs::write(&config, network).expect("config");
         train(
             &dir,
             &[
@@ -175,7 +186,19 @@ fn an_exported_policy_acts_in_onnxruntime_as_it_does_in_fulcrum() {
                 "20",
                 "--stop-on-eval",
                 "off",
+                "--config",
+                config.to_str().expect("utf-8"),
             ],
+        );
+        assert_eq!(
+            roles::snapshot::Policy::load(&dir, false)
+                .expect("the best params")
+                .snapshot
+                .net_spec
+                .input_norm
+                .is_some(),
+            obs_norm,
+            "{algo}"
         );
         let model = root.path().join(format!("{algo}.onnx"));
         let weights = root.path().join(format!("{algo}.safetensors"));

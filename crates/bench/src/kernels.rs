@@ -104,6 +104,7 @@ pub(crate) fn q_network(hidden: usize) -> anyhow::Result<Network> {
             hidden: vec![],
             init: Init::HeUniform,
         }],
+        input_norm: None,
     })?)
 }
 

@@ -103,6 +103,15 @@ impl Dynamics for AcrobotV1 {
     const MAX_EPISODE_STEPS: u32 = 500;
     const REWARD_THRESHOLD: f64 = -100.0;
     const FLOAT32_RESET_OBSERVATION: bool = true;
+    // cos θ1, sin θ1, cos θ2, sin θ2, then the clipped velocities.
+    const OBS_BOUNDS: &'static [(f32, f32)] = &[
+        (-1.0, 1.0),
+        (-1.0, 1.0),
+        (-1.0, 1.0),
+        (-1.0, 1.0),
+        (-(4.0 * PI) as f32, (4.0 * PI) as f32),
+        (-(9.0 * PI) as f32, (9.0 * PI) as f32),
+    ];
     type State = State;
     type Obs = Obs;
 

@@ -123,6 +123,12 @@ impl EnvKind {
         with_dynamics!(self, D => D::OBS_DIM, spec => spec.obs_dim)
     }
 
+    /// Gymnasium's observation space per component ([`Dynamics::OBS_BOUNDS`]; empty: none
+    /// declared).
+    pub fn obs_bounds(self) -> &'static [(f32, f32)] {
+        with_dynamics!(self, D => D::OBS_BOUNDS, spec => spec.obs_bounds)
+    }
+
     /// Discrete actions `0..n_actions()`.
     pub fn n_actions(self) -> usize {
         with_dynamics!(self, D => D::N_ACTIONS, spec => spec.n_actions)
@@ -520,6 +526,36 @@ mod tests {
                     }
                 }
                 assert!((lo..=hi).contains(&total), "{kind}: {total}");
+            }
+        }
+    }
+
+    #[test]
+    fn observations_stay_inside_the_declared_bounds() {
+        // Gymnasium's observation spaces as float32 (CartPole's velocities unbounded).
+        assert_eq!(EnvKind::CartPole.obs_bounds()[0], (-4.8, 4.8));
+        assert_eq!(EnvKind::CartPole.obs_bounds()[2].1, 0.418_879_03);
+        assert_eq!(
+            EnvKind::MountainCar.obs_bounds(),
+            &[(-1.2, 0.6), (-0.07, 0.07)]
+        );
+        assert_eq!(EnvKind::Acrobot.obs_bounds()[5].1, 28.274_334);
+        for kind in EnvKind::ALL {
+            let bounds = kind.obs_bounds();
+            assert_eq!(bounds.len(), kind.obs_dim(), "{kind}");
+            let mut batch = kind.batch(4, 3);
+            let mut rng = crate::seeding::Pcg64::from_seed(9);
+            for _ in 0..5_000 {
+                let actions: Vec<u8> = (0..4)
+                    .map(|_| (rng.next_u64() % kind.n_actions() as u64) as u8)
+                    .collect();
+                batch.step(&actions);
+                for obs in [batch.obs(), batch.final_obs()] {
+                    for (k, &x) in obs.iter().enumerate() {
+                        let (low, high) = bounds[k % kind.obs_dim()];
+                        assert!((low..=high).contains(&x), "{kind} component {k}: {x}");
+                    }
+                }
             }
         }
     }

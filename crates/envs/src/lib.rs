@@ -49,6 +49,10 @@ pub trait Dynamics: Copy + std::fmt::Debug + Send + Sync + 'static {
     /// correctly rounded), not from the float64 state: a one-ULP difference there is the one
     /// deviation a port may show, and the reference check counts it apart.
     const FLOAT32_RESET_OBSERVATION: bool = false;
+    /// Gymnasium's observation space, `(low, high)` per component as float32, an unbounded
+    /// component's bounds infinite (where Gymnasium writes float32's largest value); empty when
+    /// the env declares none. What `network.obs_norm = "bounds"` maps onto [−1, 1].
+    const OBS_BOUNDS: &'static [(f32, f32)] = &[];
     /// The float64 state.
     type State: Copy + PartialEq + std::fmt::Debug + AsRef<[f64]> + Send + Sync;
     /// The float32 observation.

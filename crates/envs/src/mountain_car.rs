@@ -36,6 +36,10 @@ impl Dynamics for MountainCarV0 {
     const OBS_DIM: usize = OBS_DIM;
     const MAX_EPISODE_STEPS: u32 = 200;
     const REWARD_THRESHOLD: f64 = -110.0;
+    const OBS_BOUNDS: &'static [(f32, f32)] = &[
+        (MIN_POSITION as f32, MAX_POSITION as f32),
+        (-MAX_SPEED as f32, MAX_SPEED as f32),
+    ];
     type State = State;
     type Obs = Obs;
 

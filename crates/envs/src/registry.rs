@@ -22,6 +22,7 @@ pub(crate) struct Spec {
     pub(crate) name: &'static str,
     pub(crate) gym_id: &'static str,
     pub(crate) obs_dim: usize,
+    pub(crate) obs_bounds: &'static [(f32, f32)],
     pub(crate) n_actions: usize,
     pub(crate) max_episode_steps: u32,
     pub(crate) reward_threshold: f64,
@@ -94,6 +95,16 @@ pub fn register<D: Dynamics>(name: &str) -> Result<EnvKind, RegisterError> {
             D::N_ACTIONS
         )));
     }
+    let bounds_ok = D::OBS_BOUNDS.is_empty()
+        || (D::OBS_BOUNDS.len() == D::OBS_DIM
+            && D::OBS_BOUNDS.iter().all(|&(low, high)| low < high));
+    if !bounds_ok {
+        return Err(constants(format!(
+            "observation bounds for {} components of {} (give one `low < high` per component, or none)",
+            D::OBS_BOUNDS.len(),
+            D::OBS_DIM
+        )));
+    }
     if D::MAX_EPISODE_STEPS == 0 {
         return Err(constants("a time limit of 0 steps".to_owned()));
     }
@@ -117,6 +128,7 @@ pub fn register<D: Dynamics>(name: &str) -> Result<EnvKind, RegisterError> {
         name: Box::leak(name.to_owned().into_boxed_str()),
         gym_id: D::ID,
         obs_dim: D::OBS_DIM,
+        obs_bounds: D::OBS_BOUNDS,
         n_actions: D::N_ACTIONS,
         max_episode_steps: D::MAX_EPISODE_STEPS,
         reward_threshold: D::REWARD_THRESHOLD,
@@ -220,7 +232,13 @@ mod tests {
     impl<const WIDTH: usize, const TAG: u8> Dynamics for Walk<WIDTH, TAG> {
         const ID: &'static str = match TAG {
             0 => "Walk-v0",
-            _ => "Walk-v1",
+            1 => "Walk-v1",
+            _ => "Walk-v2",
+        };
+        // TAG 2 declares bounds for one component only, whatever the width.
+        const OBS_BOUNDS: &'static [(f32, f32)] = match TAG {
+            2 => &[(-5.0, 5.0)],
+            _ => &[],
         };
         const N_ACTIONS: usize = 2;
         const OBS_DIM: usize = WIDTH;
@@ -297,6 +315,12 @@ mod tests {
             register::<Walk<1>>("CartPole-v1"),
             Err(RegisterError::Name(_))
         ));
+        let err = register::<Walk<2, 2>>("test-half-bounded").expect_err("one bound of two");
+        assert!(
+            err.to_string()
+                .contains("observation bounds for 1 components of 2"),
+            "{err}"
+        );
         let err = register::<Walk<9>>("test-wide").expect_err("too wide");
         assert!(err.to_string().contains("9 values (1 to 8"), "{err}");
         register::<Walk<1, 1>>("test-once").expect("registered");

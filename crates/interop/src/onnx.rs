@@ -101,6 +101,8 @@ fn value_info(name: &str, elem_type: u64, dims: &[Result<i64, &str>]) -> Message
 }
 
 /// The ONNX model of `net` with `params`; `doc` becomes the model's doc string (what trained it).
+/// A network's input map is folded into its first layer ([`Network::fold_input_norm`]): the
+/// model takes the env's observation as it is.
 pub fn model(net: &Network, params: &[f32], doc: &str) -> Result<Vec<u8>, ExportError> {
     if params.len() != net.n_params() {
         return Err(ExportError::ParamsLength {
@@ -108,6 +110,8 @@ pub fn model(net: &Network, params: &[f32], doc: &str) -> Result<Vec<u8>, Export
             want: net.n_params(),
         });
     }
+    let (folded_net, folded_params) = net.fold_input_norm(params);
+    let (net, params) = (&folded_net, &folded_params[..]);
     let kind = net.head_kind(0);
     let output = output_name(kind).ok_or(ExportError::NotAPolicy)?;
     let n_actions = kind.output_len() as i64;
@@ -207,6 +211,7 @@ mod tests {
                 hidden: vec![],
                 init: Init::HeUniform,
             }],
+            input_norm: None,
         })
         .expect("net")
     }

@@ -4,7 +4,8 @@
 //! Tensors are named and shaped as PyTorch's `nn.Linear` holds them: `trunk.K.weight`
 //! (`[n_out, n_in]`, row-major, so `nn`'s column-major weights are written transposed) and
 //! `trunk.K.bias`, then `head.H.K.weight` / `head.H.K.bias` for head `H`'s layers, every head
-//! included (a critic's value head too). `__metadata__` holds what the caller passes (the
+//! included (a critic's value head too); a network's input map is folded into the layers that
+//! read the input, so the tensors take the env's observation as it is. `__metadata__` holds what the caller passes (the
 //! algorithm, each head's kind, the params version).
 
 use nn::{LinearLayout, Network};
@@ -23,6 +24,8 @@ pub fn file(
             want: net.n_params(),
         });
     }
+    let (folded_net, folded_params) = net.fold_input_norm(params);
+    let (net, params) = (&folded_net, &folded_params[..]);
     let mut named: Vec<(String, &LinearLayout)> = net
         .trunk_layers()
         .iter()
@@ -120,6 +123,7 @@ mod tests {
                     init: Init::HeUniform,
                 },
             ],
+            input_norm: None,
         })
         .expect("net");
         let params: Vec<f32> = (0..net.n_params()).map(|i| i as f32).collect();

@@ -338,6 +338,7 @@ fn q_network_squared_and_huber_losses() {
             trunk: vec![h, h],
             trunk_init: Init::HeUniform,
             heads: vec![head(HeadKind::Q { n_actions: 2 }, vec![], Init::HeUniform)],
+            input_norm: None,
         };
         let squared = HeadLoss::Q {
             loss: QLoss::Squared,
@@ -364,6 +365,7 @@ fn dueling_q_network_weighted_losses() {
                 vec![],
                 Init::GlorotUniform,
             )],
+            input_norm: None,
         };
         check(
             spec.clone(),
@@ -400,6 +402,7 @@ fn actor_critic_with_shared_trunk_and_head_layers() {
                 ),
                 head(HeadKind::Value, vec![h], Init::HeUniform),
             ],
+            input_norm: None,
         };
         let losses = [
             HeadLoss::Policy { entropy_coef: 0.1 },
@@ -422,6 +425,7 @@ fn ppo_clipped_surrogate_and_clipped_value_losses() {
                     head(HeadKind::Value, vec![h], Init::HeUniform),
                 ],
                 trunk,
+                input_norm: None,
             };
             let losses = [
                 HeadLoss::Surrogate {
@@ -450,6 +454,7 @@ fn separate_actor_and_critic_and_policy_alone() {
                 head(HeadKind::Policy { n_actions: 2 }, vec![h], Init::HeUniform),
                 head(HeadKind::Value, vec![h], Init::HeUniform),
             ],
+            input_norm: None,
         };
         let losses = [
             HeadLoss::Policy { entropy_coef: 0.0 },
@@ -466,6 +471,7 @@ fn separate_actor_and_critic_and_policy_alone() {
                 vec![],
                 Init::GlorotUniform,
             )],
+            input_norm: None,
         };
         check(
             reinforce,
@@ -486,6 +492,7 @@ fn initialisers_match_keras_limits() {
             vec![],
             Init::GlorotUniform,
         )],
+        input_norm: None,
     };
     let net = Network::new(spec).expect("valid");
     let params = net.init_params(&mut Pcg64Mcg::seed_from_u64(1));
@@ -512,6 +519,7 @@ fn bad_specs_are_refused() {
         trunk: vec![8],
         trunk_init: Init::HeUniform,
         heads: vec![ok_head()],
+        input_norm: None,
     };
     assert!(Network::new(base.clone()).is_ok());
     assert!(
@@ -553,6 +561,7 @@ fn layout_hash_tells_layouts_apart() {
             trunk,
             trunk_init: Init::HeUniform,
             heads: vec![head(kind, vec![], Init::HeUniform)],
+            input_norm: None,
         })
         .expect("valid")
         .layout_hash()

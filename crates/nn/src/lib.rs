@@ -18,7 +18,9 @@ pub mod network;
 
 pub use adam::{Adam, AdamConfig, AdamConfigError, AdamStats, LrDecay};
 pub use loss::{PolicyLoss, QLoss, QTargets};
-pub use network::{HeadKind, HeadSpec, Init, LinearLayout, NetSpec, Network, SpecError, Workspace};
+pub use network::{
+    HeadKind, HeadSpec, Init, InputNorm, LinearLayout, NetSpec, Network, SpecError, Workspace,
+};
 
 #[cfg(test)]
 mod gradient_check;

@@ -17,6 +17,11 @@
 //! `Q_a = V + A_a - mean_a(A)` per state; `Policy` outputs `n_actions` logits (see [`crate::loss`]
 //! for the log-softmax); `Value` outputs one value.
 //!
+//! **Input map**: a spec may carry an [`InputNorm`], a fixed affine map of each input component
+//! applied before the first layer and never trained (an observation's components scaled to
+//! comparable ranges); [`Network::fold_input_norm`] gives the same function without it, the map
+//! folded into the layers that read the input (what exported models carry).
+//!
 //! Forward and backward allocate nothing: every buffer lives in a [`Workspace`] made once for a
 //! largest batch size.
 
@@ -105,7 +110,7 @@ pub struct HeadSpec {
 }
 
 /// The shape of a network.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct NetSpec {
     /// Length of an input (4 for cart-pole).
@@ -116,6 +121,59 @@ pub struct NetSpec {
     pub trunk_init: Init,
     /// The heads, at least one.
     pub heads: Vec<HeadSpec>,
+    /// A fixed map of the input before the first layer (none: the input as it is).
+    #[serde(default)]
+    pub input_norm: Option<InputNorm>,
+}
+
+/// A fixed affine map of a network's input, `x'_i = (x_i − center_i) · scale_i`, applied before
+/// the first layer and not trained.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct InputNorm {
+    /// Subtracted from each component.
+    pub center: Vec<f32>,
+    /// Then multiplied into it.
+    pub scale: Vec<f32>,
+}
+
+impl InputNorm {
+    /// Maps each component bounded by `(low, high)` onto `[−1, 1]`; a component with an infinite
+    /// bound (or none at all: `bounds` shorter than the input) is left as it is. `None` when no
+    /// component is bounded.
+    pub fn from_bounds(n_inputs: usize, bounds: &[(f32, f32)]) -> Option<Self> {
+        let mut center = vec![0.0; n_inputs];
+        let mut scale = vec![1.0; n_inputs];
+        let mut any = false;
+        for (i, &(low, high)) in bounds.iter().take(n_inputs).enumerate() {
+            if low.is_finite() && high.is_finite() && high > low {
+                // In float64, so the midpoint and half-width are the correctly rounded ones.
+                let (low, high) = (f64::from(low), f64::from(high));
+                center[i] = ((low + high) / 2.0) as f32;
+                scale[i] = (2.0 / (high - low)) as f32;
+                any = true;
+            }
+        }
+        any.then_some(Self { center, scale })
+    }
+
+    fn check(&self, n_inputs: usize) -> Result<(), SpecError> {
+        if self.center.len() != n_inputs || self.scale.len() != n_inputs {
+            return Err(SpecError::InputNorm(format!(
+                "{} centres and {} scales for {n_inputs} inputs",
+                self.center.len(),
+                self.scale.len()
+            )));
+        }
+        let finite = self.center.iter().all(|c| c.is_finite());
+        let scales = self.scale.iter().all(|s| s.is_finite() && *s != 0.0);
+        if !finite || !scales {
+            return Err(SpecError::InputNorm(
+                "every centre must be finite and every scale finite and non-zero".to_owned(),
+            ));
+        }
+        Ok(())
+    }
 }
 
 /// Why a [`NetSpec`] cannot be built.
@@ -136,6 +194,9 @@ pub enum SpecError {
     /// More params than [`MAX_PARAMS`] (or more than a `usize` counts).
     #[error("the network would have more than {MAX_PARAMS} params")]
     TooLarge,
+    /// An input map that does not fit the input.
+    #[error("the input map: {0}")]
+    InputNorm(String),
 }
 
 /// The most params a network may have (1 GiB of `f32`): far beyond any CartPole network, and a
@@ -204,6 +265,9 @@ impl Network {
         }
         if spec.trunk.contains(&0) {
             return Err(SpecError::EmptyLayer("the trunk".to_owned()));
+        }
+        if let Some(norm) = &spec.input_norm {
+            norm.check(spec.n_inputs)?;
         }
         let mut offset = 0usize;
         let mut push = |n_in: usize, n_out: usize, init: Init, relu: bool| {
@@ -328,6 +392,39 @@ impl Network {
         fnv1a(&words)
     }
 
+    /// The same function without an input map: this network's spec without it, and `params`
+    /// with the map folded into every layer that reads the input (the trunk's first, or each
+    /// head's first when there is no trunk): `W'_{oi} = W_{oi} · s_i` and
+    /// `b'_o = b_o − Σ_i W_{oi} · s_i · c_i`, in float64 then rounded. A network without a map
+    /// is returned as it is.
+    pub fn fold_input_norm(&self, params: &[f32]) -> (Network, Vec<f32>) {
+        assert_eq!(params.len(), self.n_params, "params length");
+        let mut folded = params.to_vec();
+        let Some(norm) = &self.spec.input_norm else {
+            return (self.clone(), folded);
+        };
+        let first_layers: Vec<&LinearLayout> = match self.trunk.first() {
+            Some(first) => vec![first],
+            None => self.heads.iter().map(|h| &h.layers[0]).collect(),
+        };
+        for layer in first_layers {
+            for o in 0..layer.n_out {
+                let mut shift = 0.0f64;
+                for i in 0..layer.n_in {
+                    let w = &mut folded[layer.weights_offset + i * layer.n_out + o];
+                    let scaled = f64::from(*w) * f64::from(norm.scale[i]);
+                    shift += scaled * f64::from(norm.center[i]);
+                    *w = scaled as f32;
+                }
+                let b = &mut folded[layer.biases_offset + o];
+                *b = (f64::from(*b) - shift) as f32;
+            }
+        }
+        let mut net = self.clone();
+        net.spec.input_norm = None;
+        (net, folded)
+    }
+
     /// Fresh params: weights from each layer's initialiser, biases zero.
     pub fn init_params(&self, rng: &mut impl Rng) -> Vec<f32> {
         let mut params = vec![0.0; self.n_params];
@@ -394,7 +491,17 @@ impl Network {
         let n_in = self.spec.n_inputs;
         assert_eq!(input.len(), n_in * batch, "input length");
         ws.batch = batch;
-        ws.input[..n_in * batch].copy_from_slice(input);
+        match &self.spec.input_norm {
+            None => ws.input[..n_in * batch].copy_from_slice(input),
+            Some(norm) => {
+                let mapped = ws.input[..n_in * batch].chunks_exact_mut(n_in);
+                for (dst, src) in mapped.zip(input.chunks_exact(n_in)) {
+                    for i in 0..n_in {
+                        dst[i] = (src[i] - norm.center[i]) * norm.scale[i];
+                    }
+                }
+            }
+        }
 
         for (idx, layer) in self.trunk.iter().enumerate() {
             let (before, rest) = ws.trunk_act.split_at_mut(idx);
@@ -669,6 +776,126 @@ mod tests {
                 hidden: vec![],
                 init: Init::GlorotUniform,
             }],
+            input_norm: None,
+        }
+    }
+
+    fn bounds_norm(n_inputs: usize) -> InputNorm {
+        let bounds: Vec<(f32, f32)> = (0..n_inputs)
+            .map(|i| match i % 3 {
+                0 => (-1.2, 0.6),
+                1 => (-0.07, 0.07),
+                _ => (f32::NEG_INFINITY, f32::INFINITY),
+            })
+            .collect();
+        InputNorm::from_bounds(n_inputs, &bounds).expect("a bounded component")
+    }
+
+    #[test]
+    fn bounds_map_onto_minus_one_to_one_and_unbounded_components_stay() {
+        let norm = bounds_norm(3);
+        let map = |i: usize, x: f32| (x - norm.center[i]) * norm.scale[i];
+        assert!((map(0, -1.2) + 1.0).abs() < 1e-6 && (map(0, 0.6) - 1.0).abs() < 1e-6);
+        assert!((map(1, -0.07) + 1.0).abs() < 1e-6 && (map(1, 0.07) - 1.0).abs() < 1e-6);
+        assert_eq!((norm.center[2], norm.scale[2]), (0.0, 1.0));
+        assert_eq!(InputNorm::from_bounds(2, &[]), None);
+        let unbounded = [(f32::NEG_INFINITY, f32::INFINITY); 2];
+        assert_eq!(InputNorm::from_bounds(2, &unbounded), None);
+    }
+
+    #[test]
+    fn an_input_map_is_the_network_on_mapped_inputs_and_folds_into_the_first_layers() {
+        use rand::SeedableRng;
+        let mut rng = rand::rngs::StdRng::seed_from_u64(7);
+        let n_inputs = 5;
+        let two_heads = |trunk: Vec<usize>, hidden: Vec<usize>| NetSpec {
+            n_inputs,
+            trunk,
+            trunk_init: Init::HeUniform,
+            heads: vec![
+                HeadSpec {
+                    kind: HeadKind::Policy { n_actions: 3 },
+                    hidden: hidden.clone(),
+                    init: Init::HeUniform,
+                },
+                HeadSpec {
+                    kind: HeadKind::Value,
+                    hidden,
+                    init: Init::HeUniform,
+                },
+            ],
+            input_norm: None,
+        };
+        // A shared trunk, separate networks, and heads with no hidden layer at all.
+        for plain in [
+            two_heads(vec![16, 16], vec![]),
+            two_heads(vec![], vec![16]),
+            two_heads(vec![], vec![]),
+        ] {
+            let norm = bounds_norm(n_inputs);
+            let mapped_spec = NetSpec {
+                input_norm: Some(norm.clone()),
+                ..plain.clone()
+            };
+            let (net, mapped) = (
+                Network::new(plain).expect("net"),
+                Network::new(mapped_spec).expect("net"),
+            );
+            let params = mapped.init_params(&mut rng);
+            let batch = 7;
+            let input: Vec<f32> = (0..n_inputs * batch)
+                .map(|_| rng.random::<f32>() * 4.0 - 2.0)
+                .collect();
+            let by_hand: Vec<f32> = input
+                .iter()
+                .enumerate()
+                .map(|(k, &x)| (x - norm.center[k % n_inputs]) * norm.scale[k % n_inputs])
+                .collect();
+            let (mut ws_a, mut ws_b) = (mapped.workspace(batch), net.workspace(batch));
+            mapped.forward(&params, &input, batch, &mut ws_a);
+            net.forward(&params, &by_hand, batch, &mut ws_b);
+            for h in 0..2 {
+                assert_eq!(ws_a.output(h), ws_b.output(h), "head {h}: bit-identical");
+            }
+            let (folded_net, folded) = mapped.fold_input_norm(&params);
+            assert_eq!(folded_net.spec().input_norm, None);
+            assert_eq!(folded_net.layout_hash(), mapped.layout_hash());
+            let mut ws_c = folded_net.workspace(batch);
+            folded_net.forward(&folded, &input, batch, &mut ws_c);
+            for h in 0..2 {
+                for (a, c) in ws_a.output(h).iter().zip(ws_c.output(h)) {
+                    assert!(
+                        (a - c).abs() <= 1e-5 * (1.0 + a.abs()),
+                        "head {h}: {a} vs {c}"
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn an_input_map_that_does_not_fit_the_input_is_refused() {
+        let q = HeadKind::Q { n_actions: 2 };
+        let with = |norm: InputNorm| NetSpec {
+            input_norm: Some(norm),
+            ..spec(2, vec![8], q)
+        };
+        for bad in [
+            InputNorm {
+                center: vec![0.0; 3],
+                scale: vec![1.0; 3],
+            },
+            InputNorm {
+                center: vec![0.0, f32::NAN],
+                scale: vec![1.0; 2],
+            },
+            InputNorm {
+                center: vec![0.0; 2],
+                scale: vec![1.0, 0.0],
+            },
+        ] {
+            let err = Network::new(with(bad)).err();
+            assert!(matches!(err, Some(SpecError::InputNorm(_))), "{err:?}");
         }
     }
 

@@ -6,7 +6,7 @@
 //! directory means.
 
 use envs::EnvKind;
-use nn::{AdamConfig, HeadKind, HeadSpec, Init, NetSpec};
+use nn::{AdamConfig, HeadKind, HeadSpec, Init, InputNorm, NetSpec};
 use serde::{Deserialize, Serialize};
 
 /// The algorithms: the chapter's seven, then PPO and IMPALA.
@@ -217,6 +217,32 @@ pub struct NetworkConfig {
     pub init: Init,
     /// Initialiser of the value head (actor-critic).
     pub value_init: Init,
+    /// What the network does to an observation before its first layer. Left out of a config's
+    /// text when `none`, so the configs (and hashes) of runs before it are unchanged.
+    #[serde(default, skip_serializing_if = "ObsNorm::is_none")]
+    pub obs_norm: ObsNorm,
+}
+
+/// How a network's input is normalised (`network.obs_norm`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ObsNorm {
+    /// The observation as the env gives it.
+    #[default]
+    None,
+    /// Each component the env bounds (its Gymnasium observation space: MountainCar's position
+    /// and velocity, Acrobot's cosines, sines and velocities, CartPole's position and angle)
+    /// mapped onto [−1, 1] by a fixed affine map; unbounded components as they are. Fixed, so
+    /// every actor and learner applies the same map with nothing to synchronise, and an export
+    /// folds it into the first layer.
+    Bounds,
+}
+
+impl ObsNorm {
+    /// `none`.
+    pub fn is_none(&self) -> bool {
+        *self == ObsNorm::None
+    }
 }
 
 /// Adam's settings.
@@ -535,6 +561,17 @@ impl Config {
                 ));
             }
         }
+        if self.network.obs_norm == ObsNorm::Bounds
+            && InputNorm::from_bounds(self.env.obs_dim(), self.env.obs_bounds()).is_none()
+        {
+            return Err(err(
+                "network.obs_norm",
+                format!(
+                    "\"bounds\" needs an observation component the env bounds, and {} bounds none",
+                    self.env.gym_id()
+                ),
+            ));
+        }
         if !(1..=1000).contains(&self.eval.episodes) {
             return Err(err(
                 "eval.episodes",
@@ -784,6 +821,12 @@ impl Config {
             trunk,
             trunk_init: n.init,
             heads,
+            input_norm: match n.obs_norm {
+                ObsNorm::None => None,
+                ObsNorm::Bounds => {
+                    InputNorm::from_bounds(self.env.obs_dim(), self.env.obs_bounds())
+                }
+            },
         }
     }
 

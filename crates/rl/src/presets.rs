@@ -28,7 +28,7 @@ use nn::Init;
 
 use crate::config::{
     Algo, Config, Decay, DqnConfig, EpsilonConfig, EvalConfig, ImpalaConfig, LrDecayConfig,
-    NetworkConfig, OptimConfig, PgConfig, PpoConfig, Preset, QLossConfig, ScheduleClock,
+    NetworkConfig, ObsNorm, OptimConfig, PgConfig, PpoConfig, Preset, QLossConfig, ScheduleClock,
     TargetUpdate,
 };
 
@@ -138,6 +138,7 @@ fn base(algo: Algo, preset: Preset, hidden: usize) -> Config {
             head_layers: 0,
             init: Init::HeUniform,
             value_init: Init::HeUniform,
+            obs_norm: ObsNorm::None,
         },
         optim: OptimConfig {
             lr: 1e-3,
@@ -204,6 +205,7 @@ const SEPARATE_ONE_LAYER: NetworkConfig = NetworkConfig {
     head_layers: 1,
     init: Init::HeUniform,
     value_init: Init::HeUniform,
+    obs_norm: ObsNorm::None,
 };
 
 fn paper(algo: Algo, hidden: usize) -> Config {
@@ -261,6 +263,7 @@ fn paper(algo: Algo, hidden: usize) -> Config {
                 head_layers: 1,
                 init: Init::GlorotUniform,
                 value_init: Init::HeUniform,
+                obs_norm: ObsNorm::None,
             };
             c.pg.rollout_len = 0;
             c.pg.entropy_coef = 0.01;
@@ -297,6 +300,7 @@ fn paper(algo: Algo, hidden: usize) -> Config {
                 head_layers: 1,
                 init: Init::GlorotUniform,
                 value_init: Init::HeUniform,
+                obs_norm: ObsNorm::None,
             };
             c.pg.rollout_len = 20;
             c.pg.entropy_coef = 0.01;
@@ -440,6 +444,7 @@ fn tuned(algo: Algo, hidden: usize) -> Config {
                 head_layers: 2,
                 init: Init::HeUniform,
                 value_init: Init::HeUniform,
+                obs_norm: ObsNorm::None,
             };
             c.optim.lr = 5e-3;
             c.optim.max_grad_norm = Some(0.5);

@@ -221,6 +221,22 @@ mod tests {
     }
 
     #[test]
+    fn an_observation_map_is_a_network_key_and_reaches_the_network() {
+        let text = "env = \"mountaincar\"\n[network]\nobs_norm = \"bounds\"\n";
+        let config = resolve_text(text, &Overrides::default()).expect("valid");
+        let norm = config.net_spec().input_norm.expect("an input map");
+        assert_eq!(norm.center.len(), 2);
+        assert!((norm.scale[1] - 1.0 / 0.07).abs() < 1e-3, "{norm:?}");
+        let written = to_toml(&config).expect("toml");
+        assert!(written.contains("obs_norm = \"bounds\""), "{written}");
+        assert_eq!(parse_complete(&written).expect("parses"), config);
+        // Without it nothing is written, so every earlier config (and its hash) stays as it was.
+        let plain = resolve_text("env = \"mountaincar\"\n", &Overrides::default()).expect("valid");
+        assert!(!to_toml(&plain).expect("toml").contains("obs_norm"));
+        assert_eq!(plain.net_spec().input_norm, None);
+    }
+
+    #[test]
     fn the_env_comes_from_the_flag_then_the_file() {
         let from_file = resolve_text("env = \"mountaincar\"\n", &Overrides::default());
         assert_eq!(from_file.expect("valid").env, EnvKind::MountainCar);
@@ -249,6 +265,7 @@ mod tests {
             ("[eval]\nepisodes = 0\n", "eval.episodes"),
             ("[eval]\nfinal_episodes = 100001\n", "eval.final_episodes"),
             ("[eval]\nevery = 5\n", "every"),
+            ("[network]\nobs_norm = \"zscore\"\n", "obs_norm"),
             ("algo = \"sarsa\"\n", "algo"),
             (
                 "env = \"pendulum\"\n",

@@ -7,7 +7,7 @@ use std::fs;
 use std::path::Path;
 
 use anyhow::{Context, bail};
-use nn::{NetSpec, Network};
+use nn::{HeadSpec, Init, NetSpec, Network};
 use serde::{Deserialize, Serialize};
 
 use crate::binfile;
@@ -16,8 +16,9 @@ use crate::run_dir::write_atomic;
 /// The first bytes of every snapshot file.
 pub const MAGIC: &[u8; 8] = b"FULCRUMS";
 /// Version of the snapshot format written by this build.
-/// (2: framed with length and checksum.)
-pub const FORMAT_VERSION: u32 = 2;
+/// (2: framed with length and checksum; 3: the network's shape has its input map. Version 2 is
+/// still read: its networks have none.)
+pub const FORMAT_VERSION: u32 = 3;
 
 /// Params of a network and its layout.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -148,9 +149,53 @@ pub fn read(path: &Path) -> anyhow::Result<Snapshot> {
     decode(&bytes).with_context(|| format!("snapshot {} is not usable", path.display()))
 }
 
-/// Decodes and checks a snapshot's bytes.
+/// A version-2 snapshot's body: its network's shape had no input map.
+#[derive(Debug, Serialize, Deserialize)]
+struct SnapshotV2 {
+    algo: rl::Algo,
+    net_spec: NetSpecV2,
+    layout_hash: u64,
+    config_hash: u64,
+    params_version: u64,
+    params: Vec<f32>,
+}
+
+#[derive(Debug, Serialize, Deserialize)]
+struct NetSpecV2 {
+    n_inputs: usize,
+    trunk: Vec<usize>,
+    trunk_init: Init,
+    heads: Vec<HeadSpec>,
+}
+
+impl From<SnapshotV2> for Snapshot {
+    fn from(v2: SnapshotV2) -> Self {
+        let s = v2.net_spec;
+        Self {
+            algo: v2.algo,
+            net_spec: NetSpec {
+                n_inputs: s.n_inputs,
+                trunk: s.trunk,
+                trunk_init: s.trunk_init,
+                heads: s.heads,
+                input_norm: None,
+            },
+            layout_hash: v2.layout_hash,
+            config_hash: v2.config_hash,
+            params_version: v2.params_version,
+            params: v2.params,
+        }
+    }
+}
+
+/// Decodes and checks a snapshot's bytes (this build's format, or version 2).
 pub fn decode(bytes: &[u8]) -> anyhow::Result<Snapshot> {
-    let snapshot: Snapshot = binfile::decode(bytes, MAGIC, FORMAT_VERSION, "snapshot")?;
+    let version_2 = bytes.len() >= 12 && bytes[8..12] == 2u32.to_le_bytes();
+    let snapshot: Snapshot = if bytes.starts_with(MAGIC) && version_2 {
+        binfile::decode::<SnapshotV2>(bytes, MAGIC, 2, "snapshot")?.into()
+    } else {
+        binfile::decode(bytes, MAGIC, FORMAT_VERSION, "snapshot")?
+    };
     let net =
         Network::new(snapshot.net_spec.clone()).context("snapshot holds an invalid network")?;
     if net.layout_hash() != snapshot.layout_hash {
@@ -215,6 +260,36 @@ mod tests {
             let message = format!("{:#}", read(&path).expect_err(needle));
             assert!(message.contains(needle), "{needle}: {message}");
         }
+    }
+
+    #[test]
+    fn a_version_2_snapshot_reads_as_a_network_without_an_input_map() {
+        let snap = sample();
+        let s = snap.net_spec.clone();
+        let v2 = SnapshotV2 {
+            algo: snap.algo,
+            net_spec: NetSpecV2 {
+                n_inputs: s.n_inputs,
+                trunk: s.trunk,
+                trunk_init: s.trunk_init,
+                heads: s.heads,
+            },
+            layout_hash: snap.layout_hash,
+            config_hash: snap.config_hash,
+            params_version: snap.params_version,
+            params: snap.params.clone(),
+        };
+        let bytes = binfile::encode(MAGIC, 2, &v2).expect("encode");
+        assert_eq!(decode(&bytes).expect("version 2 is read"), snap);
+        // And a network with an input map round-trips in this build's format.
+        let mut config =
+            rl::presets::preset_for(envs::EnvKind::MountainCar, Algo::Ppo, Preset::Tuned, 16);
+        config.network.obs_norm = rl::config::ObsNorm::Bounds;
+        let mapped =
+            Snapshot::of(&config, 1, rl::init::initial_params(&config)).expect("a snapshot");
+        assert!(mapped.net_spec.input_norm.is_some());
+        let bytes = binfile::encode(MAGIC, FORMAT_VERSION, &mapped).expect("encode");
+        assert_eq!(decode(&bytes).expect("decodes"), mapped);
     }
 
     #[test]

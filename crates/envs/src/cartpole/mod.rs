@@ -7,6 +7,8 @@ pub mod dynamics;
 
 pub use dynamics::{MAX_EPISODE_STEPS, N_ACTIONS, OBS_DIM, Obs, REWARD_THRESHOLD, State};
 
+use dynamics::{THETA_THRESHOLD_RADIANS, X_THRESHOLD};
+
 use crate::Dynamics;
 use crate::seeding::Pcg64;
 
@@ -20,6 +22,17 @@ impl Dynamics for CartPoleV1 {
     const OBS_DIM: usize = OBS_DIM;
     const MAX_EPISODE_STEPS: u32 = MAX_EPISODE_STEPS;
     const REWARD_THRESHOLD: f64 = REWARD_THRESHOLD;
+    // Twice the termination thresholds for position and angle (so an observation past them is
+    // still inside); the velocities are unbounded.
+    const OBS_BOUNDS: &'static [(f32, f32)] = &[
+        (-(X_THRESHOLD * 2.0) as f32, (X_THRESHOLD * 2.0) as f32),
+        (f32::NEG_INFINITY, f32::INFINITY),
+        (
+            -(THETA_THRESHOLD_RADIANS * 2.0) as f32,
+            (THETA_THRESHOLD_RADIANS * 2.0) as f32,
+        ),
+        (f32::NEG_INFINITY, f32::INFINITY),
+    ];
     type State = State;
     type Obs = Obs;
 
