@@ -157,6 +157,18 @@ impl InputNorm {
         any.then_some(Self { center, scale })
     }
 
+    // Out of line, so a forward pass without a map compiles as it did before there were maps
+    // (inlined, this made `fulcrum bench nn`'s batched inference 3-10 % slower).
+    #[inline(never)]
+    fn apply(&self, input: &[f32], mapped: &mut [f32]) {
+        let n_in = self.center.len();
+        for (dst, src) in mapped.chunks_exact_mut(n_in).zip(input.chunks_exact(n_in)) {
+            for i in 0..n_in {
+                dst[i] = (src[i] - self.center[i]) * self.scale[i];
+            }
+        }
+    }
+
     fn check(&self, n_inputs: usize) -> Result<(), SpecError> {
         if self.center.len() != n_inputs || self.scale.len() != n_inputs {
             return Err(SpecError::InputNorm(format!(
@@ -493,14 +505,7 @@ impl Network {
         ws.batch = batch;
         match &self.spec.input_norm {
             None => ws.input[..n_in * batch].copy_from_slice(input),
-            Some(norm) => {
-                let mapped = ws.input[..n_in * batch].chunks_exact_mut(n_in);
-                for (dst, src) in mapped.zip(input.chunks_exact(n_in)) {
-                    for i in 0..n_in {
-                        dst[i] = (src[i] - norm.center[i]) * norm.scale[i];
-                    }
-                }
-            }
+            Some(norm) => norm.apply(input, &mut ws.input[..n_in * batch]),
         }
 
         for (idx, layer) in self.trunk.iter().enumerate() {
@@ -806,7 +811,7 @@ mod tests {
     #[test]
     fn an_input_map_is_the_network_on_mapped_inputs_and_folds_into_the_first_layers() {
         use rand::SeedableRng;
-        let mut rng = rand::rngs::StdRng::seed_from_u64(7);
+        let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(7);
         let n_inputs = 5;
         let two_heads = |trunk: Vec<usize>, hidden: Vec<usize>| NetSpec {
             n_inputs,
