@@ -150,8 +150,9 @@ fn an_exported_policy_acts_in_onnxruntime_as_it_does_in_fulcrum() {
     let root = tempfile::tempdir().expect("tempdir");
     // A policy head with separate networks, a Q head on a trunk, a dueling head; and the other
     // envs' widths (Acrobot: 6 inputs, 3 actions; MountainCar: 2 inputs); and networks with an
-    // input map (`network.obs_norm = "bounds"`), which the exports fold into the first layer:
-    // a trunk's, and each of two separate networks'.
+    // input map (`network.obs_norm = "bounds"`), which the exports fold into the layers that read
+    // the input: a trunk's first, and the policy network's first of two separate networks (the
+    // exported acting head; the value network's fold is checked by nn's unit test).
     let cases = [
         ("a2c", envs::EnvKind::CartPole, false),
         ("dqn", envs::EnvKind::CartPole, false),

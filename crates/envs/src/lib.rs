@@ -50,8 +50,9 @@ pub trait Dynamics: Copy + std::fmt::Debug + Send + Sync + 'static {
     /// deviation a port may show, and the reference check counts it apart.
     const FLOAT32_RESET_OBSERVATION: bool = false;
     /// Gymnasium's observation space, `(low, high)` per component as float32, an unbounded
-    /// component's bounds infinite (where Gymnasium writes float32's largest value); empty when
-    /// the env declares none. What `network.obs_norm = "bounds"` maps onto [−1, 1].
+    /// component's bounds `f32::INFINITY` (write that where Gymnasium writes float32's largest
+    /// value); empty when the env declares none. What `network.obs_norm = "bounds"` maps onto
+    /// [−1, 1] (a component too wide or too narrow for a normal float32 scale stays as it is).
     const OBS_BOUNDS: &'static [(f32, f32)] = &[];
     /// The float64 state.
     type State: Copy + PartialEq + std::fmt::Debug + AsRef<[f64]> + Send + Sync;

@@ -100,7 +100,7 @@ pub fn register<D: Dynamics>(name: &str) -> Result<EnvKind, RegisterError> {
             && D::OBS_BOUNDS.iter().all(|&(low, high)| low < high));
     if !bounds_ok {
         return Err(constants(format!(
-            "observation bounds for {} components of {} (give one `low < high` per component, or none)",
+            "observation bounds for {} of its {} components (give one `low < high` per component, ±∞ where unbounded, or none)",
             D::OBS_BOUNDS.len(),
             D::OBS_DIM
         )));
@@ -318,7 +318,7 @@ mod tests {
         let err = register::<Walk<2, 2>>("test-half-bounded").expect_err("one bound of two");
         assert!(
             err.to_string()
-                .contains("observation bounds for 1 components of 2"),
+                .contains("observation bounds for 1 of its 2 components"),
             "{err}"
         );
         let err = register::<Walk<9>>("test-wide").expect_err("too wide");

@@ -139,18 +139,24 @@ pub struct InputNorm {
 
 impl InputNorm {
     /// Maps each component bounded by `(low, high)` onto `[−1, 1]`; a component with an infinite
-    /// bound (or none at all: `bounds` shorter than the input) is left as it is. `None` when no
-    /// component is bounded.
+    /// bound (or none at all: `bounds` shorter than the input) is left as it is, and so is one
+    /// whose range is too wide or too narrow for its scale to be a normal float32 (Gymnasium
+    /// writes float32's largest value for "unbounded": a scale of 3e-39 would erase the
+    /// component). `None` when no component is mapped.
     pub fn from_bounds(n_inputs: usize, bounds: &[(f32, f32)]) -> Option<Self> {
         let mut center = vec![0.0; n_inputs];
         let mut scale = vec![1.0; n_inputs];
         let mut any = false;
         for (i, &(low, high)) in bounds.iter().take(n_inputs).enumerate() {
-            if low.is_finite() && high.is_finite() && high > low {
-                // In float64, so the midpoint and half-width are the correctly rounded ones.
-                let (low, high) = (f64::from(low), f64::from(high));
-                center[i] = ((low + high) / 2.0) as f32;
-                scale[i] = (2.0 / (high - low)) as f32;
+            if !(low.is_finite() && high.is_finite() && high > low) {
+                continue;
+            }
+            // In float64, so the midpoint and half-width are the correctly rounded ones.
+            let (low, high) = (f64::from(low), f64::from(high));
+            let (c, s) = (((low + high) / 2.0) as f32, (2.0 / (high - low)) as f32);
+            if c.is_finite() && s.is_normal() {
+                center[i] = c;
+                scale[i] = s;
                 any = true;
             }
         }
@@ -386,8 +392,9 @@ impl Network {
         }
     }
 
-    /// A stable 64-bit hash of the layout (inputs, widths, head kinds; not the initialisers), so
-    /// that two processes can check they agree on what a params vector means.
+    /// A stable 64-bit hash of the layout (inputs, widths, head kinds, the input map's values; not
+    /// the initialisers), so that two processes can check they agree on what a params vector
+    /// means.
     pub fn layout_hash(&self) -> u64 {
         let mut words: Vec<u64> = vec![self.spec.n_inputs as u64, self.trunk.len() as u64];
         words.extend(self.spec.trunk.iter().map(|&w| w as u64));
@@ -400,6 +407,17 @@ impl Network {
             };
             words.extend([tag, n as u64, head.hidden.len() as u64]);
             words.extend(head.hidden.iter().map(|&w| w as u64));
+        }
+        // A map's values, when there is one (so a network without one hashes as it always did):
+        // params trained behind one map mean something else behind another.
+        if let Some(norm) = &self.spec.input_norm {
+            words.push(5);
+            words.extend(
+                norm.center
+                    .iter()
+                    .chain(&norm.scale)
+                    .map(|v| u64::from(v.to_bits())),
+            );
         }
         fnv1a(&words)
     }
@@ -806,6 +824,12 @@ mod tests {
         assert_eq!(InputNorm::from_bounds(2, &[]), None);
         let unbounded = [(f32::NEG_INFINITY, f32::INFINITY); 2];
         assert_eq!(InputNorm::from_bounds(2, &unbounded), None);
+        // Gymnasium's "unbounded" (float32's largest value) and a range too narrow for a finite
+        // scale are left as they are.
+        let degenerate = [(-f32::MAX, f32::MAX), (1.0, 1.0 + f32::EPSILON / 1e30)];
+        assert_eq!(InputNorm::from_bounds(2, &degenerate), None);
+        let tiny = [(0.0, 1e-39)];
+        assert_eq!(InputNorm::from_bounds(1, &tiny), None);
     }
 
     #[test]
@@ -864,7 +888,9 @@ mod tests {
             }
             let (folded_net, folded) = mapped.fold_input_norm(&params);
             assert_eq!(folded_net.spec().input_norm, None);
-            assert_eq!(folded_net.layout_hash(), mapped.layout_hash());
+            // The map is part of what the params mean: the hashes tell the two apart.
+            assert_ne!(folded_net.layout_hash(), mapped.layout_hash());
+            assert_eq!(folded_net.layout_hash(), net.layout_hash());
             let mut ws_c = folded_net.workspace(batch);
             folded_net.forward(&folded, &input, batch, &mut ws_c);
             for h in 0..2 {

@@ -499,6 +499,58 @@ fn tuned(algo: Algo, hidden: usize) -> Config {
 mod tests {
     use super::*;
 
+    /// A one-component env that declares no observation bounds.
+    #[derive(Debug, Clone, Copy)]
+    struct Unbounded;
+
+    impl envs::Dynamics for Unbounded {
+        const ID: &'static str = "Unbounded-v0";
+        const N_ACTIONS: usize = 2;
+        const OBS_DIM: usize = 1;
+        const MAX_EPISODE_STEPS: u32 = 10;
+        const REWARD_THRESHOLD: f64 = 5.0;
+        type State = [f64; 1];
+        type Obs = [f32; 1];
+
+        fn state_from(values: &[f64]) -> Option<[f64; 1]> {
+            values.try_into().ok()
+        }
+        fn reset_state(_: &mut envs::seeding::Pcg64) -> [f64; 1] {
+            [0.0]
+        }
+        fn step(s: &[f64; 1], action: u8) -> [f64; 1] {
+            [s[0] + f64::from(action)]
+        }
+        fn terminated(_: &[f64; 1]) -> bool {
+            false
+        }
+        fn reward(_: bool) -> f32 {
+            1.0
+        }
+        fn observe(s: &[f64; 1]) -> [f32; 1] {
+            [s[0] as f32]
+        }
+    }
+
+    #[test]
+    fn an_observation_map_of_bounds_needs_an_env_that_bounds_a_component() {
+        let kind = envs::register::<Unbounded>("test-unbounded").expect("registered");
+        let mut config = preset_for(kind, Algo::A2c, Preset::Tuned, 8);
+        config.validate().expect("valid without a map");
+        config.network.obs_norm = ObsNorm::Bounds;
+        let err = config.validate().expect_err("no bounds to map").to_string();
+        assert!(
+            err.contains("network.obs_norm") && err.contains("Unbounded-v0 bounds none"),
+            "{err}"
+        );
+        let mut mountain_car = preset_for(EnvKind::MountainCar, Algo::A2c, Preset::Tuned, 8);
+        mountain_car.network.obs_norm = ObsNorm::Bounds;
+        mountain_car
+            .validate()
+            .expect("MountainCar bounds both components");
+        assert!(mountain_car.net_spec().input_norm.is_some());
+    }
+
     #[test]
     fn every_preset_validates_at_every_hidden_size() {
         for algo in Algo::ALL {

@@ -263,6 +263,24 @@ mod tests {
     }
 
     #[test]
+    fn a_snapshot_written_by_a_format_2_build_still_reads() {
+        // Written by d5ad0dc (format 2): `fulcrum train --algo a2c --episodes 3 --backend local`.
+        let bytes = include_bytes!("../testdata/snapshot_format2_a2c.bin");
+        assert_eq!(bytes[8..12], 2u32.to_le_bytes(), "a format-2 file");
+        let snap = decode(bytes).expect("format 2 is read");
+        assert_eq!(snap.algo, Algo::A2c);
+        let config = rl::presets::preset(Algo::A2c, Preset::Fast, 32);
+        assert_eq!(snap.net_spec, config.net_spec());
+        let net = Network::new(config.net_spec()).expect("net");
+        assert_eq!(
+            snap.layout_hash,
+            net.layout_hash(),
+            "a map-less layout hashes as before"
+        );
+        assert_eq!(snap.params.len(), net.n_params());
+    }
+
+    #[test]
     fn a_version_2_snapshot_reads_as_a_network_without_an_input_map() {
         let snap = sample();
         let s = snap.net_spec.clone();
