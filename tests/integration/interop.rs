@@ -191,16 +191,6 @@ fn an_exported_policy_acts_in_onnxruntime_as_it_does_in_fulcrum() {
                 config.to_str().expect("utf-8"),
             ],
         );
-        assert_eq!(
-            roles::snapshot::Policy::load(&dir, false)
-                .expect("the best params")
-                .snapshot
-                .net_spec
-                .input_norm
-                .is_some(),
-            obs_norm,
-            "{algo}"
-        );
         let model = root.path().join(format!("{algo}.onnx"));
         let weights = root.path().join(format!("{algo}.safetensors"));
         let d = dir.to_str().expect("utf-8");
@@ -243,6 +233,11 @@ fn an_exported_policy_acts_in_onnxruntime_as_it_does_in_fulcrum() {
         );
         // fulcrum's own forward pass of the same params, on every observation.
         let policy = roles::snapshot::Policy::load(&dir, false).expect("the best params");
+        assert_eq!(
+            policy.snapshot.net_spec.input_norm.is_some(),
+            obs_norm,
+            "{algo}"
+        );
         let net = nn::Network::new(policy.snapshot.net_spec.clone()).expect("net");
         let mut ws = net.workspace(1);
         let mut outputs = Vec::new();

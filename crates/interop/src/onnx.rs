@@ -101,8 +101,8 @@ fn value_info(name: &str, elem_type: u64, dims: &[Result<i64, &str>]) -> Message
 }
 
 /// The ONNX model of `net` with `params`; `doc` becomes the model's doc string (what trained it).
-/// A network's input map is folded into its first layer ([`Network::fold_input_norm`]): the
-/// model takes the env's observation as it is.
+/// A network's input map is folded into the layers that read the input
+/// ([`Network::fold_input_norm`]): the model takes the env's observation as it is.
 pub fn model(net: &Network, params: &[f32], doc: &str) -> Result<Vec<u8>, ExportError> {
     if params.len() != net.n_params() {
         return Err(ExportError::ParamsLength {

@@ -5,8 +5,8 @@
 //! (`[n_out, n_in]`, row-major, so `nn`'s column-major weights are written transposed) and
 //! `trunk.K.bias`, then `head.H.K.weight` / `head.H.K.bias` for head `H`'s layers, every head
 //! included (a critic's value head too); a network's input map is folded into the layers that
-//! read the input, so the tensors take the env's observation as it is. `__metadata__` holds what the caller passes (the
-//! algorithm, each head's kind, the params version).
+//! read the input, so the tensors take the env's observation as it is. `__metadata__` holds
+//! what the caller passes (the algorithm, each head's kind, the params version).
 
 use nn::{LinearLayout, Network};
 

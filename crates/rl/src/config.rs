@@ -234,7 +234,7 @@ pub enum ObsNorm {
     /// and velocity, Acrobot's cosines, sines and velocities, CartPole's position and angle)
     /// mapped onto [−1, 1] by a fixed affine map; unbounded components as they are. Fixed, so
     /// every actor and learner applies the same map with nothing to synchronise, and an export
-    /// folds it into the first layer.
+    /// folds it into the layers that read the input.
     Bounds,
 }
 
@@ -561,9 +561,7 @@ impl Config {
                 ));
             }
         }
-        if self.network.obs_norm == ObsNorm::Bounds
-            && InputNorm::from_bounds(self.env.obs_dim(), self.env.obs_bounds()).is_none()
-        {
+        if self.network.obs_norm == ObsNorm::Bounds && self.net_spec().input_norm.is_none() {
             return Err(err(
                 "network.obs_norm",
                 format!(

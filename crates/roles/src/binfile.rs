@@ -53,6 +53,15 @@ pub fn frame(magic: &[u8; 8], version: u32, body: &[u8]) -> Vec<u8> {
     bytes
 }
 
+/// The format version in the header of a file with `magic` (`None`: not such a file, or too
+/// short to say), for a reader of more than one version.
+pub fn format_version(bytes: &[u8], magic: &[u8; 8]) -> Option<u32> {
+    let version = bytes.strip_prefix(magic)?.get(..4)?;
+    Some(u32::from_le_bytes([
+        version[0], version[1], version[2], version[3],
+    ]))
+}
+
 /// Decodes a file written by [`encode`] with the same `magic` and `version`; `what` names the
 /// kind of file in errors ("snapshot", "checkpoint").
 pub fn decode<T: DeserializeOwned>(
@@ -75,7 +84,8 @@ pub fn decode<T: DeserializeOwned>(
         b.copy_from_slice(&bytes[at..at + 8]);
         b
     };
-    let found = u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]);
+    // The magic and a whole header are there (checked above), so the version is.
+    let found = format_version(bytes, magic).unwrap_or_default();
     if found != version {
         bail!("{what} format version {found}, this build reads version {version}");
     }

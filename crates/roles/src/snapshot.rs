@@ -190,8 +190,7 @@ impl From<SnapshotV2> for Snapshot {
 
 /// Decodes and checks a snapshot's bytes (this build's format, or version 2).
 pub fn decode(bytes: &[u8]) -> anyhow::Result<Snapshot> {
-    let version_2 = bytes.len() >= 12 && bytes[8..12] == 2u32.to_le_bytes();
-    let snapshot: Snapshot = if bytes.starts_with(MAGIC) && version_2 {
+    let snapshot: Snapshot = if binfile::format_version(bytes, MAGIC) == Some(2) {
         binfile::decode::<SnapshotV2>(bytes, MAGIC, 2, "snapshot")?.into()
     } else {
         binfile::decode(bytes, MAGIC, FORMAT_VERSION, "snapshot")?
@@ -266,7 +265,11 @@ mod tests {
     fn a_snapshot_written_by_a_format_2_build_still_reads() {
         // Written by d5ad0dc (format 2): `fulcrum train --algo a2c --episodes 3 --backend local`.
         let bytes = include_bytes!("../testdata/snapshot_format2_a2c.bin");
-        assert_eq!(bytes[8..12], 2u32.to_le_bytes(), "a format-2 file");
+        assert_eq!(
+            binfile::format_version(bytes, MAGIC),
+            Some(2),
+            "a format-2 file"
+        );
         let snap = decode(bytes).expect("format 2 is read");
         assert_eq!(snap.algo, Algo::A2c);
         let config = rl::presets::preset(Algo::A2c, Preset::Fast, 32);
