@@ -20,7 +20,7 @@
 
 use std::collections::VecDeque;
 
-use crate::config::Config;
+use crate::config::{Algo, Config, Family};
 use crate::replay::RateLimiter;
 use crate::transition::Rollout;
 
@@ -73,6 +73,29 @@ pub fn rollouts_lost_with_a_server(n_actors: usize, slack_rollouts: u64) -> u64 
 /// transitions, the `n_step - 1` an env held back and lets go when its episode ends.
 pub fn value_rollout_records(config: &Config) -> usize {
     (config.dqn.rollout_len + config.dqn.n_step - 1) * config.envs_per_actor
+}
+
+/// The longest message a barrier actor sends, in records: REINFORCE's episodes of a round (the
+/// episodes it needs, and one more per env that was under way), else a rollout of every env
+/// (whole episodes when `pg.rollout_len` is 0).
+pub fn max_synchronous_records(config: &Config) -> usize {
+    let longest = config.env.max_episode_steps() as usize;
+    match config.algo {
+        Algo::Reinforce => (config.pg.episodes_per_update + config.envs_per_actor) * longest,
+        _ if config.pg.rollout_len == 0 => longest * config.envs_per_actor,
+        _ => config.pg.rollout_len * config.envs_per_actor,
+    }
+}
+
+/// The most records a rollout of the run's actors holds, by family (A3C's actors send
+/// gradients, no rollouts: 1).
+pub fn max_rollout_records(config: &Config) -> usize {
+    match config.algo.family() {
+        Family::Replay => value_rollout_records(config),
+        Family::Barrier => max_synchronous_records(config),
+        Family::Gradients => 1,
+        Family::Trajectories => config.pg.rollout_len * config.envs_per_actor,
+    }
 }
 
 /// Which rollouts of one replay server the learner has consumed.

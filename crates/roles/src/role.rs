@@ -79,12 +79,7 @@ impl RunContext {
 
     /// The most records a rollout of this run's actors holds (A3C's actors send none).
     pub fn rollout_records(&self) -> usize {
-        match self.config.algo.family() {
-            rl::Family::Replay => rl::pacing::value_rollout_records(&self.config),
-            rl::Family::Barrier => crate::actor::max_synchronous_records(&self.config),
-            rl::Family::Gradients => 1,
-            rl::Family::Trajectories => self.config.pg.rollout_len * self.config.envs_per_actor,
-        }
+        rl::pacing::max_rollout_records(&self.config)
     }
 
     /// The inbox an actor's rollouts wake: the replay server's for the DQN family, else the

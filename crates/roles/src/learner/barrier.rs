@@ -1,7 +1,7 @@
-//! The barrier loop of A2C, REINFORCE and PPO: one message per actor at the current params
+//! The barrier learner of A2C, REINFORCE and PPO: one message per actor at the current params
 //! version, one update (PPO: one round of passes) on their union in actor order, then the next
-//! version. The round's episodes are
-//! logged in actor order after the update, exactly as `rl::local` logs them.
+//! version. The round's episodes are logged in actor order after the update, exactly as
+//! `rl::local` logs them.
 //!
 //! An actor whose process has been gone for [`ABSENT_GRACE`] is left out of the rounds until it
 //! sends again (its replacement is taken back at the next round).
@@ -15,52 +15,105 @@ use rl::record::{LearnerRecord, PG_LOG_EVERY};
 use rl::seeds::{self, Stream};
 use rl::{Algo, Rollout};
 
-use super::Trained;
-use super::checkpointing::{LearnerState, restored_adam};
-use super::hub::Hub;
-use crate::role::POLL;
+use super::checkpointing::LearnerState;
+use super::driver::{EpisodeRelease, FamilyLearner, Taken, Turn};
+use super::pg_state::PgState;
+use super::shell::Shell;
+use crate::role::{POLL, RunContext, RunId};
 use crate::wire;
 
-pub(super) fn train(hub: &mut Hub) -> anyhow::Result<Trained> {
-    let ctx = hub.ctx;
-    let config = &ctx.config;
-    let n_actors = config.actors;
-    let mut rollouts_in = RolloutReceiver::new(
-        &hub.node,
-        &ctx.run,
-        ctx.rollout_limits(ctx.rollout_records()),
-    )?;
-    let mut params = rl::init::initial_params(config);
-    let mut adam = rl::init::make_adam(config);
-    let mut pw = PgWorkspace::new(config);
-    let mut grads = vec![0.0f32; params.len()];
-    let mut rng = seeds::rng(config.seed, Stream::Learner, 0);
-    if let Some(cp) = hub.resumed.take() {
-        params.copy_from_slice(&cp.params);
-        adam = restored_adam(config, &cp);
-        if let Some(saved) = cp.rng {
-            rng = saved;
+/// The barrier's learner: its rollouts channel, the round being gathered, and the update.
+pub(super) struct BarrierLearner<'a> {
+    ctx: &'a RunContext,
+    state: PgState,
+    pw: PgWorkspace,
+    grads: Vec<f32>,
+    /// The learner's own stream (REINFORCE's and PPO's shuffles).
+    rng: rand_pcg::Pcg64Mcg,
+    rollouts_in: RolloutReceiver,
+    /// This round's message of each actor, and its number.
+    round: Vec<Option<Rollout>>,
+    seqs: Vec<u64>,
+    /// Rollouts of another version, or second copies, dropped since the last round.
+    stale: u64,
+    barrier: Barrier,
+}
+
+impl<'a> BarrierLearner<'a> {
+    /// Opens the rollouts channel and the learner, resumed from the shell's checkpoint if it has
+    /// one.
+    pub fn open(shell: &mut Shell<'a, '_>) -> anyhow::Result<Self> {
+        let ctx = shell.ctx();
+        let config = &ctx.config;
+        let n_actors = config.actors;
+        let rollouts_in = RolloutReceiver::new(
+            shell.node(),
+            &ctx.run,
+            ctx.rollout_limits(ctx.rollout_records()),
+        )?;
+        let (state, saved_rng) = PgState::open(shell);
+        Ok(Self {
+            ctx,
+            grads: vec![0.0f32; state.params.len()],
+            state,
+            pw: PgWorkspace::new(config),
+            rng: saved_rng.unwrap_or_else(|| seeds::rng(config.seed, Stream::Learner, 0)),
+            rollouts_in,
+            round: vec![None; n_actors],
+            seqs: vec![0; n_actors],
+            stale: 0,
+            barrier: Barrier::new(n_actors),
+        })
+    }
+
+    /// The update on the round's rollouts, in actor order.
+    fn update(&mut self, rollouts: &[Rollout]) -> pg::PgStats {
+        let config = &self.ctx.config;
+        let state = &mut self.state;
+        if config.algo == Algo::Reinforce {
+            let episodes: Vec<Episode> = rollouts.iter().flat_map(split_episodes).collect();
+            pg::reinforce_update(
+                config,
+                &mut self.pw,
+                &mut state.params,
+                &mut state.adam,
+                &episodes,
+                &mut self.rng,
+                &mut self.grads,
+            )
+        } else {
+            let refs: Vec<&Rollout> = rollouts.iter().collect();
+            pg::rollout_update(
+                config,
+                &mut self.pw,
+                (&mut state.params, &mut state.adam),
+                &refs,
+                &mut self.rng,
+                &mut self.grads,
+            )
         }
     }
-    let base_steps = hub.base.learner_steps;
-    let mut version = base_steps;
-    let mut env_steps = hub.base.env_steps;
-    let mut round: Vec<Option<Rollout>> = vec![None; n_actors];
-    let mut seqs = vec![0u64; n_actors];
-    let mut stale = 0u64;
-    let mut barrier = Barrier::new(n_actors);
-    hub.offer_checkpoint(&state(&params, &adam, &rng, (version, env_steps, 0)));
-    hub.publish(&params, version, 0, env_steps)?;
-    loop {
-        // Rollouts first: an actor sends a rollout's episodes before the rollout, so once a
-        // rollout is here its episodes are too.
-        let obs_dim = ctx.config.env.obs_dim();
-        let taken = rollouts_in.drain(|h, records, layout| {
+}
+
+impl FamilyLearner for BarrierLearner<'_> {
+    const RELEASE: EpisodeRelease = EpisodeRelease::WithTheirMessage;
+
+    fn turn(&mut self, turn: &mut Turn) -> anyhow::Result<()> {
+        let obs_dim = self.ctx.config.env.obs_dim();
+        let version = self.state.version;
+        let Self {
+            round,
+            seqs,
+            stale,
+            barrier,
+            ..
+        } = self;
+        let drained = self.rollouts_in.drain(|h, records, layout| {
             let actor = h.actor_idx as usize;
             // A message proves its actor alive: the barrier waits for it again.
             barrier.absent_since[actor] = None;
             if h.params_version != version || round[actor].is_some() {
-                stale += 1;
+                *stale += 1;
                 return;
             }
             seqs[actor] = h.seq;
@@ -78,95 +131,72 @@ pub(super) fn train(hub: &mut Hub) -> anyhow::Result<Trained> {
                     .collect(),
             });
         })?;
-        if taken > 0 {
-            hub.heard_from_actors();
+        turn.heard = drained > 0;
+        if !self.barrier.complete(&self.round) {
+            turn.wait = true;
+            return Ok(());
         }
-        hub.receive_episodes()?;
-        if barrier.complete(&round) {
-            let rollouts: Vec<Rollout> = round.iter_mut().filter_map(Option::take).collect();
-            env_steps += rollouts
-                .iter()
-                .map(|r| r.transitions.len() as u64)
-                .sum::<u64>();
-            let stats = if config.algo == Algo::Reinforce {
-                let episodes: Vec<Episode> = rollouts.iter().flat_map(split_episodes).collect();
-                pg::reinforce_update(
-                    config,
-                    &mut pw,
-                    &mut params,
-                    &mut adam,
-                    &episodes,
-                    &mut rng,
-                    &mut grads,
-                )
-            } else {
-                let refs: Vec<&Rollout> = rollouts.iter().collect();
-                pg::rollout_update(
-                    config,
-                    &mut pw,
-                    (&mut params, &mut adam),
-                    &refs,
-                    &mut rng,
-                    &mut grads,
-                )
-            };
-            version += 1;
-            hub.publish(&params, version, version - base_steps, env_steps)?;
-            let rejected = rollouts_in.rejected().total();
-            hub.checkpoint_if_due(version, || {
-                state(&params, &adam, &rng, (version, env_steps, rejected))
+        let rollouts: Vec<Rollout> = self.round.iter_mut().filter_map(Option::take).collect();
+        self.state.env_steps += rollouts
+            .iter()
+            .map(|r| r.transitions.len() as u64)
+            .sum::<u64>();
+        let stats = self.update(&rollouts);
+        let state = &mut self.state;
+        state.version += 1;
+        turn.publish = Some(state.version - state.base_steps);
+        if state.version.is_multiple_of(PG_LOG_EVERY) {
+            turn.records.push(LearnerRecord {
+                learner_steps: state.version,
+                env_steps: state.env_steps,
+                loss: stats.policy_loss,
+                value_loss: stats.value_loss,
+                entropy: stats.entropy,
+                ..LearnerRecord::default()
             });
-            if version.is_multiple_of(PG_LOG_EVERY) {
-                let rejected = hub.rejected() + rollouts_in.rejected().total();
-                hub.learner_record(
-                    &LearnerRecord {
-                        learner_steps: version,
-                        env_steps,
-                        episodes: hub.log.episodes(),
-                        loss: stats.policy_loss,
-                        value_loss: stats.value_loss,
-                        entropy: stats.entropy,
-                        ..LearnerRecord::default()
-                    },
-                    rejected,
-                );
-            }
-            for r in &rollouts {
-                hub.log_actor_upto(r.actor_idx, seqs[r.actor_idx], env_steps);
-            }
-            barrier.next_round();
-            if stale > 0 {
-                tracing::warn!(
-                    stale,
-                    "dropped rollouts of another params version, or second copies of this round's (an actor sends again when its next params are late)"
-                );
-                stale = 0;
-            }
-            if hub.done()? {
-                break;
-            }
-            continue;
         }
-        if hub.done()? {
-            break;
+        turn.taken.extend(rollouts.iter().map(|r| Taken {
+            actor: r.actor_idx,
+            seq: self.seqs[r.actor_idx],
+            env_steps: state.env_steps,
+        }));
+        self.barrier.next_round();
+        if self.stale > 0 {
+            tracing::warn!(
+                stale = self.stale,
+                "dropped rollouts of another params version, or second copies of this round's (an actor sends again when its next params are late)"
+            );
+            self.stale = 0;
         }
-        if !hub.wait()? {
-            barrier.look_for_dead(hub, &round)?;
-        }
+        Ok(())
     }
-    let rejected = rollouts_in.rejected().total();
-    let end = state(&params, &adam, &rng, (version, env_steps, rejected));
-    Ok(Trained::at(hub, &end))
-}
 
-/// The barrier learner's state at (learner steps, env steps, messages rejected).
-fn state<'s>(
-    params: &'s [f32],
-    adam: &'s nn::Adam,
-    rng: &'s rand_pcg::Pcg64Mcg,
-    counts: (u64, u64, u64),
-) -> LearnerState<'s> {
-    LearnerState::policy_gradient(params, adam, Some(rng), counts)
+    fn after_wait(&mut self, woken: bool) -> anyhow::Result<()> {
+        if !woken {
+            self.barrier.look_for_dead(&self.ctx.run, &self.round)?;
+        }
+        Ok(())
+    }
+
+    fn params(&self) -> &[f32] {
+        &self.state.params
+    }
+
+    fn version(&self) -> u64 {
+        self.state.version
+    }
+
+    fn env_steps(&self) -> u64 {
+        self.state.env_steps
+    }
+
+    fn rejected(&self) -> u64 {
+        self.rollouts_in.rejected().total()
+    }
+
+    fn state(&self) -> LearnerState<'_> {
+        self.state.checkpoint(Some(&self.rng), self.rejected())
+    }
 }
 
 /// How long the barrier waits for a dead actor (to be restarted) before it goes on without it.
@@ -205,11 +235,11 @@ impl Barrier {
     }
 
     /// After a quiet wait: which missing actors have no live process.
-    fn look_for_dead(&mut self, hub: &Hub, round: &[Option<Rollout>]) -> anyhow::Result<()> {
+    fn look_for_dead(&mut self, run: &RunId, round: &[Option<Rollout>]) -> anyhow::Result<()> {
         if self.round_start.elapsed() < POLL * 5 {
             return Ok(());
         }
-        let nodes = ipc::cleanup::nodes(&hub.ctx.run)?;
+        let nodes = ipc::cleanup::nodes(run)?;
         for (a, r) in round.iter().enumerate() {
             let live = nodes
                 .iter()

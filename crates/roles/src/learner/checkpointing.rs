@@ -9,7 +9,6 @@ use std::path::Path;
 
 use anyhow::bail;
 
-use super::hub::Hub;
 use crate::checkpoint::{self, Checkpoint};
 use crate::role::{RoleOptions, RunContext};
 use crate::run_log::{LogOptions, Placement, Progress, RunLog};
@@ -48,29 +47,6 @@ pub(super) struct LearnerState<'s> {
     pub rejected: u64,
 }
 
-impl<'s> LearnerState<'s> {
-    /// A policy-gradient learner's state (no target network, no ε) at (learner steps, env steps,
-    /// messages rejected); `rng` is the learner's own stream, where it has one (REINFORCE's
-    /// shuffles).
-    pub fn policy_gradient(
-        params: &'s [f32],
-        adam: &'s nn::Adam,
-        rng: Option<&'s rand_pcg::Pcg64Mcg>,
-        (learner_steps, env_steps, rejected): (u64, u64, u64),
-    ) -> Self {
-        Self {
-            learner_steps,
-            env_steps,
-            params,
-            target: None,
-            adam,
-            rng,
-            epsilon: None,
-            rejected,
-        }
-    }
-}
-
 /// The checkpoint writer and its schedule.
 pub(super) struct Checkpointing {
     writer: Option<checkpoint::Writer>,
@@ -90,62 +66,25 @@ impl Checkpointing {
         })
     }
 
-    /// Writes `last` and stops the writer; returns the checkpoints written in all.
-    pub fn finish(&mut self, last: Checkpoint) -> anyhow::Result<Option<u64>> {
-        self.writer.take().map(|w| w.finish(last)).transpose()
-    }
-}
-
-impl Hub<'_, '_> {
-    /// The run's checkpoint of `state` now.
-    pub fn checkpoint_of(&self, state: &LearnerState) -> Checkpoint {
-        let ctx = self.ctx;
-        Checkpoint {
-            algo: ctx.config.algo,
-            config_hash: ctx.expect.config_hash,
-            layout_hash: ctx.expect.layout_hash,
-            learner_steps: state.learner_steps,
-            env_steps: state.env_steps,
-            episodes: self.log.episodes(),
-            wall_s: self.log.wall_s(),
-            resumes: self.base.generation,
-            rejected_messages: self.rejected() + state.rejected,
-            actor_restarts: self.actor_restarts(),
-            replay_server_restarts: self.replay_server_restarts,
-            messages_lost: self.messages_lost(),
-            policy_lag: self.log.policy_lag_totals(),
-            epsilon: state.epsilon,
-            params: state.params.to_vec(),
-            target: state.target.map(<[f32]>::to_vec),
-            adam_first_moment: state.adam.first_moment.clone(),
-            adam_second_moment: state.adam.second_moment.clone(),
-            adam_t: state.adam.t,
-            rng: state.rng.cloned(),
-            ends_early: self.opts.ends_early,
-        }
+    /// True when `--checkpoint-every` learner steps have passed since the last checkpoint, at
+    /// `learner_steps` now.
+    pub fn due(&self, learner_steps: u64) -> bool {
+        learner_steps >= self.at + self.every
     }
 
-    /// Hands a checkpoint of `state()` to the writer when `--checkpoint-every` learner steps
-    /// have passed since the last one (at `learner_steps` now; the state is only gathered then).
-    pub fn checkpoint_if_due<'s>(
-        &mut self,
-        learner_steps: u64,
-        state: impl FnOnce() -> LearnerState<'s>,
-    ) {
-        if learner_steps >= self.checkpoints.at + self.checkpoints.every {
-            self.offer_checkpoint(&state());
-        }
-    }
-
-    /// Hands a checkpoint of `state` to the writer (which writes it while the learner goes on).
-    pub fn offer_checkpoint(&mut self, state: &LearnerState) {
-        self.checkpoints.at = state.learner_steps;
-        let cp = self.checkpoint_of(state);
-        if let Some(writer) = &self.checkpoints.writer
+    /// Hands `cp` to the writer (which writes it while the learner goes on).
+    pub fn offer(&mut self, cp: Checkpoint) {
+        self.at = cp.learner_steps;
+        if let Some(writer) = &self.writer
             && let Err(e) = writer.offer(cp)
         {
             tracing::warn!("checkpoint not written: {e:#}");
         }
+    }
+
+    /// Writes `last` and stops the writer; returns the checkpoints written in all.
+    pub fn finish(&mut self, last: Checkpoint) -> anyhow::Result<Option<u64>> {
+        self.writer.take().map(|w| w.finish(last)).transpose()
     }
 }
 

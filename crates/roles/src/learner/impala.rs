@@ -1,61 +1,94 @@
-//! IMPALA's learner loop: takes trajectories from any actors as they arrive, one V-trace step on
-//! every `impala.batch_trajectories` of them in the order taken, params published whenever it took
-//! some; a trajectory's episodes are logged once it is taken, as `rl::local` logs them. Actors
-//! never wait for an update: their ack counts the trajectories taken (a copy of one taken is
-//! dropped; one that never came counts as taken).
+//! IMPALA's learner: takes trajectories from any actors as they arrive, one V-trace step on every
+//! `impala.batch_trajectories` of them in the order taken, params published after every turn that
+//! took some; a trajectory's episodes are logged once it is taken, as `rl::local` logs them.
+//! Actors never wait for an update: their ack counts the trajectories taken (a copy of one taken
+//! is dropped; one that never came counts as taken).
 
 use ipc::rollouts::{Layout, RolloutReceiver};
 use rl::Rollout;
+use rl::config::ImpalaConfig;
 use rl::pacing::{Arrival, Arrivals, PolicyLag};
 use rl::pg::{self, PgWorkspace};
 use rl::record::{LearnerRecord, PG_LOG_EVERY};
 
-use super::Trained;
-use super::checkpointing::{LearnerState, restored_adam};
-use super::hub::Hub;
+use super::checkpointing::LearnerState;
+use super::driver::{EpisodeRelease, FamilyLearner, Taken, Turn};
+use super::pg_state::PgState;
+use super::shell::Shell;
 use crate::wire;
 
-pub(super) fn train(hub: &mut Hub) -> anyhow::Result<Trained> {
-    let ctx = hub.ctx;
-    let config = &ctx.config;
-    let impala = config
-        .impala
-        .expect("a validated IMPALA config has its [impala] settings");
-    let mut trajectories_in = RolloutReceiver::new(
-        &hub.node,
-        &ctx.run,
-        ctx.rollout_limits(ctx.rollout_records()),
-    )?;
-    let mut params = rl::init::initial_params(config);
-    let mut adam = rl::init::make_adam(config);
-    let mut pw = PgWorkspace::new(config);
-    let mut grads = vec![0.0f32; params.len()];
-    if let Some(cp) = hub.resumed.take() {
-        params.copy_from_slice(&cp.params);
-        adam = restored_adam(config, &cp);
+/// IMPALA's learner, its trajectories channel and the batch it fills.
+pub(super) struct ImpalaLearner<'a> {
+    config: &'a rl::Config,
+    impala: ImpalaConfig,
+    state: PgState,
+    pw: PgWorkspace,
+    grads: Vec<f32>,
+    trajectories_in: RolloutReceiver,
+    seen: Arrivals,
+    /// The trajectories taken since the last V-trace step. Those of a batch not yet full are not
+    /// in a checkpoint: a resumed run's actors are new processes, whose trajectories fill the
+    /// batch again.
+    batch: Vec<Rollout>,
+    /// Trajectories that arrived in this turn, with their message numbers.
+    arrived: Vec<(Rollout, u64)>,
+    /// Trajectories this learner took (the actors' message numbers start at 0 with it).
+    taken_total: u64,
+    /// The largest policy lag since the last learner record.
+    lag_max: u64,
+    /// Valid rollouts that are no trajectory (whole episodes, stand-alone transitions): another
+    /// family's actor, or a broken one.
+    misshapen: u64,
+}
+
+impl<'a> ImpalaLearner<'a> {
+    /// Opens the trajectories channel and the learner, resumed from the shell's checkpoint if it
+    /// has one.
+    pub fn open(shell: &mut Shell<'a, '_>) -> anyhow::Result<Self> {
+        let ctx = shell.ctx();
+        let config = &ctx.config;
+        let impala = config
+            .impala
+            .expect("a validated IMPALA config has its [impala] settings");
+        let trajectories_in = RolloutReceiver::new(
+            shell.node(),
+            &ctx.run,
+            ctx.rollout_limits(ctx.rollout_records()),
+        )?;
+        let (state, _) = PgState::open(shell);
+        Ok(Self {
+            config,
+            impala,
+            grads: vec![0.0f32; state.params.len()],
+            state,
+            pw: PgWorkspace::new(config),
+            trajectories_in,
+            seen: Arrivals::new(config.actors),
+            batch: Vec::with_capacity(impala.batch_trajectories),
+            arrived: Vec::new(),
+            taken_total: 0,
+            lag_max: 0,
+            misshapen: 0,
+        })
     }
-    let base_steps = hub.base.learner_steps;
-    let mut version = base_steps;
-    let mut env_steps = hub.base.env_steps;
-    // Trajectories this learner took (the actors' message numbers start at 0 with it).
-    let mut taken_total = 0u64;
-    let mut batch: Vec<Rollout> = Vec::with_capacity(impala.batch_trajectories);
-    let mut seen = Arrivals::new(config.actors);
-    let obs_dim = config.env.obs_dim();
-    hub.offer_checkpoint(&state(&params, &adam, (version, env_steps, 0)));
-    hub.publish(&params, version, 0, env_steps)?;
-    let mut arrived: Vec<(Rollout, u64)> = Vec::new();
-    // The largest lag since the last learner record.
-    let mut lag_max = 0u64;
-    // Valid rollouts that are no trajectory (whole episodes, stand-alone transitions): another
-    // family's actor, or a broken one.
-    let mut misshapen = 0u64;
-    loop {
-        let drained = trajectories_in.drain(|h, records, layout| {
+}
+
+impl FamilyLearner for ImpalaLearner<'_> {
+    const RELEASE: EpisodeRelease = EpisodeRelease::WithTheirMessage;
+
+    fn turn(&mut self, turn: &mut Turn) -> anyhow::Result<()> {
+        let obs_dim = self.config.env.obs_dim();
+        let Self {
+            seen,
+            arrived,
+            misshapen,
+            ..
+        } = self;
+        let drained = self.trajectories_in.drain(|h, records, layout| {
             let actor = h.actor_idx as usize;
             if layout != Layout::TimeMajor {
-                misshapen += 1;
-                if misshapen == 1 {
+                *misshapen += 1;
+                if *misshapen == 1 {
                     tracing::warn!(
                         actor,
                         ?layout,
@@ -78,83 +111,74 @@ pub(super) fn train(hub: &mut Hub) -> anyhow::Result<Trained> {
             };
             arrived.push((trajectory, h.seq));
         })?;
-        if drained > 0 {
-            hub.heard_from_actors();
-        }
-        let mut records = Vec::new();
-        let mut taken_seqs = Vec::with_capacity(arrived.len());
-        for (trajectory, seq) in arrived.drain(..) {
-            env_steps += trajectory.transitions.len() as u64;
-            taken_seqs.push((trajectory.actor_idx, seq, env_steps));
-            batch.push(trajectory);
-            taken_total += 1;
-            if batch.len() < impala.batch_trajectories {
+        turn.heard = drained > 0;
+        turn.wait = drained == 0;
+        let state = &mut self.state;
+        for (trajectory, seq) in self.arrived.drain(..) {
+            state.env_steps += trajectory.transitions.len() as u64;
+            turn.taken.push(Taken {
+                actor: trajectory.actor_idx,
+                seq,
+                env_steps: state.env_steps,
+            });
+            self.batch.push(trajectory);
+            self.taken_total += 1;
+            if self.batch.len() < self.impala.batch_trajectories {
                 continue;
             }
-            let lag = PolicyLag::of(&batch, version);
-            lag_max = lag_max.max(lag.max);
-            let refs: Vec<&Rollout> = batch.iter().collect();
+            let lag = PolicyLag::of(&self.batch, state.version);
+            self.lag_max = self.lag_max.max(lag.max);
+            let refs: Vec<&Rollout> = self.batch.iter().collect();
             let stats = pg::impala_update(
-                config,
-                &impala,
-                &mut pw,
-                (&mut params, &mut adam),
+                self.config,
+                &self.impala,
+                &mut self.pw,
+                (&mut state.params, &mut state.adam),
                 &refs,
-                &mut grads,
+                &mut self.grads,
             );
-            batch.clear();
-            version += 1;
-            if version.is_multiple_of(PG_LOG_EVERY) {
-                records.push(LearnerRecord {
-                    learner_steps: version,
-                    env_steps,
+            self.batch.clear();
+            state.version += 1;
+            if state.version.is_multiple_of(PG_LOG_EVERY) {
+                turn.records.push(LearnerRecord {
+                    learner_steps: state.version,
+                    env_steps: state.env_steps,
                     loss: stats.policy_loss,
                     value_loss: stats.value_loss,
                     entropy: stats.entropy,
                     policy_lag: lag.mean,
-                    policy_lag_max: Some(std::mem::take(&mut lag_max) as f64),
+                    policy_lag_max: Some(std::mem::take(&mut self.lag_max) as f64),
                     ..LearnerRecord::default()
                 });
             }
         }
-        if !taken_seqs.is_empty() {
+        if !turn.taken.is_empty() {
             // Every trajectory taken, and every one lost on its way, is consumed: that is the
             // actors' ack.
-            hub.lost_on_the_way(seen.skipped());
-            let acked = taken_total + seen.skipped();
-            hub.publish(&params, version, acked, env_steps)?;
-            let rejected = trajectories_in.rejected().total() + misshapen;
-            hub.checkpoint_if_due(version, || {
-                state(&params, &adam, (version, env_steps, rejected))
-            });
+            let lost = self.seen.skipped();
+            turn.lost = Some(lost);
+            turn.publish = Some(self.taken_total + lost);
         }
-        for mut r in records {
-            r.episodes = hub.log.episodes();
-            let rejected = hub.rejected() + trajectories_in.rejected().total() + misshapen;
-            hub.learner_record(&r, rejected);
-        }
-        // A trajectory's episodes were sent before it: log them once it is taken, as rl::local.
-        hub.receive_episodes()?;
-        for (actor, seq, steps) in taken_seqs {
-            hub.log_actor_upto(actor, seq, steps);
-        }
-        if hub.done()? {
-            break;
-        }
-        if drained == 0 {
-            hub.wait()?;
-        }
+        Ok(())
     }
-    let rejected = trajectories_in.rejected().total() + misshapen;
-    Ok(Trained::at(
-        hub,
-        &state(&params, &adam, (version, env_steps, rejected)),
-    ))
-}
 
-/// The IMPALA learner's state at (learner steps, env steps, messages rejected). The trajectories
-/// of a batch not yet full are not in it: a resumed run's actors are new processes, whose
-/// trajectories fill the batch again.
-fn state<'s>(params: &'s [f32], adam: &'s nn::Adam, counts: (u64, u64, u64)) -> LearnerState<'s> {
-    LearnerState::policy_gradient(params, adam, None, counts)
+    fn params(&self) -> &[f32] {
+        &self.state.params
+    }
+
+    fn version(&self) -> u64 {
+        self.state.version
+    }
+
+    fn env_steps(&self) -> u64 {
+        self.state.env_steps
+    }
+
+    fn rejected(&self) -> u64 {
+        self.trajectories_in.rejected().total() + self.misshapen
+    }
+
+    fn state(&self) -> LearnerState<'_> {
+        self.state.checkpoint(None, self.rejected())
+    }
 }

@@ -2,17 +2,19 @@
 //! and writes the run's logs (`episodes.jsonl`, `learner.jsonl`, `summary.json`, `snapshot.bin`)
 //! in the same format as the local backend.
 //!
-//! This file is the map: open the hub (ports and logs, resuming a run that has a checkpoint),
-//! run the family's loop, tell every role to stop, write the final checkpoint and the summary.
-//! Each concern has a file of its own:
+//! This file is the map: open the shell (ports and logs, resuming a run that has a checkpoint),
+//! open the family's learner, drive it, tell every role to stop, write the final checkpoint and
+//! the summary. Each concern has a file of its own:
 //!
-//! - [`hub`]: the ports, publishing, waiting, the stop, the logs;
+//! - [`driver`]: the one loop, and the trait ([`driver::FamilyLearner`]) a family implements;
+//! - [`shell`]: the ports, publishing, waiting, the stop, the logs, checkpoints handed over;
 //! - [`ledger`]: the episodes the actors reported, released in order for logging;
-//! - [`checkpointing`]: checkpoints while the run goes on, and resuming from one;
+//! - [`checkpointing`]: the checkpoint schedule, and resuming from a checkpoint;
 //! - [`replay_feed`]: batches from the replay server (pipelining, liveness, server epochs);
-//! - [`value`], [`a3c`], [`barrier`]: one loop per family of ARCHITECTURE §3 — the DQN family's TD
-//!   steps on sampled batches, A3C's gradients applied as they arrive, and the A2C / REINFORCE
-//!   barrier.
+//! - [`value`], [`a3c`], [`barrier`], [`impala`]: one [`driver::FamilyLearner`] per family of
+//!   ARCHITECTURE §3 — the DQN family's TD steps on sampled batches, A3C's gradients applied as
+//!   they arrive, the A2C / REINFORCE / PPO barrier, and IMPALA's V-trace steps on trajectories
+//!   taken as they arrive.
 //!
 //! The run ends at the episode budget (or on a stop request): the learner tells every role to
 //! stop, then evaluates and writes the summary.
@@ -20,10 +22,12 @@
 mod a3c;
 mod barrier;
 mod checkpointing;
-mod hub;
+mod driver;
 mod impala;
 mod ledger;
+mod pg_state;
 mod replay_feed;
+mod shell;
 mod value;
 
 use anyhow::Context;
@@ -33,8 +37,9 @@ use crate::checkpoint::Checkpoint;
 use crate::role::{RoleOptions, RunContext};
 use runfiles::Summary;
 
-use crate::run_log::{Ending, Progress};
-use hub::Hub;
+use crate::run_log::Progress;
+use driver::drive;
+use shell::Shell;
 
 /// What a family's loop ends with.
 struct Trained {
@@ -48,14 +53,14 @@ struct Trained {
 }
 
 impl Trained {
-    /// What a loop that ends in `state` hands back.
-    fn at(hub: &Hub, state: &checkpointing::LearnerState) -> Self {
+    /// What a learner that ends in `state` hands back.
+    fn at(shell: &Shell, state: &checkpointing::LearnerState) -> Self {
         Self {
             params: state.params.to_vec(),
             env_steps: state.env_steps,
             learner_steps: state.learner_steps,
             rejected: state.rejected,
-            checkpoint: hub.checkpoint_of(state),
+            checkpoint: shell.checkpoint_of(state),
         }
     }
 }
@@ -81,7 +86,7 @@ fn learn(
     opts: &RoleOptions,
     progress: &mut dyn Progress,
 ) -> anyhow::Result<Summary> {
-    let mut hub = Hub::new(ctx, opts, progress).context("opening the learner's ports")?;
+    let mut shell = Shell::new(ctx, opts, progress).context("opening the learner's ports")?;
     tracing::info!(
         run = ctx.run.as_str(),
         algo = ctx.config.algo.name(),
@@ -89,46 +94,23 @@ fn learn(
         "learner started"
     );
     let trained = match ctx.config.algo.family() {
-        Family::Replay => value::train(&mut hub),
-        Family::Gradients => a3c::train(&mut hub),
-        Family::Barrier => barrier::train(&mut hub),
-        Family::Trajectories => impala::train(&mut hub),
+        Family::Replay => {
+            value::ValueLearner::open(&mut shell).and_then(|mut f| drive(&mut shell, &mut f))
+        }
+        Family::Gradients => {
+            a3c::A3cLearner::open(&mut shell).and_then(|mut f| drive(&mut shell, &mut f))
+        }
+        Family::Barrier => {
+            barrier::BarrierLearner::open(&mut shell).and_then(|mut f| drive(&mut shell, &mut f))
+        }
+        Family::Trajectories => {
+            impala::ImpalaLearner::open(&mut shell).and_then(|mut f| drive(&mut shell, &mut f))
+        }
     };
     // Every role stops, whatever happened here.
     let version = trained.as_ref().map_or(0, |t| t.learner_steps);
-    if let Err(e) = hub.stop_others(version) {
+    if let Err(e) = shell.stop_others(version) {
         tracing::warn!("could not tell the other roles to stop: {e:#}");
     }
-    let trained = trained?;
-    if let Some(written) = hub
-        .checkpoints
-        .finish(trained.checkpoint)
-        .context("writing the learner's checkpoint")?
-    {
-        tracing::info!(checkpoints = written, "final checkpoint written");
-    }
-    if let Some(e) = hub.write_error.take() {
-        return Err(e.context("writing the run's logs"));
-    }
-    let stopped_early = !hub.log.full();
-    let rejected = hub.rejected() + trained.rejected;
-    tracing::info!(
-        episodes = hub.log.episodes(),
-        learner_steps = trained.learner_steps,
-        rejected,
-        "learner finished training; evaluating"
-    );
-    let ending = Ending {
-        params: trained.params,
-        env_steps: trained.env_steps,
-        learner_steps: trained.learner_steps,
-        stopped_early,
-        backend: "distributed",
-        rejected_messages: rejected,
-        actor_restarts: hub.actor_restarts(),
-        replay_server_restarts: hub.replay_server_restarts,
-        messages_lost: hub.messages_lost(),
-        resumes: hub.base.generation,
-    };
-    hub.log.finish(&ctx.config, &ctx.run_dir, ending)
+    shell.finish(trained?)
 }

@@ -22,7 +22,6 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
 use ipc::cleanup;
-use ipc::control::{ControlKind, ControlRole};
 use ipc::names::Role;
 use ipc::replay::{
     MAX_BATCHES_PER_ANSWER, PriorityRecord, ReplayClient, SampleResponseHeader, SampleStatus,
@@ -31,9 +30,9 @@ use rl::pacing::{self, ReplayAcks, TargetCopies};
 use rl::replay::{RateLimiter, SampleKey, SampledBatch};
 use rl::schedule::per_beta;
 
-use super::hub::Hub;
+use super::shell::Shell;
 use crate::replay_server::{rate_limiter, replay_limits};
-use crate::role::POLL;
+use crate::role::RunContext;
 use crate::wire;
 
 /// Silence after a request before the learner looks whether the replay server is alive.
@@ -72,6 +71,18 @@ struct Liveness {
     server_pid: Option<i32>,
 }
 
+/// What the learner found when it looked for the replay server's answer.
+#[derive(Debug, Clone, Copy)]
+pub(super) enum Poll {
+    /// No answer yet: the learner waits for a wake-up, then looks after the server
+    /// ([`ReplayFeed::look_after_silence`]).
+    Nothing,
+    /// A replay server that replaced a dead one answered: the learner asks it again.
+    NewServer,
+    /// An answer.
+    Answer(Answer),
+}
+
 /// An answer of the replay server.
 #[derive(Debug, Clone, Copy)]
 pub(super) struct Answer {
@@ -80,6 +91,8 @@ pub(super) struct Answer {
     pub n_batches: usize,
     /// The newest params version the server's data was acted on.
     pub params_version: u64,
+    /// The server took rollouts since its last answer: the actors are sending.
+    pub actors_sent: bool,
 }
 
 impl Answer {
@@ -90,7 +103,10 @@ impl Answer {
 }
 
 /// The learner's side of the replay channels.
-pub(super) struct ReplayFeed {
+pub(super) struct ReplayFeed<'a> {
+    ctx: &'a RunContext,
+    /// How long the run may have no live replay server.
+    connect_timeout: Duration,
     client: ReplayClient,
     epoch: ServerEpoch,
     /// The counters of the last answer (the server's own, from zero).
@@ -114,27 +130,31 @@ pub(super) struct ReplayFeed {
     priorities: Vec<PriorityRecord>,
 }
 
-impl ReplayFeed {
+impl<'a> ReplayFeed<'a> {
     /// Opens the replay channels and waits until the run's replay server is ready.
-    pub fn open(hub: &mut Hub) -> anyhow::Result<Self> {
-        let ctx = hub.ctx;
+    pub fn open(shell: &mut Shell<'a, '_>) -> anyhow::Result<Self> {
+        let ctx = shell.ctx();
         let config = &ctx.config;
         let d = &config.dqn;
-        let lockstep = hub.opts.lockstep;
-        let mut client = ReplayClient::new(&hub.node, &ctx.run, replay_limits(ctx), config.actors)
-            .context("opening the replay channels")?;
-        wait_for_replay_server(hub)?;
-        client.continue_from(hub.base.learner_steps, hub.base.generation);
+        let lockstep = shell.opts().lockstep;
+        let base = shell.base();
+        let mut client =
+            ReplayClient::new(shell.node(), &ctx.run, replay_limits(ctx), config.actors)
+                .context("opening the replay channels")?;
+        shell.wait_for_replay_server()?;
+        client.continue_from(base.learner_steps, base.generation);
         let limiter = rate_limiter(config);
         let records_per_rollout = (d.rollout_len * config.envs_per_actor) as u64;
         Ok(Self {
+            ctx,
+            connect_timeout: shell.opts().connect_timeout,
             client,
             epoch: ServerEpoch {
                 server_id: None,
-                learner_steps: hub.base.learner_steps,
+                learner_steps: base.learner_steps,
                 acked: 0,
                 skipped: 0,
-                env_steps: hub.base.env_steps,
+                env_steps: base.env_steps,
             },
             seen: SampleResponseHeader::default(),
             acks: ReplayAcks::new(limiter, records_per_rollout),
@@ -176,14 +196,13 @@ impl ReplayFeed {
     }
 
     /// The server's next answer for a learner that has taken `learner_steps` steps, its batches
-    /// in `batches` (`MAX_BATCHES_PER_ANSWER` of them). `None` when there was none (after a wait
-    /// on the learner's inbox) or when a new server took over (the learner then asks again).
+    /// in `batches` (`MAX_BATCHES_PER_ANSWER` of them), if one came; a request goes out first
+    /// when none is pending.
     pub fn next_answer(
         &mut self,
-        hub: &mut Hub,
         learner_steps: u64,
         batches: &mut [SampledBatch],
-    ) -> anyhow::Result<Option<Answer>> {
+    ) -> anyhow::Result<Poll> {
         if !self.client.has_pending() {
             self.request(learner_steps, 0)?;
         }
@@ -199,20 +218,15 @@ impl ReplayFeed {
             answer = Some((*h, status));
         })?;
         let Some((h, status)) = answer else {
-            hub.wait()?;
-            self.look_after_silence(hub)?;
-            return Ok(None);
+            return Ok(Poll::Nothing);
         };
         if self.epoch.server_id.is_some_and(|id| id != h.server_id) {
-            self.new_server(hub, h.server_id, learner_steps);
-            return Ok(None);
+            self.new_server(h.server_id, learner_steps);
+            return Ok(Poll::NewServer);
         }
         self.epoch.server_id = Some(h.server_id);
-        if h.rollouts > 0 && (h.server_id, h.rollouts) != (self.seen.server_id, self.seen.rollouts)
-        {
-            // The server took rollouts since its last answer: the actors are sending.
-            hub.heard_from_actors();
-        }
+        let actors_sent = h.rollouts > 0
+            && (h.server_id, h.rollouts) != (self.seen.server_id, self.seen.rollouts);
         let n_batches = if status == SampleStatus::Batch {
             self.answers.0 += 1;
             if !self.lockstep {
@@ -228,14 +242,15 @@ impl ReplayFeed {
             h.episode_end_rollouts,
             self.epoch.learner_steps + self.limiter.allowed_learner_steps(h.inserted),
         );
-        Ok(Some(Answer {
+        Ok(Poll::Answer(Answer {
             n_batches,
             params_version: h.params_version,
+            actors_sent,
         }))
     }
 
     /// After a silence: is the server alive, and is the pending request lost?
-    fn look_after_silence(&mut self, hub: &Hub) -> anyhow::Result<()> {
+    pub fn look_after_silence(&mut self) -> anyhow::Result<()> {
         let live = &mut self.liveness;
         if live.waiting_since.elapsed() <= REQUEST_SILENCE
             || live.last_look.elapsed() <= REQUEST_SILENCE
@@ -243,15 +258,15 @@ impl ReplayFeed {
             return Ok(());
         }
         live.last_look = Instant::now();
-        let pid = cleanup::live_pid(&hub.ctx.run, Role::ReplayServer)?;
+        let pid = cleanup::live_pid(&self.ctx.run, Role::ReplayServer)?;
         let lost = match pid {
             None => {
                 let since = *live.server_gone_since.get_or_insert_with(Instant::now);
-                if since.elapsed() > hub.opts.connect_timeout {
+                if since.elapsed() > self.connect_timeout {
                     bail!(
                         "learner: the replay server of {} is gone (none alive for {:.0} s)",
-                        hub.ctx.describe(),
-                        hub.opts.connect_timeout.as_secs_f64()
+                        self.ctx.describe(),
+                        self.connect_timeout.as_secs_f64()
                     );
                 }
                 true
@@ -271,8 +286,7 @@ impl ReplayFeed {
     }
 
     /// A new replay server, with a new table and counters from zero, answered.
-    fn new_server(&mut self, hub: &mut Hub, server_id: u64, learner_steps: u64) {
-        hub.replay_server_restarts += 1;
+    fn new_server(&mut self, server_id: u64, learner_steps: u64) {
         self.epoch = ServerEpoch {
             server_id: Some(server_id),
             learner_steps,
@@ -339,30 +353,5 @@ impl ReplayFeed {
             learner_steps,
             "replay sampling"
         );
-    }
-}
-
-fn wait_for_replay_server(hub: &mut Hub) -> anyhow::Result<()> {
-    let start = Instant::now();
-    loop {
-        for msg in hub.control.receive()? {
-            if msg.role == ControlRole::ReplayServer && msg.kind == ControlKind::Ready {
-                return Ok(());
-            }
-        }
-        if hub.opts.stop.is_set() {
-            bail!("stopped while waiting for the replay server");
-        }
-        if start.elapsed() > hub.opts.connect_timeout {
-            bail!(
-                "learner: no replay server of {} became ready within {:.0} s; start `replay-server --run-dir {}`",
-                hub.ctx.describe(),
-                hub.opts.connect_timeout.as_secs_f64(),
-                hub.ctx.run_dir.path().display()
-            );
-        }
-        if !hub.inbox.wait(POLL)? {
-            hub.control.update_connections()?;
-        }
     }
 }

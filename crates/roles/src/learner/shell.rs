@@ -1,6 +1,7 @@
-//! The learner's hub: its connection to the run (inbox, control, params out, episodes in) and to
-//! the run's logs. Every family's loop goes through it to publish params, log episodes and
-//! learner records, wait for a wake-up, and know when the run is over.
+//! The learner's shell: its connection to the run (inbox, control, params out, episodes in) and
+//! to the run's logs, checkpoints and evaluation. The driver ([`super::driver`]) goes through it
+//! to publish params, log episodes and learner records, hand over checkpoints, wait for a
+//! wake-up, and know when the run is over; a family only opens its own channel from it.
 
 use std::time::{Duration, Instant};
 
@@ -13,46 +14,50 @@ use ipc::wake::Inbox;
 use rl::EpisodeStats;
 use rl::record::{EpisodeRecord, LearnerRecord};
 
-use super::checkpointing::{Base, Checkpointing};
+use anyhow::{Context, bail};
+use runfiles::Summary;
+
+use super::Trained;
+use super::checkpointing::{Base, Checkpointing, LearnerState};
 use super::ledger::EpisodeLedger;
 use crate::checkpoint::Checkpoint;
 use crate::patience::Patience;
 use crate::role::{POLL, RoleOptions, RunContext};
-use crate::run_log::{Progress, RunLog};
+use crate::run_log::{Ending, Progress, RunLog};
 use crate::wire;
 
 /// How long the learner waits for the other roles to leave after telling them to stop.
 const STOP_WAIT: Duration = Duration::from_secs(5);
 
 /// The learner's connection to the run and its logs.
-pub(super) struct Hub<'a, 'p> {
-    pub ctx: &'a RunContext,
-    pub opts: &'a RoleOptions,
-    pub node: names::RoleNode,
-    pub inbox: Inbox,
-    pub control: Control,
+pub(super) struct Shell<'a, 'p> {
+    ctx: &'a RunContext,
+    opts: &'a RoleOptions,
+    node: names::RoleNode,
+    inbox: Inbox,
+    control: Control,
     params_out: ParamsPublisher,
     episodes_in: EpisodeReceiver,
-    pub log: RunLog<'p>,
+    log: RunLog<'p>,
     ledger: EpisodeLedger,
     /// Replay servers that replaced a dead one (in the whole run).
-    pub replay_server_restarts: u64,
+    replay_server_restarts: u64,
     /// Actors' messages lost on their way since this learner started (counted as consumed).
     lost_here: u64,
     stop_requested: bool,
-    pub write_error: Option<anyhow::Error>,
+    write_error: Option<anyhow::Error>,
     /// Where this learner took the run over.
-    pub base: Base,
-    /// The checkpoint this learner resumes from, until its family's loop takes it.
-    pub resumed: Option<Checkpoint>,
-    pub checkpoints: Checkpointing,
+    base: Base,
+    /// The checkpoint this learner resumes from, until its family takes it.
+    resumed: Option<Checkpoint>,
+    checkpoints: Checkpointing,
     /// Episodes released by the ledger, to be logged (a buffer kept between calls).
     released: Vec<EpisodeStats>,
     /// The wait for the actors' messages (said in the log, given up after the connect timeout).
     actors: Patience,
 }
 
-impl<'a, 'p> Hub<'a, 'p> {
+impl<'a, 'p> Shell<'a, 'p> {
     /// Opens the learner's ports and the run's logs (resuming them when the run directory holds
     /// a checkpoint).
     pub fn new(
@@ -64,7 +69,7 @@ impl<'a, 'p> Hub<'a, 'p> {
         let n_actors = config.actors;
         let (log, resumed, base) = super::checkpointing::open_logs(ctx, opts, progress)?;
         let node = names::node(&ctx.run, Role::Learner)?;
-        let hub = Self {
+        let shell = Self {
             inbox: Inbox::new(&node, &ctx.run, InboxName::Learner, n_actors)?,
             control: Control::new(
                 &node,
@@ -96,7 +101,69 @@ impl<'a, 'p> Hub<'a, 'p> {
             actors: Patience::new("learner", "a message from any actor", opts.connect_timeout),
         };
         crate::role::restrict_run_files(&ctx.run);
-        Ok(hub)
+        Ok(shell)
+    }
+
+    /// The run.
+    pub fn ctx(&self) -> &'a RunContext {
+        self.ctx
+    }
+
+    /// The role's options.
+    pub fn opts(&self) -> &'a RoleOptions {
+        self.opts
+    }
+
+    /// The learner's node, on which a family opens its channel.
+    pub fn node(&self) -> &names::RoleNode {
+        &self.node
+    }
+
+    /// Where this learner took the run over.
+    pub fn base(&self) -> Base {
+        self.base
+    }
+
+    /// The checkpoint this learner resumes from (once: the family that takes it restores it).
+    pub fn take_resumed(&mut self) -> Option<Checkpoint> {
+        self.resumed.take()
+    }
+
+    /// Episodes logged in the run.
+    pub fn episodes_logged(&self) -> u64 {
+        self.log.episodes()
+    }
+
+    /// A replay server that replaced a dead one answered.
+    pub fn replay_server_restarted(&mut self) {
+        self.replay_server_restarts += 1;
+    }
+
+    /// Waits until the run's replay server says it is ready (the DQN family's learner, before
+    /// its first request).
+    pub fn wait_for_replay_server(&mut self) -> anyhow::Result<()> {
+        let start = Instant::now();
+        loop {
+            for msg in self.control.receive()? {
+                if msg.role == ControlRole::ReplayServer && msg.kind == ControlKind::Ready {
+                    return Ok(());
+                }
+            }
+            if self.opts.stop.is_set() {
+                bail!("stopped while waiting for the replay server");
+            }
+            if start.elapsed() > self.opts.connect_timeout {
+                bail!(
+                    "learner: no replay server of {} became ready within {:.0} s; start `replay-server --run-dir {}`",
+                    self.ctx.describe(),
+                    self.opts.connect_timeout.as_secs_f64(),
+                    self.ctx.run_dir.path().display()
+                );
+            }
+            if !self.inbox.wait(POLL)? {
+                self.control.update_connections()?;
+            }
+        }
     }
 
     /// Env steps of the run as the actors' episodes report them.
@@ -293,5 +360,86 @@ impl<'a, 'p> Hub<'a, 'p> {
     /// Messages rejected in the run (before this learner, and by its episode and control ports).
     pub fn rejected(&self) -> u64 {
         self.base.rejected + self.episodes_in.rejected().total() + self.control.rejected().total()
+    }
+
+    /// The run's checkpoint of `state` now.
+    pub fn checkpoint_of(&self, state: &LearnerState) -> Checkpoint {
+        let ctx = self.ctx;
+        Checkpoint {
+            algo: ctx.config.algo,
+            config_hash: ctx.expect.config_hash,
+            layout_hash: ctx.expect.layout_hash,
+            learner_steps: state.learner_steps,
+            env_steps: state.env_steps,
+            episodes: self.log.episodes(),
+            wall_s: self.log.wall_s(),
+            resumes: self.base.generation,
+            rejected_messages: self.rejected() + state.rejected,
+            actor_restarts: self.actor_restarts(),
+            replay_server_restarts: self.replay_server_restarts,
+            messages_lost: self.messages_lost(),
+            policy_lag: self.log.policy_lag_totals(),
+            epsilon: state.epsilon,
+            params: state.params.to_vec(),
+            target: state.target.map(<[f32]>::to_vec),
+            adam_first_moment: state.adam.first_moment.clone(),
+            adam_second_moment: state.adam.second_moment.clone(),
+            adam_t: state.adam.t,
+            rng: state.rng.cloned(),
+            ends_early: self.opts.ends_early,
+        }
+    }
+
+    /// Hands a checkpoint of `state()` to the writer when `--checkpoint-every` learner steps
+    /// have passed since the last one (at `learner_steps` now; the state is only gathered then).
+    pub fn checkpoint_if_due<'s>(
+        &mut self,
+        learner_steps: u64,
+        state: impl FnOnce() -> LearnerState<'s>,
+    ) {
+        if self.checkpoints.due(learner_steps) {
+            self.offer_checkpoint(&state());
+        }
+    }
+
+    /// Hands a checkpoint of `state` to the writer (which writes it while the learner goes on).
+    pub fn offer_checkpoint(&mut self, state: &LearnerState) {
+        let cp = self.checkpoint_of(state);
+        self.checkpoints.offer(cp);
+    }
+
+    /// The end of the run, after every role was told to stop: the final checkpoint, then the
+    /// summary (with the final evaluation).
+    pub fn finish(mut self, trained: Trained) -> anyhow::Result<Summary> {
+        if let Some(written) = self
+            .checkpoints
+            .finish(trained.checkpoint)
+            .context("writing the learner's checkpoint")?
+        {
+            tracing::info!(checkpoints = written, "final checkpoint written");
+        }
+        if let Some(e) = self.write_error.take() {
+            return Err(e.context("writing the run's logs"));
+        }
+        let rejected = self.rejected() + trained.rejected;
+        tracing::info!(
+            episodes = self.log.episodes(),
+            learner_steps = trained.learner_steps,
+            rejected,
+            "learner finished training; evaluating"
+        );
+        let ending = Ending {
+            params: trained.params,
+            env_steps: trained.env_steps,
+            learner_steps: trained.learner_steps,
+            stopped_early: !self.log.full(),
+            backend: "distributed",
+            rejected_messages: rejected,
+            actor_restarts: self.actor_restarts(),
+            replay_server_restarts: self.replay_server_restarts,
+            messages_lost: self.messages_lost(),
+            resumes: self.base.generation,
+        };
+        self.log.finish(&self.ctx.config, &self.ctx.run_dir, ending)
     }
 }
