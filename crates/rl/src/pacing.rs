@@ -374,7 +374,7 @@ mod tests {
 
     #[test]
     fn slack_follows_the_rollout_size_and_the_held_back_transitions() {
-        let mut config = crate::presets::preset(crate::Algo::Ddqn, crate::Preset::Tuned, 32);
+        let mut config = crate::presets::preset(Algo::Ddqn, crate::Preset::Tuned, 32);
         // (rollout_len, envs, n_step) -> slack rollouts, largest rollout.
         let table = [
             ((1, 1, 1), (64, 1)),
