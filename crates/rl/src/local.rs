@@ -18,6 +18,10 @@
 //!   the learner takes at once; every `impala.batch_trajectories` trajectories it takes one V-trace
 //!   step on them, in the order taken.
 //!
+//! One loop ([`drive`]) runs every family: a round is a turn of each actor — the barrier's is one
+//! turn of all of them — and after each turn the episodes that ended in it are reported and the
+//! observer may stop the run. A family is a [`Trainer`]: what a turn does.
+//!
 //! The trainer reports through an [`Observer`] (episode records, periodic learner records) and
 //! owns no clock and no file: the caller stamps times and writes logs.
 
@@ -25,7 +29,7 @@ use nn::Adam;
 
 use crate::actor::{PolicyActor, ValueActor};
 use crate::collect::{EpisodeCollector, collect_episodes, collect_rollout};
-use crate::config::{Algo, Config, Family};
+use crate::config::{Algo, Config, Family, ImpalaConfig};
 use crate::dqn::DqnLearner;
 use crate::init::{initial_params, make_adam};
 use crate::pacing::{PolicyLag, TargetCopies};
@@ -118,106 +122,186 @@ pub fn train(config: &Config, observer: &mut dyn Observer) -> Outcome {
         episodes: 0,
     };
     match config.algo.family() {
-        Family::Replay => train_value(config, &mut log),
-        Family::Gradients => train_a3c(config, &mut log),
-        Family::Barrier if config.algo == Algo::Reinforce => train_reinforce(config, &mut log),
-        Family::Barrier => train_a2c(config, &mut log),
-        Family::Trajectories => train_impala(config, &mut log),
+        Family::Replay => drive(ValueTrainer::new(config), &mut log),
+        Family::Gradients => drive(A3cTrainer::new(config), &mut log),
+        Family::Barrier => drive(BarrierTrainer::new(config), &mut log),
+        Family::Trajectories => drive(ImpalaTrainer::new(config), &mut log),
     }
 }
 
-fn train_value(config: &Config, log: &mut EpisodeLog) -> Outcome {
-    let d = &config.dqn;
-    let params = initial_params(config);
-    let mut actors: Vec<ValueActor> = (0..config.actors)
-        .map(|i| ValueActor::new(config, i, &params))
-        .collect();
-    let mut learner = DqnLearner::new(config, params);
-    let prioritization = d.prioritized.then_some(Prioritization {
-        alpha: d.per_alpha,
-        eps: d.per_eps,
-    });
-    let mut table = ReplayTable::new(d.replay_capacity, prioritization);
-    let limiter = RateLimiter {
-        min_size: d.min_size as u64,
-        samples_per_insert: d.samples_per_insert,
-        batch_size: d.batch_size as u64,
-    };
-    let mut replay_rng = seeds::rng(config.seed, Stream::Replay, 0);
-    let mut batch = SampledBatch::default();
-    let mut transitions: Vec<Transition> = Vec::new();
-    let mut finished: Vec<EpisodeStats> = Vec::new();
-    let mut env_steps = 0u64;
-    let mut last = LearnerRecord::default();
-    let mut target_copies = TargetCopies::new();
-    let mut stopped_early = false;
+/// A family's trainer, as [`drive`] runs it.
+trait Trainer {
+    /// The observer is handed the params after the turn that filled the budget too (the
+    /// barrier's last update, which the distributed learner publishes).
+    const OBSERVES_LAST: bool;
 
+    /// Turns in a round.
+    fn turns(&self) -> usize;
+
+    /// Turn `i`: actor `i` acts on the latest params and the learner takes what it sent at once
+    /// (the barrier: every actor collects, then one update on their union), reporting learner
+    /// records to `log`'s observer. The episodes that ended are left in [`Trainer::finished`].
+    fn turn(&mut self, i: usize, log: &mut EpisodeLog);
+
+    /// The episodes that ended in the last turn, to be reported (and cleared) by the driver.
+    fn finished(&mut self) -> &mut Vec<EpisodeStats>;
+
+    /// The learner's params and where the run is.
+    fn current(&self) -> Current<'_>;
+
+    /// The run's end.
+    fn outcome(self, episodes: u64, stopped_early: bool) -> Outcome;
+}
+
+/// Runs `trainer` until its budget is logged or the observer asks to stop.
+fn drive<T: Trainer>(mut trainer: T, log: &mut EpisodeLog) -> Outcome {
+    let mut stopped_early = false;
     'run: while !log.full() {
-        for actor in &mut actors {
-            if actor.params_version() != learner.learner_steps() {
-                actor.set_params(learner.params(), learner.learner_steps());
-            }
-            let steps_before = actor.env_steps();
-            for _ in 0..d.rollout_len {
-                actor.step(&mut transitions, &mut finished);
-            }
-            // Not the transitions: n-step ones leave the actor late.
-            env_steps += actor.env_steps() - steps_before;
-            for t in transitions.drain(..) {
-                table.insert(t);
-            }
-            while learner.learner_steps() < limiter.allowed_learner_steps(table.inserted()) {
-                let beta = per_beta(d.per_beta_start, d.per_beta_steps, learner.learner_steps());
-                table.sample(d.batch_size, beta, &mut replay_rng, &mut batch);
-                let stats = learner.step(&batch);
-                table.update_priorities(&batch.keys, learner.td_errors());
-                last.loss = stats.loss;
-                last.mean_q = Some(stats.mean_q);
-                last.grad_norm = Some(stats.grad_norm);
-                if learner.learner_steps().is_multiple_of(VALUE_LOG_EVERY) {
-                    last.learner_steps = learner.learner_steps();
-                    last.env_steps = env_steps;
-                    last.episodes = log.episodes;
-                    last.epsilon = Some(actor.current_epsilon());
-                    log.observer.learner(&last);
-                }
-            }
-            // Copies of the target at the same point are one copy: once however many ended.
-            if !finished.is_empty() {
-                target_copies
-                    .on_round_with_episode_ends(limiter.allowed_learner_steps(table.inserted()));
-            }
-            for _ in 0..target_copies.due(learner.learner_steps()) {
-                learner.on_episode_end();
-            }
-            log.record(&finished, env_steps);
-            finished.clear();
-            if log.full() {
+        for i in 0..trainer.turns() {
+            trainer.turn(i, log);
+            let env_steps = trainer.current().env_steps;
+            log.record(trainer.finished(), env_steps);
+            trainer.finished().clear();
+            if log.full() && !T::OBSERVES_LAST {
                 break 'run;
             }
-            let current = Current {
-                params: learner.params(),
-                params_version: learner.learner_steps(),
-                env_steps,
-            };
-            if log.observer.stop_requested(current) {
+            if log.observer.stop_requested(trainer.current()) {
                 stopped_early = true;
                 break 'run;
             }
         }
     }
-    Outcome {
-        params: learner.params().to_vec(),
-        episodes: log.episodes,
-        env_steps,
-        learner_steps: learner.learner_steps(),
-        stopped_early,
+    trainer.outcome(log.episodes, stopped_early)
+}
+
+/// The DQN family: actors take turns; each sends a rollout of `rollout_len` steps per env into
+/// the table, then the learner takes every step the rate limiter allows, then the next actor acts
+/// on the new params. With one actor and `rollout_len = 1` this is the chapter's loop (append,
+/// train, copy the target at episode end).
+struct ValueTrainer<'c> {
+    config: &'c Config,
+    actors: Vec<ValueActor>,
+    learner: DqnLearner,
+    table: ReplayTable,
+    limiter: RateLimiter,
+    replay_rng: rand_pcg::Pcg64Mcg,
+    batch: SampledBatch,
+    transitions: Vec<Transition>,
+    finished: Vec<EpisodeStats>,
+    env_steps: u64,
+    /// The last learner record (its losses carry over to the next).
+    last: LearnerRecord,
+    target_copies: TargetCopies,
+}
+
+impl<'c> ValueTrainer<'c> {
+    fn new(config: &'c Config) -> Self {
+        let d = &config.dqn;
+        let params = initial_params(config);
+        let actors = (0..config.actors)
+            .map(|i| ValueActor::new(config, i, &params))
+            .collect();
+        let prioritization = d.prioritized.then_some(Prioritization {
+            alpha: d.per_alpha,
+            eps: d.per_eps,
+        });
+        Self {
+            config,
+            actors,
+            learner: DqnLearner::new(config, params),
+            table: ReplayTable::new(d.replay_capacity, prioritization),
+            limiter: RateLimiter {
+                min_size: d.min_size as u64,
+                samples_per_insert: d.samples_per_insert,
+                batch_size: d.batch_size as u64,
+            },
+            replay_rng: seeds::rng(config.seed, Stream::Replay, 0),
+            batch: SampledBatch::default(),
+            transitions: Vec::new(),
+            finished: Vec::new(),
+            env_steps: 0,
+            last: LearnerRecord::default(),
+            target_copies: TargetCopies::new(),
+        }
     }
 }
 
-/// What the four policy-gradient trainers share: the learner's params and Adam, the actors,
-/// the gradient buffers and the run's counters.
-struct PgRun {
+impl Trainer for ValueTrainer<'_> {
+    const OBSERVES_LAST: bool = false;
+
+    fn turns(&self) -> usize {
+        self.actors.len()
+    }
+
+    fn turn(&mut self, i: usize, log: &mut EpisodeLog) {
+        let d = &self.config.dqn;
+        let (learner, table, last) = (&mut self.learner, &mut self.table, &mut self.last);
+        let actor = &mut self.actors[i];
+        if actor.params_version() != learner.learner_steps() {
+            actor.set_params(learner.params(), learner.learner_steps());
+        }
+        let steps_before = actor.env_steps();
+        for _ in 0..d.rollout_len {
+            actor.step(&mut self.transitions, &mut self.finished);
+        }
+        // Not the transitions: n-step ones leave the actor late.
+        self.env_steps += actor.env_steps() - steps_before;
+        for t in self.transitions.drain(..) {
+            table.insert(t);
+        }
+        while learner.learner_steps() < self.limiter.allowed_learner_steps(table.inserted()) {
+            let beta = per_beta(d.per_beta_start, d.per_beta_steps, learner.learner_steps());
+            table.sample(d.batch_size, beta, &mut self.replay_rng, &mut self.batch);
+            let stats = learner.step(&self.batch);
+            table.update_priorities(&self.batch.keys, learner.td_errors());
+            last.loss = stats.loss;
+            last.mean_q = Some(stats.mean_q);
+            last.grad_norm = Some(stats.grad_norm);
+            if learner.learner_steps().is_multiple_of(VALUE_LOG_EVERY) {
+                last.learner_steps = learner.learner_steps();
+                last.env_steps = self.env_steps;
+                last.episodes = log.episodes;
+                last.epsilon = Some(actor.current_epsilon());
+                log.observer.learner(last);
+            }
+        }
+        // Copies of the target at the same point are one copy: once however many ended.
+        if !self.finished.is_empty() {
+            self.target_copies
+                .on_round_with_episode_ends(self.limiter.allowed_learner_steps(table.inserted()));
+        }
+        for _ in 0..self.target_copies.due(learner.learner_steps()) {
+            learner.on_episode_end();
+        }
+    }
+
+    fn finished(&mut self) -> &mut Vec<EpisodeStats> {
+        &mut self.finished
+    }
+
+    fn current(&self) -> Current<'_> {
+        Current {
+            params: self.learner.params(),
+            params_version: self.learner.learner_steps(),
+            env_steps: self.env_steps,
+        }
+    }
+
+    fn outcome(self, episodes: u64, stopped_early: bool) -> Outcome {
+        Outcome {
+            params: self.learner.params().to_vec(),
+            episodes,
+            env_steps: self.env_steps,
+            learner_steps: self.learner.learner_steps(),
+            stopped_early,
+        }
+    }
+}
+
+/// What the policy-gradient trainers share: the learner's params and Adam, the actors, the
+/// gradient buffers and the run's counters.
+struct PgRun<'c> {
+    config: &'c Config,
     params: Vec<f32>,
     actors: Vec<PolicyActor>,
     adam: Adam,
@@ -230,13 +314,14 @@ struct PgRun {
     lag_max: u64,
 }
 
-impl PgRun {
-    fn new(config: &Config) -> Self {
+impl<'c> PgRun<'c> {
+    fn new(config: &'c Config) -> Self {
         let params = initial_params(config);
         let actors = (0..config.actors)
             .map(|i| PolicyActor::new(config, i, &params))
             .collect();
         Self {
+            config,
             grads: vec![0.0; params.len()],
             adam: make_adam(config),
             pw: PgWorkspace::new(config),
@@ -249,17 +334,26 @@ impl PgRun {
         }
     }
 
-    /// After a synchronous update (A2C, REINFORCE): every actor takes the new params, the learner
-    /// record and the episodes of the round are reported. Returns true when the observer asks to
-    /// stop.
-    fn end_synchronous_update(&mut self, log: &mut EpisodeLog, stats: &pg::PgStats) -> bool {
-        for actor in &mut self.actors {
-            actor.set_params(&self.params, self.version);
+    /// The learner record of step `version`, when one is due. `lag` (none in the synchronous
+    /// families): the step's data's policy lag; the largest since the last record goes with it
+    /// and starts again from 0.
+    fn report(&mut self, log: &mut EpisodeLog, stats: &pg::PgStats, lag: Option<PolicyLag>) {
+        if let Some(step) = lag {
+            self.lag_max = self.lag_max.max(step.max);
         }
-        report_pg(log, self.version, self.env_steps, stats, None);
-        log.record(&self.finished, self.env_steps);
-        self.finished.clear();
-        log.observer.stop_requested(self.current())
+        if self.version.is_multiple_of(PG_LOG_EVERY) {
+            log.observer.learner(&LearnerRecord {
+                learner_steps: self.version,
+                env_steps: self.env_steps,
+                episodes: log.episodes,
+                loss: stats.policy_loss,
+                value_loss: stats.value_loss,
+                entropy: stats.entropy,
+                policy_lag: lag.map_or(0.0, |step| step.mean),
+                policy_lag_max: lag.map(|_| std::mem::take(&mut self.lag_max) as f64),
+                ..LearnerRecord::default()
+            });
+        }
     }
 
     fn current(&self) -> Current<'_> {
@@ -270,10 +364,10 @@ impl PgRun {
         }
     }
 
-    fn outcome(self, log: &EpisodeLog, stopped_early: bool) -> Outcome {
+    fn outcome(self, episodes: u64, stopped_early: bool) -> Outcome {
         Outcome {
             params: self.params,
-            episodes: log.episodes,
+            episodes,
             env_steps: self.env_steps,
             learner_steps: self.version,
             stopped_early,
@@ -281,199 +375,222 @@ impl PgRun {
     }
 }
 
-/// A2C and PPO: a round of every actor's rollout, then the synchronous update on them.
-fn train_a2c(config: &Config, log: &mut EpisodeLog) -> Outcome {
-    let mut run = PgRun::new(config);
-    let mut rng = seeds::rng(config.seed, Stream::Learner, 0);
-    let mut stopped_early = false;
-    while !log.full() {
-        let mut rollouts = Vec::with_capacity(run.actors.len());
-        for (i, actor) in run.actors.iter_mut().enumerate() {
-            let rollout = collect_rollout(actor, i, config.pg.rollout_len, &mut run.finished);
-            run.env_steps += rollout.transitions.len() as u64;
-            rollouts.push(rollout);
-        }
-        let refs: Vec<&Rollout> = rollouts.iter().collect();
-        let stats = pg::rollout_update(
+/// A3C: actors take turns; each takes the latest params, collects a rollout, computes its
+/// gradient, and the learner applies it at once.
+struct A3cTrainer<'c>(PgRun<'c>);
+
+impl<'c> A3cTrainer<'c> {
+    fn new(config: &'c Config) -> Self {
+        Self(PgRun::new(config))
+    }
+}
+
+impl Trainer for A3cTrainer<'_> {
+    const OBSERVES_LAST: bool = false;
+
+    fn turns(&self) -> usize {
+        self.0.actors.len()
+    }
+
+    fn turn(&mut self, i: usize, log: &mut EpisodeLog) {
+        let run = &mut self.0;
+        let config = run.config;
+        let actor = &mut run.actors[i];
+        actor.set_params(&run.params, run.version);
+        let rollout = collect_rollout(actor, i, config.pg.rollout_len, &mut run.finished);
+        run.env_steps += rollout.transitions.len() as u64;
+        // The actor's gradient, computed with the params it acted with.
+        let stats = pg::actor_critic_gradient(
             config,
             &mut run.pw,
-            (&mut run.params, &mut run.adam),
-            &refs,
-            &mut rng,
+            actor.params(),
+            &[&rollout],
             &mut run.grads,
         );
+        let lag = run.version - rollout.params_version;
+        run.adam.step(&mut run.params, &run.grads);
         run.version += 1;
-        if run.end_synchronous_update(log, &stats) {
-            stopped_early = true;
-            break;
+        let lag = PolicyLag {
+            mean: lag as f64,
+            max: lag,
+        };
+        run.report(log, &stats, Some(lag));
+    }
+
+    fn finished(&mut self) -> &mut Vec<EpisodeStats> {
+        &mut self.0.finished
+    }
+
+    fn current(&self) -> Current<'_> {
+        self.0.current()
+    }
+
+    fn outcome(self, episodes: u64, stopped_early: bool) -> Outcome {
+        self.0.outcome(episodes, stopped_early)
+    }
+}
+
+/// IMPALA: actors take turns; each takes the latest params and collects a trajectory, which the
+/// learner takes at once; every `impala.batch_trajectories` trajectories it takes one V-trace
+/// step on them, in the order taken. A trajectory's episodes are reported once it is taken.
+struct ImpalaTrainer<'c> {
+    run: PgRun<'c>,
+    impala: ImpalaConfig,
+    batch: Vec<Rollout>,
+}
+
+impl<'c> ImpalaTrainer<'c> {
+    fn new(config: &'c Config) -> Self {
+        let impala = config
+            .impala
+            .expect("a validated IMPALA config has its [impala] settings");
+        Self {
+            run: PgRun::new(config),
+            impala,
+            batch: Vec::with_capacity(impala.batch_trajectories),
         }
     }
-    run.outcome(log, stopped_early)
 }
 
-/// The learner record of step `version`, when one is due. `lag` (none in the synchronous
-/// families): the step's data's policy lag, and the largest since the last record, which a
-/// record takes back to 0.
-fn report_pg(
-    log: &mut EpisodeLog,
-    version: u64,
-    env_steps: u64,
-    stats: &pg::PgStats,
-    lag: Option<(PolicyLag, &mut u64)>,
-) {
-    let lag = lag.map(|(step, largest)| {
-        *largest = (*largest).max(step.max);
-        (step.mean, largest)
-    });
-    if version.is_multiple_of(PG_LOG_EVERY) {
-        log.observer.learner(&LearnerRecord {
-            learner_steps: version,
-            env_steps,
-            episodes: log.episodes,
-            loss: stats.policy_loss,
-            value_loss: stats.value_loss,
-            entropy: stats.entropy,
-            policy_lag: lag.as_ref().map_or(0.0, |(mean, _)| *mean),
-            policy_lag_max: lag.map(|(_, largest)| std::mem::take(largest) as f64),
-            ..LearnerRecord::default()
-        });
+impl Trainer for ImpalaTrainer<'_> {
+    const OBSERVES_LAST: bool = false;
+
+    fn turns(&self) -> usize {
+        self.run.actors.len()
     }
-}
 
-fn train_a3c(config: &Config, log: &mut EpisodeLog) -> Outcome {
-    let mut run = PgRun::new(config);
-    let mut stopped_early = false;
-    'run: while !log.full() {
-        for (i, actor) in run.actors.iter_mut().enumerate() {
-            actor.set_params(&run.params, run.version);
-            let rollout = collect_rollout(actor, i, config.pg.rollout_len, &mut run.finished);
-            run.env_steps += rollout.transitions.len() as u64;
-            // The actor's gradient, computed with the params it acted with.
-            let stats = pg::actor_critic_gradient(
+    fn turn(&mut self, i: usize, log: &mut EpisodeLog) {
+        let run = &mut self.run;
+        let config = run.config;
+        let actor = &mut run.actors[i];
+        actor.set_params(&run.params, run.version);
+        let trajectory = collect_rollout(actor, i, config.pg.rollout_len, &mut run.finished);
+        run.env_steps += trajectory.transitions.len() as u64;
+        self.batch.push(trajectory);
+        if self.batch.len() == self.impala.batch_trajectories {
+            let lag = PolicyLag::of(&self.batch, run.version);
+            let refs: Vec<&Rollout> = self.batch.iter().collect();
+            let stats = pg::impala_update(
                 config,
+                &self.impala,
                 &mut run.pw,
-                actor.params(),
-                &[&rollout],
+                (&mut run.params, &mut run.adam),
+                &refs,
                 &mut run.grads,
             );
-            let lag = run.version - rollout.params_version;
-            let lag = PolicyLag {
-                mean: lag as f64,
-                max: lag,
-            };
-            run.adam.step(&mut run.params, &run.grads);
             run.version += 1;
-            report_pg(
-                log,
-                run.version,
-                run.env_steps,
-                &stats,
-                Some((lag, &mut run.lag_max)),
-            );
-            log.record(&run.finished, run.env_steps);
-            run.finished.clear();
-            if log.full() {
-                break 'run;
-            }
-            let current = Current {
-                params: &run.params,
-                params_version: run.version,
-                env_steps: run.env_steps,
-            };
-            if log.observer.stop_requested(current) {
-                stopped_early = true;
-                break 'run;
-            }
+            run.report(log, &stats, Some(lag));
+            self.batch.clear();
         }
     }
-    run.outcome(log, stopped_early)
+
+    fn finished(&mut self) -> &mut Vec<EpisodeStats> {
+        &mut self.run.finished
+    }
+
+    fn current(&self) -> Current<'_> {
+        self.run.current()
+    }
+
+    fn outcome(self, episodes: u64, stopped_early: bool) -> Outcome {
+        self.run.outcome(episodes, stopped_early)
+    }
 }
 
-fn train_impala(config: &Config, log: &mut EpisodeLog) -> Outcome {
-    let impala = config
-        .impala
-        .expect("a validated IMPALA config has its [impala] settings");
-    let mut run = PgRun::new(config);
-    let mut batch: Vec<Rollout> = Vec::with_capacity(impala.batch_trajectories);
-    let mut stopped_early = false;
-    'run: while !log.full() {
-        for i in 0..run.actors.len() {
-            let actor = &mut run.actors[i];
-            actor.set_params(&run.params, run.version);
-            let trajectory = collect_rollout(actor, i, config.pg.rollout_len, &mut run.finished);
-            run.env_steps += trajectory.transitions.len() as u64;
-            batch.push(trajectory);
-            if batch.len() == impala.batch_trajectories {
-                let lag = PolicyLag::of(&batch, run.version);
-                let refs: Vec<&Rollout> = batch.iter().collect();
-                let stats = pg::impala_update(
-                    config,
-                    &impala,
-                    &mut run.pw,
-                    (&mut run.params, &mut run.adam),
-                    &refs,
-                    &mut run.grads,
-                );
-                run.version += 1;
-                report_pg(
-                    log,
-                    run.version,
-                    run.env_steps,
-                    &stats,
-                    Some((lag, &mut run.lag_max)),
-                );
-                batch.clear();
-            }
-            // A trajectory's episodes are logged once the learner has taken it.
-            log.record(&run.finished, run.env_steps);
-            run.finished.clear();
-            if log.full() {
-                break 'run;
-            }
-            if log.observer.stop_requested(run.current()) {
-                stopped_early = true;
-                break 'run;
-            }
+/// The barrier (A2C, PPO, REINFORCE): a round is one turn of all actors — each collects one
+/// rollout at the current params version (REINFORCE: `episodes_per_update` complete episodes) —
+/// then one update on their union, in actor order, and every actor takes the new params.
+struct BarrierTrainer<'c> {
+    run: PgRun<'c>,
+    /// REINFORCE's collectors of whole episodes, one per actor (none for A2C and PPO).
+    collectors: Vec<EpisodeCollector>,
+    /// The learner's own stream (REINFORCE's and PPO's shuffles).
+    rng: rand_pcg::Pcg64Mcg,
+}
+
+impl<'c> BarrierTrainer<'c> {
+    fn new(config: &'c Config) -> Self {
+        let run = PgRun::new(config);
+        let collectors = if config.algo == Algo::Reinforce {
+            run.actors
+                .iter()
+                .map(|a| EpisodeCollector::new(a.n_envs()))
+                .collect()
+        } else {
+            Vec::new()
+        };
+        Self {
+            run,
+            collectors,
+            rng: seeds::rng(config.seed, Stream::Learner, 0),
         }
     }
-    run.outcome(log, stopped_early)
 }
 
-fn train_reinforce(config: &Config, log: &mut EpisodeLog) -> Outcome {
-    let mut run = PgRun::new(config);
-    let mut collectors: Vec<EpisodeCollector> = run
-        .actors
-        .iter()
-        .map(|a| EpisodeCollector::new(a.n_envs()))
-        .collect();
-    let mut rng = seeds::rng(config.seed, Stream::Learner, 0);
-    let mut stopped_early = false;
-    while !log.full() {
-        let mut episodes = Vec::new();
-        for (actor, collector) in run.actors.iter_mut().zip(&mut collectors) {
-            let before = actor.env_steps();
-            episodes.extend(collect_episodes(
-                actor,
-                collector,
-                config.pg.episodes_per_update,
-                &mut run.finished,
-            ));
-            run.env_steps += actor.env_steps() - before;
-        }
-        let stats = pg::reinforce_update(
-            config,
-            &mut run.pw,
-            &mut run.params,
-            &mut run.adam,
-            &episodes,
-            &mut rng,
-            &mut run.grads,
-        );
+impl Trainer for BarrierTrainer<'_> {
+    const OBSERVES_LAST: bool = true;
+
+    fn turns(&self) -> usize {
+        1
+    }
+
+    fn turn(&mut self, _: usize, log: &mut EpisodeLog) {
+        let run = &mut self.run;
+        let config = run.config;
+        let stats = if config.algo == Algo::Reinforce {
+            let mut episodes = Vec::new();
+            for (actor, collector) in run.actors.iter_mut().zip(&mut self.collectors) {
+                let before = actor.env_steps();
+                episodes.extend(collect_episodes(
+                    actor,
+                    collector,
+                    config.pg.episodes_per_update,
+                    &mut run.finished,
+                ));
+                run.env_steps += actor.env_steps() - before;
+            }
+            pg::reinforce_update(
+                config,
+                &mut run.pw,
+                &mut run.params,
+                &mut run.adam,
+                &episodes,
+                &mut self.rng,
+                &mut run.grads,
+            )
+        } else {
+            let mut rollouts = Vec::with_capacity(run.actors.len());
+            for (i, actor) in run.actors.iter_mut().enumerate() {
+                let rollout = collect_rollout(actor, i, config.pg.rollout_len, &mut run.finished);
+                run.env_steps += rollout.transitions.len() as u64;
+                rollouts.push(rollout);
+            }
+            let refs: Vec<&Rollout> = rollouts.iter().collect();
+            pg::rollout_update(
+                config,
+                &mut run.pw,
+                (&mut run.params, &mut run.adam),
+                &refs,
+                &mut self.rng,
+                &mut run.grads,
+            )
+        };
         run.version += 1;
-        if run.end_synchronous_update(log, &stats) {
-            stopped_early = true;
-            break;
+        for actor in &mut run.actors {
+            actor.set_params(&run.params, run.version);
         }
+        run.report(log, &stats, None);
     }
-    run.outcome(log, stopped_early)
+
+    fn finished(&mut self) -> &mut Vec<EpisodeStats> {
+        &mut self.run.finished
+    }
+
+    fn current(&self) -> Current<'_> {
+        self.run.current()
+    }
+
+    fn outcome(self, episodes: u64, stopped_early: bool) -> Outcome {
+        self.run.outcome(episodes, stopped_early)
+    }
 }
