@@ -2,7 +2,7 @@
 
 use std::process::ExitCode;
 
-use roles::cli::RoleArgs;
+use roles::role_flags::RoleArgs;
 use roles::role::Role;
 
 /// One actor of a run: steps its envs with the learner's params and sends what it saw.
@@ -18,6 +18,6 @@ struct Cli {
 
 fn main() -> ExitCode {
     // Any index will do for choosing the flags its `--help` shows.
-    let cli: Cli = roles::cli::parse_for(Role::Actor(0));
-    roles::cli::role_main(Role::Actor(cli.actor_idx), &cli.role)
+    let cli: Cli = roles::role_flags::parse_for(Role::Actor(0));
+    roles::role_flags::role_main(Role::Actor(cli.actor_idx), &cli.role)
 }

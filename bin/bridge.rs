@@ -16,7 +16,7 @@ struct Cli {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    roles::cli::init_tracing();
+    roles::role_flags::init_tracing();
     match bridge::run_role(&cli.bridge) {
         Ok(()) => ExitCode::SUCCESS,
         Err(err) => {

@@ -3,7 +3,7 @@
 
 use std::process::ExitCode;
 
-use roles::cli::RoleArgs;
+use roles::role_flags::RoleArgs;
 use roles::role::Role;
 
 /// The learner of a run: learns from the actors, publishes params, writes the run's logs.
@@ -15,6 +15,6 @@ struct Cli {
 }
 
 fn main() -> ExitCode {
-    let cli: Cli = roles::cli::parse_for(Role::Learner);
-    roles::cli::role_main(Role::Learner, &cli.role)
+    let cli: Cli = roles::role_flags::parse_for(Role::Learner);
+    roles::role_flags::role_main(Role::Learner, &cli.role)
 }

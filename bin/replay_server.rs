@@ -2,7 +2,7 @@
 
 use std::process::ExitCode;
 
-use roles::cli::RoleArgs;
+use roles::role_flags::RoleArgs;
 use roles::role::Role;
 
 /// The replay server of a run: inserts the actors' rollouts, serves the learner's batches.
@@ -14,6 +14,6 @@ struct Cli {
 }
 
 fn main() -> ExitCode {
-    let cli: Cli = roles::cli::parse_for(Role::ReplayServer);
-    roles::cli::role_main(Role::ReplayServer, &cli.role)
+    let cli: Cli = roles::role_flags::parse_for(Role::ReplayServer);
+    roles::role_flags::role_main(Role::ReplayServer, &cli.role)
 }

@@ -29,7 +29,8 @@ fn forbidden_edges(graph: &Graph) -> Vec<String> {
             let forbidden = match (package.as_str(), dep.as_str()) {
                 ("nn" | "envs" | "runfiles", _) if is_member => true,
                 ("interop", d) if is_member && d != "nn" => true,
-                ("rl", "ipc") => true,
+                ("rl", "ipc" | "rundir") => true,
+                ("rundir", "ipc" | "roles" | "launch") => true,
                 ("ipc", "rl" | "nn") => true,
                 (p, "tokio") if p != "launch" => true,
                 (p, "zenoh") if p != "bridge" => true,
@@ -140,6 +141,7 @@ fn workspace_has_no_forbidden_dependency_edge() {
         "launch",
         "report",
         "runfiles",
+        "rundir",
         "bench",
         "properties",
         "cli",
@@ -170,7 +172,8 @@ fn the_rule_catches_each_forbidden_edge() {
         ("nn", &["nalgebra"]),
         ("rl", &["nn", "envs"]),
         ("ipc", &["iceoryx2"]),
-        ("roles", &["rl", "ipc"]),
+        ("roles", &["rl", "ipc", "rundir"]),
+        ("rundir", &["rl", "nn", "interop"]),
         ("launch", &["roles", "tokio"]),
         ("interop", &["nn", "crc32c"]),
         ("bridge", &["roles", "zenoh"]),
@@ -192,6 +195,9 @@ fn the_rule_catches_each_forbidden_edge() {
         ("ipc", "zenoh"),
         ("launch", "bridge"),
         ("roles", "bridge"),
+        ("rundir", "ipc"),
+        ("rundir", "roles"),
+        ("rl", "rundir"),
     ] {
         let mut bad = allowed.clone();
         bad.get_mut(package).expect("package").push(dep.to_owned());
@@ -259,5 +265,183 @@ fn the_documents_cite_only_documents_that_exist() {
     assert!(
         missing.is_empty(),
         "documents that do not exist: {missing:?}"
+    );
+}
+
+/// A crate's top-level modules -> the other top-level modules its code names (`crate::m`, or
+/// `super::m` one level down), comments left out: doc links are no imports.
+type ModuleGraph = BTreeMap<String, std::collections::BTreeSet<String>>;
+
+/// The module graph of the crate whose sources are in `src`.
+fn module_graph(src: &Path) -> ModuleGraph {
+    fn files(dir: &Path, out: &mut Vec<PathBuf>) {
+        for entry in std::fs::read_dir(dir).into_iter().flatten().flatten() {
+            let path = entry.path();
+            if path.is_dir() {
+                files(&path, out);
+            } else if path.extension().is_some_and(|e| e == "rs") {
+                out.push(path);
+            }
+        }
+    }
+    let mut paths = Vec::new();
+    files(src, &mut paths);
+    // A file's top-level module, and whether `super::` in it is the crate root.
+    let place = |path: &Path| -> Option<(String, bool)> {
+        let rel = path.strip_prefix(src).ok()?;
+        let parts: Vec<&str> = rel.iter().filter_map(|p| p.to_str()).collect();
+        match parts.as_slice() {
+            ["lib.rs" | "main.rs"] => None,
+            [file] => Some((file.trim_end_matches(".rs").to_owned(), true)),
+            [dir, "mod.rs"] => Some(((*dir).to_owned(), true)),
+            [dir, ..] => Some(((*dir).to_owned(), false)),
+            [] => None,
+        }
+    };
+    let mut graph = ModuleGraph::new();
+    for path in &paths {
+        if let Some((module, _)) = place(path) {
+            graph.entry(module).or_default();
+        }
+    }
+    let modules: Vec<String> = graph.keys().cloned().collect();
+    for path in &paths {
+        let Some((module, super_is_root)) = place(path) else {
+            continue;
+        };
+        let text: String = std::fs::read_to_string(path)
+            .unwrap_or_default()
+            .lines()
+            .filter(|l| !l.trim_start().starts_with("//"))
+            .collect::<Vec<_>>()
+            .join("\n");
+        let mut named = Vec::new();
+        let mut prefixes = vec!["crate::"];
+        if super_is_root {
+            prefixes.push("super::");
+        }
+        for prefix in prefixes {
+            for (at, _) in text.match_indices(prefix) {
+                if prefix == "crate::" && text[..at].ends_with('$') {
+                    continue; // a macro's `$crate::`: the crate the macro is expanded in
+                }
+                named.extend(paths_after(&text[at + prefix.len()..]));
+            }
+        }
+        for name in named {
+            if name != module && modules.contains(&name) {
+                graph.get_mut(&module).expect("a module").insert(name);
+            }
+        }
+    }
+    graph
+}
+
+/// The first segments a path names after `crate::`: `a` in `a::B`, `a` and `b` in `{a::X, b}`.
+fn paths_after(rest: &str) -> Vec<String> {
+    let ident = |s: &str| -> String {
+        s.chars()
+            .take_while(|c| c.is_ascii_alphanumeric() || *c == '_')
+            .collect()
+    };
+    let Some(group) = rest.strip_prefix('{') else {
+        return vec![ident(rest)];
+    };
+    let mut names = Vec::new();
+    let mut depth = 0usize;
+    let mut item_start = true;
+    for (i, c) in group.char_indices() {
+        match c {
+            '{' => depth += 1,
+            '}' if depth == 0 => break,
+            '}' => depth -= 1,
+            ',' if depth == 0 => item_start = true,
+            c if item_start && !c.is_whitespace() => {
+                names.push(ident(&group[i..]));
+                item_start = false;
+            }
+            _ => {}
+        }
+    }
+    names
+}
+
+/// The import circles of `graph`: each as its modules in order, starting at the smallest name.
+fn import_circles(graph: &ModuleGraph) -> Vec<Vec<String>> {
+    fn visit(
+        graph: &ModuleGraph,
+        node: &str,
+        path: &mut Vec<String>,
+        done: &mut std::collections::BTreeSet<String>,
+        circles: &mut Vec<Vec<String>>,
+    ) {
+        if let Some(at) = path.iter().position(|p| p == node) {
+            let mut circle = path[at..].to_vec();
+            let start = (0..circle.len())
+                .min_by_key(|&i| &circle[i])
+                .expect("a circle has a module");
+            circle.rotate_left(start);
+            if !circles.contains(&circle) {
+                circles.push(circle);
+            }
+            return;
+        }
+        if done.contains(node) {
+            return;
+        }
+        path.push(node.to_owned());
+        for next in &graph[node] {
+            visit(graph, next, path, done, circles);
+        }
+        path.pop();
+        done.insert(node.to_owned());
+    }
+    let mut circles = Vec::new();
+    let mut done = std::collections::BTreeSet::new();
+    for node in graph.keys() {
+        visit(graph, node, &mut Vec::new(), &mut done, &mut circles);
+    }
+    circles
+}
+
+#[test]
+fn no_crate_has_an_import_circle() {
+    let (_, sources) = workspace_metadata();
+    let mut problems = Vec::new();
+    for (package, dirs) in &sources {
+        for dir in dirs {
+            let src = if package == "fulcrum" {
+                dir.clone()
+            } else {
+                dir.join("src")
+            };
+            for circle in import_circles(&module_graph(&src)) {
+                problems.push(format!("{package}: {}", circle.join(" -> ")));
+            }
+        }
+    }
+    assert!(problems.is_empty(), "import circles: {problems:#?}");
+}
+
+#[test]
+fn the_circle_rule_reads_paths_and_finds_each_circle() {
+    assert_eq!(paths_after("run_log::RunLog;"), ["run_log"]);
+    assert_eq!(
+        paths_after("{role::{Role, RunContext}, wire, patience::Patience};"),
+        ["role", "wire", "patience"]
+    );
+    let graph = |edges: &[(&str, &[&str])]| -> ModuleGraph {
+        edges
+            .iter()
+            .map(|(m, to)| (m.to_string(), to.iter().map(|t| t.to_string()).collect()))
+            .collect()
+    };
+    let tree = graph(&[("a", &["b", "c"]), ("b", &["c"]), ("c", &[])]);
+    assert!(import_circles(&tree).is_empty());
+    let circled = graph(&[("a", &["b"]), ("b", &["c"]), ("c", &["a"]), ("d", &["d"])]);
+    assert_eq!(
+        import_circles(&circled),
+        [vec!["a", "b", "c"], vec!["d"]]
+            .map(|c| c.iter().map(|s| s.to_string()).collect::<Vec<_>>())
     );
 }

@@ -396,17 +396,17 @@ pub(crate) fn wait_for_episodes(dir: &Path, n: usize) {
 /// A run directory with a resolved config, as `fulcrum train` writes it (for the binaries
 /// started by hand).
 fn prepare_run(dir: &Path, algo: rl::Algo, episodes: u64) {
-    let config = roles::config_file::resolve(
+    let config = rundir::config_file::resolve(
         None,
-        &roles::config_file::Overrides {
+        &rundir::config_file::Overrides {
             algo: Some(algo),
             episodes: Some(episodes),
             actors: Some(2),
-            ..roles::config_file::Overrides::default()
+            ..rundir::config_file::Overrides::default()
         },
     )
     .expect("config");
-    let run_dir = roles::run_dir::RunDir::create_new(dir).expect("run dir");
+    let run_dir = rundir::run_dir::RunDir::create_new(dir).expect("run dir");
     run_dir.write_config(&config).expect("config.toml");
 }
 
@@ -618,13 +618,13 @@ fn deploy_configs_are_the_default_presets_resolved() {
     for algo in rl::Algo::ALL {
         let file = crate::repo_root().join(format!("deploy/configs/{}.toml", algo.name()));
         let text = fs::read_to_string(&file).expect("a deploy config per algorithm");
-        let shipped = roles::config_file::parse_complete(&text).expect("valid");
-        let expected = roles::config_file::resolve(
+        let shipped = rundir::config_file::parse_complete(&text).expect("valid");
+        let expected = rundir::config_file::resolve(
             None,
-            &roles::config_file::Overrides {
+            &rundir::config_file::Overrides {
                 algo: Some(algo),
                 default_actors: Some(2),
-                ..roles::config_file::Overrides::default()
+                ..rundir::config_file::Overrides::default()
             },
         )
         .expect("preset");
@@ -637,12 +637,12 @@ fn deploy_configs_are_the_default_presets_resolved() {
         );
     }
     for algo in rl::Algo::ALL.into_iter().filter(|a| a.is_value_based()) {
-        let overrides = roles::config_file::Overrides {
+        let overrides = rundir::config_file::Overrides {
             algo: Some(algo),
             default_actors: Some(2),
-            ..roles::config_file::Overrides::default()
+            ..rundir::config_file::Overrides::default()
         };
-        let tuned = roles::config_file::resolve(None, &overrides).expect("preset");
+        let tuned = rundir::config_file::resolve(None, &overrides).expect("preset");
         // The README's figure for what a resumed run refills is the presets' own.
         let readme = fs::read_to_string(crate::repo_root().join("README.md")).expect("README");
         let readme = readme.split_whitespace().collect::<Vec<_>>().join(" ");

@@ -232,7 +232,7 @@ fn an_exported_policy_acts_in_onnxruntime_as_it_does_in_fulcrum() {
             text(&run.stdout)
         );
         // fulcrum's own forward pass of the same params, on every observation.
-        let policy = roles::snapshot::Policy::load(&dir, false).expect("the best params");
+        let policy = rundir::snapshot::Policy::load(&dir, false).expect("the best params");
         assert_eq!(
             policy.snapshot.net_spec.input_norm.is_some(),
             obs_norm,

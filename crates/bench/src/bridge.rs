@@ -17,7 +17,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
 use report::metrics::quantile;
-use roles::run_dir::RunDir;
+use rundir::run_dir::RunDir;
 
 use crate::hosts::Hosts;
 

@@ -8,7 +8,7 @@ use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
-use roles::run_dir::RunDir;
+use rundir::run_dir::RunDir;
 
 /// What a scenario kills.
 #[derive(Debug, Clone, Copy)]

@@ -28,7 +28,7 @@ use rl::dqn::DqnLearner;
 use rl::replay::{ReplayTable, SampledBatch};
 use rl::seeds::{self, Stream};
 use rl::{Algo, Config, EpisodeStats, Rollout, Transition, collect, init, pg};
-use roles::run_dir::RunDir;
+use rundir::run_dir::RunDir;
 
 use crate::measure::best_rate;
 

@@ -18,7 +18,7 @@ use std::time::Instant;
 
 use anyhow::{Context, bail};
 use report::metrics::{median_with_unsolved, quantile};
-use roles::run_dir::RunDir;
+use rundir::run_dir::RunDir;
 
 /// What to run.
 #[derive(Debug, Clone)]
@@ -163,13 +163,13 @@ pub fn solve(bench: &SolveBench) -> anyhow::Result<()> {
     // run's `fulcrum train` will resolve it).
     let run_config_text = without_evaluation(bench.config.as_deref())?;
     for &algo in &bench.algos {
-        roles::config_file::resolve_text(
+        rundir::config_file::resolve_text(
             &run_config_text,
-            &roles::config_file::Overrides {
+            &rundir::config_file::Overrides {
                 env: Some(bench.env),
                 algo: Some(algo),
                 hidden: Some(bench.hidden),
-                default_actors: Some(roles::config_file::TRAIN_DEFAULT_ACTORS),
+                default_actors: Some(rundir::config_file::TRAIN_DEFAULT_ACTORS),
                 ..Default::default()
             },
         )
@@ -283,11 +283,11 @@ mod tests {
     use super::*;
 
     fn resolved(text: &str) -> anyhow::Result<rl::Config> {
-        roles::config_file::resolve_text(
+        rundir::config_file::resolve_text(
             text,
-            &roles::config_file::Overrides {
+            &rundir::config_file::Overrides {
                 algo: Some(rl::Algo::Ddqn),
-                default_actors: Some(roles::config_file::TRAIN_DEFAULT_ACTORS),
+                default_actors: Some(rundir::config_file::TRAIN_DEFAULT_ACTORS),
                 ..Default::default()
             },
         )

@@ -17,7 +17,7 @@ pub fn dir_of(prefix: &Path, requirements: &str) -> PathBuf {
     let mut name = prefix.as_os_str().to_owned();
     name.push(format!(
         "-{:016x}",
-        roles::binfile::fnv1a(requirements.as_bytes())
+        rundir::binfile::fnv1a(requirements.as_bytes())
     ));
     PathBuf::from(name)
 }

@@ -72,7 +72,7 @@ pub struct BridgeArgs {
     pub insecure: bool,
     /// Seconds to wait for the hub (an actor host), or for the learner, before giving up; and
     /// how long an actor host keeps a learner that went silent.
-    #[arg(long, default_value_t = 30.0, value_parser = roles::cli::seconds, allow_negative_numbers = true)]
+    #[arg(long, default_value_t = 30.0, value_parser = roles::role_flags::seconds, allow_negative_numbers = true)]
     pub connect_timeout: f64,
     /// The hub: the indices of the actors that run on other hosts (comma-separated), what
     /// `fulcrum join` is told; tokens of other indices are ignored.
@@ -279,7 +279,7 @@ pub fn run(args: &BridgeArgs, stop: StopFlag) -> anyhow::Result<()> {
                 if written != Some(links) {
                     match serde_json::to_vec(&links)
                         .map_err(anyhow::Error::from)
-                        .and_then(|bytes| roles::run_dir::write_atomic(&path, &bytes))
+                        .and_then(|bytes| rundir::run_dir::write_atomic(&path, &bytes))
                     {
                         Ok(()) => written = Some(links),
                         Err(e) => tracing::warn!("could not write {}: {e:#}", path.display()),

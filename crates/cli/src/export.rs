@@ -4,7 +4,7 @@
 use std::path::Path;
 
 use anyhow::{Context, bail};
-use roles::snapshot::Policy;
+use rundir::snapshot::Policy;
 
 /// `--format` of `fulcrum export`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -36,7 +36,7 @@ fn write_new(out: &Path, bytes: &[u8]) -> anyhow::Result<()> {
         name.to_string_lossy(),
         std::process::id()
     ));
-    roles::run_dir::write_atomic(&tmp, bytes)
+    rundir::run_dir::write_atomic(&tmp, bytes)
         .with_context(|| format!("writing {}", out.display()))?;
     let linked = std::fs::hard_link(&tmp, out);
     let _ = std::fs::remove_file(&tmp);

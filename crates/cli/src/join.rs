@@ -12,7 +12,7 @@ use std::time::Duration;
 use anyhow::{Context, bail};
 use bridge::session::Endpoint;
 use bridge::tls::Bundle;
-use roles::config_file;
+use rundir::config_file;
 use roles::role::{RoleOptions, RunContext, StopFlag};
 
 /// What `fulcrum join` was told.
@@ -95,7 +95,7 @@ fn join_in(
             join.bundle.display()
         );
     }
-    roles::run_dir::write_atomic(&dir.join("config.toml"), answer.config.as_bytes())?;
+    rundir::run_dir::write_atomic(&dir.join("config.toml"), answer.config.as_bytes())?;
     let ctx = RunContext::open(dir, Some(run.as_str()))?;
     if let Some(k) = answer
         .remote_actors
@@ -171,7 +171,7 @@ fn join_in(
                 actors: actors.clone(),
             },
         },
-        &mut roles::run_log::NoProgress,
+        &mut rundir::run_log::NoProgress,
     )?;
     roles::say!(
         "run {} is over for this host (actors {})",

@@ -18,6 +18,7 @@ mod join;
 mod local_runs;
 mod reproduce;
 mod sweep;
+mod sweep_grid;
 mod train;
 
 /// Deep-RL on Gymnasium's classic control with actors and learners as separate processes.
@@ -323,17 +324,17 @@ enum Command {
 #[derive(Debug, Subcommand)]
 enum RoleCommand {
     /// The learner.
-    Learner(roles::cli::RoleArgs),
+    Learner(roles::role_flags::RoleArgs),
     /// An actor.
     Actor {
         /// This actor's index (0 to actors - 1).
         #[arg(long)]
         actor_idx: usize,
         #[command(flatten)]
-        role: roles::cli::RoleArgs,
+        role: roles::role_flags::RoleArgs,
     },
     /// The replay server.
-    ReplayServer(roles::cli::RoleArgs),
+    ReplayServer(roles::role_flags::RoleArgs),
     /// A bridge to other hosts (one per host: the learner's listens, each actor host's
     /// connects).
     Bridge(bridge::BridgeArgs),
@@ -399,7 +400,7 @@ struct TrainArgs {
     /// (snapshot_best.bin) and evaluated at the end on eval.final_episodes fresh episodes.
     /// [default: CartPole 500, Acrobot −100, MountainCar −110; a resumed run keeps its own]
     #[arg(long, value_name = "R|off", allow_negative_numbers = true)]
-    stop_on_eval: Option<roles::cli::StopOnEval>,
+    stop_on_eval: Option<roles::role_flags::StopOnEval>,
     /// Write no TensorBoard event files (RUN_DIR/tb/; `tensorboard --logdir runs` shows them).
     #[arg(long)]
     no_tensorboard: bool,
@@ -489,8 +490,8 @@ enum ModeArg {
 }
 
 impl TrainArgs {
-    fn overrides(&self) -> roles::config_file::Overrides {
-        roles::config_file::Overrides {
+    fn overrides(&self) -> rundir::config_file::Overrides {
+        rundir::config_file::Overrides {
             env: self.env,
             algo: self.algo,
             preset: self.preset.map(Into::into),
@@ -499,7 +500,7 @@ impl TrainArgs {
             episodes: self.episodes,
             actors: self.actors.map(|a| a as usize),
             envs_per_actor: self.envs_per_actor.map(|e| e as usize),
-            default_actors: Some(roles::config_file::TRAIN_DEFAULT_ACTORS),
+            default_actors: Some(rundir::config_file::TRAIN_DEFAULT_ACTORS),
         }
     }
 }
@@ -735,13 +736,13 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Role(role) => {
             match role {
                 RoleCommand::Learner(args) => {
-                    roles::cli::run_role(roles::role::Role::Learner, &args)?
+                    roles::role_flags::run_role(roles::role::Role::Learner, &args)?
                 }
                 RoleCommand::Actor { actor_idx, role } => {
-                    roles::cli::run_role(roles::role::Role::Actor(actor_idx), &role)?
+                    roles::role_flags::run_role(roles::role::Role::Actor(actor_idx), &role)?
                 }
                 RoleCommand::ReplayServer(args) => {
-                    roles::cli::run_role(roles::role::Role::ReplayServer, &args)?
+                    roles::role_flags::run_role(roles::role::Role::ReplayServer, &args)?
                 }
                 RoleCommand::Bridge(args) => bridge::run_role(&args)?,
             }
@@ -832,7 +833,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 jobs: jobs_or_cores(jobs),
                 until_solved,
                 points: points
-                    .map(|p| parse_counts("--points", &p, roles::sweep_grid::MAX_POINTS))
+                    .map(|p| parse_counts("--points", &p, crate::sweep_grid::MAX_POINTS))
                     .transpose()?,
                 rank_by,
                 band: check_band(band)?,
@@ -996,7 +997,7 @@ pub fn main() -> ExitCode {
                 .exit();
         }
     }
-    roles::cli::init_tracing();
+    roles::role_flags::init_tracing();
     match run(cli) {
         Ok(code) => code,
         Err(err) => {

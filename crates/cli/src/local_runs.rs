@@ -17,8 +17,8 @@ use anyhow::Context;
 use indicatif::{ProgressBar, ProgressStyle};
 use roles::local_run;
 use roles::role::StopFlag;
-use roles::run_dir::RunDir;
-use roles::run_log::{EndsEarly, Progress, ProgressUpdate};
+use rundir::run_dir::RunDir;
+use rundir::run_log::{EndsEarly, Progress, ProgressUpdate};
 
 /// One run to do (or reuse).
 #[derive(Debug, Clone)]

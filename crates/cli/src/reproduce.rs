@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::Context;
-use roles::config_file::{self, Overrides};
+use rundir::config_file::{self, Overrides};
 
 use crate::local_runs::{self, LocalRun};
 
@@ -75,7 +75,7 @@ pub fn reproduce(grid: &Grid) -> anyhow::Result<()> {
                 jobs.push(LocalRun::new(
                     dir,
                     config,
-                    roles::run_log::EndsEarly::default(),
+                    rundir::run_log::EndsEarly::default(),
                     true,
                 )?);
             }

@@ -1,4 +1,4 @@
-//! `fulcrum sweep`: every point of a sweep file ([`roles::sweep_grid`]) on the same seeds, with
+//! `fulcrum sweep`: every point of a sweep file ([`crate::sweep_grid`]) on the same seeds, with
 //! the local backend, one run per worker, then one table row per point.
 //!
 //! Runs go to `OUT/runs/<point>-s<seed>/` (the point's directory name comes from its label, so a
@@ -19,9 +19,9 @@ use std::time::Instant;
 use anyhow::{Context, bail};
 use clap::ValueEnum;
 use report::metrics::{median, median_with_unsolved};
-use roles::config_file::{self, Overrides};
-use roles::run_log::EndsEarly;
-use roles::sweep_grid::{Point, SweepGrid};
+use rundir::config_file::{self, Overrides};
+use rundir::run_log::EndsEarly;
+use crate::sweep_grid::{Point, SweepGrid};
 
 use crate::local_runs::{self, LocalRun};
 

@@ -6,12 +6,12 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use anyhow::{Context, bail};
 use indicatif::{ProgressBar, ProgressStyle};
-use roles::config_file::{self, Overrides};
+use rundir::config_file::{self, Overrides};
 use roles::local_run;
 use roles::role::{RoleOptions, RunContext, StopFlag};
-use roles::run_dir::RunDir;
-use roles::run_log::{EndsEarly, Progress, ProgressUpdate};
-use roles::snapshot;
+use rundir::run_dir::RunDir;
+use rundir::run_log::{EndsEarly, Progress, ProgressUpdate};
+use rundir::snapshot;
 use runfiles::Summary;
 
 /// Where a train run writes, when `--run-dir` is not given.
@@ -123,7 +123,7 @@ pub fn train(
     overrides: &Overrides,
     run_dir: Option<PathBuf>,
     backend: &Backend,
-    flags: (bool, Option<roles::cli::StopOnEval>),
+    flags: (bool, Option<roles::role_flags::StopOnEval>),
     tensorboard: bool,
 ) -> anyhow::Result<Ended> {
     let config = config_file::resolve(config_file, overrides)?;
@@ -189,7 +189,7 @@ pub fn main_job_stop_on_eval(env: envs::EnvKind) -> f32 {
 pub fn resume(
     path: &Path,
     backend: &Backend,
-    flags: (bool, Option<roles::cli::StopOnEval>),
+    flags: (bool, Option<roles::role_flags::StopOnEval>),
     tensorboard: bool,
 ) -> anyhow::Result<Ended> {
     // `--backend local` and `--prepare` never come here: the command line refuses them with
@@ -228,7 +228,7 @@ pub fn resume(
             path.display()
         );
     }
-    let cp = roles::checkpoint::read_for(&checkpoint_path, &config)?;
+    let cp = rundir::checkpoint::read_for(&checkpoint_path, &config)?;
     let (until_solved, stop_on_eval) = flags;
     let ends_early = EndsEarly {
         when_solved: until_solved || cp.ends_early.when_solved,
@@ -258,7 +258,7 @@ pub fn resume(
         path.display(),
         cp.learner_steps,
         cp.env_steps,
-        roles::run_log::read_episodes(&run_dir.episodes_path())?.len()
+        rundir::run_log::read_episodes(&run_dir.episodes_path())?.len()
     );
     let stop = stop_on_signals()?;
     let mut progress = ProgressDisplay::new(config.episodes);
@@ -325,7 +325,7 @@ fn finish(
 /// `--stop-on-eval` needs evaluation during training: refused before anything is written; said
 /// when the budget is too short for any evaluation.
 fn check_ends_early(config: &rl::Config, ends_early: EndsEarly) -> anyhow::Result<()> {
-    roles::evaluation::check_stop(config, ends_early.at_eval)?;
+    rundir::evaluation::check_stop(config, ends_early.at_eval)?;
     if let Some(r) = ends_early.at_eval
         && config.eval.every_episodes >= config.episodes
     {

@@ -7,7 +7,7 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use rl::metrics::SolveTracker;
-use roles::run_log::{Progress, ProgressUpdate};
+use rundir::run_log::{Progress, ProgressUpdate};
 use runfiles::EpisodeLine;
 
 /// Reads the complete lines appended since the last look.

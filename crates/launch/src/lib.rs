@@ -24,7 +24,7 @@ use std::path::PathBuf;
 
 use anyhow::{Context, bail};
 use roles::role::{Role, RoleOptions, RunContext};
-use roles::run_log::Progress;
+use rundir::run_log::Progress;
 use runfiles::Summary;
 use tokio::sync::mpsc::unbounded_channel;
 

@@ -11,7 +11,7 @@ use std::path::{Path, PathBuf};
 use std::process::Stdio;
 
 use anyhow::Context;
-use roles::cli::RoleArgs;
+use roles::role_flags::RoleArgs;
 use roles::role::{Role, RoleOptions, RunContext};
 use tokio::sync::mpsc::{UnboundedSender, unbounded_channel};
 

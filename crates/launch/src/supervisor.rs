@@ -15,7 +15,7 @@ use std::time::{Duration, Instant};
 use roles::role::{Role, RunContext, StopFlag};
 
 use crate::{Member, Site};
-use roles::run_log::Progress;
+use rundir::run_log::Progress;
 use tokio::sync::mpsc::UnboundedReceiver;
 
 use crate::follower::Follower;

@@ -46,7 +46,7 @@ impl Workers for Threads {
             .name(role.name())
             .spawn(move || {
                 let result = std::panic::catch_unwind(AssertUnwindSafe(|| {
-                    roles::role::run(role, &ctx, &options)
+                    roles::start::run(role, &ctx, &options)
                 }));
                 let outcome = match result {
                     Ok(Ok(())) => Outcome::Success,

@@ -21,8 +21,9 @@ use ipc::replay::{
 use ipc::rollouts::{RolloutHeader, RolloutLimits, RolloutsChannel, TransitionRecord};
 use rl::dqn::DqnLearner;
 use rl::replay::{Prioritization, ReplayTable, SampleKey, SampledBatch};
-use roles::config_file::{self, Overrides};
-use roles::{binfile, checkpoint, snapshot, wire};
+use rundir::config_file::{self, Overrides};
+use roles::wire;
+use rundir::{binfile, checkpoint, snapshot};
 
 /// Any text as a complete `config.toml` (what `--resume` and the roles read) and as a `--config`
 /// file over a preset: an error or a valid config, and a config that parses round-trips through

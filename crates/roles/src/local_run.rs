@@ -5,10 +5,10 @@ use rl::local::{self, Current, Observer};
 use rl::record::{EpisodeRecord, LearnerRecord};
 
 use crate::role::StopFlag;
-use crate::run_dir::RunDir;
+use rundir::run_dir::RunDir;
 use runfiles::Summary;
 
-use crate::run_log::{Ending, EndsEarly, LogOptions, Placement, Progress, RunLog};
+use rundir::run_log::{Ending, EndsEarly, LogOptions, Placement, Progress, RunLog};
 
 /// The trainer's observer: forwards to the run log, keeps the first write error.
 struct FileObserver<'a> {

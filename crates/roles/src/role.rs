@@ -1,5 +1,6 @@
-//! What every role of a distributed run starts from: the run directory, its config, the run id,
-//! the shapes every message must have, and how a role is told to stop.
+//! What every role of a distributed run stands on: the run directory, its config, the run id,
+//! the shapes every message must have, how a role is told to stop, and the run's shared memory.
+//! Nothing here calls a role ([`crate::start`] does).
 
 use std::path::Path;
 use std::sync::Arc;
@@ -11,7 +12,7 @@ use ipc::params::Expect;
 use nn::Network;
 use rl::Config;
 
-use crate::run_dir::RunDir;
+use rundir::run_dir::RunDir;
 
 pub use ipc::names::{Role, RunId};
 
@@ -184,7 +185,7 @@ pub struct RoleOptions {
     /// Asks the role to finish.
     pub stop: StopFlag,
     /// When the learner ends the run before its budget (`--until-solved`, `--stop-on-eval`).
-    pub ends_early: crate::run_log::EndsEarly,
+    pub ends_early: rundir::run_log::EndsEarly,
     /// The learner writes TensorBoard event files (`RUN_DIR/tb/`).
     pub tensorboard: bool,
     /// The learner writes `checkpoint.bin` every this many learner steps (and when it starts and
@@ -202,7 +203,7 @@ pub const CHECKPOINT_EVERY: u64 = 5000;
 impl Default for RoleOptions {
     fn default() -> Self {
         Self {
-            ends_early: crate::run_log::EndsEarly::default(),
+            ends_early: rundir::run_log::EndsEarly::default(),
             tensorboard: true,
             lockstep: false,
             connect_timeout: Duration::from_secs(30),
@@ -211,29 +212,6 @@ impl Default for RoleOptions {
             restart: 0,
         }
     }
-}
-
-/// Runs `role` of the run to its end (the learner writes the run's summary; the others report
-/// in their logs).
-pub fn run(role: Role, ctx: &RunContext, options: &RoleOptions) -> anyhow::Result<()> {
-    match role {
-        Role::Learner => {
-            let summary = crate::learner::run(ctx, options, &mut crate::run_log::NoProgress)?;
-            tracing::info!(
-                episodes = summary.episodes,
-                solved_episode = summary.solved_episode,
-                eval_return_mean = summary.eval_return_mean,
-                "run finished; summary written"
-            );
-        }
-        Role::Actor(k) => {
-            crate::actor::run(ctx, k, options)?;
-        }
-        Role::ReplayServer => {
-            crate::replay_server::run(ctx, options)?;
-        }
-    }
-    Ok(())
 }
 
 /// How long a role blocks on its inbox before it looks around (stop flag, peers alive).

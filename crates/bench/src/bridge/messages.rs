@@ -10,7 +10,7 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, bail};
 use report::metrics::quantile;
 use rl::{Algo, Preset};
-use roles::run_dir::RunDir;
+use rundir::run_dir::RunDir;
 
 use super::peers::{Case, PARAMS_PERIOD};
 use crate::hosts::{Host, Hosts};

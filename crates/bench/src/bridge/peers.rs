@@ -94,7 +94,7 @@ fn stopped(args: &PeerArgs) -> anyhow::Result<bool> {
 
 /// Writes `lines` to `path`, whole or not at all (the driver waits for the file).
 fn write_out(path: &Path, lines: &[String]) -> anyhow::Result<()> {
-    roles::run_dir::write_atomic(path, lines.join("\n").as_bytes())
+    rundir::run_dir::write_atomic(path, lines.join("\n").as_bytes())
 }
 
 /// The learner's side: a go signal and then, by case, takes rollouts, publishes params, or

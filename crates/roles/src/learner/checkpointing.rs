@@ -1,7 +1,7 @@
 //! The learner's checkpoints: what a family's state adds to the run's counters, when a checkpoint
 //! is due, and how a learner started on a run directory that holds one resumes that run.
 //!
-//! Checkpoints are written by a thread of their own ([`crate::checkpoint::Writer`]): the learner
+//! Checkpoints are written by a thread of their own ([`rundir::checkpoint::Writer`]): the learner
 //! hands one over every `--checkpoint-every` learner steps, when it starts and when it stops, and
 //! never waits for the disk.
 
@@ -9,9 +9,9 @@ use std::path::Path;
 
 use anyhow::bail;
 
-use crate::checkpoint::{self, Checkpoint};
+use rundir::checkpoint::{self, Checkpoint};
 use crate::role::{RoleOptions, RunContext};
-use crate::run_log::{LogOptions, Placement, Progress, RunLog};
+use rundir::run_log::{LogOptions, Placement, Progress, RunLog};
 
 /// The learner's logs: evaluation in a thread of its own, off the learner's hot path.
 fn log_options(opts: &RoleOptions) -> LogOptions {
@@ -109,7 +109,7 @@ pub(super) fn open_logs<'p>(
     let run_dir = &ctx.run_dir;
     let path = run_dir.checkpoint_path();
     if !path.exists() {
-        let logged = crate::run_log::read_episodes(&run_dir.episodes_path())?.len();
+        let logged = rundir::run_log::read_episodes(&run_dir.episodes_path())?.len();
         if logged > 0 {
             bail!(
                 "{} already holds {logged} episodes but no checkpoint.bin to resume from; start the run in a new --run-dir",

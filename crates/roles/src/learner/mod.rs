@@ -33,11 +33,11 @@ mod value;
 use anyhow::Context;
 use rl::Family;
 
-use crate::checkpoint::Checkpoint;
+use rundir::checkpoint::Checkpoint;
 use crate::role::{RoleOptions, RunContext};
 use runfiles::Summary;
 
-use crate::run_log::Progress;
+use rundir::run_log::Progress;
 use driver::drive;
 use shell::Shell;
 

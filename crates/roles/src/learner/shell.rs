@@ -20,10 +20,10 @@ use runfiles::Summary;
 use super::Trained;
 use super::checkpointing::{Base, Checkpointing, LearnerState};
 use super::ledger::EpisodeLedger;
-use crate::checkpoint::Checkpoint;
+use rundir::checkpoint::Checkpoint;
 use crate::patience::Patience;
 use crate::role::{POLL, RoleOptions, RunContext};
-use crate::run_log::{Ending, Progress, RunLog};
+use rundir::run_log::{Ending, Progress, RunLog};
 use crate::wire;
 
 /// How long the learner waits for the other roles to leave after telling them to stop.

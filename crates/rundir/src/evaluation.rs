@@ -154,7 +154,7 @@ impl Evaluation {
             return Ok(this);
         }
         let path = run_dir.eval_path();
-        crate::run_log::repair_jsonl_tail(&path)?;
+        crate::run_dir::repair_jsonl_tail(&path)?;
         let earlier = read_evaluations(&path)?;
         this.count = earlier.len() as u64;
         let best = match earlier.iter().rev().find(|l| l.best) {

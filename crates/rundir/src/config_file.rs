@@ -47,7 +47,7 @@ pub const MAIN_JOB_ALGO: Algo = Algo::A2c;
 pub const TRAIN_DEFAULT_ACTORS: usize = 2;
 
 /// `over`'s keys replace `base`'s, a nested table key by key.
-pub(crate) fn merge(base: &mut toml::Table, over: toml::Table) {
+pub fn merge(base: &mut toml::Table, over: toml::Table) {
     for (key, value) in over {
         match (base.get_mut(&key), value) {
             (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge(b, o),

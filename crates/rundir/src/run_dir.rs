@@ -233,3 +233,30 @@ impl JsonlWriter {
             .with_context(|| format!("cannot write {}", self.path.display()))
     }
 }
+
+/// Removes a last line without its newline from the JSON Lines file at `path` (what a process
+/// killed while writing leaves); returns the bytes removed. A missing file is empty.
+pub fn repair_jsonl_tail(path: &Path) -> anyhow::Result<u64> {
+    let bytes = match std::fs::read(path) {
+        Ok(b) => b,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(0),
+        Err(e) => return Err(e).with_context(|| format!("cannot read {}", path.display())),
+    };
+    let keep = bytes.iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1);
+    let cut = (bytes.len() - keep) as u64;
+    if cut > 0 {
+        let file = std::fs::OpenOptions::new()
+            .write(true)
+            .open(path)
+            .with_context(|| format!("cannot open {}", path.display()))?;
+        file.set_len(keep as u64)
+            .and_then(|()| file.sync_all())
+            .with_context(|| format!("cannot truncate {}", path.display()))?;
+        tracing::warn!(
+            file = %path.display(),
+            bytes = cut,
+            "removed a line cut short when its writer died"
+        );
+    }
+    Ok(cut)
+}

@@ -8,7 +8,7 @@
 //!
 //! Keys may be nested (`[axes.optim]` then `lr = [...]`) or dotted (`"optim.lr" = [...]`). A
 //! point's table is the base, its variant's keys over it, then its axis values; resolving it is
-//! [`crate::config_file`]'s (the preset, then the table), so a bad value is an error naming the
+//! [`rundir::config_file`]'s (the preset, then the table), so a bad value is an error naming the
 //! field, and the caller names the point. The seeds are not part of a grid: they are the sweep's
 //! own (every point runs the same seeds).
 
@@ -16,7 +16,7 @@ use std::collections::BTreeSet;
 
 use anyhow::{Context, bail};
 
-use crate::config_file::merge;
+use rundir::config_file::merge;
 
 /// Points of one sweep at most: a grid larger than this is a typo more often than a plan.
 pub const MAX_POINTS: usize = 1000;
@@ -72,7 +72,7 @@ impl Point {
         }
         format!(
             "point-{:016x}",
-            crate::binfile::fnv1a(self.label.as_bytes())
+            rundir::binfile::fnv1a(self.label.as_bytes())
         )
     }
 }
@@ -568,7 +568,7 @@ mod tests {
             let grid =
                 SweepGrid::parse(&text).unwrap_or_else(|e| panic!("{}: {e:#}", path.display()));
             for point in grid.points() {
-                crate::config_file::resolve_table(point.table, &Default::default())
+                rundir::config_file::resolve_table(point.table, &Default::default())
                     .unwrap_or_else(|e| panic!("{} {}: {e:#}", path.display(), point.label));
             }
             files += 1;

@@ -10,7 +10,7 @@ use std::time::Duration;
 use anyhow::Context;
 
 use crate::role::{CHECKPOINT_EVERY, Role, RoleOptions, RunContext, StopFlag};
-use crate::run_log::EndsEarly;
+use rundir::run_log::EndsEarly;
 
 /// Flags every role takes.
 #[derive(Debug, Clone, PartialEq, clap::Args)]
@@ -55,7 +55,7 @@ pub struct RoleArgs {
 }
 
 /// `--stop-on-eval`: a mean greedy return that ends the run, or `off` (the return is checked
-/// against the env's returns once the config is known: [`crate::evaluation::check_stop`]).
+/// against the env's returns once the config is known: [`rundir::evaluation::check_stop`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct StopOnEval(pub Option<f32>);
 
@@ -184,7 +184,7 @@ pub fn run_role(role: Role, args: &RoleArgs) -> anyhow::Result<()> {
     let stop = StopFlag::new();
     let flag = stop.clone();
     ctrlc::set_handler(move || flag.set()).context("installing the Ctrl-C/SIGTERM handler")?;
-    let result = crate::role::run(role, &ctx, &args.options(stop));
+    let result = crate::start::run(role, &ctx, &args.options(stop));
     // The last role of a run to leave removes its files, however it ended (an actor that gave up
     // waiting for a learner leaves nothing behind either); while others live this is refused.
     if let Err(e) = crate::role::clean_run(&ctx.run) {
