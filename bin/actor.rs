@@ -2,8 +2,8 @@
 
 use std::process::ExitCode;
 
-use roles::role_flags::RoleArgs;
 use roles::role::Role;
+use roles::role_flags::RoleArgs;
 
 /// One actor of a run: steps its envs with the learner's params and sends what it saw.
 #[derive(Debug, clap::Parser)]

@@ -3,8 +3,8 @@
 
 use std::process::ExitCode;
 
-use roles::role_flags::RoleArgs;
 use roles::role::Role;
+use roles::role_flags::RoleArgs;
 
 /// The learner of a run: learns from the actors, publishes params, writes the run's logs.
 #[derive(Debug, clap::Parser)]

@@ -2,8 +2,8 @@
 
 use std::process::ExitCode;
 
-use roles::role_flags::RoleArgs;
 use roles::role::Role;
+use roles::role_flags::RoleArgs;
 
 /// The replay server of a run: inserts the actors' rollouts, serves the learner's batches.
 #[derive(Debug, clap::Parser)]

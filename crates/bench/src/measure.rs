@@ -44,3 +44,35 @@ pub fn best_rate(seconds: f64, mut chunk: impl FnMut() -> u64) -> f64 {
     }
     best
 }
+
+/// One run's outcome (fulcrum's or the SB3 anchor's).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Outcome {
+    /// Seconds from the trainer's start to the solving episode (its own clock; SB3: from the
+    /// start of learning).
+    pub solve_s: Option<f64>,
+    pub env_steps: Option<u64>,
+    pub episodes: Option<u64>,
+    /// Seconds of the whole command (process start to exit: roles started, solved, evaluated;
+    /// SB3: the Python process, its imports included).
+    pub command_s: f64,
+}
+
+impl Outcome {
+    /// `solved=... solve_s=... env_steps=... episodes=...`, the fields every run line has.
+    pub(crate) fn fields(&self) -> String {
+        let count = |v: Option<u64>| v.map_or("none".into(), |v| v.to_string());
+        format!(
+            "solved={} solve_s={} env_steps={} episodes={}",
+            self.solve_s.is_some(),
+            fmt(self.solve_s, 3),
+            count(self.env_steps),
+            count(self.episodes)
+        )
+    }
+}
+
+/// `v` with `digits` decimals, or `none`.
+pub(crate) fn fmt(v: Option<f64>, digits: usize) -> String {
+    v.map_or("none".to_owned(), |v| format!("{v:.digits$}"))
+}

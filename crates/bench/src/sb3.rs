@@ -12,7 +12,7 @@ use std::time::Instant;
 
 use anyhow::{Context, bail};
 
-use crate::solve::Outcome;
+use crate::measure::Outcome;
 
 const SCRIPT: &str = include_str!("../python/sb3_solve.py");
 const REQUIREMENTS: &str = include_str!("../python/requirements-sb3.txt");

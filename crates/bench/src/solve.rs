@@ -20,6 +20,8 @@ use anyhow::{Context, bail};
 use report::metrics::{median_with_unsolved, quantile};
 use rundir::run_dir::RunDir;
 
+use crate::measure::{Outcome, fmt};
+
 /// What to run.
 #[derive(Debug, Clone)]
 pub struct SolveBench {
@@ -33,37 +35,6 @@ pub struct SolveBench {
     /// Runs SB3's PPO beside them (CartPole only), its venv in this directory (`None`: the
     /// cache directory).
     pub against_sb3: Option<Option<PathBuf>>,
-}
-
-/// One run's outcome (fulcrum's or the SB3 anchor's).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Outcome {
-    /// Seconds from the trainer's start to the solving episode (its own clock; SB3: from the
-    /// start of learning).
-    pub solve_s: Option<f64>,
-    pub env_steps: Option<u64>,
-    pub episodes: Option<u64>,
-    /// Seconds of the whole command (process start to exit: roles started, solved, evaluated;
-    /// SB3: the Python process, its imports included).
-    pub command_s: f64,
-}
-
-impl Outcome {
-    /// `solved=... solve_s=... env_steps=... episodes=...`, the fields every run line has.
-    fn fields(&self) -> String {
-        let count = |v: Option<u64>| v.map_or("none".into(), |v| v.to_string());
-        format!(
-            "solved={} solve_s={} env_steps={} episodes={}",
-            self.solve_s.is_some(),
-            fmt(self.solve_s, 3),
-            count(self.env_steps),
-            count(self.episodes)
-        )
-    }
-}
-
-fn fmt(v: Option<f64>, digits: usize) -> String {
-    v.map_or("none".to_owned(), |v| format!("{v:.digits$}"))
 }
 
 fn run_one(

@@ -12,6 +12,7 @@
 //! - [`wire`]: a message as bytes (its iceoryx2 bytes, checked again on arrival);
 //! - [`tls`]: the run's certificate authority, the hub's and the actor hosts' certificates, the
 //!   join bundle;
+//! - [`endpoint`]: `HOST:PORT`, checked;
 //! - [`session`]: the Zenoh session, safe by default (mutual TLS, no scouting, one listening
 //!   address, an access-control list, a message size limit);
 //! - [`link`]: what both sides share (the queue from Zenoh's threads, QoS, tokens, counters);
@@ -19,6 +20,7 @@
 //! - [`join`]: the run's config and remote actors, asked of the hub by `fulcrum join`;
 //! - [`hub`] and [`spoke`]: the two sides' threads.
 
+pub mod endpoint;
 pub mod hub;
 pub mod ingest;
 pub mod join;
@@ -207,7 +209,7 @@ pub fn run(args: &BridgeArgs, stop: StopFlag) -> anyhow::Result<()> {
             if let Some(bundle) = &bundle {
                 check_bundle(bundle, args.bundle.as_deref().unwrap_or(&tls_dir), &ctx)?;
             }
-            let security = tls::security(
+            let security = session::security(
                 bundle.as_ref().zip(args.bundle.as_deref()),
                 args.insecure,
                 &tls_dir,

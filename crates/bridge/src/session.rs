@@ -11,91 +11,16 @@
 //! before it is decoded.
 //! Plain TCP only with `--insecure`, said in the log.
 
-use std::net::IpAddr;
+use std::path::Path;
 use std::time::Duration;
 
 use anyhow::{Context, bail};
 use zenoh::Wait as _;
 
 use crate::keys::Keys;
-use crate::tls::{HUB_NAME, Identity, PEER_NAME};
+use crate::tls::{Bundle, HUB_NAME, Identity, PEER_NAME};
 
-/// `HOST:PORT` of the hub: an IP address (IPv6 in brackets) or a DNS name, and a port.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub struct Endpoint {
-    /// The address or name, without brackets.
-    pub host: String,
-    /// The port.
-    pub port: u16,
-}
-
-impl std::str::FromStr for Endpoint {
-    type Err = String;
-
-    fn from_str(text: &str) -> Result<Self, String> {
-        let bad =
-            |why: &str| format!("endpoint {text:?} {why}; expected HOST:PORT, e.g. 10.0.0.5:7447");
-        let (host, port) = text.rsplit_once(':').ok_or_else(|| bad("has no port"))?;
-        let port: u16 = port
-            .parse()
-            .ok()
-            .filter(|p| *p > 0)
-            .ok_or_else(|| bad("has no valid port (1 to 65535)"))?;
-        let host = match host.strip_prefix('[').and_then(|h| h.strip_suffix(']')) {
-            Some(v6) => {
-                v6.parse::<std::net::Ipv6Addr>()
-                    .map_err(|_| bad("has a bracketed host that is no IPv6 address"))?;
-                v6.to_owned()
-            }
-            None if host.parse::<IpAddr>().is_ok() => {
-                if host.contains(':') {
-                    return Err(bad("needs brackets around its IPv6 address"));
-                }
-                host.to_owned()
-            }
-            None => {
-                let dns = !host.is_empty()
-                    && host.len() <= 253
-                    && host.split('.').all(|label| {
-                        !label.is_empty()
-                            && label.len() <= 63
-                            && label
-                                .bytes()
-                                .all(|b| b.is_ascii_alphanumeric() || b == b'-')
-                            && !label.starts_with('-')
-                            && !label.ends_with('-')
-                    });
-                if !dns {
-                    return Err(bad(
-                        "has a host that is neither an IP address nor a DNS name",
-                    ));
-                }
-                host.to_owned()
-            }
-        };
-        Ok(Self { host, port })
-    }
-}
-
-impl Endpoint {
-    /// True for 0.0.0.0 or [::] (every address of the host): not an address a peer can check a
-    /// certificate against.
-    pub fn is_unspecified(&self) -> bool {
-        self.host
-            .parse::<IpAddr>()
-            .is_ok_and(|ip| ip.is_unspecified())
-    }
-}
-
-impl std::fmt::Display for Endpoint {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        if self.host.contains(':') {
-            write!(f, "[{}]:{}", self.host, self.port)
-        } else {
-            write!(f, "{}:{}", self.host, self.port)
-        }
-    }
-}
+pub use crate::endpoint::Endpoint;
 
 /// How the link is secured.
 #[derive(Debug, Clone)]
@@ -193,7 +118,7 @@ pub fn config(
         }
     }
     if let Security::Tls(id) = security {
-        let path = |p: &std::path::Path| json(p.to_string_lossy());
+        let path = |p: &Path| json(p.to_string_lossy());
         set("transport/link/tls/root_ca_certificate", path(&id.ca))?;
         set("transport/link/tls/enable_mtls", "true".into())?;
         set("transport/link/tls/verify_name_on_connect", "true".into())?;
@@ -293,6 +218,40 @@ pub fn open(
                 )
             }),
         },
+    }
+}
+
+/// How an actor host secures its link, from its bundle (read from `path`, if any) and
+/// `--insecure`: TLS with the bundle's certificates (written into `dir`), or plain TCP only when
+/// both the hub's bundle and the flag say so.
+pub fn security(
+    bundle: Option<(&Bundle, &Path)>,
+    insecure: bool,
+    dir: &Path,
+) -> anyhow::Result<Security> {
+    match (bundle, insecure) {
+        (
+            Some((
+                Bundle {
+                    tls: Some(credentials),
+                    ..
+                },
+                _,
+            )),
+            false,
+        ) => Ok(Security::Tls(credentials.install(dir)?)),
+        (Some((Bundle { tls: Some(_), .. }, path)), true) => bail!(
+            "{} holds this run's certificates: the hub speaks TLS, drop --insecure",
+            path.display()
+        ),
+        (Some((Bundle { tls: None, .. }, _)) | None, true) => Ok(Security::Insecure),
+        (Some((Bundle { tls: None, .. }, path)), false) => bail!(
+            "{} is the bundle of a hub on plain TCP: join it only with --insecure",
+            path.display()
+        ),
+        (None, false) => bail!(
+            "an actor host needs the run's join bundle (--bundle FILE: a copy of the hub's RUN_DIR/tls/join.bundle), or --insecure for a hub on plain TCP"
+        ),
     }
 }
 

@@ -286,7 +286,7 @@ impl Bundle {
             .with_context(|| format!("{}: the run id", path.display()))?;
         bundle
             .hub
-            .parse::<crate::session::Endpoint>()
+            .parse::<crate::endpoint::Endpoint>()
             .map_err(|e| anyhow::anyhow!("{}: the hub's {e}", path.display()))?;
         if let Some(tls) = &bundle.tls {
             for (what, pem, marker) in [
@@ -312,41 +312,6 @@ impl Bundle {
         }
         u64::from_str_radix(&self.config_hash, 16)
             .with_context(|| format!("the bundle's config hash {:?} is not hex", self.config_hash))
-    }
-}
-
-/// How an actor host secures its link, from its bundle (read from `path`, if any) and
-/// `--insecure`: TLS with the bundle's certificates (written into `dir`), or plain TCP only when
-/// both the hub's bundle and the flag say so.
-pub fn security(
-    bundle: Option<(&Bundle, &Path)>,
-    insecure: bool,
-    dir: &Path,
-) -> anyhow::Result<crate::session::Security> {
-    use crate::session::Security;
-    match (bundle, insecure) {
-        (
-            Some((
-                Bundle {
-                    tls: Some(credentials),
-                    ..
-                },
-                _,
-            )),
-            false,
-        ) => Ok(Security::Tls(credentials.install(dir)?)),
-        (Some((Bundle { tls: Some(_), .. }, path)), true) => bail!(
-            "{} holds this run's certificates: the hub speaks TLS, drop --insecure",
-            path.display()
-        ),
-        (Some((Bundle { tls: None, .. }, _)) | None, true) => Ok(Security::Insecure),
-        (Some((Bundle { tls: None, .. }, path)), false) => bail!(
-            "{} is the bundle of a hub on plain TCP: join it only with --insecure",
-            path.display()
-        ),
-        (None, false) => bail!(
-            "an actor host needs the run's join bundle (--bundle FILE: a copy of the hub's RUN_DIR/tls/join.bundle), or --insecure for a hub on plain TCP"
-        ),
     }
 }
 

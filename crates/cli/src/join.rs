@@ -12,8 +12,8 @@ use std::time::Duration;
 use anyhow::{Context, bail};
 use bridge::session::Endpoint;
 use bridge::tls::Bundle;
-use rundir::config_file;
 use roles::role::{RoleOptions, RunContext, StopFlag};
+use rundir::config_file;
 
 /// What `fulcrum join` was told.
 #[derive(Debug, Clone)]
@@ -80,7 +80,7 @@ fn join_in(
         }
     }
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-    let security = bridge::tls::security(
+    let security = bridge::session::security(
         Some((bundle, &join.bundle)),
         join.insecure,
         &dir.join("tls"),

@@ -833,7 +833,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 jobs: jobs_or_cores(jobs),
                 until_solved,
                 points: points
-                    .map(|p| parse_counts("--points", &p, crate::sweep_grid::MAX_POINTS))
+                    .map(|p| parse_counts("--points", &p, sweep_grid::MAX_POINTS))
                     .transpose()?,
                 rank_by,
                 band: check_band(band)?,

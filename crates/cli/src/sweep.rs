@@ -16,12 +16,12 @@ use std::fs;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+use crate::sweep_grid::{Point, SweepGrid};
 use anyhow::{Context, bail};
 use clap::ValueEnum;
 use report::metrics::{median, median_with_unsolved};
 use rundir::config_file::{self, Overrides};
 use rundir::run_log::EndsEarly;
-use crate::sweep_grid::{Point, SweepGrid};
 
 use crate::local_runs::{self, LocalRun};
 

@@ -156,11 +156,6 @@ impl SweepGrid {
         combinations.saturating_mul(self.variants.len().max(1))
     }
 
-    /// True for no points (never: a grid without axes and variants has one, its base).
-    pub fn is_empty(&self) -> bool {
-        self.len() == 0
-    }
-
     /// Every point, in order.
     pub fn points(&self) -> Vec<Point> {
         let unnamed = [(String::new(), toml::Table::new())];

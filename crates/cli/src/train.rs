@@ -6,9 +6,9 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use anyhow::{Context, bail};
 use indicatif::{ProgressBar, ProgressStyle};
-use rundir::config_file::{self, Overrides};
 use roles::local_run;
 use roles::role::{RoleOptions, RunContext, StopFlag};
+use rundir::config_file::{self, Overrides};
 use rundir::run_dir::RunDir;
 use rundir::run_log::{EndsEarly, Progress, ProgressUpdate};
 use rundir::snapshot;

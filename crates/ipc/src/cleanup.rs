@@ -10,8 +10,8 @@ use std::path::{Path, PathBuf};
 use iceoryx2::node::NodeView;
 use iceoryx2::prelude::*;
 
+use crate::error::PortError;
 use crate::names::{self, Role, RunId};
-use crate::port::PortError;
 
 /// A node of a run as iceoryx2 sees it.
 #[derive(Debug, Clone, PartialEq, Eq)]

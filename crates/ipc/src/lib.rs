@@ -3,6 +3,7 @@
 //! - [`names`]: every service name and the iceoryx2 config of a run, built from its run id;
 //! - [`channel`]: what a channel is, as data ([`channel::Channel`]: service, header and record
 //!   types, quality of service, the check that decodes a message), apart from any transport;
+//! - [`error`]: [`error::PortError`], what every port operation fails with;
 //! - [`port`]: the validated publish-subscribe port pair that carries any channel over iceoryx2;
 //! - [`wake`]: one inbox per receiving role, so every role blocks instead of polling;
 //! - channels: [`params`] (learner → actors, latest only), [`rollouts`] (actors → learner or
@@ -18,6 +19,7 @@ pub mod channel;
 pub mod cleanup;
 pub mod control;
 pub mod episodes;
+pub mod error;
 pub mod gradients;
 pub mod names;
 pub mod params;

@@ -49,9 +49,9 @@ impl RunId {
 #[error("not a valid iceoryx2 name: {0}")]
 pub struct NameError(pub String);
 
-impl From<NameError> for crate::port::PortError {
+impl From<NameError> for crate::error::PortError {
     fn from(e: NameError) -> Self {
-        crate::port::PortError::new("naming a service", e)
+        crate::error::PortError::new("naming a service", e)
     }
 }
 
@@ -172,7 +172,7 @@ pub type RoleNode = Node<ipc::Service>;
 
 /// The node of `role` in the run (named after it: `learner`, `actor-3`), with iceoryx2's signal
 /// handling off (the launcher handles signals).
-pub fn node(run: &RunId, role: Role) -> Result<RoleNode, crate::port::PortError> {
+pub fn node(run: &RunId, role: Role) -> Result<RoleNode, crate::error::PortError> {
     build_node(run, Some(&role.name()))
 }
 
@@ -181,17 +181,17 @@ pub const BRIDGE: &str = "bridge";
 
 /// The node of a bridge to other hosts (named `bridge`: no role, but the learner's stop waits
 /// for it to leave like any named node).
-pub fn bridge_node(run: &RunId) -> Result<RoleNode, crate::port::PortError> {
+pub fn bridge_node(run: &RunId) -> Result<RoleNode, crate::error::PortError> {
     build_node(run, Some(BRIDGE))
 }
 
 /// A node of the run that is no role of it (a tool; a test playing an intruder): unnamed, so no
 /// role's liveness check mistakes it for a role.
-pub fn tool_node(run: &RunId) -> Result<RoleNode, crate::port::PortError> {
+pub fn tool_node(run: &RunId) -> Result<RoleNode, crate::error::PortError> {
     build_node(run, None)
 }
 
-fn build_node(run: &RunId, name: Option<&str>) -> Result<RoleNode, crate::port::PortError> {
+fn build_node(run: &RunId, name: Option<&str>) -> Result<RoleNode, crate::error::PortError> {
     let config = config(run)?;
     let mut builder = NodeBuilder::new()
         .config(&config)
@@ -202,7 +202,7 @@ fn build_node(run: &RunId, name: Option<&str>) -> Result<RoleNode, crate::port::
     let what = name.unwrap_or("of a tool");
     builder
         .create::<ipc::Service>()
-        .map_err(|e| crate::port::PortError::new(format!("creating the iceoryx2 node {what}"), e))
+        .map_err(|e| crate::error::PortError::new(format!("creating the iceoryx2 node {what}"), e))
 }
 
 #[cfg(test)]

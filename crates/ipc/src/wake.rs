@@ -19,8 +19,8 @@ use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::prelude::*;
 
+use crate::error::PortError;
 use crate::names::{self, InboxName, RunId};
-use crate::port::PortError;
 
 type EventFactory = iceoryx2::service::port_factory::event::PortFactory<ipc::Service>;
 

@@ -11,8 +11,8 @@ use std::path::{Path, PathBuf};
 use std::process::Stdio;
 
 use anyhow::Context;
-use roles::role_flags::RoleArgs;
 use roles::role::{Role, RoleOptions, RunContext};
+use roles::role_flags::RoleArgs;
 use tokio::sync::mpsc::{UnboundedSender, unbounded_channel};
 
 use crate::supervisor::{Exit, Outcome, Workers};

@@ -21,8 +21,8 @@ use ipc::replay::{
 use ipc::rollouts::{RolloutHeader, RolloutLimits, RolloutsChannel, TransitionRecord};
 use rl::dqn::DqnLearner;
 use rl::replay::{Prioritization, ReplayTable, SampleKey, SampledBatch};
-use rundir::config_file::{self, Overrides};
 use roles::wire;
+use rundir::config_file::{self, Overrides};
 use rundir::{binfile, checkpoint, snapshot};
 
 /// Any text as a complete `config.toml` (what `--resume` and the roles read) and as a `--config`

@@ -237,7 +237,7 @@ impl JsonlWriter {
 /// Removes a last line without its newline from the JSON Lines file at `path` (what a process
 /// killed while writing leaves); returns the bytes removed. A missing file is empty.
 pub fn repair_jsonl_tail(path: &Path) -> anyhow::Result<u64> {
-    let bytes = match std::fs::read(path) {
+    let bytes = match fs::read(path) {
         Ok(b) => b,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(0),
         Err(e) => return Err(e).with_context(|| format!("cannot read {}", path.display())),
@@ -245,7 +245,7 @@ pub fn repair_jsonl_tail(path: &Path) -> anyhow::Result<u64> {
     let keep = bytes.iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1);
     let cut = (bytes.len() - keep) as u64;
     if cut > 0 {
-        let file = std::fs::OpenOptions::new()
+        let file = OpenOptions::new()
             .write(true)
             .open(path)
             .with_context(|| format!("cannot open {}", path.display()))?;

@@ -9,8 +9,8 @@ use std::path::Path;
 
 use anyhow::bail;
 
-use rundir::checkpoint::{self, Checkpoint};
 use crate::role::{RoleOptions, RunContext};
+use rundir::checkpoint::{self, Checkpoint};
 use rundir::run_log::{LogOptions, Placement, Progress, RunLog};
 
 /// The learner's logs: evaluation in a thread of its own, off the learner's hot path.

@@ -33,12 +33,12 @@ mod value;
 use anyhow::Context;
 use rl::Family;
 
-use rundir::checkpoint::Checkpoint;
 use crate::role::{RoleOptions, RunContext};
+use rundir::checkpoint::Checkpoint;
 use runfiles::Summary;
 
-use rundir::run_log::Progress;
 use driver::drive;
+use rundir::run_log::Progress;
 use shell::Shell;
 
 /// What a family's loop ends with.

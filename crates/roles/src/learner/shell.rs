@@ -20,11 +20,11 @@ use runfiles::Summary;
 use super::Trained;
 use super::checkpointing::{Base, Checkpointing, LearnerState};
 use super::ledger::EpisodeLedger;
-use rundir::checkpoint::Checkpoint;
 use crate::patience::Patience;
 use crate::role::{POLL, RoleOptions, RunContext};
-use rundir::run_log::{Ending, Progress, RunLog};
 use crate::wire;
+use rundir::checkpoint::Checkpoint;
+use rundir::run_log::{Ending, Progress, RunLog};
 
 /// How long the learner waits for the other roles to leave after telling them to stop.
 const STOP_WAIT: Duration = Duration::from_secs(5);
