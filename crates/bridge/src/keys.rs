@@ -18,7 +18,9 @@
 use ipc::names::{Role, RunId};
 
 /// The wire version in every key: v2 since the transition record carries the action's
-/// log-probability (a bridge of an older binary then never meets a newer one).
+/// log-probability (a bridge of an older binary then never meets a newer one). The layouts it
+/// names are pinned by a test (`the_wire_version_names_these_layouts`): a header or record that
+/// changes fails it until this version is bumped.
 pub const WIRE_VERSION: &str = "v2";
 
 /// A channel that crosses from an actor's host to the learner's.
@@ -203,6 +205,114 @@ impl Keys {
 
 #[cfg(test)]
 mod tests {
+    /// Every type whose bytes cross, as `name size [field@offset ...]`.
+    fn crossing_layouts() -> String {
+        use ipc::control::ControlHeader;
+        use ipc::episodes::{EpisodeEntry, EpisodesHeader};
+        use ipc::gradients::GradientHeader;
+        use ipc::params::ParamsHeader;
+        use ipc::rollouts::{RolloutHeader, TransitionRecord};
+        macro_rules! layout {
+            ($t:ident { $($f:ident),* }) => {
+                format!(
+                    "{} {} [{}]",
+                    stringify!($t),
+                    size_of::<$t>(),
+                    [$(format!("{}@{}", stringify!($f), std::mem::offset_of!($t, $f))),*].join(" ")
+                )
+            };
+        }
+        [
+            layout!(RolloutHeader {
+                config_hash,
+                params_version,
+                seq,
+                incarnation,
+                actor_idx,
+                n_envs,
+                n_records,
+                layout
+            }),
+            layout!(TransitionRecord {
+                obs,
+                next_obs,
+                reward,
+                log_prob,
+                discount,
+                action,
+                flags
+            }),
+            layout!(EpisodesHeader {
+                config_hash,
+                rollout_seq,
+                incarnation,
+                actor_idx,
+                n_entries
+            }),
+            layout!(EpisodeEntry {
+                episode_return,
+                length,
+                env_idx,
+                reserved,
+                params_version,
+                actor_env_steps
+            }),
+            layout!(GradientHeader {
+                config_hash,
+                layout_hash,
+                params_version,
+                seq,
+                incarnation,
+                n_params,
+                actor_idx,
+                n_transitions,
+                policy_loss,
+                value_loss,
+                entropy,
+                reserved
+            }),
+            layout!(ControlHeader {
+                config_hash,
+                kind,
+                role,
+                index,
+                reserved
+            }),
+            layout!(ParamsHeader {
+                config_hash,
+                layout_hash,
+                params_version,
+                n_params,
+                acked,
+                run_env_steps,
+                generation,
+                actors_seen
+            }),
+        ]
+        .join("\n")
+    }
+
+    /// A header or record whose layout changes (a field added, removed, moved or resized) fails
+    /// here: bump [`WIRE_VERSION`], then pin the new layouts under it.
+    #[test]
+    fn the_wire_version_names_these_layouts() {
+        let pinned = [
+            "RolloutHeader 48 [config_hash@0 params_version@8 seq@16 incarnation@24 actor_idx@32 n_envs@36 n_records@40 layout@44]",
+            "TransitionRecord 84 [obs@0 next_obs@32 reward@64 log_prob@68 discount@72 action@76 flags@80]",
+            "EpisodesHeader 32 [config_hash@0 rollout_seq@8 incarnation@16 actor_idx@24 n_entries@28]",
+            "EpisodeEntry 32 [episode_return@0 length@4 env_idx@8 reserved@12 params_version@16 actor_env_steps@24]",
+            "GradientHeader 72 [config_hash@0 layout_hash@8 params_version@16 seq@24 incarnation@32 n_params@40 actor_idx@48 n_transitions@52 policy_loss@56 value_loss@60 entropy@64 reserved@68]",
+            "ControlHeader 24 [config_hash@0 kind@8 role@12 index@16 reserved@20]",
+            "ParamsHeader 64 [config_hash@0 layout_hash@8 params_version@16 n_params@24 acked@32 run_env_steps@40 generation@48 actors_seen@56]",
+        ]
+        .join("\n");
+        assert_eq!(
+            (WIRE_VERSION, crossing_layouts().as_str()),
+            ("v2", pinned.as_str()),
+            "a crossing layout changed: bump WIRE_VERSION and pin the new layouts"
+        );
+    }
+
     use super::*;
 
     #[test]
