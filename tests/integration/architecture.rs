@@ -1,14 +1,12 @@
-//! The dependency arrows of ARCHITECTURE.md §2, checked on `cargo metadata`.
+//! ARCHITECTURE.md §2 checked against the code: its dependency table equals `cargo metadata`'s
+//! workspace edges, crate by crate (code and tests apart); no forbidden edge exists; no declared
+//! dependency goes unused; and no crate's modules import each other in a circle.
 //!
-//! Allowed: `rl -> nn, envs, runfiles`; `roles -> rl, ipc, runfiles, interop`; `launch ->
-//! roles, runfiles`; `report -> runfiles, envs`; `interop -> nn`; `bench -> roles, report`;
-//! `properties -> roles`; `bridge -> roles, ipc, rl`; `cli -> roles, launch, report, bench,
-//! interop, bridge`; root -> cli, roles, bridge, and (its tests) properties.
 //! Forbidden: `nn`/`envs`/`runfiles` -> any workspace crate; `interop` -> any but `nn`;
-//! `rl -> ipc`; `ipc -> rl, nn`; tokio in any package but `launch`; zenoh (which brings its own
-//! tokio runtimes) in any package but `bridge`; `bench` and `bridge` in any package but the
-//! command line (`cli`) and the root; `properties` (test code) and `cli` in any but the root.
-//! And no edge is declared that the package's code does not use.
+//! `rl -> ipc, rundir`; `rundir -> ipc, roles, launch`; `ipc -> rl, nn`; tokio in any package
+//! but `launch`; zenoh (which brings its own tokio runtimes) in any package but `bridge`; `bench`
+//! and `bridge` in any package but the command line (`cli`) and the root; `properties` (test
+//! code) and `cli` in any but the root.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -450,4 +448,140 @@ fn the_circle_rule_reads_paths_and_finds_each_circle() {
         [vec!["a", "b", "c"], vec!["d"]]
             .map(|c| c.iter().map(|s| s.to_string()).collect::<Vec<_>>())
     );
+}
+
+/// Package name -> (its code's workspace dependencies, its tests' further ones).
+type Edges = BTreeMap<
+    String,
+    (
+        std::collections::BTreeSet<String>,
+        std::collections::BTreeSet<String>,
+    ),
+>;
+
+/// The workspace's edges as `cargo metadata` has them.
+fn metadata_edges() -> Edges {
+    let output = Command::new(env!("CARGO"))
+        .args([
+            "metadata",
+            "--format-version",
+            "1",
+            "--no-deps",
+            "--offline",
+        ])
+        .current_dir(super::repo_root())
+        .output()
+        .expect("cargo metadata runs");
+    let metadata: serde_json::Value =
+        serde_json::from_slice(&output.stdout).expect("cargo metadata prints JSON");
+    let packages = metadata["packages"].as_array().expect("packages array");
+    let members: Vec<&str> = packages
+        .iter()
+        .map(|p| p["name"].as_str().expect("package name"))
+        .collect();
+    let mut edges = Edges::new();
+    for p in packages {
+        let (mut code, mut tests) = (
+            std::collections::BTreeSet::new(),
+            std::collections::BTreeSet::new(),
+        );
+        for d in p["dependencies"].as_array().expect("dependencies array") {
+            let name = d["name"].as_str().expect("dependency name");
+            if !members.contains(&name) {
+                continue;
+            }
+            if d["kind"].as_str() == Some("dev") {
+                tests.insert(name.to_owned());
+            } else {
+                code.insert(name.to_owned());
+            }
+        }
+        let tests = tests.difference(&code).cloned().collect();
+        edges.insert(
+            p["name"].as_str().expect("package name").to_owned(),
+            (code, tests),
+        );
+    }
+    edges
+}
+
+/// The edges ARCHITECTURE.md §2's dependency table draws: the rows after its marker line, each
+/// `| \`crate\` ... | \`dep\` \`dep\` ... | \`test dep\` ... |`.
+fn documented_edges(text: &str) -> Edges {
+    let ticked = |cell: &str| -> std::collections::BTreeSet<String> {
+        cell.split('`')
+            .skip(1)
+            .step_by(2)
+            .map(str::to_owned)
+            .collect()
+    };
+    let mut edges = Edges::new();
+    let Some((_, table)) = text.split_once(DEPENDENCY_TABLE) else {
+        return edges;
+    };
+    for line in table.lines().skip_while(|l| !l.starts_with('|')) {
+        if !line.starts_with('|') {
+            break;
+        }
+        let cells: Vec<&str> = line.split('|').collect();
+        let Some(name) = cells.get(1).and_then(|c| ticked(c).into_iter().next()) else {
+            continue; // the header and its rule
+        };
+        let code = cells.get(2).map_or_else(Default::default, |c| ticked(c));
+        let tests = cells.get(3).map_or_else(Default::default, |c| ticked(c));
+        edges.insert(name, (code, tests));
+    }
+    edges
+}
+
+/// The line above ARCHITECTURE.md's dependency table.
+const DEPENDENCY_TABLE: &str = "<!-- the dependency table: checked against `cargo metadata` -->";
+
+#[test]
+fn the_architecture_draws_exactly_the_workspace_edges() {
+    let text = std::fs::read_to_string(crate::repo_root().join("ARCHITECTURE.md"))
+        .expect("ARCHITECTURE.md");
+    let documented = documented_edges(&text);
+    assert!(
+        !documented.is_empty(),
+        "ARCHITECTURE.md has no dependency table"
+    );
+    let actual = metadata_edges();
+    let mut problems = Vec::new();
+    for (package, (code, tests)) in &actual {
+        match documented.get(package) {
+            None => problems.push(format!("{package}: not in the table")),
+            Some((doc_code, doc_tests)) => {
+                if doc_code != code {
+                    problems.push(format!(
+                        "{package}: the table says {doc_code:?}, cargo {code:?}"
+                    ));
+                }
+                if doc_tests != tests {
+                    problems.push(format!(
+                        "{package}'s tests: the table says {doc_tests:?}, cargo {tests:?}"
+                    ));
+                }
+            }
+        }
+    }
+    for package in documented.keys().filter(|p| !actual.contains_key(*p)) {
+        problems.push(format!("{package}: in the table, not in the workspace"));
+    }
+    assert!(
+        problems.is_empty(),
+        "ARCHITECTURE.md §2 drifted: {problems:#?}"
+    );
+}
+
+#[test]
+fn the_table_reader_reads_rows_until_the_table_ends() {
+    let text = format!(
+        "intro `x`\n{DEPENDENCY_TABLE}\n\n| crate | on | tests |\n|---|---|---|\n| `a` | — | |\n| `b` (the root) | `a` | `c` `d` |\n\nafter `z` |\n"
+    );
+    let edges = documented_edges(&text);
+    let set = |names: &[&str]| names.iter().map(|n| n.to_string()).collect();
+    assert_eq!(edges.len(), 2);
+    assert_eq!(edges["a"], (set(&[]), set(&[])));
+    assert_eq!(edges["b"], (set(&["a"]), set(&["c", "d"])));
 }

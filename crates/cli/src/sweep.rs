@@ -87,13 +87,13 @@ fn row(point: Point, dirs: &[PathBuf], until_solved: bool, band: f64) -> anyhow:
         .iter()
         .map(|d| report::load_run(d))
         .collect::<anyhow::Result<Vec<_>>>()?;
-    let of = |field: fn(&report::RunLog) -> Option<f64>| {
+    let of = |field: fn(&report::LoadedRun) -> Option<f64>| {
         median_with_unsolved(&runs.iter().map(field).collect::<Vec<_>>())
     };
     let chapter = if until_solved {
         None
     } else {
-        let refs: Vec<&report::RunLog> = runs.iter().collect();
+        let refs: Vec<&report::LoadedRun> = runs.iter().collect();
         let g = report::group_report(&refs, band)
             .with_context(|| format!("point {} ({})", point.index, point.label))?;
         Some(Chapter {

@@ -296,13 +296,13 @@ fn open_sample(node: &Node<ipc::Service>, run: &RunId) -> Result<SampleFactory, 
         .map_err(|e| PortError::new(format!("opening service {}", name.as_str()), e))
 }
 
-type Pending =
+type InFlightRequest =
     PendingResponse<ipc::Service, SampleRequest, (), [SampledRecord], SampleResponseHeader>;
 
 /// The learner's end: asks for batches, sends priorities.
 pub struct ReplayClient {
     client: Client<ipc::Service, SampleRequest, (), [SampledRecord], SampleResponseHeader>,
-    pending: Option<Pending>,
+    pending: Option<InFlightRequest>,
     priorities: Sender<PrioritiesChannel>,
     priorities_sent: u64,
     generation: u64,

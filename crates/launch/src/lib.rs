@@ -53,7 +53,7 @@ impl std::fmt::Display for Member {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
             Member::Role(role) => write!(f, "{role}"),
-            Member::Bridge => f.write_str(ipc::names::BRIDGE),
+            Member::Bridge => f.write_str(roles::role::BRIDGE),
         }
     }
 }

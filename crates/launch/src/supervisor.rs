@@ -234,14 +234,10 @@ async fn wait_for_remote_actors(
         if stop.is_set() {
             return Ok(false);
         }
-        let nodes = ipc::cleanup::nodes(&ctx.run)?;
+        let alive = roles::role::alive_roles(&ctx.run)?;
         let joined = remote
             .iter()
-            .filter(|&&k| {
-                nodes
-                    .iter()
-                    .any(|n| n.alive && n.role() == Some(Role::Actor(k)))
-            })
+            .filter(|&&k| alive.contains(&Role::Actor(k)))
             .count();
         if joined == remote.len() {
             tracing::info!(

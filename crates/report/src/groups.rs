@@ -5,7 +5,7 @@ use std::collections::BTreeMap;
 
 use anyhow::{Context, bail};
 
-use crate::RunLog;
+use crate::LoadedRun;
 use crate::metrics::{
     SMOOTHING, bootstrap_ci, bootstrap_ci_of, iqm, mean_curve, median, median_with_unsolved,
     rise_time, settling_time, trailing_mean,
@@ -85,7 +85,7 @@ pub struct GroupReport {
 
 /// Metrics of a group of runs of one (algorithm, preset, hidden); `band` is the settling band.
 /// Runs that cannot make one row are refused by name ([`check_group`]).
-pub fn group_report(runs: &[&RunLog], band: f64) -> anyhow::Result<GroupReport> {
+pub fn group_report(runs: &[&LoadedRun], band: f64) -> anyhow::Result<GroupReport> {
     let first = runs.first().context("a group needs at least one run")?;
     check_group(runs)?;
     let series: Vec<Vec<f64>> = runs.iter().map(|r| r.returns.clone()).collect();
@@ -180,7 +180,7 @@ pub fn paper_name(algo: &str) -> &str {
 /// Refuses a group whose runs cannot make one row: the same seed twice (two backends of one
 /// seed are not two seeds), configs that differ beyond the seed, or runs of different lengths
 /// (the metrics average episode by episode). The message names the runs.
-fn check_group(runs: &[&RunLog]) -> anyhow::Result<()> {
+fn check_group(runs: &[&LoadedRun]) -> anyhow::Result<()> {
     let Some(first) = runs.first() else {
         return Ok(());
     };
@@ -191,13 +191,13 @@ fn check_group(runs: &[&RunLog]) -> anyhow::Result<()> {
         first.preset,
         first.hidden
     );
-    let list = |runs: &[&RunLog], describe: &dyn Fn(&RunLog) -> String| {
+    let list = |runs: &[&LoadedRun], describe: &dyn Fn(&LoadedRun) -> String| {
         runs.iter()
             .map(|r| format!("{} ({})", r.dir.display(), describe(r)))
             .collect::<Vec<_>>()
             .join(", ")
     };
-    let mut by_seed: BTreeMap<u64, Vec<&RunLog>> = BTreeMap::new();
+    let mut by_seed: BTreeMap<u64, Vec<&LoadedRun>> = BTreeMap::new();
     for r in runs {
         by_seed.entry(r.seed).or_default().push(r);
     }
@@ -208,7 +208,7 @@ fn check_group(runs: &[&RunLog]) -> anyhow::Result<()> {
             list(twice, &|r| format!("{} backend", r.backend))
         );
     }
-    let known: Vec<&RunLog> = runs
+    let known: Vec<&LoadedRun> = runs
         .iter()
         .copied()
         .filter(|r| !r.setup_hash.is_empty())
@@ -223,7 +223,7 @@ fn check_group(runs: &[&RunLog]) -> anyhow::Result<()> {
         bail!(
             "{what}: runs of different lengths — {}; the metrics compare runs episode by episode: \
              report them apart, or continue an interrupted run with `train --resume`",
-            list(runs, &RunLog::describe_length)
+            list(runs, &LoadedRun::describe_length)
         );
     }
     Ok(())
@@ -231,9 +231,9 @@ fn check_group(runs: &[&RunLog]) -> anyhow::Result<()> {
 
 /// Groups runs by (env, algorithm, preset, hidden), in the chapter's order within an env; a
 /// group whose runs cannot make one row is refused ([`check_group`]).
-pub fn group_runs(runs: &[RunLog], band: f64) -> anyhow::Result<Vec<GroupReport>> {
+pub fn group_runs(runs: &[LoadedRun], band: f64) -> anyhow::Result<Vec<GroupReport>> {
     type Key = (usize, usize, String, String, usize);
-    let mut groups: BTreeMap<Key, Vec<&RunLog>> = BTreeMap::new();
+    let mut groups: BTreeMap<Key, Vec<&LoadedRun>> = BTreeMap::new();
     for run in runs {
         let env_rank = envs::EnvKind::all()
             .iter()
@@ -255,7 +255,7 @@ pub fn group_runs(runs: &[RunLog], band: f64) -> anyhow::Result<Vec<GroupReport>
 
 /// Each run's latest evaluation at every episode index below `episodes` (held from the first
 /// before it), then their mean, min and max across runs; none unless every run evaluated.
-fn eval_curve(runs: &[&RunLog], episodes: usize) -> Option<[Vec<f64>; 3]> {
+fn eval_curve(runs: &[&LoadedRun], episodes: usize) -> Option<[Vec<f64>; 3]> {
     if runs.is_empty() || runs.iter().any(|r| r.evaluations.is_empty()) {
         return None;
     }
@@ -294,7 +294,7 @@ mod eval_curve_tests {
 
     #[test]
     fn the_latest_evaluation_is_held_and_averaged_over_runs() {
-        let run = |evaluations: Vec<(u64, f64)>| RunLog {
+        let run = |evaluations: Vec<(u64, f64)>| LoadedRun {
             dir: std::path::PathBuf::new(),
             env: envs::EnvKind::CartPole,
             algo: "a2c".into(),

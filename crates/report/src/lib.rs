@@ -23,7 +23,7 @@ use anyhow::Context;
 
 pub use crate::figures::figures;
 pub use crate::groups::{ALGOS, GroupReport, group_report, group_runs, paper_name, return_floor};
-pub use crate::load::{RunLog, load_run};
+pub use crate::load::{LoadedRun, load_run};
 pub use crate::table::{PAPER_TABLE, curves_csv, table_csv, table_md};
 
 /// Writes every report file for `groups` into `out`; returns the paths written.
@@ -51,8 +51,8 @@ mod tests {
     use super::*;
     use crate::metrics::DEFAULT_BAND;
 
-    fn run(algo: &str, hidden: usize, seed: u64, returns: Vec<f64>) -> RunLog {
-        RunLog {
+    fn run(algo: &str, hidden: usize, seed: u64, returns: Vec<f64>) -> LoadedRun {
+        LoadedRun {
             dir: PathBuf::from(format!("{algo}-{seed}")),
             env: envs::EnvKind::CartPole,
             algo: algo.to_owned(),
@@ -81,14 +81,14 @@ mod tests {
 
     #[test]
     fn runs_that_cannot_make_one_row_are_refused_by_name() {
-        let refused = |runs: Vec<RunLog>| {
+        let refused = |runs: Vec<LoadedRun>| {
             format!(
                 "{:#}",
                 group_runs(&runs, DEFAULT_BAND).expect_err("refused")
             )
         };
         // It averaged the first 79 episodes of both.
-        let short = RunLog {
+        let short = LoadedRun {
             stopped_early: true,
             ..run("ddqn", 32, 1, ramp(79))
         };
@@ -99,7 +99,7 @@ mod tests {
                 && err.contains("ddqn-1 (79 episodes, interrupted)"),
             "{err}"
         );
-        let solved = RunLog {
+        let solved = LoadedRun {
             until_solved: true,
             ..run("ddqn", 32, 1, ramp(120))
         };
@@ -109,7 +109,7 @@ mod tests {
             "{err}"
         );
         // One seed on both backends is not two seeds.
-        let other_backend = RunLog {
+        let other_backend = LoadedRun {
             backend: "distributed".to_owned(),
             dir: PathBuf::from("ddqn-0-distributed"),
             ..run("ddqn", 32, 0, ramp(500))
@@ -121,7 +121,7 @@ mod tests {
                 && err.contains("ddqn-0-distributed (distributed backend)"),
             "{err}"
         );
-        let other_config = RunLog {
+        let other_config = LoadedRun {
             setup_hash: "another".to_owned(),
             ..run("ddqn", 32, 1, ramp(500))
         };
@@ -131,7 +131,7 @@ mod tests {
             "{err}"
         );
         // A summary that predates the setup hash is not refused for it.
-        let old = RunLog {
+        let old = LoadedRun {
             setup_hash: String::new(),
             ..run("ddqn", 32, 1, ramp(500))
         };
@@ -144,7 +144,7 @@ mod tests {
         let climb: Vec<f64> = (0..200)
             .map(|i| (-500.0 + 4.0 * i as f64).min(-100.0))
             .collect();
-        let acrobot = RunLog {
+        let acrobot = LoadedRun {
             env: envs::EnvKind::Acrobot,
             ..run("dqn", 32, 0, climb)
         };

@@ -7,7 +7,7 @@ use anyhow::Context;
 
 /// One run as a report sees it.
 #[derive(Debug, Clone, PartialEq)]
-pub struct RunLog {
+pub struct LoadedRun {
     /// Where it was read from.
     pub dir: PathBuf,
     /// The env it trained on.
@@ -50,7 +50,7 @@ pub struct RunLog {
     pub backend: String,
 }
 
-impl RunLog {
+impl LoadedRun {
     /// True when the run follows the chapter's protocol: CartPole, 500 episodes, no early stop.
     pub fn follows_the_chapter(&self) -> bool {
         self.env == envs::EnvKind::CartPole
@@ -79,7 +79,7 @@ impl RunLog {
 pub const CHAPTER_EPISODES: usize = 500;
 
 /// Reads a run directory through the run files' schema (`runfiles`).
-pub fn load_run(dir: &Path) -> anyhow::Result<RunLog> {
+pub fn load_run(dir: &Path) -> anyhow::Result<LoadedRun> {
     let summary_path = dir.join(runfiles::SUMMARY);
     let text = fs::read_to_string(&summary_path).with_context(|| {
         format!(
@@ -107,7 +107,7 @@ pub fn load_run(dir: &Path) -> anyhow::Result<RunLog> {
     };
     let env = envs::EnvKind::parse(&summary.env)
         .with_context(|| format!("{} names an env this build has not", summary_path.display()))?;
-    Ok(RunLog {
+    Ok(LoadedRun {
         evaluations,
         dir: dir.to_owned(),
         env,

@@ -14,7 +14,7 @@ use rl::Config;
 
 use rundir::run_dir::RunDir;
 
-pub use ipc::names::{Role, RunId};
+pub use ipc::names::{BRIDGE, Role, RunId};
 
 /// A run's id from its directory: the same directory always gives the same id, two directories
 /// (two runs at once) give different ones. FNV-1a of the canonical path, 12 hex digits.
@@ -116,6 +116,15 @@ impl RunContext {
 /// the run's prefix); refuses while a process of the run is alive. Returns the files removed.
 pub fn clean_run(run: &RunId) -> anyhow::Result<usize> {
     Ok(ipc::cleanup::remove_run_files(run)?)
+}
+
+/// The roles of `run` whose processes are alive (the bridge's node and unnamed ones left out).
+pub fn alive_roles(run: &RunId) -> anyhow::Result<Vec<Role>> {
+    Ok(ipc::cleanup::nodes(run)?
+        .into_iter()
+        .filter(|n| n.alive)
+        .filter_map(|n| n.role())
+        .collect())
 }
 
 /// The roles of `run` whose processes are alive (by their iceoryx2 node names).

@@ -14,7 +14,7 @@ use rl::EpisodeStats;
 
 /// A reported episode, before it is logged.
 #[derive(Debug, Clone, Copy, PartialEq)]
-struct Pending {
+struct Unlogged {
     /// The actor's message it ended in.
     seq: u64,
     stats: EpisodeStats,
@@ -23,7 +23,7 @@ struct Pending {
 /// Episodes reported and not yet logged, per actor, with what each actor's reports say.
 #[derive(Debug, Clone, PartialEq)]
 pub struct EpisodeLedger {
-    pending: Vec<VecDeque<Pending>>,
+    pending: Vec<VecDeque<Unlogged>>,
     /// Env steps of each actor process as its episodes reported them.
     actor_env_steps: Vec<u64>,
     /// The process behind each actor index, as its episodes name it.
@@ -73,7 +73,7 @@ impl EpisodeLedger {
         }
         self.last_seq[actor] = Some(seq);
         for (stats, env_steps) in episodes {
-            self.pending[actor].push_back(Pending { seq, stats });
+            self.pending[actor].push_back(Unlogged { seq, stats });
             self.actor_env_steps[actor] = self.actor_env_steps[actor].max(env_steps);
         }
     }

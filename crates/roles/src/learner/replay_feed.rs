@@ -10,7 +10,7 @@
 //!   whether a server is alive; a request sent to a dead server, or before its replacement
 //!   connected, is lost and asked again; with no server alive for the connect timeout the run
 //!   fails;
-//! - **server epochs**: a replacement server (another id in its answers) has a new table and
+//! - **server bases**: a replacement server (another id in its answers) has a new table and
 //!   counters from zero. Its limiter counts from where the learner is, and the rollouts lost
 //!   with the old one count as consumed, so no actor waits for an ack that cannot come;
 //! - **lost rollouts**: those the server never got (numbers an actor skipped, counted in its
@@ -45,7 +45,7 @@ const REQUEST_PATIENCE: Duration = Duration::from_secs(1);
 /// The replay server the learner samples from, and where the learner was when it first answered:
 /// each server counts inserts, rollouts and the learner steps it allows from zero.
 #[derive(Debug, Clone, Copy)]
-struct ServerEpoch {
+struct ServerBase {
     /// The server's id (from its answers); `None` before the first.
     server_id: Option<u64>,
     /// Learner steps taken before this server.
@@ -108,7 +108,7 @@ pub(super) struct ReplayFeed<'a> {
     /// How long the run may have no live replay server.
     connect_timeout: Duration,
     client: ReplayClient,
-    epoch: ServerEpoch,
+    server_base: ServerBase,
     /// The counters of the last answer (the server's own, from zero).
     seen: SampleResponseHeader,
     acks: ReplayAcks,
@@ -149,7 +149,7 @@ impl<'a> ReplayFeed<'a> {
             ctx,
             connect_timeout: shell.opts().connect_timeout,
             client,
-            epoch: ServerEpoch {
+            server_base: ServerBase {
                 server_id: None,
                 learner_steps: base.learner_steps,
                 acked: 0,
@@ -186,7 +186,7 @@ impl<'a> ReplayFeed<'a> {
         let steps = learner_steps + ahead;
         let beta = per_beta(self.per_beta.0, self.per_beta.1, steps);
         self.client.request(
-            steps - self.epoch.learner_steps,
+            steps - self.server_base.learner_steps,
             self.batch_size,
             self.max_batches,
             beta,
@@ -220,11 +220,15 @@ impl<'a> ReplayFeed<'a> {
         let Some((h, status)) = answer else {
             return Ok(Poll::Nothing);
         };
-        if self.epoch.server_id.is_some_and(|id| id != h.server_id) {
+        if self
+            .server_base
+            .server_id
+            .is_some_and(|id| id != h.server_id)
+        {
             self.new_server(h.server_id, learner_steps);
             return Ok(Poll::NewServer);
         }
-        self.epoch.server_id = Some(h.server_id);
+        self.server_base.server_id = Some(h.server_id);
         let actors_sent = h.rollouts > 0
             && (h.server_id, h.rollouts) != (self.seen.server_id, self.seen.rollouts);
         let n_batches = if status == SampleStatus::Batch {
@@ -240,7 +244,7 @@ impl<'a> ReplayFeed<'a> {
         self.seen = h;
         self.target_copies.on_counters(
             h.episode_end_rollouts,
-            self.epoch.learner_steps + self.limiter.allowed_learner_steps(h.inserted),
+            self.server_base.learner_steps + self.limiter.allowed_learner_steps(h.inserted),
         );
         Ok(Poll::Answer(Answer {
             n_batches,
@@ -287,10 +291,10 @@ impl<'a> ReplayFeed<'a> {
 
     /// A new replay server, with a new table and counters from zero, answered.
     fn new_server(&mut self, server_id: u64, learner_steps: u64) {
-        self.epoch = ServerEpoch {
+        self.server_base = ServerBase {
             server_id: Some(server_id),
             learner_steps,
-            acked: self.epoch.acked
+            acked: self.server_base.acked
                 + self.acks.consumed()
                 + self.seen.rollouts_skipped
                 + self.lost_with_a_server,
@@ -322,22 +326,22 @@ impl<'a> ReplayFeed<'a> {
     /// The actors' ack once the learner has taken `learner_steps` steps: every rollout consumed
     /// since the run started (or since this learner resumed it), the lost ones among them.
     pub fn acked(&mut self, learner_steps: u64) -> u64 {
-        let steps_done = learner_steps - self.epoch.learner_steps;
+        let steps_done = learner_steps - self.server_base.learner_steps;
         let consumed = self
             .acks
             .update(self.seen.inserted, self.seen.rollouts, steps_done);
-        self.epoch.acked + consumed + self.seen.rollouts_skipped
+        self.server_base.acked + consumed + self.seen.rollouts_skipped
     }
 
     /// Rollouts lost on their way to the servers (their numbers skipped), since this learner
     /// started.
     pub fn messages_lost(&self) -> u64 {
-        self.epoch.skipped + self.seen.rollouts_skipped
+        self.server_base.skipped + self.seen.rollouts_skipped
     }
 
     /// Env steps of the run as the servers' inserts count them.
     pub fn env_steps(&self) -> u64 {
-        self.epoch.env_steps + self.seen.inserted
+        self.server_base.env_steps + self.seen.inserted
     }
 
     /// Messages the replay channels rejected.
