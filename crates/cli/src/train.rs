@@ -8,7 +8,6 @@ use anyhow::{Context, bail};
 use indicatif::{ProgressBar, ProgressStyle};
 use roles::local_run;
 use roles::role::{RoleOptions, RunContext, StopFlag};
-use rundir::config_file::{self, Overrides};
 use rundir::run_dir::RunDir;
 use rundir::run_log::{EndsEarly, Progress, ProgressUpdate};
 use rundir::snapshot;
@@ -83,29 +82,28 @@ impl Progress for ProgressDisplay {
 }
 
 /// Where a run's roles run.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, PartialEq)]
 pub enum Backend {
     /// `rl::local` in this process.
     Local,
     /// Learner, actors and replay server over iceoryx2, started by the launcher.
-    Distributed {
-        /// Processes or threads.
-        mode: launch::Mode,
-        /// Actors take turns with the learner.
-        lockstep: bool,
-        /// How long roles wait for each other.
-        connect_timeout: Duration,
-        /// Write the run directory and print how to start its roles; start nothing.
-        prepare_only: bool,
-        /// Learner steps between two checkpoints.
-        checkpoint_every: u64,
-        /// Some of the actors run on other hosts.
-        listen: Option<Listen>,
-    },
+    Distributed(Distributed),
+}
+
+/// How the distributed backend starts the roles (how they behave is the run's
+/// [`RoleOptions`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Distributed {
+    /// Processes or threads.
+    pub mode: launch::Mode,
+    /// Write the run directory and print how to start its roles; start nothing.
+    pub prepare_only: bool,
+    /// Some of the actors run on other hosts.
+    pub listen: Option<Listen>,
 }
 
 /// `--listen`: the learner's host of a run whose last actors run on other hosts.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct Listen {
     /// Where the bridge listens.
     pub at: bridge::session::Endpoint,
@@ -115,61 +113,101 @@ pub struct Listen {
     pub insecure: bool,
 }
 
-/// Trains with `backend` and prints the summary (`--prepare`: writes the run and prints how to
-/// start its roles, which is complete). `flags`: `--until-solved`, and `--stop-on-eval` if given
-/// (otherwise the main job's, [`main_job_stop_on_eval`]).
-pub fn train(
-    config_file: Option<&Path>,
-    overrides: &Overrides,
-    run_dir: Option<PathBuf>,
-    backend: &Backend,
-    flags: (bool, Option<roles::role_flags::StopOnEval>),
-    tensorboard: bool,
-) -> anyhow::Result<Ended> {
-    let config = config_file::resolve(config_file, overrides)?;
-    let (until_solved, stop_on_eval) = flags;
-    let ends_early = EndsEarly {
-        when_solved: until_solved,
-        at_eval: stop_on_eval.map_or(Some(main_job_stop_on_eval(config.env)), |s| s.0),
-    };
-    check_ends_early(&config, ends_early)?;
-    if let Backend::Distributed {
-        listen: Some(listen),
-        mode,
-        ..
-    } = backend
-    {
-        check_listen(listen, &config, *mode)?;
+/// A new run, planned: its config resolved and checked, its directory, where its roles run and
+/// how they behave.
+#[derive(Debug, Clone)]
+pub struct Train {
+    pub config: rl::Config,
+    /// The run directory to create (it must not hold a run).
+    pub run_dir: PathBuf,
+    pub backend: Backend,
+    /// How the roles behave: lock-step, patience, when the run ends early, TensorBoard,
+    /// checkpoints; the local backend reads only the ends and TensorBoard. Its stop flag is set
+    /// by Ctrl-C and SIGTERM once the run starts.
+    pub options: RoleOptions,
+}
+
+impl Train {
+    /// The plan of a run of `config` (resolved from the preset, the config file and the flags):
+    /// `until_solved`, and `--stop-on-eval` when given (otherwise the main job's,
+    /// [`main_job_stop_on_eval`]), checked against the config; `--listen` checked against it.
+    pub fn new(
+        config: rl::Config,
+        run_dir: Option<PathBuf>,
+        backend: Backend,
+        mut options: RoleOptions,
+        (until_solved, stop_on_eval): (bool, Option<roles::role_flags::StopOnEval>),
+    ) -> anyhow::Result<Self> {
+        options.ends_early = EndsEarly {
+            when_solved: until_solved,
+            at_eval: stop_on_eval.map_or(Some(main_job_stop_on_eval(config.env)), |s| s.0),
+        };
+        check_ends_early(&config, options.ends_early)?;
+        if let Backend::Distributed(d) = &backend
+            && let Some(listen) = &d.listen
+        {
+            check_listen(listen, &config, d.mode)?;
+        }
+        let run_dir = run_dir.unwrap_or_else(|| default_run_dir(&config));
+        Ok(Self {
+            config,
+            run_dir,
+            backend,
+            options,
+        })
     }
-    let path = run_dir.unwrap_or_else(|| default_run_dir(&config));
-    let run_dir = RunDir::create_new(&path)?;
-    if let Backend::Distributed {
-        prepare_only: true,
-        lockstep,
-        ..
-    } = backend
-    {
-        prepare(&config, &run_dir, *lockstep, (ends_early, tensorboard))?;
+}
+
+/// Trains as `plan` says and prints the summary (`--prepare`: writes the run and prints how to
+/// start its roles, which is complete).
+pub fn train(plan: Train) -> anyhow::Result<Ended> {
+    let Train {
+        config,
+        run_dir,
+        backend,
+        options,
+    } = plan;
+    let run_dir = RunDir::create_new(&run_dir)?;
+    run_dir.write_config(&config)?;
+    let distributed = match backend {
+        Backend::Local => {
+            stop_on_signals(&options.stop)?;
+            let mut progress = ProgressDisplay::new(config.episodes);
+            let summary = local_run::run(
+                &config,
+                &run_dir,
+                options.ends_early,
+                options.tensorboard,
+                &mut progress,
+                &options.stop,
+            );
+            return finish(progress, summary, &run_dir);
+        }
+        Backend::Distributed(d) => d,
+    };
+    // The config goes on in memory: the directory holds what every other role will read.
+    let ctx = RunContext::new(run_dir, config, None)?;
+    if distributed.prepare_only {
+        prepare(&ctx, &options)?;
         return Ok(Ended::Complete);
     }
-    let stop = stop_on_signals()?;
-    let mut progress = ProgressDisplay::new(config.episodes);
-    let summary = match backend {
-        Backend::Local => local_run::run(
-            &config,
-            &run_dir,
-            ends_early,
-            tensorboard,
-            &mut progress,
-            &stop,
-        ),
-        Backend::Distributed { .. } => {
-            run_dir.write_config(&config)?;
-            let logs = (ends_early, tensorboard);
-            run_distributed(&run_dir, backend, logs, false, &mut progress, &stop)
-        }
-    };
-    finish(progress, summary, &run_dir)
+    stop_on_signals(&options.stop)?;
+    let mut progress = ProgressDisplay::new(ctx.config.episodes);
+    let dir = ctx.run_dir.clone();
+    let summary = run_distributed(ctx, &distributed, options, false, &mut progress);
+    finish(progress, summary, &dir)
+}
+
+/// `train --resume DIR`, planned: the run's directory, how its roles start again, and the flags
+/// that may change how it ends (otherwise it keeps its own, from its checkpoint).
+#[derive(Debug, Clone)]
+pub struct Resume {
+    pub run_dir: PathBuf,
+    pub mode: launch::Mode,
+    /// How the roles behave (`ends_early` is decided from the checkpoint).
+    pub options: RoleOptions,
+    pub until_solved: bool,
+    pub stop_on_eval: Option<roles::role_flags::StopOnEval>,
 }
 
 /// `train`'s `--stop-on-eval` unless it is given: on CartPole a greedy 500, every episode
@@ -183,20 +221,17 @@ pub fn main_job_stop_on_eval(env: envs::EnvKind) -> f32 {
 }
 
 /// `train --resume DIR`: goes on with the stopped (or crashed) distributed run in DIR from its
-/// checkpoint, with its own config.toml; `episodes.jsonl` and the logs are appended to. `flags`:
-/// `--until-solved`, and `--stop-on-eval` if given; otherwise the run keeps its own (from its
-/// checkpoint).
-pub fn resume(
-    path: &Path,
-    backend: &Backend,
-    flags: (bool, Option<roles::role_flags::StopOnEval>),
-    tensorboard: bool,
-) -> anyhow::Result<Ended> {
+/// checkpoint, with its own config.toml; `episodes.jsonl` and the logs are appended to. The
+/// plan's `--until-solved`, and `--stop-on-eval` if given; otherwise the run keeps its own (from
+/// its checkpoint). The run directory is opened once: its config and checkpoint read, the roles
+/// started on them.
+pub fn resume(plan: Resume) -> anyhow::Result<Ended> {
     // `--backend local` and `--prepare` never come here: the command line refuses them with
-    // `--resume` (`ignored_by_local`, clap's conflicts).
+    // `--resume` (the plan's refusals, clap's conflicts).
+    let path = plan.run_dir.as_path();
     let run_dir = RunDir::open_existing(path)?;
     let config = run_dir.read_config()?;
-    let ctx = RunContext::open(path, None)?;
+    let ctx = RunContext::new(run_dir, config, None)?;
     // Roles killed a moment ago may take a little while to be gone.
     let mut alive = roles::role::live_roles(&ctx.run)?;
     let start = Instant::now();
@@ -211,6 +246,7 @@ pub fn resume(
             alive.join(", ")
         );
     }
+    let (run_dir, config) = (&ctx.run_dir, &ctx.config);
     let checkpoint_path = run_dir.checkpoint_path();
     if !checkpoint_path.exists() {
         if let Ok(summary) = run_dir.read_summary()
@@ -228,13 +264,13 @@ pub fn resume(
             path.display()
         );
     }
-    let cp = rundir::checkpoint::read_for(&checkpoint_path, &config)?;
-    let (until_solved, stop_on_eval) = flags;
-    let ends_early = EndsEarly {
-        when_solved: until_solved || cp.ends_early.when_solved,
-        at_eval: stop_on_eval.map_or(cp.ends_early.at_eval, |s| s.0),
+    let cp = rundir::checkpoint::read_for(&checkpoint_path, config)?;
+    let mut options = plan.options;
+    options.ends_early = EndsEarly {
+        when_solved: plan.until_solved || cp.ends_early.when_solved,
+        at_eval: plan.stop_on_eval.map_or(cp.ends_early.at_eval, |s| s.0),
     };
-    check_ends_early(&config, ends_early)?;
+    check_ends_early(config, options.ends_early)?;
     if let Ok(summary) = run_dir.read_summary()
         && !summary.stopped_early
     {
@@ -244,6 +280,7 @@ pub fn resume(
             summary.episodes
         );
     }
+    let episodes_logged = rundir::run_log::read_episodes(&run_dir.episodes_path())?.len();
     // Files its dead roles left in shared memory.
     let removed = roles::role::clean_run(&ctx.run)?;
     tracing::info!(
@@ -258,23 +295,26 @@ pub fn resume(
         path.display(),
         cp.learner_steps,
         cp.env_steps,
-        rundir::run_log::read_episodes(&run_dir.episodes_path())?.len()
+        episodes_logged
     );
-    let stop = stop_on_signals()?;
-    let mut progress = ProgressDisplay::new(config.episodes);
-    let logs = (ends_early, tensorboard);
-    let summary = run_distributed(&run_dir, backend, logs, true, &mut progress, &stop);
-    finish(progress, summary, &run_dir)
+    stop_on_signals(&options.stop)?;
+    let mut progress = ProgressDisplay::new(ctx.config.episodes);
+    let dir = ctx.run_dir.clone();
+    let distributed = Distributed {
+        mode: plan.mode,
+        prepare_only: false,
+        listen: None,
+    };
+    let summary = run_distributed(ctx, &distributed, options, true, &mut progress);
+    finish(progress, summary, &dir)
 }
 
 /// The run's stop flag, set when Ctrl-C or SIGTERM asks to end the run: the trainer then stops
 /// between steps, and the summary and snapshot are written as for a finished run (marked
 /// `stopped_early`).
-pub(crate) fn stop_on_signals() -> anyhow::Result<StopFlag> {
-    let stop = StopFlag::new();
+pub(crate) fn stop_on_signals(stop: &StopFlag) -> anyhow::Result<()> {
     let flag = stop.clone();
-    ctrlc::set_handler(move || flag.set()).context("installing the Ctrl-C/SIGTERM handler")?;
-    Ok(stop)
+    ctrlc::set_handler(move || flag.set()).context("installing the Ctrl-C/SIGTERM handler")
 }
 
 /// How a training command ended (its exit code tells a script which).
@@ -338,29 +378,17 @@ fn check_ends_early(config: &rl::Config, ends_early: EndsEarly) -> anyhow::Resul
     Ok(())
 }
 
-/// Runs the roles of `run_dir`; `logs`: when the run ends early, and whether it writes
-/// TensorBoard files.
+/// Runs the roles of the run `ctx` as `distributed` says, behaving as `options` says
+/// (`resume`: the run goes on from its checkpoint).
 fn run_distributed(
-    run_dir: &RunDir,
-    backend: &Backend,
-    (ends_early, tensorboard): (EndsEarly, bool),
+    ctx: RunContext,
+    distributed: &Distributed,
+    options: RoleOptions,
     resume: bool,
     progress: &mut ProgressDisplay,
-    stop: &StopFlag,
 ) -> anyhow::Result<Summary> {
-    let Backend::Distributed {
-        mode,
-        lockstep,
-        connect_timeout,
-        checkpoint_every,
-        ref listen,
-        ..
-    } = *backend
-    else {
-        bail!("the distributed backend was not chosen");
-    };
-    let ctx = RunContext::open(run_dir.path(), None)?;
     let config = &ctx.config;
+    let mode = distributed.mode;
     tracing::info!(
         algo = config.algo.name(),
         preset = config.preset.name(),
@@ -372,18 +400,9 @@ fn run_distributed(
         "training (distributed backend)"
     );
     let exe = std::env::current_exe().context("finding this binary to start the roles")?;
-    let options = RoleOptions {
-        lockstep,
-        connect_timeout,
-        ends_early,
-        tensorboard,
-        checkpoint_every,
-        stop: stop.clone(),
-        ..RoleOptions::default()
-    };
-    let site = match listen {
+    let site = match &distributed.listen {
         None => launch::Site::Alone,
-        Some(listen) => hub_site(&ctx, listen, (connect_timeout, lockstep))?,
+        Some(listen) => hub_site(&ctx, listen, &options)?,
     };
     launch::run(
         &launch::Launch {
@@ -425,7 +444,7 @@ fn check_listen(listen: &Listen, config: &rl::Config, mode: launch::Mode) -> any
 fn hub_site(
     ctx: &RunContext,
     listen: &Listen,
-    (connect_timeout, lockstep): (Duration, bool),
+    options: &RoleOptions,
 ) -> anyhow::Result<launch::Site> {
     let n = ctx.config.actors;
     let remote_actors: Vec<usize> = (n - listen.remote_actors..n).collect();
@@ -436,9 +455,9 @@ fn hub_site(
         connect: None,
         bundle: None,
         insecure: listen.insecure,
-        connect_timeout: connect_timeout.as_secs_f64(),
+        connect_timeout: options.connect_timeout.as_secs_f64(),
         remote_actors: remote_actors.clone(),
-        lockstep,
+        lockstep: options.lockstep,
     };
     let list = remote_actors
         .iter()
@@ -462,16 +481,11 @@ fn hub_site(
 }
 
 /// `--prepare`: the run directory and the commands that start its roles by hand.
-fn prepare(
-    config: &rl::Config,
-    run_dir: &RunDir,
-    lockstep: bool,
-    (ends_early, tensorboard): (EndsEarly, bool),
-) -> anyhow::Result<()> {
-    run_dir.write_config(config)?;
-    let ctx = RunContext::open(run_dir.path(), None)?;
-    let dir = run_dir.path().display();
-    let flag = if lockstep { " --lockstep" } else { "" };
+fn prepare(ctx: &RunContext, options: &RoleOptions) -> anyhow::Result<()> {
+    let config = &ctx.config;
+    let ends_early = options.ends_early;
+    let dir = ctx.run_dir.path().display();
+    let flag = if options.lockstep { " --lockstep" } else { "" };
     roles::say!(
         "prepared run {} in {dir} ({} actors); start its roles, in any order:",
         ctx.run.as_str(),
@@ -489,7 +503,11 @@ fn prepare(
     let at_eval = ends_early
         .at_eval
         .map_or_else(String::new, |r| format!(" --stop-on-eval {r}"));
-    let board = if tensorboard { "" } else { " --no-tensorboard" };
+    let board = if options.tensorboard {
+        ""
+    } else {
+        " --no-tensorboard"
+    };
     roles::say!(
         "  {} --run-dir {dir}{until}{at_eval}{board}",
         bin("learner")

@@ -48,9 +48,15 @@ impl RunContext {
     pub fn open(dir: &Path, run_id: Option<&str>) -> anyhow::Result<Self> {
         let run_dir = RunDir::open_existing(dir)?;
         let config = run_dir.read_config()?;
+        Self::new(run_dir, config, run_id)
+    }
+
+    /// The run in `run_dir` whose config is `config` (the one its `config.toml` holds, already
+    /// in memory); `run_id` overrides the id derived from the directory.
+    pub fn new(run_dir: RunDir, config: Config, run_id: Option<&str>) -> anyhow::Result<Self> {
         let run = match run_id {
             Some(id) => RunId::new(id)?,
-            None => run_id_of(dir)?,
+            None => run_id_of(run_dir.path())?,
         };
         let net = Network::new(config.net_spec()).context("building the run's network")?;
         Ok(Self {

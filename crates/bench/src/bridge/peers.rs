@@ -35,6 +35,9 @@ pub enum Case {
 }
 
 impl Case {
+    /// Every case.
+    pub const ALL: [Case; 3] = [Case::Rollouts, Case::Params, Case::Gradients];
+
     /// The name on the command line and in benchmark lines.
     pub fn name(self) -> &'static str {
         match self {
@@ -46,7 +49,7 @@ impl Case {
 
     /// The case called `name`.
     pub fn parse(name: &str) -> anyhow::Result<Case> {
-        [Case::Rollouts, Case::Params, Case::Gradients]
+        Case::ALL
             .into_iter()
             .find(|c| c.name() == name)
             .with_context(|| format!("unknown bridge benchmark case {name:?}"))

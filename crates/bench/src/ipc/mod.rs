@@ -345,8 +345,37 @@ fn stop_if_interrupted() -> anyhow::Result<()> {
     Ok(())
 }
 
+/// What a `fulcrum bench-peer` process measures.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PeerKind {
+    /// Reads rollouts and counts their records.
+    RolloutReader,
+    /// Reads params and reports each version's latency.
+    ParamsReader,
+    /// Answers each gradient with params (the A3C round trip).
+    GradientEcho,
+}
+
+impl PeerKind {
+    /// Every kind.
+    pub const ALL: [PeerKind; 3] = [
+        PeerKind::RolloutReader,
+        PeerKind::ParamsReader,
+        PeerKind::GradientEcho,
+    ];
+
+    /// The name on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            PeerKind::RolloutReader => "rollout-reader",
+            PeerKind::ParamsReader => "params-reader",
+            PeerKind::GradientEcho => "gradient-echo",
+        }
+    }
+}
+
 /// `fulcrum bench-peer ...`: the far side of a process benchmark; prints what it measured.
-pub fn peer(kind: &str, run_id: &str, args: &PeerArgs) -> anyhow::Result<()> {
+pub fn peer(kind: PeerKind, run_id: &str, args: &PeerArgs) -> anyhow::Result<()> {
     // A Ctrl-C at the terminal reaches the whole process group: the driver stops its peers in
     // order (or they give up when it is gone), so a peer ignores it. Ignored, not caught: a caught
     // signal would interrupt the system call under way, and iceoryx2 fails on that (`Interrupt`).
@@ -367,13 +396,18 @@ pub fn peer(kind: &str, run_id: &str, args: &PeerArgs) -> anyhow::Result<()> {
     measured
 }
 
-fn peer_measure(kind: &str, run: &RunId, args: &PeerArgs, driver: Driver) -> anyhow::Result<()> {
+fn peer_measure(
+    kind: PeerKind,
+    run: &RunId,
+    args: &PeerArgs,
+    driver: Driver,
+) -> anyhow::Result<()> {
     match kind {
-        "rollout-reader" => {
+        PeerKind::RolloutReader => {
             let got = peers::rollout_reader(run, args.max_records, driver)?;
             roles::say!("{got}");
         }
-        "params-reader" => {
+        PeerKind::ParamsReader => {
             let pacing = if args.barrier {
                 Pacing::Barrier
             } else {
@@ -384,11 +418,10 @@ fn peer_measure(kind: &str, run: &RunId, args: &PeerArgs, driver: Driver) -> any
             let text: Vec<String> = lat.iter().map(u64::to_string).collect();
             roles::say!("{}", text.join(" "));
         }
-        "gradient-echo" => {
+        PeerKind::GradientEcho => {
             let answered = peers::gradient_echo(run, args.n_params, driver)?;
             roles::say!("{answered}");
         }
-        other => anyhow::bail!("unknown benchmark peer {other:?}"),
     }
     Ok(())
 }
