@@ -683,6 +683,65 @@ fn prepare_prints_the_commands_that_start_the_roles_with_their_paths() {
     }
 }
 
+/// The role commands of a text (the first word's file name and the rest of the line), comments
+/// and blank lines left out.
+fn role_commands(text: &str) -> Vec<String> {
+    text.lines()
+        .map(|l| l.split('#').next().unwrap_or_default().trim())
+        .filter(|l| !l.is_empty())
+        .map(|l| {
+            let mut words = l.split_whitespace();
+            let bin = words.next().unwrap_or_default();
+            let name = Path::new(bin)
+                .file_name()
+                .map_or(bin.into(), |n| n.to_string_lossy());
+            std::iter::once(name.into_owned())
+                .chain(words.map(str::to_owned))
+                .collect::<Vec<_>>()
+                .join(" ")
+        })
+        .collect()
+}
+
+#[test]
+fn the_deploy_guides_by_hand_commands_are_what_prepare_prints() {
+    let root = tempfile::tempdir().expect("tempdir");
+    let guide = fs::read_to_string(crate::repo_root().join("deploy/README.md")).expect("guide");
+    let section = guide
+        .split_once("## 2. Start the roles")
+        .expect("the guide's section 2")
+        .1;
+    let block = section.split("```").nth(1).expect("its commands");
+    let block = block.strip_prefix("sh").unwrap_or(block);
+    // The guide prepares `deploy/configs/ddqn.toml` into runs/by-hand; here into a temporary
+    // directory of that name.
+    let dir = root.path().join("runs/by-hand");
+    let config = crate::repo_root().join("deploy/configs/ddqn.toml");
+    let out = fulcrum(&[
+        "train",
+        "--config",
+        path(&config),
+        "--run-dir",
+        path(&dir),
+        "--prepare",
+    ]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let printed: Vec<String> =
+        role_commands(&text(&out.stdout).replace(path(&dir), "runs/by-hand"))
+            .into_iter()
+            .filter(|l| {
+                ["replay-server ", "learner ", "actor "]
+                    .iter()
+                    .any(|b| l.starts_with(b))
+            })
+            .collect();
+    assert_eq!(
+        role_commands(block),
+        printed,
+        "deploy/README.md §2 drifted from --prepare"
+    );
+}
+
 #[test]
 fn the_main_job_ends_with_a_verified_agent_and_says_where_its_run_is() {
     let root = tempfile::tempdir().expect("tempdir");

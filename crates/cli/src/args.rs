@@ -192,7 +192,8 @@ pub(crate) enum Command {
         #[arg(long, default_value_t = 30.0, value_parser = positive_seconds, allow_negative_numbers = true)]
         connect_timeout: f64,
     },
-    /// Remove the shared-memory files of runs whose processes are all gone.
+    /// Remove the shared-memory files of runs whose processes are all gone (a run with a live
+    /// process is refused by name: exit code 2).
     Clean {
         /// Only this run [default: every run with files left that has no live process].
         #[arg(long)]
@@ -295,7 +296,8 @@ pub(crate) struct TrainArgs {
     /// Envs each actor steps at once [default: the preset's].
     #[arg(long, value_parser = clap::value_parser!(u64).range(1..=4096))]
     pub envs_per_actor: Option<u64>,
-    /// Episode budget of the run [default: 500].
+    /// Episode budget of the run [default: the preset's: CartPole 500, Acrobot 200,
+    /// MountainCar 600].
     #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
     pub episodes: Option<u64>,
     /// The one seed all randomness derives from [default: 0].
@@ -317,7 +319,8 @@ pub(crate) struct TrainArgs {
     #[arg(long, value_enum, default_value_t = ModeArg::Process)]
     pub mode: ModeArg,
     /// Actors wait for the learner after every message, in turn: the distributed run then
-    /// equals the local backend exactly (DQN family, A3C; A2C, REINFORCE and PPO always do).
+    /// equals the local backend exactly (DQN family, A3C, IMPALA; A2C, REINFORCE and PPO always
+    /// do).
     #[arg(long)]
     pub lockstep: bool,
     /// Seconds roles wait for each other before giving up.

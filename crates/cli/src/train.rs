@@ -465,9 +465,9 @@ fn hub_site(
         .collect::<Vec<_>>()
         .join(",");
     roles::say!(
-        "actors on other hosts: {list}; the learner starts when they have joined. On each actor host, with a copy of {}:\n  fulcrum join {} --bundle join.bundle [--actors K,L,...]",
+        "actors on other hosts: {list}; the learner starts when they have joined. On each actor host, with a copy of {}:\n  {}",
         bridge::bundle_path(ctx.run_dir.path()).display(),
-        listen.at
+        join_command(listen)
     );
     if listen.insecure {
         roles::say!(
@@ -478,6 +478,15 @@ fn hub_site(
         bridge: args.to_args(),
         remote_actors,
     })
+}
+
+/// The command an actor host of a run listening as `listen` says runs its actors.
+fn join_command(listen: &Listen) -> String {
+    let insecure = if listen.insecure { " --insecure" } else { "" };
+    format!(
+        "fulcrum join {} --bundle join.bundle{insecure} [--actors K,L,...]",
+        listen.at
+    )
 }
 
 /// `--prepare`: the run directory and the commands that start its roles by hand.
@@ -642,4 +651,27 @@ pub fn eval(target: &Path, final_params: bool, episodes: u32) -> anyhow::Result<
         policy.snapshot.params_version
     );
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_printed_join_command_says_insecure_when_the_hub_is() {
+        let mut listen = Listen {
+            at: "10.99.0.1:7447".parse().expect("an endpoint"),
+            remote_actors: 1,
+            insecure: false,
+        };
+        assert_eq!(
+            join_command(&listen),
+            "fulcrum join 10.99.0.1:7447 --bundle join.bundle [--actors K,L,...]"
+        );
+        listen.insecure = true;
+        assert_eq!(
+            join_command(&listen),
+            "fulcrum join 10.99.0.1:7447 --bundle join.bundle --insecure [--actors K,L,...]"
+        );
+    }
 }
