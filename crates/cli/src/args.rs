@@ -192,6 +192,28 @@ pub(crate) enum Command {
         #[arg(long, default_value_t = 30.0, value_parser = positive_seconds, allow_negative_numbers = true)]
         connect_timeout: f64,
     },
+    /// Print a run's resolved config with every key's meaning beside it (what `train` with the
+    /// same flags would write as config.toml), or the reference of every key.
+    Config {
+        /// Environment [default: cartpole, or the config file's].
+        #[arg(long, value_parser = env_parser)]
+        env: Option<envs::EnvKind>,
+        /// Algorithm [default: a2c, or the config file's].
+        #[arg(long, value_parser = algo_parser())]
+        algo: Option<rl::Algo>,
+        /// Preset [default: fast, or the config file's].
+        #[arg(long, value_enum)]
+        preset: Option<PresetArg>,
+        /// Width of every hidden layer [default: 32, or the config file's].
+        #[arg(long, value_parser = clap::value_parser!(u64).range(1..=4096))]
+        hidden: Option<u64>,
+        /// A TOML file overriding preset values field by field (as `train --config`).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Print the reference of every key instead, as Markdown (docs/config.md).
+        #[arg(long, conflicts_with_all = ["env", "algo", "preset", "hidden", "config"])]
+        reference: bool,
+    },
     /// Remove the shared-memory files of runs whose processes are all gone (a run with a live
     /// process is refused by name: exit code 2).
     Clean {

@@ -35,6 +35,10 @@ fn run(plan: Plan) -> anyhow::Result<ExitCode> {
             join::join(&j, &stop)?;
         }
         Plan::Clean { run_id } => train::clean(run_id.as_deref())?,
+        Plan::Config(None) => roles::stdout::text(&rundir::config_reference::markdown()),
+        Plan::Config(Some(config)) => roles::stdout::text(&rundir::config_reference::explained(
+            &rundir::config_file::to_toml(&config)?,
+        )),
         Plan::Eval {
             target,
             final_params,

@@ -24,6 +24,8 @@ pub(crate) enum Plan {
     Clean {
         run_id: Option<String>,
     },
+    /// A resolved config, explained (or, `None`, the reference of every key).
+    Config(Option<rl::Config>),
     Eval {
         target: PathBuf,
         final_params: bool,
@@ -156,6 +158,28 @@ impl Plan {
                 connect_timeout: Duration::from_secs_f64(connect_timeout),
             }),
             Command::Clean { run_id } => Plan::Clean { run_id },
+            Command::Config {
+                env,
+                algo,
+                preset,
+                hidden,
+                config,
+                reference,
+            } => Plan::Config(
+                (!reference)
+                    .then(|| {
+                        let overrides = Overrides {
+                            env,
+                            algo,
+                            preset: preset.map(Into::into),
+                            hidden: hidden.map(|h| h as usize),
+                            default_actors: Some(config_file::TRAIN_DEFAULT_ACTORS),
+                            ..Overrides::default()
+                        };
+                        config_file::resolve(config.as_deref(), &overrides)
+                    })
+                    .transpose()?,
+            ),
             Command::Eval {
                 target,
                 final_params,
@@ -823,11 +847,28 @@ mod tests {
             panic!("a bench peer plan");
         };
         assert_eq!(kind, bench::ipc::PeerKind::ParamsReader);
+        let Plan::Config(Some(c)) =
+            plan(&["config", "--algo", "ppo", "--env", "acrobot"]).expect("plan")
+        else {
+            panic!("a config plan");
+        };
+        assert_eq!(
+            (c.algo, c.env, c.actors),
+            (rl::Algo::Ppo, envs::EnvKind::Acrobot, 2)
+        );
+        assert!(matches!(
+            plan(&["config", "--reference"]).expect("plan"),
+            Plan::Config(None)
+        ));
         for (args, needle) in [
             (&["eval", "runs/x", "--episodes", "0"][..], "--episodes"),
             (&["render", "runs/x", "--max-steps", "501"], "--max-steps"),
             (&["export", "runs/x"], "--out"),
             (&["join"], "--bundle"),
+            (
+                &["config", "--reference", "--algo", "dqn"],
+                "cannot be used with",
+            ),
             (
                 &[
                     "bench-peer",

@@ -146,6 +146,10 @@ impl Preset {
     }
 }
 
+/// This file's text: the config keys' meanings are its doc comments
+/// (`rundir::config_reference` reads them, so the reference cannot drift from the definitions).
+pub const SOURCE: &str = include_str!("config.rs");
+
 /// A resolved run configuration.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]

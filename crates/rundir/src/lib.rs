@@ -2,6 +2,8 @@
 //!
 //! - [`config_file`]: a run's configuration as text — a config file resolved over its preset and
 //!   the flags, validated once, and the resolved `config.toml` every role reads;
+//! - [`config_reference`]: every config key with its meaning, read from `rl::config`'s own doc
+//!   comments (`fulcrum config`, `docs/config.md`);
 //! - [`run_dir`]: the directory and its paths, the resolved `config.toml`, atomic writes, JSON
 //!   Lines (and the repair of a last line a killed process left half written);
 //! - [`run_log`]: what every backend writes while a run goes on (`episodes.jsonl`,
@@ -19,6 +21,7 @@
 pub mod binfile;
 pub mod checkpoint;
 pub mod config_file;
+pub mod config_reference;
 pub mod evaluation;
 pub mod run_dir;
 pub mod run_log;
