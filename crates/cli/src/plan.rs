@@ -25,7 +25,7 @@ pub(crate) enum Plan {
         run_id: Option<String>,
     },
     /// A resolved config, explained (or, `None`, the reference of every key).
-    Config(Option<rl::Config>),
+    Config(Option<Box<rl::Config>>),
     Eval {
         target: PathBuf,
         final_params: bool,
@@ -176,7 +176,7 @@ impl Plan {
                             default_actors: Some(config_file::TRAIN_DEFAULT_ACTORS),
                             ..Overrides::default()
                         };
-                        config_file::resolve(config.as_deref(), &overrides)
+                        config_file::resolve(config.as_deref(), &overrides).map(Box::new)
                     })
                     .transpose()?,
             ),
