@@ -242,6 +242,13 @@ fn the_documents_cite_only_documents_that_exist() {
         "deploy/README.md",
         "tests/fuzz/README.md",
         "tests/data/README.md",
+        "docs/across-hosts.md",
+        "docs/commands.md",
+        "docs/config.md",
+        "docs/paper-preset.md",
+        "docs/results.md",
+        "docs/trust.md",
+        "docs/tuning.md",
     ];
     // Files the commands write, named in the documents as outputs.
     let outputs = ["table.md", "OUT/sweep.md"];

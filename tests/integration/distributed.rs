@@ -769,7 +769,7 @@ fn the_main_job_ends_with_a_verified_agent_and_says_where_its_run_is() {
         assert!(dir.join(format!("logs/{log}.log")).is_file(), "{log}");
     }
     // A2C's rounds are synchronous: seed 0's training is the same run however loaded the machine
-    // is, and its evaluations reach 500 long before the budget (README: every seed measured did,
+    // is, and its evaluations reach 500 long before the budget (docs/results.md: every seed measured did,
     // and its best params held 500 over the 100 fresh episodes). Which evaluation sees it
     // depends on when the evaluation thread is free, so the figures are checked, not equated.
     let best = &s["best_eval"];

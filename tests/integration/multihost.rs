@@ -835,8 +835,8 @@ fn bench_bridge_measures_every_message_case_on_one_host_and_across_two() {
             assert!(field(line, "messages_sent") > 0.0, "{line}");
             if !across {
                 // On one host no message is lost. (Across hosts a flood can overflow the
-                // learner's buffer, and has once stopped delivering part-way: README *Across
-                // hosts*; the line says how much arrived.)
+                // learner's buffer, and has once stopped delivering part-way: docs/across-hosts.md;
+                // the line says how much arrived.)
                 assert_eq!(field(line, "delivered"), 1.0, "{line}");
             }
         } else if line.contains(" params ") {

@@ -228,7 +228,8 @@ pub fn up(
     ctx: &RunContext,
     queue: Receiver<Inbound>,
     shared: Arc<Shared>,
-    (remote, mut losses): (&[usize], Losses),
+    remote: &[usize],
+    mut losses: Losses,
 ) -> anyhow::Result<()> {
     let run = &ctx.run;
     let config = &ctx.config;

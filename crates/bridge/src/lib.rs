@@ -316,7 +316,7 @@ pub fn run(args: &BridgeArgs, stop: StopFlag) -> anyhow::Result<()> {
             let ctx = &ctx;
             s.spawn(move || {
                 let r = match side {
-                    Side::Hub(_) => hub::up(ctx, rx, shared.clone(), (&args.remote_actors, losses)),
+                    Side::Hub(_) => hub::up(ctx, rx, shared.clone(), &args.remote_actors, losses),
                     Side::Spoke(_) => spoke::down(ctx, rx, shared.clone(), connect_timeout),
                 };
                 shared.finish();
@@ -325,7 +325,7 @@ pub fn run(args: &BridgeArgs, stop: StopFlag) -> anyhow::Result<()> {
         };
         let outbound = match side {
             Side::Hub(_) => hub::down(&ctx, &session, &keys, &shared, connect_timeout),
-            Side::Spoke(hub) => spoke::up(&ctx, &session, &keys, &shared, (hub, connect_timeout)),
+            Side::Spoke(hub) => spoke::up(&ctx, &session, &keys, &shared, hub, connect_timeout),
         };
         shared.finish();
         let inbound = inbound

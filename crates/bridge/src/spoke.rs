@@ -39,7 +39,8 @@ pub fn up(
     session: &zenoh::Session,
     keys: &Keys,
     shared: &Shared,
-    (hub, connect_timeout): (&crate::session::Endpoint, Duration),
+    hub: &crate::session::Endpoint,
+    connect_timeout: Duration,
 ) -> anyhow::Result<()> {
     let run = &ctx.run;
     let config = &ctx.config;

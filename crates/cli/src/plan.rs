@@ -379,7 +379,8 @@ fn train_plan(args: TrainArgs) -> anyhow::Result<Plan> {
         args.run_dir,
         backend,
         options,
-        (args.until_solved, args.stop_on_eval),
+        args.until_solved,
+        args.stop_on_eval,
     )?)))
 }
 

@@ -136,7 +136,8 @@ impl Train {
         run_dir: Option<PathBuf>,
         backend: Backend,
         mut options: RoleOptions,
-        (until_solved, stop_on_eval): (bool, Option<roles::role_flags::StopOnEval>),
+        until_solved: bool,
+        stop_on_eval: Option<roles::role_flags::StopOnEval>,
     ) -> anyhow::Result<Self> {
         options.ends_early = EndsEarly {
             when_solved: until_solved,

@@ -80,7 +80,7 @@ impl Waker {
 
 /// How long an inbox looks for a wake-up before its wait blocks (yielding its core to any
 /// runnable peer meanwhile). A barrier round's answer mostly comes sooner than this. Measured with
-/// `fulcrum bench scaling` on the 2-core VM (README, *Scaling*): 0, 50 and 200 µs; 50 was best or
+/// `fulcrum bench scaling` on the 2-core VM (docs/results.md, *Scaling*): 0, 50 and 200 µs; 50 was best or
 /// level everywhere.
 pub const WAKE_SPIN: Duration = Duration::from_micros(50);
 

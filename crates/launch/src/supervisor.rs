@@ -204,7 +204,8 @@ async fn wait_for_remote_actors(
     ctx: &RunContext,
     remote: &[usize],
     stop: &StopFlag,
-    (exits, budgets): (&mut UnboundedReceiver<Exit>, &mut Budgets),
+    exits: &mut UnboundedReceiver<Exit>,
+    budgets: &mut Budgets,
     workers: &mut impl Workers,
 ) -> anyhow::Result<bool> {
     let start = Instant::now();
@@ -282,7 +283,7 @@ pub(crate) async fn supervise(
             (member, site)
             && first
             && running.len() == 1
-            && !wait_for_remote_actors(ctx, remote_actors, stop, (exits, budgets), workers).await?
+            && !wait_for_remote_actors(ctx, remote_actors, stop, exits, budgets, workers).await?
         {
             // Stopped while waiting: only the bridge was started.
             workers.ask_to_stop(Member::Bridge);

@@ -100,7 +100,7 @@ fn gemm_portable(
 
 /// `C (+)= A B` in tiles of at most `MAX_ROWS` rows × 4 columns. AVX2's sixteen 8-lane registers
 /// hold a 16×4 tile's accumulators (8 registers) with room for the loads: 11–20 % faster DQN
-/// updates and forwards than 8×4 tiles (`cargo bench -p rl`, README). SSE's sixteen 4-lane
+/// updates and forwards than 8×4 tiles (`cargo bench -p rl`, docs/results.md). SSE's sixteen 4-lane
 /// registers would spill a 16×4 tile, so the portable path stays at 8×4. Every element of `C`
 /// sums the same products in the same order whatever the tile, so the results are bit-identical.
 #[inline(always)]

@@ -131,7 +131,7 @@ pub enum Preset {
     /// tuned ones, except that the DQN family on CartPole-v1 does one learner step per env step
     /// instead of four, with ε ×0.98 per env step (fewer updates: less time to solve, a lower
     /// mean over 500 episodes;
-    /// README, *Results*). What `fulcrum train` runs unless told otherwise.
+    /// docs/results.md). What `fulcrum train` runs unless told otherwise.
     Fast,
 }
 

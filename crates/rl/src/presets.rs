@@ -2,7 +2,7 @@
 //!
 //! `paper` is the chapter's Tables 10.1–10.5 with the gaps filled from the Keras code it was built
 //! on (rlcode/reinforcement-learning @2fe6984 for six algorithms, germain-hug/Deep-RL-Keras for
-//! D3QN). Its settings are kept; its bugs are not (the README lists every deviation):
+//! D3QN). Its settings are kept; its bugs are not (docs/paper-preset.md lists every deviation):
 //!
 //! - the 500-step time limit is a truncation (bootstrap), never a failure;
 //! - D3QN's dueling mean is per state, not over the whole batch;
@@ -14,8 +14,8 @@
 //! - D3QN sees the 4-d observation, not a stack of 4 frames.
 //!
 //! Lengths of runs follow the chapter's protocol (500 episodes, no early stop), not the code's
-//! budgets and early exits. `tuned` holds fulcrum's settings, chosen by measurement (the README's
-//! Results section has the numbers).
+//! budgets and early exits. `tuned` holds fulcrum's settings, chosen by measurement
+//! (docs/results.md has the numbers).
 //!
 //! Both are CartPole's. On the other envs ([`preset_for`]) a preset starts from CartPole's with
 //! what cannot carry over changed: no failure reward (Acrobot and MountainCar terminate at their
@@ -80,8 +80,8 @@ pub fn preset_for(env: EnvKind, algo: Algo, chosen: Preset, hidden: usize) -> Co
     config
 }
 
-/// What `fulcrum sweep` measured better on Acrobot-v1 than CartPole's tuned settings (README,
-/// "Tuning", seeds 0-9, the greedy return of the final params the criterion, as RL Zoo's
+/// What `fulcrum sweep` measured better on Acrobot-v1 than CartPole's tuned settings (docs/tuning.md,
+/// seeds 0-9, the greedy return of the final params the criterion, as RL Zoo's
 /// benchmark has it). REINFORCE, A3C and IMPALA keep CartPole's settings: not swept there yet.
 fn acrobot_tuned(c: &mut Config) {
     match c.algo {
@@ -322,7 +322,7 @@ const TUNING_SEEDS_EPSILON: Decay = Decay::Exponential { factor: 0.98 };
 /// The tuned preset with the DQN family at one learner step of a batch per env step, not four,
 /// and ε ×0.98 per env step: the learner is the DQN family's bottleneck, so this solves in
 /// several times less wall time, in about as many env steps, at a lower mean reward over 500
-/// episodes (README, *Results*: time to solve beside SB3's PPO, and the fast preset's chapter
+/// episodes (docs/results.md: time to solve beside SB3's PPO, and the fast preset's chapter
 /// table). The ε factor is the one its time-to-solve measurements ran with; the ×0.99 that the
 /// tuned DQN, DDQN and D3QN took for the chapter's metrics solved fewer seeds at one step per env
 /// step (DQN on the local backend 8 of 10, against 10).
@@ -343,7 +343,7 @@ fn tuned(algo: Algo, hidden: usize) -> Config {
         // One actor: with two interleaved actors every variant measured worse (DDQN h32, 4 seeds:
         // mean 278 and rise 320 against 309 and 42); why is an open question.
         c.actors = 1;
-        // Measured (README, "Tuning", 10 seeds each, DDQN h32): 3-step returns made the curves
+        // Measured (docs/tuning.md, 10 seeds each, DDQN h32): 3-step returns made the curves
         // stay at 500 once there (the one-step variants kept dipping to 200-300); four learner
         // steps per env step, learning rate 1e-3, a fast ε decay (×0.98 per env step: 0.01 after
         // 230 steps; 0.99: mean 450, rise 91; 0.97: 426 / 204) and an early start learn in fewer
@@ -378,7 +378,7 @@ fn tuned(algo: Algo, hidden: usize) -> Config {
         return c;
     }
     match algo {
-        // Measured (README, "Tuning", 10 seeds at h64): one actor (an update per episode), a
+        // Measured (docs/tuning.md, 10 seeds at h64): one actor (an update per episode), a
         // learned baseline, a constant learning rate of 7e-3. On the tuning seeds 0-9 the rate
         // falling to a tenth over 250 updates ranked first (mean 299 against 267); on the
         // choosing seeds 100-109 the constant rate did (299, 10 of 10 solved, against 257 and 5),
@@ -429,7 +429,7 @@ fn tuned(algo: Algo, hidden: usize) -> Config {
         }
         // From RL Zoo's CartPole-v1 settings (γ 0.98, GAE λ 0.8, 20 passes, no entropy bonus,
         // lr and ε falling linearly, two hidden layers per network as its MlpPolicy has), then
-        // measured (README, "Tuning", 31 configurations on seeds 0-9, the best three checked on
+        // measured (docs/tuning.md, 31 configurations on seeds 0-9, the best three checked on
         // seeds 100-109): rounds of 8 envs × 8 steps (two actors of four envs) in batches of
         // 64, lr 5e-3, gradients clipped to norm 0.5 — solved 10 of 10 on both seed sets in a
         // median 0.36 s, 15.6 k and 18.7 k env steps, 93 and 114 episodes (RL Zoo's own rounds
@@ -467,7 +467,7 @@ fn tuned(algo: Algo, hidden: usize) -> Config {
         }
         // From A3C's tuned settings (four actors of separate one-layer networks, 16-step
         // trajectories, rates falling to a tenth over 8 000 learner steps), then measured
-        // (README, "Tuning", 32 configurations on seeds 0-9, the best three checked on seeds
+        // (docs/tuning.md, 32 configurations on seeds 0-9, the best three checked on seeds
         // 100-109): one trajectory per learner step, actor 7e-3 and critic 3e-2, entropy 0.01 —
         // solved 10 of 10 on both seed sets in a median 0.22 s and 0.43 s, 140 and 177 episodes
         // (A3C's rates: 0.86 s, 331 episodes; two or four trajectories a step solved fewer).

@@ -40,7 +40,7 @@ pub struct Overrides {
 
 /// The algorithm of a run whose flags and config file name none: the main job's. A2C, because
 /// it gives a verified agent (greedy 500 over 100 fresh episodes) on every seed measured, in
-/// under a second; the tuned DDQN does on 7 of 10 (README, *Results*).
+/// under a second; the tuned DDQN does on 7 of 10 (docs/results.md).
 pub const MAIN_JOB_ALGO: Algo = Algo::A2c;
 
 /// Actors of a `fulcrum train` run when neither `--actors` nor the config file sets them.

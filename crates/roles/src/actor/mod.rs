@@ -84,7 +84,7 @@ fn drive<F: FamilyActor>(
     let mut last: Option<F::Message> = None;
     for seq in family.first_seq(shell).. {
         let may_send = |s: &Shell| family.may_send(seq, s);
-        if !shell.wait_after(may_send, (last.as_ref(), family.out()), report)? {
+        if !shell.wait_after(may_send, last.as_ref(), family.out(), report)? {
             break;
         }
         let message = family.act(seq, shell.params(), last.take());

@@ -163,7 +163,8 @@ impl<'a> Shell<'a> {
     pub fn wait_after<M: Message>(
         &mut self,
         ready: impl Fn(&Self) -> bool,
-        (last, out): (Option<&M>, &M::Out),
+        last: Option<&M>,
+        out: &M::Out,
         report: &mut ActorReport,
     ) -> anyhow::Result<bool> {
         let mut copies = 0u64;

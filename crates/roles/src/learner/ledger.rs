@@ -20,6 +20,16 @@ struct Unlogged {
     stats: EpisodeStats,
 }
 
+/// The actor's message an episodes report is of.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct MessageOf {
+    pub actor: usize,
+    /// The actor process among the restarts of its index.
+    pub incarnation: u64,
+    /// The message's number.
+    pub seq: u64,
+}
+
 /// Episodes reported and not yet logged, per actor, with what each actor's reports say.
 #[derive(Debug, Clone, PartialEq)]
 pub struct EpisodeLedger {
@@ -56,10 +66,15 @@ impl EpisodeLedger {
     /// reported already (a copy sent again) is dropped.
     pub fn report(
         &mut self,
-        (actor, incarnation, seq): (usize, u64, u64),
+        message: MessageOf,
         episodes: impl IntoIterator<Item = (EpisodeStats, u64)>,
         released: &mut Vec<EpisodeStats>,
     ) {
+        let MessageOf {
+            actor,
+            incarnation,
+            seq,
+        } = message;
         if self.incarnations[actor].is_some_and(|i| i != incarnation) {
             self.restarts += 1;
             released.extend(self.pending[actor].drain(..).map(|p| p.stats));
@@ -121,6 +136,14 @@ impl EpisodeLedger {
 mod tests {
     use super::*;
 
+    fn msg(actor: usize, incarnation: u64, seq: u64) -> MessageOf {
+        MessageOf {
+            actor,
+            incarnation,
+            seq,
+        }
+    }
+
     fn ep(actor_idx: usize, episode_return: f32) -> EpisodeStats {
         EpisodeStats {
             actor_idx,
@@ -139,10 +162,14 @@ mod tests {
     fn episodes_are_released_per_actor_in_message_order() {
         let mut ledger = EpisodeLedger::new(2, 0);
         let mut out = Vec::new();
-        ledger.report((1, 7, 0), [(ep(1, 10.0), 10)], &mut out);
-        ledger.report((0, 5, 0), [(ep(0, 20.0), 20), (ep(0, 21.0), 41)], &mut out);
-        ledger.report((0, 5, 1), [(ep(0, 22.0), 63)], &mut out);
-        ledger.report((1, 7, 2), [(ep(1, 11.0), 21)], &mut out);
+        ledger.report(msg(1, 7, 0), [(ep(1, 10.0), 10)], &mut out);
+        ledger.report(
+            msg(0, 5, 0),
+            [(ep(0, 20.0), 20), (ep(0, 21.0), 41)],
+            &mut out,
+        );
+        ledger.report(msg(0, 5, 1), [(ep(0, 22.0), 63)], &mut out);
+        ledger.report(msg(1, 7, 2), [(ep(1, 11.0), 21)], &mut out);
         assert!(out.is_empty());
         assert_eq!(ledger.actor_env_steps(), 63 + 21);
         assert_eq!(ledger.seen().collect::<Vec<_>>(), [0, 1]);
@@ -165,10 +192,10 @@ mod tests {
     fn a_new_process_releases_its_predecessors_episodes_and_counts_a_restart() {
         let mut ledger = EpisodeLedger::new(2, 3);
         let mut out = Vec::new();
-        ledger.report((0, 5, 4), [(ep(0, 20.0), 100)], &mut out);
-        ledger.report((1, 9, 0), [(ep(1, 30.0), 50)], &mut out);
+        ledger.report(msg(0, 5, 4), [(ep(0, 20.0), 100)], &mut out);
+        ledger.report(msg(1, 9, 0), [(ep(1, 30.0), 50)], &mut out);
         // Actor 0's process is replaced: its numbers start again at 0.
-        ledger.report((0, 6, 0), [(ep(0, 40.0), 8)], &mut out);
+        ledger.report(msg(0, 6, 0), [(ep(0, 40.0), 8)], &mut out);
         assert_eq!(
             returns(&out),
             [20.0],
@@ -184,7 +211,7 @@ mod tests {
         ledger.release_upto(0, 0, &mut out);
         assert_eq!(returns(&out), [40.0]);
         // The same process again is no restart.
-        ledger.report((1, 9, 1), [], &mut out);
+        ledger.report(msg(1, 9, 1), [], &mut out);
         assert_eq!(ledger.restarts(), 4);
     }
 
@@ -192,15 +219,15 @@ mod tests {
     fn a_copy_of_a_report_already_taken_is_dropped() {
         let mut ledger = EpisodeLedger::new(1, 0);
         let mut out = Vec::new();
-        ledger.report((0, 5, 0), [(ep(0, 20.0), 20)], &mut out);
+        ledger.report(msg(0, 5, 0), [(ep(0, 20.0), 20)], &mut out);
         // Message 0 sent again (its next params were late): its episodes are not taken twice.
-        ledger.report((0, 5, 0), [(ep(0, 20.0), 20)], &mut out);
-        ledger.report((0, 5, 1), [(ep(0, 21.0), 41)], &mut out);
-        ledger.report((0, 5, 1), [(ep(0, 21.0), 41)], &mut out);
+        ledger.report(msg(0, 5, 0), [(ep(0, 20.0), 20)], &mut out);
+        ledger.report(msg(0, 5, 1), [(ep(0, 21.0), 41)], &mut out);
+        ledger.report(msg(0, 5, 1), [(ep(0, 21.0), 41)], &mut out);
         ledger.release_all(&mut out);
         assert_eq!(returns(&out), [20.0, 21.0]);
         // A new process numbers its messages from 0 again: its reports are taken.
-        ledger.report((0, 6, 0), [(ep(0, 30.0), 30)], &mut out);
+        ledger.report(msg(0, 6, 0), [(ep(0, 30.0), 30)], &mut out);
         ledger.release_all(&mut out);
         assert_eq!(returns(&out), [20.0, 21.0, 30.0]);
     }

@@ -122,10 +122,14 @@ pub(super) struct ReplayFeed<'a> {
     batch_size: u32,
     /// Values of an observation.
     obs_dim: usize,
-    per_beta: (f64, u64),
+    /// PER's β schedule: its start, and the learner steps it takes to reach 1.
+    per_beta_start: f64,
+    per_beta_steps: u64,
     liveness: Liveness,
-    /// Answers with batches and answers "limited", for the log.
-    answers: (u64, u64),
+    /// Answers with batches, for the log.
+    batch_answers: u64,
+    /// Answers "limited" (the rate limiter allowed no learner step yet), for the log.
+    limited_answers: u64,
     /// The priority records of the last batch, ready to send.
     priorities: Vec<PriorityRecord>,
 }
@@ -168,14 +172,16 @@ impl<'a> ReplayFeed<'a> {
             ),
             batch_size: d.batch_size as u32,
             obs_dim: config.env.obs_dim(),
-            per_beta: (d.per_beta_start, d.per_beta_steps),
+            per_beta_start: d.per_beta_start,
+            per_beta_steps: d.per_beta_steps,
             liveness: Liveness {
                 waiting_since: Instant::now(),
                 server_gone_since: None,
                 last_look: Instant::now(),
                 server_pid: cleanup::live_pid(&ctx.run, Role::ReplayServer)?,
             },
-            answers: (0, 0),
+            batch_answers: 0,
+            limited_answers: 0,
             priorities: Vec::new(),
         })
     }
@@ -184,7 +190,7 @@ impl<'a> ReplayFeed<'a> {
     /// the learner will have learned from before this request's).
     fn request(&mut self, learner_steps: u64, ahead: u64) -> anyhow::Result<()> {
         let steps = learner_steps + ahead;
-        let beta = per_beta(self.per_beta.0, self.per_beta.1, steps);
+        let beta = per_beta(self.per_beta_start, self.per_beta_steps, steps);
         self.client.request(
             steps - self.server_base.learner_steps,
             self.batch_size,
@@ -232,13 +238,13 @@ impl<'a> ReplayFeed<'a> {
         let actors_sent = h.rollouts > 0
             && (h.server_id, h.rollouts) != (self.seen.server_id, self.seen.rollouts);
         let n_batches = if status == SampleStatus::Batch {
-            self.answers.0 += 1;
+            self.batch_answers += 1;
             if !self.lockstep {
                 self.request(learner_steps, u64::from(h.n_batches))?;
             }
             h.n_batches as usize
         } else {
-            self.answers.1 += 1;
+            self.limited_answers += 1;
             0
         };
         self.seen = h;
@@ -352,8 +358,8 @@ impl<'a> ReplayFeed<'a> {
     /// Logs how the sampling went.
     pub fn log_summary(&self, learner_steps: u64) {
         tracing::info!(
-            batch_answers = self.answers.0,
-            limited_answers = self.answers.1,
+            batch_answers = self.batch_answers,
+            limited_answers = self.limited_answers,
             learner_steps,
             "replay sampling"
         );

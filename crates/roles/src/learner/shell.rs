@@ -19,7 +19,7 @@ use runfiles::Summary;
 
 use super::Trained;
 use super::checkpointing::{Base, Checkpointing, LearnerState};
-use super::ledger::EpisodeLedger;
+use super::ledger::{EpisodeLedger, MessageOf};
 use crate::patience::Patience;
 use crate::role::{POLL, RoleOptions, RunContext};
 use crate::wire;
@@ -185,7 +185,12 @@ impl<'a, 'p> Shell<'a, 'p> {
             let reports = entries
                 .iter()
                 .map(|e| (wire::from_entry(e, actor), e.actor_env_steps));
-            ledger.report((actor, h.incarnation, h.rollout_seq), reports, released);
+            let message = MessageOf {
+                actor,
+                incarnation: h.incarnation,
+                seq: h.rollout_seq,
+            };
+            ledger.report(message, reports, released);
         })?;
         if taken > 0 {
             self.actors.heard();
