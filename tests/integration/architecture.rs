@@ -75,7 +75,8 @@ fn rust_text(dir: &Path, out: &mut String) {
     }
 }
 
-fn workspace_metadata() -> (Graph, Sources) {
+/// `cargo metadata` of the workspace (its own packages only), as JSON.
+fn metadata() -> serde_json::Value {
     let output = Command::new(env!("CARGO"))
         .args([
             "metadata",
@@ -92,8 +93,11 @@ fn workspace_metadata() -> (Graph, Sources) {
         "cargo metadata failed: {}",
         String::from_utf8_lossy(&output.stderr)
     );
-    let metadata: serde_json::Value =
-        serde_json::from_slice(&output.stdout).expect("cargo metadata prints JSON");
+    serde_json::from_slice(&output.stdout).expect("cargo metadata prints JSON")
+}
+
+fn workspace_metadata() -> (Graph, Sources) {
+    let metadata = metadata();
     let packages = metadata["packages"].as_array().expect("packages array");
     let mut graph = Graph::new();
     let mut sources = Sources::new();
@@ -468,19 +472,7 @@ type Edges = BTreeMap<
 
 /// The workspace's edges as `cargo metadata` has them.
 fn metadata_edges() -> Edges {
-    let output = Command::new(env!("CARGO"))
-        .args([
-            "metadata",
-            "--format-version",
-            "1",
-            "--no-deps",
-            "--offline",
-        ])
-        .current_dir(super::repo_root())
-        .output()
-        .expect("cargo metadata runs");
-    let metadata: serde_json::Value =
-        serde_json::from_slice(&output.stdout).expect("cargo metadata prints JSON");
+    let metadata = metadata();
     let packages = metadata["packages"].as_array().expect("packages array");
     let members: Vec<&str> = packages
         .iter()

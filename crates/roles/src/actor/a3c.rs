@@ -10,7 +10,7 @@ use rl::pg::{self, PgWorkspace};
 
 use super::message::GradientMessage;
 use super::shell::{Latest, Shell};
-use super::{FamilyActor, Pacing};
+use super::{FamilyActor, Pacing, Turns};
 use crate::role::RunContext;
 
 /// An A3C actor and its gradients channel.
@@ -50,12 +50,8 @@ impl<'a> A3cFamily<'a> {
 impl FamilyActor for A3cFamily<'_> {
     type Message = GradientMessage;
 
-    fn first_seq(&self, shell: &Shell) -> u64 {
-        self.pacing.first_seq(shell)
-    }
-
-    fn may_send(&self, seq: u64, shell: &Shell) -> bool {
-        self.pacing.may_send(seq, shell)
+    fn turns(&self) -> Turns {
+        Turns::Paced(self.pacing)
     }
 
     fn act(&mut self, seq: u64, latest: Latest, reuse: Option<GradientMessage>) -> GradientMessage {

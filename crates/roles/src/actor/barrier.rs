@@ -9,9 +9,9 @@ use rl::actor::PolicyActor;
 use rl::collect::{EpisodeCollector, collect_episodes, collect_rollout};
 use rl::pacing::max_synchronous_records;
 
-use super::FamilyActor;
 use super::message::RolloutMessage;
 use super::shell::{Latest, Shell};
+use super::{FamilyActor, Turns};
 
 /// A barrier actor and its rollouts channel.
 pub(super) struct BarrierFamily<'a> {
@@ -29,13 +29,7 @@ impl<'a> BarrierFamily<'a> {
     pub fn open(shell: &Shell<'a>) -> anyhow::Result<Self> {
         let ctx = shell.ctx();
         let config = &ctx.config;
-        let out = RolloutSender::new(
-            shell.node(),
-            &ctx.run,
-            config.actors,
-            max_synchronous_records(config),
-            InboxName::Learner,
-        )?;
+        let out = shell.rollout_sender(max_synchronous_records(config), InboxName::Learner)?;
         let latest = shell.params();
         let actor = PolicyActor::in_life(config, shell.actor_idx(), latest.params, shell.life());
         Ok(Self {
@@ -52,12 +46,10 @@ impl<'a> BarrierFamily<'a> {
 impl FamilyActor for BarrierFamily<'_> {
     type Message = RolloutMessage;
 
-    fn first_seq(&self, _shell: &Shell) -> u64 {
-        0
-    }
-
-    fn may_send(&self, _seq: u64, shell: &Shell) -> bool {
-        shell.version() >= self.next_version
+    fn turns(&self) -> Turns {
+        Turns::EachVersion {
+            next: self.next_version,
+        }
     }
 
     fn act(&mut self, seq: u64, latest: Latest, reuse: Option<RolloutMessage>) -> RolloutMessage {

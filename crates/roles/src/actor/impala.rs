@@ -10,7 +10,7 @@ use rl::pacing::async_slack_rounds;
 
 use super::message::RolloutMessage;
 use super::shell::{Latest, Shell};
-use super::{FamilyActor, Pacing};
+use super::{FamilyActor, Pacing, Turns};
 
 /// An IMPALA actor and its trajectories channel.
 pub(super) struct ImpalaFamily {
@@ -27,13 +27,7 @@ impl ImpalaFamily {
     pub fn open(shell: &Shell) -> anyhow::Result<Self> {
         let ctx = shell.ctx();
         let config = &ctx.config;
-        let out = RolloutSender::new(
-            shell.node(),
-            &ctx.run,
-            config.actors,
-            ctx.rollout_records(),
-            InboxName::Learner,
-        )?;
+        let out = shell.rollout_sender(ctx.rollout_records(), InboxName::Learner)?;
         let latest = shell.params();
         Ok(Self {
             actor_idx: shell.actor_idx(),
@@ -52,12 +46,8 @@ impl ImpalaFamily {
 impl FamilyActor for ImpalaFamily {
     type Message = RolloutMessage;
 
-    fn first_seq(&self, shell: &Shell) -> u64 {
-        self.pacing.first_seq(shell)
-    }
-
-    fn may_send(&self, seq: u64, shell: &Shell) -> bool {
-        self.pacing.may_send(seq, shell)
+    fn turns(&self) -> Turns {
+        Turns::Paced(self.pacing)
     }
 
     fn act(&mut self, seq: u64, latest: Latest, reuse: Option<RolloutMessage>) -> RolloutMessage {

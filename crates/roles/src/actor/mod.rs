@@ -59,12 +59,8 @@ trait FamilyActor {
     /// What it sends.
     type Message: Message;
 
-    /// The number of its first message.
-    fn first_seq(&self, shell: &Shell) -> u64;
-
-    /// True once message `seq` may go out (its turn's ack came, or at the barrier the next
-    /// params version).
-    fn may_send(&self, seq: u64, shell: &Shell) -> bool;
+    /// When its next message may go out.
+    fn turns(&self) -> Turns;
 
     /// Acts with the latest params and makes message `seq`, reusing the buffers of the last
     /// message when there is one.
@@ -82,8 +78,15 @@ fn drive<F: FamilyActor>(
     report: &mut ActorReport,
 ) -> anyhow::Result<()> {
     let mut last: Option<F::Message> = None;
-    for seq in family.first_seq(shell).. {
-        let may_send = |s: &Shell| family.may_send(seq, s);
+    let first = match family.turns() {
+        Turns::Paced(pacing) => pacing.first_seq(shell),
+        Turns::EachVersion { .. } => 0,
+    };
+    for seq in first.. {
+        let may_send = |s: &Shell| match family.turns() {
+            Turns::Paced(pacing) => pacing.may_send(seq, s),
+            Turns::EachVersion { next } => s.version() >= next,
+        };
         if !shell.wait_after(may_send, last.as_ref(), family.out(), report)? {
             break;
         }
@@ -142,6 +145,15 @@ pub fn run(ctx: &RunContext, actor_idx: usize, opts: &RoleOptions) -> anyhow::Re
         "actor finished"
     );
     Ok(report)
+}
+
+/// When an actor may send its next message.
+#[derive(Debug, Clone, Copy)]
+enum Turns {
+    /// Paced by the learner's acks (the DQN family, A3C, IMPALA).
+    Paced(Pacing),
+    /// One message per params version (the barrier): the next once the params are at `next`.
+    EachVersion { next: u64 },
 }
 
 /// When a paced actor (the DQN family, A3C, IMPALA) may send: message `seq` once the learner has

@@ -10,6 +10,7 @@ use ipc::control::{Control, ControlKind, ControlRole};
 use ipc::episodes::{self, EpisodeSender, EpisodesHeader};
 use ipc::names::{self, InboxName, Role};
 use ipc::params::{ParamsSubscriber, actor_bit};
+use ipc::rollouts::RolloutSender;
 use ipc::wake::Inbox;
 use rl::EpisodeStats;
 use rl::actor::Life;
@@ -287,6 +288,23 @@ impl<'a> Shell<'a> {
     /// The actor's node, on which a family opens its channel.
     pub fn node(&self) -> &names::RoleNode {
         &self.node
+    }
+
+    /// A sender of rollouts of at most `max_records` records, waking `inbox` (the replay
+    /// server's, or the learner's).
+    pub fn rollout_sender(
+        &self,
+        max_records: usize,
+        inbox: InboxName,
+    ) -> anyhow::Result<RolloutSender> {
+        let ctx = self.ctx;
+        Ok(RolloutSender::new(
+            &self.node,
+            &ctx.run,
+            ctx.config.actors,
+            max_records,
+            inbox,
+        )?)
     }
 
     /// The run's actors wait for their turn (`--lockstep`).

@@ -9,7 +9,7 @@ use rl::pacing::{dqn_slack_rollouts, value_rollout_records};
 
 use super::message::RolloutMessage;
 use super::shell::{Latest, Shell};
-use super::{FamilyActor, Pacing};
+use super::{FamilyActor, Pacing, Turns};
 
 /// A DQN-family actor and its rollouts channel.
 pub(super) struct ValueFamily {
@@ -26,13 +26,7 @@ impl ValueFamily {
     pub fn open(shell: &Shell) -> anyhow::Result<Self> {
         let ctx = shell.ctx();
         let config = &ctx.config;
-        let out = RolloutSender::new(
-            shell.node(),
-            &ctx.run,
-            config.actors,
-            value_rollout_records(config),
-            InboxName::ReplayServer,
-        )?;
+        let out = shell.rollout_sender(value_rollout_records(config), InboxName::ReplayServer)?;
         let latest = shell.params();
         let mut actor = ValueActor::in_life(config, shell.actor_idx(), latest.params, shell.life());
         actor.set_params(latest.params, latest.version);
@@ -58,12 +52,8 @@ impl ValueFamily {
 impl FamilyActor for ValueFamily {
     type Message = RolloutMessage;
 
-    fn first_seq(&self, shell: &Shell) -> u64 {
-        self.pacing.first_seq(shell)
-    }
-
-    fn may_send(&self, seq: u64, shell: &Shell) -> bool {
-        self.pacing.may_send(seq, shell)
+    fn turns(&self) -> Turns {
+        Turns::Paced(self.pacing)
     }
 
     fn act(&mut self, seq: u64, latest: Latest, reuse: Option<RolloutMessage>) -> RolloutMessage {

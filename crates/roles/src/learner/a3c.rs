@@ -87,18 +87,6 @@ impl FamilyLearner for A3cLearner {
         Ok(())
     }
 
-    fn params(&self) -> &[f32] {
-        &self.state.params
-    }
-
-    fn version(&self) -> u64 {
-        self.state.version
-    }
-
-    fn env_steps(&self) -> u64 {
-        self.state.env_steps
-    }
-
     fn rejected(&self) -> u64 {
         self.gradients_in.rejected().total()
     }

@@ -46,11 +46,7 @@ impl<'a> BarrierLearner<'a> {
         let ctx = shell.ctx();
         let config = &ctx.config;
         let n_actors = config.actors;
-        let rollouts_in = RolloutReceiver::new(
-            shell.node(),
-            &ctx.run,
-            ctx.rollout_limits(ctx.rollout_records()),
-        )?;
+        let rollouts_in = shell.rollout_receiver()?;
         let (state, saved_rng) = PgState::open(shell);
         Ok(Self {
             ctx,
@@ -176,18 +172,6 @@ impl FamilyLearner for BarrierLearner<'_> {
             self.barrier.look_for_dead(&self.ctx.run, &self.round)?;
         }
         Ok(())
-    }
-
-    fn params(&self) -> &[f32] {
-        &self.state.params
-    }
-
-    fn version(&self) -> u64 {
-        self.state.version
-    }
-
-    fn env_steps(&self) -> u64 {
-        self.state.env_steps
     }
 
     fn rejected(&self) -> u64 {

@@ -93,19 +93,11 @@ pub(super) trait FamilyLearner {
         Ok(())
     }
 
-    /// The learner's params.
-    fn params(&self) -> &[f32];
-
-    /// Their version: the run's learner steps.
-    fn version(&self) -> u64;
-
-    /// The run's env steps as the family counts them.
-    fn env_steps(&self) -> u64;
-
     /// Messages the family's own channel rejected.
     fn rejected(&self) -> u64;
 
-    /// Its state for a checkpoint.
+    /// Where it is: its params, their version (the run's learner steps), the run's env steps as
+    /// it counts them, and all a checkpoint holds.
     fn state(&self) -> LearnerState<'_>;
 
     /// The run is over; `actors_env_steps`: the run's env steps as the actors' episodes report
@@ -120,8 +112,9 @@ pub(super) fn drive<F: FamilyLearner>(
     shell: &mut Shell,
     family: &mut F,
 ) -> anyhow::Result<Trained> {
-    shell.offer_checkpoint(&family.state());
-    shell.publish(family.params(), family.version(), 0, family.env_steps())?;
+    let start = family.state();
+    shell.offer_checkpoint(&start);
+    shell.publish(start.params, start.learner_steps, 0, start.env_steps)?;
     let mut turn = Turn::default();
     loop {
         shell.receive_episodes()?;
@@ -147,10 +140,11 @@ pub(super) fn drive<F: FamilyLearner>(
         if let Some(lost) = turn.lost {
             shell.lost_on_the_way(lost);
         }
+        let now = family.state();
         if let Some(acked) = turn.publish {
-            shell.publish(family.params(), family.version(), acked, family.env_steps())?;
+            shell.publish(now.params, now.learner_steps, acked, now.env_steps)?;
         }
-        shell.checkpoint_if_due(family.version(), || family.state());
+        shell.checkpoint_if_due(now.learner_steps, || now);
         for record in &mut turn.records {
             record.episodes = shell.episodes_logged();
             shell.learner_record(record, shell.rejected() + family.rejected());

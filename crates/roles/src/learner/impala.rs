@@ -50,11 +50,7 @@ impl<'a> ImpalaLearner<'a> {
         let impala = config
             .impala
             .expect("a validated IMPALA config has its [impala] settings");
-        let trajectories_in = RolloutReceiver::new(
-            shell.node(),
-            &ctx.run,
-            ctx.rollout_limits(ctx.rollout_records()),
-        )?;
+        let trajectories_in = shell.rollout_receiver()?;
         let (state, _) = PgState::open(shell);
         Ok(Self {
             config,
@@ -160,18 +156,6 @@ impl FamilyLearner for ImpalaLearner<'_> {
             turn.publish = Some(self.taken_total + lost);
         }
         Ok(())
-    }
-
-    fn params(&self) -> &[f32] {
-        &self.state.params
-    }
-
-    fn version(&self) -> u64 {
-        self.state.version
-    }
-
-    fn env_steps(&self) -> u64 {
-        self.state.env_steps
     }
 
     fn rejected(&self) -> u64 {

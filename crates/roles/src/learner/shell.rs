@@ -10,6 +10,7 @@ use ipc::control::{Control, ControlKind, ControlRole};
 use ipc::episodes::{self, EpisodeReceiver};
 use ipc::names::{self, InboxName, Role};
 use ipc::params::{ParamsPublisher, ParamsStamp, actor_bit};
+use ipc::rollouts::RolloutReceiver;
 use ipc::wake::Inbox;
 use rl::EpisodeStats;
 use rl::record::{EpisodeRecord, LearnerRecord};
@@ -122,6 +123,17 @@ impl<'a, 'p> Shell<'a, 'p> {
     /// Where this learner took the run over.
     pub fn base(&self) -> Base {
         self.base
+    }
+
+    /// A receiver of the run's rollouts (the barrier's rounds, IMPALA's trajectories), checked
+    /// against the run's limits.
+    pub fn rollout_receiver(&self) -> anyhow::Result<RolloutReceiver> {
+        let ctx = self.ctx;
+        Ok(RolloutReceiver::new(
+            &self.node,
+            &ctx.run,
+            ctx.rollout_limits(ctx.rollout_records()),
+        )?)
     }
 
     /// The checkpoint this learner resumes from (once: the family that takes it restores it).

@@ -147,24 +147,12 @@ impl FamilyLearner for ValueLearner<'_> {
         Ok(())
     }
 
-    fn params(&self) -> &[f32] {
-        self.learner.params()
-    }
-
-    fn version(&self) -> u64 {
-        self.learner.learner_steps()
-    }
-
-    fn env_steps(&self) -> u64 {
-        self.feed.env_steps().max(self.reported_env_steps)
-    }
-
     fn rejected(&self) -> u64 {
         self.feed.rejected()
     }
 
     fn state(&self) -> LearnerState<'_> {
-        let env_steps = self.env_steps();
+        let env_steps = self.feed.env_steps().max(self.reported_env_steps);
         LearnerState {
             learner_steps: self.learner.learner_steps(),
             env_steps,
