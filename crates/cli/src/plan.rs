@@ -386,15 +386,12 @@ fn train_plan(args: TrainArgs) -> anyhow::Result<Plan> {
 
 fn bench_plan(target: BenchCommand) -> Bench {
     let backends = |list: Vec<Backend>| -> Vec<&'static str> {
-        let mut names: Vec<&'static str> = list
-            .into_iter()
+        list.into_iter()
             .map(|b| match b {
                 Backend::Local => "local",
                 Backend::Distributed => "distributed",
             })
-            .collect();
-        names.dedup();
-        names
+            .collect()
     };
     match target {
         BenchCommand::Env { time } => Bench::Env {

@@ -169,7 +169,6 @@ pub fn train(plan: Train) -> anyhow::Result<Ended> {
         options,
     } = plan;
     let run_dir = RunDir::create_new(&run_dir)?;
-    run_dir.write_config(&config)?;
     let distributed = match backend {
         Backend::Local => {
             stop_on_signals(&options.stop)?;
@@ -186,6 +185,7 @@ pub fn train(plan: Train) -> anyhow::Result<Ended> {
         }
         Backend::Distributed(d) => d,
     };
+    run_dir.write_config(&config)?;
     // The config goes on in memory: the directory holds what every other role will read.
     let ctx = RunContext::new(run_dir, config, None)?;
     if distributed.prepare_only {
@@ -234,11 +234,11 @@ pub fn resume(plan: Resume) -> anyhow::Result<Ended> {
     let config = run_dir.read_config()?;
     let ctx = RunContext::new(run_dir, config, None)?;
     // Roles killed a moment ago may take a little while to be gone.
-    let mut alive = roles::role::live_roles(&ctx.run)?;
+    let mut alive = roles::role::live_role_names(&ctx.run)?;
     let start = Instant::now();
     while !alive.is_empty() && start.elapsed() < Duration::from_secs(3) {
         std::thread::sleep(Duration::from_millis(50));
-        alive = roles::role::live_roles(&ctx.run)?;
+        alive = roles::role::live_role_names(&ctx.run)?;
     }
     if !alive.is_empty() {
         bail!(

@@ -134,7 +134,7 @@ pub fn alive_roles(run: &RunId) -> anyhow::Result<Vec<Role>> {
 }
 
 /// The roles of `run` whose processes are alive (by their iceoryx2 node names).
-pub fn live_roles(run: &RunId) -> anyhow::Result<Vec<String>> {
+pub fn live_role_names(run: &RunId) -> anyhow::Result<Vec<String>> {
     Ok(ipc::cleanup::nodes(run)?
         .into_iter()
         .filter(|n| n.alive)
@@ -204,7 +204,8 @@ pub struct RoleOptions {
     /// The learner writes TensorBoard event files (`RUN_DIR/tb/`).
     pub tensorboard: bool,
     /// The learner writes `checkpoint.bin` every this many learner steps (and when it starts and
-    /// stops).
+    /// stops), at the end of the turn that reaches them (a DQN-family turn learns from up to 16
+    /// batches).
     pub checkpoint_every: u64,
     /// Processes of this actor index that ran before this one in the run (its supervisor counts
     /// them): a replacement draws fresh random streams and starts its ε clock where the run is.

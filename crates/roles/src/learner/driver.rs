@@ -6,14 +6,15 @@
 //! answers, a barrier's rollouts, gradients, trajectories), decides when a batch is ready, runs
 //! the update, and says what it acknowledges; it never sees the shell's ports or logs. One turn:
 //!
-//! 1. the episodes that came are taken into the ledger and those now due are logged
-//!    ([`EpisodeRelease`]: as they arrive, or once their message was learned from);
-//! 2. the run may be over (budget logged, a stop, a failed write);
-//! 3. the family takes what its channel holds and learns from every batch that is ready
+//! 1. the family takes what its channel holds and learns from every batch that is ready
 //!    ([`FamilyLearner::turn`], reporting in a [`Turn`]);
-//! 4. the shell publishes params when the family says so (with its ack), hands a checkpoint to
-//!    the writer when one is due, and writes the family's learner records;
-//! 5. when the family had nothing to do, the shell waits for a wake-up.
+//! 2. the shell publishes params when the family says so (with its ack), writes the family's
+//!    learner records, and hands a checkpoint to the writer when one is due;
+//! 3. the episodes the actors reported are logged: those of the messages just learned from
+//!    ([`EpisodeRelease::WithTheirMessage`]), or — the DQN family, whose data reaches it through
+//!    the replay server — all that came, before each turn ([`EpisodeRelease::AsTheyArrive`]);
+//!    then the run may be over (budget logged, a stop, a failed write);
+//! 4. when the family had nothing to do, the shell waits for a wake-up.
 //!
 //! The order is what makes the distributed learner log exactly what `rl::local` logs where the
 //! algorithm is synchronous: a message's episodes are logged after its update and before the next
@@ -117,17 +118,14 @@ pub(super) fn drive<F: FamilyLearner>(
     shell.publish(start.params, start.learner_steps, 0, start.env_steps)?;
     let mut turn = Turn::default();
     loop {
-        shell.receive_episodes()?;
-        match F::RELEASE {
-            EpisodeRelease::AsTheyArrive => shell.log_all_pending(None),
-            EpisodeRelease::WithTheirMessage => {
-                for t in &turn.taken {
-                    shell.log_actor_upto(t.actor, t.seq, t.env_steps);
-                }
+        if F::RELEASE == EpisodeRelease::AsTheyArrive {
+            // The data comes through the replay server: what was reported is logged before the
+            // batches that follow are learned from.
+            shell.receive_episodes()?;
+            shell.log_all_pending(None);
+            if shell.done()? {
+                break;
             }
-        }
-        if shell.done()? {
-            break;
         }
         turn.clear();
         family.turn(&mut turn)?;
@@ -140,14 +138,25 @@ pub(super) fn drive<F: FamilyLearner>(
         if let Some(lost) = turn.lost {
             shell.lost_on_the_way(lost);
         }
-        let now = family.state();
         if let Some(acked) = turn.publish {
+            let now = family.state();
             shell.publish(now.params, now.learner_steps, acked, now.env_steps)?;
         }
-        shell.checkpoint_if_due(now.learner_steps, || now);
         for record in &mut turn.records {
             record.episodes = shell.episodes_logged();
             shell.learner_record(record, shell.rejected() + family.rejected());
+        }
+        // After the records: a checkpoint's policy-lag totals hold what its learner steps logged.
+        shell.checkpoint_if_due(family.state().learner_steps, || family.state());
+        if F::RELEASE == EpisodeRelease::WithTheirMessage {
+            // A message's episodes were sent before it: once it is learned from they are here.
+            shell.receive_episodes()?;
+            for t in &turn.taken {
+                shell.log_actor_upto(t.actor, t.seq, t.env_steps);
+            }
+            if shell.done()? {
+                break;
+            }
         }
         if turn.wait {
             let woken = shell.wait()?;

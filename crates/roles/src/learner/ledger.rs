@@ -5,7 +5,7 @@
 //! does), or as they arrive (the DQN family, whose data goes through the replay server). The ledger
 //! keeps one queue per actor, each episode tagged with the number of the message it ended in, and
 //! notices a new process behind an actor index (a restart: its message numbers start again, and
-//! what its predecessor reported is released at once). It is plain data: the hub feeds it what
+//! what its predecessor reported is released at once). It is plain data: the shell feeds it what
 //! the episodes channel delivers, and logs what it releases.
 
 use std::collections::VecDeque;

@@ -10,7 +10,7 @@
 //! - [`shell`]: the ports, publishing, waiting, the stop, the logs, checkpoints handed over;
 //! - [`ledger`]: the episodes the actors reported, released in order for logging;
 //! - [`checkpointing`]: the checkpoint schedule, and resuming from a checkpoint;
-//! - [`replay_feed`]: batches from the replay server (pipelining, liveness, server epochs);
+//! - [`replay_feed`]: batches from the replay server (pipelining, liveness, replacement servers);
 //! - [`value`], [`a3c`], [`barrier`], [`impala`]: one [`driver::FamilyLearner`] per family of
 //!   ARCHITECTURE §3 — the DQN family's TD steps on sampled batches, A3C's gradients applied as
 //!   they arrive, the A2C / REINFORCE / PPO barrier, and IMPALA's V-trace steps on trajectories

@@ -408,7 +408,8 @@ impl<'a, 'p> Shell<'a, 'p> {
     }
 
     /// Hands a checkpoint of `state()` to the writer when `--checkpoint-every` learner steps
-    /// have passed since the last one (at `learner_steps` now; the state is only gathered then).
+    /// have passed since the last one (at `learner_steps` now: the end of the turn that reached
+    /// it; the checkpoint's copies of the params and the optimiser are only made then).
     pub fn checkpoint_if_due<'s>(
         &mut self,
         learner_steps: u64,
