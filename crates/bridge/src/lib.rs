@@ -122,15 +122,15 @@ impl BridgeArgs {
 }
 
 /// Runs a bridge process to its end; Ctrl-C or SIGTERM ends it cleanly. The last process of a
-/// run on this host to leave removes the run's shared-memory files.
+/// run on this host to leave removes the run's shared-memory files. The run directory is opened
+/// once.
 pub fn run_role(args: &BridgeArgs) -> anyhow::Result<()> {
     let stop = StopFlag::new();
     let flag = stop.clone();
     ctrlc::set_handler(move || flag.set()).context("installing the Ctrl-C/SIGTERM handler")?;
-    let result = run(args, stop);
-    if let Ok(ctx) = RunContext::open(&args.run_dir, args.run_id.as_deref())
-        && let Err(e) = roles::role::clean_run(&ctx.run)
-    {
+    let ctx = RunContext::open(&args.run_dir, args.run_id.as_deref())?;
+    let result = run(&ctx, args, stop);
+    if let Err(e) = roles::role::clean_run(&ctx.run) {
         tracing::debug!("run files left to the other roles: {e:#}");
     }
     result
@@ -170,10 +170,9 @@ pub fn check_bundle(
 /// How long a silent peer is given before its tokens are withdrawn.
 const LEASE: Duration = Duration::from_secs(5);
 
-/// Runs a bridge to its end: the run's stop (or `stop`) on the hub, the run's stop and this
-/// host's actors gone on an actor host.
-pub fn run(args: &BridgeArgs, stop: StopFlag) -> anyhow::Result<()> {
-    let ctx = RunContext::open(&args.run_dir, args.run_id.as_deref())?;
+/// Runs the bridge of the run `ctx` to its end: the run's stop (or `stop`) on the hub, the run's
+/// stop and this host's actors gone on an actor host.
+fn run(ctx: &RunContext, args: &BridgeArgs, stop: StopFlag) -> anyhow::Result<()> {
     let keys = Keys::new(&ctx.run, ctx.expect.config_hash);
     let tls_dir = args.run_dir.join("tls");
     let connect_timeout = Duration::from_secs_f64(args.connect_timeout);
@@ -207,7 +206,7 @@ pub fn run(args: &BridgeArgs, stop: StopFlag) -> anyhow::Result<()> {
         (None, Some(hub)) => {
             let bundle = args.bundle.as_deref().map(tls::Bundle::read).transpose()?;
             if let Some(bundle) = &bundle {
-                check_bundle(bundle, args.bundle.as_deref().unwrap_or(&tls_dir), &ctx)?;
+                check_bundle(bundle, args.bundle.as_deref().unwrap_or(&tls_dir), ctx)?;
             }
             let security = session::security(
                 bundle.as_ref().zip(args.bundle.as_deref()),
@@ -221,7 +220,7 @@ pub fn run(args: &BridgeArgs, stop: StopFlag) -> anyhow::Result<()> {
         ),
     };
     let tuning = Tuning {
-        max_message_size: 2 * hub::largest_message(&ctx) + 65536,
+        max_message_size: 2 * hub::largest_message(ctx) + 65536,
         lease: LEASE,
         connect_timeout,
     };
@@ -324,8 +323,8 @@ pub fn run(args: &BridgeArgs, stop: StopFlag) -> anyhow::Result<()> {
             })
         };
         let outbound = match side {
-            Side::Hub(_) => hub::down(&ctx, &session, &keys, &shared, connect_timeout),
-            Side::Spoke(hub) => spoke::up(&ctx, &session, &keys, &shared, hub, connect_timeout),
+            Side::Hub(_) => hub::down(ctx, &session, &keys, &shared, connect_timeout),
+            Side::Spoke(hub) => spoke::up(ctx, &session, &keys, &shared, hub, connect_timeout),
         };
         shared.finish();
         let inbound = inbound
