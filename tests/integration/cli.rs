@@ -679,3 +679,23 @@ fn each_role_binary_describes_itself_and_shows_only_the_flags_it_reads() {
     assert!(fulcrum_help.contains("learner, actor and replay-server"));
     assert!(fulcrum_help.contains("130"));
 }
+
+#[test]
+fn config_prints_the_reference_and_an_explained_config_that_parses_back() {
+    let out = fulcrum(&["config", "--reference"]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let reference = fs::read_to_string(crate::repo_root().join("docs/config.md")).expect("docs");
+    assert_eq!(text(&out.stdout), reference);
+    let out = fulcrum(&["config", "--algo", "ppo", "--env", "acrobot"]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let explained = text(&out.stdout);
+    let config = rundir::config_file::parse_complete(&explained).expect("an explained config");
+    assert_eq!(
+        (config.algo, config.env),
+        (rl::Algo::Ppo, envs::EnvKind::Acrobot)
+    );
+    assert!(explained.contains("# Discount factor γ.\n"), "{explained}");
+    let out = fulcrum(&["config", "--config", "/nonexistent/c.toml"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(text(&out.stderr).contains("cannot read config file"));
+}
