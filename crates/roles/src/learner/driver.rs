@@ -122,7 +122,7 @@ pub(super) fn drive<F: FamilyLearner>(
             // The data comes through the replay server: what was reported is logged before the
             // batches that follow are learned from.
             shell.receive_episodes()?;
-            shell.log_all_pending(None);
+            shell.log_all_pending();
             if shell.done()? {
                 break;
             }

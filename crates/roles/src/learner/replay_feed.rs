@@ -324,6 +324,11 @@ impl<'a> ReplayFeed<'a> {
         Ok(())
     }
 
+    /// The run's actors take turns with the learner (`--lockstep`).
+    pub fn lockstep(&self) -> bool {
+        self.lockstep
+    }
+
     /// Target copies due now that the learner has taken `learner_steps` steps.
     pub fn target_copies_due(&mut self, learner_steps: u64) -> usize {
         self.target_copies.due(learner_steps)

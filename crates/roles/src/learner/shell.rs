@@ -212,12 +212,11 @@ impl<'a, 'p> Shell<'a, 'p> {
         Ok(())
     }
 
-    /// Logs every episode in the ledger, per actor in order of arrival, actors in turn; `env_steps`
-    /// `None` uses the actors' own counts.
-    pub fn log_all_pending(&mut self, env_steps: Option<u64>) {
+    /// Logs every episode in the ledger, per actor in order of arrival, actors in turn, at the
+    /// run's env steps as the actors report them.
+    pub fn log_all_pending(&mut self) {
         self.ledger.release_all(&mut self.released);
-        let steps = env_steps.unwrap_or_else(|| self.actor_env_total());
-        self.log_released(steps);
+        self.log_released(self.actor_env_total());
     }
 
     /// Logs the episodes of `actor` that ended in its messages up to `seq`.

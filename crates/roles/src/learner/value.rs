@@ -20,7 +20,6 @@ use super::shell::Shell;
 /// The DQN family's learner and its feed of batches.
 pub(super) struct ValueLearner<'a> {
     config: &'a rl::Config,
-    lockstep: bool,
     feed: ReplayFeed<'a>,
     learner: DqnLearner,
     batches: Vec<SampledBatch>,
@@ -51,7 +50,6 @@ impl<'a> ValueLearner<'a> {
         }
         Ok(Self {
             config,
-            lockstep: shell.opts().lockstep,
             feed,
             learner,
             batches: vec![SampledBatch::default(); MAX_BATCHES_PER_ANSWER as usize],
@@ -131,7 +129,7 @@ impl FamilyLearner for ValueLearner<'_> {
         let acked = self.feed.acked(version);
         if self
             .publication
-            .due(version, acked, answer.caught_up(), self.lockstep)
+            .due(version, acked, answer.caught_up(), self.feed.lockstep())
         {
             turn.publish = Some(acked);
             self.publication.published(version, acked);
