@@ -27,7 +27,7 @@ use rl::actor::{PolicyActor, ValueActor};
 use rl::dqn::DqnLearner;
 use rl::replay::{ReplayTable, SampledBatch};
 use rl::seeds::{self, Stream};
-use rl::{Algo, Config, EpisodeStats, Rollout, Transition, collect, init, pg};
+use rl::{Algo, EpisodeStats, Rollout, Transition, ValidConfig, collect, init, pg};
 use rundir::run_dir::RunDir;
 
 use crate::measure::best_rate;
@@ -54,7 +54,7 @@ const MODEL_CORES: [usize; 3] = [2, 16, 64];
 
 /// The tuned config of `algo` with `actors` actors of `envs` envs each (PPO: its batches no
 /// larger than the smaller rounds of fewer actors or envs than its preset's).
-fn config(algo: Algo, hidden: usize, actors: usize, envs: usize) -> Config {
+fn config(algo: Algo, hidden: usize, actors: usize, envs: usize) -> ValidConfig {
     let mut c = rl::presets::preset(algo, rl::Preset::Tuned, hidden);
     c.actors = actors;
     c.envs_per_actor = envs;
@@ -62,11 +62,11 @@ fn config(algo: Algo, hidden: usize, actors: usize, envs: usize) -> Config {
     if let Some(ppo) = &mut c.ppo {
         ppo.batch_size = ppo.batch_size.min(round);
     }
-    c
+    ValidConfig::new(c).expect("a tuned preset with these counts is valid")
 }
 
 /// Env steps/s of one actor of `config`, alone on this thread.
-fn actor_rate(config: &Config, seconds: f64) -> f64 {
+fn actor_rate(config: &ValidConfig, seconds: f64) -> f64 {
     let params = init::initial_params(config);
     let mut episodes: Vec<EpisodeStats> = Vec::new();
     if config.algo.is_value_based() {
@@ -96,7 +96,7 @@ fn actor_rate(config: &Config, seconds: f64) -> f64 {
 
 /// Rollouts of `n` actors of `config` at the initial params (inputs for the A2C and IMPALA
 /// learners).
-fn rollouts_of(config: &Config, n: usize) -> Vec<Rollout> {
+fn rollouts_of(config: &ValidConfig, n: usize) -> Vec<Rollout> {
     let params = init::initial_params(config);
     let mut episodes = Vec::new();
     (0..n)
@@ -109,7 +109,7 @@ fn rollouts_of(config: &Config, n: usize) -> Vec<Rollout> {
 
 /// Learner steps/s of `config` (A2C: with `config.actors` rollouts per step; PPO: rounds of
 /// passes over them), alone on this thread.
-fn learner_rate(config: &Config, seconds: f64) -> f64 {
+fn learner_rate(config: &ValidConfig, seconds: f64) -> f64 {
     let params = init::initial_params(config);
     if config.algo.is_value_based() {
         // A full table of real transitions, sampled as the replay server does.

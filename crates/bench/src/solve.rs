@@ -253,7 +253,7 @@ pub fn solve(bench: &SolveBench) -> anyhow::Result<()> {
 mod tests {
     use super::*;
 
-    fn resolved(text: &str) -> anyhow::Result<rl::Config> {
+    fn resolved(text: &str) -> anyhow::Result<rl::ValidConfig> {
         rundir::config_file::resolve_text(
             text,
             &rundir::config_file::Overrides {
@@ -270,10 +270,10 @@ mod tests {
         std::fs::create_dir_all(&dir).expect("dir");
         let none = resolved(&without_evaluation(None).expect("table")).expect("resolves");
         assert_eq!(none.eval.every_episodes, 0);
-        let mut preset = resolved("").expect("the preset");
+        let mut preset = resolved("").expect("the preset").into_config();
         assert_eq!(preset.eval.every_episodes, 5);
         preset.eval.every_episodes = 0;
-        assert_eq!(none, preset, "nothing else changes");
+        assert_eq!(none.config(), &preset, "nothing else changes");
         let user = dir.join("user.toml");
         std::fs::write(
             &user,

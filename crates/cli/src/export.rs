@@ -64,17 +64,17 @@ fn provenance(policy: &Policy) -> String {
 /// `fulcrum export TARGET --format F --out FILE`.
 pub fn export(target: &Path, final_params: bool, format: Format, out: &Path) -> anyhow::Result<()> {
     let policy = Policy::load(target, final_params)?;
-    let net =
-        nn::Network::new(policy.snapshot.net_spec.clone()).context("the snapshot's network")?;
+    // `Policy::load` checked that the snapshot holds the network its run's config describes.
+    let net = policy.config.network();
     let params = &policy.snapshot.params;
     let bytes = match format {
-        Format::Onnx => interop::onnx::model(&net, params, &provenance(&policy))?,
+        Format::Onnx => interop::onnx::model(net, params, &provenance(&policy))?,
         Format::Safetensors => {
             let heads: Vec<String> = (0..net.n_heads())
                 .map(|h| format!("{:?}", net.head_kind(h)))
                 .collect();
             interop::safetensors::file(
-                &net,
+                net,
                 params,
                 &[
                     ("description", provenance(&policy)),

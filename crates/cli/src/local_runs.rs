@@ -25,7 +25,7 @@ use rundir::run_log::{EndsEarly, Progress, ProgressUpdate};
 pub struct LocalRun {
     pub dir: PathBuf,
     /// The run's resolved config.
-    pub config: rl::Config,
+    pub config: rl::ValidConfig,
     /// When it ends before its budget.
     pub ends_early: EndsEarly,
     /// Write TensorBoard event files.
@@ -40,7 +40,7 @@ impl LocalRun {
     /// preset), whose numbers must not be reported as this one's, nor be overwritten.
     pub fn new(
         dir: PathBuf,
-        config: rl::Config,
+        config: rl::ValidConfig,
         ends_early: EndsEarly,
         tensorboard: bool,
     ) -> anyhow::Result<Self> {

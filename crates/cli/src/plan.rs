@@ -25,7 +25,7 @@ pub(crate) enum Plan {
         run_id: Option<String>,
     },
     /// A resolved config, explained (or, `None`, the reference of every key).
-    Config(Option<Box<rl::Config>>),
+    Config(Option<Box<rl::ValidConfig>>),
     Eval {
         target: PathBuf,
         final_params: bool,

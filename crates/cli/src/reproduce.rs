@@ -33,7 +33,12 @@ pub struct Grid {
 }
 
 /// The config of the grid's run of `algo` at `hidden` with `seed`.
-fn job_config(algo: rl::Algo, hidden: usize, seed: u64, grid: &Grid) -> anyhow::Result<rl::Config> {
+fn job_config(
+    algo: rl::Algo,
+    hidden: usize,
+    seed: u64,
+    grid: &Grid,
+) -> anyhow::Result<rl::ValidConfig> {
     let overrides = Overrides {
         env: Some(grid.env),
         algo: Some(algo),

@@ -283,10 +283,10 @@ pub fn sweep(sweep: &Sweep) -> anyhow::Result<()> {
         let name = point.dir_name();
         for seed in sweep.seeds.clone() {
             let dir = runs_root.join(format!("{name}-s{seed}"));
-            let run = rl::Config {
+            let run = rl::ValidConfig::new(rl::Config {
                 seed,
-                ..config.clone()
-            };
+                ..config.config().clone()
+            })?;
             // A sweep compares configs, not tools: no TensorBoard files.
             runs.push(LocalRun::new(dir, run, ends_early, false)?);
         }

@@ -117,7 +117,7 @@ pub struct Listen {
 /// how they behave.
 #[derive(Debug, Clone)]
 pub struct Train {
-    pub config: rl::Config,
+    pub config: rl::ValidConfig,
     /// The run directory to create (it must not hold a run).
     pub run_dir: PathBuf,
     pub backend: Backend,
@@ -132,7 +132,7 @@ impl Train {
     /// `until_solved`, and `--stop-on-eval` when given (otherwise the main job's,
     /// [`main_job_stop_on_eval`]), checked against the config; `--listen` checked against it.
     pub fn new(
-        config: rl::Config,
+        config: rl::ValidConfig,
         run_dir: Option<PathBuf>,
         backend: Backend,
         mut options: RoleOptions,

@@ -41,8 +41,8 @@ pub fn config_text(text: &str) -> bool {
 
 /// The main job's config (`fulcrum train` with its defaults: a checkpoint of it passes the config
 /// check) and a DDQN one (a learner with a target network and a replay feed).
-fn checkpoint_configs() -> &'static [rl::Config] {
-    static CONFIGS: OnceLock<Vec<rl::Config>> = OnceLock::new();
+fn checkpoint_configs() -> &'static [rl::ValidConfig] {
+    static CONFIGS: OnceLock<Vec<rl::ValidConfig>> = OnceLock::new();
     CONFIGS.get_or_init(|| {
         [config_file::MAIN_JOB_ALGO, rl::Algo::Ddqn]
             .into_iter()
@@ -106,7 +106,7 @@ pub enum Message {
 
 /// What the receiving roles hold: a small prioritized table, a DQN learner, Adam and params.
 struct Roles {
-    config: rl::Config,
+    config: rl::ValidConfig,
     table: ReplayTable,
     learner: DqnLearner,
     adam: nn::Adam,
@@ -119,8 +119,10 @@ impl Roles {
         let mut config = rl::presets::preset(rl::Algo::Per, rl::Preset::Tuned, 24);
         config.dqn.replay_capacity = 64;
         config.dqn.batch_size = 8;
+        config.dqn.min_size = 8;
+        let config = rl::ValidConfig::new(config).expect("a valid config");
         let params = rl::init::initial_params(&config);
-        let net = nn::Network::new(config.net_spec()).expect("the preset's network");
+        let net = config.network();
         Roles {
             table: ReplayTable::new(
                 64,

@@ -12,16 +12,20 @@ use rl::actor::{PolicyActor, ValueActor};
 use rl::dqn::DqnLearner;
 use rl::replay::{Prioritization, ReplayTable, SampledBatch};
 use rl::seeds::{self, Stream};
-use rl::{Algo, Config, Preset, Transition, collect, init, pg};
+use rl::{Algo, Preset, Transition, ValidConfig, collect, init, pg};
 
-fn tuned(algo: Algo, hidden: usize, envs: usize) -> Config {
+fn tuned(algo: Algo, hidden: usize, envs: usize) -> ValidConfig {
     let mut c = rl::presets::preset(algo, Preset::Tuned, hidden);
     c.envs_per_actor = envs;
-    c
+    ValidConfig::new(c).expect("a tuned preset is valid")
 }
 
 /// A table of `n` transitions an actor of `config` produced.
-fn filled_table(config: &Config, n: usize, prioritization: Option<Prioritization>) -> ReplayTable {
+fn filled_table(
+    config: &ValidConfig,
+    n: usize,
+    prioritization: Option<Prioritization>,
+) -> ReplayTable {
     let mut table = ReplayTable::new(n, prioritization);
     let mut actor = ValueActor::new(config, 0, &init::initial_params(config));
     let (mut out, mut episodes) = (Vec::new(), Vec::new());
@@ -53,7 +57,7 @@ fn network(c: &mut Criterion) {
     for hidden in [32usize, 64] {
         for n in [1usize, 64] {
             let config = tuned(Algo::Ddqn, hidden, 1);
-            let net = nn::Network::new(config.net_spec()).expect("valid network");
+            let net = config.network();
             let params = init::initial_params(&config);
             let mut ws = net.workspace(n);
             let obs = EnvKind::CartPole.batch(n, 3).obs().to_vec();

@@ -12,10 +12,11 @@ use rand::RngExt;
 use rand_pcg::Pcg64Mcg;
 
 use crate::adder::NStepAdder;
-use crate::config::{Config, EpsilonConfig, ScheduleClock};
+use crate::config::{EpsilonConfig, ScheduleClock};
 use crate::schedule::epsilon;
 use crate::seeds::{self, Stream};
 use crate::transition::{EpisodeStats, Transition};
+use crate::valid_config::ValidConfig;
 
 /// Which process of an actor index this is, in a run that may have been resumed and whose actors
 /// may have been replaced. The first process of a new run is `Life::default()`; any other draws
@@ -60,9 +61,8 @@ struct ActorCore {
 }
 
 impl ActorCore {
-    fn new(config: &Config, actor_idx: usize, initial_params: &[f32], life: Life) -> Self {
-        let net =
-            Network::new(config.net_spec()).expect("a validated config gives a valid network");
+    fn new(config: &ValidConfig, actor_idx: usize, initial_params: &[f32], life: Life) -> Self {
+        let net = config.network().clone();
         let n_envs = config.envs_per_actor;
         let stream = life.stream_index(actor_idx);
         Self {
@@ -151,12 +151,17 @@ pub struct ValueActor {
 
 impl ValueActor {
     /// Actor `actor_idx` of a run, acting with `initial_params` (version 0).
-    pub fn new(config: &Config, actor_idx: usize, initial_params: &[f32]) -> Self {
+    pub fn new(config: &ValidConfig, actor_idx: usize, initial_params: &[f32]) -> Self {
         Self::in_life(config, actor_idx, initial_params, Life::default())
     }
 
     /// Actor `actor_idx` in `life`.
-    pub fn in_life(config: &Config, actor_idx: usize, initial_params: &[f32], life: Life) -> Self {
+    pub fn in_life(
+        config: &ValidConfig,
+        actor_idx: usize,
+        initial_params: &[f32],
+        life: Life,
+    ) -> Self {
         let n_step = config.dqn.n_step;
         Self {
             core: ActorCore::new(config, actor_idx, initial_params, life),
@@ -290,12 +295,17 @@ fn sample_softmax_of<const N: usize>(logits: &[f32], u: f32) -> (u8, f32) {
 
 impl PolicyActor {
     /// Actor `actor_idx` of a run, acting with `initial_params` (version 0).
-    pub fn new(config: &Config, actor_idx: usize, initial_params: &[f32]) -> Self {
+    pub fn new(config: &ValidConfig, actor_idx: usize, initial_params: &[f32]) -> Self {
         Self::in_life(config, actor_idx, initial_params, Life::default())
     }
 
     /// Actor `actor_idx` in `life`.
-    pub fn in_life(config: &Config, actor_idx: usize, initial_params: &[f32], life: Life) -> Self {
+    pub fn in_life(
+        config: &ValidConfig,
+        actor_idx: usize,
+        initial_params: &[f32],
+        life: Life,
+    ) -> Self {
         Self {
             core: ActorCore::new(config, actor_idx, initial_params, life),
             log_pi: vec![0.0; config.env.n_actions()],
@@ -348,6 +358,10 @@ impl PolicyActor {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn valid(config: &crate::Config) -> ValidConfig {
+        ValidConfig::new(config.clone()).expect("a valid config")
+    }
     use crate::config::{Algo, Preset};
     use crate::presets::preset;
 
@@ -357,7 +371,7 @@ mod tests {
         config.envs_per_actor = 3;
         let net = Network::new(config.net_spec()).expect("valid");
         let params = net.init_params(&mut seeds::rng(0, Stream::Init, 0));
-        let mut actor = ValueActor::new(&config, 0, &params);
+        let mut actor = ValueActor::new(&valid(&config), 0, &params);
         let (mut out, mut episodes) = (Vec::new(), Vec::new());
         for _ in 0..200 {
             actor.step(&mut out, &mut episodes);
@@ -395,9 +409,9 @@ mod tests {
         let net = Network::new(config.net_spec()).expect("valid");
         let params = net.init_params(&mut seeds::rng(0, Stream::Init, 0));
         // The same seed acts the same whatever n_step: the one-step actor is the reference.
-        let mut one = ValueActor::new(&config, 0, &params);
+        let mut one = ValueActor::new(&valid(&config), 0, &params);
         config.dqn.n_step = 3;
-        let mut three = ValueActor::new(&config, 0, &params);
+        let mut three = ValueActor::new(&valid(&config), 0, &params);
         let (mut steps, mut out, mut episodes) = (Vec::new(), Vec::new(), Vec::new());
         for _ in 0..400 {
             let mut step = Vec::new();
@@ -487,7 +501,7 @@ mod tests {
         let net = Network::new(config.net_spec()).expect("valid");
         let params = net.init_params(&mut seeds::rng(0, Stream::Init, 0));
         let run = || {
-            let mut actor = PolicyActor::new(&config, 1, &params);
+            let mut actor = PolicyActor::new(&valid(&config), 1, &params);
             let (mut out, mut episodes) = (Vec::new(), Vec::new());
             for _ in 0..100 {
                 actor.step(&mut out, &mut episodes);

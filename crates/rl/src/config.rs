@@ -1,9 +1,9 @@
 //! The resolved configuration of a run, its validation, and its hash.
 //!
 //! A [`Config`] is complete: a preset ([`crate::presets`]) fills every field, a config file and
-//! flags override fields one by one, and [`Config::validate`] checks every value once. Code past
-//! validation never re-checks. Every field has a doc comment; it is what `config.toml` in a run
-//! directory means.
+//! flags override fields one by one, and [`crate::ValidConfig::new`] checks every value once and
+//! lays out the network. Code past validation takes the `ValidConfig` and never re-checks. Every
+//! field has a doc comment; it is what `config.toml` in a run directory means.
 
 use envs::EnvKind;
 use nn::{AdamConfig, HeadKind, HeadSpec, Init, InputNorm, NetSpec};

@@ -16,8 +16,9 @@
 use nn::loss::{self, QLoss, QTargets};
 use nn::{Adam, Network, Workspace};
 
-use crate::config::{Config, QLossConfig, TargetUpdate};
+use crate::config::{QLossConfig, TargetUpdate};
 use crate::replay::SampledBatch;
+use crate::valid_config::ValidConfig;
 
 /// What one learner step measured.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -52,12 +53,10 @@ pub struct DqnLearner {
 
 impl DqnLearner {
     /// A learner starting from `params` (target = online).
-    pub fn new(config: &Config, params: Vec<f32>) -> Self {
-        let net =
-            Network::new(config.net_spec()).expect("a validated config gives a valid network");
+    pub fn new(config: &ValidConfig, params: Vec<f32>) -> Self {
+        let net = config.network().clone();
         let batch = config.dqn.batch_size;
-        let adam = Adam::new(net.n_params(), config.adam())
-            .expect("a validated config gives a valid Adam");
+        let adam = config.fresh_adam();
         Self {
             ws_online: net.workspace(batch),
             ws_target: net.workspace(batch),
@@ -196,6 +195,10 @@ impl DqnLearner {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn valid(config: &crate::Config) -> ValidConfig {
+        ValidConfig::new(config.clone()).expect("a valid config")
+    }
     use crate::config::{Algo, Preset};
     use crate::presets::preset;
     use crate::replay::SampleKey;
@@ -223,7 +226,7 @@ mod tests {
         config.dqn.batch_size = 2;
         let net = Network::new(config.net_spec()).expect("valid");
         let params = net.init_params(&mut seeds::rng(3, Stream::Init, 0));
-        let mut learner = DqnLearner::new(&config, params.clone());
+        let mut learner = DqnLearner::new(&valid(&config), params.clone());
         let obs = [0.01, 0.02, 0.03, 0.04];
         let next_obs = [0.05, 0.1, -0.02, 0.3];
         let truncated = Transition {
@@ -260,7 +263,7 @@ mod tests {
         };
         let net = Network::new(config.net_spec()).expect("valid");
         let params = net.init_params(&mut seeds::rng(1, Stream::Init, 0));
-        let mut learner = DqnLearner::new(&config, params);
+        let mut learner = DqnLearner::new(&valid(&config), params);
         let transitions: Vec<Transition> = (0..8)
             .map(|i| Transition {
                 obs: [i as f32 * 0.01, 0.0, 0.0, 0.0].into(),

@@ -12,8 +12,8 @@ use envs::{EnvKind, SingleEnv};
 use nn::{Network, Workspace};
 
 use crate::actor::greedy;
-use crate::config::Config;
 use crate::seeds::{self, Stream};
+use crate::valid_config::ValidConfig;
 
 /// Which episodes an evaluation plays.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -75,9 +75,8 @@ pub struct GreedyEvaluator {
 
 impl GreedyEvaluator {
     /// An evaluator of `config`'s network on `set`.
-    pub fn new(config: &Config, set: EpisodeSet) -> Self {
-        let net =
-            Network::new(config.net_spec()).expect("a validated config gives a valid network");
+    pub fn new(config: &ValidConfig, set: EpisodeSet) -> Self {
+        let net = config.network().clone();
         let ws = net.workspace(1);
         Self {
             net,
@@ -89,7 +88,7 @@ impl GreedyEvaluator {
 
     /// An evaluator of `config`'s network whose episodes come from the stream of `seed` (an env
     /// made with `seed`, each episode then reset from its continuing stream).
-    pub fn with_seed(config: &Config, seed: u64) -> Self {
+    pub fn with_seed(config: &ValidConfig, seed: u64) -> Self {
         Self {
             seed,
             ..Self::new(config, EpisodeSet::Final)
@@ -138,23 +137,27 @@ impl GreedyEvaluator {
 }
 
 /// Greedy evaluation of `params` on the final set: each of the first `episodes` episodes' return.
-pub fn evaluate(config: &Config, params: &[f32], episodes: u32) -> Vec<f32> {
+pub fn evaluate(config: &ValidConfig, params: &[f32], episodes: u32) -> Vec<f32> {
     GreedyEvaluator::new(config, EpisodeSet::Final).returns(params, episodes)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn valid(config: &crate::Config) -> ValidConfig {
+        ValidConfig::new(config.clone()).expect("a valid config")
+    }
     use crate::config::{Algo, Preset};
     use crate::init::initial_params;
 
     #[test]
     fn the_two_sets_are_different_episodes_and_each_is_the_same_every_time() {
         let config = crate::presets::preset(Algo::Dqn, Preset::Tuned, 32);
-        let params = initial_params(&config);
-        let final_set = evaluate(&config, &params, 20);
-        assert_eq!(final_set, evaluate(&config, &params, 20));
-        let mut validation = GreedyEvaluator::new(&config, EpisodeSet::Validation);
+        let params = initial_params(&valid(&config));
+        let final_set = evaluate(&valid(&config), &params, 20);
+        assert_eq!(final_set, evaluate(&valid(&config), &params, 20));
+        let mut validation = GreedyEvaluator::new(&valid(&config), EpisodeSet::Validation);
         let v = validation.returns(&params, 20);
         assert_eq!(
             v,

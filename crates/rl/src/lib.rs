@@ -38,7 +38,9 @@ pub mod replay;
 pub mod schedule;
 pub mod seeds;
 pub mod transition;
+pub mod valid_config;
 pub mod vtrace;
 
 pub use config::{Algo, Config, ConfigError, Family, Preset};
 pub use transition::{EpisodeStats, Rollout, Transition};
+pub use valid_config::ValidConfig;

@@ -29,7 +29,7 @@ use nn::Adam;
 
 use crate::actor::{PolicyActor, ValueActor};
 use crate::collect::{EpisodeCollector, collect_episodes, collect_rollout};
-use crate::config::{Algo, Config, Family, ImpalaConfig};
+use crate::config::{Algo, Family, ImpalaConfig};
 use crate::dqn::DqnLearner;
 use crate::init::{initial_params, make_adam};
 use crate::pacing::{PolicyLag, TargetCopies};
@@ -39,6 +39,7 @@ use crate::replay::{Prioritization, RateLimiter, ReplayTable, SampledBatch};
 use crate::schedule::per_beta;
 use crate::seeds::{self, Stream};
 use crate::transition::{EpisodeStats, Rollout, Transition};
+use crate::valid_config::ValidConfig;
 
 /// Receives what the trainer reports.
 pub trait Observer {
@@ -115,7 +116,7 @@ impl EpisodeLog<'_> {
 }
 
 /// Runs `config` to its episode budget (or until the observer asks to stop).
-pub fn train(config: &Config, observer: &mut dyn Observer) -> Outcome {
+pub fn train(config: &ValidConfig, observer: &mut dyn Observer) -> Outcome {
     let mut log = EpisodeLog {
         observer,
         budget: config.episodes,
@@ -179,7 +180,7 @@ fn drive<T: Trainer>(mut trainer: T, log: &mut EpisodeLog) -> Outcome {
 /// on the new params. With one actor and `rollout_len = 1` this is the chapter's loop (append,
 /// train, copy the target at episode end).
 struct ValueTrainer<'c> {
-    config: &'c Config,
+    config: &'c ValidConfig,
     actors: Vec<ValueActor>,
     learner: DqnLearner,
     table: ReplayTable,
@@ -195,7 +196,7 @@ struct ValueTrainer<'c> {
 }
 
 impl<'c> ValueTrainer<'c> {
-    fn new(config: &'c Config) -> Self {
+    fn new(config: &'c ValidConfig) -> Self {
         let d = &config.dqn;
         let params = initial_params(config);
         let actors = (0..config.actors)
@@ -301,7 +302,7 @@ impl Trainer for ValueTrainer<'_> {
 /// What the policy-gradient trainers share: the learner's params and Adam, the actors, the
 /// gradient buffers and the run's counters.
 struct PgRun<'c> {
-    config: &'c Config,
+    config: &'c ValidConfig,
     params: Vec<f32>,
     actors: Vec<PolicyActor>,
     adam: Adam,
@@ -315,7 +316,7 @@ struct PgRun<'c> {
 }
 
 impl<'c> PgRun<'c> {
-    fn new(config: &'c Config) -> Self {
+    fn new(config: &'c ValidConfig) -> Self {
         let params = initial_params(config);
         let actors = (0..config.actors)
             .map(|i| PolicyActor::new(config, i, &params))
@@ -380,7 +381,7 @@ impl<'c> PgRun<'c> {
 struct A3cTrainer<'c>(PgRun<'c>);
 
 impl<'c> A3cTrainer<'c> {
-    fn new(config: &'c Config) -> Self {
+    fn new(config: &'c ValidConfig) -> Self {
         Self(PgRun::new(config))
     }
 }
@@ -440,7 +441,7 @@ struct ImpalaTrainer<'c> {
 }
 
 impl<'c> ImpalaTrainer<'c> {
-    fn new(config: &'c Config) -> Self {
+    fn new(config: &'c ValidConfig) -> Self {
         let impala = config
             .impala
             .expect("a validated IMPALA config has its [impala] settings");
@@ -509,7 +510,7 @@ struct BarrierTrainer<'c> {
 }
 
 impl<'c> BarrierTrainer<'c> {
-    fn new(config: &'c Config) -> Self {
+    fn new(config: &'c ValidConfig) -> Self {
         let run = PgRun::new(config);
         let collectors = if config.algo == Algo::Reinforce {
             run.actors

@@ -37,6 +37,7 @@ use rand::seq::SliceRandom;
 
 use crate::config::{Config, ImpalaConfig, PpoConfig};
 use crate::transition::{Rollout, Transition};
+use crate::valid_config::ValidConfig;
 use crate::vtrace::{self, Truncation, VtraceStep};
 
 /// What a policy-gradient computation measured.
@@ -68,9 +69,8 @@ pub struct PgWorkspace {
 
 impl PgWorkspace {
     /// Buffers for the network of `config`.
-    pub fn new(config: &Config) -> Self {
-        let net =
-            Network::new(config.net_spec()).expect("a validated config gives a valid network");
+    pub fn new(config: &ValidConfig) -> Self {
+        let net = config.network().clone();
         Self {
             ws: net.workspace(64),
             ws_next: net.workspace(64),
@@ -575,6 +575,10 @@ pub fn reinforce_update(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn valid(config: &Config) -> ValidConfig {
+        ValidConfig::new(config.clone()).expect("a valid config")
+    }
     use crate::config::{Algo, Preset};
     use crate::presets::preset;
     use crate::seeds::{self, Stream};
@@ -598,7 +602,7 @@ mod tests {
         config.pg.gae_lambda = 1.0;
         config.pg.normalize_advantages = false;
         config.gamma = 0.9;
-        let mut pw = PgWorkspace::new(&config);
+        let mut pw = PgWorkspace::new(&valid(&config));
         let params = pw.net().init_params(&mut seeds::rng(5, Stream::Init, 0));
         // One env: a termination at t=1, a truncation at t=3, then two steps cut by the rollout.
         let transitions = vec![
@@ -679,6 +683,8 @@ mod tests {
         a2c.pg.entropy_coef = 0.01;
         a2c.pg.normalize_advantages = true;
         a2c.optim.value_lr = None;
+        // One round is the 12-transition rollout below, PPO's one batch.
+        (a2c.actors, a2c.envs_per_actor, a2c.pg.rollout_len) = (1, 1, 12);
         let mut ppo = a2c.clone();
         ppo.algo = Algo::Ppo;
         ppo.ppo = Some(PpoConfig {
@@ -690,12 +696,12 @@ mod tests {
             anneal_clip: true,
         });
         let rollout = mixed_rollout();
-        let init = PgWorkspace::new(&a2c)
+        let init = PgWorkspace::new(&valid(&a2c))
             .net()
             .init_params(&mut seeds::rng(5, Stream::Init, 0));
         let mut after = Vec::new();
         for config in [&a2c, &ppo] {
-            let mut pw = PgWorkspace::new(config);
+            let mut pw = PgWorkspace::new(&valid(config));
             let mut params = init.clone();
             let mut adam = Adam::new(params.len(), config.adam()).expect("valid");
             let mut grads = vec![0.0; params.len()];
@@ -738,7 +744,7 @@ mod tests {
         let kl_after = |ppo: PpoConfig| {
             let mut config = config.clone();
             config.ppo = Some(ppo);
-            let mut pw = PgWorkspace::new(&config);
+            let mut pw = PgWorkspace::new(&valid(&config));
             let mut params = pw.net().init_params(&mut seeds::rng(2, Stream::Init, 0));
             let before = params.clone();
             let mut adam = Adam::new(params.len(), config.adam()).expect("valid");
@@ -791,7 +797,7 @@ mod tests {
 
     /// `rollout` with every log-probability the one `params` give its action (on-policy data).
     fn acted_on(config: &Config, params: &[f32], mut rollout: Rollout) -> Rollout {
-        let pw = PgWorkspace::new(config);
+        let pw = PgWorkspace::new(&valid(config));
         let mut ws = pw.net().workspace(1);
         for t in &mut rollout.transitions {
             pw.net().forward(params, &t.obs, 1, &mut ws);
@@ -809,14 +815,13 @@ mod tests {
         config.gamma = 0.9;
         config.pg.gae_lambda = 0.8;
         let impala = config.impala.expect("IMPALA's settings");
-        let params =
-            PgWorkspace::new(&config)
-                .net()
-                .init_params(&mut seeds::rng(3, Stream::Init, 0));
+        let params = PgWorkspace::new(&valid(&config))
+            .net()
+            .init_params(&mut seeds::rng(3, Stream::Init, 0));
         let rollout = acted_on(&config, &params, mixed_rollout());
-        let mut gae = PgWorkspace::new(&config);
+        let mut gae = PgWorkspace::new(&valid(&config));
         gae_targets(&config, &mut gae, &params, &[&rollout]);
-        let mut vt = PgWorkspace::new(&config);
+        let mut vt = PgWorkspace::new(&valid(&config));
         vtrace_targets(&config, &impala, &mut vt, &params, &[&rollout]);
         for (i, (g, v)) in gae.returns.iter().zip(&vt.returns).enumerate() {
             assert!(
@@ -840,13 +845,13 @@ mod tests {
             c_bar: 1.0,
             batch_trajectories: 1,
         });
-        let init = PgWorkspace::new(&a2c)
+        let init = PgWorkspace::new(&valid(&a2c))
             .net()
             .init_params(&mut seeds::rng(5, Stream::Init, 0));
         let rollout = acted_on(&a2c, &init, mixed_rollout());
         let mut after = Vec::new();
         for config in [&a2c, &impala] {
-            let mut pw = PgWorkspace::new(config);
+            let mut pw = PgWorkspace::new(&valid(config));
             let mut params = init.clone();
             let mut adam = Adam::new(params.len(), config.adam()).expect("valid");
             let mut grads = vec![0.0; params.len()];
@@ -891,7 +896,7 @@ mod tests {
     fn impala_reads_the_behaviour_log_probabilities() {
         let config = preset(Algo::Impala, Preset::Tuned, 24);
         let impala = config.impala.expect("IMPALA's settings");
-        let init = PgWorkspace::new(&config)
+        let init = PgWorkspace::new(&valid(&config))
             .net()
             .init_params(&mut seeds::rng(5, Stream::Init, 0));
         let on = acted_on(&config, &init, mixed_rollout());
@@ -903,7 +908,7 @@ mod tests {
             r
         };
         let step = |rollout: &Rollout| {
-            let mut pw = PgWorkspace::new(&config);
+            let mut pw = PgWorkspace::new(&valid(&config));
             let mut params = init.clone();
             let mut adam = Adam::new(params.len(), config.adam()).expect("valid");
             let mut grads = vec![0.0; params.len()];
@@ -925,7 +930,7 @@ mod tests {
     fn reinforce_standardises_returns_per_episode() {
         let mut config = preset(Algo::Reinforce, Preset::Paper, 24);
         config.pg.batch_size = 0;
-        let mut pw = PgWorkspace::new(&config);
+        let mut pw = PgWorkspace::new(&valid(&config));
         let mut params = pw.net().init_params(&mut seeds::rng(0, Stream::Init, 0));
         let mut adam = Adam::new(params.len(), config.adam()).expect("valid");
         let episode: Episode = vec![

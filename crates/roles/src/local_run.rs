@@ -1,6 +1,6 @@
 //! The local backend: `rl::local` in this process, writing a run directory through [`RunLog`].
 
-use rl::Config;
+use rl::ValidConfig;
 use rl::local::{self, Current, Observer};
 use rl::record::{EpisodeRecord, LearnerRecord};
 
@@ -51,7 +51,7 @@ impl Observer for FileObserver<'_> {
 /// `ends_early` says; `stop` ends it early, between steps), with TensorBoard event files if
 /// `tensorboard`. Evaluation during training is inline: the run stays one run per seed.
 pub fn run(
-    config: &Config,
+    config: &ValidConfig,
     run_dir: &RunDir,
     ends_early: EndsEarly,
     tensorboard: bool,

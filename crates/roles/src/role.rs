@@ -9,8 +9,7 @@ use std::time::Duration;
 
 use anyhow::Context;
 use ipc::params::Expect;
-use nn::Network;
-use rl::Config;
+use rl::ValidConfig;
 
 use rundir::run_dir::RunDir;
 
@@ -35,7 +34,7 @@ pub struct RunContext {
     /// The run directory.
     pub run_dir: RunDir,
     /// Its resolved config.
-    pub config: Config,
+    pub config: ValidConfig,
     /// The run id (iceoryx2 names and prefix).
     pub run: RunId,
     /// The config hash, layout hash and param count every params-shaped message must carry.
@@ -53,17 +52,16 @@ impl RunContext {
 
     /// The run in `run_dir` whose config is `config` (the one its `config.toml` holds, already
     /// in memory); `run_id` overrides the id derived from the directory.
-    pub fn new(run_dir: RunDir, config: Config, run_id: Option<&str>) -> anyhow::Result<Self> {
+    pub fn new(run_dir: RunDir, config: ValidConfig, run_id: Option<&str>) -> anyhow::Result<Self> {
         let run = match run_id {
             Some(id) => RunId::new(id)?,
             None => run_id_of(run_dir.path())?,
         };
-        let net = Network::new(config.net_spec()).context("building the run's network")?;
         Ok(Self {
             expect: Expect {
                 config_hash: config.config_hash(),
-                layout_hash: net.layout_hash(),
-                n_params: net.n_params(),
+                layout_hash: config.network().layout_hash(),
+                n_params: config.network().n_params(),
             },
             run_dir,
             config,

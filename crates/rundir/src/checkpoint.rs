@@ -15,7 +15,6 @@ use std::sync::mpsc::{self, SyncSender, TrySendError};
 use std::thread::JoinHandle;
 
 use anyhow::{Context, bail};
-use nn::Network;
 use rand_pcg::Pcg64Mcg;
 use serde::{Deserialize, Serialize};
 
@@ -83,7 +82,7 @@ pub fn encode(checkpoint: &Checkpoint) -> anyhow::Result<Vec<u8>> {
 
 /// Decodes and checks a checkpoint's bytes for the run of `config` (used by [`read_for`], and by
 /// the fuzz target).
-pub fn decode_for(bytes: &[u8], config: &rl::Config) -> anyhow::Result<Checkpoint> {
+pub fn decode_for(bytes: &[u8], config: &rl::ValidConfig) -> anyhow::Result<Checkpoint> {
     let cp: Checkpoint = binfile::decode(bytes, MAGIC, FORMAT_VERSION, "checkpoint")?;
     let hash = config.config_hash();
     if cp.config_hash != hash {
@@ -99,7 +98,7 @@ pub fn decode_for(bytes: &[u8], config: &rl::Config) -> anyhow::Result<Checkpoin
             config.algo.name()
         );
     }
-    let net = Network::new(config.net_spec()).context("building the run's network")?;
+    let net = config.network();
     if cp.layout_hash != net.layout_hash() {
         bail!("the checkpoint's network layout is not the run's");
     }
@@ -135,7 +134,7 @@ pub fn decode_for(bytes: &[u8], config: &rl::Config) -> anyhow::Result<Checkpoin
 }
 
 /// Reads `path` and checks it for the run of `config`.
-pub fn read_for(path: &Path, config: &rl::Config) -> anyhow::Result<Checkpoint> {
+pub fn read_for(path: &Path, config: &rl::ValidConfig) -> anyhow::Result<Checkpoint> {
     let bytes = std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
     decode_for(&bytes, config)
         .with_context(|| format!("checkpoint {} is not usable", path.display()))
@@ -211,9 +210,10 @@ mod tests {
     use super::*;
     use rl::{Algo, Preset};
 
-    fn sample(algo: Algo) -> (rl::Config, Checkpoint) {
-        let config = rl::presets::preset(algo, Preset::Tuned, 24);
-        let net = Network::new(config.net_spec()).expect("valid");
+    fn sample(algo: Algo) -> (rl::ValidConfig, Checkpoint) {
+        let config = rl::ValidConfig::new(rl::presets::preset(algo, Preset::Tuned, 24))
+            .expect("a tuned preset is valid");
+        let net = config.network();
         let params = rl::init::initial_params(&config);
         let n = params.len();
         let cp = Checkpoint {
@@ -245,7 +245,7 @@ mod tests {
         (config, cp)
     }
 
-    fn refused(bytes: &[u8], config: &rl::Config) -> String {
+    fn refused(bytes: &[u8], config: &rl::ValidConfig) -> String {
         format!(
             "{:#}",
             decode_for(bytes, config).expect_err("must be refused")
@@ -267,8 +267,9 @@ mod tests {
     fn a_checkpoint_of_another_run_or_a_damaged_one_is_refused_by_name() {
         let (config, cp) = sample(Algo::Ddqn);
         let good = encode(&cp).expect("encode");
-        let mut other = config.clone();
+        let mut other = config.config().clone();
         other.seed += 1;
+        let other = rl::ValidConfig::new(other).expect("valid");
         assert!(refused(&good, &other).contains("another config"));
         assert!(refused(&good[..good.len() - 3], &config).contains("truncated"));
         let mut flipped = good.clone();

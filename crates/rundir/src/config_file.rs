@@ -12,7 +12,7 @@ use std::path::Path;
 use anyhow::{Context, bail};
 use envs::EnvKind;
 use rl::presets::preset_for;
-use rl::{Algo, Config, Preset};
+use rl::{Algo, Config, Preset, ValidConfig};
 
 /// Values given on the command line; `None` leaves the file's or preset's value.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -73,11 +73,9 @@ fn pick<T: serde::de::DeserializeOwned>(
 }
 
 /// Parses a complete configuration (as written to a run directory's `config.toml`).
-pub fn parse_complete(text: &str) -> anyhow::Result<Config> {
+pub fn parse_complete(text: &str) -> anyhow::Result<ValidConfig> {
     let table: toml::Table = toml::from_str(text).context("not valid TOML")?;
-    let config = from_table(table)?;
-    config.validate()?;
-    Ok(config)
+    Ok(ValidConfig::new(from_table(table)?)?)
 }
 
 fn from_table(table: toml::Table) -> anyhow::Result<Config> {
@@ -89,7 +87,7 @@ fn from_table(table: toml::Table) -> anyhow::Result<Config> {
 }
 
 /// The resolved configuration for a run.
-pub fn resolve(file: Option<&Path>, overrides: &Overrides) -> anyhow::Result<Config> {
+pub fn resolve(file: Option<&Path>, overrides: &Overrides) -> anyhow::Result<ValidConfig> {
     match file {
         Some(path) => {
             let text = fs::read_to_string(path)
@@ -102,14 +100,17 @@ pub fn resolve(file: Option<&Path>, overrides: &Overrides) -> anyhow::Result<Con
 }
 
 /// The resolved configuration for a run whose config file holds `text`.
-pub fn resolve_text(text: &str, overrides: &Overrides) -> anyhow::Result<Config> {
+pub fn resolve_text(text: &str, overrides: &Overrides) -> anyhow::Result<ValidConfig> {
     let file_table: toml::Table = toml::from_str(text).context("not valid TOML")?;
     resolve_table(file_table, overrides)
 }
 
 /// The resolved configuration for a run whose config file's keys are `file_table` (as a sweep's
 /// point gives them).
-pub fn resolve_table(file_table: toml::Table, overrides: &Overrides) -> anyhow::Result<Config> {
+pub fn resolve_table(
+    file_table: toml::Table,
+    overrides: &Overrides,
+) -> anyhow::Result<ValidConfig> {
     let env = match overrides.env {
         Some(e) => e,
         None => pick(&file_table, "env")?.unwrap_or_default(),
@@ -157,8 +158,7 @@ pub fn resolve_table(file_table: toml::Table, overrides: &Overrides) -> anyhow::
     if let Some(envs) = overrides.envs_per_actor {
         config.envs_per_actor = envs;
     }
-    config.validate()?;
-    Ok(config)
+    Ok(ValidConfig::new(config)?)
 }
 
 /// The TOML text of a resolved configuration.

@@ -446,9 +446,9 @@ mod tests {
         let text = crate::config_file::to_toml(&config).expect("toml");
         let explained = explained(&text);
         // The same config: comments only.
-        let back: rl::Config =
+        let back: rl::ValidConfig =
             crate::config_file::parse_complete(&explained).expect("an explained config parses");
-        assert_eq!(back, config);
+        assert_eq!(back.config(), &config);
         assert!(
             explained.contains("# Discount factor γ.\ngamma = "),
             "{explained}"

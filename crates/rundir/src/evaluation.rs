@@ -14,7 +14,7 @@ use std::sync::mpsc::{self, Receiver, SyncSender, TryRecvError, TrySendError};
 use std::thread::JoinHandle;
 
 use anyhow::Context;
-use rl::Config;
+use rl::ValidConfig;
 use rl::eval::{EpisodeSet, GreedyEvaluator, Returns};
 use runfiles::EvalLine;
 
@@ -55,7 +55,7 @@ pub struct Best {
 /// What plays the episodes and writes the files: owned by the trainer's thread or by the
 /// evaluation thread.
 struct Judge {
-    config: Config,
+    config: ValidConfig,
     evaluator: GreedyEvaluator,
     log: JsonlWriter,
     best_path: PathBuf,
@@ -81,7 +81,7 @@ impl Judge {
         };
         if better {
             // The snapshot first: a line that says "best" always has its params on disk.
-            let snap = Snapshot::of(&self.config, taken.params_version, params)?;
+            let snap = Snapshot::of(&self.config, taken.params_version, params);
             snapshot::write(&self.best_path, &snap)?;
             self.best = Some(Best {
                 line,
@@ -132,7 +132,7 @@ impl Evaluation {
     /// its next multiple of `eval.every_episodes`. `stop_at` ends the run at an evaluation whose
     /// mean return reaches it.
     pub fn open(
-        config: &Config,
+        config: &ValidConfig,
         run_dir: &RunDir,
         episodes: u64,
         stop_at: Option<f32>,
@@ -331,7 +331,7 @@ fn next_due(episodes: u64, every: u64) -> u64 {
 /// `--stop-on-eval` is a return the env's episodes can have, and needs evaluation during
 /// training: the one check, made by `train` before it writes anything and by every learner that
 /// opens a run.
-pub fn check_stop(config: &Config, stop_at: Option<f32>) -> anyhow::Result<()> {
+pub fn check_stop(config: &rl::Config, stop_at: Option<f32>) -> anyhow::Result<()> {
     let Some(r) = stop_at else {
         return Ok(());
     };
@@ -366,13 +366,13 @@ mod tests {
     use super::*;
     use rl::{Algo, Preset};
 
-    fn setup() -> (tempfile::TempDir, RunDir, Config) {
+    fn setup() -> (tempfile::TempDir, RunDir, ValidConfig) {
         let dir = tempfile::tempdir().expect("tempdir");
         let run_dir = RunDir::create_new(&dir.path().join("run")).expect("run dir");
         let mut config = rl::presets::preset(Algo::Dqn, Preset::Tuned, 16);
         config.eval.every_episodes = 10;
         config.eval.episodes = 3;
-        (dir, run_dir, config)
+        (dir, run_dir, ValidConfig::new(config).expect("valid"))
     }
 
     fn at(episodes: u64, version: u64) -> Taken {
@@ -437,7 +437,7 @@ mod tests {
 
     #[test]
     fn stop_on_eval_is_reached_and_needs_evaluation() {
-        let (_dir, run_dir, mut config) = setup();
+        let (_dir, run_dir, config) = setup();
         let params = rl::init::initial_params(&config);
         let mut eval =
             Evaluation::open(&config, &run_dir, 0, Some(1.0), Placement::Inline).expect("open");
@@ -450,9 +450,9 @@ mod tests {
             (envs::EnvKind::Acrobot, 1.0),
             (envs::EnvKind::MountainCar, -201.0),
         ] {
-            let other = Config {
+            let other = rl::Config {
                 env,
-                ..config.clone()
+                ..config.config().clone()
             };
             let e = check_stop(&other, Some(bad)).expect_err("out of range");
             assert!(
@@ -461,15 +461,17 @@ mod tests {
             );
         }
         check_stop(
-            &Config {
+            &rl::Config {
                 env: envs::EnvKind::Acrobot,
-                ..config.clone()
+                ..config.config().clone()
             },
             Some(-100.0),
         )
         .expect("Acrobot's threshold is a return it can have");
-        config.eval.every_episodes = 0;
-        let e = Evaluation::open(&config, &run_dir, 0, Some(400.0), Placement::Inline)
+        let mut never = config.into_config();
+        never.eval.every_episodes = 0;
+        let never = ValidConfig::new(never).expect("valid");
+        let e = Evaluation::open(&never, &run_dir, 0, Some(400.0), Placement::Inline)
             .expect_err("no evaluation to stop on");
         assert!(format!("{e}").contains("eval.every_episodes is 0"), "{e}");
     }

@@ -19,7 +19,7 @@ use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
-use rl::Config;
+use rl::{Config, ValidConfig};
 use serde::Serialize;
 
 use crate::config_file;
@@ -123,7 +123,7 @@ impl RunDir {
     }
 
     /// Reads and validates the configuration.
-    pub fn read_config(&self) -> anyhow::Result<Config> {
+    pub fn read_config(&self) -> anyhow::Result<ValidConfig> {
         let path = self.config_path();
         let text =
             fs::read_to_string(&path).with_context(|| format!("cannot read {}", path.display()))?;

@@ -10,7 +10,7 @@
 use std::path::Path;
 use std::time::Instant;
 
-use rl::Config;
+use rl::ValidConfig;
 use rl::eval::Returns;
 use rl::metrics::SolveTracker;
 use rl::record::{EpisodeRecord, LearnerRecord};
@@ -199,7 +199,7 @@ impl<'a> RunLog<'a> {
     /// Opens the logs of `run_dir` for appending; the clock starts now. The run is complete at
     /// `config.episodes` episodes, or earlier as `options.ends_early` says.
     pub fn open(
-        config: &Config,
+        config: &ValidConfig,
         run_dir: &RunDir,
         options: LogOptions,
         progress: &'a mut dyn Progress,
@@ -208,7 +208,7 @@ impl<'a> RunLog<'a> {
     }
 
     fn open_after(
-        config: &Config,
+        config: &ValidConfig,
         run_dir: &RunDir,
         options: LogOptions,
         progress: &'a mut dyn Progress,
@@ -252,7 +252,7 @@ impl<'a> RunLog<'a> {
     /// steps before are `policy_lag` (sum, count). A line cut short when the last learner died is
     /// removed (it was never a whole record); any other bad line is an error naming it.
     pub fn resume(
-        config: &Config,
+        config: &ValidConfig,
         run_dir: &RunDir,
         options: LogOptions,
         progress: &'a mut dyn Progress,
@@ -412,7 +412,7 @@ impl<'a> RunLog<'a> {
     /// `summary.json`.
     pub fn finish(
         mut self,
-        config: &Config,
+        config: &ValidConfig,
         run_dir: &RunDir,
         end: Ending,
     ) -> anyhow::Result<Summary> {
@@ -441,7 +441,7 @@ impl<'a> RunLog<'a> {
         let eval_mean = Returns::of(&rl::eval::evaluate(config, &end.params, episodes)).mean;
         snapshot::write(
             &run_dir.snapshot_path(),
-            &Snapshot::of(config, end.learner_steps, end.params)?,
+            &Snapshot::of(config, end.learner_steps, end.params),
         )?;
         let summary = Summary {
             env: config.env.name().to_owned(),
@@ -497,7 +497,7 @@ struct Board {
 }
 
 impl Board {
-    fn create(run_dir: &RunDir, config: &Config) -> anyhow::Result<Self> {
+    fn create(run_dir: &RunDir, config: &ValidConfig) -> anyhow::Result<Self> {
         let dir = run_dir.tensorboard_dir();
         let writer = interop::tensorboard::EventWriter::create(
             &dir,

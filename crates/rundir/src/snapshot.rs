@@ -39,16 +39,15 @@ pub struct Snapshot {
 
 impl Snapshot {
     /// The snapshot of `params` at `params_version`, trained by `config`.
-    pub fn of(config: &rl::Config, params_version: u64, params: Vec<f32>) -> anyhow::Result<Self> {
-        let net = Network::new(config.net_spec()).context("building the network")?;
-        Ok(Self {
+    pub fn of(config: &rl::ValidConfig, params_version: u64, params: Vec<f32>) -> Self {
+        Self {
             algo: config.algo,
-            net_spec: config.net_spec(),
-            layout_hash: net.layout_hash(),
+            net_spec: config.network().spec().clone(),
+            layout_hash: config.network().layout_hash(),
             config_hash: config.config_hash(),
             params_version,
             params,
-        })
+        }
     }
 }
 
@@ -56,7 +55,7 @@ impl Snapshot {
 #[derive(Debug, Clone)]
 pub struct Policy {
     /// The run's config.
-    pub config: rl::Config,
+    pub config: rl::ValidConfig,
     /// The snapshot.
     pub snapshot: Snapshot,
     /// Where the snapshot was read from.
@@ -115,7 +114,7 @@ impl Policy {
                 run_dir.config_path().display()
             );
         }
-        if snapshot.net_spec != config.net_spec() {
+        if snapshot.net_spec != *config.network().spec() {
             bail!(
                 "snapshot {} holds another network than {} describes",
                 path.display(),
@@ -219,8 +218,9 @@ mod tests {
     use rl::{Algo, Preset};
 
     fn sample() -> Snapshot {
-        let config = rl::presets::preset(Algo::Ddqn, Preset::Tuned, 24);
-        Snapshot::of(&config, 3, rl::init::initial_params(&config)).expect("valid")
+        let config = rl::ValidConfig::new(rl::presets::preset(Algo::Ddqn, Preset::Tuned, 24))
+            .expect("a tuned preset is valid");
+        Snapshot::of(&config, 3, rl::init::initial_params(&config))
     }
 
     #[test]
@@ -306,8 +306,8 @@ mod tests {
         let mut config =
             rl::presets::preset_for(envs::EnvKind::MountainCar, Algo::Ppo, Preset::Tuned, 16);
         config.network.obs_norm = rl::config::ObsNorm::Bounds;
-        let mapped =
-            Snapshot::of(&config, 1, rl::init::initial_params(&config)).expect("a snapshot");
+        let config = rl::ValidConfig::new(config).expect("valid");
+        let mapped = Snapshot::of(&config, 1, rl::init::initial_params(&config));
         assert!(mapped.net_spec.input_norm.is_some());
         let bytes = binfile::encode(MAGIC, FORMAT_VERSION, &mapped).expect("encode");
         assert_eq!(decode(&bytes).expect("decodes"), mapped);

@@ -89,7 +89,7 @@ impl Checkpointing {
 }
 
 /// Adam for the network of `config`, with the moments and step of `cp`.
-pub(super) fn restored_adam(config: &rl::Config, cp: &Checkpoint) -> nn::Adam {
+pub(super) fn restored_adam(config: &rl::ValidConfig, cp: &Checkpoint) -> nn::Adam {
     let mut adam = rl::init::make_adam(config);
     adam.first_moment.copy_from_slice(&cp.adam_first_moment);
     adam.second_moment.copy_from_slice(&cp.adam_second_moment);
