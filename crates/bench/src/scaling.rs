@@ -149,7 +149,10 @@ fn learner_rate(config: &ValidConfig, seconds: f64) -> f64 {
                 config,
                 impala,
                 &mut pw,
-                (&mut params, &mut adam),
+                pg::Trained {
+                    params: &mut params,
+                    adam: &mut adam,
+                },
                 &refs,
                 &mut grads,
             );
@@ -175,7 +178,10 @@ fn learner_rate(config: &ValidConfig, seconds: f64) -> f64 {
         pg::rollout_update(
             config,
             &mut pw,
-            (&mut params, &mut adam),
+            pg::Trained {
+                params: &mut params,
+                adam: &mut adam,
+            },
             &refs,
             &mut rng,
             &mut grads,

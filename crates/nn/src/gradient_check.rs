@@ -238,8 +238,10 @@ fn analytic(
             HeadLoss::ClippedValue { coef, clip } => {
                 loss::clipped_value_regression(
                     out,
-                    (&batch.old_values, &batch.targets),
-                    (coef, clip),
+                    &batch.old_values,
+                    &batch.targets,
+                    coef,
+                    clip,
                     d_out,
                 );
             }

@@ -105,8 +105,10 @@ pub const MAX_ACTIONS: usize = 16;
 /// The shapes a policy loss's batch must have (one advantage per sample; a caller's bug
 /// otherwise).
 fn check_policy_batch(
-    (logits, n_actions): (&[f32], usize),
-    (actions, advantages): (&[u32], &[f32]),
+    logits: &[f32],
+    n_actions: usize,
+    actions: &[u32],
+    advantages: &[f32],
     d_logits: &[f32],
 ) {
     let n = actions.len();
@@ -131,8 +133,10 @@ fn policy_of(z: &[f32], a: usize, log_pi: &mut [f32]) -> f32 {
 /// constant: the advantage, or PPO's ρA where its unclipped term counts), scaled by `inv_n`.
 fn write_policy_gradient(
     d: &mut [f32],
-    (log_pi, entropy): (&[f32], f32),
-    (a, c): (usize, f32),
+    log_pi: &[f32],
+    entropy: f32,
+    a: usize,
+    c: f32,
     entropy_coef: f32,
     inv_n: f32,
 ) {
@@ -155,7 +159,7 @@ pub fn policy_gradient(
     d_logits: &mut [f32],
 ) -> PolicyLoss {
     let n = actions.len();
-    check_policy_batch((logits, n_actions), (actions, advantages), d_logits);
+    check_policy_batch(logits, n_actions, actions, advantages, d_logits);
     let inv_n = 1.0 / n as f32;
     let mut log_pi = [0.0f32; MAX_ACTIONS];
     let (mut loss, mut entropy_sum) = (0.0f32, 0.0f32);
@@ -167,13 +171,7 @@ pub fn policy_gradient(
         loss += -advantages[i] * log_pi[a] - entropy_coef * entropy;
         entropy_sum += entropy;
         let d = &mut d_logits[i * n_actions..(i + 1) * n_actions];
-        write_policy_gradient(
-            d,
-            (log_pi, entropy),
-            (a, advantages[i]),
-            entropy_coef,
-            inv_n,
-        );
+        write_policy_gradient(d, log_pi, entropy, a, advantages[i], entropy_coef, inv_n);
     }
     PolicyLoss {
         loss: loss * inv_n,
@@ -220,7 +218,7 @@ pub fn clipped_surrogate(
     d_logits: &mut [f32],
 ) -> SurrogateLoss {
     let n = s.actions.len();
-    check_policy_batch((logits, n_actions), (s.actions, s.advantages), d_logits);
+    check_policy_batch(logits, n_actions, s.actions, s.advantages, d_logits);
     assert_eq!(
         s.old_log_probs.len(),
         n,
@@ -247,7 +245,7 @@ pub fn clipped_surrogate(
         let d = &mut d_logits[i * n_actions..(i + 1) * n_actions];
         // d(-ρA)/dz = ρA d(-log π(a|s))/dz, with ρA held as the sample's weight.
         let c = if unclipped { ratio * adv } else { 0.0 };
-        write_policy_gradient(d, (log_pi, entropy), (a, c), s.entropy_coef, inv_n);
+        write_policy_gradient(d, log_pi, entropy, a, c, s.entropy_coef, inv_n);
     }
     SurrogateLoss {
         loss: loss * inv_n,
@@ -269,8 +267,10 @@ fn check_value_batch(values: &[f32], returns: &[f32], d_values: &[f32]) {
 /// where `V_old` is the value before this update. Writes dL/dV into `d_values`.
 pub fn clipped_value_regression(
     values: &[f32],
-    (old_values, returns): (&[f32], &[f32]),
-    (coef, clip): (f32, f32),
+    old_values: &[f32],
+    returns: &[f32],
+    coef: f32,
+    clip: f32,
     d_values: &mut [f32],
 ) -> f32 {
     let n = values.len();

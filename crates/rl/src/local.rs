@@ -475,7 +475,10 @@ impl Trainer for ImpalaTrainer<'_> {
                 config,
                 &self.impala,
                 &mut run.pw,
-                (&mut run.params, &mut run.adam),
+                pg::Trained {
+                    params: &mut run.params,
+                    adam: &mut run.adam,
+                },
                 &refs,
                 &mut run.grads,
             );
@@ -570,7 +573,10 @@ impl Trainer for BarrierTrainer<'_> {
             pg::rollout_update(
                 config,
                 &mut run.pw,
-                (&mut run.params, &mut run.adam),
+                pg::Trained {
+                    params: &mut run.params,
+                    adam: &mut run.adam,
+                },
                 &refs,
                 &mut self.rng,
                 &mut run.grads,

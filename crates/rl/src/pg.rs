@@ -152,6 +152,15 @@ fn standardize(values: &mut [f32]) {
     }
 }
 
+/// What an update changes: the params, and the Adam that steps them.
+#[derive(Debug)]
+pub struct Trained<'a> {
+    /// The params, stepped in place.
+    pub params: &'a mut [f32],
+    /// Their optimiser.
+    pub adam: &'a mut Adam,
+}
+
 /// Actor-critic gradient of `rollouts` (in the given order) under `params`, written into `grads`.
 pub fn actor_critic_gradient(
     config: &Config,
@@ -177,13 +186,21 @@ pub fn actor_critic_gradient(
 pub fn rollout_update(
     config: &Config,
     pw: &mut PgWorkspace,
-    (params, adam): (&mut [f32], &mut Adam),
+    Trained { params, adam }: Trained<'_>,
     rollouts: &[&Rollout],
     rng: &mut impl Rng,
     grads: &mut [f32],
 ) -> PgStats {
     match &config.ppo {
-        Some(ppo) => ppo_update(config, ppo, pw, (params, adam), rollouts, rng, grads),
+        Some(ppo) => ppo_update(
+            config,
+            ppo,
+            pw,
+            Trained { params, adam },
+            rollouts,
+            rng,
+            grads,
+        ),
         None => {
             let stats = actor_critic_gradient(config, pw, params, rollouts, grads);
             adam.step(params, grads);
@@ -200,7 +217,7 @@ pub fn ppo_update(
     config: &Config,
     ppo: &PpoConfig,
     pw: &mut PgWorkspace,
-    (params, adam): (&mut [f32], &mut Adam),
+    Trained { params, adam }: Trained<'_>,
     rollouts: &[&Rollout],
     rng: &mut impl Rng,
     grads: &mut [f32],
@@ -230,7 +247,7 @@ pub fn ppo_update(
         let mut kl_sum = 0.0f32;
         let mut batches = 0usize;
         for indices in order.chunks(ppo.batch_size) {
-            batch.gather(pw, indices, obs_dim, (&old_log_probs, &values));
+            batch.gather(pw, indices, obs_dim, &old_log_probs, &values);
             if config.pg.normalize_advantages {
                 standardize(&mut batch.advantages);
             }
@@ -254,8 +271,10 @@ pub fn ppo_update(
             let value_loss = match ppo.value_clip {
                 Some(c) => loss::clipped_value_regression(
                     v,
-                    (&batch.old_values, &batch.returns),
-                    (coef, c),
+                    &batch.old_values,
+                    &batch.returns,
+                    coef,
+                    c,
                     d_v,
                 ),
                 None => loss::value_regression(v, &batch.returns, coef, d_v),
@@ -304,7 +323,8 @@ impl PpoBatch {
         pw: &PgWorkspace,
         indices: &[usize],
         obs_dim: usize,
-        (old_log_probs, old_values): (&[f32], &[f32]),
+        old_log_probs: &[f32],
+        old_values: &[f32],
     ) {
         self.obs.clear();
         self.actions.clear();
@@ -374,7 +394,7 @@ pub fn impala_update(
     config: &Config,
     impala: &ImpalaConfig,
     pw: &mut PgWorkspace,
-    (params, adam): (&mut [f32], &mut Adam),
+    Trained { params, adam }: Trained<'_>,
     trajectories: &[&Rollout],
     grads: &mut [f32],
 ) -> PgStats {
@@ -709,7 +729,10 @@ mod tests {
             rollout_update(
                 config,
                 &mut pw,
-                (&mut params, &mut adam),
+                Trained {
+                    params: &mut params,
+                    adam: &mut adam,
+                },
                 &[&rollout],
                 &mut rng,
                 &mut grads,
@@ -753,7 +776,10 @@ mod tests {
             rollout_update(
                 &config,
                 &mut pw,
-                (&mut params, &mut adam),
+                Trained {
+                    params: &mut params,
+                    adam: &mut adam,
+                },
                 &[&rollout],
                 &mut rng,
                 &mut grads,
@@ -861,7 +887,10 @@ mod tests {
                         config,
                         settings,
                         &mut pw,
-                        (&mut params, &mut adam),
+                        Trained {
+                            params: &mut params,
+                            adam: &mut adam,
+                        },
                         &[&rollout],
                         &mut grads,
                     );
@@ -871,7 +900,10 @@ mod tests {
                     rollout_update(
                         config,
                         &mut pw,
-                        (&mut params, &mut adam),
+                        Trained {
+                            params: &mut params,
+                            adam: &mut adam,
+                        },
                         &[&rollout],
                         &mut rng,
                         &mut grads,
@@ -916,7 +948,10 @@ mod tests {
                 &config,
                 &impala,
                 &mut pw,
-                (&mut params, &mut adam),
+                Trained {
+                    params: &mut params,
+                    adam: &mut adam,
+                },
                 &[rollout],
                 &mut grads,
             );

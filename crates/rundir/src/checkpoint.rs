@@ -55,8 +55,9 @@ pub struct Checkpoint {
     pub replay_server_restarts: u64,
     /// Actors' messages lost on their way so far (counted as consumed).
     pub messages_lost: u64,
-    /// Sum and count of the policy lags of the learner steps so far (the summary's mean).
-    pub policy_lag: (f64, u64),
+    /// The policy lags of the learner steps so far (the summary's mean). Encoded as the pair
+    /// (sum, count) it was before it had a name: the same bytes.
+    pub policy_lag: crate::run_log::LagTotals,
     /// ε of the run's schedule at this point (DQN family; informative).
     pub epsilon: Option<f64>,
     /// Online params.
@@ -127,7 +128,7 @@ pub fn decode_for(bytes: &[u8], config: &rl::ValidConfig) -> anyhow::Result<Chec
     if config.algo.is_value_based() != cp.target.is_some() {
         bail!("the checkpoint's target params do not fit its algorithm");
     }
-    if !(cp.wall_s.is_finite() && cp.wall_s >= 0.0 && cp.policy_lag.0.is_finite()) {
+    if !(cp.wall_s.is_finite() && cp.wall_s >= 0.0 && cp.policy_lag.sum.is_finite()) {
         bail!("the checkpoint's clock or policy lag is not a finite number");
     }
     Ok(cp)
@@ -229,7 +230,10 @@ mod tests {
             actor_restarts: 3,
             replay_server_restarts: 1,
             messages_lost: 5,
-            policy_lag: (10.0, 4),
+            policy_lag: crate::run_log::LagTotals {
+                sum: 10.0,
+                count: 4,
+            },
             epsilon: algo.is_value_based().then_some(0.05),
             target: algo.is_value_based().then(|| params.clone()),
             params,
@@ -250,6 +254,19 @@ mod tests {
             "{:#}",
             decode_for(bytes, config).expect_err("must be refused")
         )
+    }
+
+    #[test]
+    fn the_named_policy_lag_is_encoded_as_the_pair_it_was() {
+        let config = bincode::config::standard();
+        let named = crate::run_log::LagTotals {
+            sum: 10.5,
+            count: 4,
+        };
+        assert_eq!(
+            bincode::serde::encode_to_vec(named, config).expect("named"),
+            bincode::serde::encode_to_vec((10.5f64, 4u64), config).expect("pair")
+        );
     }
 
     #[test]

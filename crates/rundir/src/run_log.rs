@@ -43,6 +43,27 @@ pub struct EndsEarly {
     pub at_eval: Option<f32>,
 }
 
+/// The policy lags of a run's learner records so far (a checkpoint carries them on, so the
+/// summary's mean is over the whole run).
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct LagTotals {
+    /// Their sum.
+    pub sum: f64,
+    /// How many.
+    pub count: u64,
+}
+
+impl LagTotals {
+    /// Their mean, 0 with none.
+    pub fn mean(&self) -> f64 {
+        if self.count == 0 {
+            0.0
+        } else {
+            self.sum / self.count as f64
+        }
+    }
+}
+
 /// What a progress display is told.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ProgressUpdate {
@@ -147,8 +168,7 @@ pub struct RunLog<'a> {
     solved_wall_s: Option<f64>,
     return_sum: f64,
     episode_count: u64,
-    lag_sum: f64,
-    lag_count: u64,
+    lags: LagTotals,
     across_hosts: AcrossHosts,
 }
 
@@ -240,8 +260,7 @@ impl<'a> RunLog<'a> {
             solved_wall_s: None,
             return_sum: 0.0,
             episode_count: 0,
-            lag_sum: 0.0,
-            lag_count: 0,
+            lags: LagTotals::default(),
             across_hosts: AcrossHosts::new(run_dir),
         })
     }
@@ -249,7 +268,7 @@ impl<'a> RunLog<'a> {
     /// Opens the logs of a run that is resumed: the episodes already in `episodes.jsonl` count
     /// (for the budget, the solved test and the summary's mean), the clock goes on from
     /// `wall_base` seconds (or the last episode's time, if later), and the policy lags of the
-    /// steps before are `policy_lag` (sum, count). A line cut short when the last learner died is
+    /// steps before are `lags`. A line cut short when the last learner died is
     /// removed (it was never a whole record); any other bad line is an error naming it.
     pub fn resume(
         config: &ValidConfig,
@@ -257,7 +276,7 @@ impl<'a> RunLog<'a> {
         options: LogOptions,
         progress: &'a mut dyn Progress,
         wall_base: f64,
-        policy_lag: (f64, u64),
+        lags: LagTotals,
     ) -> anyhow::Result<(Self, Option<EpisodeLine>)> {
         let episodes = read_episodes(&run_dir.episodes_path())?;
         repair_jsonl_tail(&run_dir.learner_path())?;
@@ -273,7 +292,7 @@ impl<'a> RunLog<'a> {
         log.wall_base = episodes
             .last()
             .map_or(wall_base, |e| e.wall_s.max(wall_base));
-        (log.lag_sum, log.lag_count) = policy_lag;
+        log.lags = lags;
         Ok((log, episodes.last().cloned()))
     }
 
@@ -282,9 +301,9 @@ impl<'a> RunLog<'a> {
         self.wall_base + self.start.elapsed().as_secs_f64()
     }
 
-    /// Sum and count of the policy lags so far (for a checkpoint).
-    pub fn policy_lag_totals(&self) -> (f64, u64) {
-        (self.lag_sum, self.lag_count)
+    /// The policy lags so far (for a checkpoint).
+    pub fn policy_lag_totals(&self) -> LagTotals {
+        self.lags
     }
 
     /// Episodes logged.
@@ -379,8 +398,8 @@ impl<'a> RunLog<'a> {
 
     /// Counts the policy lag of one learner step's data (for the summary's mean).
     pub fn policy_lag(&mut self, lag: f64) {
-        self.lag_sum += lag;
-        self.lag_count += 1;
+        self.lags.sum += lag;
+        self.lags.count += 1;
     }
 
     /// Logs periodic learner metrics.
@@ -465,11 +484,7 @@ impl<'a> RunLog<'a> {
             } else {
                 self.return_sum / self.episode_count as f64
             },
-            mean_policy_lag: if self.lag_count == 0 {
-                0.0
-            } else {
-                self.lag_sum / self.lag_count as f64
-            },
+            mean_policy_lag: self.lags.mean(),
             rejected_messages: end.rejected_messages,
             actor_restarts: end.actor_restarts,
             replay_server_restarts: end.replay_server_restarts,

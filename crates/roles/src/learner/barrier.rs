@@ -82,7 +82,10 @@ impl<'a> BarrierLearner<'a> {
             pg::rollout_update(
                 config,
                 &mut self.pw,
-                (&mut state.params, &mut state.adam),
+                pg::Trained {
+                    params: &mut state.params,
+                    adam: &mut state.adam,
+                },
                 &refs,
                 &mut self.rng,
                 &mut self.grads,

@@ -129,7 +129,10 @@ impl FamilyLearner for ImpalaLearner<'_> {
                 self.config,
                 &self.impala,
                 &mut self.pw,
-                (&mut state.params, &mut state.adam),
+                pg::Trained {
+                    params: &mut state.params,
+                    adam: &mut state.adam,
+                },
                 &refs,
                 &mut self.grads,
             );
