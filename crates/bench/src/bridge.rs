@@ -47,14 +47,32 @@ struct Figures {
 /// How long one run may take (a budget of 500 episodes on two busy cores).
 const RUN_LIMIT: Duration = Duration::from_secs(900);
 
+/// One whole run: what `fulcrum train` runs, and where its actors are.
+#[derive(Debug, Clone, Copy)]
+struct WholeRun {
+    /// The algorithm (its tuned preset).
+    algo: rl::Algo,
+    /// The run's seed.
+    seed: u64,
+    /// Actors in all.
+    actors: usize,
+    /// Of them, those on the second host (joined with `fulcrum join`; 0: all on the first).
+    remote: usize,
+}
+
 fn run_one(
     hosts: &mut Hosts,
     exe: &Path,
     root: &Path,
-    (algo, seed, remote): (rl::Algo, u64, usize),
-    actors: usize,
+    run: WholeRun,
     port: u16,
 ) -> anyhow::Result<Figures> {
+    let WholeRun {
+        algo,
+        seed,
+        actors,
+        remote,
+    } = run;
     let name = format!("{}-s{seed}-r{remote}", algo.name());
     let (dir_a, dir_b) = (root.join(&name), root.join(format!("{name}-join")));
     let (actors_text, seed_text, remote_text) =
@@ -166,7 +184,13 @@ fn whole_runs(
             let mut runs = Vec::new();
             for seed in 0..bench.seeds {
                 port += 1;
-                let f = run_one(hosts, exe, root, (algo, seed, remote), bench.actors, port)?;
+                let run = WholeRun {
+                    algo,
+                    seed,
+                    actors: bench.actors,
+                    remote,
+                };
+                let f = run_one(hosts, exe, root, run, port)?;
                 roles::say!(
                     "bench bridge run algo={} placement={placement} actors={} remote_actors={remote} seed={seed} solve_s={} env_steps_per_s={:.0} policy_lag={:.2}",
                     algo.name(),

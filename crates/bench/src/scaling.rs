@@ -221,17 +221,34 @@ struct LearnerCost {
     env_steps_per_step: f64,
 }
 
-#[allow(clippy::too_many_arguments)]
-fn run_one(
-    exe: &Path,
+/// One `run`: a point of the grid the benchmark walks, which `fulcrum train` is asked to run.
+#[derive(Debug, Clone, Copy)]
+struct RunPoint {
+    /// The algorithm (its tuned config, [`config`]).
     algo: Algo,
+    /// Hidden units of its networks.
     hidden: usize,
-    mode: &str,
+    /// How its roles run (`--mode`: as processes or as threads).
+    mode: &'static str,
+    /// Actors.
     actors: usize,
+    /// Envs per actor.
     envs: usize,
-    (seed, cores): (u64, usize),
-    dir: &Path,
-) -> anyhow::Result<f64> {
+    /// The run's seed.
+    seed: u64,
+}
+
+/// Runs `point` in `dir` with this binary (`exe`) and prints its line; `cores` are the machine's,
+/// over which its CPU utilisation is measured. Returns its env steps/s.
+fn run_one(exe: &Path, point: RunPoint, cores: usize, dir: &Path) -> anyhow::Result<f64> {
+    let RunPoint {
+        algo,
+        hidden,
+        mode,
+        actors,
+        envs,
+        seed,
+    } = point;
     let cpu_before = children_cpu_s();
     let start = Instant::now();
     let episodes = episode_budget(algo);
@@ -373,16 +390,15 @@ pub fn scaling(bench: &ScalingBench) -> anyhow::Result<()> {
                     for seed in 0..bench.seeds {
                         let dir =
                             root.join(format!("{}-{mode}-a{actors}-e{envs}-s{seed}", algo.name()));
-                        let rate = run_one(
-                            &exe,
+                        let point = RunPoint {
                             algo,
-                            bench.hidden,
+                            hidden: bench.hidden,
                             mode,
                             actors,
                             envs,
-                            (seed, cores),
-                            &dir,
-                        )?;
+                            seed,
+                        };
+                        let rate = run_one(&exe, point, cores, &dir)?;
                         best_measured = best_measured.max(rate);
                         let _ = std::fs::remove_dir_all(&dir);
                     }

@@ -88,6 +88,17 @@ struct CaseRun<'a> {
     sides: Vec<(bool, String, PathBuf)>,
 }
 
+/// What every side of a case is told: what to measure, on which run, for how long.
+#[derive(Debug, Clone, Copy)]
+struct SideTask<'a> {
+    /// The case the side measures.
+    case: Case,
+    /// The id of the run it measures on.
+    run_id: &'a str,
+    /// Seconds it measures for.
+    seconds: f64,
+}
+
 /// How long a side may take to write its figures beyond the measuring time.
 const SIDE_LIMIT: Duration = Duration::from_secs(300);
 
@@ -100,13 +111,21 @@ impl CaseRun<'_> {
         }
     }
 
-    /// Starts side `side` (`learner` or `actor`) of `case` on host a or b.
+    /// Starts side `side` (`learner` or `actor`) number `index` of `task` on host a (`on_a`) or
+    /// b, on the run in `dir`.
     fn spawn_side(
         &mut self,
-        (on_a, dir): (bool, &Path),
-        (side, index): (&str, usize),
-        (case, run_id, seconds): (Case, &str, f64),
+        on_a: bool,
+        dir: &Path,
+        side: &str,
+        index: usize,
+        task: SideTask<'_>,
     ) -> anyhow::Result<()> {
+        let SideTask {
+            case,
+            run_id,
+            seconds,
+        } = task;
         let name = format!("{side}-{index}");
         let out = self.dir.join(format!("{name}.out"));
         let (dir_text, out_text, stop_text) = (
@@ -188,15 +207,34 @@ impl CaseRun<'_> {
     }
 }
 
-/// Starts the two bridges of a run prepared in `dir_a` (its config copied to `dir_b`); returns
-/// once the hub listens.
+/// A run whose actors a case bridges to the second host.
+#[derive(Debug, Clone, Copy)]
+struct BridgedRun<'a> {
+    /// Where the run is prepared, on the first host (the hub's).
+    dir_a: &'a Path,
+    /// Where its config is copied, for the second host (the spoke's).
+    dir_b: &'a Path,
+    /// The run's id.
+    run_id: &'a str,
+    /// Its actors, every one of them remote (on the second host).
+    n_actors: usize,
+}
+
+/// Starts the two bridges of `run` (prepared in `run.dir_a`, its config copied to `run.dir_b`),
+/// the hub listening on `port`; returns once it listens.
 fn start_bridges(
     hosts: &mut Hosts,
     exe: &Path,
-    (dir_a, dir_b): (&Path, &Path),
-    (run_id, n_actors, port): (&str, usize, u16),
+    run: BridgedRun<'_>,
+    port: u16,
     insecure: bool,
 ) -> anyhow::Result<()> {
+    let BridgedRun {
+        dir_a,
+        dir_b,
+        run_id,
+        n_actors,
+    } = run;
     let hub = format!("{}:{port}", hosts.a.address);
     let remote: Vec<String> = (0..n_actors).map(|k| k.to_string()).collect();
     let (a_text, b_text) = (
@@ -258,7 +296,9 @@ fn run_case(
     hosts: &mut Hosts,
     exe: &Path,
     root: &Path,
-    (spec, placement, port): (&Spec, Placement, u16),
+    spec: &Spec,
+    placement: Placement,
+    port: u16,
     seconds: f64,
 ) -> anyhow::Result<(String, Option<f64>)> {
     let dir = root.join(format!("{}-{port}", spec.case.name()));
@@ -272,13 +312,13 @@ fn run_case(
     } else {
         RunDir::create_new(&dir_b)?;
         std::fs::copy(dir_a.join("config.toml"), dir_b.join("config.toml"))?;
-        start_bridges(
-            hosts,
-            exe,
-            (&dir_a, &dir_b),
-            (&run_id, n, port),
-            placement == Placement::Tcp,
-        )?;
+        let run = BridgedRun {
+            dir_a: &dir_a,
+            dir_b: &dir_b,
+            run_id: &run_id,
+            n_actors: n,
+        };
+        start_bridges(hosts, exe, run, port, placement == Placement::Tcp)?;
         dir_b.clone()
     };
     let mut case = CaseRun {
@@ -288,13 +328,19 @@ fn run_case(
         dir: dir.clone(),
         sides: Vec::new(),
     };
-    let what = (spec.case, run_id.as_str(), seconds);
-    case.spawn_side((true, &dir_a), ("learner", 0), what)?;
+    let task = SideTask {
+        case: spec.case,
+        run_id: run_id.as_str(),
+        seconds,
+    };
+    case.spawn_side(true, &dir_a, "learner", 0, task)?;
     for k in 0..n {
         case.spawn_side(
-            (placement == Placement::OneHost, &actors_dir),
-            ("actor", k),
-            what,
+            placement == Placement::OneHost,
+            &actors_dir,
+            "actor",
+            k,
+            task,
         )?;
     }
     let result = match spec.case {
@@ -418,7 +464,7 @@ pub fn run(hosts: &mut Hosts, exe: &Path, root: &Path, seconds: f64) -> anyhow::
         let mut baseline = None;
         for placement in Placement::ALL {
             port += 1;
-            let (fields, headline) = run_case(hosts, exe, root, (&spec, placement, port), seconds)?;
+            let (fields, headline) = run_case(hosts, exe, root, &spec, placement, port, seconds)?;
             let base = *baseline.get_or_insert(headline);
             // This placement's headline figure over shared memory's: below 1 is slower for a
             // rate, above 1 is slower for a latency.

@@ -21,7 +21,7 @@ use ipc::rollouts::{Layout, RolloutHeader, RolloutReceiver, RolloutSender};
 use ipc::wake::Inbox;
 use roles::role::RunContext;
 
-use crate::ipc::{BENCH_RECORD, Driver, now_ns, round_trip};
+use crate::ipc::{BENCH_RECORD, Driver, GradientPorts, now_ns, round_trip};
 
 /// What a case measures.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -298,7 +298,12 @@ pub fn actor(args: &PeerArgs) -> anyhow::Result<()> {
                 n_transitions: 16,
                 ..GradientHeader::default()
             };
-            round_trips(args, (&sender, &mut params_in, &inbox), &mut params, header)?
+            let ports = GradientPorts {
+                sender: &sender,
+                params_in: &mut params_in,
+                inbox: &inbox,
+            };
+            round_trips(args, ports, &mut params, header)?
         }
     };
     write_out(&args.out, &lines)?;
@@ -308,19 +313,21 @@ pub fn actor(args: &PeerArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Gradient round trips for `args.seconds` after a warm-up that ends at the first answer;
-/// returns each in nanoseconds. `header` is every gradient's but for its sequence number.
+/// Gradient round trips through `ports` for `args.seconds` after a warm-up that ends at the
+/// first answer; returns each in nanoseconds. `header` is every gradient's but for its sequence
+/// number.
 fn round_trips(
     args: &PeerArgs,
-    (sender, params_in, inbox): (&gradients::GradientSender, &mut ParamsSubscriber, &Inbox),
+    mut ports: GradientPorts<'_>,
     params: &mut [f32],
     header: GradientHeader,
 ) -> anyhow::Result<Vec<String>> {
     let gradient: Vec<f32> = (0..params.len()).map(|i| (i % 7) as f32 * 1e-3).collect();
     let mut round = |seq: u64, patience: Duration| {
         round_trip(
-            (sender, &mut *params_in, inbox),
-            (GradientHeader { seq, ..header }, &gradient),
+            &mut ports,
+            GradientHeader { seq, ..header },
+            &gradient,
             &mut *params,
             patience,
         )

@@ -11,7 +11,7 @@ use anyhow::Context as _;
 use ipc::names::RunId;
 
 use crate::kernels::q_network;
-pub(crate) use peers::{BENCH_RECORD, now_ns, round_trip};
+pub(crate) use peers::{BENCH_RECORD, GradientPorts, now_ns, round_trip};
 pub use peers::{Driver, Pacing};
 use report::metrics::quantile;
 
@@ -230,7 +230,7 @@ fn ipc_cases(seconds: f64, runs: &mut Vec<RunId>) -> anyhow::Result<()> {
                     })
                     .collect::<anyhow::Result<Vec<_>>>()?;
                 let (_, outputs) =
-                    peers::params_publisher(&run, readers, n_params, (pacing, seconds), || {
+                    peers::params_publisher(&run, readers, n_params, pacing, seconds, || {
                         children
                             .into_iter()
                             .map(peer_output)
@@ -259,7 +259,7 @@ fn ipc_cases(seconds: f64, runs: &mut Vec<RunId>) -> anyhow::Result<()> {
                     })
                     .collect();
                 let (_, all) =
-                    peers::params_publisher(&run, readers, n_params, (pacing, seconds), || {
+                    peers::params_publisher(&run, readers, n_params, pacing, seconds, || {
                         threads
                             .into_iter()
                             .map(|t| {

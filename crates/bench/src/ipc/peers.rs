@@ -305,7 +305,8 @@ pub fn params_publisher<T>(
     run: &RunId,
     readers: usize,
     n_params: usize,
-    (pacing, seconds): (Pacing, f64),
+    pacing: Pacing,
+    seconds: f64,
     until_done: impl FnOnce() -> anyhow::Result<T>,
 ) -> anyhow::Result<(u64, T)> {
     let node = names::node(run, Role::Learner)?;
@@ -428,13 +429,13 @@ pub fn gradient_round_trips<T>(
         n_transitions: 16,
         ..GradientHeader::default()
     };
+    let mut ports = GradientPorts {
+        sender: &sender,
+        params_in: &mut params_in,
+        inbox: &inbox,
+    };
     let mut round = |seq: u64, patience: Duration| {
-        round_trip(
-            (&sender, &mut params_in, &inbox),
-            (header(seq), &gradient),
-            &mut params,
-            patience,
-        )
+        round_trip(&mut ports, header(seq), &gradient, &mut params, patience)
     };
     let mut seq = 0u64;
     let warm_up = Instant::now();
@@ -461,18 +462,31 @@ pub fn gradient_round_trips<T>(
     Ok((trips, done))
 }
 
-/// Sends `gradient` with `header` and waits up to `patience` for the params that answer it
-/// (version `header.seq + 1`, copied into `params`); false when none came.
+/// An A3C actor's ports: where it sends its gradients, where the params that answer them come,
+/// and the inbox that wakes it when they do.
+#[derive(Debug)]
+pub(crate) struct GradientPorts<'a> {
+    /// The gradient sender, to the learner.
+    pub(crate) sender: &'a gradients::GradientSender,
+    /// The params subscriber, from the learner.
+    pub(crate) params_in: &'a mut ParamsSubscriber,
+    /// The actor's inbox, woken when params arrive.
+    pub(crate) inbox: &'a Inbox,
+}
+
+/// Sends `gradient` with `header` through `ports` and waits up to `patience` for the params that
+/// answer it (version `header.seq + 1`, copied into `params`); false when none came.
 pub(crate) fn round_trip(
-    (sender, params_in, inbox): (&gradients::GradientSender, &mut ParamsSubscriber, &Inbox),
-    (header, gradient): (GradientHeader, &[f32]),
+    ports: &mut GradientPorts<'_>,
+    header: GradientHeader,
+    gradient: &[f32],
     params: &mut [f32],
     patience: Duration,
 ) -> anyhow::Result<bool> {
-    sender.send_slice(header, gradient)?;
+    ports.sender.send_slice(header, gradient)?;
     let start = Instant::now();
     loop {
-        if let Some(stamp) = params_in.latest(params)?
+        if let Some(stamp) = ports.params_in.latest(params)?
             && stamp.params_version == header.seq + 1
         {
             return Ok(true);
@@ -481,7 +495,7 @@ pub(crate) fn round_trip(
         if spent >= patience {
             return Ok(false);
         }
-        inbox.wait(patience - spent)?;
+        ports.inbox.wait(patience - spent)?;
     }
 }
 
