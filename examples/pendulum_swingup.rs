@@ -17,8 +17,8 @@
 use std::f64::consts::PI;
 use std::process::ExitCode;
 
-use envs::Dynamics;
 use envs::seeding::Pcg64;
+use envs::{ActionSpace, Dynamics, RewardBounds};
 
 /// The discrete pendulum swing-up.
 #[derive(Debug, Clone, Copy)]
@@ -40,10 +40,14 @@ fn normalize(theta: f64) -> f64 {
 
 impl Dynamics for PendulumSwingUp {
     const ID: &'static str = "PendulumSwingUp-v0";
-    const N_ACTIONS: usize = 3;
+    const ACTIONS: ActionSpace = ActionSpace::Discrete(3);
     const OBS_DIM: usize = 3;
     const MAX_EPISODE_STEPS: u32 = 200;
-    const REWARD_THRESHOLD: f64 = -100.0;
+    const REWARD_THRESHOLD: Option<f64> = Some(-100.0);
+    /// −1 a step, 0 for the one that reaches upright.
+    const REWARD_BOUNDS: RewardBounds = RewardBounds::constant(-1.0, 0.0);
+    /// Left, none, right: the torque discretised (Pendulum-v1's own is continuous).
+    type Action = u8;
     /// `[θ, θ̇]`, θ = 0 upright.
     type State = [f64; 2];
     /// `[cos θ, sin θ, θ̇]`, as Pendulum-v1 observes.
@@ -69,7 +73,7 @@ impl Dynamics for PendulumSwingUp {
         normalize(theta).abs() < UPRIGHT
     }
 
-    fn reward(terminated: bool) -> f32 {
+    fn reward(_state: &Self::State, _action: u8, terminated: bool) -> f64 {
         if terminated { 0.0 } else { -1.0 }
     }
 

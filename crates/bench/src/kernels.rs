@@ -75,13 +75,13 @@ pub fn env(seconds: f64) {
 }
 
 /// Steps per second of one env of `D` with random actions, reset when its episode ends.
-fn single_rate<D: Dynamics>(seconds: f64) -> f64 {
+fn single_rate<D: Dynamics<Action = u8>>(seconds: f64) -> f64 {
     let mut env = Env::<D>::new(0);
     let mut actions = XorShift(0x9e37_79b9_7f4a_7c15);
     best_rate(seconds, || {
         const STEPS: u64 = 100_000;
         for _ in 0..STEPS {
-            let step = env.step(actions.next_action(D::N_ACTIONS));
+            let step = env.step(actions.next_action(const { D::ACTIONS.discrete_count() }));
             if step.done() {
                 env.reset_unseeded();
             }

@@ -13,8 +13,8 @@
 
 use std::f64::consts::PI;
 
-use crate::Dynamics;
 use crate::seeding::Pcg64;
+use crate::{ActionSpace, Dynamics, RewardBounds};
 
 /// `[θ1, θ2, θ̇1, θ̇2]`.
 pub type State = [f64; 4];
@@ -98,10 +98,12 @@ fn wrap(mut x: f64, m: f64, big_m: f64) -> f64 {
 
 impl Dynamics for AcrobotV1 {
     const ID: &'static str = "Acrobot-v1";
-    const N_ACTIONS: usize = 3;
+    const ACTIONS: ActionSpace = ActionSpace::Discrete(3);
     const OBS_DIM: usize = OBS_DIM;
     const MAX_EPISODE_STEPS: u32 = 500;
-    const REWARD_THRESHOLD: f64 = -100.0;
+    const REWARD_THRESHOLD: Option<f64> = Some(-100.0);
+    // −1 a step, 0 for the one that reaches the line.
+    const REWARD_BOUNDS: RewardBounds = RewardBounds::constant(-1.0, 0.0);
     const FLOAT32_RESET_OBSERVATION: bool = true;
     // cos θ1, sin θ1, cos θ2, sin θ2, then the clipped velocities.
     const OBS_BOUNDS: &'static [(f32, f32)] = &[
@@ -112,6 +114,7 @@ impl Dynamics for AcrobotV1 {
         (-(4.0 * PI) as f32, (4.0 * PI) as f32),
         (-(9.0 * PI) as f32, (9.0 * PI) as f32),
     ];
+    type Action = u8;
     type State = State;
     type Obs = Obs;
 
@@ -140,7 +143,7 @@ impl Dynamics for AcrobotV1 {
         -s[0].cos() - (s[1] + s[0]).cos() > 1.0
     }
 
-    fn reward(terminated: bool) -> f32 {
+    fn reward(_state: &State, _action: u8, terminated: bool) -> f64 {
         if terminated { 0.0 } else { -1.0 }
     }
 

@@ -74,7 +74,7 @@ impl<D: Dynamics> Batch<D> {
 
     /// Steps every env with its action (`actions.len() == self.len()`), resetting the envs whose
     /// episode ended.
-    pub fn step(&mut self, actions: &[u8]) {
+    pub fn step(&mut self, actions: &[D::Action]) {
         assert_eq!(
             actions.len(),
             self.envs.len(),
@@ -154,14 +154,14 @@ mod tests {
         matches_independent_envs::<AcrobotV1>(1500);
     }
 
-    fn matches_independent_envs<D: Dynamics>(steps: u32) {
+    fn matches_independent_envs<D: Dynamics<Action = u8>>(steps: u32) {
         let (n, d) = (3, D::OBS_DIM);
         let mut batch = Batch::<D>::new(n, 10);
         let mut singles: Vec<Env<D>> = (0..n).map(|i| Env::new(10 + i as u64)).collect();
         let mut finished_seen = 0;
         for t in 0..steps {
             let actions: Vec<u8> = (0..n)
-                .map(|i| ((t as usize + i) % D::N_ACTIONS) as u8)
+                .map(|i| ((t as usize + i) % const { D::ACTIONS.discrete_count() }) as u8)
                 .collect();
             batch.step(&actions);
             for (i, env) in singles.iter_mut().enumerate() {

@@ -64,17 +64,23 @@ impl<D: Dynamics> Env<D> {
         D::observe(&self.state)
     }
 
-    /// Applies `action` (below `D::N_ACTIONS`).
-    pub fn step(&mut self, action: u8) -> Step<D::Obs> {
+    /// Applies `action` (a discrete one below the space's count; a box one as given, the
+    /// dynamics clip it as Gymnasium's do).
+    pub fn step(&mut self, action: D::Action) -> Step<D::Obs> {
         let was_done = self.done;
-        self.state = D::step(&self.state, action);
+        let before = self.state;
+        self.state = D::step(&before, action);
         self.elapsed_steps = self.elapsed_steps.saturating_add(1);
         let terminated = D::terminated(&self.state);
         let truncated = self.elapsed_steps >= D::MAX_EPISODE_STEPS;
         self.done = was_done || terminated || truncated;
         Step {
             obs: D::observe(&self.state),
-            reward: if was_done { 0.0 } else { D::reward(terminated) },
+            reward: if was_done {
+                0.0
+            } else {
+                D::reward(&before, action, terminated) as f32
+            },
             terminated,
             truncated,
         }
@@ -144,6 +150,22 @@ mod tests {
         let steps: Vec<_> = (0..200).map(|_| car.step(1)).collect();
         assert!(steps.iter().all(|s| s.reward == -1.0 && !s.terminated));
         assert!(steps[199].truncated && !steps[198].truncated);
+    }
+
+    #[test]
+    fn a_box_env_steps_with_its_float32_action_and_truncates_at_its_limit() {
+        use crate::pendulum::PendulumV1;
+        let mut env = Env::<PendulumV1>::new(7);
+        for t in 1..=PendulumV1::MAX_EPISODE_STEPS {
+            let before = *env.state();
+            // Beyond the bound every third step: the dynamics clip it.
+            let action = [if t % 3 == 0 { 3.5 } else { -0.25 }];
+            let step = env.step(action);
+            assert_eq!(step.reward, PendulumV1::reward(&before, action, false) as f32);
+            assert_eq!(env.state(), &PendulumV1::step(&before, action));
+            assert!(!step.terminated);
+            assert_eq!(step.truncated, t == PendulumV1::MAX_EPISODE_STEPS, "step {t}");
+        }
     }
 
     #[test]

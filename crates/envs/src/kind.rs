@@ -65,6 +65,15 @@ macro_rules! with_dynamics {
     };
 }
 
+/// The solved threshold of an env an [`EnvKind`] names (evaluated at compile time: a shipped env
+/// without one is a compile error until the layers above handle `None`).
+const fn shipped_threshold(threshold: Option<f64>) -> f64 {
+    match threshold {
+        Some(t) => t,
+        None => panic!("an EnvKind's env has a solved threshold"),
+    }
+}
+
 /// A name that is no env's.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 #[error("unknown env {name:?}: the envs are {}", EnvKind::names())]
@@ -131,7 +140,7 @@ impl EnvKind {
 
     /// Discrete actions `0..n_actions()`.
     pub fn n_actions(self) -> usize {
-        with_dynamics!(self, D => D::N_ACTIONS, spec => spec.n_actions)
+        with_dynamics!(self, D => const { D::ACTIONS.discrete_count() }, spec => spec.n_actions)
     }
 
     /// The time limit: an episode is truncated after this many steps.
@@ -142,13 +151,18 @@ impl EnvKind {
     /// The return at which Gymnasium calls the env solved (CartPole 475, Acrobot −100,
     /// MountainCar −110).
     pub fn reward_threshold(self) -> f64 {
-        with_dynamics!(self, D => D::REWARD_THRESHOLD, spec => spec.reward_threshold)
+        with_dynamics!(self, D => const { shipped_threshold(D::REWARD_THRESHOLD) }, spec => spec.reward_threshold)
     }
 
     /// The lowest and highest return an episode can have (CartPole 1 to 500, Acrobot −500 to 0,
-    /// MountainCar −200 to −1), from the env's rewards and time limit ([`return_range`]).
+    /// MountainCar −200 to −1), from the env's rewards and time limit
+    /// ([`crate::RewardBounds::return_range`]).
     pub fn return_range(self) -> (f32, f32) {
-        with_dynamics!(self, D => return_range::<D>(), spec => spec.return_range)
+        with_dynamics!(
+            self,
+            D => D::REWARD_BOUNDS.return_range(D::MAX_EPISODE_STEPS),
+            spec => spec.return_range
+        )
     }
 
     /// A termination is the goal reached (Acrobot's tip over the line, MountainCar's flag), not a
@@ -180,20 +194,6 @@ impl EnvKind {
         );
         SingleEnv { kind: self, env }
     }
-}
-
-/// The lowest and highest return of an episode of `D`: a step's reward is `D::reward(false)`,
-/// the terminating step's `D::reward(true)`, so an episode of `L` steps returns
-/// `(L − 1)·r + r_end` when it terminates and `T·r` when the time limit `T` truncates it. Both are
-/// linear in `L`, so the extremes are among the three episodes: terminated at once, terminated at
-/// the limit, truncated.
-pub fn return_range<D: Dynamics>() -> (f32, f32) {
-    let (step, end) = (D::reward(false), D::reward(true));
-    let limit = D::MAX_EPISODE_STEPS as f32;
-    let candidates = [end, (limit - 1.0) * step + end, limit * step];
-    let lo = candidates.into_iter().fold(f32::INFINITY, f32::min);
-    let hi = candidates.into_iter().fold(f32::NEG_INFINITY, f32::max);
-    (lo, hi)
 }
 
 impl std::fmt::Display for EnvKind {
@@ -451,7 +451,7 @@ pub trait DynEnv: Send + std::fmt::Debug {
     fn clone_box(&self) -> Box<dyn DynEnv>;
 }
 
-impl<D: Dynamics> DynEnv for Env<D> {
+impl<D: Dynamics<Action = u8>> DynEnv for Env<D> {
     fn reset_unseeded(&mut self) -> Observation {
         Observation::new(Env::reset_unseeded(self).as_ref())
     }

@@ -3,6 +3,10 @@
 //! - [`cartpole`]: CartPole-v1, the chapter's inverted pendulum;
 //! - [`acrobot`]: Acrobot-v1 (book dynamics, RK4), with its float32 reset;
 //! - [`mountain_car`]: MountainCar-v0, the car that must rock out of a valley;
+//! - [`pendulum`]: Pendulum-v1, the inverted pendulum swung up with a continuous torque, and
+//!   [`mountain_car_continuous`]: MountainCarContinuous-v0 — the two envs with a `Box` action
+//!   space ([`action`]: the spaces, and one action of each), stepped by [`Env`] and checked
+//!   against Gymnasium like the others; they do not train yet (an [`EnvKind`] is discrete);
 //! - [`env`]: one env of any of them with Gymnasium's time limit; [`batch`]: M of them stepped
 //!   together with auto-reset that keeps each episode's final observation;
 //! - [`kind`]: which env a run trains on ([`EnvKind`]), and its envs behind one statically
@@ -17,15 +21,19 @@
 //! that.
 
 pub mod acrobot;
+pub mod action;
 pub mod batch;
 pub mod cartpole;
 pub mod env;
 pub mod kind;
 pub mod mountain_car;
+pub mod mountain_car_continuous;
+pub mod pendulum;
 pub mod reference;
 pub mod registry;
 pub mod seeding;
 
+pub use action::{ActionSpace, BoxSpace, RewardBounds};
 pub use batch::{Batch, FinishedEpisode};
 pub use env::{Env, Step};
 pub use kind::{EnvBatch, EnvKind, MAX_OBS_DIM, Observation, SingleEnv, UnknownEnv};
@@ -37,14 +45,17 @@ pub use registry::{RegisterError, register};
 pub trait Dynamics: Copy + std::fmt::Debug + Send + Sync + 'static {
     /// Gymnasium's id (`CartPole-v1`), as reference files name it.
     const ID: &'static str;
-    /// Discrete actions `0..N_ACTIONS`.
-    const N_ACTIONS: usize;
+    /// Gymnasium's action space: `Discrete(n)` (`Action = u8`) or a `Box` (`Action = [f32; N]`).
+    const ACTIONS: ActionSpace;
     /// Length of an observation.
     const OBS_DIM: usize;
     /// The time limit (truncation) of Gymnasium's registration.
     const MAX_EPISODE_STEPS: u32;
-    /// The return at which Gymnasium's registration calls the env solved.
-    const REWARD_THRESHOLD: f64;
+    /// The return at which Gymnasium's registration calls the env solved (`None`: it names none,
+    /// as for Pendulum-v1).
+    const REWARD_THRESHOLD: Option<f64>;
+    /// The rewards a step can give, for [`EnvKind::return_range`].
+    const REWARD_BOUNDS: RewardBounds;
     /// The reset observation is computed by numpy in float32 (whose `cos`/`sin` are not
     /// correctly rounded), not from the float64 state: a one-ULP difference there is the one
     /// deviation a port may show, and the reference check counts it apart.
@@ -54,6 +65,9 @@ pub trait Dynamics: Copy + std::fmt::Debug + Send + Sync + 'static {
     /// value); empty when the env declares none. What `network.obs_norm = "bounds"` maps onto
     /// [−1, 1] (a component too wide or too narrow for a normal float32 scale stays as it is).
     const OBS_BOUNDS: &'static [(f32, f32)] = &[];
+    /// One action: `u8` for a discrete space, `[f32; N]` for a box (the values as handed to
+    /// Gymnasium's `step`, which clips them itself).
+    type Action: action::EnvAction;
     /// The float64 state.
     type State: Copy + PartialEq + std::fmt::Debug + AsRef<[f64]> + Send + Sync;
     /// The float32 observation.
@@ -64,11 +78,12 @@ pub trait Dynamics: Copy + std::fmt::Debug + Send + Sync + 'static {
     /// The initial state `reset` draws from `rng`.
     fn reset_state(rng: &mut seeding::Pcg64) -> Self::State;
     /// The state after `action` from `state`.
-    fn step(state: &Self::State, action: u8) -> Self::State;
+    fn step(state: &Self::State, action: Self::Action) -> Self::State;
     /// The episode is over (not by the time limit) in `state`.
     fn terminated(state: &Self::State) -> bool;
-    /// The reward of the step into a state that is (or is not) terminal.
-    fn reward(terminated: bool) -> f32;
+    /// The reward of the step that took `action` from `state` into a state that is (or is not)
+    /// terminal, in float64 as Gymnasium computes it.
+    fn reward(state: &Self::State, action: Self::Action, terminated: bool) -> f64;
     /// The observation of `state`.
     fn observe(state: &Self::State) -> Self::Obs;
 }

@@ -8,8 +8,8 @@
 //! `position += velocity`, clipped to [−1.2, 0.6]; at the left wall a car still moving left
 //! stops.
 
-use crate::Dynamics;
 use crate::seeding::Pcg64;
+use crate::{ActionSpace, Dynamics, RewardBounds};
 
 /// `[position, velocity]`.
 pub type State = [f64; 2];
@@ -32,14 +32,16 @@ pub struct MountainCarV0;
 
 impl Dynamics for MountainCarV0 {
     const ID: &'static str = "MountainCar-v0";
-    const N_ACTIONS: usize = 3;
+    const ACTIONS: ActionSpace = ActionSpace::Discrete(3);
     const OBS_DIM: usize = OBS_DIM;
     const MAX_EPISODE_STEPS: u32 = 200;
-    const REWARD_THRESHOLD: f64 = -110.0;
+    const REWARD_THRESHOLD: Option<f64> = Some(-110.0);
+    const REWARD_BOUNDS: RewardBounds = RewardBounds::constant(-1.0, -1.0);
     const OBS_BOUNDS: &'static [(f32, f32)] = &[
         (MIN_POSITION as f32, MAX_POSITION as f32),
         (-MAX_SPEED as f32, MAX_SPEED as f32),
     ];
+    type Action = u8;
     type State = State;
     type Obs = Obs;
 
@@ -69,7 +71,7 @@ impl Dynamics for MountainCarV0 {
         s[0] >= GOAL_POSITION && s[1] >= GOAL_VELOCITY
     }
 
-    fn reward(_terminated: bool) -> f32 {
+    fn reward(_state: &State, _action: u8, _terminated: bool) -> f64 {
         -1.0
     }
 

@@ -25,11 +25,14 @@ use std::path::{Path, PathBuf};
 
 use serde::Deserialize;
 
-use crate::Dynamics;
 use crate::acrobot::AcrobotV1;
+use crate::action::{EnvAction, Recorded};
 use crate::cartpole::CartPoleV1;
 use crate::mountain_car::MountainCarV0;
+use crate::mountain_car_continuous::MountainCarContinuousV0;
+use crate::pendulum::PendulumV1;
 use crate::seeding::Pcg64;
+use crate::{ActionSpace, Dynamics};
 
 /// Why a reference file could not be checked.
 #[derive(Debug, thiserror::Error)]
@@ -119,6 +122,28 @@ struct KindOnly {
 struct MetaRecord {
     env_id: String,
     max_episode_steps: u32,
+    /// A `Box` action space's bounds (float32 written as float64).
+    #[serde(default)]
+    action_low: Option<Vec<f64>>,
+    #[serde(default)]
+    action_high: Option<Vec<f64>>,
+}
+
+/// A recorded action: a discrete one's integer, or a box one's float32 values.
+#[derive(Debug, Deserialize)]
+#[serde(untagged)]
+enum RecordedAction {
+    One(f64),
+    Values(Vec<f64>),
+}
+
+impl RecordedAction {
+    fn as_recorded(&self) -> Recorded<'_> {
+        match self {
+            RecordedAction::One(v) => Recorded::Number(*v),
+            RecordedAction::Values(v) => Recorded::List(v),
+        }
+    }
 }
 
 #[derive(Debug, Deserialize)]
@@ -138,7 +163,7 @@ struct StepRecord {
     t: usize,
     s: Vec<f64>,
     s32: Vec<f64>,
-    a: u8,
+    a: RecordedAction,
     r: f64,
     s2: Vec<f64>,
     s2_32: Vec<f64>,
@@ -211,7 +236,13 @@ fn parse<'a, T: Deserialize<'a>>(line: &'a str) -> Result<T, String> {
 }
 
 /// The envs a reference file may record.
-const ENV_IDS: [&str; 3] = [CartPoleV1::ID, AcrobotV1::ID, MountainCarV0::ID];
+const ENV_IDS: [&str; 5] = [
+    CartPoleV1::ID,
+    AcrobotV1::ID,
+    MountainCarV0::ID,
+    PendulumV1::ID,
+    MountainCarContinuousV0::ID,
+];
 
 /// Checks reference records given as text; errors carry the 1-based line number.
 fn check_text(text: &str) -> Result<ParityReport, (usize, String)> {
@@ -242,6 +273,10 @@ fn check_text(text: &str) -> Result<ParityReport, (usize, String)> {
         id if id == CartPoleV1::ID => check_episodes::<CartPoleV1>(&meta, idx + 1, &rest),
         id if id == AcrobotV1::ID => check_episodes::<AcrobotV1>(&meta, idx + 1, &rest),
         id if id == MountainCarV0::ID => check_episodes::<MountainCarV0>(&meta, idx + 1, &rest),
+        id if id == PendulumV1::ID => check_episodes::<PendulumV1>(&meta, idx + 1, &rest),
+        id if id == MountainCarContinuousV0::ID => {
+            check_episodes::<MountainCarContinuousV0>(&meta, idx + 1, &rest)
+        }
         other => Err((
             idx + 1,
             format!(
@@ -269,6 +304,26 @@ fn check_episodes<D: Dynamics>(
                 D::MAX_EPISODE_STEPS,
                 D::ID,
                 meta.max_episode_steps
+            ),
+        ));
+    }
+    let declared = match D::ACTIONS {
+        ActionSpace::Discrete(_) => (None, None),
+        ActionSpace::Box(space) => {
+            let as_f64 = |v: &[f32]| v.iter().map(|&x| f64::from(x)).collect::<Vec<_>>();
+            (Some(as_f64(space.low)), Some(as_f64(space.high)))
+        }
+    };
+    if (&meta.action_low, &meta.action_high) != (&declared.0, &declared.1) {
+        return Err((
+            meta_line,
+            format!(
+                "fields `action_low`, `action_high`: expected {:?} and {:?} for {}, found {:?} and {:?}",
+                declared.0,
+                declared.1,
+                D::ID,
+                meta.action_low,
+                meta.action_high
             ),
         ));
     }
@@ -307,6 +362,8 @@ struct Parsed<D: Dynamics> {
     reset: D::State,
     /// Each step's `(s, s2)`.
     states: Vec<(D::State, D::State)>,
+    /// Each step's action.
+    actions: Vec<D::Action>,
 }
 
 impl<D: Dynamics> Parsed<D> {
@@ -349,6 +406,7 @@ impl<D: Dynamics> Parsed<D> {
         }
         let mut previous = reset;
         let mut states = Vec::with_capacity(episode.steps.len());
+        let mut actions = Vec::with_capacity(episode.steps.len());
         for (t, step) in episode.steps.iter().enumerate() {
             if step.t != t {
                 return Err(format!(
@@ -356,13 +414,20 @@ impl<D: Dynamics> Parsed<D> {
                     step.t
                 ));
             }
-            if usize::from(step.a) >= D::N_ACTIONS {
-                return Err(format!(
-                    "field `steps[{t}].a`: expected 0 to {}, found {}",
-                    D::N_ACTIONS - 1,
-                    step.a
-                ));
-            }
+            let action =
+                D::Action::from_recorded(step.a.as_recorded(), &D::ACTIONS).ok_or_else(|| {
+                    let expected = match D::ACTIONS {
+                        ActionSpace::Discrete(n) => format!("an integer from 0 to {}", n - 1),
+                        ActionSpace::Box(space) => {
+                            format!("a list of {} float32 values", space.dim())
+                        }
+                    };
+                    let found = match &step.a {
+                        RecordedAction::One(v) => format!("{v}"),
+                        RecordedAction::Values(v) => format!("{v:?}"),
+                    };
+                    format!("field `steps[{t}].a`: expected {expected}, found {found}")
+                })?;
             let s = state(&step.s, &format!("steps[{t}].s"))?;
             let s2 = state(&step.s2, &format!("steps[{t}].s2"))?;
             obs_len(&step.s32, &format!("steps[{t}].s32"))?;
@@ -378,12 +443,17 @@ impl<D: Dynamics> Parsed<D> {
                 return Err(format!("field `steps[{t}]`: non-finite number"));
             }
             states.push((s, s2));
+            actions.push(action);
             previous = s2;
         }
         if episode.steps[0].s32 != episode.reset_obs32 {
             return Err("field `steps[0].s32`: differs from `reset_obs32`".to_owned());
         }
-        Ok(Self { reset, states })
+        Ok(Self {
+            reset,
+            states,
+            actions,
+        })
     }
 }
 
@@ -411,8 +481,13 @@ fn check_episode<D: Dynamics>(
     }
 
     // 1. Every step from the recorded float64 state.
-    for (step, (s, s2)) in episode.steps.iter().zip(&parsed.states) {
-        let next = D::step(s, step.a);
+    for ((step, (s, s2)), &action) in episode
+        .steps
+        .iter()
+        .zip(&parsed.states)
+        .zip(&parsed.actions)
+    {
+        let next = D::step(s, action);
         let before = if step.t == 0 {
             // The reset observation: checked above, with its float32 rule (the record's
             // first `s32` is `reset_obs32`, which its parsing checked).
@@ -429,10 +504,15 @@ fn check_episode<D: Dynamics>(
         let truncated = step.t + 1 >= max_steps;
         if terminated != step.term
             || truncated != step.trunc
-            || f64::from(D::reward(terminated)) != step.r
+            || D::reward(s, action, terminated).to_bits() != step.r.to_bits()
         {
             report.flag_mismatches += 1;
-            report.note(|| format!("episode {id} step {}: flags differ from the record", step.t));
+            report.note(|| {
+                format!(
+                    "episode {id} step {}: flags or reward differ from the record",
+                    step.t
+                )
+            });
         }
     }
 
@@ -445,8 +525,9 @@ fn check_episode<D: Dynamics>(
     }
     state = parsed.reset;
     let last = episode.steps.len() - 1;
-    for (t, step) in episode.steps.iter().enumerate() {
-        state = D::step(&state, step.a);
+    for (t, (step, &action)) in episode.steps.iter().zip(&parsed.actions).enumerate() {
+        let before = state;
+        state = D::step(&before, action);
         report.max_ulp = report
             .max_ulp
             .max(max_state_ulp(state.as_ref(), &step.s2))
@@ -457,7 +538,7 @@ fn check_episode<D: Dynamics>(
         let done = terminated || truncated;
         if terminated != step.term
             || truncated != step.trunc
-            || f64::from(D::reward(terminated)) != step.r
+            || D::reward(&before, action, terminated).to_bits() != step.r.to_bits()
             || (t < last && done)
             || (t == last && !done)
         {
@@ -500,7 +581,7 @@ mod tests {
     }
 
     #[test]
-    fn acrobot_and_mountain_car_are_reproduced_bit_exactly() {
+    fn the_other_classic_control_envs_are_reproduced_bit_exactly() {
         for (file, env, episodes, steps) in [
             ("acrobot_v1_trajectories.jsonl", "Acrobot-v1", 9, 3262),
             (
@@ -508,6 +589,15 @@ mod tests {
                 "MountainCar-v0",
                 9,
                 1559,
+            ),
+            // The two Box-action envs: random actions beyond the bounds, controllers, edge
+            // actions (tests/python/gen_box_reference.py).
+            ("pendulum_v1_trajectories.jsonl", "Pendulum-v1", 10, 2000),
+            (
+                "mountaincarcontinuous_v0_trajectories.jsonl",
+                "MountainCarContinuous-v0",
+                7,
+                4329,
             ),
         ] {
             let report = check_file(&classic(file)).expect("the reference file parses");
@@ -579,12 +669,44 @@ mod tests {
     fn an_unknown_env_or_a_record_of_another_shape_is_named() {
         let meta = first_lines(1);
         let (line, message) =
-            check_text(&meta.replace("CartPole-v1", "Pendulum-v1")).expect_err("unknown env");
+            check_text(&meta.replace("CartPole-v1", "LunarLander-v3")).expect_err("unknown env");
         assert_eq!(line, 1);
         assert!(
-            message.contains("Pendulum-v1") && message.contains("Acrobot-v1"),
+            message.contains("LunarLander-v3") && message.contains("Pendulum-v1"),
             "{message}"
         );
+        // A box env's meta line without its action bounds, or with others.
+        let pendulum = fs::read_to_string(classic("pendulum_v1_trajectories.jsonl")).expect("file");
+        let pendulum_meta = pendulum.lines().next().expect("meta");
+        for (from, to) in [
+            (r#","action_low":[-2.0]"#, ""),
+            (r#""action_high":[2.0]"#, r#""action_high":[1.0]"#),
+        ] {
+            let (line, message) = check_text(&pendulum_meta.replace(from, to))
+                .expect_err("bounds other than the env's");
+            assert_eq!(line, 1);
+            assert!(message.contains("action_low"), "{message}");
+        }
+        // A discrete action where a box action is recorded, and one that is not a float32.
+        let episode = pendulum.lines().nth(1).expect("episode");
+        let first_action = episode
+            .split(r#""a":"#)
+            .nth(1)
+            .and_then(|rest| rest.split(']').next())
+            .map(|a| format!(r#""a":{a}]"#))
+            .expect("an action");
+        for bad in [r#""a":1"#, r#""a":[0.1]"#] {
+            let (line, message) = check_text(&format!(
+                "{pendulum_meta}\n{}",
+                episode.replacen(&first_action, bad, 1)
+            ))
+            .expect_err("not a box action");
+            assert_eq!(line, 2);
+            assert!(
+                message.contains("steps[0].a") && message.contains("float32"),
+                "{message}"
+            );
+        }
         // A CartPole episode under an Acrobot meta line: its states have 4 values, its
         // observations 4, not 6.
         let text = first_lines(2);

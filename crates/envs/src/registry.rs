@@ -7,10 +7,10 @@
 
 use std::sync::RwLock;
 
-use crate::Dynamics;
 use crate::batch::{Batch, FinishedEpisode};
 use crate::env::Env;
-use crate::kind::{DynEnv, EnvKind, MAX_OBS_DIM, return_range};
+use crate::kind::{DynEnv, EnvKind, MAX_OBS_DIM};
+use crate::{ActionSpace, Dynamics};
 
 /// Which registered env (an index into this program's registry).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -58,19 +58,20 @@ pub enum RegisterError {
     Full,
 }
 
-fn make_batch<D: Dynamics>(n_envs: usize, seed: u64) -> Box<dyn DynBatch> {
+fn make_batch<D: Dynamics<Action = u8>>(n_envs: usize, seed: u64) -> Box<dyn DynBatch> {
     Box::new(Batch::<D>::new(n_envs, seed))
 }
 
-fn make_single<D: Dynamics>(seed: u64) -> Box<dyn DynEnv> {
+fn make_single<D: Dynamics<Action = u8>>(seed: u64) -> Box<dyn DynEnv> {
     Box::new(Env::<D>::new(seed))
 }
 
 /// Registers `D` as the env called `name`, for this process: from now on `EnvKind::parse(name)`
 /// is it, and config files and flags may name it. Refused: a name that is not 1 to 32 characters
 /// of `[a-z0-9-]` or is another env's (or Gymnasium id), an observation wider than
-/// [`MAX_OBS_DIM`], no actions or more than 255, no time limit, a threshold that is not finite.
-pub fn register<D: Dynamics>(name: &str) -> Result<EnvKind, RegisterError> {
+/// [`MAX_OBS_DIM`], a space that is not `Discrete(1..=255)`, no time limit, no threshold or one
+/// that is not finite (the solved test and `--until-solved` read it).
+pub fn register<D: Dynamics<Action = u8>>(name: &str) -> Result<EnvKind, RegisterError> {
     let valid = !name.is_empty()
         && name.len() <= 32
         && name
@@ -89,12 +90,20 @@ pub fn register<D: Dynamics>(name: &str) -> Result<EnvKind, RegisterError> {
             D::OBS_DIM
         )));
     }
-    if !(1..=255).contains(&D::N_ACTIONS) {
-        return Err(constants(format!(
-            "{} actions (1 to 255: an action is a byte)",
-            D::N_ACTIONS
-        )));
-    }
+    let n_actions = match D::ACTIONS {
+        ActionSpace::Discrete(n) if (1..=255).contains(&n) => n,
+        ActionSpace::Discrete(n) => {
+            return Err(constants(format!(
+                "{n} actions (1 to 255: an action is a byte)"
+            )));
+        }
+        ActionSpace::Box(_) => {
+            return Err(constants(
+                "a Box action space (a registered env is discrete: its actions are bytes)"
+                    .to_owned(),
+            ));
+        }
+    };
     let bounds_ok = D::OBS_BOUNDS.is_empty()
         || (D::OBS_BOUNDS.len() == D::OBS_DIM
             && D::OBS_BOUNDS.iter().all(|&(low, high)| low < high));
@@ -108,9 +117,15 @@ pub fn register<D: Dynamics>(name: &str) -> Result<EnvKind, RegisterError> {
     if D::MAX_EPISODE_STEPS == 0 {
         return Err(constants("a time limit of 0 steps".to_owned()));
     }
-    if !D::REWARD_THRESHOLD.is_finite() {
-        return Err(constants("a threshold that is not finite".to_owned()));
-    }
+    let reward_threshold = match D::REWARD_THRESHOLD {
+        Some(t) if t.is_finite() => t,
+        Some(_) => return Err(constants("a threshold that is not finite".to_owned())),
+        None => {
+            return Err(constants(
+                "no threshold (the solved test and --until-solved read it)".to_owned(),
+            ));
+        }
+    };
     let mut registry = REGISTRY.write().unwrap_or_else(|e| e.into_inner());
     let taken = EnvKind::ALL
         .iter()
@@ -129,10 +144,10 @@ pub fn register<D: Dynamics>(name: &str) -> Result<EnvKind, RegisterError> {
         gym_id: D::ID,
         obs_dim: D::OBS_DIM,
         obs_bounds: D::OBS_BOUNDS,
-        n_actions: D::N_ACTIONS,
+        n_actions,
         max_episode_steps: D::MAX_EPISODE_STEPS,
-        reward_threshold: D::REWARD_THRESHOLD,
-        return_range: return_range::<D>(),
+        reward_threshold,
+        return_range: D::REWARD_BOUNDS.return_range(D::MAX_EPISODE_STEPS),
         make_batch: make_batch::<D>,
         make_single: make_single::<D>,
     }));
@@ -182,7 +197,7 @@ pub trait DynBatch: Send + std::fmt::Debug {
     fn clone_box(&self) -> Box<dyn DynBatch>;
 }
 
-impl<D: Dynamics> DynBatch for Batch<D> {
+impl<D: Dynamics<Action = u8>> DynBatch for Batch<D> {
     fn len(&self) -> usize {
         Batch::len(self)
     }
@@ -240,10 +255,12 @@ mod tests {
             2 => &[(-5.0, 5.0)],
             _ => &[],
         };
-        const N_ACTIONS: usize = 2;
+        const ACTIONS: ActionSpace = ActionSpace::Discrete(2);
         const OBS_DIM: usize = WIDTH;
         const MAX_EPISODE_STEPS: u32 = 20;
-        const REWARD_THRESHOLD: f64 = 0.5;
+        const REWARD_THRESHOLD: Option<f64> = Some(0.5);
+        const REWARD_BOUNDS: crate::RewardBounds = crate::RewardBounds::constant(0.0, 1.0);
+        type Action = u8;
         type State = [f64; 1];
         type Obs = [f32; WIDTH];
 
@@ -259,7 +276,7 @@ mod tests {
         fn terminated(s: &[f64; 1]) -> bool {
             s[0].abs() >= 5.0
         }
-        fn reward(terminated: bool) -> f32 {
+        fn reward(_: &[f64; 1], _: u8, terminated: bool) -> f64 {
             if terminated { 1.0 } else { 0.0 }
         }
         fn observe(s: &[f64; 1]) -> [f32; WIDTH] {

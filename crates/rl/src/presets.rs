@@ -505,10 +505,12 @@ mod tests {
 
     impl envs::Dynamics for Unbounded {
         const ID: &'static str = "Unbounded-v0";
-        const N_ACTIONS: usize = 2;
+        const ACTIONS: envs::ActionSpace = envs::ActionSpace::Discrete(2);
         const OBS_DIM: usize = 1;
         const MAX_EPISODE_STEPS: u32 = 10;
-        const REWARD_THRESHOLD: f64 = 5.0;
+        const REWARD_THRESHOLD: Option<f64> = Some(5.0);
+        const REWARD_BOUNDS: envs::RewardBounds = envs::RewardBounds::constant(1.0, 1.0);
+        type Action = u8;
         type State = [f64; 1];
         type Obs = [f32; 1];
 
@@ -524,7 +526,7 @@ mod tests {
         fn terminated(_: &[f64; 1]) -> bool {
             false
         }
-        fn reward(_: bool) -> f32 {
+        fn reward(_: &[f64; 1], _: u8, _: bool) -> f64 {
             1.0
         }
         fn observe(s: &[f64; 1]) -> [f32; 1] {

@@ -9,8 +9,8 @@ pub use dynamics::{MAX_EPISODE_STEPS, N_ACTIONS, OBS_DIM, Obs, REWARD_THRESHOLD,
 
 use dynamics::{THETA_THRESHOLD_RADIANS, X_THRESHOLD};
 
-use crate::Dynamics;
 use crate::seeding::Pcg64;
+use crate::{ActionSpace, Dynamics, RewardBounds};
 
 /// CartPole-v1 as pure dynamics.
 #[derive(Debug, Clone, Copy)]
@@ -18,10 +18,12 @@ pub struct CartPoleV1;
 
 impl Dynamics for CartPoleV1 {
     const ID: &'static str = "CartPole-v1";
-    const N_ACTIONS: usize = N_ACTIONS;
+    const ACTIONS: ActionSpace = ActionSpace::Discrete(N_ACTIONS);
     const OBS_DIM: usize = OBS_DIM;
     const MAX_EPISODE_STEPS: u32 = MAX_EPISODE_STEPS;
-    const REWARD_THRESHOLD: f64 = REWARD_THRESHOLD;
+    const REWARD_THRESHOLD: Option<f64> = Some(REWARD_THRESHOLD);
+    // 1 for every step, the one where the pole falls too.
+    const REWARD_BOUNDS: RewardBounds = RewardBounds::constant(1.0, 1.0);
     // Twice the termination thresholds for position and angle (so an observation past them is
     // still inside); the velocities are unbounded.
     const OBS_BOUNDS: &'static [(f32, f32)] = &[
@@ -33,6 +35,7 @@ impl Dynamics for CartPoleV1 {
         ),
         (f32::NEG_INFINITY, f32::INFINITY),
     ];
+    type Action = u8;
     type State = State;
     type Obs = Obs;
 
@@ -52,7 +55,7 @@ impl Dynamics for CartPoleV1 {
         dynamics::is_terminal(state)
     }
 
-    fn reward(_terminated: bool) -> f32 {
+    fn reward(_state: &State, _action: u8, _terminated: bool) -> f64 {
         1.0
     }
 

@@ -1,0 +1,206 @@
+//! What an env's actions are: Gymnasium's `Discrete(n)` or `Box(low, high)` space, one action of
+//! each, and the bounds of the rewards a step can give.
+
+/// Gymnasium's action space of an env.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum ActionSpace {
+    /// Actions `0..n`.
+    Discrete(usize),
+    /// Vectors of float32 within per-component bounds.
+    Box(BoxSpace),
+}
+
+/// A `Box` action space: `low[i] ≤ a[i] ≤ high[i]`, as float32.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BoxSpace {
+    /// Each component's lowest value.
+    pub low: &'static [f32],
+    /// Each component's highest value.
+    pub high: &'static [f32],
+}
+
+impl BoxSpace {
+    /// Components of an action.
+    pub const fn dim(&self) -> usize {
+        self.low.len()
+    }
+
+    /// `action` has this space's width, and every component is finite and inside its bounds.
+    pub fn contains(&self, action: &[f32]) -> bool {
+        action.len() == self.dim()
+            && action
+                .iter()
+                .zip(self.low.iter().zip(self.high))
+                .all(|(a, (low, high))| a.is_finite() && low <= a && a <= high)
+    }
+}
+
+impl ActionSpace {
+    /// The number of actions of a discrete space. Evaluated in a `const` block where an env's
+    /// type is known (`const { D::ACTIONS.discrete_count() }`), a box space is a compile error,
+    /// not a run-time one: the layers that hold an [`crate::EnvKind`] act only discretely yet.
+    pub const fn discrete_count(&self) -> usize {
+        match self {
+            ActionSpace::Discrete(n) => *n,
+            ActionSpace::Box(_) => panic!("a Box action space has no action count"),
+        }
+    }
+}
+
+/// An action as a reference file records it: a discrete action's number, a box action's list of
+/// float32 values written as float64.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Recorded<'a> {
+    /// A number.
+    Number(f64),
+    /// A list of numbers.
+    List(&'a [f64]),
+}
+
+/// One action of an env, as [`crate::Dynamics::Action`]: how a reference file's recorded action
+/// becomes one.
+pub trait EnvAction: Copy + PartialEq + std::fmt::Debug + Send + Sync + 'static {
+    /// The action `recorded`, or `None` when it is not one of `space`'s actions' shape (a box
+    /// action may lie outside the bounds: the env clips it).
+    fn from_recorded(recorded: Recorded<'_>, space: &ActionSpace) -> Option<Self>;
+}
+
+impl EnvAction for u8 {
+    fn from_recorded(recorded: Recorded<'_>, space: &ActionSpace) -> Option<Self> {
+        let (Recorded::Number(value), ActionSpace::Discrete(n)) = (recorded, space) else {
+            return None;
+        };
+        (value >= 0.0 && value < *n as f64 && value.fract() == 0.0).then_some(value as u8)
+    }
+}
+
+impl<const N: usize> EnvAction for [f32; N] {
+    fn from_recorded(recorded: Recorded<'_>, space: &ActionSpace) -> Option<Self> {
+        let (Recorded::List(values), ActionSpace::Box(space)) = (recorded, space) else {
+            return None;
+        };
+        if values.len() != N || space.dim() != N {
+            return None;
+        }
+        let action: [f32; N] = std::array::from_fn(|i| values[i] as f32);
+        // A float32 written as float64 reads back exactly; anything else is not a float32.
+        action
+            .iter()
+            .zip(values)
+            .all(|(&a, &v)| f64::from(a).to_bits() == v.to_bits())
+            .then_some(action)
+    }
+}
+
+/// The rewards one step can give: of a step that does not end the episode by terminating, and
+/// of the one that does (for an env that never terminates, the same as a step's). Within an
+/// env's action bounds; what an episode's return can be follows from them and the time limit.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RewardBounds {
+    /// The lowest reward of a step that does not terminate.
+    pub step_low: f64,
+    /// The highest.
+    pub step_high: f64,
+    /// The lowest reward of the terminating step.
+    pub end_low: f64,
+    /// The highest.
+    pub end_high: f64,
+}
+
+impl RewardBounds {
+    /// Every step gives `step`, the terminating one `end`.
+    pub const fn constant(step: f64, end: f64) -> Self {
+        Self {
+            step_low: step,
+            step_high: step,
+            end_low: end,
+            end_high: end,
+        }
+    }
+
+    /// The lowest and highest return of an episode of at most `limit` steps: one of `L` steps
+    /// returns between `(L − 1)·step_low + end_low` and `(L − 1)·step_high + end_high` when it
+    /// terminates and between `limit·step_low` and `limit·step_high` when the time limit
+    /// truncates it. Both are linear in `L`, so the extremes are among three episodes:
+    /// terminated at once, terminated at the limit, truncated.
+    pub fn return_range(&self, limit: u32) -> (f32, f32) {
+        let limit = f64::from(limit);
+        let lows = [
+            self.end_low,
+            (limit - 1.0) * self.step_low + self.end_low,
+            limit * self.step_low,
+        ];
+        let highs = [
+            self.end_high,
+            (limit - 1.0) * self.step_high + self.end_high,
+            limit * self.step_high,
+        ];
+        let lo = lows.into_iter().fold(f64::INFINITY, f64::min);
+        let hi = highs.into_iter().fold(f64::NEG_INFINITY, f64::max);
+        (lo as f32, hi as f32)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const TORQUE: BoxSpace = BoxSpace {
+        low: &[-2.0],
+        high: &[2.0],
+    };
+
+    #[test]
+    fn recorded_actions_are_read_only_in_their_spaces_shape() {
+        use Recorded::{List, Number};
+        let discrete = ActionSpace::Discrete(3);
+        assert_eq!(u8::from_recorded(Number(2.0), &discrete), Some(2));
+        for bad in [Number(3.0), Number(-1.0), Number(0.5), List(&[1.0])] {
+            assert_eq!(u8::from_recorded(bad, &discrete), None, "{bad:?}");
+        }
+        let torque = ActionSpace::Box(TORQUE);
+        // Outside the bounds is an action (the env clips it); not a float32 is not.
+        let read = |r| <[f32; 1]>::from_recorded(r, &torque);
+        assert_eq!(read(List(&[-2.5])), Some([-2.5f32]));
+        for bad in [List(&[0.1]), List(&[1.0, 1.0]), List(&[]), Number(1.0)] {
+            assert_eq!(read(bad), None, "{bad:?}");
+        }
+        assert_eq!(<[f32; 1]>::from_recorded(List(&[1.0]), &discrete), None);
+    }
+
+    #[test]
+    fn a_box_contains_finite_actions_within_its_bounds() {
+        assert!(TORQUE.contains(&[2.0]) && TORQUE.contains(&[-2.0]) && TORQUE.contains(&[-0.0]));
+        for bad in [
+            &[2.0001][..],
+            &[f32::NAN],
+            &[f32::INFINITY],
+            &[0.0, 0.0],
+            &[],
+        ] {
+            assert!(!TORQUE.contains(bad), "{bad:?}");
+        }
+    }
+
+    #[test]
+    fn return_ranges_of_the_reward_shapes() {
+        // CartPole: 1 a step, terminating or not: 1 (falls at once) to 500.
+        assert_eq!(
+            RewardBounds::constant(1.0, 1.0).return_range(500),
+            (1.0, 500.0)
+        );
+        // Acrobot: −1 a step, 0 on the terminating one.
+        assert_eq!(
+            RewardBounds::constant(-1.0, 0.0).return_range(500),
+            (-500.0, 0.0)
+        );
+        // A never-terminating env's end is its step: the truncated episode's bounds.
+        let pendulum = RewardBounds {
+            step_low: -16.0,
+            step_high: 0.0,
+            end_low: -16.0,
+            end_high: 0.0,
+        };
+        assert_eq!(pendulum.return_range(200), (-3200.0, 0.0));
+    }
+}
