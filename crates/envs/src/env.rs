@@ -161,10 +161,17 @@ mod tests {
             // Beyond the bound every third step: the dynamics clip it.
             let action = [if t % 3 == 0 { 3.5 } else { -0.25 }];
             let step = env.step(action);
-            assert_eq!(step.reward, PendulumV1::reward(&before, action, false) as f32);
+            assert_eq!(
+                step.reward,
+                PendulumV1::reward(&before, action, false) as f32
+            );
             assert_eq!(env.state(), &PendulumV1::step(&before, action));
             assert!(!step.terminated);
-            assert_eq!(step.truncated, t == PendulumV1::MAX_EPISODE_STEPS, "step {t}");
+            assert_eq!(
+                step.truncated,
+                t == PendulumV1::MAX_EPISODE_STEPS,
+                "step {t}"
+            );
         }
     }
 

@@ -483,6 +483,136 @@ fn separate_actor_and_critic_and_policy_alone() {
     }
 }
 
+/// `coef · mean (V − R)²` summed over the value heads of `spec` at f64 `inputs` (the input map
+/// applied first, as the network does): a critic's loss, differentiated in its inputs.
+fn ref_critic_loss(
+    spec: &NetSpec,
+    params: &[f64],
+    inputs: &[f64],
+    targets: &[f32],
+    coef: f64,
+) -> f64 {
+    let n_in = spec.n_inputs;
+    let n = inputs.len() / n_in;
+    let mut total = 0.0;
+    for (i, x) in inputs.chunks_exact(n_in).enumerate() {
+        let mapped: Vec<f64> = match &spec.input_norm {
+            None => x.to_vec(),
+            Some(norm) => x
+                .iter()
+                .zip(norm.center.iter().zip(&norm.scale))
+                .map(|(&v, (&c, &s))| (v - f64::from(c)) * f64::from(s))
+                .collect(),
+        };
+        for out in ref_forward(spec, params, &mapped) {
+            let diff = out[0] - f64::from(targets[i]);
+            total += coef * diff * diff;
+        }
+    }
+    total / n as f64
+}
+
+/// dL/dinput from [`Network::backward_to_input`] against central differences of the f64
+/// reference in the inputs, for value heads (twin critics `Q(s, a)` read their action there).
+fn check_input_grad(spec: NetSpec, seed: u64) {
+    let mut rng = Pcg64Mcg::seed_from_u64(seed);
+    let net = Network::new(spec.clone()).expect("valid spec");
+    let mut params = net.init_params(&mut rng);
+    for layer in net.layers() {
+        for b in &mut params[layer.biases_offset..layer.biases_offset + layer.n_out] {
+            *b = (rng.random::<f32>() - 0.5) * 0.2;
+        }
+    }
+    let batch = make_batch(&mut rng, spec.n_inputs, 5);
+    let coef = 0.5;
+    let mut ws = net.workspace(batch.n);
+    net.forward(&params, &batch.inputs, batch.n, &mut ws);
+    for h in 0..net.n_heads() {
+        let (out, d_out) = ws.output_and_grad_mut(h);
+        loss::value_regression(out, &batch.targets, coef, d_out);
+    }
+    let mut grads = vec![f32::NAN; net.n_params()];
+    net.backward_to_input(&params, &mut ws, &mut grads);
+    let analytic = ws.input_grad().to_vec();
+    // The params' gradients are backward's, to the bit.
+    let mut plain = vec![f32::NAN; net.n_params()];
+    net.forward(&params, &batch.inputs, batch.n, &mut ws);
+    for h in 0..net.n_heads() {
+        let (out, d_out) = ws.output_and_grad_mut(h);
+        loss::value_regression(out, &batch.targets, coef, d_out);
+    }
+    net.backward(&params, &mut ws, &mut plain);
+    assert_eq!(grads, plain);
+
+    let p64: Vec<f64> = params.iter().map(|&p| f64::from(p)).collect();
+    let x64: Vec<f64> = batch.inputs.iter().map(|&v| f64::from(v)).collect();
+    let step = 1e-6;
+    let mut probe = x64.clone();
+    let numeric: Vec<f64> = (0..x64.len())
+        .map(|j| {
+            probe[j] = x64[j] + step;
+            let plus = ref_critic_loss(&spec, &p64, &probe, &batch.targets, f64::from(coef));
+            probe[j] = x64[j] - step;
+            let minus = ref_critic_loss(&spec, &p64, &probe, &batch.targets, f64::from(coef));
+            probe[j] = x64[j];
+            (plus - minus) / (2.0 * step)
+        })
+        .collect();
+    let scale = numeric.iter().fold(0.0f64, |m, g| m.max(g.abs()));
+    assert!(scale > 1e-3, "the loss must depend on the inputs");
+    assert_eq!(analytic.len(), numeric.len());
+    for (j, (&a, &n)) in analytic.iter().zip(&numeric).enumerate() {
+        let a = f64::from(a);
+        assert!(
+            (a - n).abs() <= 2e-3 * n.abs() + 1e-4 * scale,
+            "input {j}: analytic {a} vs numeric {n} ({spec:?})"
+        );
+    }
+}
+
+#[test]
+fn critics_input_gradients_with_and_without_a_trunk_and_an_input_map() {
+    for (s, &h) in SIZES.iter().enumerate() {
+        // Twin critics Q(s, a) of SAC and TD3: no shared layer, two hidden layers each, over an
+        // observation of 3 and an action of 1.
+        let twin = NetSpec {
+            n_inputs: 4,
+            trunk: vec![],
+            trunk_init: Init::HeUniform,
+            heads: vec![
+                head(HeadKind::Value, vec![h, h], Init::HeUniform),
+                head(HeadKind::Value, vec![h, h], Init::HeUniform),
+            ],
+            input_norm: None,
+        };
+        check_input_grad(twin.clone(), 90 + s as u64);
+        // The same behind an input map (the observation's bounds; the action left as it is).
+        let mapped = NetSpec {
+            input_norm: crate::InputNorm::from_bounds(
+                4,
+                &[
+                    (-1.0, 1.0),
+                    (-1.0, 1.0),
+                    (-8.0, 8.0),
+                    (f32::NEG_INFINITY, f32::INFINITY),
+                ],
+            ),
+            ..twin
+        };
+        assert!(mapped.input_norm.is_some());
+        check_input_grad(mapped, 93 + s as u64);
+        // One critic on a shared trunk.
+        let trunk = NetSpec {
+            n_inputs: 5,
+            trunk: vec![h, h],
+            trunk_init: Init::HeUniform,
+            heads: vec![head(HeadKind::Value, vec![], Init::GlorotUniform)],
+            input_norm: None,
+        };
+        check_input_grad(trunk, 96 + s as u64);
+    }
+}
+
 #[test]
 fn initialisers_match_keras_limits() {
     let spec = NetSpec {

@@ -502,6 +502,8 @@ impl Network {
                 .map(|h| buf(h.kind.output_len()))
                 .collect(),
             trunk_out_grad: buf(trunk_width),
+            input_grad: buf(self.spec.n_inputs),
+            input_share: buf(self.spec.n_inputs),
             transpose_scratch: vec![
                 0.0;
                 self.layers().map(|l| l.n_in * l.n_out).max().unwrap_or(0)
@@ -557,6 +559,18 @@ impl Network {
     /// Backpropagates the output gradients in `ws` (set through [`Workspace::output_grad_mut`]
     /// after `forward`) and writes dL/dparams into `grads` (overwriting it).
     pub fn backward(&self, params: &[f32], ws: &mut Workspace, grads: &mut [f32]) {
+        self.backward_from(params, ws, grads, false);
+    }
+
+    /// [`Network::backward`], and dL/dinput too, into [`Workspace::input_grad`] (of the input as
+    /// given, before the input map): what an actor's update through a critic `Q(s, a)` needs,
+    /// the gradient of the critic with respect to its action inputs. One more product per
+    /// layer that reads the input, so only callers that need it pay.
+    pub fn backward_to_input(&self, params: &[f32], ws: &mut Workspace, grads: &mut [f32]) {
+        self.backward_from(params, ws, grads, true);
+    }
+
+    fn backward_from(&self, params: &[f32], ws: &mut Workspace, grads: &mut [f32], to_input: bool) {
         assert_eq!(params.len(), self.n_params, "params length");
         assert_eq!(grads.len(), self.n_params, "grads length");
         let batch = ws.batch;
@@ -566,6 +580,10 @@ impl Network {
         let trunk_out_grad = &mut ws.trunk_out_grad[..trunk_width * batch];
         trunk_out_grad.fill(0.0);
         let trunk_out: &[f32] = ws.trunk_act.last().unwrap_or(&ws.input);
+        let n_in = self.spec.n_inputs;
+        if to_input {
+            ws.input_grad[..n_in * batch].fill(0.0);
+        }
 
         for (h, head) in self.heads.iter().enumerate() {
             let acts = &ws.head_act[h];
@@ -602,10 +620,20 @@ impl Network {
                     for (acc, v) in trunk_out_grad.iter_mut().zip(&share[..trunk_width * batch]) {
                         *acc += v;
                     }
+                } else if to_input {
+                    // No trunk: the heads read the input, so its gradient is their sum.
+                    let share = &mut ws.input_share;
+                    layer_input_grad(layer, params, dy, share, batch, &mut ws.transpose_scratch);
+                    for (acc, v) in ws.input_grad[..n_in * batch].iter_mut().zip(&share[..]) {
+                        *acc += v;
+                    }
                 }
             }
         }
         if !has_trunk {
+            if to_input {
+                self.unmap_input_grad(ws);
+            }
             return;
         }
         let n_trunk = self.trunk.len();
@@ -630,6 +658,32 @@ impl Network {
                     batch,
                     &mut ws.transpose_scratch,
                 );
+            } else if to_input {
+                layer_input_grad(
+                    layer,
+                    params,
+                    dy,
+                    &mut ws.input_grad,
+                    batch,
+                    &mut ws.transpose_scratch,
+                );
+            }
+        }
+        if to_input {
+            self.unmap_input_grad(ws);
+        }
+    }
+
+    /// The input gradient of the mapped input made the gradient of the input as given:
+    /// `x' = (x − c)·s`, so `dL/dx = dL/dx' · s`.
+    fn unmap_input_grad(&self, ws: &mut Workspace) {
+        let Some(norm) = &self.spec.input_norm else {
+            return;
+        };
+        let n_in = self.spec.n_inputs;
+        for column in ws.input_grad[..n_in * ws.batch].chunks_exact_mut(n_in) {
+            for (d, s) in column.iter_mut().zip(&norm.scale) {
+                *d *= s;
             }
         }
     }
@@ -747,6 +801,10 @@ pub struct Workspace {
     outputs: Vec<Vec<f32>>,
     output_grads: Vec<Vec<f32>>,
     trunk_out_grad: Vec<f32>,
+    /// dL/dinput after [`Network::backward_to_input`].
+    input_grad: Vec<f32>,
+    /// One head's share of it when the heads read the input (no trunk).
+    input_share: Vec<f32>,
     transpose_scratch: Vec<f32>,
 }
 
@@ -772,6 +830,13 @@ impl Workspace {
     pub fn output_grad_mut(&mut self, head: usize) -> &mut [f32] {
         let len = self.output_grads[head].len() / self.capacity * self.batch;
         &mut self.output_grads[head][..len]
+    }
+
+    /// dL/dinput of the last [`Network::backward_to_input`], `n_inputs × batch`, one sample per
+    /// column (of the input as given to `forward`).
+    pub fn input_grad(&self) -> &[f32] {
+        let len = self.input_grad.len() / self.capacity * self.batch;
+        &self.input_grad[..len]
     }
 
     /// Head `head`'s output and its gradient buffer together, for a loss to read one and write
