@@ -42,6 +42,11 @@ pub enum ExportError {
     /// The first head does not choose actions.
     #[error("the network's first head is a state value, not a policy or Q values")]
     NotAPolicy,
+    /// The first head is a Gaussian policy, whose model (the deterministic action) is not built.
+    #[error(
+        "the network's first head is a Gaussian policy over continuous actions: its ONNX model is not built yet"
+    )]
+    Gaussian,
 }
 
 /// The name of the acting head's output: `q_values` or `logits`.
@@ -49,7 +54,7 @@ pub fn output_name(kind: HeadKind) -> Option<&'static str> {
     match kind {
         HeadKind::Q { .. } | HeadKind::DuelingQ { .. } => Some("q_values"),
         HeadKind::Policy { .. } => Some("logits"),
-        HeadKind::Value => None,
+        HeadKind::Value | HeadKind::Gaussian { .. } => None,
     }
 }
 
@@ -113,6 +118,9 @@ pub fn model(net: &Network, params: &[f32], doc: &str) -> Result<Vec<u8>, Export
     let (folded_net, folded_params) = net.fold_input_norm(params);
     let (net, params) = (&folded_net, &folded_params[..]);
     let kind = net.head_kind(0);
+    if matches!(kind, HeadKind::Gaussian { .. }) {
+        return Err(ExportError::Gaussian);
+    }
     let output = output_name(kind).ok_or(ExportError::NotAPolicy)?;
     let n_actions = kind.output_len() as i64;
     let layers: Vec<&LinearLayout> = net
@@ -241,6 +249,14 @@ mod tests {
         assert_eq!(
             model(&v, &vec![0.0; v.n_params()], ""),
             Err(ExportError::NotAPolicy)
+        );
+        let g = net(HeadKind::Gaussian {
+            dim: 1,
+            std: nn::GaussianStd::Free,
+        });
+        assert_eq!(
+            model(&g, &vec![0.0; g.n_params()], ""),
+            Err(ExportError::Gaussian)
         );
         assert!(matches!(
             model(&p, &[], ""),

@@ -65,6 +65,17 @@ pub fn file(
         let b = &params[l.biases_offset..l.biases_offset + l.n_out];
         push(format!("{name}.bias"), &[l.n_out], &mut b.iter().copied());
     }
+    // A free Gaussian head's log standard deviations, one per action component.
+    for h in 0..net.n_heads() {
+        let free = &params[net.head_free_params(h)];
+        if !free.is_empty() {
+            push(
+                format!("head.{h}.log_std"),
+                &[free.len()],
+                &mut free.iter().copied(),
+            );
+        }
+    }
     let meta: Vec<String> = metadata
         .iter()
         .map(|(k, v)| format!("{}:{}", json_string(k), json_string(v)))
@@ -104,6 +115,45 @@ fn json_string(s: &str) -> String {
 mod tests {
     use super::*;
     use nn::{HeadKind, HeadSpec, Init, NetSpec};
+
+    #[test]
+    fn a_free_gaussian_heads_log_std_is_a_tensor_of_its_own() {
+        let net = Network::new(NetSpec {
+            n_inputs: 3,
+            trunk: vec![],
+            trunk_init: Init::HeUniform,
+            heads: vec![HeadSpec {
+                kind: HeadKind::Gaussian {
+                    dim: 2,
+                    std: nn::GaussianStd::Free,
+                },
+                hidden: vec![4],
+                init: Init::HeUniform,
+            }],
+            input_norm: None,
+        })
+        .expect("net");
+        let params: Vec<f32> = (0..net.n_params()).map(|i| i as f32).collect();
+        let bytes = file(&net, &params, &[]).expect("file");
+        let n = u64::from_le_bytes(bytes[..8].try_into().expect("8")) as usize;
+        let header: serde_json::Value =
+            serde_json::from_slice(&bytes[8..8 + n]).expect("the header is JSON");
+        assert_eq!(
+            bytes.len() - 8 - n,
+            4 * params.len(),
+            "every param written once"
+        );
+        assert_eq!(header["head.0.log_std"]["shape"], serde_json::json!([2]));
+        let start = header["head.0.log_std"]["data_offsets"][0]
+            .as_u64()
+            .expect("offset") as usize;
+        let first = &bytes[8 + n + start..8 + n + start + 4];
+        let free = net.head_free_params(0);
+        assert_eq!(
+            f32::from_le_bytes(first.try_into().expect("4")),
+            free.start as f32
+        );
+    }
 
     #[test]
     fn every_layer_is_named_shaped_and_transposed_as_pytorch_holds_it() {

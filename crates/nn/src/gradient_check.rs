@@ -11,18 +11,49 @@
 use rand::{RngExt, SeedableRng};
 use rand_pcg::Pcg64Mcg;
 
+use crate::gaussian::{self, GaussianSurrogate, SQUASHED_LOG_STD};
 use crate::loss::{self, QLoss, QTargets};
-use crate::network::{HeadKind, HeadSpec, Init, NetSpec, Network};
+use crate::network::{GaussianStd, HeadKind, HeadSpec, Init, NetSpec, Network};
 
 /// The loss attached to each head in a check.
 #[derive(Debug, Clone, Copy)]
 enum HeadLoss {
-    Q { loss: QLoss, weighted: bool },
-    Policy { entropy_coef: f32 },
-    Value { coef: f32 },
-    Surrogate { clip: f32, entropy_coef: f32 },
-    ClippedValue { coef: f32, clip: f32 },
+    Q {
+        loss: QLoss,
+        weighted: bool,
+    },
+    Policy {
+        entropy_coef: f32,
+    },
+    Value {
+        coef: f32,
+    },
+    Surrogate {
+        clip: f32,
+        entropy_coef: f32,
+    },
+    ClippedValue {
+        coef: f32,
+        clip: f32,
+    },
+    /// A Gaussian head's policy gradient (continuous actions of [`CONT_DIM`]).
+    GaussianPolicy {
+        entropy_coef: f32,
+    },
+    /// A Gaussian head's PPO surrogate.
+    GaussianSurrogate {
+        clip: f32,
+        entropy_coef: f32,
+    },
+    /// SAC's actor loss through a squashed sample, `α log π(ã|s) − Σ_k c_k ã_k` (the `c_k`
+    /// standing in for a critic's dQ/dã).
+    Squashed {
+        alpha: f32,
+    },
 }
+
+/// Action components of the Gaussian checks.
+const CONT_DIM: usize = 2;
 
 struct Batch {
     inputs: Vec<f32>,
@@ -34,6 +65,12 @@ struct Batch {
     /// puts them around the policy's own, so that ratios fall on both sides of a clip of 0.2.
     old_log_probs: Vec<f32>,
     old_values: Vec<f32>,
+    /// Continuous actions, [`CONT_DIM`] per sample.
+    cont_actions: Vec<f32>,
+    /// SAC's standard normal draws, [`CONT_DIM`] per sample.
+    noise: Vec<f32>,
+    /// The stand-in for dQ/dã, [`CONT_DIM`] per sample.
+    action_coefs: Vec<f32>,
     n: usize,
 }
 
@@ -46,6 +83,9 @@ fn make_batch(rng: &mut Pcg64Mcg, n_inputs: usize, n: usize) -> Batch {
     let actions = (0..n).map(|i| (i % 2) as u32).collect();
     let old_log_probs = (0..n).map(|_| sym(0.6)).collect();
     let old_values = (0..n).map(|_| sym(3.0)).collect();
+    let cont_actions = (0..n * CONT_DIM).map(|_| sym(1.5)).collect();
+    let noise = (0..n * CONT_DIM).map(|_| sym(1.8)).collect();
+    let action_coefs = (0..n * CONT_DIM).map(|_| sym(2.0)).collect();
     Batch {
         inputs,
         actions,
@@ -54,6 +94,9 @@ fn make_batch(rng: &mut Pcg64Mcg, n_inputs: usize, n: usize) -> Batch {
         advantages,
         old_log_probs,
         old_values,
+        cont_actions,
+        noise,
+        action_coefs,
         n,
     }
 }
@@ -105,6 +148,20 @@ fn ref_forward(spec: &NetSpec, params: &[f64], x: &[f64]) -> Vec<Vec<f64>> {
                 let raw = ref_linear(params, &mut offset, &z, w, 1 + n_actions);
                 let mean = raw[1..].iter().sum::<f64>() / n_actions as f64;
                 raw[1..].iter().map(|a| raw[0] + a - mean).collect()
+            }
+            HeadKind::Gaussian {
+                dim,
+                std: GaussianStd::FromState,
+            } => ref_linear(params, &mut offset, &z, w, 2 * dim),
+            HeadKind::Gaussian {
+                dim,
+                std: GaussianStd::Free,
+            } => {
+                // The means from the layer, then the head's own log σ after it.
+                let mut out = ref_linear(params, &mut offset, &z, w, dim);
+                out.extend_from_slice(&params[offset..offset + dim]);
+                offset += dim;
+                out
             }
         };
         outs.push(out);
@@ -173,10 +230,61 @@ fn ref_loss(spec: &NetSpec, losses: &[HeadLoss], params: &[f64], batch: &Batch) 
                     let bounded = old + (v - old).clamp(-clip, clip);
                     f64::from(coef) * ((v - r).powi(2)).max((bounded - r).powi(2))
                 }
+                HeadLoss::GaussianPolicy { entropy_coef } => {
+                    let a = &batch.cont_actions[i * CONT_DIM..(i + 1) * CONT_DIM];
+                    -f64::from(batch.advantages[i]) * ref_gaussian_log_prob(out, a)
+                        - f64::from(entropy_coef) * ref_gaussian_entropy(out)
+                }
+                HeadLoss::GaussianSurrogate { clip, entropy_coef } => {
+                    let a = &batch.cont_actions[i * CONT_DIM..(i + 1) * CONT_DIM];
+                    let log_ratio =
+                        ref_gaussian_log_prob(out, a) - f64::from(batch.old_log_probs[i]);
+                    let ratio = log_ratio.exp();
+                    let adv = f64::from(batch.advantages[i]);
+                    let clip = f64::from(clip);
+                    let bounded = ratio.clamp(1.0 - clip, 1.0 + clip);
+                    -(ratio * adv).min(bounded * adv)
+                        - f64::from(entropy_coef) * ref_gaussian_entropy(out)
+                }
+                HeadLoss::Squashed { alpha } => {
+                    let mut loss = 0.0;
+                    for k in 0..CONT_DIM {
+                        let xi = f64::from(batch.noise[i * CONT_DIM + k]);
+                        let log_std = out[CONT_DIM + k]
+                            .clamp(f64::from(SQUASHED_LOG_STD.0), f64::from(SQUASHED_LOG_STD.1));
+                        let a = (out[k] + log_std.exp() * xi).tanh();
+                        let log_pi = -0.5 * xi * xi
+                            - log_std
+                            - 0.5 * (2.0 * std::f64::consts::PI).ln()
+                            - (1.0 - a * a + 1e-6).ln();
+                        loss += f64::from(alpha) * log_pi
+                            - f64::from(batch.action_coefs[i * CONT_DIM + k]) * a;
+                    }
+                    loss
+                }
             };
         }
     }
     total / batch.n as f64
+}
+
+fn ref_gaussian_log_prob(out: &[f64], action: &[f32]) -> f64 {
+    let dim = action.len();
+    (0..dim)
+        .map(|k| {
+            let (mean, log_std) = (out[k], out[dim + k]);
+            let z = (f64::from(action[k]) - mean) / log_std.exp();
+            -0.5 * z * z - log_std - 0.5 * (2.0 * std::f64::consts::PI).ln()
+        })
+        .sum()
+}
+
+fn ref_gaussian_entropy(out: &[f64]) -> f64 {
+    let dim = out.len() / 2;
+    out[dim..]
+        .iter()
+        .map(|s| s + 0.5 * (2.0 * std::f64::consts::PI * std::f64::consts::E).ln())
+        .sum()
 }
 
 // ---------------------------------------------------------------- the check
@@ -242,6 +350,52 @@ fn analytic(
                     &batch.targets,
                     coef,
                     clip,
+                    d_out,
+                );
+            }
+            HeadLoss::GaussianPolicy { entropy_coef } => {
+                gaussian::policy_gradient(
+                    out,
+                    CONT_DIM,
+                    &batch.cont_actions,
+                    &batch.advantages,
+                    entropy_coef,
+                    d_out,
+                );
+            }
+            HeadLoss::GaussianSurrogate { clip, entropy_coef } => {
+                let s = GaussianSurrogate {
+                    actions: &batch.cont_actions,
+                    advantages: &batch.advantages,
+                    old_log_probs: &batch.old_log_probs,
+                    clip,
+                    entropy_coef,
+                };
+                let measured = gaussian::clipped_surrogate(out, CONT_DIM, &s, d_out);
+                assert!(
+                    measured.clip_fraction > 0.0 && measured.clip_fraction < 1.0,
+                    "both sides of the clip are checked: {measured:?}"
+                );
+            }
+            HeadLoss::Squashed { alpha } => {
+                let mut actions = vec![0.0; batch.n * CONT_DIM];
+                let mut log_probs = vec![0.0; batch.n];
+                gaussian::squashed_sample(
+                    out,
+                    CONT_DIM,
+                    &batch.noise,
+                    &mut actions,
+                    &mut log_probs,
+                );
+                let inv_n = 1.0 / batch.n as f32;
+                let d_actions: Vec<f32> = batch.action_coefs.iter().map(|c| -c * inv_n).collect();
+                let d_log_probs = vec![alpha * inv_n; batch.n];
+                gaussian::squashed_backward(
+                    out,
+                    CONT_DIM,
+                    &batch.noise,
+                    &d_actions,
+                    &d_log_probs,
                     d_out,
                 );
             }
@@ -318,10 +472,14 @@ fn behaviour_near(spec: &NetSpec, params: &[f32], batch: &mut Batch) {
             .iter()
             .map(|&v| f64::from(v))
             .collect();
-        let logits = &ref_forward(spec, &p64, &x)[0];
-        let max = logits.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-        let lse = max + logits.iter().map(|z| (z - max).exp()).sum::<f64>().ln();
-        let own = logits[batch.actions[i] as usize] - lse;
+        let out = &ref_forward(spec, &p64, &x)[0];
+        let own = if let HeadKind::Gaussian { .. } = spec.heads[0].kind {
+            ref_gaussian_log_prob(out, &batch.cont_actions[i * CONT_DIM..(i + 1) * CONT_DIM])
+        } else {
+            let max = out.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+            let lse = max + out.iter().map(|z| (z - max).exp()).sum::<f64>().ln();
+            out[batch.actions[i] as usize] - lse
+        };
         batch.old_log_probs[i] += own as f32;
     }
 }
@@ -480,6 +638,56 @@ fn separate_actor_and_critic_and_policy_alone() {
             &[HeadLoss::Policy { entropy_coef: 0.05 }],
             70 + s as u64,
         );
+    }
+}
+
+#[test]
+fn gaussian_policies_free_and_state_dependent_with_their_losses() {
+    let gaussian = |std| HeadKind::Gaussian { dim: CONT_DIM, std };
+    for (s, &h) in SIZES.iter().enumerate() {
+        // Continuous PPO and A2C: a free log σ, a separate critic.
+        let ppo = NetSpec {
+            n_inputs: 3,
+            trunk: vec![],
+            trunk_init: Init::HeUniform,
+            heads: vec![
+                head(gaussian(GaussianStd::Free), vec![h, h], Init::GlorotUniform),
+                head(HeadKind::Value, vec![h, h], Init::HeUniform),
+            ],
+            input_norm: None,
+        };
+        check(
+            ppo.clone(),
+            &[
+                HeadLoss::GaussianSurrogate {
+                    clip: 0.2,
+                    entropy_coef: 0.01,
+                },
+                HeadLoss::Value { coef: 0.5 },
+            ],
+            110 + s as u64,
+        );
+        check(
+            ppo,
+            &[
+                HeadLoss::GaussianPolicy { entropy_coef: 0.02 },
+                HeadLoss::Value { coef: 0.5 },
+            ],
+            103 + s as u64,
+        );
+        // SAC's actor: log σ from the state, on a shared trunk, through a squashed sample.
+        let sac = NetSpec {
+            n_inputs: 3,
+            trunk: vec![h, h],
+            trunk_init: Init::HeUniform,
+            heads: vec![head(
+                gaussian(GaussianStd::FromState),
+                vec![],
+                Init::GlorotUniform,
+            )],
+            input_norm: None,
+        };
+        check(sac, &[HeadLoss::Squashed { alpha: 0.2 }], 106 + s as u64);
     }
 }
 
@@ -705,4 +913,44 @@ fn layout_hash_tells_layouts_apart() {
         make(vec![32, 32], q),
         make(vec![32, 32], HeadKind::DuelingQ { n_actions: 2 })
     );
+    let gaussian = |std| HeadKind::Gaussian { dim: 2, std };
+    assert_ne!(
+        make(vec![32], gaussian(GaussianStd::Free)),
+        make(vec![32], gaussian(GaussianStd::FromState))
+    );
+}
+
+#[test]
+fn a_free_gaussian_heads_log_std_are_params_of_its_own_starting_at_zero() {
+    let net = Network::new(NetSpec {
+        n_inputs: 3,
+        trunk: vec![8],
+        trunk_init: Init::HeUniform,
+        heads: vec![
+            head(
+                HeadKind::Gaussian {
+                    dim: 2,
+                    std: GaussianStd::Free,
+                },
+                vec![],
+                Init::GlorotUniform,
+            ),
+            head(HeadKind::Value, vec![], Init::GlorotUniform),
+        ],
+        input_norm: None,
+    })
+    .expect("valid");
+    // Trunk 3·8 + 8, means 8·2 + 2, log σ 2, value 8 + 1.
+    assert_eq!(net.n_params(), 32 + 18 + 2 + 9);
+    let free = net.head_free_params(0);
+    assert_eq!(free, 50..52);
+    assert_eq!(net.head_params(0), 32..52);
+    assert!(net.head_free_params(1).is_empty());
+    let params = net.init_params(&mut Pcg64Mcg::seed_from_u64(1));
+    assert_eq!(&params[free], &[0.0, 0.0]);
+    // Every sample's output carries them after its means.
+    let mut ws = net.workspace(2);
+    net.forward(&params, &[0.1, 0.2, 0.3, -0.1, -0.2, -0.3], 2, &mut ws);
+    let out = ws.output(0);
+    assert_eq!((out[2], out[3], out[6], out[7]), (0.0, 0.0, 0.0, 0.0));
 }

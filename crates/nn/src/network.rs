@@ -75,6 +75,27 @@ pub enum HeadKind {
     },
     /// A state value.
     Value,
+    /// A diagonal Gaussian policy over `dim` continuous action components: per sample the means,
+    /// then the log standard deviations (`2·dim` outputs). (Last, so that the variants before
+    /// it keep their encoding in snapshots and checkpoints.)
+    Gaussian {
+        /// Action components.
+        dim: usize,
+        /// Where the log standard deviations come from.
+        std: GaussianStd,
+    },
+}
+
+/// Where a Gaussian head's log standard deviations come from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum GaussianStd {
+    /// Parameters of their own, one per component, the same in every state (PPO's and A2C's
+    /// usual choice; they start at 0, a standard deviation of 1). The head's last layer outputs
+    /// the means only.
+    Free,
+    /// The head's last layer outputs them beside the means, so they depend on the state (SAC's).
+    FromState,
 }
 
 impl HeadKind {
@@ -85,6 +106,7 @@ impl HeadKind {
             | HeadKind::DuelingQ { n_actions }
             | HeadKind::Policy { n_actions } => n_actions,
             HeadKind::Value => 1,
+            HeadKind::Gaussian { dim, .. } => dim.saturating_mul(2),
         }
     }
 
@@ -92,7 +114,22 @@ impl HeadKind {
     fn raw_len(self) -> usize {
         match self {
             HeadKind::DuelingQ { n_actions } => n_actions.saturating_add(1),
+            HeadKind::Gaussian {
+                dim,
+                std: GaussianStd::Free,
+            } => dim,
             other => other.output_len(),
+        }
+    }
+
+    /// Params of the head's own beside its layers: a free Gaussian's log standard deviations.
+    fn free_len(self) -> usize {
+        match self {
+            HeadKind::Gaussian {
+                dim,
+                std: GaussianStd::Free,
+            } => dim,
+            _ => 0,
         }
     }
 }
@@ -261,6 +298,9 @@ impl LinearLayout {
 struct HeadLayout {
     kind: HeadKind,
     layers: Vec<LinearLayout>,
+    /// Params of the head's own after its last layer (a free Gaussian's log standard
+    /// deviations; empty otherwise).
+    free: Range<usize>,
 }
 
 /// A built network: its spec and where every layer lives in the flat params.
@@ -288,7 +328,7 @@ impl Network {
             norm.check(spec.n_inputs)?;
         }
         let mut offset = 0usize;
-        let mut push = |n_in: usize, n_out: usize, init: Init, relu: bool| {
+        let push = |offset: &mut usize, n_in: usize, n_out: usize, init: Init, relu: bool| {
             let weights = n_in.checked_mul(n_out).ok_or(SpecError::TooLarge)?;
             let biases_offset = offset.checked_add(weights).ok_or(SpecError::TooLarge)?;
             let end = biases_offset
@@ -296,20 +336,20 @@ impl Network {
                 .filter(|&end| end <= MAX_PARAMS)
                 .ok_or(SpecError::TooLarge)?;
             let layer = LinearLayout {
-                weights_offset: offset,
+                weights_offset: *offset,
                 biases_offset,
                 n_in,
                 n_out,
                 init,
                 relu,
             };
-            offset = end;
+            *offset = end;
             Ok(layer)
         };
         let mut width = spec.n_inputs;
         let mut trunk = Vec::with_capacity(spec.trunk.len());
         for &n_out in &spec.trunk {
-            trunk.push(push(width, n_out, spec.trunk_init, true)?);
+            trunk.push(push(&mut offset, width, n_out, spec.trunk_init, true)?);
             width = n_out;
         }
         let trunk_width = width;
@@ -324,13 +364,25 @@ impl Network {
             let mut width = trunk_width;
             let mut layers = Vec::with_capacity(head.hidden.len() + 1);
             for &n_out in &head.hidden {
-                layers.push(push(width, n_out, head.init, true)?);
+                layers.push(push(&mut offset, width, n_out, head.init, true)?);
                 width = n_out;
             }
-            layers.push(push(width, head.kind.raw_len(), head.init, false)?);
+            layers.push(push(
+                &mut offset,
+                width,
+                head.kind.raw_len(),
+                head.init,
+                false,
+            )?);
+            let free_start = offset;
+            offset = offset
+                .checked_add(head.kind.free_len())
+                .filter(|&end| end <= MAX_PARAMS)
+                .ok_or(SpecError::TooLarge)?;
             heads.push(HeadLayout {
                 kind: head.kind,
                 layers,
+                free: free_start..offset,
             });
         }
         Ok(Self {
@@ -378,10 +430,17 @@ impl Network {
         &self.heads[head].layers
     }
 
-    /// The params that only head `head` uses (its hidden and output layers).
+    /// The params that only head `head` uses (its hidden and output layers, and its free
+    /// params).
     pub fn head_params(&self, head: usize) -> Range<usize> {
-        let layers = &self.heads[head].layers;
-        layers[0].weights_offset..layers[layers.len() - 1].range().end
+        let head = &self.heads[head];
+        head.layers[0].weights_offset..head.free.end
+    }
+
+    /// Head `head`'s params beside its layers: a free Gaussian's log standard deviations, one
+    /// per action component (empty for every other head).
+    pub fn head_free_params(&self, head: usize) -> Range<usize> {
+        self.heads[head].free.clone()
     }
 
     /// The params of the shared trunk (empty when there is no trunk).
@@ -404,6 +463,14 @@ impl Network {
                 HeadKind::DuelingQ { n_actions } => (2, n_actions),
                 HeadKind::Policy { n_actions } => (3, n_actions),
                 HeadKind::Value => (4, 1),
+                HeadKind::Gaussian {
+                    dim,
+                    std: GaussianStd::Free,
+                } => (6, dim),
+                HeadKind::Gaussian {
+                    dim,
+                    std: GaussianStd::FromState,
+                } => (7, dim),
             };
             words.extend([tag, n as u64, head.hidden.len() as u64]);
             words.extend(head.hidden.iter().map(|&w| w as u64));
@@ -551,7 +618,7 @@ impl Network {
             }
             let raw = &acts[acts.len() - 1];
             let out = &mut ws.outputs[h];
-            aggregate(head.kind, raw, out, batch);
+            aggregate(head.kind, raw, &params[head.free.clone()], out, batch);
             ws.output_grads[h][..head.kind.output_len() * batch].fill(0.0);
         }
     }
@@ -590,6 +657,7 @@ impl Network {
             let grads_h = &mut ws.head_grad[h];
             let last = head.layers.len() - 1;
             disaggregate(head.kind, &ws.output_grads[h], &mut grads_h[last], batch);
+            free_grad(head, &ws.output_grads[h], grads, batch);
             for idx in (0..head.layers.len()).rev() {
                 let layer = &head.layers[idx];
                 let x = if idx == 0 {
@@ -745,8 +813,8 @@ fn layer_input_grad(
     );
 }
 
-/// Head output from the last layer's raw output.
-fn aggregate(kind: HeadKind, raw: &[f32], out: &mut [f32], batch: usize) {
+/// Head output from the last layer's raw output (and the head's free params).
+fn aggregate(kind: HeadKind, raw: &[f32], free: &[f32], out: &mut [f32], batch: usize) {
     let n_out = kind.output_len();
     match kind {
         HeadKind::DuelingQ { n_actions } => {
@@ -759,6 +827,18 @@ fn aggregate(kind: HeadKind, raw: &[f32], out: &mut [f32], batch: usize) {
                 for (qa, &a) in q.iter_mut().zip(advantages) {
                     *qa = value + a - mean;
                 }
+            }
+        }
+        HeadKind::Gaussian {
+            dim,
+            std: GaussianStd::Free,
+        } => {
+            for (o, mean) in out[..n_out * batch]
+                .chunks_exact_mut(2 * dim)
+                .zip(raw.chunks_exact(dim))
+            {
+                o[..dim].copy_from_slice(mean);
+                o[dim..].copy_from_slice(free);
             }
         }
         _ => out[..n_out * batch].copy_from_slice(&raw[..n_out * batch]),
@@ -781,9 +861,38 @@ fn disaggregate(kind: HeadKind, d_out: &[f32], d_raw: &mut [f32], batch: usize) 
                 }
             }
         }
+        HeadKind::Gaussian {
+            dim,
+            std: GaussianStd::Free,
+        } => {
+            for (dr, d) in d_raw[..dim * batch]
+                .chunks_exact_mut(dim)
+                .zip(d_out.chunks_exact(2 * dim))
+            {
+                dr.copy_from_slice(&d[..dim]);
+            }
+        }
         _ => {
             let len = kind.output_len() * batch;
             d_raw[..len].copy_from_slice(&d_out[..len]);
+        }
+    }
+}
+
+/// The gradient of a head's free params (written: `backward` overwrites every gradient): a free
+/// Gaussian's log standard deviations are every sample's, so their gradient is the sum.
+fn free_grad(head: &HeadLayout, d_out: &[f32], grads: &mut [f32], batch: usize) {
+    if let HeadKind::Gaussian {
+        dim,
+        std: GaussianStd::Free,
+    } = head.kind
+    {
+        let g = &mut grads[head.free.clone()];
+        g.fill(0.0);
+        for d in d_out[..2 * dim * batch].chunks_exact(2 * dim) {
+            for (acc, v) in g.iter_mut().zip(&d[dim..]) {
+                *acc += v;
+            }
         }
     }
 }
