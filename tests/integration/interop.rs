@@ -135,7 +135,7 @@ fn observations(env: envs::EnvKind) -> Vec<Vec<f32>> {
         } else {
             (action + 1) % n_actions
         };
-        let step = game.step(action);
+        let step = game.step(envs::Action::Discrete(action));
         state = if step.done() {
             game.reset_unseeded()
         } else {
@@ -225,6 +225,9 @@ fn an_exported_policy_acts_in_onnxruntime_as_it_does_in_fulcrum() {
             envs::EnvKind::CartPole => "50",
             envs::EnvKind::Acrobot => "14.3",
             envs::EnvKind::MountainCar | envs::EnvKind::Registered(_) => "33.3",
+            envs::EnvKind::Pendulum | envs::EnvKind::MountainCarContinuous => {
+                unreachable!("the envs above are discrete")
+            }
         };
         assert!(
             text(&run.stdout).contains(&format!(" frames at {rate} per second")),
@@ -410,8 +413,16 @@ fn export_and_render_refuse_bad_input_and_change_nothing() {
             "Acrobot-v1's returns are -500 to 0",
         ),
         (
-            vec!["train".into(), "--env".into(), "pendulum".into()],
-            "unknown env \"pendulum\": the envs are cartpole, acrobot, mountaincar",
+            vec!["train".into(), "--env".into(), "lunarlander".into()],
+            "unknown env \"lunarlander\": the envs are cartpole, acrobot, mountaincar, pendulum, mountaincar-continuous",
+        ),
+        (
+            vec![
+                "train".into(),
+                "--env".into(),
+                "mountaincar-continuous".into(),
+            ],
+            "MountainCarContinuous-v0's actions are continuous (Box(-1.0, 1.0, (1,))), and A2C acts in a discrete space: no algorithm of this build trains it yet",
         ),
     ];
     for (args, needle) in cases {

@@ -29,6 +29,16 @@ impl XorShift {
         self.next() as u8 & 1
     }
 
+    /// A float in [0, 1).
+    fn next_unit(&mut self) -> f32 {
+        (self.next() & 0xff_ffff) as f32 / (1u32 << 24) as f32
+    }
+
+    /// A component of a box action between `low` and `high`.
+    fn next_component(&mut self, low: f32, high: f32) -> f32 {
+        low + (high - low) * self.next_unit()
+    }
+
     /// An action below `n_actions`.
     fn next_action(&mut self, n_actions: usize) -> u8 {
         (self.next() % n_actions as u64) as u8
@@ -39,10 +49,20 @@ impl XorShift {
 /// actors step it, through [`envs::EnvBatch`]).
 pub fn env(seconds: f64) {
     for kind in EnvKind::ALL {
+        let n_actions = kind.n_actions();
+        let discrete = |rng: &mut XorShift| rng.next_action(n_actions);
+        let torque = |rng: &mut XorShift| [rng.next_component(-2.0, 2.0)];
+        let force = |rng: &mut XorShift| [rng.next_component(-1.0, 1.0)];
         let single = match kind {
-            EnvKind::CartPole => single_rate::<CartPoleV1>(seconds),
-            EnvKind::Acrobot => single_rate::<envs::acrobot::AcrobotV1>(seconds),
-            EnvKind::MountainCar => single_rate::<envs::mountain_car::MountainCarV0>(seconds),
+            EnvKind::CartPole => single_rate::<CartPoleV1>(seconds, discrete),
+            EnvKind::Acrobot => single_rate::<envs::acrobot::AcrobotV1>(seconds, discrete),
+            EnvKind::MountainCar => {
+                single_rate::<envs::mountain_car::MountainCarV0>(seconds, discrete)
+            }
+            EnvKind::Pendulum => single_rate::<envs::pendulum::PendulumV1>(seconds, torque),
+            EnvKind::MountainCarContinuous => single_rate::<
+                envs::mountain_car_continuous::MountainCarContinuousV0,
+            >(seconds, force),
             // The shipped envs only: a registered one has no type here.
             EnvKind::Registered(_) => continue,
         };
@@ -55,14 +75,29 @@ pub fn env(seconds: f64) {
         let mut batch = kind.batch(N_ENVS, 0);
         let mut actions = XorShift(0x9e37_79b9_7f4a_7c15);
         let mut batch_actions = [0u8; N_ENVS];
-        let n_actions = kind.n_actions();
+        let space = kind.action_space();
+        let dim = match space {
+            envs::ActionSpace::Box(b) => b.dim(),
+            envs::ActionSpace::Discrete(_) => 0,
+        };
+        let mut box_actions = vec![0.0f32; N_ENVS * dim];
         let batched = best_rate(seconds, || {
             const STEPS: u64 = 2_000;
             for _ in 0..STEPS {
-                for a in &mut batch_actions {
-                    *a = actions.next_action(n_actions);
+                match space {
+                    envs::ActionSpace::Discrete(n) => {
+                        for a in &mut batch_actions {
+                            *a = actions.next_action(n);
+                        }
+                        batch.step(envs::Actions::Discrete(&batch_actions));
+                    }
+                    envs::ActionSpace::Box(b) => {
+                        for (k, a) in box_actions.iter_mut().enumerate() {
+                            *a = actions.next_component(b.low[k % dim], b.high[k % dim]);
+                        }
+                        batch.step(envs::Actions::Continuous(&box_actions));
+                    }
                 }
-                batch.step(&batch_actions);
                 black_box(batch.obs());
             }
             STEPS * N_ENVS as u64
@@ -74,14 +109,18 @@ pub fn env(seconds: f64) {
     }
 }
 
-/// Steps per second of one env of `D` with random actions, reset when its episode ends.
-fn single_rate<D: Dynamics<Action = u8>>(seconds: f64) -> f64 {
+/// Steps per second of one env of `D` with the random actions `next_action` draws, reset when
+/// its episode ends.
+fn single_rate<D: Dynamics>(
+    seconds: f64,
+    mut next_action: impl FnMut(&mut XorShift) -> D::Action,
+) -> f64 {
     let mut env = Env::<D>::new(0);
     let mut actions = XorShift(0x9e37_79b9_7f4a_7c15);
     best_rate(seconds, || {
         const STEPS: u64 = 100_000;
         for _ in 0..STEPS {
-            let step = env.step(actions.next_action(const { D::ACTIONS.discrete_count() }));
+            let step = env.step(next_action(&mut actions));
             if step.done() {
                 env.reset_unseeded();
             }
@@ -117,7 +156,7 @@ fn observations(n: usize, seed: u64) -> Vec<f32> {
         for a in &mut acts {
             *a = actions.next_bit();
         }
-        batch.step(&acts);
+        batch.step(envs::Actions::Discrete(&acts));
     }
     batch.obs().to_vec()
 }

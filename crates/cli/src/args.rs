@@ -300,7 +300,8 @@ pub(crate) enum RoleCommand {
 #[derive(Debug, clap::Args)]
 pub(crate) struct TrainArgs {
     /// Environment: cartpole, acrobot, mountaincar, or one this program registered [default:
-    /// cartpole, or the config file's].
+    /// cartpole, or the config file's]; pendulum and mountaincar-continuous, whose actions are
+    /// continuous, are refused until an algorithm of this build acts in a box.
     #[arg(long, value_parser = env_parser)]
     pub env: Option<envs::EnvKind>,
     /// Algorithm [default: a2c, or the config file's].

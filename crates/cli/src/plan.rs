@@ -633,7 +633,11 @@ mod tests {
     fn train_refuses_bad_values_and_contradictions_before_anything_is_written() {
         for (args, needle) in [
             (&["train", "--algo", "sarsa"][..], "sarsa"),
-            (&["train", "--env", "pendulum"], "pendulum"),
+            (&["train", "--env", "lunarlander"], "lunarlander"),
+            (
+                &["train", "--env", "pendulum"],
+                "Pendulum-v1's actions are continuous",
+            ),
             (&["train", "--hidden", "0"], "--hidden"),
             (&["train", "--actors", "0"], "--actors"),
             (

@@ -141,7 +141,7 @@ impl Train {
     ) -> anyhow::Result<Self> {
         options.ends_early = EndsEarly {
             when_solved: until_solved,
-            at_eval: stop_on_eval.map_or(Some(main_job_stop_on_eval(config.env)), |s| s.0),
+            at_eval: stop_on_eval.map_or(main_job_stop_on_eval(config.env), |s| s.0),
         };
         check_ends_early(&config, options.ends_early)?;
         if let Backend::Distributed(d) = &backend
@@ -213,11 +213,12 @@ pub struct Resume {
 
 /// `train`'s `--stop-on-eval` unless it is given: on CartPole a greedy 500, every episode
 /// balanced to the time limit (the main job's verified agent); on the other envs, which have no
-/// perfect return, Gymnasium's solved threshold (Acrobot −100, MountainCar −110).
-pub fn main_job_stop_on_eval(env: envs::EnvKind) -> f32 {
+/// perfect return, Gymnasium's solved threshold (Acrobot −100, MountainCar −110); none where
+/// Gymnasium names none (Pendulum-v1).
+pub fn main_job_stop_on_eval(env: envs::EnvKind) -> Option<f32> {
     match env {
-        envs::EnvKind::CartPole => env.max_episode_steps() as f32,
-        _ => env.reward_threshold() as f32,
+        envs::EnvKind::CartPole => Some(env.max_episode_steps() as f32),
+        _ => env.reward_threshold().map(|t| t as f32),
     }
 }
 
@@ -590,15 +591,17 @@ fn print_summary(s: &Summary, dir: &Path) {
         s.wall_s,
         s.env_steps as f64 / s.wall_s.max(1e-9)
     );
-    let solved = match (s.solved_episode, s.solved_env_steps, s.solved_wall_s) {
-        (Some(ep), Some(steps), Some(secs)) => format!(
-            "solved (10-episode mean >= {}) at episode {ep}, {steps} env steps, {secs:.2} s",
-            env.reward_threshold()
+    let solved = match (
+        env.reward_threshold(),
+        s.solved_episode,
+        s.solved_env_steps,
+        s.solved_wall_s,
+    ) {
+        (Some(threshold), Some(ep), Some(steps), Some(secs)) => format!(
+            "solved (10-episode mean >= {threshold}) at episode {ep}, {steps} env steps, {secs:.2} s"
         ),
-        _ => format!(
-            "the 10-episode mean never reached {}",
-            env.reward_threshold()
-        ),
+        (Some(threshold), ..) => format!("the 10-episode mean never reached {threshold}"),
+        (None, ..) => format!("{} names no solved threshold", env.gym_id()),
     };
     roles::say!("training returns: mean {:.1}; {solved}", s.mean_return);
     match &s.best_eval {

@@ -36,13 +36,26 @@ impl BoxSpace {
 }
 
 impl ActionSpace {
-    /// The number of actions of a discrete space. Evaluated in a `const` block where an env's
-    /// type is known (`const { D::ACTIONS.discrete_count() }`), a box space is a compile error,
-    /// not a run-time one: the layers that hold an [`crate::EnvKind`] act only discretely yet.
-    pub const fn discrete_count(&self) -> usize {
+    /// The number of discrete actions: a box space has none (0).
+    pub const fn n_discrete(&self) -> usize {
         match self {
             ActionSpace::Discrete(n) => *n,
-            ActionSpace::Box(_) => panic!("a Box action space has no action count"),
+            ActionSpace::Box(_) => 0,
+        }
+    }
+
+    /// Gymnasium's way of writing it (`Discrete(2)`, `Box(-2.0, 2.0, (1,))`), for messages.
+    pub fn describe(&self) -> String {
+        match self {
+            ActionSpace::Discrete(n) => format!("Discrete({n})"),
+            ActionSpace::Box(b)
+                if !b.low.is_empty()
+                    && b.low.iter().all(|&l| l == b.low[0])
+                    && b.high.iter().all(|&h| h == b.high[0]) =>
+            {
+                format!("Box({:?}, {:?}, ({},))", b.low[0], b.high[0], b.dim())
+            }
+            ActionSpace::Box(b) => format!("Box({:?}, {:?}, ({},))", b.low, b.high, b.dim()),
         }
     }
 }
@@ -57,15 +70,100 @@ pub enum Recorded<'a> {
     List(&'a [f64]),
 }
 
-/// One action of an env, as [`crate::Dynamics::Action`]: how a reference file's recorded action
-/// becomes one.
+/// The most components a box action has among the envs here (Pendulum-v1 and
+/// MountainCarContinuous-v0 have one).
+pub const MAX_ACTION_DIM: usize = 4;
+
+/// One action of any env, inline (what transitions carry, what a [`crate::SingleEnv`] takes).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Action {
+    /// A discrete action's index.
+    Discrete(u8),
+    /// A box action's components.
+    Continuous(Continuous),
+}
+
+/// A box action's components, inline (at most [`MAX_ACTION_DIM`]); it derefs to them.
+#[derive(Clone, Copy)]
+pub struct Continuous {
+    len: u8,
+    values: [f32; MAX_ACTION_DIM],
+}
+
+impl Continuous {
+    /// The action `values` (at most [`MAX_ACTION_DIM`]: more is a bug of the caller).
+    pub fn new(values: &[f32]) -> Self {
+        assert!(
+            values.len() <= MAX_ACTION_DIM,
+            "an action of {} components is wider than {MAX_ACTION_DIM}",
+            values.len()
+        );
+        let mut inline = [0.0; MAX_ACTION_DIM];
+        inline[..values.len()].copy_from_slice(values);
+        Self {
+            len: values.len() as u8,
+            values: inline,
+        }
+    }
+}
+
+impl std::ops::Deref for Continuous {
+    type Target = [f32];
+
+    fn deref(&self) -> &[f32] {
+        &self.values[..usize::from(self.len)]
+    }
+}
+
+impl PartialEq for Continuous {
+    fn eq(&self, other: &Self) -> bool {
+        **self == **other
+    }
+}
+
+impl std::fmt::Debug for Continuous {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        (**self).fmt(f)
+    }
+}
+
+/// A batch's actions, one per env: discrete indices, or box components (`dim` per env,
+/// env-major).
+#[derive(Debug, Clone, Copy)]
+pub enum Actions<'a> {
+    /// One index per env.
+    Discrete(&'a [u8]),
+    /// `dim` components per env.
+    Continuous(&'a [f32]),
+}
+
+/// One action of an env, as [`crate::Dynamics::Action`]: how a reference file's recorded action,
+/// an [`Action`] and a batch's [`Actions`] become one.
 pub trait EnvAction: Copy + PartialEq + std::fmt::Debug + Send + Sync + 'static {
     /// The action `recorded`, or `None` when it is not one of `space`'s actions' shape (a box
     /// action may lie outside the bounds: the env clips it).
     fn from_recorded(recorded: Recorded<'_>, space: &ActionSpace) -> Option<Self>;
+    /// `action` as this env's, or `None` when it is another space's.
+    fn from_action(action: &Action) -> Option<Self>;
+    /// Env `i`'s action of `actions`, or `None` when they are another space's (or too few).
+    fn of_batch(actions: Actions<'_>, i: usize) -> Option<Self>;
 }
 
 impl EnvAction for u8 {
+    fn from_action(action: &Action) -> Option<Self> {
+        match action {
+            Action::Discrete(a) => Some(*a),
+            Action::Continuous(_) => None,
+        }
+    }
+
+    fn of_batch(actions: Actions<'_>, i: usize) -> Option<Self> {
+        match actions {
+            Actions::Discrete(a) => a.get(i).copied(),
+            Actions::Continuous(_) => None,
+        }
+    }
+
     fn from_recorded(recorded: Recorded<'_>, space: &ActionSpace) -> Option<Self> {
         let (Recorded::Number(value), ActionSpace::Discrete(n)) = (recorded, space) else {
             return None;
@@ -75,6 +173,20 @@ impl EnvAction for u8 {
 }
 
 impl<const N: usize> EnvAction for [f32; N] {
+    fn from_action(action: &Action) -> Option<Self> {
+        match action {
+            Action::Continuous(values) => (**values).try_into().ok(),
+            Action::Discrete(_) => None,
+        }
+    }
+
+    fn of_batch(actions: Actions<'_>, i: usize) -> Option<Self> {
+        match actions {
+            Actions::Continuous(values) => values.get(i * N..(i + 1) * N)?.try_into().ok(),
+            Actions::Discrete(_) => None,
+        }
+    }
+
     fn from_recorded(recorded: Recorded<'_>, space: &ActionSpace) -> Option<Self> {
         let (Recorded::List(values), ActionSpace::Box(space)) = (recorded, space) else {
             return None;

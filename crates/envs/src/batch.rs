@@ -80,9 +80,15 @@ impl<D: Dynamics> Batch<D> {
             self.envs.len(),
             "one action per env of the batch"
         );
+        self.step_each(|i| actions[i]);
+    }
+
+    /// [`Batch::step`] with env `i`'s action `action_of(i)`.
+    #[inline]
+    pub fn step_each(&mut self, action_of: impl Fn(usize) -> D::Action) {
         self.finished.clear();
-        for (env_idx, (env, &action)) in self.envs.iter_mut().zip(actions).enumerate() {
-            let step = env.step(action);
+        for (env_idx, env) in self.envs.iter_mut().enumerate() {
+            let step = env.step(action_of(env_idx));
             let span = env_idx * D::OBS_DIM..(env_idx + 1) * D::OBS_DIM;
             self.final_obs[span.clone()].copy_from_slice(step.obs.as_ref());
             self.rewards[env_idx] = step.reward;
@@ -161,7 +167,7 @@ mod tests {
         let mut finished_seen = 0;
         for t in 0..steps {
             let actions: Vec<u8> = (0..n)
-                .map(|i| ((t as usize + i) % const { D::ACTIONS.discrete_count() }) as u8)
+                .map(|i| ((t as usize + i) % D::ACTIONS.n_discrete()) as u8)
                 .collect();
             batch.step(&actions);
             for (i, env) in singles.iter_mut().enumerate() {

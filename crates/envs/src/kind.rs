@@ -15,10 +15,13 @@ use serde::{Deserialize, Deserializer, Serialize, Serializer};
 
 use crate::Dynamics;
 use crate::acrobot::AcrobotV1;
+use crate::action::{Action, ActionSpace, Actions, EnvAction};
 use crate::batch::{Batch, FinishedEpisode};
 use crate::cartpole::CartPoleV1;
 use crate::env::{Env, Step};
 use crate::mountain_car::MountainCarV0;
+use crate::mountain_car_continuous::MountainCarContinuousV0;
+use crate::pendulum::PendulumV1;
 use crate::registry::{self, DynBatch, RegisteredId};
 
 /// The widest observation an [`Observation`] holds: every shipped env fits (CartPole 4, Acrobot
@@ -36,6 +39,10 @@ pub enum EnvKind {
     Acrobot,
     /// MountainCar-v0.
     MountainCar,
+    /// Pendulum-v1: the inverted pendulum swung up with a continuous torque.
+    Pendulum,
+    /// MountainCarContinuous-v0.
+    MountainCarContinuous,
     /// An env this program registered.
     Registered(RegisteredId),
 }
@@ -61,17 +68,16 @@ macro_rules! with_dynamics {
                 type $d = MountainCarV0;
                 $body
             }
+            EnvKind::Pendulum => {
+                type $d = PendulumV1;
+                $body
+            }
+            EnvKind::MountainCarContinuous => {
+                type $d = MountainCarContinuousV0;
+                $body
+            }
         }
     };
-}
-
-/// The solved threshold of an env an [`EnvKind`] names (evaluated at compile time: a shipped env
-/// without one is a compile error until the layers above handle `None`).
-const fn shipped_threshold(threshold: Option<f64>) -> f64 {
-    match threshold {
-        Some(t) => t,
-        None => panic!("an EnvKind's env has a solved threshold"),
-    }
 }
 
 /// A name that is no env's.
@@ -83,8 +89,15 @@ pub struct UnknownEnv {
 }
 
 impl EnvKind {
-    /// Every env fulcrum ships, in the order help texts list them.
-    pub const ALL: [EnvKind; 3] = [EnvKind::CartPole, EnvKind::Acrobot, EnvKind::MountainCar];
+    /// Every env fulcrum ships, in the order help texts list them: the discrete ones, then the
+    /// two whose actions are continuous.
+    pub const ALL: [EnvKind; 5] = [
+        EnvKind::CartPole,
+        EnvKind::Acrobot,
+        EnvKind::MountainCar,
+        EnvKind::Pendulum,
+        EnvKind::MountainCarContinuous,
+    ];
 
     /// Every env of this program: the shipped ones, then the ones it registered.
     pub fn all() -> Vec<EnvKind> {
@@ -99,6 +112,8 @@ impl EnvKind {
             EnvKind::CartPole => "cartpole",
             EnvKind::Acrobot => "acrobot",
             EnvKind::MountainCar => "mountaincar",
+            EnvKind::Pendulum => "pendulum",
+            EnvKind::MountainCarContinuous => "mountaincar-continuous",
             EnvKind::Registered(id) => registry::spec(id).name,
         }
     }
@@ -138,9 +153,14 @@ impl EnvKind {
         with_dynamics!(self, D => D::OBS_BOUNDS, spec => spec.obs_bounds)
     }
 
-    /// Discrete actions `0..n_actions()`.
+    /// Gymnasium's action space of the env.
+    pub fn action_space(self) -> ActionSpace {
+        with_dynamics!(self, D => D::ACTIONS, spec => ActionSpace::Discrete(spec.n_actions))
+    }
+
+    /// Discrete actions `0..n_actions()`; 0 for an env whose actions are a box (it has none).
     pub fn n_actions(self) -> usize {
-        with_dynamics!(self, D => const { D::ACTIONS.discrete_count() }, spec => spec.n_actions)
+        self.action_space().n_discrete()
     }
 
     /// The time limit: an episode is truncated after this many steps.
@@ -149,9 +169,10 @@ impl EnvKind {
     }
 
     /// The return at which Gymnasium calls the env solved (CartPole 475, Acrobot −100,
-    /// MountainCar −110).
-    pub fn reward_threshold(self) -> f64 {
-        with_dynamics!(self, D => const { shipped_threshold(D::REWARD_THRESHOLD) }, spec => spec.reward_threshold)
+    /// MountainCar −110, MountainCarContinuous 90); `None` where Gymnasium names none
+    /// (Pendulum-v1).
+    pub fn reward_threshold(self) -> Option<f64> {
+        with_dynamics!(self, D => D::REWARD_THRESHOLD, spec => Some(spec.reward_threshold))
     }
 
     /// The lowest and highest return an episode can have (CartPole 1 to 500, Acrobot −500 to 0,
@@ -169,7 +190,10 @@ impl EnvKind {
     /// failure (CartPole's pole down). A registered env's termination means what its author made
     /// it; it is not counted as a goal here.
     pub fn terminates_at_goal(self) -> bool {
-        matches!(self, EnvKind::Acrobot | EnvKind::MountainCar)
+        matches!(
+            self,
+            EnvKind::Acrobot | EnvKind::MountainCar | EnvKind::MountainCarContinuous
+        )
     }
 
     /// `n_envs` envs of this kind, env `i` reset with seed `seed + i`.
@@ -178,6 +202,10 @@ impl EnvKind {
             EnvKind::CartPole => EnvBatch::CartPole(Batch::new(n_envs, seed)),
             EnvKind::Acrobot => EnvBatch::Acrobot(Batch::new(n_envs, seed)),
             EnvKind::MountainCar => EnvBatch::MountainCar(Batch::new(n_envs, seed)),
+            EnvKind::Pendulum => EnvBatch::Pendulum(Batch::new(n_envs, seed)),
+            EnvKind::MountainCarContinuous => {
+                EnvBatch::MountainCarContinuous(Batch::new(n_envs, seed))
+            }
             EnvKind::Registered(id) => EnvBatch::Registered {
                 kind: self,
                 envs: (registry::spec(id).make_batch)(n_envs, seed),
@@ -231,6 +259,8 @@ const _: () = assert!(
     CartPoleV1::OBS_DIM <= MAX_OBS_DIM
         && AcrobotV1::OBS_DIM <= MAX_OBS_DIM
         && MountainCarV0::OBS_DIM <= MAX_OBS_DIM
+        && PendulumV1::OBS_DIM <= MAX_OBS_DIM
+        && MountainCarContinuousV0::OBS_DIM <= MAX_OBS_DIM
 );
 
 /// One observation of any env, inline (at most [`MAX_OBS_DIM`] values); it derefs to its values.
@@ -322,6 +352,10 @@ pub enum EnvBatch {
     Acrobot(Batch<AcrobotV1>),
     /// MountainCar-v0.
     MountainCar(Batch<MountainCarV0>),
+    /// Pendulum-v1.
+    Pendulum(Batch<PendulumV1>),
+    /// MountainCarContinuous-v0.
+    MountainCarContinuous(Batch<MountainCarContinuousV0>),
     /// A registered env.
     Registered {
         /// Which.
@@ -338,6 +372,8 @@ macro_rules! each_batch {
             EnvBatch::CartPole($b) => $body,
             EnvBatch::Acrobot($b) => $body,
             EnvBatch::MountainCar($b) => $body,
+            EnvBatch::Pendulum($b) => $body,
+            EnvBatch::MountainCarContinuous($b) => $body,
             EnvBatch::Registered { envs: $b, .. } => $body,
         }
     };
@@ -350,6 +386,8 @@ impl EnvBatch {
             EnvBatch::CartPole(_) => EnvKind::CartPole,
             EnvBatch::Acrobot(_) => EnvKind::Acrobot,
             EnvBatch::MountainCar(_) => EnvKind::MountainCar,
+            EnvBatch::Pendulum(_) => EnvKind::Pendulum,
+            EnvBatch::MountainCarContinuous(_) => EnvKind::MountainCarContinuous,
             EnvBatch::Registered { kind, .. } => *kind,
         }
     }
@@ -364,10 +402,19 @@ impl EnvBatch {
         self.len() == 0
     }
 
-    /// [`Batch::step`].
+    /// [`Batch::step`] with one action per env of the batch's space (another space's actions
+    /// are a bug of the caller).
     #[inline]
-    pub fn step(&mut self, actions: &[u8]) {
-        each_batch!(self, b => b.step(actions))
+    pub fn step(&mut self, actions: Actions<'_>) {
+        let kind = self.kind();
+        match self {
+            EnvBatch::CartPole(b) => b.step(discrete(kind, actions)),
+            EnvBatch::Acrobot(b) => b.step(discrete(kind, actions)),
+            EnvBatch::MountainCar(b) => b.step(discrete(kind, actions)),
+            EnvBatch::Registered { envs, .. } => envs.step(discrete(kind, actions)),
+            EnvBatch::Pendulum(b) => b.step_each(|i| box_action(kind, actions, i)),
+            EnvBatch::MountainCarContinuous(b) => b.step_each(|i| box_action(kind, actions, i)),
+        }
     }
 
     /// [`Batch::obs`].
@@ -401,6 +448,25 @@ impl EnvBatch {
     }
 }
 
+/// A discrete env's batch `actions`.
+fn discrete(kind: EnvKind, actions: Actions<'_>) -> &[u8] {
+    match actions {
+        Actions::Discrete(a) => a,
+        Actions::Continuous(_) => panic!("{} takes discrete actions", kind.gym_id()),
+    }
+}
+
+/// Env `i`'s action of a box env's batch `actions`.
+fn box_action<A: EnvAction>(kind: EnvKind, actions: Actions<'_>, i: usize) -> A {
+    A::of_batch(actions, i).unwrap_or_else(|| {
+        panic!(
+            "{} takes {} actions, one per env",
+            kind.gym_id(),
+            kind.action_space().describe()
+        )
+    })
+}
+
 /// One env of any kind, behind a box: evaluation and pictures play it one step at a time, each
 /// after a forward pass of the network, so one virtual call a step buys every kind one path.
 #[derive(Debug, Clone)]
@@ -420,8 +486,9 @@ impl SingleEnv {
         self.env.reset_unseeded()
     }
 
-    /// [`Env::step`].
-    pub fn step(&mut self, action: u8) -> Step<Observation> {
+    /// [`Env::step`] with an action of the env's space (another space's is a bug of the
+    /// caller).
+    pub fn step(&mut self, action: Action) -> Step<Observation> {
         self.env.step(action)
     }
 
@@ -442,7 +509,7 @@ pub trait DynEnv: Send + std::fmt::Debug {
     /// [`Env::reset_unseeded`].
     fn reset_unseeded(&mut self) -> Observation;
     /// [`Env::step`].
-    fn step(&mut self, action: u8) -> Step<Observation>;
+    fn step(&mut self, action: Action) -> Step<Observation>;
     /// [`Env::obs`].
     fn obs(&self) -> Observation;
     /// [`Env::state`], as its float64 components.
@@ -451,11 +518,18 @@ pub trait DynEnv: Send + std::fmt::Debug {
     fn clone_box(&self) -> Box<dyn DynEnv>;
 }
 
-impl<D: Dynamics<Action = u8>> DynEnv for Env<D> {
+impl<D: Dynamics> DynEnv for Env<D> {
     fn reset_unseeded(&mut self) -> Observation {
         Observation::new(Env::reset_unseeded(self).as_ref())
     }
-    fn step(&mut self, action: u8) -> Step<Observation> {
+    fn step(&mut self, action: Action) -> Step<Observation> {
+        let action = D::Action::from_action(&action).unwrap_or_else(|| {
+            panic!(
+                "{} takes {} actions, not {action:?}",
+                D::ID,
+                D::ACTIONS.describe()
+            )
+        });
         let step = Env::step(self, action);
         Step {
             obs: Observation::new(step.obs.as_ref()),
@@ -494,16 +568,68 @@ mod tests {
             assert_eq!(kind.single(0).kind(), kind);
             assert_eq!(kind.batch(2, 0).obs().len(), 2 * kind.obs_dim());
         }
-        let err = EnvKind::parse("pendulum")
+        let err = EnvKind::parse("lunarlander")
             .expect_err("no such env")
             .to_string();
         // (Tests of the registry may have added envs of their own after these.)
         assert!(
             err.starts_with(
-                "unknown env \"pendulum\": the envs are cartpole, acrobot, mountaincar"
+                "unknown env \"lunarlander\": the envs are cartpole, acrobot, mountaincar, pendulum, mountaincar-continuous"
             ),
             "{err}"
         );
+    }
+
+    /// An action of `kind`'s space chosen by `pick`: an index, or one of five points of the box
+    /// from its low bound to its high one.
+    fn action_of(kind: EnvKind, pick: u64) -> Action {
+        match kind.action_space() {
+            ActionSpace::Discrete(n) => Action::Discrete((pick % n as u64) as u8),
+            ActionSpace::Box(b) => {
+                let at = (pick % 5) as f32 / 4.0;
+                let values: Vec<f32> = (0..b.dim())
+                    .map(|k| b.low[k] + at * (b.high[k] - b.low[k]))
+                    .collect();
+                Action::Continuous(crate::Continuous::new(&values))
+            }
+        }
+    }
+
+    /// A batch's actions, one per pick.
+    enum BatchActions {
+        Discrete(Vec<u8>),
+        Continuous(Vec<f32>),
+    }
+
+    impl BatchActions {
+        fn of(kind: EnvKind, picks: &[u64]) -> Self {
+            let actions = picks.iter().map(|&p| action_of(kind, p));
+            match kind.action_space() {
+                ActionSpace::Discrete(_) => BatchActions::Discrete(
+                    actions
+                        .map(|a| match a {
+                            Action::Discrete(i) => i,
+                            Action::Continuous(_) => unreachable!("a discrete space's action"),
+                        })
+                        .collect(),
+                ),
+                ActionSpace::Box(_) => BatchActions::Continuous(
+                    actions
+                        .flat_map(|a| match a {
+                            Action::Continuous(c) => c.to_vec(),
+                            Action::Discrete(_) => unreachable!("a box space's action"),
+                        })
+                        .collect(),
+                ),
+            }
+        }
+
+        fn as_actions(&self) -> Actions<'_> {
+            match self {
+                BatchActions::Discrete(a) => Actions::Discrete(a),
+                BatchActions::Continuous(a) => Actions::Continuous(a),
+            }
+        }
     }
 
     #[test]
@@ -511,6 +637,12 @@ mod tests {
         assert_eq!(EnvKind::CartPole.return_range(), (1.0, 500.0));
         assert_eq!(EnvKind::Acrobot.return_range(), (-500.0, 0.0));
         assert_eq!(EnvKind::MountainCar.return_range(), (-200.0, -1.0));
+        let (lo, hi) = EnvKind::Pendulum.return_range();
+        assert!((-3254.8..-3254.7).contains(&lo) && hi == 0.0, "{lo} {hi}");
+        assert_eq!(
+            EnvKind::MountainCarContinuous.return_range(),
+            (-99.9, 100.0)
+        );
         // And episodes played at random stay inside them.
         for kind in EnvKind::ALL {
             let (lo, hi) = kind.return_range();
@@ -519,7 +651,7 @@ mod tests {
                 env.reset_unseeded();
                 let mut total = 0.0;
                 for t in 0..kind.max_episode_steps() {
-                    let step = env.step(((t + episode) % kind.n_actions() as u32) as u8);
+                    let step = env.step(action_of(kind, u64::from(t + episode)));
                     total += step.reward;
                     if step.done() {
                         break;
@@ -546,10 +678,8 @@ mod tests {
             let mut batch = kind.batch(4, 3);
             let mut rng = crate::seeding::Pcg64::from_seed(9);
             for _ in 0..5_000 {
-                let actions: Vec<u8> = (0..4)
-                    .map(|_| (rng.next_u64() % kind.n_actions() as u64) as u8)
-                    .collect();
-                batch.step(&actions);
+                let picks: Vec<u64> = (0..4).map(|_| rng.next_u64()).collect();
+                batch.step(BatchActions::of(kind, &picks).as_actions());
                 for obs in [batch.obs(), batch.final_obs()] {
                     for (k, &x) in obs.iter().enumerate() {
                         let (low, high) = bounds[k % kind.obs_dim()];
@@ -575,10 +705,9 @@ mod tests {
             let mut env = kind.single(5);
             let mut batch = kind.batch(1, 5);
             assert_eq!(&*env.obs(), batch.obs());
-            for t in 0..50u8 {
-                let action = t % kind.n_actions() as u8;
-                let step = env.step(action);
-                batch.step(&[action]);
+            for t in 0..50u64 {
+                let step = env.step(action_of(kind, t));
+                batch.step(BatchActions::of(kind, &[t]).as_actions());
                 assert_eq!(&*step.obs, batch.final_obs(), "{kind} step {t}");
                 assert_eq!(step.reward, batch.rewards()[0]);
                 if step.done() {

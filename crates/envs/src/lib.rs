@@ -33,7 +33,9 @@ pub mod reference;
 pub mod registry;
 pub mod seeding;
 
-pub use action::{ActionSpace, BoxSpace, RewardBounds};
+pub use action::{
+    Action, ActionSpace, Actions, BoxSpace, Continuous, MAX_ACTION_DIM, RewardBounds,
+};
 pub use batch::{Batch, FinishedEpisode};
 pub use env::{Env, Step};
 pub use kind::{EnvBatch, EnvKind, MAX_OBS_DIM, Observation, SingleEnv, UnknownEnv};

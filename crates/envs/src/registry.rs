@@ -298,7 +298,7 @@ mod tests {
         let mut batch = kind.batch(2, 0);
         assert_eq!(batch.kind(), kind);
         for _ in 0..5 {
-            batch.step(&[1, 0]);
+            batch.step(crate::Actions::Discrete(&[1, 0]));
         }
         assert_eq!(batch.finished().len(), 2, "both walks reached ±5");
         assert_eq!(batch.obs(), &[0.0; 4], "and were reset");
@@ -307,7 +307,10 @@ mod tests {
         assert_eq!(copy.obs(), batch.obs());
         let mut env = kind.single(0);
         assert_eq!(env.kind(), kind);
-        assert_eq!(env.step(1).obs, Observation::from([1.0, 1.0]));
+        assert_eq!(
+            env.step(crate::Action::Discrete(1)).obs,
+            Observation::from([1.0, 1.0])
+        );
         assert_eq!(env.state(), &[1.0]);
         // Config files name it.
         let text = serde_json::to_string(&kind).expect("serialises");

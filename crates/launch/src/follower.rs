@@ -24,7 +24,7 @@ pub(crate) struct Follower {
 impl Follower {
     /// A follower of `path`, a run of `budget` episodes solved at a trailing mean of
     /// `threshold`.
-    pub(crate) fn new(path: PathBuf, budget: u64, threshold: f64) -> Self {
+    pub(crate) fn new(path: PathBuf, budget: u64, threshold: Option<f64>) -> Self {
         Self {
             path,
             offset: 0,
@@ -99,7 +99,7 @@ mod tests {
         let dir = tempfile::tempdir().expect("tempdir");
         let path = dir.path().join("episodes.jsonl");
         let mut file = File::create(&path).expect("create");
-        let mut follower = Follower::new(path.clone(), 4, 475.0);
+        let mut follower = Follower::new(path.clone(), 4, Some(475.0));
         let mut seen = Seen::default();
         follower.poll(&mut seen);
         assert!(seen.0.is_empty());

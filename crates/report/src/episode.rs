@@ -47,11 +47,13 @@ pub enum Scene {
 
 impl Scene {
     /// The scene of `env`'s float64 `state` (its components in Gymnasium's order); `None` when
-    /// the state has fewer components than the env's, or for an env a program registered (it has
-    /// no picture here).
+    /// the state has fewer components than the env's, or for an env a program registered or one
+    /// whose actions are continuous (no picture here yet).
     pub fn of(env: envs::EnvKind, state: &[f64]) -> Option<Self> {
         Some(match env {
-            envs::EnvKind::Registered(_) => return None,
+            envs::EnvKind::Registered(_)
+            | envs::EnvKind::Pendulum
+            | envs::EnvKind::MountainCarContinuous => return None,
             envs::EnvKind::CartPole => Scene::CartPole {
                 x: *state.first()?,
                 theta: *state.get(2)?,

@@ -22,8 +22,9 @@ fn env_figures(env: envs::EnvKind, groups: &[&GroupReport]) -> Vec<(String, Char
     let mut presets: Vec<&str> = groups.iter().map(|g| g.preset.as_str()).collect();
     presets.sort_unstable();
     presets.dedup();
-    let threshold = env.reward_threshold();
-    let reference = Some((threshold, format!("solved ({threshold})")));
+    let reference = env
+        .reward_threshold()
+        .map(|threshold| (threshold, format!("solved ({threshold})")));
     // The axis spans the env's returns from its floor, with a margin above a best above zero
     // (CartPole: 0 to 520).
     let top = f64::from(env.return_range().1);

@@ -46,7 +46,7 @@ fn env(c: &mut Criterion) {
         let actions: Vec<u8> = (0..n).map(|i| (i % 2) as u8).collect();
         group.throughput(Throughput::Elements(n as u64));
         group.bench_function(BenchmarkId::new("step_batch", n), |b| {
-            b.iter(|| batch.step(black_box(&actions)))
+            b.iter(|| batch.step(envs::Actions::Discrete(black_box(&actions))))
         });
     }
     group.finish();

@@ -101,7 +101,7 @@ impl ActorCore {
     /// every episode that ended.
     fn step_envs(&mut self, out: &mut Vec<Transition>, episodes: &mut Vec<EpisodeStats>) {
         self.obs_before.copy_from_slice(self.envs.obs());
-        self.envs.step(&self.actions);
+        self.envs.step(envs::Actions::Discrete(&self.actions));
         let n = self.envs.len();
         self.env_steps += n as u64;
         for e in 0..n {

@@ -95,6 +95,12 @@ impl Algo {
         }
     }
 
+    /// The algorithm acts in `space`: every one of this build acts in a discrete space (the DQN
+    /// family through Q values, the others through a softmax); none yet in a box.
+    pub fn acts_in(self, space: &envs::ActionSpace) -> bool {
+        matches!(space, envs::ActionSpace::Discrete(_))
+    }
+
     /// Parses a name as written by [`Algo::name`].
     pub fn parse(name: &str) -> Option<Algo> {
         Algo::ALL.into_iter().find(|a| a.name() == name)
@@ -530,6 +536,18 @@ fn at_least_one(field: &'static str, v: usize) -> Result<(), ConfigError> {
 impl Config {
     /// Checks every field; the first problem found is returned.
     pub fn validate(&self) -> Result<(), ConfigError> {
+        let space = self.env.action_space();
+        if !self.algo.acts_in(&space) {
+            return Err(err(
+                "env",
+                format!(
+                    "{}'s actions are continuous ({}), and {} acts in a discrete space: no algorithm of this build trains it yet",
+                    self.env.gym_id(),
+                    space.describe(),
+                    self.algo.paper_name()
+                ),
+            ));
+        }
         at_least_one("hidden", self.hidden)?;
         if self.hidden > 4096 {
             return Err(err("hidden", format!("{} is more than 4096", self.hidden)));

@@ -123,7 +123,7 @@ impl GreedyEvaluator {
             self.net.forward(params, &obs, 1, &mut self.ws);
             let action = greedy(self.ws.output(0));
             visit(env.state(), Some(action), total);
-            let step = env.step(action);
+            let step = env.step(envs::Action::Discrete(action));
             total += step.reward;
             obs = step.obs;
             if step.done() {

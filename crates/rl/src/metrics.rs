@@ -10,7 +10,8 @@ pub const SOLVE_WINDOW: usize = 10;
 /// Watches episode returns for the first full window whose mean reaches the threshold.
 #[derive(Debug, Clone)]
 pub struct SolveTracker {
-    threshold: f64,
+    /// `None`: the env names no threshold (Pendulum-v1), so no run of it is "solved".
+    threshold: Option<f64>,
     window: [f32; SOLVE_WINDOW],
     seen: u64,
     sum: f64,
@@ -18,8 +19,8 @@ pub struct SolveTracker {
 }
 
 impl SolveTracker {
-    /// A tracker of `threshold` that has seen nothing.
-    pub fn new(threshold: f64) -> Self {
+    /// A tracker of `threshold` (`None`: never solved) that has seen nothing.
+    pub fn new(threshold: Option<f64>) -> Self {
         Self {
             threshold,
             window: [0.0; SOLVE_WINDOW],
@@ -40,7 +41,9 @@ impl SolveTracker {
         self.seen += 1;
         if self.solved_at.is_none()
             && self.seen >= SOLVE_WINDOW as u64
-            && self.sum / SOLVE_WINDOW as f64 >= self.threshold
+            && self
+                .threshold
+                .is_some_and(|t| self.sum / SOLVE_WINDOW as f64 >= t)
         {
             self.solved_at = Some(self.seen);
             return true;
@@ -66,7 +69,7 @@ mod tests {
 
     #[test]
     fn needs_a_full_window_at_the_threshold() {
-        let mut t = SolveTracker::new(475.0);
+        let mut t = SolveTracker::new(Some(475.0));
         for _ in 0..9 {
             assert!(!t.push(500.0));
         }
@@ -74,7 +77,7 @@ mod tests {
         assert_eq!(t.solved_at(), Some(10));
         assert!(!t.push(500.0), "only the first solving episode reports");
 
-        let mut t = SolveTracker::new(475.0);
+        let mut t = SolveTracker::new(Some(475.0));
         for _ in 0..10 {
             t.push(474.0);
         }
@@ -86,7 +89,7 @@ mod tests {
         assert_eq!(t.solved_at(), Some(15));
 
         // A threshold below zero (Acrobot's −100): reached from below.
-        let mut t = SolveTracker::new(-100.0);
+        let mut t = SolveTracker::new(Some(-100.0));
         for _ in 0..10 {
             t.push(-101.0);
         }
@@ -95,5 +98,12 @@ mod tests {
             t.push(-99.0);
         }
         assert!(t.solved_at().is_some());
+
+        // No threshold: never solved, whatever the returns.
+        let mut t = SolveTracker::new(None);
+        for _ in 0..20 {
+            t.push(0.0);
+        }
+        assert_eq!(t.solved_at(), None);
     }
 }

@@ -76,6 +76,13 @@ pub fn preset_for(env: EnvKind, algo: Algo, chosen: Preset, hidden: usize) -> Co
         // A program's own env: CartPole's preset without its failure reward (a termination is
         // the env's own to define), 500 episodes.
         EnvKind::Registered(_) => config.failure_reward = None,
+        // No algorithm of this build acts in a box yet (validation says so); the budget is RL
+        // Zoo's for SAC and TD3 (Pendulum 20 k env steps: 100 episodes of 200; MountainCarContinuous
+        // 50 k: 50 of at most 999).
+        EnvKind::Pendulum | EnvKind::MountainCarContinuous => {
+            config.failure_reward = None;
+            config.episodes = if env == EnvKind::Pendulum { 100 } else { 50 };
+        }
     }
     config
 }
@@ -573,6 +580,12 @@ mod tests {
             for algo in Algo::ALL {
                 for p in [Preset::Paper, Preset::Tuned, Preset::Fast] {
                     let c = preset_for(env, algo, p, 32);
+                    if !algo.acts_in(&env.action_space()) {
+                        // Refused by name: no algorithm of this build acts in a box.
+                        let e = c.validate().expect_err("a discrete algorithm in a box");
+                        assert_eq!(e.field, "env");
+                        continue;
+                    }
                     c.validate()
                         .unwrap_or_else(|e| panic!("{env} {algo:?} {p:?}: {e}"));
                     // What every env other than CartPole changes, and nothing else, except

@@ -202,7 +202,10 @@ mod tests {
     #[test]
     fn resolved_config_round_trips_through_toml() {
         for env in EnvKind::ALL {
-            for algo in Algo::ALL {
+            for algo in Algo::ALL
+                .into_iter()
+                .filter(|a| a.acts_in(&env.action_space()))
+            {
                 let config = resolve(
                     None,
                     &Overrides {
@@ -268,8 +271,12 @@ mod tests {
             ("[network]\nobs_norm = \"zscore\"\n", "obs_norm"),
             ("algo = \"sarsa\"\n", "algo"),
             (
+                "env = \"lunarlander\"\n",
+                "the envs are cartpole, acrobot, mountaincar, pendulum, mountaincar-continuous",
+            ),
+            (
                 "env = \"pendulum\"\n",
-                "the envs are cartpole, acrobot, mountaincar",
+                "config field `env`: Pendulum-v1's actions are continuous (Box(-2.0, 2.0, (1,))), and A2C acts in a discrete space",
             ),
             (
                 "env = \"acrobot\"\nfailure_reward = -100.0\n",
