@@ -25,6 +25,14 @@ fn parity_reads_the_env_from_the_file_and_reproduces_acrobot_and_mountain_car() 
             "mountaincar_v0_trajectories.jsonl",
             "parity: env=MountainCar-v0 episodes=9 steps=1559 max_ulp=0 flag_mismatches=0 reset_mismatches=0",
         ),
+        (
+            "pendulum_v1_trajectories.jsonl",
+            "parity: env=Pendulum-v1 episodes=10 steps=2000 max_ulp=0 flag_mismatches=0 reset_mismatches=0",
+        ),
+        (
+            "mountaincarcontinuous_v0_trajectories.jsonl",
+            "parity: env=MountainCarContinuous-v0 episodes=7 steps=4329 max_ulp=0 flag_mismatches=0 reset_mismatches=0",
+        ),
     ] {
         let path = crate::repo_root().join("tests/data").join(file);
         let out = fulcrum(&["parity", path.to_str().expect("utf-8 path")]);

@@ -5,6 +5,7 @@
 
 mod architecture;
 mod cli;
+mod continuous;
 mod distributed;
 mod interop;
 mod multihost;

@@ -301,7 +301,7 @@ pub(crate) enum RoleCommand {
 pub(crate) struct TrainArgs {
     /// Environment: cartpole, acrobot, mountaincar, or one this program registered [default:
     /// cartpole, or the config file's]; pendulum and mountaincar-continuous, whose actions are
-    /// continuous, are refused until an algorithm of this build acts in a box.
+    /// continuous, train with --algo sac --backend local.
     #[arg(long, value_parser = env_parser)]
     pub env: Option<envs::EnvKind>,
     /// Algorithm [default: a2c, or the config file's].
@@ -407,7 +407,7 @@ fn env_parser(text: &str) -> Result<envs::EnvKind, String> {
 
 fn algo_parser() -> impl clap::builder::TypedValueParser<Value = rl::Algo> {
     use clap::builder::TypedValueParser as _;
-    clap::builder::PossibleValuesParser::new(rl::Algo::ALL.map(rl::Algo::name))
+    clap::builder::PossibleValuesParser::new(rl::Algo::every().map(rl::Algo::name))
         // Proven invariant: clap admitted only the names listed above.
         .map(|name: String| rl::Algo::parse(&name).expect("a listed algorithm name"))
 }
@@ -611,7 +611,7 @@ fn algo_list(text: &str) -> Result<AlgoList, String> {
     text.split(',')
         .map(|name| {
             rl::Algo::parse(name.trim()).ok_or_else(|| {
-                let known: Vec<&str> = rl::Algo::ALL.iter().map(|a| a.name()).collect();
+                let known: Vec<&str> = rl::Algo::every().map(|a| a.name()).collect();
                 format!(
                     "unknown algorithm {name:?} (expected all or a list of {})",
                     known.join(", ")

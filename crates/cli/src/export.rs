@@ -138,17 +138,26 @@ pub fn render(
     }
     let policy = Policy::load(target, final_params)?;
     let env_kind = policy.config.env;
-    if let envs::EnvKind::Registered(_) = env_kind {
-        bail!(
-            "{} trained on {}, an env this program registered: render draws the envs fulcrum ships ({})",
-            target.display(),
-            env_kind.name(),
-            envs::EnvKind::ALL.map(envs::EnvKind::name).join(", ")
-        );
-    }
     let mut player = rl::eval::GreedyEvaluator::with_seed(&policy.config, opts.seed);
     // Reset with the seed (as `env.reset(seed=...)`); the next episodes continue its stream.
     let mut env = policy.config.env.single(opts.seed);
+    if report::episode::Scene::of(env_kind, env.state()).is_none() {
+        let drawn: Vec<&str> = envs::EnvKind::ALL
+            .into_iter()
+            .filter(|&k| report::episode::Scene::of(k, k.single(0).state()).is_some())
+            .map(envs::EnvKind::name)
+            .collect();
+        let registered = match env_kind {
+            envs::EnvKind::Registered(_) => ", an env this program registered",
+            _ => "",
+        };
+        bail!(
+            "{} trained on {}{registered}, which render cannot draw: it draws {}",
+            target.display(),
+            env_kind.name(),
+            drawn.join(", ")
+        );
+    }
     let mut episodes = Vec::new();
     let mut summary = Vec::new();
     for k in 0..opts.episodes {
@@ -162,7 +171,8 @@ pub fn render(
             opts.max_steps,
             |state, action, total| {
                 frames.push(report::episode::Frame {
-                    // Proven invariant: the env's own state has its env's components.
+                    // Proven invariant: the env's first state had a scene (checked above), and
+                    // its states keep their components.
                     scene: report::episode::Scene::of(env_kind, state)
                         .expect("an env's state has its components"),
                     step: frames.len() as u32,

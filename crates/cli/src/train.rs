@@ -144,10 +144,11 @@ impl Train {
             at_eval: stop_on_eval.map_or(main_job_stop_on_eval(config.env), |s| s.0),
         };
         check_ends_early(&config, options.ends_early)?;
-        if let Backend::Distributed(d) = &backend
-            && let Some(listen) = &d.listen
-        {
-            check_listen(listen, &config, d.mode)?;
+        if let Backend::Distributed(d) = &backend {
+            roles::role::check_distributed(&config)?;
+            if let Some(listen) = &d.listen {
+                check_listen(listen, &config, d.mode)?;
+            }
         }
         let run_dir = run_dir.unwrap_or_else(|| default_run_dir(&config));
         Ok(Self {

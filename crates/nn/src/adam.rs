@@ -185,6 +185,18 @@ impl Adam {
         })
     }
 
+    /// A fresh optimiser for `n_params` params with this one's settings (no learning-rate
+    /// groups): another network of the same run.
+    pub fn fresh_like(&self, n_params: usize) -> Self {
+        Self {
+            config: self.config,
+            first_moment: vec![0.0; n_params],
+            second_moment: vec![0.0; n_params],
+            t: 0,
+            lr_groups: Vec::new(),
+        }
+    }
+
     /// Gives `range` its own learning rate. Groups may not overlap.
     pub fn set_group_lr(&mut self, range: Range<usize>, lr: f32) -> Result<(), AdamConfigError> {
         check_lr(lr)?;

@@ -34,10 +34,17 @@ pub enum Algo {
     /// policy's log-probabilities; the learner batches them as they come and corrects for the
     /// policy lag with V-trace.
     Impala,
+    /// Soft actor-critic: twin critics with Polyak targets, a tanh-squashed Gaussian policy and
+    /// a learned temperature, for continuous actions; the local backend.
+    Sac,
 }
 
 impl Algo {
-    /// Every algorithm: the chapter's, in its order, then PPO and IMPALA.
+    /// The algorithms for continuous actions.
+    pub const CONTINUOUS: [Algo; 1] = [Algo::Sac];
+
+    /// Every algorithm that acts in a discrete space: the chapter's, in its order, then PPO and
+    /// IMPALA (what `--algos all` runs; [`Algo::CONTINUOUS`] are the others).
     pub const ALL: [Algo; 9] = [
         Algo::Dqn,
         Algo::Per,
@@ -49,6 +56,11 @@ impl Algo {
         Algo::Ppo,
         Algo::Impala,
     ];
+
+    /// Every algorithm: [`Algo::ALL`], then [`Algo::CONTINUOUS`].
+    pub fn every() -> impl Iterator<Item = Algo> {
+        Algo::ALL.into_iter().chain(Algo::CONTINUOUS)
+    }
 
     /// The lower-case name used on the command line and in files.
     pub fn name(self) -> &'static str {
@@ -62,6 +74,7 @@ impl Algo {
             Algo::A3c => "a3c",
             Algo::Ppo => "ppo",
             Algo::Impala => "impala",
+            Algo::Sac => "sac",
         }
     }
 
@@ -77,33 +90,38 @@ impl Algo {
             Algo::A3c => "A3C",
             Algo::Ppo => "PPO",
             Algo::Impala => "IMPALA",
+            Algo::Sac => "SAC",
         }
     }
 
-    /// A value-based algorithm (the DQN family, through a replay table).
+    /// A value-based algorithm (the DQN family: Q values of discrete actions, through a replay
+    /// table).
     pub fn is_value_based(self) -> bool {
-        self.family() == Family::Replay
+        matches!(self, Algo::Dqn | Algo::Per | Algo::Ddqn | Algo::D3qn)
     }
 
     /// How the algorithm's data flows between actors and the learner (ARCHITECTURE §3).
     pub fn family(self) -> Family {
         match self {
-            Algo::Dqn | Algo::Per | Algo::Ddqn | Algo::D3qn => Family::Replay,
+            Algo::Dqn | Algo::Per | Algo::Ddqn | Algo::D3qn | Algo::Sac => Family::Replay,
             Algo::A3c => Family::Gradients,
             Algo::A2c | Algo::Reinforce | Algo::Ppo => Family::Barrier,
             Algo::Impala => Family::Trajectories,
         }
     }
 
-    /// The algorithm acts in `space`: every one of this build acts in a discrete space (the DQN
-    /// family through Q values, the others through a softmax); none yet in a box.
+    /// The algorithm acts in `space`: SAC in a box, every other in a discrete space (the DQN
+    /// family through Q values, the others through a softmax).
     pub fn acts_in(self, space: &envs::ActionSpace) -> bool {
-        matches!(space, envs::ActionSpace::Discrete(_))
+        match space {
+            envs::ActionSpace::Discrete(_) => !Algo::CONTINUOUS.contains(&self),
+            envs::ActionSpace::Box(_) => Algo::CONTINUOUS.contains(&self),
+        }
     }
 
     /// Parses a name as written by [`Algo::name`].
     pub fn parse(name: &str) -> Option<Algo> {
-        Algo::ALL.into_iter().find(|a| a.name() == name)
+        Algo::every().find(|a| a.name() == name)
     }
 }
 
@@ -199,6 +217,9 @@ pub struct Config {
     /// IMPALA's own settings (only in an IMPALA run's config).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub impala: Option<ImpalaConfig>,
+    /// SAC's own settings (only in a SAC run's config).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sac: Option<SacConfig>,
 }
 
 /// Greedy evaluation (`rl::eval`): during training on the validation episodes, at the end on
@@ -467,6 +488,46 @@ pub struct ImpalaConfig {
     pub batch_trajectories: usize,
 }
 
+/// SAC's settings (the rest is shared: `gamma`, `optim.*` for its three optimisers,
+/// `network.*` for the actor and the critics' widths).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SacConfig {
+    /// τ: the target critics move this fraction of the way to the critics after every learner
+    /// step.
+    pub tau: f32,
+    /// The temperature α at the start (it is learned from there).
+    pub init_alpha: f32,
+    /// The entropy the temperature steers the policy toward; absent: −dim(A), the paper's.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub target_entropy: Option<f32>,
+    /// Transitions the replay table holds (the oldest overwritten first).
+    pub replay_capacity: usize,
+    /// Transitions per learner step.
+    pub batch_size: usize,
+    /// Env steps of uniform random actions, and transitions in the table, before the first
+    /// learner step.
+    pub learning_starts: usize,
+    /// Learner steps per env step (Stable-Baselines3's `gradient_steps / train_freq`).
+    pub updates_per_step: f64,
+}
+
+impl Default for SacConfig {
+    /// Stable-Baselines3's defaults (`tau` 0.005, `ent_coef = "auto"` from 1, a million
+    /// transitions, batches of 256, 100 random steps, one update per env step).
+    fn default() -> Self {
+        Self {
+            tau: 0.005,
+            init_alpha: 1.0,
+            target_entropy: None,
+            replay_capacity: 1_000_000,
+            batch_size: 256,
+            learning_starts: 100,
+            updates_per_step: 1.0,
+        }
+    }
+}
+
 /// A value out of range in a [`Config`].
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[error("config field `{field}`: {problem}")]
@@ -501,6 +562,46 @@ fn non_negative_f32(field: &'static str, v: f32) -> Result<(), ConfigError> {
             format!("must be finite and not negative, got {v}"),
         ))
     }
+}
+
+fn validate_sac(sac: &SacConfig) -> Result<(), ConfigError> {
+    if !(sac.tau.is_finite() && sac.tau > 0.0 && sac.tau <= 1.0) {
+        return Err(err(
+            "sac.tau",
+            format!("must be in (0, 1], got {}", sac.tau),
+        ));
+    }
+    positive_f32("sac.init_alpha", sac.init_alpha)?;
+    if let Some(h) = sac.target_entropy
+        && !h.is_finite()
+    {
+        return Err(err("sac.target_entropy", "must be finite"));
+    }
+    at_least_one("sac.replay_capacity", sac.replay_capacity)?;
+    at_least_one("sac.batch_size", sac.batch_size)?;
+    if sac.batch_size > sac.replay_capacity {
+        return Err(err(
+            "sac.batch_size",
+            format!(
+                "{} is larger than sac.replay_capacity {}",
+                sac.batch_size, sac.replay_capacity
+            ),
+        ));
+    }
+    if sac.batch_size > 65_536 {
+        return Err(err(
+            "sac.batch_size",
+            format!("{} is more than 65536", sac.batch_size),
+        ));
+    }
+    at_least_one("sac.learning_starts", sac.learning_starts)?;
+    if !(sac.updates_per_step.is_finite()
+        && sac.updates_per_step > 0.0
+        && sac.updates_per_step <= 64.0)
+    {
+        return Err(err("sac.updates_per_step", "must be in (0, 64]"));
+    }
+    Ok(())
 }
 
 fn validate_impala(impala: &ImpalaConfig) -> Result<(), ConfigError> {
@@ -538,10 +639,21 @@ impl Config {
     pub fn validate(&self) -> Result<(), ConfigError> {
         let space = self.env.action_space();
         if !self.algo.acts_in(&space) {
+            let (kind, acts, others) = match space {
+                envs::ActionSpace::Box(_) => (
+                    "continuous",
+                    "in a discrete space",
+                    Algo::CONTINUOUS.map(Algo::name).join(", "),
+                ),
+                envs::ActionSpace::Discrete(_) => {
+                    let discrete: Vec<&str> = Algo::ALL.iter().map(|a| a.name()).collect();
+                    ("discrete", "in a box", discrete.join(", "))
+                }
+            };
             return Err(err(
                 "env",
                 format!(
-                    "{}'s actions are continuous ({}), and {} acts in a discrete space: no algorithm of this build trains it yet",
+                    "{}'s actions are {kind} ({}), and {} acts {acts}: train it with {others}",
                     self.env.gym_id(),
                     space.describe(),
                     self.algo.paper_name()
@@ -620,6 +732,23 @@ impl Config {
         }
         if self.network.trunk_layers + self.network.head_layers == 0 {
             return Err(err("network", "needs at least one hidden layer"));
+        }
+        if self.algo == Algo::Sac && self.preset == Preset::Paper {
+            return Err(err(
+                "preset",
+                "the chapter has no SAC: its presets are tuned and fast",
+            ));
+        }
+        match (self.algo, &self.sac) {
+            (Algo::Sac, Some(sac)) => return validate_sac(sac),
+            (Algo::Sac, None) => return Err(err("sac", "a SAC run needs its [sac] settings")),
+            (algo, Some(_)) => {
+                return Err(err(
+                    "sac",
+                    format!("is SAC's, and this run trains {}", algo.paper_name()),
+                ));
+            }
+            (_, None) => {}
         }
         if self.algo.is_value_based() {
             self.validate_dqn()
@@ -810,7 +939,17 @@ impl Config {
         let n_actions = self.env.n_actions();
         let trunk = vec![self.hidden; n.trunk_layers];
         let head_hidden = vec![self.hidden; n.head_layers];
-        let heads = if self.algo.is_value_based() {
+        let heads = if self.algo == Algo::Sac {
+            // The actor: a Gaussian whose log σ comes from the state, over the box's components.
+            vec![HeadSpec {
+                kind: HeadKind::Gaussian {
+                    dim: self.action_dim(),
+                    std: nn::GaussianStd::FromState,
+                },
+                hidden: head_hidden,
+                init: n.init,
+            }]
+        } else if self.algo.is_value_based() {
             let kind = if self.dqn.dueling {
                 HeadKind::DuelingQ { n_actions }
             } else {
@@ -848,6 +987,41 @@ impl Config {
                 }
             },
         }
+    }
+
+    /// Components of the env's box actions (0 for a discrete env).
+    pub fn action_dim(&self) -> usize {
+        match self.env.action_space() {
+            envs::ActionSpace::Box(b) => b.dim(),
+            envs::ActionSpace::Discrete(_) => 0,
+        }
+    }
+
+    /// SAC's twin critics `Q₁, Q₂(s, a)`: no shared layer, each a value head with
+    /// `network.trunk_layers + network.head_layers` hidden layers of `hidden` over the
+    /// observation followed by the action (the observation behind the run's input map, the
+    /// action as it is, in (−1, 1)); `None` for every other algorithm.
+    pub fn critic_spec(&self) -> Option<NetSpec> {
+        if self.algo != Algo::Sac {
+            return None;
+        }
+        let n = &self.network;
+        let width = self.env.obs_dim() + self.action_dim();
+        let q = HeadSpec {
+            kind: HeadKind::Value,
+            hidden: vec![self.hidden; n.trunk_layers + n.head_layers],
+            init: n.value_init,
+        };
+        Some(NetSpec {
+            n_inputs: width,
+            trunk: vec![],
+            trunk_init: n.init,
+            heads: vec![q.clone(), q],
+            input_norm: match n.obs_norm {
+                ObsNorm::None => None,
+                ObsNorm::Bounds => InputNorm::from_bounds(width, self.env.obs_bounds()),
+            },
+        })
     }
 
     /// Actor-critic (PPO and IMPALA too), or REINFORCE with a baseline.

@@ -35,6 +35,7 @@ pub mod pg;
 pub mod presets;
 pub mod record;
 pub mod replay;
+pub mod sac;
 pub mod schedule;
 pub mod seeds;
 pub mod transition;

@@ -36,10 +36,12 @@ use crate::pacing::{PolicyLag, TargetCopies};
 use crate::pg::{self, PgWorkspace};
 use crate::record::{EpisodeRecord, LearnerRecord, PG_LOG_EVERY, VALUE_LOG_EVERY};
 use crate::replay::{Prioritization, RateLimiter, ReplayTable, SampledBatch};
+use crate::sac::{SacActor, SacLearner};
 use crate::schedule::per_beta;
 use crate::seeds::{self, Stream};
 use crate::transition::{EpisodeStats, Rollout, Transition};
 use crate::valid_config::ValidConfig;
+use envs::Continuous;
 
 /// Receives what the trainer reports.
 pub trait Observer {
@@ -123,6 +125,7 @@ pub fn train(config: &ValidConfig, observer: &mut dyn Observer) -> Outcome {
         episodes: 0,
     };
     match config.algo.family() {
+        Family::Replay if config.algo == Algo::Sac => drive(SacTrainer::new(config), &mut log),
         Family::Replay => drive(ValueTrainer::new(config), &mut log),
         Family::Gradients => drive(A3cTrainer::new(config), &mut log),
         Family::Barrier => drive(BarrierTrainer::new(config), &mut log),
@@ -273,6 +276,110 @@ impl Trainer for ValueTrainer<'_> {
         }
         for _ in 0..self.target_copies.due(learner.learner_steps()) {
             learner.on_episode_end();
+        }
+    }
+
+    fn finished(&mut self) -> &mut Vec<EpisodeStats> {
+        &mut self.finished
+    }
+
+    fn current(&self) -> Current<'_> {
+        Current {
+            params: self.learner.params(),
+            params_version: self.learner.learner_steps(),
+            env_steps: self.env_steps,
+        }
+    }
+
+    fn outcome(self, episodes: u64, stopped_early: bool) -> Outcome {
+        Outcome {
+            params: self.learner.params().to_vec(),
+            episodes,
+            env_steps: self.env_steps,
+            learner_steps: self.learner.learner_steps(),
+            stopped_early,
+        }
+    }
+}
+
+/// SAC: actors take turns, each steps its envs once into the table, then the learner takes
+/// every step the rate limiter allows (`sac.updates_per_step` per env step once
+/// `sac.learning_starts` transitions are in), and the next actor acts on the new params. With one
+/// actor of one env this is Stable-Baselines3's loop (`train_freq` 1, `gradient_steps` 1).
+struct SacTrainer {
+    actors: Vec<SacActor>,
+    learner: SacLearner,
+    table: ReplayTable<Continuous>,
+    limiter: RateLimiter,
+    batch_size: usize,
+    replay_rng: rand_pcg::Pcg64Mcg,
+    batch: SampledBatch<Continuous>,
+    transitions: Vec<Transition<Continuous>>,
+    finished: Vec<EpisodeStats>,
+    env_steps: u64,
+    last: LearnerRecord,
+}
+
+impl SacTrainer {
+    fn new(config: &ValidConfig) -> Self {
+        let s = config.sac.unwrap_or_default();
+        let params = initial_params(config);
+        let actors = (0..config.actors)
+            .map(|i| SacActor::new(config, i, &params))
+            .collect();
+        Self {
+            actors,
+            learner: SacLearner::new(config, params),
+            table: ReplayTable::new(s.replay_capacity, None),
+            limiter: RateLimiter {
+                min_size: s.learning_starts as u64,
+                samples_per_insert: s.updates_per_step * s.batch_size as f64,
+                batch_size: s.batch_size as u64,
+            },
+            batch_size: s.batch_size,
+            replay_rng: seeds::rng(config.seed, Stream::Replay, 0),
+            batch: SampledBatch::default(),
+            transitions: Vec::new(),
+            finished: Vec::new(),
+            env_steps: 0,
+            last: LearnerRecord::default(),
+        }
+    }
+}
+
+impl Trainer for SacTrainer {
+    const OBSERVES_LAST: bool = false;
+
+    fn turns(&self) -> usize {
+        self.actors.len()
+    }
+
+    fn turn(&mut self, i: usize, log: &mut EpisodeLog) {
+        let (learner, table, last) = (&mut self.learner, &mut self.table, &mut self.last);
+        let actor = &mut self.actors[i];
+        if actor.params_version() != learner.learner_steps() {
+            actor.set_params(learner.params(), learner.learner_steps());
+        }
+        let steps_before = actor.env_steps();
+        actor.step(&mut self.transitions, &mut self.finished);
+        self.env_steps += actor.env_steps() - steps_before;
+        for t in self.transitions.drain(..) {
+            table.insert(t);
+        }
+        while learner.learner_steps() < self.limiter.allowed_learner_steps(table.inserted()) {
+            table.sample(self.batch_size, 0.0, &mut self.replay_rng, &mut self.batch);
+            let stats = learner.step(&self.batch);
+            last.loss = stats.actor_loss;
+            last.value_loss = stats.critic_loss;
+            last.entropy = stats.entropy;
+            last.mean_q = Some(stats.mean_q);
+            last.alpha = Some(stats.alpha);
+            if learner.learner_steps().is_multiple_of(VALUE_LOG_EVERY) {
+                last.learner_steps = learner.learner_steps();
+                last.env_steps = self.env_steps;
+                last.episodes = log.episodes;
+                log.observer.learner(last);
+            }
         }
     }
 

@@ -28,8 +28,8 @@ use nn::Init;
 
 use crate::config::{
     Algo, Config, Decay, DqnConfig, EpsilonConfig, EvalConfig, ImpalaConfig, LrDecayConfig,
-    NetworkConfig, ObsNorm, OptimConfig, PgConfig, PpoConfig, Preset, QLossConfig, ScheduleClock,
-    TargetUpdate,
+    NetworkConfig, ObsNorm, OptimConfig, PgConfig, PpoConfig, Preset, QLossConfig, SacConfig,
+    ScheduleClock, TargetUpdate,
 };
 
 /// The configuration of `algo` on CartPole-v1 under `preset` with hidden layers of width
@@ -203,6 +203,7 @@ fn base(algo: Algo, preset: Preset, hidden: usize) -> Config {
             c_bar: 1.0,
             batch_trajectories: 1,
         }),
+        sac: (algo == Algo::Sac).then(SacConfig::default),
     }
 }
 
@@ -318,8 +319,25 @@ fn paper(algo: Algo, hidden: usize) -> Config {
                 batch_trajectories: 8,
             });
         }
+        // Not in the chapter, and it has no paper preset (validation says so): Stable-Baselines3's
+        // defaults, as `base` has them.
+        Algo::Sac => {}
     }
     c
+}
+
+/// SAC as RL Zoo runs it on Pendulum-v1 (its `sac.yml`: learning rate 1e-3, the rest
+/// Stable-Baselines3's defaults — τ 0.005, α learned from 1 toward −dim(A), batches of 256, 100
+/// random steps, one update per env step, γ 0.99), one actor of one env; evaluated every 10
+/// episodes on 20 (an evaluation of 100 Pendulum episodes is 20 000 env steps, RL Zoo's whole
+/// budget), on 100 at the end.
+fn sac_tuned(c: &mut Config) {
+    c.actors = 1;
+    c.envs_per_actor = 1;
+    c.optim.lr = 1e-3;
+    c.eval.every_episodes = 10;
+    c.eval.episodes = 20;
+    c.sac = Some(SacConfig::default());
 }
 
 /// The DQN family's ε decay per env step that *Tuning* chose on seeds 0-9 (×0.98): what `fast`
@@ -345,6 +363,10 @@ fn fast(algo: Algo, hidden: usize) -> Config {
 
 fn tuned(algo: Algo, hidden: usize) -> Config {
     let mut c = base(algo, Preset::Tuned, hidden);
+    if algo == Algo::Sac {
+        sac_tuned(&mut c);
+        return c;
+    }
     c.actors = 2;
     if algo.is_value_based() {
         // One actor: with two interleaved actors every variant measured worse (DDQN h32, 4 seeds:
@@ -577,13 +599,18 @@ mod tests {
     #[test]
     fn every_env_preset_validates_and_only_acrobot_tuned_departs_from_the_shared_changes() {
         for env in EnvKind::ALL {
-            for algo in Algo::ALL {
+            for algo in Algo::every() {
                 for p in [Preset::Paper, Preset::Tuned, Preset::Fast] {
                     let c = preset_for(env, algo, p, 32);
                     if !algo.acts_in(&env.action_space()) {
-                        // Refused by name: no algorithm of this build acts in a box.
-                        let e = c.validate().expect_err("a discrete algorithm in a box");
+                        // Refused by name: an algorithm in another kind of action space.
+                        let e = c.validate().expect_err("an algorithm in another space");
                         assert_eq!(e.field, "env");
+                        continue;
+                    }
+                    if algo == Algo::Sac && p == Preset::Paper {
+                        let e = c.validate().expect_err("the chapter has no SAC");
+                        assert_eq!(e.field, "preset");
                         continue;
                     }
                     c.validate()

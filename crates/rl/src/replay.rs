@@ -12,7 +12,7 @@
 
 use rand::{Rng, RngExt};
 
-use crate::transition::Transition;
+use crate::transition::{BatchedAction, Transition};
 
 /// Where a sampled transition came from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -24,14 +24,14 @@ pub struct SampleKey {
 }
 
 /// A sampled batch in struct-of-arrays form, ready for the networks.
-#[derive(Debug, Clone, Default, PartialEq)]
-pub struct SampledBatch {
+#[derive(Debug, Clone, PartialEq)]
+pub struct SampledBatch<A: BatchedAction = u8> {
     /// Keys for priority updates.
     pub keys: Vec<SampleKey>,
     /// Observations, `4 × n`, one per column.
     pub obs: Vec<f32>,
-    /// Actions.
-    pub actions: Vec<u32>,
+    /// Actions: a discrete one's index each, or a box one's components one after another.
+    pub actions: Vec<A::Elem>,
     /// Rewards.
     pub rewards: Vec<f32>,
     /// Discounts (0 after termination).
@@ -42,15 +42,29 @@ pub struct SampledBatch {
     pub weights: Vec<f32>,
 }
 
-impl SampledBatch {
+impl<A: BatchedAction> Default for SampledBatch<A> {
+    fn default() -> Self {
+        Self {
+            keys: Vec::new(),
+            obs: Vec::new(),
+            actions: Vec::new(),
+            rewards: Vec::new(),
+            discounts: Vec::new(),
+            next_obs: Vec::new(),
+            weights: Vec::new(),
+        }
+    }
+}
+
+impl<A: BatchedAction> SampledBatch<A> {
     /// Samples in the batch.
     pub fn len(&self) -> usize {
-        self.actions.len()
+        self.rewards.len()
     }
 
     /// True when empty.
     pub fn is_empty(&self) -> bool {
-        self.actions.is_empty()
+        self.rewards.is_empty()
     }
 
     /// Empties the batch (keeping its capacity).
@@ -65,10 +79,10 @@ impl SampledBatch {
     }
 
     /// Appends one transition with its key and weight.
-    pub fn push(&mut self, key: SampleKey, t: &Transition, weight: f32) {
+    pub fn push(&mut self, key: SampleKey, t: &Transition<A>, weight: f32) {
         self.keys.push(key);
         self.obs.extend_from_slice(&t.obs);
-        self.actions.push(u32::from(t.action));
+        t.action.push_into(&mut self.actions);
         self.rewards.push(t.reward);
         self.discounts.push(t.discount);
         self.next_obs.extend_from_slice(&t.next_obs);
@@ -138,16 +152,16 @@ impl SumTree {
 
 /// The replay table.
 #[derive(Debug, Clone)]
-pub struct ReplayTable {
+pub struct ReplayTable<A: BatchedAction = u8> {
     capacity: usize,
-    items: Vec<Transition>,
+    items: Vec<Transition<A>>,
     insertion_of_slot: Vec<u64>,
     inserted: u64,
     prioritized: Option<(Prioritization, SumTree)>,
     max_priority: f64,
 }
 
-impl ReplayTable {
+impl<A: BatchedAction> ReplayTable<A> {
     /// An empty table of `capacity` transitions, uniform or prioritized.
     pub fn new(capacity: usize, prioritization: Option<Prioritization>) -> Self {
         assert!(capacity > 0 && capacity <= u32::MAX as usize, "capacity");
@@ -177,7 +191,7 @@ impl ReplayTable {
     }
 
     /// Adds a transition, overwriting the oldest when full.
-    pub fn insert(&mut self, t: Transition) {
+    pub fn insert(&mut self, t: Transition<A>) {
         let slot = (self.inserted % self.capacity as u64) as usize;
         if slot == self.items.len() {
             self.items.push(t);
@@ -194,7 +208,13 @@ impl ReplayTable {
 
     /// Draws `batch_size` transitions into `out` (with replacement); `beta` is the IS exponent
     /// (ignored without prioritization). The table must not be empty.
-    pub fn sample(&self, batch_size: usize, beta: f64, rng: &mut impl Rng, out: &mut SampledBatch) {
+    pub fn sample(
+        &self,
+        batch_size: usize,
+        beta: f64,
+        rng: &mut impl Rng,
+        out: &mut SampledBatch<A>,
+    ) {
         assert!(!self.items.is_empty(), "sampling an empty table");
         out.clear();
         match &self.prioritized {

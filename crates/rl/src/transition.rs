@@ -8,13 +8,15 @@
 
 use envs::Observation;
 
-/// One env step as a learner sees it.
+/// One env step as a learner sees it; `A` is the action: a discrete one's index (`u8`, every
+/// algorithm but SAC), or a box one's components ([`envs::Continuous`]: SAC's, in the policy's
+/// (−1, 1) before they are scaled to the env's bounds).
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Transition {
+pub struct Transition<A = u8> {
     /// Observation the action was chosen on.
     pub obs: Observation,
-    /// Action taken (below the env's action count).
-    pub action: u8,
+    /// Action taken (a discrete one below the env's action count).
+    pub action: A,
     /// Log-probability of the action under the policy that chose it (the behaviour policy: the
     /// softmax of the acting params, or the DQN family's ε-greedy one). IMPALA's learner weighs
     /// its correction for the policy lag by it; the others do not read it.
@@ -27,6 +29,29 @@ pub struct Transition {
     pub next_obs: Observation,
     /// This was the last step of an episode (terminated or truncated).
     pub episode_end: bool,
+}
+
+/// How a batch of transitions holds their actions: one column of `Elem` values, a discrete
+/// action as its index, a box action as its components one after another.
+pub trait BatchedAction: Copy + PartialEq + std::fmt::Debug {
+    /// One value of the column.
+    type Elem: Copy + PartialEq + std::fmt::Debug;
+    /// Appends this action to `column`.
+    fn push_into(&self, column: &mut Vec<Self::Elem>);
+}
+
+impl BatchedAction for u8 {
+    type Elem = u32;
+    fn push_into(&self, column: &mut Vec<u32>) {
+        column.push(u32::from(*self));
+    }
+}
+
+impl BatchedAction for envs::Continuous {
+    type Elem = f32;
+    fn push_into(&self, column: &mut Vec<f32>) {
+        column.extend_from_slice(self);
+    }
 }
 
 /// Consecutive transitions of one actor, `n_envs` per time step (time-major: step `t` of env `e`

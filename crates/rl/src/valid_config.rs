@@ -16,6 +16,8 @@ use crate::config::{Config, ConfigError};
 pub struct ValidConfig {
     config: Config,
     network: Network,
+    /// SAC's critics (none for the other algorithms).
+    critic: Option<Network>,
     fresh_adam: Adam,
 }
 
@@ -23,10 +25,16 @@ impl ValidConfig {
     /// Validates `config` and builds its network and Adam.
     pub fn new(config: Config) -> Result<Self, ConfigError> {
         config.validate()?;
-        let network = Network::new(config.net_spec()).map_err(|e| ConfigError {
+        let network_error = |e: nn::SpecError| ConfigError {
             field: "network",
             problem: e.to_string(),
-        })?;
+        };
+        let network = Network::new(config.net_spec()).map_err(network_error)?;
+        let critic = config
+            .critic_spec()
+            .map(Network::new)
+            .transpose()
+            .map_err(network_error)?;
         // `validate` checked these values; a refusal here still names its field, not a panic.
         let adam_error = |field: &'static str| {
             move |e: nn::AdamConfigError| ConfigError {
@@ -46,6 +54,7 @@ impl ValidConfig {
         Ok(Self {
             config,
             network,
+            critic,
             fresh_adam,
         })
     }
@@ -63,6 +72,11 @@ impl ValidConfig {
     /// The network's layout.
     pub fn network(&self) -> &Network {
         &self.network
+    }
+
+    /// SAC's twin critics (`None` for every other algorithm).
+    pub fn critic(&self) -> Option<&Network> {
+        self.critic.as_ref()
     }
 
     /// Adam at its first step, with the value head's own learning rate if the config sets one.

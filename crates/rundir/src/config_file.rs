@@ -202,10 +202,7 @@ mod tests {
     #[test]
     fn resolved_config_round_trips_through_toml() {
         for env in EnvKind::ALL {
-            for algo in Algo::ALL
-                .into_iter()
-                .filter(|a| a.acts_in(&env.action_space()))
-            {
+            for algo in Algo::every().filter(|a| a.acts_in(&env.action_space())) {
                 let config = resolve(
                     None,
                     &Overrides {

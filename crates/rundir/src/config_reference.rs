@@ -397,7 +397,7 @@ mod tests {
         }
         let mut written = Vec::new();
         for env in envs::EnvKind::ALL {
-            for algo in rl::Algo::ALL {
+            for algo in rl::Algo::every() {
                 for preset in [rl::Preset::Paper, rl::Preset::Tuned, rl::Preset::Fast] {
                     let config = rl::presets::preset_for(env, algo, preset, 32);
                     let text = crate::config_file::to_toml(&config).expect("toml");

@@ -556,6 +556,9 @@ impl Board {
             values.extend(r.grad_norm.map(|g| (tags::GRAD_NORM, g)));
         } else {
             values.extend([(tags::VALUE_LOSS, r.value_loss), (tags::ENTROPY, r.entropy)]);
+            // SAC's critics and temperature.
+            values.extend(r.mean_q.map(|q| (tags::MEAN_Q, q)));
+            values.extend(r.alpha.map(|a| (tags::ALPHA, a)));
         }
         self.write(r.env_steps, &values)
     }
@@ -590,6 +593,8 @@ pub mod tags {
     pub const MEAN_Q: &str = "train/mean_q";
     /// Gradient norm before clipping (DQN family).
     pub const GRAD_NORM: &str = "train/grad_norm";
+    /// SAC's entropy temperature α.
+    pub const ALPHA: &str = "train/alpha";
     /// Mean policy lag of the last step's data.
     pub const POLICY_LAG: &str = "train/policy_lag";
     /// The largest policy lag since the record before (A3C, IMPALA).

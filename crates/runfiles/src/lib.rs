@@ -101,6 +101,9 @@ pub struct LearnerRecord {
     /// Gradient norm of the last step, before clipping (DQN family).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub grad_norm: Option<f32>,
+    /// The entropy temperature α after the last step (SAC).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub alpha: Option<f32>,
     /// Mean policy lag of the data in the last learner step (0 in the local trainer's
     /// synchronous families).
     pub policy_lag: f64,

@@ -1,0 +1,134 @@
+//! Continuous actions: SAC on Pendulum-v1 with the local backend, end to end, and the refusals
+//! where it cannot go yet.
+
+use std::fs;
+
+use crate::distributed::{path, summary};
+use crate::{fulcrum, text};
+
+#[test]
+fn sac_trains_pendulum_locally_evaluates_it_and_is_refused_where_it_cannot_go() {
+    let root = tempfile::tempdir().expect("tempdir");
+    let dir = root.path().join("sac");
+    let run = fulcrum(&[
+        "train",
+        "--env",
+        "pendulum",
+        "--algo",
+        "sac",
+        "--backend",
+        "local",
+        "--episodes",
+        "6",
+        "--hidden",
+        "16",
+        "--no-tensorboard",
+        "--run-dir",
+        path(&dir),
+    ]);
+    assert!(run.status.success(), "{}", text(&run.stderr));
+    let out = text(&run.stdout);
+    assert!(
+        out.contains("sac on Pendulum-v1") && out.contains("Pendulum-v1 names no solved threshold"),
+        "{out}"
+    );
+    let s = summary(&dir);
+    assert_eq!(
+        (s["env"].as_str(), s["algo"].as_str()),
+        (Some("pendulum"), Some("sac"))
+    );
+    assert_eq!(s["env_steps"], 6 * 200);
+    // Learner steps from the 101st transition on, one per env step.
+    assert_eq!(s["learner_steps"], 6 * 200 - 100 + 1);
+    let mean = s["eval_return_mean"].as_f64().expect("a final evaluation");
+    let (lo, hi) = (-3254.8, 0.0);
+    assert!((lo..=hi).contains(&mean), "{mean}");
+    // The same greedy episodes again from the snapshot.
+    let eval = fulcrum(&["eval", path(&dir)]);
+    assert!(eval.status.success(), "{}", text(&eval.stderr));
+    assert!(
+        text(&eval.stdout).contains(&format!("mean_return={mean:.1}")),
+        "{} vs {mean}",
+        text(&eval.stdout)
+    );
+    // Every head in safetensors; no ONNX model, no picture yet, each said by name.
+    let weights = root.path().join("sac.safetensors");
+    let export = fulcrum(&[
+        "export",
+        path(&dir),
+        "--format",
+        "safetensors",
+        "--out",
+        path(&weights),
+    ]);
+    assert!(export.status.success(), "{}", text(&export.stderr));
+    assert!(fs::metadata(&weights).expect("written").len() > 0);
+    let model = root.path().join("sac.onnx");
+    let onnx = fulcrum(&[
+        "export",
+        path(&dir),
+        "--format",
+        "onnx",
+        "--out",
+        path(&model),
+    ]);
+    assert_eq!(onnx.status.code(), Some(2));
+    assert!(
+        text(&onnx.stderr).contains("Gaussian policy"),
+        "{}",
+        text(&onnx.stderr)
+    );
+    assert!(!model.exists());
+    let gif = root.path().join("sac.gif");
+    let render = fulcrum(&["render", path(&dir), "--out", path(&gif)]);
+    assert_eq!(render.status.code(), Some(2));
+    assert!(
+        text(&render.stderr).contains("pendulum, which render cannot draw"),
+        "{}",
+        text(&render.stderr)
+    );
+    assert!(!gif.exists());
+
+    // Refused before anything is written: the distributed backend, a discrete env, the paper
+    // preset, a discrete algorithm on a box env.
+    for (args, needle) in [
+        (
+            vec!["train", "--env", "pendulum", "--algo", "sac"],
+            "SAC trains on the local backend only",
+        ),
+        (
+            vec!["train", "--algo", "sac", "--backend", "local"],
+            "CartPole-v1's actions are discrete (Discrete(2)), and SAC acts in a box",
+        ),
+        (
+            vec![
+                "train", "--env", "pendulum", "--algo", "sac", "--preset", "paper",
+            ],
+            "the chapter has no SAC",
+        ),
+        (
+            vec![
+                "train",
+                "--env",
+                "pendulum",
+                "--algo",
+                "ppo",
+                "--backend",
+                "local",
+            ],
+            "PPO acts in a discrete space: train it with sac",
+        ),
+    ] {
+        let refused = root.path().join("refused");
+        let mut argv = args.clone();
+        argv.extend(["--run-dir", path(&refused)]);
+        let run = fulcrum(&argv);
+        assert_eq!(run.status.code(), Some(2), "{args:?}");
+        assert!(
+            text(&run.stderr).contains(needle),
+            "{args:?}: {}",
+            text(&run.stderr)
+        );
+        assert!(!refused.exists(), "{args:?}");
+    }
+}
