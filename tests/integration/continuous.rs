@@ -51,7 +51,8 @@ fn sac_trains_pendulum_locally_evaluates_it_and_is_refused_where_it_cannot_go() 
         "{} vs {mean}",
         text(&eval.stdout)
     );
-    // Every head in safetensors; no ONNX model, no picture yet, each said by name.
+    // Every head in safetensors; the policy's mode as an ONNX model; no picture yet, said by
+    // name.
     let weights = root.path().join("sac.safetensors");
     let export = fulcrum(&[
         "export",
@@ -72,13 +73,27 @@ fn sac_trains_pendulum_locally_evaluates_it_and_is_refused_where_it_cannot_go() 
         "--out",
         path(&model),
     ]);
-    assert_eq!(onnx.status.code(), Some(2));
+    assert!(onnx.status.success(), "{}", text(&onnx.stderr));
     assert!(
-        text(&onnx.stderr).contains("Gaussian policy"),
+        text(&onnx.stdout).contains("outputs mean [batch, 1] and action [batch, 1] float32"),
         "{}",
-        text(&onnx.stderr)
+        text(&onnx.stdout)
     );
-    assert!(!model.exists());
+    // The exported model, run by onnxruntime, plays Gymnasium's own Pendulum-v1 on the final
+    // evaluation's episodes to the return `fulcrum eval` measured. onnxruntime's products are
+    // not fulcrum's to the last bit, and a swing-up that starts a step earlier moves its
+    // episode's return: measured 0.1 apart on −162 (a trained policy), 0.9 on −1664 (this one).
+    let seed = rl::eval::EpisodeSet::Final.seed(0);
+    let played: serde_json::Value = serde_json::from_str(&crate::python::run_script(
+        "onnx_gym_pendulum.py",
+        &[path(&model), "Pendulum-v1", &seed.to_string(), "100"],
+    ))
+    .expect("the script's JSON");
+    let gym_mean = played["mean"].as_f64().expect("a mean");
+    assert!(
+        (gym_mean - mean).abs() <= 0.01 * mean.abs(),
+        "Gymnasium with the ONNX model {gym_mean}, fulcrum {mean}"
+    );
     let gif = root.path().join("sac.gif");
     let render = fulcrum(&["render", path(&dir), "--out", path(&gif)]);
     assert_eq!(render.status.code(), Some(2));

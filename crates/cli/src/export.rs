@@ -68,7 +68,14 @@ pub fn export(target: &Path, final_params: bool, format: Format, out: &Path) -> 
     let net = policy.config.network();
     let params = &policy.snapshot.params;
     let bytes = match format {
-        Format::Onnx => interop::onnx::model(net, params, &provenance(&policy))?,
+        Format::Onnx => match policy.config.env.action_space() {
+            envs::ActionSpace::Box(b) => {
+                interop::onnx::gaussian_model(net, params, &provenance(&policy), b.low, b.high)?
+            }
+            envs::ActionSpace::Discrete(_) => {
+                interop::onnx::model(net, params, &provenance(&policy))?
+            }
+        },
         Format::Safetensors => {
             let heads: Vec<String> = (0..net.n_heads())
                 .map(|h| format!("{:?}", net.head_kind(h)))
@@ -90,17 +97,26 @@ pub fn export(target: &Path, final_params: bool, format: Format, out: &Path) -> 
     };
     write_new(out, &bytes)?;
     let what = match format {
-        Format::Onnx => {
-            let output = interop::onnx::output_name(net.head_kind(0)).unwrap_or("?");
-            format!(
-                "ONNX opset {}: input {} [batch, {}] float32, outputs {output} [batch, {}] and {} [batch] int64",
+        Format::Onnx => match policy.config.env.action_space() {
+            envs::ActionSpace::Box(b) => format!(
+                "ONNX opset {}: input {} [batch, {}] float32, outputs {} [batch, {dim}] and {} [batch, {dim}] float32 (tanh of the mean, scaled to the env's bounds)",
                 interop::onnx::OPSET,
                 interop::onnx::INPUT,
                 net.spec().n_inputs,
+                interop::onnx::MEAN,
+                interop::onnx::ACTION,
+                dim = b.dim()
+            ),
+            envs::ActionSpace::Discrete(_) => format!(
+                "ONNX opset {}: input {} [batch, {}] float32, outputs {} [batch, {}] and {} [batch] int64",
+                interop::onnx::OPSET,
+                interop::onnx::INPUT,
+                net.spec().n_inputs,
+                interop::onnx::output_name(net.head_kind(0)).unwrap_or("?"),
                 net.head_kind(0).output_len(),
                 interop::onnx::ACTION
-            )
-        }
+            ),
+        },
         Format::Safetensors => format!("safetensors, {} layers", net.layers().count()),
     };
     roles::say!(

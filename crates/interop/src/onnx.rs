@@ -8,6 +8,11 @@
 //! constant `[1 + n_actions, n_actions]` matrix (it is linear); outputs `q_values` or `logits`
 //! (float32, `[batch, n_actions]`) and `action` (int64, `[batch]`: `ArgMax`, the first of equal
 //! values, as fulcrum's greedy action is).
+//!
+//! A Gaussian policy over continuous actions ([`gaussian_model`]) is exported as its mode: the
+//! same layers, the last one cut to the means, then `Tanh` and the scaling to the env's box
+//! (`Mul`, `Add`); outputs `mean` (before the squashing) and `action` (float32, `[batch, dim]`),
+//! what `fulcrum eval` plays.
 
 use nn::{HeadKind, LinearLayout, Network};
 
@@ -42,11 +47,19 @@ pub enum ExportError {
     /// The first head does not choose actions.
     #[error("the network's first head is a state value, not a policy or Q values")]
     NotAPolicy,
-    /// The first head is a Gaussian policy, whose model (the deterministic action) is not built.
+    /// The first head is a Gaussian policy: its model is [`gaussian_model`], with the box.
     #[error(
-        "the network's first head is a Gaussian policy over continuous actions: its ONNX model is not built yet"
+        "the network's first head is a Gaussian policy over continuous actions: export it with the env's action bounds"
     )]
     Gaussian,
+    /// A Gaussian policy's model without the box its actions are scaled to, or with another.
+    #[error("the action bounds have {got} components, the policy's actions {want}")]
+    Bounds {
+        /// Bounds given.
+        got: usize,
+        /// Components of the policy's actions.
+        want: usize,
+    },
 }
 
 /// The name of the acting head's output: `q_values` or `logits`.
@@ -191,7 +204,11 @@ pub fn model(net: &Network, params: &[f32], doc: &str) -> Result<Vec<u8>, Export
         &value_info(output, FLOAT, &[Err("batch"), Ok(n_actions)]),
     );
     graph.message(12, &value_info(ACTION, INT64, &[Err("batch")]));
+    Ok(finish(graph, doc))
+}
 
+/// The model message around `graph`.
+fn finish(graph: Message, doc: &str) -> Vec<u8> {
     let mut opset = Message::new();
     opset.string(1, "").int64(2, OPSET);
     let mut m = Message::new();
@@ -201,7 +218,102 @@ pub fn model(net: &Network, params: &[f32], doc: &str) -> Result<Vec<u8>, Export
         .string(6, doc)
         .message(7, &graph)
         .message(8, &opset);
-    Ok(m.into_bytes())
+    m.into_bytes()
+}
+
+/// The name of a Gaussian policy's means in its model.
+pub const MEAN: &str = "mean";
+
+/// The ONNX model of a Gaussian policy `net` with `params` as its mode: `tanh(μ)` scaled to
+/// `[low, high]` per component (SAC's deterministic action, what its evaluation plays); the
+/// input map folded in as [`model`] folds it.
+pub fn gaussian_model(
+    net: &Network,
+    params: &[f32],
+    doc: &str,
+    low: &[f32],
+    high: &[f32],
+) -> Result<Vec<u8>, ExportError> {
+    if params.len() != net.n_params() {
+        return Err(ExportError::ParamsLength {
+            got: params.len(),
+            want: net.n_params(),
+        });
+    }
+    let HeadKind::Gaussian { dim, .. } = net.head_kind(0) else {
+        return Err(ExportError::NotAPolicy);
+    };
+    if low.len() != dim || high.len() != dim {
+        return Err(ExportError::Bounds {
+            got: low.len().min(high.len()),
+            want: dim,
+        });
+    }
+    let (folded_net, folded_params) = net.fold_input_norm(params);
+    let (net, params) = (&folded_net, &folded_params[..]);
+    let layers: Vec<&LinearLayout> = net
+        .trunk_layers()
+        .iter()
+        .chain(net.head_layers(0))
+        .collect();
+    let mut graph = Message::new();
+    let mut x = INPUT.to_owned();
+    let last = layers.len() - 1;
+    for (i, layer) in layers.iter().enumerate() {
+        let (w, b) = (format!("layer{i}.W"), format!("layer{i}.b"));
+        let weights = &params[layer.weights_offset..layer.biases_offset];
+        let biases = &params[layer.biases_offset..layer.biases_offset + layer.n_out];
+        // The last layer's first `dim` outputs are the means (a state-dependent head's log σ
+        // follow them): only those are kept.
+        let n_out = if i == last { dim } else { layer.n_out };
+        let kept: Vec<f32> = (0..layer.n_in)
+            .flat_map(|r| {
+                weights[r * layer.n_out..r * layer.n_out + n_out]
+                    .iter()
+                    .copied()
+            })
+            .collect();
+        graph.message(5, &tensor(&w, &[layer.n_in as i64, n_out as i64], &kept));
+        graph.message(5, &tensor(&b, &[n_out as i64], &biases[..n_out]));
+        let y = if i == last {
+            MEAN.to_owned()
+        } else {
+            format!("layer{i}")
+        };
+        graph.message(1, &node("Gemm", &[&x, &w, &b], &y, &[]));
+        x = y;
+        if layer.relu {
+            let y = format!("layer{i}.relu");
+            graph.message(1, &node("Relu", &[&x], &y, &[]));
+            x = y;
+        }
+    }
+    // a = low + (tanh μ + 1)/2 · (high − low) = tanh μ · half + middle.
+    let half: Vec<f32> = low.iter().zip(high).map(|(l, h)| (h - l) * 0.5).collect();
+    let middle: Vec<f32> = low.iter().zip(high).map(|(l, h)| (h + l) * 0.5).collect();
+    graph.message(5, &tensor("action.half", &[dim as i64], &half));
+    graph.message(5, &tensor("action.middle", &[dim as i64], &middle));
+    graph.message(1, &node("Tanh", &[MEAN], "squashed", &[]));
+    graph.message(1, &node("Mul", &["squashed", "action.half"], "scaled", &[]));
+    graph.message(1, &node("Add", &["scaled", "action.middle"], ACTION, &[]));
+    graph.string(2, "fulcrum_policy");
+    graph.message(
+        11,
+        &value_info(
+            INPUT,
+            FLOAT,
+            &[Err("batch"), Ok(net.spec().n_inputs as i64)],
+        ),
+    );
+    graph.message(
+        12,
+        &value_info(MEAN, FLOAT, &[Err("batch"), Ok(dim as i64)]),
+    );
+    graph.message(
+        12,
+        &value_info(ACTION, FLOAT, &[Err("batch"), Ok(dim as i64)]),
+    );
+    Ok(finish(graph, doc))
 }
 
 #[cfg(test)]
@@ -252,11 +364,21 @@ mod tests {
         );
         let g = net(HeadKind::Gaussian {
             dim: 1,
-            std: nn::GaussianStd::Free,
+            std: nn::GaussianStd::FromState,
         });
+        let zeros = vec![0.0; g.n_params()];
+        assert_eq!(model(&g, &zeros, ""), Err(ExportError::Gaussian));
+        let bytes = gaussian_model(&g, &zeros, "", &[-2.0], &[2.0]).expect("model");
+        for name in [INPUT, MEAN, ACTION, "Tanh", "Mul", "Add"] {
+            assert!(contains(&bytes, name), "{name}");
+        }
         assert_eq!(
-            model(&g, &vec![0.0; g.n_params()], ""),
-            Err(ExportError::Gaussian)
+            gaussian_model(&g, &zeros, "", &[-2.0, -1.0], &[2.0, 1.0]),
+            Err(ExportError::Bounds { got: 2, want: 1 })
+        );
+        assert_eq!(
+            gaussian_model(&p, &vec![0.0; p.n_params()], "", &[-2.0], &[2.0]),
+            Err(ExportError::NotAPolicy)
         );
         assert!(matches!(
             model(&p, &[], ""),
