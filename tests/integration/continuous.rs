@@ -51,8 +51,7 @@ fn sac_trains_pendulum_locally_evaluates_it_and_is_refused_where_it_cannot_go() 
         "{} vs {mean}",
         text(&eval.stdout)
     );
-    // Every head in safetensors; the policy's mode as an ONNX model; no picture yet, said by
-    // name.
+    // Every head in safetensors; the policy's mode as an ONNX model.
     let weights = root.path().join("sac.safetensors");
     let export = fulcrum(&[
         "export",
@@ -94,15 +93,24 @@ fn sac_trains_pendulum_locally_evaluates_it_and_is_refused_where_it_cannot_go() 
         (gym_mean - mean).abs() <= 0.01 * mean.abs(),
         "Gymnasium with the ONNX model {gym_mean}, fulcrum {mean}"
     );
+    // A picture of it: the rod, 30 frames a second as Gymnasium draws it, the torque in the
+    // caption.
     let gif = root.path().join("sac.gif");
-    let render = fulcrum(&["render", path(&dir), "--out", path(&gif)]);
-    assert_eq!(render.status.code(), Some(2));
+    let render = fulcrum(&[
+        "render",
+        path(&dir),
+        "--out",
+        path(&gif),
+        "--max-steps",
+        "20",
+    ]);
+    assert!(render.status.success(), "{}", text(&render.stderr));
     assert!(
-        text(&render.stderr).contains("pendulum, which render cannot draw"),
+        text(&render.stdout).contains("21 frames at 33.3 per second"),
         "{}",
-        text(&render.stderr)
+        text(&render.stdout)
     );
-    assert!(!gif.exists());
+    assert_eq!(&fs::read(&gif).expect("the gif")[..6], b"GIF89a");
 
     // Refused before anything is written: the distributed backend, a discrete env, the paper
     // preset, a discrete algorithm on a box env.

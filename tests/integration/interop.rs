@@ -224,10 +224,10 @@ fn an_exported_policy_acts_in_onnxruntime_as_it_does_in_fulcrum() {
         let rate = match env {
             envs::EnvKind::CartPole => "50",
             envs::EnvKind::Acrobot => "14.3",
-            envs::EnvKind::MountainCar | envs::EnvKind::Registered(_) => "33.3",
-            envs::EnvKind::Pendulum | envs::EnvKind::MountainCarContinuous => {
-                unreachable!("the envs above are discrete")
-            }
+            envs::EnvKind::MountainCar
+            | envs::EnvKind::MountainCarContinuous
+            | envs::EnvKind::Pendulum
+            | envs::EnvKind::Registered(_) => "33.3",
         };
         assert!(
             text(&run.stdout).contains(&format!(" frames at {rate} per second")),

@@ -8,7 +8,9 @@
 //! - Acrobot: two 1 m links from the fixed pivot (θ1 = θ2 = 0 hangs straight down), the line the
 //!   tip must rise above 1 m over the pivot, 2.2 m of room each way;
 //! - MountainCar: the hill `0.45 sin(3x) + 0.55` over x in [−1.2, 0.6], the flag at 0.5, a
-//!   40 × 20 px car tilted with the slope.
+//!   40 × 20 px car tilted with the slope; MountainCarContinuous the same with its flag at 0.45;
+//! - Pendulum: a 1 m rod from the pivot at the frame's centre (θ = 0 upright), 2.2 m of room each
+//!   way, as Gymnasium's renderer (30 frames per second for both continuous envs).
 //!
 //! With a caption of the step, the return so far and the action taken. Everything is drawn
 //! without anti-aliasing in the palette's base colours, but CartPole's pole and axle, whose edge
@@ -43,6 +45,20 @@ pub enum Scene {
         /// Velocity (m per step).
         velocity: f64,
     },
+    /// MountainCarContinuous-v0: MountainCar's hill, its flag at 0.45.
+    MountainCarContinuous {
+        /// Position on the track (m).
+        position: f64,
+        /// Velocity (m per step).
+        velocity: f64,
+    },
+    /// Pendulum-v1.
+    Pendulum {
+        /// Angle (rad, 0 upright, unbounded).
+        theta: f64,
+        /// Angular velocity (rad/s).
+        theta_dot: f64,
+    },
 }
 
 impl Scene {
@@ -51,9 +67,15 @@ impl Scene {
     /// whose actions are continuous (no picture here yet).
     pub fn of(env: envs::EnvKind, state: &[f64]) -> Option<Self> {
         Some(match env {
-            envs::EnvKind::Registered(_)
-            | envs::EnvKind::Pendulum
-            | envs::EnvKind::MountainCarContinuous => return None,
+            envs::EnvKind::Registered(_) => return None,
+            envs::EnvKind::Pendulum => Scene::Pendulum {
+                theta: *state.first()?,
+                theta_dot: *state.get(1)?,
+            },
+            envs::EnvKind::MountainCarContinuous => Scene::MountainCarContinuous {
+                position: *state.first()?,
+                velocity: *state.get(1)?,
+            },
             envs::EnvKind::CartPole => Scene::CartPole {
                 x: *state.first()?,
                 theta: *state.get(2)?,
@@ -74,7 +96,9 @@ impl Scene {
         match self {
             Scene::CartPole { .. } => 2,
             Scene::Acrobot { .. } => 7,
-            Scene::MountainCar { .. } => 3,
+            Scene::MountainCar { .. }
+            | Scene::MountainCarContinuous { .. }
+            | Scene::Pendulum { .. } => 3,
         }
     }
 
@@ -83,9 +107,20 @@ impl Scene {
         100.0 / f64::from(self.delay())
     }
 
-    /// What action `a` does, for the caption.
-    fn action_label(self, a: u8) -> &'static str {
-        match (self, a) {
+    /// What `action` does, for the caption.
+    fn action_label(self, action: envs::Action) -> String {
+        let a = match action {
+            envs::Action::Discrete(a) => a,
+            envs::Action::Continuous(values) => {
+                let what = match self {
+                    Scene::Pendulum { .. } => "torque",
+                    _ => "force",
+                };
+                let values: Vec<String> = values.iter().map(|v| format!("{v:+.2}")).collect();
+                return format!("{what} {}", values.join(" "));
+            }
+        };
+        let label = match (self, a) {
             (Scene::CartPole { .. }, 0) => "push left",
             (Scene::CartPole { .. }, _) => "push right",
             (Scene::Acrobot { .. }, 0) => "torque -1",
@@ -94,7 +129,10 @@ impl Scene {
             (Scene::MountainCar { .. }, 0) => "push left",
             (Scene::MountainCar { .. }, 1) => "no push",
             (Scene::MountainCar { .. }, _) => "push right",
-        }
+            // Their actions are continuous: above.
+            (Scene::MountainCarContinuous { .. } | Scene::Pendulum { .. }, _) => "",
+        };
+        label.to_owned()
     }
 
     /// The state, for the caption's second line.
@@ -109,8 +147,18 @@ impl Scene {
                 theta2.to_degrees(),
                 -theta1.cos() - (theta1 + theta2).cos()
             ),
-            Scene::MountainCar { position, velocity } => {
+            Scene::MountainCar { position, velocity }
+            | Scene::MountainCarContinuous { position, velocity } => {
                 format!("position {position:+.3}  velocity {velocity:+.4}")
+            }
+            Scene::Pendulum { theta, theta_dot } => {
+                // θ as Gymnasium's cost sees it, in [−180, 180).
+                let normal = (theta + std::f64::consts::PI).rem_euclid(2.0 * std::f64::consts::PI)
+                    - std::f64::consts::PI;
+                format!(
+                    "theta {:+.1} deg from upright  speed {theta_dot:+.2} rad/s",
+                    normal.to_degrees()
+                )
             }
         }
     }
@@ -126,7 +174,7 @@ pub struct Frame {
     /// Return so far.
     pub total: f32,
     /// The action about to be taken, none on the last frame.
-    pub action: Option<u8>,
+    pub action: Option<envs::Action>,
 }
 
 /// Width of a frame in pixels.
@@ -249,7 +297,11 @@ fn draw(frame: &Frame, title: &str, terminated_at: Option<u32>) -> anyhow::Resul
     match frame.scene {
         Scene::CartPole { x, theta } => draw_cart_pole(&mut pixmap, x, theta),
         Scene::Acrobot { theta1, theta2 } => draw_acrobot(&mut pixmap, theta1, theta2),
-        Scene::MountainCar { position, .. } => draw_mountain_car(&mut pixmap, position),
+        Scene::MountainCar { position, .. } => draw_mountain_car(&mut pixmap, position, 0.5),
+        Scene::MountainCarContinuous { position, .. } => {
+            draw_mountain_car(&mut pixmap, position, 0.45)
+        }
+        Scene::Pendulum { theta, .. } => draw_pendulum(&mut pixmap, theta),
     }
     let h = f64::from(HEIGHT);
     draw_text(&mut pixmap, title, 12.0, 22.0, 1.5, color(1));
@@ -319,8 +371,25 @@ fn hill(x: f64) -> f64 {
     (3.0 * x).sin() * 0.45 + 0.55
 }
 
-/// The MountainCar scene: the hill, the flag at 0.5, the car tilted with the slope.
-fn draw_mountain_car(pixmap: &mut Pixmap, position: f64) {
+/// The Pendulum scene: the rod from the pivot at the centre, θ = 0 straight up, θ growing
+/// counter-clockwise as Gymnasium draws it.
+fn draw_pendulum(pixmap: &mut Pixmap, theta: f64) {
+    let (w, h) = (f64::from(WIDTH), f64::from(HEIGHT));
+    let pivot = (w / 2.0, h / 2.0);
+    let tip = (
+        pivot.0 - theta.sin() * PENDULUM_SCALE,
+        pivot.1 - theta.cos() * PENDULUM_SCALE,
+    );
+    polyline(pixmap, &[pivot, tip], 0.2 * PENDULUM_SCALE, LINK);
+    disc(pixmap, pivot, 0.05 * PENDULUM_SCALE, JOINT);
+}
+
+/// Pixels per metre of the Pendulum scene: 2.2 m each way fit the frame's height.
+const PENDULUM_SCALE: f64 = HEIGHT as f64 / 4.4;
+
+/// The MountainCar scene: the hill, the flag at `goal` (0.5; 0.45 for the continuous one), the
+/// car tilted with the slope.
+fn draw_mountain_car(pixmap: &mut Pixmap, position: f64, goal: f64) {
     let h = f64::from(HEIGHT);
     // Track units to pixels, height 0 at the frame's bottom edge, as Gymnasium draws it.
     let at = |x: f64, y: f64| ((x - CAR_MIN_X) * CAR_SCALE, h - y * CAR_SCALE);
@@ -331,7 +400,7 @@ fn draw_mountain_car(pixmap: &mut Pixmap, position: f64) {
         })
         .collect();
     polyline(pixmap, &track, 2.0, 1);
-    let (fx, fy) = at(0.5, hill(0.5));
+    let (fx, fy) = at(goal, hill(goal));
     rect(pixmap, fx, fy - 50.0, 2.0, 50.0, 1);
     polygon(
         pixmap,
@@ -515,7 +584,7 @@ mod tests {
                 },
                 step,
                 total: step as f32,
-                action: (step < n).then_some((step % 2) as u8),
+                action: (step < n).then_some(envs::Action::Discrete((step % 2) as u8)),
             })
             .collect()
     }
@@ -526,7 +595,7 @@ mod tests {
             scene: Scene::CartPole { x: 1.0, theta: 0.0 },
             step: 0,
             total: 0.0,
-            action: Some(1),
+            action: Some(envs::Action::Discrete(1)),
         };
         let p = draw(&f, "t", None).expect("draw");
         let at = |x: u32, y: u32| {
@@ -563,7 +632,7 @@ mod tests {
             scene: Scene::Acrobot { theta1, theta2 },
             step: 0,
             total: 0.0,
-            action: Some(2),
+            action: Some(envs::Action::Discrete(2)),
         };
         let (cx, cy) = (f64::from(WIDTH) / 2.0, f64::from(HEIGHT) / 2.0);
         // Hanging straight down: both links below the pivot, nothing above it.
@@ -601,7 +670,7 @@ mod tests {
             },
             step: 0,
             total: 0.0,
-            action: Some(1),
+            action: Some(envs::Action::Discrete(1)),
         };
         let h = f64::from(HEIGHT);
         let at = |x: f64, y: f64| ((x - CAR_MIN_X) * CAR_SCALE, h - y * CAR_SCALE);

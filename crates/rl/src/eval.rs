@@ -115,32 +115,26 @@ impl GreedyEvaluator {
         params: &[f32],
         env: &mut SingleEnv,
         max_steps: u32,
-        mut visit: impl FnMut(&[f64], Option<u8>, f32),
+        mut visit: impl FnMut(&[f64], Option<envs::Action>, f32),
     ) -> (f32, bool) {
         let mut obs = env.obs();
         let mut total = 0.0;
         let space = env.kind().action_space();
         for _ in 0..max_steps {
             self.net.forward(params, &obs, 1, &mut self.ws);
-            let (action, shown) = match space {
-                envs::ActionSpace::Discrete(_) => {
-                    let a = greedy(self.ws.output(0));
-                    (envs::Action::Discrete(a), Some(a))
-                }
-                // A Gaussian policy's mode, tanh(μ), scaled to the box (no picture shows it).
+            let action = match space {
+                envs::ActionSpace::Discrete(_) => envs::Action::Discrete(greedy(self.ws.output(0))),
+                // A Gaussian policy's mode, tanh(μ), scaled to the box.
                 envs::ActionSpace::Box(b) => {
                     let mut squashed = [0.0; envs::MAX_ACTION_DIM];
                     let mut scaled = [0.0; envs::MAX_ACTION_DIM];
                     let dim = b.dim();
                     crate::sac::deterministic_action(self.ws.output(0), &mut squashed[..dim]);
                     crate::sac::to_env_action(&b, &squashed[..dim], &mut scaled[..dim]);
-                    (
-                        envs::Action::Continuous(envs::Continuous::new(&scaled[..dim])),
-                        None,
-                    )
+                    envs::Action::Continuous(envs::Continuous::new(&scaled[..dim]))
                 }
             };
-            visit(env.state(), shown, total);
+            visit(env.state(), Some(action), total);
             let step = env.step(action);
             total += step.reward;
             obs = step.obs;
