@@ -42,19 +42,23 @@ fn tensorboard_reads_every_scalar_a_run_logs_for_both_backends() {
     let root = tempfile::tempdir().expect("tempdir");
     for (backend, algo) in [("local", "a2c"), ("distributed", "ddqn")] {
         let dir = root.path().join(backend);
-        train(
-            &dir,
-            &[
-                "--backend",
-                backend,
-                "--algo",
-                algo,
-                "--episodes",
-                "40",
-                "--stop-on-eval",
-                "off",
-            ],
-        );
+        let mut args = vec![
+            "--backend",
+            backend,
+            "--algo",
+            algo,
+            "--episodes",
+            "40",
+            "--stop-on-eval",
+            "off",
+        ];
+        // In lock-step, so that the learner's steps follow the env steps (709 here, two
+        // records): an asynchronous learner on a loaded machine may take fewer than a record's
+        // 250 in 40 episodes, and then there is no learner scalar to compare.
+        if backend == "distributed" {
+            args.push("--lockstep");
+        }
+        train(&dir, &args);
         let tb = scalars(&dir.join("tb"));
         let episodes = jsonl(&dir.join("episodes.jsonl"));
         let from_log = |field: &str| {

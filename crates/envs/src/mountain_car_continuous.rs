@@ -88,10 +88,11 @@ impl Num {
         self.apply(other, |a, b| a * b, |a, b| a * b)
     }
 
-    /// `self` compared with `other` in their common precision (the values a step compares are
-    /// finite).
-    fn cmp(self, other: Num) -> std::cmp::Ordering {
-        let (a, b) = match (self, other) {
+    /// `self` and `other` in their common precision, for a comparison: IEEE comparisons then
+    /// answer as Python's do, false for a NaN (a NaN action makes the state NaN; Gymnasium then
+    /// runs to its time limit).
+    fn promoted(self, other: Num) -> (f64, f64) {
+        match (self, other) {
             (Num::F64(_), _) | (_, Num::F64(_)) | (Num::Py(_), Num::Py(_)) => {
                 (self.value(), other.value())
             }
@@ -100,24 +101,27 @@ impl Num {
                 f64::from(self.value() as f32),
                 f64::from(other.value() as f32),
             ),
-        };
-        a.partial_cmp(&b).unwrap_or(std::cmp::Ordering::Equal)
+        }
     }
 
     fn gt(self, other: Num) -> bool {
-        self.cmp(other).is_gt()
+        let (a, b) = self.promoted(other);
+        a > b
     }
 
     fn lt(self, other: Num) -> bool {
-        self.cmp(other).is_lt()
+        let (a, b) = self.promoted(other);
+        a < b
     }
 
     fn ge(self, other: Num) -> bool {
-        self.cmp(other).is_ge()
+        let (a, b) = self.promoted(other);
+        a >= b
     }
 
     fn eq(self, other: Num) -> bool {
-        self.cmp(other).is_eq()
+        let (a, b) = self.promoted(other);
+        a == b
     }
 }
 
@@ -257,6 +261,20 @@ mod tests {
         // Compared in float32: float32's −1.2 equals the Python float −1.2 there.
         assert!(Num::F32(-1.2).eq(Num::Py(-1.2)));
         assert!(!Num::F64(f64::from(-1.2f32)).eq(Num::Py(-1.2)));
+    }
+
+    #[test]
+    fn a_nan_action_runs_to_the_time_limit_as_in_gymnasium() {
+        // Python: every comparison with NaN is false, so the clips and the goal test pass it by.
+        let mut env = crate::Env::<MountainCarContinuousV0>::new(0);
+        let first = env.step([f32::NAN]);
+        assert!(first.obs.iter().all(|v| v.is_nan()) && !first.terminated);
+        let steps = 1
+            + (1..999)
+                .map(|_| env.step([0.0]))
+                .take_while(|s| !s.done())
+                .count();
+        assert_eq!(steps, 998, "only the time limit ends it");
     }
 
     #[test]

@@ -505,8 +505,9 @@ pub struct SacConfig {
     pub replay_capacity: usize,
     /// Transitions per learner step.
     pub batch_size: usize,
-    /// Env steps of uniform random actions, and transitions in the table, before the first
-    /// learner step.
+    /// Transitions in the table before the first learner step, and each actor's env steps of
+    /// uniform random actions before it acts on its policy (with k actors, k times as many
+    /// random steps in all).
     pub learning_starts: usize,
     /// Learner steps per env step (Stable-Baselines3's `gradient_steps / train_freq`).
     pub updates_per_step: f64,
@@ -564,6 +565,10 @@ fn non_negative_f32(field: &'static str, v: f32) -> Result<(), ConfigError> {
     }
 }
 
+/// The most transitions a replay table may hold: 10⁸ (about 10 GB of transitions; a table's
+/// slots are 32-bit).
+pub const MAX_REPLAY_CAPACITY: usize = 100_000_000;
+
 fn validate_sac(sac: &SacConfig) -> Result<(), ConfigError> {
     if !(sac.tau.is_finite() && sac.tau > 0.0 && sac.tau <= 1.0) {
         return Err(err(
@@ -578,6 +583,12 @@ fn validate_sac(sac: &SacConfig) -> Result<(), ConfigError> {
         return Err(err("sac.target_entropy", "must be finite"));
     }
     at_least_one("sac.replay_capacity", sac.replay_capacity)?;
+    if sac.replay_capacity > MAX_REPLAY_CAPACITY {
+        return Err(err(
+            "sac.replay_capacity",
+            format!("{} is more than {MAX_REPLAY_CAPACITY}", sac.replay_capacity),
+        ));
+    }
     at_least_one("sac.batch_size", sac.batch_size)?;
     if sac.batch_size > sac.replay_capacity {
         return Err(err(
@@ -739,6 +750,18 @@ impl Config {
                 "the chapter has no SAC: its presets are tuned and fast",
             ));
         }
+        if self.algo == Algo::Sac {
+            // SAC reads none of the other algorithms' sections or the value head's rate.
+            for (set, field) in [
+                (self.ppo.is_some(), "ppo"),
+                (self.impala.is_some(), "impala"),
+                (self.optim.value_lr.is_some(), "optim.value_lr"),
+            ] {
+                if set {
+                    return Err(err(field, "is not SAC's, and this run trains SAC"));
+                }
+            }
+        }
         match (self.algo, &self.sac) {
             (Algo::Sac, Some(sac)) => return validate_sac(sac),
             (Algo::Sac, None) => return Err(err("sac", "a SAC run needs its [sac] settings")),
@@ -760,6 +783,12 @@ impl Config {
     fn validate_dqn(&self) -> Result<(), ConfigError> {
         let d = &self.dqn;
         at_least_one("dqn.replay_capacity", d.replay_capacity)?;
+        if d.replay_capacity > MAX_REPLAY_CAPACITY {
+            return Err(err(
+                "dqn.replay_capacity",
+                format!("{} is more than {MAX_REPLAY_CAPACITY}", d.replay_capacity),
+            ));
+        }
         at_least_one("dqn.batch_size", d.batch_size)?;
         if d.batch_size > d.replay_capacity {
             return Err(err(

@@ -272,6 +272,18 @@ mod tests {
                 "the envs are cartpole, acrobot, mountaincar, pendulum, mountaincar-continuous",
             ),
             (
+                "env = \"pendulum\"\nalgo = \"sac\"\n[sac]\nreplay_capacity = 1000000000\n",
+                "config field `sac.replay_capacity`: 1000000000 is more than 100000000",
+            ),
+            (
+                "env = \"pendulum\"\nalgo = \"sac\"\n[optim]\nvalue_lr = 0.001\n",
+                "config field `optim.value_lr`: is not SAC's, and this run trains SAC",
+            ),
+            (
+                "algo = \"dqn\"\n[dqn]\nreplay_capacity = 5000000000\n",
+                "config field `dqn.replay_capacity`",
+            ),
+            (
                 "env = \"pendulum\"\n",
                 "config field `env`: Pendulum-v1's actions are continuous (Box(-2.0, 2.0, (1,))), and A2C acts in a discrete space",
             ),
