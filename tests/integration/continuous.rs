@@ -112,6 +112,47 @@ fn sac_trains_pendulum_locally_evaluates_it_and_is_refused_where_it_cannot_go() 
     );
     assert_eq!(&fs::read(&gif).expect("the gif")[..6], b"GIF89a");
 
+    // TD3 through the same doors: its own section read from a config file, its deterministic
+    // actor exported.
+    let td3 = root.path().join("td3");
+    let file = root.path().join("td3.toml");
+    fs::write(&file, "[td3]\nlearning_starts = 100\n").expect("config");
+    let run = fulcrum(&[
+        "train",
+        "--env",
+        "pendulum",
+        "--algo",
+        "td3",
+        "--backend",
+        "local",
+        "--episodes",
+        "4",
+        "--hidden",
+        "16",
+        "--no-tensorboard",
+        "--config",
+        path(&file),
+        "--run-dir",
+        path(&td3),
+    ]);
+    assert!(run.status.success(), "{}", text(&run.stderr));
+    let s = summary(&td3);
+    assert_eq!(s["algo"].as_str(), Some("td3"));
+    // Critic steps from the 101st transition on, one per env step.
+    assert_eq!(s["env_steps"], 4 * 200);
+    assert_eq!(s["learner_steps"], 4 * 200 - 100 + 1);
+    let model = root.path().join("td3.onnx");
+    let onnx = fulcrum(&[
+        "export",
+        path(&td3),
+        "--format",
+        "onnx",
+        "--out",
+        path(&model),
+    ]);
+    assert!(onnx.status.success(), "{}", text(&onnx.stderr));
+    assert!(fs::metadata(&model).expect("written").len() > 0);
+
     // Refused before anything is written: the distributed backend, a discrete env, the paper
     // preset, a discrete algorithm on a box env.
     for (args, needle) in [
@@ -130,6 +171,10 @@ fn sac_trains_pendulum_locally_evaluates_it_and_is_refused_where_it_cannot_go() 
             "the chapter has no SAC",
         ),
         (
+            vec!["train", "--env", "pendulum", "--algo", "td3"],
+            "TD3 trains on the local backend only",
+        ),
+        (
             vec![
                 "train",
                 "--env",
@@ -139,7 +184,7 @@ fn sac_trains_pendulum_locally_evaluates_it_and_is_refused_where_it_cannot_go() 
                 "--backend",
                 "local",
             ],
-            "PPO acts in a discrete space: train it with sac",
+            "PPO acts in a discrete space: train it with sac, td3",
         ),
     ] {
         let refused = root.path().join("refused");

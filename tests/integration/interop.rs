@@ -426,7 +426,7 @@ fn export_and_render_refuse_bad_input_and_change_nothing() {
                 "--env".into(),
                 "mountaincar-continuous".into(),
             ],
-            "MountainCarContinuous-v0's actions are continuous (Box(-1.0, 1.0, (1,))), and A2C acts in a discrete space: train it with sac",
+            "MountainCarContinuous-v0's actions are continuous (Box(-1.0, 1.0, (1,))), and A2C acts in a discrete space: train it with sac, td3",
         ),
     ];
     for (args, needle) in cases {

@@ -301,7 +301,7 @@ pub(crate) enum RoleCommand {
 pub(crate) struct TrainArgs {
     /// Environment: cartpole, acrobot, mountaincar, or one this program registered [default:
     /// cartpole, or the config file's]; pendulum and mountaincar-continuous, whose actions are
-    /// continuous, train with --algo sac --backend local.
+    /// continuous, train with --algo sac or td3 and --backend local.
     #[arg(long, value_parser = env_parser)]
     pub env: Option<envs::EnvKind>,
     /// Algorithm [default: a2c, or the config file's].

@@ -70,7 +70,7 @@ pub fn export(target: &Path, final_params: bool, format: Format, out: &Path) -> 
     let bytes = match format {
         Format::Onnx => match policy.config.env.action_space() {
             envs::ActionSpace::Box(b) => {
-                interop::onnx::gaussian_model(net, params, &provenance(&policy), b.low, b.high)?
+                interop::onnx::continuous_model(net, params, &provenance(&policy), b.low, b.high)?
             }
             envs::ActionSpace::Discrete(_) => {
                 interop::onnx::model(net, params, &provenance(&policy))?

@@ -9,10 +9,10 @@
 //! (float32, `[batch, n_actions]`) and `action` (int64, `[batch]`: `ArgMax`, the first of equal
 //! values, as fulcrum's greedy action is).
 //!
-//! A Gaussian policy over continuous actions ([`gaussian_model`]) is exported as its mode: the
-//! same layers, the last one cut to the means, then `Tanh` and the scaling to the env's box
-//! (`Mul`, `Add`); outputs `mean` (before the squashing) and `action` (float32, `[batch, dim]`),
-//! what `fulcrum eval` plays.
+//! A policy over continuous actions ([`continuous_model`]: SAC's Gaussian, TD3's deterministic
+//! head) is exported as the action `fulcrum eval` plays: the same layers, the last one cut to the
+//! means (a Gaussian's log σ follow them), then `Tanh` and the scaling to the env's box (`Mul`,
+//! `Add`); outputs `mean` (before the squashing) and `action` (float32, `[batch, dim]`).
 
 use nn::{HeadKind, LinearLayout, Network};
 
@@ -47,7 +47,7 @@ pub enum ExportError {
     /// The first head does not choose actions.
     #[error("the network's first head is a state value, not a policy or Q values")]
     NotAPolicy,
-    /// The first head is a Gaussian policy: its model is [`gaussian_model`], with the box.
+    /// The first head is a Gaussian policy: its model is [`continuous_model`], with the box.
     #[error(
         "the network's first head is a Gaussian policy over continuous actions: export it with the env's action bounds"
     )]
@@ -67,7 +67,7 @@ pub fn output_name(kind: HeadKind) -> Option<&'static str> {
     match kind {
         HeadKind::Q { .. } | HeadKind::DuelingQ { .. } => Some("q_values"),
         HeadKind::Policy { .. } => Some("logits"),
-        HeadKind::Value | HeadKind::Gaussian { .. } => None,
+        HeadKind::Value | HeadKind::Gaussian { .. } | HeadKind::Deterministic { .. } => None,
     }
 }
 
@@ -131,7 +131,10 @@ pub fn model(net: &Network, params: &[f32], doc: &str) -> Result<Vec<u8>, Export
     let (folded_net, folded_params) = net.fold_input_norm(params);
     let (net, params) = (&folded_net, &folded_params[..]);
     let kind = net.head_kind(0);
-    if matches!(kind, HeadKind::Gaussian { .. }) {
+    if matches!(
+        kind,
+        HeadKind::Gaussian { .. } | HeadKind::Deterministic { .. }
+    ) {
         return Err(ExportError::Gaussian);
     }
     let output = output_name(kind).ok_or(ExportError::NotAPolicy)?;
@@ -224,10 +227,10 @@ fn finish(graph: Message, doc: &str) -> Vec<u8> {
 /// The name of a Gaussian policy's means in its model.
 pub const MEAN: &str = "mean";
 
-/// The ONNX model of a Gaussian policy `net` with `params` as its mode: `tanh(μ)` scaled to
-/// `[low, high]` per component (SAC's deterministic action, what its evaluation plays); the
+/// The ONNX model of a continuous policy `net` with `params`: `tanh(μ)` scaled to `[low, high]`
+/// per component (a Gaussian's mode, a deterministic head's action: what evaluation plays); the
 /// input map folded in as [`model`] folds it.
-pub fn gaussian_model(
+pub fn continuous_model(
     net: &Network,
     params: &[f32],
     doc: &str,
@@ -240,7 +243,8 @@ pub fn gaussian_model(
             want: net.n_params(),
         });
     }
-    let HeadKind::Gaussian { dim, .. } = net.head_kind(0) else {
+    let (HeadKind::Gaussian { dim, .. } | HeadKind::Deterministic { dim }) = net.head_kind(0)
+    else {
         return Err(ExportError::NotAPolicy);
     };
     if low.len() != dim || high.len() != dim {
@@ -368,16 +372,16 @@ mod tests {
         });
         let zeros = vec![0.0; g.n_params()];
         assert_eq!(model(&g, &zeros, ""), Err(ExportError::Gaussian));
-        let bytes = gaussian_model(&g, &zeros, "", &[-2.0], &[2.0]).expect("model");
+        let bytes = continuous_model(&g, &zeros, "", &[-2.0], &[2.0]).expect("model");
         for name in [INPUT, MEAN, ACTION, "Tanh", "Mul", "Add"] {
             assert!(contains(&bytes, name), "{name}");
         }
         assert_eq!(
-            gaussian_model(&g, &zeros, "", &[-2.0, -1.0], &[2.0, 1.0]),
+            continuous_model(&g, &zeros, "", &[-2.0, -1.0], &[2.0, 1.0]),
             Err(ExportError::Bounds { got: 2, want: 1 })
         );
         assert_eq!(
-            gaussian_model(&p, &vec![0.0; p.n_params()], "", &[-2.0], &[2.0]),
+            continuous_model(&p, &vec![0.0; p.n_params()], "", &[-2.0], &[2.0]),
             Err(ExportError::NotAPolicy)
         );
         assert!(matches!(

@@ -50,6 +50,8 @@ enum HeadLoss {
     Squashed {
         alpha: f32,
     },
+    /// TD3's actor loss through its deterministic action, `−Σ_k c_k tanh(u_k)`.
+    Deterministic,
 }
 
 /// Action components of the Gaussian checks.
@@ -153,6 +155,7 @@ fn ref_forward(spec: &NetSpec, params: &[f64], x: &[f64]) -> Vec<Vec<f64>> {
                 dim,
                 std: GaussianStd::FromState,
             } => ref_linear(params, &mut offset, &z, w, 2 * dim),
+            HeadKind::Deterministic { dim } => ref_linear(params, &mut offset, &z, w, dim),
             HeadKind::Gaussian {
                 dim,
                 std: GaussianStd::Free,
@@ -246,6 +249,9 @@ fn ref_loss(spec: &NetSpec, losses: &[HeadLoss], params: &[f64], batch: &Batch) 
                     -(ratio * adv).min(bounded * adv)
                         - f64::from(entropy_coef) * ref_gaussian_entropy(out)
                 }
+                HeadLoss::Deterministic => (0..CONT_DIM)
+                    .map(|k| -f64::from(batch.action_coefs[i * CONT_DIM + k]) * out[k].tanh())
+                    .sum(),
                 HeadLoss::Squashed { alpha } => {
                     let mut loss = 0.0;
                     for k in 0..CONT_DIM {
@@ -376,6 +382,11 @@ fn analytic(
                     measured.clip_fraction > 0.0 && measured.clip_fraction < 1.0,
                     "both sides of the clip are checked: {measured:?}"
                 );
+            }
+            HeadLoss::Deterministic => {
+                let inv_n = 1.0 / batch.n as f32;
+                let d_actions: Vec<f32> = batch.action_coefs.iter().map(|c| -c * inv_n).collect();
+                loss::tanh_action_backward(out, &d_actions, d_out);
             }
             HeadLoss::Squashed { alpha } => {
                 let mut actions = vec![0.0; batch.n * CONT_DIM];
@@ -688,6 +699,19 @@ fn gaussian_policies_free_and_state_dependent_with_their_losses() {
             input_norm: None,
         };
         check(sac, &[HeadLoss::Squashed { alpha: 0.2 }], 106 + s as u64);
+        // TD3's actor: a deterministic head through its tanh.
+        let td3 = NetSpec {
+            n_inputs: 3,
+            trunk: vec![h, h],
+            trunk_init: Init::HeUniform,
+            heads: vec![head(
+                HeadKind::Deterministic { dim: CONT_DIM },
+                vec![],
+                Init::GlorotUniform,
+            )],
+            input_norm: None,
+        };
+        check(td3, &[HeadLoss::Deterministic], 109 + s as u64);
     }
 }
 

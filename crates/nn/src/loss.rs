@@ -313,6 +313,22 @@ pub fn value_regression(values: &[f32], returns: &[f32], coef: f32, d_values: &m
     coef * total * inv_n
 }
 
+/// The gradient through a deterministic policy's squashing `a = tanh u` (TD3's actor): given
+/// dL/da per component, writes dL/du = dL/da · sech² u into `d_pre` (`pre`: the head's `u`).
+pub fn tanh_action_backward(pre: &[f32], d_actions: &[f32], d_pre: &mut [f32]) {
+    assert_eq!(
+        pre.len(),
+        d_actions.len(),
+        "one action gradient per component"
+    );
+    assert_eq!(pre.len(), d_pre.len(), "d_pre shape");
+    for ((d, &u), &g) in d_pre.iter_mut().zip(pre).zip(d_actions) {
+        // sech² u, not 1 − tanh² u: no cancellation where tanh saturates.
+        let c = u.cosh();
+        *d = g / (c * c);
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

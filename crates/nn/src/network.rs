@@ -84,6 +84,12 @@ pub enum HeadKind {
         /// Where the log standard deviations come from.
         std: GaussianStd,
     },
+    /// A deterministic policy over `dim` continuous action components: each one's value before
+    /// its `tanh` (TD3's actor).
+    Deterministic {
+        /// Action components.
+        dim: usize,
+    },
 }
 
 /// Where a Gaussian head's log standard deviations come from.
@@ -107,6 +113,7 @@ impl HeadKind {
             | HeadKind::Policy { n_actions } => n_actions,
             HeadKind::Value => 1,
             HeadKind::Gaussian { dim, .. } => dim.saturating_mul(2),
+            HeadKind::Deterministic { dim } => dim,
         }
     }
 
@@ -471,6 +478,7 @@ impl Network {
                     dim,
                     std: GaussianStd::FromState,
                 } => (7, dim),
+                HeadKind::Deterministic { dim } => (8, dim),
             };
             words.extend([tag, n as u64, head.hidden.len() as u64]);
             words.extend(head.hidden.iter().map(|&w| w as u64));

@@ -37,11 +37,14 @@ pub enum Algo {
     /// Soft actor-critic: twin critics with Polyak targets, a tanh-squashed Gaussian policy and
     /// a learned temperature, for continuous actions; the local backend.
     Sac,
+    /// Twin delayed DDPG: twin critics, a deterministic policy updated every few critic steps,
+    /// noise on the target's actions; for continuous actions; the local backend.
+    Td3,
 }
 
 impl Algo {
     /// The algorithms for continuous actions.
-    pub const CONTINUOUS: [Algo; 1] = [Algo::Sac];
+    pub const CONTINUOUS: [Algo; 2] = [Algo::Sac, Algo::Td3];
 
     /// Every algorithm that acts in a discrete space: the chapter's, in its order, then PPO and
     /// IMPALA (what `--algos all` runs; [`Algo::CONTINUOUS`] are the others).
@@ -75,6 +78,7 @@ impl Algo {
             Algo::Ppo => "ppo",
             Algo::Impala => "impala",
             Algo::Sac => "sac",
+            Algo::Td3 => "td3",
         }
     }
 
@@ -91,6 +95,7 @@ impl Algo {
             Algo::Ppo => "PPO",
             Algo::Impala => "IMPALA",
             Algo::Sac => "SAC",
+            Algo::Td3 => "TD3",
         }
     }
 
@@ -103,7 +108,9 @@ impl Algo {
     /// How the algorithm's data flows between actors and the learner (ARCHITECTURE §3).
     pub fn family(self) -> Family {
         match self {
-            Algo::Dqn | Algo::Per | Algo::Ddqn | Algo::D3qn | Algo::Sac => Family::Replay,
+            Algo::Dqn | Algo::Per | Algo::Ddqn | Algo::D3qn | Algo::Sac | Algo::Td3 => {
+                Family::Replay
+            }
             Algo::A3c => Family::Gradients,
             Algo::A2c | Algo::Reinforce | Algo::Ppo => Family::Barrier,
             Algo::Impala => Family::Trajectories,
@@ -220,6 +227,9 @@ pub struct Config {
     /// SAC's own settings (only in a SAC run's config).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub sac: Option<SacConfig>,
+    /// TD3's own settings (only in a TD3 run's config).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub td3: Option<Td3Config>,
 }
 
 /// Greedy evaluation (`rl::eval`): during training on the validation episodes, at the end on
@@ -529,6 +539,51 @@ impl Default for SacConfig {
     }
 }
 
+/// TD3's settings (the rest is shared as SAC's is: `gamma`, `optim.*` for its two optimisers,
+/// `network.*`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Td3Config {
+    /// τ: the targets (critics and actor) move this fraction of the way after each actor step.
+    pub tau: f32,
+    /// Critic steps per actor step (and target update).
+    pub policy_delay: usize,
+    /// σ of the Gaussian noise on the target actor's actions (in the policy's (−1, 1)).
+    pub target_noise: f32,
+    /// That noise is clipped to ± this.
+    pub target_noise_clip: f32,
+    /// σ of the Gaussian noise the actors add to their actions (in (−1, 1)).
+    pub exploration_noise: f32,
+    /// Transitions the replay table holds (the oldest overwritten first).
+    pub replay_capacity: usize,
+    /// Transitions per learner step.
+    pub batch_size: usize,
+    /// Transitions in the table before the first learner step, and each actor's env steps of
+    /// uniform random actions before it acts on its policy.
+    pub learning_starts: usize,
+    /// Learner (critic) steps per env step.
+    pub updates_per_step: f64,
+}
+
+impl Default for Td3Config {
+    /// Stable-Baselines3's defaults (τ 0.005, a policy delay of 2, target noise 0.2 clipped at
+    /// 0.5, a million transitions, batches of 256, 100 random steps, one update per env step),
+    /// with RL Zoo's exploration noise of 0.1.
+    fn default() -> Self {
+        Self {
+            tau: 0.005,
+            policy_delay: 2,
+            target_noise: 0.2,
+            target_noise_clip: 0.5,
+            exploration_noise: 0.1,
+            replay_capacity: 1_000_000,
+            batch_size: 256,
+            learning_starts: 100,
+            updates_per_step: 1.0,
+        }
+    }
+}
+
 /// A value out of range in a [`Config`].
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[error("config field `{field}`: {problem}")]
@@ -611,6 +666,44 @@ fn validate_sac(sac: &SacConfig) -> Result<(), ConfigError> {
         && sac.updates_per_step <= 64.0)
     {
         return Err(err("sac.updates_per_step", "must be in (0, 64]"));
+    }
+    Ok(())
+}
+
+fn validate_td3(td3: &Td3Config) -> Result<(), ConfigError> {
+    if !(td3.tau.is_finite() && td3.tau > 0.0 && td3.tau <= 1.0) {
+        return Err(err(
+            "td3.tau",
+            format!("must be in (0, 1], got {}", td3.tau),
+        ));
+    }
+    at_least_one("td3.policy_delay", td3.policy_delay)?;
+    non_negative_f32("td3.target_noise", td3.target_noise)?;
+    non_negative_f32("td3.target_noise_clip", td3.target_noise_clip)?;
+    non_negative_f32("td3.exploration_noise", td3.exploration_noise)?;
+    at_least_one("td3.replay_capacity", td3.replay_capacity)?;
+    if td3.replay_capacity > MAX_REPLAY_CAPACITY {
+        return Err(err(
+            "td3.replay_capacity",
+            format!("{} is more than {MAX_REPLAY_CAPACITY}", td3.replay_capacity),
+        ));
+    }
+    at_least_one("td3.batch_size", td3.batch_size)?;
+    if td3.batch_size > td3.replay_capacity.min(65_536) {
+        return Err(err(
+            "td3.batch_size",
+            format!(
+                "{} is larger than td3.replay_capacity {} (or 65536)",
+                td3.batch_size, td3.replay_capacity
+            ),
+        ));
+    }
+    at_least_one("td3.learning_starts", td3.learning_starts)?;
+    if !(td3.updates_per_step.is_finite()
+        && td3.updates_per_step > 0.0
+        && td3.updates_per_step <= 64.0)
+    {
+        return Err(err("td3.updates_per_step", "must be in (0, 64]"));
     }
     Ok(())
 }
@@ -744,23 +837,43 @@ impl Config {
         if self.network.trunk_layers + self.network.head_layers == 0 {
             return Err(err("network", "needs at least one hidden layer"));
         }
-        if self.algo == Algo::Sac && self.preset == Preset::Paper {
-            return Err(err(
-                "preset",
-                "the chapter has no SAC: its presets are tuned and fast",
-            ));
-        }
-        if self.algo == Algo::Sac {
-            // SAC reads none of the other algorithms' sections or the value head's rate.
+        if Algo::CONTINUOUS.contains(&self.algo) {
+            let name = self.algo.paper_name();
+            if self.preset == Preset::Paper {
+                return Err(err(
+                    "preset",
+                    format!("the chapter has no {name}: its presets are tuned and fast"),
+                ));
+            }
+            // SAC and TD3 read none of the other algorithms' sections or the value head's rate.
             for (set, field) in [
                 (self.ppo.is_some(), "ppo"),
                 (self.impala.is_some(), "impala"),
                 (self.optim.value_lr.is_some(), "optim.value_lr"),
             ] {
                 if set {
-                    return Err(err(field, "is not SAC's, and this run trains SAC"));
+                    return Err(err(
+                        field,
+                        format!("is not {name}'s, and this run trains {name}"),
+                    ));
                 }
             }
+        }
+        match (self.algo, &self.td3) {
+            (Algo::Td3, Some(td3)) => {
+                if self.sac.is_some() {
+                    return Err(err("sac", "is SAC's, and this run trains TD3"));
+                }
+                return validate_td3(td3);
+            }
+            (Algo::Td3, None) => return Err(err("td3", "a TD3 run needs its [td3] settings")),
+            (algo, Some(_)) => {
+                return Err(err(
+                    "td3",
+                    format!("is TD3's, and this run trains {}", algo.paper_name()),
+                ));
+            }
+            (_, None) => {}
         }
         match (self.algo, &self.sac) {
             (Algo::Sac, Some(sac)) => return validate_sac(sac),
@@ -968,7 +1081,15 @@ impl Config {
         let n_actions = self.env.n_actions();
         let trunk = vec![self.hidden; n.trunk_layers];
         let head_hidden = vec![self.hidden; n.head_layers];
-        let heads = if self.algo == Algo::Sac {
+        let heads = if self.algo == Algo::Td3 {
+            vec![HeadSpec {
+                kind: HeadKind::Deterministic {
+                    dim: self.action_dim(),
+                },
+                hidden: head_hidden,
+                init: n.init,
+            }]
+        } else if self.algo == Algo::Sac {
             // The actor: a Gaussian whose log σ comes from the state, over the box's components.
             vec![HeadSpec {
                 kind: HeadKind::Gaussian {
@@ -1026,12 +1147,12 @@ impl Config {
         }
     }
 
-    /// SAC's twin critics `Q₁, Q₂(s, a)`: no shared layer, each a value head with
+    /// SAC's and TD3's twin critics `Q₁, Q₂(s, a)`: no shared layer, each a value head with
     /// `network.trunk_layers + network.head_layers` hidden layers of `hidden` over the
     /// observation followed by the action (the observation behind the run's input map, the
     /// action as it is, in (−1, 1)); `None` for every other algorithm.
     pub fn critic_spec(&self) -> Option<NetSpec> {
-        if self.algo != Algo::Sac {
+        if !Algo::CONTINUOUS.contains(&self.algo) {
             return None;
         }
         let n = &self.network;

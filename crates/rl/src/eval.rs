@@ -129,8 +129,11 @@ impl GreedyEvaluator {
                     let mut squashed = [0.0; envs::MAX_ACTION_DIM];
                     let mut scaled = [0.0; envs::MAX_ACTION_DIM];
                     let dim = b.dim();
-                    crate::sac::deterministic_action(self.ws.output(0), &mut squashed[..dim]);
-                    crate::sac::to_env_action(&b, &squashed[..dim], &mut scaled[..dim]);
+                    crate::continuous::deterministic_action(
+                        self.ws.output(0),
+                        &mut squashed[..dim],
+                    );
+                    crate::continuous::to_env_action(&b, &squashed[..dim], &mut scaled[..dim]);
                     envs::Action::Continuous(envs::Continuous::new(&scaled[..dim]))
                 }
             };

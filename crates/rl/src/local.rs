@@ -30,15 +30,17 @@ use nn::Adam;
 use crate::actor::{PolicyActor, ValueActor};
 use crate::collect::{EpisodeCollector, collect_episodes, collect_rollout};
 use crate::config::{Algo, Family, ImpalaConfig};
+use crate::continuous::ContinuousActor;
 use crate::dqn::DqnLearner;
 use crate::init::{initial_params, make_adam};
 use crate::pacing::{PolicyLag, TargetCopies};
 use crate::pg::{self, PgWorkspace};
 use crate::record::{EpisodeRecord, LearnerRecord, PG_LOG_EVERY, VALUE_LOG_EVERY};
 use crate::replay::{Prioritization, RateLimiter, ReplayTable, SampledBatch};
-use crate::sac::{SacActor, SacLearner};
+use crate::sac::SacLearner;
 use crate::schedule::per_beta;
 use crate::seeds::{self, Stream};
+use crate::td3::Td3Learner;
 use crate::transition::{EpisodeStats, Rollout, Transition};
 use crate::valid_config::ValidConfig;
 use envs::Continuous;
@@ -125,7 +127,9 @@ pub fn train(config: &ValidConfig, observer: &mut dyn Observer) -> Outcome {
         episodes: 0,
     };
     match config.algo.family() {
-        Family::Replay if config.algo == Algo::Sac => drive(SacTrainer::new(config), &mut log),
+        Family::Replay if Algo::CONTINUOUS.contains(&config.algo) => {
+            drive(ContinuousTrainer::new(config), &mut log)
+        }
         Family::Replay => drive(ValueTrainer::new(config), &mut log),
         Family::Gradients => drive(A3cTrainer::new(config), &mut log),
         Family::Barrier => drive(BarrierTrainer::new(config), &mut log),
@@ -302,13 +306,55 @@ impl Trainer for ValueTrainer<'_> {
     }
 }
 
-/// SAC: actors take turns, each steps its envs once into the table, then the learner takes
-/// every step the rate limiter allows (`sac.updates_per_step` per env step once
-/// `sac.learning_starts` transitions are in), and the next actor acts on the new params. With one
+/// SAC's or TD3's learner.
+enum OffPolicyLearner {
+    Sac(SacLearner),
+    Td3(Td3Learner),
+}
+
+impl OffPolicyLearner {
+    fn params(&self) -> &[f32] {
+        match self {
+            OffPolicyLearner::Sac(l) => l.params(),
+            OffPolicyLearner::Td3(l) => l.params(),
+        }
+    }
+
+    fn learner_steps(&self) -> u64 {
+        match self {
+            OffPolicyLearner::Sac(l) => l.learner_steps(),
+            OffPolicyLearner::Td3(l) => l.learner_steps(),
+        }
+    }
+
+    /// One step on `batch`, its figures into `record`.
+    fn step(&mut self, batch: &SampledBatch<Continuous>, record: &mut LearnerRecord) {
+        match self {
+            OffPolicyLearner::Sac(l) => {
+                let stats = l.step(batch);
+                record.loss = stats.actor_loss;
+                record.value_loss = stats.critic_loss;
+                record.entropy = stats.entropy;
+                record.mean_q = Some(stats.mean_q);
+                record.alpha = Some(stats.alpha);
+            }
+            OffPolicyLearner::Td3(l) => {
+                let stats = l.step(batch);
+                record.loss = stats.actor_loss;
+                record.value_loss = stats.critic_loss;
+                record.mean_q = Some(stats.mean_q);
+            }
+        }
+    }
+}
+
+/// SAC and TD3: actors take turns, each steps its envs once into the table, then the learner
+/// takes every step the rate limiter allows (`updates_per_step` per env step once
+/// `learning_starts` transitions are in), and the next actor acts on the new params. With one
 /// actor of one env this is Stable-Baselines3's loop (`train_freq` 1, `gradient_steps` 1).
-struct SacTrainer {
-    actors: Vec<SacActor>,
-    learner: SacLearner,
+struct ContinuousTrainer {
+    actors: Vec<ContinuousActor>,
+    learner: OffPolicyLearner,
     table: ReplayTable<Continuous>,
     limiter: RateLimiter,
     batch_size: usize,
@@ -320,23 +366,42 @@ struct SacTrainer {
     last: LearnerRecord,
 }
 
-impl SacTrainer {
+impl ContinuousTrainer {
     fn new(config: &ValidConfig) -> Self {
-        let s = config.sac.unwrap_or_default();
         let params = initial_params(config);
         let actors = (0..config.actors)
-            .map(|i| SacActor::new(config, i, &params))
+            .map(|i| ContinuousActor::new(config, i, &params))
             .collect();
+        // (replay capacity, batch size, learning starts, updates per env step)
+        let (capacity, batch_size, starts, updates, learner) = match config.td3 {
+            Some(t) => (
+                t.replay_capacity,
+                t.batch_size,
+                t.learning_starts,
+                t.updates_per_step,
+                OffPolicyLearner::Td3(Td3Learner::new(config, params)),
+            ),
+            None => {
+                let s = config.sac.unwrap_or_default();
+                (
+                    s.replay_capacity,
+                    s.batch_size,
+                    s.learning_starts,
+                    s.updates_per_step,
+                    OffPolicyLearner::Sac(SacLearner::new(config, params)),
+                )
+            }
+        };
         Self {
             actors,
-            learner: SacLearner::new(config, params),
-            table: ReplayTable::new(s.replay_capacity, None),
+            learner,
+            table: ReplayTable::new(capacity, None),
             limiter: RateLimiter {
-                min_size: s.learning_starts as u64,
-                samples_per_insert: s.updates_per_step * s.batch_size as f64,
-                batch_size: s.batch_size as u64,
+                min_size: starts as u64,
+                samples_per_insert: updates * batch_size as f64,
+                batch_size: batch_size as u64,
             },
-            batch_size: s.batch_size,
+            batch_size,
             replay_rng: seeds::rng(config.seed, Stream::Replay, 0),
             batch: SampledBatch::default(),
             transitions: Vec::new(),
@@ -347,7 +412,7 @@ impl SacTrainer {
     }
 }
 
-impl Trainer for SacTrainer {
+impl Trainer for ContinuousTrainer {
     const OBSERVES_LAST: bool = false;
 
     fn turns(&self) -> usize {
@@ -368,12 +433,7 @@ impl Trainer for SacTrainer {
         }
         while learner.learner_steps() < self.limiter.allowed_learner_steps(table.inserted()) {
             table.sample(self.batch_size, 0.0, &mut self.replay_rng, &mut self.batch);
-            let stats = learner.step(&self.batch);
-            last.loss = stats.actor_loss;
-            last.value_loss = stats.critic_loss;
-            last.entropy = stats.entropy;
-            last.mean_q = Some(stats.mean_q);
-            last.alpha = Some(stats.alpha);
+            learner.step(&self.batch, last);
             if learner.learner_steps().is_multiple_of(VALUE_LOG_EVERY) {
                 last.learner_steps = learner.learner_steps();
                 last.env_steps = self.env_steps;

@@ -29,7 +29,7 @@ use nn::Init;
 use crate::config::{
     Algo, Config, Decay, DqnConfig, EpsilonConfig, EvalConfig, ImpalaConfig, LrDecayConfig,
     NetworkConfig, ObsNorm, OptimConfig, PgConfig, PpoConfig, Preset, QLossConfig, SacConfig,
-    ScheduleClock, TargetUpdate,
+    ScheduleClock, TargetUpdate, Td3Config,
 };
 
 /// The configuration of `algo` on CartPole-v1 under `preset` with hidden layers of width
@@ -204,6 +204,7 @@ fn base(algo: Algo, preset: Preset, hidden: usize) -> Config {
             batch_trajectories: 1,
         }),
         sac: (algo == Algo::Sac).then(SacConfig::default),
+        td3: (algo == Algo::Td3).then(Td3Config::default),
     }
 }
 
@@ -319,9 +320,9 @@ fn paper(algo: Algo, hidden: usize) -> Config {
                 batch_trajectories: 8,
             });
         }
-        // Not in the chapter, and it has no paper preset (validation says so): Stable-Baselines3's
-        // defaults, as `base` has them.
-        Algo::Sac => {}
+        // Not in the chapter, and they have no paper preset (validation says so):
+        // Stable-Baselines3's defaults, as `base` has them.
+        Algo::Sac | Algo::Td3 => {}
     }
     c
 }
@@ -338,6 +339,23 @@ fn sac_tuned(c: &mut Config) {
     c.eval.every_episodes = 10;
     c.eval.episodes = 20;
     c.sac = Some(SacConfig::default());
+}
+
+/// TD3 as RL Zoo runs it on Pendulum-v1 (its `td3.yml`: γ 0.98, 200 000 transitions, 10 000
+/// random steps, Gaussian exploration noise of 0.1, learning rate 1e-3, one update per env step;
+/// the rest Stable-Baselines3's defaults), one actor of one env, evaluated as SAC is.
+fn td3_tuned(c: &mut Config) {
+    c.actors = 1;
+    c.envs_per_actor = 1;
+    c.gamma = 0.98;
+    c.optim.lr = 1e-3;
+    c.eval.every_episodes = 10;
+    c.eval.episodes = 20;
+    c.td3 = Some(Td3Config {
+        replay_capacity: 200_000,
+        learning_starts: 10_000,
+        ..Td3Config::default()
+    });
 }
 
 /// The DQN family's ε decay per env step that *Tuning* chose on seeds 0-9 (×0.98): what `fast`
@@ -365,6 +383,10 @@ fn tuned(algo: Algo, hidden: usize) -> Config {
     let mut c = base(algo, Preset::Tuned, hidden);
     if algo == Algo::Sac {
         sac_tuned(&mut c);
+        return c;
+    }
+    if algo == Algo::Td3 {
+        td3_tuned(&mut c);
         return c;
     }
     c.actors = 2;
@@ -608,8 +630,8 @@ mod tests {
                         assert_eq!(e.field, "env");
                         continue;
                     }
-                    if algo == Algo::Sac && p == Preset::Paper {
-                        let e = c.validate().expect_err("the chapter has no SAC");
+                    if Algo::CONTINUOUS.contains(&algo) && p == Preset::Paper {
+                        let e = c.validate().expect_err("the chapter has no SAC or TD3");
                         assert_eq!(e.field, "preset");
                         continue;
                     }

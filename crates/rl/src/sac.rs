@@ -1,6 +1,6 @@
 //! Soft actor-critic (Haarnoja et al. 2018, with the temperature learned as in their second
-//! paper) as pure parts: the actor that steps a batch of envs with a tanh-squashed Gaussian
-//! policy, and the learner's step on a sampled batch.
+//! paper): the learner's step on a sampled batch (its actor is [`crate::continuous`]'s, sampling
+//! a tanh-squashed Gaussian).
 //!
 //! The networks: the actor (the run's acting network: a trunk, then a Gaussian head whose log
 //! standard deviations come from the state) and the twin critics `Q₁, Q₂(s, a)` (one network,
@@ -17,186 +17,15 @@
 //!    gradient in `ã` flows back through the squashed sample, one Adam step;
 //! 6. the targets: `Q̄ ← (1 − τ) Q̄ + τ Q`.
 
-use envs::{ActionSpace, BoxSpace, Continuous, EnvBatch, Observation};
+use envs::Continuous;
 use nn::gaussian;
 use nn::{Adam, Network, Workspace, loss};
-use rand::{Rng, RngExt};
 use rand_pcg::Pcg64Mcg;
 
-use crate::actor::Life;
+use crate::continuous::{box_space, standard_normal};
 use crate::replay::SampledBatch;
 use crate::seeds::{self, Stream};
-use crate::transition::{EpisodeStats, Transition};
 use crate::valid_config::ValidConfig;
-
-/// A standard normal draw (Box–Muller on two uniform draws, in float64).
-pub fn standard_normal(rng: &mut impl Rng) -> f32 {
-    let u1 = 1.0 - rng.random::<f64>();
-    let u2 = rng.random::<f64>();
-    ((-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()) as f32
-}
-
-/// The box of a SAC run's env (validation admits SAC only on a box env).
-fn box_space(config: &ValidConfig) -> BoxSpace {
-    match config.env.action_space() {
-        ActionSpace::Box(b) => b,
-        // Validation refuses SAC on a discrete env; an empty box acts on nothing.
-        ActionSpace::Discrete(_) => BoxSpace {
-            low: &[],
-            high: &[],
-        },
-    }
-}
-
-/// `a` in (−1, 1) scaled to `[low, high]`, per component.
-pub fn to_env_action(space: &BoxSpace, a: &[f32], out: &mut [f32]) {
-    for (k, (o, &x)) in out.iter_mut().zip(a).enumerate() {
-        let (low, high) = (space.low[k], space.high[k]);
-        *o = (low + (x + 1.0) * 0.5 * (high - low)).clamp(low, high);
-    }
-}
-
-/// The deterministic action of a Gaussian head's output for one sample (`2·dim` values):
-/// `tanh(μ)`, the policy's mode, in (−1, 1).
-pub fn deterministic_action(out: &[f32], action: &mut [f32]) {
-    for (a, &mean) in action.iter_mut().zip(out) {
-        *a = mean.tanh();
-    }
-}
-
-/// An actor of a SAC run: its envs, the actor network with its params, its own random stream.
-/// Before `sac.learning_starts` env steps of its own it acts uniformly at random, as
-/// Stable-Baselines3's warm-up does.
-#[derive(Debug, Clone)]
-pub struct SacActor {
-    actor_idx: usize,
-    envs: EnvBatch,
-    space: BoxSpace,
-    obs_dim: usize,
-    dim: usize,
-    net: Network,
-    ws: Workspace,
-    params: Vec<f32>,
-    params_version: u64,
-    rng: Pcg64Mcg,
-    env_steps: u64,
-    learning_starts: u64,
-    noise: Vec<f32>,
-    actions: Vec<f32>,
-    log_probs: Vec<f32>,
-    env_actions: Vec<f32>,
-    obs_before: Vec<f32>,
-}
-
-impl SacActor {
-    /// Actor `actor_idx` of a run, acting with `initial_params` (version 0).
-    pub fn new(config: &ValidConfig, actor_idx: usize, initial_params: &[f32]) -> Self {
-        let life = Life::default();
-        let n_envs = config.envs_per_actor;
-        let stream = life.stream_index(actor_idx);
-        let space = box_space(config);
-        let dim = space.dim();
-        let net = config.network().clone();
-        Self {
-            actor_idx,
-            envs: config
-                .env
-                .batch(n_envs, seeds::env_seed(config.seed, stream)),
-            space,
-            obs_dim: config.env.obs_dim(),
-            dim,
-            ws: net.workspace(n_envs),
-            net,
-            params: initial_params.to_vec(),
-            params_version: 0,
-            rng: seeds::rng(config.seed, Stream::Actor, stream),
-            env_steps: 0,
-            learning_starts: config.sac.unwrap_or_default().learning_starts as u64,
-            noise: vec![0.0; n_envs * dim],
-            actions: vec![0.0; n_envs * dim],
-            log_probs: vec![0.0; n_envs],
-            env_actions: vec![0.0; n_envs * dim],
-            obs_before: vec![0.0; n_envs * config.env.obs_dim()],
-        }
-    }
-
-    /// Acts with `params` from now on.
-    pub fn set_params(&mut self, params: &[f32], version: u64) {
-        self.params.copy_from_slice(params);
-        self.params_version = version;
-    }
-
-    /// The version of the params it acts with.
-    pub fn params_version(&self) -> u64 {
-        self.params_version
-    }
-
-    /// Env steps this actor took.
-    pub fn env_steps(&self) -> u64 {
-        self.env_steps
-    }
-
-    /// One step of every env: a transition per env into `out` (its action in (−1, 1)) and the
-    /// stats of every episode that ended into `episodes`.
-    pub fn step(
-        &mut self,
-        out: &mut Vec<Transition<Continuous>>,
-        episodes: &mut Vec<EpisodeStats>,
-    ) {
-        let n = self.envs.len();
-        if self.env_steps < self.learning_starts {
-            for a in &mut self.actions {
-                *a = self.rng.random::<f32>() * 2.0 - 1.0;
-            }
-            self.log_probs.fill(0.0);
-        } else {
-            self.net
-                .forward(&self.params, self.envs.obs(), n, &mut self.ws);
-            for z in &mut self.noise {
-                *z = standard_normal(&mut self.rng);
-            }
-            gaussian::squashed_sample(
-                self.ws.output(0),
-                self.dim,
-                &self.noise,
-                &mut self.actions,
-                &mut self.log_probs,
-            );
-        }
-        for (a, e) in self
-            .actions
-            .chunks_exact(self.dim)
-            .zip(self.env_actions.chunks_exact_mut(self.dim))
-        {
-            to_env_action(&self.space, a, e);
-        }
-        self.obs_before.copy_from_slice(self.envs.obs());
-        self.envs.step(envs::Actions::Continuous(&self.env_actions));
-        self.env_steps += n as u64;
-        for e in 0..n {
-            let terminated = self.envs.terminated()[e];
-            let span = e * self.obs_dim..(e + 1) * self.obs_dim;
-            out.push(Transition {
-                obs: Observation::new(&self.obs_before[span.clone()]),
-                action: Continuous::new(&self.actions[e * self.dim..(e + 1) * self.dim]),
-                log_prob: self.log_probs[e],
-                reward: self.envs.rewards()[e],
-                discount: if terminated { 0.0 } else { 1.0 },
-                next_obs: Observation::new(&self.envs.final_obs()[span]),
-                episode_end: terminated || self.envs.truncated()[e],
-            });
-        }
-        for finished in self.envs.finished() {
-            episodes.push(EpisodeStats {
-                actor_idx: self.actor_idx,
-                env_idx: finished.env_idx,
-                episode_return: finished.episode_return,
-                length: finished.length,
-                params_version: self.params_version,
-            });
-        }
-    }
-}
 
 /// SAC's critic target `r + γd·(min(Q̄₁, Q̄₂) − α log π(ã'|s'))` (`discount` is `γd`): the
 /// pessimistic of the two target critics at the next state's sampled action, plus its entropy
@@ -474,8 +303,11 @@ impl SacLearner {
 mod tests {
     use super::*;
     use crate::config::{Algo, Preset};
+    use crate::continuous::deterministic_action;
     use crate::presets::preset_for;
-    use envs::EnvKind;
+    use crate::transition::Transition;
+    use envs::{EnvKind, Observation};
+    use rand::RngExt;
 
     fn sac_config(hidden: usize, batch: usize) -> ValidConfig {
         let mut config = preset_for(EnvKind::Pendulum, Algo::Sac, Preset::Tuned, hidden);
@@ -483,22 +315,6 @@ mod tests {
             sac.batch_size = batch;
         }
         ValidConfig::new(config).expect("a valid SAC config")
-    }
-
-    #[test]
-    fn actions_scale_to_the_box_and_the_mode_is_tanh_of_the_mean() {
-        let torque = BoxSpace {
-            low: &[-2.0],
-            high: &[2.0],
-        };
-        let mut out = [0.0];
-        for (a, want) in [(-1.0, -2.0), (0.0, 0.0), (0.5, 1.0), (1.0, 2.0)] {
-            to_env_action(&torque, &[a], &mut out);
-            assert_eq!(out[0], want);
-        }
-        let mut mode = [0.0; 2];
-        deterministic_action(&[0.3, -5.0, 1.0, 1.0], &mut mode);
-        assert_eq!(mode, [0.3f32.tanh(), (-5.0f32).tanh()]);
     }
 
     #[test]
@@ -510,20 +326,6 @@ mod tests {
         );
         // After a termination only the reward counts.
         assert_eq!(soft_target(-4.0, 0.0, [3.0, 2.0], 0.5, -1.0), -4.0);
-    }
-
-    #[test]
-    fn normal_draws_have_mean_zero_and_variance_one() {
-        let mut rng = seeds::rng(7, Stream::Actor, 0);
-        let draws: Vec<f64> = (0..20_000)
-            .map(|_| f64::from(standard_normal(&mut rng)))
-            .collect();
-        let mean = draws.iter().sum::<f64>() / draws.len() as f64;
-        let var = draws.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / draws.len() as f64;
-        assert!(
-            mean.abs() < 0.03 && (var - 1.0).abs() < 0.05,
-            "{mean} {var}"
-        );
     }
 
     /// A one-step problem whose best action is 0.5 whatever the state: the critics learn

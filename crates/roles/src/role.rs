@@ -41,13 +41,14 @@ pub struct RunContext {
     pub expect: Expect,
 }
 
-/// `config`'s algorithm has roles to run as separate processes: every one but SAC, whose
-/// actors and learner are the local backend's only (issue 35 carries its transitions over the
-/// replay server).
+/// `config`'s algorithm has roles to run as separate processes: every one but SAC and TD3,
+/// whose actors and learners are the local backend's only (issue 35 carries their transitions
+/// over the replay server).
 pub fn check_distributed(config: &rl::Config) -> anyhow::Result<()> {
-    if config.algo == rl::Algo::Sac {
+    if rl::Algo::CONTINUOUS.contains(&config.algo) {
         anyhow::bail!(
-            "SAC trains on the local backend only in this build (its distributed roles are not built yet): add --backend local"
+            "{} trains on the local backend only in this build (its distributed roles are not built yet): add --backend local",
+            config.algo.paper_name()
         );
     }
     Ok(())

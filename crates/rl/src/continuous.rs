@@ -1,0 +1,245 @@
+//! What the continuous-action algorithms (SAC, TD3) share: the actor that steps a batch of envs
+//! in the policy's space (−1, 1), scaled to the env's box, standard normal draws, the policy's
+//! mode.
+
+use envs::{ActionSpace, BoxSpace, Continuous, EnvBatch, Observation};
+use nn::{Network, Workspace, gaussian};
+use rand::{Rng, RngExt};
+use rand_pcg::Pcg64Mcg;
+
+use crate::actor::Life;
+use crate::seeds::{self, Stream};
+use crate::transition::{EpisodeStats, Transition};
+use crate::valid_config::ValidConfig;
+
+/// A standard normal draw (Box–Muller on two uniform draws, in float64).
+pub fn standard_normal(rng: &mut impl Rng) -> f32 {
+    let u1 = 1.0 - rng.random::<f64>();
+    let u2 = rng.random::<f64>();
+    ((-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()) as f32
+}
+
+/// The box of a SAC or TD3 run's env (validation admits them only on a box env).
+pub(crate) fn box_space(config: &ValidConfig) -> BoxSpace {
+    match config.env.action_space() {
+        ActionSpace::Box(b) => b,
+        // Validation refuses SAC and TD3 on a discrete env; an empty box acts on nothing.
+        ActionSpace::Discrete(_) => BoxSpace {
+            low: &[],
+            high: &[],
+        },
+    }
+}
+
+/// `a` in (−1, 1) scaled to `[low, high]`, per component.
+pub fn to_env_action(space: &BoxSpace, a: &[f32], out: &mut [f32]) {
+    for (k, (o, &x)) in out.iter_mut().zip(a).enumerate() {
+        let (low, high) = (space.low[k], space.high[k]);
+        *o = (low + (x + 1.0) * 0.5 * (high - low)).clamp(low, high);
+    }
+}
+
+/// The deterministic action of one sample's head output: `tanh` of its first `dim` values — a
+/// Gaussian's mode `tanh(μ)`, a deterministic head's action — in (−1, 1).
+pub fn deterministic_action(out: &[f32], action: &mut [f32]) {
+    for (a, &mean) in action.iter_mut().zip(out) {
+        *a = mean.tanh();
+    }
+}
+
+/// How a continuous actor explores around its policy.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Exploration {
+    /// SAC: a sample of the tanh-squashed Gaussian.
+    Squashed,
+    /// TD3: the deterministic action plus Gaussian noise of this σ, clipped to (−1, 1).
+    Noise(f32),
+}
+
+/// An actor of a SAC or TD3 run: its envs, the actor network with its params, its own random
+/// stream. Before `learning_starts` env steps of its own it acts uniformly at random, as
+/// Stable-Baselines3's warm-up does.
+#[derive(Debug, Clone)]
+pub struct ContinuousActor {
+    actor_idx: usize,
+    envs: EnvBatch,
+    space: BoxSpace,
+    obs_dim: usize,
+    dim: usize,
+    net: Network,
+    ws: Workspace,
+    params: Vec<f32>,
+    params_version: u64,
+    rng: Pcg64Mcg,
+    env_steps: u64,
+    learning_starts: u64,
+    exploration: Exploration,
+    noise: Vec<f32>,
+    actions: Vec<f32>,
+    log_probs: Vec<f32>,
+    env_actions: Vec<f32>,
+    obs_before: Vec<f32>,
+}
+
+impl ContinuousActor {
+    /// Actor `actor_idx` of a run, acting with `initial_params` (version 0).
+    pub fn new(config: &ValidConfig, actor_idx: usize, initial_params: &[f32]) -> Self {
+        let life = Life::default();
+        let n_envs = config.envs_per_actor;
+        let stream = life.stream_index(actor_idx);
+        let space = box_space(config);
+        let dim = space.dim();
+        let net = config.network().clone();
+        Self {
+            actor_idx,
+            envs: config
+                .env
+                .batch(n_envs, seeds::env_seed(config.seed, stream)),
+            space,
+            obs_dim: config.env.obs_dim(),
+            dim,
+            ws: net.workspace(n_envs),
+            net,
+            params: initial_params.to_vec(),
+            params_version: 0,
+            rng: seeds::rng(config.seed, Stream::Actor, stream),
+            env_steps: 0,
+            learning_starts: match (config.sac, config.td3) {
+                (Some(s), _) => s.learning_starts,
+                (_, Some(t)) => t.learning_starts,
+                _ => 0,
+            } as u64,
+            exploration: match config.td3 {
+                Some(t) => Exploration::Noise(t.exploration_noise),
+                None => Exploration::Squashed,
+            },
+            noise: vec![0.0; n_envs * dim],
+            actions: vec![0.0; n_envs * dim],
+            log_probs: vec![0.0; n_envs],
+            env_actions: vec![0.0; n_envs * dim],
+            obs_before: vec![0.0; n_envs * config.env.obs_dim()],
+        }
+    }
+
+    /// Acts with `params` from now on.
+    pub fn set_params(&mut self, params: &[f32], version: u64) {
+        self.params.copy_from_slice(params);
+        self.params_version = version;
+    }
+
+    /// The version of the params it acts with.
+    pub fn params_version(&self) -> u64 {
+        self.params_version
+    }
+
+    /// Env steps this actor took.
+    pub fn env_steps(&self) -> u64 {
+        self.env_steps
+    }
+
+    /// One step of every env: a transition per env into `out` (its action in (−1, 1)) and the
+    /// stats of every episode that ended into `episodes`.
+    pub fn step(
+        &mut self,
+        out: &mut Vec<Transition<Continuous>>,
+        episodes: &mut Vec<EpisodeStats>,
+    ) {
+        let n = self.envs.len();
+        if self.env_steps < self.learning_starts {
+            for a in &mut self.actions {
+                *a = self.rng.random::<f32>() * 2.0 - 1.0;
+            }
+            self.log_probs.fill(0.0);
+        } else {
+            self.net
+                .forward(&self.params, self.envs.obs(), n, &mut self.ws);
+            for z in &mut self.noise {
+                *z = standard_normal(&mut self.rng);
+            }
+            match self.exploration {
+                Exploration::Squashed => gaussian::squashed_sample(
+                    self.ws.output(0),
+                    self.dim,
+                    &self.noise,
+                    &mut self.actions,
+                    &mut self.log_probs,
+                ),
+                Exploration::Noise(sigma) => {
+                    let out = self.ws.output(0);
+                    for (i, a) in self.actions.iter_mut().enumerate() {
+                        *a = (out[i].tanh() + sigma * self.noise[i]).clamp(-1.0, 1.0);
+                    }
+                    // A deterministic policy's: no log-probability.
+                    self.log_probs.fill(0.0);
+                }
+            }
+        }
+        for (a, e) in self
+            .actions
+            .chunks_exact(self.dim)
+            .zip(self.env_actions.chunks_exact_mut(self.dim))
+        {
+            to_env_action(&self.space, a, e);
+        }
+        self.obs_before.copy_from_slice(self.envs.obs());
+        self.envs.step(envs::Actions::Continuous(&self.env_actions));
+        self.env_steps += n as u64;
+        for e in 0..n {
+            let terminated = self.envs.terminated()[e];
+            let span = e * self.obs_dim..(e + 1) * self.obs_dim;
+            out.push(Transition {
+                obs: Observation::new(&self.obs_before[span.clone()]),
+                action: Continuous::new(&self.actions[e * self.dim..(e + 1) * self.dim]),
+                log_prob: self.log_probs[e],
+                reward: self.envs.rewards()[e],
+                discount: if terminated { 0.0 } else { 1.0 },
+                next_obs: Observation::new(&self.envs.final_obs()[span]),
+                episode_end: terminated || self.envs.truncated()[e],
+            });
+        }
+        for finished in self.envs.finished() {
+            episodes.push(EpisodeStats {
+                actor_idx: self.actor_idx,
+                env_idx: finished.env_idx,
+                episode_return: finished.episode_return,
+                length: finished.length,
+                params_version: self.params_version,
+            });
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn actions_scale_to_the_box_and_the_mode_is_tanh_of_the_mean() {
+        let torque = BoxSpace {
+            low: &[-2.0],
+            high: &[2.0],
+        };
+        let mut out = [0.0];
+        for (a, want) in [(-1.0, -2.0), (0.0, 0.0), (0.5, 1.0), (1.0, 2.0)] {
+            to_env_action(&torque, &[a], &mut out);
+            assert_eq!(out[0], want);
+        }
+        let mut mode = [0.0; 2];
+        deterministic_action(&[0.3, -5.0, 1.0, 1.0], &mut mode);
+        assert_eq!(mode, [0.3f32.tanh(), (-5.0f32).tanh()]);
+    }
+
+    #[test]
+    fn normal_draws_have_mean_zero_and_variance_one() {
+        let mut rng = seeds::rng(7, Stream::Actor, 0);
+        let draws: Vec<f64> = (0..20_000)
+            .map(|_| f64::from(standard_normal(&mut rng)))
+            .collect();
+        let mean = draws.iter().sum::<f64>() / draws.len() as f64;
+        let var = draws.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / draws.len() as f64;
+        assert!(
+            mean.abs() < 0.03 && (var - 1.0).abs() < 0.05,
+            "{mean} {var}"
+        );
+    }
+}
