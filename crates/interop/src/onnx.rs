@@ -145,31 +145,14 @@ pub fn model(net: &Network, params: &[f32], doc: &str) -> Result<Vec<u8>, Export
         .chain(net.head_layers(0))
         .collect();
     let mut graph = Message::new();
-    let mut x = INPUT.to_owned();
-    let last = layers.len() - 1;
-    for (i, layer) in layers.iter().enumerate() {
-        let (w, b) = (format!("layer{i}.W"), format!("layer{i}.b"));
-        let weights = &params[layer.weights_offset..layer.biases_offset];
-        let biases = &params[layer.biases_offset..layer.biases_offset + layer.n_out];
-        graph.message(
-            5,
-            &tensor(&w, &[layer.n_in as i64, layer.n_out as i64], weights),
-        );
-        graph.message(5, &tensor(&b, &[layer.n_out as i64], biases));
-        let direct = i == last && !matches!(kind, HeadKind::DuelingQ { .. });
-        let y = if direct {
-            output.to_owned()
-        } else {
-            format!("layer{i}")
-        };
-        graph.message(1, &node("Gemm", &[&x, &w, &b], &y, &[]));
-        x = y;
-        if layer.relu {
-            let y = format!("layer{i}.relu");
-            graph.message(1, &node("Relu", &[&x], &y, &[]));
-            x = y;
-        }
-    }
+    let last_width = layers[layers.len() - 1].n_out;
+    // A dueling head's last layer feeds its aggregation; every other's is the output.
+    let last_name = if matches!(kind, HeadKind::DuelingQ { .. }) {
+        None
+    } else {
+        Some(output)
+    };
+    let x = gemm_layers(&mut graph, params, &layers, last_width, last_name);
     if let HeadKind::DuelingQ { n_actions } = kind {
         // Row 0 is V (added to every action), rows 1.. the advantages (each minus their mean).
         let a = n_actions;
@@ -208,6 +191,49 @@ pub fn model(net: &Network, params: &[f32], doc: &str) -> Result<Vec<u8>, Export
     );
     graph.message(12, &value_info(ACTION, INT64, &[Err("batch")]));
     Ok(finish(graph, doc))
+}
+
+/// One `Gemm` per layer of `layers` (a `Relu` after each hidden one) from the input into
+/// `graph`, the last layer cut to its first `last_width` outputs and named `last_name` (or
+/// `layer{i}`); returns the name of the last node's output.
+fn gemm_layers(
+    graph: &mut Message,
+    params: &[f32],
+    layers: &[&LinearLayout],
+    last_width: usize,
+    last_name: Option<&str>,
+) -> String {
+    let mut x = INPUT.to_owned();
+    let last = layers.len() - 1;
+    for (i, layer) in layers.iter().enumerate() {
+        let (w, b) = (format!("layer{i}.W"), format!("layer{i}.b"));
+        let weights = &params[layer.weights_offset..layer.biases_offset];
+        let biases = &params[layer.biases_offset..layer.biases_offset + layer.n_out];
+        // `[n_in, n_out]` as nn stores it (element (i, o) at `i·n_out + o`), the first
+        // `n_out` columns kept.
+        let n_out = if i == last { last_width } else { layer.n_out };
+        let kept: Vec<f32> = (0..layer.n_in)
+            .flat_map(|r| {
+                weights[r * layer.n_out..r * layer.n_out + n_out]
+                    .iter()
+                    .copied()
+            })
+            .collect();
+        graph.message(5, &tensor(&w, &[layer.n_in as i64, n_out as i64], &kept));
+        graph.message(5, &tensor(&b, &[n_out as i64], &biases[..n_out]));
+        let y = match (i == last, last_name) {
+            (true, Some(name)) => name.to_owned(),
+            _ => format!("layer{i}"),
+        };
+        graph.message(1, &node("Gemm", &[&x, &w, &b], &y, &[]));
+        x = y;
+        if layer.relu {
+            let y = format!("layer{i}.relu");
+            graph.message(1, &node("Relu", &[&x], &y, &[]));
+            x = y;
+        }
+    }
+    x
 }
 
 /// The model message around `graph`.
@@ -261,37 +287,8 @@ pub fn continuous_model(
         .chain(net.head_layers(0))
         .collect();
     let mut graph = Message::new();
-    let mut x = INPUT.to_owned();
-    let last = layers.len() - 1;
-    for (i, layer) in layers.iter().enumerate() {
-        let (w, b) = (format!("layer{i}.W"), format!("layer{i}.b"));
-        let weights = &params[layer.weights_offset..layer.biases_offset];
-        let biases = &params[layer.biases_offset..layer.biases_offset + layer.n_out];
-        // The last layer's first `dim` outputs are the means (a state-dependent head's log σ
-        // follow them): only those are kept.
-        let n_out = if i == last { dim } else { layer.n_out };
-        let kept: Vec<f32> = (0..layer.n_in)
-            .flat_map(|r| {
-                weights[r * layer.n_out..r * layer.n_out + n_out]
-                    .iter()
-                    .copied()
-            })
-            .collect();
-        graph.message(5, &tensor(&w, &[layer.n_in as i64, n_out as i64], &kept));
-        graph.message(5, &tensor(&b, &[n_out as i64], &biases[..n_out]));
-        let y = if i == last {
-            MEAN.to_owned()
-        } else {
-            format!("layer{i}")
-        };
-        graph.message(1, &node("Gemm", &[&x, &w, &b], &y, &[]));
-        x = y;
-        if layer.relu {
-            let y = format!("layer{i}.relu");
-            graph.message(1, &node("Relu", &[&x], &y, &[]));
-            x = y;
-        }
-    }
+    // The last layer's first `dim` outputs are the means (a Gaussian's log σ follow them).
+    gemm_layers(&mut graph, params, &layers, dim, Some(MEAN));
     // a = low + (tanh μ + 1)/2 · (high − low) = tanh μ · half + middle.
     let half: Vec<f32> = low.iter().zip(high).map(|(l, h)| (h - l) * 0.5).collect();
     let middle: Vec<f32> = low.iter().zip(high).map(|(l, h)| (h + l) * 0.5).collect();

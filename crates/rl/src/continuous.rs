@@ -3,7 +3,7 @@
 //! mode.
 
 use envs::{ActionSpace, BoxSpace, Continuous, EnvBatch, Observation};
-use nn::{Network, Workspace, gaussian};
+use nn::{Network, Workspace, gaussian, loss};
 use rand::{Rng, RngExt};
 use rand_pcg::Pcg64Mcg;
 
@@ -209,6 +209,214 @@ impl ContinuousActor {
     }
 }
 
+/// SAC's and TD3's twin critics `Q₁, Q₂(s, a)` with their Polyak targets and their Adam: one
+/// network, no shared layer, two value heads over the observation followed by the action (in
+/// (−1, 1)), one sample per column.
+#[derive(Debug, Clone)]
+pub struct TwinCritics {
+    net: Network,
+    params: Vec<f32>,
+    target: Vec<f32>,
+    adam: nn::Adam,
+    ws: Workspace,
+    ws_target: Workspace,
+    grads: Vec<f32>,
+    input: Vec<f32>,
+    obs_dim: usize,
+    dim: usize,
+}
+
+impl TwinCritics {
+    /// The critics of `config`'s run, from its `Init` stream after the actor's, their targets
+    /// equal to them; `adam`: the actor's, whose settings they share.
+    pub fn new(config: &ValidConfig, adam: &nn::Adam, batch: usize) -> Self {
+        let net = config
+            .critic()
+            .cloned()
+            .unwrap_or_else(|| config.network().clone());
+        let params = net.init_params(&mut seeds::rng(config.seed, Stream::Init, 1));
+        let dim = box_space(config).dim();
+        Self {
+            adam: adam.fresh_like(net.n_params()),
+            ws: net.workspace(batch),
+            ws_target: net.workspace(batch),
+            grads: vec![0.0; net.n_params()],
+            input: Vec::with_capacity(batch * (config.env.obs_dim() + dim)),
+            obs_dim: config.env.obs_dim(),
+            dim,
+            target: params.clone(),
+            params,
+            net,
+        }
+    }
+
+    /// `[obs, action]` per sample into the critics' input.
+    fn set_input(&mut self, obs: &[f32], actions: &[f32], n: usize) {
+        self.input.clear();
+        for i in 0..n {
+            self.input
+                .extend_from_slice(&obs[i * self.obs_dim..(i + 1) * self.obs_dim]);
+            self.input
+                .extend_from_slice(&actions[i * self.dim..(i + 1) * self.dim]);
+        }
+    }
+
+    /// The target critics' `min(Q̄₁, Q̄₂)(s, a)` per sample into `out`.
+    pub fn target_min(&mut self, obs: &[f32], actions: &[f32], n: usize, out: &mut [f32]) {
+        self.set_input(obs, actions, n);
+        self.net
+            .forward(&self.target, &self.input, n, &mut self.ws_target);
+        for (i, o) in out[..n].iter_mut().enumerate() {
+            *o = self.ws_target.output(0)[i].min(self.ws_target.output(1)[i]);
+        }
+    }
+
+    /// One Adam step of both critics toward `targets`: `coef · Σ_k mean (Q_k(s, a) − y)²`
+    /// (SAC's `coef` ½, TD3's 1). Returns the loss and the mean of `Q₁(s, a)`.
+    pub fn regress(
+        &mut self,
+        obs: &[f32],
+        actions: &[f32],
+        targets: &[f32],
+        coef: f32,
+    ) -> (f32, f32) {
+        let n = targets.len();
+        self.set_input(obs, actions, n);
+        self.net.forward(&self.params, &self.input, n, &mut self.ws);
+        let mean_q = self.ws.output(0).iter().sum::<f32>() / n as f32;
+        let mut loss = 0.0;
+        for head in 0..2 {
+            let (out, d_out) = self.ws.output_and_grad_mut(head);
+            loss += loss::value_regression(out, targets, coef, d_out);
+        }
+        self.net
+            .backward(&self.params, &mut self.ws, &mut self.grads);
+        self.adam.step(&mut self.params, &self.grads);
+        (loss, mean_q)
+    }
+
+    /// `Q(s, a)` of each sample — the smaller of the two (`pessimistic`: SAC) or the first
+    /// (TD3) — into `q`, and the gradient of `−mean Q` in the actions into `d_actions`
+    /// (`dim` per sample): what an actor's loss through the critics needs.
+    pub fn action_gradient(
+        &mut self,
+        obs: &[f32],
+        actions: &[f32],
+        pessimistic: bool,
+        q: &mut [f32],
+        d_actions: &mut [f32],
+    ) {
+        let n = q.len();
+        self.set_input(obs, actions, n);
+        self.net.forward(&self.params, &self.input, n, &mut self.ws);
+        let inv_n = 1.0 / n as f32;
+        for (i, qi) in q.iter_mut().enumerate() {
+            let (q1, q2) = (self.ws.output(0)[i], self.ws.output(1)[i]);
+            let head = usize::from(pessimistic && q2 < q1);
+            *qi = if head == 1 { q2 } else { q1 };
+            self.ws.output_grad_mut(head)[i] = -inv_n;
+        }
+        self.net
+            .backward_to_input(&self.params, &mut self.ws, &mut self.grads);
+        let width = self.obs_dim + self.dim;
+        let input_grad = self.ws.input_grad();
+        for i in 0..n {
+            let from = i * width + self.obs_dim;
+            d_actions[i * self.dim..(i + 1) * self.dim]
+                .copy_from_slice(&input_grad[from..from + self.dim]);
+        }
+    }
+
+    /// The targets move: `Q̄ ← (1 − τ) Q̄ + τ Q`.
+    pub fn update_targets(&mut self, tau: f32) {
+        polyak(&mut self.target, &self.params, tau);
+    }
+}
+
+/// `target ← (1 − τ)·target + τ·params`.
+pub fn polyak(target: &mut [f32], params: &[f32], tau: f32) {
+    for (t, &p) in target.iter_mut().zip(params) {
+        *t += tau * (p - *t);
+    }
+}
+
+/// Runs `steps` learner steps (`step`: one, returning its critic loss) on batches of 64 of the
+/// one-step problem ([`one_step_batch`]) and asserts the critics' loss fell tenfold; returns the
+/// stream, for fresh states.
+#[cfg(test)]
+pub(crate) fn learn_one_step_problem(
+    steps: usize,
+    mut step: impl FnMut(&crate::replay::SampledBatch<Continuous>) -> f32,
+) -> Pcg64Mcg {
+    let mut rng = seeds::rng(3, Stream::Replay, 0);
+    let mut batch = crate::replay::SampledBatch::default();
+    let mut first = None;
+    let mut last = 0.0;
+    for _ in 0..steps {
+        one_step_batch(&mut rng, 64, &mut batch);
+        last = step(&batch);
+        first.get_or_insert(last);
+    }
+    let first = first.unwrap_or(0.0);
+    assert!(
+        last < first / 10.0,
+        "the critics fit the rewards: {first} then {last}"
+    );
+    rng
+}
+
+/// Asserts that the policy `params` of `config` acts within 0.15 of the one-step problem's best
+/// action, 0.5, on 8 fresh states.
+#[cfg(test)]
+pub(crate) fn assert_acts_near_half(config: &ValidConfig, params: &[f32], rng: &mut Pcg64Mcg) {
+    let net = config.network();
+    let mut ws = net.workspace(8);
+    let obs: Vec<f32> = (0..24).map(|_| rng.random::<f32>() * 2.0 - 1.0).collect();
+    net.forward(params, &obs, 8, &mut ws);
+    let width = ws.output(0).len() / 8;
+    for i in 0..8 {
+        let mut action = [0.0];
+        deterministic_action(&ws.output(0)[i * width..(i + 1) * width], &mut action);
+        assert!(
+            (action[0] - 0.5).abs() < 0.15,
+            "state {i}: action {}",
+            action[0]
+        );
+    }
+}
+
+/// A batch of the one-step problem the learners' tests solve: random states, random actions in
+/// (−1, 1), the reward `−(a − 0.5)²`, every step terminal — the best action is 0.5 everywhere.
+#[cfg(test)]
+pub(crate) fn one_step_batch(
+    rng: &mut impl Rng,
+    n: usize,
+    batch: &mut crate::replay::SampledBatch<Continuous>,
+) {
+    batch.clear();
+    for _ in 0..n {
+        let obs: Vec<f32> = (0..3).map(|_| rng.random::<f32>() * 2.0 - 1.0).collect();
+        let a = rng.random::<f32>() * 2.0 - 1.0;
+        let t = Transition {
+            obs: Observation::new(&obs),
+            action: Continuous::new(&[a]),
+            log_prob: 0.0,
+            reward: -(a - 0.5) * (a - 0.5),
+            discount: 0.0,
+            next_obs: Observation::new(&obs),
+            episode_end: true,
+        };
+        batch.push(
+            crate::replay::SampleKey {
+                slot: 0,
+                insertion: 0,
+            },
+            &t,
+            1.0,
+        );
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -241,5 +449,33 @@ mod tests {
             mean.abs() < 0.03 && (var - 1.0).abs() < 0.05,
             "{mean} {var}"
         );
+    }
+
+    #[test]
+    fn the_critics_target_is_the_smaller_head_and_targets_move_by_tau() {
+        let config = ValidConfig::new(crate::presets::preset_for(
+            envs::EnvKind::Pendulum,
+            crate::Algo::Sac,
+            crate::Preset::Tuned,
+            16,
+        ))
+        .expect("valid");
+        let mut critics = TwinCritics::new(&config, &config.fresh_adam(), 4);
+        let obs = [0.1, 0.2, 0.3, -0.1, 0.5, 0.9, 0.0, 0.0, -1.0, 0.4, 0.4, 0.4];
+        let actions = [0.5, -0.5, 0.9, 0.0];
+        let mut min = [0.0; 4];
+        critics.target_min(&obs, &actions, 4, &mut min);
+        // By hand: the targets equal the critics at the start.
+        let mut ws = critics.net.workspace(4);
+        critics.set_input(&obs, &actions, 4);
+        critics
+            .net
+            .forward(&critics.params, &critics.input, 4, &mut ws);
+        for (i, m) in min.iter().enumerate() {
+            assert_eq!(*m, ws.output(0)[i].min(ws.output(1)[i]));
+        }
+        let (mut target, params) = (vec![1.0, 2.0], [3.0, -2.0]);
+        polyak(&mut target, &params, 0.25);
+        assert_eq!(target, [1.5, 1.0]);
     }
 }

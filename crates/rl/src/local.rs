@@ -308,8 +308,8 @@ impl Trainer for ValueTrainer<'_> {
 
 /// SAC's or TD3's learner.
 enum OffPolicyLearner {
-    Sac(SacLearner),
-    Td3(Td3Learner),
+    Sac(Box<SacLearner>),
+    Td3(Box<Td3Learner>),
 }
 
 impl OffPolicyLearner {
@@ -379,7 +379,7 @@ impl ContinuousTrainer {
                 t.batch_size,
                 t.learning_starts,
                 t.updates_per_step,
-                OffPolicyLearner::Td3(Td3Learner::new(config, params)),
+                OffPolicyLearner::Td3(Box::new(Td3Learner::new(config, params))),
             ),
             None => {
                 let s = config.sac.unwrap_or_default();
@@ -388,7 +388,7 @@ impl ContinuousTrainer {
                     s.batch_size,
                     s.learning_starts,
                     s.updates_per_step,
-                    OffPolicyLearner::Sac(SacLearner::new(config, params)),
+                    OffPolicyLearner::Sac(Box::new(SacLearner::new(config, params))),
                 )
             }
         };
