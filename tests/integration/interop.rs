@@ -425,6 +425,8 @@ fn export_and_render_refuse_bad_input_and_change_nothing() {
                 "train".into(),
                 "--env".into(),
                 "mountaincar-continuous".into(),
+                "--algo".into(),
+                "a2c".into(),
             ],
             "MountainCarContinuous-v0's actions are continuous (Box(-1.0, 1.0, (1,))), and A2C acts in a discrete space: train it with sac, td3",
         ),

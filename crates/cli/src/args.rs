@@ -198,7 +198,7 @@ pub(crate) enum Command {
         /// Environment [default: cartpole, or the config file's].
         #[arg(long, value_parser = env_parser)]
         env: Option<envs::EnvKind>,
-        /// Algorithm [default: a2c, or the config file's].
+        /// Algorithm [default: a2c (sac on a continuous env), or the config file's].
         #[arg(long, value_parser = algo_parser())]
         algo: Option<rl::Algo>,
         /// Preset [default: fast, or the config file's].
@@ -304,7 +304,7 @@ pub(crate) struct TrainArgs {
     /// continuous, train with --algo sac or td3 and --backend local.
     #[arg(long, value_parser = env_parser)]
     pub env: Option<envs::EnvKind>,
-    /// Algorithm [default: a2c, or the config file's].
+    /// Algorithm [default: a2c (sac on a continuous env), or the config file's].
     #[arg(long, value_parser = algo_parser())]
     pub algo: Option<rl::Algo>,
     /// Preset the other settings start from [default: fast, or the config file's].

@@ -635,8 +635,13 @@ mod tests {
             (&["train", "--algo", "sarsa"][..], "sarsa"),
             (&["train", "--env", "lunarlander"], "lunarlander"),
             (
-                &["train", "--env", "pendulum"],
+                &["train", "--env", "pendulum", "--algo", "a2c"],
                 "Pendulum-v1's actions are continuous",
+            ),
+            // SAC, a continuous env's default, on the distributed default.
+            (
+                &["train", "--env", "pendulum"],
+                "SAC trains on the local backend only",
             ),
             (&["train", "--hidden", "0"], "--hidden"),
             (&["train", "--actors", "0"], "--actors"),

@@ -9,7 +9,8 @@ use envs::EnvKind;
 use nn::{AdamConfig, HeadKind, HeadSpec, Init, InputNorm, NetSpec};
 use serde::{Deserialize, Serialize};
 
-/// The algorithms: the chapter's seven, then PPO and IMPALA.
+/// The algorithms: the chapter's seven, then PPO and IMPALA, then SAC and TD3 for continuous
+/// actions.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Algo {

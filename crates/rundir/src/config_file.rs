@@ -1,7 +1,8 @@
 //! Resolving a run's configuration: preset, then config file, then flags.
 //!
 //! The preset is chosen by `env`, `algo`, `preset` and `hidden` (flags first, then the file,
-//! then the defaults: CartPole, the fast preset's A2C at hidden 32). The file's values replace the preset's field by field (a
+//! then the defaults: CartPole, the fast preset's A2C — SAC on an env whose actions are
+//! continuous — at hidden 32). The file's values replace the preset's field by field (a
 //! nested table replaces only the keys it names), flags replace both, and the result is
 //! validated once. Unknown keys, wrong types and out-of-range values are errors that name the
 //! field.
@@ -42,6 +43,16 @@ pub struct Overrides {
 /// it gives a verified agent (greedy 500 over 100 fresh episodes) on every seed measured, in
 /// under a second; the tuned DDQN does on 7 of 10 (docs/results.md).
 pub const MAIN_JOB_ALGO: Algo = Algo::A2c;
+
+/// The algorithm of a run on `env` whose flags and config file name none: the main job's on a
+/// discrete env, SAC on one whose actions are continuous (no discrete algorithm acts there).
+pub fn default_algo(env: EnvKind) -> Algo {
+    if MAIN_JOB_ALGO.acts_in(&env.action_space()) {
+        MAIN_JOB_ALGO
+    } else {
+        Algo::Sac
+    }
+}
 
 /// Actors of a `fulcrum train` run when neither `--actors` nor the config file sets them.
 pub const TRAIN_DEFAULT_ACTORS: usize = 2;
@@ -117,7 +128,7 @@ pub fn resolve_table(
     };
     let algo = match overrides.algo {
         Some(a) => a,
-        None => pick(&file_table, "algo")?.unwrap_or(MAIN_JOB_ALGO),
+        None => pick(&file_table, "algo")?.unwrap_or_else(|| default_algo(env)),
     };
     let chosen_preset = match overrides.preset {
         Some(p) => p,
@@ -197,6 +208,23 @@ mod tests {
         assert_eq!(config.optim.lr, 0.01);
         let untouched = rl::presets::preset(Algo::Dqn, Preset::Tuned, 32);
         assert_eq!(config.dqn.replay_capacity, untouched.dqn.replay_capacity);
+    }
+
+    #[test]
+    fn a_continuous_env_without_an_algorithm_gets_sac() {
+        for (env, algo) in [
+            (EnvKind::CartPole, MAIN_JOB_ALGO),
+            (EnvKind::Acrobot, MAIN_JOB_ALGO),
+            (EnvKind::Pendulum, Algo::Sac),
+            (EnvKind::MountainCarContinuous, Algo::Sac),
+        ] {
+            let overrides = Overrides {
+                env: Some(env),
+                ..Overrides::default()
+            };
+            let config = resolve(None, &overrides).expect("resolves");
+            assert_eq!(config.algo, algo, "{env}");
+        }
     }
 
     #[test]
@@ -284,7 +312,7 @@ mod tests {
                 "config field `dqn.replay_capacity`",
             ),
             (
-                "env = \"pendulum\"\n",
+                "env = \"pendulum\"\nalgo = \"a2c\"\n",
                 "config field `env`: Pendulum-v1's actions are continuous (Box(-2.0, 2.0, (1,))), and A2C acts in a discrete space",
             ),
             (
