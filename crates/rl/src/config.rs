@@ -503,6 +503,22 @@ pub struct ImpalaConfig {
     pub batch_trajectories: usize,
 }
 
+/// What SAC's and TD3's sections both say of their replay table and its pace
+/// ([`Config::off_policy_replay`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct OffPolicyReplay {
+    /// The section it comes from (`sac` or `td3`), for messages.
+    pub section: &'static str,
+    /// Transitions the table holds.
+    pub capacity: usize,
+    /// Transitions per learner step.
+    pub batch_size: usize,
+    /// Transitions in the table before the first learner step, and each actor's random steps.
+    pub learning_starts: usize,
+    /// Learner steps per env step.
+    pub updates_per_step: f64,
+}
+
 /// SAC's settings (the rest is shared: `gamma`, `optim.*` for its three optimisers,
 /// `network.*` for the actor and the critics' widths).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -666,6 +682,28 @@ impl Config {
                     InputNorm::from_bounds(self.env.obs_dim(), self.env.obs_bounds())
                 }
             },
+        }
+    }
+
+    /// The replay settings of SAC's or TD3's section (`None` for every other algorithm, and for
+    /// a config with neither section, which validation refuses for them).
+    pub fn off_policy_replay(&self) -> Option<OffPolicyReplay> {
+        match (self.algo, self.sac, self.td3) {
+            (Algo::Sac, Some(s), _) => Some(OffPolicyReplay {
+                section: "sac",
+                capacity: s.replay_capacity,
+                batch_size: s.batch_size,
+                learning_starts: s.learning_starts,
+                updates_per_step: s.updates_per_step,
+            }),
+            (Algo::Td3, _, Some(t)) => Some(OffPolicyReplay {
+                section: "td3",
+                capacity: t.replay_capacity,
+                batch_size: t.batch_size,
+                learning_starts: t.learning_starts,
+                updates_per_step: t.updates_per_step,
+            }),
+            _ => None,
         }
     }
 

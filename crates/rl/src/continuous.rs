@@ -104,11 +104,9 @@ impl ContinuousActor {
             params_version: 0,
             rng: seeds::rng(config.seed, Stream::Actor, stream),
             env_steps: 0,
-            learning_starts: match (config.sac, config.td3) {
-                (Some(s), _) => s.learning_starts,
-                (_, Some(t)) => t.learning_starts,
-                _ => 0,
-            } as u64,
+            learning_starts: config
+                .off_policy_replay()
+                .map_or(0, |r| r.learning_starts as u64),
             exploration: match config.td3 {
                 Some(t) => Exploration::Noise(t.exploration_noise),
                 None => Exploration::Squashed,

@@ -372,33 +372,19 @@ impl ContinuousTrainer {
         let actors = (0..config.actors)
             .map(|i| ContinuousActor::new(config, i, &params))
             .collect();
-        // (replay capacity, batch size, learning starts, updates per env step)
-        let (capacity, batch_size, starts, updates, learner) = match config.td3 {
-            Some(t) => (
-                t.replay_capacity,
-                t.batch_size,
-                t.learning_starts,
-                t.updates_per_step,
-                OffPolicyLearner::Td3(Box::new(Td3Learner::new(config, params))),
-            ),
-            None => {
-                let s = config.sac.unwrap_or_default();
-                (
-                    s.replay_capacity,
-                    s.batch_size,
-                    s.learning_starts,
-                    s.updates_per_step,
-                    OffPolicyLearner::Sac(Box::new(SacLearner::new(config, params))),
-                )
-            }
+        let learner = match config.algo {
+            Algo::Td3 => OffPolicyLearner::Td3(Box::new(Td3Learner::new(config, params))),
+            _ => OffPolicyLearner::Sac(Box::new(SacLearner::new(config, params))),
         };
+        let replay = config.off_policy_replay();
+        let (capacity, batch_size) = replay.map_or((1, 1), |r| (r.capacity, r.batch_size));
         Self {
             actors,
             learner,
             table: ReplayTable::new(capacity, None),
             limiter: RateLimiter {
-                min_size: starts as u64,
-                samples_per_insert: updates * batch_size as f64,
+                min_size: replay.map_or(0, |r| r.learning_starts as u64),
+                samples_per_insert: replay.map_or(0.0, |r| r.updates_per_step) * batch_size as f64,
                 batch_size: batch_size as u64,
             },
             batch_size,

@@ -2,8 +2,8 @@
 //! [`ConfigError`] naming the field ([`crate::ValidConfig::new`] runs it).
 
 use super::{
-    Algo, Config, Decay, ImpalaConfig, ObsNorm, PpoConfig, Preset, QLossConfig, SacConfig,
-    TargetUpdate, Td3Config,
+    Algo, Config, Decay, ImpalaConfig, ObsNorm, OffPolicyReplay, PpoConfig, Preset, QLossConfig,
+    SacConfig, TargetUpdate, Td3Config,
 };
 
 /// A value out of range in a [`Config`].
@@ -59,36 +59,6 @@ fn validate_sac(sac: &SacConfig) -> Result<(), ConfigError> {
     {
         return Err(err("sac.target_entropy", "must be finite"));
     }
-    at_least_one("sac.replay_capacity", sac.replay_capacity)?;
-    if sac.replay_capacity > MAX_REPLAY_CAPACITY {
-        return Err(err(
-            "sac.replay_capacity",
-            format!("{} is more than {MAX_REPLAY_CAPACITY}", sac.replay_capacity),
-        ));
-    }
-    at_least_one("sac.batch_size", sac.batch_size)?;
-    if sac.batch_size > sac.replay_capacity {
-        return Err(err(
-            "sac.batch_size",
-            format!(
-                "{} is larger than sac.replay_capacity {}",
-                sac.batch_size, sac.replay_capacity
-            ),
-        ));
-    }
-    if sac.batch_size > 65_536 {
-        return Err(err(
-            "sac.batch_size",
-            format!("{} is more than 65536", sac.batch_size),
-        ));
-    }
-    at_least_one("sac.learning_starts", sac.learning_starts)?;
-    if !(sac.updates_per_step.is_finite()
-        && sac.updates_per_step > 0.0
-        && sac.updates_per_step <= 64.0)
-    {
-        return Err(err("sac.updates_per_step", "must be in (0, 64]"));
-    }
     Ok(())
 }
 
@@ -103,29 +73,46 @@ fn validate_td3(td3: &Td3Config) -> Result<(), ConfigError> {
     non_negative_f32("td3.target_noise", td3.target_noise)?;
     non_negative_f32("td3.target_noise_clip", td3.target_noise_clip)?;
     non_negative_f32("td3.exploration_noise", td3.exploration_noise)?;
-    at_least_one("td3.replay_capacity", td3.replay_capacity)?;
-    if td3.replay_capacity > MAX_REPLAY_CAPACITY {
-        return Err(err(
+    Ok(())
+}
+
+/// The replay settings SAC and TD3 share, named in their own section.
+fn validate_off_policy_replay(r: &OffPolicyReplay) -> Result<(), ConfigError> {
+    // `ConfigError` names a field with a static string: each section's four.
+    let [capacity, batch, starts, updates] = match r.section {
+        "td3" => [
             "td3.replay_capacity",
-            format!("{} is more than {MAX_REPLAY_CAPACITY}", td3.replay_capacity),
-        ));
-    }
-    at_least_one("td3.batch_size", td3.batch_size)?;
-    if td3.batch_size > td3.replay_capacity.min(65_536) {
-        return Err(err(
             "td3.batch_size",
-            format!(
-                "{} is larger than td3.replay_capacity {} (or 65536)",
-                td3.batch_size, td3.replay_capacity
-            ),
+            "td3.learning_starts",
+            "td3.updates_per_step",
+        ],
+        _ => [
+            "sac.replay_capacity",
+            "sac.batch_size",
+            "sac.learning_starts",
+            "sac.updates_per_step",
+        ],
+    };
+    at_least_one(capacity, r.capacity)?;
+    if r.capacity > MAX_REPLAY_CAPACITY {
+        return Err(err(
+            capacity,
+            format!("{} is more than {MAX_REPLAY_CAPACITY}", r.capacity),
         ));
     }
-    at_least_one("td3.learning_starts", td3.learning_starts)?;
-    if !(td3.updates_per_step.is_finite()
-        && td3.updates_per_step > 0.0
-        && td3.updates_per_step <= 64.0)
-    {
-        return Err(err("td3.updates_per_step", "must be in (0, 64]"));
+    at_least_one(batch, r.batch_size)?;
+    if r.batch_size > r.capacity {
+        return Err(err(
+            batch,
+            format!("{} is larger than {capacity} {}", r.batch_size, r.capacity),
+        ));
+    }
+    if r.batch_size > 65_536 {
+        return Err(err(batch, format!("{} is more than 65536", r.batch_size)));
+    }
+    at_least_one(starts, r.learning_starts)?;
+    if !(r.updates_per_step.is_finite() && r.updates_per_step > 0.0 && r.updates_per_step <= 64.0) {
+        return Err(err(updates, "must be in (0, 64]"));
     }
     Ok(())
 }
@@ -286,7 +273,10 @@ impl Config {
                 if self.sac.is_some() {
                     return Err(err("sac", "is SAC's, and this run trains TD3"));
                 }
-                return validate_td3(td3);
+                validate_td3(td3)?;
+                return self
+                    .off_policy_replay()
+                    .map_or(Ok(()), |r| validate_off_policy_replay(&r));
             }
             (Algo::Td3, None) => return Err(err("td3", "a TD3 run needs its [td3] settings")),
             (algo, Some(_)) => {
@@ -298,7 +288,12 @@ impl Config {
             (_, None) => {}
         }
         match (self.algo, &self.sac) {
-            (Algo::Sac, Some(sac)) => return validate_sac(sac),
+            (Algo::Sac, Some(sac)) => {
+                validate_sac(sac)?;
+                return self
+                    .off_policy_replay()
+                    .map_or(Ok(()), |r| validate_off_policy_replay(&r));
+            }
             (Algo::Sac, None) => return Err(err("sac", "a SAC run needs its [sac] settings")),
             (algo, Some(_)) => {
                 return Err(err(
