@@ -104,24 +104,57 @@ impl ActorCore {
         self.envs.step(envs::Actions::Discrete(&self.actions));
         let n = self.envs.len();
         self.env_steps += n as u64;
+        let record = StepRecord {
+            envs: &self.envs,
+            obs_before: &self.obs_before,
+            obs_dim: self.obs_dim,
+            failure_reward: self.failure_reward,
+            actor_idx: self.actor_idx,
+            params_version: self.params_version,
+        };
         for e in 0..n {
-            let terminated = self.envs.terminated()[e];
-            let truncated = self.envs.truncated()[e];
-            let mut reward = self.envs.rewards()[e];
-            if terminated && let Some(r) = self.failure_reward {
-                reward = r;
-            }
-            let span = e * self.obs_dim..(e + 1) * self.obs_dim;
-            out.push(Transition {
-                obs: Observation::new(&self.obs_before[span.clone()]),
-                action: self.actions[e],
-                log_prob: self.log_probs[e],
-                reward,
-                discount: if terminated { 0.0 } else { 1.0 },
-                next_obs: Observation::new(&self.envs.final_obs()[span]),
-                episode_end: terminated || truncated,
-            });
+            out.push(record.transition(e, self.actions[e], self.log_probs[e]));
         }
+        record.finished(episodes);
+    }
+}
+
+/// What an actor records of the step its envs just took (from `obs_before`): each env's
+/// transition and the stats of every episode that ended — the discrete actors' and the
+/// continuous one's alike.
+pub(crate) struct StepRecord<'a> {
+    pub envs: &'a EnvBatch,
+    pub obs_before: &'a [f32],
+    pub obs_dim: usize,
+    /// The reward of a terminating step, in place of the env's (`failure_reward`).
+    pub failure_reward: Option<f32>,
+    pub actor_idx: usize,
+    pub params_version: u64,
+}
+
+impl StepRecord<'_> {
+    /// Env `e`'s transition, taken with `action` of log-probability `log_prob`.
+    #[inline]
+    pub fn transition<A>(&self, e: usize, action: A, log_prob: f32) -> Transition<A> {
+        let terminated = self.envs.terminated()[e];
+        let reward = match self.failure_reward {
+            Some(r) if terminated => r,
+            _ => self.envs.rewards()[e],
+        };
+        let span = e * self.obs_dim..(e + 1) * self.obs_dim;
+        Transition {
+            obs: Observation::new(&self.obs_before[span.clone()]),
+            action,
+            log_prob,
+            reward,
+            discount: if terminated { 0.0 } else { 1.0 },
+            next_obs: Observation::new(&self.envs.final_obs()[span]),
+            episode_end: terminated || self.envs.truncated()[e],
+        }
+    }
+
+    /// The stats of every episode that ended in the step, into `episodes`.
+    pub fn finished(&self, episodes: &mut Vec<EpisodeStats>) {
         for finished in self.envs.finished() {
             episodes.push(EpisodeStats {
                 actor_idx: self.actor_idx,

@@ -2,12 +2,12 @@
 //! in the policy's space (−1, 1), scaled to the env's box, standard normal draws, the policy's
 //! mode.
 
-use envs::{ActionSpace, BoxSpace, Continuous, EnvBatch, Observation};
+use envs::{ActionSpace, BoxSpace, Continuous, EnvBatch};
 use nn::{Network, Workspace, gaussian, loss};
 use rand::{Rng, RngExt};
 use rand_pcg::Pcg64Mcg;
 
-use crate::actor::Life;
+use crate::actor::{Life, StepRecord};
 use crate::seeds::{self, Stream};
 use crate::transition::{EpisodeStats, Transition};
 use crate::valid_config::ValidConfig;
@@ -72,6 +72,7 @@ pub struct ContinuousActor {
     params_version: u64,
     rng: Pcg64Mcg,
     env_steps: u64,
+    failure_reward: Option<f32>,
     learning_starts: u64,
     exploration: Exploration,
     noise: Vec<f32>,
@@ -104,6 +105,7 @@ impl ContinuousActor {
             params_version: 0,
             rng: seeds::rng(config.seed, Stream::Actor, stream),
             env_steps: 0,
+            failure_reward: config.failure_reward,
             learning_starts: config
                 .off_policy_replay()
                 .map_or(0, |r| r.learning_starts as u64),
@@ -182,28 +184,19 @@ impl ContinuousActor {
         self.obs_before.copy_from_slice(self.envs.obs());
         self.envs.step(envs::Actions::Continuous(&self.env_actions));
         self.env_steps += n as u64;
+        let record = StepRecord {
+            envs: &self.envs,
+            obs_before: &self.obs_before,
+            obs_dim: self.obs_dim,
+            failure_reward: self.failure_reward,
+            actor_idx: self.actor_idx,
+            params_version: self.params_version,
+        };
         for e in 0..n {
-            let terminated = self.envs.terminated()[e];
-            let span = e * self.obs_dim..(e + 1) * self.obs_dim;
-            out.push(Transition {
-                obs: Observation::new(&self.obs_before[span.clone()]),
-                action: Continuous::new(&self.actions[e * self.dim..(e + 1) * self.dim]),
-                log_prob: self.log_probs[e],
-                reward: self.envs.rewards()[e],
-                discount: if terminated { 0.0 } else { 1.0 },
-                next_obs: Observation::new(&self.envs.final_obs()[span]),
-                episode_end: terminated || self.envs.truncated()[e],
-            });
+            let action = Continuous::new(&self.actions[e * self.dim..(e + 1) * self.dim]);
+            out.push(record.transition(e, action, self.log_probs[e]));
         }
-        for finished in self.envs.finished() {
-            episodes.push(EpisodeStats {
-                actor_idx: self.actor_idx,
-                env_idx: finished.env_idx,
-                episode_return: finished.episode_return,
-                length: finished.length,
-                params_version: self.params_version,
-            });
-        }
+        record.finished(episodes);
     }
 }
 
@@ -396,12 +389,12 @@ pub(crate) fn one_step_batch(
         let obs: Vec<f32> = (0..3).map(|_| rng.random::<f32>() * 2.0 - 1.0).collect();
         let a = rng.random::<f32>() * 2.0 - 1.0;
         let t = Transition {
-            obs: Observation::new(&obs),
+            obs: envs::Observation::new(&obs),
             action: Continuous::new(&[a]),
             log_prob: 0.0,
             reward: -(a - 0.5) * (a - 0.5),
             discount: 0.0,
-            next_obs: Observation::new(&obs),
+            next_obs: envs::Observation::new(&obs),
             episode_end: true,
         };
         batch.push(
