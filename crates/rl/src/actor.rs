@@ -391,12 +391,9 @@ impl PolicyActor {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    fn valid(config: &crate::Config) -> ValidConfig {
-        ValidConfig::new(config.clone()).expect("a valid config")
-    }
     use crate::config::{Algo, Preset};
     use crate::presets::preset;
+    use crate::valid_config::valid;
 
     #[test]
     fn value_actor_marks_terminations_and_shapes_failures() {

@@ -195,15 +195,12 @@ impl DqnLearner {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    fn valid(config: &crate::Config) -> ValidConfig {
-        ValidConfig::new(config.clone()).expect("a valid config")
-    }
     use crate::config::{Algo, Preset};
     use crate::presets::preset;
     use crate::replay::SampleKey;
     use crate::seeds::{self, Stream};
     use crate::transition::Transition;
+    use crate::valid_config::valid;
 
     fn batch_of(transitions: &[Transition]) -> SampledBatch {
         let mut batch = SampledBatch::default();

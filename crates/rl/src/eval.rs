@@ -159,12 +159,9 @@ pub fn evaluate(config: &ValidConfig, params: &[f32], episodes: u32) -> Vec<f32>
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    fn valid(config: &crate::Config) -> ValidConfig {
-        ValidConfig::new(config.clone()).expect("a valid config")
-    }
     use crate::config::{Algo, Preset};
     use crate::init::initial_params;
+    use crate::valid_config::valid;
 
     #[test]
     fn the_two_sets_are_different_episodes_and_each_is_the_same_every_time() {

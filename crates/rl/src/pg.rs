@@ -595,13 +595,10 @@ pub fn reinforce_update(
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    fn valid(config: &Config) -> ValidConfig {
-        ValidConfig::new(config.clone()).expect("a valid config")
-    }
     use crate::config::{Algo, Preset};
     use crate::presets::preset;
     use crate::seeds::{self, Stream};
+    use crate::valid_config::valid;
 
     fn step(reward: f32, discount: f32, end: bool, x: f32) -> Transition {
         Transition {

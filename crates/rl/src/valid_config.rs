@@ -100,6 +100,12 @@ impl Deref for ValidConfig {
     }
 }
 
+/// `config` validated, for tests that change a preset and then build parts from it.
+#[cfg(test)]
+pub(crate) fn valid(config: &Config) -> ValidConfig {
+    ValidConfig::new(config.clone()).expect("a valid config")
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
