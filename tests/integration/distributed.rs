@@ -548,23 +548,39 @@ fn a_learner_without_actors_says_what_it_waits_for_and_gives_up() {
 
 #[test]
 fn messages_with_another_config_or_non_finite_values_are_rejected() {
-    use ipc::rollouts::{Layout, RolloutHeader, RolloutSender, TransitionRecord};
+    use ipc::record::{ActionValue, Fields};
+    use ipc::rollouts::{Layout, RolloutHeader, RolloutSender};
     let root = tempfile::tempdir().expect("tempdir");
     let dir = root.path().join("attacked");
     let child = start_endless_run(&dir, "a2c");
     wait_for_episodes(&dir, 5);
     let ctx = roles::role::RunContext::open(&dir, None).expect("run");
     let node = ipc::names::tool_node(&ctx.run).expect("node");
-    let sender =
-        RolloutSender::new(&node, &ctx.run, 2, 8, ipc::names::InboxName::Learner).expect("sender");
-    let record = TransitionRecord {
-        obs: [0.0; ipc::rollouts::OBS_LANES],
-        next_obs: [0.0; ipc::rollouts::OBS_LANES],
-        reward: 1.0,
-        log_prob: 0.0,
-        discount: 1.0,
-        action: 0,
-        flags: 0,
+    let shape = ctx.record_shape();
+    let sender = RolloutSender::new(
+        &node,
+        &ctx.run,
+        2,
+        8,
+        &shape,
+        ipc::names::InboxName::Learner,
+    )
+    .expect("sender");
+    let record = |reward: f32| {
+        let mut words = vec![0; shape.words()];
+        shape.write(
+            &Fields {
+                obs: &[0.0; 4],
+                next_obs: &[0.0; 4],
+                reward,
+                log_prob: 0.0,
+                discount: 1.0,
+                episode_end: false,
+                action: ActionValue::Index(0),
+            },
+            &mut words,
+        );
+        words
     };
     let header = RolloutHeader {
         config_hash: ctx.expect.config_hash ^ 1,
@@ -577,17 +593,16 @@ fn messages_with_another_config_or_non_finite_values_are_rejected() {
         layout: Layout::TimeMajor as u32,
     };
     sender.update_connections().expect("connect");
-    let reached = sender.send(header, 1, |_| record).expect("send");
+    let reached = sender
+        .send(header, 1, |_, w| w.copy_from_slice(&record(1.0)))
+        .expect("send");
     assert_eq!(reached, 1, "the learner's rollout reader");
     let nan = RolloutHeader {
         config_hash: ctx.expect.config_hash,
         ..header
     };
     sender
-        .send(nan, 1, |_| TransitionRecord {
-            reward: f32::NAN,
-            ..record
-        })
+        .send(nan, 1, |_, w| w.copy_from_slice(&record(f32::NAN)))
         .expect("send");
     // The sender stays until the learner has read (its log says so): a reader attaches to a
     // sender lazily, and what a sender that is already gone sent is lost.

@@ -12,10 +12,11 @@ use ipc::control::ControlHeader;
 use ipc::episodes::{EpisodeEntry, EpisodesHeader};
 use ipc::gradients::GradientHeader;
 use ipc::params::ParamsHeader;
+use ipc::record::{ActionValue, Fields};
 use ipc::replay::{
-    PrioritiesHeader, PriorityRecord, SampleRequest, SampleResponseHeader, SampledRecord,
+    KEY_WORDS, PrioritiesHeader, PriorityRecord, SampleRequest, SampleResponseHeader, SampledKey,
 };
-use ipc::rollouts::{OBS_LANES, RolloutHeader, TransitionRecord};
+use ipc::rollouts::RolloutHeader;
 use properties::{CONFIG_HASH, MAX_RECORDS, Message};
 use proptest::prelude::*;
 use proptest::test_runner::{Config, RngAlgorithm, TestRng, TestRunner};
@@ -104,69 +105,61 @@ fn payload(len: usize) -> BoxedStrategy<Vec<f32>> {
         .boxed()
 }
 
-/// The wire's lanes of a CartPole observation: four values, then zeros.
-fn lanes(values: [f32; 4], padding: [f32; 4]) -> [f32; OBS_LANES] {
-    let mut out = [0.0; OBS_LANES];
-    out[..4].copy_from_slice(&values);
-    out[4..].copy_from_slice(&padding);
-    out
+/// One record's words (the properties' runs are CartPole's: four observation values, two
+/// actions), its flags word as given.
+fn record(
+    obs: [f32; 4],
+    next_obs: [f32; 4],
+    (reward, log_prob, discount): (f32, f32, f32),
+    action: u32,
+    flags: u32,
+) -> Vec<u32> {
+    let shape = properties::replay_limits().shape;
+    let mut words = vec![0; shape.words()];
+    shape.write(
+        &Fields {
+            obs: &obs,
+            next_obs: &next_obs,
+            reward,
+            log_prob,
+            discount,
+            episode_end: false,
+            action: ActionValue::Index(action),
+        },
+        &mut words,
+    );
+    // The flags word: after the observations, the reward, the log-probability and the discount.
+    words[2 * 4 + 3] = flags;
+    words
 }
 
 /// A transition every check passes.
-fn good_transition() -> BoxedStrategy<TransitionRecord> {
-    let obs = || prop::array::uniform4(-3.0f32..3.0).prop_map(|v| lanes(v, [0.0; 4]));
+fn good_transition() -> BoxedStrategy<Vec<u32>> {
+    let obs = || prop::array::uniform4(-3.0f32..3.0);
     (
         (obs(), obs()),
-        -1.0f32..1.0,
-        -20.0f32..=0.0,
-        0.0f32..=1.0,
+        (-1.0f32..1.0, -20.0f32..=0.0, 0.0f32..=1.0),
         0u32..2,
         0u32..2,
     )
-        .prop_map(
-            |((obs, next_obs), reward, log_prob, discount, action, flags)| TransitionRecord {
-                obs,
-                next_obs,
-                reward,
-                log_prob,
-                discount,
-                action,
-                flags,
-            },
-        )
+        .prop_map(|((obs, next_obs), floats, action, flags)| {
+            record(obs, next_obs, floats, action, flags)
+        })
         .boxed()
 }
 
-/// A transition with any of its fields near or past the edges (the lanes past the
-/// observation's width mostly empty, as they must be).
-fn any_transition() -> BoxedStrategy<TransitionRecord> {
-    let padding = || prop_oneof![8 => Just(0.0f32), 1 => float()];
-    let obs = || {
-        (
-            prop::array::uniform4(float()),
-            prop::array::uniform4(padding()),
-        )
-            .prop_map(|(v, p)| lanes(v, p))
-    };
+/// A transition with any of its fields near or past the edges.
+fn any_transition() -> BoxedStrategy<Vec<u32>> {
+    let obs = || prop::array::uniform4(float());
     (
         (obs(), obs()),
-        float(),
-        float(),
-        float(),
+        (float(), float(), float()),
         mostly(0u32..3),
         mostly(0u32..3),
     )
-        .prop_map(
-            |((obs, next_obs), reward, log_prob, discount, action, flags)| TransitionRecord {
-                obs,
-                next_obs,
-                reward,
-                log_prob,
-                discount,
-                action,
-                flags,
-            },
-        )
+        .prop_map(|((obs, next_obs), floats, action, flags)| {
+            record(obs, next_obs, floats, action, flags)
+        })
         .boxed()
 }
 
@@ -190,8 +183,29 @@ fn one_spoiled<T: Clone + std::fmt::Debug + 'static>(
         .boxed()
 }
 
-fn transitions(n: usize) -> BoxedStrategy<Vec<TransitionRecord>> {
-    one_spoiled(good_transition(), any_transition(), n)
+/// The words of `items`, now and then one word short or one word long (a message whose size is
+/// no whole number of records).
+fn words(items: BoxedStrategy<Vec<Vec<u32>>>) -> BoxedStrategy<Vec<u32>> {
+    (
+        items,
+        prop_oneof![10 => Just(0i8), 1 => Just(-1), 1 => Just(1)],
+    )
+        .prop_map(|(items, cut)| {
+            let mut words: Vec<u32> = items.concat();
+            match cut {
+                -1 => {
+                    words.pop();
+                }
+                1 => words.push(0),
+                _ => {}
+            }
+            words
+        })
+        .boxed()
+}
+
+fn transitions(n: usize) -> BoxedStrategy<Vec<u32>> {
+    words(one_spoiled(good_transition(), any_transition(), n))
 }
 
 fn rollout() -> impl Strategy<Value = Message> {
@@ -346,14 +360,18 @@ fn request() -> impl Strategy<Value = Message> {
 
 fn answer() -> impl Strategy<Value = Message> {
     let lim = properties::replay_limits();
-    let sampled = |transition: BoxedStrategy<TransitionRecord>, weight: BoxedStrategy<f32>| {
+    let sampled = |transition: BoxedStrategy<Vec<u32>>, weight: BoxedStrategy<f32>| {
         (transition, any::<u64>(), mostly(0..lim.capacity), weight)
-            .prop_map(|(transition, insertion, slot, weight)| SampledRecord {
-                transition,
-                insertion,
-                slot,
-                weight,
-                reserved: 0,
+            .prop_map(|(mut words, insertion, slot, weight)| {
+                let mut key = [0; KEY_WORDS];
+                SampledKey {
+                    slot,
+                    insertion,
+                    weight,
+                }
+                .write(&mut key);
+                words.extend(key);
+                words
             })
             .boxed()
     };
@@ -365,7 +383,7 @@ fn answer() -> impl Strategy<Value = Message> {
             (
                 (hash(), mostly(0u32..2), mostly(Just(n_batches)), count(n)),
                 (0u64..10, 0u64..10),
-                one_spoiled(good.clone(), spoiled.clone(), n),
+                words(one_spoiled(good.clone(), spoiled.clone(), n)),
             )
         })
         .prop_map(

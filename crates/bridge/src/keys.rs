@@ -1,4 +1,4 @@
-//! The Zenoh key expressions of a run: `fulcrum/v2/<run-id>/<config-hash>/...`.
+//! The Zenoh key expressions of a run: `fulcrum/v3/<run-id>/<config-hash>/...`.
 //!
 //! The run id and the config hash are in every key, so two runs, or two configs under one run id,
 //! never exchange a message (Zenoh does not even route it), and the access-control list names one
@@ -17,11 +17,12 @@
 
 use ipc::names::{Role, RunId};
 
-/// The wire version in every key: v2 since the transition record carries the action's
-/// log-probability (a bridge of an older binary then never meets a newer one). The layouts it
+/// The wire version in every key: v3 since a transition record is as wide as the run's shape
+/// (v2: a fixed 84-byte record with the action's log-probability), so a bridge of an older binary
+/// never meets a newer one. The layouts it
 /// names are pinned by a test (`the_wire_version_names_these_layouts`): a header or record that
 /// changes fails it until this version is bumped.
-pub const WIRE_VERSION: &str = "v2";
+pub const WIRE_VERSION: &str = "v3";
 
 /// A channel that crosses from an actor's host to the learner's.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -211,7 +212,8 @@ mod tests {
         use ipc::episodes::{EpisodeEntry, EpisodesHeader};
         use ipc::gradients::GradientHeader;
         use ipc::params::ParamsHeader;
-        use ipc::rollouts::{RolloutHeader, TransitionRecord};
+        use ipc::record::{ActionValue, ActionWords, Fields, RecordShape};
+        use ipc::rollouts::RolloutHeader;
         macro_rules! layout {
             ($t:ident { $($f:ident),* }) => {
                 format!(
@@ -233,15 +235,29 @@ mod tests {
                 n_records,
                 layout
             }),
-            layout!(TransitionRecord {
-                obs,
-                next_obs,
-                reward,
-                log_prob,
-                discount,
-                action,
-                flags
-            }),
+            {
+                // A record's layout is its words' order: one record of a shape with two
+                // observation values and an index, as hex words.
+                let shape = RecordShape {
+                    obs_dim: 2,
+                    action: ActionWords::Index { n: 3 },
+                };
+                let mut words = vec![0; shape.words()];
+                shape.write(
+                    &Fields {
+                        obs: &[1.0, 2.0],
+                        next_obs: &[3.0, 4.0],
+                        reward: 5.0,
+                        log_prob: -6.0,
+                        discount: 0.5,
+                        episode_end: true,
+                        action: ActionValue::Index(2),
+                    },
+                    &mut words,
+                );
+                let hex: Vec<String> = words.iter().map(|w| format!("{w:x}")).collect();
+                format!("record {} [{}]", shape.bytes(), hex.join(" "))
+            },
             layout!(EpisodesHeader {
                 config_hash,
                 rollout_seq,
@@ -298,7 +314,7 @@ mod tests {
     fn the_wire_version_names_these_layouts() {
         let pinned = [
             "RolloutHeader 48 [config_hash@0 params_version@8 seq@16 incarnation@24 actor_idx@32 n_envs@36 n_records@40 layout@44]",
-            "TransitionRecord 84 [obs@0 next_obs@32 reward@64 log_prob@68 discount@72 action@76 flags@80]",
+            "record 36 [3f800000 40000000 40400000 40800000 40a00000 c0c00000 3f000000 1 2]",
             "EpisodesHeader 32 [config_hash@0 rollout_seq@8 incarnation@16 actor_idx@24 n_entries@28]",
             "EpisodeEntry 32 [episode_return@0 length@4 env_idx@8 reserved@12 params_version@16 actor_env_steps@24]",
             "GradientHeader 72 [config_hash@0 layout_hash@8 params_version@16 seq@24 incarnation@32 n_params@40 actor_idx@48 n_transitions@52 policy_loss@56 value_loss@60 entropy@64 reserved@68]",
@@ -308,7 +324,7 @@ mod tests {
         .join("\n");
         assert_eq!(
             (WIRE_VERSION, crossing_layouts().as_str()),
-            ("v2", pinned.as_str()),
+            ("v3", pinned.as_str()),
             "a crossing layout changed: bump WIRE_VERSION and pin the new layouts"
         );
     }
@@ -321,7 +337,7 @@ mod tests {
         let keys = Keys::new(&run, 0xabc);
         assert_eq!(
             keys.params(),
-            "fulcrum/v2/r0123/0000000000000abc/down/params"
+            "fulcrum/v3/r0123/0000000000000abc/down/params"
         );
         for up in Up::ALL {
             for k in [0, 7, 255] {
@@ -345,17 +361,17 @@ mod tests {
         let other_run = Keys::new(&RunId::new("r0124").expect("valid"), 0xabc);
         assert_eq!(keys.parse(&other_run.params()), None);
         for bad in [
-            "fulcrum/v2/r0123/0000000000000abc",
-            "fulcrum/v2/r0123/0000000000000abc/up/rollouts",
-            "fulcrum/v2/r0123/0000000000000abc/up/rollouts/actor-01",
-            "fulcrum/v2/r0123/0000000000000abc/up/rollouts/learner",
-            "fulcrum/v2/r0123/0000000000000abc/up/params/actor-1",
-            "fulcrum/v2/r0123/0000000000000abc/down/control/actor-1",
-            "fulcrum/v2/r0123/0000000000000abc/down/params/x",
-            "fulcrum/v2/r0123/0000000000000abcd/down/params",
-            // The wire before the transition record had its log-probability.
+            "fulcrum/v3/r0123/0000000000000abc",
+            "fulcrum/v3/r0123/0000000000000abc/up/rollouts",
+            "fulcrum/v3/r0123/0000000000000abc/up/rollouts/actor-01",
+            "fulcrum/v3/r0123/0000000000000abc/up/rollouts/learner",
+            "fulcrum/v3/r0123/0000000000000abc/up/params/actor-1",
+            "fulcrum/v3/r0123/0000000000000abc/down/control/actor-1",
+            "fulcrum/v3/r0123/0000000000000abc/down/params/x",
+            "fulcrum/v3/r0123/0000000000000abcd/down/params",
+            // The wires before: without the log-probability, and with fixed 84-byte records.
             "fulcrum/v1/r0123/0000000000000abc/down/params",
-            "fulcrum/v3/r0123/0000000000000abc/down/params",
+            "fulcrum/v2/r0123/0000000000000abc/down/params",
         ] {
             assert_eq!(keys.parse(bad), None, "{bad}");
         }

@@ -44,7 +44,7 @@ pub fn decode<C: Channel>(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use ipc::rollouts::{Layout, RolloutHeader, RolloutsChannel, TransitionRecord};
+    use ipc::rollouts::{Layout, RolloutHeader, RolloutsChannel};
 
     #[test]
     fn a_message_decodes_to_what_was_encoded_and_odd_lengths_are_refused() {
@@ -58,22 +58,10 @@ mod tests {
             n_records: 3,
             layout: Layout::TimeMajor as u32,
         };
-        let records: Vec<TransitionRecord> = (0..3)
-            .map(|i| TransitionRecord {
-                obs: [i as f32, -0.5, 1e-30, f32::MAX, 0.0, 0.0, 0.0, 0.0],
-                next_obs: [0.25; 8],
-                reward: 1.0,
-                log_prob: -0.25,
-                discount: 0.99,
-                action: i,
-                flags: 1,
-            })
-            .collect();
+        // Three records' words (the bridge sees words, whatever they hold).
+        let records: Vec<u32> = (0..39).map(|i| 0x3f80_0000 ^ (i * 0x0101_0101)).collect();
         let bytes = encode::<RolloutsChannel>(&header, &records);
-        assert_eq!(
-            bytes.len(),
-            size_of::<RolloutHeader>() + 3 * size_of::<TransitionRecord>()
-        );
+        assert_eq!(bytes.len(), size_of::<RolloutHeader>() + 39 * 4);
         let mut out = Vec::new();
         assert_eq!(decode::<RolloutsChannel>(&bytes, &mut out), Ok(header));
         assert_eq!(out, records);
@@ -85,6 +73,8 @@ mod tests {
             Ok(header)
         );
         assert_eq!(out, records);
+        // A record's width is the run's, which its channel's check knows: here only bytes that
+        // are no whole number of words are refused.
         for len in [
             0,
             10,

@@ -6,6 +6,8 @@
 //! - [`error`]: [`error::PortError`], what every port operation fails with;
 //! - [`port`]: the validated publish-subscribe port pair that carries any channel over iceoryx2;
 //! - [`wake`]: one inbox per receiving role, so every role blocks instead of polling;
+//! - [`record`]: the transition record, as wide as the run's shape (its observation and action),
+//!   and its check — what rollouts and replay answers are made of;
 //! - channels: [`params`] (learner → actors, latest only), [`rollouts`] (actors → learner or
 //!   replay server), [`gradients`] (A3C actors → learner), [`episodes`] (actors → learner),
 //!   [`replay`] (learner ↔ replay server: sample request–response and priorities), [`control`]
@@ -24,6 +26,7 @@ pub mod gradients;
 pub mod names;
 pub mod params;
 pub mod port;
+pub mod record;
 pub mod replay;
 pub mod rollouts;
 pub mod wake;

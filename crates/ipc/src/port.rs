@@ -99,6 +99,34 @@ impl<C: Channel> Sender<C> {
         Ok(reached)
     }
 
+    /// Sends `header` and `n_records` records that `fill` writes in place (over zeros: the loan is
+    /// cleared first, which costs a fraction of the writing and needs no `unsafe`); returns how
+    /// many receivers it reached.
+    pub fn send_in_place(
+        &self,
+        header: C::Header,
+        n_records: usize,
+        fill: impl FnOnce(&mut [C::Record]),
+    ) -> Result<usize, PortError>
+    where
+        C::Record: Default,
+    {
+        let mut sample = self
+            .publisher
+            .loan_slice_uninit(n_records)
+            .map_err(|e| PortError::new(format!("loaning {} memory", C::NAME), e))?
+            .write_from_fn(|_| C::Record::default());
+        *sample.user_header_mut() = header;
+        fill(sample.payload_mut());
+        let reached = sample
+            .send()
+            .map_err(|e| PortError::new(format!("sending a {} message", C::NAME), e))?;
+        if let Some(waker) = &self.waker {
+            waker.wake()?;
+        }
+        Ok(reached)
+    }
+
     /// Sends `header` and a copy of `records`.
     pub fn send_slice(&self, header: C::Header, records: &[C::Record]) -> Result<usize, PortError> {
         self.send(header, records.len(), |i| records[i])

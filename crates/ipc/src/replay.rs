@@ -1,8 +1,9 @@
 //! The replay channels: the learner samples batches from the replay server and sends priorities.
 //!
 //! - `replay/sample` is request–response: a [`SampleRequest`] (batch size, β, the learner's step
-//!   and how many priority messages it has sent) is answered by `[SampledRecord]` with a
-//!   [`SampleResponseHeader`]. The server applies the rate limiter: when the learner may not step
+//!   and how many priority messages it has sent) is answered by `[u32]` words — each sampled
+//!   transition's record ([`crate::record`]) followed by its key and weight ([`KEY_WORDS`]) — with
+//!   a [`SampleResponseHeader`]. The server applies the rate limiter: when the learner may not step
 //!   yet it answers [`SampleStatus::Limited`] with no records, and wakes the learner again when new
 //!   rollouts arrive. Every answer carries the server's counters (inserted transitions, rollouts,
 //!   rollouts that ended an episode), which is how the learner knows what it has consumed.
@@ -23,7 +24,7 @@ use iceoryx2::prelude::*;
 use crate::channel::{Channel, Qos, RejectCounts, Rejection};
 use crate::names::{self, InboxName, RunId};
 use crate::port::{PortError, Receiver, Sender};
-use crate::rollouts::{RecordLimits, TransitionRecord, check_transition};
+use crate::record::{Record, RecordShape};
 use crate::wake::Waker;
 
 /// The learner asks for one batch.
@@ -50,21 +51,81 @@ pub struct SampleRequest {
 /// Most batches one answer carries.
 pub const MAX_BATCHES_PER_ANSWER: u32 = 16;
 
-/// One sampled transition with its key and importance weight.
-#[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, Pod, Zeroable)]
-#[type_name("fulcrum::SampledRecord")]
-pub struct SampledRecord {
-    /// The transition.
-    pub transition: TransitionRecord,
+/// Words that follow each sampled record: its table slot, its insertion count (the low word,
+/// then the high one; with the slot, the item's key) and its importance weight (`f32`, 1 when
+/// uniform).
+pub const KEY_WORDS: usize = 4;
+
+/// The key and weight of one sampled transition.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SampledKey {
     /// Table slot.
     pub slot: u32,
-    /// Insertion count of the item (with `slot`, its key).
+    /// Insertion count of the item.
     pub insertion: u64,
-    /// Importance-sampling weight (1 when uniform).
+    /// Importance-sampling weight.
     pub weight: f32,
-    /// Zero: fills the record to its alignment, so that it has no padding.
-    pub reserved: u32,
+}
+
+impl SampledKey {
+    /// Writes the key's [`KEY_WORDS`] words.
+    pub fn write(&self, out: &mut [u32]) {
+        out[0] = self.slot;
+        out[1] = self.insertion as u32;
+        out[2] = (self.insertion >> 32) as u32;
+        out[3] = self.weight.to_bits();
+    }
+
+    fn read(words: &[u32]) -> Self {
+        SampledKey {
+            slot: words[0],
+            insertion: u64::from(words[1]) | (u64::from(words[2]) << 32),
+            weight: f32::from_bits(words[3]),
+        }
+    }
+}
+
+/// The sampled transitions of a checked answer.
+#[derive(Debug, Clone, Copy)]
+pub struct Samples<'a> {
+    words: &'a [u32],
+    shape: &'a RecordShape,
+}
+
+impl<'a> Samples<'a> {
+    /// The samples in `words` (a checked answer's) of records of `shape`.
+    pub fn new(words: &'a [u32], shape: &'a RecordShape) -> Self {
+        Samples { words, shape }
+    }
+
+    fn stride(&self) -> usize {
+        self.shape.words() + KEY_WORDS
+    }
+
+    /// Transitions in the answer.
+    pub fn len(&self) -> usize {
+        self.words.len() / self.stride()
+    }
+
+    /// No transitions.
+    pub fn is_empty(&self) -> bool {
+        self.words.is_empty()
+    }
+
+    /// The transitions `range` (of a batch), each with its key.
+    pub fn iter(
+        &self,
+        range: core::ops::Range<usize>,
+    ) -> impl ExactSizeIterator<Item = (Record<'a>, SampledKey)> + 'a {
+        let (stride, n) = (self.stride(), self.shape.words());
+        let shape = self.shape;
+        self.words[range.start * stride..range.end * stride]
+            .chunks_exact(stride)
+            .map(move |w| {
+                let record = shape.records(&w[..n]).get(0);
+                (record, SampledKey::read(&w[n..]))
+            })
+    }
 }
 
 /// Whether an answer holds a batch.
@@ -148,7 +209,7 @@ pub struct PrioritiesHeader {
 }
 
 /// What both ends accept.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct ReplayLimits {
     /// The run's config hash.
     pub config_hash: u64,
@@ -156,10 +217,8 @@ pub struct ReplayLimits {
     pub capacity: u32,
     /// Largest batch.
     pub max_batch: u32,
-    /// Number of actions.
-    pub n_actions: u32,
-    /// Values of an observation (the record lanes past them are zero).
-    pub obs_dim: u32,
+    /// The run's records.
+    pub shape: RecordShape,
 }
 
 /// Checks a request.
@@ -183,7 +242,7 @@ pub fn validate_request(r: &SampleRequest, lim: &ReplayLimits) -> Result<(), Rej
 /// Checks an answer, and decodes its status.
 pub fn validate_response(
     h: &SampleResponseHeader,
-    records: &[SampledRecord],
+    words: &[u32],
     lim: &ReplayLimits,
 ) -> Result<SampleStatus, Rejection> {
     if h.config_hash != lim.config_hash {
@@ -192,7 +251,12 @@ pub fn validate_response(
     let Some(status) = SampleStatus::from_wire(h.status) else {
         return Err(Rejection::Field);
     };
-    let n = records.len();
+    let record_words = lim.shape.words();
+    let stride = record_words + KEY_WORDS;
+    if !words.len().is_multiple_of(stride) {
+        return Err(Rejection::Size);
+    }
+    let n = words.len() / stride;
     let batches_fit = match status {
         SampleStatus::Limited => n == 0 && h.n_batches == 0,
         SampleStatus::Batch => {
@@ -205,24 +269,21 @@ pub fn validate_response(
     if h.n_records as usize != n || !batches_fit || h.episode_end_rollouts > h.rollouts {
         return Err(Rejection::Size);
     }
-    for r in records {
-        if r.slot >= lim.capacity {
+    for w in words.chunks_exact(stride) {
+        let key = SampledKey::read(&w[record_words..]);
+        if key.slot >= lim.capacity {
             return Err(Rejection::Index);
         }
-        // The transition passes the rollouts' own check: what the server hands back is what an
-        // actor may send.
-        let record_limits = RecordLimits {
-            n_actions: lim.n_actions,
-            obs_dim: lim.obs_dim,
-        };
-        check_transition(&r.transition, record_limits)?;
-        if !r.weight.is_finite() {
+        if !key.weight.is_finite() {
             return Err(Rejection::NonFinite);
         }
-        if r.weight < 0.0 {
+        if key.weight < 0.0 {
             return Err(Rejection::Field);
         }
     }
+    // The transitions pass the rollouts' own check: what the server hands back is what an actor
+    // may send.
+    lim.shape.check_all(words, stride)?;
     Ok(status)
 }
 
@@ -276,14 +337,14 @@ type SampleFactory = iceoryx2::service::port_factory::request_response::PortFact
     ipc::Service,
     SampleRequest,
     (),
-    [SampledRecord],
+    [u32],
     SampleResponseHeader,
 >;
 
 fn open_sample(node: &Node<ipc::Service>, run: &RunId) -> Result<SampleFactory, PortError> {
     let name = names::service(run, names::REPLAY_SAMPLE)?;
     node.service_builder(&name)
-        .request_response::<SampleRequest, [SampledRecord]>()
+        .request_response::<SampleRequest, [u32]>()
         .response_user_header::<SampleResponseHeader>()
         // Two of each, so a restarted learner or server can open it while the dead one is
         // cleaned up.
@@ -297,17 +358,18 @@ fn open_sample(node: &Node<ipc::Service>, run: &RunId) -> Result<SampleFactory, 
 }
 
 type InFlightRequest =
-    PendingResponse<ipc::Service, SampleRequest, (), [SampledRecord], SampleResponseHeader>;
+    PendingResponse<ipc::Service, SampleRequest, (), [u32], SampleResponseHeader>;
 
 /// The learner's end: asks for batches, sends priorities.
 pub struct ReplayClient {
-    client: Client<ipc::Service, SampleRequest, (), [SampledRecord], SampleResponseHeader>,
+    client: Client<ipc::Service, SampleRequest, (), [u32], SampleResponseHeader>,
     pending: Option<InFlightRequest>,
     priorities: Sender<PrioritiesChannel>,
     priorities_sent: u64,
     generation: u64,
     waker: Waker,
     limits: ReplayLimits,
+    shape: RecordShape,
     rejected: RejectCounts,
 }
 
@@ -334,6 +396,7 @@ impl ReplayClient {
             .map_err(|e| PortError::new("creating the replay client", e))?;
         let priorities = Sender::open(node, run, n_actors, limits.max_batch as usize, None)?;
         Ok(Self {
+            shape: limits.shape.clone(),
             client,
             pending: None,
             priorities,
@@ -388,7 +451,7 @@ impl ReplayClient {
     /// stays pending until [`ReplayClient::abandon`].
     pub fn poll(
         &mut self,
-        take: impl FnOnce(&SampleResponseHeader, &[SampledRecord], SampleStatus),
+        take: impl FnOnce(&SampleResponseHeader, Samples<'_>, SampleStatus),
     ) -> Result<bool, PortError> {
         let Some(pending) = &self.pending else {
             return Ok(false);
@@ -401,7 +464,11 @@ impl ReplayClient {
         };
         match validate_response(response.user_header(), response.payload(), &self.limits) {
             Ok(status) => {
-                take(response.user_header(), response.payload(), status);
+                let samples = Samples {
+                    words: response.payload(),
+                    shape: &self.shape,
+                };
+                take(response.user_header(), samples, status);
                 drop(response);
                 self.pending = None;
                 Ok(true)
@@ -437,7 +504,7 @@ impl ReplayClient {
     }
 }
 
-type Active = ActiveRequest<ipc::Service, SampleRequest, (), [SampledRecord], SampleResponseHeader>;
+type Active = ActiveRequest<ipc::Service, SampleRequest, (), [u32], SampleResponseHeader>;
 
 /// A valid request the server has yet to answer.
 pub struct Request {
@@ -461,7 +528,7 @@ impl Request {
 
 /// The replay server's end: answers requests, receives priorities.
 pub struct ReplayServerPort {
-    server: Server<ipc::Service, SampleRequest, (), [SampledRecord], SampleResponseHeader>,
+    server: Server<ipc::Service, SampleRequest, (), [u32], SampleResponseHeader>,
     priorities: Receiver<PrioritiesChannel>,
     waker: Waker,
     limits: ReplayLimits,
@@ -486,11 +553,14 @@ impl ReplayServerPort {
     ) -> Result<Self, PortError> {
         let server = open_sample(node, run)?
             .server_builder()
-            .initial_max_slice_len((limits.max_batch * MAX_BATCHES_PER_ANSWER) as usize)
+            .initial_max_slice_len(
+                (limits.max_batch * MAX_BATCHES_PER_ANSWER) as usize
+                    * (limits.shape.words() + KEY_WORDS),
+            )
             .allocation_strategy(AllocationStrategy::PowerOfTwo)
             .create()
             .map_err(|e| PortError::new("creating the replay server port", e))?;
-        let priorities = Receiver::open(node, run, n_actors, limits)?;
+        let priorities = Receiver::open(node, run, n_actors, limits.clone())?;
         Ok(Self {
             server,
             priorities,
@@ -517,30 +587,35 @@ impl ReplayServerPort {
         Ok(None)
     }
 
-    /// Answers `request` with `header` and `n_records` records written by `fill(i)`, and wakes
-    /// the learner.
+    /// Answers `request` with `header` and `n_records` sampled transitions, transition `i`'s
+    /// record written in place by `fill(i, words)`, which returns its key; wakes the learner.
     pub fn answer(
         &self,
         request: Request,
         header: SampleResponseHeader,
         n_records: usize,
-        fill: impl FnMut(usize) -> SampledRecord,
+        mut fill: impl FnMut(usize, &mut [u32]) -> SampledKey,
     ) -> Result<(), PortError> {
         if !request.active.is_connected() {
             // The learner gave up on this request (it asks again): nobody to answer.
             return Ok(());
         }
+        let record_words = self.limits.shape.words();
+        let stride = record_words + KEY_WORDS;
         let mut response = request
             .active
-            .loan_slice_uninit(n_records)
+            .loan_slice(n_records * stride)
             .map_err(|e| PortError::new("loaning answer memory", e))?;
         *response.user_header_mut() = SampleResponseHeader {
             config_hash: self.limits.config_hash,
             n_records: n_records as u32,
             ..header
         };
+        for (i, w) in response.payload_mut().chunks_exact_mut(stride).enumerate() {
+            let (record, key) = w.split_at_mut(record_words);
+            fill(i, record).write(key);
+        }
         response
-            .write_from_fn(fill)
             .send()
             .map_err(|e| PortError::new("sending a sample answer", e))?;
         self.waker.wake()
@@ -571,17 +646,19 @@ impl ReplayServerPort {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::record::tests::{discrete_shape, record};
 
     /// A change that spoils a message, and the reason it must be refused for.
     type Spoil<T> = (fn(&mut T), Rejection);
 
-    const LIMITS: ReplayLimits = ReplayLimits {
-        config_hash: 7,
-        capacity: 100,
-        max_batch: 4,
-        n_actions: 2,
-        obs_dim: 4,
-    };
+    fn limits() -> ReplayLimits {
+        ReplayLimits {
+            config_hash: 7,
+            capacity: 100,
+            max_batch: 4,
+            shape: discrete_shape(),
+        }
+    }
 
     fn request() -> SampleRequest {
         SampleRequest {
@@ -597,7 +674,7 @@ mod tests {
 
     #[test]
     fn requests_out_of_shape_are_refused_with_their_reason() {
-        assert_eq!(validate_request(&request(), &LIMITS), Ok(()));
+        assert_eq!(validate_request(&request(), &limits()), Ok(()));
         let cases: [Spoil<SampleRequest>; 8] = [
             (|r| r.config_hash = 8, Rejection::ConfigHash),
             (|r| r.batch_size = 0, Rejection::Size),
@@ -614,30 +691,25 @@ mod tests {
         for (i, (spoil, why)) in cases.into_iter().enumerate() {
             let mut r = request();
             spoil(&mut r);
-            assert_eq!(validate_request(&r, &LIMITS), Err(why), "case {i}");
+            assert_eq!(validate_request(&r, &limits()), Err(why), "case {i}");
         }
     }
 
-    fn batch_answer(
-        n_batches: u32,
-        per_batch: usize,
-    ) -> (SampleResponseHeader, Vec<SampledRecord>) {
-        let record = SampledRecord {
-            transition: TransitionRecord {
-                obs: [0.1, 0.1, 0.1, 0.1, 0.0, 0.0, 0.0, 0.0],
-                next_obs: [0.2, 0.2, 0.2, 0.2, 0.0, 0.0, 0.0, 0.0],
-                reward: 1.0,
-                log_prob: 0.0,
-                discount: 1.0,
-                action: 1,
-                flags: crate::rollouts::FLAG_EPISODE_END,
-            },
-            insertion: 9,
+    /// An answer of `n_batches` batches of `per_batch` sampled CartPole transitions.
+    fn batch_answer(n_batches: u32, per_batch: usize) -> (SampleResponseHeader, Vec<u32>) {
+        let n = n_batches as usize * per_batch;
+        let key = SampledKey {
             slot: 99,
+            insertion: (1 << 32) + 9,
             weight: 0.5,
-            reserved: 0,
         };
-        let records = vec![record; n_batches as usize * per_batch];
+        let mut words = Vec::new();
+        for i in 0..n {
+            words.extend(record(&discrete_shape(), i));
+            let mut k = [0; KEY_WORDS];
+            key.write(&mut k);
+            words.extend(k);
+        }
         let header = SampleResponseHeader {
             config_hash: 7,
             inserted: 50,
@@ -647,19 +719,30 @@ mod tests {
             rollouts_skipped: 0,
             server_id: 1,
             status: SampleStatus::Batch as u32,
-            n_records: records.len() as u32,
+            n_records: n as u32,
             n_batches,
             reserved: 0,
         };
-        (header, records)
+        (header, words)
     }
 
     #[test]
     fn answers_out_of_shape_are_refused_with_their_reason() {
-        let (good, records) = batch_answer(2, 4);
+        let (good, words) = batch_answer(2, 4);
         assert_eq!(
-            validate_response(&good, &records, &LIMITS),
+            validate_response(&good, &words, &limits()),
             Ok(SampleStatus::Batch)
+        );
+        let shape = discrete_shape();
+        let samples = Samples {
+            words: &words,
+            shape: &shape,
+        };
+        let (third, key) = samples.iter(2..3).next().expect("a sample");
+        assert_eq!(third.words(), record(&shape, 2));
+        assert_eq!(
+            (key.slot, key.insertion, key.weight),
+            (99, (1 << 32) + 9, 0.5)
         );
         let limited = SampleResponseHeader {
             status: SampleStatus::Limited as u32,
@@ -668,7 +751,7 @@ mod tests {
             ..good
         };
         assert_eq!(
-            validate_response(&limited, &[], &LIMITS),
+            validate_response(&limited, &[], &limits()),
             Ok(SampleStatus::Limited)
         );
         // Header changes.
@@ -712,14 +795,15 @@ mod tests {
         ];
         for (i, (h, why)) in header_cases.into_iter().enumerate() {
             assert_eq!(
-                validate_response(&h, &records, &LIMITS),
+                validate_response(&h, &words, &limits()),
                 Err(why),
                 "header case {i}"
             );
         }
-        // A "limited" answer carries nothing; a batch answer carries something.
+        // A "limited" answer carries nothing; a batch answer carries something; a sample cut
+        // short is no sample.
         assert_eq!(
-            validate_response(&limited, &records, &LIMITS),
+            validate_response(&limited, &words, &limits()),
             Err(Rejection::Size)
         );
         let empty = SampleResponseHeader {
@@ -727,41 +811,34 @@ mod tests {
             ..good
         };
         assert_eq!(
-            validate_response(&empty, &[], &LIMITS),
+            validate_response(&empty, &[], &limits()),
             Err(Rejection::Size)
         );
-        // Record changes, at the last record.
-        let record_cases: [Spoil<SampledRecord>; 10] = [
-            (|r| r.slot = 100, Rejection::Index),
-            (|r| r.transition.obs[3] = f32::NAN, Rejection::NonFinite),
-            (
-                |r| r.transition.next_obs[0] = f32::INFINITY,
-                Rejection::NonFinite,
-            ),
-            (|r| r.transition.reward = f32::NAN, Rejection::NonFinite),
-            (|r| r.weight = f32::NAN, Rejection::NonFinite),
-            (|r| r.transition.action = 2, Rejection::Field),
-            (|r| r.transition.discount = 1.5, Rejection::Field),
-            (|r| r.weight = -1.0, Rejection::Field),
-            // A value in a lane past the run's observation width (4).
-            (|r| r.transition.obs[4] = 1.0, Rejection::Field),
-            (|r| r.transition.next_obs[7] = -0.0, Rejection::Field),
+        assert_eq!(
+            validate_response(&good, &words[..words.len() - 1], &limits()),
+            Err(Rejection::Size)
+        );
+        // Changes at the last sample: its key, its weight, its transition.
+        let at = words.len() - KEY_WORDS - shape.words();
+        let key_at = words.len() - KEY_WORDS;
+        let cases: [(usize, u32, Rejection); 7] = [
+            (key_at, 100, Rejection::Index),
+            (key_at + 3, f32::NAN.to_bits(), Rejection::NonFinite),
+            (key_at + 3, (-1.0f32).to_bits(), Rejection::Field),
+            (at + 3, f32::NAN.to_bits(), Rejection::NonFinite),
+            (at + 8, f32::INFINITY.to_bits(), Rejection::NonFinite),
+            (at + 10, 1.5f32.to_bits(), Rejection::Field),
+            (at + 12, 2, Rejection::Field),
         ];
-        for (i, (spoil, why)) in record_cases.into_iter().enumerate() {
-            let mut bad = records.clone();
-            spoil(bad.last_mut().expect("records"));
+        for (i, (word, value, why)) in cases.into_iter().enumerate() {
+            let mut bad = words.clone();
+            bad[word] = value;
             assert_eq!(
-                validate_response(&good, &bad, &LIMITS),
+                validate_response(&good, &bad, &limits()),
                 Err(why),
-                "record case {i}"
+                "case {i}"
             );
         }
-        let mut flags = records.clone();
-        flags[0].transition.flags = 2;
-        assert_eq!(
-            validate_response(&good, &flags, &LIMITS),
-            Err(Rejection::Field)
-        );
     }
 
     #[test]
@@ -781,7 +858,7 @@ mod tests {
             reserved: 0,
         };
         assert_eq!(
-            PrioritiesChannel::validate(&good, &records, &LIMITS),
+            PrioritiesChannel::validate(&good, &records, &limits()),
             Ok(())
         );
         let other = PrioritiesHeader {
@@ -789,7 +866,7 @@ mod tests {
             ..good
         };
         assert_eq!(
-            PrioritiesChannel::validate(&other, &records, &LIMITS),
+            PrioritiesChannel::validate(&other, &records, &limits()),
             Err(Rejection::ConfigHash)
         );
         let miscounted = PrioritiesHeader {
@@ -797,7 +874,7 @@ mod tests {
             ..good
         };
         assert_eq!(
-            PrioritiesChannel::validate(&miscounted, &records, &LIMITS),
+            PrioritiesChannel::validate(&miscounted, &records, &limits()),
             Err(Rejection::Size)
         );
         let too_many = vec![records[0]; 5];
@@ -806,13 +883,13 @@ mod tests {
             ..good
         };
         assert_eq!(
-            PrioritiesChannel::validate(&five, &too_many, &LIMITS),
+            PrioritiesChannel::validate(&five, &too_many, &limits()),
             Err(Rejection::Size)
         );
         let mut bad = records.clone();
         bad[2].slot = 100;
         assert_eq!(
-            PrioritiesChannel::validate(&good, &bad, &LIMITS),
+            PrioritiesChannel::validate(&good, &bad, &limits()),
             Err(Rejection::Index)
         );
         bad[2] = PriorityRecord {
@@ -820,7 +897,7 @@ mod tests {
             ..records[2]
         };
         assert_eq!(
-            PrioritiesChannel::validate(&good, &bad, &LIMITS),
+            PrioritiesChannel::validate(&good, &bad, &limits()),
             Err(Rejection::NonFinite)
         );
     }

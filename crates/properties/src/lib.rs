@@ -16,9 +16,9 @@ use ipc::gradients::{GradientHeader, GradientLimits, GradientsChannel};
 use ipc::params::{Expect, ParamsChannel, ParamsHeader};
 use ipc::replay::{
     PrioritiesChannel, PrioritiesHeader, PriorityRecord, ReplayLimits, SampleRequest,
-    SampleResponseHeader, SampleStatus, SampledRecord,
+    SampleResponseHeader, SampleStatus, Samples,
 };
-use ipc::rollouts::{RolloutHeader, RolloutLimits, RolloutsChannel, TransitionRecord};
+use ipc::rollouts::{RolloutHeader, RolloutLimits, RolloutsChannel};
 use rl::dqn::DqnLearner;
 use rl::replay::{Prioritization, ReplayTable, SampleKey, SampledBatch};
 use roles::wire;
@@ -87,7 +87,8 @@ pub const MAX_RECORDS: usize = 64;
 #[derive(Debug, Clone)]
 pub enum Message {
     /// Into the replay table.
-    Rollout(RolloutHeader, Vec<TransitionRecord>),
+    /// (its records' words: [`ipc::record`]'s, of CartPole's shape)
+    Rollout(RolloutHeader, Vec<u32>),
     /// Into the episode stats.
     Episodes(EpisodesHeader, Vec<EpisodeEntry>),
     /// Into Adam.
@@ -97,7 +98,8 @@ pub enum Message {
     /// Into a replay-table sample.
     Request(SampleRequest),
     /// Into a DQN learner step.
-    Answer(SampleResponseHeader, Vec<SampledRecord>),
+    /// (each sample's record and key words)
+    Answer(SampleResponseHeader, Vec<u32>),
     /// Into the replay table's priorities.
     Priorities(PrioritiesHeader, Vec<PriorityRecord>),
     /// Checked only.
@@ -163,8 +165,7 @@ pub fn replay_limits() -> ReplayLimits {
             config_hash: CONFIG_HASH,
             capacity: config.dqn.replay_capacity as u32,
             max_batch: config.dqn.batch_size as u32,
-            n_actions: config.env.n_actions() as u32,
-            obs_dim: config.env.obs_dim() as u32,
+            shape: wire::record_shape(config),
         }
     })
 }
@@ -182,15 +183,13 @@ pub fn receive(message: &Message) -> bool {
                     config_hash: CONFIG_HASH,
                     n_actors: N_ACTORS,
                     n_envs: N_ENVS,
-                    n_actions: r.config.env.n_actions() as u32,
-                    obs_dim: r.config.env.obs_dim() as u32,
+                    shape: wire::record_shape(&r.config),
                     max_records: MAX_RECORDS,
                 };
                 let ok = RolloutsChannel::validate(h, recs, &lim).is_ok();
                 if ok {
-                    for rec in recs {
-                        r.table
-                            .insert(wire::from_record(rec, r.config.env.obs_dim()));
+                    for rec in lim.shape.records(recs).iter() {
+                        r.table.insert(wire::from_record(rec));
                     }
                 }
                 ok
@@ -242,10 +241,11 @@ pub fn receive(message: &Message) -> bool {
             Message::Answer(h, recs) => {
                 match ipc::replay::validate_response(h, recs, &replay_limits) {
                     Ok(SampleStatus::Batch) => {
-                        let per = recs.len() / h.n_batches as usize;
+                        let samples = Samples::new(recs, &replay_limits.shape);
+                        let per = samples.len() / h.n_batches as usize;
                         let mut batch = SampledBatch::default();
-                        for chunk in recs.chunks(per) {
-                            wire::from_sampled(chunk, r.config.env.obs_dim(), &mut batch);
+                        for k in 0..h.n_batches as usize {
+                            wire::from_sampled(&samples, k * per..(k + 1) * per, &mut batch);
                             r.learner.step(&batch);
                         }
                         true

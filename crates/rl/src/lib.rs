@@ -45,5 +45,5 @@ pub mod valid_config;
 pub mod vtrace;
 
 pub use config::{Algo, Config, ConfigError, Family, Preset};
-pub use transition::{EpisodeStats, Rollout, Transition};
+pub use transition::{BatchedAction, EpisodeStats, Rollout, Transition};
 pub use valid_config::ValidConfig;

@@ -20,6 +20,7 @@ use anyhow::{Context, bail};
 use ipc::cleanup;
 use ipc::control::{Control, ControlKind, ControlRole};
 use ipc::names::{self, InboxName, Role};
+use ipc::record::RecordShape;
 use ipc::replay::{ReplayLimits, ReplayServerPort, Request, SampleResponseHeader, SampleStatus};
 use ipc::rollouts::RolloutReceiver;
 use ipc::wake::Inbox;
@@ -64,8 +65,7 @@ pub fn replay_limits(ctx: &RunContext) -> ReplayLimits {
         config_hash: ctx.expect.config_hash,
         capacity: ctx.config.dqn.replay_capacity as u32,
         max_batch: ctx.config.dqn.batch_size as u32,
-        n_actions: ctx.config.env.n_actions() as u32,
-        obs_dim: ctx.config.env.obs_dim() as u32,
+        shape: ctx.record_shape(),
     }
 }
 
@@ -138,6 +138,8 @@ struct ReplayServer<'a> {
     /// This server among the run's servers (a replacement has another id, and the learner then
     /// knows that the counters start again).
     server_id: u64,
+    /// The run's records.
+    shape: RecordShape,
     // Buffers kept between calls.
     batches: Vec<SampledBatch>,
     keys: Vec<SampleKey>,
@@ -192,6 +194,7 @@ impl<'a> ReplayServer<'a> {
                 .duration_since(std::time::UNIX_EPOCH)
                 .map_or(1, |d| d.as_nanos() as u64)
                 ^ (u64::from(std::process::id()) << 40),
+            shape: ctx.record_shape(),
             batches: Vec::new(),
             keys: Vec::new(),
             td: Vec::new(),
@@ -205,14 +208,13 @@ impl<'a> ReplayServer<'a> {
     /// Takes the rollouts that arrived (into the queue) and applies the priority updates.
     fn receive(&mut self) -> anyhow::Result<()> {
         let (arrivals, spare, seen) = (&mut self.arrivals, &mut self.spare, &mut self.seen);
-        let obs_dim = self.ctx.config.env.obs_dim();
         self.rollouts_in.drain(|h, records, _| {
             if seen.take(h.actor_idx as usize, h.incarnation, h.seq) == Arrival::Copy {
                 return;
             }
             let mut buffer = spare.pop().unwrap_or_default();
             buffer.clear();
-            buffer.extend(records.iter().map(|r| wire::from_record(r, obs_dim)));
+            buffer.extend(records.iter().map(wire::from_record));
             arrivals.push_back((h.params_version, buffer));
         })?;
         let (keys, td, table) = (&mut self.keys, &mut self.td, &mut self.table);
@@ -331,15 +333,14 @@ impl<'a> ReplayServer<'a> {
                     n_batches: allowed as u32,
                     ..counters
                 };
-                let batches = &self.batches;
-                let obs_dim = self.ctx.config.env.obs_dim();
-                self.port.answer(request, header, per * k, |i| {
-                    wire::to_sampled(&batches[i / per], obs_dim, i % per)
+                let (batches, shape) = (&self.batches, &self.shape);
+                self.port.answer(request, header, per * k, |i, words| {
+                    wire::write_sampled(shape, &batches[i / per], i % per, words)
                 })?;
                 self.report.batches += allowed;
             } else {
                 self.port
-                    .answer(request, counters, 0, |_| unreachable_record())?;
+                    .answer(request, counters, 0, |_, _| unreachable!("no records"))?;
             }
         }
     }
@@ -382,9 +383,4 @@ impl<'a> ReplayServer<'a> {
         self.report.copies = self.seen.copies();
         self.report
     }
-}
-
-/// A "limited" answer has no records; its fill function is never called.
-fn unreachable_record() -> ipc::replay::SampledRecord {
-    ipc::replay::SampledRecord::default()
 }

@@ -84,17 +84,21 @@ impl RunContext {
         })
     }
 
-    /// What a rollout reader of this run accepts: this run's hash, actors, envs, actions and
-    /// observation width, and rollouts of at most `max_records` records.
+    /// What a rollout reader of this run accepts: this run's hash, actors, envs and records,
+    /// and rollouts of at most `max_records` records.
     pub fn rollout_limits(&self, max_records: usize) -> ipc::rollouts::RolloutLimits {
         ipc::rollouts::RolloutLimits {
             config_hash: self.expect.config_hash,
             n_actors: self.config.actors as u32,
             n_envs: self.config.envs_per_actor as u32,
-            n_actions: self.config.env.n_actions() as u32,
-            obs_dim: self.config.env.obs_dim() as u32,
+            shape: self.record_shape(),
             max_records,
         }
+    }
+
+    /// The run's records (its env's observation and action).
+    pub fn record_shape(&self) -> ipc::record::RecordShape {
+        crate::wire::record_shape(&self.config)
     }
 
     /// The most records a rollout of this run's actors holds (A3C's actors send none).

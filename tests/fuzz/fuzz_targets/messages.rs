@@ -1,4 +1,5 @@
-//! Any bytes as an IPC message of each kind (a kind byte, a header, then records), through the
+//! Any bytes as an IPC message of each kind (a kind byte, a header, then records: a rollout's
+//! and a replay answer's are 32-bit words), through the
 //! receiving channel's check and, when it passes, through what the receiving role does with it
 //! ([`properties::receive`]). No panic, whatever the bytes.
 #![no_main]
@@ -7,10 +8,8 @@ use ipc::control::ControlHeader;
 use ipc::episodes::{EpisodeEntry, EpisodesHeader};
 use ipc::gradients::GradientHeader;
 use ipc::params::ParamsHeader;
-use ipc::replay::{
-    PrioritiesHeader, PriorityRecord, SampleRequest, SampleResponseHeader, SampledRecord,
-};
-use ipc::rollouts::{RolloutHeader, TransitionRecord};
+use ipc::replay::{PrioritiesHeader, PriorityRecord, SampleRequest, SampleResponseHeader};
+use ipc::rollouts::RolloutHeader;
 use libfuzzer_sys::fuzz_target;
 use properties::Message;
 
@@ -49,7 +48,7 @@ fuzz_target!(|data: &[u8]| {
     };
     let message = match kind % 8 {
         0 => {
-            let (h, r) = message::<RolloutHeader, TransitionRecord>(rest);
+            let (h, r) = message::<RolloutHeader, u32>(rest);
             Message::Rollout(h, r)
         }
         1 => {
@@ -66,7 +65,7 @@ fuzz_target!(|data: &[u8]| {
         }
         4 => Message::Request(take::<SampleRequest>(rest).0),
         5 => {
-            let (h, r) = message::<SampleResponseHeader, SampledRecord>(rest);
+            let (h, r) = message::<SampleResponseHeader, u32>(rest);
             Message::Answer(h, r)
         }
         6 => {

@@ -355,7 +355,7 @@ fn run_case(
             // Over the longer of the sending and the receiving: a delivery that stopped early
             // must not look fast over its short span.
             let rate = records as f64 / span.max(sending_s).max(1e-9);
-            let record_bytes = size_of::<ipc::rollouts::TransitionRecord>() as f64;
+            let record_bytes = crate::ipc::bench_shape().bytes() as f64;
             (
                 format!(
                     "transitions_per_s={rate:.0} bytes_per_s={:.0} messages_sent={sent} messages_received={messages} delivered={:.3} sending_s={sending_s:.2} receiving_s={span:.2}",

@@ -21,7 +21,7 @@ use ipc::rollouts::{Layout, RolloutHeader, RolloutReceiver, RolloutSender};
 use ipc::wake::Inbox;
 use roles::role::RunContext;
 
-use crate::ipc::{BENCH_RECORD, Driver, GradientPorts, now_ns, round_trip};
+use crate::ipc::{Driver, GradientPorts, bench_record, bench_shape, now_ns, round_trip};
 
 /// What a case measures.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -123,7 +123,7 @@ pub fn learner(args: &PeerArgs) -> anyhow::Result<()> {
                 // Every record is read, as a learner reads it, not only counted.
                 let got = rollouts.drain(|_, r, _| {
                     records += r.len() as u64;
-                    checksum += r.iter().map(|t| t.reward + t.obs[0]).sum::<f32>();
+                    checksum += r.iter().map(|t| t.reward() + t.obs()[0]).sum::<f32>();
                 })?;
                 if got > 0 {
                     messages += got as u64;
@@ -247,7 +247,14 @@ pub fn actor(args: &PeerArgs) -> anyhow::Result<()> {
     let lines = match args.case {
         Case::Rollouts => {
             let size = ctx.rollout_records();
-            let sender = RolloutSender::new(&node, run, n, size, ctx.rollout_inbox())?;
+            // The benchmark's runs are CartPole's, whose records the benchmark record is.
+            anyhow::ensure!(
+                ctx.record_shape() == bench_shape(),
+                "the bridge benchmark's run is not CartPole's"
+            );
+            let sender =
+                RolloutSender::new(&node, run, n, size, &bench_shape(), ctx.rollout_inbox())?;
+            let record = bench_record();
             let header = RolloutHeader {
                 config_hash: ctx.expect.config_hash,
                 params_version: seen,
@@ -265,7 +272,7 @@ pub fn actor(args: &PeerArgs) -> anyhow::Result<()> {
                     seq: sent,
                     ..header
                 };
-                if sender.send(header, size, |_| BENCH_RECORD)? == 1 {
+                if sender.send(header, size, |_, w| w.copy_from_slice(&record))? == 1 {
                     sent += 1;
                 } else {
                     // The reader (the learner, or this host's bridge) is full.

@@ -11,8 +11,8 @@ use anyhow::Context as _;
 use ipc::names::RunId;
 
 use crate::kernels::q_network;
-pub(crate) use peers::{BENCH_RECORD, GradientPorts, now_ns, round_trip};
 pub use peers::{Driver, Pacing};
+pub(crate) use peers::{GradientPorts, bench_record, bench_shape, now_ns, round_trip};
 use report::metrics::quantile;
 
 /// How a benchmark peer runs.
@@ -148,13 +148,12 @@ pub fn ipc(seconds: f64) -> anyhow::Result<()> {
     result
 }
 
-/// Bytes of a transition record as rollouts carry it: what the memcpy reference copies and
-/// `bytes_per_s` counts.
-const RECORD_BYTES: usize = size_of::<ipc::rollouts::TransitionRecord>();
-
 fn ipc_cases(seconds: f64, runs: &mut Vec<RunId>) -> anyhow::Result<()> {
+    // Bytes of a benchmark record as rollouts carry it: what the memcpy reference copies and
+    // `bytes_per_s` counts.
+    let record_bytes = bench_shape().bytes();
     for size in [1usize, 32, 256] {
-        let memcpy = memcpy_messages_per_s(size * RECORD_BYTES, seconds.min(1.0)) * size as f64;
+        let memcpy = memcpy_messages_per_s(size * record_bytes, seconds.min(1.0)) * size as f64;
         for mode in [PeerMode::Process, PeerMode::Thread] {
             let run = bench_run(&format!("r{size}{}", mode.name()))?;
             runs.push(run.clone());
@@ -192,7 +191,7 @@ fn ipc_cases(seconds: f64, runs: &mut Vec<RunId>) -> anyhow::Result<()> {
             roles::say!(
                 "bench ipc rollout size={size} mode={} transitions_per_s={rate:.0} bytes_per_s={:.0} memcpy_transitions_per_s={memcpy:.0} memcpy_ratio={:.2}",
                 mode.name(),
-                rate * RECORD_BYTES as f64,
+                rate * record_bytes as f64,
                 memcpy / rate.max(1e-9)
             );
             ipc::cleanup::remove_run_files(&run)?;

@@ -19,9 +19,8 @@ use ipc::gradients::{self, GradientHeader};
 use ipc::names::{self, InboxName, Role, RunId};
 use ipc::params::{Expect, ParamsPublisher, ParamsStamp, ParamsSubscriber};
 use ipc::port::{Receiver, Sender};
-use ipc::rollouts::{
-    Layout, RolloutHeader, RolloutLimits, RolloutReceiver, RolloutSender, TransitionRecord,
-};
+use ipc::record::{ActionValue, ActionWords, Fields, RecordShape};
+use ipc::rollouts::{Layout, RolloutHeader, RolloutLimits, RolloutReceiver, RolloutSender};
 use ipc::wake::Inbox;
 
 use super::timed::{TimedParamsChannel, TimedParamsHeader, TimedParamsLimits};
@@ -155,7 +154,7 @@ pub fn rollout_reader(run: &RunId, max_records: usize, driver: Driver) -> anyhow
         // Every record is read (as a learner reads it), not only counted.
         let got = reader.drain(|_, r, _| {
             records += r.len() as u64;
-            checksum += r.iter().map(|t| t.reward + t.obs[0]).sum::<f32>();
+            checksum += r.iter().map(|t| t.reward() + t.obs()[0]).sum::<f32>();
         })?;
         if got == 0 && idle(&mut control, &inbox, driver)? == Idle::Stop {
             break;
@@ -165,16 +164,32 @@ pub fn rollout_reader(run: &RunId, max_records: usize, driver: Driver) -> anyhow
     Ok(records)
 }
 
+/// The records of every benchmark rollout: CartPole's.
+pub(crate) fn bench_shape() -> RecordShape {
+    RecordShape {
+        obs_dim: 4,
+        action: ActionWords::Index { n: 2 },
+    }
+}
+
 /// The record every benchmark rollout is made of: a valid CartPole transition.
-pub(crate) const BENCH_RECORD: TransitionRecord = TransitionRecord {
-    obs: [0.1, 0.2, 0.3, 0.4, 0.0, 0.0, 0.0, 0.0],
-    next_obs: [0.5, 0.6, 0.7, 0.8, 0.0, 0.0, 0.0, 0.0],
-    reward: 1.0,
-    log_prob: -0.7,
-    discount: 1.0,
-    action: 1,
-    flags: 0,
-};
+pub(crate) fn bench_record() -> Vec<u32> {
+    let shape = bench_shape();
+    let mut words = vec![0; shape.words()];
+    shape.write(
+        &Fields {
+            obs: &[0.1, 0.2, 0.3, 0.4],
+            next_obs: &[0.5, 0.6, 0.7, 0.8],
+            reward: 1.0,
+            log_prob: -0.7,
+            discount: 1.0,
+            episode_end: false,
+            action: ActionValue::Index(1),
+        },
+        &mut words,
+    );
+    words
+}
 
 /// The sender side: once the reader is ready, sends rollouts of `size` records for `seconds`
 /// (a rollout refused by a full reader is sent again), then says Stop and runs `until_done` (which
@@ -189,9 +204,9 @@ pub fn rollout_sender<T>(
     let node = names::tool_node(run)?;
     let inbox = Inbox::new(&node, run, InboxName::ReplayServer, 1)?;
     let mut control = control(&node, run, 1, ControlRole::Launcher, 0)?;
-    let sender = RolloutSender::new(&node, run, 1, size, InboxName::Learner)?;
+    let sender = RolloutSender::new(&node, run, 1, size, &bench_shape(), InboxName::Learner)?;
     await_ready(&mut control, &inbox, 1, Duration::from_secs(20))?;
-    let record = BENCH_RECORD;
+    let record = bench_record();
     let header = RolloutHeader {
         config_hash: BENCH_HASH,
         params_version: 0,
@@ -212,7 +227,7 @@ pub fn rollout_sender<T>(
                 ..header
             },
             size,
-            |_| record,
+            |_, words| words.copy_from_slice(&record),
         )? == 1
         {
             sent += 1;
@@ -263,7 +278,7 @@ pub fn params_reader(
     let mut sub = Receiver::<TimedParamsChannel>::open(&node, run, readers, limits)?;
     // At a barrier: where this reader reports the versions it takes.
     let reports = (pacing == Pacing::Barrier)
-        .then(|| RolloutSender::new(&node, run, readers, 1, InboxName::Learner))
+        .then(|| RolloutSender::new(&node, run, readers, 1, &bench_shape(), InboxName::Learner))
         .transpose()?;
     let mut out = vec![0.0f32; n_params];
     let mut lat = Vec::new();
@@ -288,7 +303,7 @@ pub fn params_reader(
                     n_records: 0,
                     layout: Layout::Transitions as u32,
                 };
-                reports.send(header, 0, |_| unreachable!("an empty rollout"))?;
+                reports.send(header, 0, |_, _| unreachable!("an empty rollout"))?;
             }
         } else if idle(&mut control, &inbox, driver)? == Idle::Stop {
             break;
@@ -513,8 +528,7 @@ fn rollouts_in(
             config_hash: BENCH_HASH,
             n_actors: n_actors as u32,
             n_envs: 1,
-            n_actions: 2,
-            obs_dim: 4,
+            shape: bench_shape(),
             max_records,
         },
     )?)

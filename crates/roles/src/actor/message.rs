@@ -61,8 +61,9 @@ impl Message for RolloutMessage {
             layout: self.layout as u32,
         };
         let transitions = &self.transitions;
-        let reached = out.send(header, transitions.len(), |i| {
-            wire::to_record(&transitions[i])
+        let shape = out.shape();
+        let reached = out.send(header, transitions.len(), |i, words| {
+            wire::write_record(shape, &transitions[i], words)
         })?;
         count_delivery(report, reached, shell.actor_idx(), "rollout");
         report.env_steps = self.env_steps;

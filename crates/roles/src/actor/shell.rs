@@ -303,6 +303,7 @@ impl<'a> Shell<'a> {
             &ctx.run,
             ctx.config.actors,
             max_records,
+            &ctx.record_shape(),
             inbox,
         )?)
     }

@@ -98,7 +98,6 @@ impl FamilyLearner for BarrierLearner<'_> {
     const RELEASE: EpisodeRelease = EpisodeRelease::WithTheirMessage;
 
     fn turn(&mut self, turn: &mut Turn) -> anyhow::Result<()> {
-        let obs_dim = self.ctx.config.env.obs_dim();
         let version = self.state.version;
         let Self {
             round,
@@ -124,10 +123,7 @@ impl FamilyLearner for BarrierLearner<'_> {
                 } else {
                     h.n_envs as usize
                 },
-                transitions: records
-                    .iter()
-                    .map(|r| wire::from_record(r, obs_dim))
-                    .collect(),
+                transitions: records.iter().map(wire::from_record).collect(),
             });
         })?;
         turn.heard = drained > 0;

@@ -73,7 +73,6 @@ impl FamilyLearner for ImpalaLearner<'_> {
     const RELEASE: EpisodeRelease = EpisodeRelease::WithTheirMessage;
 
     fn turn(&mut self, turn: &mut Turn) -> anyhow::Result<()> {
-        let obs_dim = self.config.env.obs_dim();
         let Self {
             seen,
             arrived,
@@ -100,10 +99,7 @@ impl FamilyLearner for ImpalaLearner<'_> {
                 actor_idx: actor,
                 params_version: h.params_version,
                 n_envs: h.n_envs as usize,
-                transitions: records
-                    .iter()
-                    .map(|r| wire::from_record(r, obs_dim))
-                    .collect(),
+                transitions: records.iter().map(wire::from_record).collect(),
             };
             arrived.push((trajectory, h.seq));
         })?;

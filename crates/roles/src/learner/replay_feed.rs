@@ -120,8 +120,6 @@ pub(super) struct ReplayFeed<'a> {
     /// What a dead server may have taken with it, in rollouts.
     lost_with_a_server: u64,
     batch_size: u32,
-    /// Values of an observation.
-    obs_dim: usize,
     /// PER's β schedule: its start, and the learner steps it takes to reach 1.
     per_beta_start: f64,
     per_beta_steps: u64,
@@ -171,7 +169,6 @@ impl<'a> ReplayFeed<'a> {
                 pacing::dqn_slack_rollouts(config, lockstep),
             ),
             batch_size: d.batch_size as u32,
-            obs_dim: config.env.obs_dim(),
             per_beta_start: d.per_beta_start,
             per_beta_steps: d.per_beta_steps,
             liveness: Liveness {
@@ -213,12 +210,11 @@ impl<'a> ReplayFeed<'a> {
             self.request(learner_steps, 0)?;
         }
         let mut answer: Option<(SampleResponseHeader, SampleStatus)> = None;
-        let obs_dim = self.obs_dim;
-        self.client.poll(|h, records, status| {
+        self.client.poll(|h, samples, status| {
             if status == SampleStatus::Batch {
-                let per = records.len() / h.n_batches as usize;
-                for (b, chunk) in batches.iter_mut().zip(records.chunks(per)) {
-                    wire::from_sampled(chunk, obs_dim, b);
+                let per = samples.len() / h.n_batches as usize;
+                for (k, b) in batches.iter_mut().take(h.n_batches as usize).enumerate() {
+                    wire::from_sampled(&samples, k * per..(k + 1) * per, b);
                 }
             }
             answer = Some((*h, status));
