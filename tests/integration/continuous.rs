@@ -1,9 +1,9 @@
-//! Continuous actions: SAC on Pendulum-v1 with the local backend, end to end, and the refusals
-//! where it cannot go yet.
+//! Continuous actions: SAC and TD3 on Pendulum-v1 with the local backend, end to end; A2C's and
+//! PPO's Gaussian policy on both backends, equal; and the refusals where they cannot go yet.
 
 use std::fs;
 
-use crate::distributed::{path, summary};
+use crate::distributed::{episode_lines_without_time, path, summary};
 use crate::{fulcrum, text};
 
 #[test]
@@ -180,11 +180,11 @@ fn sac_trains_pendulum_locally_evaluates_it_and_is_refused_where_it_cannot_go() 
                 "--env",
                 "pendulum",
                 "--algo",
-                "ppo",
+                "reinforce",
                 "--backend",
                 "local",
             ],
-            "PPO acts in a discrete space: train it with sac, td3",
+            "and Reinforce acts in a discrete space: train it with a2c, ppo, sac, td3",
         ),
     ] {
         let refused = root.path().join("refused");
@@ -199,4 +199,85 @@ fn sac_trains_pendulum_locally_evaluates_it_and_is_refused_where_it_cannot_go() 
         );
         assert!(!refused.exists(), "{args:?}");
     }
+}
+
+/// The Gaussian policy's runs: `extra` flags beside a small Pendulum-v1 run of `algo`.
+fn gaussian_run(dir: &std::path::Path, algo: &str, extra: &[&str]) -> serde_json::Value {
+    let mut args = vec![
+        "train",
+        "--env",
+        "pendulum",
+        "--algo",
+        algo,
+        "--hidden",
+        "16",
+        "--no-tensorboard",
+        "--run-dir",
+        path(dir),
+    ];
+    args.extend(extra);
+    let run = fulcrum(&args);
+    assert!(
+        run.status.success(),
+        "{algo} {extra:?}: {}",
+        text(&run.stderr)
+    );
+    summary(dir)
+}
+
+#[test]
+fn gaussian_ppo_and_a2c_train_pendulum_distributed_exactly_as_locally() {
+    let root = tempfile::tempdir().expect("tempdir");
+    // PPO: five rounds of 2 actors × 2 envs × 1 024 steps (102 episodes); the distributed
+    // default, actor processes.
+    let local = root.path().join("ppo-local");
+    let s = gaussian_run(&local, "ppo", &["--episodes", "100", "--backend", "local"]);
+    assert_eq!(s["learner_steps"], 5);
+    let distributed = root.path().join("ppo-distributed");
+    gaussian_run(&distributed, "ppo", &["--episodes", "100"]);
+    let episodes = episode_lines_without_time(&local);
+    assert_eq!(episodes.len(), 100);
+    assert_eq!(episodes, episode_lines_without_time(&distributed));
+    // A2C: rounds of 8 steps of 4 envs per actor, actor threads.
+    let local = root.path().join("a2c-local");
+    let s = gaussian_run(&local, "a2c", &["--episodes", "30", "--backend", "local"]);
+    // 2 × 4 envs end their episodes together every 200 steps: four waves, 800 steps an env.
+    assert_eq!(s["learner_steps"], 800 / 8);
+    let threads = root.path().join("a2c-threads");
+    gaussian_run(&threads, "a2c", &["--episodes", "30", "--mode", "thread"]);
+    assert_eq!(
+        episode_lines_without_time(&local),
+        episode_lines_without_time(&threads)
+    );
+
+    // The greedy policy is the mean clipped to the torque's bounds: `fulcrum eval`, and the ONNX
+    // model in Gymnasium's own Pendulum-v1, play it alike.
+    let s = summary(&distributed);
+    let mean = s["eval_return_mean"].as_f64().expect("a final evaluation");
+    let eval = fulcrum(&["eval", path(&distributed)]);
+    assert!(eval.status.success(), "{}", text(&eval.stderr));
+    assert!(
+        text(&eval.stdout).contains(&format!("mean_return={mean:.1}")),
+        "{} vs {mean}",
+        text(&eval.stdout)
+    );
+    let model = root.path().join("ppo.onnx");
+    let onnx = fulcrum(&["export", path(&distributed), "--out", path(&model)]);
+    assert!(onnx.status.success(), "{}", text(&onnx.stderr));
+    assert!(
+        text(&onnx.stdout).contains("(the mean, clipped to the env's bounds)"),
+        "{}",
+        text(&onnx.stdout)
+    );
+    let seed = rl::eval::EpisodeSet::Final.seed(0);
+    let played: serde_json::Value = serde_json::from_str(&crate::python::run_script(
+        "onnx_gym_pendulum.py",
+        &[path(&model), "Pendulum-v1", &seed.to_string(), "100"],
+    ))
+    .expect("the script's JSON");
+    let gym_mean = played["mean"].as_f64().expect("a mean");
+    assert!(
+        (gym_mean - mean).abs() <= 0.01 * mean.abs(),
+        "Gymnasium with the ONNX model {gym_mean}, fulcrum {mean}"
+    );
 }

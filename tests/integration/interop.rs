@@ -426,9 +426,9 @@ fn export_and_render_refuse_bad_input_and_change_nothing() {
                 "--env".into(),
                 "mountaincar-continuous".into(),
                 "--algo".into(),
-                "a2c".into(),
+                "dqn".into(),
             ],
-            "MountainCarContinuous-v0's actions are continuous (Box(-1.0, 1.0, (1,))), and A2C acts in a discrete space: train it with sac, td3",
+            "MountainCarContinuous-v0's actions are continuous (Box(-1.0, 1.0, (1,))), and DQN acts in a discrete space: train it with a2c, ppo, sac, td3",
         ),
     ];
     for (args, needle) in cases {

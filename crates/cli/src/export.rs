@@ -99,12 +99,17 @@ pub fn export(target: &Path, final_params: bool, format: Format, out: &Path) -> 
     let what = match format {
         Format::Onnx => match policy.config.env.action_space() {
             envs::ActionSpace::Box(b) => format!(
-                "ONNX opset {}: input {} [batch, {}] float32, outputs {} [batch, {dim}] and {} [batch, {dim}] float32 (tanh of the mean, scaled to the env's bounds)",
+                "ONNX opset {}: input {} [batch, {}] float32, outputs {} [batch, {dim}] and {} [batch, {dim}] float32 ({})",
                 interop::onnx::OPSET,
                 interop::onnx::INPUT,
                 net.spec().n_inputs,
                 interop::onnx::MEAN,
                 interop::onnx::ACTION,
+                if interop::onnx::is_clipped(net.head_kind(0)) {
+                    "the mean, clipped to the env's bounds"
+                } else {
+                    "tanh of the mean, scaled to the env's bounds"
+                },
                 dim = b.dim()
             ),
             envs::ActionSpace::Discrete(_) => format!(

@@ -635,12 +635,12 @@ mod tests {
             (&["train", "--algo", "sarsa"][..], "sarsa"),
             (&["train", "--env", "lunarlander"], "lunarlander"),
             (
-                &["train", "--env", "pendulum", "--algo", "a2c"],
+                &["train", "--env", "pendulum", "--algo", "impala"],
                 "Pendulum-v1's actions are continuous",
             ),
-            // SAC, a continuous env's default, on the distributed default.
+            // SAC on the distributed default.
             (
-                &["train", "--env", "pendulum"],
+                &["train", "--env", "pendulum", "--algo", "sac"],
                 "SAC trains on the local backend only",
             ),
             (&["train", "--hidden", "0"], "--hidden"),

@@ -250,12 +250,25 @@ fn finish(graph: Message, doc: &str) -> Vec<u8> {
     m.into_bytes()
 }
 
+/// A continuous policy whose action is its mean clipped to the box (a Gaussian with a free log
+/// σ: A2C's and PPO's), not the tanh of it scaled to the box (SAC's, TD3's).
+pub fn is_clipped(kind: HeadKind) -> bool {
+    matches!(
+        kind,
+        HeadKind::Gaussian {
+            std: nn::GaussianStd::Free,
+            ..
+        }
+    )
+}
+
 /// The name of a Gaussian policy's means in its model.
 pub const MEAN: &str = "mean";
 
-/// The ONNX model of a continuous policy `net` with `params`: `tanh(μ)` scaled to `[low, high]`
-/// per component (a Gaussian's mode, a deterministic head's action: what evaluation plays); the
-/// input map folded in as [`model`] folds it.
+/// The ONNX model of a continuous policy `net` with `params`, what evaluation plays: `tanh(μ)`
+/// scaled to `[low, high]` per component (SAC's Gaussian's mode, TD3's deterministic action), or
+/// for a Gaussian whose log σ is a free parameter (A2C's, PPO's: a policy in the env's own
+/// units) `μ` clipped to `[low, high]`; the input map folded in as [`model`] folds it.
 pub fn continuous_model(
     net: &Network,
     params: &[f32],
@@ -289,14 +302,22 @@ pub fn continuous_model(
     let mut graph = Message::new();
     // The last layer's first `dim` outputs are the means (a Gaussian's log σ follow them).
     gemm_layers(&mut graph, params, &layers, dim, Some(MEAN));
-    // a = low + (tanh μ + 1)/2 · (high − low) = tanh μ · half + middle.
-    let half: Vec<f32> = low.iter().zip(high).map(|(l, h)| (h - l) * 0.5).collect();
-    let middle: Vec<f32> = low.iter().zip(high).map(|(l, h)| (h + l) * 0.5).collect();
-    graph.message(5, &tensor("action.half", &[dim as i64], &half));
-    graph.message(5, &tensor("action.middle", &[dim as i64], &middle));
-    graph.message(1, &node("Tanh", &[MEAN], "squashed", &[]));
-    graph.message(1, &node("Mul", &["squashed", "action.half"], "scaled", &[]));
-    graph.message(1, &node("Add", &["scaled", "action.middle"], ACTION, &[]));
+    if is_clipped(net.head_kind(0)) {
+        // a = min(max(μ, low), high), broadcast over the batch.
+        graph.message(5, &tensor("action.low", &[dim as i64], low));
+        graph.message(5, &tensor("action.high", &[dim as i64], high));
+        graph.message(1, &node("Max", &[MEAN, "action.low"], "floored", &[]));
+        graph.message(1, &node("Min", &["floored", "action.high"], ACTION, &[]));
+    } else {
+        // a = low + (tanh μ + 1)/2 · (high − low) = tanh μ · half + middle.
+        let half: Vec<f32> = low.iter().zip(high).map(|(l, h)| (h - l) * 0.5).collect();
+        let middle: Vec<f32> = low.iter().zip(high).map(|(l, h)| (h + l) * 0.5).collect();
+        graph.message(5, &tensor("action.half", &[dim as i64], &half));
+        graph.message(5, &tensor("action.middle", &[dim as i64], &middle));
+        graph.message(1, &node("Tanh", &[MEAN], "squashed", &[]));
+        graph.message(1, &node("Mul", &["squashed", "action.half"], "scaled", &[]));
+        graph.message(1, &node("Add", &["scaled", "action.middle"], ACTION, &[]));
+    }
     graph.string(2, "fulcrum_policy");
     graph.message(
         11,

@@ -7,7 +7,7 @@
 //! | `obs_dim` | the observation before the step (`f32`) |
 //! | `obs_dim` | the observation after it (`f32`) |
 //! | 1 | the reward (`f32`) |
-//! | 1 | the log-probability of the action under the policy that chose it (`f32`, at most 0) |
+//! | 1 | the log-probability of the action under the policy that chose it (`f32`; of an index, at most 0; of a box action, a density's, any finite value) |
 //! | 1 | what multiplies γ in the target (`f32` in [0, 1]) |
 //! | 1 | flags (`u32`: bit 0, the step ended an episode) |
 //! | 1 or `dim` | the action: an index (`u32`) or a box action's components (`f32`) |
@@ -149,6 +149,11 @@ impl RecordShape {
         let log_prob = f32::from_bits(r[2 * d + 1]);
         let flags = r[2 * d + 3];
         let action = &r[2 * d + 4..];
+        // A discrete action's probability is at most 1; a density may exceed it.
+        let log_prob_ok = match self.action {
+            ActionWords::Index { .. } => log_prob <= 0.0 || log_prob.is_nan(),
+            ActionWords::Values { .. } => true,
+        };
         let action_ok = match &self.action {
             ActionWords::Index { n } => action[0] < *n,
             ActionWords::Values { low, high } => {
@@ -164,7 +169,7 @@ impl RecordShape {
         };
         if !action_ok
             || !(0.0..=1.0).contains(&discount)
-            || log_prob > 0.0
+            || !log_prob_ok
             || flags & !FLAG_EPISODE_END != 0
         {
             return Err(Rejection::Field);
@@ -198,8 +203,8 @@ impl RecordShape {
     /// record's words, so the compiler vectorizes the inner loops:
     /// - a float word (observations, reward, log-probability, box action) with all exponent
     ///   bits set is infinite or NaN;
-    /// - a log-probability word is at most 0 when it is +0 or has its sign bit set (1 less than
-    ///   it, as an unsigned word, is then at least 2^31 - 1);
+    /// - a discrete action's log-probability word is at most 0 when it is +0 or has its sign bit
+    ///   set (1 less than it, as an unsigned word, is then at least 2^31 - 1);
     /// - the bits of non-negative floats order as the floats do, so the largest discount word is
     ///   at most 1.0's bits exactly when every discount is in [+0, 1] (a sign bit makes a word
     ///   larger);
@@ -220,11 +225,13 @@ impl RecordShape {
             for &w in &r[..2 * d + 2] {
                 non_finite |= u32::from(w & EXPONENT == EXPONENT);
             }
-            positive_log_prob |= u32::from(r[2 * d + 1].wrapping_sub(1) < 0x7fff_ffff);
             largest_discount = largest_discount.max(r[2 * d + 2]);
             flags |= r[2 * d + 3];
             match &self.action {
-                ActionWords::Index { .. } => largest_index = largest_index.max(r[2 * d + 4]),
+                ActionWords::Index { .. } => {
+                    positive_log_prob |= u32::from(r[2 * d + 1].wrapping_sub(1) < 0x7fff_ffff);
+                    largest_index = largest_index.max(r[2 * d + 4]);
+                }
                 ActionWords::Values { low, high } => {
                     for ((&w, lo), hi) in r[2 * d + 4..].iter().zip(low).zip(high) {
                         let a = f32::from_bits(w);
@@ -536,8 +543,12 @@ pub(crate) mod tests {
         let mut n_step = record(&shape, 0);
         n_step[reward + 2] = 0.5f32.to_bits();
         assert_eq!(shape.check(&n_step), Ok(()));
-        // A torque outside Pendulum's bounds, or not finite.
+        // A box action's log-probability is a density's: above 0 where σ is small.
         let shape = box_shape();
+        let mut dense = record(&shape, 0);
+        dense[2 * 3 + 1] = 2.5f32.to_bits();
+        assert_eq!(shape.check_all(&dense, dense.len()), Ok(()));
+        // A torque outside Pendulum's bounds, or not finite.
         for (torque, why) in [
             (2.5f32, Rejection::Field),
             (-2.1, Rejection::Field),

@@ -293,6 +293,60 @@ pub fn greedy(values: &[f32]) -> u8 {
     best as u8
 }
 
+/// An actor a policy-gradient trainer steps: a softmax policy's ([`PolicyActor`], discrete
+/// actions) or a Gaussian one's ([`crate::continuous::ContinuousActor`], a box env's).
+pub trait PgActor: Sized {
+    /// Its actions, as its transitions and the losses hold them.
+    type Action: crate::pg::PolicyAction;
+    /// Actor `actor_idx` in `life`, acting with `initial_params` (version 0).
+    fn in_life(config: &ValidConfig, actor_idx: usize, initial_params: &[f32], life: Life) -> Self;
+    /// One step of every env: a transition per env into `out`, the episodes that ended into
+    /// `episodes`.
+    fn step(&mut self, out: &mut Vec<Transition<Self::Action>>, episodes: &mut Vec<EpisodeStats>);
+    /// Takes new params.
+    fn set_params(&mut self, params: &[f32], version: u64);
+    /// Params version the actor acts with.
+    fn params_version(&self) -> u64;
+    /// Envs in the actor's batch.
+    fn n_envs(&self) -> usize;
+    /// Env steps this actor has taken.
+    fn env_steps(&self) -> u64;
+    /// The actor's params (for computing its own gradients, A3C).
+    fn params(&self) -> &[f32];
+}
+
+impl PgActor for PolicyActor {
+    type Action = u8;
+
+    fn in_life(config: &ValidConfig, actor_idx: usize, initial_params: &[f32], life: Life) -> Self {
+        PolicyActor::in_life(config, actor_idx, initial_params, life)
+    }
+
+    fn step(&mut self, out: &mut Vec<Transition>, episodes: &mut Vec<EpisodeStats>) {
+        PolicyActor::step(self, out, episodes);
+    }
+
+    fn set_params(&mut self, params: &[f32], version: u64) {
+        PolicyActor::set_params(self, params, version);
+    }
+
+    fn params_version(&self) -> u64 {
+        PolicyActor::params_version(self)
+    }
+
+    fn n_envs(&self) -> usize {
+        PolicyActor::n_envs(self)
+    }
+
+    fn env_steps(&self) -> u64 {
+        PolicyActor::env_steps(self)
+    }
+
+    fn params(&self) -> &[f32] {
+        PolicyActor::params(self)
+    }
+}
+
 /// Actor that samples from a softmax policy.
 #[derive(Debug, Clone)]
 pub struct PolicyActor {

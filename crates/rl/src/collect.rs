@@ -1,18 +1,18 @@
 //! What a policy actor sends: a rollout of a fixed number of steps (A2C, A3C) or whole episodes
-//! (REINFORCE), collected from a [`PolicyActor`]'s batch of envs. The local trainer and the
+//! (REINFORCE), collected from a [`PgActor`]'s batch of envs. The local trainer and the
 //! distributed actors collect through the same functions.
 
-use crate::actor::PolicyActor;
+use crate::actor::PgActor;
 use crate::pg::Episode;
 use crate::transition::{EpisodeStats, Rollout, Transition};
 
 /// Collects one rollout: `rollout_len` steps of every env, or (0) until every env ended an episode.
-pub fn collect_rollout(
-    actor: &mut PolicyActor,
+pub fn collect_rollout<P: PgActor>(
+    actor: &mut P,
     actor_idx: usize,
     rollout_len: usize,
     finished: &mut Vec<EpisodeStats>,
-) -> Rollout {
+) -> Rollout<P::Action> {
     let mut transitions = Vec::with_capacity(rollout_len * actor.n_envs());
     if rollout_len > 0 {
         for _ in 0..rollout_len {
@@ -38,12 +38,12 @@ pub fn collect_rollout(
 }
 
 /// Cuts a stream of batch steps into complete episodes, per env.
-#[derive(Debug, Clone, Default)]
-pub struct EpisodeCollector {
-    in_progress: Vec<Vec<Transition>>,
+#[derive(Debug, Clone)]
+pub struct EpisodeCollector<A = u8> {
+    in_progress: Vec<Vec<Transition<A>>>,
 }
 
-impl EpisodeCollector {
+impl<A: Copy> EpisodeCollector<A> {
     /// For an actor with `n_envs` envs.
     pub fn new(n_envs: usize) -> Self {
         Self {
@@ -52,7 +52,7 @@ impl EpisodeCollector {
     }
 
     /// Takes one batch step (`n_envs` transitions, env order); appends completed episodes.
-    pub fn push_step(&mut self, step: &[Transition], completed: &mut Vec<Episode>) {
+    pub fn push_step(&mut self, step: &[Transition<A>], completed: &mut Vec<Episode<A>>) {
         for (buffer, t) in self.in_progress.iter_mut().zip(step) {
             buffer.push(*t);
             if t.episode_end {
@@ -63,12 +63,12 @@ impl EpisodeCollector {
 }
 
 /// Runs `actor` until `collector` has produced `n_episodes` complete episodes.
-pub fn collect_episodes(
-    actor: &mut PolicyActor,
-    collector: &mut EpisodeCollector,
+pub fn collect_episodes<P: PgActor>(
+    actor: &mut P,
+    collector: &mut EpisodeCollector<P::Action>,
     n_episodes: usize,
     finished: &mut Vec<EpisodeStats>,
-) -> Vec<Episode> {
+) -> Vec<Episode<P::Action>> {
     let mut completed = Vec::new();
     let mut step = Vec::with_capacity(actor.n_envs());
     while completed.len() < n_episodes {

@@ -48,8 +48,12 @@ pub enum Algo {
 }
 
 impl Algo {
-    /// The algorithms for continuous actions.
+    /// The algorithms for continuous actions only.
     pub const CONTINUOUS: [Algo; 2] = [Algo::Sac, Algo::Td3];
+
+    /// The policy-gradient algorithms that act in a box too, with a diagonal Gaussian policy
+    /// (state-independent log σ; the sample clipped to the box when stepping).
+    pub const GAUSSIAN: [Algo; 2] = [Algo::A2c, Algo::Ppo];
 
     /// Every algorithm that acts in a discrete space: the chapter's, in its order, then PPO and
     /// IMPALA (what `--algos all` runs; [`Algo::CONTINUOUS`] are the others).
@@ -122,12 +126,15 @@ impl Algo {
         }
     }
 
-    /// The algorithm acts in `space`: SAC in a box, every other in a discrete space (the DQN
-    /// family through Q values, the others through a softmax).
+    /// The algorithm acts in `space`: SAC and TD3 only in a box; the DQN family (through Q
+    /// values), REINFORCE, A3C and IMPALA (through a softmax) only in a discrete space; A2C and
+    /// PPO in either (a softmax, or [`Algo::GAUSSIAN`]'s Gaussian).
     pub fn acts_in(self, space: &envs::ActionSpace) -> bool {
         match space {
             envs::ActionSpace::Discrete(_) => !Algo::CONTINUOUS.contains(&self),
-            envs::ActionSpace::Box(_) => Algo::CONTINUOUS.contains(&self),
+            envs::ActionSpace::Box(_) => {
+                Algo::CONTINUOUS.contains(&self) || Algo::GAUSSIAN.contains(&self)
+            }
         }
     }
 
@@ -657,8 +664,17 @@ impl Config {
                 init: n.init,
             }]
         } else {
+            // A softmax over discrete actions, or a Gaussian over a box's components whose log σ
+            // is a parameter of its own (A2C's and PPO's on a box env).
+            let kind = match self.env.action_space() {
+                envs::ActionSpace::Discrete(_) => HeadKind::Policy { n_actions },
+                envs::ActionSpace::Box(b) => HeadKind::Gaussian {
+                    dim: b.dim(),
+                    std: nn::GaussianStd::Free,
+                },
+            };
             let mut heads = vec![HeadSpec {
-                kind: HeadKind::Policy { n_actions },
+                kind,
                 hidden: head_hidden.clone(),
                 init: n.init,
             }];

@@ -1,13 +1,13 @@
-//! What the continuous-action algorithms (SAC, TD3) share: the actor that steps a batch of envs
-//! in the policy's space (−1, 1), scaled to the env's box, standard normal draws, the policy's
-//! mode.
+//! What the algorithms of a box env share: the actor that steps a batch of envs (SAC's and TD3's
+//! in the policy's space (−1, 1), scaled to the env's box; A2C's and PPO's Gaussian sample in the
+//! env's own units, clipped to the box), standard normal draws, the policy's mode.
 
 use envs::{ActionSpace, BoxSpace, Continuous, EnvBatch};
 use nn::{Network, Workspace, gaussian, loss};
 use rand::{Rng, RngExt};
 use rand_pcg::Pcg64Mcg;
 
-use crate::actor::{Life, StepRecord};
+use crate::actor::{Life, PgActor, StepRecord};
 use crate::seeds::{self, Stream};
 use crate::transition::{EpisodeStats, Transition};
 use crate::valid_config::ValidConfig;
@@ -39,6 +39,32 @@ pub fn to_env_action(space: &BoxSpace, a: &[f32], out: &mut [f32]) {
     }
 }
 
+/// The greedy action in the env's units of one sample's policy head output `out` (a head of
+/// `kind`): a Gaussian whose log σ is a free parameter (A2C's and PPO's) acts with its mean
+/// clipped to the box; SAC's Gaussian and TD3's deterministic head with the tanh of it, scaled
+/// to the box.
+pub fn greedy_action(kind: nn::HeadKind, out: &[f32], space: &BoxSpace, action: &mut [f32]) {
+    match kind {
+        nn::HeadKind::Gaussian {
+            std: nn::GaussianStd::Free,
+            ..
+        } => clip_to_box(space, &out[..action.len()], action),
+        _ => {
+            let mut squashed = [0.0; envs::MAX_ACTION_DIM];
+            let squashed = &mut squashed[..action.len()];
+            deterministic_action(out, squashed);
+            to_env_action(space, squashed, action);
+        }
+    }
+}
+
+/// `a` (in the env's units) clipped to `[low, high]`, per component.
+pub fn clip_to_box(space: &BoxSpace, a: &[f32], out: &mut [f32]) {
+    for (k, (o, &x)) in out.iter_mut().zip(a).enumerate() {
+        *o = x.clamp(space.low[k], space.high[k]);
+    }
+}
+
 /// The deterministic action of one sample's head output: `tanh` of its first `dim` values — a
 /// Gaussian's mode `tanh(μ)`, a deterministic head's action — in (−1, 1).
 pub fn deterministic_action(out: &[f32], action: &mut [f32]) {
@@ -54,11 +80,15 @@ pub enum Exploration {
     Squashed,
     /// TD3: the deterministic action plus Gaussian noise of this σ, clipped to (−1, 1).
     Noise(f32),
+    /// A2C and PPO: a sample `μ + σ·ξ` of the diagonal Gaussian, in the env's units. The
+    /// transition keeps the sample and its log-probability (what the policy gradient needs); the
+    /// env steps with it clipped to the box (Stable-Baselines3's way).
+    Gaussian,
 }
 
-/// An actor of a SAC or TD3 run: its envs, the actor network with its params, its own random
-/// stream. Before `learning_starts` env steps of its own it acts uniformly at random, as
-/// Stable-Baselines3's warm-up does.
+/// An actor of a box env's run (SAC, TD3, and A2C's or PPO's Gaussian policy): its envs, the
+/// actor network with its params, its own random stream. Before `learning_starts` env steps of
+/// its own (SAC's and TD3's) it acts uniformly at random, as Stable-Baselines3's warm-up does.
 #[derive(Debug, Clone)]
 pub struct ContinuousActor {
     actor_idx: usize,
@@ -85,7 +115,16 @@ pub struct ContinuousActor {
 impl ContinuousActor {
     /// Actor `actor_idx` of a run, acting with `initial_params` (version 0).
     pub fn new(config: &ValidConfig, actor_idx: usize, initial_params: &[f32]) -> Self {
-        let life = Life::default();
+        Self::in_life(config, actor_idx, initial_params, Life::default())
+    }
+
+    /// Actor `actor_idx` in `life`, acting with `initial_params` (version 0).
+    pub fn in_life(
+        config: &ValidConfig,
+        actor_idx: usize,
+        initial_params: &[f32],
+        life: Life,
+    ) -> Self {
         let n_envs = config.envs_per_actor;
         let stream = life.stream_index(actor_idx);
         let space = box_space(config);
@@ -109,9 +148,10 @@ impl ContinuousActor {
             learning_starts: config
                 .off_policy_replay()
                 .map_or(0, |r| r.learning_starts as u64),
-            exploration: match config.td3 {
-                Some(t) => Exploration::Noise(t.exploration_noise),
-                None => Exploration::Squashed,
+            exploration: match (config.algo, config.td3) {
+                (crate::Algo::Sac, _) => Exploration::Squashed,
+                (crate::Algo::Td3, Some(t)) => Exploration::Noise(t.exploration_noise),
+                _ => Exploration::Gaussian,
             },
             noise: vec![0.0; n_envs * dim],
             actions: vec![0.0; n_envs * dim],
@@ -137,8 +177,9 @@ impl ContinuousActor {
         self.env_steps
     }
 
-    /// One step of every env: a transition per env into `out` (its action in (−1, 1)) and the
-    /// stats of every episode that ended into `episodes`.
+    /// One step of every env: a transition per env into `out` (its action in (−1, 1); A2C's and
+    /// PPO's: the Gaussian's sample, unclipped) and the stats of every episode that ended into
+    /// `episodes`.
     pub fn step(
         &mut self,
         out: &mut Vec<Transition<Continuous>>,
@@ -172,6 +213,17 @@ impl ContinuousActor {
                     // A deterministic policy's: no log-probability.
                     self.log_probs.fill(0.0);
                 }
+                Exploration::Gaussian => {
+                    let (out, dim) = (self.ws.output(0), self.dim);
+                    for e in 0..n {
+                        let o = &out[e * 2 * dim..(e + 1) * 2 * dim];
+                        let a = &mut self.actions[e * dim..(e + 1) * dim];
+                        for k in 0..dim {
+                            a[k] = o[k] + o[dim + k].exp() * self.noise[e * dim + k];
+                        }
+                        self.log_probs[e] = gaussian::log_prob(o, a);
+                    }
+                }
             }
         }
         for (a, e) in self
@@ -179,7 +231,10 @@ impl ContinuousActor {
             .chunks_exact(self.dim)
             .zip(self.env_actions.chunks_exact_mut(self.dim))
         {
-            to_env_action(&self.space, a, e);
+            match self.exploration {
+                Exploration::Gaussian => clip_to_box(&self.space, a, e),
+                Exploration::Squashed | Exploration::Noise(_) => to_env_action(&self.space, a, e),
+            }
         }
         self.obs_before.copy_from_slice(self.envs.obs());
         self.envs.step(envs::Actions::Continuous(&self.env_actions));
@@ -197,6 +252,38 @@ impl ContinuousActor {
             out.push(record.transition(e, action, self.log_probs[e]));
         }
         record.finished(episodes);
+    }
+}
+
+impl PgActor for ContinuousActor {
+    type Action = Continuous;
+
+    fn in_life(config: &ValidConfig, actor_idx: usize, initial_params: &[f32], life: Life) -> Self {
+        ContinuousActor::in_life(config, actor_idx, initial_params, life)
+    }
+
+    fn step(&mut self, out: &mut Vec<Transition<Continuous>>, episodes: &mut Vec<EpisodeStats>) {
+        ContinuousActor::step(self, out, episodes);
+    }
+
+    fn set_params(&mut self, params: &[f32], version: u64) {
+        ContinuousActor::set_params(self, params, version);
+    }
+
+    fn params_version(&self) -> u64 {
+        self.params_version
+    }
+
+    fn n_envs(&self) -> usize {
+        self.envs.len()
+    }
+
+    fn env_steps(&self) -> u64 {
+        self.env_steps
+    }
+
+    fn params(&self) -> &[f32] {
+        &self.params
     }
 }
 

@@ -124,17 +124,13 @@ impl GreedyEvaluator {
             self.net.forward(params, &obs, 1, &mut self.ws);
             let action = match space {
                 envs::ActionSpace::Discrete(_) => envs::Action::Discrete(greedy(self.ws.output(0))),
-                // A Gaussian policy's mode, tanh(μ), scaled to the box.
+                // The policy's mode in the env's units.
                 envs::ActionSpace::Box(b) => {
-                    let mut squashed = [0.0; envs::MAX_ACTION_DIM];
-                    let mut scaled = [0.0; envs::MAX_ACTION_DIM];
-                    let dim = b.dim();
-                    crate::continuous::deterministic_action(
-                        self.ws.output(0),
-                        &mut squashed[..dim],
-                    );
-                    crate::continuous::to_env_action(&b, &squashed[..dim], &mut scaled[..dim]);
-                    envs::Action::Continuous(envs::Continuous::new(&scaled[..dim]))
+                    let mut action = [0.0; envs::MAX_ACTION_DIM];
+                    let action = &mut action[..b.dim()];
+                    let kind = self.net.head_kind(0);
+                    crate::continuous::greedy_action(kind, self.ws.output(0), &b, action);
+                    envs::Action::Continuous(envs::Continuous::new(action))
                 }
             };
             visit(env.state(), Some(action), total);

@@ -27,7 +27,7 @@
 
 use nn::Adam;
 
-use crate::actor::{PolicyActor, ValueActor};
+use crate::actor::{Life, PgActor, PolicyActor, ValueActor};
 use crate::collect::{EpisodeCollector, collect_episodes, collect_rollout};
 use crate::config::{Algo, Family, ImpalaConfig};
 use crate::continuous::ContinuousActor;
@@ -132,7 +132,11 @@ pub fn train(config: &ValidConfig, observer: &mut dyn Observer) -> Outcome {
         }
         Family::Replay => drive(ValueTrainer::new(config), &mut log),
         Family::Gradients => drive(A3cTrainer::new(config), &mut log),
-        Family::Barrier => drive(BarrierTrainer::new(config), &mut log),
+        // A2C's and PPO's Gaussian policy on a box env.
+        Family::Barrier if matches!(config.env.action_space(), envs::ActionSpace::Box(_)) => {
+            drive(BarrierTrainer::<ContinuousActor>::new(config), &mut log)
+        }
+        Family::Barrier => drive(BarrierTrainer::<PolicyActor>::new(config), &mut log),
         Family::Trajectories => drive(ImpalaTrainer::new(config), &mut log),
     }
 }
@@ -454,12 +458,12 @@ impl Trainer for ContinuousTrainer {
 
 /// What the policy-gradient trainers share: the learner's params and Adam, the actors, the
 /// gradient buffers and the run's counters.
-struct PgRun<'c> {
+struct PgRun<'c, P: PgActor = PolicyActor> {
     config: &'c ValidConfig,
     params: Vec<f32>,
-    actors: Vec<PolicyActor>,
+    actors: Vec<P>,
     adam: Adam,
-    pw: PgWorkspace,
+    pw: PgWorkspace<P::Action>,
     grads: Vec<f32>,
     finished: Vec<EpisodeStats>,
     env_steps: u64,
@@ -468,11 +472,11 @@ struct PgRun<'c> {
     lag_max: u64,
 }
 
-impl<'c> PgRun<'c> {
+impl<'c, P: PgActor> PgRun<'c, P> {
     fn new(config: &'c ValidConfig) -> Self {
         let params = initial_params(config);
         let actors = (0..config.actors)
-            .map(|i| PolicyActor::new(config, i, &params))
+            .map(|i| P::in_life(config, i, &params, Life::default()))
             .collect();
         Self {
             config,
@@ -657,17 +661,17 @@ impl Trainer for ImpalaTrainer<'_> {
 /// The barrier (A2C, PPO, REINFORCE): a round is one turn of all actors — each collects one
 /// rollout at the current params version (REINFORCE: `episodes_per_update` complete episodes) —
 /// then one update on their union, in actor order, and every actor takes the new params.
-struct BarrierTrainer<'c> {
-    run: PgRun<'c>,
+struct BarrierTrainer<'c, P: PgActor = PolicyActor> {
+    run: PgRun<'c, P>,
     /// REINFORCE's collectors of whole episodes, one per actor (none for A2C and PPO).
-    collectors: Vec<EpisodeCollector>,
+    collectors: Vec<EpisodeCollector<P::Action>>,
     /// The learner's own stream (REINFORCE's and PPO's shuffles).
     rng: rand_pcg::Pcg64Mcg,
 }
 
-impl<'c> BarrierTrainer<'c> {
+impl<'c, P: PgActor> BarrierTrainer<'c, P> {
     fn new(config: &'c ValidConfig) -> Self {
-        let run = PgRun::new(config);
+        let run = PgRun::<P>::new(config);
         let collectors = if config.algo == Algo::Reinforce {
             run.actors
                 .iter()
@@ -684,7 +688,7 @@ impl<'c> BarrierTrainer<'c> {
     }
 }
 
-impl Trainer for BarrierTrainer<'_> {
+impl<P: PgActor> Trainer for BarrierTrainer<'_, P> {
     const OBSERVES_LAST: bool = true;
 
     fn turns(&self) -> usize {
@@ -722,7 +726,7 @@ impl Trainer for BarrierTrainer<'_> {
                 run.env_steps += rollout.transitions.len() as u64;
                 rollouts.push(rollout);
             }
-            let refs: Vec<&Rollout> = rollouts.iter().collect();
+            let refs: Vec<&Rollout<P::Action>> = rollouts.iter().collect();
             pg::rollout_update(
                 config,
                 &mut run.pw,

@@ -36,7 +36,7 @@ use rand::Rng;
 use rand::seq::SliceRandom;
 
 use crate::config::{Config, ImpalaConfig, PpoConfig};
-use crate::transition::{Rollout, Transition};
+use crate::transition::{BatchedAction, Rollout, Transition};
 use crate::valid_config::ValidConfig;
 use crate::vtrace::{self, Truncation, VtraceStep};
 
@@ -53,21 +53,158 @@ pub struct PgStats {
     pub samples: usize,
 }
 
-/// Buffers for policy-gradient computations; grows with the largest batch seen.
+/// PPO's surrogate terms of a batch, whatever its actions are.
+#[derive(Debug, Clone, Copy)]
+pub struct PolicySurrogate<'a, E> {
+    /// Actions taken (a column of [`BatchedAction::Elem`]s).
+    pub actions: &'a [E],
+    /// Their advantages.
+    pub advantages: &'a [f32],
+    /// `log π_old(a|s)`.
+    pub old_log_probs: &'a [f32],
+    /// ε: the ratio is clipped to [1 − ε, 1 + ε].
+    pub clip: f32,
+    /// Entropy bonus β.
+    pub entropy_coef: f32,
+}
+
+/// A policy's actions as the policy-gradient losses see them: a discrete action's index under a
+/// softmax over the head's logits (`u8`), or a box action's components under a diagonal Gaussian
+/// whose head gives the means and then the log standard deviations ([`envs::Continuous`]: the
+/// sample the actor drew, before the env clipped it). `width` is the space's: its action count,
+/// or its components.
+pub trait PolicyAction: BatchedAction {
+    /// Values of the policy head's output per sample.
+    fn head_width(width: usize) -> usize;
+    /// Values of one action in a column of them.
+    fn action_width(width: usize) -> usize;
+    /// `log π(a|s)` of one sample's head output `out` at its action.
+    fn log_prob(out: &[f32], action: &[Self::Elem]) -> f32;
+    /// `−A log π(a|s) − β H(π)` over a batch, dL/d(head output) into `d_out`.
+    fn policy_gradient(
+        out: &[f32],
+        width: usize,
+        actions: &[Self::Elem],
+        advantages: &[f32],
+        entropy_coef: f32,
+        d_out: &mut [f32],
+    ) -> loss::PolicyLoss;
+    /// PPO's clipped surrogate over a batch, dL/d(head output) into `d_out`.
+    fn clipped_surrogate(
+        out: &[f32],
+        width: usize,
+        s: &PolicySurrogate<'_, Self::Elem>,
+        d_out: &mut [f32],
+    ) -> loss::SurrogateLoss;
+}
+
+impl PolicyAction for u8 {
+    fn head_width(n_actions: usize) -> usize {
+        n_actions
+    }
+
+    fn action_width(_: usize) -> usize {
+        1
+    }
+
+    fn log_prob(logits: &[f32], action: &[u32]) -> f32 {
+        let mut log_pi = [0.0f32; loss::MAX_ACTIONS];
+        loss::log_softmax(logits, &mut log_pi[..logits.len()]);
+        log_pi[action[0] as usize]
+    }
+
+    fn policy_gradient(
+        logits: &[f32],
+        n_actions: usize,
+        actions: &[u32],
+        advantages: &[f32],
+        entropy_coef: f32,
+        d_logits: &mut [f32],
+    ) -> loss::PolicyLoss {
+        loss::policy_gradient(
+            logits,
+            n_actions,
+            actions,
+            advantages,
+            entropy_coef,
+            d_logits,
+        )
+    }
+
+    fn clipped_surrogate(
+        logits: &[f32],
+        n_actions: usize,
+        s: &PolicySurrogate<'_, u32>,
+        d_logits: &mut [f32],
+    ) -> loss::SurrogateLoss {
+        let s = loss::Surrogate {
+            actions: s.actions,
+            advantages: s.advantages,
+            old_log_probs: s.old_log_probs,
+            clip: s.clip,
+            entropy_coef: s.entropy_coef,
+        };
+        loss::clipped_surrogate(logits, n_actions, &s, d_logits)
+    }
+}
+
+impl PolicyAction for envs::Continuous {
+    fn head_width(dim: usize) -> usize {
+        2 * dim
+    }
+
+    fn action_width(dim: usize) -> usize {
+        dim
+    }
+
+    fn log_prob(out: &[f32], action: &[f32]) -> f32 {
+        nn::gaussian::log_prob(out, action)
+    }
+
+    fn policy_gradient(
+        out: &[f32],
+        dim: usize,
+        actions: &[f32],
+        advantages: &[f32],
+        entropy_coef: f32,
+        d_out: &mut [f32],
+    ) -> loss::PolicyLoss {
+        nn::gaussian::policy_gradient(out, dim, actions, advantages, entropy_coef, d_out)
+    }
+
+    fn clipped_surrogate(
+        out: &[f32],
+        dim: usize,
+        s: &PolicySurrogate<'_, f32>,
+        d_out: &mut [f32],
+    ) -> loss::SurrogateLoss {
+        let s = nn::gaussian::GaussianSurrogate {
+            actions: s.actions,
+            advantages: s.advantages,
+            old_log_probs: s.old_log_probs,
+            clip: s.clip,
+            entropy_coef: s.entropy_coef,
+        };
+        nn::gaussian::clipped_surrogate(out, dim, &s, d_out)
+    }
+}
+
+/// Buffers for policy-gradient computations over actions `A`; grows with the largest batch seen.
 #[derive(Debug, Clone)]
-pub struct PgWorkspace {
+pub struct PgWorkspace<A: PolicyAction = u8> {
     net: Network,
-    n_actions: usize,
+    /// The action space's width: its action count, or its components.
+    width: usize,
     ws: Workspace,
     ws_next: Workspace,
     obs: Vec<f32>,
     next_obs: Vec<f32>,
-    actions: Vec<u32>,
+    actions: Vec<A::Elem>,
     advantages: Vec<f32>,
     returns: Vec<f32>,
 }
 
-impl PgWorkspace {
+impl<A: PolicyAction> PgWorkspace<A> {
     /// Buffers for the network of `config`.
     pub fn new(config: &ValidConfig) -> Self {
         let net = config.network().clone();
@@ -75,7 +212,10 @@ impl PgWorkspace {
             ws: net.workspace(64),
             ws_next: net.workspace(64),
             net,
-            n_actions: config.env.n_actions(),
+            width: match config.env.action_space() {
+                envs::ActionSpace::Discrete(n) => n,
+                envs::ActionSpace::Box(b) => b.dim(),
+            },
             obs: Vec::new(),
             next_obs: Vec::new(),
             actions: Vec::new(),
@@ -105,12 +245,12 @@ impl PgWorkspace {
         settings: &LossSettings,
         grads: &mut [f32],
     ) -> PgStats {
-        let n = self.actions.len();
+        let n = self.advantages.len();
         self.net.forward(params, &self.obs, n, &mut self.ws);
         let (logits, d_logits) = self.ws.output_and_grad_mut(0);
-        let policy = loss::policy_gradient(
+        let policy = A::policy_gradient(
             logits,
-            self.n_actions,
+            self.width,
             &self.actions,
             &self.advantages,
             settings.entropy_coef,
@@ -162,11 +302,11 @@ pub struct Trained<'a> {
 }
 
 /// Actor-critic gradient of `rollouts` (in the given order) under `params`, written into `grads`.
-pub fn actor_critic_gradient(
+pub fn actor_critic_gradient<A: PolicyAction>(
     config: &Config,
-    pw: &mut PgWorkspace,
+    pw: &mut PgWorkspace<A>,
     params: &[f32],
-    rollouts: &[&Rollout],
+    rollouts: &[&Rollout<A>],
     grads: &mut [f32],
 ) -> PgStats {
     gae_targets(config, pw, params, rollouts);
@@ -183,11 +323,11 @@ pub fn actor_critic_gradient(
 /// The synchronous update of a round's `rollouts` (in actor order): A2C's one Adam step on their
 /// actor-critic gradient, or PPO's passes ([`ppo_update`]). `rng` is the learner's own stream
 /// (PPO shuffles with it).
-pub fn rollout_update(
+pub fn rollout_update<A: PolicyAction>(
     config: &Config,
-    pw: &mut PgWorkspace,
+    pw: &mut PgWorkspace<A>,
     Trained { params, adam }: Trained<'_>,
-    rollouts: &[&Rollout],
+    rollouts: &[&Rollout<A>],
     rng: &mut impl Rng,
     grads: &mut [f32],
 ) -> PgStats {
@@ -213,33 +353,36 @@ pub fn rollout_update(
 /// `params`, then `ppo.epochs` shuffled passes of batches of `ppo.batch_size`, one Adam step
 /// each; the passes stop early once one's mean approximate KL exceeds `ppo.target_kl`. ε falls
 /// with the learning rate when `ppo.anneal_clip`. Returns the mean over the steps taken.
-pub fn ppo_update(
+pub fn ppo_update<A: PolicyAction>(
     config: &Config,
     ppo: &PpoConfig,
-    pw: &mut PgWorkspace,
+    pw: &mut PgWorkspace<A>,
     Trained { params, adam }: Trained<'_>,
-    rollouts: &[&Rollout],
+    rollouts: &[&Rollout<A>],
     rng: &mut impl Rng,
     grads: &mut [f32],
 ) -> PgStats {
     let values = gae_targets(config, pw, params, rollouts);
-    let n = pw.actions.len();
-    let n_actions = pw.n_actions;
+    let n = pw.advantages.len();
+    let width = pw.width;
+    let (head, action) = (A::head_width(width), A::action_width(width));
     let obs_dim = pw.obs.len() / n;
     // The acting policy: the params every actor of the round acted with (gae_targets' last pass
-    // was over the round's observations at them, so its logits are in ws_next).
-    let mut old_log_probs = Vec::with_capacity(n);
-    let mut log_pi = [0.0f32; loss::MAX_ACTIONS];
-    for (i, &a) in pw.actions.iter().enumerate() {
-        let logits = &pw.ws_next.output(0)[i * n_actions..(i + 1) * n_actions];
-        loss::log_softmax(logits, &mut log_pi[..n_actions]);
-        old_log_probs.push(log_pi[a as usize]);
-    }
+    // was over the round's observations at them, so its head's output is in ws_next).
+    let out = pw.ws_next.output(0);
+    let old_log_probs: Vec<f32> = (0..n)
+        .map(|i| {
+            A::log_prob(
+                &out[i * head..(i + 1) * head],
+                &pw.actions[i * action..(i + 1) * action],
+            )
+        })
+        .collect();
     let clip = match (ppo.anneal_clip, config.adam().lr_decay) {
         (true, Some(decay)) => ppo.clip * decay.factor(adam.t),
         _ => ppo.clip,
     };
-    let mut batch = PpoBatch::default();
+    let mut batch = PpoBatch::<A>::default();
     let mut order: Vec<usize> = (0..n).collect();
     let (mut total, mut steps) = (PgStats::default(), 0usize);
     for _ in 0..ppo.epochs {
@@ -254,10 +397,10 @@ pub fn ppo_update(
             let m = indices.len();
             pw.net.forward(params, &batch.obs, m, &mut pw.ws);
             let (logits, d_logits) = pw.ws.output_and_grad_mut(0);
-            let surrogate = loss::clipped_surrogate(
+            let surrogate = A::clipped_surrogate(
                 logits,
-                n_actions,
-                &loss::Surrogate {
+                width,
+                &PolicySurrogate {
                     actions: &batch.actions,
                     advantages: &batch.advantages,
                     old_log_probs: &batch.old_log_probs,
@@ -305,22 +448,35 @@ pub fn ppo_update(
 }
 
 /// One PPO batch, gathered from the round.
-#[derive(Debug, Default)]
-struct PpoBatch {
+#[derive(Debug)]
+struct PpoBatch<A: PolicyAction> {
     obs: Vec<f32>,
-    actions: Vec<u32>,
+    actions: Vec<A::Elem>,
     advantages: Vec<f32>,
     returns: Vec<f32>,
     old_log_probs: Vec<f32>,
     old_values: Vec<f32>,
 }
 
-impl PpoBatch {
+impl<A: PolicyAction> Default for PpoBatch<A> {
+    fn default() -> Self {
+        Self {
+            obs: Vec::new(),
+            actions: Vec::new(),
+            advantages: Vec::new(),
+            returns: Vec::new(),
+            old_log_probs: Vec::new(),
+            old_values: Vec::new(),
+        }
+    }
+}
+
+impl<A: PolicyAction> PpoBatch<A> {
     /// The round's samples at `indices` (the round's arrays are `pw`'s, with the acting
     /// policy's log-probabilities and values).
     fn gather(
         &mut self,
-        pw: &PgWorkspace,
+        pw: &PgWorkspace<A>,
         indices: &[usize],
         obs_dim: usize,
         old_log_probs: &[f32],
@@ -332,10 +488,12 @@ impl PpoBatch {
         self.returns.clear();
         self.old_log_probs.clear();
         self.old_values.clear();
+        let k = A::action_width(pw.width);
         for &i in indices {
             self.obs
                 .extend_from_slice(&pw.obs[i * obs_dim..(i + 1) * obs_dim]);
-            self.actions.push(pw.actions[i]);
+            self.actions
+                .extend_from_slice(&pw.actions[i * k..(i + 1) * k]);
             self.advantages.push(pw.advantages[i]);
             self.returns.push(pw.returns[i]);
             self.old_log_probs.push(old_log_probs[i]);
@@ -346,11 +504,11 @@ impl PpoBatch {
 
 /// GAE(λ) advantages and returns of `rollouts` at `params`, with their observations and actions,
 /// into `pw` (advantages not normalised); returns V(s) of every sample.
-fn gae_targets(
+fn gae_targets<A: PolicyAction>(
     config: &Config,
-    pw: &mut PgWorkspace,
+    pw: &mut PgWorkspace<A>,
     params: &[f32],
-    rollouts: &[&Rollout],
+    rollouts: &[&Rollout<A>],
 ) -> Vec<f32> {
     let n = fill_samples(pw, rollouts);
     // Values of s and s' at the current params.
@@ -390,12 +548,12 @@ fn gae_targets(
 /// version): V-trace targets and advantages at `params` against the actors' recorded behaviour
 /// log-probabilities, then one Adam step on the policy gradient (advantages normalised when
 /// `pg.normalize_advantages`), the value regression on the targets and the entropy bonus.
-pub fn impala_update(
+pub fn impala_update<A: PolicyAction>(
     config: &Config,
     impala: &ImpalaConfig,
-    pw: &mut PgWorkspace,
+    pw: &mut PgWorkspace<A>,
     Trained { params, adam }: Trained<'_>,
-    trajectories: &[&Rollout],
+    trajectories: &[&Rollout<A>],
     grads: &mut [f32],
 ) -> PgStats {
     vtrace_targets(config, impala, pw, params, trajectories);
@@ -413,20 +571,20 @@ pub fn impala_update(
 
 /// V-trace targets (into `pw.returns`) and policy-gradient advantages (into `pw.advantages`) of
 /// `trajectories` at `params`, with their observations and actions.
-fn vtrace_targets(
+fn vtrace_targets<A: PolicyAction>(
     config: &Config,
     impala: &ImpalaConfig,
-    pw: &mut PgWorkspace,
+    pw: &mut PgWorkspace<A>,
     params: &[f32],
-    trajectories: &[&Rollout],
+    trajectories: &[&Rollout<A>],
 ) {
     let n = fill_samples(pw, trajectories);
     pw.net.forward(params, &pw.next_obs, n, &mut pw.ws_next);
     let next_values: Vec<f32> = pw.ws_next.output(1).to_vec();
     pw.net.forward(params, &pw.obs, n, &mut pw.ws_next);
     let values = pw.ws_next.output(1);
-    let logits = pw.ws_next.output(0);
-    let n_actions = pw.n_actions;
+    let out = pw.ws_next.output(0);
+    let (head, action) = (A::head_width(pw.width), A::action_width(pw.width));
     let truncation = Truncation {
         rho_bar: impala.rho_bar,
         c_bar: impala.c_bar,
@@ -436,7 +594,6 @@ fn vtrace_targets(
     pw.advantages.resize(n, 0.0);
     pw.returns.clear();
     pw.returns.resize(n, 0.0);
-    let mut log_pi = [0.0f32; loss::MAX_ACTIONS];
     let (mut steps, mut targets, mut advantages) = (Vec::new(), Vec::new(), Vec::new());
     let mut offset = 0;
     for trajectory in trajectories {
@@ -447,16 +604,16 @@ fn vtrace_targets(
             for t in 0..len {
                 let i = offset + t * m + e;
                 let tr = &trajectory.transitions[t * m + e];
-                loss::log_softmax(
-                    &logits[i * n_actions..(i + 1) * n_actions],
-                    &mut log_pi[..n_actions],
+                let log_pi = A::log_prob(
+                    &out[i * head..(i + 1) * head],
+                    &pw.actions[i * action..(i + 1) * action],
                 );
                 steps.push(VtraceStep {
                     value: values[i],
                     next_value: next_values[i],
                     reward: tr.reward,
                     discount: config.gamma * tr.discount,
-                    log_ratio: log_pi[usize::from(tr.action)] - tr.log_prob,
+                    log_ratio: log_pi - tr.log_prob,
                     episode_end: tr.episode_end,
                 });
             }
@@ -475,7 +632,7 @@ fn vtrace_targets(
 
 /// The observations, next observations and actions of `rollouts` (in order) into `pw`, which
 /// grows to hold them; returns their number.
-fn fill_samples(pw: &mut PgWorkspace, rollouts: &[&Rollout]) -> usize {
+fn fill_samples<A: PolicyAction>(pw: &mut PgWorkspace<A>, rollouts: &[&Rollout<A>]) -> usize {
     let n: usize = rollouts.iter().map(|r| r.transitions.len()).sum();
     assert!(n > 0, "empty rollouts");
     pw.ensure_capacity(n);
@@ -485,21 +642,21 @@ fn fill_samples(pw: &mut PgWorkspace, rollouts: &[&Rollout]) -> usize {
     for t in rollouts.iter().flat_map(|r| &r.transitions) {
         pw.obs.extend_from_slice(&t.obs);
         pw.next_obs.extend_from_slice(&t.next_obs);
-        pw.actions.push(u32::from(t.action));
+        t.action.push_into(&mut pw.actions);
     }
     n
 }
 
 /// A complete episode as REINFORCE consumes it.
-pub type Episode = Vec<Transition>;
+pub type Episode<A = u8> = Vec<Transition<A>>;
 
 /// One REINFORCE update on `episodes` (in the given order): Adam steps on `params`.
-pub fn reinforce_update(
+pub fn reinforce_update<A: PolicyAction>(
     config: &Config,
-    pw: &mut PgWorkspace,
+    pw: &mut PgWorkspace<A>,
     params: &mut [f32],
     adam: &mut Adam,
-    episodes: &[Episode],
+    episodes: &[Episode<A>],
     rng: &mut impl Rng,
     grads: &mut [f32],
 ) -> PgStats {
@@ -562,7 +719,7 @@ pub fn reinforce_update(
         entropy_coef: config.pg.entropy_coef,
         value_coef: config.pg.value_coef,
     };
-    let transitions: Vec<&Transition> = episodes.iter().flatten().collect();
+    let transitions: Vec<&Transition<A>> = episodes.iter().flatten().collect();
     let mut total = PgStats::default();
     let mut chunks = 0;
     for indices in order.chunks(chunk) {
@@ -572,7 +729,7 @@ pub fn reinforce_update(
         pw.returns.clear();
         for &i in indices {
             pw.obs.extend_from_slice(&transitions[i].obs);
-            pw.actions.push(u32::from(transitions[i].action));
+            transitions[i].action.push_into(&mut pw.actions);
             pw.advantages.push(advantages[i]);
             pw.returns.push(returns[i]);
         }
@@ -619,7 +776,7 @@ mod tests {
         config.pg.gae_lambda = 1.0;
         config.pg.normalize_advantages = false;
         config.gamma = 0.9;
-        let mut pw = PgWorkspace::new(&valid(&config));
+        let mut pw = PgWorkspace::<u8>::new(&valid(&config));
         let params = pw.net().init_params(&mut seeds::rng(5, Stream::Init, 0));
         // One env: a termination at t=1, a truncation at t=3, then two steps cut by the rollout.
         let transitions = vec![
@@ -693,15 +850,46 @@ mod tests {
 
     /// PPO's first step is A2C's: at the acting params every ratio is exactly 1, inside the
     /// clip, so one pass of one batch of the whole round takes A2C's step (up to the order in
-    /// which the shuffled batch sums its samples).
+    /// which the shuffled batch sums its samples) — for a softmax policy and a Gaussian one.
     #[test]
     fn one_ppo_pass_of_one_batch_is_the_a2c_step() {
-        let mut a2c = preset(Algo::A2c, Preset::Tuned, 24);
+        let a2c = preset(Algo::A2c, Preset::Tuned, 24);
+        first_ppo_pass_is_the_a2c_step(a2c, mixed_rollout());
+        let a2c = crate::presets::preset_for(envs::EnvKind::Pendulum, Algo::A2c, Preset::Tuned, 24);
+        first_ppo_pass_is_the_a2c_step(a2c, gaussian_rollout());
+    }
+
+    /// [`mixed_rollout`] on Pendulum's three observation values, with torques sampled around 0
+    /// (some outside the box: the sample is what the loss sees).
+    fn gaussian_rollout() -> Rollout<envs::Continuous> {
+        let discrete = mixed_rollout();
+        Rollout {
+            actor_idx: 0,
+            params_version: 0,
+            n_envs: 2,
+            transitions: discrete
+                .transitions
+                .iter()
+                .enumerate()
+                .map(|(i, t)| Transition {
+                    obs: envs::Observation::new(&t.obs[..3]),
+                    action: envs::Continuous::new(&[(i as f32 - 5.5) * 0.45]),
+                    log_prob: 0.0,
+                    reward: t.reward,
+                    discount: t.discount,
+                    next_obs: envs::Observation::new(&t.next_obs[..3]),
+                    episode_end: t.episode_end,
+                })
+                .collect(),
+        }
+    }
+
+    fn first_ppo_pass_is_the_a2c_step<A: PolicyAction>(mut a2c: Config, rollout: Rollout<A>) {
         a2c.pg.entropy_coef = 0.01;
         a2c.pg.normalize_advantages = true;
         a2c.optim.value_lr = None;
-        // One round is the 12-transition rollout below, PPO's one batch.
-        (a2c.actors, a2c.envs_per_actor, a2c.pg.rollout_len) = (1, 1, 12);
+        // One round is the 12-transition rollout, PPO's one batch.
+        (a2c.actors, a2c.envs_per_actor, a2c.pg.rollout_len) = (1, 2, 6);
         let mut ppo = a2c.clone();
         ppo.algo = Algo::Ppo;
         ppo.ppo = Some(PpoConfig {
@@ -712,13 +900,12 @@ mod tests {
             target_kl: None,
             anneal_clip: true,
         });
-        let rollout = mixed_rollout();
-        let init = PgWorkspace::new(&valid(&a2c))
+        let init = PgWorkspace::<A>::new(&valid(&a2c))
             .net()
             .init_params(&mut seeds::rng(5, Stream::Init, 0));
         let mut after = Vec::new();
         for config in [&a2c, &ppo] {
-            let mut pw = PgWorkspace::new(&valid(config));
+            let mut pw = PgWorkspace::<A>::new(&valid(config));
             let mut params = init.clone();
             let mut adam = Adam::new(params.len(), config.adam()).expect("valid");
             let mut grads = vec![0.0; params.len()];
@@ -745,6 +932,52 @@ mod tests {
         }
     }
 
+    /// The Gaussian policy's actor-critic gradient where the network's outputs meet the losses
+    /// (the means, the free log σ, the value) is the central difference of its loss, the round's
+    /// advantages and returns held fixed: every param of both heads' last layers, which no ReLU
+    /// follows (the losses themselves are checked against f64 finite differences in `nn`, the
+    /// backward pass through the hidden layers by `nn`'s network checks).
+    #[test]
+    fn the_gaussian_actor_critic_gradient_is_its_loss_s_finite_difference() {
+        let mut config =
+            crate::presets::preset_for(envs::EnvKind::Pendulum, Algo::A2c, Preset::Tuned, 8);
+        config.pg.entropy_coef = 0.05;
+        (config.actors, config.envs_per_actor, config.pg.rollout_len) = (1, 2, 6);
+        let mut pw = PgWorkspace::<envs::Continuous>::new(&valid(&config));
+        let params = pw.net().init_params(&mut seeds::rng(3, Stream::Init, 0));
+        let rollout = gaussian_rollout();
+        let net = pw.net().clone();
+        let last = |head: usize| net.head_layers(head).last().expect("a layer").range();
+        let checked: Vec<usize> = last(0)
+            .chain(net.head_free_params(0))
+            .chain(last(1))
+            .collect();
+        assert_eq!(checked.len(), (8 + 1) + 1 + (8 + 1));
+        let mut grads = vec![0.0; params.len()];
+        actor_critic_gradient(&config, &mut pw, &params, &[&rollout], &mut grads);
+        let settings = LossSettings {
+            entropy_coef: config.pg.entropy_coef,
+            value_coef: config.pg.value_coef,
+        };
+        let mut scratch = vec![0.0; params.len()];
+        let mut loss_at = |p: &[f32]| {
+            let stats = pw.loss_and_backward(p, &settings, &mut scratch);
+            f64::from(stats.policy_loss) + f64::from(stats.value_loss)
+        };
+        let h = 1e-2f32;
+        for &j in &checked {
+            let (mut up, mut down) = (params.clone(), params.clone());
+            up[j] += h;
+            down[j] -= h;
+            let numeric = (loss_at(&up) - loss_at(&down)) / (2.0 * f64::from(h));
+            let analytic = f64::from(grads[j]);
+            assert!(
+                (numeric - analytic).abs() <= 1e-3 * analytic.abs().max(1e-1),
+                "param {j}: analytic {analytic}, numeric {numeric}"
+            );
+        }
+    }
+
     /// Later passes move the policy away from the acting one; a target KL cuts them short.
     #[test]
     fn ppo_passes_stay_near_the_acting_policy_and_stop_at_the_target_kl() {
@@ -764,7 +997,7 @@ mod tests {
         let kl_after = |ppo: PpoConfig| {
             let mut config = config.clone();
             config.ppo = Some(ppo);
-            let mut pw = PgWorkspace::new(&valid(&config));
+            let mut pw = PgWorkspace::<u8>::new(&valid(&config));
             let mut params = pw.net().init_params(&mut seeds::rng(2, Stream::Init, 0));
             let before = params.clone();
             let mut adam = Adam::new(params.len(), config.adam()).expect("valid");
@@ -820,7 +1053,7 @@ mod tests {
 
     /// `rollout` with every log-probability the one `params` give its action (on-policy data).
     fn acted_on(config: &Config, params: &[f32], mut rollout: Rollout) -> Rollout {
-        let pw = PgWorkspace::new(&valid(config));
+        let pw = PgWorkspace::<u8>::new(&valid(config));
         let mut ws = pw.net().workspace(1);
         for t in &mut rollout.transitions {
             pw.net().forward(params, &t.obs, 1, &mut ws);
@@ -838,13 +1071,13 @@ mod tests {
         config.gamma = 0.9;
         config.pg.gae_lambda = 0.8;
         let impala = config.impala.expect("IMPALA's settings");
-        let params = PgWorkspace::new(&valid(&config))
+        let params = PgWorkspace::<u8>::new(&valid(&config))
             .net()
             .init_params(&mut seeds::rng(3, Stream::Init, 0));
         let rollout = acted_on(&config, &params, mixed_rollout());
-        let mut gae = PgWorkspace::new(&valid(&config));
+        let mut gae = PgWorkspace::<u8>::new(&valid(&config));
         gae_targets(&config, &mut gae, &params, &[&rollout]);
-        let mut vt = PgWorkspace::new(&valid(&config));
+        let mut vt = PgWorkspace::<u8>::new(&valid(&config));
         vtrace_targets(&config, &impala, &mut vt, &params, &[&rollout]);
         for (i, (g, v)) in gae.returns.iter().zip(&vt.returns).enumerate() {
             assert!(
@@ -868,13 +1101,13 @@ mod tests {
             c_bar: 1.0,
             batch_trajectories: 1,
         });
-        let init = PgWorkspace::new(&valid(&a2c))
+        let init = PgWorkspace::<u8>::new(&valid(&a2c))
             .net()
             .init_params(&mut seeds::rng(5, Stream::Init, 0));
         let rollout = acted_on(&a2c, &init, mixed_rollout());
         let mut after = Vec::new();
         for config in [&a2c, &impala] {
-            let mut pw = PgWorkspace::new(&valid(config));
+            let mut pw = PgWorkspace::<u8>::new(&valid(config));
             let mut params = init.clone();
             let mut adam = Adam::new(params.len(), config.adam()).expect("valid");
             let mut grads = vec![0.0; params.len()];
@@ -925,7 +1158,7 @@ mod tests {
     fn impala_reads_the_behaviour_log_probabilities() {
         let config = preset(Algo::Impala, Preset::Tuned, 24);
         let impala = config.impala.expect("IMPALA's settings");
-        let init = PgWorkspace::new(&valid(&config))
+        let init = PgWorkspace::<u8>::new(&valid(&config))
             .net()
             .init_params(&mut seeds::rng(5, Stream::Init, 0));
         let on = acted_on(&config, &init, mixed_rollout());
@@ -937,7 +1170,7 @@ mod tests {
             r
         };
         let step = |rollout: &Rollout| {
-            let mut pw = PgWorkspace::new(&valid(&config));
+            let mut pw = PgWorkspace::<u8>::new(&valid(&config));
             let mut params = init.clone();
             let mut adam = Adam::new(params.len(), config.adam()).expect("valid");
             let mut grads = vec![0.0; params.len()];
@@ -962,7 +1195,7 @@ mod tests {
     fn reinforce_standardises_returns_per_episode() {
         let mut config = preset(Algo::Reinforce, Preset::Paper, 24);
         config.pg.batch_size = 0;
-        let mut pw = PgWorkspace::new(&valid(&config));
+        let mut pw = PgWorkspace::<u8>::new(&valid(&config));
         let mut params = pw.net().init_params(&mut seeds::rng(0, Stream::Init, 0));
         let mut adam = Adam::new(params.len(), config.adam()).expect("valid");
         let episode: Episode = vec![

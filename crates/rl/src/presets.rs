@@ -82,9 +82,73 @@ pub fn preset_for(env: EnvKind, algo: Algo, chosen: Preset, hidden: usize) -> Co
         EnvKind::Pendulum | EnvKind::MountainCarContinuous => {
             config.failure_reward = None;
             config.episodes = if env == EnvKind::Pendulum { 100 } else { 50 };
+            if Algo::GAUSSIAN.contains(&algo) {
+                gaussian_pg(&mut config, env);
+            }
         }
     }
     config
+}
+
+/// A2C and PPO with a Gaussian policy on a box env: RL Zoo's Pendulum-v1 settings where fulcrum
+/// has them (its `ppo.yml`, `a2c.yml`), without what it has not — gSDE, running observation and
+/// reward normalisation, A2C's RMSprop and its initial log σ of −2 —, Stable-Baselines3's default
+/// networks (separate actor and critic of two hidden layers), both envs alike; in place of the
+/// running normalisation, observations mapped from the env's bounds to [−1, 1]. PPO's choices by
+/// the seed protocol (docs/results.md, *Gaussian PPO on Pendulum-v1*): on seeds 0-9 the bounds'
+/// map lifted the median greedy return at hidden 64 from −679 to −196 and Glorot's init on top to
+/// −182 (10 of 10 at −200 or better), γ 0.95 to −162; of those two, seeds 100-109 chose γ 0.95.
+fn gaussian_pg(c: &mut Config, env: EnvKind) {
+    c.network = NetworkConfig {
+        trunk_layers: 0,
+        head_layers: 2,
+        init: Init::GlorotUniform,
+        value_init: Init::GlorotUniform,
+        obs_norm: ObsNorm::Bounds,
+    };
+    c.optim.value_lr = None;
+    c.optim.max_grad_norm = Some(0.5);
+    c.optim.lr_decay = None;
+    c.pg.entropy_coef = 0.0;
+    match c.algo {
+        // n_envs 4 (2 of each of `train`'s 2 actors), n_steps 1024, 10 passes of batches of 64,
+        // ε 0.2, λ 0.95, lr 1e-3 (constant), γ 0.95 (RL Zoo's 0.9: chosen above); RL Zoo's
+        // budget of 100 k env steps (500 Pendulum episodes).
+        Algo::Ppo => {
+            c.actors = 1;
+            c.envs_per_actor = 2;
+            c.pg.rollout_len = 1024;
+            c.pg.gae_lambda = 0.95;
+            c.pg.value_coef = 0.5;
+            c.pg.normalize_advantages = true;
+            c.gamma = 0.95;
+            c.optim.lr = 1e-3;
+            c.ppo = Some(PpoConfig {
+                clip: 0.2,
+                epochs: 10,
+                batch_size: 64,
+                value_clip: None,
+                target_kl: None,
+                anneal_clip: false,
+            });
+            c.episodes = if env == EnvKind::Pendulum { 500 } else { 100 };
+        }
+        // n_envs 8 (4 of each of `train`'s 2 actors), n_steps 8, λ 0.9, value weight 0.4, γ 0.9,
+        // lr 7e-4 (RL Zoo lowers it linearly to 0 over its 1 M env steps; here it stays); RL
+        // Zoo's budget of 1 M env steps (5 000 Pendulum episodes: at 200 k the median greedy
+        // return on seeds 0-9 was −415, at 1 M −200). Not swept.
+        _ => {
+            c.actors = 1;
+            c.envs_per_actor = 4;
+            c.pg.rollout_len = 8;
+            c.pg.gae_lambda = 0.9;
+            c.pg.value_coef = 0.4;
+            c.pg.normalize_advantages = false;
+            c.gamma = 0.9;
+            c.optim.lr = 7e-4;
+            c.episodes = if env == EnvKind::Pendulum { 5000 } else { 100 };
+        }
+    }
 }
 
 /// What `fulcrum sweep` measured better on Acrobot-v1 than CartPole's tuned settings (docs/tuning.md,
@@ -619,7 +683,8 @@ mod tests {
     }
 
     #[test]
-    fn every_env_preset_validates_and_only_acrobot_tuned_departs_from_the_shared_changes() {
+    fn every_env_preset_validates_and_only_acrobot_tuned_and_the_gaussian_ones_depart_from_the_shared_changes()
+     {
         for env in EnvKind::ALL {
             for algo in Algo::every() {
                 for p in [Preset::Paper, Preset::Tuned, Preset::Fast] {
@@ -656,9 +721,12 @@ mod tests {
                     }
                     let acrobot_tuned = env == EnvKind::Acrobot && p != Preset::Paper;
                     let swept = algo.is_value_based() || matches!(algo, Algo::A2c | Algo::Ppo);
+                    // A2C's and PPO's Gaussian settings on a box env, every preset.
+                    let gaussian = matches!(env.action_space(), envs::ActionSpace::Box(_))
+                        && Algo::GAUSSIAN.contains(&algo);
                     assert_eq!(
                         c == shared,
-                        !(acrobot_tuned && swept),
+                        !(gaussian || (acrobot_tuned && swept)),
                         "{env} {algo:?} {p:?}"
                     );
                 }

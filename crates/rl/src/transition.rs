@@ -57,7 +57,7 @@ impl BatchedAction for envs::Continuous {
 /// Consecutive transitions of one actor, `n_envs` per time step (time-major: step `t` of env `e`
 /// is `transitions[t * n_envs + e]`).
 #[derive(Debug, Clone, PartialEq)]
-pub struct Rollout {
+pub struct Rollout<A = u8> {
     /// Which actor.
     pub actor_idx: usize,
     /// Params version the actions were chosen with.
@@ -65,10 +65,10 @@ pub struct Rollout {
     /// Envs per time step.
     pub n_envs: usize,
     /// The transitions, time-major.
-    pub transitions: Vec<Transition>,
+    pub transitions: Vec<Transition<A>>,
 }
 
-impl Rollout {
+impl<A> Rollout<A> {
     /// Time steps in the rollout.
     pub fn n_steps(&self) -> usize {
         self.transitions.len().checked_div(self.n_envs).unwrap_or(0)

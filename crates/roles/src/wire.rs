@@ -2,8 +2,10 @@
 //!
 //! A record is as wide as the run's shape ([`record_shape`]): its env's observation, and its
 //! action — a discrete one's index, or a box one's components as the continuous actors choose
-//! them, in the policy's [−1, 1] before they are scaled to the env's bounds (so every reader
-//! checks them against [−1, 1], the env's bounds as the policy sees them).
+//! them: SAC's and TD3's in the policy's [−1, 1] before they are scaled to the env's bounds (so
+//! every reader checks them against [−1, 1], the env's bounds as the policy sees them); A2C's and
+//! PPO's the Gaussian's sample, unclipped (its log-probability is the loss's), so finite is all a
+//! reader can ask of it.
 
 use envs::{ActionSpace, Continuous, Observation};
 use ipc::episodes::EpisodeEntry;
@@ -16,9 +18,13 @@ use rl::{BatchedAction, Config, EpisodeStats, Transition};
 pub fn record_shape(config: &Config) -> RecordShape {
     let action = match config.env.action_space() {
         ActionSpace::Discrete(n) => ActionWords::Index { n: n as u32 },
-        ActionSpace::Box(b) => ActionWords::Values {
+        ActionSpace::Box(b) if rl::Algo::CONTINUOUS.contains(&config.algo) => ActionWords::Values {
             low: vec![-1.0; b.dim()],
             high: vec![1.0; b.dim()],
+        },
+        ActionSpace::Box(b) => ActionWords::Values {
+            low: vec![f32::NEG_INFINITY; b.dim()],
+            high: vec![f32::INFINITY; b.dim()],
         },
     };
     RecordShape {

@@ -45,12 +45,14 @@ pub struct Overrides {
 pub const MAIN_JOB_ALGO: Algo = Algo::A2c;
 
 /// The algorithm of a run on `env` whose flags and config file name none: the main job's on a
-/// discrete env, SAC on one whose actions are continuous (no discrete algorithm acts there).
+/// discrete env; PPO on one whose actions are continuous — its Gaussian policy trains on the
+/// distributed default (SAC and TD3 only locally) and swings Pendulum-v1 up within RL Zoo's
+/// budget on 10 of 10 seeds no choice saw, where A2C, the main job's, reached 4 of 10 in ten
+/// times the env steps (docs/results.md, *Gaussian PPO and A2C on Pendulum-v1*).
 pub fn default_algo(env: EnvKind) -> Algo {
-    if MAIN_JOB_ALGO.acts_in(&env.action_space()) {
-        MAIN_JOB_ALGO
-    } else {
-        Algo::Sac
+    match env.action_space() {
+        envs::ActionSpace::Discrete(_) => MAIN_JOB_ALGO,
+        envs::ActionSpace::Box(_) => Algo::Ppo,
     }
 }
 
@@ -211,12 +213,12 @@ mod tests {
     }
 
     #[test]
-    fn a_continuous_env_without_an_algorithm_gets_sac() {
+    fn a_continuous_env_without_an_algorithm_gets_ppo() {
         for (env, algo) in [
             (EnvKind::CartPole, MAIN_JOB_ALGO),
             (EnvKind::Acrobot, MAIN_JOB_ALGO),
-            (EnvKind::Pendulum, Algo::Sac),
-            (EnvKind::MountainCarContinuous, Algo::Sac),
+            (EnvKind::Pendulum, Algo::Ppo),
+            (EnvKind::MountainCarContinuous, Algo::Ppo),
         ] {
             let overrides = Overrides {
                 env: Some(env),

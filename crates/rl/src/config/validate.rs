@@ -156,7 +156,11 @@ impl Config {
                 envs::ActionSpace::Box(_) => (
                     "continuous",
                     "in a discrete space",
-                    Algo::CONTINUOUS.map(Algo::name).join(", "),
+                    Algo::every()
+                        .filter(|a| a.acts_in(&space))
+                        .map(Algo::name)
+                        .collect::<Vec<_>>()
+                        .join(", "),
                 ),
                 envs::ActionSpace::Discrete(_) => {
                     let discrete: Vec<&str> = Algo::ALL.iter().map(|a| a.name()).collect();

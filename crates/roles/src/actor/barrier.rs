@@ -5,33 +5,34 @@
 use ipc::names::InboxName;
 use ipc::rollouts::{Layout, RolloutSender};
 use rl::Algo;
-use rl::actor::PolicyActor;
+use rl::actor::{PgActor, PolicyActor};
 use rl::collect::{EpisodeCollector, collect_episodes, collect_rollout};
 use rl::pacing::max_synchronous_records;
 
 use super::message::RolloutMessage;
 use super::shell::{Latest, Shell};
 use super::{FamilyActor, Turns};
+use crate::wire::WireAction;
 
-/// A barrier actor and its rollouts channel.
-pub(super) struct BarrierFamily<'a> {
+/// A barrier actor (a softmax policy's, or a box env's Gaussian one) and its rollouts channel.
+pub(super) struct BarrierFamily<'a, P: PgActor = PolicyActor> {
     config: &'a rl::Config,
     actor_idx: usize,
-    actor: PolicyActor,
-    collector: EpisodeCollector,
+    actor: P,
+    collector: EpisodeCollector<P::Action>,
     out: RolloutSender,
     /// The params version its next message must be acted on.
     next_version: u64,
 }
 
-impl<'a> BarrierFamily<'a> {
+impl<'a, P: PgActor> BarrierFamily<'a, P> {
     /// Opens the rollouts channel and the actor, at the shell's params.
     pub fn open(shell: &Shell<'a>) -> anyhow::Result<Self> {
         let ctx = shell.ctx();
         let config = &ctx.config;
         let out = shell.rollout_sender(max_synchronous_records(config), InboxName::Learner)?;
         let latest = shell.params();
-        let actor = PolicyActor::in_life(config, shell.actor_idx(), latest.params, shell.life());
+        let actor = P::in_life(config, shell.actor_idx(), latest.params, shell.life());
         Ok(Self {
             config,
             actor_idx: shell.actor_idx(),
@@ -43,8 +44,11 @@ impl<'a> BarrierFamily<'a> {
     }
 }
 
-impl FamilyActor for BarrierFamily<'_> {
-    type Message = RolloutMessage;
+impl<P: PgActor> FamilyActor for BarrierFamily<'_, P>
+where
+    P::Action: WireAction,
+{
+    type Message = RolloutMessage<P::Action>;
 
     fn turns(&self) -> Turns {
         Turns::EachVersion {
@@ -52,7 +56,7 @@ impl FamilyActor for BarrierFamily<'_> {
         }
     }
 
-    fn act(&mut self, seq: u64, latest: Latest, reuse: Option<RolloutMessage>) -> RolloutMessage {
+    fn act(&mut self, seq: u64, latest: Latest, reuse: Option<Self::Message>) -> Self::Message {
         let config = self.config;
         self.actor.set_params(latest.params, latest.version);
         let mut finished = reuse.map(|m| m.finished).unwrap_or_default();

@@ -7,7 +7,7 @@ use rl::{EpisodeStats, Transition};
 
 use super::ActorReport;
 use super::shell::Shell;
-use crate::wire;
+use crate::wire::{self, WireAction};
 
 /// A message an actor sent, kept until the next so that it can be sent again.
 pub(super) trait Message {
@@ -21,11 +21,11 @@ pub(super) trait Message {
 
 /// A rollout: its episodes, records and numbers.
 #[derive(Debug)]
-pub(super) struct RolloutMessage {
+pub(super) struct RolloutMessage<A = u8> {
     /// The episodes that ended in it.
     pub finished: Vec<EpisodeStats>,
     /// Its records.
-    pub transitions: Vec<Transition>,
+    pub transitions: Vec<Transition<A>>,
     /// Its number.
     pub seq: u64,
     /// The params version it was acted on.
@@ -35,7 +35,7 @@ pub(super) struct RolloutMessage {
     pub layout: Layout,
 }
 
-impl Message for RolloutMessage {
+impl<A: WireAction> Message for RolloutMessage<A> {
     type Out = RolloutSender;
 
     fn seq(&self) -> u64 {

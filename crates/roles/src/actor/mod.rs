@@ -34,6 +34,8 @@ mod value;
 
 use anyhow::{Context, bail};
 use rl::Family;
+use rl::actor::PolicyActor;
+use rl::continuous::ContinuousActor;
 
 use crate::role::{RoleOptions, RunContext};
 use message::Message;
@@ -132,7 +134,15 @@ pub fn run(ctx: &RunContext, actor_idx: usize, opts: &RoleOptions) -> anyhow::Re
     match config.algo.family() {
         Family::Replay => drive(shell, &mut value::ValueFamily::open(shell)?, report_)?,
         Family::Gradients => drive(shell, &mut a3c::A3cFamily::open(shell)?, report_)?,
-        Family::Barrier => drive(shell, &mut barrier::BarrierFamily::open(shell)?, report_)?,
+        // A2C's and PPO's Gaussian policy on a box env.
+        Family::Barrier if matches!(config.env.action_space(), envs::ActionSpace::Box(_)) => {
+            let family = &mut barrier::BarrierFamily::<ContinuousActor>::open(shell)?;
+            drive(shell, family, report_)?;
+        }
+        Family::Barrier => {
+            let family = &mut barrier::BarrierFamily::<PolicyActor>::open(shell)?;
+            drive(shell, family, report_)?;
+        }
         Family::Trajectories => drive(shell, &mut impala::ImpalaFamily::open(shell)?, report_)?,
     }
     report.rejected = shell.rejected();

@@ -10,7 +10,7 @@ use std::time::{Duration, Instant};
 
 use ipc::names::Role;
 use ipc::rollouts::{Layout, RolloutReceiver};
-use rl::pg::{self, Episode, PgWorkspace};
+use rl::pg::{self, Episode, PgWorkspace, PolicyAction};
 use rl::record::{LearnerRecord, PG_LOG_EVERY};
 use rl::seeds::{self, Stream};
 use rl::{Algo, Rollout};
@@ -20,26 +20,27 @@ use super::driver::{EpisodeRelease, FamilyLearner, Taken, Turn};
 use super::pg_state::PgState;
 use super::shell::Shell;
 use crate::role::{POLL, RunContext, RunId};
-use crate::wire;
+use crate::wire::{self, WireAction};
 
-/// The barrier's learner: its rollouts channel, the round being gathered, and the update.
-pub(super) struct BarrierLearner<'a> {
+/// The barrier's learner: its rollouts channel, the round being gathered, and the update; its
+/// actions `A` (a softmax policy's, or a box env's Gaussian one's).
+pub(super) struct BarrierLearner<'a, A: PolicyAction = u8> {
     ctx: &'a RunContext,
     state: PgState,
-    pw: PgWorkspace,
+    pw: PgWorkspace<A>,
     grads: Vec<f32>,
     /// The learner's own stream (REINFORCE's and PPO's shuffles).
     rng: rand_pcg::Pcg64Mcg,
     rollouts_in: RolloutReceiver,
     /// This round's message of each actor, and its number.
-    round: Vec<Option<Rollout>>,
+    round: Vec<Option<Rollout<A>>>,
     seqs: Vec<u64>,
     /// Rollouts of another version, or second copies, dropped since the last round.
     stale: u64,
     barrier: Barrier,
 }
 
-impl<'a> BarrierLearner<'a> {
+impl<'a, A: PolicyAction + WireAction> BarrierLearner<'a, A> {
     /// Opens the rollouts channel and the learner, resumed from the shell's checkpoint if it has
     /// one.
     pub fn open(shell: &mut Shell<'a, '_>) -> anyhow::Result<Self> {
@@ -63,11 +64,11 @@ impl<'a> BarrierLearner<'a> {
     }
 
     /// The update on the round's rollouts, in actor order.
-    fn update(&mut self, rollouts: &[Rollout]) -> pg::PgStats {
+    fn update(&mut self, rollouts: &[Rollout<A>]) -> pg::PgStats {
         let config = &self.ctx.config;
         let state = &mut self.state;
         if config.algo == Algo::Reinforce {
-            let episodes: Vec<Episode> = rollouts.iter().flat_map(split_episodes).collect();
+            let episodes: Vec<Episode<A>> = rollouts.iter().flat_map(split_episodes).collect();
             pg::reinforce_update(
                 config,
                 &mut self.pw,
@@ -78,7 +79,7 @@ impl<'a> BarrierLearner<'a> {
                 &mut self.grads,
             )
         } else {
-            let refs: Vec<&Rollout> = rollouts.iter().collect();
+            let refs: Vec<&Rollout<A>> = rollouts.iter().collect();
             pg::rollout_update(
                 config,
                 &mut self.pw,
@@ -94,7 +95,7 @@ impl<'a> BarrierLearner<'a> {
     }
 }
 
-impl FamilyLearner for BarrierLearner<'_> {
+impl<A: PolicyAction + WireAction> FamilyLearner for BarrierLearner<'_, A> {
     const RELEASE: EpisodeRelease = EpisodeRelease::WithTheirMessage;
 
     fn turn(&mut self, turn: &mut Turn) -> anyhow::Result<()> {
@@ -131,7 +132,7 @@ impl FamilyLearner for BarrierLearner<'_> {
             turn.wait = true;
             return Ok(());
         }
-        let rollouts: Vec<Rollout> = self.round.iter_mut().filter_map(Option::take).collect();
+        let rollouts: Vec<Rollout<A>> = self.round.iter_mut().filter_map(Option::take).collect();
         self.state.env_steps += rollouts
             .iter()
             .map(|r| r.transitions.len() as u64)
@@ -205,7 +206,7 @@ impl Barrier {
         self.absent_since[actor].is_some_and(|t| t.elapsed() > ABSENT_GRACE)
     }
 
-    fn complete(&self, round: &[Option<Rollout>]) -> bool {
+    fn complete<A>(&self, round: &[Option<Rollout<A>>]) -> bool {
         round.iter().any(Option::is_some)
             && round
                 .iter()
@@ -218,7 +219,11 @@ impl Barrier {
     }
 
     /// After a quiet wait: which missing actors have no live process.
-    fn look_for_dead(&mut self, run: &RunId, round: &[Option<Rollout>]) -> anyhow::Result<()> {
+    fn look_for_dead<A>(
+        &mut self,
+        run: &RunId,
+        round: &[Option<Rollout<A>>],
+    ) -> anyhow::Result<()> {
         if self.round_start.elapsed() < POLL * 5 {
             return Ok(());
         }
@@ -243,7 +248,7 @@ impl Barrier {
 }
 
 /// Cuts a rollout of whole episodes (REINFORCE) into its episodes.
-fn split_episodes(rollout: &Rollout) -> Vec<Episode> {
+fn split_episodes<A: Copy>(rollout: &Rollout<A>) -> Vec<Episode<A>> {
     let mut out = Vec::new();
     let mut current = Vec::new();
     for t in &rollout.transitions {

@@ -100,9 +100,13 @@ fn learn(
         Family::Gradients => {
             a3c::A3cLearner::open(&mut shell).and_then(|mut f| drive(&mut shell, &mut f))
         }
-        Family::Barrier => {
-            barrier::BarrierLearner::open(&mut shell).and_then(|mut f| drive(&mut shell, &mut f))
+        // A2C's and PPO's Gaussian policy on a box env.
+        Family::Barrier if matches!(ctx.config.env.action_space(), envs::ActionSpace::Box(_)) => {
+            barrier::BarrierLearner::<envs::Continuous>::open(&mut shell)
+                .and_then(|mut f| drive(&mut shell, &mut f))
         }
+        Family::Barrier => barrier::BarrierLearner::<u8>::open(&mut shell)
+            .and_then(|mut f| drive(&mut shell, &mut f)),
         Family::Trajectories => {
             impala::ImpalaLearner::open(&mut shell).and_then(|mut f| drive(&mut shell, &mut f))
         }
