@@ -28,12 +28,14 @@ pub enum Algo {
     D3qn,
     /// Monte-Carlo policy gradient.
     Reinforce,
-    /// Synchronous advantage actor-critic: a barrier per update.
+    /// Synchronous advantage actor-critic: a barrier per update; a softmax policy, or on a
+    /// box env a diagonal Gaussian one.
     A2c,
     /// Asynchronous advantage actor-critic: actors send gradients.
     A3c,
     /// Proximal policy optimisation: A2C's barrier, then several epochs of clipped updates on
-    /// each round's rollouts.
+    /// each round's rollouts; a softmax policy, or on a box env a diagonal Gaussian one (the
+    /// default algorithm there).
     Ppo,
     /// Importance-weighted actor-learner: actors stream trajectories with their behaviour
     /// policy's log-probabilities; the learner batches them as they come and corrects for the

@@ -898,7 +898,8 @@ mod tests {
             batch_size: 12,
             value_clip: Some(0.5),
             target_kl: None,
-            anneal_clip: true,
+            // ε falls with the rate where the preset has a falling one (CartPole's).
+            anneal_clip: a2c.optim.lr_decay.is_some(),
         });
         let init = PgWorkspace::<A>::new(&valid(&a2c))
             .net()

@@ -314,8 +314,8 @@ mod tests {
                 "config field `dqn.replay_capacity`",
             ),
             (
-                "env = \"pendulum\"\nalgo = \"a2c\"\n",
-                "config field `env`: Pendulum-v1's actions are continuous (Box(-2.0, 2.0, (1,))), and A2C acts in a discrete space",
+                "env = \"pendulum\"\nalgo = \"a3c\"\n",
+                "config field `env`: Pendulum-v1's actions are continuous (Box(-2.0, 2.0, (1,))), and A3C acts in a discrete space",
             ),
             (
                 "env = \"acrobot\"\nfailure_reward = -100.0\n",
