@@ -630,6 +630,17 @@ fn a_closed_standard_output_is_not_an_error() {
     let out = with_stdout_closed(&["report", run_arg, "--out", run_arg]);
     assert_eq!(out.status.code(), Some(0), "{}", text(&out.stderr));
     assert!(run.join("table.md").is_file());
+    // A second report into the same directory is refused, the first one left as it was.
+    let table = fs::read(run.join("table.md")).expect("the table");
+    let again = fulcrum(&["report", run_arg, "--out", run_arg]);
+    assert_eq!(again.status.code(), Some(2), "{}", text(&again.stderr));
+    assert!(
+        text(&again.stderr).contains("holds a report already")
+            && text(&again.stderr).contains("nothing is overwritten"),
+        "{}",
+        text(&again.stderr)
+    );
+    assert_eq!(fs::read(run.join("table.md")).expect("the table"), table);
 }
 
 #[test]

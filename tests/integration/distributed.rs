@@ -127,6 +127,15 @@ fn every_family_learns_with_two_actor_processes() {
         let s = summary(&dir);
         assert_eq!(s["backend"], "distributed");
         assert_eq!(s["rejected_messages"], 0);
+        // The asynchronous families say that the seed does not decide their runs.
+        let asynchronous = matches!(algo, "a3c" | "impala" | "ddqn");
+        assert_eq!(s["reproducible"], !asynchronous, "{algo}");
+        assert_eq!(
+            text(&out.stdout).contains("not reproducible from its seed"),
+            asynchronous,
+            "{algo}: {}",
+            text(&out.stdout)
+        );
         assert!(dir.join("snapshot.bin").is_file());
         let learner_log = fs::read_to_string(dir.join("logs/learner.log")).expect("learner log");
         assert!(learner_log.contains("learner started"), "{learner_log}");

@@ -198,18 +198,14 @@ fn an_exported_policy_acts_in_onnxruntime_as_it_does_in_fulcrum() {
         let model = root.path().join(format!("{algo}.onnx"));
         let weights = root.path().join(format!("{algo}.safetensors"));
         let d = dir.to_str().expect("utf-8");
-        for (format, out) in [("onnx", &model), ("safetensors", &weights)] {
-            let run = fulcrum(&[
-                "export",
-                d,
-                "--format",
-                format,
-                "--out",
-                out.to_str().expect("utf-8"),
-            ]);
+        // ONNX named by --format, safetensors by the file's extension alone.
+        for (format, out) in [(Some("onnx"), &model), (None, &weights)] {
+            let mut args = vec!["export", d, "--out", out.to_str().expect("utf-8")];
+            args.extend(format.iter().flat_map(|f| ["--format", *f]));
+            let run = fulcrum(&args);
             assert!(
                 run.status.success(),
-                "{algo} {format}: {}",
+                "{algo} {format:?}: {}",
                 text(&run.stderr)
             );
         }
@@ -384,10 +380,29 @@ fn export_and_render_refuse_bad_input_and_change_nothing() {
             vec![
                 "export".into(),
                 d.into(),
+                "--format".into(),
+                "onnx".into(),
                 "--out".into(),
                 dir.join("config.toml").to_str().expect("utf-8").into(),
             ],
             "exists",
+        ),
+        // The format is the extension's: a contradicting --format, or a name without either
+        // extension and no --format, is refused before anything is read.
+        (
+            vec![
+                "export".into(),
+                d.into(),
+                "--format".into(),
+                "onnx".into(),
+                "--out".into(),
+                out("p.safetensors"),
+            ],
+            "--format onnx but --out",
+        ),
+        (
+            vec!["export".into(), d.into(), "--out".into(), out("p.bin")],
+            "cannot tell the format of --out",
         ),
         (
             vec!["render".into(), d.into(), "--out".into(), out("e.png")],

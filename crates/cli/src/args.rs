@@ -48,9 +48,9 @@ pub(crate) enum Command {
         /// The run directory's final params (snapshot.bin) rather than its best ones.
         #[arg(long)]
         final_params: bool,
-        /// The file format.
-        #[arg(long, value_enum, default_value_t = export::Format::Onnx)]
-        format: export::Format,
+        /// The file format [default: --out's extension, .onnx or .safetensors].
+        #[arg(long, value_enum)]
+        format: Option<export::Format>,
         /// The file to write (it must not exist).
         #[arg(long)]
         out: PathBuf,

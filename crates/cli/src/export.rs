@@ -16,6 +16,44 @@ pub enum Format {
     Safetensors,
 }
 
+impl Format {
+    /// The name `--format` takes, and the file extension.
+    pub fn name(self) -> &'static str {
+        match self {
+            Format::Onnx => "onnx",
+            Format::Safetensors => "safetensors",
+        }
+    }
+
+    /// The format `--out`'s extension names, if it names one.
+    pub fn of_path(out: &Path) -> Option<Format> {
+        match out.extension()?.to_str()? {
+            "onnx" => Some(Format::Onnx),
+            "safetensors" => Some(Format::Safetensors),
+            _ => None,
+        }
+    }
+
+    /// The format of an export to `out`: `--format` when given, else the extension's; a
+    /// `--format` that contradicts the extension, or neither, is refused (a file whose name
+    /// says one format and holds another would mislead every tool that opens it).
+    pub fn resolve(given: Option<Format>, out: &Path) -> anyhow::Result<Format> {
+        match (given, Format::of_path(out)) {
+            (Some(f), Some(named)) if f != named => bail!(
+                "--format {} but --out {} names a .{} file: give them one format (or drop --format)",
+                f.name(),
+                out.display(),
+                named.name()
+            ),
+            (Some(f), _) | (None, Some(f)) => Ok(f),
+            (None, None) => bail!(
+                "cannot tell the format of --out {}: name it .onnx or .safetensors, or give --format",
+                out.display()
+            ),
+        }
+    }
+}
+
 /// Writes `bytes` to `out`, which must not exist (nothing is overwritten, even by a race):
 /// written whole beside it, then linked to its name, which fails if the name exists.
 fn write_new(out: &Path, bytes: &[u8]) -> anyhow::Result<()> {

@@ -197,7 +197,7 @@ impl Plan {
             } => Plan::Export {
                 target,
                 final_params,
-                format,
+                format: export::Format::resolve(format, &out)?,
                 out,
             },
             Command::Render {

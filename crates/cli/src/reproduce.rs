@@ -97,7 +97,7 @@ pub fn reproduce(grid: &Grid) -> anyhow::Result<()> {
     local_runs::run_all(&jobs, grid.jobs)?;
     let wall_s = start.elapsed().as_secs_f64();
     let dirs: Vec<PathBuf> = jobs.iter().map(|j| j.dir.clone()).collect();
-    report(&dirs, &grid.out, grid.band)?;
+    write_report(&dirs, &grid.out, grid.band)?;
     roles::say!(
         "reproduce: {} runs in {wall_s:.1} s with {} workers; report in {}",
         jobs.len(),
@@ -107,7 +107,25 @@ pub fn reproduce(grid: &Grid) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// `fulcrum report`: the report of `dirs` into `out`, which must not hold a report already (as
+/// `render` and `export` refuse an existing output: nothing is overwritten).
 pub fn report(dirs: &[PathBuf], out: &Path, band: f64) -> anyhow::Result<()> {
+    if let Some(existing) = ["table.md", "table.csv", "curves.csv"]
+        .iter()
+        .map(|name| out.join(name))
+        .find(|path| path.exists())
+    {
+        anyhow::bail!(
+            "{} holds a report already ({} exists): give another --out or remove the report first (nothing is overwritten)",
+            out.display(),
+            existing.display()
+        );
+    }
+    write_report(dirs, out, band)
+}
+
+/// The report of `dirs` into `out` (`reproduce` rewrites its own directory's).
+fn write_report(dirs: &[PathBuf], out: &Path, band: f64) -> anyhow::Result<()> {
     anyhow::ensure!(!dirs.is_empty(), "no run directories given");
     let runs = dirs
         .iter()

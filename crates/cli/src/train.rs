@@ -392,6 +392,13 @@ fn run_distributed(
 ) -> anyhow::Result<Summary> {
     let config = &ctx.config;
     let mode = distributed.mode;
+    // The first line says whether the seed decides the run: an asynchronous family's does not.
+    let reproducible = config.algo.reproducible_from_seed(options.lockstep);
+    let first_line = if reproducible {
+        "training (distributed backend)"
+    } else {
+        "training (distributed backend; not reproducible from its seed: the actors run asynchronously, add --lockstep for a run that is)"
+    };
     tracing::info!(
         algo = config.algo.name(),
         preset = config.preset.name(),
@@ -400,7 +407,7 @@ fn run_distributed(
         actors = config.actors,
         run = ctx.run.as_str(),
         mode = ?mode,
-        "training (distributed backend)"
+        "{first_line}"
     );
     let exe = std::env::current_exe().context("finding this binary to start the roles")?;
     let site = match &distributed.listen {
@@ -605,6 +612,11 @@ fn print_summary(s: &Summary, dir: &Path) {
         (None, ..) => format!("{} names no solved threshold", env.gym_id()),
     };
     roles::say!("training returns: mean {:.1}; {solved}", s.mean_return);
+    if s.reproducible == Some(false) {
+        roles::say!(
+            "not reproducible from its seed: its actors ran asynchronously (--lockstep makes a run that is)"
+        );
+    }
     match &s.best_eval {
         Some(best) => {
             let line = &best.chosen_by;

@@ -116,6 +116,13 @@ impl Algo {
         matches!(self, Algo::Dqn | Algo::Per | Algo::Ddqn | Algo::D3qn)
     }
 
+    /// A distributed run of it follows from its seed alone: a synchronous family (the barrier),
+    /// or `lockstep` (the local backend always does). An asynchronous one's episodes depend on
+    /// which params each actor held when, which the machine's timing decides.
+    pub fn reproducible_from_seed(self, lockstep: bool) -> bool {
+        lockstep || self.family() == Family::Barrier
+    }
+
     /// How the algorithm's data flows between actors and the learner (ARCHITECTURE §3).
     pub fn family(self) -> Family {
         match self {

@@ -96,6 +96,7 @@ pub fn run(
             replay_server_restarts: 0,
             messages_lost: 0,
             resumes: 0,
+            reproducible: true,
         },
     )
 }

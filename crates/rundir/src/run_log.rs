@@ -137,6 +137,8 @@ pub struct Ending {
     pub messages_lost: u64,
     /// Times the run was resumed.
     pub resumes: u64,
+    /// The run's episodes follow from its seed alone ([`rl::Algo::reproducible_from_seed`]).
+    pub reproducible: bool,
 }
 
 /// Reads `episodes.jsonl` (after [`repair_jsonl_tail`]): every line must be an episode record,
@@ -490,6 +492,7 @@ impl<'a> RunLog<'a> {
             replay_server_restarts: end.replay_server_restarts,
             messages_lost: end.messages_lost,
             resumes: end.resumes,
+            reproducible: Some(end.reproducible),
             stopped_early: end.stopped_early,
             config_hash: format!("{:016x}", config.config_hash()),
             episode_budget: self.budget,

@@ -237,6 +237,12 @@ pub struct Summary {
     /// learner was killed).
     #[serde(default)]
     pub resumes: u64,
+    /// The run's episodes follow from its seed alone (the local backend, a synchronous family,
+    /// or `--lockstep`); false: asynchronous actors, whose timing decides which params acted on
+    /// which step, so the same seed gives another run; none in a summary written before it was
+    /// recorded.
+    #[serde(default)]
+    pub reproducible: Option<bool>,
     /// The run ended early (interrupted).
     pub stopped_early: bool,
     /// Hash of the resolved config.

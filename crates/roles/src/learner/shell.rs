@@ -456,6 +456,11 @@ impl<'a, 'p> Shell<'a, 'p> {
             replay_server_restarts: self.replay_server_restarts,
             messages_lost: self.messages_lost(),
             resumes: self.base.generation,
+            reproducible: self
+                .ctx
+                .config
+                .algo
+                .reproducible_from_seed(self.opts.lockstep),
         };
         self.log.finish(&self.ctx.config, &self.ctx.run_dir, ending)
     }
