@@ -1,13 +1,14 @@
 """Runs an exported ONNX policy in onnxruntime on the observations of a JSON file and compares
 with the outputs and greedy actions fulcrum computed for them; checks the safetensors export of
-the same params by a forward pass in numpy. Prints {"n", "max_abs_diff", "action_mismatches",
+the same params by a forward pass in numpy over the tensors the safetensors package's own reader
+loads. Prints {"n", "max_abs_diff", "action_mismatches",
 "safetensors_max_abs_diff", "outputs"} as JSON."""
 import json
-import struct
 import sys
 
 import numpy as np
 import onnxruntime as ort
+from safetensors.numpy import load_file
 
 model, cases_path, safetensors_path = sys.argv[1:4]
 cases = json.load(open(cases_path))
@@ -17,17 +18,16 @@ session = ort.InferenceSession(model, providers=["CPUExecutionProvider"])
 names = [o.name for o in session.get_outputs()]
 out, action = session.run(None, {"obs": obs})
 
-# safetensors by hand: u64 header length, JSON header, little-endian data.
-raw = open(safetensors_path, "rb").read()
-(n,) = struct.unpack("<Q", raw[:8])
-header = json.loads(raw[8 : 8 + n])
-data = raw[8 + n :]
+# The safetensors package's reader: it refuses a file whose header, offsets or dtypes are not
+# the format's.
+tensors = load_file(safetensors_path)
+header = tensors.keys()
 
 
 def tensor(name):
-    t = header[name]
-    a, b = t["data_offsets"]
-    return np.frombuffer(data[a:b], dtype="<f4").reshape(t["shape"])
+    t = tensors[name]
+    assert t.dtype == np.float32, f"{name}: {t.dtype}"
+    return t
 
 
 layers = sorted(
