@@ -43,14 +43,6 @@ fn sac_trains_pendulum_locally_evaluates_it_and_is_refused_where_it_cannot_go() 
     let mean = s["eval_return_mean"].as_f64().expect("a final evaluation");
     let (lo, hi) = (-3254.8, 0.0);
     assert!((lo..=hi).contains(&mean), "{mean}");
-    // The same greedy episodes again from the snapshot.
-    let eval = fulcrum(&["eval", path(&dir)]);
-    assert!(eval.status.success(), "{}", text(&eval.stderr));
-    assert!(
-        text(&eval.stdout).contains(&format!("mean_return={mean:.1}")),
-        "{} vs {mean}",
-        text(&eval.stdout)
-    );
     // Every head in safetensors; the policy's mode as an ONNX model.
     let weights = root.path().join("sac.safetensors");
     let export = fulcrum(&[
@@ -64,34 +56,10 @@ fn sac_trains_pendulum_locally_evaluates_it_and_is_refused_where_it_cannot_go() 
     assert!(export.status.success(), "{}", text(&export.stderr));
     assert!(fs::metadata(&weights).expect("written").len() > 0);
     let model = root.path().join("sac.onnx");
-    let onnx = fulcrum(&[
-        "export",
-        path(&dir),
-        "--format",
-        "onnx",
-        "--out",
-        path(&model),
-    ]);
-    assert!(onnx.status.success(), "{}", text(&onnx.stderr));
+    let onnx = plays_as_evaluated(&dir, &model, mean);
     assert!(
-        text(&onnx.stdout).contains("outputs mean [batch, 1] and action [batch, 1] float32"),
-        "{}",
-        text(&onnx.stdout)
-    );
-    // The exported model, run by onnxruntime, plays Gymnasium's own Pendulum-v1 on the final
-    // evaluation's episodes to the return `fulcrum eval` measured. onnxruntime's products are
-    // not fulcrum's to the last bit, and a swing-up that starts a step earlier moves its
-    // episode's return: measured 0.1 apart on −162 (a trained policy), 0.9 on −1664 (this one).
-    let seed = rl::eval::EpisodeSet::Final.seed(0);
-    let played: serde_json::Value = serde_json::from_str(&crate::python::run_script(
-        "onnx_gym_pendulum.py",
-        &[path(&model), "Pendulum-v1", &seed.to_string(), "100"],
-    ))
-    .expect("the script's JSON");
-    let gym_mean = played["mean"].as_f64().expect("a mean");
-    assert!(
-        (gym_mean - mean).abs() <= 0.01 * mean.abs(),
-        "Gymnasium with the ONNX model {gym_mean}, fulcrum {mean}"
+        onnx.contains("outputs mean [batch, 1] and action [batch, 1] float32"),
+        "{onnx}"
     );
     // A picture of it: the rod, 30 frames a second as Gymnasium draws it, the torque in the
     // caption.
@@ -254,25 +222,32 @@ fn gaussian_ppo_and_a2c_train_pendulum_distributed_exactly_as_locally() {
     // model in Gymnasium's own Pendulum-v1, play it alike.
     let s = summary(&distributed);
     let mean = s["eval_return_mean"].as_f64().expect("a final evaluation");
-    let eval = fulcrum(&["eval", path(&distributed)]);
+    let onnx = plays_as_evaluated(&distributed, &root.path().join("ppo.onnx"), mean);
+    assert!(
+        onnx.contains("(the mean, clipped to the env's bounds)"),
+        "{onnx}"
+    );
+}
+
+/// `fulcrum eval` of the run in `dir` replays its final evaluation's greedy mean `mean`, and the
+/// policy exported to `model` as ONNX, run by onnxruntime, plays Gymnasium's own Pendulum-v1 on
+/// those episodes to within 1 % of it (onnxruntime's products are not fulcrum's to the last bit,
+/// and a swing-up that starts a step earlier moves its episode's return: measured 0.1 apart on
+/// −162, a trained SAC policy, 0.9 on −1664, an untrained one). Returns what `export` printed.
+fn plays_as_evaluated(dir: &std::path::Path, model: &std::path::Path, mean: f64) -> String {
+    let eval = fulcrum(&["eval", path(dir)]);
     assert!(eval.status.success(), "{}", text(&eval.stderr));
     assert!(
         text(&eval.stdout).contains(&format!("mean_return={mean:.1}")),
         "{} vs {mean}",
         text(&eval.stdout)
     );
-    let model = root.path().join("ppo.onnx");
-    let onnx = fulcrum(&["export", path(&distributed), "--out", path(&model)]);
+    let onnx = fulcrum(&["export", path(dir), "--out", path(model)]);
     assert!(onnx.status.success(), "{}", text(&onnx.stderr));
-    assert!(
-        text(&onnx.stdout).contains("(the mean, clipped to the env's bounds)"),
-        "{}",
-        text(&onnx.stdout)
-    );
     let seed = rl::eval::EpisodeSet::Final.seed(0);
     let played: serde_json::Value = serde_json::from_str(&crate::python::run_script(
         "onnx_gym_pendulum.py",
-        &[path(&model), "Pendulum-v1", &seed.to_string(), "100"],
+        &[path(model), "Pendulum-v1", &seed.to_string(), "100"],
     ))
     .expect("the script's JSON");
     let gym_mean = played["mean"].as_f64().expect("a mean");
@@ -280,4 +255,5 @@ fn gaussian_ppo_and_a2c_train_pendulum_distributed_exactly_as_locally() {
         (gym_mean - mean).abs() <= 0.01 * mean.abs(),
         "Gymnasium with the ONNX model {gym_mean}, fulcrum {mean}"
     );
+    text(&onnx.stdout)
 }
