@@ -851,3 +851,43 @@ fn bench_bridge_measures_every_message_case_on_one_host_and_across_two() {
         }
     }
 }
+
+#[test]
+fn a_hub_whose_remote_actors_never_join_gives_up_at_the_connect_timeout_naming_them() {
+    // It once waited 604 s ("0 of 1 joined") with --connect-timeout 10.
+    let root = tempfile::tempdir().expect("tempdir");
+    let mut hosts = hosts(12, &root.path().join("logs"));
+    let dir = root.path().join("a");
+    let hub = format!("{}:7447", hosts.a.address);
+    let start = Instant::now();
+    spawn(
+        &mut hosts.a,
+        "train",
+        &[
+            "train",
+            "--run-dir",
+            path(&dir),
+            "--listen",
+            &hub,
+            "--remote-actors",
+            "1",
+            "--connect-timeout",
+            "3",
+        ],
+    );
+    let status = wait(&mut hosts.a, "train", JOIN_LIMIT);
+    let log = hosts.a.log("train");
+    assert_eq!(status.code(), Some(2), "{log}");
+    assert!(
+        log.contains("0 of 1 remote actors of")
+            && log.contains("joined in 3 s (--connect-timeout); never came: actor 1"),
+        "{log}"
+    );
+    // The wait ended at the timeout, not minutes later (generous for a loaded machine).
+    assert!(
+        start.elapsed() < Duration::from_secs(60),
+        "{:?}",
+        start.elapsed()
+    );
+    no_files_left(&hosts.a);
+}

@@ -135,7 +135,6 @@ pub fn run(launch: &Launch, progress: &mut dyn Progress) -> anyhow::Result<Optio
 /// from the run's checkpoint).
 async fn supervise_run(launch: &Launch, progress: &mut dyn Progress) -> anyhow::Result<()> {
     let ctx = &launch.ctx;
-    let stop = &launch.options.stop;
     let (exits_tx, exits) = unbounded_channel();
     let mut state = RunState {
         exits,
@@ -155,14 +154,30 @@ async fn supervise_run(launch: &Launch, progress: &mut dyn Progress) -> anyhow::
         let generation = match launch.mode {
             Mode::Process => {
                 let mut workers = process::Processes::new(launch, exits_tx.clone());
-                supervisor::supervise(ctx, site, stop, &mut workers, progress, &mut state, first)
-                    .await?
+                supervisor::supervise(
+                    ctx,
+                    site,
+                    &launch.options,
+                    &mut workers,
+                    progress,
+                    &mut state,
+                    first,
+                )
+                .await?
             }
             Mode::Thread => {
                 let options = launch.options.clone();
                 let mut workers = thread::Threads::new(ctx.clone(), options, exits_tx.clone());
-                supervisor::supervise(ctx, site, stop, &mut workers, progress, &mut state, first)
-                    .await?
+                supervisor::supervise(
+                    ctx,
+                    site,
+                    &launch.options,
+                    &mut workers,
+                    progress,
+                    &mut state,
+                    first,
+                )
+                .await?
             }
         };
         match generation {

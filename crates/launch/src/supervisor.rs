@@ -12,7 +12,7 @@
 use std::collections::BTreeSet;
 use std::time::{Duration, Instant};
 
-use roles::role::{Role, RunContext, StopFlag};
+use roles::role::{Role, RoleOptions, RunContext, StopFlag};
 
 use crate::{Member, Site};
 use rundir::run_log::Progress;
@@ -197,17 +197,28 @@ fn owner_of(site: &Site) -> Member {
 /// How often the hub's launcher says it is still waiting for remote actors.
 const WAITING_NOTE: Duration = Duration::from_secs(10);
 
+/// How the wait for the remote actors ended.
+enum Waited {
+    /// Every one joined.
+    Joined,
+    /// The user stopped the run meanwhile.
+    Stopped,
+    /// `--connect-timeout` passed first: what never came.
+    GaveUp(String),
+}
+
 /// On the learner's host, before the learner starts: waits until every remote actor has joined
 /// (its proxy node is alive), so a synchronous run's first round has all its actors, as a local
-/// run's has. Returns false when the user stopped the run meanwhile.
+/// run's has — for at most `connect_timeout`, as every wait for another host.
 async fn wait_for_remote_actors(
     ctx: &RunContext,
     remote: &[usize],
+    connect_timeout: Duration,
     stop: &StopFlag,
     exits: &mut UnboundedReceiver<Exit>,
     budgets: &mut Budgets,
     workers: &mut impl Workers,
-) -> anyhow::Result<bool> {
+) -> anyhow::Result<Waited> {
     let start = Instant::now();
     let mut noted = Instant::now();
     let mut tick = tokio::time::interval(TICK);
@@ -233,27 +244,40 @@ async fn wait_for_remote_actors(
             _ = tick.tick() => {}
         }
         if stop.is_set() {
-            return Ok(false);
+            return Ok(Waited::Stopped);
         }
         let alive = roles::role::alive_roles(&ctx.run)?;
-        let joined = remote
+        let missing: Vec<usize> = remote
             .iter()
-            .filter(|&&k| alive.contains(&Role::Actor(k)))
-            .count();
-        if joined == remote.len() {
+            .copied()
+            .filter(|&k| !alive.contains(&Role::Actor(k)))
+            .collect();
+        let joined = remote.len() - missing.len();
+        if missing.is_empty() {
             tracing::info!(
                 remote_actors = joined,
                 waited_s = start.elapsed().as_secs_f64(),
                 "every remote actor joined; starting the learner"
             );
-            return Ok(true);
+            return Ok(Waited::Joined);
+        }
+        if start.elapsed() > connect_timeout {
+            let never: Vec<String> = missing.iter().map(|k| format!("actor {k}")).collect();
+            return Ok(Waited::GaveUp(format!(
+                "{joined} of {} remote actors of {} joined in {:.0} s (--connect-timeout); never came: {} (start each with `fulcrum join` on its host, or give a longer --connect-timeout)",
+                remote.len(),
+                ctx.describe(),
+                connect_timeout.as_secs_f64(),
+                never.join(", ")
+            )));
         }
         if noted.elapsed() > WAITING_NOTE {
             noted = Instant::now();
             roles::say!(
-                "waiting for the remote actors: {joined} of {} joined ({:.0} s)",
+                "waiting for the remote actors: {joined} of {} joined ({:.0} s; gives up after {:.0} s: --connect-timeout)",
                 remote.len(),
-                start.elapsed().as_secs_f64()
+                start.elapsed().as_secs_f64(),
+                connect_timeout.as_secs_f64()
             );
         }
     }
@@ -265,12 +289,13 @@ async fn wait_for_remote_actors(
 pub(crate) async fn supervise(
     ctx: &RunContext,
     site: &Site,
-    stop: &StopFlag,
+    options: &RoleOptions,
     workers: &mut impl Workers,
     progress: &mut dyn Progress,
     state: &mut RunState,
     first: bool,
 ) -> anyhow::Result<Generation> {
+    let (stop, connect_timeout) = (&options.stop, options.connect_timeout);
     let RunState {
         exits,
         follower,
@@ -283,12 +308,26 @@ pub(crate) async fn supervise(
             (member, site)
             && first
             && running.len() == 1
-            && !wait_for_remote_actors(ctx, remote_actors, stop, exits, budgets, workers).await?
         {
-            // Stopped while waiting: only the bridge was started.
-            workers.ask_to_stop(Member::Bridge);
-            end_all(workers, exits, &mut running).await;
-            return Ok(Generation::Ended);
+            let waited = wait_for_remote_actors(
+                ctx,
+                remote_actors,
+                connect_timeout,
+                stop,
+                exits,
+                budgets,
+                workers,
+            )
+            .await?;
+            if !matches!(waited, Waited::Joined) {
+                // Stopped or given up while waiting: only the bridge was started.
+                workers.ask_to_stop(Member::Bridge);
+                end_all(workers, exits, &mut running).await;
+                match waited {
+                    Waited::GaveUp(why) => anyhow::bail!("{why}"),
+                    _ => return Ok(Generation::Ended),
+                }
+            }
         }
         workers.start(member, 0)?;
         running.insert(member);
