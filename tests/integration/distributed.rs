@@ -556,6 +556,85 @@ fn a_learner_without_actors_says_what_it_waits_for_and_gives_up() {
 }
 
 #[test]
+fn a_learner_that_only_rejects_what_comes_says_so_when_it_gives_up() {
+    // Its error said that no message came, though every one had come and been rejected.
+    use ipc::rollouts::{Layout, RolloutHeader, RolloutSender};
+    let root = tempfile::tempdir().expect("tempdir");
+    let dir = root.path().join("rejecting");
+    prepare_run(&dir, rl::Algo::A2c, 10);
+    let mut learner = Command::new(env!("CARGO_BIN_EXE_learner"))
+        .args(["--run-dir", path(&dir), "--connect-timeout", "3"])
+        .env("RUST_LOG", "warn")
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("learner runs");
+    // Its standard error, read as it comes.
+    let stderr = learner.stderr.take().expect("piped");
+    let log = std::sync::Arc::new(std::sync::Mutex::new(String::new()));
+    let reader = {
+        let log = log.clone();
+        std::thread::spawn(move || {
+            use std::io::BufRead;
+            for line in std::io::BufReader::new(stderr)
+                .lines()
+                .map_while(Result::ok)
+            {
+                let mut log = log.lock().expect("the log");
+                log.push_str(&line);
+                log.push('\n');
+            }
+        })
+    };
+    let ctx = roles::role::RunContext::open(&dir, None).expect("run");
+    let node = ipc::names::tool_node(&ctx.run).expect("node");
+    let shape = ctx.record_shape();
+    let sender = RolloutSender::new(
+        &node,
+        &ctx.run,
+        2,
+        8,
+        &shape,
+        ipc::names::InboxName::Learner,
+    )
+    .expect("sender");
+    // Another config's rollouts until the learner says it rejected one (a reader attaches
+    // lazily, and what a sender that is gone sent is lost); then the sender goes.
+    let header = RolloutHeader {
+        config_hash: ctx.expect.config_hash ^ 1,
+        params_version: 0,
+        seq: 0,
+        incarnation: 1,
+        actor_idx: 0,
+        n_envs: 1,
+        n_records: 0,
+        layout: Layout::TimeMajor as u32,
+    };
+    wait_for(
+        LOADED_MACHINE_LIMIT,
+        "the learner to reject a rollout",
+        || {
+            sender.update_connections().expect("connect");
+            sender.send(header, 1, |_, _| {}).expect("send");
+            log.lock()
+                .expect("the log")
+                .contains("its config hash is not this run's")
+        },
+    );
+    drop((sender, node));
+    let status = learner.wait().expect("the learner ends");
+    reader.join().expect("the reader");
+    let err = log.lock().expect("the log").clone();
+    assert_eq!(status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("for a message from any actor; giving up (--connect-timeout); ")
+            && (err.contains("1 message came and was rejected")
+                || err.contains("messages came and were rejected")),
+        "{err}"
+    );
+    assert_no_files_left(&dir);
+}
+
+#[test]
 fn messages_with_another_config_or_non_finite_values_are_rejected() {
     use ipc::record::{ActionValue, Fields};
     use ipc::rollouts::{Layout, RolloutHeader, RolloutSender};

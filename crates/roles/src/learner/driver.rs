@@ -159,7 +159,7 @@ pub(super) fn drive<F: FamilyLearner>(
             }
         }
         if turn.wait {
-            let woken = shell.wait()?;
+            let woken = shell.wait(family.rejected())?;
             family.after_wait(woken)?;
         }
     }

@@ -311,14 +311,30 @@ impl<'a, 'p> Shell<'a, 'p> {
 
     /// Blocks until woken or the poll interval passes; on a timeout hands params history to
     /// late joiners and connects to new senders, and looks at how long no actor has sent
-    /// anything: said in the log after a few seconds, an error after the connect timeout.
-    pub fn wait(&mut self) -> anyhow::Result<bool> {
+    /// anything: said in the log after a few seconds, an error after the connect timeout — which
+    /// says how many messages did come and were rejected (`family_rejected`: the family's own
+    /// channels' count), so a run whose actors send only what it refuses is not told that
+    /// nothing came.
+    pub fn wait(&mut self, family_rejected: u64) -> anyhow::Result<bool> {
         let woken = self.inbox.wait(POLL)?;
         if !woken {
             self.params_out.update_connections()?;
             self.control.update_connections()?;
             let ctx = self.ctx;
-            self.actors.still_waiting(|| ctx.describe())?;
+            let rejected = family_rejected
+                + self.episodes_in.rejected().total()
+                + self.control.rejected().total();
+            self.actors
+                .still_waiting(|| ctx.describe())
+                .map_err(|e| match rejected {
+                    0 => e,
+                    1 => anyhow::anyhow!(
+                        "{e:#}; 1 message came and was rejected (the learner's log says why)"
+                    ),
+                    n => anyhow::anyhow!(
+                        "{e:#}; {n} messages came and were rejected (the learner's log says why)"
+                    ),
+                })?;
         }
         Ok(woken)
     }
