@@ -424,10 +424,11 @@ fn ddqn_with_its_actors_on_another_host_solves_as_a_user_starts_it_though_rollou
     // The learner's host: the replay server, the learner and a listening bridge; both actors
     // are expected from the other host, which has only the bundle. Its bridge drops every 25th
     // rollout: the replay server counts the gaps as consumed (more than the actors' slack is
-    // lost), and an actor whose ack stalls sends its last rollout again. The budget is twice the
-    // chapter's 500 episodes: asynchronous DDQN with rollouts dropped and a policy lag of ~50
-    // learner steps solves within 500 on most seeds' runs, not all (one CI run ended at a
-    // trailing mean of 174, greedy 257); `--until-solved` ends the usual run long before.
+    // lost), and an actor whose ack stalls sends its last rollout again. The budget is four times
+    // the chapter's 500 episodes: asynchronous DDQN with rollouts dropped and a policy lag of ~50
+    // learner steps solves within 500 on most runs, not all (one CI run ended at a trailing mean
+    // of 174, greedy 257; one, 2026-12-24, at its then budget of 1 000 with the best params'
+    // greedy 416); `--until-solved` ends the usual run long before.
     let UserRun {
         root: _root,
         mut hosts,
@@ -441,7 +442,7 @@ fn ddqn_with_its_actors_on_another_host_solves_as_a_user_starts_it_though_rollou
             "--actors",
             "2",
             "--episodes",
-            "1000",
+            "2000",
             "--until-solved",
         ],
         "2",
