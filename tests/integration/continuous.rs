@@ -229,20 +229,22 @@ fn gaussian_ppo_and_a2c_train_pendulum_distributed_exactly_as_locally() {
     );
 }
 
-/// `fulcrum eval` of the run in `dir` replays its final evaluation's greedy mean `mean`, and the
-/// policy exported to `model` as ONNX, run by onnxruntime, plays Gymnasium's own Pendulum-v1 on
-/// those episodes to within 1 % of it (onnxruntime's products are not fulcrum's to the last bit,
+/// `fulcrum eval --final-params` of the run in `dir` replays its final evaluation's greedy mean
+/// `mean` (the summary's, of the final params: a distributed run's best params, chosen by an
+/// evaluation during training in a thread of its own, may be another version), and those params
+/// exported to `model` as ONNX, run by onnxruntime, play Gymnasium's own Pendulum-v1 on those
+/// episodes to within 1 % of it (onnxruntime's products are not fulcrum's to the last bit,
 /// and a swing-up that starts a step earlier moves its episode's return: measured 0.1 apart on
 /// −162, a trained SAC policy, 0.9 on −1664, an untrained one). Returns what `export` printed.
 fn plays_as_evaluated(dir: &std::path::Path, model: &std::path::Path, mean: f64) -> String {
-    let eval = fulcrum(&["eval", path(dir)]);
+    let eval = fulcrum(&["eval", path(dir), "--final-params"]);
     assert!(eval.status.success(), "{}", text(&eval.stderr));
     assert!(
         text(&eval.stdout).contains(&format!("mean_return={mean:.1}")),
         "{} vs {mean}",
         text(&eval.stdout)
     );
-    let onnx = fulcrum(&["export", path(dir), "--out", path(model)]);
+    let onnx = fulcrum(&["export", path(dir), "--final-params", "--out", path(model)]);
     assert!(onnx.status.success(), "{}", text(&onnx.stderr));
     let seed = rl::eval::EpisodeSet::Final.seed(0);
     let played: serde_json::Value = serde_json::from_str(&crate::python::run_script(
