@@ -1,33 +1,76 @@
-//! Continuous actions: SAC and TD3 on Pendulum-v1 with the local backend, end to end; A2C's and
-//! PPO's Gaussian policy on both backends, equal; and the refusals where they cannot go yet.
+//! Continuous actions: SAC and TD3 on Pendulum-v1, end to end, in lock-step as on the local
+//! backend; A2C's and PPO's Gaussian policy on both backends, equal; and the refusals where they
+//! cannot go.
 
 use std::fs;
 
 use crate::distributed::{episode_lines_without_time, path, summary};
 use crate::{fulcrum, text};
 
-#[test]
-fn sac_trains_pendulum_locally_evaluates_it_and_is_refused_where_it_cannot_go() {
-    let root = tempfile::tempdir().expect("tempdir");
-    let dir = root.path().join("sac");
-    let run = fulcrum(&[
+/// A small Pendulum-v1 run of SAC or TD3 (`extra`: the backend and the rest).
+fn off_policy_run(dir: &std::path::Path, algo: &str, extra: &[&str]) -> String {
+    let mut args = vec![
         "train",
         "--env",
         "pendulum",
         "--algo",
-        "sac",
-        "--backend",
-        "local",
-        "--episodes",
-        "6",
+        algo,
         "--hidden",
         "16",
         "--no-tensorboard",
         "--run-dir",
-        path(&dir),
-    ]);
-    assert!(run.status.success(), "{}", text(&run.stderr));
-    let out = text(&run.stdout);
+        path(dir),
+    ];
+    args.extend(extra);
+    let run = fulcrum(&args);
+    assert!(
+        run.status.success(),
+        "{algo} {extra:?}: {}",
+        text(&run.stderr)
+    );
+    text(&run.stdout)
+}
+
+/// The lines of `file` in `dir` without the fields `drop` (clocks, rates).
+fn lines_without(dir: &std::path::Path, file: &str, drop: &[&str]) -> Vec<serde_json::Value> {
+    fs::read_to_string(dir.join(file))
+        .expect("a log")
+        .lines()
+        .map(|l| {
+            let mut v: serde_json::Value = serde_json::from_str(l).expect("a JSON line");
+            for key in drop {
+                v.as_object_mut().expect("an object").remove(*key);
+            }
+            v
+        })
+        .collect()
+}
+
+/// A lock-step distributed run of SAC or TD3 (`distributed`) is the local one (`local`): every
+/// episode, in the same order, at the same params version, and every learner record. Not the
+/// episodes' `env_steps`: the learner logs an episode as it arrives, with the other actor's
+/// steps as its last report gave them, where the local trainer counts every actor's steps so
+/// far. Nor the final learner step: the distributed learner stops when the episode that fills
+/// the budget arrives, before the learner step of the one-step rollout it ended in.
+fn assert_lockstep_equals_local(local: &std::path::Path, distributed: &std::path::Path) {
+    let episodes = |dir| lines_without(dir, "episodes.jsonl", &["wall_s", "env_steps"]);
+    assert_eq!(episodes(local), episodes(distributed));
+    let rates = ["wall_s", "env_steps_per_s", "learner_steps_per_s"];
+    let records = |dir| lines_without(dir, "learner.jsonl", &rates);
+    assert_eq!(records(local), records(distributed));
+    let steps = |dir| {
+        summary(dir)["learner_steps"]
+            .as_u64()
+            .expect("learner steps")
+    };
+    assert_eq!(steps(local), steps(distributed) + 1);
+}
+
+#[test]
+fn sac_and_td3_train_pendulum_in_lockstep_as_locally_and_their_policies_go_everywhere() {
+    let root = tempfile::tempdir().expect("tempdir");
+    let dir = root.path().join("sac");
+    let out = off_policy_run(&dir, "sac", &["--episodes", "6", "--backend", "local"]);
     assert!(
         out.contains("sac on Pendulum-v1") && out.contains("Pendulum-v1 names no solved threshold"),
         "{out}"
@@ -43,6 +86,15 @@ fn sac_trains_pendulum_locally_evaluates_it_and_is_refused_where_it_cannot_go() 
     let mean = s["eval_return_mean"].as_f64().expect("a final evaluation");
     let (lo, hi) = (-3254.8, 0.0);
     assert!((lo..=hi).contains(&mean), "{mean}");
+    // The distributed default's actor processes and replay server, in lock-step.
+    let distributed = root.path().join("sac-distributed");
+    off_policy_run(&distributed, "sac", &["--episodes", "6", "--lockstep"]);
+    assert_lockstep_equals_local(&dir, &distributed);
+    assert!(
+        !fs::read_to_string(dir.join("learner.jsonl"))
+            .expect("records")
+            .is_empty()
+    );
     // Every head in safetensors; the policy's mode as an ONNX model.
     let weights = root.path().join("sac.safetensors");
     let export = fulcrum(&[
@@ -80,30 +132,20 @@ fn sac_trains_pendulum_locally_evaluates_it_and_is_refused_where_it_cannot_go() 
     );
     assert_eq!(&fs::read(&gif).expect("the gif")[..6], b"GIF89a");
 
-    // TD3 through the same doors: its own section read from a config file, its deterministic
-    // actor exported.
+    // TD3 through the same doors: its own section read from a config file, lock-step actor
+    // threads as the local backend, its deterministic actor exported.
     let td3 = root.path().join("td3");
     let file = root.path().join("td3.toml");
     fs::write(&file, "[td3]\nlearning_starts = 100\n").expect("config");
-    let run = fulcrum(&[
-        "train",
-        "--env",
-        "pendulum",
-        "--algo",
-        "td3",
-        "--backend",
-        "local",
-        "--episodes",
-        "4",
-        "--hidden",
-        "16",
-        "--no-tensorboard",
-        "--config",
-        path(&file),
-        "--run-dir",
-        path(&td3),
-    ]);
-    assert!(run.status.success(), "{}", text(&run.stderr));
+    let td3_run = |dir: &std::path::Path, backend: &[&str]| {
+        let mut args = vec!["--episodes", "4", "--config", path(&file)];
+        args.extend(backend);
+        off_policy_run(dir, "td3", &args);
+    };
+    td3_run(&td3, &["--backend", "local"]);
+    let threads = root.path().join("td3-threads");
+    td3_run(&threads, &["--lockstep", "--mode", "thread"]);
+    assert_lockstep_equals_local(&td3, &threads);
     let s = summary(&td3);
     assert_eq!(s["algo"].as_str(), Some("td3"));
     // Critic steps from the 101st transition on, one per env step.
@@ -121,13 +163,9 @@ fn sac_trains_pendulum_locally_evaluates_it_and_is_refused_where_it_cannot_go() 
     assert!(onnx.status.success(), "{}", text(&onnx.stderr));
     assert!(fs::metadata(&model).expect("written").len() > 0);
 
-    // Refused before anything is written: the distributed backend, a discrete env, the paper
-    // preset, a discrete algorithm on a box env.
+    // Refused before anything is written: a discrete env, the paper preset, a discrete algorithm
+    // on a box env.
     for (args, needle) in [
-        (
-            vec!["train", "--env", "pendulum", "--algo", "sac"],
-            "SAC trains on the local backend only",
-        ),
         (
             vec!["train", "--algo", "sac", "--backend", "local"],
             "CartPole-v1's actions are discrete (Discrete(2)), and SAC acts in a box",
@@ -137,10 +175,6 @@ fn sac_trains_pendulum_locally_evaluates_it_and_is_refused_where_it_cannot_go() 
                 "train", "--env", "pendulum", "--algo", "sac", "--preset", "paper",
             ],
             "the chapter has no SAC",
-        ),
-        (
-            vec!["train", "--env", "pendulum", "--algo", "td3"],
-            "TD3 trains on the local backend only",
         ),
         (
             vec![

@@ -168,6 +168,50 @@ fn a_killed_learner_is_resumed_and_a_dead_replay_server_restarted_by_the_launche
     assert_no_files_left(&dir);
 }
 
+/// SAC's learner holds more than params and one Adam: a killed one is resumed by the launcher
+/// from a checkpoint with its critics, their targets, the temperature and every Adam, and the
+/// run goes on to its budget (a checkpoint without them would be refused, and the run fail).
+#[test]
+fn a_killed_sac_learner_is_resumed_with_its_critics() {
+    let root = tempfile::tempdir().expect("tempdir");
+    let dir = root.path().join("sac");
+    let child = train(
+        &dir,
+        &[
+            "--env",
+            "pendulum",
+            "--algo",
+            "sac",
+            "--hidden",
+            "16",
+            "--episodes",
+            "60",
+            "--checkpoint-every",
+            "500",
+            "--no-tensorboard",
+        ],
+    );
+    wait_for_episodes(&dir, 12);
+    assert_eq!(kill_roles(&dir, &["role learner "]), 1, "one learner");
+    wait_ok(child, "the SAC run with a killed learner");
+    let s = summary(&dir);
+    assert_eq!(
+        (s["episodes"].as_u64(), s["resumes"].as_u64()),
+        (Some(60), Some(1)),
+        "{s}"
+    );
+    assert_eq!(numbered_lines(&dir).len(), 60);
+    let from = resumed_from(&dir);
+    assert_eq!(from.len(), 1, "{from:?}");
+    assert!(from[0] >= 500, "{from:?}");
+    assert!(s["learner_steps"].as_u64().expect("steps") > from[0], "{s}");
+    assert!(
+        s["eval_return_mean"].as_f64().is_some_and(f64::is_finite),
+        "{s}"
+    );
+    assert_no_files_left(&dir);
+}
+
 #[test]
 fn a_crashed_run_resumes_from_its_checkpoint_and_solves() {
     let root = tempfile::tempdir().expect("tempdir");

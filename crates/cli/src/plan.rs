@@ -638,11 +638,6 @@ mod tests {
                 &["train", "--env", "pendulum", "--algo", "impala"],
                 "Pendulum-v1's actions are continuous",
             ),
-            // SAC on the distributed default.
-            (
-                &["train", "--env", "pendulum", "--algo", "sac"],
-                "SAC trains on the local backend only",
-            ),
             (&["train", "--hidden", "0"], "--hidden"),
             (&["train", "--actors", "0"], "--actors"),
             (

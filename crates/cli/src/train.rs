@@ -144,11 +144,10 @@ impl Train {
             at_eval: stop_on_eval.map_or(main_job_stop_on_eval(config.env), |s| s.0),
         };
         check_ends_early(&config, options.ends_early)?;
-        if let Backend::Distributed(d) = &backend {
-            roles::role::check_distributed(&config)?;
-            if let Some(listen) = &d.listen {
-                check_listen(listen, &config, d.mode)?;
-            }
+        if let Backend::Distributed(d) = &backend
+            && let Some(listen) = &d.listen
+        {
+            check_listen(listen, &config, d.mode)?;
         }
         let run_dir = run_dir.unwrap_or_else(|| default_run_dir(&config));
         Ok(Self {
@@ -511,7 +510,7 @@ fn prepare(ctx: &RunContext, options: &RoleOptions) -> anyhow::Result<()> {
         config.actors
     );
     let bin = |name: &str| role_binary(name);
-    if config.algo.is_value_based() {
+    if config.algo.family() == rl::Family::Replay {
         roles::say!("  {} --run-dir {dir}", bin("replay-server"));
     }
     let until = if ends_early.when_solved {

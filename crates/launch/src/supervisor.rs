@@ -176,7 +176,7 @@ pub(crate) fn members_of(ctx: &RunContext, site: &Site) -> Vec<Member> {
         Site::ActorHost { actors, .. } => actors.clone(),
     };
     if !matches!(site, Site::ActorHost { .. }) {
-        if ctx.config.algo.is_value_based() {
+        if ctx.config.algo.family() == rl::Family::Replay {
             members.push(Member::Role(Role::ReplayServer));
         }
         members.push(Member::Role(Role::Learner));

@@ -40,21 +40,27 @@ pub fn config_text(text: &str) -> bool {
 }
 
 /// The main job's config (`fulcrum train` with its defaults: a checkpoint of it passes the config
-/// check) and a DDQN one (a learner with a target network and a replay feed).
+/// check), a DDQN one (a learner with a target network and a replay feed) and a SAC one on
+/// Pendulum-v1 (critics, their targets and the temperature).
 fn checkpoint_configs() -> &'static [rl::ValidConfig] {
     static CONFIGS: OnceLock<Vec<rl::ValidConfig>> = OnceLock::new();
     CONFIGS.get_or_init(|| {
-        [config_file::MAIN_JOB_ALGO, rl::Algo::Ddqn]
-            .into_iter()
-            .map(|algo| {
-                let overrides = Overrides {
-                    algo: Some(algo),
-                    default_actors: Some(2),
-                    ..Default::default()
-                };
-                config_file::resolve(None, &overrides).expect("a preset resolves")
-            })
-            .collect()
+        [
+            (None, config_file::MAIN_JOB_ALGO),
+            (None, rl::Algo::Ddqn),
+            (Some(envs::EnvKind::Pendulum), rl::Algo::Sac),
+        ]
+        .into_iter()
+        .map(|(env, algo)| {
+            let overrides = Overrides {
+                env,
+                algo: Some(algo),
+                default_actors: Some(2),
+                ..Default::default()
+            };
+            config_file::resolve(None, &overrides).expect("a preset resolves")
+        })
+        .collect()
     })
 }
 
@@ -63,10 +69,13 @@ fn checkpoint_configs() -> &'static [rl::ValidConfig] {
 /// panic or an allocation beyond the input. Returns how many of the readings were accepted.
 pub fn checkpoint_bytes(data: &[u8]) -> usize {
     let framed = binfile::frame(checkpoint::MAGIC, checkpoint::FORMAT_VERSION, data);
+    // The version before SAC's state, which a reader takes too.
+    let framed_v3 = binfile::frame(checkpoint::MAGIC, 3, data);
     let mut accepted = 0;
     for config in checkpoint_configs() {
-        accepted += usize::from(checkpoint::decode_for(data, config).is_ok());
-        accepted += usize::from(checkpoint::decode_for(&framed, config).is_ok());
+        for bytes in [data, &framed, &framed_v3] {
+            accepted += usize::from(checkpoint::decode_for(bytes, config).is_ok());
+        }
     }
     accepted += usize::from(snapshot::decode(data).is_ok());
     let framed = binfile::frame(snapshot::MAGIC, snapshot::FORMAT_VERSION, data);

@@ -293,11 +293,12 @@ pub fn greedy(values: &[f32]) -> u8 {
     best as u8
 }
 
-/// An actor a policy-gradient trainer steps: a softmax policy's ([`PolicyActor`], discrete
-/// actions) or a Gaussian one's ([`crate::continuous::ContinuousActor`], a box env's).
-pub trait PgActor: Sized {
-    /// Its actions, as its transitions and the losses hold them.
-    type Action: crate::pg::PolicyAction;
+/// An actor: its envs, the params it acts with, the steps it took — what the local trainer and
+/// the actor role step, whatever the algorithm ([`ValueActor`], [`PolicyActor`],
+/// [`crate::continuous::ContinuousActor`]).
+pub trait Actor: Sized {
+    /// Its actions, as its transitions hold them.
+    type Action: crate::transition::BatchedAction;
     /// Actor `actor_idx` in `life`, acting with `initial_params` (version 0).
     fn in_life(config: &ValidConfig, actor_idx: usize, initial_params: &[f32], life: Life) -> Self;
     /// One step of every env: a transition per env into `out`, the episodes that ended into
@@ -315,7 +316,14 @@ pub trait PgActor: Sized {
     fn params(&self) -> &[f32];
 }
 
-impl PgActor for PolicyActor {
+/// An actor a policy-gradient trainer steps: one whose actions a policy head emits — a softmax
+/// policy's ([`PolicyActor`], discrete actions) or a Gaussian one's
+/// ([`crate::continuous::ContinuousActor`], a box env's).
+pub trait PgActor: Actor<Action: crate::pg::PolicyAction> {}
+
+impl<T: Actor<Action: crate::pg::PolicyAction>> PgActor for T {}
+
+impl Actor for PolicyActor {
     type Action = u8;
 
     fn in_life(config: &ValidConfig, actor_idx: usize, initial_params: &[f32], life: Life) -> Self {
@@ -344,6 +352,38 @@ impl PgActor for PolicyActor {
 
     fn params(&self) -> &[f32] {
         PolicyActor::params(self)
+    }
+}
+
+impl Actor for ValueActor {
+    type Action = u8;
+
+    fn in_life(config: &ValidConfig, actor_idx: usize, initial_params: &[f32], life: Life) -> Self {
+        ValueActor::in_life(config, actor_idx, initial_params, life)
+    }
+
+    fn step(&mut self, out: &mut Vec<Transition>, episodes: &mut Vec<EpisodeStats>) {
+        ValueActor::step(self, out, episodes);
+    }
+
+    fn set_params(&mut self, params: &[f32], version: u64) {
+        ValueActor::set_params(self, params, version);
+    }
+
+    fn params_version(&self) -> u64 {
+        ValueActor::params_version(self)
+    }
+
+    fn n_envs(&self) -> usize {
+        self.core.envs.len()
+    }
+
+    fn env_steps(&self) -> u64 {
+        ValueActor::env_steps(self)
+    }
+
+    fn params(&self) -> &[f32] {
+        &self.core.params
     }
 }
 

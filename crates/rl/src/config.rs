@@ -42,10 +42,10 @@ pub enum Algo {
     /// policy lag with V-trace.
     Impala,
     /// Soft actor-critic: twin critics with Polyak targets, a tanh-squashed Gaussian policy and
-    /// a learned temperature, for continuous actions; the local backend.
+    /// a learned temperature, for continuous actions; through the replay server.
     Sac,
     /// Twin delayed DDPG: twin critics, a deterministic policy updated every few critic steps,
-    /// noise on the target's actions; for continuous actions; the local backend.
+    /// noise on the target's actions; for continuous actions; through the replay server.
     Td3,
 }
 
@@ -706,6 +706,46 @@ impl Config {
                 ObsNorm::Bounds => {
                     InputNorm::from_bounds(self.env.obs_dim(), self.env.obs_bounds())
                 }
+            },
+        }
+    }
+
+    /// The replay table, rate limiter and rollouts of a replay run: the DQN family's `dqn.*`;
+    /// SAC's and TD3's section, whose actors send one step of every env at a time
+    /// (`learning_starts` inserts before the first learner step, `updates_per_step × batch_size`
+    /// samples per insert). For the other families, what `dqn.*` says (they use no replay).
+    pub fn replay(&self) -> crate::replay::ReplaySettings {
+        use crate::replay::{Prioritization, RateLimiter, ReplaySettings};
+        let d = &self.dqn;
+        match self.off_policy_replay() {
+            Some(r) => ReplaySettings {
+                capacity: r.capacity,
+                batch_size: r.batch_size,
+                limiter: RateLimiter {
+                    min_size: r.learning_starts as u64,
+                    samples_per_insert: r.updates_per_step * r.batch_size as f64,
+                    batch_size: r.batch_size as u64,
+                },
+                prioritization: None,
+                per_beta: (0.0, 0),
+                rollout_len: 1,
+                n_step: 1,
+            },
+            None => ReplaySettings {
+                capacity: d.replay_capacity,
+                batch_size: d.batch_size,
+                limiter: RateLimiter {
+                    min_size: d.min_size as u64,
+                    samples_per_insert: d.samples_per_insert,
+                    batch_size: d.batch_size as u64,
+                },
+                prioritization: d.prioritized.then_some(Prioritization {
+                    alpha: d.per_alpha,
+                    eps: d.per_eps,
+                }),
+                per_beta: (d.per_beta_start, d.per_beta_steps),
+                rollout_len: d.rollout_len,
+                n_step: d.n_step,
             },
         }
     }

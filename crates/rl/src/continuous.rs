@@ -7,7 +7,8 @@ use nn::{Network, Workspace, gaussian, loss};
 use rand::{Rng, RngExt};
 use rand_pcg::Pcg64Mcg;
 
-use crate::actor::{Life, PgActor, StepRecord};
+use crate::actor::{Actor, Life, StepRecord};
+use crate::off_policy_state::AdamMoments;
 use crate::seeds::{self, Stream};
 use crate::transition::{EpisodeStats, Transition};
 use crate::valid_config::ValidConfig;
@@ -255,7 +256,7 @@ impl ContinuousActor {
     }
 }
 
-impl PgActor for ContinuousActor {
+impl Actor for ContinuousActor {
     type Action = Continuous;
 
     fn in_life(config: &ValidConfig, actor_idx: usize, initial_params: &[f32], life: Life) -> Self {
@@ -403,6 +404,18 @@ impl TwinCritics {
             d_actions[i * self.dim..(i + 1) * self.dim]
                 .copy_from_slice(&input_grad[from..from + self.dim]);
         }
+    }
+
+    /// The critics' params, their targets' and their Adam.
+    pub fn parts(&self) -> (&[f32], &[f32], &nn::Adam) {
+        (&self.params, &self.target, &self.adam)
+    }
+
+    /// Goes on from `params`, `target` and Adam's `moments` (of the critics' size).
+    pub fn restore(&mut self, params: &[f32], target: &[f32], moments: &AdamMoments) {
+        self.params.copy_from_slice(params);
+        self.target.copy_from_slice(target);
+        moments.restore_into(&mut self.adam);
     }
 
     /// The targets move: `Q̄ ← (1 − τ) Q̄ + τ Q`.

@@ -31,6 +31,8 @@ pub mod eval;
 pub mod init;
 pub mod local;
 pub mod metrics;
+pub mod off_policy;
+pub mod off_policy_state;
 pub mod pacing;
 pub mod pg;
 pub mod presets;

@@ -33,14 +33,13 @@ use crate::config::{Algo, Family, ImpalaConfig};
 use crate::continuous::ContinuousActor;
 use crate::dqn::DqnLearner;
 use crate::init::{initial_params, make_adam};
+use crate::off_policy::OffPolicyLearner;
 use crate::pacing::{PolicyLag, TargetCopies};
 use crate::pg::{self, PgWorkspace};
 use crate::record::{EpisodeRecord, LearnerRecord, PG_LOG_EVERY, VALUE_LOG_EVERY};
-use crate::replay::{Prioritization, RateLimiter, ReplayTable, SampledBatch};
-use crate::sac::SacLearner;
+use crate::replay::{RateLimiter, ReplayTable, SampledBatch};
 use crate::schedule::per_beta;
 use crate::seeds::{self, Stream};
-use crate::td3::Td3Learner;
 use crate::transition::{EpisodeStats, Rollout, Transition};
 use crate::valid_config::ValidConfig;
 use envs::Continuous;
@@ -208,25 +207,17 @@ struct ValueTrainer<'c> {
 
 impl<'c> ValueTrainer<'c> {
     fn new(config: &'c ValidConfig) -> Self {
-        let d = &config.dqn;
+        let replay = config.replay();
         let params = initial_params(config);
         let actors = (0..config.actors)
             .map(|i| ValueActor::new(config, i, &params))
             .collect();
-        let prioritization = d.prioritized.then_some(Prioritization {
-            alpha: d.per_alpha,
-            eps: d.per_eps,
-        });
         Self {
             config,
             actors,
             learner: DqnLearner::new(config, params),
-            table: ReplayTable::new(d.replay_capacity, prioritization),
-            limiter: RateLimiter {
-                min_size: d.min_size as u64,
-                samples_per_insert: d.samples_per_insert,
-                batch_size: d.batch_size as u64,
-            },
+            table: ReplayTable::new(replay.capacity, replay.prioritization),
+            limiter: replay.limiter,
             replay_rng: seeds::rng(config.seed, Stream::Replay, 0),
             batch: SampledBatch::default(),
             transitions: Vec::new(),
@@ -310,48 +301,6 @@ impl Trainer for ValueTrainer<'_> {
     }
 }
 
-/// SAC's or TD3's learner.
-enum OffPolicyLearner {
-    Sac(Box<SacLearner>),
-    Td3(Box<Td3Learner>),
-}
-
-impl OffPolicyLearner {
-    fn params(&self) -> &[f32] {
-        match self {
-            OffPolicyLearner::Sac(l) => l.params(),
-            OffPolicyLearner::Td3(l) => l.params(),
-        }
-    }
-
-    fn learner_steps(&self) -> u64 {
-        match self {
-            OffPolicyLearner::Sac(l) => l.learner_steps(),
-            OffPolicyLearner::Td3(l) => l.learner_steps(),
-        }
-    }
-
-    /// One step on `batch`, its figures into `record`.
-    fn step(&mut self, batch: &SampledBatch<Continuous>, record: &mut LearnerRecord) {
-        match self {
-            OffPolicyLearner::Sac(l) => {
-                let stats = l.step(batch);
-                record.loss = stats.actor_loss;
-                record.value_loss = stats.critic_loss;
-                record.entropy = stats.entropy;
-                record.mean_q = Some(stats.mean_q);
-                record.alpha = Some(stats.alpha);
-            }
-            OffPolicyLearner::Td3(l) => {
-                let stats = l.step(batch);
-                record.loss = stats.actor_loss;
-                record.value_loss = stats.critic_loss;
-                record.mean_q = Some(stats.mean_q);
-            }
-        }
-    }
-}
-
 /// SAC and TD3: actors take turns, each steps its envs once into the table, then the learner
 /// takes every step the rate limiter allows (`updates_per_step` per env step once
 /// `learning_starts` transitions are in), and the next actor acts on the new params. With one
@@ -376,22 +325,14 @@ impl ContinuousTrainer {
         let actors = (0..config.actors)
             .map(|i| ContinuousActor::new(config, i, &params))
             .collect();
-        let learner = match config.algo {
-            Algo::Td3 => OffPolicyLearner::Td3(Box::new(Td3Learner::new(config, params))),
-            _ => OffPolicyLearner::Sac(Box::new(SacLearner::new(config, params))),
-        };
-        let replay = config.off_policy_replay();
-        let (capacity, batch_size) = replay.map_or((1, 1), |r| (r.capacity, r.batch_size));
+        let learner = OffPolicyLearner::new(config, params);
+        let replay = config.replay();
         Self {
             actors,
             learner,
-            table: ReplayTable::new(capacity, None),
-            limiter: RateLimiter {
-                min_size: replay.map_or(0, |r| r.learning_starts as u64),
-                samples_per_insert: replay.map_or(0.0, |r| r.updates_per_step) * batch_size as f64,
-                batch_size: batch_size as u64,
-            },
-            batch_size,
+            table: ReplayTable::new(replay.capacity, None),
+            limiter: replay.limiter,
+            batch_size: replay.batch_size,
             replay_rng: seeds::rng(config.seed, Stream::Replay, 0),
             batch: SampledBatch::default(),
             transitions: Vec::new(),

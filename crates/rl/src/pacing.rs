@@ -6,7 +6,7 @@
 //! round-robin order of [`crate::local`] exactly; otherwise an actor may be a few messages ahead.
 //!
 //! - [`needed_ack`]: the acks actor `k` must see before it sends its message number `sent`;
-//! - [`dqn_slack_rollouts`], [`ASYNC_SLACK_ROUNDS`]: how many messages ahead each family may be;
+//! - [`replay_slack_rollouts`], [`ASYNC_SLACK_ROUNDS`]: how many messages ahead each family may be;
 //! - [`ReplayAcks`]: which rollouts of a replay server the learner has consumed, from the server's
 //!   counters and the rate limiter (a rollout is consumed once every learner step its inserts
 //!   allow is done);
@@ -28,10 +28,10 @@ use crate::transition::Rollout;
 /// learner when not in lock-step: what bounds the policy lag of the asynchronous families.
 pub const ASYNC_SLACK_ROUNDS: u64 = 2;
 
-/// Env steps a DQN-family actor may be ahead of the learner's consumption when not in
+/// Env steps a replay actor (the DQN family, SAC, TD3) may be ahead of the learner's consumption when not in
 /// lock-step: enough to keep the pipeline actor → replay server → learner full, few enough that
 /// the data stays fresh (a policy lag of a few dozen learner steps).
-pub const DQN_SLACK_STEPS: u64 = 64;
+pub const REPLAY_SLACK_STEPS: u64 = 64;
 
 /// Learner steps between two params publications while the learner catches up.
 pub const PUBLISH_EVERY: u64 = 8;
@@ -45,16 +45,18 @@ pub fn needed_ack(sent: u64, actor_idx: usize, n_actors: usize, slack_rounds: u6
     turn.saturating_sub(slack_rounds * n_actors as u64)
 }
 
-/// Rollouts a DQN-family actor may be ahead of the learner's acks (0 in lock-step). With n-step
-/// transitions each env holds up to `n_step - 1` of them back, which the learner's acks (counted
-/// in `rollout_len × envs_per_actor` transitions a rollout) cannot see yet: as many rollouts more.
-pub fn dqn_slack_rollouts(config: &Config, lockstep: bool) -> u64 {
+/// Rollouts a replay actor (the DQN family, SAC, TD3) may be ahead of the learner's acks (0 in
+/// lock-step). With n-step transitions each env holds up to `n_step - 1` of them back, which the
+/// learner's acks (counted in `rollout_len × envs_per_actor` transitions a rollout) cannot see
+/// yet: as many rollouts more.
+pub fn replay_slack_rollouts(config: &Config, lockstep: bool) -> u64 {
     if lockstep {
         return 0;
     }
-    let records = (config.dqn.rollout_len * config.envs_per_actor).max(1) as u64;
-    let held_back = ((config.dqn.n_step - 1) * config.envs_per_actor) as u64;
-    (DQN_SLACK_STEPS / records).max(2) + held_back.div_ceil(records)
+    let r = config.replay();
+    let records = (r.rollout_len * config.envs_per_actor).max(1) as u64;
+    let held_back = ((r.n_step - 1) * config.envs_per_actor) as u64;
+    (REPLAY_SLACK_STEPS / records).max(2) + held_back.div_ceil(records)
 }
 
 /// The slack of an A3C or IMPALA actor, in rounds of messages (0 in lock-step).
@@ -69,10 +71,11 @@ pub fn rollouts_lost_with_a_server(n_actors: usize, slack_rollouts: u64) -> u64 
     n_actors as u64 * (slack_rollouts + 1)
 }
 
-/// The largest rollout a DQN-family actor sends: one transition per env step, plus, with n-step
+/// The largest rollout a replay actor sends: one transition per env step, plus, with n-step
 /// transitions, the `n_step - 1` an env held back and lets go when its episode ends.
-pub fn value_rollout_records(config: &Config) -> usize {
-    (config.dqn.rollout_len + config.dqn.n_step - 1) * config.envs_per_actor
+pub fn replay_rollout_records(config: &Config) -> usize {
+    let r = config.replay();
+    (r.rollout_len + r.n_step - 1) * config.envs_per_actor
 }
 
 /// The longest message a barrier actor sends, in records: REINFORCE's episodes of a round (the
@@ -91,7 +94,7 @@ pub fn max_synchronous_records(config: &Config) -> usize {
 /// gradients, no rollouts: 1).
 pub fn max_rollout_records(config: &Config) -> usize {
     match config.algo.family() {
-        Family::Replay => value_rollout_records(config),
+        Family::Replay => replay_rollout_records(config),
         Family::Barrier => max_synchronous_records(config),
         Family::Gradients => 1,
         Family::Trajectories => config.pg.rollout_len * config.envs_per_actor,
@@ -389,12 +392,12 @@ mod tests {
             config.envs_per_actor = envs;
             config.dqn.n_step = n_step;
             assert_eq!(
-                dqn_slack_rollouts(&config, false),
+                replay_slack_rollouts(&config, false),
                 slack,
                 "{rollout_len} {envs} {n_step}"
             );
-            assert_eq!(dqn_slack_rollouts(&config, true), 0);
-            assert_eq!(value_rollout_records(&config), largest);
+            assert_eq!(replay_slack_rollouts(&config, true), 0);
+            assert_eq!(replay_rollout_records(&config), largest);
         }
         assert_eq!(async_slack_rounds(false), ASYNC_SLACK_ROUNDS);
         assert_eq!(async_slack_rounds(true), 0);

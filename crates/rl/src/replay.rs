@@ -313,6 +313,28 @@ impl RateLimiter {
     }
 }
 
+/// What a replay run's table, rate limiter and actors share (ARCHITECTURE §3's replay family):
+/// the DQN family's from `dqn.*`, SAC's and TD3's from their own section
+/// ([`crate::Config::replay`]). The local trainer, the replay server, the learner's feed and the
+/// actors' pacing all read it here, so the two kinds of run cannot disagree.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ReplaySettings {
+    /// Transitions the table holds.
+    pub capacity: usize,
+    /// Transitions per learner step.
+    pub batch_size: usize,
+    /// Learner steps allowed per insert.
+    pub limiter: RateLimiter,
+    /// Proportional prioritization (DQN+PER), with PER's β schedule.
+    pub prioritization: Option<Prioritization>,
+    /// PER's β at the first learner step, and the learner steps it takes to reach 1.
+    pub per_beta: (f64, u64),
+    /// Env steps per env in a rollout an actor sends.
+    pub rollout_len: usize,
+    /// Steps of the return a transition carries: an env holds `n_step − 1` back.
+    pub n_step: usize,
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -23,6 +23,7 @@ use nn::{Adam, Network, Workspace};
 use rand_pcg::Pcg64Mcg;
 
 use crate::continuous::{TwinCritics, box_space, standard_normal};
+use crate::off_policy_state::{AdamMoments, OffPolicyState};
 use crate::replay::SampledBatch;
 use crate::seeds::{self, Stream};
 use crate::valid_config::ValidConfig;
@@ -134,6 +135,49 @@ impl SacLearner {
     /// The temperature α.
     pub fn alpha(&self) -> f32 {
         self.log_alpha[0].exp()
+    }
+
+    /// The actor's Adam.
+    pub fn actor_adam(&self) -> &Adam {
+        &self.actor_adam
+    }
+
+    /// The learner's random stream.
+    pub fn rng(&self) -> &Pcg64Mcg {
+        &self.rng
+    }
+
+    /// The critics and the temperature, with their Adams.
+    pub fn state(&self) -> OffPolicyState {
+        let (critics, target, adam) = self.critics.parts();
+        OffPolicyState {
+            critics: critics.to_vec(),
+            critics_target: target.to_vec(),
+            critics_adam: AdamMoments::of(adam),
+            actor_target: None,
+            temperature: Some((self.log_alpha[0], AdamMoments::of(&self.alpha_adam))),
+        }
+    }
+
+    /// Goes on from a checkpoint ([`crate::off_policy::OffPolicyLearner::restore`]).
+    pub fn restore(
+        &mut self,
+        params: &[f32],
+        adam: &AdamMoments,
+        rng: Pcg64Mcg,
+        learner_steps: u64,
+        state: &OffPolicyState,
+    ) {
+        self.actor_params.copy_from_slice(params);
+        adam.restore_into(&mut self.actor_adam);
+        self.rng = rng;
+        self.learner_steps = learner_steps;
+        self.critics
+            .restore(&state.critics, &state.critics_target, &state.critics_adam);
+        if let Some((log_alpha, moments)) = &state.temperature {
+            self.log_alpha[0] = *log_alpha;
+            moments.restore_into(&mut self.alpha_adam);
+        }
     }
 
     /// One learner step on `batch` (at most the configured batch size).

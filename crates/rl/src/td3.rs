@@ -16,6 +16,7 @@ use nn::{Adam, Network, Workspace, loss};
 use rand_pcg::Pcg64Mcg;
 
 use crate::continuous::{TwinCritics, box_space, polyak, standard_normal};
+use crate::off_policy_state::{AdamMoments, OffPolicyState};
 use crate::replay::SampledBatch;
 use crate::seeds::{self, Stream};
 use crate::valid_config::ValidConfig;
@@ -116,6 +117,49 @@ impl Td3Learner {
     /// Learner (critic) steps taken.
     pub fn learner_steps(&self) -> u64 {
         self.learner_steps
+    }
+
+    /// The actor's Adam.
+    pub fn actor_adam(&self) -> &Adam {
+        &self.actor_adam
+    }
+
+    /// The learner's random stream.
+    pub fn rng(&self) -> &Pcg64Mcg {
+        &self.rng
+    }
+
+    /// The critics with their Adam, and the target actor.
+    pub fn state(&self) -> OffPolicyState {
+        let (critics, target, adam) = self.critics.parts();
+        OffPolicyState {
+            critics: critics.to_vec(),
+            critics_target: target.to_vec(),
+            critics_adam: AdamMoments::of(adam),
+            actor_target: Some(self.actor_target.clone()),
+            temperature: None,
+        }
+    }
+
+    /// Goes on from a checkpoint ([`crate::off_policy::OffPolicyLearner::restore`]). The last
+    /// actor loss (a figure of the log only) starts at 0 again.
+    pub fn restore(
+        &mut self,
+        params: &[f32],
+        adam: &AdamMoments,
+        rng: Pcg64Mcg,
+        learner_steps: u64,
+        state: &OffPolicyState,
+    ) {
+        self.actor_params.copy_from_slice(params);
+        adam.restore_into(&mut self.actor_adam);
+        self.rng = rng;
+        self.learner_steps = learner_steps;
+        self.critics
+            .restore(&state.critics, &state.critics_target, &state.critics_adam);
+        if let Some(target) = &state.actor_target {
+            self.actor_target.copy_from_slice(target);
+        }
     }
 
     /// One learner step on `batch` (at most the configured batch size).

@@ -1,5 +1,6 @@
-//! The replay-server role (DQN family): inserts the actors' rollouts into the replay table and
-//! answers the learner's sample requests under the rate limiter.
+//! The replay-server role (the DQN family, SAC, TD3): inserts the actors' rollouts into the
+//! replay table and answers the learner's sample requests under the rate limiter. Its table
+//! holds the run's actions: a discrete env's indices, or a box env's components.
 //!
 //! Order is what makes a lock-step run equal to `rl::local`: rollouts are inserted as they come;
 //! a request is answered only after the priority updates it names have been applied; a batch is
@@ -26,12 +27,12 @@ use ipc::rollouts::RolloutReceiver;
 use ipc::wake::Inbox;
 use rl::Transition;
 use rl::pacing::{Arrival, Arrivals};
-use rl::replay::{Prioritization, RateLimiter, ReplayTable, SampleKey, SampledBatch};
+use rl::replay::{RateLimiter, ReplayTable, SampleKey, SampledBatch};
 use rl::seeds::{self, Stream};
 
 use crate::patience::Patience;
 use crate::role::{POLL, RoleOptions, RunContext};
-use crate::wire;
+use crate::wire::{self, WireAction};
 
 /// What the replay server did, for its log.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -50,47 +51,30 @@ pub struct ReplayReport {
     pub rejected: u64,
 }
 
-/// The rate limiter of a run's config.
-pub fn rate_limiter(config: &rl::Config) -> RateLimiter {
-    RateLimiter {
-        min_size: config.dqn.min_size as u64,
-        samples_per_insert: config.dqn.samples_per_insert,
-        batch_size: config.dqn.batch_size as u64,
-    }
-}
-
 /// What the learner and the replay server agree to accept.
 pub fn replay_limits(ctx: &RunContext) -> ReplayLimits {
+    let replay = ctx.config.replay();
     ReplayLimits {
         config_hash: ctx.expect.config_hash,
-        capacity: ctx.config.dqn.replay_capacity as u32,
-        max_batch: ctx.config.dqn.batch_size as u32,
+        capacity: replay.capacity as u32,
+        max_batch: replay.batch_size as u32,
         shape: ctx.record_shape(),
     }
 }
 
 /// Runs the replay server of the run until the learner stops it.
 pub fn run(ctx: &RunContext, opts: &RoleOptions) -> anyhow::Result<ReplayReport> {
-    if !ctx.config.algo.is_value_based() {
+    if ctx.config.algo.family() != rl::Family::Replay {
         bail!(
             "{} trains {}, which uses no replay server",
             ctx.describe(),
             ctx.config.algo.name()
         );
     }
-    let mut server = ReplayServer::open(ctx, opts)?;
-    server.control.send(ControlKind::Ready, 0)?;
-    tracing::info!(run = ctx.run.as_str(), "replay server ready");
-    loop {
-        server.receive()?;
-        server.insert_ready()?;
-        server.answer_requests()?;
-        if server.stop_requested()? {
-            break;
-        }
-        server.wait()?;
-    }
-    let report = server.finish();
+    let report = match ctx.config.env.action_space() {
+        envs::ActionSpace::Discrete(_) => serve::<u8>(ctx, opts)?,
+        envs::ActionSpace::Box(_) => serve::<envs::Continuous>(ctx, opts)?,
+    };
     tracing::info!(
         inserted = report.inserted,
         rollouts = report.rollouts,
@@ -103,15 +87,32 @@ pub fn run(ctx: &RunContext, opts: &RoleOptions) -> anyhow::Result<ReplayReport>
     Ok(report)
 }
 
-/// The replay server: its ports, its table and what it has counted.
-struct ReplayServer<'a> {
+/// Serves the run's table of `A` actions until the learner stops it.
+fn serve<A: WireAction>(ctx: &RunContext, opts: &RoleOptions) -> anyhow::Result<ReplayReport> {
+    let mut server = ReplayServer::<A>::open(ctx, opts)?;
+    server.control.send(ControlKind::Ready, 0)?;
+    tracing::info!(run = ctx.run.as_str(), "replay server ready");
+    loop {
+        server.receive()?;
+        server.insert_ready()?;
+        server.answer_requests()?;
+        if server.stop_requested()? {
+            break;
+        }
+        server.wait()?;
+    }
+    Ok(server.finish())
+}
+
+/// The replay server: its ports, its table of `A` actions and what it has counted.
+struct ReplayServer<'a, A: WireAction> {
     ctx: &'a RunContext,
     opts: &'a RoleOptions,
     inbox: Inbox,
     rollouts_in: RolloutReceiver,
     port: ReplayServerPort,
     control: Control,
-    table: ReplayTable,
+    table: ReplayTable<A>,
     limiter: RateLimiter,
     prioritized: bool,
     rng: rand_pcg::Pcg64Mcg,
@@ -130,9 +131,9 @@ struct ReplayServer<'a> {
     /// Which of each actor's rollouts have come.
     seen: Arrivals,
     /// Rollouts received (params version, transitions), waiting to be inserted.
-    arrivals: VecDeque<(u64, Vec<Transition>)>,
+    arrivals: VecDeque<(u64, Vec<Transition<A>>)>,
     /// Transition buffers of inserted rollouts, for reuse.
-    spare: Vec<Vec<Transition>>,
+    spare: Vec<Vec<Transition<A>>>,
     /// The wait for a live learner (a request, or its node alive, ends it).
     learner: Patience,
     /// This server among the run's servers (a replacement has another id, and the learner then
@@ -141,15 +142,15 @@ struct ReplayServer<'a> {
     /// The run's records.
     shape: RecordShape,
     // Buffers kept between calls.
-    batches: Vec<SampledBatch>,
+    batches: Vec<SampledBatch<A>>,
     keys: Vec<SampleKey>,
     td: Vec<f32>,
 }
 
-impl<'a> ReplayServer<'a> {
+impl<'a, A: WireAction> ReplayServer<'a, A> {
     fn open(ctx: &'a RunContext, opts: &'a RoleOptions) -> anyhow::Result<Self> {
         let config = &ctx.config;
-        let d = &config.dqn;
+        let replay = config.replay();
         let n_actors = config.actors;
         let node = names::node(&ctx.run, Role::ReplayServer)?;
         let server = Self {
@@ -170,15 +171,9 @@ impl<'a> ReplayServer<'a> {
                 ControlRole::ReplayServer,
                 0,
             )?,
-            table: ReplayTable::new(
-                d.replay_capacity,
-                d.prioritized.then_some(Prioritization {
-                    alpha: d.per_alpha,
-                    eps: d.per_eps,
-                }),
-            ),
-            limiter: rate_limiter(config),
-            prioritized: d.prioritized,
+            table: ReplayTable::new(replay.capacity, replay.prioritization),
+            limiter: replay.limiter,
+            prioritized: replay.prioritization.is_some(),
             rng: seeds::rng(config.seed, Stream::Replay, 0),
             report: ReplayReport::default(),
             episode_end_rollouts: 0,

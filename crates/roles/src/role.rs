@@ -41,19 +41,6 @@ pub struct RunContext {
     pub expect: Expect,
 }
 
-/// `config`'s algorithm has roles to run as separate processes: every one but SAC and TD3,
-/// whose actors and learners are the local backend's only (issue 35 carries their transitions
-/// over the replay server).
-pub fn check_distributed(config: &rl::Config) -> anyhow::Result<()> {
-    if rl::Algo::CONTINUOUS.contains(&config.algo) {
-        anyhow::bail!(
-            "{} trains on the local backend only in this build (its distributed roles are not built yet): add --backend local",
-            config.algo.paper_name()
-        );
-    }
-    Ok(())
-}
-
 impl RunContext {
     /// Opens the run in `dir` (which must hold a valid `config.toml`); `run_id` overrides the id
     /// derived from the directory.
@@ -64,10 +51,8 @@ impl RunContext {
     }
 
     /// The run in `run_dir` whose config is `config` (the one its `config.toml` holds, already
-    /// in memory); `run_id` overrides the id derived from the directory. Refused for an
-    /// algorithm without distributed roles ([`check_distributed`]).
+    /// in memory); `run_id` overrides the id derived from the directory.
     pub fn new(run_dir: RunDir, config: ValidConfig, run_id: Option<&str>) -> anyhow::Result<Self> {
-        check_distributed(&config)?;
         let run = match run_id {
             Some(id) => RunId::new(id)?,
             None => run_id_of(run_dir.path())?,

@@ -25,8 +25,12 @@ use crate::run_dir::write_atomic;
 pub const MAGIC: &[u8; 8] = b"FULCRUMC";
 /// Version of the checkpoint format written by this build.
 /// (2: the run's early end, `--until-solved` and `--stop-on-eval`, which a resume keeps; 3: the
-/// actors' messages lost on their way.)
-pub const FORMAT_VERSION: u32 = 3;
+/// actors' messages lost on their way; 4: SAC's and TD3's critics, targets and temperature,
+/// after the rest — a version 3 file is read too, as a run without them.)
+pub const FORMAT_VERSION: u32 = 4;
+
+/// The version before SAC's and TD3's state: the same body without it.
+const FORMAT_VERSION_3: u32 = 3;
 
 /// The learner's state at one learner step.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -70,21 +74,33 @@ pub struct Checkpoint {
     pub adam_second_moment: Vec<f32>,
     /// Adam's step count.
     pub adam_t: u64,
-    /// The learner's own RNG (A2C and REINFORCE shuffle with it).
+    /// The learner's own RNG (A2C and REINFORCE shuffle with it; SAC samples, TD3 draws its
+    /// target noise).
     pub rng: Option<Pcg64Mcg>,
     /// When the run ends before its budget: a resume keeps it unless told otherwise.
     pub ends_early: crate::run_log::EndsEarly,
+    /// SAC's and TD3's critics, targets and temperature (the actor is `params` and `adam_*`).
+    /// Encoded after the other fields (version 4), so that a version 3 body is the rest.
+    #[serde(skip)]
+    pub off_policy: Option<rl::off_policy_state::OffPolicyState>,
 }
 
 /// Encodes a checkpoint (what [`write`] puts in the file).
 pub fn encode(checkpoint: &Checkpoint) -> anyhow::Result<Vec<u8>> {
-    binfile::encode(MAGIC, FORMAT_VERSION, checkpoint)
+    binfile::encode(MAGIC, FORMAT_VERSION, &(checkpoint, &checkpoint.off_policy))
 }
 
 /// Decodes and checks a checkpoint's bytes for the run of `config` (used by [`read_for`], and by
 /// the fuzz target).
 pub fn decode_for(bytes: &[u8], config: &rl::ValidConfig) -> anyhow::Result<Checkpoint> {
-    let cp: Checkpoint = binfile::decode(bytes, MAGIC, FORMAT_VERSION, "checkpoint")?;
+    let cp: Checkpoint = if binfile::format_version(bytes, MAGIC) == Some(FORMAT_VERSION_3) {
+        binfile::decode(bytes, MAGIC, FORMAT_VERSION_3, "checkpoint")?
+    } else {
+        let (mut cp, off_policy): (Checkpoint, _) =
+            binfile::decode(bytes, MAGIC, FORMAT_VERSION, "checkpoint")?;
+        cp.off_policy = off_policy;
+        cp
+    };
     let hash = config.config_hash();
     if cp.config_hash != hash {
         bail!(
@@ -127,6 +143,31 @@ pub fn decode_for(bytes: &[u8], config: &rl::ValidConfig) -> anyhow::Result<Chec
     }
     if config.algo.is_value_based() != cp.target.is_some() {
         bail!("the checkpoint's target params do not fit its algorithm");
+    }
+    let off_policy = rl::Algo::CONTINUOUS.contains(&config.algo);
+    match &cp.off_policy {
+        Some(_) if !off_policy => {
+            bail!(
+                "the checkpoint holds critics, which {} has not",
+                config.algo.name()
+            )
+        }
+        None if off_policy => bail!(
+            "the checkpoint of this {} run has no critics (a version 3 file: start the run again)",
+            config.algo.name()
+        ),
+        Some(state) => {
+            state
+                .check(config)
+                .map_err(|e| anyhow::anyhow!("the checkpoint does not fit the run: {e}"))?;
+            if cp.rng.is_none() {
+                bail!(
+                    "the checkpoint of this {} run has no learner random stream",
+                    config.algo.name()
+                );
+            }
+        }
+        None => {}
     }
     if !(cp.wall_s.is_finite() && cp.wall_s >= 0.0 && cp.policy_lag.sum.is_finite()) {
         bail!("the checkpoint's clock or policy lag is not a finite number");
@@ -212,7 +253,13 @@ mod tests {
     use rl::{Algo, Preset};
 
     fn sample(algo: Algo) -> (rl::ValidConfig, Checkpoint) {
-        let config = rl::ValidConfig::new(rl::presets::preset(algo, Preset::Tuned, 24))
+        let continuous = Algo::CONTINUOUS.contains(&algo);
+        let env = if continuous {
+            envs::EnvKind::Pendulum
+        } else {
+            envs::EnvKind::CartPole
+        };
+        let config = rl::ValidConfig::new(rl::presets::preset_for(env, algo, Preset::Tuned, 24))
             .expect("a tuned preset is valid");
         let net = config.network();
         let params = rl::init::initial_params(&config);
@@ -245,6 +292,10 @@ mod tests {
                 when_solved: false,
                 at_eval: Some(500.0),
             },
+            off_policy: continuous.then(|| {
+                rl::off_policy::OffPolicyLearner::new(&config, rl::init::initial_params(&config))
+                    .state()
+            }),
         };
         (config, cp)
     }
@@ -272,12 +323,72 @@ mod tests {
     #[test]
     fn round_trip_for_every_family() {
         let dir = tempfile::tempdir().expect("tempdir");
-        for algo in [Algo::Ddqn, Algo::A3c, Algo::Reinforce] {
+        for algo in [Algo::Ddqn, Algo::A3c, Algo::Reinforce, Algo::Sac, Algo::Td3] {
             let (config, cp) = sample(algo);
             let path = dir.path().join("checkpoint.bin");
             write(&path, &cp).expect("write");
             assert_eq!(read_for(&path, &config).expect("read"), cp);
         }
+    }
+
+    /// A checkpoint an older build wrote (version 3: no critics) resumes a run of an algorithm
+    /// that has none; SAC's is refused naming why.
+    #[test]
+    fn a_version_3_checkpoint_is_read_as_one_without_critics() {
+        let (config, cp) = sample(Algo::Ddqn);
+        let v3 = binfile::encode(MAGIC, 3, &cp).expect("encode");
+        assert_eq!(decode_for(&v3, &config).expect("read"), cp);
+        let (config, cp) = sample(Algo::Sac);
+        let v3 = binfile::encode(MAGIC, 3, &cp).expect("encode");
+        assert!(refused(&v3, &config).contains("has no critics"));
+    }
+
+    #[test]
+    fn a_sac_or_td3_checkpoint_whose_critics_do_not_fit_is_refused_by_name() {
+        type Damage = Box<dyn Fn(&mut Checkpoint)>;
+        let cases: Vec<(Algo, Damage, &str)> = vec![
+            (
+                Algo::Sac,
+                Box::new(|c| {
+                    c.off_policy.as_mut().map(|s| s.critics.pop());
+                }),
+                "critics, the network needs",
+            ),
+            (
+                Algo::Td3,
+                Box::new(|c| {
+                    if let Some(s) = &mut c.off_policy {
+                        s.critics_adam.second_moment[0] = -1.0;
+                    }
+                }),
+                "second moments are negative",
+            ),
+            (
+                Algo::Td3,
+                Box::new(|c| {
+                    if let Some(s) = &mut c.off_policy {
+                        s.actor_target = None;
+                    }
+                }),
+                "not those of td3",
+            ),
+            (Algo::Sac, Box::new(|c| c.rng = None), "random stream"),
+            (
+                Algo::Sac,
+                Box::new(|c| c.off_policy = None),
+                "has no critics",
+            ),
+        ];
+        for (algo, damage, needle) in cases {
+            let (config, mut bad) = sample(algo);
+            damage(&mut bad);
+            let message = refused(&encode(&bad).expect("encode"), &config);
+            assert!(message.contains(needle), "{needle}: {message}");
+        }
+        // Critics in a run that has none.
+        let (config, mut cp) = sample(Algo::A3c);
+        cp.off_policy = sample(Algo::Sac).1.off_policy;
+        assert!(refused(&encode(&cp).expect("encode"), &config).contains("holds critics"));
     }
 
     #[test]

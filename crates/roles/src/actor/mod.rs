@@ -1,6 +1,7 @@
 //! The actor role: steps its envs with the learner's latest params and sends what it saw.
 //!
-//! - DQN family: rollouts of `dqn.rollout_len` steps to the replay server.
+//! - DQN family: rollouts of `dqn.rollout_len` steps to the replay server; SAC and TD3: of one
+//!   step.
 //! - A3C: the gradient of each of its own rollouts, computed at the params it acted with.
 //! - A2C: one rollout per params version, then waits for the next version (the barrier).
 //! - REINFORCE: `pg.episodes_per_update` whole episodes per params version, then waits.
@@ -8,9 +9,9 @@
 //! - IMPALA: trajectories of `pg.rollout_len` steps per env with the behaviour policy's
 //!   log-probabilities, each acted on with the latest params it has, to the learner.
 //!
-//! Before each rollout (or gradient) an actor sends the episodes that ended in it. DQN, A3C and
-//! IMPALA actors may run ahead of the learner by a few messages ([`rl::pacing::needed_ack`]); in
-//! lock-step they wait for their turn, which reproduces `rl::local` exactly. An actor never
+//! Before each rollout (or gradient) an actor sends the episodes that ended in it. Replay (DQN,
+//! SAC, TD3), A3C and IMPALA actors may run ahead of the learner by a few messages
+//! ([`rl::pacing::needed_ack`]); in lock-step they wait for their turn, which reproduces `rl::local` exactly. An actor never
 //! blocks on a dead peer: every wait has a timeout, a learner that never appears or disappears
 //! ends the actor with an error naming the run. Nor on a lost message: a wait that lasts
 //! [`shell::RESEND_AFTER`] sends the last message again ([`rl::pacing::Arrivals`] on the other
@@ -22,19 +23,19 @@
 //!
 //! - [`shell`]: the ports, the params, the waits, the episodes sent before each message;
 //! - [`message`]: a rollout or a gradient as sent, and sent again;
-//! - [`value`], [`a3c`], [`barrier`], [`impala`]: one [`FamilyActor`] per family of
+//! - [`replay`], [`a3c`], [`barrier`], [`impala`]: one [`FamilyActor`] per family of
 //!   ARCHITECTURE §3 — what it acts with, what it sends, and what it waits for.
 
 mod a3c;
 mod barrier;
 mod impala;
 mod message;
+mod replay;
 mod shell;
-mod value;
 
 use anyhow::{Context, bail};
 use rl::Family;
-use rl::actor::PolicyActor;
+use rl::actor::{PolicyActor, ValueActor};
 use rl::continuous::ContinuousActor;
 
 use crate::role::{RoleOptions, RunContext};
@@ -132,7 +133,15 @@ pub fn run(ctx: &RunContext, actor_idx: usize, opts: &RoleOptions) -> anyhow::Re
     let shell = &mut shell;
     let report_ = &mut report;
     match config.algo.family() {
-        Family::Replay => drive(shell, &mut value::ValueFamily::open(shell)?, report_)?,
+        // SAC's and TD3's continuous actor on a box env.
+        Family::Replay if matches!(config.env.action_space(), envs::ActionSpace::Box(_)) => {
+            let family = &mut replay::ReplayFamily::<ContinuousActor>::open(shell)?;
+            drive(shell, family, report_)?;
+        }
+        Family::Replay => {
+            let family = &mut replay::ReplayFamily::<ValueActor>::open(shell)?;
+            drive(shell, family, report_)?;
+        }
         Family::Gradients => drive(shell, &mut a3c::A3cFamily::open(shell)?, report_)?,
         // A2C's and PPO's Gaussian policy on a box env.
         Family::Barrier if matches!(config.env.action_space(), envs::ActionSpace::Box(_)) => {
@@ -160,13 +169,13 @@ pub fn run(ctx: &RunContext, actor_idx: usize, opts: &RoleOptions) -> anyhow::Re
 /// When an actor may send its next message.
 #[derive(Debug, Clone, Copy)]
 enum Turns {
-    /// Paced by the learner's acks (the DQN family, A3C, IMPALA).
+    /// Paced by the learner's acks (the replay family, A3C, IMPALA).
     Paced(Pacing),
     /// One message per params version (the barrier): the next once the params are at `next`.
     EachVersion { next: u64 },
 }
 
-/// When a paced actor (the DQN family, A3C, IMPALA) may send: message `seq` once the learner has
+/// When a paced actor (the replay family, A3C, IMPALA) may send: message `seq` once the learner has
 /// consumed enough of everyone's ([`rl::pacing::needed_ack`] with the family's slack).
 #[derive(Debug, Clone, Copy)]
 struct Pacing {

@@ -43,6 +43,9 @@ pub(super) struct LearnerState<'s> {
     pub adam: &'s nn::Adam,
     pub rng: Option<&'s rand_pcg::Pcg64Mcg>,
     pub epsilon: Option<f64>,
+    /// SAC's or TD3's learner, whose critics (and the rest: [`rl::off_policy_state::OffPolicyState`])
+    /// a checkpoint copies.
+    pub off_policy: Option<&'s rl::off_policy::OffPolicyLearner>,
     /// Messages the family's own channels rejected.
     pub rejected: u64,
 }

@@ -11,7 +11,7 @@
 //! - [`ledger`]: the episodes the actors reported, released in order for logging;
 //! - [`checkpointing`]: the checkpoint schedule, and resuming from a checkpoint;
 //! - [`replay_feed`]: batches from the replay server (pipelining, liveness, replacement servers);
-//! - [`value`], [`a3c`], [`barrier`], [`impala`]: one [`driver::FamilyLearner`] per family of
+//! - [`replay`], [`a3c`], [`barrier`], [`impala`]: one [`driver::FamilyLearner`] per family of
 //!   ARCHITECTURE §3 — the DQN family's TD steps on sampled batches, A3C's gradients applied as
 //!   they arrive, the A2C / REINFORCE / PPO barrier, and IMPALA's V-trace steps on trajectories
 //!   taken as they arrive.
@@ -26,9 +26,9 @@ mod driver;
 mod impala;
 mod ledger;
 mod pg_state;
+mod replay;
 mod replay_feed;
 mod shell;
-mod value;
 
 use anyhow::Context;
 use rl::Family;
@@ -94,9 +94,13 @@ fn learn(
         "learner started"
     );
     let trained = match ctx.config.algo.family() {
-        Family::Replay => {
-            value::ValueLearner::open(&mut shell).and_then(|mut f| drive(&mut shell, &mut f))
+        // SAC's and TD3's actor-critic on a box env.
+        Family::Replay if matches!(ctx.config.env.action_space(), envs::ActionSpace::Box(_)) => {
+            replay::ReplayLearner::<rl::off_policy::OffPolicyLearner>::open(&mut shell)
+                .and_then(|mut f| drive(&mut shell, &mut f))
         }
+        Family::Replay => replay::ReplayLearner::<replay::Dqn>::open(&mut shell)
+            .and_then(|mut f| drive(&mut shell, &mut f)),
         Family::Gradients => {
             a3c::A3cLearner::open(&mut shell).and_then(|mut f| drive(&mut shell, &mut f))
         }

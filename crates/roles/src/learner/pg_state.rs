@@ -55,6 +55,7 @@ impl PgState {
             adam: &self.adam,
             rng,
             epsilon: None,
+            off_policy: None,
             rejected,
         }
     }

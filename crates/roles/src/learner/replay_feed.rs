@@ -1,4 +1,4 @@
-//! The DQN-family learner's feed of batches from the replay server.
+//! The replay learner's feed of batches from the replay server (the DQN family, SAC, TD3).
 //!
 //! One call, [`ReplayFeed::next_answer`], hides everything between the learner and the server:
 //!
@@ -31,9 +31,9 @@ use rl::replay::{RateLimiter, SampleKey, SampledBatch};
 use rl::schedule::per_beta;
 
 use super::shell::Shell;
-use crate::replay_server::{rate_limiter, replay_limits};
+use crate::replay_server::replay_limits;
 use crate::role::RunContext;
-use crate::wire;
+use crate::wire::{self, WireAction};
 
 /// Silence after a request before the learner looks whether the replay server is alive.
 const REQUEST_SILENCE: Duration = Duration::from_millis(200);
@@ -137,7 +137,7 @@ impl<'a> ReplayFeed<'a> {
     pub fn open(shell: &mut Shell<'a, '_>) -> anyhow::Result<Self> {
         let ctx = shell.ctx();
         let config = &ctx.config;
-        let d = &config.dqn;
+        let replay = config.replay();
         let lockstep = shell.opts().lockstep;
         let base = shell.base();
         let mut client =
@@ -145,8 +145,8 @@ impl<'a> ReplayFeed<'a> {
                 .context("opening the replay channels")?;
         shell.wait_for_replay_server()?;
         client.continue_from(base.learner_steps, base.generation);
-        let limiter = rate_limiter(config);
-        let records_per_rollout = (d.rollout_len * config.envs_per_actor) as u64;
+        let limiter = replay.limiter;
+        let records_per_rollout = (replay.rollout_len * config.envs_per_actor) as u64;
         Ok(Self {
             ctx,
             connect_timeout: shell.opts().connect_timeout,
@@ -166,11 +166,11 @@ impl<'a> ReplayFeed<'a> {
             lockstep,
             lost_with_a_server: pacing::rollouts_lost_with_a_server(
                 config.actors,
-                pacing::dqn_slack_rollouts(config, lockstep),
+                pacing::replay_slack_rollouts(config, lockstep),
             ),
-            batch_size: d.batch_size as u32,
-            per_beta_start: d.per_beta_start,
-            per_beta_steps: d.per_beta_steps,
+            batch_size: replay.batch_size as u32,
+            per_beta_start: replay.per_beta.0,
+            per_beta_steps: replay.per_beta.1,
             liveness: Liveness {
                 waiting_since: Instant::now(),
                 server_gone_since: None,
@@ -201,10 +201,10 @@ impl<'a> ReplayFeed<'a> {
     /// The server's next answer for a learner that has taken `learner_steps` steps, its batches
     /// in `batches` (`MAX_BATCHES_PER_ANSWER` of them), if one came; a request goes out first
     /// when none is pending.
-    pub fn next_answer(
+    pub fn next_answer<A: WireAction>(
         &mut self,
         learner_steps: u64,
-        batches: &mut [SampledBatch],
+        batches: &mut [SampledBatch<A>],
     ) -> anyhow::Result<Poll> {
         if !self.client.has_pending() {
             self.request(learner_steps, 0)?;

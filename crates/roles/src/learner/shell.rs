@@ -418,6 +418,7 @@ impl<'a, 'p> Shell<'a, 'p> {
             adam_second_moment: state.adam.second_moment.clone(),
             adam_t: state.adam.t,
             rng: state.rng.cloned(),
+            off_policy: state.off_policy.map(|l| l.state()),
             ends_early: self.opts.ends_early,
         }
     }

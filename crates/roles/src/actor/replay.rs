@@ -1,19 +1,20 @@
-//! The DQN family's actor: ε-greedy rollouts of `dqn.rollout_len` steps per env to the replay
-//! server, paced by the learner's acks ([`rl::pacing::dqn_slack_rollouts`] ahead, none in
-//! lock-step).
+//! The replay family's actor (the DQN family's ε-greedy one, SAC's and TD3's continuous one):
+//! rollouts of `rollout_len` steps per env to the replay server (SAC and TD3: one step), paced by
+//! the learner's acks ([`rl::pacing::replay_slack_rollouts`] ahead, none in lock-step).
 
 use ipc::names::InboxName;
 use ipc::rollouts::{Layout, RolloutSender};
-use rl::actor::ValueActor;
-use rl::pacing::{dqn_slack_rollouts, value_rollout_records};
+use rl::actor::Actor;
+use rl::pacing::{replay_rollout_records, replay_slack_rollouts};
 
 use super::message::RolloutMessage;
 use super::shell::{Latest, Shell};
 use super::{FamilyActor, Pacing, Turns};
+use crate::wire::WireAction;
 
-/// A DQN-family actor and its rollouts channel.
-pub(super) struct ValueFamily {
-    actor: ValueActor,
+/// A replay actor and its rollouts channel.
+pub(super) struct ReplayFamily<R: Actor> {
+    actor: R,
     out: RolloutSender,
     pacing: Pacing,
     /// Steps per env in a rollout.
@@ -21,14 +22,15 @@ pub(super) struct ValueFamily {
     layout: Layout,
 }
 
-impl ValueFamily {
+impl<R: Actor> ReplayFamily<R> {
     /// Opens the rollouts channel to the replay server and the actor, at the shell's params.
     pub fn open(shell: &Shell) -> anyhow::Result<Self> {
         let ctx = shell.ctx();
         let config = &ctx.config;
-        let out = shell.rollout_sender(value_rollout_records(config), InboxName::ReplayServer)?;
+        let replay = config.replay();
+        let out = shell.rollout_sender(replay_rollout_records(config), InboxName::ReplayServer)?;
         let latest = shell.params();
-        let mut actor = ValueActor::in_life(config, shell.actor_idx(), latest.params, shell.life());
+        let mut actor = R::in_life(config, shell.actor_idx(), latest.params, shell.life());
         actor.set_params(latest.params, latest.version);
         Ok(Self {
             actor,
@@ -36,11 +38,11 @@ impl ValueFamily {
             pacing: Pacing {
                 actor_idx: shell.actor_idx(),
                 n_actors: config.actors,
-                slack: dqn_slack_rollouts(config, shell.lockstep()),
+                slack: replay_slack_rollouts(config, shell.lockstep()),
             },
-            rollout_len: config.dqn.rollout_len,
+            rollout_len: replay.rollout_len,
             // n-step transitions leave late and in bursts: a rollout of them has no fixed shape.
-            layout: if config.dqn.n_step > 1 {
+            layout: if replay.n_step > 1 {
                 Layout::Transitions
             } else {
                 Layout::TimeMajor
@@ -49,14 +51,19 @@ impl ValueFamily {
     }
 }
 
-impl FamilyActor for ValueFamily {
-    type Message = RolloutMessage;
+impl<R: Actor<Action: WireAction>> FamilyActor for ReplayFamily<R> {
+    type Message = RolloutMessage<R::Action>;
 
     fn turns(&self) -> Turns {
         Turns::Paced(self.pacing)
     }
 
-    fn act(&mut self, seq: u64, latest: Latest, reuse: Option<RolloutMessage>) -> RolloutMessage {
+    fn act(
+        &mut self,
+        seq: u64,
+        latest: Latest,
+        reuse: Option<RolloutMessage<R::Action>>,
+    ) -> RolloutMessage<R::Action> {
         if latest.version != self.actor.params_version() {
             self.actor.set_params(latest.params, latest.version);
         }
