@@ -891,4 +891,33 @@ fn a_hub_whose_remote_actors_never_join_gives_up_at_the_connect_timeout_naming_t
         start.elapsed()
     );
     no_files_left(&hosts.a);
+
+    // Ctrl-C while it waits: an interrupt (130), saying what happened; it once exited 2 with
+    // "the learner ended without writing its summary".
+    let dir = root.path().join("b");
+    spawn(
+        &mut hosts.a,
+        "waiting",
+        &[
+            "train",
+            "--run-dir",
+            path(&dir),
+            "--listen",
+            &hub,
+            "--remote-actors",
+            "1",
+        ],
+    );
+    wait_for_log(&hosts.a, "waiting", "fulcrum join", JOIN_LIMIT);
+    hosts.a.interrupt("waiting").expect("SIGINT");
+    let status = wait(&mut hosts.a, "waiting", JOIN_LIMIT);
+    let log = hosts.a.log("waiting");
+    assert_eq!(status.code(), Some(130), "{log}");
+    assert!(
+        log.contains("interrupted while waiting for the remote actors")
+            && log.contains("0 of 1 joined")
+            && !log.contains("without writing its summary"),
+        "{log}"
+    );
+    no_files_left(&hosts.a);
 }

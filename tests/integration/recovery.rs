@@ -212,6 +212,83 @@ fn a_killed_sac_learner_is_resumed_with_its_critics() {
     assert_no_files_left(&dir);
 }
 
+/// A finished run trains on to a larger budget: `train --resume RUN --episodes N` goes on from
+/// its checkpoint, its logs and evaluation history appended to; without a larger budget a
+/// finished run is refused as complete, and a budget it has already logged is refused before
+/// anything is written.
+#[test]
+fn a_finished_run_trains_on_to_a_larger_budget() {
+    let root = tempfile::tempdir().expect("tempdir");
+    let dir = root.path().join("a2c");
+    let first = fulcrum(&[
+        "train",
+        "--algo",
+        "a2c",
+        "--episodes",
+        "40",
+        "--stop-on-eval",
+        "off",
+        "--no-tensorboard",
+        "--run-dir",
+        path(&dir),
+    ]);
+    assert!(first.status.success(), "{}", text(&first.stderr));
+    let before = numbered_lines(&dir);
+    let evaluations = fs::read_to_string(dir.join("eval.jsonl")).expect("eval.jsonl");
+    let config = fs::read_to_string(dir.join("config.toml")).expect("config.toml");
+    for (args, needle) in [
+        (vec![], "is complete (40 episodes"),
+        (vec!["--episodes", "40"], "has logged 40 episodes already"),
+    ] {
+        let mut argv = vec!["train", "--resume", path(&dir)];
+        argv.extend(&args);
+        let refused = fulcrum(&argv);
+        assert!(!refused.status.success(), "{args:?}");
+        assert!(
+            text(&refused.stderr).contains(needle),
+            "{args:?}: {}",
+            text(&refused.stderr)
+        );
+        assert_eq!(
+            fs::read_to_string(dir.join("config.toml")).expect("config"),
+            config
+        );
+    }
+    let more = fulcrum(&["train", "--resume", path(&dir), "--episodes", "80"]);
+    assert!(more.status.success(), "{}", text(&more.stderr));
+    let s = summary(&dir);
+    assert_eq!(
+        (
+            s["episodes"].as_u64(),
+            s["episode_budget"].as_u64(),
+            s["resumes"].as_u64()
+        ),
+        (Some(80), Some(80), Some(1)),
+        "{s}"
+    );
+    assert_eq!(s["stopped_early"], false);
+    let lines = numbered_lines(&dir);
+    assert_eq!(lines.len(), 80);
+    assert_eq!(
+        lines[..40],
+        before[..],
+        "the first 40 episodes stay as they were"
+    );
+    let version = |l: &serde_json::Value| l["params_version"].as_u64().expect("version");
+    assert!(
+        version(&lines[40]) >= version(&lines[39]),
+        "the params go on"
+    );
+    let after = fs::read_to_string(dir.join("eval.jsonl")).expect("eval.jsonl");
+    assert!(after.starts_with(&evaluations) && after.len() > evaluations.len());
+    assert!(
+        fs::read_to_string(dir.join("config.toml"))
+            .expect("config")
+            .contains("episodes = 80")
+    );
+    assert_no_files_left(&dir);
+}
+
 #[test]
 fn a_crashed_run_resumes_from_its_checkpoint_and_solves() {
     let root = tempfile::tempdir().expect("tempdir");

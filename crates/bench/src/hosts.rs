@@ -129,6 +129,21 @@ impl Host {
         Ok(())
     }
 
+    /// Sends SIGINT to `name`, as Ctrl-C would (nsenter execs the program: the child is it).
+    pub fn interrupt(&self, name: &str) -> anyhow::Result<()> {
+        let Some((_, child)) = self.children.iter().find(|(n, _)| n == name) else {
+            bail!("no process {name} on {}", self.netns);
+        };
+        // SAFETY: kill(2) on a child this host started and has not waited for.
+        if unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGINT) } != 0 {
+            bail!(
+                "cannot interrupt {name}: {}",
+                std::io::Error::last_os_error()
+            );
+        }
+        Ok(())
+    }
+
     /// SIGKILLs every process this host started, and forgets them (their names can be used
     /// again).
     pub fn kill_all(&mut self) {

@@ -7,17 +7,18 @@ use std::time::Instant;
 use anyhow::Context as _;
 
 /// Runs `fulcrum train ARGS --run-dir DIR` (this binary) quietly and waits for it: the runs of
-/// `bench solve` and `bench scaling`.
+/// `bench solve` and `bench scaling`. `stop_on_eval`: `off` where the bench measures the run to
+/// its solve or budget, not to a verified agent; a greedy return where that is the goal.
 pub fn quiet_train(
     exe: &std::path::Path,
     args: &[&str],
+    stop_on_eval: &str,
     dir: &std::path::Path,
 ) -> anyhow::Result<std::process::ExitStatus> {
     use std::process::{Command, Stdio};
     Command::new(exe)
         .arg("train")
-        // What these benches measure is the run to its solve or budget, not to a verified agent.
-        .args(["--stop-on-eval", "off"])
+        .args(["--stop-on-eval", stop_on_eval])
         .args(args)
         .arg("--run-dir")
         .arg(dir)
@@ -56,14 +57,20 @@ pub struct Outcome {
     /// Seconds of the whole command (process start to exit: roles started, solved, evaluated;
     /// SB3: the Python process, its imports included).
     pub command_s: f64,
+    /// Where the goal is a greedy return (Pendulum-v1): the mean of the solving params over 100
+    /// fresh episodes.
+    pub final_mean: Option<f64>,
 }
 
 impl Outcome {
     /// `solved=... solve_s=... env_steps=... episodes=...`, the fields every run line has.
     pub(crate) fn fields(&self) -> String {
         let count = |v: Option<u64>| v.map_or("none".into(), |v| v.to_string());
+        let final_mean = self
+            .final_mean
+            .map_or(String::new(), |m| format!(" final_mean={m:.1}"));
         format!(
-            "solved={} solve_s={} env_steps={} episodes={}",
+            "solved={} solve_s={} env_steps={} episodes={}{final_mean}",
             self.solve_s.is_some(),
             fmt(self.solve_s, 3),
             count(self.env_steps),

@@ -1,5 +1,5 @@
-//! The anchor of `bench solve --against sb3`: Stable-Baselines3's PPO at RL Zoo's tuned
-//! CartPole-v1 settings, run by `python/sb3_solve.py` in a venv built from
+//! The anchor of `bench solve --against sb3`: Stable-Baselines3 at RL Zoo's tuned settings (PPO
+//! on CartPole-v1, SAC and TD3 on Pendulum-v1), run by `python/sb3_solve.py` in a venv built from
 //! `python/requirements-sb3.txt` (both compiled into this binary, so the bench works from any
 //! directory), one seed per Python process, beside fulcrum's runs of the same seed.
 //!
@@ -66,19 +66,30 @@ impl Sb3 {
         Ok(Self { python, script })
     }
 
-    /// Runs one seed and returns its outcome.
-    pub fn run_seed(&self, seed: u64) -> anyhow::Result<Sb3Outcome> {
+    /// Runs one seed of SB3's `algo` (`ppo`: CartPole-v1; `sac`, `td3`: Pendulum-v1) and
+    /// returns its outcome.
+    pub fn run_seed(&self, algo: &str, seed: u64) -> anyhow::Result<Sb3Outcome> {
         let start = Instant::now();
         let output = Command::new(&self.python)
             .arg(&self.script)
-            .args(["--seeds", "1", "--seed-base", &seed.to_string()])
+            .args([
+                "--algo",
+                algo,
+                "--seeds",
+                "1",
+                "--seed-base",
+                &seed.to_string(),
+            ])
             .stdin(Stdio::null())
             .stderr(Stdio::inherit())
             .output()
             .with_context(|| format!("running {}", self.script.display()))?;
         let command_s = start.elapsed().as_secs_f64();
         if !output.status.success() {
-            bail!("sb3_solve.py --seed-base {seed} failed ({})", output.status);
+            bail!(
+                "sb3_solve.py --algo {algo} --seed-base {seed} failed ({})",
+                output.status
+            );
         }
         let stdout = String::from_utf8_lossy(&output.stdout);
         let line = stdout
@@ -91,8 +102,9 @@ impl Sb3 {
     }
 }
 
-/// Parses `sb3 algo=ppo seed=S solved=... solve_s=... env_steps=... episodes=...
-/// torch_threads=T total_s=F` (`command_s` is left 0: the caller times the process).
+/// Parses `sb3 algo=A seed=S solved=... solve_s=... env_steps=... episodes=...
+/// torch_threads=T total_s=F [final_mean=F|none]` (`command_s` is left 0: the caller times the
+/// process).
 pub fn parse_line(line: &str) -> anyhow::Result<Sb3Outcome> {
     let field = |key: &str| -> anyhow::Result<&str> {
         line.split_whitespace()
@@ -117,6 +129,11 @@ pub fn parse_line(line: &str) -> anyhow::Result<Sb3Outcome> {
         env_steps: optional("env_steps", field("env_steps")?)?,
         episodes: optional("episodes", field("episodes")?)?,
         command_s: 0.0,
+        // Pendulum's lines only.
+        final_mean: match field("final_mean") {
+            Ok(text) => optional("final_mean", text)?,
+            Err(_) => None,
+        },
     };
     let outcome = Sb3Outcome {
         run,
@@ -151,6 +168,12 @@ mod tests {
                 o.torch_threads
             ),
             (Some(7.25), Some(26624), Some(181), 2)
+        );
+        assert_eq!(o.run.final_mean, None);
+        let o = parse_line("sb3 algo=sac seed=4 solved=true solve_s=61.500 env_steps=6000 episodes=30 torch_threads=2 total_s=63.1 final_mean=-151.2").expect("valid");
+        assert_eq!(
+            (o.run.env_steps, o.run.final_mean),
+            (Some(6000), Some(-151.2))
         );
         let o = parse_line("sb3 algo=ppo seed=3 solved=false solve_s=none env_steps=none episodes=none torch_threads=1 total_s=30.1").expect("valid");
         assert_eq!(

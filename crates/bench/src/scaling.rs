@@ -285,7 +285,7 @@ fn run_one(exe: &Path, point: RunPoint, cores: usize, dir: &Path) -> anyhow::Res
         .with_context(|| format!("cannot write {}", batches.display()))?;
         args.extend(["--config", batches.to_str().context("a UTF-8 temp path")?]);
     }
-    let status = crate::measure::quiet_train(exe, &args, dir)?;
+    let status = crate::measure::quiet_train(exe, &args, "off", dir)?;
     let command_s = start.elapsed().as_secs_f64();
     let cpu_s = children_cpu_s() - cpu_before;
     if !status.success() {

@@ -9,8 +9,13 @@
 //! clock (every 5 episodes, 100 episodes each by default, most of a fast learner's time) and the
 //! distributed learner's take a core, while SB3 evaluates nothing either; a run's final greedy
 //! evaluation comes after it has solved, in `command_s` only.
+//! Pendulum-v1 names no threshold: there the goal is RL Zoo's greedy return, −200 — each run is
+//! `fulcrum train --stop-on-eval -200` with its preset's evaluation during training (20 greedy
+//! episodes every 10), solved at the first evaluation at the goal (its params' time, env steps
+//! and episodes), and those params' mean over 100 fresh episodes is printed beside it.
 //! The seeds are the outer loop, so the machine's drift over the bench falls on every algorithm
-//! alike; with `--against sb3`, Stable-Baselines3's PPO ([`crate::sb3`]) runs each seed beside
+//! alike; with `--against sb3`, Stable-Baselines3 ([`crate::sb3`]: PPO on CartPole-v1, against
+//! every algorithm; SAC and TD3 on Pendulum-v1, each against fulcrum's own) runs each seed beside
 //! them and its median time to solve is printed over each algorithm's (the ratios compare medians
 //! that count unsolved runs as never, so none is printed where half or more are unsolved).
 use std::path::{Path, PathBuf};
@@ -37,9 +42,41 @@ pub struct SolveBench {
     pub against_sb3: Option<Option<PathBuf>>,
 }
 
+/// What a run of the bench must reach.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Goal {
+    /// The env's threshold on the trailing 10-episode mean of training returns.
+    TrainingCurve,
+    /// A greedy return at an evaluation during training (an env without a threshold).
+    GreedyReturn(f64),
+}
+
+/// RL Zoo's goal for Pendulum-v1, which names no threshold: a greedy mean of −200.
+const PENDULUM_GOAL: f64 = -200.0;
+
+fn goal_of(env: envs::EnvKind) -> anyhow::Result<Goal> {
+    match env {
+        envs::EnvKind::Pendulum => Ok(Goal::GreedyReturn(PENDULUM_GOAL)),
+        _ if env.reward_threshold().is_some() => Ok(Goal::TrainingCurve),
+        _ => bail!("bench solve has no goal for {env}: it names no solved threshold"),
+    }
+}
+
+/// The SB3 algorithm run beside fulcrum's `algo` on `env`, if there is one.
+fn anchor_of(env: envs::EnvKind, algo: rl::Algo) -> Option<&'static str> {
+    match (env, algo) {
+        (envs::EnvKind::CartPole, _) => Some("ppo"),
+        (envs::EnvKind::Pendulum, rl::Algo::Sac) => Some("sac"),
+        (envs::EnvKind::Pendulum, rl::Algo::Td3) => Some("td3"),
+        _ => None,
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
 fn run_one(
     exe: &Path,
     bench: &SolveBench,
+    goal: Goal,
     run_config: &Path,
     algo: rl::Algo,
     seed: u64,
@@ -48,8 +85,12 @@ fn run_one(
 ) -> anyhow::Result<Outcome> {
     let start = Instant::now();
     let (hidden, seed_text) = (bench.hidden.to_string(), seed.to_string());
+    // The budget stays the limit either way.
+    let stop_on_eval = match goal {
+        Goal::TrainingCurve => "off".to_owned(),
+        Goal::GreedyReturn(r) => r.to_string(),
+    };
     let mut args = vec![
-        "--until-solved",
         "--env",
         bench.env.name(),
         "--algo",
@@ -61,9 +102,12 @@ fn run_one(
         "--backend",
         backend,
     ];
+    if goal == Goal::TrainingCurve {
+        args.push("--until-solved");
+    }
     let config_text = run_config.to_string_lossy();
     args.extend(["--config", &config_text]);
-    let status = crate::measure::quiet_train(exe, &args, dir)?;
+    let status = crate::measure::quiet_train(exe, &args, &stop_on_eval, dir)?;
     let command_s = start.elapsed().as_secs_f64();
     if !status.success() {
         bail!(
@@ -73,11 +117,26 @@ fn run_one(
         );
     }
     let s = RunDir::open_existing(dir)?.read_summary()?;
-    Ok(Outcome {
-        solve_s: s.solved_wall_s,
-        env_steps: s.solved_env_steps,
-        episodes: s.solved_episode.map(|e| e + 1),
-        command_s,
+    Ok(match goal {
+        Goal::TrainingCurve => Outcome {
+            solve_s: s.solved_wall_s,
+            env_steps: s.solved_env_steps,
+            episodes: s.solved_episode.map(|e| e + 1),
+            command_s,
+            final_mean: None,
+        },
+        Goal::GreedyReturn(r) => {
+            // The run stops at the first evaluation at the goal (`--stop-on-eval`), which is
+            // then its best: a best below the goal is a run that never reached it.
+            let reached = s.best_eval.filter(|b| b.chosen_by.mean >= r);
+            Outcome {
+                solve_s: reached.map(|b| b.chosen_by.wall_s),
+                env_steps: reached.map(|b| b.chosen_by.env_steps),
+                episodes: reached.map(|b| b.chosen_by.episodes),
+                command_s,
+                final_mean: reached.map(|b| b.final_return_mean),
+            }
+        }
     })
 }
 
@@ -108,16 +167,27 @@ fn summarize(label: &str, outcomes: &[Outcome]) -> Option<f64> {
     median_with_unsolved(&outcomes.iter().map(|o| o.solve_s).collect::<Vec<_>>())
 }
 
-/// The config file every run is given: the user's (`--config`), or none, with no evaluation
-/// during training (`eval.every_episodes = 0`).
-fn without_evaluation(user: Option<&Path>) -> anyhow::Result<String> {
-    let mut table = match user {
+/// The user's config file (`--config`) as a table, or an empty one.
+fn user_table(user: Option<&Path>) -> anyhow::Result<toml::Table> {
+    Ok(match user {
         Some(path) => std::fs::read_to_string(path)
             .with_context(|| format!("cannot read config file {}", path.display()))?
             .parse::<toml::Table>()
             .with_context(|| format!("{} is not TOML", path.display()))?,
         None => toml::Table::new(),
-    };
+    })
+}
+
+/// The config file every run is given where the goal is a greedy return: the user's, or none,
+/// the presets' evaluation during training kept (it decides when the goal is reached).
+fn with_evaluation(user: Option<&Path>) -> anyhow::Result<String> {
+    Ok(user_table(user)?.to_string())
+}
+
+/// The config file every run is given: the user's (`--config`), or none, with no evaluation
+/// during training (`eval.every_episodes = 0`).
+fn without_evaluation(user: Option<&Path>) -> anyhow::Result<String> {
+    let mut table = user_table(user)?;
     let eval = table
         .entry("eval")
         .or_insert_with(|| toml::Value::Table(toml::Table::new()));
@@ -130,9 +200,13 @@ fn without_evaluation(user: Option<&Path>) -> anyhow::Result<String> {
 
 /// Runs the benchmark and prints one line per run and per (algorithm, backend).
 pub fn solve(bench: &SolveBench) -> anyhow::Result<()> {
+    let goal = goal_of(bench.env)?;
     // A bad config file is refused here, by name, not by every run failing (resolved as each
     // run's `fulcrum train` will resolve it).
-    let run_config_text = without_evaluation(bench.config.as_deref())?;
+    let run_config_text = match goal {
+        Goal::TrainingCurve => without_evaluation(bench.config.as_deref())?,
+        Goal::GreedyReturn(_) => with_evaluation(bench.config.as_deref())?,
+    };
     for &algo in &bench.algos {
         rundir::config_file::resolve_text(
             &run_config_text,
@@ -153,9 +227,22 @@ pub fn solve(bench: &SolveBench) -> anyhow::Result<()> {
             None => format!("bench solve's config for {}", algo.name()),
         })?;
     }
+    // The SB3 algorithms to run beside, each once per seed.
+    let mut anchors: Vec<&'static str> = bench
+        .algos
+        .iter()
+        .filter_map(|&a| anchor_of(bench.env, a))
+        .collect();
+    anchors.dedup();
     let sb3 = match &bench.against_sb3 {
-        Some(_) if bench.env != envs::EnvKind::CartPole => bail!(
-            "bench solve --against sb3 runs RL Zoo's CartPole-v1 settings; it cannot run with --env {}",
+        Some(_) if anchors.is_empty() => bail!(
+            "bench solve --against sb3 runs RL Zoo's settings for PPO on CartPole-v1 and SAC and TD3 on Pendulum-v1; it has none for {} on {}",
+            bench
+                .algos
+                .iter()
+                .map(|a| a.name())
+                .collect::<Vec<_>>()
+                .join(", "),
             bench.env
         ),
         Some(venv) => Some(crate::sb3::Sb3::prepare(venv.as_deref())?),
@@ -173,11 +260,11 @@ pub fn solve(bench: &SolveBench) -> anyhow::Result<()> {
         .flat_map(|&algo| bench.backends.iter().map(move |&backend| (algo, backend)))
         .collect();
     let mut outcomes: Vec<Vec<Outcome>> = vec![Vec::new(); cases.len()];
-    let mut sb3_outcomes = Vec::new();
+    let mut sb3_outcomes: Vec<Vec<Outcome>> = vec![Vec::new(); anchors.len()];
     for seed in 0..bench.seeds {
         for (&(algo, backend), runs) in cases.iter().zip(&mut outcomes) {
             let dir = root.join(format!("{}-{backend}-s{seed}", algo.name()));
-            let o = run_one(&exe, bench, &run_config, algo, seed, backend, &dir)?;
+            let o = run_one(&exe, bench, goal, &run_config, algo, seed, backend, &dir)?;
             roles::say!(
                 "solve env={} algo={} backend={backend} hidden={} seed={seed} {} command_s={:.2}",
                 bench.env,
@@ -190,15 +277,17 @@ pub fn solve(bench: &SolveBench) -> anyhow::Result<()> {
             runs.push(o);
         }
         if let Some(sb3) = &sb3 {
-            let o = sb3.run_seed(seed)?;
-            roles::say!(
-                "solve env={} algo=sb3-ppo seed={seed} {} torch_threads={} command_s={:.2}",
-                bench.env,
-                o.run.fields(),
-                o.torch_threads,
-                o.run.command_s
-            );
-            sb3_outcomes.push(o.run);
+            for (anchor, runs) in anchors.iter().zip(&mut sb3_outcomes) {
+                let o = sb3.run_seed(anchor, seed)?;
+                roles::say!(
+                    "solve env={} algo=sb3-{anchor} seed={seed} {} torch_threads={} command_s={:.2}",
+                    bench.env,
+                    o.run.fields(),
+                    o.torch_threads,
+                    o.run.command_s
+                );
+                runs.push(o.run);
+            }
         }
     }
     let medians: Vec<Option<f64>> = cases
@@ -233,14 +322,20 @@ pub fn solve(bench: &SolveBench) -> anyhow::Result<()> {
         }
     }
     if sb3.is_some() {
-        let label = format!("env={} algo=sb3-ppo", bench.env);
-        if let Some(anchor) = summarize(&label, &sb3_outcomes) {
+        for (anchor, runs) in anchors.iter().zip(&sb3_outcomes) {
+            let label = format!("env={} algo=sb3-{anchor}", bench.env);
+            let Some(anchor_median) = summarize(&label, runs) else {
+                continue;
+            };
             for (&(algo, backend), med) in cases.iter().zip(&medians) {
+                if anchor_of(bench.env, algo) != Some(anchor) {
+                    continue;
+                }
                 roles::say!(
-                    "solve env={} algo={} backend={backend} sb3_ppo_over_this={}",
+                    "solve env={} algo={} backend={backend} sb3_{anchor}_over_this={}",
                     bench.env,
                     algo.name(),
-                    med.map_or("none".into(), |m| format!("{:.1}", anchor / m))
+                    med.map_or("none".into(), |m| format!("{:.1}", anchor_median / m))
                 );
             }
         }

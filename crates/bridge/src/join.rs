@@ -12,7 +12,7 @@ use zenoh::Wait as _;
 use zenoh::sample::Locality;
 
 use crate::keys::Keys;
-use crate::session::{self, Endpoint, Security, Side, Tuning};
+use crate::session::{self, Endpoint, Security, Side, Tuning, zenoh_message};
 
 /// The hub's answer.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
@@ -46,11 +46,14 @@ pub fn answer(
         .allowed_origin(Locality::Remote)
         .callback(move |query| {
             if let Err(e) = query.reply(reply_key.clone(), payload.clone()).wait() {
-                tracing::warn!("could not answer an actor host's question: {e}");
+                tracing::warn!(
+                    "could not answer an actor host's question: {}",
+                    zenoh_message(&e)
+                );
             }
         })
         .wait()
-        .map_err(|e| anyhow::anyhow!("declaring the queryable {key}: {e}"))
+        .map_err(|e| anyhow::anyhow!("declaring the queryable {key}: {}", zenoh_message(&e)))
 }
 
 /// Asks the hub at `hub` for run `run`'s answer (`connect_timeout` for the link and for the
@@ -74,7 +77,7 @@ pub fn ask(
         .allowed_destination(Locality::Remote)
         .timeout(connect_timeout)
         .wait()
-        .map_err(|e| anyhow::anyhow!("asking the hub at {hub}: {e}"))?;
+        .map_err(|e| anyhow::anyhow!("asking the hub at {hub}: {}", zenoh_message(&e)))?;
     let answer = match replies.recv() {
         Ok(reply) => match reply.result() {
             Ok(sample) => {

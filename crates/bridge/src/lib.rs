@@ -339,7 +339,7 @@ fn run(ctx: &RunContext, args: &BridgeArgs, stop: StopFlag) -> anyhow::Result<()
     session
         .close()
         .wait()
-        .map_err(|e| anyhow::anyhow!("closing the Zenoh session: {e}"))
+        .map_err(|e| anyhow::anyhow!("closing the Zenoh session: {}", session::zenoh_message(&e)))
         .context("ending the bridge")?;
     result
 }

@@ -16,6 +16,7 @@ use zenoh::qos::{CongestionControl, Priority};
 use zenoh::sample::{Locality, Sample, SampleKind};
 
 use crate::keys::{Keys, Parsed};
+use crate::session::zenoh_message;
 
 /// What a callback hands the bridge's thread.
 #[derive(Debug)]
@@ -161,7 +162,7 @@ pub fn subscribe(
             },
         )
         .wait()
-        .map_err(|e| anyhow::anyhow!("subscribing to {key}: {e}"))
+        .map_err(|e| anyhow::anyhow!("subscribing to {key}: {}", zenoh_message(&e)))
 }
 
 /// Follows the run's liveliness tokens (those already there first) into the queue.
@@ -187,7 +188,7 @@ pub fn follow_tokens(
             }
         })
         .wait()
-        .map_err(|e| anyhow::anyhow!("following the tokens under {key}: {e}"))
+        .map_err(|e| anyhow::anyhow!("following the tokens under {key}: {}", zenoh_message(&e)))
 }
 
 /// How a channel crosses.
@@ -219,15 +220,14 @@ pub fn publisher(
         .express(express)
         .allowed_destination(Locality::Remote)
         .wait()
-        .map_err(|e| anyhow::anyhow!("declaring the publisher of {key}: {e}"))
+        .map_err(|e| anyhow::anyhow!("declaring the publisher of {key}: {}", zenoh_message(&e)))
 }
 
 /// Puts `bytes` on `publisher`, counting it.
 pub fn put(publisher: &Publisher<'_>, bytes: Vec<u8>, shared: &Shared) -> anyhow::Result<()> {
-    publisher
-        .put(bytes)
-        .wait()
-        .map_err(|e| anyhow::anyhow!("sending on {}: {e}", publisher.key_expr()))?;
+    publisher.put(bytes).wait().map_err(|e| {
+        anyhow::anyhow!("sending on {}: {}", publisher.key_expr(), zenoh_message(&e))
+    })?;
     Counters::bump(&shared.counters.sent);
     Ok(())
 }
@@ -241,5 +241,5 @@ pub fn token(
         .liveliness()
         .declare_token(key.clone())
         .wait()
-        .map_err(|e| anyhow::anyhow!("declaring the token {key}: {e}"))
+        .map_err(|e| anyhow::anyhow!("declaring the token {key}: {}", zenoh_message(&e)))
 }

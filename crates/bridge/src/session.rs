@@ -76,7 +76,7 @@ pub fn config(
     let mut c = zenoh::Config::default();
     let mut set = |key: &str, value: String| {
         c.insert_json5(key, &value)
-            .map_err(|e| anyhow::anyhow!("zenoh config {key} = {value}: {e}"))
+            .map_err(|e| anyhow::anyhow!("zenoh config {key} = {value}: {}", zenoh_message(&e)))
     };
     let proto = security.protocol();
     set("mode", json("peer"))?;
@@ -186,6 +186,36 @@ fn interfaces() -> Vec<String> {
 
 /// Opens the session. A hub whose port is taken, or an actor host that cannot reach its hub
 /// within the connect timeout, is an error naming the endpoint.
+/// A Zenoh error as a user reads it: its message and causes, without the source location Zenoh
+/// appends to each (`… at /…/zenoh-1.10.2/src/net/runtime/orchestrator.rs:388.`), which says
+/// where in a dependency it was raised, not what went wrong.
+pub fn zenoh_message(e: &impl std::fmt::Display) -> String {
+    let text = e.to_string();
+    let mut out = String::with_capacity(text.len());
+    let mut rest = text.as_str();
+    while let Some(at) = rest.find(" at ") {
+        let after = &rest[at + 4..];
+        let end = after.find(char::is_whitespace).unwrap_or(after.len());
+        if is_source_location(&after[..end]) {
+            out.push_str(&rest[..at]);
+            rest = &after[end..];
+        } else {
+            out.push_str(&rest[..at + 4]);
+            rest = after;
+        }
+    }
+    out.push_str(rest);
+    out
+}
+
+/// `path/to/file.rs:123`, with or without a full stop after it.
+fn is_source_location(token: &str) -> bool {
+    let token = token.strip_suffix('.').unwrap_or(token);
+    token.rsplit_once(':').is_some_and(|(path, line)| {
+        path.ends_with(".rs") && !line.is_empty() && line.bytes().all(|b| b.is_ascii_digit())
+    })
+}
+
 pub fn open(
     side: &Side,
     security: &Security,
@@ -202,10 +232,11 @@ pub fn open(
         Ok(session) => Ok(session),
         Err(e) => match side {
             Side::Hub(at) => bail!(
-                "cannot listen on {at} ({}): {e} (is the port in use, or the address not this host's?)",
-                security.protocol()
+                "cannot listen on {at} ({}): {} (is the port in use, or the address not this host's?)",
+                security.protocol(),
+                zenoh_message(&e)
             ),
-            Side::Spoke(hub) => Err(anyhow::anyhow!("{e}")).with_context(|| {
+            Side::Spoke(hub) => Err(anyhow::anyhow!("{}", zenoh_message(&e))).with_context(|| {
                 format!(
                     "cannot reach the hub at {hub} within {:.0} s ({}{})",
                     tuning.connect_timeout.as_secs_f64(),
@@ -258,6 +289,18 @@ pub fn security(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_zenoh_error_is_shown_without_its_source_locations() {
+        let raw = "Unable to connect to any of [tls/10.99.0.1:7447]!  at /root/.cargo/registry/src/index.crates.io-1949cf8c6b5b557f/zenoh-1.10.2/src/net/runtime/orchestrator.rs:388. - Caused by handshake refused at src/x.rs:12.";
+        assert_eq!(
+            zenoh_message(&raw),
+            "Unable to connect to any of [tls/10.99.0.1:7447]!  - Caused by handshake refused"
+        );
+        // Words after " at " that are no source location stay.
+        let plain = "no route at 10.99.0.1:7447 at this time";
+        assert_eq!(zenoh_message(&plain), plain);
+    }
 
     #[test]
     fn endpoints_parse_and_bad_ones_are_named() {

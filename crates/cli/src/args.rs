@@ -320,7 +320,8 @@ pub(crate) struct TrainArgs {
     #[arg(long, value_parser = clap::value_parser!(u64).range(1..=4096))]
     pub envs_per_actor: Option<u64>,
     /// Episode budget of the run [default: the preset's: CartPole 500, Acrobot 200,
-    /// MountainCar 600].
+    /// MountainCar 600]; with --resume, a new budget for the run, more than it has logged (a
+    /// finished run trains on to it).
     #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
     pub episodes: Option<u64>,
     /// The one seed all randomness derives from [default: 0].
@@ -370,13 +371,15 @@ pub(crate) struct TrainArgs {
     pub prepare: bool,
     /// Go on with the stopped or crashed distributed run in this directory from its
     /// checkpoint.bin, with its own config.toml (params version, episode and step counters
-    /// continue; its logs are appended to). With it, only --mode, --lockstep, --connect-timeout,
-    /// --checkpoint-every, --until-solved, --stop-on-eval and --no-tensorboard apply (the
-    /// run keeps its own --until-solved and --stop-on-eval unless they are given); the run's config sets everything else.
+    /// continue; its logs are appended to). With it, only --episodes (a new budget: a finished
+    /// run goes on to it), --mode, --lockstep, --connect-timeout, --checkpoint-every,
+    /// --until-solved, --stop-on-eval and --no-tensorboard apply (the run keeps its own
+    /// --until-solved and --stop-on-eval unless they are given); the run's config sets
+    /// everything else.
     #[arg(
         long,
         value_name = "RUN_DIR",
-        conflicts_with_all = ["algo", "preset", "hidden", "actors", "envs_per_actor", "episodes", "seed", "config", "run_dir", "prepare"]
+        conflicts_with_all = ["algo", "preset", "hidden", "actors", "envs_per_actor", "seed", "config", "run_dir", "prepare"]
     )]
     pub resume: Option<PathBuf>,
     /// Learner steps between two checkpoints (the learner also writes one when it starts and
@@ -505,9 +508,10 @@ pub(crate) enum BenchCommand {
         /// field, as `fulcrum train --config` does.
         #[arg(long)]
         config: Option<PathBuf>,
-        /// Runs an anchor beside every seed (CartPole): `sb3` is Stable-Baselines3's PPO with RL
-        /// Zoo's tuned settings, in a venv this command builds once with python3 from PyPI (5.7
-        /// GB: PyPI's torch brings CUDA's libraries), and prints each algorithm's median time to
+        /// Runs an anchor beside every seed: `sb3` is Stable-Baselines3 with RL Zoo's tuned
+        /// settings — its PPO on CartPole-v1, its SAC and TD3 (those of `--algos`) on
+        /// Pendulum-v1 — in a venv this command builds once with python3 from PyPI (5.7 GB:
+        /// PyPI's torch brings CUDA's libraries), and prints each algorithm's median time to
         /// solve as a ratio to its median.
         #[arg(long, value_parser = ["sb3"])]
         against: Option<String>,

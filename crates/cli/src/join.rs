@@ -159,7 +159,7 @@ fn join_in(
         ..RoleOptions::default()
     };
     let exe = std::env::current_exe().context("finding this binary to start the roles")?;
-    launch::run(
+    let launched = launch::run(
         &launch::Launch {
             ctx,
             mode: launch::Mode::Process,
@@ -173,6 +173,7 @@ fn join_in(
         },
         &mut rundir::run_log::NoProgress,
     )?;
+    debug_assert!(matches!(launched, launch::Launched::ActorHost));
     roles::say!(
         "run {} is over for this host (actors {})",
         run.as_str(),

@@ -344,6 +344,7 @@ fn train_plan(args: TrainArgs) -> anyhow::Result<Plan> {
     if let Some(run_dir) = args.resume {
         return Ok(Plan::Resume(train::Resume {
             run_dir,
+            episodes: args.episodes,
             mode,
             options,
             until_solved: args.until_solved,
@@ -591,11 +592,18 @@ mod tests {
             panic!("a resume plan");
         };
         assert_eq!(r.run_dir, PathBuf::from("old"));
-        assert!(r.until_solved && r.stop_on_eval.is_none());
+        assert!(r.until_solved && r.stop_on_eval.is_none() && r.episodes.is_none());
         assert_eq!(r.mode, launch::Mode::Thread);
+        let Plan::Resume(r) =
+            plan(&["train", "--resume", "old", "--episodes", "900"]).expect("plan")
+        else {
+            panic!("a resume plan");
+        };
+        assert_eq!(r.episodes, Some(900));
         for flag in [
             &["--algo", "dqn"][..],
             &["--seed", "1"],
+            &["--hidden", "64"],
             &["--config", "c.toml"],
             &["--run-dir", "x"],
             &["--prepare"],

@@ -181,7 +181,8 @@ pub fn train(plan: Train) -> anyhow::Result<Ended> {
                 &mut progress,
                 &options.stop,
             );
-            return finish(progress, summary, &run_dir);
+            let launched = summary.map(|s| launch::Launched::Trained(Box::new(s)));
+            return finish(progress, launched, &run_dir);
         }
         Backend::Distributed(d) => d,
     };
@@ -204,6 +205,9 @@ pub fn train(plan: Train) -> anyhow::Result<Ended> {
 #[derive(Debug, Clone)]
 pub struct Resume {
     pub run_dir: PathBuf,
+    /// A new episode budget (`--episodes`): more than the run has logged; a finished run trains
+    /// on to it.
+    pub episodes: Option<u64>,
     pub mode: launch::Mode,
     /// How the roles behave (`ends_early` is decided from the checkpoint).
     pub options: RoleOptions,
@@ -225,8 +229,9 @@ pub fn main_job_stop_on_eval(env: envs::EnvKind) -> Option<f32> {
 /// `train --resume DIR`: goes on with the stopped (or crashed) distributed run in DIR from its
 /// checkpoint, with its own config.toml; `episodes.jsonl` and the logs are appended to. The
 /// plan's `--until-solved`, and `--stop-on-eval` if given; otherwise the run keeps its own (from
-/// its checkpoint). The run directory is opened once: its config and checkpoint read, the roles
-/// started on them.
+/// its checkpoint). With `--episodes N` the run's budget becomes N (config.toml rewritten: the
+/// checkpoint does not depend on the budget), and a finished run trains on to it. The run
+/// directory is opened once: its config and checkpoint read, the roles started on them.
 pub fn resume(plan: Resume) -> anyhow::Result<Ended> {
     // `--backend local` and `--prepare` never come here: the command line refuses them with
     // `--resume` (the plan's refusals, clap's conflicts).
@@ -273,12 +278,23 @@ pub fn resume(plan: Resume) -> anyhow::Result<Ended> {
         at_eval: plan.stop_on_eval.map_or(cp.ends_early.at_eval, |s| s.0),
     };
     check_ends_early(config, options.ends_early)?;
+    // A new budget once nothing else refuses the resume (the checkpoint does not depend on it).
+    let ctx = match plan.episodes {
+        Some(budget) => {
+            let config = with_budget(&ctx.run_dir, ctx.config.clone(), budget)?;
+            RunContext::new(ctx.run_dir.clone(), config, None)?
+        }
+        None => ctx,
+    };
+    let (run_dir, config) = (&ctx.run_dir, &ctx.config);
     if let Ok(summary) = run_dir.read_summary()
-        && !summary.stopped_early
+        && rundir::run_log::is_complete(&summary, config)
     {
         bail!(
-            "the run in {} is complete ({} episodes; see summary.json): nothing to resume",
+            "the run in {} is complete ({} episodes; see summary.json): nothing to resume \
+             (--episodes N with N above {} trains it on)",
             path.display(),
+            summary.episodes,
             summary.episodes
         );
     }
@@ -309,6 +325,31 @@ pub fn resume(plan: Resume) -> anyhow::Result<Ended> {
     };
     let summary = run_distributed(ctx, &distributed, options, true, &mut progress);
     finish(progress, summary, &dir)
+}
+
+/// The run in `run_dir` (whose config is `config`) with the episode budget `budget`, which must be
+/// more than the episodes it has logged; config.toml rewritten when the budget changes, after
+/// the checks (a refused budget writes nothing).
+fn with_budget(
+    run_dir: &RunDir,
+    config: rl::ValidConfig,
+    budget: u64,
+) -> anyhow::Result<rl::ValidConfig> {
+    let logged = rundir::run_log::read_episodes(&run_dir.episodes_path())?.len() as u64;
+    if budget <= logged {
+        bail!(
+            "--episodes {budget}: the run in {} has logged {logged} episodes already; a new budget must be more",
+            run_dir.path().display()
+        );
+    }
+    if budget == config.episodes {
+        return Ok(config);
+    }
+    let mut changed = config.into_config();
+    changed.episodes = budget;
+    let changed = rl::ValidConfig::new(changed).context("the run's config with the new budget")?;
+    run_dir.write_config(changed.config())?;
+    Ok(changed)
 }
 
 /// The run's stop flag, set when Ctrl-C or SIGTERM asks to end the run: the trainer then stops
@@ -345,11 +386,18 @@ pub const INTERRUPTED_EXIT: u8 = 130;
 /// Ends the display and prints how the run ended.
 fn finish(
     progress: ProgressDisplay,
-    summary: anyhow::Result<Summary>,
+    launched: anyhow::Result<launch::Launched>,
     run_dir: &RunDir,
 ) -> anyhow::Result<Ended> {
     progress.finish();
-    let summary = summary?;
+    let summary = match launched? {
+        launch::Launched::Trained(summary) => summary,
+        launch::Launched::StoppedBeforeLearning(what) => {
+            roles::say!("{what}");
+            return Ok(Ended::Interrupted);
+        }
+        launch::Launched::ActorHost => bail!("the learner's host ran no learner"),
+    };
     if summary.stopped_early {
         roles::say!(
             "interrupted: the run stopped early after {} episodes",
@@ -388,7 +436,7 @@ fn run_distributed(
     options: RoleOptions,
     resume: bool,
     progress: &mut ProgressDisplay,
-) -> anyhow::Result<Summary> {
+) -> anyhow::Result<launch::Launched> {
     let config = &ctx.config;
     let mode = distributed.mode;
     // The first line says whether the seed decides the run: an asynchronous family's does not.
@@ -423,8 +471,7 @@ fn run_distributed(
             site,
         },
         progress,
-    )?
-    .context("the learner's host ended without a summary")
+    )
 }
 
 /// `--listen`'s flags against the run, before anything is written.

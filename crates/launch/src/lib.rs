@@ -101,8 +101,20 @@ pub struct Launch {
     pub site: Site,
 }
 
-/// Runs the launch to its end and returns the learner's summary (none on an actor host).
-pub fn run(launch: &Launch, progress: &mut dyn Progress) -> anyhow::Result<Option<Summary>> {
+/// How a launch ended.
+#[derive(Debug, Clone)]
+pub enum Launched {
+    /// The learner's host: the learner's summary.
+    Trained(Box<Summary>),
+    /// An actor host: its roles ran until the learner's host stopped the run.
+    ActorHost,
+    /// Ctrl-C or SIGTERM came before the learner started (a hub waiting for its remote actors):
+    /// what had happened. No summary: nothing was trained.
+    StoppedBeforeLearning(String),
+}
+
+/// Runs the launch to its end and says how it ended.
+pub fn run(launch: &Launch, progress: &mut dyn Progress) -> anyhow::Result<Launched> {
     if launch.mode == Mode::Thread && launch.site != Site::Alone {
         bail!(
             "a run across hosts runs its roles as processes (--mode process): the bridge cannot run on the launcher's threads"
@@ -115,25 +127,32 @@ pub fn run(launch: &Launch, progress: &mut dyn Progress) -> anyhow::Result<Optio
     let outcome = runtime.block_on(supervise_run(launch, progress));
     // Whatever happened: nothing of the run stays in shared memory once its roles are gone.
     let cleaned = roles::role::clean_run(&launch.ctx.run);
-    outcome?;
+    let stopped_before_learning = outcome?;
     match cleaned {
         Ok(n) => tracing::debug!(files = n, "removed the run's shared-memory files"),
         Err(e) => tracing::warn!("could not remove the run's shared-memory files: {e:#}"),
     }
+    if let Some(what) = stopped_before_learning {
+        return Ok(Launched::StoppedBeforeLearning(what));
+    }
     if let Site::ActorHost { .. } = launch.site {
-        return Ok(None);
+        return Ok(Launched::ActorHost);
     }
     launch
         .ctx
         .run_dir
         .read_summary()
-        .map(Some)
+        .map(|s| Launched::Trained(Box::new(s)))
         .context("the learner ended without writing its summary")
 }
 
 /// Supervises generation after generation until one ends (a killed learner starts the next,
-/// from the run's checkpoint).
-async fn supervise_run(launch: &Launch, progress: &mut dyn Progress) -> anyhow::Result<()> {
+/// from the run's checkpoint); returns what happened when a stop came before the learner
+/// started.
+async fn supervise_run(
+    launch: &Launch,
+    progress: &mut dyn Progress,
+) -> anyhow::Result<Option<String>> {
     let ctx = &launch.ctx;
     let (exits_tx, exits) = unbounded_channel();
     let mut state = RunState {
@@ -182,6 +201,7 @@ async fn supervise_run(launch: &Launch, progress: &mut dyn Progress) -> anyhow::
         };
         match generation {
             Generation::Ended => break,
+            Generation::StoppedBeforeLearning(what) => return Ok(Some(what)),
             Generation::LearnerKilled(what) => {
                 if !state.budgets.resumes.allow(std::time::Instant::now()) {
                     bail!(
@@ -214,5 +234,5 @@ async fn supervise_run(launch: &Launch, progress: &mut dyn Progress) -> anyhow::
     if resumes > 0 {
         tracing::warn!(resumes, "the run was resumed from its checkpoint");
     }
-    Ok(())
+    Ok(None)
 }

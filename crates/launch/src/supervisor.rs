@@ -157,6 +157,9 @@ pub(crate) struct RunState {
 pub(crate) enum Generation {
     /// The learner finished (the budget or a stop).
     Ended,
+    /// A stop came before the learner started (a hub waiting for its remote actors): what had
+    /// happened.
+    StoppedBeforeLearning(String),
     /// The learner was killed; the run can resume from its checkpoint.
     LearnerKilled(String),
 }
@@ -201,8 +204,8 @@ const WAITING_NOTE: Duration = Duration::from_secs(10);
 enum Waited {
     /// Every one joined.
     Joined,
-    /// The user stopped the run meanwhile.
-    Stopped,
+    /// The user stopped the run meanwhile: what had come.
+    Stopped(String),
     /// `--connect-timeout` passed first: what never came.
     GaveUp(String),
 }
@@ -243,9 +246,6 @@ async fn wait_for_remote_actors(
             }
             _ = tick.tick() => {}
         }
-        if stop.is_set() {
-            return Ok(Waited::Stopped);
-        }
         let alive = roles::role::alive_roles(&ctx.run)?;
         let missing: Vec<usize> = remote
             .iter()
@@ -253,6 +253,14 @@ async fn wait_for_remote_actors(
             .filter(|&k| !alive.contains(&Role::Actor(k)))
             .collect();
         let joined = remote.len() - missing.len();
+        if stop.is_set() {
+            return Ok(Waited::Stopped(format!(
+                "interrupted while waiting for the remote actors of {}: {joined} of {} joined in {:.0} s; the learner never started and nothing was trained (start the run again in a new --run-dir)",
+                ctx.describe(),
+                remote.len(),
+                start.elapsed().as_secs_f64()
+            )));
+        }
         if missing.is_empty() {
             tracing::info!(
                 remote_actors = joined,
@@ -325,7 +333,8 @@ pub(crate) async fn supervise(
                 end_all(workers, exits, &mut running).await;
                 match waited {
                     Waited::GaveUp(why) => anyhow::bail!("{why}"),
-                    _ => return Ok(Generation::Ended),
+                    Waited::Stopped(what) => return Ok(Generation::StoppedBeforeLearning(what)),
+                    Waited::Joined => unreachable!("matched above"),
                 }
             }
         }

@@ -832,6 +832,16 @@ impl Config {
         .hash_of_text()
     }
 
+    /// The hash of the config with the episode budget left out: what a checkpoint belongs to, so
+    /// that a run resumed with a new budget (`train --resume --episodes N`) keeps its checkpoint.
+    pub fn budget_free_hash(&self) -> u64 {
+        Config {
+            episodes: 0,
+            ..self.clone()
+        }
+        .hash_of_text()
+    }
+
     fn hash_of_text(&self) -> u64 {
         // serde_json writes fields in declaration order and floats in shortest round-trip form,
         // so equal configs give equal text.

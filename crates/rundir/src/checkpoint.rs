@@ -26,7 +26,8 @@ pub const MAGIC: &[u8; 8] = b"FULCRUMC";
 /// Version of the checkpoint format written by this build.
 /// (2: the run's early end, `--until-solved` and `--stop-on-eval`, which a resume keeps; 3: the
 /// actors' messages lost on their way; 4: SAC's and TD3's critics, targets and temperature,
-/// after the rest — a version 3 file is read too, as a run without them.)
+/// after the rest, and the config hash without the budget — a version 3 file is read too, as a
+/// run without them, its hash the whole config's.)
 pub const FORMAT_VERSION: u32 = 4;
 
 /// The version before SAC's and TD3's state: the same body without it.
@@ -37,7 +38,8 @@ const FORMAT_VERSION_3: u32 = 3;
 pub struct Checkpoint {
     /// The algorithm of the run.
     pub algo: rl::Algo,
-    /// `Config::config_hash` of the run.
+    /// `Config::budget_free_hash` of the run (a version 3 file: `Config::config_hash`): a new
+    /// budget keeps the checkpoint.
     pub config_hash: u64,
     /// `Network::layout_hash` of its network.
     pub layout_hash: u64,
@@ -93,7 +95,8 @@ pub fn encode(checkpoint: &Checkpoint) -> anyhow::Result<Vec<u8>> {
 /// Decodes and checks a checkpoint's bytes for the run of `config` (used by [`read_for`], and by
 /// the fuzz target).
 pub fn decode_for(bytes: &[u8], config: &rl::ValidConfig) -> anyhow::Result<Checkpoint> {
-    let cp: Checkpoint = if binfile::format_version(bytes, MAGIC) == Some(FORMAT_VERSION_3) {
+    let version_3 = binfile::format_version(bytes, MAGIC) == Some(FORMAT_VERSION_3);
+    let cp: Checkpoint = if version_3 {
         binfile::decode(bytes, MAGIC, FORMAT_VERSION_3, "checkpoint")?
     } else {
         let (mut cp, off_policy): (Checkpoint, _) =
@@ -101,7 +104,11 @@ pub fn decode_for(bytes: &[u8], config: &rl::ValidConfig) -> anyhow::Result<Chec
         cp.off_policy = off_policy;
         cp
     };
-    let hash = config.config_hash();
+    let hash = if version_3 {
+        config.config_hash()
+    } else {
+        config.budget_free_hash()
+    };
     if cp.config_hash != hash {
         bail!(
             "the checkpoint belongs to another config (hash {:016x}; this run's config.toml has {hash:016x})",
@@ -266,7 +273,7 @@ mod tests {
         let n = params.len();
         let cp = Checkpoint {
             algo,
-            config_hash: config.config_hash(),
+            config_hash: config.budget_free_hash(),
             layout_hash: net.layout_hash(),
             learner_steps: 1234,
             env_steps: 56_789,
@@ -335,12 +342,31 @@ mod tests {
     /// that has none; SAC's is refused naming why.
     #[test]
     fn a_version_3_checkpoint_is_read_as_one_without_critics() {
-        let (config, cp) = sample(Algo::Ddqn);
+        // Version 3 checkpoints belong to the whole config's hash.
+        let (config, mut cp) = sample(Algo::Ddqn);
+        cp.config_hash = config.config_hash();
         let v3 = binfile::encode(MAGIC, 3, &cp).expect("encode");
         assert_eq!(decode_for(&v3, &config).expect("read"), cp);
-        let (config, cp) = sample(Algo::Sac);
+        let (config, mut cp) = sample(Algo::Sac);
+        cp.config_hash = config.config_hash();
         let v3 = binfile::encode(MAGIC, 3, &cp).expect("encode");
         assert!(refused(&v3, &config).contains("has no critics"));
+    }
+
+    /// A run given a new episode budget (`train --resume --episodes N`) keeps its checkpoint;
+    /// any other change of the config does not.
+    #[test]
+    fn a_checkpoint_belongs_to_its_config_whatever_the_budget() {
+        let (config, cp) = sample(Algo::Ddqn);
+        let bytes = encode(&cp).expect("encode");
+        let mut longer = config.config().clone();
+        longer.episodes *= 3;
+        let longer = rl::ValidConfig::new(longer).expect("valid");
+        assert_eq!(decode_for(&bytes, &longer).expect("read"), cp);
+        let mut other = config.config().clone();
+        other.gamma *= 0.5;
+        let other = rl::ValidConfig::new(other).expect("valid");
+        assert!(refused(&bytes, &other).contains("another config"));
     }
 
     #[test]

@@ -141,6 +141,15 @@ pub struct Ending {
     pub reproducible: bool,
 }
 
+/// The run whose summary is `summary` is complete under `config`: it ended on its own (its
+/// budget, a solve, an evaluation at its goal; not interrupted) with the budget `config` gives
+/// it. A run resumed with a new budget (`train --resume --episodes N`) is not. A summary written
+/// before budgets were recorded counts as complete whatever the budget.
+pub fn is_complete(summary: &Summary, config: &rl::Config) -> bool {
+    !summary.stopped_early
+        && (summary.episode_budget == config.episodes || summary.episode_budget == 0)
+}
+
 /// Reads `episodes.jsonl` (after [`repair_jsonl_tail`]): every line must be an episode record,
 /// numbered from 0 in order.
 pub fn read_episodes(path: &Path) -> anyhow::Result<Vec<EpisodeLine>> {

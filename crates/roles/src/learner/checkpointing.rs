@@ -123,7 +123,7 @@ pub(super) fn open_logs<'p>(
         return Ok((log, None, Base::default()));
     }
     if let Ok(summary) = run_dir.read_summary()
-        && !summary.stopped_early
+        && rundir::run_log::is_complete(&summary, config)
     {
         bail!(
             "the run in {} is complete ({} episodes; see summary.json): nothing to resume",

@@ -399,7 +399,7 @@ impl<'a, 'p> Shell<'a, 'p> {
         let ctx = self.ctx;
         Checkpoint {
             algo: ctx.config.algo,
-            config_hash: ctx.expect.config_hash,
+            config_hash: ctx.config.budget_free_hash(),
             layout_hash: ctx.expect.layout_hash,
             learner_steps: state.learner_steps,
             env_steps: state.env_steps,
