@@ -7,6 +7,7 @@ mod architecture;
 mod cli;
 mod continuous;
 mod distributed;
+mod gym;
 mod interop;
 mod multihost;
 mod own_env;

@@ -9,8 +9,6 @@
 //! pictures, is boxed for every kind. [`Observation`] carries any shipped env's observation inline,
 //! so the transitions above this crate stay `Copy` and heap-free.
 
-use std::ops::Deref;
-
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
 
 use crate::Dynamics;
@@ -18,15 +16,13 @@ use crate::acrobot::AcrobotV1;
 use crate::action::{Action, ActionSpace, Actions, EnvAction};
 use crate::batch::{Batch, FinishedEpisode};
 use crate::cartpole::CartPoleV1;
+use crate::dynamic::{DynBatch, DynEnv};
 use crate::env::{Env, Step};
 use crate::mountain_car::MountainCarV0;
 use crate::mountain_car_continuous::MountainCarContinuousV0;
+use crate::observation::{MAX_OBS_DIM, Observation};
 use crate::pendulum::PendulumV1;
-use crate::registry::{self, DynBatch, RegisteredId};
-
-/// The widest observation an [`Observation`] holds: every shipped env fits (CartPole 4, Acrobot
-/// 6, MountainCar 2), and so would LunarLander's 8.
-pub const MAX_OBS_DIM: usize = 8;
+use crate::registry::{self, RegisteredId};
 
 /// An env fulcrum trains on: a shipped one, or one this program registered
 /// ([`registry::register`]). Config files and flags name it ([`EnvKind::name`]).
@@ -80,13 +76,30 @@ macro_rules! with_dynamics {
     };
 }
 
-/// A name that is no env's.
-#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-#[error("unknown env {name:?}: the envs are {}", EnvKind::names())]
+/// A name that is no env's, or a Gymnasium env (`gym:ID`) that cannot be made.
+#[derive(Debug, Clone, PartialEq, Eq)]
 pub struct UnknownEnv {
     /// The name given.
     pub name: String,
+    /// Why a `gym:` env cannot be made (its worker's words).
+    pub gym: Option<String>,
 }
+
+impl std::fmt::Display for UnknownEnv {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match &self.gym {
+            Some(why) => write!(f, "env {:?}: {why}", self.name),
+            None => write!(
+                f,
+                "unknown env {:?}: the envs are {}, or any Gymnasium env as gym:ID",
+                self.name,
+                EnvKind::names()
+            ),
+        }
+    }
+}
+
+impl std::error::Error for UnknownEnv {}
 
 impl EnvKind {
     /// Every env fulcrum ships, in the order help texts list them: the discrete ones, then the
@@ -127,13 +140,21 @@ impl EnvKind {
             .join(", ")
     }
 
-    /// The env called `name` (its config name, or its Gymnasium id).
+    /// The env called `name` (its config name, or its Gymnasium id); `gym:ID` is Gymnasium's
+    /// own env `ID` stepped in Python ([`crate::gym`]), registered the first time it is named.
     pub fn parse(name: &str) -> Result<Self, UnknownEnv> {
+        if name.starts_with(crate::gym::PREFIX) {
+            return registry::register_gym(name).map_err(|why| UnknownEnv {
+                name: name.to_owned(),
+                gym: Some(why),
+            });
+        }
         Self::all()
             .into_iter()
             .find(|k| k.name() == name || k.gym_id() == name)
             .ok_or_else(|| UnknownEnv {
                 name: name.to_owned(),
+                gym: None,
             })
     }
 
@@ -172,7 +193,7 @@ impl EnvKind {
     /// MountainCar −110, MountainCarContinuous 90); `None` where Gymnasium names none
     /// (Pendulum-v1).
     pub fn reward_threshold(self) -> Option<f64> {
-        with_dynamics!(self, D => D::REWARD_THRESHOLD, spec => Some(spec.reward_threshold))
+        with_dynamics!(self, D => D::REWARD_THRESHOLD, spec => spec.reward_threshold)
     }
 
     /// The lowest and highest return an episode can have (CartPole 1 to 500, Acrobot −500 to 0,
@@ -188,12 +209,25 @@ impl EnvKind {
 
     /// A termination is the goal reached (Acrobot's tip over the line, MountainCar's flag), not a
     /// failure (CartPole's pole down). A registered env's termination means what its author made
-    /// it; it is not counted as a goal here.
+    /// it; it is not counted as a goal here (a Gymnasium env's is its shipped twin's).
     pub fn terminates_at_goal(self) -> bool {
         matches!(
-            self,
+            self.shipped_twin().unwrap_or(self),
             EnvKind::Acrobot | EnvKind::MountainCar | EnvKind::MountainCarContinuous
         )
+    }
+
+    /// The shipped env a Gymnasium env (`gym:ID`) is — the same Gymnasium id, so the same
+    /// dynamics step for step (`gym:CartPole-v1` is `cartpole`) — whose presets and meaning it
+    /// takes; `None` for every other env (a registered Rust env's id is its own).
+    pub fn shipped_twin(self) -> Option<EnvKind> {
+        match self {
+            EnvKind::Registered(id) if registry::spec(id).name.starts_with(crate::gym::PREFIX) => {
+                let gym_id = registry::spec(id).gym_id;
+                Self::ALL.into_iter().find(|k| k.gym_id() == gym_id)
+            }
+            _ => None,
+        }
     }
 
     /// `n_envs` envs of this kind, env `i` reset with seed `seed + i`.
@@ -262,86 +296,6 @@ const _: () = assert!(
         && PendulumV1::OBS_DIM <= MAX_OBS_DIM
         && MountainCarContinuousV0::OBS_DIM <= MAX_OBS_DIM
 );
-
-/// One observation of any env, inline (at most [`MAX_OBS_DIM`] values); it derefs to its values.
-#[derive(Clone, Copy)]
-pub struct Observation {
-    len: u8,
-    values: [f32; MAX_OBS_DIM],
-}
-
-impl Observation {
-    /// The observation `values` (at most [`MAX_OBS_DIM`] of them: longer is a bug of the caller).
-    #[inline]
-    pub fn new(values: &[f32]) -> Self {
-        let mut inline = [0.0; MAX_OBS_DIM];
-        copy_prefix(&mut inline, values);
-        Self {
-            len: values.len() as u8,
-            values: inline,
-        }
-    }
-
-    /// The values followed by zeros, [`MAX_OBS_DIM`] in all (the lanes of a wire record).
-    pub fn padded(&self) -> &[f32; MAX_OBS_DIM] {
-        &self.values
-    }
-}
-
-/// `dst[..src.len()] = src`, as copies of a length known at compile time: an actor makes two
-/// observations per env step, and a copy of a length known only at run time is a call to
-/// `memcpy` that cost batched actors a fifth of their throughput (`fulcrum bench scaling`).
-#[inline]
-fn copy_prefix(dst: &mut [f32; MAX_OBS_DIM], src: &[f32]) {
-    macro_rules! fixed {
-        ($($n:literal)*) => {
-            match src.len() {
-                $($n => dst[..$n].copy_from_slice(&src[..$n]),)*
-                n => panic!("an observation of {n} values is wider than {MAX_OBS_DIM}"),
-            }
-        };
-    }
-    fixed!(0 1 2 3 4 5 6 7 8);
-}
-
-impl Default for Observation {
-    /// The empty observation.
-    fn default() -> Self {
-        Self::new(&[])
-    }
-}
-
-impl Deref for Observation {
-    type Target = [f32];
-
-    fn deref(&self) -> &[f32] {
-        &self.values[..usize::from(self.len)]
-    }
-}
-
-impl PartialEq for Observation {
-    fn eq(&self, other: &Self) -> bool {
-        **self == **other
-    }
-}
-
-impl std::fmt::Debug for Observation {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        (**self).fmt(f)
-    }
-}
-
-impl AsRef<[f32]> for Observation {
-    fn as_ref(&self) -> &[f32] {
-        self
-    }
-}
-
-impl<const N: usize> From<[f32; N]> for Observation {
-    fn from(values: [f32; N]) -> Self {
-        Self::new(&values)
-    }
-}
 
 /// A batch of envs of one kind ([`Batch`] of its dynamics).
 #[derive(Debug, Clone)]
@@ -500,58 +454,6 @@ impl SingleEnv {
     /// [`Env::state`], as its float64 components.
     pub fn state(&self) -> &[f64] {
         self.env.state()
-    }
-}
-
-/// One env of any dynamics, behind a box: [`Env`]'s methods with the observation as an
-/// [`Observation`].
-pub trait DynEnv: Send + std::fmt::Debug {
-    /// [`Env::reset_unseeded`].
-    fn reset_unseeded(&mut self) -> Observation;
-    /// [`Env::step`].
-    fn step(&mut self, action: Action) -> Step<Observation>;
-    /// [`Env::obs`].
-    fn obs(&self) -> Observation;
-    /// [`Env::state`], as its float64 components.
-    fn state(&self) -> &[f64];
-    /// A copy in a box of its own.
-    fn clone_box(&self) -> Box<dyn DynEnv>;
-}
-
-impl<D: Dynamics> DynEnv for Env<D> {
-    fn reset_unseeded(&mut self) -> Observation {
-        Observation::new(Env::reset_unseeded(self).as_ref())
-    }
-    fn step(&mut self, action: Action) -> Step<Observation> {
-        let action = D::Action::from_action(&action).unwrap_or_else(|| {
-            panic!(
-                "{} takes {} actions, not {action:?}",
-                D::ID,
-                D::ACTIONS.describe()
-            )
-        });
-        let step = Env::step(self, action);
-        Step {
-            obs: Observation::new(step.obs.as_ref()),
-            reward: step.reward,
-            terminated: step.terminated,
-            truncated: step.truncated,
-        }
-    }
-    fn obs(&self) -> Observation {
-        Observation::new(Env::obs(self).as_ref())
-    }
-    fn state(&self) -> &[f64] {
-        Env::state(self).as_ref()
-    }
-    fn clone_box(&self) -> Box<dyn DynEnv> {
-        Box::new(self.clone())
-    }
-}
-
-impl Clone for Box<dyn DynEnv> {
-    fn clone(&self) -> Self {
-        self.clone_box()
     }
 }
 

@@ -10,24 +10,29 @@
 //! - [`env`]: one env of any of them with Gymnasium's time limit; [`batch`]: M of them stepped
 //!   together with auto-reset that keeps each episode's final observation;
 //! - [`kind`]: which env a run trains on ([`EnvKind`]), and its envs behind one statically
-//!   dispatched type — what the layers above work through;
-//! - [`registry`]: a program's own envs, registered by name;
+//!   dispatched type — what the layers above work through; [`observation`]: one observation of
+//!   any env, inline; [`dynamic`]: envs behind a box;
+//! - [`registry`]: a program's own envs, registered by name, and [`gym`]: any Gymnasium env
+//!   (`gym:ID`), stepped by a Python worker per batch;
 //! - [`seeding`]: numpy's `SeedSequence` + `PCG64`, so `reset(seed)` gives Gymnasium's initial
 //!   state for every env;
 //! - [`reference`]: replays recorded Gymnasium trajectories of any of them (the env named by the
 //!   file's meta line) and measures the deviation in ULPs.
 //!
-//! The crate knows nothing of learning, networks or processes: it is the environments and only
-//! that.
+//! The crate knows nothing of learning or networks: it is the environments and only that — a
+//! Gymnasium env's batch starts its Python worker, the one process it knows.
 
 pub mod acrobot;
 pub mod action;
 pub mod batch;
 pub mod cartpole;
+pub mod dynamic;
 pub mod env;
+pub mod gym;
 pub mod kind;
 pub mod mountain_car;
 pub mod mountain_car_continuous;
+pub mod observation;
 pub mod pendulum;
 pub mod reference;
 pub mod registry;
@@ -38,7 +43,8 @@ pub use action::{
 };
 pub use batch::{Batch, FinishedEpisode};
 pub use env::{Env, Step};
-pub use kind::{EnvBatch, EnvKind, MAX_OBS_DIM, Observation, SingleEnv, UnknownEnv};
+pub use kind::{EnvBatch, EnvKind, SingleEnv, UnknownEnv};
+pub use observation::{MAX_OBS_DIM, Observation};
 pub use registry::{RegisterError, register};
 
 /// An environment's dynamics as pure functions on its float64 state: what every env of this

@@ -1,15 +1,19 @@
-//! Envs a program registers by name: a user's own [`Dynamics`], trained like a shipped env.
+//! Envs a program registers by name: a user's own [`Dynamics`], trained like a shipped env, and
+//! the Gymnasium envs a run names (`gym:ID`, [`crate::gym`]).
 //!
 //! `register::<MyEnv>("my-env")` before `cli::main()` makes `--env my-env` and `env = "my-env"`
-//! mean `MyEnv` in that program and in every role it spawns (they are the same program). A
-//! registered env's envs run behind a box: one virtual call per batch step, for those envs only
-//! (the shipped ones keep their static dispatch).
+//! mean `MyEnv` in that program and in every role it spawns (they are the same program); a
+//! `gym:ID` name registers itself the first time this process parses it, once its Python worker
+//! has described the env. A registered env's envs run behind a box: one virtual call per batch
+//! step, for those envs only (the shipped ones keep their static dispatch).
 
 use std::sync::RwLock;
 
-use crate::batch::{Batch, FinishedEpisode};
+use crate::batch::Batch;
+use crate::dynamic::{DynBatch, DynEnv};
 use crate::env::Env;
-use crate::kind::{DynEnv, EnvKind, MAX_OBS_DIM};
+use crate::kind::EnvKind;
+use crate::observation::MAX_OBS_DIM;
 use crate::{ActionSpace, Dynamics};
 
 /// Which registered env (an index into this program's registry).
@@ -17,7 +21,6 @@ use crate::{ActionSpace, Dynamics};
 pub struct RegisteredId(u16);
 
 /// What the registry knows of an env.
-#[derive(Debug)]
 pub(crate) struct Spec {
     pub(crate) name: &'static str,
     pub(crate) gym_id: &'static str,
@@ -25,10 +28,24 @@ pub(crate) struct Spec {
     pub(crate) obs_bounds: &'static [(f32, f32)],
     pub(crate) n_actions: usize,
     pub(crate) max_episode_steps: u32,
-    pub(crate) reward_threshold: f64,
+    /// A Rust env's always; a Gymnasium env's where its registration names one.
+    pub(crate) reward_threshold: Option<f64>,
     pub(crate) return_range: (f32, f32),
-    pub(crate) make_batch: fn(usize, u64) -> Box<dyn DynBatch>,
-    pub(crate) make_single: fn(u64) -> Box<dyn DynEnv>,
+    pub(crate) make_batch: Box<dyn Fn(usize, u64) -> Box<dyn DynBatch> + Send + Sync>,
+    pub(crate) make_single: Box<dyn Fn(u64) -> Box<dyn DynEnv> + Send + Sync>,
+}
+
+impl std::fmt::Debug for Spec {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Spec")
+            .field("name", &self.name)
+            .field("gym_id", &self.gym_id)
+            .field("obs_dim", &self.obs_dim)
+            .field("n_actions", &self.n_actions)
+            .field("max_episode_steps", &self.max_episode_steps)
+            .field("reward_threshold", &self.reward_threshold)
+            .finish_non_exhaustive()
+    }
 }
 
 /// The most envs a program registers.
@@ -146,15 +163,87 @@ pub fn register<D: Dynamics<Action = u8>>(name: &str) -> Result<EnvKind, Registe
         obs_bounds: D::OBS_BOUNDS,
         n_actions,
         max_episode_steps: D::MAX_EPISODE_STEPS,
-        reward_threshold,
+        reward_threshold: Some(reward_threshold),
         return_range: D::REWARD_BOUNDS.return_range(D::MAX_EPISODE_STEPS),
-        make_batch: make_batch::<D>,
-        make_single: make_single::<D>,
+        make_batch: Box::new(make_batch::<D>),
+        make_single: Box::new(make_single::<D>),
     }));
     registry.push(spec);
     Ok(EnvKind::Registered(RegisteredId(
         (registry.len() - 1) as u16,
     )))
+}
+
+/// The Gymnasium env `name` (`gym:ID`), registered in this process once its worker has described
+/// it (a second call finds it); the message names what is missing (the interpreter, Gymnasium,
+/// the user's module, an extra the env needs, a space fulcrum does not take).
+pub(crate) fn register_gym(name: &str) -> Result<EnvKind, String> {
+    let Some(id) = name
+        .strip_prefix(crate::gym::PREFIX)
+        .filter(|id| !id.is_empty())
+    else {
+        return Err(format!("{name:?} names no Gymnasium env (write gym:ID)"));
+    };
+    // Probed outside the lock: Python takes a while to start.
+    if let Some(kind) = find(name) {
+        return Ok(kind);
+    }
+    let probed = crate::gym::probe(id)?;
+    let mut registry = REGISTRY.write().unwrap_or_else(|e| e.into_inner());
+    if let Some(i) = registry.iter().position(|s| s.name == name) {
+        return Ok(EnvKind::Registered(RegisteredId(i as u16)));
+    }
+    if registry.len() >= MAX_REGISTERED {
+        return Err(RegisterError::Full.to_string());
+    }
+    let bounds: Vec<(f32, f32)> = probed
+        .obs_low
+        .iter()
+        .zip(&probed.obs_high)
+        .map(|(&low, &high)| {
+            (
+                low.map_or(f32::NEG_INFINITY, |l| l as f32),
+                high.map_or(f32::INFINITY, |h| h as f32),
+            )
+        })
+        .collect();
+    let owned_id: &'static str = Box::leak(id.to_owned().into_boxed_str());
+    let spec: &'static Spec = Box::leak(Box::new(Spec {
+        name: Box::leak(name.to_owned().into_boxed_str()),
+        gym_id: Box::leak(
+            probed
+                .id
+                .clone()
+                .unwrap_or_else(|| id.to_owned())
+                .into_boxed_str(),
+        ),
+        obs_dim: probed.obs_dim,
+        obs_bounds: Box::leak(bounds.into_boxed_slice()),
+        n_actions: probed.n_actions,
+        max_episode_steps: probed.max_episode_steps.unwrap_or(u32::MAX),
+        reward_threshold: probed.reward_threshold.filter(|t| t.is_finite()),
+        // A Python env's rewards are its own: any finite return.
+        return_range: (f32::MIN, f32::MAX),
+        make_batch: Box::new(move |n, seed| {
+            Box::new(crate::gym::GymBatch::new(owned_id, n, seed)) as Box<dyn DynBatch>
+        }),
+        make_single: Box::new(move |seed| {
+            Box::new(crate::gym::GymEnv::new(owned_id, seed)) as Box<dyn DynEnv>
+        }),
+    }));
+    registry.push(spec);
+    Ok(EnvKind::Registered(RegisteredId(
+        (registry.len() - 1) as u16,
+    )))
+}
+
+/// The registered env called `name`, if there is one.
+fn find(name: &str) -> Option<EnvKind> {
+    let registry = REGISTRY.read().unwrap_or_else(|e| e.into_inner());
+    registry
+        .iter()
+        .position(|s| s.name == name)
+        .map(|i| EnvKind::Registered(RegisteredId(i as u16)))
 }
 
 /// The spec of a registered env (an id is only made by [`register`], so it is in the registry).
@@ -171,72 +260,10 @@ pub(crate) fn registered() -> Vec<EnvKind> {
         .collect()
 }
 
-/// A batch of a registered env, behind a box: [`Batch`]'s methods.
-pub trait DynBatch: Send + std::fmt::Debug {
-    /// [`Batch::len`].
-    fn len(&self) -> usize;
-    /// [`Batch::is_empty`].
-    fn is_empty(&self) -> bool {
-        self.len() == 0
-    }
-    /// [`Batch::step`].
-    fn step(&mut self, actions: &[u8]);
-    /// [`Batch::obs`].
-    fn obs(&self) -> &[f32];
-    /// [`Batch::final_obs`].
-    fn final_obs(&self) -> &[f32];
-    /// [`Batch::rewards`].
-    fn rewards(&self) -> &[f32];
-    /// [`Batch::terminated`].
-    fn terminated(&self) -> &[bool];
-    /// [`Batch::truncated`].
-    fn truncated(&self) -> &[bool];
-    /// [`Batch::finished`].
-    fn finished(&self) -> &[FinishedEpisode];
-    /// A copy in a box of its own.
-    fn clone_box(&self) -> Box<dyn DynBatch>;
-}
-
-impl<D: Dynamics<Action = u8>> DynBatch for Batch<D> {
-    fn len(&self) -> usize {
-        Batch::len(self)
-    }
-    fn step(&mut self, actions: &[u8]) {
-        Batch::step(self, actions);
-    }
-    fn obs(&self) -> &[f32] {
-        Batch::obs(self)
-    }
-    fn final_obs(&self) -> &[f32] {
-        Batch::final_obs(self)
-    }
-    fn rewards(&self) -> &[f32] {
-        Batch::rewards(self)
-    }
-    fn terminated(&self) -> &[bool] {
-        Batch::terminated(self)
-    }
-    fn truncated(&self) -> &[bool] {
-        Batch::truncated(self)
-    }
-    fn finished(&self) -> &[FinishedEpisode] {
-        Batch::finished(self)
-    }
-    fn clone_box(&self) -> Box<dyn DynBatch> {
-        Box::new(self.clone())
-    }
-}
-
-impl Clone for Box<dyn DynBatch> {
-    fn clone(&self) -> Self {
-        self.clone_box()
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::kind::Observation;
+    use crate::observation::Observation;
     use crate::seeding::Pcg64;
 
     /// A walk on a line from 0 to ±5, `WIDTH` copies of the position observed; `TAG` tells

@@ -42,8 +42,15 @@ pub fn preset(algo: Algo, preset: Preset, hidden: usize) -> Config {
     }
 }
 
-/// The configuration of `algo` on `env` under `preset` with hidden layers of width `hidden`.
+/// The configuration of `algo` on `env` under `preset` with hidden layers of width `hidden` (a
+/// Gymnasium env that is a shipped one, `gym:CartPole-v1`, gets that one's).
 pub fn preset_for(env: EnvKind, algo: Algo, chosen: Preset, hidden: usize) -> Config {
+    // Gymnasium's own CartPole-v1 (`gym:CartPole-v1`) is fulcrum's, step for step: its presets.
+    if let Some(twin) = env.shipped_twin() {
+        let mut config = preset_for(twin, algo, chosen, hidden);
+        config.env = env;
+        return config;
+    }
     // `fast` departs from `tuned` only where it was measured, on CartPole; elsewhere it is the
     // tuned values under its own name.
     let values = match (env, chosen) {

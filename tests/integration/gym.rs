@@ -1,0 +1,105 @@
+//! Gymnasium's own envs stepped in fulcrum's actors (`--env gym:ID`): Gymnasium's CartPole-v1,
+//! made by `gymnasium.make` in a Python worker per batch, gives exactly the episodes of fulcrum's
+//! own `cartpole` with the same seed, on the local backend and across actor processes — the test
+//! that the whole path (seeding, autoreset, the true final observation, the exchange) is right —
+//! and what cannot be made is refused before anything is written, naming why.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+use crate::distributed::{episode_lines_without_time, path, summary};
+use crate::text;
+
+/// `fulcrum args` with the test venv's Python (it has Gymnasium) as the workers' interpreter.
+fn fulcrum_with(python: &Path, args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_fulcrum"))
+        .args(args)
+        .env("RUST_LOG", "warn")
+        .env("FULCRUM_PYTHON", python)
+        .output()
+        .expect("fulcrum runs")
+}
+
+fn train(dir: &Path, env: &str, extra: &[&str]) {
+    let mut args = vec![
+        "train",
+        "--env",
+        env,
+        "--seed",
+        "3",
+        "--no-tensorboard",
+        "--stop-on-eval",
+        "off",
+        "--run-dir",
+        path(dir),
+    ];
+    args.extend(extra);
+    let run = fulcrum_with(crate::python::python(), &args);
+    assert!(
+        run.status.success(),
+        "{env} {extra:?}: {}",
+        text(&run.stderr)
+    );
+}
+
+#[test]
+fn gymnasiums_cartpole_trains_exactly_as_fulcrums_own() {
+    let root = tempfile::tempdir().expect("tempdir");
+    for (label, extra) in [
+        (
+            "a2c-local",
+            &["--algo", "a2c", "--episodes", "40", "--backend", "local"][..],
+        ),
+        (
+            "ddqn-local",
+            &["--algo", "ddqn", "--episodes", "30", "--backend", "local"],
+        ),
+        // Actor processes, each with its own Python worker stepping its 2 envs.
+        (
+            "a2c-processes",
+            &["--algo", "a2c", "--episodes", "40", "--envs-per-actor", "2"],
+        ),
+    ] {
+        let native = root.path().join(format!("{label}-native"));
+        let gym = root.path().join(format!("{label}-gym"));
+        train(&native, "cartpole", extra);
+        train(&gym, "gym:CartPole-v1", extra);
+        let episodes = episode_lines_without_time(&native);
+        assert!(!episodes.is_empty());
+        assert_eq!(episodes, episode_lines_without_time(&gym), "{label}");
+        // The final greedy evaluation plays Gymnasium's env too: the same returns.
+        let (a, b) = (summary(&native), summary(&gym));
+        assert_eq!(a["eval_return_mean"], b["eval_return_mean"], "{label}");
+        assert_eq!(b["env"].as_str(), Some("gym:CartPole-v1"));
+    }
+}
+
+#[test]
+fn a_gymnasium_env_that_cannot_be_made_is_refused_naming_why() {
+    let root = tempfile::tempdir().expect("tempdir");
+    let python = crate::python::python();
+    let missing = Path::new("/nonexistent/python3");
+    for (interpreter, env, needle) in [
+        (python, "gym:NoSuchEnv-v0", "NoSuchEnv"),
+        (python, "gym:no_such_module:Thing-v0", "no_such_module"),
+        (python, "gym:Pendulum-v1", "its action space is Box"),
+        (
+            missing,
+            "gym:CartPole-v1",
+            "cannot start the Python interpreter /nonexistent/python3",
+        ),
+    ] {
+        let dir = root.path().join("refused");
+        let run = fulcrum_with(
+            interpreter,
+            &["train", "--env", env, "--run-dir", path(&dir)],
+        );
+        assert!(!run.status.success(), "{env}");
+        assert!(
+            text(&run.stderr).contains(needle),
+            "{env}: {}",
+            text(&run.stderr)
+        );
+        assert!(!dir.exists(), "{env}: nothing is written");
+    }
+}
