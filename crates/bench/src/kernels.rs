@@ -109,6 +109,77 @@ pub fn env(seconds: f64) {
     }
 }
 
+/// Gymnasium's own loop over M envs, in Python: `env.step` of each with a random action
+/// (resetting one whose episode ended), timed as the best of three rounds; prints env steps/s.
+const GYMNASIUM_LOOP: &str = r#"
+import sys, time
+import gymnasium as gym
+env_id, n, seconds = sys.argv[1], int(sys.argv[2]), float(sys.argv[3])
+envs = [gym.make(env_id) for _ in range(n)]
+for i, e in enumerate(envs):
+    e.reset(seed=i)
+    e.action_space.seed(i)
+best = 0.0
+for _ in range(3):
+    start, steps = time.perf_counter(), 0
+    while time.perf_counter() - start < seconds / 3:
+        for _ in range(100):
+            for e in envs:
+                _, _, term, trunc, _ = e.step(e.action_space.sample())
+                if term or trunc:
+                    e.reset()
+            steps += n
+    best = max(best, steps / (time.perf_counter() - start))
+print(best)
+"#;
+
+/// `fulcrum bench env --gym ID`: a Gymnasium env's batches of 1, 16 and 64 envs stepped through
+/// fulcrum's Python worker (what an actor of a `gym:ID` run does: one exchange per batch step),
+/// beside Gymnasium's own loop over as many envs in one Python process; the difference per env
+/// step is what stepping it in fulcrum's actors costs.
+pub fn gym_env(id: &str, seconds: f64) -> anyhow::Result<()> {
+    use anyhow::Context as _;
+    let kind = EnvKind::parse(&format!("{}{id}", envs::gym::PREFIX))?;
+    let n_actions = kind.n_actions();
+    for n_envs in [1usize, 16, 64] {
+        let mut batch = kind.batch(n_envs, 0);
+        let mut rng = XorShift(0x9e37_79b9_7f4a_7c15);
+        let mut actions = vec![0u8; n_envs];
+        let fulcrum = best_rate(seconds, || {
+            const STEPS: u64 = 200;
+            for _ in 0..STEPS {
+                for a in &mut actions {
+                    *a = rng.next_action(n_actions);
+                }
+                batch.step(envs::Actions::Discrete(&actions));
+                black_box(batch.obs());
+            }
+            STEPS * n_envs as u64
+        });
+        let out = std::process::Command::new(envs::gym::python())
+            .args(["-c", GYMNASIUM_LOOP, id, &n_envs.to_string()])
+            .arg(seconds.to_string())
+            .output()
+            .context("running Gymnasium's own loop")?;
+        let own: f64 = String::from_utf8_lossy(&out.stdout)
+            .trim()
+            .parse()
+            .with_context(|| {
+                format!(
+                    "Gymnasium's own loop printed no rate: {}",
+                    String::from_utf8_lossy(&out.stderr)
+                )
+            })?;
+        roles::say!(
+            "bench env gym env={id} n_envs={n_envs} fulcrum_steps_per_s={fulcrum:.0} gymnasium_steps_per_s={own:.0} us_per_step_fulcrum={:.2} us_per_step_gymnasium={:.2} us_added_per_step={:.2}",
+            1e6 / fulcrum,
+            1e6 / own,
+            1e6 / fulcrum - 1e6 / own
+        );
+    }
+    Ok(())
+}
+
 /// Steps per second of one env of `D` with the random actions `next_action` draws, reset when
 /// its episode ends.
 fn single_rate<D: Dynamics>(

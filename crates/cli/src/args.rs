@@ -455,10 +455,16 @@ pub(crate) enum ModeArg {
 /// `fulcrum bench <target>`: each target with its own flags.
 #[derive(Debug, Subcommand)]
 pub(crate) enum BenchCommand {
-    /// Steps per second of every env, one env and a batch of 64.
+    /// Steps per second of every env, one env and a batch of 64; with --gym ID, a Gymnasium
+    /// env's batches through fulcrum's Python worker beside Gymnasium's own loop.
     Env {
         #[command(flatten)]
         time: BenchSeconds,
+        /// A Gymnasium env (`CartPole-v1`, or `module:EnvId`) to measure instead, in the
+        /// interpreter FULCRUM_PYTHON names (default python3): the cost per env step of
+        /// stepping it in fulcrum's actors over Gymnasium's own `step`.
+        #[arg(long, value_name = "ID")]
+        gym: Option<String>,
     },
     /// DQN-style updates per second and inference latency.
     Nn {

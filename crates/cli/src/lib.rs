@@ -64,7 +64,11 @@ fn run(plan: Plan) -> anyhow::Result<ExitCode> {
             ulp_tolerance,
         } => return parity(&file, ulp_tolerance),
         Plan::Bench(b) => match b {
-            Bench::Env { seconds } => bench::kernels::env(seconds),
+            Bench::Env { seconds, gym: None } => bench::kernels::env(seconds),
+            Bench::Env {
+                seconds,
+                gym: Some(id),
+            } => bench::kernels::gym_env(&id, seconds)?,
             Bench::Nn { seconds } => bench::kernels::nn(seconds)?,
             Bench::Ipc { seconds } => bench::ipc::ipc(seconds)?,
             Bench::Faults { seeds, scenarios } => bench::faults::faults(seeds, &scenarios)?,

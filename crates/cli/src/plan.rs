@@ -72,6 +72,7 @@ pub(crate) enum Plan {
 pub(crate) enum Bench {
     Env {
         seconds: f64,
+        gym: Option<String>,
     },
     Nn {
         seconds: f64,
@@ -395,8 +396,9 @@ fn bench_plan(target: BenchCommand) -> Bench {
             .collect()
     };
     match target {
-        BenchCommand::Env { time } => Bench::Env {
+        BenchCommand::Env { time, gym } => Bench::Env {
             seconds: time.seconds,
+            gym,
         },
         BenchCommand::Nn { time } => Bench::Nn {
             seconds: time.seconds,
