@@ -74,6 +74,8 @@ impl Clone for Box<dyn DynBatch> {
 /// One env of any dynamics, behind a box: [`Env`]'s methods with the observation as an
 /// [`Observation`].
 pub trait DynEnv: Send + std::fmt::Debug {
+    /// [`Env::reset`]: a fresh stream from `seed`, then a new initial state.
+    fn reset(&mut self, seed: u64) -> Observation;
     /// [`Env::reset_unseeded`].
     fn reset_unseeded(&mut self) -> Observation;
     /// [`Env::step`].
@@ -87,6 +89,9 @@ pub trait DynEnv: Send + std::fmt::Debug {
 }
 
 impl<D: Dynamics> DynEnv for Env<D> {
+    fn reset(&mut self, seed: u64) -> Observation {
+        Observation::new(Env::reset(self, seed).as_ref())
+    }
     fn reset_unseeded(&mut self) -> Observation {
         Observation::new(Env::reset_unseeded(self).as_ref())
     }

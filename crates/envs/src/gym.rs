@@ -401,6 +401,13 @@ impl GymEnv {
 }
 
 impl DynEnv for GymEnv {
+    fn reset(&mut self, seed: u64) -> Observation {
+        self.ended = false;
+        self.seed = seed;
+        self.worker.reset(&[Some(seed)], &mut self.obs);
+        Observation::new(&self.obs)
+    }
+
     fn reset_unseeded(&mut self) -> Observation {
         if self.ended {
             self.ended = false;

@@ -435,6 +435,12 @@ impl SingleEnv {
         self.kind
     }
 
+    /// [`Env::reset`]: as a new env of `seed` (without a new env's cost: a Gymnasium env keeps
+    /// its Python worker).
+    pub fn reset(&mut self, seed: u64) -> Observation {
+        self.env.reset(seed)
+    }
+
     /// [`Env::reset_unseeded`].
     pub fn reset_unseeded(&mut self) -> Observation {
         self.env.reset_unseeded()

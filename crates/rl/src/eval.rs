@@ -64,13 +64,16 @@ impl Returns {
     }
 }
 
-/// Plays greedy episodes of one set with one network, reusing its buffers.
+/// Plays greedy episodes of one set with one network, reusing its buffers and its env (reset
+/// with the set's seed at each evaluation: a Gymnasium env keeps its Python worker).
 #[derive(Debug)]
 pub struct GreedyEvaluator {
     net: Network,
     ws: Workspace,
     env: EnvKind,
     seed: u64,
+    /// The env of the last evaluation.
+    played: Option<SingleEnv>,
 }
 
 impl GreedyEvaluator {
@@ -83,6 +86,7 @@ impl GreedyEvaluator {
             ws,
             env: config.env,
             seed: set.seed(config.seed),
+            played: None,
         }
     }
 
@@ -97,13 +101,21 @@ impl GreedyEvaluator {
 
     /// The returns of `params` over the set's first `episodes` episodes.
     pub fn returns(&mut self, params: &[f32], episodes: u32) -> Vec<f32> {
-        let mut env = self.env.single(self.seed);
-        (0..episodes)
+        let mut env = match self.played.take() {
+            Some(mut env) => {
+                env.reset(self.seed);
+                env
+            }
+            None => self.env.single(self.seed),
+        };
+        let returns = (0..episodes)
             .map(|_| {
                 env.reset_unseeded();
                 self.play(params, &mut env, u32::MAX, |_, _, _| {}).0
             })
-            .collect()
+            .collect();
+        self.played = Some(env);
+        returns
     }
 
     /// Plays one greedy episode of `params` in `env` (just reset), at most `max_steps` steps;
