@@ -78,22 +78,21 @@ fn gymnasiums_cartpole_trains_exactly_as_fulcrums_own() {
 fn a_gymnasium_env_that_cannot_be_made_is_refused_naming_why() {
     let root = tempfile::tempdir().expect("tempdir");
     let python = crate::python::python();
-    let missing = Path::new("/nonexistent/python3");
-    for (interpreter, env, needle) in [
-        (python, "gym:NoSuchEnv-v0", "NoSuchEnv"),
-        (python, "gym:no_such_module:Thing-v0", "no_such_module"),
-        (python, "gym:Pendulum-v1", "its action space is Box"),
+    for (flags, env, needle) in [
+        (&[][..], "gym:NoSuchEnv-v0", "NoSuchEnv"),
+        (&[], "gym:no_such_module:Thing-v0", "no_such_module"),
+        (&[], "gym:Pendulum-v1", "its action space is Box"),
+        // --python names the interpreter over FULCRUM_PYTHON.
         (
-            missing,
+            &["--python", "/nonexistent/python3"],
             "gym:CartPole-v1",
             "cannot start the Python interpreter /nonexistent/python3",
         ),
     ] {
         let dir = root.path().join("refused");
-        let run = fulcrum_with(
-            interpreter,
-            &["train", "--env", env, "--run-dir", path(&dir)],
-        );
+        let mut args = vec!["train", "--env", env, "--run-dir", path(&dir)];
+        args.extend(flags);
+        let run = fulcrum_with(python, &args);
         assert!(!run.status.success(), "{env}");
         assert!(
             text(&run.stderr).contains(needle),

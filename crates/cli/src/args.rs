@@ -22,6 +22,11 @@ use crate::{export, sweep};
 pub(crate) struct Cli {
     #[command(subcommand)]
     pub command: Command,
+    /// The Python interpreter of a Gymnasium env's workers (`--env gym:ID`), the one that has
+    /// Gymnasium and your packages [default: $FULCRUM_PYTHON, or python3]. The roles a run
+    /// starts inherit it.
+    #[arg(long, global = true, value_name = "PATH")]
+    pub python: Option<PathBuf>,
 }
 
 #[derive(Debug, Subcommand)]

@@ -119,6 +119,7 @@ fn parity(file: &std::path::Path, ulp_tolerance: u64) -> anyhow::Result<ExitCode
 /// The `fulcrum` command: parses the process's arguments, plans, runs the plan, and says how it
 /// ended.
 pub fn main() -> ExitCode {
+    name_the_python();
     let matches = Cli::command().get_matches();
     let cli = Cli::from_arg_matches(&matches).unwrap_or_else(|e| e.exit());
     roles::role_flags::init_tracing();
@@ -134,5 +135,28 @@ pub fn main() -> ExitCode {
             eprintln!("error: {err:#}");
             ExitCode::from(2)
         }
+    }
+}
+
+/// `--python PATH` (declared on [`Cli`], where help shows it) read before clap parses the rest:
+/// a `gym:ID` env is made, to be checked, as its flag or config is parsed, by the interpreter
+/// `FULCRUM_PYTHON` names, which the run's roles inherit too.
+fn name_the_python() {
+    let mut args = std::env::args_os().skip(1);
+    let mut python = None;
+    while let Some(arg) = args.next() {
+        if arg == "--" {
+            break;
+        }
+        if arg == "--python" {
+            python = args.next();
+        } else if let Some(path) = arg.to_str().and_then(|a| a.strip_prefix("--python=")) {
+            python = Some(path.into());
+        }
+    }
+    if let Some(path) = python.filter(|p| !p.is_empty()) {
+        // SAFETY: the first thing `main` does, before any thread is started: nothing reads or
+        // writes the environment at the same time.
+        unsafe { std::env::set_var("FULCRUM_PYTHON", path) };
     }
 }
