@@ -102,3 +102,39 @@ fn a_gymnasium_env_that_cannot_be_made_is_refused_naming_why() {
         assert!(!dir.exists(), "{env}: nothing is written");
     }
 }
+
+/// A user's own Gymnasium env, defined and registered by a module of theirs
+/// (`tests/python/fulcrum_test_envs.py`), named as Gymnasium's `module:EnvId`: the distributed
+/// default trains it across two actor processes, each importing the module in its own worker,
+/// to a greedy policy at the env's threshold on the fresh episodes.
+#[test]
+fn a_users_own_gymnasium_env_trains_from_its_module() {
+    let root = tempfile::tempdir().expect("tempdir");
+    let dir = root.path().join("corridor");
+    let run = Command::new(env!("CARGO_BIN_EXE_fulcrum"))
+        .args([
+            "train",
+            "--env",
+            "gym:fulcrum_test_envs:Corridor-v0",
+            "--algo",
+            "a2c",
+            "--no-tensorboard",
+            "--run-dir",
+            path(&dir),
+        ])
+        .arg("--python")
+        .arg(crate::python::python())
+        .env("RUST_LOG", "warn")
+        .env("PYTHONPATH", crate::repo_root().join("tests/python"))
+        .output()
+        .expect("fulcrum runs");
+    assert!(run.status.success(), "{}", text(&run.stderr));
+    let s = summary(&dir);
+    assert_eq!(s["env"].as_str(), Some("gym:fulcrum_test_envs:Corridor-v0"));
+    // The env's registration names 0.6 as solved; the best policy returns 0.6 to 0.8. The final
+    // params' mean over the fresh episodes: the run's 500 episodes take a fraction of a second,
+    // in which the learner's evaluation thread (each of its episodes a Python worker's steps)
+    // may have evaluated only the first params.
+    let fresh = s["eval_return_mean"].as_f64().expect("a final evaluation");
+    assert!((0.6..=0.8 + 1e-6).contains(&fresh), "{s}");
+}
