@@ -1,8 +1,9 @@
-//! Gymnasium's own envs stepped in fulcrum's actors (`--env gym:ID`): Gymnasium's CartPole-v1,
-//! made by `gymnasium.make` in a Python worker per batch, gives exactly the episodes of fulcrum's
-//! own `cartpole` with the same seed, on the local backend and across actor processes — the test
-//! that the whole path (seeding, autoreset, the true final observation, the exchange) is right —
-//! and what cannot be made is refused before anything is written, naming why.
+//! Gymnasium's own envs stepped in fulcrum's actors (`--env gym:ID`): Gymnasium's CartPole-v1
+//! and Pendulum-v1, made by `gymnasium.make` in a Python worker per batch, give exactly the
+//! episodes of fulcrum's own `cartpole` and `pendulum` with the same seed, on the local backend
+//! and across actor processes — the test that the whole path (seeding, autoreset, the true final
+//! observation, discrete and box actions, the exchange) is right; a user's own env trains from
+//! its module; and what cannot be made is refused before anything is written, naming why.
 
 use std::path::Path;
 use std::process::{Command, Output};
@@ -74,6 +75,65 @@ fn gymnasiums_cartpole_trains_exactly_as_fulcrums_own() {
     }
 }
 
+/// A box action space through the worker: Gymnasium's own Pendulum-v1 (float32 torques, clipped
+/// by its `step`) gives exactly fulcrum's `pendulum` — SAC locally (its learner records too), and
+/// PPO's Gaussian policy, whose samples go beyond the bounds, across actor processes.
+#[test]
+fn gymnasiums_pendulum_trains_exactly_as_fulcrums_own() {
+    let root = tempfile::tempdir().expect("tempdir");
+    for (label, extra) in [
+        (
+            "sac-local",
+            &[
+                "--algo",
+                "sac",
+                "--episodes",
+                "8",
+                "--hidden",
+                "16",
+                "--backend",
+                "local",
+            ][..],
+        ),
+        (
+            "ppo-processes",
+            &["--algo", "ppo", "--episodes", "24", "--hidden", "16"],
+        ),
+    ] {
+        let native = root.path().join(format!("{label}-native"));
+        let gym = root.path().join(format!("{label}-gym"));
+        train(&native, "pendulum", extra);
+        train(&gym, "gym:Pendulum-v1", extra);
+        assert_eq!(
+            episode_lines_without_time(&native),
+            episode_lines_without_time(&gym),
+            "{label}"
+        );
+        let records = |dir: &Path| {
+            std::fs::read_to_string(dir.join("learner.jsonl"))
+                .expect("learner.jsonl")
+                .lines()
+                .map(|l| {
+                    let mut v: serde_json::Value = serde_json::from_str(l).expect("a line");
+                    for rate in ["wall_s", "env_steps_per_s", "learner_steps_per_s"] {
+                        v.as_object_mut().expect("an object").remove(rate);
+                    }
+                    v
+                })
+                .collect::<Vec<_>>()
+        };
+        let steps = |dir: &Path| summary(dir)["learner_steps"].as_u64().expect("steps");
+        assert!(steps(&native) > 0, "{label}: it learned");
+        assert_eq!(steps(&native), steps(&gym), "{label}");
+        assert_eq!(records(&native), records(&gym), "{label}");
+        assert_eq!(
+            summary(&native)["eval_return_mean"],
+            summary(&gym)["eval_return_mean"],
+            "{label}"
+        );
+    }
+}
+
 #[test]
 fn a_gymnasium_env_that_cannot_be_made_is_refused_naming_why() {
     let root = tempfile::tempdir().expect("tempdir");
@@ -81,7 +141,8 @@ fn a_gymnasium_env_that_cannot_be_made_is_refused_naming_why() {
     for (flags, env, needle) in [
         (&[][..], "gym:NoSuchEnv-v0", "NoSuchEnv"),
         (&[], "gym:no_such_module:Thing-v0", "no_such_module"),
-        (&[], "gym:Pendulum-v1", "its action space is Box"),
+        // Blackjack observes a Tuple.
+        (&[], "gym:Blackjack-v1", "its observation space is Tuple"),
         // --python names the interpreter over FULCRUM_PYTHON.
         (
             &["--python", "/nonexistent/python3"],

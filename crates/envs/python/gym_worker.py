@@ -11,7 +11,9 @@ N = 0 it makes one env, describes it, and exits: the probe fulcrum runs before a
 
 Then frames, little-endian, the actor's command first:
 - `R` and N int64 seeds (-1: no seed, the env's own stream goes on) → N×D float32 observations;
-- `S` and N int64 actions → N×D float32 observations after any reset, N float64 rewards, N
+- `S` and N int64 actions (a Discrete space), or `C` and N×K float32 actions (a Box of K
+  components, handed to `step` as a float32 array, as Gymnasium's own tests and fulcrum's
+  reference trajectories do) → N×D float32 observations after any reset, N float64 rewards, N
   `terminated` and N `truncated` bytes, N×D float32 observations before any reset (the true
   final observation where an episode ended). An env whose episode ended is reset at once with no
   seed (its own stream goes on), as fulcrum's own envs are;
@@ -36,10 +38,17 @@ def describe(env):
     obs, act = env.observation_space, env.action_space
     if not isinstance(obs, spaces.Box):
         return {"error": f"its observation space is {obs}: fulcrum takes a Box"}
-    if not isinstance(act, spaces.Discrete):
-        return {"error": f"its action space is {act}: fulcrum takes Discrete(n) here"}
-    if act.start != 0:
-        return {"error": f"its action space is {act}: fulcrum takes Discrete(n) from 0"}
+    if isinstance(act, spaces.Discrete):
+        if act.start != 0:
+            return {"error": f"its action space is {act}: fulcrum takes Discrete(n) from 0"}
+        actions = {"n_actions": int(act.n)}
+    elif isinstance(act, spaces.Box) and len(act.shape) == 1:
+        actions = {
+            "action_low": [finite(x) for x in np.asarray(act.low, dtype=np.float64)],
+            "action_high": [finite(x) for x in np.asarray(act.high, dtype=np.float64)],
+        }
+    else:
+        return {"error": f"its action space is {act}: fulcrum takes Discrete(n) or a 1-D Box"}
     spec = env.spec
     return {
         "id": spec.id if spec is not None else None,
@@ -47,7 +56,7 @@ def describe(env):
         # JSON has no infinity: an unbounded side is null.
         "obs_low": [finite(x) for x in np.asarray(obs.low, dtype=np.float64).ravel()],
         "obs_high": [finite(x) for x in np.asarray(obs.high, dtype=np.float64).ravel()],
-        "n_actions": int(act.n),
+        **actions,
         "max_episode_steps": spec.max_episode_steps if spec is not None else None,
         "reward_threshold": spec.reward_threshold if spec is not None else None,
     }
@@ -79,6 +88,7 @@ def main():
     if "error" in info or n == 0:
         return 0 if "error" not in info else 2
     d = info["obs_dim"]
+    k = len(info.get("action_low", []))
     inp = sys.stdin.buffer
     obs = np.zeros((n, d), dtype=np.float32)
     final = np.zeros((n, d), dtype=np.float32)
@@ -89,19 +99,23 @@ def main():
         command = inp.read(1)
         if not command:
             return 0
-        body = read_exactly(inp, 8 * n)
+        body = read_exactly(inp, 4 * k * n if command == b"C" else 8 * n)
         if body is None:
             return 0
-        values = np.frombuffer(body, dtype="<i8")
+        if command == b"C":
+            values = np.frombuffer(body, dtype="<f4").reshape(n, k).astype(np.float32)
+        else:
+            values = np.frombuffer(body, dtype="<i8")
         if command == b"R":
             for i, env in enumerate(envs):
                 seed = int(values[i])
                 o, _ = env.reset(seed=seed if seed >= 0 else None)
                 obs[i] = np.asarray(o, dtype=np.float32).ravel()
             out.write(obs.astype("<f4").tobytes())
-        elif command == b"S":
+        elif command in (b"S", b"C"):
             for i, env in enumerate(envs):
-                o, r, term, trunc, _ = env.step(int(values[i]))
+                action = values[i].copy() if command == b"C" else int(values[i])
+                o, r, term, trunc, _ = env.step(action)
                 final[i] = np.asarray(o, dtype=np.float32).ravel()
                 rewards[i] = float(r)
                 terminated[i] = bool(term)

@@ -20,6 +20,29 @@ pub struct BoxSpace {
 }
 
 impl BoxSpace {
+    /// A space fulcrum can act in: 1 to [`MAX_ACTION_DIM`] components, each with finite bounds
+    /// `low < high` (the policies scale to them); the message says what is not.
+    pub fn check(&self) -> Result<(), String> {
+        if !(1..=MAX_ACTION_DIM).contains(&self.dim()) || self.low.len() != self.high.len() {
+            return Err(format!(
+                "a Box action space of {} components (1 to {MAX_ACTION_DIM} fit)",
+                self.dim()
+            ));
+        }
+        let bounded = self
+            .low
+            .iter()
+            .zip(self.high)
+            .all(|(l, h)| l.is_finite() && h.is_finite() && l < h);
+        if !bounded {
+            return Err(format!(
+                "a Box action space with bounds {:?} to {:?} (each component needs finite bounds, low < high)",
+                self.low, self.high
+            ));
+        }
+        Ok(())
+    }
+
     /// Components of an action.
     pub const fn dim(&self) -> usize {
         self.low.len()

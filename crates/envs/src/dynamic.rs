@@ -4,7 +4,7 @@
 //! ([`crate::gym`]).
 
 use crate::Dynamics;
-use crate::action::{Action, EnvAction};
+use crate::action::{Action, Actions, EnvAction};
 use crate::batch::{Batch, FinishedEpisode};
 use crate::env::{Env, Step};
 use crate::observation::Observation;
@@ -17,8 +17,9 @@ pub trait DynBatch: Send + std::fmt::Debug {
     fn is_empty(&self) -> bool {
         self.len() == 0
     }
-    /// [`Batch::step`].
-    fn step(&mut self, actions: &[u8]);
+    /// [`Batch::step`], with one action per env of the env's space (another space's actions are
+    /// a bug of the caller).
+    fn step(&mut self, actions: Actions<'_>);
     /// [`Batch::obs`].
     fn obs(&self) -> &[f32];
     /// [`Batch::final_obs`].
@@ -35,12 +36,20 @@ pub trait DynBatch: Send + std::fmt::Debug {
     fn clone_box(&self) -> Box<dyn DynBatch>;
 }
 
-impl<D: Dynamics<Action = u8>> DynBatch for Batch<D> {
+impl<D: Dynamics> DynBatch for Batch<D> {
     fn len(&self) -> usize {
         Batch::len(self)
     }
-    fn step(&mut self, actions: &[u8]) {
-        Batch::step(self, actions);
+    fn step(&mut self, actions: Actions<'_>) {
+        self.step_each(|i| {
+            D::Action::of_batch(actions, i).unwrap_or_else(|| {
+                panic!(
+                    "{} takes {} actions, one per env",
+                    D::ID,
+                    D::ACTIONS.describe()
+                )
+            })
+        });
     }
     fn obs(&self) -> &[f32] {
         Batch::obs(self)

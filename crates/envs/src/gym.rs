@@ -44,7 +44,14 @@ pub(crate) struct GymSpec {
     /// Per component; `None`: unbounded (JSON has no infinity).
     pub obs_low: Vec<Option<f64>>,
     pub obs_high: Vec<Option<f64>>,
-    pub n_actions: usize,
+    /// A `Discrete(n)` space's n.
+    #[serde(default)]
+    pub n_actions: Option<usize>,
+    /// A `Box` space's bounds per component (`None`: unbounded, which fulcrum refuses).
+    #[serde(default)]
+    pub action_low: Option<Vec<Option<f64>>>,
+    #[serde(default)]
+    pub action_high: Option<Vec<Option<f64>>>,
     pub max_episode_steps: Option<u32>,
     pub reward_threshold: Option<f64>,
 }
@@ -55,6 +62,28 @@ pub(crate) struct GymSpec {
 enum Hello {
     Failed { error: String },
     Made(GymSpec),
+}
+
+impl GymSpec {
+    /// The env's action space, a box's bounds leaked (one per env a process names).
+    pub(crate) fn action_space(&self) -> ActionSpace {
+        match (&self.action_low, &self.action_high) {
+            (Some(low), Some(high)) => {
+                let leak = |v: &[Option<f64>], unbounded: f32| -> &'static [f32] {
+                    let values: Vec<f32> = v
+                        .iter()
+                        .map(|x| x.map_or(unbounded, |x| x as f32))
+                        .collect();
+                    Box::leak(values.into_boxed_slice())
+                };
+                ActionSpace::Box(crate::BoxSpace {
+                    low: leak(low, f32::NEG_INFINITY),
+                    high: leak(high, f32::INFINITY),
+                })
+            }
+            _ => ActionSpace::Discrete(self.n_actions.unwrap_or(0)),
+        }
+    }
 }
 
 /// A running worker of `n` envs.
@@ -144,11 +173,16 @@ pub(crate) fn probe(id: &str) -> Result<GymSpec, String> {
             "{id}: its observation bounds do not match its shape"
         ));
     }
-    if !(2..=255).contains(&spec.n_actions) {
-        return Err(format!(
-            "{id}: Discrete({}) (fulcrum takes 2 to 255 actions)",
-            spec.n_actions
-        ));
+    match spec.action_space() {
+        ActionSpace::Discrete(n) if (2..=255).contains(&n) => {}
+        ActionSpace::Discrete(n) => {
+            return Err(format!(
+                "{id}: Discrete({n}) (fulcrum takes 2 to 255 actions)"
+            ));
+        }
+        ActionSpace::Box(b) => {
+            b.check().map_err(|e| format!("{id}: {e}"))?;
+        }
     }
     if spec.max_episode_steps.is_none_or(|m| m == 0) {
         return Err(format!(
@@ -159,12 +193,18 @@ pub(crate) fn probe(id: &str) -> Result<GymSpec, String> {
 }
 
 impl Worker {
-    /// Sends command `code` with one int64 per env and reads `answer_len` bytes back.
-    fn exchange(&mut self, code: u8, values: impl Iterator<Item = i64>, answer_len: usize) {
+    /// Sends command `code` with `values` (little-endian words) and reads `answer_len` bytes
+    /// back.
+    fn exchange<const W: usize>(
+        &mut self,
+        code: u8,
+        values: impl Iterator<Item = [u8; W]>,
+        answer_len: usize,
+    ) {
         self.command.clear();
         self.command.push(code);
         for v in values {
-            self.command.extend_from_slice(&v.to_le_bytes());
+            self.command.extend_from_slice(&v);
         }
         self.answer.resize(answer_len, 0);
         let sent = self
@@ -187,23 +227,29 @@ impl Worker {
         let len = 4 * self.n * self.obs_dim;
         self.exchange(
             b'R',
-            seeds
-                .iter()
-                .map(|s| s.map_or(-1, |s| (s & i64::MAX as u64) as i64)),
+            seeds.iter().map(|s| {
+                s.map_or(-1i64, |s| (s & i64::MAX as u64) as i64)
+                    .to_le_bytes()
+            }),
             len,
         );
         read_f32s(&self.answer, obs);
     }
 
-    /// Steps env `i` with `actions[i]`: the observations after any reset into `obs`, and the
-    /// rest into the step's buffers.
-    fn step(&mut self, actions: &[u8], out: &mut StepBuffers<'_>) {
+    /// Steps env `i` with its action of `actions` (a discrete env's index, a box env's
+    /// components): the observations after any reset into `obs`, and the rest into the step's
+    /// buffers.
+    fn step(&mut self, actions: crate::Actions<'_>, out: &mut StepBuffers<'_>) {
         let (n, d) = (self.n, self.obs_dim);
-        self.exchange(
-            b'S',
-            actions.iter().map(|&a| i64::from(a)),
-            4 * n * d + 8 * n + 2 * n + 4 * n * d,
-        );
+        let answer = 4 * n * d + 8 * n + 2 * n + 4 * n * d;
+        match actions {
+            crate::Actions::Discrete(a) => {
+                self.exchange(b'S', a.iter().map(|&a| i64::from(a).to_le_bytes()), answer)
+            }
+            crate::Actions::Continuous(a) => {
+                self.exchange(b'C', a.iter().map(|v| v.to_le_bytes()), answer)
+            }
+        }
         let (obs, rest) = self.answer.split_at(4 * n * d);
         let (rewards, rest) = rest.split_at(8 * n);
         let (terminated, rest) = rest.split_at(n);
@@ -298,7 +344,7 @@ impl DynBatch for GymBatch {
         self.worker.n
     }
 
-    fn step(&mut self, actions: &[u8]) {
+    fn step(&mut self, actions: crate::Actions<'_>) {
         self.finished.clear();
         self.worker.step(
             actions,
@@ -376,7 +422,7 @@ pub(crate) struct GymEnv {
     terminated: [bool; 1],
     truncated: [bool; 1],
     seed: u64,
-    n_actions: usize,
+    space: ActionSpace,
 }
 
 impl GymEnv {
@@ -393,7 +439,7 @@ impl GymEnv {
             terminated: [false],
             truncated: [false],
             seed,
-            n_actions: spec.n_actions,
+            space: spec.action_space(),
         };
         env.worker.reset(&[Some(seed)], &mut env.obs);
         env
@@ -419,16 +465,23 @@ impl DynEnv for GymEnv {
     }
 
     fn step(&mut self, action: Action) -> Step<Observation> {
-        let a = match action {
-            Action::Discrete(a) if usize::from(a) < self.n_actions => a,
-            other => panic!(
+        let index;
+        let actions = match (&action, self.space) {
+            (Action::Discrete(a), ActionSpace::Discrete(n)) if usize::from(*a) < n => {
+                index = [*a];
+                crate::Actions::Discrete(&index)
+            }
+            (Action::Continuous(c), ActionSpace::Box(b)) if c.len() == b.dim() => {
+                crate::Actions::Continuous(c)
+            }
+            (other, space) => panic!(
                 "{} takes {} actions, not {other:?}",
                 self.worker.id,
-                ActionSpace::Discrete(self.n_actions).describe()
+                space.describe()
             ),
         };
         self.worker.step(
-            &[a],
+            actions,
             &mut StepBuffers {
                 obs: &mut self.reset_obs,
                 final_obs: &mut self.obs,

@@ -176,7 +176,7 @@ impl EnvKind {
 
     /// Gymnasium's action space of the env.
     pub fn action_space(self) -> ActionSpace {
-        with_dynamics!(self, D => D::ACTIONS, spec => ActionSpace::Discrete(spec.n_actions))
+        with_dynamics!(self, D => D::ACTIONS, spec => spec.action_space)
     }
 
     /// Discrete actions `0..n_actions()`; 0 for an env whose actions are a box (it has none).
@@ -365,7 +365,7 @@ impl EnvBatch {
             EnvBatch::CartPole(b) => b.step(discrete(kind, actions)),
             EnvBatch::Acrobot(b) => b.step(discrete(kind, actions)),
             EnvBatch::MountainCar(b) => b.step(discrete(kind, actions)),
-            EnvBatch::Registered { envs, .. } => envs.step(discrete(kind, actions)),
+            EnvBatch::Registered { envs, .. } => envs.step(actions),
             EnvBatch::Pendulum(b) => b.step_each(|i| box_action(kind, actions, i)),
             EnvBatch::MountainCarContinuous(b) => b.step_each(|i| box_action(kind, actions, i)),
         }

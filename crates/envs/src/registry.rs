@@ -26,7 +26,7 @@ pub(crate) struct Spec {
     pub(crate) gym_id: &'static str,
     pub(crate) obs_dim: usize,
     pub(crate) obs_bounds: &'static [(f32, f32)],
-    pub(crate) n_actions: usize,
+    pub(crate) action_space: ActionSpace,
     pub(crate) max_episode_steps: u32,
     /// A Rust env's always; a Gymnasium env's where its registration names one.
     pub(crate) reward_threshold: Option<f64>,
@@ -41,7 +41,7 @@ impl std::fmt::Debug for Spec {
             .field("name", &self.name)
             .field("gym_id", &self.gym_id)
             .field("obs_dim", &self.obs_dim)
-            .field("n_actions", &self.n_actions)
+            .field("action_space", &self.action_space)
             .field("max_episode_steps", &self.max_episode_steps)
             .field("reward_threshold", &self.reward_threshold)
             .finish_non_exhaustive()
@@ -75,20 +75,21 @@ pub enum RegisterError {
     Full,
 }
 
-fn make_batch<D: Dynamics<Action = u8>>(n_envs: usize, seed: u64) -> Box<dyn DynBatch> {
+fn make_batch<D: Dynamics>(n_envs: usize, seed: u64) -> Box<dyn DynBatch> {
     Box::new(Batch::<D>::new(n_envs, seed))
 }
 
-fn make_single<D: Dynamics<Action = u8>>(seed: u64) -> Box<dyn DynEnv> {
+fn make_single<D: Dynamics>(seed: u64) -> Box<dyn DynEnv> {
     Box::new(Env::<D>::new(seed))
 }
 
 /// Registers `D` as the env called `name`, for this process: from now on `EnvKind::parse(name)`
 /// is it, and config files and flags may name it. Refused: a name that is not 1 to 32 characters
 /// of `[a-z0-9-]` or is another env's (or Gymnasium id), an observation wider than
-/// [`MAX_OBS_DIM`], a space that is not `Discrete(1..=255)`, no time limit, no threshold or one
-/// that is not finite (the solved test and `--until-solved` read it).
-pub fn register<D: Dynamics<Action = u8>>(name: &str) -> Result<EnvKind, RegisterError> {
+/// [`MAX_OBS_DIM`], an action space that is neither `Discrete(1..=255)` nor a `Box` of at most
+/// `MAX_ACTION_DIM` finite components, no time limit, no threshold or one that is not finite (the
+/// solved test and `--until-solved` read it).
+pub fn register<D: Dynamics>(name: &str) -> Result<EnvKind, RegisterError> {
     let valid = !name.is_empty()
         && name.len() <= 32
         && name
@@ -107,20 +108,15 @@ pub fn register<D: Dynamics<Action = u8>>(name: &str) -> Result<EnvKind, Registe
             D::OBS_DIM
         )));
     }
-    let n_actions = match D::ACTIONS {
-        ActionSpace::Discrete(n) if (1..=255).contains(&n) => n,
+    match D::ACTIONS {
+        ActionSpace::Discrete(n) if (1..=255).contains(&n) => {}
         ActionSpace::Discrete(n) => {
             return Err(constants(format!(
                 "{n} actions (1 to 255: an action is a byte)"
             )));
         }
-        ActionSpace::Box(_) => {
-            return Err(constants(
-                "a Box action space (a registered env is discrete: its actions are bytes)"
-                    .to_owned(),
-            ));
-        }
-    };
+        ActionSpace::Box(b) => b.check().map_err(constants)?,
+    }
     let bounds_ok = D::OBS_BOUNDS.is_empty()
         || (D::OBS_BOUNDS.len() == D::OBS_DIM
             && D::OBS_BOUNDS.iter().all(|&(low, high)| low < high));
@@ -161,7 +157,7 @@ pub fn register<D: Dynamics<Action = u8>>(name: &str) -> Result<EnvKind, Registe
         gym_id: D::ID,
         obs_dim: D::OBS_DIM,
         obs_bounds: D::OBS_BOUNDS,
-        n_actions,
+        action_space: D::ACTIONS,
         max_episode_steps: D::MAX_EPISODE_STEPS,
         reward_threshold: Some(reward_threshold),
         return_range: D::REWARD_BOUNDS.return_range(D::MAX_EPISODE_STEPS),
@@ -219,7 +215,7 @@ pub(crate) fn register_gym(name: &str) -> Result<EnvKind, String> {
         ),
         obs_dim: probed.obs_dim,
         obs_bounds: Box::leak(bounds.into_boxed_slice()),
-        n_actions: probed.n_actions,
+        action_space: probed.action_space(),
         max_episode_steps: probed.max_episode_steps.unwrap_or(u32::MAX),
         reward_threshold: probed.reward_threshold.filter(|t| t.is_finite()),
         // A Python env's rewards are its own: any finite return.
@@ -346,6 +342,63 @@ mod tests {
             serde_json::from_str::<EnvKind>(&text).expect("parses"),
             kind
         );
+    }
+
+    /// A push on a line: the action a force in [−1, 1] (a box of one component), clipped as a
+    /// Gymnasium env would; `WIDE` declares an unbounded box, which fulcrum cannot scale to.
+    #[derive(Debug, Clone, Copy)]
+    struct Push<const WIDE: bool>;
+
+    impl<const WIDE: bool> Dynamics for Push<WIDE> {
+        const ID: &'static str = if WIDE { "Push-v1" } else { "Push-v0" };
+        const ACTIONS: ActionSpace = ActionSpace::Box(crate::BoxSpace {
+            low: if WIDE { &[f32::NEG_INFINITY] } else { &[-1.0] },
+            high: if WIDE { &[f32::INFINITY] } else { &[1.0] },
+        });
+        const OBS_DIM: usize = 1;
+        const MAX_EPISODE_STEPS: u32 = 10;
+        const REWARD_THRESHOLD: Option<f64> = Some(0.0);
+        const REWARD_BOUNDS: crate::RewardBounds = crate::RewardBounds::constant(-1.0, 0.0);
+        type Action = [f32; 1];
+        type State = [f64; 1];
+        type Obs = [f32; 1];
+
+        fn state_from(values: &[f64]) -> Option<[f64; 1]> {
+            values.try_into().ok()
+        }
+        fn reset_state(_: &mut Pcg64) -> [f64; 1] {
+            [0.0]
+        }
+        fn step(s: &[f64; 1], action: [f32; 1]) -> [f64; 1] {
+            [s[0] + f64::from(action[0].clamp(-1.0, 1.0))]
+        }
+        fn terminated(_: &[f64; 1]) -> bool {
+            false
+        }
+        fn reward(s: &[f64; 1], _: [f32; 1], _: bool) -> f64 {
+            -s[0].abs().min(1.0)
+        }
+        fn observe(s: &[f64; 1]) -> [f32; 1] {
+            [s[0] as f32]
+        }
+    }
+
+    #[test]
+    fn a_registered_env_may_act_in_a_box() {
+        let kind = register::<Push<false>>("test-push").expect("registered");
+        assert!(matches!(kind.action_space(), ActionSpace::Box(b) if b.dim() == 1));
+        let mut batch = kind.batch(2, 0);
+        // The second push is clipped to 1, as the env's dynamics say.
+        batch.step(crate::Actions::Continuous(&[0.5, 3.0]));
+        assert_eq!(batch.obs(), &[0.5, 1.0]);
+        let mut env = kind.single(0);
+        assert_eq!(
+            env.step(crate::Action::Continuous(crate::Continuous::new(&[-0.25])))
+                .obs,
+            Observation::from([-0.25])
+        );
+        let err = register::<Push<true>>("test-push-wide").expect_err("unbounded");
+        assert!(err.to_string().contains("finite bounds"), "{err}");
     }
 
     #[test]
