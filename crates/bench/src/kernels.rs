@@ -203,9 +203,14 @@ fn single_rate<D: Dynamics>(
 
 /// The Q network the kernel and IPC figures are measured with (two hidden layers of `hidden`).
 pub(crate) fn q_network(hidden: usize) -> anyhow::Result<Network> {
+    q_network_of(&[hidden, hidden])
+}
+
+/// A Q network of CartPole's width with the hidden layers `trunk`.
+fn q_network_of(trunk: &[usize]) -> anyhow::Result<Network> {
     Ok(Network::new(NetSpec {
         n_inputs: OBS_DIM,
-        trunk: vec![hidden, hidden],
+        trunk: trunk.to_vec(),
         trunk_init: Init::HeUniform,
         heads: vec![HeadSpec {
             kind: HeadKind::Q {
@@ -232,69 +237,91 @@ fn observations(n: usize, seed: u64) -> Vec<f32> {
     batch.obs().to_vec()
 }
 
-/// `fulcrum bench nn`: DQN-style updates per second and inference latency, hidden 24, 32, 64.
-pub fn nn(seconds: f64) -> anyhow::Result<()> {
-    const BATCH: usize = 64;
-    const GAMMA: f32 = 0.99;
-    for hidden in [24, 32, 64] {
-        let net = q_network(hidden)?;
-        let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(hidden as u64);
-        let mut params = net.init_params(&mut rng);
-        let target_params = params.clone();
-        let mut adam = Adam::new(net.n_params(), AdamConfig::default())?;
-        let mut grads = vec![0.0; net.n_params()];
-        let mut ws = net.workspace(BATCH);
-        let mut ws_target = net.workspace(BATCH);
-        let obs = observations(BATCH, 1);
-        let next_obs = observations(BATCH, 2);
-        let actions: Vec<u32> = (0..BATCH as u32).map(|i| i % 2).collect();
-        let rewards = vec![1.0f32; BATCH];
-        let discounts: Vec<f32> = (0..BATCH)
-            .map(|i| if i % 10 == 0 { 0.0 } else { 1.0 })
-            .collect();
-        let mut targets = vec![0.0f32; BATCH];
-        let mut td_errors = vec![0.0f32; BATCH];
+/// The networks `bench nn` measures: the chapter's widths (two hidden layers of 24, 32, 64), and
+/// those of Stable-Baselines3's off-policy defaults (256-256) and RL Zoo's TD3 (400-300).
+const NN_TRUNKS: [[usize; 2]; 5] = [[24, 24], [32, 32], [64, 64], [256, 256], [400, 300]];
 
-        // One DQN-style update: target forward, online forward, loss, backward, Adam step.
-        let updates = best_rate(seconds, || {
-            const UPDATES: u64 = 200;
-            for _ in 0..UPDATES {
-                net.forward(&target_params, &next_obs, BATCH, &mut ws_target);
-                for (i, q_next) in ws_target.output(0).chunks_exact(N_ACTIONS).enumerate() {
-                    let best = q_next.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-                    targets[i] = rewards[i] + GAMMA * discounts[i] * best;
+/// The batches of its updates: the chapter's 64 and Stable-Baselines3's 256.
+const NN_BATCHES: [usize; 2] = [64, 256];
+
+/// `fulcrum bench nn`: DQN-style updates per second at each width and batch, and inference
+/// latency; with `torch` (a Python that has it), the same update in PyTorch (one thread,
+/// eager, `python/torch_update.py`) measured in the same run, and each ratio.
+pub fn nn(seconds: f64, torch: Option<&std::path::Path>) -> anyhow::Result<()> {
+    const GAMMA: f32 = 0.99;
+    for trunk in NN_TRUNKS {
+        let label = format!("{}x{}", trunk[0], trunk[1]);
+        let net = q_network_of(&trunk)?;
+        for batch in NN_BATCHES {
+            let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(trunk[0] as u64);
+            let mut params = net.init_params(&mut rng);
+            let target_params = params.clone();
+            let mut adam = Adam::new(net.n_params(), AdamConfig::default())?;
+            let mut grads = vec![0.0; net.n_params()];
+            let mut ws = net.workspace(batch);
+            let mut ws_target = net.workspace(batch);
+            let obs = observations(batch, 1);
+            let next_obs = observations(batch, 2);
+            let actions: Vec<u32> = (0..batch as u32).map(|i| i % 2).collect();
+            let rewards = vec![1.0f32; batch];
+            let discounts: Vec<f32> = (0..batch)
+                .map(|i| if i % 10 == 0 { 0.0 } else { 1.0 })
+                .collect();
+            let mut targets = vec![0.0f32; batch];
+            let mut td_errors = vec![0.0f32; batch];
+
+            // One DQN-style update: target forward, online forward, loss, backward, Adam step.
+            let updates = best_rate(seconds, || {
+                const UPDATES: u64 = 20;
+                for _ in 0..UPDATES {
+                    net.forward(&target_params, &next_obs, batch, &mut ws_target);
+                    for (i, q_next) in ws_target.output(0).chunks_exact(N_ACTIONS).enumerate() {
+                        let best = q_next.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+                        targets[i] = rewards[i] + GAMMA * discounts[i] * best;
+                    }
+                    net.forward(&params, &obs, batch, &mut ws);
+                    let (q, d_q) = ws.output_and_grad_mut(0);
+                    let l = loss::q_regression(
+                        q,
+                        N_ACTIONS,
+                        QTargets {
+                            actions: &actions,
+                            targets: &targets,
+                            weights: None,
+                        },
+                        QLoss::Squared,
+                        d_q,
+                        &mut td_errors,
+                    );
+                    black_box(l);
+                    net.backward(&params, &mut ws, &mut grads);
+                    adam.step(&mut params, &grads);
                 }
-                net.forward(&params, &obs, BATCH, &mut ws);
-                let (q, d_q) = ws.output_and_grad_mut(0);
-                let l = loss::q_regression(
-                    q,
-                    N_ACTIONS,
-                    QTargets {
-                        actions: &actions,
-                        targets: &targets,
-                        weights: None,
-                    },
-                    QLoss::Squared,
-                    d_q,
-                    &mut td_errors,
-                );
-                black_box(l);
-                net.backward(&params, &mut ws, &mut grads);
-                adam.step(&mut params, &grads);
-            }
-            UPDATES
-        });
-        roles::say!(
-            "bench nn update batch={BATCH} hidden={hidden} params={} updates_per_s={updates:.0} us_per_update={:.2}",
-            net.n_params(),
-            1e6 / updates
-        );
+                UPDATES
+            });
+            let against = match torch {
+                Some(python) => {
+                    let theirs = torch_updates(python, &label, batch, seconds)?;
+                    format!(
+                        " torch_updates_per_s={theirs:.0} over_torch={:.1}",
+                        updates / theirs
+                    )
+                }
+                None => String::new(),
+            };
+            roles::say!(
+                "bench nn update batch={batch} hidden={label} params={} updates_per_s={updates:.0} us_per_update={:.2}{against}",
+                net.n_params(),
+                1e6 / updates
+            );
+        }
+        let params = net.init_params(&mut rand_pcg::Pcg64Mcg::seed_from_u64(7));
 
         // Acting: one observation in, greedy action out.
         let mut ws_one = net.workspace(1);
         let one = observations(1, 3);
         let infer = best_rate(seconds, || {
-            const CALLS: u64 = 10_000;
+            const CALLS: u64 = 1_000;
             for _ in 0..CALLS {
                 net.forward(&params, black_box(&one), 1, &mut ws_one);
                 let q = ws_one.output(0);
@@ -303,24 +330,59 @@ pub fn nn(seconds: f64) -> anyhow::Result<()> {
             CALLS
         });
         roles::say!(
-            "bench nn infer batch=1 hidden={hidden} latency_ns={:.0}",
+            "bench nn infer batch=1 hidden={label} latency_ns={:.0}",
             1e9 / infer
         );
 
         // Batched acting, as an actor stepping 64 envs does.
-        let mut ws_many = net.workspace(BATCH);
+        const ACTING_BATCH: usize = 64;
+        let obs = observations(ACTING_BATCH, 1);
+        let mut ws_many = net.workspace(ACTING_BATCH);
         let batched = best_rate(seconds, || {
-            const CALLS: u64 = 500;
+            const CALLS: u64 = 50;
             for _ in 0..CALLS {
-                net.forward(&params, black_box(&obs), BATCH, &mut ws_many);
+                net.forward(&params, black_box(&obs), ACTING_BATCH, &mut ws_many);
                 black_box(ws_many.output(0));
             }
-            CALLS * BATCH as u64
+            CALLS * ACTING_BATCH as u64
         });
         roles::say!(
-            "bench nn infer batch={BATCH} hidden={hidden} samples_per_s={batched:.0} ns_per_sample={:.1}",
+            "bench nn infer batch={ACTING_BATCH} hidden={label} samples_per_s={batched:.0} ns_per_sample={:.1}",
             1e9 / batched
         );
     }
     Ok(())
+}
+
+/// PyTorch's rate of the same update (`python/torch_update.py`, one thread), for `trunk` (`AxB`)
+/// at `batch`, measured by `python`.
+fn torch_updates(
+    python: &std::path::Path,
+    trunk: &str,
+    batch: usize,
+    seconds: f64,
+) -> anyhow::Result<f64> {
+    use anyhow::Context as _;
+    const SCRIPT: &str = include_str!("../python/torch_update.py");
+    let out = std::process::Command::new(python)
+        .args(["-c", SCRIPT])
+        .arg(seconds.to_string())
+        .arg(format!("{trunk}:{batch}"))
+        .output()
+        .context("running PyTorch's update")?;
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    stdout
+        .lines()
+        .find(|l| l.starts_with("torch "))
+        .and_then(|l| {
+            l.split_whitespace()
+                .find_map(|kv| kv.strip_prefix("updates_per_s="))
+                .and_then(|v| v.parse().ok())
+        })
+        .with_context(|| {
+            format!(
+                "PyTorch's update printed no rate: {}",
+                String::from_utf8_lossy(&out.stderr)
+            )
+        })
 }

@@ -66,6 +66,11 @@ impl Sb3 {
         Ok(Self { python, script })
     }
 
+    /// The venv's interpreter (it has torch: `bench nn --against torch` runs PyTorch in it).
+    pub fn python(&self) -> &Path {
+        &self.python
+    }
+
     /// Runs one seed of SB3's `algo` (`ppo`: CartPole-v1; `sac`, `td3`: Pendulum-v1) and
     /// returns its outcome.
     pub fn run_seed(&self, algo: &str, seed: u64) -> anyhow::Result<Sb3Outcome> {

@@ -475,6 +475,15 @@ pub(crate) enum BenchCommand {
     Nn {
         #[command(flatten)]
         time: BenchSeconds,
+        /// Measures the same update in PyTorch beside each (one thread, eager), in the venv of
+        /// `bench solve --against sb3` (built once if it is not there: 5.7 GB), and prints the
+        /// ratio.
+        #[arg(long, value_parser = ["torch"])]
+        against: Option<String>,
+        /// Where `--against torch` keeps its venv [default: $XDG_CACHE_HOME/fulcrum or
+        /// ~/.cache/fulcrum].
+        #[arg(long, requires = "against")]
+        sb3_venv: Option<PathBuf>,
     },
     /// Rollout throughput, params broadcast latency and the gradient round trip over iceoryx2,
     /// processes and threads.

@@ -69,7 +69,15 @@ fn run(plan: Plan) -> anyhow::Result<ExitCode> {
                 seconds,
                 gym: Some(id),
             } => bench::kernels::gym_env(&id, seconds)?,
-            Bench::Nn { seconds } => bench::kernels::nn(seconds)?,
+            Bench::Nn {
+                seconds,
+                against_torch,
+            } => {
+                let sb3 = against_torch
+                    .map(|venv| bench::sb3::Sb3::prepare(venv.as_deref()))
+                    .transpose()?;
+                bench::kernels::nn(seconds, sb3.as_ref().map(|s| s.python()))?
+            }
             Bench::Ipc { seconds } => bench::ipc::ipc(seconds)?,
             Bench::Faults { seeds, scenarios } => bench::faults::faults(seeds, &scenarios)?,
             Bench::Solve(s) => bench::solve::solve(&s)?,

@@ -76,6 +76,8 @@ pub(crate) enum Bench {
     },
     Nn {
         seconds: f64,
+        /// `--against torch`, its venv's directory (`None`: the cache's).
+        against_torch: Option<Option<PathBuf>>,
     },
     Ipc {
         seconds: f64,
@@ -400,8 +402,13 @@ fn bench_plan(target: BenchCommand) -> Bench {
             seconds: time.seconds,
             gym,
         },
-        BenchCommand::Nn { time } => Bench::Nn {
+        BenchCommand::Nn {
+            time,
+            against,
+            sb3_venv,
+        } => Bench::Nn {
             seconds: time.seconds,
+            against_torch: against.map(|_| sb3_venv),
         },
         BenchCommand::Ipc { time } => Bench::Ipc {
             seconds: time.seconds,
