@@ -7,8 +7,9 @@ use std::fs;
 use crate::distributed::{episode_lines_without_time, path, summary};
 use crate::{fulcrum, text};
 
-/// A small Pendulum-v1 run of SAC or TD3 (`extra`: the backend and the rest).
-fn off_policy_run(dir: &std::path::Path, algo: &str, extra: &[&str]) -> String {
+/// A small Pendulum-v1 run of `algo` (hidden 16; `extra`: the backend and the rest), its
+/// standard output.
+fn pendulum_run(dir: &std::path::Path, algo: &str, extra: &[&str]) -> String {
     let mut args = vec![
         "train",
         "--env",
@@ -70,7 +71,7 @@ fn assert_lockstep_equals_local(local: &std::path::Path, distributed: &std::path
 fn sac_and_td3_train_pendulum_in_lockstep_as_locally_and_their_policies_go_everywhere() {
     let root = tempfile::tempdir().expect("tempdir");
     let dir = root.path().join("sac");
-    let out = off_policy_run(&dir, "sac", &["--episodes", "6", "--backend", "local"]);
+    let out = pendulum_run(&dir, "sac", &["--episodes", "6", "--backend", "local"]);
     assert!(
         out.contains("sac on Pendulum-v1") && out.contains("Pendulum-v1 names no solved threshold"),
         "{out}"
@@ -88,7 +89,7 @@ fn sac_and_td3_train_pendulum_in_lockstep_as_locally_and_their_policies_go_every
     assert!((lo..=hi).contains(&mean), "{mean}");
     // The distributed default's actor processes and replay server, in lock-step.
     let distributed = root.path().join("sac-distributed");
-    off_policy_run(&distributed, "sac", &["--episodes", "6", "--lockstep"]);
+    pendulum_run(&distributed, "sac", &["--episodes", "6", "--lockstep"]);
     assert_lockstep_equals_local(&dir, &distributed);
     assert!(
         !fs::read_to_string(dir.join("learner.jsonl"))
@@ -140,7 +141,7 @@ fn sac_and_td3_train_pendulum_in_lockstep_as_locally_and_their_policies_go_every
     let td3_run = |dir: &std::path::Path, backend: &[&str]| {
         let mut args = vec!["--episodes", "4", "--config", path(&file)];
         args.extend(backend);
-        off_policy_run(dir, "td3", &args);
+        pendulum_run(dir, "td3", &args);
     };
     td3_run(&td3, &["--backend", "local"]);
     let threads = root.path().join("td3-threads");
@@ -203,27 +204,9 @@ fn sac_and_td3_train_pendulum_in_lockstep_as_locally_and_their_policies_go_every
     }
 }
 
-/// The Gaussian policy's runs: `extra` flags beside a small Pendulum-v1 run of `algo`.
+/// The Gaussian policy's runs: a small Pendulum-v1 run of `algo` with `extra`, its summary.
 fn gaussian_run(dir: &std::path::Path, algo: &str, extra: &[&str]) -> serde_json::Value {
-    let mut args = vec![
-        "train",
-        "--env",
-        "pendulum",
-        "--algo",
-        algo,
-        "--hidden",
-        "16",
-        "--no-tensorboard",
-        "--run-dir",
-        path(dir),
-    ];
-    args.extend(extra);
-    let run = fulcrum(&args);
-    assert!(
-        run.status.success(),
-        "{algo} {extra:?}: {}",
-        text(&run.stderr)
-    );
+    pendulum_run(dir, algo, extra);
     summary(dir)
 }
 

@@ -406,9 +406,20 @@ impl TwinCritics {
         }
     }
 
-    /// The critics' params, their targets' and their Adam.
-    pub fn parts(&self) -> (&[f32], &[f32], &nn::Adam) {
-        (&self.params, &self.target, &self.adam)
+    /// A checkpoint's state of a learner over these critics, with TD3's target actor or SAC's
+    /// temperature.
+    pub fn state(
+        &self,
+        actor_target: Option<Vec<f32>>,
+        temperature: Option<(f32, AdamMoments)>,
+    ) -> crate::off_policy_state::OffPolicyState {
+        crate::off_policy_state::OffPolicyState {
+            critics: self.params.clone(),
+            critics_target: self.target.clone(),
+            critics_adam: AdamMoments::of(&self.adam),
+            actor_target,
+            temperature,
+        }
     }
 
     /// Goes on from `params`, `target` and Adam's `moments` (of the critics' size).

@@ -149,14 +149,8 @@ impl SacLearner {
 
     /// The critics and the temperature, with their Adams.
     pub fn state(&self) -> OffPolicyState {
-        let (critics, target, adam) = self.critics.parts();
-        OffPolicyState {
-            critics: critics.to_vec(),
-            critics_target: target.to_vec(),
-            critics_adam: AdamMoments::of(adam),
-            actor_target: None,
-            temperature: Some((self.log_alpha[0], AdamMoments::of(&self.alpha_adam))),
-        }
+        let temperature = (self.log_alpha[0], AdamMoments::of(&self.alpha_adam));
+        self.critics.state(None, Some(temperature))
     }
 
     /// Goes on from a checkpoint ([`crate::off_policy::OffPolicyLearner::restore`]).

@@ -131,14 +131,7 @@ impl Td3Learner {
 
     /// The critics with their Adam, and the target actor.
     pub fn state(&self) -> OffPolicyState {
-        let (critics, target, adam) = self.critics.parts();
-        OffPolicyState {
-            critics: critics.to_vec(),
-            critics_target: target.to_vec(),
-            critics_adam: AdamMoments::of(adam),
-            actor_target: Some(self.actor_target.clone()),
-            temperature: None,
-        }
+        self.critics.state(Some(self.actor_target.clone()), None)
     }
 
     /// Goes on from a checkpoint ([`crate::off_policy::OffPolicyLearner::restore`]). The last
