@@ -190,7 +190,7 @@ fn walk(types: &BTreeMap<String, Shape>, ty: &str, prefix: &str, out: &mut Vec<K
                 out.push(Key {
                     path,
                     meaning: format!(
-                        "{} One of: {}, or the name of an env the program registered (`envs::register`).",
+                        "{} One of: {}, the name of an env the program registered (`envs::register`), or `gym:ID` for any Gymnasium env `gymnasium.make(ID)` builds (`module:EnvId` included), stepped by a Python worker (`--python`).",
                         field.doc,
                         names.join(", ")
                     ),
