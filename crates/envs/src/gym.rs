@@ -115,7 +115,7 @@ fn start(id: &str, n: usize) -> Result<(Worker, GymSpec), String> {
         .spawn()
         .map_err(|e| {
             format!(
-                "cannot start the Python interpreter {} ({e}): name one with FULCRUM_PYTHON",
+                "cannot start the Python interpreter {} ({e}): name one with --python or FULCRUM_PYTHON",
                 python.to_string_lossy()
             )
         })?;
@@ -139,7 +139,7 @@ fn start(id: &str, n: usize) -> Result<(Worker, GymSpec), String> {
         Hello::Failed { error } => {
             let _ = child.wait();
             return Err(format!(
-                "{id}: {error} (in {}; FULCRUM_PYTHON names another interpreter)",
+                "{id}: {error} (in {}; --python or FULCRUM_PYTHON names another interpreter)",
                 python.to_string_lossy()
             ));
         }
