@@ -199,3 +199,47 @@ fn a_users_own_gymnasium_env_trains_from_its_module() {
     let fresh = s["eval_return_mean"].as_f64().expect("a final evaluation");
     assert!((0.6..=0.8 + 1e-6).contains(&fresh), "{s}");
 }
+
+/// A user's env that raises mid-run ends the run with an error naming the env, its traceback in
+/// the output, no panic — on the local backend and in the distributed roles — and the episodes
+/// logged before stay.
+#[test]
+fn a_gymnasium_env_that_fails_mid_run_ends_it_with_an_error_naming_it() {
+    let root = tempfile::tempdir().expect("tempdir");
+    for backend in ["local", "distributed"] {
+        let dir = root.path().join(backend);
+        let run = Command::new(env!("CARGO_BIN_EXE_fulcrum"))
+            .args([
+                "train",
+                "--env",
+                "gym:fulcrum_test_envs:Failing-v0",
+                "--algo",
+                "a2c",
+                "--backend",
+                backend,
+                "--no-tensorboard",
+                "--run-dir",
+                path(&dir),
+            ])
+            .arg("--python")
+            .arg(crate::python::python())
+            .env("RUST_LOG", "warn")
+            .env("PYTHONPATH", crate::repo_root().join("tests/python"))
+            .output()
+            .expect("fulcrum runs");
+        let stderr = text(&run.stderr);
+        assert_eq!(run.status.code(), Some(2), "{backend}: {stderr}");
+        assert!(
+            stderr.contains("the simulator lost its licence")
+                && stderr.contains(
+                    "the Gymnasium env fulcrum_test_envs:Failing-v0 failed in its Python worker"
+                )
+                && !stderr.contains("panicked"),
+            "{backend}: {stderr}"
+        );
+        assert!(
+            !episode_lines_without_time(&dir).is_empty(),
+            "{backend}: the episodes before the failure stay"
+        );
+    }
+}

@@ -4,6 +4,7 @@ names it (Gymnasium imports the module, whose `register` call defines the id).
 Corridor-v0: five cells in a row, the agent starting in one of the first three; action 1 steps
 right, 0 left (never past the wall); reaching the last cell ends the episode with +1, every other
 step costs 0.1; 50 steps at most. The best policy (always right) returns 0.8 to 0.6.
+Failing-v0: the same, but each instance's step raises after 300 steps.
 """
 
 import gymnasium as gym
@@ -35,3 +36,19 @@ class Corridor(gym.Env):
 
 
 gym.register(id="Corridor-v0", entry_point=Corridor, max_episode_steps=50, reward_threshold=0.6)
+
+
+class Failing(Corridor):
+    """Corridor-v0 whose step raises after 300 steps of an instance: a user's env that breaks
+    mid-run."""
+
+    steps = 0
+
+    def step(self, action):
+        self.steps += 1
+        if self.steps > 300:
+            raise RuntimeError("the simulator lost its licence")
+        return super().step(action)
+
+
+gym.register(id="Failing-v0", entry_point=Failing, max_episode_steps=50, reward_threshold=0.6)

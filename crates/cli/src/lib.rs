@@ -131,6 +131,7 @@ pub fn main() -> ExitCode {
     let matches = Cli::command().get_matches();
     let cli = Cli::from_arg_matches(&matches).unwrap_or_else(|e| e.exit());
     roles::role_flags::init_tracing();
+    roles::role::quiet_env_failures();
     let outcome = Plan::new(cli, &matches).and_then(run);
     match outcome {
         Ok(code) => code,

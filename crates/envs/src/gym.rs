@@ -25,6 +25,24 @@ use crate::{Action, ActionSpace};
 /// The worker's source, run with `python -c`.
 const WORKER: &str = include_str!("../python/gym_worker.py");
 
+/// A Gymnasium env failed in its Python worker mid-run (its step raised, the worker died): what
+/// the batch unwinds with, for the role or the local trainer to end with as an error
+/// (`roles::role::catching_env_failures`) — the env's interface has no error path, and the env is
+/// the user's code.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct EnvFailure(pub String);
+
+impl std::fmt::Display for EnvFailure {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+/// Ends the batch's caller with `message` (see [`EnvFailure`]).
+fn fail(message: String) -> ! {
+    std::panic::panic_any(EnvFailure(message))
+}
+
 /// The prefix of a Gymnasium env's name in config files and flags.
 pub const PREFIX: &str = "gym:";
 
@@ -215,10 +233,10 @@ impl Worker {
         if let Err(e) = received {
             let status = self.child.wait().map(|s| s.to_string()).unwrap_or_default();
             // The env is the user's code: its failure ends the role, its traceback in the log.
-            panic!(
+            fail(format!(
                 "the Gymnasium env {} failed in its Python worker ({e}; the worker {status}; its traceback is above)",
                 self.id
-            );
+            ));
         }
     }
 
@@ -314,7 +332,7 @@ impl GymBatch {
     pub(crate) fn new(id: &str, n_envs: usize, seed: u64) -> Self {
         let (worker, spec) = start(id, n_envs).unwrap_or_else(|e| {
             // The probe before the run made the same env: what changed is the user's.
-            panic!("the Gymnasium env {id} cannot be made again: {e}")
+            fail(format!("the Gymnasium env {id} cannot be made again: {e}"))
         });
         let d = spec.obs_dim;
         let mut batch = Self {
@@ -429,7 +447,7 @@ impl GymEnv {
     /// One env of `id`, reset with `seed`.
     pub(crate) fn new(id: &str, seed: u64) -> Self {
         let (worker, spec) = start(id, 1)
-            .unwrap_or_else(|e| panic!("the Gymnasium env {id} cannot be made again: {e}"));
+            .unwrap_or_else(|e| fail(format!("the Gymnasium env {id} cannot be made again: {e}")));
         let mut env = Self {
             worker,
             obs: vec![0.0; spec.obs_dim],

@@ -58,6 +58,19 @@ pub fn run(
     progress: &mut dyn Progress,
     stop: &StopFlag,
 ) -> anyhow::Result<Summary> {
+    crate::role::catching_env_failures(|| {
+        train(config, run_dir, ends_early, tensorboard, progress, stop)
+    })
+}
+
+fn train(
+    config: &ValidConfig,
+    run_dir: &RunDir,
+    ends_early: EndsEarly,
+    tensorboard: bool,
+    progress: &mut dyn Progress,
+    stop: &StopFlag,
+) -> anyhow::Result<Summary> {
     run_dir.write_config(config)?;
     let options = LogOptions {
         ends_early,

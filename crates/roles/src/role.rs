@@ -41,6 +41,34 @@ pub struct RunContext {
     pub expect: Expect,
 }
 
+/// Runs `f`; a Gymnasium env that failed in its Python worker ([`envs::gym::EnvFailure`]) ends
+/// it as an error naming the env (any other panic goes on unwinding).
+pub fn catching_env_failures<T>(f: impl FnOnce() -> anyhow::Result<T>) -> anyhow::Result<T> {
+    match std::panic::catch_unwind(std::panic::AssertUnwindSafe(f)) {
+        Ok(result) => result,
+        Err(payload) => match payload.downcast::<envs::gym::EnvFailure>() {
+            Ok(failure) => Err(anyhow::anyhow!("{failure}")),
+            Err(other) => std::panic::resume_unwind(other),
+        },
+    }
+}
+
+/// Keeps the panic hook quiet for a Gymnasium env's failure, which [`catching_env_failures`]
+/// turns into the role's error (printed once, without a backtrace); every other panic is
+/// reported as before.
+pub fn quiet_env_failures() {
+    let report = std::panic::take_hook();
+    std::panic::set_hook(Box::new(move |info| {
+        if info
+            .payload()
+            .downcast_ref::<envs::gym::EnvFailure>()
+            .is_none()
+        {
+            report(info);
+        }
+    }));
+}
+
 impl RunContext {
     /// Opens the run in `dir` (which must hold a valid `config.toml`); `run_id` overrides the id
     /// derived from the directory.

@@ -235,6 +235,7 @@ pub fn parse_for<C: clap::Parser>(role: Role) -> C {
 /// the role, and maps the outcome to the exit code (0, or 2 with the error and its causes).
 pub fn role_main(role: Role, args: &RoleArgs) -> std::process::ExitCode {
     init_tracing();
+    crate::role::quiet_env_failures();
     match run_role(role, args) {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(err) => {

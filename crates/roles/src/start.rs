@@ -7,6 +7,10 @@ use crate::role::{Role, RoleOptions, RunContext};
 /// Runs `role` of the run to its end (the learner writes the run's summary; the others report
 /// in their logs).
 pub fn run(role: Role, ctx: &RunContext, options: &RoleOptions) -> anyhow::Result<()> {
+    crate::role::catching_env_failures(|| run_role(role, ctx, options))
+}
+
+fn run_role(role: Role, ctx: &RunContext, options: &RoleOptions) -> anyhow::Result<()> {
     match role {
         Role::Learner => {
             let summary = crate::learner::run(ctx, options, &mut NoProgress)?;

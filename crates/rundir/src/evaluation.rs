@@ -254,6 +254,10 @@ impl Evaluation {
         match self.worker.take() {
             Some(Worker::Thread { handle, .. }) => match handle.join() {
                 Err(panic) => {
+                    // A Gymnasium env that failed in its worker is an error of its own.
+                    if let Some(failure) = panic.downcast_ref::<envs::gym::EnvFailure>() {
+                        return anyhow::anyhow!("evaluating the params: {failure}");
+                    }
                     let why = panic
                         .downcast_ref::<&str>()
                         .map(|s| (*s).to_owned())
