@@ -33,7 +33,11 @@ fn pendulum_run(dir: &std::path::Path, algo: &str, extra: &[&str]) -> String {
 }
 
 /// The lines of `file` in `dir` without the fields `drop` (clocks, rates).
-fn lines_without(dir: &std::path::Path, file: &str, drop: &[&str]) -> Vec<serde_json::Value> {
+pub(crate) fn lines_without(
+    dir: &std::path::Path,
+    file: &str,
+    drop: &[&str],
+) -> Vec<serde_json::Value> {
     fs::read_to_string(dir.join(file))
         .expect("a log")
         .lines()

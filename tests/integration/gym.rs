@@ -8,15 +8,18 @@
 use std::path::Path;
 use std::process::{Command, Output};
 
+use crate::continuous::lines_without;
 use crate::distributed::{episode_lines_without_time, path, summary};
 use crate::text;
 
-/// `fulcrum args` with the test venv's Python (it has Gymnasium) as the workers' interpreter.
+/// `fulcrum args` with the test venv's Python (it has Gymnasium) as the workers' interpreter and
+/// the test envs' module (`tests/python/fulcrum_test_envs.py`) on its path.
 fn fulcrum_with(python: &Path, args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_fulcrum"))
         .args(args)
         .env("RUST_LOG", "warn")
         .env("FULCRUM_PYTHON", python)
+        .env("PYTHONPATH", crate::repo_root().join("tests/python"))
         .output()
         .expect("fulcrum runs")
 }
@@ -109,19 +112,8 @@ fn gymnasiums_pendulum_trains_exactly_as_fulcrums_own() {
             episode_lines_without_time(&gym),
             "{label}"
         );
-        let records = |dir: &Path| {
-            std::fs::read_to_string(dir.join("learner.jsonl"))
-                .expect("learner.jsonl")
-                .lines()
-                .map(|l| {
-                    let mut v: serde_json::Value = serde_json::from_str(l).expect("a line");
-                    for rate in ["wall_s", "env_steps_per_s", "learner_steps_per_s"] {
-                        v.as_object_mut().expect("an object").remove(rate);
-                    }
-                    v
-                })
-                .collect::<Vec<_>>()
-        };
+        let rates = ["wall_s", "env_steps_per_s", "learner_steps_per_s"];
+        let records = |dir: &Path| lines_without(dir, "learner.jsonl", &rates);
         let steps = |dir: &Path| summary(dir)["learner_steps"].as_u64().expect("steps");
         assert!(steps(&native) > 0, "{label}: it learned");
         assert_eq!(steps(&native), steps(&gym), "{label}");
@@ -172,23 +164,23 @@ fn a_gymnasium_env_that_cannot_be_made_is_refused_naming_why() {
 fn a_users_own_gymnasium_env_trains_from_its_module() {
     let root = tempfile::tempdir().expect("tempdir");
     let dir = root.path().join("corridor");
-    let run = Command::new(env!("CARGO_BIN_EXE_fulcrum"))
-        .args([
+    let python = crate::python::python();
+    // Named by --python, as a user would.
+    let run = fulcrum_with(
+        python,
+        &[
             "train",
             "--env",
             "gym:fulcrum_test_envs:Corridor-v0",
             "--algo",
             "a2c",
             "--no-tensorboard",
+            "--python",
+            python.to_str().expect("a UTF-8 path"),
             "--run-dir",
             path(&dir),
-        ])
-        .arg("--python")
-        .arg(crate::python::python())
-        .env("RUST_LOG", "warn")
-        .env("PYTHONPATH", crate::repo_root().join("tests/python"))
-        .output()
-        .expect("fulcrum runs");
+        ],
+    );
     assert!(run.status.success(), "{}", text(&run.stderr));
     let s = summary(&dir);
     assert_eq!(s["env"].as_str(), Some("gym:fulcrum_test_envs:Corridor-v0"));
@@ -208,8 +200,9 @@ fn a_gymnasium_env_that_fails_mid_run_ends_it_with_an_error_naming_it() {
     let root = tempfile::tempdir().expect("tempdir");
     for backend in ["local", "distributed"] {
         let dir = root.path().join(backend);
-        let run = Command::new(env!("CARGO_BIN_EXE_fulcrum"))
-            .args([
+        let run = fulcrum_with(
+            crate::python::python(),
+            &[
                 "train",
                 "--env",
                 "gym:fulcrum_test_envs:Failing-v0",
@@ -220,13 +213,8 @@ fn a_gymnasium_env_that_fails_mid_run_ends_it_with_an_error_naming_it() {
                 "--no-tensorboard",
                 "--run-dir",
                 path(&dir),
-            ])
-            .arg("--python")
-            .arg(crate::python::python())
-            .env("RUST_LOG", "warn")
-            .env("PYTHONPATH", crate::repo_root().join("tests/python"))
-            .output()
-            .expect("fulcrum runs");
+            ],
+        );
         let stderr = text(&run.stderr);
         assert_eq!(run.status.code(), Some(2), "{backend}: {stderr}");
         assert!(

@@ -422,11 +422,11 @@ impl TwinCritics {
         }
     }
 
-    /// Goes on from `params`, `target` and Adam's `moments` (of the critics' size).
-    pub fn restore(&mut self, params: &[f32], target: &[f32], moments: &AdamMoments) {
-        self.params.copy_from_slice(params);
-        self.target.copy_from_slice(target);
-        moments.restore_into(&mut self.adam);
+    /// Goes on from a checkpoint's `state` (checked: of the critics' size).
+    pub fn restore(&mut self, state: &crate::off_policy_state::OffPolicyState) {
+        self.params.copy_from_slice(&state.critics);
+        self.target.copy_from_slice(&state.critics_target);
+        state.critics_adam.restore_into(&mut self.adam);
     }
 
     /// The targets move: `Q̄ ← (1 − τ) Q̄ + τ Q`.

@@ -166,8 +166,7 @@ impl SacLearner {
         adam.restore_into(&mut self.actor_adam);
         self.rng = rng;
         self.learner_steps = learner_steps;
-        self.critics
-            .restore(&state.critics, &state.critics_target, &state.critics_adam);
+        self.critics.restore(state);
         if let Some((log_alpha, moments)) = &state.temperature {
             self.log_alpha[0] = *log_alpha;
             moments.restore_into(&mut self.alpha_adam);

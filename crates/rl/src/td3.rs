@@ -148,8 +148,7 @@ impl Td3Learner {
         adam.restore_into(&mut self.actor_adam);
         self.rng = rng;
         self.learner_steps = learner_steps;
-        self.critics
-            .restore(&state.critics, &state.critics_target, &state.critics_adam);
+        self.critics.restore(state);
         if let Some(target) = &state.actor_target {
             self.actor_target.copy_from_slice(target);
         }
